@@ -1,0 +1,32 @@
+# One-command entry points; each creates the virtual environment it needs.
+PY ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: venv test test-slow demo bench clean
+
+$(STAMP): pyproject.toml
+	$(PY) -m venv $(VENV)
+	$(BIN)/pip install --quiet --upgrade pip
+	$(BIN)/pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+venv: $(STAMP)
+
+## the default test suite (fast; < 15 min on 2 cores)
+test: $(STAMP)
+	TI_SKIP_VERSION_CHECK=ON $(BIN)/python -m pytest -q
+
+## long studies marked slow
+test-slow: $(STAMP)
+	TI_SKIP_VERSION_CHECK=ON $(BIN)/python -m pytest -q -m slow
+
+## the main job: case C, full transfer, CSV + NPZ + plots in results/C
+demo: $(STAMP)
+	mkdir -p results/C
+	TI_SKIP_VERSION_CHECK=ON $(BIN)/pse run C --out results/C/C.npz --plot results/C
+	TI_SKIP_VERSION_CHECK=ON $(BIN)/pse run C --out results/C/C.csv
+
+clean:
+	rm -rf $(VENV) results .pytest_cache

@@ -1,0 +1,135 @@
+"""Initial relative equilibrium of the PSE in a circular orbit (SPEC section 3).
+
+Solved, not guessed: all nodes lie in the orbit plane (Z = 0 of the inertial frame) and
+the whole system rotates rigidly about +Z at a rate Omega.  In the rotating frame every
+node is in static balance,
+
+    F_e + F_g + Omega^2 M_XX P X - G_3^T lambda_3 = 0,       P = diag(1, 1, 0),
+
+with the support constraints C3, the centre of mass at (R, 0, 0) and Omega unknown (it
+is not exactly the Keplerian rate of an extended body).  The rotation about Z is a
+symmetry of these equations: one more unknown nu along the rotation field t = Z x X
+makes the system square and regular; nu = 0 at the solution since t^T (forces) = 0.
+"""
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from .mesh import Mesh, SupportConstraints
+
+
+class EquilibriumError(RuntimeError):
+    pass
+
+
+def _initial_guess(mesh: Mesh, radius: float, mu: float, spacing_top: float, spacing_bottom: float):
+    """Straight radial tethers stretched by the tension of a rigid PSE at the Kepler rate."""
+    N = mesh.n_nodes
+    m = mesh.n_tethers
+    w2 = mu / radius ** 3
+    p = mesh.node_p
+    lumped = mesh.node_mass.copy()
+    for (a, b), rhoA in zip(mesh.elem_nodes, mesh.elem_prop[:, 0]):
+        half = 0.5 * rhoA * (p[b] - p[a])
+        lumped[a] += half
+        lumped[b] += half
+    x = np.full(N, radius)
+    X = np.zeros((N, 3))
+    for _ in range(3):
+        s = np.zeros(N)
+        for j in range(m):
+            nodes = mesh.tether_nodes(j)
+            xs = x[nodes]
+            net_down = lumped[nodes] * (mu / xs ** 2 - w2 * xs)
+            below = np.cumsum(net_down[::-1])[::-1]  # load carried by the element above each node
+            EA = mesh.elem_prop[mesh.elem_tether == j, 1]
+            eps = np.maximum(below[1:], 0.0) / EA
+            s[nodes] = np.concatenate([[0.0], np.cumsum(np.diff(p[nodes]) * (1 + eps))])
+        x_top = radius + lumped @ s / lumped.sum()
+        x = x_top - s
+    for j in range(m):
+        nodes = mesh.tether_nodes(j)
+        L = p[nodes[-1]]
+        c = j - 0.5 * (m - 1)
+        X[nodes, 0] = x[nodes]
+        X[nodes, 1] = c * (spacing_top * (1 - p[nodes] / L) + spacing_bottom * p[nodes] / L)
+    return X, np.sqrt(w2)
+
+
+def relative_equilibrium(mesh: Mesh, support: SupportConstraints, ev, radius: float, mu: float,
+                         spacing_top: float, spacing_bottom: float, max_iter: int = 40):
+    """Node array q (N, 4) of the equilibrium and the rotation rate Omega (rad/s)."""
+    N = mesh.n_nodes
+    X, omega = _initial_guess(mesh, radius, mu, spacing_top, spacing_bottom)
+    n3 = support.n
+    lam = np.zeros(n3)
+    nu = 0.0
+    p = mesh.node_p
+    q = np.zeros((N, 4))
+    q[:, 3] = p
+    zero = np.zeros((N, 4))
+    # centre-of-mass weights (p is fixed, so they are constant)
+    wcm = mesh.node_mass.copy()
+    for (a, b), rhoA in zip(mesh.elem_nodes, mesh.elem_prop[:, 0]):
+        half = 0.5 * rhoA * (p[b] - p[a])
+        wcm[a] += half
+        wcm[b] += half
+    wcm /= wcm.sum()
+    # X-dof bookkeeping: local element coordinates 0,1,2,4,5,6 are positions
+    loc = np.array([0, 1, 2, 4, 5, 6])
+    en = mesh.elem_nodes
+    xdof = np.concatenate([3 * en[:, :1] + np.arange(3), 3 * en[:, 1:] + np.arange(3)], axis=1)  # (E, 6)
+    gr, gc, hr, hc = support.pattern()
+    gr, gc, hr, hc = (np.asarray(x, int) for x in (gr, gc, hr, hc))
+    gc3 = 3 * (gc // 4) + gc % 4
+    hr3 = 3 * (hr // 4) + hr % 4
+    hc3 = 3 * (hc // 4) + hc % 4
+    nX = 3 * N
+    n = nX + n3 + 2          # unknowns X, lambda_3, Omega, nu; rows F, C3, CoM x and y
+    iO, inu = nX + n3, nX + n3 + 1
+    P = np.array([1.0, 1.0, 0.0])
+    for it in range(max_iter):
+        q[:, :3] = X
+        acc = np.zeros((N, 4))
+        acc[:, :3] = -omega ** 2 * X * P
+        ev.evaluate(q, zero, acc, sv=0.0, sa=np.array([-omega ** 2, -omega ** 2, 0.0, 0.0]))
+        er = ev.elem_res[:, loc]
+        ej = ev.elem_jac[:, loc][:, :, loc]
+        resid0 = np.bincount(xdof.ravel(), weights=er.ravel(), minlength=nX) + ev.node_res.ravel()
+        F = resid0.copy()
+        c3, gv, hv = support.evaluate(X, lam)
+        np.add.at(F, gc3, gv * lam[gr])
+        t = np.stack([-X[:, 1], X[:, 0], np.zeros(N)], axis=1).ravel()
+        F += nu * t
+        # dF/dOmega = M_XX (-2 Omega P X), from the residual's linearity in the acceleration
+        acc2 = acc.copy()
+        acc2[:, :3] = -(omega + 1.0) ** 2 * X * P
+        ev.evaluate(q, zero, acc2, jacobian=False)
+        r1 = np.bincount(xdof.ravel(), weights=ev.elem_res[:, loc].ravel(), minlength=nX) + ev.node_res.ravel()
+        dF_dO = (r1 - resid0) * (2 * omega) / ((omega + 1.0) ** 2 - omega ** 2)
+        rcm = wcm @ X
+        rhs = np.concatenate([F, c3, [rcm[0] - radius, rcm[1]]])
+        rows = [np.repeat(xdof, 6, axis=1).ravel(),
+                np.repeat(3 * np.arange(N)[:, None] + np.arange(3), 3, axis=1).ravel(),
+                hr3, nX + gr, gc3, np.arange(nX), np.arange(nX),
+                np.full(N, nX + n3), np.full(N, nX + n3 + 1)]
+        cols = [np.tile(xdof, (1, 6)).ravel(),
+                np.tile(3 * np.arange(N)[:, None] + np.arange(3), (1, 3)).ravel(),
+                hc3, gc3, nX + gr, np.full(nX, iO), np.full(nX, inu),
+                3 * np.arange(N), 3 * np.arange(N) + 1]
+        vals = [ej.ravel(), ev.node_jac.ravel(), hv, gv, gv, dF_dO, t, wcm, wcm]
+        J = sp.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n))
+        du = spla.spsolve(J, -rhs)
+        if not np.all(np.isfinite(du)):
+            raise EquilibriumError("the equilibrium Newton matrix is singular")
+        X = X + du[:nX].reshape(N, 3)
+        lam = lam + du[nX:nX + n3]
+        omega += du[iO]
+        nu += du[inu]
+        if np.max(np.abs(du[:nX])) < 1e-7 and it > 0:
+            q[:, :3] = X
+            return q, omega
+    raise EquilibriumError(f"no relative equilibrium found in {max_iter} Newton iterations "
+                           f"(last update {np.max(np.abs(du[:nX])):.3g} m)")

@@ -1,0 +1,319 @@
+"""Taichi CPU kernels: per-element residuals and Jacobian blocks of the NPFEM-ALE tether.
+
+Every element of every tether is evaluated in one parallel loop and every lumped mass
+in a second loop of the same kernel, so one Newton iteration costs one kernel launch.
+
+Element coordinates (per node: X (3, m, inertial), p (1, m, unstretched arc length)):
+``q_e = [X_a, p_a, X_b, p_b]``.  The element residual is
+
+    r_e = M_e(q) a + F_p(q, v) - F_e(q, v) - F_g(q)          (N)
+
+(paper eq. 1 moved to one side; the derivation is in docs/derivation.md).  The Jacobian
+block is the exact directional derivative of r_e along the tangent
+``(dq, dv, da) = (e_k, sv_k e_k, sa_k e_k)`` for each of the 8 element coordinates k,
+computed in tangent-linear (forward-mode) arithmetic written out below.  With
+``sv = c0/h`` and ``sa = c0^2/h^2`` it is the Newton matrix of a BDF step; with
+``sv = 0`` and ``sa = -Omega^2`` on the in-plane components it is the Jacobian of the
+static balance in a frame rotating about Z (initial equilibrium).
+
+No data lives in module-level Taichi fields: all arrays are ndarray arguments, so any
+number of models can share one process.
+"""
+
+import os
+import threading
+
+import numpy as np
+
+os.environ.setdefault("TI_SKIP_VERSION_CHECK", "ON")
+os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "False")  # keep stdout for results
+
+import taichi as ti  # noqa: E402
+
+# Gauss-Legendre on [0, 1].  Three points integrate the gravity work to O((l/r)^6):
+# the tension comes from the gravity gradient, a 1e-2 effect of g over the tether.
+GAUSS_XI = (0.5 - 0.5 * np.sqrt(3.0 / 5.0), 0.5, 0.5 + 0.5 * np.sqrt(3.0 / 5.0))
+GAUSS_W = (5.0 / 18.0, 8.0 / 18.0, 5.0 / 18.0)
+
+_init_lock = threading.Lock()
+_initialised = False
+_init_thread = None
+
+
+def init_taichi() -> None:
+    """Initialise Taichi once per process (CPU, f64, no fast math).
+
+    A second ``ti.init`` would invalidate compiled kernels, so this is idempotent.
+    """
+    global _initialised, _init_thread
+    with _init_lock:
+        if _initialised:
+            return
+        nthreads = os.cpu_count() or 1
+        ti.init(
+            arch=ti.cpu,
+            default_fp=ti.f64,
+            default_ip=ti.i32,
+            fast_math=False,
+            log_level=ti.ERROR,
+            cpu_max_num_threads=nthreads,
+            offline_cache=True,
+        )
+        _initialised = True
+        _init_thread = threading.get_ident()
+
+
+vec3 = ti.types.vector(3, ti.f64)
+vec8 = ti.types.vector(8, ti.f64)
+
+
+@ti.func
+def _gravity(r, dr, mu):
+    """g = -mu r/|r|^3, potential phi = -mu/|r|, and their tangents along dr."""
+    rn2 = r.dot(r)
+    rn = ti.sqrt(rn2)
+    inv3 = 1.0 / (rn2 * rn)
+    g = -mu * r * inv3
+    dg = -mu * (dr * inv3 - 3.0 * r * (r.dot(dr)) * inv3 / rn2)
+    phi = -mu / rn
+    dphi = -g.dot(dr)
+    return g, dg, phi, dphi
+
+
+@ti.func
+def _element(Xa, pa, Xb, pb, VXa, vpa, VXb, vpb, AXa, apa, AXb, apb,
+             dXa, dpa, dXb, dpb, dVXa, dvpa, dVXb, dvpb, dAXa, dapa, dAXb, dapb,
+             rhoA, EA, eta, mu):
+    """Residual of one element and its tangent.  Returns (r, dr, tension) with r, dr 8-vectors."""
+    l = pb - pa
+    dl = dpb - dpa
+    inv_l = 1.0 / l
+    d = Xb - Xa
+    dd = dXb - dXa
+    e = d * inv_l
+    de = (dd - e * dl) * inv_l
+    # material (ALE) velocities and accelerations of the end points: u = Xdot - e pdot
+    ua = VXa - e * vpa
+    dua = dVXa - de * vpa - e * dvpa
+    ub = VXb - e * vpb
+    dub = dVXb - de * vpb - e * dvpb
+    wa = AXa - e * apa
+    dwa = dAXa - de * apa - e * dapa
+    wb = AXb - e * apb
+    dwb = dAXb - de * apb - e * dapb
+    # M_e a, written through the X-rows G: the p-rows of M_e a are -e.G
+    c = rhoA * l / 6.0
+    dc = rhoA * dl / 6.0
+    Ga = c * (2.0 * wa + wb)
+    dGa = dc * (2.0 * wa + wb) + c * (2.0 * dwa + dwb)
+    Gb = c * (wa + 2.0 * wb)
+    dGb = dc * (wa + 2.0 * wb) + c * (dwa + 2.0 * dwb)
+    # ALE transport force F_p (SPEC 2.1)
+    k = rhoA / 3.0
+    s1 = vpb - vpa
+    ds1 = dvpb - dvpa
+    s2 = 2.0 * vpa + vpb
+    ds2 = 2.0 * dvpa + dvpb
+    s3 = vpa + 2.0 * vpb
+    ds3 = dvpa + 2.0 * dvpb
+    Pa = k * (s1 * ua - s2 * ub)
+    dPa = k * (ds1 * ua + s1 * dua - ds2 * ub - s2 * dub)
+    Pb = k * (s3 * ua + s1 * ub)
+    dPb = k * (ds3 * ua + s3 * dua + ds1 * ub + s1 * dub)
+    Ha = Ga + Pa
+    dHa = dGa + dPa
+    Hb = Gb + Pb
+    dHb = dGb + dPb
+    Ipa = -e.dot(Ha) + 0.5 * rhoA * ua.dot(ua)
+    dIpa = -de.dot(Ha) - e.dot(dHa) + rhoA * ua.dot(dua)
+    Ipb = -e.dot(Hb) - 0.5 * rhoA * ub.dot(ub)
+    dIpb = -de.dot(Hb) - e.dot(dHb) - rhoA * ub.dot(dub)
+    # elastic (+ Kelvin-Voigt) axial force; a slack tether carries none
+    s = ti.sqrt(d.dot(d))
+    ds = d.dot(dd) / s
+    eps = s * inv_l - 1.0
+    deps = (ds - (1.0 + eps) * dl) * inv_l
+    FeXa = vec3(0.0, 0.0, 0.0)
+    dFeXa = vec3(0.0, 0.0, 0.0)
+    Fepa = 0.0
+    dFepa = 0.0
+    tension = 0.0
+    if eps > 0.0:
+        t = d / s
+        dt = (dd - t * ds) / s
+        du = ub - ua
+        ddu = dub - dua
+        epsdot = t.dot(du) * inv_l
+        depsdot = (dt.dot(du) + t.dot(ddu) - epsdot * dl) * inv_l
+        Nd = EA * eta * epsdot
+        dNd = EA * eta * depsdot
+        N = EA * eps + Nd
+        dN = EA * deps + dNd
+        tension = N
+        FeXa = N * t
+        dFeXa = dN * t + N * dt
+        Fepa = -EA * eps * (1.0 + 0.5 * eps) - Nd * (1.0 + eps)
+        dFepa = -EA * deps * (1.0 + eps) - dNd * (1.0 + eps) - Nd * deps
+    # gravity by Gauss quadrature of the virtual work of g over the element
+    sga = vec3(0.0, 0.0, 0.0)
+    dsga = vec3(0.0, 0.0, 0.0)
+    sgb = vec3(0.0, 0.0, 0.0)
+    dsgb = vec3(0.0, 0.0, 0.0)
+    sphi = 0.0
+    dsphi = 0.0
+    for gq in ti.static(range(3)):
+        xi = GAUSS_XI[gq]
+        w = GAUSS_W[gq]
+        r = (1.0 - xi) * Xa + xi * Xb
+        dr = (1.0 - xi) * dXa + xi * dXb
+        g, dg, phi, dphi = _gravity(r, dr, mu)
+        sga += w * (1.0 - xi) * g
+        dsga += w * (1.0 - xi) * dg
+        sgb += w * xi * g
+        dsgb += w * xi * dg
+        sphi += w * phi
+        dsphi += w * dphi
+    FgXa = rhoA * l * sga
+    dFgXa = rhoA * (dl * sga + l * dsga)
+    FgXb = rhoA * l * sgb
+    dFgXb = rhoA * (dl * sgb + l * dsgb)
+    Fgpa = rhoA * sphi
+    dFgpa = rhoA * dsphi
+    ra = Ha - FeXa - FgXa
+    dra = dHa - dFeXa - dFgXa
+    rb = Hb + FeXa - FgXb
+    drb = dHb + dFeXa - dFgXb
+    rpa = Ipa - Fepa - Fgpa
+    drpa = dIpa - dFepa - dFgpa
+    rpb = Ipb + Fepa + Fgpa
+    drpb = dIpb + dFepa + dFgpa
+    res = vec8(ra[0], ra[1], ra[2], rpa, rb[0], rb[1], rb[2], rpb)
+    dres = vec8(dra[0], dra[1], dra[2], drpa, drb[0], drb[1], drb[2], drpb)
+    return res, dres, tension
+
+
+@ti.kernel
+def _residual_jacobian(
+    q: ti.types.ndarray(dtype=ti.f64, ndim=2),
+    v: ti.types.ndarray(dtype=ti.f64, ndim=2),
+    a: ti.types.ndarray(dtype=ti.f64, ndim=2),
+    elem_nodes: ti.types.ndarray(dtype=ti.i32, ndim=2),
+    elem_prop: ti.types.ndarray(dtype=ti.f64, ndim=2),
+    node_mass: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    scales: ti.types.ndarray(dtype=ti.f64, ndim=2),
+    mu: ti.f64,
+    want_jac: ti.i32,
+    elem_res: ti.types.ndarray(dtype=ti.f64, ndim=2),
+    elem_jac: ti.types.ndarray(dtype=ti.f64, ndim=3),
+    elem_tension: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    node_res: ti.types.ndarray(dtype=ti.f64, ndim=2),
+    node_jac: ti.types.ndarray(dtype=ti.f64, ndim=3),
+):
+    for el in range(elem_nodes.shape[0]):
+        ia = elem_nodes[el, 0]
+        ib = elem_nodes[el, 1]
+        Xa = vec3(q[ia, 0], q[ia, 1], q[ia, 2])
+        Xb = vec3(q[ib, 0], q[ib, 1], q[ib, 2])
+        VXa = vec3(v[ia, 0], v[ia, 1], v[ia, 2])
+        VXb = vec3(v[ib, 0], v[ib, 1], v[ib, 2])
+        AXa = vec3(a[ia, 0], a[ia, 1], a[ia, 2])
+        AXb = vec3(a[ib, 0], a[ib, 1], a[ib, 2])
+        pa = q[ia, 3]
+        pb = q[ib, 3]
+        vpa = v[ia, 3]
+        vpb = v[ib, 3]
+        apa = a[ia, 3]
+        apb = a[ib, 3]
+        rhoA = elem_prop[el, 0]
+        EA = elem_prop[el, 1]
+        eta = elem_prop[el, 2]
+        z3 = vec3(0.0, 0.0, 0.0)
+        res, _d, tension = _element(Xa, pa, Xb, pb, VXa, vpa, VXb, vpb, AXa, apa, AXb, apb,
+                                    z3, 0.0, z3, 0.0, z3, 0.0, z3, 0.0, z3, 0.0, z3, 0.0,
+                                    rhoA, EA, eta, mu)
+        for i in ti.static(range(8)):
+            elem_res[el, i] = res[i]
+        elem_tension[el] = tension
+        if want_jac != 0:
+            for kk in ti.static(range(8)):
+                # unit tangent on element coordinate kk (node kk // 4, component kk % 4)
+                comp = kk % 4
+                sv = scales[0, comp]
+                sa = scales[1, comp]
+                dXa = vec3(0.0, 0.0, 0.0)
+                dXb = vec3(0.0, 0.0, 0.0)
+                dpa = 0.0
+                dpb = 0.0
+                if ti.static(kk < 3):
+                    dXa[kk] = 1.0
+                elif ti.static(kk == 3):
+                    dpa = 1.0
+                elif ti.static(kk < 7):
+                    dXb[kk - 4] = 1.0
+                else:
+                    dpb = 1.0
+                _r, dres, _t = _element(
+                    Xa, pa, Xb, pb, VXa, vpa, VXb, vpb, AXa, apa, AXb, apb,
+                    dXa, dpa, dXb, dpb,
+                    sv * dXa, sv * dpa, sv * dXb, sv * dpb,
+                    sa * dXa, sa * dpa, sa * dXb, sa * dpb,
+                    rhoA, EA, eta, mu)
+                for i in ti.static(range(8)):
+                    elem_jac[el, i, kk] = dres[i]
+    for n in range(node_mass.shape[0]):
+        m = node_mass[n]
+        X = vec3(q[n, 0], q[n, 1], q[n, 2])
+        A = vec3(a[n, 0], a[n, 1], a[n, 2])
+        g, _dg, _phi, _dphi = _gravity(X, vec3(0.0, 0.0, 0.0), mu)
+        for i in ti.static(range(3)):
+            node_res[n, i] = m * (A[i] - g[i])
+        if want_jac != 0:
+            for kk in ti.static(range(3)):
+                dX = vec3(0.0, 0.0, 0.0)
+                dX[kk] = 1.0
+                _g, dg, _p, _dp = _gravity(X, dX, mu)
+                for i in ti.static(range(3)):
+                    val = -m * dg[i]
+                    if ti.static(i == kk):
+                        val += m * scales[1, kk]
+                    node_jac[n, i, kk] = val
+
+
+class ElementEvaluator:
+    """Per-model buffers for the fused residual/Jacobian kernel.
+
+    Holds the element and node arrays of one mesh; rebuild it when the mesh changes.
+    Units: positions m, velocities m/s, accelerations m/s^2, residuals N,
+    Jacobian N/m (times the tangent scales).
+    """
+
+    def __init__(self, elem_nodes: np.ndarray, elem_prop: np.ndarray, node_mass: np.ndarray, mu: float):
+        init_taichi()
+        self.elem_nodes = np.ascontiguousarray(elem_nodes, dtype=np.int32)
+        self.elem_prop = np.ascontiguousarray(elem_prop, dtype=np.float64)
+        self.node_mass = np.ascontiguousarray(node_mass, dtype=np.float64)
+        self.mu = float(mu)
+        ne = self.elem_nodes.shape[0]
+        nn = self.node_mass.shape[0]
+        self.elem_res = np.zeros((ne, 8))
+        self.elem_jac = np.zeros((ne, 8, 8))
+        self.elem_tension = np.zeros(ne)
+        self.node_res = np.zeros((nn, 3))
+        self.node_jac = np.zeros((nn, 3, 3))
+        self.scales = np.zeros((2, 4))
+
+    def evaluate(self, q: np.ndarray, v: np.ndarray, a: np.ndarray,
+                 sv=0.0, sa=0.0, jacobian: bool = True) -> None:
+        """Fill elem_res, elem_jac, elem_tension, node_res, node_jac.
+
+        q, v, a: (N, 4) arrays [X, Y, Z, p] of positions, velocities, accelerations.
+        sv, sa: tangent scales (scalar or 4 per-component values) for dv and da.
+        """
+        self.scales[0, :] = sv
+        self.scales[1, :] = sa
+        _residual_jacobian(
+            np.ascontiguousarray(q), np.ascontiguousarray(v), np.ascontiguousarray(a),
+            self.elem_nodes, self.elem_prop, self.node_mass, self.scales, self.mu,
+            1 if jacobian else 0,
+            self.elem_res, self.elem_jac, self.elem_tension, self.node_res, self.node_jac,
+        )

@@ -1,0 +1,198 @@
+"""The finite-element mesh of all tethers: nodes, elements, lumped masses, support constraints.
+
+Nodes of one tether are contiguous and ordered by p (main satellite first); the node
+count may change between steps (remeshing), so everything that depends on it is
+rebuilt from a :class:`Mesh`.  Units: m, kg.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .scenario import Scenario, ScenarioError
+
+
+@dataclass
+class TetherParams:
+    """Material and end masses of one tether (SI)."""
+    length: float
+    rhoA: float      # kg/m
+    EA: float        # N
+    eta: float       # s
+    main_mass: float
+    sub_mass: float
+
+
+@dataclass
+class Mesh:
+    node_tether: np.ndarray      # (N,) tether index of each node
+    node_p: np.ndarray           # (N,) material coordinate of each node when the mesh was made, m
+    node_climber: np.ndarray     # (N,) global climber index, -1 for a normal node
+    node_mass: np.ndarray        # (N,) lumped mass, kg
+    tether_offsets: np.ndarray   # (m+1,) node ranges of the tethers
+    elem_nodes: np.ndarray       # (E, 2)
+    elem_tether: np.ndarray      # (E,)
+    elem_prop: np.ndarray        # (E, 3): rhoA kg/m, EA N, eta s
+    climber_node: np.ndarray = field(default_factory=lambda: np.zeros(0, int))  # (C,)
+
+    @property
+    def n_nodes(self) -> int:
+        return self.node_tether.shape[0]
+
+    @property
+    def n_tethers(self) -> int:
+        return self.tether_offsets.shape[0] - 1
+
+    def tether_nodes(self, j: int) -> np.ndarray:
+        return np.arange(self.tether_offsets[j], self.tether_offsets[j + 1])
+
+    def top_nodes(self) -> np.ndarray:
+        return self.tether_offsets[:-1].copy()
+
+    def bottom_nodes(self) -> np.ndarray:
+        return self.tether_offsets[1:] - 1
+
+    def climber_anchor_nodes(self, j: int) -> np.ndarray:
+        """Nodes that bound the libration lines of tether j: main satellite, climbers, sub-satellite."""
+        nodes = self.tether_nodes(j)
+        inner = nodes[self.node_climber[nodes] >= 0]
+        return np.concatenate([[nodes[0]], inner, [nodes[-1]]])
+
+
+def tether_params(sc: Scenario) -> list[TetherParams]:
+    t = sc.data["tether"]
+    s = sc.data["satellites"]
+    rhoA = t["density"] * t["area"]
+    EA = t["youngs_modulus"] * t["area"]
+    return [TetherParams(t["length"], rhoA, EA, t["damping"], s["main_mass"], s["sub_mass"])
+            for _ in range(t["count"])]
+
+
+def split_elements(segments: np.ndarray, n: int) -> np.ndarray:
+    """Distribute n elements over segments in proportion to their length, at least one each."""
+    k = len(segments)
+    if n < k:
+        raise ScenarioError(f"{n} elements per tether cannot hold {k - 1} climber(s): need at least {k}")
+    share = segments / segments.sum() * n
+    counts = np.maximum(np.floor(share).astype(int), 1)
+    while counts.sum() > n:
+        i = np.argmax(np.where(counts > 1, counts - share, -np.inf))
+        counts[i] -= 1
+    while counts.sum() < n:
+        i = np.argmax(share - counts)
+        counts[i] += 1
+    return counts
+
+
+def build_mesh(sc: Scenario) -> Mesh:
+    """Initial mesh: climbers are nodes; each segment between anchors gets uniform elements."""
+    params = tether_params(sc)
+    climbers = sc.climbers()
+    n_el = sc.per_tether("tether", "elements")
+    node_tether, node_p, node_climber, node_mass = [], [], [], []
+    offsets = [0]
+    elem_nodes, elem_tether, elem_prop = [], [], []
+    for j, tp in enumerate(params):
+        mine = sorted([c for c in climbers if c.tether == j], key=lambda c: c.start)
+        anchors = np.array([0.0] + [c.start for c in mine] + [tp.length])
+        counts = split_elements(np.diff(anchors), n_el[j])
+        ps = [0.0]
+        kinds = [-1]
+        for s, cnt in enumerate(counts):
+            ps += list(np.linspace(anchors[s], anchors[s + 1], cnt + 1)[1:])
+            kinds += [-1] * (cnt - 1) + ([mine[s].index] if s < len(mine) else [-1])
+        base = offsets[-1]
+        for i, (p, cl) in enumerate(zip(ps, kinds)):
+            node_tether.append(j)
+            node_p.append(p)
+            node_climber.append(cl)
+            mass = climbers[cl].mass if cl >= 0 else 0.0
+            if i == 0:
+                mass += tp.main_mass
+            if i == len(ps) - 1:
+                mass += tp.sub_mass
+            node_mass.append(mass)
+        for i in range(len(ps) - 1):
+            elem_nodes.append((base + i, base + i + 1))
+            elem_tether.append(j)
+            elem_prop.append((tp.rhoA, tp.EA, tp.eta))
+        offsets.append(base + len(ps))
+    node_climber = np.array(node_climber, int)
+    climber_node = np.full(len(climbers), -1, int)
+    for n, c in enumerate(node_climber):
+        if c >= 0:
+            climber_node[c] = n
+    return Mesh(np.array(node_tether, int), np.array(node_p, float), node_climber,
+                np.array(node_mass, float), np.array(offsets, int),
+                np.array(elem_nodes, np.int32).reshape(-1, 2), np.array(elem_tether, int),
+                np.array(elem_prop, float).reshape(-1, 3), climber_node)
+
+
+class SupportConstraints:
+    """C3: the rigid transverse support between the end satellites (paper eq. 5).
+
+    For two tethers it is the paper's constant distance D at each end.  For m >= 3 the
+    support is a rigid straight beam: the outer satellites keep distance (m-1) D and the
+    inner ones stay on the line between them at equal spacing (distance constraints alone
+    would leave the chain hinged).  Distance rows are written as (D^2 - |dX|^2)/(2D), m,
+    which is the paper's form scaled to metres.
+    """
+
+    def __init__(self, mesh: Mesh, spacing_top: float, spacing_bottom: float):
+        m = mesh.n_tethers
+        self.dist: list[tuple[int, int, float]] = []     # (node j, node k, D)
+        self.lin: list[tuple[int, int, int, float]] = []  # X_j - w1 X_a - w2 X_b = 0
+        if m >= 2:
+            for ends, D in ((mesh.top_nodes(), spacing_top), (mesh.bottom_nodes(), spacing_bottom)):
+                self.dist.append((int(ends[0]), int(ends[-1]), (m - 1) * D))
+                for i in range(1, m - 1):
+                    w2 = i / (m - 1)
+                    self.lin.append((int(ends[i]), int(ends[0]), int(ends[-1]), w2))
+        self.n = len(self.dist) + 3 * len(self.lin)
+
+    def pattern(self) -> tuple[list, list, list, list]:
+        """(rows, cols) of the constraint Jacobian G (n x 4N) and of the Hessian blocks."""
+        gr, gc, hr, hc = [], [], [], []
+        row = 0
+        for (j, k, _D) in self.dist:
+            for i in range(3):
+                gr += [row, row]
+                gc += [4 * j + i, 4 * k + i]
+            for a in (j, k):
+                for b in (j, k):
+                    for i in range(3):
+                        hr.append(4 * a + i)
+                        hc.append(4 * b + i)
+            row += 1
+        for (j, a, b, _w) in self.lin:
+            for i in range(3):
+                gr += [row, row, row]
+                gc += [4 * j + i, 4 * a + i, 4 * b + i]
+                row += 1
+        return gr, gc, hr, hc
+
+    def evaluate(self, X: np.ndarray, mult: np.ndarray):
+        """Constraint values c (n,), Jacobian values (pattern order) and Hessian values mult.c''."""
+        c = np.zeros(self.n)
+        gv, hv = [], []
+        row = 0
+        for (j, k, D) in self.dist:
+            dX = X[j] - X[k]
+            c[row] = (D * D - dX @ dX) / (2 * D)
+            for i in range(3):
+                gv += [-dX[i] / D, dX[i] / D]
+            lam = mult[row] / D
+            for sa in (1, -1):
+                for sb in (1, -1):
+                    hv += [-sa * sb * lam] * 3
+            row += 1
+        for (j, a, b, w2) in self.lin:
+            w1 = 1.0 - w2
+            r = X[j] - w1 * X[a] - w2 * X[b]
+            for i in range(3):
+                c[row] = r[i]
+                gv += [1.0, -w1, -w2]
+                row += 1
+        return c, np.array(gv), np.array(hv)
+

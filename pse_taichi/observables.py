@@ -1,0 +1,129 @@
+"""Observables of a state: orbital frame, libration angles, separation, tensions, invariants.
+
+All functions take the mesh and the node arrays q, v (N, 4) = [X, Y, Z, p] (m, m/s).
+Tether mass enters through the ALE velocity field v(p) = N_a u_a + N_b u_b with
+u = Xdot - e pdot (SPEC 2), not through the nodal velocities.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .kernels import GAUSS_W, GAUSS_XI
+from .mesh import Mesh
+
+
+def _elements(mesh: Mesh, q, v):
+    a, b = mesh.elem_nodes[:, 0], mesh.elem_nodes[:, 1]
+    l = q[b, 3] - q[a, 3]
+    e = (q[b, :3] - q[a, :3]) / l[:, None]
+    ua = v[a, :3] - e * v[a, 3:4]
+    ub = v[b, :3] - e * v[b, 3:4]
+    return a, b, l, e, ua, ub
+
+
+def centre_of_mass(mesh: Mesh, q, v):
+    """Position (3,) m and velocity (3,) m/s of the centre of mass, and the total mass kg."""
+    a, b, l, _e, ua, ub = _elements(mesh, q, v)
+    me = mesh.elem_prop[:, 0] * l
+    M = mesh.node_mass.sum() + me.sum()
+    r = (mesh.node_mass @ q[:, :3] + me @ (0.5 * (q[a, :3] + q[b, :3]))) / M
+    vc = (mesh.node_mass @ v[:, :3] + me @ (0.5 * (ua + ub))) / M
+    return r, vc, M
+
+
+def orbital_frame(r_cm, v_cm) -> np.ndarray:
+    """Rows X_o (along-track), Y_o (orbit normal), Z_o (radial out) of the orbital frame."""
+    z = r_cm / np.linalg.norm(r_cm)
+    y = np.cross(r_cm, v_cm)
+    y /= np.linalg.norm(y)
+    x = np.cross(y, z)
+    return np.stack([x, y, z])
+
+
+def libration_angles(R: np.ndarray):
+    """Paper eq. (7) for line vectors R (..., 3) in the orbital frame: alpha, beta (rad)."""
+    alpha = np.arctan(R[..., 0] / R[..., 2])
+    beta = np.arctan(-R[..., 1] / (R[..., 2] * np.cos(alpha) + R[..., 0] * np.sin(alpha)))
+    return alpha, beta
+
+
+def segment_distance(P0, P1, Q0, Q1):
+    """Minimum distance between segments P0P1 and Q0Q1, vectorised over leading axes.
+
+    Returns (distance, s, t) with s, t in [0, 1] the parameters of the closest points.
+    """
+    d1 = P1 - P0
+    d2 = Q1 - Q0
+    r = P0 - Q0
+    a = np.sum(d1 * d1, -1)
+    e = np.sum(d2 * d2, -1)
+    f = np.sum(d2 * r, -1)
+    c = np.sum(d1 * r, -1)
+    b = np.sum(d1 * d2, -1)
+    denom = a * e - b * b
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = np.where(denom > 1e-14 * a * e, np.clip((b * f - c * e) / denom, 0, 1), 0.0)
+        t = (b * s + f) / e
+        t_c = np.clip(t, 0, 1)
+        s = np.where(t < 0, np.clip(-c / a, 0, 1), np.where(t > 1, np.clip((b - c) / a, 0, 1), s))
+        t = t_c
+    diff = (P0 + s[..., None] * d1) - (Q0 + t[..., None] * d2)
+    return np.sqrt(np.sum(diff * diff, -1)), s, t
+
+
+def polyline_separation(A: np.ndarray, B: np.ndarray):
+    """Minimum distance between two polylines (n_a, 3), (n_b, 3): (d, i, s, k, t)."""
+    P0, P1 = A[:-1, None, :], A[1:, None, :]
+    Q0, Q1 = B[None, :-1, :], B[None, 1:, :]
+    d, s, t = segment_distance(P0, P1, Q0, Q1)
+    i, k = np.unravel_index(np.argmin(d), d.shape)
+    return float(d[i, k]), int(i), float(s[i, k]), int(k), float(t[i, k])
+
+
+def along_track_gap(A_o: np.ndarray, B_o: np.ndarray) -> float:
+    """Smallest along-track gap x_B - x_A at equal radial height, over both node sets, m.
+
+    A_o, B_o: polylines in the orbital frame, ordered top (largest Z_o) to bottom.  It
+    changes sign when the tethers pass through each other in the orbit plane.
+    """
+    za, xa = A_o[::-1, 2], A_o[::-1, 0]
+    zb, xb = B_o[::-1, 2], B_o[::-1, 0]
+    lo, hi = max(za[0], zb[0]), min(za[-1], zb[-1])
+    if not (np.all(np.diff(za) > 0) and np.all(np.diff(zb) > 0)) or lo >= hi:
+        return np.nan
+    zs = np.concatenate([za, zb])
+    zs = zs[(zs >= lo) & (zs <= hi)]
+    return float(np.min(np.interp(zs, zb, xb) - np.interp(zs, za, xa)))
+
+
+def tensions(mesh: Mesh, q) -> np.ndarray:
+    """Elastic axial force EA<eps> per element, N (Kelvin-Voigt part not included)."""
+    a, b = mesh.elem_nodes[:, 0], mesh.elem_nodes[:, 1]
+    l = q[b, 3] - q[a, 3]
+    eps = np.linalg.norm(q[b, :3] - q[a, :3], axis=1) / l - 1.0
+    return mesh.elem_prop[:, 1] * np.maximum(eps, 0.0)
+
+
+def energy(mesh: Mesh, q, v, mu: float) -> dict:
+    """Kinetic, elastic and gravitational energy, J."""
+    a, b, l, _e, ua, ub = _elements(mesh, q, v)
+    rhoA, EA = mesh.elem_prop[:, 0], mesh.elem_prop[:, 1]
+    kin = np.sum(rhoA * l / 6 * (np.sum(ua * ua, 1) + np.sum(ua * ub, 1) + np.sum(ub * ub, 1)))
+    kin += 0.5 * np.sum(mesh.node_mass * np.sum(v[:, :3] ** 2, 1))
+    eps = np.linalg.norm(q[b, :3] - q[a, :3], axis=1) / l - 1.0
+    el = np.sum(0.5 * EA * l * np.maximum(eps, 0.0) ** 2)
+    grav = -mu * np.sum(mesh.node_mass / np.linalg.norm(q[:, :3], axis=1))
+    for xi, w in zip(GAUSS_XI, GAUSS_W):
+        r = (1 - xi) * q[a, :3] + xi * q[b, :3]
+        grav += np.sum(rhoA * l * w * (-mu / np.linalg.norm(r, axis=1)))
+    return {"kinetic": kin, "elastic": el, "gravity": grav, "total": kin + el + grav}
+
+
+def angular_momentum(mesh: Mesh, q, v) -> np.ndarray:
+    """Total angular momentum about the Earth's centre (3,), kg m^2/s."""
+    a, b, l, _e, ua, ub = _elements(mesh, q, v)
+    me = mesh.elem_prop[:, 0] * l
+    Xa, Xb = q[a, :3], q[b, :3]
+    h = np.cross(q[:, :3], v[:, :3]).T @ mesh.node_mass
+    h += (me[:, None] * (np.cross(Xa, ua / 3 + ub / 6) + np.cross(Xb, ua / 6 + ub / 3))).sum(0)
+    return h

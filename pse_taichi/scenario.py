@@ -1,0 +1,376 @@
+"""Scenarios: the TOML schema, validation, overrides and the shipped presets.
+
+A scenario holds every parameter of a run in SI units.  Unknown keys, wrong types and
+values out of range raise :class:`ScenarioError` with the offending key named; nothing
+is changed by a rejected override.
+"""
+from __future__ import annotations
+
+import copy
+import math
+import sys
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+
+class ScenarioError(ValueError):
+    """A scenario key is unknown, missing, of the wrong type or out of range."""
+
+
+@dataclass(frozen=True)
+class Key:
+    kind: type | tuple
+    default: Any
+    doc: str
+    check: Any = None  # callable(value, scenario) -> error text or None
+
+
+def _pos(v, _s=None):
+    return None if v > 0 else "must be > 0"
+
+
+def _nonneg(v, _s=None):
+    return None if v >= 0 else "must be >= 0"
+
+
+def _ecc(v, _s=None):
+    return None if 0 <= v < 1 else "must be in [0, 1)"
+
+
+def _int_pos(v, _s=None):
+    return None if v >= 1 else "must be >= 1"
+
+
+def _elements(v, _s=None):
+    vals = v if isinstance(v, list) else [v]
+    if not vals or any(not isinstance(x, int) or isinstance(x, bool) or x < 1 for x in vals):
+        return "must be an integer >= 1 or a list of them (one per tether)"
+    return None
+
+
+def _lengths(v, _s=None):
+    vals = v if isinstance(v, list) else [v]
+    if not vals or any(not isinstance(x, (int, float)) or isinstance(x, bool) or not x > 0
+                       or not math.isfinite(x) for x in vals):
+        return "must be a length > 0 or a list of them (one per tether)"
+    return None
+
+
+def _integrator(v, _s=None):
+    return None if v in ("bdf2", "euler") else "must be 'bdf2' or 'euler'"
+
+
+FLOAT = (int, float)
+SCHEMA: dict[str, dict[str, Key]] = {
+    "orbit": {
+        "radius": Key(FLOAT, 43164e3, "orbital radius of the centre of mass, m", _pos),
+        "eccentricity": Key(FLOAT, 0.0, "eccentricity; the run starts at perigee", _ecc),
+    },
+    "tether": {
+        "count": Key(int, 2, "number of parallel tethers m", _int_pos),
+        "length": Key(FLOAT, 1000e3, "unstretched length L, m", _pos),
+        "density": Key(FLOAT, 1440.0, "material density, kg/m^3", _pos),
+        "youngs_modulus": Key(FLOAT, 72e9, "Young's modulus E, Pa", _pos),
+        "area": Key(FLOAT, 2e-6, "cross-section area A, m^2", _pos),
+        "damping": Key(FLOAT, 0.0, "Kelvin-Voigt time constant eta (N = EA(eps + eta deps/dt)), s", _nonneg),
+        "elements": Key((int, list), 2, "elements per tether (one value or one per tether)", _elements),
+        "spacing_top": Key(FLOAT, 10e3, "D1: distance between adjacent main satellites, m", _pos),
+        "spacing_bottom": Key(FLOAT, 10e3, "D2: distance between adjacent sub-satellites, m", _pos),
+    },
+    "satellites": {
+        "main_mass": Key(FLOAT, 1e7, "main satellite mass per tether, kg", _pos),
+        "sub_mass": Key(FLOAT, 1e4, "sub-satellite mass per tether, kg", _pos),
+    },
+    "solver": {
+        "integrator": Key(str, "bdf2", "'bdf2' (second order) or 'euler' (Backward Euler)", _integrator),
+        "dt": Key(FLOAT, 1.0, "internal time step h, s", _pos),
+        "tolerance": Key(FLOAT, 1e-11, "Newton tolerance: max update of X and p, relative to the tether length", _pos),
+        "max_iterations": Key(int, 100, "Newton iterations per step", _int_pos),
+        "max_retries": Key(int, 6, "step halvings after a Newton failure before the run stops", _nonneg),
+        "t_end": Key(FLOAT, 16000.0, "end time, s", _pos),
+        "output_interval": Key(FLOAT, 10.0, "time between output rows, s", _pos),
+    },
+    "mesh": {
+        "remesh": Key(bool, False, "divide/merge the variable-length elements (moving mesh)"),
+        "standard_length": Key((int, float, list), None, "L_s, m (one value or one per tether); default L/elements", _lengths),
+        "max_ratio": Key(FLOAT, 1.65, "L_max / L_s", _pos),
+        "min_ratio": Key(FLOAT, 0.49, "L_min / L_s", _pos),
+        "delta": Key(FLOAT, 1e-2, "acceptance criterion delta_e, m", _pos),
+    },
+    "contact": {
+        "distance": Key(FLOAT, None, "contact when the tethers come closer, m; default the sum of the radii", _nonneg),
+        "stop": Key(bool, True, "stop the run at the first contact"),
+    },
+}
+CLIMBER: dict[str, Key] = {
+    "tether": Key(int, 1, "tether number, 1-based", _int_pos),
+    "mass": Key(FLOAT, 1500.0, "climber mass, kg", _pos),
+    "start": Key(FLOAT, None, "initial material coordinate p (from the main satellite), m"),
+    "stop": Key(FLOAT, None, "final material coordinate p, m"),
+    "speed": Key(FLOAT, 0.0, "speed along the tether, m/s, positive upward (toward the main satellite)"),
+    "delay": Key(FLOAT, 0.0, "start delay, s", _nonneg),
+}
+TOP: dict[str, Key] = {
+    "name": Key(str, "", "scenario name"),
+    "description": Key(str, "", "free text"),
+}
+
+
+def _typed(value, key: Key, where: str):
+    kinds = key.kind if isinstance(key.kind, tuple) else (key.kind,)
+    if isinstance(value, bool) and bool not in kinds:
+        raise ScenarioError(f"{where}: expected {'/'.join(k.__name__ for k in kinds)}, got a Boolean")
+    if not isinstance(value, kinds):
+        raise ScenarioError(f"{where}: expected {'/'.join(k.__name__ for k in kinds)}, got {value!r}")
+    if isinstance(value, float) and not math.isfinite(value):
+        raise ScenarioError(f"{where}: must be finite, got {value!r}")
+    if key.check is not None:
+        msg = key.check(value)
+        if msg:
+            raise ScenarioError(f"{where} = {value!r}: {msg}")
+    return float(value) if isinstance(value, int) and not isinstance(value, bool) and key.kind == FLOAT else value
+
+
+@dataclass(frozen=True)
+class Climber:
+    """One climber: tether index (0-based), mass kg, schedule (p in m, speed m/s up, delay s)."""
+    tether: int
+    mass: float
+    start: float
+    stop: float
+    speed: float
+    delay: float
+    index: int  # position in the scenario's [[climber]] list
+
+
+class Scenario:
+    """A validated scenario.  ``data`` is the full nested dict with defaults filled in."""
+
+    def __init__(self, data: dict, source: str = "<dict>"):
+        self.source = source
+        self.data = self._validate(copy.deepcopy(data))
+
+    # ----- construction ---------------------------------------------------
+    @classmethod
+    def load(cls, name_or_path: str | Path) -> "Scenario":
+        """Load a preset by name (see :func:`list_cases`) or a TOML file."""
+        p = Path(name_or_path)
+        if p.suffix == ".toml" or p.exists():
+            if not p.is_file():
+                raise ScenarioError(f"scenario file not found: {p}")
+            try:
+                data = tomllib.loads(p.read_text())
+            except tomllib.TOMLDecodeError as exc:
+                raise ScenarioError(f"{p}: not valid TOML: {exc}") from None
+            return cls(data, str(p))
+        name = str(name_or_path)
+        text = _preset_text(name)
+        return cls(tomllib.loads(text), f"preset {name}")
+
+    def with_overrides(self, overrides: dict[str, Any] | list[str] | None) -> "Scenario":
+        """A new scenario with ``section.key`` (or ``climber.N.key``) values replaced.
+
+        ``overrides`` is a dict of dotted keys to values, or a list of ``key=value``
+        strings whose values are parsed as TOML literals (bare words as strings).
+        """
+        if not overrides:
+            return self
+        items = overrides.items() if isinstance(overrides, dict) else [_split_assignment(s) for s in overrides]
+        data = copy.deepcopy(self.data)
+        for dotted, value in items:
+            parts = dotted.split(".")
+            if parts[0] == "climber":
+                if len(parts) != 3 or not parts[1].isdigit():
+                    raise ScenarioError(f"--set {dotted}: climber keys are climber.N.key (N 1-based)")
+                n = int(parts[1])
+                if not 1 <= n <= len(data["climber"]):
+                    raise ScenarioError(f"--set {dotted}: there are {len(data['climber'])} climbers")
+                if parts[2] not in CLIMBER:
+                    raise ScenarioError(f"--set {dotted}: unknown climber key {parts[2]!r}")
+                data["climber"][n - 1][parts[2]] = value
+            elif len(parts) == 2 and parts[0] in SCHEMA:
+                if parts[1] not in SCHEMA[parts[0]]:
+                    raise ScenarioError(f"--set {dotted}: unknown key {parts[1]!r} in [{parts[0]}]")
+                data[parts[0]][parts[1]] = value
+            elif len(parts) == 1 and parts[0] in TOP:
+                data[parts[0]] = value
+            else:
+                raise ScenarioError(f"--set {dotted}: unknown key")
+        return Scenario(data, self.source + " (overridden)")
+
+    # ----- validation -----------------------------------------------------
+    @staticmethod
+    def _validate(data: dict) -> dict:
+        if not isinstance(data, dict):
+            raise ScenarioError("a scenario is a table")
+        out: dict[str, Any] = {}
+        for k in data:
+            if k not in SCHEMA and k not in TOP and k != "climber":
+                raise ScenarioError(f"unknown section or key {k!r} (known: {', '.join([*TOP, *SCHEMA, 'climber'])})")
+        for k, key in TOP.items():
+            out[k] = _typed(data[k], key, k) if k in data else key.default
+        for sec, keys in SCHEMA.items():
+            given = data.get(sec, {})
+            if not isinstance(given, dict):
+                raise ScenarioError(f"[{sec}] must be a table")
+            for k in given:
+                if k not in keys:
+                    raise ScenarioError(f"unknown key {k!r} in [{sec}] (known: {', '.join(keys)})")
+            out[sec] = {}
+            for k, key in keys.items():
+                v = given.get(k, key.default)
+                out[sec][k] = None if v is None else _typed(v, key, f"{sec}.{k}")
+        climbers = data.get("climber", [])
+        if not isinstance(climbers, list):
+            raise ScenarioError("climbers are given as [[climber]] tables")
+        out["climber"] = []
+        for i, c in enumerate(climbers, start=1):
+            if not isinstance(c, dict):
+                raise ScenarioError(f"climber {i}: must be a table")
+            for k in c:
+                if k not in CLIMBER:
+                    raise ScenarioError(f"climber {i}: unknown key {k!r} (known: {', '.join(CLIMBER)})")
+            cc = {}
+            for k, key in CLIMBER.items():
+                v = c.get(k, key.default)
+                if v is None:
+                    raise ScenarioError(f"climber {i}: missing key {k!r}")
+                cc[k] = _typed(v, key, f"climber.{i}.{k}")
+            out["climber"].append(cc)
+        Scenario._check_consistency(out)
+        return out
+
+    @staticmethod
+    def _check_consistency(d: dict) -> None:
+        m = d["tether"]["count"]
+        L = d["tether"]["length"]
+        for name in ("elements", "standard_length"):
+            v = d[name == "elements" and "tether" or "mesh"][name]
+            if isinstance(v, list) and len(v) != m:
+                raise ScenarioError(f"{name}: {len(v)} values given for {m} tethers")
+        per_tether: dict[int, list] = {}
+        for i, c in enumerate(d["climber"], start=1):
+            if c["tether"] > m:
+                raise ScenarioError(f"climber.{i}.tether = {c['tether']}: there are {m} tethers")
+            for k in ("start", "stop"):
+                if not 0 < c[k] < L:
+                    raise ScenarioError(f"climber.{i}.{k} = {c[k]}: must lie strictly inside (0, L = {L})")
+            if c["speed"] != 0 and c["start"] != c["stop"]:
+                upward = c["stop"] < c["start"]
+                if upward != (c["speed"] > 0):
+                    raise ScenarioError(
+                        f"climber.{i}: speed {c['speed']} m/s (positive = upward, p decreasing) "
+                        f"does not lead from start {c['start']} to stop {c['stop']}")
+            per_tether.setdefault(c["tether"], []).append((i, c))
+        for j, cl in per_tether.items():
+            _check_no_overtaking(j, cl)
+        if d["mesh"]["min_ratio"] >= d["mesh"]["max_ratio"]:
+            raise ScenarioError("mesh.min_ratio must be smaller than mesh.max_ratio")
+        if d["solver"]["output_interval"] < d["solver"]["dt"] * (1 - 1e-12):
+            raise ScenarioError("solver.output_interval must be >= solver.dt")
+
+    # ----- derived --------------------------------------------------------
+    @property
+    def name(self) -> str:
+        return self.data["name"] or self.source
+
+    def climbers(self) -> list[Climber]:
+        return [Climber(c["tether"] - 1, c["mass"], c["start"], c["stop"], c["speed"], c["delay"], i)
+                for i, c in enumerate(self.data["climber"])]
+
+    def per_tether(self, section: str, key: str) -> list:
+        v = self.data[section][key]
+        m = self.data["tether"]["count"]
+        return list(v) if isinstance(v, list) else [v] * m
+
+    def contact_distance(self) -> float:
+        d = self.data["contact"]["distance"]
+        return 2.0 * math.sqrt(self.data["tether"]["area"] / math.pi) if d is None else d
+
+    def to_toml(self) -> str:
+        """The scenario as TOML text (defaults filled in)."""
+        lines = []
+        for k in TOP:
+            if self.data[k]:
+                lines.append(f"{k} = {_toml_value(self.data[k])}")
+        for sec in SCHEMA:
+            lines.append(f"\n[{sec}]")
+            for k, v in self.data[sec].items():
+                if v is not None:
+                    lines.append(f"{k} = {_toml_value(v)}")
+        for c in self.data["climber"]:
+            lines.append("\n[[climber]]")
+            lines += [f"{k} = {_toml_value(v)}" for k, v in c.items()]
+        return "\n".join(lines) + "\n"
+
+
+def _check_no_overtaking(j: int, cl: list) -> None:
+    """Climbers on one tether move piecewise linearly: their gaps are extremal at breakpoints."""
+    from .climbers import ScheduleDrive
+
+    drives = [(i, ScheduleDrive(c["start"], c["stop"], c["speed"], c["delay"])) for i, c in cl]
+    times = sorted({0.0, *[t for _i, d in drives for t in d.breakpoints()]})
+    for (i1, d1), (i2, d2) in [(a, b) for n, a in enumerate(drives) for b in drives[n + 1:]]:
+        order = None
+        for t in times + [times[-1] + 1.0]:
+            gap = d2.position(t) - d1.position(t)
+            if gap == 0:
+                raise ScenarioError(f"climbers {i1} and {i2} on tether {j} meet (t = {t} s)")
+            s = gap > 0
+            if order is None:
+                order = s
+            elif s != order:
+                raise ScenarioError(f"climbers {i1} and {i2} on tether {j} would pass each other")
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    return repr(v)
+
+
+def _split_assignment(s: str):
+    if "=" not in s:
+        raise ScenarioError(f"--set {s!r}: expected section.key=value")
+    k, v = s.split("=", 1)
+    k, v = k.strip(), v.strip()
+    try:
+        value = tomllib.loads(f"v = {v}")["v"]
+    except tomllib.TOMLDecodeError:
+        if v.lower() in ("nan", "+nan", "-nan", "inf", "+inf", "-inf"):
+            value = float(v)
+        else:
+            value = v
+    return k, value
+
+
+def _preset_dir():
+    return resources.files("pse_taichi") / "cases"
+
+
+def list_cases() -> dict[str, str]:
+    """Preset name -> one-line description."""
+    out = {}
+    for f in sorted(_preset_dir().iterdir(), key=lambda f: f.name):
+        if f.name.endswith(".toml"):
+            d = tomllib.loads(f.read_text())
+            out[f.name[:-5]] = d.get("description", "")
+    return out
+
+
+def _preset_text(name: str) -> str:
+    f = _preset_dir() / f"{name}.toml"
+    if not f.is_file():
+        raise ScenarioError(f"no preset or file named {name!r} (presets: {', '.join(list_cases())})")
+    return f.read_text()

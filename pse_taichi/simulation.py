@@ -1,0 +1,447 @@
+"""Time integration of the constrained PSE equations: Backward Euler or BDF2 + Newton-Raphson.
+
+A step from t_n to t_{n+1} = t_n + h solves, for z = [q_{n+1}, h^2 lambda],
+
+    h^2 [M(q) a + F_p(q, v) - F_e(q, v) - F_g(q)] + C_q^T (h^2 lambda) = 0,   C(q, t_{n+1}) = 0,
+
+with v = (c0 q + sum_k c_k q_{n-k}) / h and a = (c0 v + sum_k c_k v_{n-k}) / h.  Backward
+Euler: c = (1, -1).  BDF2 (variable step, ratio w = h/h_prev): c = ((1+2w)/(1+w), -(1+w),
+w^2/(1+w)).  BDF2 needs two steps of smooth history, so after every kink of a prescribed
+climber trajectory (start, stop, a new FMU speed) and after a step-size jump the next two
+steps are Backward Euler.
+
+Newton converges when the largest update of any position or material coordinate is at
+most ``tolerance * L`` (L the longest tether; 1e-11 * 1000 km = 10 micrometres).
+"""
+from __future__ import annotations
+
+import math
+import time as _time
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse.linalg as spla
+
+from . import observables as obs
+from .assembly import NewtonSystem
+from .climbers import ScheduleDrive
+from .constants import MU_EARTH
+from .equilibrium import relative_equilibrium
+from .kernels import ElementEvaluator
+from .mesh import Mesh, SupportConstraints, build_mesh
+from .scenario import Scenario, ScenarioError
+
+
+class NewtonFailure(RuntimeError):
+    """A step's Newton iteration did not converge (the state is unchanged)."""
+
+
+class SimulationStopped(RuntimeError):
+    """The run cannot go on (retries exhausted); the state is the last good step."""
+
+
+@dataclass
+class Event:
+    time: float
+    kind: str
+    detail: dict = field(default_factory=dict)
+
+    def __str__(self):
+        extra = ", ".join(f"{k}={v:.6g}" if isinstance(v, float) else f"{k}={v}" for k, v in self.detail.items())
+        return f"t={self.time:.3f} s {self.kind}" + (f" ({extra})" if extra else "")
+
+
+@dataclass
+class Result:
+    """Time series (one row per output time), state snapshots and run statistics."""
+    scenario: Scenario
+    names: list[str]
+    time: np.ndarray
+    series: dict[str, np.ndarray]
+    diagnostics: dict[str, np.ndarray]
+    snapshots: dict[str, np.ndarray]
+    events: list[Event]
+    status: str            # 'completed', 'contact' (stopped at contact) or 'failed'
+    message: str
+    stats: dict
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.series[name] if name in self.series else self.diagnostics[name]
+
+    def first_contact(self) -> Event | None:
+        return next((e for e in self.events if e.kind == "contact"), None)
+
+
+class Simulation:
+    """One PSE model and its state.  All quantities SI (m, s, kg, N, rad)."""
+
+    def __init__(self, scenario: Scenario, mu: float = MU_EARTH):
+        self.scenario = scenario
+        d = scenario.data
+        self.mu = mu
+        self.climbers = scenario.climbers()
+        self.integrator = d["solver"]["integrator"]
+        self.dt = d["solver"]["dt"]
+        self.max_iter = d["solver"]["max_iterations"]
+        self.max_retries = d["solver"]["max_retries"]
+        self.length_ref = d["tether"]["length"]
+        self.tol = d["solver"]["tolerance"] * self.length_ref
+        self.contact_distance = scenario.contact_distance()
+        self.stop_at_contact = d["contact"]["stop"]
+        if d["mesh"]["remesh"]:
+            raise ScenarioError("mesh.remesh = true: element dividing/merging is not implemented yet "
+                                "(issue 'Moving mesh'); use a fixed mesh")
+        self.mesh = build_mesh(scenario)
+        self.drives = self._make_drives()
+        self._rebuild()
+        q, omega = relative_equilibrium(self.mesh, self.support, self.ev, d["orbit"]["radius"], mu,
+                                        d["tether"]["spacing_top"], d["tether"]["spacing_bottom"])
+        self.omega0 = omega
+        ecc = d["orbit"]["eccentricity"]
+        rate = omega * math.sqrt(1.0 + ecc)  # perigee: rigid rotation at the orbital rate there
+        v = np.zeros_like(q)
+        v[:, 0] = -rate * q[:, 1]
+        v[:, 1] = rate * q[:, 0]
+        self.t = 0.0
+        self.q, self.v = q, v
+        self.acc = np.zeros_like(q)
+        self.acc[:, :2] = -rate * rate * q[:, :2]
+        self.q_prev = q.copy()
+        self.v_prev = v.copy()
+        self.h_prev = self.dt
+        self.depth = 0
+        self.mult = np.zeros(self.newton.n - 4 * self.mesh.n_nodes)
+        self.climber_work = 0.0          # int -lambda_c pdot_c dt, J
+        self.power = 0.0                 # drive power at the current step, W
+        self.contact_event: Event | None = None
+        self.events: list[Event] = []
+        self.stats = {"steps": 0, "newton_iterations": 0, "retries": 0, "rejected_steps": 0}
+        self._window_sep_min = math.inf
+        self._last_gap = self._gaps()
+        self._sep_now = self._separations()
+
+    # ----- set-up ------------------------------------------------------------
+    def _make_drives(self) -> list[ScheduleDrive]:
+        """One drive per climber, limited to stay inside its two fixed neighbouring nodes."""
+        mesh = self.mesh
+        drives = []
+        for c in self.climbers:
+            n = mesh.climber_node[c.index]
+            lo, hi = mesh.node_p[n - 1], mesh.node_p[n + 1]
+            gap = 1e-3 * (hi - lo)
+            drv = ScheduleDrive(c.start, c.stop, c.speed, c.delay, limits=(lo + gap, hi - gap))
+            for p in (c.start, c.stop):
+                if not lo + gap <= p <= hi - gap:
+                    raise ScenarioError(
+                        f"climber {c.index + 1} (tether {c.tether + 1}) moves from {c.start} to {c.stop} m, past "
+                        f"its neighbouring mesh node ({lo:.6g} or {hi:.6g} m): on a fixed mesh a climber stays "
+                        f"between its neighbours; use fewer elements or mesh.remesh")
+            drives.append(drv)
+        return drives
+
+    def _rebuild(self) -> None:
+        d = self.scenario.data["tether"]
+        self.support = SupportConstraints(self.mesh, d["spacing_top"], d["spacing_bottom"])
+        self.ev = ElementEvaluator(self.mesh.elem_nodes, self.mesh.elem_prop, self.mesh.node_mass, self.mu)
+        self.newton = NewtonSystem(self.mesh, self.support)
+        self._breaks = sorted({t for dr in self.drives for t in dr.breakpoints()})
+
+    # ----- prescribed material coordinates ---------------------------------
+    def p_target(self, t: float) -> np.ndarray:
+        p = self.mesh.node_p.copy()
+        for c, drv in zip(self.climbers, self.drives):
+            p[self.mesh.climber_node[c.index]] = drv.position(t)
+        return p
+
+    def next_break(self, t: float) -> float:
+        for b in self._breaks:
+            if b > t + 1e-9 * self.dt:
+                return b
+        return math.inf
+
+    def set_climber_speed(self, index: int, speed: float) -> float | None:
+        """Drive climber ``index`` (scenario order, 0-based) at ``speed`` m/s (up > 0) from now on.
+
+        Returns the time it will reach its limit, or None.  Restarts the BDF2 history.
+        """
+        drv = self.drives[index]
+        if drv.rate(self.t) == -speed:
+            return None
+        t_hit = drv.set_speed(self.t, speed)
+        self._breaks = sorted({t for dr in self.drives for t in dr.breakpoints()})
+        self.depth = 0
+        return t_hit
+
+    # ----- one step ----------------------------------------------------------
+    def _coefficients(self, h: float):
+        if self.integrator == "bdf2" and self.depth >= 2:
+            w = h / self.h_prev
+            if 0.5 <= w <= 2.0:
+                return (1 + 2 * w) / (1 + w), -(1 + w), w * w / (1 + w)
+        return 1.0, -1.0, 0.0
+
+    def step(self, h: float) -> int:
+        """Advance by h seconds.  Returns the Newton iteration count; raises NewtonFailure."""
+        N = self.mesh.n_nodes
+        c0, c1, c2 = self._coefficients(h)
+        hist_q = c1 * self.q + c2 * self.q_prev
+        hist_v = c1 * self.v + c2 * self.v_prev
+        t1 = self.t + h
+        p_tgt = self.p_target(t1)
+        q = self.q + h * self.v + 0.5 * h * h * self.acc
+        q[:, 3] = p_tgt
+        mult = self.mult * (h / self.h_prev) ** 2
+        sv, sa, h2 = c0 / h, (c0 / h) ** 2, h * h
+        ns = self.newton
+        for it in range(1, self.max_iter + 1):
+            v = (c0 * q + hist_q) / h
+            a = (c0 * v + hist_v) / h
+            self.ev.evaluate(q, v, a, sv, sa)
+            res, J = ns.assemble(self.ev, q, mult, p_tgt, h2)
+            try:
+                dz = spla.splu(J).solve(-res)
+            except RuntimeError as exc:  # singular factor
+                raise NewtonFailure(f"singular Newton matrix at t = {t1:.6g} s: {exc}") from None
+            if not np.all(np.isfinite(dz)):
+                raise NewtonFailure(f"non-finite Newton update at t = {t1:.6g} s")
+            q = q + dz[:4 * N].reshape(N, 4)
+            mult = mult + dz[4 * N:]
+            upd = np.max(np.abs(dz[:4 * N]))
+            if upd <= self.tol:
+                break
+        else:
+            raise NewtonFailure(f"Newton did not converge in {self.max_iter} iterations at t = {t1:.6g} s "
+                                f"(last update {upd:.3g} m, tolerance {self.tol:.3g} m)")
+        v = (c0 * q + hist_q) / h
+        a = (c0 * v + hist_v) / h
+        # drive power -lambda_c pdot_c; trapezoidal except across a kink, where the
+        # impulsive start makes the power at t_n meaningless
+        power = -float(np.sum(mult[self.mesh.climber_node] / h2 * v[self.mesh.climber_node, 3]))
+        self.climber_work += h * (0.5 * (power + self.power) if self.depth >= 1 else power)
+        self.power = power
+        self.q_prev, self.v_prev = self.q, self.v
+        self.q, self.v, self.acc = q, v, a
+        self.mult = mult
+        self.h_prev = h
+        self.depth += 1
+        self.t = t1
+        self.stats["steps"] += 1
+        self.stats["newton_iterations"] += it
+        return it
+
+    # ----- driving the clock -----------------------------------------------
+    def advance(self, t_target: float) -> bool:
+        """Integrate to t_target with steps of at most dt, landing on climber kinks.
+
+        Returns False if the run stopped early at a contact (stop_at_contact).  A failed
+        step is retried with half the step up to ``max_retries`` times; then
+        :class:`SimulationStopped` is raised and the state is that of the last good step.
+        """
+        eps_t = 1e-9 * self.dt
+        while self.t < t_target - eps_t:
+            brk = self.next_break(self.t)
+            h = min(self.dt, t_target - self.t, brk - self.t)
+            if self.t + h > t_target - eps_t:
+                h = t_target - self.t
+            landing_on_break = abs(self.t + h - brk) <= eps_t
+            for attempt in range(self.max_retries + 1):
+                try:
+                    self.step(h)
+                    break
+                except NewtonFailure as exc:
+                    self.stats["rejected_steps"] += 1
+                    if attempt == self.max_retries:
+                        self.events.append(Event(self.t, "newton_failure", {"message": str(exc)}))
+                        raise SimulationStopped(f"{exc}; gave up after {self.max_retries} step halvings "
+                                                f"(last h = {h:.3g} s)") from None
+                    self.stats["retries"] += 1
+                    h *= 0.5
+                    landing_on_break = False
+                    self.depth = 0
+            if landing_on_break:
+                self.depth = 0
+            if self._check_contact():
+                return False
+        return True
+
+    # ----- observables -------------------------------------------------------
+    def _frame_coords(self):
+        r, vc, _M = obs.centre_of_mass(self.mesh, self.q, self.v)
+        R = obs.orbital_frame(r, vc)
+        return R, (self.q[:, :3] - r) @ R.T
+
+    def _separations(self) -> np.ndarray:
+        mesh = self.mesh
+        X = self.q[:, :3]
+        return np.array([obs.polyline_separation(X[mesh.tether_nodes(j)], X[mesh.tether_nodes(j + 1)])[0]
+                         for j in range(mesh.n_tethers - 1)])
+
+    def _gaps(self) -> np.ndarray:
+        mesh = self.mesh
+        _R, Xo = self._frame_coords()
+        return np.array([obs.along_track_gap(Xo[mesh.tether_nodes(j)], Xo[mesh.tether_nodes(j + 1)])
+                         for j in range(mesh.n_tethers - 1)])
+
+    def _check_contact(self) -> bool:
+        """Separation after a step; contact when closer than contact_distance or passed through."""
+        if self.mesh.n_tethers < 2:
+            return False
+        sep = self._separations()
+        gaps = self._gaps()
+        self._sep_now = sep
+        self._window_sep_min = min(self._window_sep_min, float(sep.min()))
+        crossed = (np.sign(gaps) != np.sign(self._last_gap)) & np.isfinite(gaps) & np.isfinite(self._last_gap)
+        hit = (sep < self.contact_distance) | crossed
+        self._last_gap = gaps
+        if hit.any() and self.contact_event is None:
+            j = int(np.argmax(hit))
+            mesh = self.mesh
+            X = self.q[:, :3]
+            na, nb = mesh.tether_nodes(j), mesh.tether_nodes(j + 1)
+            d, i, s, k, t = obs.polyline_separation(X[na], X[nb])
+            pa = (1 - s) * self.q[na[i], 3] + s * self.q[na[i + 1], 3]
+            pb = (1 - t) * self.q[nb[k], 3] + t * self.q[nb[k + 1], 3]
+            if crossed[j]:
+                self._window_sep_min = 0.0
+            self.contact_event = Event(self.t, "contact", {"tethers": f"{j + 1}-{j + 2}", "p_a": pa, "p_b": pb,
+                                                            "distance": d, "passed_through": bool(crossed[j])})
+            self.events.append(self.contact_event)
+            return self.stop_at_contact
+        return False
+
+    def output_names(self) -> list[str]:
+        names = []
+        mesh = self.mesh
+        for j in range(mesh.n_tethers):
+            nl = len(mesh.climber_anchor_nodes(j)) - 1
+            names += [f"tether[{j + 1}].alpha[{i + 1}]" for i in range(nl)]
+            names += [f"tether[{j + 1}].beta[{i + 1}]" for i in range(nl)]
+            names += [f"tether[{j + 1}].climber[{k + 1}].position" for k in range(nl - 1)]
+            names += [f"tether[{j + 1}].tension_top", f"tether[{j + 1}].tension_bottom"]
+        names += [f"separation[{j + 1}]" for j in range(mesh.n_tethers - 1)]
+        names += ["separation_min", "contact"]
+        return names
+
+    def outputs(self, reset_window: bool = True) -> dict[str, float]:
+        """Current outputs by name (SPEC 5).  separation_min covers every step since the last reset."""
+        mesh = self.mesh
+        R, Xo = self._frame_coords()
+        ten = obs.tensions(mesh, self.q)
+        out: dict[str, float] = {}
+        for j in range(mesh.n_tethers):
+            anchors = mesh.climber_anchor_nodes(j)
+            lines = Xo[anchors[1:]] - Xo[anchors[:-1]]
+            al, be = obs.libration_angles(lines)
+            for i, x in enumerate(al):
+                out[f"tether[{j + 1}].alpha[{i + 1}]"] = float(x)
+            for i, x in enumerate(be):
+                out[f"tether[{j + 1}].beta[{i + 1}]"] = float(x)
+            for k, n in enumerate(anchors[1:-1]):
+                out[f"tether[{j + 1}].climber[{k + 1}].position"] = float(self.q[n, 3])
+            els = np.flatnonzero(mesh.elem_tether == j)
+            out[f"tether[{j + 1}].tension_top"] = float(ten[els[0]])
+            out[f"tether[{j + 1}].tension_bottom"] = float(ten[els[-1]])
+        sep = self._sep_now
+        for j, s in enumerate(sep):
+            out[f"separation[{j + 1}]"] = float(s)
+        wmin = min(self._window_sep_min, float(sep.min())) if len(sep) else math.inf
+        out["separation_min"] = wmin if len(sep) else math.nan
+        out["contact"] = self.contact_event is not None
+        if reset_window:
+            self._window_sep_min = math.inf
+        return out
+
+    def diagnostics(self) -> dict[str, float]:
+        e = obs.energy(self.mesh, self.q, self.v, self.mu)
+        h = obs.angular_momentum(self.mesh, self.q, self.v)
+        r, vc, _ = obs.centre_of_mass(self.mesh, self.q, self.v)
+        return {"energy": e["total"], "energy_kinetic": e["kinetic"], "energy_elastic": e["elastic"],
+                "energy_gravity": e["gravity"], "climber_work": self.climber_work,
+                "angular_momentum_x": h[0], "angular_momentum_y": h[1], "angular_momentum_z": h[2],
+                "cm_radius": float(np.linalg.norm(r))}
+
+    def snapshot(self) -> dict[str, np.ndarray]:
+        m = self.mesh
+        return {"node_tether": m.node_tether.copy(), "node_r": self.q[:, :3].copy(),
+                "node_v": self.v[:, :3].copy(), "node_p": self.q[:, 3].copy(),
+                "node_pdot": self.v[:, 3].copy(), "node_mass": m.node_mass.copy()}
+
+    # ----- state for restarts and FMU rollback ----------------------------
+    _STATE = ("t", "q", "v", "acc", "q_prev", "v_prev", "h_prev", "depth", "mult", "climber_work", "power",
+              "contact_event", "_window_sep_min", "_last_gap", "_sep_now")
+
+    def get_state(self) -> dict:
+        """A deep copy of everything that determines the future of the run (picklable)."""
+        import copy
+        s = {k: copy.deepcopy(getattr(self, k)) for k in self._STATE}
+        s["drives"] = [d.state() for d in self.drives]
+        s["events"] = copy.deepcopy(self.events)
+        s["stats"] = dict(self.stats)
+        return s
+
+    def set_state(self, s: dict) -> None:
+        import copy
+        for k in self._STATE:
+            setattr(self, k, copy.deepcopy(s[k]))
+        for d, ds in zip(self.drives, s["drives"]):
+            d.restore(ds)
+        self._breaks = sorted({t for dr in self.drives for t in dr.breakpoints()})
+        self.events = copy.deepcopy(s["events"])
+        self.stats = dict(s["stats"])
+
+
+def simulate(scenario: Scenario, t_end: float | None = None, output_interval: float | None = None,
+             callback=None) -> Result:
+    """Run a scenario from its initial equilibrium; ``callback(sim)`` is called at each output."""
+    wall0 = _time.perf_counter()
+    sim = Simulation(scenario)
+    d = scenario.data["solver"]
+    t_end = d["t_end"] if t_end is None else t_end
+    dto = d["output_interval"] if output_interval is None else output_interval
+    if not (t_end > 0 and math.isfinite(t_end)):
+        raise ScenarioError(f"t_end must be > 0, got {t_end}")
+    if not (dto > 0 and math.isfinite(dto)):
+        raise ScenarioError(f"output_interval must be > 0, got {dto}")
+    names = sim.output_names()
+    rows, diag, snaps, times = [], [], [], []
+    setup_wall = _time.perf_counter() - wall0
+
+    def record():
+        times.append(sim.t)
+        o = sim.outputs()
+        rows.append([o[n] for n in names])
+        diag.append(sim.diagnostics())
+        snaps.append(sim.snapshot())
+        if callback is not None:
+            callback(sim)
+
+    record()
+    n_out = int(math.floor(t_end / dto + 1e-9))
+    targets = [dto * (k + 1) for k in range(n_out)]
+    if not targets or t_end - targets[-1] > 1e-9 * dto:
+        targets.append(t_end)
+    status, message = "completed", f"reached t = {t_end:g} s"
+    for tt in targets:
+        try:
+            going = sim.advance(tt)
+        except SimulationStopped as exc:
+            status, message = "failed", str(exc)
+            record()
+            break
+        record()
+        if not going:
+            ev = sim.contact_event
+            status, message = "contact", f"stopped at the first contact: {ev}"
+            break
+    wall = _time.perf_counter() - wall0
+    stats = dict(sim.stats, wall_time=wall, setup_time=setup_wall, omega0=sim.omega0, mu=sim.mu,
+                 simulated_time=sim.t)
+    arr = np.array(rows, dtype=float)
+    series = {n: arr[:, i] for i, n in enumerate(names)}
+    diagnostics = {k: np.array([dd[k] for dd in diag]) for k in diag[0]}
+    offsets = np.concatenate([[0], np.cumsum([s["node_p"].shape[0] for s in snaps])])
+    snapshots = {"snap_time": np.array(times), "snap_offsets": offsets}
+    for k in snaps[0]:
+        snapshots[k] = np.concatenate([s[k] for s in snaps])
+    return Result(scenario, names, np.array(times), series, diagnostics, snapshots, sim.events,
+                  status, message, stats)
