@@ -20,6 +20,8 @@ No data lives in module-level Taichi fields: all arrays are ndarray arguments, s
 number of models can share one process.
 """
 
+import contextlib
+import io
 import os
 import threading
 
@@ -27,6 +29,7 @@ import numpy as np
 
 os.environ.setdefault("TI_SKIP_VERSION_CHECK", "ON")
 os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "False")  # keep stdout for results
+os.environ.setdefault("TI_LOG_LEVEL", "error")
 
 import taichi as ti  # noqa: E402
 
@@ -50,15 +53,16 @@ def init_taichi() -> None:
         if _initialised:
             return
         nthreads = os.cpu_count() or 1
-        ti.init(
-            arch=ti.cpu,
-            default_fp=ti.f64,
-            default_ip=ti.i32,
-            fast_math=False,
-            log_level=ti.ERROR,
-            cpu_max_num_threads=nthreads,
-            offline_cache=True,
-        )
+        with contextlib.redirect_stdout(io.StringIO()):  # ti.init prints a banner to stdout
+            ti.init(
+                arch=ti.cpu,
+                default_fp=ti.f64,
+                default_ip=ti.i32,
+                fast_math=False,
+                log_level=ti.ERROR,
+                cpu_max_num_threads=nthreads,
+                offline_cache=True,
+            )
         _initialised = True
         _init_thread = threading.get_ident()
 

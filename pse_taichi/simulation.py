@@ -358,7 +358,8 @@ class Simulation:
         return {"energy": e["total"], "energy_kinetic": e["kinetic"], "energy_elastic": e["elastic"],
                 "energy_gravity": e["gravity"], "climber_work": self.climber_work,
                 "angular_momentum_x": h[0], "angular_momentum_y": h[1], "angular_momentum_z": h[2],
-                "cm_radius": float(np.linalg.norm(r))}
+                "cm_radius": float(np.linalg.norm(r)),
+                "cm_x": r[0], "cm_y": r[1], "cm_z": r[2], "cm_vx": vc[0], "cm_vy": vc[1], "cm_vz": vc[2]}
 
     def snapshot(self) -> dict[str, np.ndarray]:
         m = self.mesh
