@@ -101,6 +101,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.set_defaults(func=cmd_run)
     c = sub.add_parser("cases", help="list the preset scenarios")
     c.set_defaults(func=cmd_cases)
+    from . import studies
+
+    studies.register(sub)
     return p
 
 

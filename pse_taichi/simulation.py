@@ -106,10 +106,17 @@ class Simulation:
         self.q, self.v = q, v
         self.acc = np.zeros_like(q)
         self.acc[:, :2] = -rate * rate * q[:, :2]
+        # Before t = 0 the PSE rotates rigidly, so BDF2 can start from the exact history
+        # at t = -dt, unless a climber starts moving at t = 0 (a kink: start with BE).
+        c, s = math.cos(rate * self.dt), math.sin(rate * self.dt)
+        back = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
         self.q_prev = q.copy()
         self.v_prev = v.copy()
+        self.q_prev[:, :3] = q[:, :3] @ back.T
+        self.v_prev[:, :3] = v[:, :3] @ back.T
         self.h_prev = self.dt
-        self.depth = 0
+        moving_at_start = any(drv.rate(0.0) != 0.0 for drv in self.drives)
+        self.depth = 2 if ecc == 0.0 and not moving_at_start else 0
         self.mult = np.zeros(self.newton.n - 4 * self.mesh.n_nodes)
         self.climber_work = 0.0          # int -lambda_c pdot_c dt, J
         self.power = 0.0                 # drive power at the current step, W
@@ -231,7 +238,7 @@ class Simulation:
 
     # ----- driving the clock -----------------------------------------------
     def advance(self, t_target: float) -> bool:
-        """Integrate to t_target with steps of at most dt, landing on climber kinks.
+        """Integrate to t_target with equal steps of at most dt, landing on climber kinks.
 
         Returns False if the run stopped early at a contact (stop_at_contact).  A failed
         step is retried with half the step up to ``max_retries`` times; then
@@ -240,9 +247,13 @@ class Simulation:
         eps_t = 1e-9 * self.dt
         while self.t < t_target - eps_t:
             brk = self.next_break(self.t)
-            h = min(self.dt, t_target - self.t, brk - self.t)
-            if self.t + h > t_target - eps_t:
-                h = t_target - self.t
+            # equal steps up to the next stop (output time or kink): no short sliver step,
+            # which would break the BDF2 history
+            stop = min(t_target, brk)
+            span = stop - self.t
+            h = span / max(math.ceil(span / self.dt - 1e-9), 1)
+            if self.t + h > stop - eps_t:
+                h = stop - self.t
             landing_on_break = abs(self.t + h - brk) <= eps_t
             for attempt in range(self.max_retries + 1):
                 try:

@@ -1,0 +1,130 @@
+"""Studies behind the presets and the README numbers: ``pse study cases|timestep``.
+
+- ``cases``: run cases A-G (full transfers) and print final and peak |alpha|, minimum
+  separation and first contact time; writes a CSV.
+- ``timestep``: time-step convergence of one case for both integrators against a
+  reference run at a small step; the libration error and the angular-momentum drift per
+  setting; it is how the preset integrator and dt were chosen.
+"""
+from __future__ import annotations
+
+import csv
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .scenario import Scenario
+from .simulation import Result, simulate
+
+
+def alpha_names(result: Result) -> list[str]:
+    return [n for n in result.names if ".alpha[" in n]
+
+
+def peak_alpha(result: Result) -> float:
+    return max(float(np.max(np.abs(result[n]))) for n in alpha_names(result))
+
+
+def final_alpha(result: Result) -> float:
+    return max(abs(float(result[n][-1])) for n in alpha_names(result))
+
+
+def alpha_error(result: Result, reference: Result) -> float:
+    """max over lines and common output times of |alpha - alpha_ref|, rad."""
+    t = result.time
+    err = 0.0
+    for n in alpha_names(result):
+        ref = np.interp(t, reference.time, reference[n])
+        err = max(err, float(np.max(np.abs(result[n] - ref))))
+    return err
+
+
+def momentum_drift(result: Result) -> float:
+    h = result["angular_momentum_z"]
+    return float(np.max(np.abs(h - h[0])) / abs(h[0]))
+
+
+def cases_table(cases=("A", "B", "C", "D", "E", "F", "G"), overrides=None, out=None, echo=print):
+    rows = []
+    echo(f"{'case':5s} {'status':9s} {'final|alpha| deg':>17s} {'peak|alpha| deg':>16s} "
+         f"{'min sep km':>11s} {'contact s':>10s} {'wall s':>7s}")
+    for c in cases:
+        sc = Scenario.load(c).with_overrides(overrides)
+        t0 = time.perf_counter()
+        r = simulate(sc)
+        wall = time.perf_counter() - t0
+        sep = r.series.get("separation_min")
+        ev = r.first_contact()
+        row = {"case": c, "status": r.status, "final_alpha_deg": math.degrees(final_alpha(r)),
+               "peak_alpha_deg": math.degrees(peak_alpha(r)),
+               "min_separation_km": float(np.nanmin(sep)) / 1e3 if sep is not None else math.nan,
+               "contact_time_s": ev.time if ev else math.nan, "wall_s": wall,
+               "steps": r.stats["steps"]}
+        rows.append(row)
+        echo(f"{c:5s} {r.status:9s} {row['final_alpha_deg']:17.4f} {row['peak_alpha_deg']:16.4f} "
+             f"{row['min_separation_km']:11.3f} {row['contact_time_s']:10.1f} {wall:7.1f}")
+    if out:
+        _write_rows(rows, out)
+    return rows
+
+
+def timestep_study(case="C", t_end=16000.0, dts=(8.0, 4.0, 2.0, 1.0), ref_dt=0.25,
+                   integrators=("bdf2", "euler"), out=None, echo=print):
+    base = {"solver.t_end": t_end, "solver.output_interval": 10.0}
+    t0 = time.perf_counter()
+    ref = simulate(Scenario.load(case).with_overrides({**base, "solver.dt": ref_dt, "solver.integrator": "bdf2"}))
+    echo(f"reference: {case}, bdf2, dt = {ref_dt} s, {time.perf_counter() - t0:.1f} s wall, "
+         f"peak |alpha| = {math.degrees(peak_alpha(ref)):.4f} deg")
+    echo(f"{'integrator':10s} {'dt s':>6s} {'max|dalpha| rad':>16s} {'|dH|/H':>10s} {'Newton it/step':>15s} {'wall s':>7s}")
+    rows = []
+    for integ in integrators:
+        for dt in dts:
+            t0 = time.perf_counter()
+            r = simulate(Scenario.load(case).with_overrides({**base, "solver.dt": dt, "solver.integrator": integ}))
+            wall = time.perf_counter() - t0
+            row = {"integrator": integ, "dt": dt, "alpha_error_rad": alpha_error(r, ref),
+                   "momentum_drift": momentum_drift(r),
+                   "newton_per_step": r.stats["newton_iterations"] / max(r.stats["steps"], 1), "wall_s": wall}
+            rows.append(row)
+            echo(f"{integ:10s} {dt:6.3g} {row['alpha_error_rad']:16.3e} {row['momentum_drift']:10.2e} "
+                 f"{row['newton_per_step']:15.2f} {wall:7.1f}")
+    if out:
+        _write_rows(rows, out)
+    return rows
+
+
+def _write_rows(rows, out):
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with out.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]), quoting=csv.QUOTE_NONNUMERIC)
+        w.writeheader()
+        w.writerows(rows)
+
+
+def register(sub) -> None:
+    s = sub.add_parser("study", help="studies: case table A-G, time-step convergence")
+    ss = s.add_subparsers(dest="study", required=True)
+    c = ss.add_parser("cases", help="final/peak |alpha|, min separation, contact time for cases A-G")
+    c.add_argument("--cases", default="A,B,C,D,E,F,G")
+    c.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE")
+    c.add_argument("--out", help="CSV file")
+    c.set_defaults(func=lambda a: cases_table(a.cases.split(","), a.set, a.out) and 0)
+    t = ss.add_parser("timestep", help="time-step convergence of both integrators against a fine reference")
+    t.add_argument("--case", default="C")
+    t.add_argument("--t-end", type=float, default=16000.0)
+    t.add_argument("--dts", default="8,4,2,1")
+    t.add_argument("--ref-dt", type=float, default=0.25)
+    t.add_argument("--integrators", default="bdf2,euler")
+    t.add_argument("--out", help="CSV file")
+    t.set_defaults(func=lambda a: timestep_study(a.case, a.t_end, [float(x) for x in a.dts.split(",")], a.ref_dt,
+                                                 a.integrators.split(","), a.out) and 0)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    from .cli import main
+
+    sys.exit(main(["study", *sys.argv[1:]]))
