@@ -10,11 +10,12 @@ Element coordinates (per node: X (3, m, inertial), p (1, m, unstretched arc leng
 
 (paper eq. 1 moved to one side; the derivation is in docs/derivation.md).  The Jacobian
 block is the exact directional derivative of r_e along the tangent
-``(dq, dv, da) = (e_k, sv_k e_k, sa_k e_k)`` for each of the 8 element coordinates k,
+``(dq, dv, da) = (sq e_k, sv_k e_k, sa_k e_k)`` for each of the 8 element coordinates k,
 computed in tangent-linear (forward-mode) arithmetic written out below.  With
 ``sv = c0/h`` and ``sa = c0^2/h^2`` it is the Newton matrix of a BDF step; with
 ``sv = 0`` and ``sa = -Omega^2`` on the in-plane components it is the Jacobian of the
-static balance in a frame rotating about Z (initial equilibrium).
+static balance in a frame rotating about Z (initial equilibrium); with ``sq = sv = 0``,
+``sa = 1`` it is the mass matrix (velocity jumps at climber start/stop).
 
 No data lives in module-level Taichi fields: all arrays are ndarray arguments, so any
 number of models can share one process.
@@ -242,8 +243,9 @@ def _residual_jacobian(
             for kk in ti.static(range(8)):
                 # unit tangent on element coordinate kk (node kk // 4, component kk % 4)
                 comp = kk % 4
-                sv = scales[0, comp]
-                sa = scales[1, comp]
+                sq = scales[0, comp]
+                sv = scales[1, comp]
+                sa = scales[2, comp]
                 dXa = vec3(0.0, 0.0, 0.0)
                 dXb = vec3(0.0, 0.0, 0.0)
                 dpa = 0.0
@@ -258,7 +260,7 @@ def _residual_jacobian(
                     dpb = 1.0
                 _r, dres, _t = _element(
                     Xa, pa, Xb, pb, VXa, vpa, VXb, vpb, AXa, apa, AXb, apb,
-                    dXa, dpa, dXb, dpb,
+                    sq * dXa, sq * dpa, sq * dXb, sq * dpb,
                     sv * dXa, sv * dpa, sv * dXb, sv * dpb,
                     sa * dXa, sa * dpa, sa * dXb, sa * dpb,
                     rhoA, EA, eta, mu)
@@ -277,9 +279,9 @@ def _residual_jacobian(
                 dX[kk] = 1.0
                 _g, dg, _p, _dp = _gravity(X, dX, mu)
                 for i in ti.static(range(3)):
-                    val = -m * dg[i]
+                    val = -m * dg[i] * scales[0, kk]
                     if ti.static(i == kk):
-                        val += m * scales[1, kk]
+                        val += m * scales[2, kk]
                     node_jac[n, i, kk] = val
 
 
@@ -304,17 +306,18 @@ class ElementEvaluator:
         self.elem_tension = np.zeros(ne)
         self.node_res = np.zeros((nn, 3))
         self.node_jac = np.zeros((nn, 3, 3))
-        self.scales = np.zeros((2, 4))
+        self.scales = np.zeros((3, 4))
 
     def evaluate(self, q: np.ndarray, v: np.ndarray, a: np.ndarray,
-                 sv=0.0, sa=0.0, jacobian: bool = True) -> None:
+                 sv=0.0, sa=0.0, jacobian: bool = True, sq=1.0) -> None:
         """Fill elem_res, elem_jac, elem_tension, node_res, node_jac.
 
         q, v, a: (N, 4) arrays [X, Y, Z, p] of positions, velocities, accelerations.
-        sv, sa: tangent scales (scalar or 4 per-component values) for dv and da.
+        sq, sv, sa: tangent scales (scalar or 4 per-component values) for dq, dv and da.
         """
-        self.scales[0, :] = sv
-        self.scales[1, :] = sa
+        self.scales[0, :] = sq
+        self.scales[1, :] = sv
+        self.scales[2, :] = sa
         _residual_jacobian(
             np.ascontiguousarray(q), np.ascontiguousarray(v), np.ascontiguousarray(a),
             self.elem_nodes, self.elem_prop, self.node_mass, self.scales, self.mu,

@@ -172,6 +172,17 @@ class SupportConstraints:
                 row += 1
         return gr, gc, hr, hc
 
+    def acceleration_rhs(self, V: np.ndarray) -> np.ndarray:
+        """G a = rhs makes the constraints hold at acceleration level (C3 does not depend on t).
+
+        For a distance row c = (D^2 - |dX|^2)/(2D): c'' = G a - |dV|^2/D, so rhs = |dV|^2/D.
+        """
+        rhs = np.zeros(self.n)
+        for row, (j, k, D) in enumerate(self.dist):
+            dV = V[j] - V[k]
+            rhs[row] = dV @ dV / D
+        return rhs
+
     def evaluate(self, X: np.ndarray, mult: np.ndarray):
         """Constraint values c (n,), Jacobian values (pattern order) and Hessian values mult.c''."""
         c = np.zeros(self.n)

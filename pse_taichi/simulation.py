@@ -6,9 +6,10 @@ A step from t_n to t_{n+1} = t_n + h solves, for z = [q_{n+1}, h^2 lambda],
 
 with v = (c0 q + sum_k c_k q_{n-k}) / h and a = (c0 v + sum_k c_k v_{n-k}) / h.  Backward
 Euler: c = (1, -1).  BDF2 (variable step, ratio w = h/h_prev): c = ((1+2w)/(1+w), -(1+w),
-w^2/(1+w)).  BDF2 needs two steps of smooth history, so after every kink of a prescribed
-climber trajectory (start, stop, a new FMU speed) and after a step-size jump the next two
-steps are Backward Euler.
+w^2/(1+w)).  A kink of a prescribed climber trajectory (start, stop, a new FMU speed) is an
+impulse: :meth:`Simulation.velocity_jump` applies it exactly and gives BDF2 a smooth
+history to go on from; after a step-size jump (ratio outside [0.5, 2]) and after a failed
+step the next two steps are Backward Euler.
 
 Newton converges when the largest update of any position or material coordinate is at
 most ``tolerance * L`` (L the longest tether; 1e-11 * 1000 km = 10 micrometres).
@@ -117,6 +118,7 @@ class Simulation:
         self.h_prev = self.dt
         moving_at_start = any(drv.rate(0.0) != 0.0 for drv in self.drives)
         self.depth = 2 if ecc == 0.0 and not moving_at_start else 0
+        self._kink_pending = moving_at_start
         self.mult = np.zeros(self.newton.n - 4 * self.mesh.n_nodes)
         self.climber_work = 0.0          # int -lambda_c pdot_c dt, J
         self.power = 0.0                 # drive power at the current step, W
@@ -176,10 +178,56 @@ class Simulation:
             return None
         t_hit = drv.set_speed(self.t, speed)
         self._breaks = sorted({t for dr in self.drives for t in dr.breakpoints()})
-        self.depth = 0
+        self._kink_pending = True
         return t_hit
 
     # ----- one step ----------------------------------------------------------
+    def velocity_jump(self) -> None:
+        """Apply a kink of the climber schedules at the current time as an impulse.
+
+        A climber that starts or stops instantly changes pdot by a finite amount; the
+        nodal velocities jump so that the generalized momentum M(q) v changes only by
+        constraint impulses: M v+ + B^T Lambda = M v-, B v+ = (new rates, 0 for C3).
+        Left to the time stepper, the jump would be smeared over one step and would leave
+        an O(h) momentum error (M(q) is evaluated at the step's end).  The drive's work in
+        the jump, T+ - T-, is added to ``climber_work``.
+
+        BDF2 then goes on from a history synthesised by Taylor expansion with the
+        consistent acceleration after the jump (M a + B^T Lambda = -r(q, v+, 0), with the
+        constraints at acceleration level), so the step after a kink keeps second order;
+        a Backward Euler restart would also dissipate ~ (Omega h)^2 of the orbital kinetic
+        energy per step.
+        """
+        N = self.mesh.n_nodes
+        zero = np.zeros_like(self.q)
+        self.ev.evaluate(self.q, self.v, zero, sq=0.0, sv=0.0, sa=1.0)  # Jacobian blocks = M
+        _res, J = self.newton.assemble(self.ev, self.q, np.zeros_like(self.mult), self.p_target(self.t), 1.0)
+        lu = spla.splu(J.tocsc())
+        M = J[:4 * N, :4 * N]
+        v0 = self.v.ravel()
+        rates = np.zeros(N)
+        for c, drv in zip(self.climbers, self.drives):
+            rates[self.mesh.climber_node[c.index]] = drv.rate(self.t)
+        v1 = lu.solve(np.concatenate([M @ v0, rates, np.zeros(self.support.n)]))[:4 * N]
+        self.climber_work += 0.5 * (v1 @ (M @ v1) - v0 @ (M @ v0))
+        self.v = v1.reshape(N, 4)
+        self.ev.evaluate(self.q, self.v, zero, jacobian=False)
+        r0, _J = self.newton.assemble(self.ev, self.q, np.zeros_like(self.mult), self.p_target(self.t), 1.0)
+        rhs = np.concatenate([-r0[:4 * N], np.zeros(N), self.support.acceleration_rhs(self.v[:, :3])])
+        sol = lu.solve(rhs)
+        acc = sol[:4 * N].reshape(N, 4)
+        lam = sol[4 * N:]                    # multipliers of C1, C2, C3 just after the kink, N
+        cn = self.mesh.climber_node
+        self.power = -float(lam[cn] @ self.v[cn, 3])
+        h = self.dt
+        self.mult = h * h * lam
+        self.acc = acc
+        self.q_prev = self.q - h * self.v + 0.5 * h * h * acc
+        self.v_prev = self.v - h * acc
+        self.h_prev = h
+        self.depth = 2
+        self._kink_pending = False
+
     def _coefficients(self, h: float):
         if self.integrator == "bdf2" and self.depth >= 2:
             w = h / self.h_prev
@@ -246,6 +294,8 @@ class Simulation:
         """
         eps_t = 1e-9 * self.dt
         while self.t < t_target - eps_t:
+            if self._kink_pending:
+                self.velocity_jump()
             brk = self.next_break(self.t)
             # equal steps up to the next stop (output time or kink): no short sliver step,
             # which would break the BDF2 history
@@ -270,7 +320,7 @@ class Simulation:
                     landing_on_break = False
                     self.depth = 0
             if landing_on_break:
-                self.depth = 0
+                self._kink_pending = True
             if self._check_contact():
                 return False
         return True
@@ -380,6 +430,7 @@ class Simulation:
 
     # ----- state for restarts and FMU rollback ----------------------------
     _STATE = ("t", "q", "v", "acc", "q_prev", "v_prev", "h_prev", "depth", "mult", "climber_work", "power",
+              "_kink_pending",
               "contact_event", "_window_sep_min", "_last_gap", "_sep_now")
 
     def get_state(self) -> dict:

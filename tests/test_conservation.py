@@ -1,0 +1,59 @@
+"""Invariants of the continuous model and their discrete drift (SPEC section 7, conservation).
+
+- Angular momentum about the Earth's centre is conserved while the climbers move (the
+  drive is internal); its drift shrinks at the integrator's order.
+- With the climbers at rest and no damping the energy drift does the same.
+- With the climbers moving, E(t2) - E(t1) = -int lambda_c pdot_c dt (the drive's work);
+  a wrong transport force F_p or a wrong p-row breaks it.
+"""
+import numpy as np
+import pytest
+
+from pse_taichi import Scenario, Simulation, simulate
+
+
+def drift_H(integrator, dt, t_end=100.0):
+    r = simulate(Scenario.load("C").with_overrides(
+        {"solver.t_end": t_end, "solver.dt": dt, "solver.integrator": integrator, "solver.output_interval": 10.0}))
+    h = r["angular_momentum_z"]
+    assert np.all(np.abs(r["angular_momentum_x"]) < 1e-9 * abs(h[0]))  # planar case
+    return abs(h[-1] - h[0]) / abs(h[0])
+
+
+@pytest.mark.parametrize("integrator,order", [("euler", 1), ("bdf2", 2)])
+def test_angular_momentum_drift_order_with_moving_climbers(integrator, order):
+    d1, d2 = drift_H(integrator, 1.0), drift_H(integrator, 0.5)
+    ratio = d1 / d2
+    assert 2 ** order * 0.85 < ratio < 2 ** order * 1.15, (d1, d2)
+    assert d1 < (1e-6 if order == 1 else 5e-8)
+
+
+def perturbed_energy_drift(integrator, dt, t_end=200.0):
+    sc = Scenario.load("C").with_overrides({"climber.1.speed": 0.0, "climber.2.speed": 0.0,
+                                            "solver.dt": dt, "solver.integrator": integrator,
+                                            "solver.tolerance": 1e-13})
+    sim = Simulation(sc)
+    n = sim.mesh.climber_node[0]
+    sim.v[n, 1] += 2.0  # kick the climber along-track: a libration/transverse oscillation
+    sim.depth = 0  # the kicked state has no smooth history
+    e0 = sim.diagnostics()["energy"]
+    sim.advance(t_end)
+    return abs(sim.diagnostics()["energy"] - e0), sim.diagnostics()["energy_kinetic"]
+
+
+@pytest.mark.parametrize("integrator,order", [("euler", 1), ("bdf2", 2)])
+def test_energy_drift_order_climbers_at_rest(integrator, order):
+    d1, _ = perturbed_energy_drift(integrator, 1.0)
+    d2, _ = perturbed_energy_drift(integrator, 0.5)
+    assert d1 / d2 > 2 ** order * 0.85, (d1, d2)
+    assert d1 / d2 < 2 ** (order + 1) * 1.15, (d1, d2)
+
+
+def test_energy_balance_with_moving_climbers():
+    r = simulate(Scenario.load("C").with_overrides(
+        {"solver.t_end": 200.0, "solver.dt": 0.5, "solver.output_interval": 50.0, "solver.tolerance": 1e-13}))
+    E, W = r["energy"], r["climber_work"]
+    dE = E[-1] - E[1]          # from t = 50 s, after the impulsive start
+    dW = W[-1] - W[1]
+    assert abs(dE) > 1e6       # the drive does real work (J)
+    assert abs(dE - dW) < 1e-4 * abs(dE)
