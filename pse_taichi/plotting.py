@@ -56,6 +56,13 @@ def _time_scale(*results) -> tuple[float, str]:
     return (3600.0, "h") if t_max > 7200.0 else (1.0, "s")
 
 
+def _clip(result, compare):
+    """Time and a series getter of ``compare`` restricted to the time range of ``result``."""
+    t_end = float(result.time[-1]) if len(result.time) else 0.0
+    keep = compare.time <= t_end + 1e-9 * max(1.0, abs(t_end))
+    return compare.time[keep], (lambda name: compare.series[name][keep])
+
+
 def _status_text(result) -> str:
     st = getattr(result, "status", "?")
     if st == "completed":
@@ -128,7 +135,7 @@ def _plot_libration(result, kind: str, path: Path, compare=None, label=None, com
     lines = _libration_lines(result, kind)
     tethers = list(lines) or [1]
     fig, axes = _new_figure(len(tethers), 1)
-    scale, unit = _time_scale(result, compare)
+    scale, unit = _time_scale(result)
     sym = r"\alpha" if kind == "alpha" else r"\beta"
     label = label or result.scenario.name
     clabel = compare_label or (compare.scenario.name if compare is not None else "")
@@ -136,6 +143,8 @@ def _plot_libration(result, kind: str, path: Path, compare=None, label=None, com
         ax = axes[row, 0]
         shown = []
         jc = _compare_tether(result, compare, j)
+        if compare is not None:
+            tc, get_c = _clip(result, compare)
         for i in lines.get(j, []):
             col = _COLORS[(i - 1) % len(_COLORS)]
             y = np.degrees(result.series[f"tether[{j}].{kind}[{i}]"])
@@ -143,9 +152,9 @@ def _plot_libration(result, kind: str, path: Path, compare=None, label=None, com
             ax.plot(result.time / scale, y, color=col, label=rf"${sym}_{{{i},{j}}}$ {label}", **_style(len(y)))
             cname = f"tether[{jc}].{kind}[{i}]" if jc is not None else None
             if cname is not None and cname in compare.series:
-                yc = np.degrees(compare.series[cname])
+                yc = np.degrees(get_c(cname))
                 shown.append(yc)
-                ax.plot(compare.time / scale, yc, color=col, ls="--", lw=1.2,
+                ax.plot(tc / scale, yc, color=col, ls="--", lw=1.2,
                         label=rf"${sym}_{{{i},{jc}}}$ {clabel}", **_style(len(yc)))
         if not lines.get(j):
             ax.text(0.5, 0.5, "no libration outputs", transform=ax.transAxes, ha="center")
@@ -167,7 +176,9 @@ def _plot_libration(result, kind: str, path: Path, compare=None, label=None, com
 def _plot_tension(result, path: Path, compare=None, label=None, compare_label=None) -> Path:
     n = _n_tethers(result)
     fig, axes = _new_figure(n, 2, width=11.0)
-    scale, unit = _time_scale(result, compare)
+    scale, unit = _time_scale(result)
+    if compare is not None:
+        tc, get_c = _clip(result, compare)
     label = label or result.scenario.name
     clabel = compare_label or (compare.scenario.name if compare is not None else "")
     for j in range(1, n + 1):
@@ -179,8 +190,8 @@ def _plot_tension(result, path: Path, compare=None, label=None, compare_label=No
                 y = result.series[name]
                 ax.plot(result.time / scale, y, color="C0", label=label, **_style(len(y)))
             if jc is not None and f"tether[{jc}].tension_{end}" in compare.series:
-                yc = compare.series[f"tether[{jc}].tension_{end}"]
-                ax.plot(compare.time / scale, yc, color="C3", ls="--", label=f"{clabel} (tether {jc})",
+                yc = get_c(f"tether[{jc}].tension_{end}")
+                ax.plot(tc / scale, yc, color="C3", ls="--", label=f"{clabel} (tether {jc})",
                         **_style(len(yc)))
             where = "at the main satellite (top)" if end == "top" else "at the sub-satellite (bottom)"
             ax.set_title(f"tether {j}: tension {where}", fontsize=10, loc="left")
@@ -249,7 +260,7 @@ def plot_geometry(result, path, compare=None, label=None, compare_label=None, co
     fig = Figure(figsize=(8.0, 8.0), layout="constrained")
     FigureCanvasAgg(fig)
     ax = fig.add_subplot()
-    scale, unit = _time_scale(result, compare)
+    scale, unit = 1.0, "s"   # snapshot times are round numbers of seconds
     snap_t = result.snapshots["snap_time"]
     indices = _snapshot_indices(len(snap_t), count)
     cmap = _get_cmap("viridis")
@@ -273,7 +284,7 @@ def plot_geometry(result, path, compare=None, label=None, compare_label=None, co
         cb = fig.colorbar(sm, ax=ax, shrink=0.85)
         cb.set_label(f"snapshot time ({unit})")
         cb.set_ticks(t_sel)
-        cb.set_ticklabels([f"{t:.4g}" for t in t_sel])
+        cb.set_ticklabels([f"{t:.0f}" if abs(t) >= 100 else f"{t:.3g}" for t in t_sel])
     elif indices:
         ax.text(0.01, 0.01, f"t = {snap_t[indices[0]]:.4g} s", transform=ax.transAxes, fontsize=9)
     else:
@@ -298,12 +309,59 @@ def _get_cmap(name: str):
 
 
 # ----- separation ---------------------------------------------------------------
+def _along_track_gaps(result, j: int) -> tuple[np.ndarray, np.ndarray]:
+    """Smallest and largest along-track gap x_{j+1} - x_j at equal radial height, per snapshot, km.
+
+    The separation output is the minimum polyline distance, which never exceeds the
+    spacing of the rigid end supports; the largest gap shows how far the tethers bow apart.
+    """
+    n_snap = len(result.snapshots.get("snap_time", []))
+    gmin, gmax = np.full(n_snap, np.nan), np.full(n_snap, np.nan)
+    for k in range(n_snap):
+        Xo, tether, _m = _snapshot_frame(result, k)
+        a, b = Xo[tether == j - 1], Xo[tether == j]   # node_tether is 0-based, top to bottom
+        if len(a) < 2 or len(b) < 2:
+            continue
+        za, xa, zb, xb = a[::-1, 2], a[::-1, 0], b[::-1, 2], b[::-1, 0]
+        if not (np.all(np.diff(za) > 0) and np.all(np.diff(zb) > 0)):
+            continue
+        lo, hi = max(za[0], zb[0]), min(za[-1], zb[-1])
+        if lo >= hi:
+            continue
+        zs = np.concatenate([za, zb, [lo, hi]])
+        zs = zs[(zs >= lo) & (zs <= hi)]
+        g = np.interp(zs, zb, xb) - np.interp(zs, za, xa)
+        gmin[k], gmax[k] = g.min(), g.max()
+    return gmin, gmax
+
+
+def _mark_contact(ax, ev, scale: float, t_max: float, text: bool) -> None:
+    tc = ev.time / scale
+    ax.axvline(tc, color="r", lw=1.2, ls="--")
+    if not text:
+        return
+    det = ev.detail or {}
+    parts = [f"first contact t = {ev.time:.1f} s"]
+    if "tethers" in det:
+        parts.append(f"tethers {det['tethers']}")
+    if "p_a" in det and "p_b" in det:
+        parts.append(f"at p = {det['p_a'] / 1e3:.1f} / {det['p_b'] / 1e3:.1f} km")
+    if det.get("passed_through"):
+        parts.append("(passed through)")
+    right = t_max > 0 and tc < 0.4 * t_max   # room on the right of the line
+    ax.annotate("\n".join(parts), xy=(tc, 0.55), xycoords=("data", "axes fraction"),
+                xytext=(8 if right else -8, 0), textcoords="offset points", ha="left" if right else "right",
+                va="center", fontsize=8, color="r", bbox=dict(boxstyle="round", fc="white", ec="r", alpha=0.85))
+
+
 def _plot_separation(result, path: Path) -> Path:
     n = _n_tethers(result)
-    fig, axes = _new_figure(1, 1, height_per_row=4.0)
-    ax = axes[0, 0]
+    fig, axes = _new_figure(2, 1, height_per_row=3.2)
     scale, unit = _time_scale(result)
     t = result.time / scale
+    t_max = float(t.max()) if len(t) else 0.0
+    ev = result.first_contact() if hasattr(result, "first_contact") else None
+    ax = axes[0, 0]
     for j in range(1, n):
         name = f"separation[{j}]"
         if name in result.series:
@@ -319,31 +377,32 @@ def _plot_separation(result, path: Path) -> Path:
     except Exception:  # noqa: BLE001 - a scenario without the helper
         cd = None
     if cd:
-        ax.axhline(cd / 1e3, color="0.5", lw=0.8)
-        ax.text(0.99, cd / 1e3, f"contact distance {cd:.3g} m", transform=ax.get_yaxis_transform(),
-                ha="right", va="bottom", fontsize=8, color="0.4")
-    ev = result.first_contact() if hasattr(result, "first_contact") else None
+        ax.axhline(cd / 1e3, color="0.5", lw=0.8, label=f"contact distance ({cd:.3g} m)")
     if ev is not None:
-        tc = ev.time / scale
-        ax.axvline(tc, color="r", lw=1.2, ls="--")
-        det = ev.detail or {}
-        parts = [f"first contact t = {ev.time:.1f} s"]
-        if "tethers" in det:
-            parts.append(f"tethers {det['tethers']}")
-        if "p_a" in det and "p_b" in det:
-            parts.append(f"at p = {det['p_a'] / 1e3:.1f} / {det['p_b'] / 1e3:.1f} km")
-        if det.get("passed_through"):
-            parts.append("(passed through)")
-        ax.annotate("\n".join(parts), xy=(tc, 0.5), xycoords=("data", "axes fraction"), xytext=(-8, 0),
-                    textcoords="offset points", ha="right", va="center", fontsize=8, color="r",
-                    bbox=dict(boxstyle="round", fc="white", ec="r", alpha=0.85))
-    ax.set_ylabel("distance between tethers (km)")
+        _mark_contact(ax, ev, scale, t_max, text=True)
+    ax.set_ylabel("distance (km)")
     ax.set_ylim(bottom=0.0)
-    ax.grid(True, alpha=0.3)
-    _no_offset(ax)
+    ax.set_title("minimum distance between the polylines of adjacent tethers", fontsize=10, loc="left")
     ax.legend(fontsize=8, loc="lower left")
-    _finish_time_axis(ax, unit)
-    fig.suptitle(_title(result, "separation of adjacent tethers (minimum polyline distance)"), fontsize=11)
+    ax = axes[1, 0]
+    ts = result.snapshots.get("snap_time", np.zeros(0)) / scale
+    for j in range(1, n):
+        gmin, gmax = _along_track_gaps(result, j)
+        col = _COLORS[(j - 1) % 10]
+        ax.plot(ts, gmax, color=col, label=f"largest gap, tethers {j}-{j + 1}", **_style(len(ts)))
+        ax.plot(ts, gmin, color=col, ls="--", label=f"smallest gap, tethers {j}-{j + 1}", **_style(len(ts)))
+    ax.axhline(0.0, color="0.5", lw=0.8)
+    if ev is not None:
+        _mark_contact(ax, ev, scale, t_max, text=False)
+    ax.set_ylabel("gap (km)")
+    ax.set_title(r"along-track gap $X_{o,j+1} - X_{o,j}$ at equal radial height (< 0: passed through)",
+                 fontsize=10, loc="left")
+    ax.legend(fontsize=8, loc="best")
+    for row in range(2):
+        axes[row, 0].grid(True, alpha=0.3)
+        _no_offset(axes[row, 0])
+    _finish_time_axis(axes[-1, 0], unit)
+    fig.suptitle(_title(result, "separation of adjacent tethers"), fontsize=11)
     return _save(fig, path)
 
 
