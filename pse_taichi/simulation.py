@@ -267,6 +267,7 @@ class Simulation:
         else:
             raise NewtonFailure(f"Newton did not converge in {self.max_iter} iterations at t = {t1:.6g} s "
                                 f"(last update {upd:.3g} m, tolerance {self.tol:.3g} m)")
+        q[:, 3] = p_tgt  # C1/C2 are linear: satisfied exactly, not to round-off
         v = (c0 * q + hist_q) / h
         a = (c0 * v + hist_v) / h
         # drive power -lambda_c pdot_c; trapezoidal except across a kink, where the
