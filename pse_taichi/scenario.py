@@ -374,3 +374,16 @@ def _preset_text(name: str) -> str:
     if not f.is_file():
         raise ScenarioError(f"no preset or file named {name!r} (presets: {', '.join(list_cases())})")
     return f.read_text()
+
+
+def schema_markdown() -> str:
+    """The scenario keys as a Markdown table (README)."""
+    rows = ["| key | default | meaning |", "|---|---|---|"]
+    for k, key in TOP.items():
+        rows.append(f"| `{k}` | `{key.default!r}` | {key.doc} |")
+    for sec, keys in SCHEMA.items():
+        for k, key in keys.items():
+            rows.append(f"| `{sec}.{k}` | `{key.default!r}` | {key.doc} |")
+    for k, key in CLIMBER.items():
+        rows.append(f"| `[[climber]] {k}` | `{key.default!r}` | {key.doc} |")
+    return "\n".join(rows)
