@@ -25,8 +25,7 @@ test-slow: $(STAMP)
 ## the main job: case C, full transfer, CSV + NPZ + plots in results/C
 demo: $(STAMP)
 	mkdir -p results/C
-	TI_SKIP_VERSION_CHECK=ON $(BIN)/pse run C --out results/C/C.npz --plot results/C
-	TI_SKIP_VERSION_CHECK=ON $(BIN)/pse run C --out results/C/C.csv
+	TI_SKIP_VERSION_CHECK=ON $(BIN)/pse run C --out results/C/C.csv --out results/C/C.npz --plot results/C
 
 clean:
 	rm -rf $(VENV) results .pytest_cache
