@@ -107,6 +107,8 @@ class Simulation:
         self.q, self.v = q, v
         self.acc = np.zeros_like(q)
         self.acc[:, :2] = -rate * rate * q[:, :2]
+        self.acc_prev = self.acc.copy()          # acceleration one step back (its jerk: -rate^2 v)
+        self.acc_prev[:, :2] += self.dt * rate * rate * v[:, :2]
         # Before t = 0 the PSE rotates rigidly, so BDF2 can start from the exact history
         # at t = -dt, unless a climber starts moving at t = 0 (a kink: start with BE).
         c, s = math.cos(rate * self.dt), math.sin(rate * self.dt)
@@ -194,7 +196,8 @@ class Simulation:
 
         BDF2 then goes on from a history synthesised by Taylor expansion with the
         consistent acceleration after the jump (M a + B^T Lambda = -r(q, v+, 0), with the
-        constraints at acceleration level), so the step after a kink keeps second order;
+        constraints at acceleration level) and the jerk from before it (the jump does not
+        change the orbital motion), so the step after a kink keeps second order;
         a Backward Euler restart would also dissipate ~ (Omega h)^2 of the orbital kinetic
         energy per step.
         """
@@ -214,6 +217,8 @@ class Simulation:
         self.ev.evaluate(self.q, self.v, zero, jacobian=False)
         r0, _J = self.newton.assemble(self.ev, self.q, np.zeros_like(self.mult), self.p_target(self.t), 1.0)
         rhs = np.concatenate([-r0[:4 * N], np.zeros(N), self.support.acceleration_rhs(self.v[:, :3])])
+        jerk = (self.acc - self.acc_prev) / self.h_prev  # of the smooth (orbital) motion
+        jerk[:, 3] = 0.0
         sol = lu.solve(rhs)
         acc = sol[:4 * N].reshape(N, 4)
         lam = sol[4 * N:]                    # multipliers of C1, C2, C3 just after the kink, N
@@ -222,8 +227,9 @@ class Simulation:
         h = self.dt
         self.mult = h * h * lam
         self.acc = acc
-        self.q_prev = self.q - h * self.v + 0.5 * h * h * acc
-        self.v_prev = self.v - h * acc
+        self.q_prev = self.q - h * self.v + 0.5 * h * h * acc - h ** 3 / 6.0 * jerk
+        self.v_prev = self.v - h * acc + 0.5 * h * h * jerk
+        self.acc_prev = acc - h * jerk
         self.h_prev = h
         self.depth = 2
         self._kink_pending = False
@@ -276,6 +282,7 @@ class Simulation:
         self.climber_work += h * (0.5 * (power + self.power) if self.depth >= 1 else power)
         self.power = power
         self.q_prev, self.v_prev = self.q, self.v
+        self.acc_prev = self.acc
         self.q, self.v, self.acc = q, v, a
         self.mult = mult
         self.h_prev = h
@@ -430,7 +437,7 @@ class Simulation:
                 "node_pdot": self.v[:, 3].copy(), "node_mass": m.node_mass.copy()}
 
     # ----- state for restarts and FMU rollback ----------------------------
-    _STATE = ("t", "q", "v", "acc", "q_prev", "v_prev", "h_prev", "depth", "mult", "climber_work", "power",
+    _STATE = ("t", "q", "v", "acc", "acc_prev", "q_prev", "v_prev", "h_prev", "depth", "mult", "climber_work", "power",
               "_kink_pending",
               "contact_event", "_window_sep_min", "_last_gap", "_sep_now")
 
