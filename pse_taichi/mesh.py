@@ -90,9 +90,7 @@ def build_mesh(sc: Scenario) -> Mesh:
     params = tether_params(sc)
     climbers = sc.climbers()
     n_el = sc.per_tether("tether", "elements")
-    node_tether, node_p, node_climber, node_mass = [], [], [], []
-    offsets = [0]
-    elem_nodes, elem_tether, elem_prop = [], [], []
+    layout = []
     for j, tp in enumerate(params):
         mine = sorted([c for c in climbers if c.tether == j], key=lambda c: c.start)
         anchors = np.array([0.0] + [c.start for c in mine] + [tp.length])
@@ -102,24 +100,36 @@ def build_mesh(sc: Scenario) -> Mesh:
         for s, cnt in enumerate(counts):
             ps += list(np.linspace(anchors[s], anchors[s + 1], cnt + 1)[1:])
             kinds += [-1] * (cnt - 1) + ([mine[s].index] if s < len(mine) else [-1])
+        layout.append((np.array(ps), np.array(kinds, int)))
+    return mesh_from_layout(params, [c.mass for c in climbers], layout)
+
+
+def mesh_from_layout(params: list[TetherParams], climber_mass: list[float], layout) -> Mesh:
+    """A mesh from, per tether, the node material coordinates (ordered, 0 ... L) and the
+    climber index of each node (-1 for a normal node).  Used at set-up and by remeshing."""
+    node_tether, node_p, node_climber, node_mass = [], [], [], []
+    offsets = [0]
+    elem_nodes, elem_tether, elem_prop = [], [], []
+    for j, (tp, (ps, kinds)) in enumerate(zip(params, layout)):
         base = offsets[-1]
+        n = len(ps)
         for i, (p, cl) in enumerate(zip(ps, kinds)):
             node_tether.append(j)
-            node_p.append(p)
-            node_climber.append(cl)
-            mass = climbers[cl].mass if cl >= 0 else 0.0
+            node_p.append(float(p))
+            node_climber.append(int(cl))
+            mass = climber_mass[cl] if cl >= 0 else 0.0
             if i == 0:
                 mass += tp.main_mass
-            if i == len(ps) - 1:
+            if i == n - 1:
                 mass += tp.sub_mass
             node_mass.append(mass)
-        for i in range(len(ps) - 1):
+        for i in range(n - 1):
             elem_nodes.append((base + i, base + i + 1))
             elem_tether.append(j)
             elem_prop.append((tp.rhoA, tp.EA, tp.eta))
-        offsets.append(base + len(ps))
+        offsets.append(base + n)
     node_climber = np.array(node_climber, int)
-    climber_node = np.full(len(climbers), -1, int)
+    climber_node = np.full(len(climber_mass), -1, int)
     for n, c in enumerate(node_climber):
         if c >= 0:
             climber_node[c] = n

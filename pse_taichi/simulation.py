@@ -29,7 +29,9 @@ from .climbers import ScheduleDrive
 from .constants import MU_EARTH
 from .equilibrium import relative_equilibrium
 from .kernels import ElementEvaluator
-from .mesh import Mesh, SupportConstraints, build_mesh
+from . import remesh
+from .mesh import SupportConstraints, build_mesh, tether_params
+from .remesh import RemeshRule
 from .scenario import Scenario, ScenarioError
 
 
@@ -89,11 +91,16 @@ class Simulation:
         self.tol = d["solver"]["tolerance"] * self.length_ref
         self.contact_distance = scenario.contact_distance()
         self.stop_at_contact = d["contact"]["stop"]
-        if d["mesh"]["remesh"]:
-            raise ScenarioError("mesh.remesh = true: element dividing/merging is not implemented yet "
-                                "(issue 'Moving mesh'); use a fixed mesh")
+        self.params = tether_params(scenario)
         self.mesh = build_mesh(scenario)
+        self.rule = None
+        if d["mesh"]["remesh"]:
+            n_el = scenario.per_tether("tether", "elements")
+            ls = scenario.per_tether("mesh", "standard_length")
+            ls = tuple(p.length / n if x is None else x for p, n, x in zip(self.params, n_el, ls))
+            self.rule = RemeshRule(ls, d["mesh"]["max_ratio"], d["mesh"]["min_ratio"], d["mesh"]["delta"])
         self.drives = self._make_drives()
+        self.remesh_energy = 0.0         # energy changed by remeshing events (node removals), J
         self._rebuild()
         q, omega = relative_equilibrium(self.mesh, self.support, self.ev, d["orbit"]["radius"], mu,
                                         d["tether"]["spacing_top"], d["tether"]["spacing_bottom"])
@@ -133,9 +140,20 @@ class Simulation:
 
     # ----- set-up ------------------------------------------------------------
     def _make_drives(self) -> list[ScheduleDrive]:
-        """One drive per climber, limited to stay inside its two fixed neighbouring nodes."""
+        """One drive per climber, limited to stay inside its two fixed neighbouring nodes
+        (fixed mesh) or half an L_min off the satellites (remeshing)."""
         mesh = self.mesh
         drives = []
+        if self.rule is not None:
+            for c in self.climbers:
+                gap = 0.5 * self.rule.min_ratio * self.rule.standard[c.tether]
+                L = self.params[c.tether].length
+                for p in (c.start, c.stop):
+                    if not gap <= p <= L - gap:
+                        raise ScenarioError(f"climber {c.index + 1} (tether {c.tether + 1}): {p} m is closer than "
+                                            f"L_min/2 = {gap:.6g} m to a satellite")
+                drives.append(ScheduleDrive(c.start, c.stop, c.speed, c.delay, limits=(gap, L - gap)))
+            return drives
         for c in self.climbers:
             n = mesh.climber_node[c.index]
             lo, hi = mesh.node_p[n - 1], mesh.node_p[n + 1]
@@ -184,7 +202,7 @@ class Simulation:
         return t_hit
 
     # ----- one step ----------------------------------------------------------
-    def velocity_jump(self) -> None:
+    def velocity_jump(self, remesh: bool = False) -> None:
         """Apply a kink of the climber schedules at the current time as an impulse.
 
         A climber that starts or stops instantly changes pdot by a finite amount; the
@@ -192,7 +210,8 @@ class Simulation:
         constraint impulses: M v+ + B^T Lambda = M v-, B v+ = (new rates, 0 for C3).
         Left to the time stepper, the jump would be smeared over one step and would leave
         an O(h) momentum error (M(q) is evaluated at the step's end).  The drive's work in
-        the jump, T+ - T-, is added to ``climber_work``.
+        the jump, T+ - T-, is added to ``climber_work`` (to ``remesh_energy`` when the
+        projection follows a remeshing event, ``remesh=True``).
 
         BDF2 then goes on from a history synthesised by Taylor expansion with the
         consistent acceleration after the jump (M a + B^T Lambda = -r(q, v+, 0), with the
@@ -203,8 +222,9 @@ class Simulation:
         """
         N = self.mesh.n_nodes
         zero = np.zeros_like(self.q)
+        no_mult = np.zeros(self.newton.n - 4 * N)
         self.ev.evaluate(self.q, self.v, zero, sq=0.0, sv=0.0, sa=1.0)  # Jacobian blocks = M
-        _res, J = self.newton.assemble(self.ev, self.q, np.zeros_like(self.mult), self.p_target(self.t), 1.0)
+        _res, J = self.newton.assemble(self.ev, self.q, no_mult, self.p_target(self.t), 1.0)
         lu = spla.splu(J.tocsc())
         M = J[:4 * N, :4 * N]
         v0 = self.v.ravel()
@@ -212,10 +232,14 @@ class Simulation:
         for c, drv in zip(self.climbers, self.drives):
             rates[self.mesh.climber_node[c.index]] = drv.rate(self.t)
         v1 = lu.solve(np.concatenate([M @ v0, rates, np.zeros(self.support.n)]))[:4 * N]
-        self.climber_work += 0.5 * (v1 @ (M @ v1) - v0 @ (M @ v0))
+        dT = 0.5 * (v1 @ (M @ v1) - v0 @ (M @ v0))
+        if remesh:
+            self.remesh_energy += dT
+        else:
+            self.climber_work += dT
         self.v = v1.reshape(N, 4)
         self.ev.evaluate(self.q, self.v, zero, jacobian=False)
-        r0, _J = self.newton.assemble(self.ev, self.q, np.zeros_like(self.mult), self.p_target(self.t), 1.0)
+        r0, _J = self.newton.assemble(self.ev, self.q, no_mult, self.p_target(self.t), 1.0)
         rhs = np.concatenate([-r0[:4 * N], np.zeros(N), self.support.acceleration_rhs(self.v[:, :3])])
         jerk = (self.acc - self.acc_prev) / self.h_prev  # of the smooth (orbital) motion
         jerk[:, 3] = 0.0
@@ -329,9 +353,32 @@ class Simulation:
                     self.depth = 0
             if landing_on_break:
                 self._kink_pending = True
+            if self.rule is not None:
+                self._remesh()
             if self._check_contact():
                 return False
         return True
+
+    def _remesh(self) -> None:
+        """Divide/merge elements next to the climbers if due (see :mod:`pse_taichi.remesh`)."""
+        for _ in range(8):
+            ops = remesh.plan(self.mesh, self.q[:, 3], self.rule)
+            if not ops:
+                return
+            e0 = obs.energy(self.mesh, self.q, self.v, self.mu)["total"]
+            for op in ops:
+                mesh, q, (v, acc, acc_prev), info = remesh.apply(
+                    self.mesh, self.params, [c.mass for c in self.climbers], self.q,
+                    [self.v, self.acc, self.acc_prev], op)
+                self.mesh, self.q, self.v, self.acc, self.acc_prev = mesh, q, v, acc, acc_prev
+                j = info["tether"] - 1
+                info["elements"] = int(np.sum(mesh.elem_tether == j))
+                self.events.append(Event(self.t, op[0], info))
+                self.stats["remesh_" + op[0]] = self.stats.get("remesh_" + op[0], 0) + 1
+            self._rebuild()
+            self.remesh_energy += obs.energy(self.mesh, self.q, self.v, self.mu)["total"] - e0
+            self.velocity_jump(remesh=True)  # also applies a kink due at this very time
+        raise SimulationStopped(f"remeshing did not settle at t = {self.t:.6g} s")
 
     # ----- observables -------------------------------------------------------
     def _frame_coords(self):
@@ -426,6 +473,7 @@ class Simulation:
         r, vc, _ = obs.centre_of_mass(self.mesh, self.q, self.v)
         return {"energy": e["total"], "energy_kinetic": e["kinetic"], "energy_elastic": e["elastic"],
                 "energy_gravity": e["gravity"], "climber_work": self.climber_work,
+                "remesh_energy": self.remesh_energy, "nodes": float(self.mesh.n_nodes),
                 "angular_momentum_x": h[0], "angular_momentum_y": h[1], "angular_momentum_z": h[2],
                 "cm_radius": float(np.linalg.norm(r)),
                 "cm_x": r[0], "cm_y": r[1], "cm_z": r[2], "cm_vx": vc[0], "cm_vy": vc[1], "cm_vz": vc[2]}
@@ -437,7 +485,7 @@ class Simulation:
                 "node_pdot": self.v[:, 3].copy(), "node_mass": m.node_mass.copy()}
 
     # ----- state for restarts and FMU rollback ----------------------------
-    _STATE = ("t", "q", "v", "acc", "acc_prev", "q_prev", "v_prev", "h_prev", "depth", "mult", "climber_work", "power",
+    _STATE = ("mesh", "t", "q", "v", "acc", "acc_prev", "remesh_energy", "q_prev", "v_prev", "h_prev", "depth", "mult", "climber_work", "power",
               "_kink_pending",
               "contact_event", "_window_sep_min", "_last_gap", "_sep_now")
 
@@ -454,6 +502,7 @@ class Simulation:
         import copy
         for k in self._STATE:
             setattr(self, k, copy.deepcopy(s[k]))
+        self._rebuild()  # the mesh may differ (remeshing); the buffers follow it
         for d, ds in zip(self.drives, s["drives"]):
             d.restore(ds)
         self._breaks = sorted({t for dr in self.drives for t in dr.breakpoints()})

@@ -1,0 +1,145 @@
+"""Dividing and merging of the variable-length elements next to the climbers (paper II.B.6).
+
+Rule, per tether j with standard length L_s,j, L_max = max_ratio L_s, L_min = min_ratio L_s
+and the acceptance margin delta_e (a hysteresis on the length, m):
+
+- an element next to a climber that grows past L_max + delta_e is divided: a normal node
+  is inserted L_s from its other (non-climber) end, so the new fixed element has the
+  standard length and the climber's element keeps l - L_s >= (max_ratio - 1) L_s;
+- an element next to a climber that shrinks below L_min - delta_e is merged with the
+  element beyond it: its normal node (not a satellite, not a climber) is removed.
+
+State transfer.  A node inserted in a straight element takes the interpolated position and
+the *material* velocity (1 - xi) u_a + xi u_b (u = Xdot - e pdot): the velocity field, and
+with it mass, momentum, angular momentum and kinetic energy, is unchanged exactly.  A
+removed node's element pair becomes one straight element, which cannot carry the same
+field; the X-velocities of its two neighbours are corrected so that the total linear and
+angular momentum are unchanged (a 6 x 6 least-squares solve).  The caller then projects the velocities
+onto the constraints with momentum-conserving impulses and restarts the BDF2 history.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import observables as obs
+from .mesh import Mesh, TetherParams, mesh_from_layout
+
+
+@dataclass(frozen=True)
+class RemeshRule:
+    standard: tuple[float, ...]   # L_s per tether, m
+    max_ratio: float
+    min_ratio: float
+    delta: float
+
+    def bounds(self, j: int) -> tuple[float, float]:
+        ls = self.standard[j]
+        return self.min_ratio * ls - self.delta, self.max_ratio * ls + self.delta
+
+
+def plan(mesh: Mesh, p: np.ndarray, rule: RemeshRule) -> list[tuple]:
+    """Remeshing operations due now: ('divide', j, a, b, p_new) or ('merge', j, node, a, b).
+
+    At most one operation per tether per call; p is the current material coordinate (N,).
+    """
+    ops = []
+    for j in range(mesh.n_tethers):
+        nodes = mesh.tether_nodes(j)
+        first, last = nodes[0], nodes[-1]
+        lo, hi = rule.bounds(j)
+        ls = rule.standard[j]
+        for c in nodes[mesh.node_climber[nodes] >= 0]:
+            op = None
+            for a, b in ((c - 1, c), (c, c + 1)):
+                length = p[b] - p[a]
+                a_fixed, b_fixed = mesh.node_climber[a] < 0, mesh.node_climber[b] < 0
+                if length > hi:
+                    if a_fixed:
+                        p_new = p[a] + ls
+                    elif b_fixed:
+                        p_new = p[b] - ls
+                    else:
+                        p_new = 0.5 * (p[a] + p[b])
+                    op = ("divide", j, int(a), int(b), float(p_new))
+                elif length < lo:
+                    other = a if b == c else b
+                    if mesh.node_climber[other] < 0 and other not in (first, last):
+                        op = ("merge", j, int(other), int(other - 1), int(other + 1))
+                if op:
+                    break
+            if op:
+                ops.append(op)
+                break
+    return ops
+
+
+def _material(q, v, a, b):
+    """Material (ALE) velocities u_a, u_b of element (a, b) for a velocity-like array v."""
+    e = (q[b, :3] - q[a, :3]) / (q[b, 3] - q[a, 3])
+    return v[a, :3] - e * v[a, 3], v[b, :3] - e * v[b, 3]
+
+
+def apply(mesh: Mesh, params: list[TetherParams], climber_mass: list[float], q: np.ndarray,
+          rates: list[np.ndarray], op: tuple):
+    """Carry out one operation.  ``rates``: velocity-like (N, 4) arrays (v, accelerations);
+    the first is the velocity.  Returns (new mesh, q, rates, info dict)."""
+    kind, j = op[0], op[1]
+    layout = []
+    for t in range(mesh.n_tethers):
+        nodes = mesh.tether_nodes(t)
+        layout.append((q[nodes, 3].copy(), mesh.node_climber[nodes].copy()))
+    ps, kinds = layout[j]
+    base = mesh.tether_offsets[j]
+    if kind == "divide":
+        _k, _j, a, b, p_new = op
+        xi = (p_new - q[a, 3]) / (q[b, 3] - q[a, 3])
+        row_q = np.empty(4)
+        row_q[:3] = (1 - xi) * q[a, :3] + xi * q[b, :3]
+        row_q[3] = p_new
+        new_rates = []
+        for r in rates:
+            ua, ub = _material(q, r, a, b)
+            row = np.zeros(4)
+            row[:3] = (1 - xi) * ua + xi * ub  # a normal node: pdot = 0, so V = u
+            new_rates.append(np.insert(r, b, row, axis=0))
+        q_new = np.insert(q, b, row_q, axis=0)
+        i = b - base
+        layout[j] = (np.insert(ps, i, p_new), np.insert(kinds, i, -1))
+        info = {"tether": j + 1, "p": p_new, "lengths_before": [float(q[b, 3] - q[a, 3])],
+                "lengths_after": [float(p_new - q[a, 3]), float(q[b, 3] - p_new)]}
+    else:
+        _k, _j, node, a, b = op
+        q_new = np.delete(q, node, axis=0)
+        new_rates = [np.delete(r, node, axis=0) for r in rates]
+        i = node - base
+        layout[j] = (np.delete(ps, i), np.delete(kinds, i))
+        info = {"tether": j + 1, "p": float(q[node, 3]),
+                "lengths_before": [float(q[node, 3] - q[a, 3]), float(q[b, 3] - q[node, 3])],
+                "lengths_after": [float(q[b, 3] - q[a, 3])]}
+    new_mesh = mesh_from_layout(params, climber_mass, layout)
+    if kind == "merge":
+        # keep linear and angular momentum: correct the X-velocities of the two neighbours
+        aa, bb = a, b - 1  # their indices after the deletion
+        target = _momenta(mesh, q, rates[0])
+        v = new_rates[0]
+        base_m = _momenta(new_mesh, q_new, v)
+        A = np.zeros((6, 6))
+        for col, (n, comp) in enumerate([(aa, 0), (aa, 1), (aa, 2), (bb, 0), (bb, 1), (bb, 2)]):
+            dv = np.zeros_like(v)
+            dv[n, comp] = 1.0
+            A[:, col] = _momenta(new_mesh, q_new, v + dv) - base_m
+        # rank 5: a velocity along the line a-b carries no angular momentum about that
+        # line; the minimum-norm solution leaves that component alone
+        corr = np.linalg.lstsq(A, target - base_m, rcond=1e-12)[0]
+        v[aa, :3] += corr[:3]
+        v[bb, :3] += corr[3:]
+        info["velocity_correction"] = float(np.abs(corr).max())
+    return new_mesh, q_new, new_rates, info
+
+
+def _momenta(mesh: Mesh, q, v) -> np.ndarray:
+    """[linear momentum (3), angular momentum about the Earth's centre (3)], SI."""
+    _r, vc, M = obs.centre_of_mass(mesh, q, v)
+    return np.concatenate([M * vc, obs.angular_momentum(mesh, q, v)])

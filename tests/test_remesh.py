@@ -1,0 +1,102 @@
+"""Element dividing and merging (paper II.B.6): conservation at the event, the rule, long runs."""
+import numpy as np
+import pytest
+
+from pse_taichi import Scenario, Simulation, simulate
+from pse_taichi import observables as obs
+from pse_taichi import remesh
+from pse_taichi.io import snapshot_nodes
+
+
+def invariants(mesh, q, v, mu):
+    r, vc, M = obs.centre_of_mass(mesh, q, v)
+    return M, M * vc, obs.angular_momentum(mesh, q, v), obs.energy(mesh, q, v, mu)["kinetic"]
+
+
+@pytest.fixture(scope="module")
+def moving_J():
+    sim = Simulation(Scenario.load("J"))
+    sim.advance(300.0)  # climbers moving, tethers deformed: a generic state
+    return sim
+
+
+def test_divide_conserves_mass_momentum_angular_momentum_and_energy(moving_J):
+    sim = moving_J
+    c = sim.mesh.climber_node[0]
+    a, b = c, c + 1  # the element below tether 1's climber
+    p_new = 0.5 * (sim.q[a, 3] + sim.q[b, 3])
+    before = invariants(sim.mesh, sim.q, sim.v, sim.mu)
+    mesh, q, (v,), info = remesh.apply(sim.mesh, sim.params, [cl.mass for cl in sim.climbers], sim.q,
+                                      [sim.v], ("divide", 0, a, b, p_new))
+    after = invariants(mesh, q, v, sim.mu)
+    assert mesh.n_nodes == sim.mesh.n_nodes + 1
+    assert after[0] == pytest.approx(before[0], rel=1e-14)
+    np.testing.assert_allclose(after[1], before[1], rtol=1e-13, atol=1e-12 * np.abs(before[1]).max())
+    np.testing.assert_allclose(after[2], before[2], rtol=1e-13, atol=1e-12 * np.abs(before[2]).max())
+    assert after[3] == pytest.approx(before[3], rel=1e-13)
+    assert info["lengths_after"] == pytest.approx([p_new - sim.q[a, 3], sim.q[b, 3] - p_new])
+
+
+def test_merge_conserves_mass_momentum_and_angular_momentum(moving_J):
+    sim = moving_J
+    nodes = sim.mesh.tether_nodes(0)
+    c = sim.mesh.climber_node[0]
+    node = c - 1  # the normal node above tether 1's climber
+    assert sim.mesh.node_climber[node] < 0 and node != nodes[0]
+    before = invariants(sim.mesh, sim.q, sim.v, sim.mu)
+    mesh, q, (v,), info = remesh.apply(sim.mesh, sim.params, [cl.mass for cl in sim.climbers], sim.q,
+                                      [sim.v], ("merge", 0, node, node - 1, node + 1))
+    after = invariants(mesh, q, v, sim.mu)
+    assert mesh.n_nodes == sim.mesh.n_nodes - 1
+    assert after[0] == pytest.approx(before[0], rel=1e-14)
+    np.testing.assert_allclose(after[1], before[1], rtol=0, atol=1e-12 * np.abs(before[1]).max())
+    np.testing.assert_allclose(after[2], before[2], rtol=0, atol=1e-12 * np.abs(before[2]).max())
+    assert info["velocity_correction"] > 0
+
+
+@pytest.fixture(scope="module")
+def run_J():
+    return simulate(Scenario.load("J").with_overrides({"solver.t_end": 4000.0, "solver.output_interval": 20.0}))
+
+
+def test_remeshing_follows_the_rule_and_conserves_through_a_run(run_J):
+    r = run_J
+    kinds = [e.kind for e in r.events]
+    assert kinds.count("merge") >= 2 and kinds.count("divide") >= 2
+    assert r.stats["remesh_merge"] == kinds.count("merge")
+    rule = Simulation(r.scenario).rule
+    for e in r.events:
+        j = e.detail["tether"] - 1
+        lo, hi = rule.bounds(j)
+        if e.kind == "divide":
+            assert e.detail["lengths_before"][0] > hi
+            assert rule.standard[j] in [pytest.approx(x) for x in e.detail["lengths_after"]]
+        elif e.kind == "merge":
+            assert min(e.detail["lengths_before"]) < lo
+    # between events every element next to a climber stays within [L_min, L_max] (+- delta)
+    for k in range(len(r.time)):
+        s = snapshot_nodes(r.snapshots, k)
+        for j in (0, 1):
+            nodes = np.flatnonzero(s["node_tether"] == j)
+            p = s["node_p"][nodes]
+            lo, hi = rule.bounds(j)
+            inner = np.flatnonzero(s["node_mass"][nodes][1:-1] > 0) + 1
+            for c in inner:
+                for length in (p[c] - p[c - 1], p[c + 1] - p[c]):
+                    assert length <= hi + 1.0
+                    if 0 < c - 1 and c + 1 < len(p) - 1:
+                        assert length >= lo - 60.0  # one step of 50 m/s past the merge bound
+    h = r["angular_momentum_z"]
+    assert np.max(np.abs(h - h[0])) < 1e-10 * abs(h[0])
+    assert np.all(np.diff(r.snapshots["snap_offsets"]) >= 2 * (2 + 4))
+
+
+def test_two_climbers_per_tether_move_together():
+    r = simulate(Scenario.load("L").with_overrides({"solver.t_end": 600.0}))
+    assert r.status in ("completed", "contact")
+    names = [n for n in r.names if ".alpha[" in n]
+    assert len(names) == 6  # w + 1 = 3 lines per tether
+    p1 = r["tether[1].climber[1].position"]
+    p2 = r["tether[1].climber[2].position"]
+    np.testing.assert_allclose(p2 - p1, 10e3, rtol=1e-12)
+    assert p1[-1] == pytest.approx(900e3 - 50 * 600)
