@@ -148,7 +148,7 @@ class Simulation:
             for c in self.climbers:
                 gap = 0.5 * self.rule.min_ratio * self.rule.standard[c.tether]
                 L = self.params[c.tether].length
-                for p in (c.start, c.stop):
+                for p in ((c.start, c.stop) if c.speed != 0 else (c.start,)):
                     if not gap <= p <= L - gap:
                         raise ScenarioError(f"climber {c.index + 1} (tether {c.tether + 1}): {p} m is closer than "
                                             f"L_min/2 = {gap:.6g} m to a satellite")
@@ -159,7 +159,7 @@ class Simulation:
             lo, hi = mesh.node_p[n - 1], mesh.node_p[n + 1]
             gap = 1e-3 * (hi - lo)
             drv = ScheduleDrive(c.start, c.stop, c.speed, c.delay, limits=(lo + gap, hi - gap))
-            for p in (c.start, c.stop):
+            for p in ((c.start, c.stop) if c.speed != 0 else (c.start,)):
                 if not lo + gap <= p <= hi - gap:
                     raise ScenarioError(
                         f"climber {c.index + 1} (tether {c.tether + 1}) moves from {c.start} to {c.stop} m, past "

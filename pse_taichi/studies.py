@@ -96,6 +96,63 @@ def timestep_study(case="C", t_end=16000.0, dts=(8.0, 4.0, 2.0, 1.0), ref_dt=0.2
     return rows
 
 
+def climber_positions(result: Result) -> np.ndarray:
+    """Inertial positions (S, C, 3) of the climbers (in [[climber]] order) at each snapshot.
+
+    The climber nodes of a tether are its interior nodes with a lumped mass, in order of p;
+    climbers never pass each other, so that order is the order of their start positions.
+    """
+    from .io import snapshot_nodes
+
+    climbers = result.scenario.climbers()
+    out = np.zeros((len(result.time), len(climbers), 3))
+    for k in range(len(result.time)):
+        s = snapshot_nodes(result.snapshots, k)
+        for j in {c.tether for c in climbers}:
+            nodes = np.flatnonzero(s["node_tether"] == j)[1:-1]
+            nodes = nodes[s["node_mass"][nodes] > 0]
+            mine = sorted((c for c in climbers if c.tether == j), key=lambda c: c.start)
+            for c, n in zip(mine, nodes):
+                out[k, c.index] = s["node_r"][n]
+    return out
+
+
+def mesh_study(ns=(2, 4, 6, 8, 12), t_end=100.0, moving=False, case="C", out=None, echo=print):
+    """Paper Table 5: ratio R_{j,k} (%) of climber positions between discretisations.
+
+    Labels are total element counts (two tethers), as in the paper: R_{4,8} compares 2 and
+    4 elements per tether.  Climbers at rest (SPEC) unless ``moving``.
+    """
+    runs = {}
+    for n in ns:
+        over = {"tether.elements": n, "solver.t_end": t_end, "solver.output_interval": 10.0,
+                "mesh.remesh": bool(moving and n > 2)}
+        if not moving:
+            over.update({f"climber.{i + 1}.speed": 0.0 for i in range(2)})
+        runs[n] = simulate(Scenario.load(case).with_overrides(over))
+        echo(f"{2 * n} elements: {runs[n].status}, {runs[n].stats['wall_time']:.1f} s wall")
+    pos = {n: climber_positions(r) for n, r in runs.items()}
+    times = runs[ns[0]].time
+    rows = []
+    pairs = list(zip(ns[:-1], ns[1:]))
+    for k, t in enumerate(times):
+        if k == 0:
+            continue
+        row = {"time": float(t)}
+        for ci in range(pos[ns[0]].shape[1]):
+            for a, b in pairs:
+                xa, xb = pos[a][k, ci], pos[b][k, ci]
+                row[f"R{2 * a},{2 * b} climber {ci + 1} %"] = float(np.linalg.norm(xb - xa) / np.linalg.norm(xa) * 100)
+        rows.append(row)
+    cols = list(rows[0])
+    echo("  ".join(f"{c:>22s}" for c in cols))
+    for row in rows:
+        echo("  ".join(f"{row[c]:22.3e}" if c != "time" else f"{row[c]:22.0f}" for c in cols))
+    if out:
+        _write_rows(rows, out)
+    return rows
+
+
 def _write_rows(rows, out):
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -120,6 +177,13 @@ def register(sub) -> None:
     t.add_argument("--ref-dt", type=float, default=0.25)
     t.add_argument("--integrators", default="bdf2,euler")
     t.add_argument("--out", help="CSV file")
+    m = ss.add_parser("mesh", help="paper Table 5: climber-position ratio R between mesh refinements")
+    m.add_argument("--elements", default="2,4,6,8,12", help="elements per tether")
+    m.add_argument("--t-end", type=float, default=100.0)
+    m.add_argument("--moving", action="store_true", help="climbers move as in case C (default: at rest)")
+    m.add_argument("--out", help="CSV file")
+    m.set_defaults(func=lambda a: mesh_study([int(x) for x in a.elements.split(",")], a.t_end, a.moving,
+                                             out=a.out) and 0)
     t.set_defaults(func=lambda a: timestep_study(a.case, a.t_end, [float(x) for x in a.dts.split(",")], a.ref_dt,
                                                  a.integrators.split(","), a.out) and 0)
 

@@ -100,3 +100,15 @@ def test_two_climbers_per_tether_move_together():
     p2 = r["tether[1].climber[2].position"]
     np.testing.assert_allclose(p2 - p1, 10e3, rtol=1e-12)
     assert p1[-1] == pytest.approx(900e3 - 50 * 600)
+
+
+def test_mesh_refinement_trend_of_table5():
+    """Paper Table 5: the climber-position ratio R falls as the mesh is refined."""
+    from pse_taichi.studies import mesh_study
+
+    rows = mesh_study(echo=lambda *a: None)
+    last = rows[-1]
+    for c in (1, 2):
+        r = [last[f"R{a},{b} climber {c} %"] for a, b in ((4, 8), (8, 12), (12, 16), (16, 24))]
+        assert all(x > y for x, y in zip(r, r[1:])), r
+        assert r[0] > 10 * r[-1]
