@@ -65,8 +65,10 @@ class NewtonSystem:
         # residual scatter of element rows
         self._res_dof = dof.ravel()
 
-    def assemble(self, ev, q: np.ndarray, mult: np.ndarray, p_target: np.ndarray, h2: float):
-        """Residual (n,) and CSC Jacobian from the evaluator's buffers at state q (N, 4).
+    def assemble(self, ev, q: np.ndarray, mult: np.ndarray, p_target: np.ndarray, h2: float,
+                 jacobian: bool = True):
+        """Residual (n,) and CSC Jacobian (None unless ``jacobian``) from the evaluator's
+        buffers at state q (N, 4).
 
         ``mult``: current multipliers [mu_p (N), mu_3 (n3)] (h^2 lambda, N s^2).
         ``h2``: the factor h^2 that scales the dynamic rows (1 for a static balance).
@@ -85,6 +87,8 @@ class NewtonSystem:
         res[:4 * N] = dyn
         res[self.p_row0:self.c3_row0] = q[:, 3] - p_target
         res[self.c3_row0:] = c3
+        if not jacobian:
+            return res, None
         v = self._vals
         a = self._n_elem
         b = a + self._n_node

@@ -133,7 +133,7 @@ class Simulation:
         self.power = 0.0                 # drive power at the current step, W
         self.contact_event: Event | None = None
         self.events: list[Event] = []
-        self.stats = {"steps": 0, "newton_iterations": 0, "retries": 0, "rejected_steps": 0}
+        self.stats = {"steps": 0, "newton_iterations": 0, "factorizations": 0, "retries": 0, "rejected_steps": 0}
         self._window_sep_min = math.inf
         self._last_gap = self._gaps()
         self._sep_now = self._separations()
@@ -278,15 +278,25 @@ class Simulation:
         mult = self.mult * (h / self.h_prev) ** 2
         sv, sa, h2 = c0 / h, (c0 / h) ** 2, h * h
         ns = self.newton
+        # Newton with the Jacobian of the step's first iterate (refreshed only when the
+        # convergence slows): later iterations need the residual alone.  Nothing is kept
+        # across steps, so a step depends on the state only (FMU rollbacks redo it bit
+        # for bit).
+        lu = None
+        prev = math.inf
         for it in range(1, self.max_iter + 1):
             v = (c0 * q + hist_q) / h
             a = (c0 * v + hist_v) / h
-            self.ev.evaluate(q, v, a, sv, sa)
-            res, J = ns.assemble(self.ev, q, mult, p_tgt, h2)
-            try:
-                dz = spla.splu(J).solve(-res)
-            except RuntimeError as exc:  # singular factor
-                raise NewtonFailure(f"singular Newton matrix at t = {t1:.6g} s: {exc}") from None
+            fresh = lu is None
+            self.ev.evaluate(q, v, a, sv, sa, jacobian=fresh)
+            res, J = ns.assemble(self.ev, q, mult, p_tgt, h2, jacobian=fresh)
+            if fresh:
+                try:
+                    lu = spla.splu(J)
+                except RuntimeError as exc:  # singular factor
+                    raise NewtonFailure(f"singular Newton matrix at t = {t1:.6g} s: {exc}") from None
+                self.stats["factorizations"] += 1
+            dz = lu.solve(-res)
             if not np.all(np.isfinite(dz)):
                 raise NewtonFailure(f"non-finite Newton update at t = {t1:.6g} s")
             q = q + dz[:4 * N].reshape(N, 4)
@@ -294,6 +304,9 @@ class Simulation:
             upd = np.max(np.abs(dz[:4 * N]))
             if upd <= self.tol:
                 break
+            if not fresh and upd > 0.25 * prev:
+                lu = None
+            prev = upd
         else:
             raise NewtonFailure(f"Newton did not converge in {self.max_iter} iterations at t = {t1:.6g} s "
                                 f"(last update {upd:.3g} m, tolerance {self.tol:.3g} m)")
