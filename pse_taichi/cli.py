@@ -63,7 +63,13 @@ def cmd_run(args) -> int:
     if args.plot:
         from .plotting import plot_result
 
-        for f in plot_result(result, args.plot):
+        compare = None
+        if args.compare:
+            csc = Scenario.load(args.compare).with_overrides(over)
+            compare = simulate(csc)
+            print(f"compare run {csc.name}: {compare.status} — {compare.message}")
+        for f in plot_result(result, args.plot, compare=compare, label=sc.name,
+                             compare_label=compare.scenario.name if compare else None):
             print(f"wrote {f}")
     st = result.stats
     c = result.first_contact()
@@ -96,6 +102,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", action="append", required=True, metavar="FILE.csv|FILE.npz",
                    help="result file; repeatable")
     r.add_argument("--plot", metavar="DIR", help="write PNG figures into DIR")
+    r.add_argument("--compare", metavar="CASE_OR_FILE",
+                   help="with --plot: also run this scenario (same --set/--t-end/--dt) and draw it dashed")
     r.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="progress bar (default: when stderr is a terminal)")
     r.set_defaults(func=cmd_run)
