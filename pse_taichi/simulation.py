@@ -406,8 +406,21 @@ class Simulation:
                          for j in range(mesh.n_tethers - 1)])
 
     def _gaps(self) -> np.ndarray:
+        """Along-track gaps at equal height, in the frame of the support (checked every step).
+
+        Only the sign matters, so the frame is the cheap one the support defines: radial =
+        the mean main-satellite direction, along-track = the support direction (which lies
+        along X_o); it needs no centre of mass.
+        """
         mesh = self.mesh
-        _R, Xo = self._frame_coords()
+        X = self.q[:, :3]
+        top = X[mesh.top_nodes()]
+        z = top.mean(axis=0)
+        z /= np.sqrt(z @ z)
+        x = top[-1] - top[0]
+        x -= (x @ z) * z
+        x /= np.sqrt(x @ x)
+        Xo = np.stack([X @ x, np.zeros(len(X)), X @ z], axis=1)
         return np.array([obs.along_track_gap(Xo[mesh.tether_nodes(j)], Xo[mesh.tether_nodes(j + 1)])
                          for j in range(mesh.n_tethers - 1)])
 
