@@ -66,7 +66,10 @@ def transport_force(qe, ve, rhoA):
 
 
 def elastic_force(qe, ve, EA, eta):
-    """Elastic + Kelvin-Voigt force F_e (E, 8), N; zero where the element is slack."""
+    """Elastic + Kelvin-Voigt force F_e (E, 8), N; zero where the element is slack.
+
+    The axial force is N = EA eps + N_d with N_d = EA eta epsdot limited to N >= 0.
+    """
     Xa, pa, Xb, pb = qe[:, 0:3], qe[:, 3], qe[:, 4:7], qe[:, 7]
     l = pb - pa
     d = Xb - Xa
@@ -79,6 +82,8 @@ def elastic_force(qe, ve, EA, eta):
     epsdot = _dot(t, ub - ua) / l
     taut = (np.real(eps) > 0).astype(float)
     Nd = EA * eta * epsdot * taut
+    # the total axial force EA eps + Nd never goes negative (a tether cannot push)
+    Nd = np.where(np.real(Nd) < -np.real(EA * eps * taut), -EA * eps * taut, Nd)
     N = EA * eps * taut + Nd
     FXa = N[:, None] * t
     Fpa = -(EA * eps * (1 + eps / 2)) * taut - Nd * (1 + eps)

@@ -133,7 +133,8 @@ def _element(Xa, pa, Xb, pb, VXa, vpa, VXb, vpb, AXa, apa, AXb, apb,
     dIpa = -de.dot(Ha) - e.dot(dHa) + rhoA * ua.dot(dua)
     Ipb = -e.dot(Hb) - 0.5 * rhoA * ub.dot(ub)
     dIpb = -de.dot(Hb) - e.dot(dHb) - rhoA * ub.dot(dub)
-    # elastic (+ Kelvin-Voigt) axial force; a slack tether carries none
+    # elastic (+ Kelvin-Voigt) axial force N = EA (eps + eta epsdot) >= 0; a slack tether
+    # carries none
     s = ti.sqrt(d.dot(d))
     ds = d.dot(dd) / s
     eps = s * inv_l - 1.0
@@ -152,6 +153,9 @@ def _element(Xa, pa, Xb, pb, VXa, vpa, VXb, vpb, AXa, apa, AXb, apb,
         depsdot = (dt.dot(du) + t.dot(ddu) - epsdot * dl) * inv_l
         Nd = EA * eta * epsdot
         dNd = EA * eta * depsdot
+        if Nd < -EA * eps:  # a fast-shortening damped tether goes slack, it does not push
+            Nd = -EA * eps
+            dNd = -EA * deps
         N = EA * eps + Nd
         dN = EA * deps + dNd
         tension = N

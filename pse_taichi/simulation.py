@@ -7,9 +7,10 @@ A step from t_n to t_{n+1} = t_n + h solves, for z = [q_{n+1}, h^2 lambda],
 with v = (c0 q + sum_k c_k q_{n-k}) / h and a = (c0 v + sum_k c_k v_{n-k}) / h.  Backward
 Euler: c = (1, -1).  BDF2 (variable step, ratio w = h/h_prev): c = ((1+2w)/(1+w), -(1+w),
 w^2/(1+w)).  A kink of a prescribed climber trajectory (start, stop, a new FMU speed) is an
-impulse: :meth:`Simulation.velocity_jump` applies it exactly and gives BDF2 a smooth
-history to go on from; after a step-size jump (ratio outside [0.5, 2]) and after a failed
-step the next two steps are Backward Euler.
+impulse: :meth:`Simulation.velocity_jump` applies it exactly and restarts the integrator
+with short Backward Euler steps and BDF2 doubling the step back to dt; after a step-size
+jump (ratio outside [0.5, 2]) and after a failed step the next two steps are Backward
+Euler.
 
 Newton converges when the largest update of any position or material coordinate is at
 most ``tolerance * L`` (L the longest tether; 1e-11 * 1000 km = 10 micrometres).
@@ -78,6 +79,8 @@ class Result:
 class Simulation:
     """One PSE model and its state.  All quantities SI (m, s, kg, N, rad)."""
 
+    RAMP = 64  # first step after a kink or remeshing is dt / RAMP
+
     def __init__(self, scenario: Scenario, mu: float = MU_EARTH):
         self.scenario = scenario
         d = scenario.data
@@ -114,8 +117,6 @@ class Simulation:
         self.q, self.v = q, v
         self.acc = np.zeros_like(q)
         self.acc[:, :2] = -rate * rate * q[:, :2]
-        self.acc_prev = self.acc.copy()          # acceleration one step back (its jerk: -rate^2 v)
-        self.acc_prev[:, :2] += self.dt * rate * rate * v[:, :2]
         # Before t = 0 the PSE rotates rigidly, so BDF2 can start from the exact history
         # at t = -dt, unless a climber starts moving at t = 0 (a kink: start with BE).
         c, s = math.cos(rate * self.dt), math.sin(rate * self.dt)
@@ -128,6 +129,7 @@ class Simulation:
         moving_at_start = any(drv.rate(0.0) != 0.0 for drv in self.drives)
         self.depth = 2 if ecc == 0.0 and not moving_at_start else 0
         self._kink_pending = moving_at_start
+        self._ramp = 1                   # steps are capped at dt / _ramp (restart after a kink)
         self.mult = np.zeros(self.newton.n - 4 * self.mesh.n_nodes)
         self.climber_work = 0.0          # int -lambda_c pdot_c dt, J
         self.power = 0.0                 # drive power at the current step, W
@@ -213,12 +215,14 @@ class Simulation:
         the jump, T+ - T-, is added to ``climber_work`` (to ``remesh_energy`` when the
         projection follows a remeshing event, ``remesh=True``).
 
-        BDF2 then goes on from a history synthesised by Taylor expansion with the
-        consistent acceleration after the jump (M a + B^T Lambda = -r(q, v+, 0), with the
-        constraints at acceleration level) and the jerk from before it (the jump does not
-        change the orbital motion), so the step after a kink keeps second order;
-        a Backward Euler restart would also dissipate ~ (Omega h)^2 of the orbital kinetic
-        energy per step.
+        The integrator then restarts: two Backward Euler steps of dt/64 from the new
+        velocities (L-stable, so the stiff transient a damped tether shows after the jump is
+        harmless, and so short that Backward Euler's dissipation of the orbital motion,
+        ~ (Omega h)^2 of the kinetic energy per step, stays ~1e2 J) and BDF2 with the step
+        doubling back to dt (ratio 2, within BDF2's variable-step stability).  The
+        consistent acceleration after the jump (M a + B^T lambda = -r(q, v+, 0), the
+        constraints at acceleration level) gives the predictor, the multipliers and the
+        drive power at t+.
         """
         N = self.mesh.n_nodes
         zero = np.zeros_like(self.q)
@@ -241,21 +245,18 @@ class Simulation:
         self.ev.evaluate(self.q, self.v, zero, jacobian=False)
         r0, _J = self.newton.assemble(self.ev, self.q, no_mult, self.p_target(self.t), 1.0)
         rhs = np.concatenate([-r0[:4 * N], np.zeros(N), self.support.acceleration_rhs(self.v[:, :3])])
-        jerk = (self.acc - self.acc_prev) / self.h_prev  # of the smooth (orbital) motion
-        jerk[:, 3] = 0.0
         sol = lu.solve(rhs)
         acc = sol[:4 * N].reshape(N, 4)
         lam = sol[4 * N:]                    # multipliers of C1, C2, C3 just after the kink, N
         cn = self.mesh.climber_node
         self.power = -float(lam[cn] @ self.v[cn, 3])
-        h = self.dt
+        h = self.dt / self.RAMP
         self.mult = h * h * lam
         self.acc = acc
-        self.q_prev = self.q - h * self.v + 0.5 * h * h * acc - h ** 3 / 6.0 * jerk
-        self.v_prev = self.v - h * acc + 0.5 * h * h * jerk
-        self.acc_prev = acc - h * jerk
         self.h_prev = h
-        self.depth = 2
+        self.q_prev, self.v_prev = self.q.copy(), self.v.copy()  # unused until depth 2; sized
+        self.depth = 0
+        self._ramp = self.RAMP
         self._kink_pending = False
 
     def _coefficients(self, h: float):
@@ -319,7 +320,6 @@ class Simulation:
         self.climber_work += h * (0.5 * (power + self.power) if self.depth >= 1 else power)
         self.power = power
         self.q_prev, self.v_prev = self.q, self.v
-        self.acc_prev = self.acc
         self.q, self.v, self.acc = q, v, a
         self.mult = mult
         self.h_prev = h
@@ -347,6 +347,7 @@ class Simulation:
             stop = min(t_target, brk)
             span = stop - self.t
             h = span / max(math.ceil(span / self.dt - 1e-9), 1)
+            h = min(h, self.dt / self._ramp)
             if self.t + h > stop - eps_t:
                 h = stop - self.t
             landing_on_break = abs(self.t + h - brk) <= eps_t
@@ -364,6 +365,8 @@ class Simulation:
                     h *= 0.5
                     landing_on_break = False
                     self.depth = 0
+            if self._ramp > 1 and self.depth >= 2:
+                self._ramp //= 2
             if landing_on_break:
                 self._kink_pending = True
             if self.rule is not None:
@@ -380,10 +383,9 @@ class Simulation:
                 return
             e0 = obs.energy(self.mesh, self.q, self.v, self.mu)["total"]
             for op in ops:
-                mesh, q, (v, acc, acc_prev), info = remesh.apply(
-                    self.mesh, self.params, [c.mass for c in self.climbers], self.q,
-                    [self.v, self.acc, self.acc_prev], op)
-                self.mesh, self.q, self.v, self.acc, self.acc_prev = mesh, q, v, acc, acc_prev
+                mesh, q, (v, acc), info = remesh.apply(
+                    self.mesh, self.params, [c.mass for c in self.climbers], self.q, [self.v, self.acc], op)
+                self.mesh, self.q, self.v, self.acc = mesh, q, v, acc
                 j = info["tether"] - 1
                 info["elements"] = int(np.sum(mesh.elem_tether == j))
                 self.events.append(Event(self.t, op[0], info))
@@ -413,6 +415,8 @@ class Simulation:
         along X_o); it needs no centre of mass.
         """
         mesh = self.mesh
+        if mesh.n_tethers < 2:
+            return np.zeros(0)
         X = self.q[:, :3]
         top = X[mesh.top_nodes()]
         z = top.mean(axis=0)
@@ -511,7 +515,7 @@ class Simulation:
                 "node_pdot": self.v[:, 3].copy(), "node_mass": m.node_mass.copy()}
 
     # ----- state for restarts and FMU rollback ----------------------------
-    _STATE = ("mesh", "t", "q", "v", "acc", "acc_prev", "remesh_energy", "q_prev", "v_prev", "h_prev", "depth", "mult", "climber_work", "power",
+    _STATE = ("mesh", "t", "q", "v", "acc", "_ramp", "remesh_energy", "q_prev", "v_prev", "h_prev", "depth", "mult", "climber_work", "power",
               "_kink_pending",
               "contact_event", "_window_sep_min", "_last_gap", "_sep_now")
 

@@ -23,8 +23,9 @@ def drift_H(integrator, dt, t_end):
 @pytest.mark.parametrize("integrator,order,dt,t_end,bound", [
     ("euler", 1, 1.0, 100.0, 1e-6),
     # BDF2's drift is at round-off over short runs with h ~ 1 s; over a whole transfer
-    # with large steps it shows (it falls at order 3 here, at least the method's 2)
-    ("bdf2", 2, 32.0, 16000.0, 1e-8),
+    # with large steps it shows (the short Backward Euler restarts at the climber's start
+    # and stop, h/16 each, contribute an O(h^2) part)
+    ("bdf2", 2, 32.0, 16000.0, 2e-7),
 ])
 def test_angular_momentum_drift_order_with_moving_climbers(integrator, order, dt, t_end, bound):
     d1, d2 = drift_H(integrator, dt, t_end), drift_H(integrator, dt / 2, t_end)

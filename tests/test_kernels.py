@@ -23,7 +23,9 @@ def random_state(rng, E, slack_every=0):
     v = rng.normal(0, 20.0, (N, 4))
     a = rng.normal(0, 0.05, (N, 4))
     en = np.c_[np.arange(E), np.arange(1, E + 1)].astype(np.int32)
-    prop = np.c_[rng.uniform(1e-3, 5e-3, E), rng.uniform(1e5, 2e5, E), rng.uniform(0, 2.0, E)]
+    # damping up to 300 s: with these velocities some elements shorten fast enough that the
+    # damped force would push, which the model clips to zero
+    prop = np.c_[rng.uniform(1e-3, 5e-3, E), rng.uniform(1e5, 2e5, E), rng.uniform(0, 300.0, E)]
     mass = rng.uniform(0, 1e4, N)
     return q, v, a, en, prop, mass
 
