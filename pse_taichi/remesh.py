@@ -1,21 +1,27 @@
 """Dividing and merging of the variable-length elements next to the climbers (paper II.B.6).
 
 Rule, per tether j with standard length L_s,j, L_max = max_ratio L_s, L_min = min_ratio L_s
-and the acceptance margin delta_e (a hysteresis on the length, m):
+and the acceptance criterion delta_e (m):
 
-- an element next to a climber that grows past L_max + delta_e is divided: a normal node
-  is inserted L_s from its other (non-climber) end, so the new fixed element has the
+- an element next to a climber that grows past L_max is divided: a normal node is
+  inserted L_s from its other (non-climber) end, so the new fixed element has the
   standard length and the climber's element keeps l - L_s >= (max_ratio - 1) L_s;
-- an element next to a climber that shrinks below L_min - delta_e is merged with the
-  element beyond it: its normal node (not a satellite, not a climber) is removed.
+- an element next to a climber that is shorter than L_min is merged with the element
+  beyond it by removing its normal node (not a satellite, not a climber) once that node
+  lies within delta_e of the straight line joining its neighbours: removing a node far off
+  that chord would move tether material by as much and kick the mesh (the oscillation the
+  paper's criterion suppresses).  The element may shrink on to FLOOR x L_min; there the
+  merge is forced whatever the offset.  (The paper does not spell delta_e out; this is
+  the interpretation here.)
 
 State transfer.  A node inserted in a straight element takes the interpolated position and
 the *material* velocity (1 - xi) u_a + xi u_b (u = Xdot - e pdot): the velocity field, and
 with it mass, momentum, angular momentum and kinetic energy, is unchanged exactly.  A
 removed node's element pair becomes one straight element, which cannot carry the same
 field; the X-velocities of its two neighbours are corrected so that the total linear and
-angular momentum are unchanged (a 6 x 6 least-squares solve).  The caller then projects the velocities
-onto the constraints with momentum-conserving impulses and restarts the BDF2 history.
+angular momentum are unchanged (least kinetic-energy correction).  The caller then
+projects the velocities onto the constraints with momentum-conserving impulses and
+restarts the integrator.
 """
 from __future__ import annotations
 
@@ -34,16 +40,29 @@ class RemeshRule:
     min_ratio: float
     delta: float
 
+    FLOOR = 0.1  # forced merge below FLOOR * L_min
+
     def bounds(self, j: int) -> tuple[float, float]:
+        """(L_min, L_max) of tether j, m."""
         ls = self.standard[j]
-        return self.min_ratio * ls - self.delta, self.max_ratio * ls + self.delta
+        return self.min_ratio * ls, self.max_ratio * ls
 
 
-def plan(mesh: Mesh, p: np.ndarray, rule: RemeshRule) -> list[tuple]:
+def chord_offset(X: np.ndarray, a: int, i: int, b: int) -> float:
+    """Distance of node i from the straight line through nodes a and b, m."""
+    d = X[b] - X[a]
+    r = X[i] - X[a]
+    t = d / np.sqrt(d @ d)
+    off = r - (r @ t) * t
+    return float(np.sqrt(off @ off))
+
+
+def plan(mesh: Mesh, q: np.ndarray, rule: RemeshRule) -> list[tuple]:
     """Remeshing operations due now: ('divide', j, a, b, p_new) or ('merge', j, node, a, b).
 
-    At most one operation per tether per call; p is the current material coordinate (N,).
+    At most one operation per tether per call; q (N, 4) the current state.
     """
+    p = q[:, 3]
     ops = []
     for j in range(mesh.n_tethers):
         nodes = mesh.tether_nodes(j)
@@ -66,7 +85,9 @@ def plan(mesh: Mesh, p: np.ndarray, rule: RemeshRule) -> list[tuple]:
                 elif length < lo:
                     other = a if b == c else b
                     if mesh.node_climber[other] < 0 and other not in (first, last):
-                        op = ("merge", j, int(other), int(other - 1), int(other + 1))
+                        straight = chord_offset(q[:, :3], other - 1, other, other + 1) <= rule.delta
+                        if straight or length < rule.FLOOR * lo:
+                            op = ("merge", j, int(other), int(other - 1), int(other + 1))
                 if op:
                     break
             if op:
@@ -115,31 +136,38 @@ def apply(mesh: Mesh, params: list[TetherParams], climber_mass: list[float], q: 
         new_rates = [np.delete(r, node, axis=0) for r in rates]
         i = node - base
         layout[j] = (np.delete(ps, i), np.delete(kinds, i))
-        info = {"tether": j + 1, "p": float(q[node, 3]),
+        info = {"tether": j + 1, "p": float(q[node, 3]), "chord_offset": chord_offset(q[:, :3], a, node, b),
                 "lengths_before": [float(q[node, 3] - q[a, 3]), float(q[b, 3] - q[node, 3])],
                 "lengths_after": [float(q[b, 3] - q[a, 3])]}
     new_mesh = mesh_from_layout(params, climber_mass, layout)
     if kind == "merge":
         # keep linear and angular momentum: correct the X-velocities of the two neighbours
+        # by the smallest kinetic-energy change (mass-weighted minimum norm).  Angular
+        # momentum is taken about the pair's midpoint (equivalent, P being kept), so that
+        # the rows have comparable scales; the system has rank 5 (a velocity along the
+        # line a-b carries no angular momentum about that line).
         aa, bb = a, b - 1  # their indices after the deletion
-        target = _momenta(mesh, q, rates[0])
+        origin = 0.5 * (q_new[aa, :3] + q_new[bb, :3])
+        target = _momenta(mesh, q, rates[0], origin)
         v = new_rates[0]
-        base_m = _momenta(new_mesh, q_new, v)
+        base_m = _momenta(new_mesh, q_new, v, origin)
         A = np.zeros((6, 6))
-        for col, (n, comp) in enumerate([(aa, 0), (aa, 1), (aa, 2), (bb, 0), (bb, 1), (bb, 2)]):
+        dofs = [(aa, 0), (aa, 1), (aa, 2), (bb, 0), (bb, 1), (bb, 2)]
+        for col, (n, comp) in enumerate(dofs):
             dv = np.zeros_like(v)
             dv[n, comp] = 1.0
-            A[:, col] = _momenta(new_mesh, q_new, v + dv) - base_m
-        # rank 5: a velocity along the line a-b carries no angular momentum about that
-        # line; the minimum-norm solution leaves that component alone
-        corr = np.linalg.lstsq(A, target - base_m, rcond=1e-12)[0]
+            A[:, col] = _momenta(new_mesh, q_new, v + dv, origin) - base_m
+        w = 1.0 / np.sqrt(np.array([A[c % 3, c] for c in range(6)]))  # 1/sqrt(mass) of each dof
+        y = np.linalg.lstsq(A * w, target - base_m, rcond=1e-10)[0]
+        corr = w * y
         v[aa, :3] += corr[:3]
         v[bb, :3] += corr[3:]
         info["velocity_correction"] = float(np.abs(corr).max())
     return new_mesh, q_new, new_rates, info
 
 
-def _momenta(mesh: Mesh, q, v) -> np.ndarray:
-    """[linear momentum (3), angular momentum about the Earth's centre (3)], SI."""
+def _momenta(mesh: Mesh, q, v, origin) -> np.ndarray:
+    """[linear momentum (3), angular momentum about ``origin`` (3)], SI."""
     _r, vc, M = obs.centre_of_mass(mesh, q, v)
-    return np.concatenate([M * vc, obs.angular_momentum(mesh, q, v)])
+    P = M * vc
+    return np.concatenate([P, obs.angular_momentum(mesh, q, v) - np.cross(origin, P)])

@@ -378,7 +378,7 @@ class Simulation:
     def _remesh(self) -> None:
         """Divide/merge elements next to the climbers if due (see :mod:`pse_taichi.remesh`)."""
         for _ in range(8):
-            ops = remesh.plan(self.mesh, self.q[:, 3], self.rule)
+            ops = remesh.plan(self.mesh, self.q, self.rule)
             if not ops:
                 return
             e0 = obs.energy(self.mesh, self.q, self.v, self.mu)["total"]
