@@ -104,6 +104,11 @@ class Simulation:
             self.rule = RemeshRule(ls, d["mesh"]["max_ratio"], d["mesh"]["min_ratio"], d["mesh"]["delta"])
         self.drives = self._make_drives()
         self.remesh_energy = 0.0         # energy changed by remeshing events (node removals), J
+        # consecutive climbers on one tether (in order of p): they must not meet
+        self._climber_pairs = []
+        for j in range(len(self.params)):
+            mine = sorted((c for c in self.climbers if c.tether == j), key=lambda c: c.start)
+            self._climber_pairs += [(a.index, b.index) for a, b in zip(mine, mine[1:])]
         self._rebuild()
         q, omega = relative_equilibrium(self.mesh, self.support, self.ev, d["orbit"]["radius"], mu,
                                         d["tether"]["spacing_top"], d["tether"]["spacing_bottom"])
@@ -367,6 +372,7 @@ class Simulation:
                     self.depth = 0
             if self._ramp > 1 and self.depth >= 2:
                 self._ramp //= 2
+            self._check_climber_gaps()
             if landing_on_break:
                 self._kink_pending = True
             if self.rule is not None:
@@ -374,6 +380,15 @@ class Simulation:
             if self._check_contact():
                 return False
         return True
+
+    def _check_climber_gaps(self) -> None:
+        """Stop the run (last good state kept) when two climbers on one tether meet."""
+        for a, b in self._climber_pairs:
+            gap = self.drives[b].position(self.t) - self.drives[a].position(self.t)
+            if gap < 1e-4 * self.length_ref:
+                self.events.append(Event(self.t, "climber_collision", {"climbers": f"{a + 1}-{b + 1}", "gap": gap}))
+                raise SimulationStopped(f"climbers {a + 1} and {b + 1} on tether {self.climbers[a].tether + 1} "
+                                        f"meet at t = {self.t:.6g} s (gap {gap:.3g} m)")
 
     def _remesh(self) -> None:
         """Divide/merge elements next to the climbers if due (see :mod:`pse_taichi.remesh`)."""

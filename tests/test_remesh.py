@@ -116,3 +116,17 @@ def test_mesh_refinement_trend_of_table5():
         r = [last[f"R{a},{b} climber {c} %"] for a, b in ((4, 8), (8, 12), (12, 16), (16, 24))]
         assert all(x > y for x, y in zip(r, r[1:])), r
         assert r[0] > 10 * r[-1]
+
+
+def test_climbers_driven_into_each_other_stop_the_run():
+    """Speeds given step by step (the FMU's way) can bring two climbers together: the run
+    stops with a message and keeps its last good state."""
+    from pse_taichi import SimulationStopped
+
+    sim = Simulation(Scenario.load("L").with_overrides({"solver.t_end": 1000.0}))
+    sim.set_climber_speed(0, 0.0)       # the upper climber of tether 1 stops ...
+    sim.set_climber_speed(1, 50.0)      # ... the lower one climbs into it (10 km in 200 s)
+    with pytest.raises(SimulationStopped, match="meet"):
+        sim.advance(400.0)
+    assert 190.0 < sim.t < 200.0
+    assert sim.events[-1].kind == "climber_collision"
