@@ -109,9 +109,12 @@ def build_parser() -> argparse.ArgumentParser:
     r.set_defaults(func=cmd_run)
     c = sub.add_parser("cases", help="list the preset scenarios")
     c.set_defaults(func=cmd_cases)
+    from pse_fmu.build import register as register_fmu  # the FMU builder (fmu/ in the repo)
+
     from . import studies
 
     studies.register(sub)
+    register_fmu(sub)
     return p
 
 

@@ -1,0 +1,81 @@
+"""Shared helpers of the co-simulation examples: building the FMUs, the OSP system file, CSV."""
+from __future__ import annotations
+
+import csv
+import math
+import shutil
+from pathlib import Path
+from xml.etree import ElementTree as ET
+
+HERE = Path(__file__).resolve().parent
+OSP_FILE = HERE / "OspSystemStructure.xml"
+NS = {"osp": "http://opensimulationplatform.com/MSMI/OSPSystemStructure"}
+
+
+def build_system(workdir: str | Path, scenario: str = "C", osp_file: str | Path = OSP_FILE) -> Path:
+    """Build PSE.fmu (from ``scenario``) and ClimberDrive.fmu into workdir, next to a copy of
+    the OSP system file.  Returns the path of that copy."""
+    from pse_fmu.build import build_drive_fmu, build_fmu
+
+    workdir = Path(workdir)
+    workdir.mkdir(parents=True, exist_ok=True)
+    if not (workdir / "PSE.fmu").is_file():
+        build_fmu(scenario, workdir / "PSE.fmu")
+    if not (workdir / "ClimberDrive.fmu").is_file():
+        build_drive_fmu(workdir / "ClimberDrive.fmu")
+    dest = workdir / Path(osp_file).name
+    if Path(osp_file).resolve() != dest.resolve():
+        shutil.copy2(osp_file, dest)
+    return dest
+
+
+def read_osp(osp_file: str | Path) -> dict:
+    """The parts of an OspSystemStructure.xml the fmpy master needs.
+
+    Returns {"start": s, "step": s, "simulators": {name: {"source": path, "initial": {var: (type, value)}}},
+    "connections": [(src_sim, src_var, dst_sim, dst_var)]}.
+    """
+    osp_file = Path(osp_file)
+    root = ET.parse(osp_file).getroot()
+
+    def text(tag, default):
+        e = root.find(f"osp:{tag}", NS)
+        return float(e.text) if e is not None else default
+
+    sims = {}
+    for s in root.find("osp:Simulators", NS).findall("osp:Simulator", NS):
+        init = {}
+        iv = s.find("osp:InitialValues", NS)
+        for v in (iv.findall("osp:InitialValue", NS) if iv is not None else []):
+            val = v[0]
+            kind = val.tag.split("}")[-1]
+            raw = val.get("value")
+            init[v.get("variable")] = (kind, {"Real": float, "Integer": int, "String": str,
+                                              "Boolean": lambda x: x.lower() in ("true", "1")}[kind](raw))
+        sims[s.get("name")] = {"source": (osp_file.parent / s.get("source")).resolve(), "initial": init,
+                               "step": float(s.get("stepSize")) if s.get("stepSize") else None}
+    conns = []
+    for c in root.find("osp:Connections", NS).findall("osp:VariableConnection", NS):
+        a, b = c.findall("osp:Variable", NS)
+        conns.append((a.get("simulator"), a.get("name"), b.get("simulator"), b.get("name")))
+    return {"start": text("StartTime", 0.0), "step": text("BaseStepSize", 1.0), "simulators": sims,
+            "connections": conns}
+
+
+def write_rows(path: str | Path, names: list[str], rows: list[list[float]]) -> Path:
+    """CSV in the FMI cross-check layout: quoted header, ``time`` first."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("w", newline="") as f:
+        w = csv.writer(f, quoting=csv.QUOTE_NONNUMERIC)
+        w.writerow(["time", *names])
+        for r in rows:
+            w.writerow([float(x) for x in r])
+    return path
+
+
+def n_steps(t_end: float, step: float) -> int:
+    n = int(math.floor(t_end / step + 1e-9))
+    if n * step < t_end - 1e-9 * step:
+        raise ValueError(f"t_end {t_end} is not a multiple of the step {step}")
+    return n

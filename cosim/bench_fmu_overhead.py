@@ -1,0 +1,102 @@
+#!/usr/bin/env python
+"""Wall time of PSE.fmu (through fmpy) against the direct Python API, same scenario.
+
+    python cosim/bench_fmu_overhead.py [--case C] [--t-end 500] [--steps 1,10] [--repeat 3]
+
+For each communication step h it times, best of ``--repeat`` interleaved runs:
+- ``direct``: ``Simulation.advance(t + h)`` and ``outputs()`` at every communication
+  point (the work the FMU does per doStep), model already built;
+- ``simulate``: ``pse_taichi.simulate(output_interval=h)`` (also records diagnostics and
+  state snapshots at every output);
+- ``fmu_loop``: FMU2Slave.doStep + getReal/getBoolean of every output per step
+  (instantiated and initialised beforehand);
+- ``simulate_fmu``: the whole ``fmpy.simulate_fmu`` call (extract, instantiate, build the
+  model, run, free).
+The FMU runs the same model in the same process (fmpy loads it into this interpreter).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+
+def bench(case: str, t_end: float, steps: list[float], repeat: int, fmu: Path) -> list[dict]:
+    from fmpy import extract, read_model_description, simulate_fmu
+    from fmpy.fmi2 import FMU2Slave
+
+    from pse_taichi import Scenario, Simulation, simulate
+
+    sc = Scenario.load(case)
+    md = read_model_description(str(fmu))
+    outs = [v for v in md.modelVariables if v.causality == "output"]
+    real_vr = [v.valueReference for v in outs if v.type == "Real"]
+    bool_vr = [v.valueReference for v in outs if v.type == "Boolean"]
+    unzip = extract(str(fmu))
+    rows = []
+    for h in steps:
+        n = int(round(t_end / h))
+        best = {"direct": 1e9, "simulate": 1e9, "fmu_loop": 1e9, "simulate_fmu": 1e9}
+        for _ in range(repeat):
+            sim = Simulation(sc)
+            w = time.perf_counter()
+            for k in range(n):
+                sim.advance((k + 1) * h)
+                sim.outputs()
+            best["direct"] = min(best["direct"], time.perf_counter() - w)
+
+            w = time.perf_counter()
+            simulate(sc, t_end=t_end, output_interval=h)
+            best["simulate"] = min(best["simulate"], time.perf_counter() - w)
+
+            f = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier,
+                          instanceName="bench")
+            f.instantiate()
+            f.setupExperiment(startTime=0.0)
+            f.enterInitializationMode()
+            f.exitInitializationMode()
+            w = time.perf_counter()
+            for k in range(n):
+                f.doStep(k * h, h)
+                f.getReal(real_vr)
+                f.getBoolean(bool_vr)
+            best["fmu_loop"] = min(best["fmu_loop"], time.perf_counter() - w)
+            f.terminate()
+            f.fmi2FreeInstance(f.component)   # keep the library loaded for the next round
+
+            w = time.perf_counter()
+            simulate_fmu(str(fmu), stop_time=t_end, output_interval=h)
+            best["simulate_fmu"] = min(best["simulate_fmu"], time.perf_counter() - w)
+        best.update(step=h, n=n, ratio_loop=best["fmu_loop"] / best["direct"],
+                    ratio_simulate_fmu=best["simulate_fmu"] / best["simulate"])
+        rows.append(best)
+    return rows
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+    p.add_argument("--case", default="C")
+    p.add_argument("--t-end", type=float, default=500.0)
+    p.add_argument("--steps", default="1,10", help="communication steps, s (comma separated)")
+    p.add_argument("--repeat", type=int, default=3)
+    p.add_argument("--fmu", help="an existing PSE.fmu of the same case (default: build one)")
+    a = p.parse_args(argv)
+    with tempfile.TemporaryDirectory(prefix="pse_bench_") as tmp:
+        fmu = a.fmu
+        if fmu is None:
+            from pse_fmu.build import build_fmu
+
+            fmu = build_fmu(a.case, Path(tmp) / "PSE.fmu")
+        rows = bench(a.case, a.t_end, [float(x) for x in a.steps.split(",")], a.repeat, Path(fmu))
+    print(f"case {a.case}, {a.t_end:g} s simulated, internal step = scenario dt; wall s (best of {a.repeat})")
+    print(f"{'h':>6} {'steps':>6} {'direct':>9} {'fmu_loop':>9} {'ratio':>6} {'simulate':>9} {'sim_fmu':>9} {'ratio':>6}")
+    for r in rows:
+        print(f"{r['step']:6g} {r['n']:6d} {r['direct']:9.3f} {r['fmu_loop']:9.3f} {r['ratio_loop']:6.3f} "
+              f"{r['simulate']:9.3f} {r['simulate_fmu']:9.3f} {r['ratio_simulate_fmu']:6.3f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

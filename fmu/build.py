@@ -1,0 +1,251 @@
+"""Build ``PSE.fmu`` (and the example ``ClimberDrive.fmu``) with PythonFMU 0.7.0.
+
+    pse fmu build [SCENARIO] [-o PSE.fmu] [--set section.key=value ...] [--model-name PSE]
+    pse fmu build-drive [-o ClimberDrive.fmu]
+
+or from Python: :func:`build_fmu`, :func:`build_drive_fmu`.
+
+What goes into PSE.fmu:
+- ``binaries/linux64/<model>.so``: PythonFMU's FMI wrapper (it runs the Python slave in
+  the host's interpreter, or starts one: see docs/fmu.md for LD_PRELOAD);
+- ``resources/pse_slave_<hash>.py``: the slave (``fmu/slave.py``) under a module name
+  unique to its source and the model sources, so two different PSE FMUs can share a
+  process; ``resources/pythonfmu/``: PythonFMU's Python part (added by PythonFMU);
+- ``resources/scenario.toml``: the scenario, defaults filled in (the FMU's parameters
+  start from it);
+- ``resources/python/pse_taichi/``: the sources of the model package.  The slave imports
+  this copy unless the process has already imported ``pse_taichi`` (a Python host that
+  uses the package itself); the host needs only the dependencies (taichi, numpy, scipy).
+
+modelDescription.xml is post-processed (PythonFMU writes no units, ranges, or
+dependencies): unit definitions (rad with display unit deg, m, m/s, N, kg, s, Pa, kg/m3,
+m2), unit/displayUnit/min/max per variable, outputs without direct feedthrough
+(``dependencies=""``), the calculated parameter ``tether.EA`` in InitialUnknowns.
+"""
+from __future__ import annotations
+
+import argparse
+import hashlib
+import shutil
+import sys
+import tempfile
+import zipfile
+from pathlib import Path
+from xml.dom import minidom
+from xml.etree import ElementTree as ET
+
+HERE = Path(__file__).resolve().parent
+SLAVE_TEMPLATE = HERE / "slave.py"
+DRIVE_TEMPLATE = HERE / "drive_slave.py"
+
+# name -> (base-unit exponents, display units {name: factor})
+UNITS = {
+    "m": ({"m": 1}, {}),
+    "m/s": ({"m": 1, "s": -1}, {}),
+    "s": ({"s": 1}, {}),
+    "kg": ({"kg": 1}, {}),
+    "N": ({"kg": 1, "m": 1, "s": -2}, {}),
+    "Pa": ({"kg": 1, "m": -1, "s": -2}, {}),
+    "kg/m3": ({"kg": 1, "m": -3}, {}),
+    "m2": ({"m": 2}, {}),
+    "m/s2": ({"m": 1, "s": -2}, {}),
+    "rad": ({"rad": 1}, {"deg": 57.29577951308232}),
+}
+
+
+def _package_sources(dest: Path) -> Path:
+    """Copy the pse_taichi package (sources and presets, no caches) to dest/pse_taichi."""
+    import pse_taichi
+
+    src = Path(pse_taichi.__file__).resolve().parent
+    out = dest / "pse_taichi"
+    shutil.copytree(src, out, ignore=shutil.ignore_patterns("__pycache__", "*.pyc", "*.so", "*.egg-info"))
+    return out
+
+
+def _tree_hash(paths: list[Path]) -> str:
+    h = hashlib.sha1()
+    for root in paths:
+        files = [root] if root.is_file() else sorted(p for p in root.rglob("*") if p.is_file())
+        for f in files:
+            h.update(f.name.encode())
+            h.update(f.read_bytes())
+    return h.hexdigest()[:12]
+
+
+def _pythonfmu_build(script: Path, out_path: Path, project_files: list[Path]) -> Path:
+    """FmuBuilder.build_FMU, undoing what it leaves in this process (sys.path, sys.modules)."""
+    from pythonfmu.builder import FmuBuilder
+
+    saved_path = list(sys.path)
+    try:
+        return Path(FmuBuilder.build_FMU(script, dest=out_path, project_files=project_files,
+                                         canGetAndSetFMUstate=True, canSerializeFMUstate=True,
+                                         canHandleVariableCommunicationStepSize=True))
+    finally:
+        sys.path[:] = saved_path
+        sys.modules.pop(script.stem, None)
+
+
+def _postprocess(fmu: Path, meta: dict[str, dict[str, str]], initial_unknowns: dict[str, list[str]],
+                 descriptions: dict[str, str] | None = None) -> None:
+    """Rewrite modelDescription.xml inside the FMU: units, ranges, ModelStructure."""
+    with zipfile.ZipFile(fmu) as z:
+        entries = [(i, z.read(i.filename)) for i in z.infolist()]
+    md = next(data for i, data in entries if i.filename == "modelDescription.xml")
+    root = ET.fromstring(md)
+    if descriptions:
+        root.attrib.update(descriptions)
+    used = set()
+    variables = root.find("ModelVariables")
+    index = {}
+    for n, sv in enumerate(variables.findall("ScalarVariable"), start=1):
+        name = sv.get("name")
+        index[name] = n
+        child = sv[0]
+        for k, v in meta.get(name, {}).items():
+            child.set(k, v)
+            if k == "unit":
+                used.add(v)
+    # UnitDefinitions right after CoSimulation (schema order)
+    if used:
+        ud = ET.Element("UnitDefinitions")
+        for u in sorted(used):
+            base, display = UNITS[u]
+            ue = ET.SubElement(ud, "Unit", name=u)
+            ET.SubElement(ue, "BaseUnit", {k: str(v) for k, v in base.items()})
+            for dn, factor in display.items():
+                ET.SubElement(ue, "DisplayUnit", name=dn, factor=repr(factor))
+        pos = list(root).index(root.find("CoSimulation")) + 1
+        root.insert(pos, ud)
+    ms = root.find("ModelStructure")
+    outs = ms.find("Outputs")
+    if outs is not None:
+        for u in outs.findall("Unknown"):
+            u.set("dependencies", "")   # outputs change only in doStep: no direct feedthrough
+    if initial_unknowns:
+        iu = ET.SubElement(ms, "InitialUnknowns")
+        for name, deps in sorted(initial_unknowns.items(), key=lambda kv: index[kv[0]]):
+            ET.SubElement(iu, "Unknown", index=str(index[name]),
+                          dependencies=" ".join(str(index[d]) for d in deps),
+                          dependenciesKind=" ".join("dependent" for _ in deps))
+    text = minidom.parseString(ET.tostring(root, encoding="utf-8")).toprettyxml(indent="  ", encoding="UTF-8")
+    text = b"\n".join(line for line in text.splitlines() if line.strip()) + b"\n"
+    tmp = fmu.with_suffix(".fmu.tmp")
+    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
+        for info, data in entries:
+            z.writestr(info.filename, text if info.filename == "modelDescription.xml" else data,
+                       compress_type=zipfile.ZIP_DEFLATED)
+    tmp.replace(fmu)
+
+
+def build_fmu(scenario_name_or_path: str | Path = "C", out_path: str | Path = "PSE.fmu",
+              overrides: dict | list | None = None, model_name: str = "PSE") -> Path:
+    """Build the PSE co-simulation FMU for a preset name or scenario TOML file.
+
+    ``overrides`` (``{"tether.length": 1e6}`` or ``["climber.1.speed=50"]``) are applied
+    first.  The scenario's climber speeds become the start values of the speed inputs
+    (its delays are not used: the inputs drive the climbers).  Returns the FMU path.
+    Raises ``ScenarioError`` for a bad scenario.
+    """
+    from pse_taichi import Scenario
+
+    if not model_name.isidentifier():
+        raise ValueError(f"model name {model_name!r} must be an identifier (it names the binary)")
+    sc = Scenario.load(scenario_name_or_path).with_overrides(overrides)
+    out_path = Path(out_path).resolve()
+    if out_path.suffix != ".fmu":
+        raise ValueError(f"{out_path}: the FMU file name must end in .fmu")
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="pse_fmu_") as tmp:
+        stage = Path(tmp)
+        (stage / "scenario.toml").write_text(sc.to_toml())
+        (stage / "model_name.txt").write_text(model_name + "\n")
+        bundle = stage / "python"
+        bundle.mkdir()
+        pkg = _package_sources(bundle)
+        digest = _tree_hash([SLAVE_TEMPLATE, pkg])
+        (stage / "bundle_hash.txt").write_text(digest + "\n")
+        module = f"pse_slave_{digest}"
+        script_dir = stage / "script"
+        script_dir.mkdir()
+        script = script_dir / f"{module}.py"
+        shutil.copy2(SLAVE_TEMPLATE, script)
+        # the slave as the FMU will run it, on the same resources (metadata for the XML)
+        from . import slave as slave_mod
+
+        inst = slave_mod.PSE(instance_name="build", resources=str(stage))
+        if inst._failed:
+            raise RuntimeError(f"the FMU's slave cannot be set up from {scenario_name_or_path}: {inst._failed}\n"
+                               + getattr(inst, "setup_error", ""))
+        try:
+            fmu = _pythonfmu_build(script, out_path, [stage / "scenario.toml", stage / "model_name.txt",
+                                                         stage / "bundle_hash.txt", bundle])
+            _postprocess(fmu, inst.variable_metadata(), inst.initial_unknowns(),
+                         {"description": f"{slave_mod.PSE.description}; scenario: {sc.name}"})
+        except BaseException:
+            out_path.unlink(missing_ok=True)
+            raise
+    return fmu
+
+
+def build_drive_fmu(out_path: str | Path = "ClimberDrive.fmu") -> Path:
+    """Build the example climber-drive FMU (speed profile with limits; pure Python)."""
+    out_path = Path(out_path).resolve()
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    from . import drive_slave
+
+    with tempfile.TemporaryDirectory(prefix="pse_drive_") as tmp:
+        module = f"pse_drive_{_tree_hash([DRIVE_TEMPLATE])}"
+        script = Path(tmp) / f"{module}.py"
+        shutil.copy2(DRIVE_TEMPLATE, script)
+        fmu = _pythonfmu_build(script, out_path, [])
+        inst = drive_slave.ClimberDrive(instance_name="build", resources=tmp)
+        _postprocess(fmu, inst.variable_metadata(), {})
+    return fmu
+
+
+# ----------------------------------------------------------------- command line
+def _cmd_build(args) -> int:
+    from pse_taichi import ScenarioError
+
+    try:
+        fmu = build_fmu(args.scenario, args.out, overrides=list(args.set or []), model_name=args.model_name)
+    except (ScenarioError, ValueError) as exc:
+        print(f"pse fmu build: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {fmu}")
+    return 0
+
+
+def _cmd_build_drive(args) -> int:
+    print(f"wrote {build_drive_fmu(args.out)}")
+    return 0
+
+
+def register(subparsers) -> argparse.ArgumentParser:
+    """Add ``fmu build`` and ``fmu build-drive`` to an argparse sub-parsers object."""
+    f = subparsers.add_parser("fmu", help="build the FMI 2.0 co-simulation FMU")
+    fsub = f.add_subparsers(dest="fmu_command", required=True)
+    b = fsub.add_parser("build", help="build PSE.fmu from a preset or scenario file")
+    b.add_argument("scenario", nargs="?", default="C",
+                   help="preset name or .toml file (default C: two tethers, one climber each, up/down)")
+    b.add_argument("-o", "--out", default="PSE.fmu", help="FMU file to write (default PSE.fmu)")
+    b.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help="override a scenario key; repeatable")
+    b.add_argument("--model-name", default="PSE", help="model name / modelIdentifier (default PSE)")
+    b.set_defaults(func=_cmd_build)
+    d = fsub.add_parser("build-drive", help="build the example climber-drive FMU (speed profile with limits)")
+    d.add_argument("-o", "--out", default="ClimberDrive.fmu", help="FMU file to write")
+    d.set_defaults(func=_cmd_build_drive)
+    return f
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="pse")
+    register(p.add_subparsers(dest="command", required=True))
+    args = p.parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

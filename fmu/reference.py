@@ -1,0 +1,79 @@
+"""Reference results for the fmpy regression tests, in the FMI cross-check layout.
+
+    python -m pse_fmu.reference [--out tests/data/fmu] [--t-end 200] [--step 10] C D
+
+writes ``<out>/2.0/cs/linux64/pse_taichi/<version>/PSE_<case>/`` with
+``PSE_<case>_ref.csv`` (outputs of the direct Python API run, ``pse_taichi.simulate``),
+``PSE_<case>_in.csv`` (the climber speeds of the scenario as inputs) and
+``PSE_<case>_ref.opt`` (StartTime, StopTime, StepSize, RelTol).  The FMU built with
+``build_fmu(case, "PSE_<case>.fmu", model_name="PSE_<case>")`` and run by
+``fmpy.simulate_fmu`` with these inputs and step must reproduce the reference.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+REL_TOL = 1e-9
+TOOL = "pse_taichi"
+
+
+def model_dir(root: str | Path, case: str) -> Path:
+    import pse_taichi
+
+    return Path(root) / "2.0" / "cs" / "linux64" / TOOL / pse_taichi.__version__ / f"PSE_{case}"
+
+
+def inputs_of(scenario) -> dict[str, float]:
+    """Speed input name -> the scenario's speed (climbers numbered from the top per tether)."""
+    out = {}
+    climbers = scenario.climbers()
+    for j in range(scenario.data["tether"]["count"]):
+        mine = sorted([c for c in climbers if c.tether == j], key=lambda c: c.start)
+        for k, c in enumerate(mine):
+            if c.delay != 0:
+                raise ValueError(f"climber {c.index + 1} has a start delay: a constant input cannot reproduce it")
+            out[f"tether[{j + 1}].climber[{k + 1}].speed"] = c.speed
+    return out
+
+
+def write_reference(case: str, root: str | Path, t_end: float = 200.0, step: float = 10.0) -> Path:
+    from pse_taichi import Scenario, simulate
+    from pse_taichi.io import write_csv
+
+    sc = Scenario.load(case)
+    d = model_dir(root, case)
+    d.mkdir(parents=True, exist_ok=True)
+    res = simulate(sc, t_end=t_end, output_interval=step)
+    if res.status != "completed":
+        raise RuntimeError(f"case {case}: {res.message}")
+    write_csv(res, d / f"PSE_{case}_ref.csv")
+    ins = inputs_of(sc)
+    with (d / f"PSE_{case}_in.csv").open("w") as f:
+        f.write(",".join(f'"{n}"' for n in ["time", *ins]) + "\n")
+        for t in (0.0, t_end):
+            f.write(",".join(repr(float(x)) for x in [t, *ins.values()]) + "\n")
+    (d / f"PSE_{case}_ref.opt").write_text(
+        f"StartTime, 0.0\nStopTime, {t_end!r}\nStepSize, {step!r}\nRelTol, {REL_TOL!r}\n")
+    (d / "ReadMe.txt").write_text(
+        f"PSE_{case}: pse_taichi preset {case} (paper case {case}), {t_end:g} s, communication step {step:g} s.\n"
+        f"Reference from the direct Python API (pse_taichi.simulate); regenerate with\n"
+        f"    python -m pse_fmu.reference --t-end {t_end:g} --step {step:g} {case}\n")
+    return d
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description="write the FMU reference results (FMI cross-check layout)")
+    p.add_argument("cases", nargs="*", default=["C", "D"])
+    p.add_argument("--out", default="tests/data/fmu")
+    p.add_argument("--t-end", type=float, default=200.0)
+    p.add_argument("--step", type=float, default=10.0)
+    a = p.parse_args(argv)
+    for c in a.cases:
+        print(f"wrote {write_reference(c, a.out, a.t_end, a.step)}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

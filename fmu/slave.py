@@ -1,0 +1,690 @@
+"""PSE.fmu: the FMI 2.0 co-simulation slave (PythonFMU 0.7.0) around :class:`pse_taichi.Simulation`.
+
+This file is the slave *template*.  ``pse_fmu.build`` copies it into the FMU as
+``resources/<module>.py`` with a module name unique to the build (PythonFMU imports the
+slave by file name into ``sys.modules``: two different PSE FMUs in one process must not
+share a module).  The model itself is not copied here: the slave drives the same
+``pse_taichi`` package as the Python API (bundled in ``resources/python``; see
+:func:`_import_model`).
+
+FMI behaviour (PythonFMU 0.7.0 maps a Python exception to fmi2Fatal and frees the Python
+object, and ``do_step`` returning False to fmi2Discard, so no method here lets an
+exception escape and every refusal is a Discard with a logged reason):
+
+- inputs ``tether[j].climber[k].speed`` (m/s, up > 0) are applied at the start of each
+  communication step and held over it; the model sub-steps with its internal step
+  ``solver.dt`` and lands exactly on the communication point;
+- NaN/inf speed, a step size <= 0 or not finite, a communication point that is not the
+  FMU's current time, a parameter value that was rejected: fmi2Discard, nothing changes;
+- a climber driven past the end of its track (``position_min`` / ``position_max``) stops
+  there and a warning is logged once;
+- a Newton failure (after the step halvings of ``solver.max_retries``) or two climbers of
+  one tether meeting: fmi2Discard, the
+  state is that of the last good internal step;
+- tether contact with ``contact.stop`` true: fmi2Discard at the contact time, ``contact``
+  is true; with ``contact.stop`` false: a warning and the run goes on;
+- the FMU state (get/set/serialize) is the whole internal state: model state, drive
+  schedules, inputs as applied, parameters, output cache.
+"""
+from __future__ import annotations
+
+import copy
+import io
+import math
+import os
+import pickle
+import sys
+import traceback
+from pathlib import Path
+
+from pythonfmu.default_experiment import DefaultExperiment
+from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
+from pythonfmu.fmi2slave import Fmi2Slave
+from pythonfmu.variables import Boolean, Integer, Real, String
+
+STATE_FORMAT = "pse-fmu-state/1"
+SCENARIO_FILE = "scenario.toml"
+MODEL_NAME_FILE = "model_name.txt"
+BUNDLE_DIR = "python"
+BUNDLE_HASH_FILE = "bundle_hash.txt"
+_PI_2 = 0.5 * math.pi
+
+
+def _import_model(resources: str | None):
+    """Import pse_taichi: the copy already in this process, else the one bundled in the FMU.
+
+    A process holds one ``pse_taichi`` (it owns the process's single ``ti.init``), so an
+    FMU loaded by a Python host that already imported the package uses that copy.
+    Otherwise the sources bundled in ``resources/python`` are imported, so that the FMU
+    runs the model it was built with and needs only the dependencies (taichi, numpy,
+    scipy) installed.  The bundle is imported from a copy in a cache directory keyed by
+    its content hash (``$PSE_FMU_CACHE``, default ``$XDG_CACHE_HOME/pse_fmu`` or
+    ``~/.cache/pse_fmu``), because hosts such as ``fmpy.simulate_fmu`` delete the
+    extracted FMU while the imported modules live on in the process.
+    ``PSE_FMU_USE_INSTALLED=1`` imports an installed ``pse_taichi`` instead.
+    """
+    if "pse_taichi" not in sys.modules:
+        # check the dependencies before importing any (a half-imported SciPy in an
+        # interpreter that PythonFMU started makes the process abort at exit)
+        import importlib.util
+
+        missing = [m for m in ("numpy", "scipy", "taichi") if importlib.util.find_spec(m) is None]
+        if missing:
+            raise ModuleNotFoundError(
+                f"PSE.fmu needs the Python packages {', '.join(missing)} (missing) in the interpreter "
+                f"{sys.executable or '(embedded)'} {sys.version.split()[0]}; sys.path = {sys.path}; "
+                f"set PYTHONPATH to a site-packages that has taichi, numpy and scipy")
+    if "pse_taichi" not in sys.modules and resources and os.environ.get("PSE_FMU_USE_INSTALLED", "") != "1":
+        bundle = Path(resources) / BUNDLE_DIR
+        if (bundle / "pse_taichi" / "__init__.py").is_file():
+            where = str(_persistent_bundle(bundle, Path(resources)))
+            if where not in sys.path:
+                sys.path.insert(0, where)
+    import pse_taichi
+    from pse_taichi import kernels
+
+    return pse_taichi, kernels
+
+
+def _persistent_bundle(bundle: Path, resources: Path) -> Path:
+    """A copy of resources/python that outlives the extracted FMU (falls back to the bundle)."""
+    import shutil
+    import tempfile
+
+    try:
+        digest = (resources / BUNDLE_HASH_FILE).read_text().strip()
+        base = os.environ.get("PSE_FMU_CACHE") or os.path.join(
+            os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"), "pse_fmu")
+        target = Path(base) / f"bundle-{digest}"
+        if not (target / "pse_taichi" / "__init__.py").is_file():
+            Path(base).mkdir(parents=True, exist_ok=True)
+            tmp = Path(tempfile.mkdtemp(prefix=".incoming-", dir=base))
+            shutil.copytree(bundle / "pse_taichi", tmp / "pse_taichi")
+            try:
+                tmp.rename(target)
+            except OSError:  # another process was faster
+                shutil.rmtree(tmp, ignore_errors=True)
+        return target
+    except Exception:
+        return bundle
+
+
+def _init_taichi_if_imported() -> None:
+    """After a failed set-up: initialise Taichi if it was imported (see PSE._setup)."""
+    try:
+        k = sys.modules.get("pse_taichi.kernels")
+        if k is not None:
+            k.init_taichi()
+    except Exception:
+        pass
+
+
+class _StateUnpickler(pickle.Unpickler):
+    """Unpickle an FMU state: plain data, NumPy arrays/scalars and pse_taichi classes only.
+
+    Classes (not functions) of ``pse_taichi`` and ``numpy`` are allowed, as the state
+    holds model objects (events, the mesh of a moving-mesh run); among other globals
+    only NumPy's array/scalar reconstructors and a few builtin containers.
+    """
+
+    _FUNCTIONS = {
+        ("numpy.core.multiarray", "_reconstruct"), ("numpy.core.multiarray", "scalar"),
+        ("numpy._core.multiarray", "_reconstruct"), ("numpy._core.multiarray", "scalar"),
+        ("numpy.core.numeric", "_frombuffer"), ("numpy._core.numeric", "_frombuffer"),
+        ("copyreg", "_reconstructor"),
+    }
+    _BUILTINS = {("builtins", n) for n in ("set", "frozenset", "complex", "slice", "range", "object",
+                                           "bytearray", "float", "int", "bool", "str", "list", "tuple",
+                                           "dict")} | {("collections", "OrderedDict"), ("collections", "deque"),
+                                                       ("collections", "defaultdict")}
+
+    def find_class(self, module, name):
+        if (module, name) in self._FUNCTIONS or (module, name) in self._BUILTINS:
+            return super().find_class(module, name)
+        top = module.split(".")[0]
+        if top in ("numpy", "pse_taichi"):
+            obj = super().find_class(module, name)
+            if isinstance(obj, type):
+                return obj
+        raise pickle.UnpicklingError(f"FMU state: refusing to load {module}.{name}")
+
+
+class _Param:
+    """One FMU parameter: FMI name, scenario key (or None for FMU-level), type, unit, range."""
+
+    def __init__(self, name, key, kind, unit=None, vmin=None, vmax=None, tunable=False, desc="",
+                 positive=False, climber=None):
+        self.name, self.key, self.kind, self.unit = name, key, kind, unit
+        self.vmin, self.vmax, self.tunable, self.desc = vmin, vmax, tunable, desc
+        self.positive = positive
+        self.climber = climber   # scenario climber index for per-climber parameters
+
+
+class PSE(Fmi2Slave):
+    """Partial space elevator (parallel tethers, moving climbers): NPFEM-ALE model of pse_taichi."""
+
+    author = "pse_taichi"
+    description = ("Partial space elevator with parallel tethers and moving climbers (NPFEM-ALE, "
+                   "Taichi kernels, SciPy sparse Newton); climber speeds in, libration, tensions, "
+                   "separation out")
+    version = "0.1.0"
+    license = "MIT"
+
+    # ------------------------------------------------------------------ set-up
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.modelName = "PSE"
+        self._failed: str | None = None      # a reason why do_step refuses (set-up, model build)
+        self._rejected: dict[str, str] = {}  # parameter -> why its last value was rejected
+        self._dirty = False
+        self._initialized = False
+        self._user_set: set[str] = set()     # parameters set by the master (contact.distance follows the area otherwise)
+        self._t0 = 0.0
+        self._out: dict = {}
+        try:
+            self._setup()
+        except Exception as exc:
+            # An exception here would make fmi2Instantiate fail, but PythonFMU 0.7.0's error
+            # path releases its Python objects and its destructor releases them again.
+            # The instance is created instead, without variables, and every doStep is
+            # discarded with this reason.
+            self._failed = f"PSE.fmu could not be set up: {type(exc).__name__}: {exc}"
+            self.setup_error = traceback.format_exc()
+            self.log(self._failed, Fmi2Status.error)
+            _init_taichi_if_imported()
+
+    def _setup(self) -> None:
+        res = Path(self.resources) if self.resources else Path(__file__).resolve().parent
+        name_file = res / MODEL_NAME_FILE
+        if name_file.is_file():
+            self.modelName = name_file.read_text().strip() or "PSE"
+        self._pse, self._kernels = _import_model(str(res))
+        # ti.init right after the import, on the instantiating thread: it compiles the
+        # kernels there (below), and an interpreter that PythonFMU started and finalizes
+        # aborts at exit if taichi was imported but never initialised
+        self._kernels.init_taichi()
+        self._base = self._pse.Scenario.load(res / SCENARIO_FILE)
+        base = self._base.data
+        self._climbers = self._base.climbers()
+        # climber k of tether j is numbered from the main satellite down (by start position)
+        self._ck: list[tuple[int, int]] = [None] * len(self._climbers)
+        for j in range(base["tether"]["count"]):
+            mine = sorted([c for c in self._climbers if c.tether == j], key=lambda c: c.start)
+            for k, c in enumerate(mine):
+                self._ck[c.index] = (j + 1, k + 1)
+        self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=base["solver"]["t_end"],
+                                                    step_size=base["solver"]["output_interval"])
+        self._params_def = self._parameter_table()
+        self._params = {p.name: self._default(p) for p in self._params_def}
+        self._pdef = {p.name: p for p in self._params_def}
+        self._speed = [float(c.speed) for c in self._climbers]  # inputs, m/s
+        # the model: built now, on the instantiating thread, which also compiles the Taichi
+        # kernels there (a master may call doStep from worker threads)
+        self._build_model()
+        self._register()
+
+    def _parameter_table(self) -> list[_Param]:
+        d = self._base.data
+        P = []
+        P.append(_Param("orbit.radius", "orbit.radius", Real, "m", 0.0, None, desc="orbital radius of the centre of mass (> 0)", positive=True))
+        P.append(_Param("orbit.eccentricity", "orbit.eccentricity", Real, None, 0.0, 1.0, desc="orbit eccentricity (0 <= e < 1); the run starts at perigee"))
+        P.append(_Param("tether.length", "tether.length", Real, "m", 0.0, None, desc="unstretched tether length L (> 0)", positive=True))
+        P.append(_Param("tether.density", "tether.density", Real, "kg/m3", 0.0, None, desc="tether material density (> 0)", positive=True))
+        P.append(_Param("tether.youngs_modulus", "tether.youngs_modulus", Real, "Pa", 0.0, None, desc="Young's modulus E (> 0); EA = E * area", positive=True))
+        P.append(_Param("tether.area", "tether.area", Real, "m2", 0.0, None, desc="tether cross-section area A (> 0)", positive=True))
+        P.append(_Param("tether.damping", "tether.damping", Real, "s", 0.0, None, desc="Kelvin-Voigt time constant (N = EA (eps + eta deps/dt))"))
+        if isinstance(d["tether"]["elements"], int):
+            P.append(_Param("tether.elements", "tether.elements", Integer, None, 1, None, desc="elements per tether"))
+        P.append(_Param("tether.spacing_top", "tether.spacing_top", Real, "m", 0.0, None, desc="D1: distance between adjacent main satellites (> 0)", positive=True))
+        P.append(_Param("tether.spacing_bottom", "tether.spacing_bottom", Real, "m", 0.0, None, desc="D2: distance between adjacent sub-satellites (> 0)", positive=True))
+        P.append(_Param("satellites.main_mass", "satellites.main_mass", Real, "kg", 0.0, None, desc="main satellite mass per tether (> 0)", positive=True))
+        P.append(_Param("satellites.sub_mass", "satellites.sub_mass", Real, "kg", 0.0, None, desc="sub-satellite mass per tether (> 0)", positive=True))
+        for c in self._climbers:
+            j, k = self._ck[c.index]
+            pre = f"tether[{j}].climber[{k}]"
+            P.append(_Param(f"{pre}.mass", f"climber.{c.index + 1}.mass", Real, "kg", 0.0, None, desc=f"mass of climber {k} of tether {j} (> 0)", positive=True, climber=c.index))
+            P.append(_Param(f"{pre}.start", f"climber.{c.index + 1}.start", Real, "m", 0.0, None, desc=f"initial position (material coordinate p from the main satellite) of climber {k} of tether {j}, 0 < p < L", positive=True, climber=c.index))
+            P.append(_Param(f"{pre}.position_min", None, Real, "m", 0.0, None, desc=f"upper end of the track of climber {k} of tether {j} (smallest p; clipped to the mesh)", climber=c.index))
+            P.append(_Param(f"{pre}.position_max", None, Real, "m", 0.0, None, desc=f"lower end of the track of climber {k} of tether {j} (largest p; clipped to the mesh)", climber=c.index))
+        P.append(_Param("mesh.remesh", "mesh.remesh", Boolean, desc="divide/merge elements next to the climbers (moving mesh); "
+                        "without it a climber stays between its neighbouring mesh nodes"))
+        P.append(_Param("solver.integrator", "solver.integrator", String, desc="'bdf2' (second order) or 'euler' (Backward Euler)"))
+        P.append(_Param("solver.dt", "solver.dt", Real, "s", 0.0, None, tunable=True, desc="internal time step (> 0); the communication step is divided into steps of at most dt", positive=True))
+        P.append(_Param("solver.tolerance", "solver.tolerance", Real, None, 0.0, None, desc="Newton tolerance: largest update of X and p relative to the tether length (> 0)", positive=True))
+        P.append(_Param("solver.max_iterations", "solver.max_iterations", Integer, None, 1, None, desc="Newton iterations per step"))
+        P.append(_Param("solver.max_retries", "solver.max_retries", Integer, None, 0, None, desc="step halvings after a Newton failure before the step is discarded"))
+        P.append(_Param("contact.distance", "contact.distance", Real, "m", 0.0, None, desc="contact when adjacent tethers come closer than this"))
+        P.append(_Param("contact.stop", "contact.stop", Boolean, desc="stop at the first tether contact (doStep returns fmi2Discard there)"))
+        return P
+
+    def _default(self, p: _Param):
+        d = self._base.data
+        if p.key == "contact.distance":
+            return float(self._base.contact_distance())
+        if p.key is not None:
+            parts = p.key.split(".")
+            if parts[0] == "climber":
+                return d["climber"][int(parts[1]) - 1][parts[2]]
+            return d[parts[0]][parts[1]]
+        c = self._climbers[p.climber]
+        if c.start != c.stop:
+            lo, hi = min(c.start, c.stop), max(c.start, c.stop)
+        else:
+            lo, hi = 0.0, d["tether"]["length"]   # clipped to the mesh when the model is built
+        return float(lo if p.name.endswith("position_min") else hi)
+
+    def _scenario(self, params: dict):
+        """The model scenario for a parameter set: climbers at rest; the inputs drive them."""
+        over = {}
+        for p in self._params_def:
+            if p.key is not None:
+                if p.key == "contact.distance" and "contact.distance" not in self._user_set:
+                    continue  # default: the sum of the tether radii (follows tether.area)
+                over[p.key] = params[p.name]
+        dt = params["solver.dt"]
+        over["solver.output_interval"] = max(self._base.data["solver"]["output_interval"], dt)
+        for c in self._climbers:
+            n = c.index + 1
+            over[f"climber.{n}.speed"] = 0.0
+            over[f"climber.{n}.delay"] = 0.0
+            over[f"climber.{n}.stop"] = params[f"tether[{self._ck[c.index][0]}].climber[{self._ck[c.index][1]}].start"]
+        sc = self._base.with_overrides(over)
+        # the numbering tether[j].climber[k] must not change
+        for j in range(sc.data["tether"]["count"]):
+            mine = [c for c in sc.climbers() if c.tether == j]
+            order = [c.index for c in sorted(mine, key=lambda c: c.start)]
+            if order != sorted(order, key=lambda i: self._ck[i][1]):
+                raise self._pse.ScenarioError(f"the climbers of tether {j + 1} would change their order (top to bottom)")
+        for c in self._climbers:
+            pre = "tether[{}].climber[{}]".format(*self._ck[c.index])
+            lo, hi = params[pre + ".position_min"], params[pre + ".position_max"]
+            st = params[pre + ".start"]
+            if not lo < hi:
+                raise self._pse.ScenarioError(f"{pre}.position_min ({lo}) must be < {pre}.position_max ({hi})")
+            if not lo <= st <= hi:
+                raise self._pse.ScenarioError(f"{pre}.start ({st}) must lie on its track [{lo}, {hi}]")
+        return sc
+
+    def _build_model(self) -> None:
+        """Build the Simulation for the current parameters (raises ScenarioError)."""
+        sc = self._scenario(self._params)
+        sim = self._pse.Simulation(sc)
+        for c in self._climbers:
+            pre = "tether[{}].climber[{}]".format(*self._ck[c.index])
+            mlo, mhi = sim.drives[c.index].limits
+            want = self._params[pre + ".position_min"], self._params[pre + ".position_max"]
+            lo, hi = max(float(mlo), want[0]), min(float(mhi), want[1])
+            sim.drives[c.index].limits = (lo, hi)
+            if (lo, hi) != want and self._initialized is not None:
+                self.log(f"the track of {pre} is clipped to [{lo:.6g}, {hi:.6g}] m by its neighbouring mesh nodes "
+                         f"(asked [{want[0]:.6g}, {want[1]:.6g}] m): on a fixed mesh a climber stays between them "
+                         f"(fewer elements or mesh.remesh = true)",
+                         Fmi2Status.warning)
+        self.sim = sim
+        if "contact.distance" not in self._user_set:
+            self._params["contact.distance"] = float(sc.contact_distance())
+        self._scenario_toml = sc.to_toml()
+        self._applied: list[float | None] = [None] * len(self._climbers)
+        self._end_warned = [False] * len(self._climbers)
+        self._contact_warned = False
+        self._out = sim.outputs(reset_window=True)
+        self._built_params = dict(self._params)
+
+    # ------------------------------------------------------------- variables
+    def _register(self) -> None:
+        R = self.register_variable
+        for p in self._params_def:
+            var = Fmi2Variability.tunable if p.tunable else Fmi2Variability.fixed
+            getter = (lambda n=p.name: self._params[n])
+            setter = (lambda v, n=p.name: self._set_param(n, v))
+            R(p.kind(p.name, causality=Fmi2Causality.parameter, variability=var, initial=Fmi2Initial.exact,
+                     description=p.desc, getter=getter, setter=setter), nested=False)
+        R(Real("tether.EA", causality=Fmi2Causality.calculatedParameter, variability=Fmi2Variability.fixed,
+               initial=Fmi2Initial.calculated, description="axial stiffness EA = youngs_modulus * area",
+               getter=lambda: self._params["tether.youngs_modulus"] * self._params["tether.area"]), nested=False)
+        for c in self._climbers:
+            name = "tether[{}].climber[{}].speed".format(*self._ck[c.index])
+            R(Real(name, causality=Fmi2Causality.input, variability=Fmi2Variability.continuous,
+                   description="climber speed along the tether (rate of unstretched arc length), positive upward "
+                               "(toward the main satellite); held over each communication step",
+                   getter=lambda i=c.index: self._speed[i],
+                   setter=lambda v, i=c.index: self._set_speed(i, v)), nested=False)
+        for name in self.sim.output_names():
+            if name == "contact":
+                R(Boolean(name, causality=Fmi2Causality.output, variability=Fmi2Variability.discrete,
+                          initial=Fmi2Initial.exact, description="true once adjacent tethers have touched",
+                          getter=lambda: bool(self._out["contact"])), nested=False)
+            else:
+                R(Real(name, causality=Fmi2Causality.output, variability=Fmi2Variability.continuous,
+                       initial=Fmi2Initial.exact, description=output_description(name),
+                       getter=lambda n=name: self._out[n]), nested=False)
+
+    def _set_param(self, name: str, value) -> None:
+        try:
+            p = self._pdef[name]
+            if self._initialized and not p.tunable:
+                self._reject(name, value, "a fixed parameter can only be set before exitInitializationMode",
+                             fail=False)
+                return
+            if p.kind is Real:
+                value = float(value)
+                if not math.isfinite(value):
+                    self._reject(name, value, "must be finite")
+                    return
+            elif p.kind is Integer:
+                value = int(value)
+            elif p.kind is Boolean:
+                value = bool(value)
+            else:
+                value = str(value)
+            if p.positive and not value > 0:
+                self._reject(name, value, "must be > 0")
+                return
+            if p.vmin is not None and value < p.vmin:
+                self._reject(name, value, f"must be >= {p.vmin}")
+                return
+            trial = dict(self._params, **{name: value})
+            try:
+                self._scenario(trial)
+            except self._pse.ScenarioError as exc:
+                self._reject(name, value, str(exc))
+                return
+            self._params[name] = value
+            self._user_set.add(name)
+            self._rejected.pop(name, None)
+            if not self._initialized:
+                self._dirty = True
+            self.log(f"parameter {name} = {value!r}", Fmi2Status.ok, "logAll")
+        except Exception as exc:  # never let an exception reach PythonFMU (fmi2Fatal)
+            self._reject(name, value, f"{type(exc).__name__}: {exc}")
+
+    def _reject(self, name, value, why, fail: bool = True) -> None:
+        """Refuse a parameter value (fmi2SetXXX cannot return an error status through PythonFMU).
+
+        The old value is kept.  With ``fail`` (a value the model was asked to run with),
+        every doStep returns fmi2Discard until a valid value is set, so that the refusal
+        cannot go unnoticed; a fixed parameter set after initialization changes nothing.
+        """
+        msg = f"parameter {name} = {value!r} rejected: {why}; keeping {self._params.get(name)!r}"
+        if fail:
+            self._rejected[name] = f"{value!r} rejected: {why}"
+            msg += "; doStep returns fmi2Discard until a valid value is set"
+        self.log(msg, Fmi2Status.error)
+
+    def _set_speed(self, i: int, value) -> None:
+        # stored as given; doStep refuses a non-finite speed (fmi2SetReal cannot return an error)
+        try:
+            self._speed[i] = float(value)
+        except Exception:
+            self._speed[i] = math.nan
+        if not math.isfinite(self._speed[i]):
+            self.log("input {} = {!r} is not finite: the next doStep will be discarded".format(
+                "tether[{}].climber[{}].speed".format(*self._ck[i]), value), Fmi2Status.warning)
+
+    def variable_metadata(self) -> dict[str, dict[str, str]]:
+        """Per variable name: the Real attributes (unit, displayUnit, min, max) for modelDescription.xml."""
+        meta: dict[str, dict[str, str]] = {}
+        for p in self._params_def:
+            if p.kind is not Real:
+                a = {}
+                if p.kind is Integer and p.vmin is not None:
+                    a["min"] = str(p.vmin)
+                meta[p.name] = a
+                continue
+            a = {"start": _xml_float(self._params[p.name])}   # 17 digits (PythonFMU writes 16)
+            if p.unit:
+                a["unit"] = p.unit
+            if p.vmin is not None:
+                a["min"] = repr(float(p.vmin))
+            if p.vmax is not None:
+                a["max"] = repr(float(p.vmax))
+            meta[p.name] = a
+        meta["tether.EA"] = {"unit": "N", "min": "0.0"}
+        for c in self._climbers:
+            meta["tether[{}].climber[{}].speed".format(*self._ck[c.index])] = {
+                "unit": "m/s", "start": _xml_float(self._speed[c.index])}
+        for name in self.sim.output_names():
+            if name != "contact":
+                start = {"start": _xml_float(self._out[name])}
+            if ".alpha[" in name or ".beta[" in name:
+                meta[name] = {"unit": "rad", "displayUnit": "deg", "min": repr(-_PI_2), "max": repr(_PI_2)}
+            elif name.endswith(".position"):
+                meta[name] = {"unit": "m", "min": "0.0"}
+            elif "tension" in name:
+                meta[name] = {"unit": "N", "min": "0.0"}
+            elif name.startswith("separation"):
+                meta[name] = {"unit": "m", "min": "0.0"}
+            else:
+                meta[name] = {}
+            if name != "contact":
+                meta[name].update(start)
+        return meta
+
+    def initial_unknowns(self) -> dict[str, list[str]]:
+        """Calculated parameters and the parameters they depend on (ModelStructure/InitialUnknowns)."""
+        return {"tether.EA": ["tether.youngs_modulus", "tether.area"]}
+
+    # ------------------------------------------------------------- FMI calls
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        try:
+            self._t0 = float(start_time)
+        except Exception as exc:  # pragma: no cover
+            self.log(f"setupExperiment: {exc}", Fmi2Status.error)
+
+    def exit_initialization_mode(self):
+        try:
+            if self._dirty and not self._rejected and not self._failed:
+                try:
+                    self._build_model()
+                except Exception as exc:
+                    self._failed = f"the model cannot be built with these parameters: {exc}"
+                    self.log(self._failed + "; doStep will return fmi2Discard", Fmi2Status.error)
+            self._dirty = False
+            self._initialized = True
+        except Exception as exc:  # pragma: no cover
+            self._failed = f"exitInitializationMode: {type(exc).__name__}: {exc}"
+            self.log(self._failed, Fmi2Status.error)
+
+    def now(self) -> float:
+        """The FMU's current communication time, s."""
+        return self._t0 + self.sim.t
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        try:
+            return self._do_step(float(current_time), float(step_size))
+        except Exception as exc:  # never let an exception reach PythonFMU (fmi2Fatal, instance freed)
+            self.log(f"doStep({current_time}, {step_size}) failed: {type(exc).__name__}: {exc}\n"
+                     + traceback.format_exc(), Fmi2Status.error)
+            return False
+
+    def _discard(self, why: str) -> bool:
+        self.log(why + " (fmi2Discard; state unchanged)", Fmi2Status.error)
+        return False
+
+    def _do_step(self, current_time: float, step_size: float) -> bool:
+        if not self._initialized:
+            self.exit_initialization_mode()
+        if self._failed and not hasattr(self, "sim"):
+            return self._discard(self._failed)
+        if self._rejected:
+            return self._discard("doStep: rejected parameter values: " + "; ".join(
+                f"{k} = {v}" for k, v in self._rejected.items()))
+        if self._failed:
+            return self._discard(self._failed)
+        sim = self.sim
+        if sim.contact_event is not None and sim.stop_at_contact:
+            return self._discard(f"doStep: the run stopped at the first tether contact ({sim.contact_event}); "
+                                 f"set contact.stop = false to go on through contacts")
+        if not (math.isfinite(step_size) and step_size > 0):
+            return self._discard(f"doStep: communication step size {step_size!r} must be > 0 and finite")
+        now = self.now()
+        if not (math.isfinite(current_time) and abs(current_time - now) <= 1e-9 * max(1.0, abs(now))):
+            return self._discard(f"doStep: communication point {current_time!r} s is not the current time "
+                                 f"{now!r} s of the FMU (roll back with fmi2SetFMUstate to step from another time)")
+        for i, v in enumerate(self._speed):
+            if not math.isfinite(v):
+                return self._discard("doStep: input {} = {!r} is not finite".format(
+                    "tether[{}].climber[{}].speed".format(*self._ck[i]), v))
+        sim.dt = self._params["solver.dt"]   # tunable; BDF2 takes the step ratio in its stride
+        for i, v in enumerate(self._speed):
+            if self._applied[i] is None or v != self._applied[i]:
+                sim.set_climber_speed(i, v)
+                self._applied[i] = v
+                self._end_warned[i] = False
+        t_target = (current_time - self._t0) + step_size
+        ok = True
+        try:
+            going = sim.advance(t_target)
+        except self._pse.SimulationStopped as exc:
+            self._out = sim.outputs(reset_window=True)
+            self.log(f"doStep: the model stopped at t = {self.now():.9g} s (the state is that of the last good "
+                     f"step): {exc}", Fmi2Status.error)
+            return False
+        self._check_ends()
+        ev = sim.contact_event
+        if not going:
+            self.log(f"tether contact: {ev}; stopped there (contact.stop = true)", Fmi2Status.warning)
+            ok = False
+        elif ev is not None and not self._contact_warned:
+            self.log(f"tether contact: {ev}; going on (contact.stop = false, there is no contact force)",
+                     Fmi2Status.warning)
+            self._contact_warned = True
+        self._out = sim.outputs(reset_window=True)
+        return ok
+
+    def _check_ends(self) -> None:
+        sim = self.sim
+        for i, v in enumerate(self._applied):
+            if v is None or v == 0.0 or self._end_warned[i]:
+                continue
+            drv = sim.drives[i]
+            if drv.rate(sim.t) == 0.0:
+                lo, hi = drv.limits
+                p = drv.position(sim.t)
+                self.log("climber {} of tether {} is at the end of its track (p = {:.6g} m, track [{:.6g}, {:.6g}] m): "
+                         "it stopped there although its speed input is {:g} m/s".format(
+                             self._ck[i][1], self._ck[i][0], p, lo, hi, v), Fmi2Status.warning)
+                self._end_warned[i] = True
+
+    def terminate(self):
+        pass
+
+    def log(self, msg, status=Fmi2Status.ok, category=None, debug=None):
+        # the host's logger takes the message as a printf format
+        super().log(str(msg).replace("%", "%%"), status, category)
+
+    # PythonFMU turns any exception into fmi2Fatal and its error path releases the Python
+    # objects that its destructor releases again; so the accessors log and carry on.
+    def _guard(self, what, fn, vrs, *args):
+        try:
+            return fn(vrs, *args)
+        except Exception as exc:
+            self.log(f"{what}({list(vrs)}): {type(exc).__name__}: {exc}", Fmi2Status.error)
+            return None
+
+    def get_real(self, vrs):
+        r = self._guard("getReal", super().get_real, vrs)
+        return r if r is not None else [math.nan] * len(vrs)
+
+    def get_integer(self, vrs):
+        r = self._guard("getInteger", super().get_integer, vrs)
+        return r if r is not None else [0] * len(vrs)
+
+    def get_boolean(self, vrs):
+        r = self._guard("getBoolean", super().get_boolean, vrs)
+        return r if r is not None else [False] * len(vrs)
+
+    def get_string(self, vrs):
+        r = self._guard("getString", super().get_string, vrs)
+        return r if r is not None else [""] * len(vrs)
+
+    def set_real(self, vrs, values):
+        self._guard("setReal", super().set_real, vrs, values)
+
+    def set_integer(self, vrs, values):
+        self._guard("setInteger", super().set_integer, vrs, values)
+
+    def set_boolean(self, vrs, values):
+        self._guard("setBoolean", super().set_boolean, vrs, values)
+
+    def set_string(self, vrs, values):
+        self._guard("setString", super().set_string, vrs, values)
+
+    # ------------------------------------------------------------- FMU state
+    _FMU_FIELDS = ("_speed", "_t0", "_failed", "_rejected", "_dirty", "_initialized", "_applied",
+                   "_end_warned", "_contact_warned", "_out", "_params", "_user_set")
+
+    def _get_fmu_state(self):
+        try:
+            s = {"format": STATE_FORMAT, "scenario_toml": self._scenario_toml,
+                 "built_params": dict(self._built_params), "sim": self.sim.get_state(),
+                 "sim_dt": self.sim.dt}
+            for k in self._FMU_FIELDS:
+                s[k] = copy.deepcopy(getattr(self, k))
+            return s
+        except Exception as exc:
+            self.log(f"getFMUstate failed: {type(exc).__name__}: {exc}", Fmi2Status.error)
+            return {"format": "invalid", "error": str(exc)}
+
+    def _set_fmu_state(self, state):
+        try:
+            if not isinstance(state, dict) or state.get("format") != STATE_FORMAT:
+                why = state.get("error", state.get("format")) if isinstance(state, dict) else type(state).__name__
+                raise ValueError(f"not a PSE FMU state ({why})")
+            if state["scenario_toml"] != self._scenario_toml:
+                # a state of an instance with other parameters: rebuild the model first
+                saved = self._params, self._user_set
+                self._params, self._user_set = dict(state["built_params"]), set(state["_user_set"])
+                try:
+                    self._build_model()
+                except Exception:
+                    self._params, self._user_set = saved
+                    raise
+            self.sim.set_state(state["sim"])
+            self.sim.dt = state["sim_dt"]
+            for k in self._FMU_FIELDS:
+                setattr(self, k, copy.deepcopy(state[k]))
+        except Exception as exc:
+            self.log(f"setFMUstate failed, state unchanged: {type(exc).__name__}: {exc}", Fmi2Status.error)
+
+    @staticmethod
+    def _fmu_state_to_bytes(state) -> bytes:
+        try:
+            return pickle.dumps(state, protocol=4)
+        except Exception:   # never raise into PythonFMU; an empty state is refused when set
+            return b""
+
+    @staticmethod
+    def _fmu_state_from_bytes(data: bytes):
+        try:
+            return _StateUnpickler(io.BytesIO(data)).load()
+        except Exception as exc:
+            return {"format": "invalid", "error": f"cannot deserialize: {exc}"}
+
+
+def _xml_float(x) -> str:
+    """A double as xs:double text, all 17 digits."""
+    x = float(x)
+    if math.isnan(x):
+        return "NaN"
+    if math.isinf(x):
+        return "INF" if x > 0 else "-INF"
+    return repr(x)
+
+
+def output_description(name: str) -> str:
+    if ".alpha[" in name:
+        return "in-plane libration angle of line i of tether j (paper eq. 7), rad"
+    if ".beta[" in name:
+        return "out-of-plane libration angle of line i of tether j (paper eq. 7), rad"
+    if name.endswith(".position"):
+        return "climber position: material coordinate p (unstretched arc length from the main satellite), m"
+    if name.endswith("tension_top"):
+        return "tension in the element at the main satellite, N"
+    if name.endswith("tension_bottom"):
+        return "tension in the element at the sub-satellite, N"
+    if name.startswith("separation["):
+        return "minimum distance between tether j and tether j+1 (segment to segment), m"
+    if name == "separation_min":
+        return "minimum separation over the internal steps of the last communication step, m"
+    return name

@@ -1,0 +1,543 @@
+"""PSE.fmu (FMI 2.0 co-simulation, PythonFMU): build, modelDescription, reference results
+(FMI cross-check layout) through fmpy, and the FMU behaviours (variable steps, state
+rollback and serialization, reset, independent instances, threads, bad input, climber
+limits, Newton failure, contact)."""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import shutil
+import subprocess
+import sys
+import textwrap
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from test_fmu_plugin import REF_ROOT, ROOT, assert_close, build, mark_fmu_loaded, rel_err
+
+pytest_plugins = ["test_fmu_plugin"]
+
+fmpy = pytest.importorskip("fmpy")
+pytest.importorskip("pythonfmu")
+
+OK, DISCARD = 0, 2
+WARNING, ERROR = 1, 3
+S1, S2 = "tether[1].climber[1].speed", "tether[2].climber[1].speed"
+P1, P2 = "tether[1].climber[1].position", "tether[2].climber[1].position"
+
+
+def direct(case="C", overrides=None):
+    from pse_taichi import Scenario, Simulation
+
+    return Simulation(Scenario.load(case).with_overrides(overrides))
+
+
+def same(a: dict, b: dict, names=None):
+    """Bit-for-bit equal outputs (NaN == NaN)."""
+    for n in names or a:
+        x, y = a[n], b[n]
+        assert x == y or (isinstance(x, float) and math.isnan(x) and math.isnan(y)), f"{n}: {x!r} != {y!r}"
+
+
+# ------------------------------------------------------------------ build
+def test_build_validate_and_model_description(pse_fmu):
+    from fmpy import read_model_description
+    from fmpy.validation import validate_fmu
+
+    assert validate_fmu(str(pse_fmu)) == []
+    md = read_model_description(str(pse_fmu))
+    cs = md.coSimulation
+    assert cs.modelIdentifier == "PSE"
+    assert cs.canHandleVariableCommunicationStepSize and cs.canGetAndSetFMUstate and cs.canSerializeFMUstate
+    assert float(md.defaultExperiment.startTime) == 0.0 and float(md.defaultExperiment.stepSize) == 10.0
+    units = {u.name: u for u in md.unitDefinitions}
+    assert {"rad", "m", "m/s", "N", "kg", "s"} <= set(units)
+    assert [d.name for d in units["rad"].displayUnits] == ["deg"]
+    assert units["rad"].displayUnits[0].factor == pytest.approx(180 / math.pi, rel=1e-15)
+    assert units["N"].baseUnit.kg == 1 and units["N"].baseUnit.m == 1 and units["N"].baseUnit.s == -2
+    v = {x.name: x for x in md.modelVariables}
+    assert v["tether[1].alpha[1]"].unit == "rad" and v["tether[1].alpha[1]"].displayUnit == "deg"
+    assert float(v["tether[2].beta[2]"].min) == -math.pi / 2
+    assert v[P1].unit == "m" and v[S1].unit == "m/s" and v["tether[1].tension_top"].unit == "N"
+    assert v["satellites.main_mass"].unit == "kg" and v["solver.dt"].unit == "s"
+    assert v[S1].causality == "input" and float(v[S1].start) == 50.0 and float(v[S2].start) == -50.0
+    outputs = [x for x in md.modelVariables if x.causality == "output"]
+    assert {x.name for x in outputs} == {
+        *(f"tether[{j}].{q}[{i}]" for j in (1, 2) for q in ("alpha", "beta") for i in (1, 2)),
+        P1, P2, *(f"tether[{j}].tension_{e}" for j in (1, 2) for e in ("top", "bottom")),
+        "separation[1]", "separation_min", "contact"}
+    assert all(x.initial == "exact" and x.start is not None for x in outputs)
+    assert v["contact"].type == "Boolean" and v["contact"].variability == "discrete"
+    params = [x for x in md.modelVariables if x.causality == "parameter"]
+    assert {x.name for x in params if x.variability == "tunable"} == {"solver.dt"}
+    assert all(x.variability in ("fixed", "tunable") for x in params)
+    assert {x.name for x in params} >= {"orbit.radius", "tether.length", "tether.youngs_modulus", "tether.area",
+                                        "tether.spacing_top", "tether.spacing_bottom", "satellites.main_mass",
+                                        "satellites.sub_mass", "tether[1].climber[1].mass",
+                                        "tether[2].climber[1].start", "solver.integrator", "solver.dt"}
+    assert v["solver.integrator"].type == "String" and v["solver.integrator"].start == "bdf2"
+    assert [u.variable.name for u in md.initialUnknowns] == ["tether.EA"]
+    assert {d.name for d in md.initialUnknowns[0].dependencies} == {"tether.youngs_modulus", "tether.area"}
+    assert all(u.dependencies == [] for u in md.outputs)   # no direct feedthrough
+    # start values carry all 17 digits of the initial equilibrium
+    from pse_taichi import Scenario, Simulation
+
+    o = Simulation(Scenario.load("C")).outputs()
+    assert float(v["tether[1].alpha[1]"].start) == o["tether[1].alpha[1]"]
+    with zipfile.ZipFile(pse_fmu) as z:
+        names = set(z.namelist())
+        module = z.read("resources/slavemodule.txt").decode().strip()
+    assert module.startswith("pse_slave_") and f"resources/{module}.py" in names
+    assert {"resources/scenario.toml", "resources/python/pse_taichi/simulation.py",
+            "resources/python/pse_taichi/kernels.py", "binaries/linux64/PSE.so"} <= names
+    assert not any("__pycache__" in n for n in names)
+
+
+def test_cli_build(tmp_path, capsys):
+    from pse_fmu.build import register
+
+    p = argparse.ArgumentParser(prog="pse")
+    register(p.add_subparsers(dest="command", required=True))
+    out = tmp_path / "sub" / "MyPSE.fmu"
+    args = p.parse_args(["fmu", "build", "D", "-o", str(out), "--set", "climber.1.mass=2000",
+                         "--model-name", "MyPSE"])
+    assert args.func(args) == 0 and out.is_file()
+    from fmpy import read_model_description
+
+    md = read_model_description(str(out))
+    assert md.coSimulation.modelIdentifier == "MyPSE"
+    v = {x.name: x for x in md.modelVariables}
+    assert float(v["tether[1].climber[1].mass"].start) == 2000.0
+    assert float(v[S1].start) == -50.0          # case D: tether 1 goes down
+    args = p.parse_args(["fmu", "build", "no_such_case", "-o", str(tmp_path / "x.fmu")])
+    assert args.func(args) == 2
+    assert "no preset or file" in capsys.readouterr().err
+    args = p.parse_args(["fmu", "build"])       # default: preset C, PSE.fmu
+    assert args.scenario == "C" and args.out == "PSE.fmu"
+
+
+def test_register_under_the_pse_command_line():
+    from pse_fmu.build import register
+    from pse_taichi.cli import build_parser
+
+    p = build_parser()
+    sub = next(a for a in p._actions if isinstance(a, argparse._SubParsersAction))
+    if "fmu" not in sub.choices:        # until pse_taichi.cli calls register() itself
+        register(sub)
+    args = p.parse_args(["fmu", "build", "C", "-o", "x.fmu"])
+    assert args.func.__module__ == "pse_fmu.build" and args.out == "x.fmu"
+    assert p.parse_args(["fmu", "build-drive"]).out == "ClimberDrive.fmu"
+
+
+# ------------------------------------------------------------------ reference results
+@pytest.mark.parametrize("case", ["C", "D"])
+def test_reference_results(case, fmu_dir, tmp_path):
+    from fmpy import simulate_fmu
+    from fmpy.cross_check.validate_vendor_repo import validate_test_fmu
+    from fmpy.util import read_csv, read_ref_opt_file
+
+    from pse_fmu.reference import model_dir
+    from pse_taichi import Scenario, simulate
+
+    ref_dir = model_dir(REF_ROOT, case)
+    name = f"PSE_{case}"
+    fmu = build(case, fmu_dir, model_name=name)
+    # the cross-check layout, with the FMU in it, passes fmpy's cross-check validation
+    layout = tmp_path / ref_dir.relative_to(REF_ROOT)
+    shutil.copytree(ref_dir, layout)
+    shutil.copy2(fmu, layout / f"{name}.fmu")
+    assert validate_test_fmu(str(layout)) == []
+
+    opt = read_ref_opt_file(str(ref_dir / f"{name}_ref.opt"))
+    ref = read_csv(str(ref_dir / f"{name}_ref.csv"))
+    inputs = read_csv(str(ref_dir / f"{name}_in.csv"))
+    res = simulate_fmu(str(fmu), start_time=opt["StartTime"], stop_time=opt["StopTime"],
+                       output_interval=opt["StepSize"], input=inputs)
+    names = [n for n in ref.dtype.names if n != "time"]
+    assert list(res["time"]) == list(ref["time"])
+    assert_close(res, ref, names, rtol=opt["RelTol"])
+    # ... and the direct Python API run of the same scenario
+    d = simulate(Scenario.load(case), t_end=opt["StopTime"], output_interval=opt["StepSize"])
+    assert assert_close(res, d.series, names, rtol=1e-9) == 0.0   # in fact bit for bit
+    assert d.status == "completed"
+
+
+# ------------------------------------------------------------------ behaviour
+def test_variable_communication_steps_and_tunable_dt(pse_fmu, instances):
+    inst = instances(pse_fmu, start={})
+    sim = direct()
+    steps = [1.0, 2.5, 0.5, 6.0, 10.0, 3.3, 0.7, 5.0]
+    for k, h in enumerate(steps):
+        if k == 5:
+            inst.set("solver.dt", 0.5)     # tunable: smaller internal steps from here on
+            sim.dt = 0.5
+        assert inst.step(h) == OK
+        sim.advance(sim.t + h)
+        same(inst.outputs(), sim.outputs())
+    assert inst.t == pytest.approx(sum(steps))
+
+
+def test_rollback_and_serialized_state_reproduce_bit_for_bit(pse_fmu, instances):
+    a = instances(pse_fmu, start={})
+    for _ in range(5):
+        assert a.step(10.0) == OK
+    state = a.fmu.getFMUstate()
+    assert not a.rec.find("getFMUstate failed"), a.rec.find("getFMUstate failed")
+    blob = a.fmu.serializeFMUstate(state)
+    assert len(blob) > 1000
+
+    def future(inst):
+        rows = []
+        for k in range(6):
+            if k == 2:
+                inst.set(S1, 20.0)     # an input change inside the redone stretch
+            assert inst.step(10.0) == OK, inst.rec.messages[-3:]
+            rows.append(inst.outputs())
+        return rows
+
+    first = future(a)
+    a.fmu.setFMUstate(state)
+    a.t = 50.0
+    assert a.get(S1) == 50.0                      # inputs are part of the state
+    second = future(a)
+    for x, y in zip(first, second):
+        same(x, y)
+    # deserialized into the same and into a fresh instance
+    st2 = a.fmu.deSerializeFMUstate(blob)
+    a.fmu.setFMUstate(st2)
+    a.t = 50.0
+    for x, y in zip(first, future(a)):
+        same(x, y)
+    b = instances(pse_fmu, name="other", start={})
+    st3 = b.fmu.deSerializeFMUstate(blob)
+    b.fmu.setFMUstate(st3)
+    b.t = 50.0
+    for x, y in zip(first, future(b)):
+        same(x, y)
+    for s in (state, st2):
+        a.fmu.freeFMUstate(s)
+    b.fmu.freeFMUstate(st3)
+
+
+def test_serialized_state_with_other_parameters_rebuilds_the_model(pse_fmu, instances):
+    a = instances(pse_fmu, start={"tether[1].climber[1].mass": 3000.0, "tether.elements": 4})
+    for _ in range(3):
+        assert a.step(10.0) == OK
+    blob = a.fmu.serializeFMUstate(a.fmu.getFMUstate())
+    ref = [a.outputs() for _ in range(3) if a.step(10.0) == OK]
+    b = instances(pse_fmu, name="b", start={})
+    b.fmu.setFMUstate(b.fmu.deSerializeFMUstate(blob))
+    assert b.get("tether[1].climber[1].mass") == 3000.0 and b.get("tether.elements") == 4
+    b.t = 30.0
+    for r in ref:
+        assert b.step(10.0) == OK
+        same(r, b.outputs())
+    # a corrupted blob is refused (logged), the state stays
+    before = b.outputs()
+    b.fmu.setFMUstate(b.fmu.deSerializeFMUstate(b"\x80\x04garbage"))
+    assert b.rec.find("setFMUstate failed", ERROR)
+    same(before, b.outputs())
+
+
+def test_reset(pse_fmu, instances):
+    fresh = instances(pse_fmu, name="fresh", start={})
+    a = instances(pse_fmu, start={S1: 10.0})
+    for _ in range(4):
+        a.step(10.0)
+    a.fmu.reset()
+    a.initialize()
+    assert a.get(S1) == 50.0                      # back to its start value
+    for _ in range(4):
+        assert a.step(10.0) == OK and fresh.step(10.0) == OK
+    same(a.outputs(), fresh.outputs())
+
+
+def test_two_instances_in_one_process_are_independent(pse_fmu, instances):
+    def alone(start, speeds):
+        i = instances(pse_fmu, name="alone", start=start)
+        i.set(S1, speeds[0])
+        i.set(S2, speeds[1])
+        rows = [i.outputs() for _ in range(6) if i.step(10.0) == OK]
+        i.close()
+        return rows
+
+    ra = alone({}, (50.0, -50.0))
+    rb = alone({"tether[1].climber[1].mass": 3000.0}, (10.0, -20.0))
+    a = instances(pse_fmu, name="a", start={})
+    b = instances(pse_fmu, name="b", start={"tether[1].climber[1].mass": 3000.0}, unzip=a.dir)  # same binary
+    b.set(S1, 10.0)
+    b.set(S2, -20.0)
+    for k in range(6):
+        assert a.step(10.0) == OK
+        assert b.step(10.0) == OK
+        same(a.outputs(), ra[k])
+        same(b.outputs(), rb[k])
+    assert ra[-1][P1] != rb[-1][P1]
+
+
+def test_start_time_offset(pse_fmu, instances):
+    a = instances(pse_fmu).initialize(t0=1000.0)
+    b = instances(pse_fmu, name="b", start={})
+    for _ in range(3):
+        assert a.step(10.0) == OK and b.step(10.0) == OK
+    assert a.t == 1030.0
+    same(a.outputs(), b.outputs())
+
+
+def test_parameters_reach_the_model(pse_fmu, instances):
+    over = {"tether[1].climber[1].mass": 2500.0, "satellites.sub_mass": 2e4, "tether.spacing_bottom": 12e3,
+            "tether[2].climber[1].start": 150e3, "solver.integrator": "euler", "solver.dt": 2.0,
+            "tether.youngs_modulus": 80e9}
+    keys = {"tether[1].climber[1].mass": "climber.1.mass", "satellites.sub_mass": "satellites.sub_mass",
+            "tether.spacing_bottom": "tether.spacing_bottom", "tether[2].climber[1].start": "climber.2.start",
+            "solver.integrator": "solver.integrator", "solver.dt": "solver.dt",
+            "tether.youngs_modulus": "tether.youngs_modulus"}
+    inst = instances(pse_fmu, start=over)
+    assert inst.get("tether.EA") == 80e9 * 2e-6
+    sim = direct("C", {keys[k]: v for k, v in over.items()})
+    for _ in range(3):
+        assert inst.step(10.0) == OK
+        sim.advance(sim.t + 10.0)
+        same(inst.outputs(), sim.outputs())
+    assert inst.get(P2) == 150e3 + 30 * 50.0
+
+
+def test_bad_input_is_discarded_and_changes_nothing(pse_fmu, instances):
+    a = instances(pse_fmu, start={})
+    good = instances(pse_fmu, name="good", start={})
+    assert a.step(10.0) == OK and good.step(10.0) == OK
+    before = a.outputs()
+    for bad in (math.nan, math.inf, -math.inf):
+        a.rec.clear()
+        a.set(S1, bad)
+        assert a.step(10.0) == DISCARD
+        assert a.rec.find("is not finite", ERROR)
+        same(before, a.outputs())
+    a.set(S1, 50.0)
+    for h in (0.0, -1.0, math.nan, math.inf):
+        a.rec.clear()
+        assert a.step(h) == DISCARD
+        assert a.rec.find("communication step size", ERROR)
+    a.rec.clear()
+    assert a.step(10.0, t=5.0) == DISCARD               # not the current time
+    assert a.rec.find("is not the current time", ERROR)
+    assert a.step(10.0, t=20.0) == DISCARD
+    same(before, a.outputs())
+    # nothing changed: the same future as an instance that never saw the bad calls
+    for _ in range(3):
+        assert a.step(10.0) == OK and good.step(10.0) == OK
+        same(a.outputs(), good.outputs())
+    # a bad tunable value is refused and holds the run until it is fixed
+    a.rec.clear()
+    a.set("solver.dt", -1.0)
+    assert a.get("solver.dt") == 1.0 and a.rec.find("rejected", ERROR)
+    assert a.step(10.0) == DISCARD
+    a.set("solver.dt", 1.0)
+    assert a.step(10.0) == OK and good.step(10.0) == OK
+    same(a.outputs(), good.outputs())
+    # a fixed parameter after initialization: refused, nothing changes, the run goes on
+    a.rec.clear()
+    a.set("tether.length", 2e6)
+    assert a.get("tether.length") == 1e6 and a.rec.find("before exitInitializationMode", ERROR)
+    assert a.step(10.0) == OK and good.step(10.0) == OK
+    same(a.outputs(), good.outputs())
+    # an unknown value reference does not kill the instance (PythonFMU would make it fatal)
+    assert math.isnan(a.fmu.getReal([10 ** 6])[0]) and a.rec.find("getReal", ERROR)
+    assert a.step(10.0) == OK
+
+
+@pytest.mark.parametrize("name, value, why", [
+    ("tether.length", -1.0, "must be > 0"),
+    ("orbit.eccentricity", 1.5, "must be in [0, 1)"),
+    ("solver.integrator", "rk4", "must be 'bdf2' or 'euler'"),
+    ("tether[1].climber[1].start", 2e6, "strictly inside"),
+    ("tether[1].climber[1].start", 50e3, "on its track"),
+    ("satellites.main_mass", math.nan, "finite"),
+    ("tether.elements", 0, ">= 1"),
+])
+def test_parameter_out_of_range(pse_fmu, instances, name, value, why):
+    inst = instances(pse_fmu, start={name: value})
+    default = {"tether.length": 1e6, "orbit.eccentricity": 0.0, "solver.integrator": "bdf2",
+               "tether[1].climber[1].start": 9e5, "satellites.main_mass": 1e7, "tether.elements": 2}[name]
+    assert inst.get(name) == default                    # the old value is kept
+    assert inst.rec.find("rejected", ERROR) and inst.rec.find(why)
+    before = inst.outputs()
+    assert inst.step(10.0) == DISCARD
+    assert inst.rec.find("rejected parameter values", ERROR)
+    same(before, inst.outputs())
+
+
+def test_model_that_cannot_be_built_is_discarded(pse_fmu, instances):
+    # one element per tether cannot hold a climber node
+    inst = instances(pse_fmu, start={"tether.elements": 1})
+    assert inst.rec.find("cannot be built", ERROR)
+    assert inst.step(10.0) == DISCARD
+
+
+def test_track_clipped_by_the_mesh_is_a_warning(pse_fmu, instances):
+    # 20 elements: the climber's neighbouring node is 50 km above it (its track: 800 km)
+    inst = instances(pse_fmu, start={"tether.elements": 20, S1: 1000.0, S2: 0.0})
+    assert inst.rec.find("is clipped to", WARNING)
+    for _ in range(6):
+        assert inst.step(10.0) == OK
+    assert inst.rec.find("end of its track", WARNING)
+    assert inst.get(P1) == pytest.approx(850.1e3, abs=1e-6)
+
+
+def test_climber_driven_past_its_end_stops_there(pse_fmu, instances):
+    inst = instances(pse_fmu, start={"tether[1].climber[1].position_min": 899e3,
+                                     "tether[2].climber[1].position_max": 100.5e3})
+    for _ in range(5):
+        assert inst.step(10.0) == OK
+    assert inst.get(P1) == 899e3 and inst.get(P2) == 100.5e3
+    warn = inst.rec.find("end of its track", WARNING)
+    assert len(warn) == 2 and "tether 1" in " ".join(warn) and "tether 2" in " ".join(warn)
+    inst.set(S1, -50.0)                                # reversing moves it away again
+    assert inst.step(10.0) == OK
+    assert inst.get(P1) == 899e3 + 500.0
+
+
+def test_newton_failure_is_a_discard_at_the_last_good_step(pse_fmu, instances):
+    # one Newton iteration cannot reach a tolerance of 1e-15 L = 1 nm
+    inst = instances(pse_fmu, start={"solver.max_iterations": 1, "solver.tolerance": 1e-15,
+                                     "solver.max_retries": 1})
+    before = inst.outputs()
+    assert inst.step(10.0) == DISCARD
+    assert inst.rec.find("Newton did not converge", ERROR) and inst.rec.find("last good step")
+    same(before, inst.outputs())
+    assert inst.fmu.getRealStatus(2) == 0.0            # fmi2LastSuccessfulTime
+
+
+@pytest.mark.parametrize("stop", [True, False])
+def test_contact(pse_fmu, instances, stop):
+    # contact distance above the initial separation (9997.65 m): contact in the first step
+    inst = instances(pse_fmu, start={"contact.distance": 9999.0, "contact.stop": stop})
+    assert not inst.get("contact")
+    status = inst.step(10.0)
+    assert bool(inst.get("contact"))
+    assert inst.rec.find("tether contact", WARNING)
+    if stop:
+        assert status == DISCARD and inst.step(10.0) == DISCARD     # the FMU stopped at t = 1 s
+    else:
+        assert status == OK and inst.step(10.0) == OK
+        assert len(inst.rec.find("tether contact")) == 1
+
+
+THREAD_SCRIPT = r"""
+import json, sys, threading
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+fmu_path = sys.argv[1]
+md = read_model_description(fmu_path)
+d = extract(fmu_path)
+vr = {v.name: v.valueReference for v in md.modelVariables}
+f = FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier="PSE", instanceName="t")
+f.instantiate()                       # main thread: builds the model, compiles the kernels
+f.setupExperiment(startTime=0.0); f.enterInitializationMode(); f.exitInitializationMode()
+out = {}
+def work():
+    try:
+        t = 0.0
+        for _ in range(5):
+            f.doStep(t, 10.0); t += 10.0
+        out["alpha"] = f.getReal([vr["tether[1].alpha[1]"]])[0]
+        out["thread"] = threading.get_ident() != threading.main_thread().ident
+    except Exception as e:
+        out["error"] = repr(e)
+th = threading.Thread(target=work); th.start(); th.join()
+f.terminate(); f.freeInstance()
+import pse_taichi
+out["pse_taichi"] = pse_taichi.__file__
+print("RESULT " + json.dumps(out), flush=True)
+"""
+
+
+def test_fresh_process_bundled_model_and_steps_from_another_thread(pse_fmu, tmp_path):
+    """A fresh interpreter that has not imported pse_taichi: the FMU imports its bundled
+    copy (from the cache directory), compiles the kernels when instantiated and then
+    steps from a worker thread."""
+    env = dict(os.environ, PSE_FMU_CACHE=str(tmp_path / "cache"))
+    env.pop("PYTHONPATH", None)
+    script = tmp_path / "thread_host.py"
+    script.write_text(THREAD_SCRIPT)
+    p = subprocess.run([sys.executable, str(script), str(pse_fmu)], capture_output=True, text=True, env=env,
+                       cwd=tmp_path, timeout=300)
+    line = [x for x in p.stdout.splitlines() if x.startswith("RESULT ")]
+    assert line, p.stdout + p.stderr
+    out = json.loads(line[0][7:])
+    assert "error" not in out and out["thread"]
+    assert out["pse_taichi"].startswith(str(tmp_path / "cache"))
+    sim = direct()
+    sim.advance(50.0)
+    assert out["alpha"] == sim.outputs()["tether[1].alpha[1]"]
+    assert p.returncode == 0, p.stderr[-2000:]
+
+
+@pytest.mark.parametrize("case", ["J", "L"])
+def test_moving_mesh_and_two_climbers_per_tether_match_the_direct_api(case, fmu_dir):
+    """J: remeshing on; L: two climbers per tether (inputs numbered from the top down)."""
+    from fmpy import read_model_description, simulate_fmu
+
+    from pse_fmu.reference import inputs_of
+    from pse_taichi import Scenario, simulate
+
+    sc = Scenario.load(case)
+    fmu = build(case, fmu_dir, model_name=f"PSE_{case}")
+    md = read_model_description(str(fmu))
+    starts = {v.name: float(v.start) for v in md.modelVariables if v.causality == "input"}
+    assert starts == inputs_of(sc)
+    if case == "L":
+        assert starts == {"tether[1].climber[1].speed": 50.0, "tether[1].climber[2].speed": 50.0,
+                          "tether[2].climber[1].speed": -50.0, "tether[2].climber[2].speed": -50.0}
+        pos = {v.name: float(v.start) for v in md.modelVariables if v.name.endswith("].start")}
+        assert pos["tether[1].climber[2].start"] == 910e3 and pos["tether[2].climber[1].start"] == 90e3
+    res = simulate_fmu(str(fmu), stop_time=50.0, output_interval=10.0)
+    d = simulate(sc, t_end=50.0, output_interval=10.0)
+    assert assert_close(res, d.series, d.names, rtol=1e-9) == 0.0
+
+
+def test_non_python_host(pse_fmu, tmp_path):
+    """cosim/c_host/pse_host.c: dlopen + FMI C calls, libpython preloaded (docs/fmu.md)."""
+    import sysconfig
+
+    gcc = shutil.which("gcc") or shutil.which("cc")
+    libpy = Path(sysconfig.get_config_var("LIBDIR") or "") / (sysconfig.get_config_var("LDLIBRARY") or "")
+    if not gcc or not sysconfig.get_config_var("Py_ENABLE_SHARED") or not libpy.is_file():
+        pytest.skip("needs a C compiler and a shared libpython")
+    from fmpy import read_model_description
+
+    inc = Path(fmpy.__file__).parent / "c-code"
+    exe = tmp_path / "pse_host"
+    subprocess.run([gcc, "-O2", f"-I{inc}", str(ROOT / "cosim" / "c_host" / "pse_host.c"), "-ldl", "-o", str(exe)],
+                   check=True, capture_output=True)
+    unzip = tmp_path / "PSE"
+    with zipfile.ZipFile(pse_fmu) as z:
+        z.extractall(unzip)
+    md = read_model_description(str(pse_fmu))
+    names = ["tether[1].alpha[1]", P1, P2, "separation[1]"]
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    env = dict(os.environ, LD_PRELOAD=str(libpy), PYTHONPATH=sysconfig.get_paths()["purelib"],
+               PSE_FMU_CACHE=str(tmp_path / "cache"))
+    p = subprocess.run([str(exe), str(unzip), "PSE", "30", "10", *(str(vr[n]) for n in names)],
+                       capture_output=True, text=True, env=env, timeout=300)
+    assert p.returncode == 0, p.stderr[-3000:]
+    rows = [list(map(float, line.split(","))) for line in p.stdout.split()]
+    assert [r[0] for r in rows] == [0.0, 10.0, 20.0, 30.0]
+    sim = direct()
+    for r in rows:
+        sim.advance(r[0])
+        o = sim.outputs()
+        assert r[1:] == [o[n] for n in names]
+
+
+def test_climbers_driven_into_each_other_is_a_discard(fmu_dir, instances):
+    fmu = build("L", fmu_dir, model_name="PSE_L")
+    inst = instances(fmu, start={"tether[1].climber[1].speed": 0.0, "tether[1].climber[2].speed": 50.0})
+    status = [inst.step(50.0) for _ in range(4)]
+    assert status == [OK, OK, OK, DISCARD]          # 10 km apart, closing at 50 m/s
+    assert inst.rec.find("meet", ERROR) and inst.rec.find("last good step", ERROR)

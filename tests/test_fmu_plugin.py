@@ -1,0 +1,223 @@
+"""Shared fixtures and session hooks of the FMU tests (a local pytest plugin, no tests here).
+
+FMU test modules load it with ``pytest_plugins = ["test_fmu_plugin"]``.
+
+- Session fixtures build each FMU once per test session into a session temp directory.
+- Clean exit: a process that loaded PythonFMU 0.7.0 FMUs can abort at exit with heap
+  corruption: its library destructor finalizes an interpreter it started while OpenBLAS
+  (SciPy) threads shut down (measured with a C host, see docs/fmu.md), and its error
+  path for a Python exception releases Python objects that its destructor releases
+  again.  Once an FMU has been loaded in this process, an ``atexit`` handler registered
+  after the session ends (so it runs first) runs the other ``atexit`` handlers, flushes
+  stdout/stderr and ends the process with ``os._exit(<pytest's exit status>)``: the
+  interpreter finalization and the shared-library destructors are skipped; every report
+  (terminal, junit xml, cache) has been written by then.  ``PSE_FMU_HARD_EXIT=0`` turns
+  this off.
+"""
+from __future__ import annotations
+
+import atexit
+import math
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+REF_ROOT = ROOT / "tests" / "data" / "fmu"
+_state = {"fmu_loaded": False, "exitstatus": None}
+
+
+def mark_fmu_loaded() -> None:
+    """Call before loading an FMU into this process (turns on the clean exit)."""
+    _state["fmu_loaded"] = True
+
+
+def _hard_exit() -> None:
+    try:
+        atexit.unregister(_hard_exit)
+        atexit._run_exitfuncs()
+    except Exception:  # pragma: no cover
+        pass
+    for s in (sys.stdout, sys.stderr, sys.__stdout__, sys.__stderr__):
+        try:
+            s.flush()
+        except Exception:  # pragma: no cover
+            pass
+    os._exit(_state["exitstatus"])
+
+
+def pytest_sessionfinish(session, exitstatus):
+    _state["exitstatus"] = int(exitstatus)
+    if _state["fmu_loaded"] and os.environ.get("PSE_FMU_HARD_EXIT", "1") != "0":
+        atexit.register(_hard_exit)
+
+
+# ------------------------------------------------------------------ fixtures
+@pytest.fixture(scope="session")
+def fmu_dir(tmp_path_factory) -> Path:
+    return tmp_path_factory.mktemp("fmus")
+
+
+_built: dict[str, Path] = {}
+
+
+def build(case: str, where: Path, model_name: str = "PSE", **kw) -> Path:
+    from pse_fmu.build import build_fmu
+
+    mark_fmu_loaded()
+    key = f"{case}:{model_name}:{sorted(kw.items())}"
+    if key not in _built:
+        _built[key] = build_fmu(case, where / f"{model_name}.fmu", model_name=model_name, **kw)
+    return _built[key]
+
+
+@pytest.fixture(scope="session")
+def pse_fmu(fmu_dir) -> Path:
+    """PSE.fmu from preset C (the default build)."""
+    mark_fmu_loaded()
+    return build("C", fmu_dir)
+
+
+@pytest.fixture(scope="session")
+def drive_fmu(fmu_dir) -> Path:
+    from pse_fmu.build import build_drive_fmu
+
+    mark_fmu_loaded()
+    if "drive" not in _built:
+        _built["drive"] = build_drive_fmu(fmu_dir / "ClimberDrive.fmu")
+    return _built["drive"]
+
+
+# ------------------------------------------------------------------ helpers
+class Recorder:
+    """fmi2 logger callback that keeps (status, category, message)."""
+
+    def __init__(self):
+        from fmpy.fmi2 import fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2CallbackAllocateMemoryTYPE, \
+            fmi2CallbackFreeMemoryTYPE
+        from fmpy import calloc, free
+
+        self.messages: list[tuple[int, str, str]] = []
+
+        def log(_env, _inst, status, category, message):
+            self.messages.append((status, (category or b"").decode(), (message or b"").decode()))
+
+        self._log = fmi2CallbackLoggerTYPE(log)
+        self.callbacks = fmi2CallbackFunctions()
+        self.callbacks.logger = self._log
+        self.callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        self.callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+
+    def find(self, text: str, status: int | None = None) -> list[str]:
+        return [m for s, _c, m in self.messages if text in m and (status is None or s == status)]
+
+    def clear(self):
+        self.messages.clear()
+
+
+class Instance:
+    """One FMU2Slave instance with name-based access (frees itself on close)."""
+
+    def __init__(self, fmu_path: Path, name: str = "pse", start: dict | None = None, logging: bool = True,
+                 unzip: str | None = None):
+        from fmpy import extract, read_model_description
+        from fmpy.fmi2 import FMU2Slave
+
+        mark_fmu_loaded()
+        self.md = read_model_description(str(fmu_path))
+        self.dir = unzip or extract(str(fmu_path))
+        self._own_dir = unzip is None
+        self.vars = {v.name: v for v in self.md.modelVariables}
+        self.rec = Recorder()
+        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.dir,
+                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
+        self.fmu.instantiate(callbacks=self.rec.callbacks, loggingOn=logging)
+        self.t = 0.0
+        self.closed = False
+        if start is not None:
+            self.initialize(start)
+
+    def initialize(self, start: dict | None = None, t0: float = 0.0):
+        self.fmu.setupExperiment(startTime=t0)
+        self.fmu.enterInitializationMode()
+        for k, v in (start or {}).items():
+            self.set(k, v)
+        self.fmu.exitInitializationMode()
+        self.t = t0
+        return self
+
+    def set(self, name, value):
+        v = self.vars[name]
+        {"Real": self.fmu.setReal, "Integer": self.fmu.setInteger, "Boolean": self.fmu.setBoolean,
+         "String": self.fmu.setString}[v.type]([v.valueReference], [value])
+
+    def get(self, name):
+        v = self.vars[name]
+        if v.type == "String":
+            return self.fmu.getString([v.valueReference])[0].decode()
+        return {"Real": self.fmu.getReal, "Integer": self.fmu.getInteger, "Boolean": self.fmu.getBoolean,
+                "String": self.fmu.getString}[v.type]([v.valueReference])[0]
+
+    def outputs(self) -> dict:
+        return {n: self.get(n) for n, v in self.vars.items() if v.causality == "output"}
+
+    def step(self, h: float, t: float | None = None) -> int:
+        """doStep from the current time (or t); returns the fmi2Status (0 ok, 2 discard, ...)."""
+        from fmpy.fmi1 import FMICallException
+
+        t = self.t if t is None else t
+        try:
+            self.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=h)
+        except FMICallException as exc:
+            return exc.status
+        self.t = t + h
+        return 0
+
+    def close(self):
+        if not self.closed:
+            self.closed = True
+            try:
+                self.fmu.terminate()
+            except Exception:
+                pass
+            self.fmu.freeInstance()
+            if self._own_dir:
+                import shutil
+
+                shutil.rmtree(self.dir, ignore_errors=True)
+
+
+@pytest.fixture
+def instances():
+    """Factory of Instance objects, all freed at the end of the test."""
+    made = []
+
+    def make(*a, **kw):
+        inst = Instance(*a, **kw)
+        made.append(inst)
+        return inst
+
+    yield make
+    for inst in reversed(made):
+        inst.close()
+
+
+def rel_err(a, b, scale=None) -> float:
+    """max |a - b| / max(|b|) per signal (signals that are all 0 compare absolutely)."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    s = np.max(np.abs(b)) if scale is None else scale
+    d = np.max(np.abs(a - b)) if a.size else 0.0
+    return d / s if s > 0 else d
+
+
+def assert_close(result, reference, names, rtol=1e-9):
+    worst = {}
+    for n in names:
+        e = rel_err(result[n], reference[n])
+        worst[n] = e
+    bad = {n: e for n, e in worst.items() if not e <= rtol or math.isnan(e)}
+    assert not bad, f"relative differences above {rtol}: {bad}"
+    return max(worst.values()) if worst else 0.0
