@@ -79,3 +79,25 @@ def n_steps(t_end: float, step: float) -> int:
     if n * step < t_end - 1e-9 * step:
         raise ValueError(f"t_end {t_end} is not a multiple of the step {step}")
     return n
+
+
+def system_main(argv, description: str, run_system, default_out: str, label: str) -> int:
+    """Command line shared by the system examples: build PSE.fmu + drives, run, write CSV."""
+    import argparse
+    import tempfile
+    import time
+
+    p = argparse.ArgumentParser(description=description)
+    p.add_argument("--t-end", type=float, default=300.0, help="end time, s (default 300)")
+    p.add_argument("--workdir", help="directory with PSE.fmu and ClimberDrive.fmu (built there if missing)")
+    p.add_argument("--osp", default=str(OSP_FILE), help="system structure file (default: cosim/OspSystemStructure.xml)")
+    p.add_argument("--out", default=default_out, help="result CSV")
+    args = p.parse_args(argv)
+    with tempfile.TemporaryDirectory(prefix="pse_system_") as tmp:
+        osp = build_system(args.workdir or tmp, osp_file=args.osp)
+        wall = time.perf_counter()
+        names, rows = run_system(osp, args.t_end)
+        wall = time.perf_counter() - wall
+    write_rows(args.out, names, rows)
+    print(f"{label}: {args.t_end:g} s simulated in {wall:.2f} s wall; wrote {args.out}")
+    return 0

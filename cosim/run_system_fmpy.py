@@ -13,14 +13,11 @@ Without ``--workdir`` the FMUs are built (preset C) into a temporary directory.
 """
 from __future__ import annotations
 
-import argparse
 import sys
-import tempfile
-import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import OSP_FILE, build_system, n_steps, read_osp, write_rows  # noqa: E402
+from _common import n_steps, read_osp, system_main  # noqa: E402
 
 
 def _vr_type(md):
@@ -113,20 +110,7 @@ def run_system(osp_file: str | Path, t_end: float, record: list[tuple[str, str]]
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[1])
-    p.add_argument("--t-end", type=float, default=300.0, help="end time, s (default 300)")
-    p.add_argument("--workdir", help="directory with PSE.fmu and ClimberDrive.fmu (built there if missing)")
-    p.add_argument("--osp", default=str(OSP_FILE), help="system structure file (default: cosim/OspSystemStructure.xml)")
-    p.add_argument("--out", default="results/system_fmpy.csv", help="result CSV")
-    args = p.parse_args(argv)
-    with tempfile.TemporaryDirectory(prefix="pse_system_") as tmp:
-        osp = build_system(args.workdir or tmp, osp_file=args.osp)
-        wall = time.perf_counter()
-        names, rows = run_system(osp, args.t_end)
-        wall = time.perf_counter() - wall
-    write_rows(args.out, names, rows)
-    print(f"fmpy FMU2Slave master: {args.t_end:g} s simulated in {wall:.2f} s wall; wrote {args.out}")
-    return 0
+    return system_main(argv, __doc__.splitlines()[1], run_system, "results/system_fmpy.csv", "fmpy FMU2Slave master")
 
 
 if __name__ == "__main__":

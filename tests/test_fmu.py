@@ -11,14 +11,12 @@ import os
 import shutil
 import subprocess
 import sys
-import textwrap
 import zipfile
 from pathlib import Path
 
-import numpy as np
 import pytest
 
-from test_fmu_plugin import REF_ROOT, ROOT, assert_close, build, mark_fmu_loaded, rel_err
+from test_fmu_plugin import REF_ROOT, ROOT, assert_close, build
 
 pytest_plugins = ["test_fmu_plugin"]
 
