@@ -16,7 +16,7 @@ def _progress(total: float, enabled: bool):
     from tqdm import tqdm
 
     return tqdm(total=total, unit="s", unit_scale=False, dynamic_ncols=True,
-                bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} s sim [{elapsed}<{remaining}, {postfix}]")
+                bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} s simulated [{elapsed}<{remaining}{postfix}]")
 
 
 def cmd_run(args) -> int:
