@@ -4,7 +4,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: venv test test-slow demo bench clean
+.PHONY: venv test test-slow demo bench fmu clean
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -26,6 +26,15 @@ test-slow: $(STAMP)
 demo: $(STAMP)
 	mkdir -p results/C
 	TI_SKIP_VERSION_CHECK=ON $(BIN)/pse run C --out results/C/C.csv --out results/C/C.npz --plot results/C
+
+## benchmark suite (benchmarks/README.md): tables + benchmarks/results/*.json;
+## BENCH_ARGS=--quick for the fast variant (a few minutes)
+bench: $(STAMP)
+	TI_SKIP_VERSION_CHECK=ON $(BIN)/python benchmarks/bench.py $(BENCH_ARGS)
+
+## PSE.fmu (FMI 2.0 co-simulation) from preset C; see docs/fmu.md
+fmu: $(STAMP)
+	TI_SKIP_VERSION_CHECK=ON $(BIN)/pse fmu build C -o PSE.fmu
 
 clean:
 	rm -rf $(VENV) results .pytest_cache

@@ -1,0 +1,877 @@
+"""Benchmark suite of the PSE simulator: speed, solver profile and accuracy.
+
+    python benchmarks/bench.py            # full suite (make bench), ~20-30 min on 2 cores
+    python benchmarks/bench.py --quick    # a few minutes: shorter spans, extrapolated
+
+Sections (each can be skipped, see --help):
+
+main     cases C and J (J: remeshing, tether contact; run on through contact with
+         contact.stop = false) at the preset settings (BDF2, dt = 1 s, the full 16 000 s
+         transfer; --quick: 2000 s, extrapolated) and at the paper's settings (Backward
+         Euler, dt = 0.001 s, a short span, extrapolated per simulated second).  Wall time,
+         real-time factor, steps, Newton iterations per step; the share of the stepping time
+         in the element kernel, the assembly, the sparse LU (factorization and solves) and
+         the rest, from a *separate* run with timer wrappers (the timed runs are plain); the
+         max |alpha| error against a converged BDF2 reference of the same span.
+order    Backward Euler at dt = 1, 0.5, 0.25 s (quick: 1, 0.5) over the preset span against
+         the same BDF2 reference: observed order, and the error of the paper's dt = 0.001 s
+         over the span extrapolated from it where the order is ~1 (labelled so).
+scaling  one tether (preset ``single``, climber at rest) with 8 ... 4096 elements: wall
+         time per step and per Newton iteration, its profile, and the Taichi element kernel
+         against the NumPy reference implementation (pse_taichi.element_numpy).
+startup  import + Taichi init + first kernel compile, with the offline cache warm and cold
+         (TI_OFFLINE_CACHE_FILE_PATH pointed at an empty temporary directory).
+rss      peak resident memory of a case J transfer, in a subprocess.
+
+Results are printed as tables and written to benchmarks/results/<mode>-<stamp>.json.
+"""
+
+import argparse
+import datetime as _dt
+import json
+import math
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("TI_SKIP_VERSION_CHECK", "ON")
+
+import numpy as np  # noqa: E402
+import scipy  # noqa: E402
+import scipy.sparse.linalg as spla  # noqa: E402
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+sys.path.insert(0, str(ROOT))
+
+from pse_taichi import Scenario, simulate  # noqa: E402
+from pse_taichi import assembly as _assembly  # noqa: E402
+from pse_taichi import element_numpy as _ref  # noqa: E402
+from pse_taichi import kernels as _kernels  # noqa: E402
+from pse_taichi import simulation as _simulation  # noqa: E402
+from pse_taichi.studies import alpha_error  # noqa: E402
+
+FULL_SPAN = 16000.0  # s, the full transfer (climbers 800 km at 50 m/s)
+
+perf = time.perf_counter
+
+
+# ----------------------------------------------------------------------------------------
+# Exclusive-time profiler: monkeypatched timer wrappers (no cProfile)
+# ----------------------------------------------------------------------------------------
+class Profiler:
+    """Wraps the functions of interest with perf_counter timers while active.
+
+    Times are *exclusive*: a wrapped call inside another wrapped call (the kernel inside
+    a remeshing event, say) is charged to the inner category only.  Categories:
+
+    kernel        ElementEvaluator.evaluate (the Taichi launch, residual and Jacobian)
+    assembly      NewtonSystem.assemble (bincount scatter, support constraints)
+    factorize     scipy.sparse.linalg.splu
+    solve         SuperLU.solve (back substitution), via a proxy of the LU object
+    step_python   Simulation.step outside the calls above (predictor, history, updates)
+    contact       Simulation._check_contact (separations, gaps)
+    observables   Simulation.outputs / diagnostics / snapshot (output rows)
+    remesh        Simulation._remesh outside the calls above (plan, apply, rebuild)
+    velocity_jump Simulation.velocity_jump outside the calls above (climber kinks)
+    other         the measured wall minus all of the above (advance loop, simulate)
+
+    Counting starts when a Simulation has been constructed (the equilibrium solve of
+    set-up is excluded); ``reset()`` restarts it by hand.  Overhead: ~1 us per call.
+    """
+
+    CATS = ("kernel", "assembly", "factorize", "solve", "step_python", "contact", "observables",
+            "remesh", "velocity_jump")
+
+    def __init__(self):
+        self.reset()
+        self._saved = []
+
+    def reset(self):
+        self.time = {c: 0.0 for c in self.CATS}
+        self.calls = {c: 0 for c in self.CATS}
+        self._stack = []
+
+    def _enter(self):
+        self._stack.append(0.0)  # child time
+        return perf()
+
+    def _exit(self, cat, t0):
+        total = perf() - t0
+        child = self._stack.pop()
+        self.time[cat] += total - child
+        self.calls[cat] += 1
+        if self._stack:
+            self._stack[-1] += total
+
+    def _wrap(self, cat, fn):
+        prof = self
+
+        def wrapper(*args, **kwargs):
+            t0 = prof._enter()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                prof._exit(cat, t0)
+
+        wrapper.__wrapped__ = fn
+        return wrapper
+
+    def _patch(self, owner, name, new):
+        self._saved.append((owner, name, getattr(owner, name)))
+        setattr(owner, name, new)
+
+    def __enter__(self):
+        prof = self
+        Sim = _simulation.Simulation
+        self._patch(_kernels.ElementEvaluator, "evaluate", self._wrap("kernel", _kernels.ElementEvaluator.evaluate))
+        self._patch(_assembly.NewtonSystem, "assemble", self._wrap("assembly", _assembly.NewtonSystem.assemble))
+        orig_splu = spla.splu
+
+        class TimedLU:
+            __slots__ = ("lu",)
+
+            def __init__(self, lu):
+                self.lu = lu
+
+            def solve(self, *a, **k):
+                t0 = prof._enter()
+                try:
+                    return self.lu.solve(*a, **k)
+                finally:
+                    prof._exit("solve", t0)
+
+            def __getattr__(self, name):
+                return getattr(self.lu, name)
+
+        def splu(*a, **k):
+            t0 = prof._enter()
+            try:
+                lu = orig_splu(*a, **k)
+            finally:
+                prof._exit("factorize", t0)
+            return TimedLU(lu)
+
+        self._patch(spla, "splu", splu)
+        self._patch(Sim, "step", self._wrap("step_python", Sim.step))
+        self._patch(Sim, "_check_contact", self._wrap("contact", Sim._check_contact))
+        for name in ("outputs", "diagnostics", "snapshot"):
+            self._patch(Sim, name, self._wrap("observables", getattr(Sim, name)))
+        self._patch(Sim, "_remesh", self._wrap("remesh", Sim._remesh))
+        self._patch(Sim, "velocity_jump", self._wrap("velocity_jump", Sim.velocity_jump))
+        orig_init = Sim.__init__
+
+        def init(sim, *a, **k):
+            orig_init(sim, *a, **k)
+            prof.reset()  # exclude the set-up (equilibrium) from the profile
+
+        self._patch(Sim, "__init__", init)
+        return self
+
+    def __exit__(self, *exc):
+        for owner, name, fn in reversed(self._saved):
+            setattr(owner, name, fn)
+        self._saved = []
+        return False
+
+    def shares(self, wall: float) -> dict:
+        t = dict(self.time)
+        t["other"] = max(wall - sum(t.values()), 0.0)
+        out = {k: v / wall for k, v in t.items()}
+        out["linear"] = out["factorize"] + out["solve"]
+        out["rest"] = 1.0 - out["kernel"] - out["assembly"] - out["linear"]
+        return {"wall": wall, "seconds": t, "share": out, "calls": dict(self.calls)}
+
+
+# ----------------------------------------------------------------------------------------
+# helpers
+# ----------------------------------------------------------------------------------------
+def log(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def jsonable(x):
+    if isinstance(x, dict):
+        return {str(k): jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [jsonable(v) for v in x]
+    if isinstance(x, (np.floating, np.integer)):
+        return x.item()
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+def machine_info() -> dict:
+    try:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
+                                text=True, timeout=10).stdout.strip()
+    except Exception:  # pragma: no cover
+        commit = ""
+    import taichi as ti
+    return {"platform": platform.platform(), "processor": platform.processor(), "cpus": os.cpu_count(),
+            "python": platform.python_version(), "numpy": np.__version__, "scipy": scipy.__version__,
+            "taichi": ".".join(map(str, ti.__version__)), "commit": commit, "loadavg_start": os.getloadavg()}
+
+
+def case_scenario(case: str, overrides: dict) -> Scenario:
+    over = dict(overrides)
+    if case == "J":
+        over["contact.stop"] = False  # go on through the contact (t ~ 14 662 s)
+    return Scenario.load(case).with_overrides(over)
+
+
+def alpha_error_until(result, reference, t_max: float) -> float:
+    """alpha_error restricted to output times t <= t_max (NaN if none)."""
+    keep = result.time <= t_max + 1e-9
+    if not keep.any():
+        return math.nan
+    err = 0.0
+    for n in result.names:
+        if ".alpha[" in n:
+            ref = np.interp(result.time[keep], reference.time, reference[n])
+            err = max(err, float(np.max(np.abs(result[n][keep] - ref))))
+    return err
+
+
+def first_event_time(result, kinds) -> float:
+    return next((e.time for e in result.events if e.kind in kinds), math.inf)
+
+
+def timed_simulate(sc: Scenario, profile: bool = False):
+    """simulate() with the stepping wall (total minus set-up); optionally profiled."""
+    if profile:
+        with Profiler() as prof:
+            r = simulate(sc)
+        stepping = r.stats["wall_time"] - r.stats["setup_time"]
+        return r, stepping, prof.shares(stepping)
+    r = simulate(sc)
+    return r, r.stats["wall_time"] - r.stats["setup_time"], None
+
+
+def best_of(fn, min_time: float = 0.3, min_reps: int = 3, max_reps: int = 200) -> float:
+    """Min wall time of one call of fn over repetitions (at least min_reps, ~min_time s)."""
+    best = math.inf
+    spent = 0.0
+    reps = 0
+    while reps < min_reps or (spent < min_time and reps < max_reps):
+        t0 = perf()
+        fn()
+        dt = perf() - t0
+        best = min(best, dt)
+        spent += dt
+        reps += 1
+    return best
+
+
+# ----------------------------------------------------------------------------------------
+# 1. main: cases C and J, preset and paper settings
+# ----------------------------------------------------------------------------------------
+def bench_main(args) -> list[dict]:
+    rows = []
+    quick = args.quick
+    preset_span = args.preset_span or (2000.0 if quick else FULL_SPAN)
+    paper_span = args.paper_span or (2.0 if quick else 5.0)
+    settings = [
+        # label, integrator, dt, span, output interval, reference dt, reference-check dt, repeats
+        ("preset", "bdf2", 1.0, preset_span, 10.0, args.ref_dt, 2 * args.ref_dt, 2 if quick else 1),
+        ("paper", "euler", 0.001, paper_span, 0.1, args.paper_ref_dt, 2 * args.paper_ref_dt, 3),
+    ]
+    # warm-up: compile the kernel (or load it from the offline cache) outside any timing
+    simulate(Scenario.load("C").with_overrides({"solver.t_end": 2.0}))
+    for case in args.cases:
+        for label, integ, dt, span, dto, ref_dt, chk_dt, reps in settings:
+            base = {"solver.t_end": span, "solver.output_interval": dto}
+            sc = case_scenario(case, {**base, "solver.integrator": integ, "solver.dt": dt})
+            log(f"[main] {case} {label}: {integ} dt={dt} over {span:g} s, {reps} timed run(s)")
+            runs = []
+            for _ in range(reps):
+                r, stepping, _ = timed_simulate(sc)
+                runs.append((stepping, r))
+            stepping, r = min(runs, key=lambda x: x[0])
+            log(f"[main]   stepping {stepping:.2f} s (runs: {', '.join(f'{s:.2f}' for s, _ in runs)}); profiled run")
+            _rp, stepping_prof, prof = timed_simulate(sc, profile=True)
+            log(f"[main]   reference bdf2 dt={ref_dt} and check dt={chk_dt}")
+            t0 = perf()
+            ref = simulate(case_scenario(case, {**base, "solver.integrator": "bdf2", "solver.dt": ref_dt}))
+            ref_wall = perf() - t0
+            chk = simulate(case_scenario(case, {**base, "solver.integrator": "bdf2", "solver.dt": chk_dt}))
+            err = alpha_error(r, ref)
+            if label == "preset":
+                args.refs[case] = (ref, span)
+            t_contact = first_event_time(ref, ("contact",))
+            t_remesh = first_event_time(ref, ("divide", "merge"))
+            err_split = {"before_first_remesh": alpha_error_until(r, ref, t_remesh - 1e-6),
+                         "first_remesh_time": t_remesh,
+                         "before_contact": alpha_error_until(r, ref, t_contact - 1e-6),
+                         "contact_time": t_contact}
+            ref_err = alpha_error(chk, ref) / 3.0  # Richardson: error of ref ~ |chk - ref| / (2^2 - 1)
+            st = r.stats
+            setup = st["setup_time"]
+            extrapolated = span < FULL_SPAN * (1 - 1e-9)
+            row = {
+                "case": case, "settings": label, "integrator": integ, "dt": dt, "span": span,
+                "extrapolated": extrapolated, "status": r.status,
+                "wall_span": stepping + setup, "setup": setup, "stepping_wall": stepping,
+                "stepping_wall_runs": [s for s, _ in runs],
+                "wall_full_transfer": setup + stepping * FULL_SPAN / span,
+                "rtf": span / stepping, "steps": st["steps"], "newton_iterations": st["newton_iterations"],
+                "factorizations": st["factorizations"], "newton_per_step": st["newton_iterations"] / st["steps"],
+                "wall_per_newton": stepping / st["newton_iterations"],
+                "remesh": {k: v for k, v in st.items() if k.startswith("remesh_")},
+                "contact": str(r.first_contact()) if r.first_contact() else None,
+                "profile": prof, "profiled_stepping_wall": stepping_prof,
+                "contact_times": {"run": first_event_time(r, ("contact",)), "reference": t_contact,
+                                  "check": first_event_time(chk, ("contact",))},
+                "alpha_error": err, "alpha_error_split": err_split, "reference": {"integrator": "bdf2", "dt": ref_dt, "wall": ref_wall,
+                                                  "status": ref.status, "self_error_estimate": ref_err,
+                                                  "check_dt": chk_dt,
+                                                  "contact": str(ref.first_contact()) if ref.first_contact() else None,
+                                                  "check_contact": (str(chk.first_contact()) if chk.first_contact()
+                                                                    else None)},
+                "peak_alpha": max(float(np.max(np.abs(ref[n]))) for n in ref.names if ".alpha[" in n),
+            }
+            rows.append(row)
+            log(f"[main]   -> RTF {row['rtf']:.1f}, {row['newton_per_step']:.2f} it/step, "
+                f"alpha error {err:.2e} rad (ref self-error ~{ref_err:.1e})")
+    return rows
+
+
+def bench_order(args) -> list[dict]:
+    """Backward Euler at dt = 1, 0.5 (, 0.25) s over the preset span against the preset's
+    BDF2 reference: the max |alpha| error over the whole span and over its first 3/4, the
+    observed order of the finest pair, and the error of the paper's dt = 0.001 s
+    extrapolated from it -- only where the observed order is ~1 (asymptotic range)."""
+    rows = []
+    span_default = args.preset_span or (2000.0 if args.quick else FULL_SPAN)
+    dts = (1.0, 0.5) if args.quick else (1.0, 0.5, 0.25)
+    for case in args.cases:
+        ref, span = args.refs.get(case, (None, span_default))
+        base = {"solver.t_end": span, "solver.output_interval": 10.0}
+        if ref is None:
+            ref = simulate(case_scenario(case, {**base, "solver.integrator": "bdf2", "solver.dt": args.ref_dt}))
+        t_early = 0.75 * span
+        errs = {}
+        for dt in dts:
+            log(f"[order] {case}: euler dt={dt} over {span:g} s")
+            r = simulate(case_scenario(case, {**base, "solver.integrator": "euler", "solver.dt": dt}))
+            errs[dt] = (alpha_error(r, ref), alpha_error_until(r, ref, t_early))
+            rows.append({"case": case, "span": span, "t_early": t_early, "integrator": "euler", "dt": dt,
+                         "alpha_error": errs[dt][0], "alpha_error_early": errs[dt][1],
+                         "stepping_wall": r.stats["wall_time"] - r.stats["setup_time"], "steps": r.stats["steps"],
+                         "newton_per_step": r.stats["newton_iterations"] / r.stats["steps"],
+                         "contact": str(r.first_contact()) if r.first_contact() else None})
+        d1, d2 = dts[-2], dts[-1]
+        row = {"case": case, "span": span, "t_early": t_early, "integrator": "euler", "dt": 0.001,
+               "extrapolated": True, "from_dts": [d1, d2]}
+        for k, key in ((0, "whole"), (1, "early")):
+            e1, e2 = errs[d1][k], errs[d2][k]
+            order = math.log(e1 / e2) / math.log(d1 / d2) if e1 > 0 and e2 > 0 else math.nan
+            ok = 0.7 <= order <= 1.3
+            row[f"order_{key}"] = order
+            row[f"alpha_error_{key}"] = e2 * (0.001 / d2) ** order if ok else math.nan
+        rows.append(row)
+    return rows
+
+
+def print_order(rows, echo=print):
+    echo("")
+    echo("Backward Euler accuracy over the preset span vs the BDF2 reference of the main table; "
+         "dt = 0.001 extrapolated (observed order of the two finest dt) only where that order is 0.7-1.3")
+    hdr = (f"{'case':4s} {'span s':>7s} {'settings':17s} {'max|dalpha| rad':>16s} {'t<=3/4 span':>12s} "
+           f"{'stepping s':>10s} {'Newton/step':>11s}")
+    echo(hdr)
+    echo("-" * len(hdr))
+
+    def fmt(x):
+        return f"{x:.3e}" if math.isfinite(x) else "n/a"
+    for r in rows:
+        sett = f"euler dt={r['dt']:g}"
+        if r.get("extrapolated"):
+            echo(f"{r['case']:4s} {r['span']:7g} {sett:17s} {fmt(r['alpha_error_whole']):>16s} "
+                 f"{fmt(r['alpha_error_early']):>12s}  extrapolated (observed order: whole span "
+                 f"{r['order_whole']:.2f}, t<=3/4 span {r['order_early']:.2f}; n/a = not asymptotic)")
+        else:
+            echo(f"{r['case']:4s} {r['span']:7g} {sett:17s} {r['alpha_error']:16.3e} {r['alpha_error_early']:12.3e} "
+                 f"{r['stepping_wall']:10.2f} {r['newton_per_step']:11.3f}")
+
+
+def print_main(rows, echo=print):
+    echo("")
+    echo("Main: wall time, real-time factor (simulated s / stepping wall s), Newton iterations, accuracy")
+    echo("  wall(16000 s) = set-up + stepping; 'extrap' = stepping wall of the span scaled to 16 000 s")
+    hdr = (f"{'case':4s} {'settings':16s} {'span s':>7s} {'wall(span) s':>12s} {'setup s':>7s} "
+           f"{'wall(16000 s) s':>16s} {'RTF':>8s} {'steps':>7s} {'Newton/step':>11s} {'ms/Newton':>9s} "
+           f"{'max|dalpha| rad':>15s} {'vs reference':>16s}")
+    echo(hdr)
+    echo("-" * len(hdr))
+    for r in rows:
+        sett = f"{r['integrator']} dt={r['dt']:g}"
+        full = f"{r['wall_full_transfer']:.1f}" + (" extrap" if r["extrapolated"] else "       ")
+        echo(f"{r['case']:4s} {sett:16s} {r['span']:7g} {r['wall_span']:12.2f} {r['setup']:7.2f} {full:>16s} "
+             f"{r['rtf']:8.2f} {r['steps']:7d} {r['newton_per_step']:11.3f} {1e3 * r['wall_per_newton']:9.3f} "
+             f"{r['alpha_error']:15.3e} {'bdf2 dt=' + format(r['reference']['dt'], 'g'):>16s}")
+    echo("")
+    echo("Accuracy detail: max|dalpha| (rad) over the whole span, before the reference's first remesh "
+         "event and before its first contact; reference self-error ~ |ref(2 dt_ref) - ref(dt_ref)| / 3")
+    hdr = (f"{'case':4s} {'settings':16s} {'whole span':>11s} {'pre-remesh':>11s} {'(t remesh)':>10s} "
+           f"{'pre-contact':>11s} {'(t contact)':>11s} {'ref self-err':>12s} {'peak|alpha|':>11s} "
+           f"{'contact t: run / ref / ref(2dt)':>32s}")
+    echo(hdr)
+    echo("-" * len(hdr))
+    for r in rows:
+        e = r["alpha_error_split"]
+        ct = r["contact_times"]
+        sett = f"{r['integrator']} dt={r['dt']:g}"
+        echo(f"{r['case']:4s} {sett:16s} {r['alpha_error']:11.3e} {e['before_first_remesh']:11.3e} "
+             f"{e['first_remesh_time']:10.1f} {e['before_contact']:11.3e} {e['contact_time']:11.1f} "
+             f"{r['reference']['self_error_estimate']:12.2e} {r['peak_alpha']:11.4f} "
+             f"{' / '.join(format(x, '.1f') if math.isfinite(x) else 'none' for x in ct.values()):>32s}")
+    echo("")
+    echo("Profile (separate run with timer wrappers; exclusive times, % of the stepping wall)")
+    hdr = (f"{'case':4s} {'settings':16s} {'kernel':>7s} {'assembly':>8s} {'linear':>7s} {'(factor':>8s} "
+           f"{'solve)':>7s} {'rest':>6s} | rest = {'step-py':>7s} {'contact':>7s} {'observ':>7s} "
+           f"{'remesh':>7s} {'v-jump':>7s} {'other':>6s} | {'overhead':>8s}")
+    echo(hdr)
+    echo("-" * len(hdr))
+    for r in rows:
+        s = r["profile"]["share"]
+        sett = f"{r['integrator']} dt={r['dt']:g}"
+        ovh = r["profiled_stepping_wall"] / r["stepping_wall"] - 1.0
+        echo(f"{r['case']:4s} {sett:16s} {100 * s['kernel']:6.1f}% {100 * s['assembly']:7.1f}% "
+             f"{100 * s['linear']:6.1f}% {100 * s['factorize']:7.1f}% {100 * s['solve']:6.1f}% "
+             f"{100 * s['rest']:5.1f}% |        {100 * s['step_python']:6.1f}% {100 * s['contact']:6.1f}% "
+             f"{100 * s['observables']:6.1f}% {100 * s['remesh']:6.1f}% {100 * s['velocity_jump']:6.1f}% "
+             f"{100 * s['other']:5.1f}% | {100 * ovh:+7.1f}%")
+    echo("  overhead: profiled stepping wall / timed stepping wall - 1 (wrappers + machine noise)")
+    echo("")
+    echo("Per call (profiled run), microseconds: kernel/assembly per Newton iteration, factor/solve per call, "
+         "Python of step() per iteration, contact check per step")
+    hdr = (f"{'case':4s} {'settings':16s} {'kernel':>8s} {'assembly':>9s} {'factor':>8s} {'solve':>8s} "
+           f"{'step-py/it':>10s} {'contact/step':>12s} {'ms/step':>8s}")
+    echo(hdr)
+    echo("-" * len(hdr))
+    for r in rows:
+        p = r["profile"]
+        sec, calls = p["seconds"], p["calls"]
+        sett = f"{r['integrator']} dt={r['dt']:g}"
+
+        def us(c):
+            return 1e6 * sec[c] / calls[c] if calls[c] else math.nan
+        echo(f"{r['case']:4s} {sett:16s} {us('kernel'):8.1f} {us('assembly'):9.1f} {us('factorize'):8.1f} "
+             f"{us('solve'):8.1f} {1e6 * sec['step_python'] / r['newton_iterations']:10.1f} "
+             f"{us('contact'):12.1f} {1e3 * p['wall'] / r['steps']:8.3f}")
+
+
+# ----------------------------------------------------------------------------------------
+# 2. scaling: one tether, 8 ... 4096 elements, climber at rest
+# ----------------------------------------------------------------------------------------
+def numpy_element(sim, sv, sa, jacobian=True):
+    en = sim.mesh.elem_nodes
+    prop = sim.mesh.elem_prop
+    q, v, a = sim.q, sim.v, sim.acc
+    qe, ve, ae = (np.concatenate([x[en[:, 0]], x[en[:, 1]]], axis=1) for x in (q, v, a))
+    mu = sim.mu
+    r = _ref.element_residual(qe, ve, ae, prop[:, 0], prop[:, 1], prop[:, 2], mu)
+    J = _ref.element_jacobian(qe, ve, ae, prop[:, 0], prop[:, 1], prop[:, 2], mu, sv, sa) if jacobian else None
+    _ref.node_residual(q[:, :3], a[:, :3], sim.mesh.node_mass, mu)
+    return r, J
+
+
+def bench_scaling(args) -> list[dict]:
+    rows = []
+    steps = args.scaling_steps or (10 if args.quick else 20)
+    for n in args.elements:
+        sc = Scenario.load("single").with_overrides({"tether.elements": n, "climber.1.speed": 0.0})
+        log(f"[scaling] {n} elements: set-up (equilibrium)")
+        row = {"elements": n, "steps": steps}
+        try:
+            t0 = perf()
+            sim = _simulation.Simulation(sc)
+            row["setup"] = perf() - t0
+            dt = sim.dt
+            sim.advance(sim.t + 2 * dt)  # warm-up
+            it0 = sim.stats["newton_iterations"]
+            per = []
+            for _ in range(steps):
+                t0 = perf()
+                sim.advance(sim.t + dt)
+                per.append(perf() - t0)
+            iters = sim.stats["newton_iterations"] - it0
+            row.update(nodes=sim.mesh.n_nodes, unknowns=sim.newton.n, nnz=sim.newton.nnz,
+                       step_min=min(per), step_median=float(np.median(per)), step_total=sum(per),
+                       newton_iterations=iters, per_newton=sum(per) / iters)
+            with Profiler() as prof:
+                t0 = perf()
+                for _ in range(steps):
+                    sim.advance(sim.t + dt)
+                wall = perf() - t0
+            row["profile"] = prof.shares(wall)
+            # element kernel: Taichi (residual + Jacobian, 8x8 per element) vs NumPy reference
+            sv, sa = 1.5, 2.25  # BDF2 c0/h and (c0/h)^2 at h = 1 s
+            ev = sim.ev
+            ev.evaluate(sim.q, sim.v, sim.acc, sv, sa, jacobian=True)
+            r_np, J_np = numpy_element(sim, sv, sa)
+            scale_J = np.abs(J_np).max(axis=(1, 2), keepdims=True)
+            row["kernel_vs_numpy_maxrel_jac"] = float(np.max(np.abs(ev.elem_jac - J_np) / scale_J))
+            row["taichi_jac"] = best_of(lambda: ev.evaluate(sim.q, sim.v, sim.acc, sv, sa, jacobian=True))
+            row["taichi_res"] = best_of(lambda: ev.evaluate(sim.q, sim.v, sim.acc, sv, sa, jacobian=False))
+            row["numpy_jac"] = best_of(lambda: numpy_element(sim, sv, sa, True), min_time=0.3, min_reps=3)
+            row["numpy_res"] = best_of(lambda: numpy_element(sim, sv, sa, False), min_time=0.3, min_reps=3)
+            row["status"] = "ok"
+        except Exception as exc:  # report, do not hide
+            row["status"] = f"failed: {type(exc).__name__}: {exc}"
+            log(f"[scaling]   {row['status']}")
+        rows.append(row)
+    return rows
+
+
+def print_scaling(rows, echo=print):
+    echo("")
+    echo("Scaling: preset 'single' (1 tether), climber at rest, BDF2 dt = 1 s; per step after 2 warm-up steps")
+    hdr = (f"{'elements':>8s} {'unknowns':>8s} {'setup s':>8s} {'ms/step min':>11s} {'ms/step med':>11s} "
+           f"{'Newton/step':>11s} {'ms/Newton':>9s} {'kernel':>7s} {'assem':>6s} {'linear':>7s} {'rest':>6s} | "
+           f"{'Taichi ms':>9s} {'NumPy ms':>9s} {'NumPy/Ti':>8s} | {'Ti res ms':>9s} {'NumPy res':>9s} {'ratio':>6s}")
+    echo(hdr)
+    echo("-" * len(hdr))
+    for r in rows:
+        if r["status"] != "ok":
+            echo(f"{r['elements']:8d} {r['status']}")
+            continue
+        s = r["profile"]["share"]
+        echo(f"{r['elements']:8d} {r['unknowns']:8d} {r['setup']:8.2f} {1e3 * r['step_min']:11.3f} "
+             f"{1e3 * r['step_median']:11.3f} {r['newton_iterations'] / r['steps']:11.2f} "
+             f"{1e3 * r['per_newton']:9.3f} {100 * s['kernel']:6.1f}% {100 * s['assembly']:5.1f}% "
+             f"{100 * s['linear']:6.1f}% {100 * s['rest']:5.1f}% | {1e3 * r['taichi_jac']:9.3f} "
+             f"{1e3 * r['numpy_jac']:9.2f} {r['numpy_jac'] / r['taichi_jac']:8.1f} | {1e3 * r['taichi_res']:9.3f} "
+             f"{1e3 * r['numpy_res']:9.2f} {r['numpy_res'] / r['taichi_res']:6.1f}")
+    echo("  setup: Simulation() incl. the equilibrium solve (excluded from the per-step times)")
+    echo("  Taichi/NumPy: one evaluation of all elements (+ lumped masses) with the 8x8 Jacobians "
+         "(NumPy: complex step), min of repeats; 'res': residual only")
+
+
+# ----------------------------------------------------------------------------------------
+# 3. start-up
+# ----------------------------------------------------------------------------------------
+STARTUP_SNIPPET = r"""
+import json, time, resource
+def _hwm_kib():
+    # VmHWM: peak RSS of this process image (ru_maxrss would also count the parent's RSS
+    # at fork time: Linux keeps the high-water mark across fork + execve)
+    try:
+        for line in open("/proc/self/status"):
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1])
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+t0 = time.perf_counter()
+import numpy as np
+import pse_taichi
+from pse_taichi import kernels
+t1 = time.perf_counter()
+kernels.init_taichi()
+t2 = time.perf_counter()
+en = np.array([[0, 1]], np.int32)
+prop = np.array([[2.88e-3, 1.44e5, 0.0]])
+mass = np.array([1e7, 1e4])
+q = np.array([[4.3e7, 0.0, 0.0, 0.0], [4.2e7, 0.0, 0.0, 1e6]])
+ev = kernels.ElementEvaluator(en, prop, mass, 3.986e14)
+ev.evaluate(q, q * 0, q * 0, 1.0, 1.0)
+t3 = time.perf_counter()
+ev.evaluate(q, q * 0, q * 0, 1.0, 1.0)
+t4 = time.perf_counter()
+print(json.dumps({"import": t1 - t0, "init": t2 - t1, "first_kernel": t3 - t2, "second_kernel": t4 - t3,
+                  "inside": t4 - t0, "maxrss_kib": _hwm_kib(),
+                  "ru_maxrss_kib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}))
+"""
+
+
+def _run_startup(env) -> dict:
+    t0 = perf()
+    p = subprocess.run([sys.executable, "-c", STARTUP_SNIPPET], cwd=ROOT, env=env, capture_output=True,
+                       text=True, timeout=600)
+    wall = perf() - t0
+    if p.returncode != 0:
+        raise RuntimeError(p.stderr[-2000:])
+    out = json.loads(p.stdout.strip().splitlines()[-1])
+    out["process_wall"] = wall
+    return out
+
+
+def bench_startup(args) -> dict:
+    """Cold and warm start in a private cache directory (the default one, ~/.cache/taichi,
+    is shared by every Taichi process of the user and may be rewritten meanwhile); the
+    default location is measured too, for reference."""
+    env = dict(os.environ, TI_SKIP_VERSION_CHECK="ON")
+    env.pop("TI_OFFLINE_CACHE_FILE_PATH", None)
+    with tempfile.TemporaryDirectory(prefix="ticache-") as tmp:
+        env_priv = dict(env, TI_OFFLINE_CACHE_FILE_PATH=tmp)
+        log("[startup] private cache dir (TI_OFFLINE_CACHE_FILE_PATH): cold run, then 2 warm runs")
+        cold = _run_startup(env_priv)
+        files = [f for f in Path(tmp).rglob("*") if f.is_file()]
+        cache_bytes = sum(f.stat().st_size for f in files)
+        warm = [_run_startup(env_priv) for _ in range(2)]
+    log("[startup] default cache location, 2 runs")
+    default = [_run_startup(env) for _ in range(2)]
+    return {"cold": cold, "warm_runs": warm, "warm": warm[0], "default_runs": default, "default": default[1],
+            "cold_cache_files": len(files), "cold_cache_bytes": cache_bytes,
+            "cache_mechanism": "env TI_OFFLINE_CACHE_FILE_PATH (ti.init reads TI_<KEY> for every CompileConfig "
+                               "key; pse_taichi's ti.init call does not pass offline_cache_file_path)"}
+
+
+def print_startup(s, echo=print):
+    echo("")
+    echo("Start-up: python -c 'import pse_taichi; init_taichi(); first kernel call' (seconds)")
+    hdr = (f"{'offline cache':44s} {'process':>8s} {'import':>7s} {'ti.init':>7s} {'1st kernel':>10s} "
+           f"{'2nd kernel':>10s} {'RSS MiB':>8s}")
+    echo(hdr)
+    echo("-" * len(hdr))
+    for label, r in (("cold (empty private dir)", s["cold"]),
+                     ("warm (same dir, next run = 2nd run)", s["warm"]),
+                     ("warm (same dir, 3rd run)", s["warm_runs"][1]),
+                     ("default dir ~/.cache/taichi (2nd of 2 runs)", s["default"])):
+        echo(f"{label:44s} {r['process_wall']:8.2f} {r['import']:7.2f} {r['init']:7.2f} {r['first_kernel']:10.3f} "
+             f"{r['second_kernel']:10.5f} {r['maxrss_kib'] / 1024:8.1f}")
+    echo(f"  cold run wrote {s['cold_cache_files']} cache files ({s['cold_cache_bytes'] / 1024:.0f} KiB) into "
+         f"the private dir; default-dir runs: {', '.join(format(r['process_wall'], '.2f') for r in s['default_runs'])} s")
+    echo("  process = subprocess wall incl. interpreter start; 1st kernel = ElementEvaluator + first "
+         "evaluate (compile, or load from the cache + LLVM codegen)")
+
+
+# ----------------------------------------------------------------------------------------
+# 3b. kernel launch overhead (empty kernels with the evaluator's signature)
+# ----------------------------------------------------------------------------------------
+def bench_launch(args) -> dict:
+    import taichi as ti
+    _kernels.init_taichi()
+    f64 = ti.f64
+
+    def nd(k, dt=f64):
+        return ti.types.ndarray(dtype=dt, ndim=k)
+
+    @ti.kernel
+    def empty14(q: nd(2), v: nd(2), a: nd(2), en: nd(2, ti.i32), ep: nd(2), nm: nd(1), sc: nd(2), mu: f64,
+                wj: ti.i32, er: nd(2), ej: nd(3), et: nd(1), nr: nd(2), nj: nd(3)):
+        for e in range(en.shape[0]):
+            er[e, 0] = q[e, 0]
+        for n in range(nm.shape[0]):
+            nr[n, 0] = a[n, 0]
+
+    @ti.kernel
+    def empty4(qva: nd(3), en: nd(2, ti.i32), prop: nd(2), mu: f64, wj: ti.i32, out: nd(2)):
+        for e in range(en.shape[0]):
+            out[e, 0] = qva[0, e, 0]
+        for n in range(prop.shape[0]):
+            out[n, 1] = qva[1, n, 0]
+
+    @ti.kernel
+    def empty1(q: nd(2)):
+        for e in range(q.shape[0]):
+            q[e, 0] += 1.0
+
+    N, E = 9, 8
+    q = np.zeros((N, 4))
+    en = np.c_[np.arange(E), np.arange(1, E + 1)].astype(np.int32)
+    a14 = (q, q.copy(), q.copy(), en, np.zeros((E, 3)), np.zeros(N), np.zeros((3, 4)), 1.0, 1, np.zeros((E, 8)),
+           np.zeros((E, 8, 8)), np.zeros(E), np.zeros((N, 3)), np.zeros((N, 3, 3)))
+    a4 = (np.zeros((3, N, 4)), en, np.zeros((N, 3)), 1.0, 1, np.zeros((N, 85)))
+    ev = _kernels.ElementEvaluator(en, np.tile([2.88e-3, 1.44e5, 0.0], (E, 1)), np.zeros(N), 3.986e14)
+    q[:, 0] = 4.3e7 - np.linspace(0, 1e6, N)
+    q[:, 3] = np.linspace(0, 1e6, N)
+    out = {}
+    for name, fn in (("evaluate (8 elements, jacobian)", lambda: ev.evaluate(q, q * 0, q * 0, 1.5, 2.25)),
+                     ("empty kernel, same 12 ndarray + 2 scalar args", lambda: empty14(*a14)),
+                     ("empty kernel, 4 ndarray + 2 scalar args (packed)", lambda: empty4(*a4)),
+                     ("empty kernel, 1 ndarray arg", lambda: empty1(q))):
+        fn()
+        ts = []
+        for _ in range(2000):
+            t0 = perf()
+            fn()
+            ts.append(perf() - t0)
+        out[name] = {"min": min(ts), "median": float(np.median(ts))}
+    return out
+
+
+def print_launch(r, echo=print):
+    echo("")
+    echo("Kernel launch overhead (2000 calls each, microseconds)")
+    hdr = f"{'kernel':52s} {'min':>7s} {'median':>7s}"
+    echo(hdr)
+    echo("-" * len(hdr))
+    for k, v in r.items():
+        echo(f"{k:52s} {1e6 * v['min']:7.1f} {1e6 * v['median']:7.1f}")
+
+
+# ----------------------------------------------------------------------------------------
+# 4. peak RSS of a case J transfer
+# ----------------------------------------------------------------------------------------
+RSS_SNIPPET = r"""
+import json, resource, sys, time
+def _hwm_kib():
+    # VmHWM: peak RSS of this process image (ru_maxrss would also count the parent's RSS
+    # at fork time: Linux keeps the high-water mark across fork + execve)
+    try:
+        for line in open("/proc/self/status"):
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1])
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+from pse_taichi import Scenario, simulate
+if sys.argv[1] == "single":
+    from pse_taichi.simulation import Simulation
+    t0 = time.perf_counter()
+    sim = Simulation(Scenario.load("single").with_overrides({"tether.elements": int(sys.argv[2]),
+                                                             "climber.1.speed": 0.0}))
+    t1 = time.perf_counter()
+    hwm_setup = _hwm_kib()
+    sim.advance(5.0)
+    print(json.dumps({"status": "ok", "setup": t1 - t0, "steps": sim.stats["steps"], "wall": time.perf_counter() - t0,
+                      "maxrss_setup_kib": hwm_setup, "maxrss_kib": _hwm_kib()}))
+    sys.exit(0)
+t_end = float(sys.argv[2])
+r = simulate(Scenario.load("J").with_overrides({"contact.stop": False, "solver.t_end": t_end}))
+print(json.dumps({"status": r.status, "steps": r.stats["steps"], "wall": r.stats["wall_time"],
+                  "remesh": {k: v for k, v in r.stats.items() if k.startswith("remesh_")},
+                  "contact": str(r.first_contact()) if r.first_contact() else None,
+                  "maxrss_kib": _hwm_kib(), "ru_maxrss_kib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}))
+"""
+
+
+def _rss_run(argv) -> dict:
+    p = subprocess.run([sys.executable, "-c", RSS_SNIPPET, *map(str, argv)], cwd=ROOT,
+                       env=dict(os.environ, TI_SKIP_VERSION_CHECK="ON"), capture_output=True, text=True,
+                       timeout=3600)
+    if p.returncode != 0:
+        return {"status": "failed", "stderr": p.stderr[-2000:]}
+    return json.loads(p.stdout.strip().splitlines()[-1])
+
+
+def bench_rss(args) -> dict:
+    span = args.rss_span or (2000.0 if args.quick else FULL_SPAN)
+    log(f"[rss] case J over {span:g} s in a subprocess")
+    out = _rss_run(["J", span])
+    out["span"] = span
+    n = max(args.elements)
+    log(f"[rss] preset single, {n} elements: set-up + 5 steps in a subprocess")
+    big = _rss_run(["single", n])
+    big["elements"] = n
+    out["single_largest"] = big
+    return out
+
+
+def bench_cprofile(args, path: Path) -> str:
+    import cProfile
+    import io
+    import pstats
+    span = 2000.0
+    log(f"[cprofile] case C preset over {span:g} s under cProfile -> {path}")
+    simulate(Scenario.load("C").with_overrides({"solver.t_end": 2.0}))
+    sc = Scenario.load("C").with_overrides({"solver.t_end": span})
+    pr = cProfile.Profile()
+    pr.enable()
+    simulate(sc)
+    pr.disable()
+    buf = io.StringIO()
+    st = pstats.Stats(pr, stream=buf)
+    st.sort_stats("tottime").print_stats(30)
+    st.sort_stats("cumulative").print_stats(40)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(buf.getvalue())
+    return str(path)
+
+
+def print_rss(r, echo=print):
+    echo("")
+    echo("Peak RSS (VmHWM of /proc/self/status in a fresh subprocess)")
+    if r.get("status") == "failed":
+        echo(f"  case J over {r['span']:g} s: FAILED\n{r['stderr']}")
+        return
+    label = "full transfer" if r["span"] >= FULL_SPAN else f"{r['span']:g} s only (quick), not the full transfer"
+    echo(f"  case J (contact.stop = false), {label}: {r['maxrss_kib'] / 1024:.1f} MiB peak RSS; "
+         f"{r['steps']} steps, {r['wall']:.1f} s wall, status {r['status']}, {r['remesh']}, contact: {r['contact']}")
+    b = r.get("single_largest")
+    if b:
+        if b.get("status") != "ok":
+            echo(f"  preset single, {b['elements']} elements: FAILED\n{b.get('stderr', '')}")
+        else:
+            echo(f"  preset single, {b['elements']} elements (climber at rest): {b['maxrss_setup_kib'] / 1024:.1f} MiB "
+                 f"after Simulation() (equilibrium {b['setup']:.1f} s), {b['maxrss_kib'] / 1024:.1f} MiB after "
+                 f"{b['steps']} steps")
+
+
+# ----------------------------------------------------------------------------------------
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--quick", action="store_true", help="short spans (extrapolated), a few minutes")
+    ap.add_argument("--cases", default="C,J")
+    ap.add_argument("--only", default="main,order,scaling,startup,launch,rss", help="sections to run")
+    ap.add_argument("--cprofile", action="store_true",
+                    help="also run case C (preset, quick span) under cProfile; top functions to a .txt")
+    ap.add_argument("--preset-span", type=float, help="span of the preset runs, s (default 16000, quick 2000)")
+    ap.add_argument("--paper-span", type=float, help="span of the paper-settings runs, s (default 5, quick 2)")
+    ap.add_argument("--ref-dt", type=float, default=0.125, help="BDF2 reference dt for the preset runs, s")
+    ap.add_argument("--paper-ref-dt", type=float, default=0.0005, help="BDF2 reference dt for the paper runs, s")
+    ap.add_argument("--elements", default="8,64,512,4096", help="scaling: elements per tether")
+    ap.add_argument("--scaling-steps", type=int, help="scaling: timed steps (default 20, quick 10)")
+    ap.add_argument("--rss-span", type=float, help="span of the RSS run, s (default 16000, quick 2000)")
+    ap.add_argument("--out", help="JSON file (default benchmarks/results/<mode>-<stamp>.json)")
+    args = ap.parse_args(argv)
+    args.cases = [c.strip() for c in args.cases.split(",") if c.strip()]
+    args.refs = {}
+    args.elements = [int(x) for x in args.elements.split(",") if x.strip()]
+    only = set(args.only.split(","))
+    mode = "quick" if args.quick else "full"
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    out_path = Path(args.out) if args.out else HERE / "results" / f"{mode}-{stamp}.json"
+    t_start = perf()
+    res = {"mode": mode, "started": stamp, "machine": machine_info(), "argv": sys.argv[1:],
+           "profile_method": "monkeypatched perf_counter wrappers (exclusive times), separate run"}
+    log(f"bench ({mode}); load average {os.getloadavg()}")
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    sections = (("main", bench_main), ("order", bench_order), ("scaling", bench_scaling),
+                ("startup", bench_startup), ("launch", bench_launch), ("rss", bench_rss))
+    for name, fn in sections:
+        if name in only:
+            res[name] = fn(args)
+            out_path.write_text(json.dumps(jsonable(res), indent=1))  # partial results survive a crash
+    if args.cprofile:
+        res["cprofile"] = bench_cprofile(args, out_path.with_suffix(".cprofile.txt"))
+    res["machine"]["loadavg_end"] = os.getloadavg()
+    res["bench_wall"] = perf() - t_start
+    lines = []
+    echo = lines.append
+    m = res["machine"]
+    echo(f"PSE benchmark ({mode}), commit {m['commit']}, {m['cpus']} CPUs, Python {m['python']}, NumPy {m['numpy']}, "
+         f"SciPy {m['scipy']}, Taichi {m['taichi']}")
+    echo(f"load average at start {tuple(round(x, 2) for x in m['loadavg_start'])}, "
+         f"at end {tuple(round(x, 2) for x in m['loadavg_end'])}; suite wall {res['bench_wall']:.0f} s")
+    if "main" in res:
+        print_main(res["main"], echo)
+    if "order" in res:
+        print_order(res["order"], echo)
+    if "scaling" in res:
+        print_scaling(res["scaling"], echo)
+    if "startup" in res:
+        print_startup(res["startup"], echo)
+    if "launch" in res:
+        print_launch(res["launch"], echo)
+    if "rss" in res:
+        print_rss(res["rss"], echo)
+    text = "\n".join(lines)
+    print(text)
+    res["table"] = text
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    out_path.write_text(json.dumps(jsonable(res), indent=1))
+    print(f"\nwrote {out_path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
