@@ -305,7 +305,8 @@ def bench_main(args) -> list[dict]:
                 args.refs[case] = (ref, span)
             t_contact = first_event_time(ref, ("contact",))
             t_remesh = first_event_time(ref, ("divide", "merge"))
-            err_split = {"before_first_remesh": alpha_error_until(r, ref, t_remesh - 1e-6),
+            err_split = {"first_3_4_span": alpha_error_until(r, ref, 0.75 * span),
+                         "before_first_remesh": alpha_error_until(r, ref, t_remesh - 1e-6),
                          "first_remesh_time": t_remesh,
                          "before_contact": alpha_error_until(r, ref, t_contact - 1e-6),
                          "contact_time": t_contact}
@@ -416,9 +417,9 @@ def print_main(rows, echo=print):
              f"{r['rtf']:8.2f} {r['steps']:7d} {r['newton_per_step']:11.3f} {1e3 * r['wall_per_newton']:9.3f} "
              f"{r['alpha_error']:15.3e} {'bdf2 dt=' + format(r['reference']['dt'], 'g'):>16s}")
     echo("")
-    echo("Accuracy detail: max|dalpha| (rad) over the whole span, before the reference's first remesh "
-         "event and before its first contact; reference self-error ~ |ref(2 dt_ref) - ref(dt_ref)| / 3")
-    hdr = (f"{'case':4s} {'settings':16s} {'whole span':>11s} {'pre-remesh':>11s} {'(t remesh)':>10s} "
+    echo("Accuracy detail: max|dalpha| (rad) over the whole span, its first 3/4, before the reference's first "
+         "remesh event and before its first contact; reference self-error ~ |ref(2 dt_ref) - ref(dt_ref)| / 3")
+    hdr = (f"{'case':4s} {'settings':16s} {'whole span':>11s} {'t<=3/4 span':>11s} {'pre-remesh':>11s} {'(t remesh)':>10s} "
            f"{'pre-contact':>11s} {'(t contact)':>11s} {'ref self-err':>12s} {'peak|alpha|':>11s} "
            f"{'contact t: run / ref / ref(2dt)':>32s}")
     echo(hdr)
@@ -427,7 +428,8 @@ def print_main(rows, echo=print):
         e = r["alpha_error_split"]
         ct = r["contact_times"]
         sett = f"{r['integrator']} dt={r['dt']:g}"
-        echo(f"{r['case']:4s} {sett:16s} {r['alpha_error']:11.3e} {e['before_first_remesh']:11.3e} "
+        echo(f"{r['case']:4s} {sett:16s} {r['alpha_error']:11.3e} {e['first_3_4_span']:11.3e} "
+             f"{e['before_first_remesh']:11.3e} "
              f"{e['first_remesh_time']:10.1f} {e['before_contact']:11.3e} {e['contact_time']:11.1f} "
              f"{r['reference']['self_error_estimate']:12.2e} {r['peak_alpha']:11.4f} "
              f"{' / '.join(format(x, '.1f') if math.isfinite(x) else 'none' for x in ct.values()):>32s}")
@@ -683,24 +685,26 @@ def bench_launch(args) -> dict:
     ev = _kernels.ElementEvaluator(en, np.tile([2.88e-3, 1.44e5, 0.0], (E, 1)), np.zeros(N), 3.986e14)
     q[:, 0] = 4.3e7 - np.linspace(0, 1e6, N)
     q[:, 3] = np.linspace(0, 1e6, N)
-    out = {}
-    for name, fn in (("evaluate (8 elements, jacobian)", lambda: ev.evaluate(q, q * 0, q * 0, 1.5, 2.25)),
-                     ("empty kernel, same 12 ndarray + 2 scalar args", lambda: empty14(*a14)),
-                     ("empty kernel, 4 ndarray + 2 scalar args (packed)", lambda: empty4(*a4)),
-                     ("empty kernel, 1 ndarray arg", lambda: empty1(q))):
+    z = q * 0
+    fns = {"evaluate (8 elements, jacobian)": lambda: ev.evaluate(q, z, z, 1.5, 2.25),
+           "evaluate (8 elements, residual only)": lambda: ev.evaluate(q, z, z, 1.5, 2.25, jacobian=False),
+           "empty kernel, same 12 ndarray + 2 scalar args": lambda: empty14(*a14),
+           "empty kernel, 4 ndarray + 2 scalar args (packed)": lambda: empty4(*a4),
+           "empty kernel, 1 ndarray arg": lambda: empty1(q)}
+    ts = {k: [] for k in fns}
+    for fn in fns.values():
         fn()
-        ts = []
-        for _ in range(2000):
+    for _ in range(2000):  # interleaved, so that load changes hit all alike
+        for k, fn in fns.items():
             t0 = perf()
             fn()
-            ts.append(perf() - t0)
-        out[name] = {"min": min(ts), "median": float(np.median(ts))}
-    return out
+            ts[k].append(perf() - t0)
+    return {k: {"min": min(v), "median": float(np.median(v))} for k, v in ts.items()}
 
 
 def print_launch(r, echo=print):
     echo("")
-    echo("Kernel launch overhead (2000 calls each, microseconds)")
+    echo("Kernel launch overhead (2000 calls each, interleaved, microseconds)")
     hdr = f"{'kernel':52s} {'min':>7s} {'median':>7s}"
     echo(hdr)
     echo("-" * len(hdr))
