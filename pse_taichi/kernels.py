@@ -201,92 +201,109 @@ def _element(Xa, pa, Xb, pb, VXa, vpa, VXb, vpb, AXa, apa, AXb, apb,
     return res, dres, tension
 
 
-@ti.kernel
-def _residual_jacobian(
-    q: ti.types.ndarray(dtype=ti.f64, ndim=2),
-    v: ti.types.ndarray(dtype=ti.f64, ndim=2),
-    a: ti.types.ndarray(dtype=ti.f64, ndim=2),
-    elem_nodes: ti.types.ndarray(dtype=ti.i32, ndim=2),
-    elem_prop: ti.types.ndarray(dtype=ti.f64, ndim=2),
-    node_mass: ti.types.ndarray(dtype=ti.f64, ndim=1),
-    scales: ti.types.ndarray(dtype=ti.f64, ndim=2),
-    mu: ti.f64,
-    want_jac: ti.i32,
-    elem_res: ti.types.ndarray(dtype=ti.f64, ndim=2),
-    elem_jac: ti.types.ndarray(dtype=ti.f64, ndim=3),
-    elem_tension: ti.types.ndarray(dtype=ti.f64, ndim=1),
-    node_res: ti.types.ndarray(dtype=ti.f64, ndim=2),
-    node_jac: ti.types.ndarray(dtype=ti.f64, ndim=3),
-):
-    for el in range(elem_nodes.shape[0]):
-        ia = elem_nodes[el, 0]
-        ib = elem_nodes[el, 1]
-        Xa = vec3(q[ia, 0], q[ia, 1], q[ia, 2])
-        Xb = vec3(q[ib, 0], q[ib, 1], q[ib, 2])
-        VXa = vec3(v[ia, 0], v[ia, 1], v[ia, 2])
-        VXb = vec3(v[ib, 0], v[ib, 1], v[ib, 2])
-        AXa = vec3(a[ia, 0], a[ia, 1], a[ia, 2])
-        AXb = vec3(a[ib, 0], a[ib, 1], a[ib, 2])
-        pa = q[ia, 3]
-        pb = q[ib, 3]
-        vpa = v[ia, 3]
-        vpb = v[ib, 3]
-        apa = a[ia, 3]
-        apb = a[ib, 3]
-        rhoA = elem_prop[el, 0]
-        EA = elem_prop[el, 1]
-        eta = elem_prop[el, 2]
-        z3 = vec3(0.0, 0.0, 0.0)
-        res, _d, tension = _element(Xa, pa, Xb, pb, VXa, vpa, VXb, vpb, AXa, apa, AXb, apb,
-                                    z3, 0.0, z3, 0.0, z3, 0.0, z3, 0.0, z3, 0.0, z3, 0.0,
-                                    rhoA, EA, eta, mu)
-        for i in ti.static(range(8)):
-            elem_res[el, i] = res[i]
-        elem_tension[el] = tension
-        if want_jac != 0:
-            for kk in ti.static(range(8)):
-                # unit tangent on element coordinate kk (node kk // 4, component kk % 4)
-                comp = kk % 4
-                sq = scales[0, comp]
-                sv = scales[1, comp]
-                sa = scales[2, comp]
-                dXa = vec3(0.0, 0.0, 0.0)
-                dXb = vec3(0.0, 0.0, 0.0)
-                dpa = 0.0
-                dpb = 0.0
-                if ti.static(kk < 3):
-                    dXa[kk] = 1.0
-                elif ti.static(kk == 3):
-                    dpa = 1.0
-                elif ti.static(kk < 7):
-                    dXb[kk - 4] = 1.0
-                else:
-                    dpb = 1.0
-                _r, dres, _t = _element(
-                    Xa, pa, Xb, pb, VXa, vpa, VXb, vpb, AXa, apa, AXb, apb,
-                    sq * dXa, sq * dpa, sq * dXb, sq * dpb,
-                    sv * dXa, sv * dpa, sv * dXb, sv * dpb,
-                    sa * dXa, sa * dpa, sa * dXb, sa * dpb,
-                    rhoA, EA, eta, mu)
-                for i in ti.static(range(8)):
-                    elem_jac[el, i, kk] = dres[i]
-    for n in range(node_mass.shape[0]):
-        m = node_mass[n]
-        X = vec3(q[n, 0], q[n, 1], q[n, 2])
-        A = vec3(a[n, 0], a[n, 1], a[n, 2])
-        g, _dg, _phi, _dphi = _gravity(X, vec3(0.0, 0.0, 0.0), mu)
-        for i in ti.static(range(3)):
-            node_res[n, i] = m * (A[i] - g[i])
-        if want_jac != 0:
-            for kk in ti.static(range(3)):
-                dX = vec3(0.0, 0.0, 0.0)
-                dX[kk] = 1.0
-                _g, dg, _p, _dp = _gravity(X, dX, mu)
-                for i in ti.static(range(3)):
-                    val = -m * dg[i] * scales[0, kk]
-                    if ti.static(i == kk):
-                        val += m * scales[2, kk]
-                    node_jac[n, i, kk] = val
+_nd2 = ti.types.ndarray(dtype=ti.f64, ndim=2)
+
+# Column layout of the packed buffers (one launch takes 4 arrays: Taichi's per-argument
+# handling costs ~5 us each, which matters at a few elements).
+E_IN = 5                     # elem_in: node a, node b (as exact floats), rhoA, EA, eta
+E_RES, E_JAC, E_TEN = 0, 8, 72
+E_OUT = 73                   # elem_out: residual (8), Jacobian block row-major (64), tension
+N_MASS, N_RES, N_JAC = 0, 1, 4
+N_BUF = 13                   # node_buf: lumped mass (input), residual (3), Jacobian 3x3
+
+
+def _make_kernel(serial: bool):
+    """The fused kernel, with its two loops serial or parallel.
+
+    Waking the thread pool costs ~100 us per parallel loop on a 2-core machine, far more
+    than the arithmetic of a few dozen elements, so small meshes use the serial variant.
+    """
+
+    @ti.kernel
+    def kernel(inp: _nd2, elem_in: _nd2, elem_out: _nd2, node_buf: _nd2, mu: ti.f64, want_jac: ti.i32):
+        # inp rows: q (nn), v (nn), a (nn), then the tangent scales sq, sv, sa (4 each)
+        nn = node_buf.shape[0]
+        ti.loop_config(serialize=serial)
+        for el in range(elem_in.shape[0]):
+            ia = ti.cast(elem_in[el, 0], ti.i32)
+            ib = ti.cast(elem_in[el, 1], ti.i32)
+            Xa = vec3(inp[ia, 0], inp[ia, 1], inp[ia, 2])
+            Xb = vec3(inp[ib, 0], inp[ib, 1], inp[ib, 2])
+            VXa = vec3(inp[nn + ia, 0], inp[nn + ia, 1], inp[nn + ia, 2])
+            VXb = vec3(inp[nn + ib, 0], inp[nn + ib, 1], inp[nn + ib, 2])
+            AXa = vec3(inp[2 * nn + ia, 0], inp[2 * nn + ia, 1], inp[2 * nn + ia, 2])
+            AXb = vec3(inp[2 * nn + ib, 0], inp[2 * nn + ib, 1], inp[2 * nn + ib, 2])
+            pa = inp[ia, 3]
+            pb = inp[ib, 3]
+            vpa = inp[nn + ia, 3]
+            vpb = inp[nn + ib, 3]
+            apa = inp[2 * nn + ia, 3]
+            apb = inp[2 * nn + ib, 3]
+            rhoA = elem_in[el, 2]
+            EA = elem_in[el, 3]
+            eta = elem_in[el, 4]
+            z3 = vec3(0.0, 0.0, 0.0)
+            res, _d, tension = _element(Xa, pa, Xb, pb, VXa, vpa, VXb, vpb, AXa, apa, AXb, apb,
+                                        z3, 0.0, z3, 0.0, z3, 0.0, z3, 0.0, z3, 0.0, z3, 0.0,
+                                        rhoA, EA, eta, mu)
+            for i in ti.static(range(8)):
+                elem_out[el, E_RES + i] = res[i]
+            elem_out[el, E_TEN] = tension
+            if want_jac != 0:
+                for kk in ti.static(range(8)):
+                    # unit tangent on element coordinate kk (node kk // 4, component kk % 4)
+                    comp = kk % 4
+                    sq = inp[3 * nn, comp]
+                    sv = inp[3 * nn + 1, comp]
+                    sa = inp[3 * nn + 2, comp]
+                    dXa = vec3(0.0, 0.0, 0.0)
+                    dXb = vec3(0.0, 0.0, 0.0)
+                    dpa = 0.0
+                    dpb = 0.0
+                    if ti.static(kk < 3):
+                        dXa[kk] = 1.0
+                    elif ti.static(kk == 3):
+                        dpa = 1.0
+                    elif ti.static(kk < 7):
+                        dXb[kk - 4] = 1.0
+                    else:
+                        dpb = 1.0
+                    _r, dres, _t = _element(
+                        Xa, pa, Xb, pb, VXa, vpa, VXb, vpb, AXa, apa, AXb, apb,
+                        sq * dXa, sq * dpa, sq * dXb, sq * dpb,
+                        sv * dXa, sv * dpa, sv * dXb, sv * dpb,
+                        sa * dXa, sa * dpa, sa * dXb, sa * dpb,
+                        rhoA, EA, eta, mu)
+                    for i in ti.static(range(8)):
+                        elem_out[el, E_JAC + 8 * i + kk] = dres[i]
+        ti.loop_config(serialize=serial)
+        for n in range(nn):
+            m = node_buf[n, N_MASS]
+            X = vec3(inp[n, 0], inp[n, 1], inp[n, 2])
+            A = vec3(inp[2 * nn + n, 0], inp[2 * nn + n, 1], inp[2 * nn + n, 2])
+            g, _dg, _phi, _dphi = _gravity(X, vec3(0.0, 0.0, 0.0), mu)
+            for i in ti.static(range(3)):
+                node_buf[n, N_RES + i] = m * (A[i] - g[i])
+            if want_jac != 0:
+                for kk in ti.static(range(3)):
+                    dX = vec3(0.0, 0.0, 0.0)
+                    dX[kk] = 1.0
+                    _g, dg, _p, _dp = _gravity(X, dX, mu)
+                    for i in ti.static(range(3)):
+                        val = -m * dg[i] * inp[3 * nn, kk]
+                        if ti.static(i == kk):
+                            val += m * inp[3 * nn + 2, kk]
+                        node_buf[n, N_JAC + 3 * i + kk] = val
+
+    return kernel
+
+
+# compiled lazily on first use; a run at a few dozen elements never compiles the parallel one
+_KERNEL = {True: _make_kernel(True), False: _make_kernel(False)}
+
+# Below this many elements the serial loops are faster (measured on 2 cores: the element
+# with its Jacobian costs ~2 us, a parallel launch ~100 us more than a serial one).
+PARALLEL_MIN_ELEMENTS = 256
 
 
 class ElementEvaluator:
@@ -297,20 +314,31 @@ class ElementEvaluator:
     Jacobian N/m (times the tangent scales).
     """
 
-    def __init__(self, elem_nodes: np.ndarray, elem_prop: np.ndarray, node_mass: np.ndarray, mu: float):
+    def __init__(self, elem_nodes: np.ndarray, elem_prop: np.ndarray, node_mass: np.ndarray, mu: float,
+                 parallel: bool | None = None):
         init_taichi()
-        self.elem_nodes = np.ascontiguousarray(elem_nodes, dtype=np.int32)
-        self.elem_prop = np.ascontiguousarray(elem_prop, dtype=np.float64)
-        self.node_mass = np.ascontiguousarray(node_mass, dtype=np.float64)
+        elem_nodes = np.asarray(elem_nodes)
+        ne, nn = elem_nodes.shape[0], len(node_mass)
         self.mu = float(mu)
-        ne = self.elem_nodes.shape[0]
-        nn = self.node_mass.shape[0]
-        self.elem_res = np.zeros((ne, 8))
-        self.elem_jac = np.zeros((ne, 8, 8))
-        self.elem_tension = np.zeros(ne)
-        self.node_res = np.zeros((nn, 3))
-        self.node_jac = np.zeros((nn, 3, 3))
-        self.scales = np.zeros((3, 4))
+        self.n_nodes = nn
+        self.elem_in = np.empty((ne, E_IN))
+        self.elem_in[:, :2] = elem_nodes         # node indices < 2^53: exact as floats
+        self.elem_in[:, 2:] = elem_prop
+        self.elem_out = np.zeros((ne, E_OUT))
+        self.node_buf = np.zeros((nn, N_BUF))
+        self.node_buf[:, N_MASS] = node_mass
+        self.inp = np.zeros((3 * nn + 3, 4))
+        self.scales = self.inp[3 * nn:]
+        if parallel is None:
+            parallel = ne >= PARALLEL_MIN_ELEMENTS
+        self._kernel = _KERNEL[not parallel]
+        # views of the packed outputs
+        self.elem_res = self.elem_out[:, E_RES:E_RES + 8]
+        self.elem_jac = self.elem_out[:, E_JAC:E_JAC + 64].reshape(ne, 8, 8)
+        self.elem_tension = self.elem_out[:, E_TEN]
+        self.node_res = self.node_buf[:, N_RES:N_RES + 3]
+        self.node_jac = self.node_buf[:, N_JAC:N_JAC + 9].reshape(nn, 3, 3)
+        assert np.shares_memory(self.elem_jac, self.elem_out) and np.shares_memory(self.node_jac, self.node_buf)
 
     def evaluate(self, q: np.ndarray, v: np.ndarray, a: np.ndarray,
                  sv=0.0, sa=0.0, jacobian: bool = True, sq=1.0) -> None:
@@ -319,12 +347,12 @@ class ElementEvaluator:
         q, v, a: (N, 4) arrays [X, Y, Z, p] of positions, velocities, accelerations.
         sq, sv, sa: tangent scales (scalar or 4 per-component values) for dq, dv and da.
         """
-        self.scales[0, :] = sq
-        self.scales[1, :] = sv
-        self.scales[2, :] = sa
-        _residual_jacobian(
-            np.ascontiguousarray(q), np.ascontiguousarray(v), np.ascontiguousarray(a),
-            self.elem_nodes, self.elem_prop, self.node_mass, self.scales, self.mu,
-            1 if jacobian else 0,
-            self.elem_res, self.elem_jac, self.elem_tension, self.node_res, self.node_jac,
-        )
+        nn = self.n_nodes
+        inp = self.inp
+        inp[:nn] = q
+        inp[nn:2 * nn] = v
+        inp[2 * nn:3 * nn] = a
+        inp[3 * nn] = sq
+        inp[3 * nn + 1] = sv
+        inp[3 * nn + 2] = sa
+        self._kernel(inp, self.elem_in, self.elem_out, self.node_buf, self.mu, 1 if jacobian else 0)

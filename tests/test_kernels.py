@@ -52,6 +52,19 @@ def test_kernel_matches_numpy_reference(slack_every):
         assert np.sum(ev.elem_tension == 0.0) >= 5  # slack elements carry nothing
 
 
+def test_serial_and_parallel_kernels_agree_bit_for_bit():
+    """Small meshes use the serial variant, large ones the parallel one: same numbers."""
+    rng = np.random.default_rng(11)
+    q, v, a, en, prop, mass = random_state(rng, 300, 4)
+    out = []
+    for parallel in (False, True):
+        ev = ElementEvaluator(en, prop, mass, MU_EARTH, parallel=parallel)
+        ev.evaluate(q, v, a, 0.8, np.array([0.3, 0.45, 0.6, 0.7]))
+        out.append((ev.elem_out.copy(), ev.node_buf.copy()))
+    assert np.array_equal(out[0][0], out[1][0]) and np.array_equal(out[0][1], out[1][1])
+    assert np.any(out[0][0] != 0.0)
+
+
 def test_mass_matrix_rank_and_kinetic_energy():
     rng = np.random.default_rng(3)
     q, v, _a, en, prop, _m = random_state(rng, 5)
