@@ -14,6 +14,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from .integrators import INTEGRATORS
+
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
@@ -64,7 +66,7 @@ def _lengths(v, _s=None):
 
 
 def _integrator(v, _s=None):
-    return None if v in ("bdf2", "euler") else "must be 'bdf2' or 'euler'"
+    return None if v in INTEGRATORS else "must be one of " + ", ".join(f"'{x}'" for x in INTEGRATORS)
 
 
 FLOAT = (int, float)
@@ -89,11 +91,12 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "sub_mass": Key(FLOAT, 1e4, "sub-satellite mass per tether, kg", _pos),
     },
     "solver": {
-        "integrator": Key(str, "bdf2", "'bdf2' (second order) or 'euler' (Backward Euler)", _integrator),
+        "integrator": Key(str, "bdf2", "'sdirk3' (third order, one-step), 'bdf2' (second order) or 'euler' (Backward Euler)", _integrator),
         "dt": Key(FLOAT, 1.0, "internal time step h, s", _pos),
         "tolerance": Key(FLOAT, 1e-11, "Newton tolerance: max update of X and p, relative to the tether length", _pos),
         "max_iterations": Key(int, 100, "Newton iterations per step", _int_pos),
         "max_retries": Key(int, 6, "step halvings after a Newton failure before the run stops", _nonneg),
+        "locate_switches": Key(bool, True, "end a step where an element goes slack or taut (sdirk3 only)"),
         "t_end": Key(FLOAT, 16000.0, "end time, s", _pos),
         "output_interval": Key(FLOAT, 10.0, "time between output rows, s", _pos),
     },
