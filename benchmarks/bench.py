@@ -6,13 +6,16 @@
 Sections (each can be skipped, see --help):
 
 main     cases C and J (J: remeshing, tether contact; run on through contact with
-         contact.stop = false) at the preset settings (BDF2, dt = 1 s, the full 16 000 s
-         transfer; --quick: 2000 s, extrapolated) and at the paper's settings (Backward
+         contact.stop = false) at the preset settings (read from the preset file; the
+         full 16 000 s transfer; --quick: 2000 s, extrapolated) and at the paper's settings (Backward
          Euler, dt = 0.001 s, a short span, extrapolated per simulated second).  Wall time,
          real-time factor, steps, Newton iterations per step; the share of the stepping time
          in the element kernel, the assembly, the sparse LU (factorization and solves) and
          the rest, from a *separate* run with timer wrappers (the timed runs are plain); the
          max |alpha| error against a converged BDF2 reference of the same span.
+settings candidate integrators and steps (BDF2 dt = 1, 1/2, 1/3, 1/4 s; SDIRK3 dt = 1,
+         1/2 s) over the preset span against the main reference: the table the preset
+         defaults are chosen from (the fastest within 1e-5 rad).
 order    Backward Euler at dt = 1, 0.5, 0.25 s (quick: 1, 0.5) over the preset span against
          the same BDF2 reference: observed order, and the error of the paper's dt = 0.001 s
          over the span extrapolated from it where the order is ~1 (labelled so).
@@ -21,7 +24,8 @@ scaling  one tether (preset ``single``, climber at rest) with 8 ... 4096 element
          against the NumPy reference implementation (pse_taichi.element_numpy).
 startup  import + Taichi init + first kernel compile, with the offline cache warm and cold
          (TI_OFFLINE_CACHE_FILE_PATH pointed at an empty temporary directory).
-rss      peak resident memory of a case J transfer, in a subprocess.
+rss      peak resident memory of a case J transfer and of a run ten times longer, in
+         subprocesses.
 
 Results are printed as tables and written to benchmarks/results/<mode>-<stamp>.json.
 """
@@ -225,6 +229,11 @@ def case_scenario(case: str, overrides: dict) -> Scenario:
     return Scenario.load(case).with_overrides(over)
 
 
+def preset_settings(case: str) -> tuple[str, float]:
+    solver = Scenario.load(case).data["solver"]
+    return solver["integrator"], solver["dt"]
+
+
 def alpha_error_until(result, reference, t_max: float) -> float:
     """alpha_error restricted to output times t <= t_max (NaN if none)."""
     keep = result.time <= t_max + 1e-9
@@ -278,13 +287,15 @@ def bench_main(args) -> list[dict]:
     paper_span = args.paper_span or (2.0 if quick else 5.0)
     settings = [
         # label, integrator, dt, span, output interval, reference dt, reference-check dt, repeats
-        ("preset", "bdf2", 1.0, preset_span, 10.0, args.ref_dt, 2 * args.ref_dt, 2 if quick else 1),
+        ("preset", None, None, preset_span, 10.0, args.ref_dt, 2 * args.ref_dt, 2 if quick else 1),
         ("paper", "euler", 0.001, paper_span, 0.1, args.paper_ref_dt, 2 * args.paper_ref_dt, 3),
     ]
     # warm-up: compile the kernel (or load it from the offline cache) outside any timing
     simulate(Scenario.load("C").with_overrides({"solver.t_end": 2.0}))
     for case in args.cases:
         for label, integ, dt, span, dto, ref_dt, chk_dt, reps in settings:
+            if label == "preset":  # the settings of the preset file
+                integ, dt = preset_settings(case)
             base = {"solver.t_end": span, "solver.output_interval": dto}
             sc = case_scenario(case, {**base, "solver.integrator": integ, "solver.dt": dt})
             log(f"[main] {case} {label}: {integ} dt={dt} over {span:g} s, {reps} timed run(s)")
@@ -340,6 +351,49 @@ def bench_main(args) -> list[dict]:
             log(f"[main]   -> RTF {row['rtf']:.1f}, {row['newton_per_step']:.2f} it/step, "
                 f"alpha error {err:.2e} rad (ref self-error ~{ref_err:.1e})")
     return rows
+
+
+ACCURACY_BOUND = 1e-5  # rad, max |alpha| error over the run (issue 5)
+CANDIDATES = (("bdf2", 1.0), ("bdf2", 0.5), ("bdf2", 1 / 3), ("bdf2", 0.25), ("sdirk3", 1.0), ("sdirk3", 0.5))
+
+
+def bench_settings(args) -> list[dict]:
+    """Candidate integrator settings over the preset span against the main reference: the
+    table the preset defaults are chosen from (the fastest whose error is within the bound)."""
+    rows = []
+    for case in args.cases:
+        if case not in args.refs:
+            log(f"[settings] {case}: no reference (run the main section first); skipped")
+            continue
+        ref, span = args.refs[case]
+        for integ, dt in CANDIDATES[:4 if args.quick else None]:
+            log(f"[settings] {case}: {integ} dt={dt:g} over {span:g} s")
+            r, stepping, _ = timed_simulate(case_scenario(case, {"solver.t_end": span, "solver.output_interval": 10.0,
+                                                                 "solver.integrator": integ, "solver.dt": dt}))
+            st = r.stats
+            rows.append({"case": case, "integrator": integ, "dt": dt, "span": span, "stepping_wall": stepping,
+                         "steps": st["steps"], "newton_per_step": st["newton_iterations"] / st["steps"],
+                         "alpha_error": alpha_error(r, ref), "preset": (integ, dt) == preset_settings(case),
+                         "contact": first_event_time(r, ("contact",))})
+        ok = [r for r in rows if r["case"] == case and r["alpha_error"] <= ACCURACY_BOUND]
+        if ok:
+            min(ok, key=lambda r: r["stepping_wall"])["fastest_within_bound"] = True
+    return rows
+
+
+def print_settings(rows, echo=print):
+    echo("")
+    echo(f"Settings: candidate integrators over the preset span vs the main reference; bound {ACCURACY_BOUND:g} rad "
+         "(* = fastest within the bound, P = the preset)")
+    hdr = (f"{'case':4s} {'settings':18s} {'span s':>7s} {'stepping s':>10s} {'steps':>7s} {'Newton/step':>11s} "
+           f"{'max|dalpha| rad':>15s} {'contact s':>9s}")
+    echo(hdr)
+    echo("-" * len(hdr))
+    for r in rows:
+        mark = ("*" if r.get("fastest_within_bound") else " ") + ("P" if r["preset"] else " ")
+        echo(f"{r['case']:4s} {r['integrator'] + ' dt=' + format(r['dt'], '.4g'):18s} {r['span']:7g} "
+             f"{r['stepping_wall']:10.2f} {r['steps']:7d} {r['newton_per_step']:11.3f} {r['alpha_error']:15.3e} "
+             f"{r['contact']:9.1f} {mark}")
 
 
 def bench_order(args) -> list[dict]:
@@ -740,7 +794,10 @@ if sys.argv[1] == "single":
                       "maxrss_setup_kib": hwm_setup, "maxrss_kib": _hwm_kib()}))
     sys.exit(0)
 t_end = float(sys.argv[2])
-r = simulate(Scenario.load("J").with_overrides({"contact.stop": False, "solver.t_end": t_end}))
+over = {"contact.stop": False, "solver.t_end": t_end}
+if len(sys.argv) > 3:
+    over["solver.dt"] = float(sys.argv[3])
+r = simulate(Scenario.load("J").with_overrides(over))
 print(json.dumps({"status": r.status, "steps": r.stats["steps"], "wall": r.stats["wall_time"],
                   "remesh": {k: v for k, v in r.stats.items() if k.startswith("remesh_")},
                   "contact": str(r.first_contact()) if r.first_contact() else None,
@@ -762,6 +819,10 @@ def bench_rss(args) -> dict:
     log(f"[rss] case J over {span:g} s in a subprocess")
     out = _rss_run(["J", span])
     out["span"] = span
+    # ten times longer (climbers at rest after the transfer): at dt = 1 s to keep the
+    # suite short -- the memory held does not depend on the step, only on the output rows
+    log(f"[rss] case J over {10 * span:g} s (dt = 1 s) in a subprocess")
+    out["ten_times"] = dict(_rss_run(["J", 10 * span, 1.0]), span=10 * span, dt=1.0)
     n = max(args.elements)
     log(f"[rss] preset single, {n} elements: set-up + 5 steps in a subprocess")
     big = _rss_run(["single", n])
@@ -800,6 +861,13 @@ def print_rss(r, echo=print):
     label = "full transfer" if r["span"] >= FULL_SPAN else f"{r['span']:g} s only (quick), not the full transfer"
     echo(f"  case J (contact.stop = false), {label}: {r['maxrss_kib'] / 1024:.1f} MiB peak RSS; "
          f"{r['steps']} steps, {r['wall']:.1f} s wall, status {r['status']}, {r['remesh']}, contact: {r['contact']}")
+    x = r.get("ten_times")
+    if x:
+        if x.get("status") == "failed":
+            echo(f"  case J over {x['span']:g} s: FAILED\n{x['stderr']}")
+        else:
+            echo(f"  case J, {x['span']:g} s (10x, dt = {x['dt']:g} s): {x['maxrss_kib'] / 1024:.1f} MiB peak RSS; "
+                 f"{x['steps']} steps, {x['wall']:.1f} s wall, status {x['status']}")
     b = r.get("single_largest")
     if b:
         if b.get("status") != "ok":
@@ -815,12 +883,12 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="short spans (extrapolated), a few minutes")
     ap.add_argument("--cases", default="C,J")
-    ap.add_argument("--only", default="main,order,scaling,startup,launch,rss", help="sections to run")
+    ap.add_argument("--only", default="main,settings,order,scaling,startup,launch,rss", help="sections to run")
     ap.add_argument("--cprofile", action="store_true",
                     help="also run case C (preset, quick span) under cProfile; top functions to a .txt")
     ap.add_argument("--preset-span", type=float, help="span of the preset runs, s (default 16000, quick 2000)")
     ap.add_argument("--paper-span", type=float, help="span of the paper-settings runs, s (default 5, quick 2)")
-    ap.add_argument("--ref-dt", type=float, default=0.125, help="BDF2 reference dt for the preset runs, s")
+    ap.add_argument("--ref-dt", type=float, default=0.0625, help="BDF2 reference dt for the preset runs, s")
     ap.add_argument("--paper-ref-dt", type=float, default=0.0005, help="BDF2 reference dt for the paper runs, s")
     ap.add_argument("--elements", default="8,64,512,4096", help="scaling: elements per tether")
     ap.add_argument("--scaling-steps", type=int, help="scaling: timed steps (default 20, quick 10)")
@@ -839,7 +907,7 @@ def main(argv=None) -> int:
            "profile_method": "monkeypatched perf_counter wrappers (exclusive times), separate run"}
     log(f"bench ({mode}); load average {os.getloadavg()}")
     out_path.parent.mkdir(parents=True, exist_ok=True)
-    sections = (("main", bench_main), ("order", bench_order), ("scaling", bench_scaling),
+    sections = (("main", bench_main), ("settings", bench_settings), ("order", bench_order), ("scaling", bench_scaling),
                 ("startup", bench_startup), ("launch", bench_launch), ("rss", bench_rss))
     for name, fn in sections:
         if name in only:
@@ -858,6 +926,8 @@ def main(argv=None) -> int:
          f"at end {tuple(round(x, 2) for x in m['loadavg_end'])}; suite wall {res['bench_wall']:.0f} s")
     if "main" in res:
         print_main(res["main"], echo)
+    if "settings" in res:
+        print_settings(res["settings"], echo)
     if "order" in res:
         print_order(res["order"], echo)
     if "scaling" in res:

@@ -92,7 +92,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
     },
     "solver": {
         "integrator": Key(str, "bdf2", "'sdirk3' (third order, one-step), 'bdf2' (second order) or 'euler' (Backward Euler)", _integrator),
-        "dt": Key(FLOAT, 1.0, "internal time step h, s", _pos),
+        "dt": Key(FLOAT, 0.25, "internal time step h, s (the presets: BDF2 at 0.25 s is within 1e-5 rad of libration over a case C transfer)", _pos),
         "tolerance": Key(FLOAT, 1e-11, "Newton tolerance: max update of X and p, relative to the tether length", _pos),
         "max_iterations": Key(int, 100, "Newton iterations per step", _int_pos),
         "max_retries": Key(int, 6, "step halvings after a Newton failure before the run stops", _nonneg),

@@ -332,10 +332,11 @@ def test_bad_input_is_discarded_and_changes_nothing(pse_fmu, instances):
         same(a.outputs(), good.outputs())
     # a bad tunable value is refused and holds the run until it is fixed
     a.rec.clear()
+    dt0 = a.get("solver.dt")
     a.set("solver.dt", -1.0)
-    assert a.get("solver.dt") == 1.0 and a.rec.find("rejected", ERROR)
+    assert a.get("solver.dt") == dt0 and a.rec.find("rejected", ERROR)
     assert a.step(10.0) == DISCARD
-    a.set("solver.dt", 1.0)
+    a.set("solver.dt", dt0)
     assert a.step(10.0) == OK and good.step(10.0) == OK
     same(a.outputs(), good.outputs())
     # a fixed parameter after initialization: refused, nothing changes, the run goes on
