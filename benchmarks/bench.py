@@ -12,12 +12,14 @@ main     cases C and J (J: remeshing, tether contact; run on through contact wit
          real-time factor, steps, Newton iterations per step; the share of the stepping time
          in the element kernel, the assembly, the sparse LU (factorization and solves) and
          the rest, from a *separate* run with timer wrappers (the timed runs are plain); the
-         max |alpha| error against a converged BDF2 reference of the same span.
-settings candidate integrators and steps (BDF2 dt = 1, 1/2, 1/3, 1/4 s; SDIRK3 dt = 1,
-         1/2 s) over the preset span against the main reference: the table the preset
+         max |alpha| error against a converged reference of the same span (SDIRK3 with
+         slack/taut switches located, dt = 0.25 s: the BDF2 family at small dt drifts, see
+         benchmarks/README.md).
+settings candidate integrators and steps (BDF2 dt = 1, 1/2, 1/4, 1/8 s; SDIRK3 dt = 2,
+         1, 1/2 s) over the preset span against the main reference: the table the preset
          defaults are chosen from (the fastest within 1e-5 rad).
 order    Backward Euler at dt = 1, 0.5, 0.25 s (quick: 1, 0.5) over the preset span against
-         the same BDF2 reference: observed order, and the error of the paper's dt = 0.001 s
+         the same reference: observed order, and the error of the paper's dt = 0.001 s
          over the span extrapolated from it where the order is ~1 (labelled so).
 scaling  one tether (preset ``single``, climber at rest) with 8 ... 4096 elements: wall
          time per step and per Newton iteration, its profile, and the Taichi element kernel
@@ -57,6 +59,7 @@ from pse_taichi import assembly as _assembly  # noqa: E402
 from pse_taichi import element_numpy as _ref  # noqa: E402
 from pse_taichi import kernels as _kernels  # noqa: E402
 from pse_taichi import simulation as _simulation  # noqa: E402
+from pse_taichi.integrators import ORDER  # noqa: E402
 from pse_taichi.studies import alpha_error  # noqa: E402
 
 FULL_SPAN = 16000.0  # s, the full transfer (climbers 800 km at 50 m/s)
@@ -306,11 +309,11 @@ def bench_main(args) -> list[dict]:
             stepping, r = min(runs, key=lambda x: x[0])
             log(f"[main]   stepping {stepping:.2f} s (runs: {', '.join(f'{s:.2f}' for s, _ in runs)}); profiled run")
             _rp, stepping_prof, prof = timed_simulate(sc, profile=True)
-            log(f"[main]   reference bdf2 dt={ref_dt} and check dt={chk_dt}")
+            log(f"[main]   reference {args.ref_integrator} dt={ref_dt} and check dt={chk_dt}")
             t0 = perf()
-            ref = simulate(case_scenario(case, {**base, "solver.integrator": "bdf2", "solver.dt": ref_dt}))
+            ref = simulate(case_scenario(case, {**base, "solver.integrator": args.ref_integrator, "solver.dt": ref_dt}))
             ref_wall = perf() - t0
-            chk = simulate(case_scenario(case, {**base, "solver.integrator": "bdf2", "solver.dt": chk_dt}))
+            chk = simulate(case_scenario(case, {**base, "solver.integrator": args.ref_integrator, "solver.dt": chk_dt}))
             err = alpha_error(r, ref)
             if label == "preset":
                 args.refs[case] = (ref, span)
@@ -321,7 +324,8 @@ def bench_main(args) -> list[dict]:
                          "first_remesh_time": t_remesh,
                          "before_contact": alpha_error_until(r, ref, t_contact - 1e-6),
                          "contact_time": t_contact}
-            ref_err = alpha_error(chk, ref) / 3.0  # Richardson: error of ref ~ |chk - ref| / (2^2 - 1)
+            # Richardson: error of ref ~ |chk - ref| / (2^p - 1), p the reference's order
+            ref_err = alpha_error(chk, ref) / (2 ** ORDER[args.ref_integrator] - 1)
             st = r.stats
             setup = st["setup_time"]
             extrapolated = span < FULL_SPAN * (1 - 1e-9)
@@ -339,7 +343,7 @@ def bench_main(args) -> list[dict]:
                 "profile": prof, "profiled_stepping_wall": stepping_prof,
                 "contact_times": {"run": first_event_time(r, ("contact",)), "reference": t_contact,
                                   "check": first_event_time(chk, ("contact",))},
-                "alpha_error": err, "alpha_error_split": err_split, "reference": {"integrator": "bdf2", "dt": ref_dt, "wall": ref_wall,
+                "alpha_error": err, "alpha_error_split": err_split, "reference": {"integrator": args.ref_integrator, "dt": ref_dt, "wall": ref_wall,
                                                   "status": ref.status, "self_error_estimate": ref_err,
                                                   "check_dt": chk_dt,
                                                   "contact": str(ref.first_contact()) if ref.first_contact() else None,
@@ -354,7 +358,9 @@ def bench_main(args) -> list[dict]:
 
 
 ACCURACY_BOUND = 1e-5  # rad, max |alpha| error over the run (issue 5)
-CANDIDATES = (("bdf2", 1.0), ("bdf2", 0.5), ("bdf2", 1 / 3), ("bdf2", 0.25), ("sdirk3", 1.0), ("sdirk3", 0.5))
+CANDIDATES = (("bdf2", 1.0), ("bdf2", 0.5), ("bdf2", 0.25), ("bdf2", 0.125), ("sdirk3", 2.0), ("sdirk3", 1.0),
+              ("sdirk3", 0.5))
+CANDIDATES_QUICK = (("bdf2", 1.0), ("bdf2", 0.25), ("sdirk3", 2.0), ("sdirk3", 1.0))
 
 
 def bench_settings(args) -> list[dict]:
@@ -366,7 +372,7 @@ def bench_settings(args) -> list[dict]:
             log(f"[settings] {case}: no reference (run the main section first); skipped")
             continue
         ref, span = args.refs[case]
-        for integ, dt in CANDIDATES[:4 if args.quick else None]:
+        for integ, dt in (CANDIDATES_QUICK if args.quick else CANDIDATES):
             log(f"[settings] {case}: {integ} dt={dt:g} over {span:g} s")
             r, stepping, _ = timed_simulate(case_scenario(case, {"solver.t_end": span, "solver.output_interval": 10.0,
                                                                  "solver.integrator": integ, "solver.dt": dt}))
@@ -398,7 +404,7 @@ def print_settings(rows, echo=print):
 
 def bench_order(args) -> list[dict]:
     """Backward Euler at dt = 1, 0.5 (, 0.25) s over the preset span against the preset's
-    BDF2 reference: the max |alpha| error over the whole span and over its first 3/4, the
+    reference: the max |alpha| error over the whole span and over its first 3/4, the
     observed order of the finest pair, and the error of the paper's dt = 0.001 s
     extrapolated from it -- only where the observed order is ~1 (asymptotic range)."""
     rows = []
@@ -408,7 +414,7 @@ def bench_order(args) -> list[dict]:
         ref, span = args.refs.get(case, (None, span_default))
         base = {"solver.t_end": span, "solver.output_interval": 10.0}
         if ref is None:
-            ref = simulate(case_scenario(case, {**base, "solver.integrator": "bdf2", "solver.dt": args.ref_dt}))
+            ref = simulate(case_scenario(case, {**base, "solver.integrator": args.ref_integrator, "solver.dt": args.ref_dt}))
         t_early = 0.75 * span
         errs = {}
         for dt in dts:
@@ -435,7 +441,7 @@ def bench_order(args) -> list[dict]:
 
 def print_order(rows, echo=print):
     echo("")
-    echo("Backward Euler accuracy over the preset span vs the BDF2 reference of the main table; "
+    echo("Backward Euler accuracy over the preset span vs the reference of the main table; "
          "dt = 0.001 extrapolated (observed order of the two finest dt) only where that order is 0.7-1.3")
     hdr = (f"{'case':4s} {'span s':>7s} {'settings':17s} {'max|dalpha| rad':>16s} {'t<=3/4 span':>12s} "
            f"{'stepping s':>10s} {'Newton/step':>11s}")
@@ -469,7 +475,7 @@ def print_main(rows, echo=print):
         full = f"{r['wall_full_transfer']:.1f}" + (" extrap" if r["extrapolated"] else "       ")
         echo(f"{r['case']:4s} {sett:16s} {r['span']:7g} {r['wall_span']:12.2f} {r['setup']:7.2f} {full:>16s} "
              f"{r['rtf']:8.2f} {r['steps']:7d} {r['newton_per_step']:11.3f} {1e3 * r['wall_per_newton']:9.3f} "
-             f"{r['alpha_error']:15.3e} {'bdf2 dt=' + format(r['reference']['dt'], 'g'):>16s}")
+             f"{r['alpha_error']:15.3e} {r['reference']['integrator'] + ' dt=' + format(r['reference']['dt'], 'g'):>16s}")
     echo("")
     echo("Accuracy detail: max|dalpha| (rad) over the whole span, its first 3/4, before the reference's first "
          "remesh event and before its first contact; reference self-error ~ |ref(2 dt_ref) - ref(dt_ref)| / 3")
@@ -888,8 +894,9 @@ def main(argv=None) -> int:
                     help="also run case C (preset, quick span) under cProfile; top functions to a .txt")
     ap.add_argument("--preset-span", type=float, help="span of the preset runs, s (default 16000, quick 2000)")
     ap.add_argument("--paper-span", type=float, help="span of the paper-settings runs, s (default 5, quick 2)")
-    ap.add_argument("--ref-dt", type=float, default=0.0625, help="BDF2 reference dt for the preset runs, s")
-    ap.add_argument("--paper-ref-dt", type=float, default=0.0005, help="BDF2 reference dt for the paper runs, s")
+    ap.add_argument("--ref-integrator", default="sdirk3", help="integrator of the reference runs")
+    ap.add_argument("--ref-dt", type=float, default=0.25, help="reference dt for the preset runs, s")
+    ap.add_argument("--paper-ref-dt", type=float, default=0.0005, help="reference dt for the paper runs, s")
     ap.add_argument("--elements", default="8,64,512,4096", help="scaling: elements per tether")
     ap.add_argument("--scaling-steps", type=int, help="scaling: timed steps (default 20, quick 10)")
     ap.add_argument("--rss-span", type=float, help="span of the RSS run, s (default 16000, quick 2000)")
