@@ -201,15 +201,31 @@ def _element(Xa, pa, Xb, pb, VXa, vpa, VXb, vpb, AXa, apa, AXb, apb,
     return res, dres, tension
 
 
-_nd2 = ti.types.ndarray(dtype=ti.f64, ndim=2)
+_nd1 = ti.types.ndarray(dtype=ti.f64, ndim=1)
 
-# Column layout of the packed buffers (one launch takes 4 arrays: Taichi's per-argument
-# handling costs ~5 us each, which matters at a few elements).
-E_IN = 5                     # elem_in: node a, node b (as exact floats), rhoA, EA, eta
-E_RES, E_JAC, E_TEN = 0, 8, 72
-E_OUT = 73                   # elem_out: residual (8), Jacobian block row-major (64), tension
-N_MASS, N_RES, N_JAC = 0, 1, 4
-N_BUF = 13                   # node_buf: lumped mass (input), residual (3), Jacobian 3x3
+# One flat f64 buffer per model holds everything a launch reads and writes: Taichi's
+# Python-side handling costs ~8 us per array argument (measured: 4 arrays 51 us, one
+# array and 4 scalars 28 us per serial launch), which matters at a few elements.
+# Sections, in this order (nn nodes, ne elements, row-major):
+#   q, v, a (nn x 4 each), tangent scales sq, sv, sa (3 x 4)          written per call
+#   element inputs (ne x E_IN): node a, node b (exact as floats), rhoA, EA, eta
+#   lumped node masses (nn)
+#   element outputs (ne x E_OUT): residual (8), Jacobian block row-major (64), tension
+#   node outputs (nn x N_OUT): residual (3), Jacobian 3 x 3
+E_IN = 5
+E_RES, E_JAC, E_TEN, E_OUT = 0, 8, 72, 73
+N_RES, N_JAC, N_OUT = 0, 3, 12
+
+
+def buffer_layout(ne: int, nn: int) -> dict[str, tuple[int, int]]:
+    """(offset, length) of each section of the flat buffer."""
+    sizes = (("state", 12 * nn + 12), ("elem_in", E_IN * ne), ("node_mass", nn),
+             ("elem_out", E_OUT * ne), ("node_out", N_OUT * nn))
+    out, off = {}, 0
+    for name, n in sizes:
+        out[name] = (off, n)
+        off += n
+    return out
 
 
 def _make_kernel(serial: bool):
@@ -220,42 +236,50 @@ def _make_kernel(serial: bool):
     """
 
     @ti.kernel
-    def kernel(inp: _nd2, elem_in: _nd2, elem_out: _nd2, node_buf: _nd2, mu: ti.f64, want_jac: ti.i32):
-        # inp rows: q (nn), v (nn), a (nn), then the tangent scales sq, sv, sa (4 each)
-        nn = node_buf.shape[0]
+    def kernel(buf: _nd1, ne: ti.i32, nn: ti.i32, mu: ti.f64, want_jac: ti.i32):
+        # section offsets, as in buffer_layout
+        o_v = 4 * nn
+        o_a = 8 * nn
+        o_s = 12 * nn
+        o_ei = o_s + 12
+        o_m = o_ei + E_IN * ne
+        o_eo = o_m + nn
+        o_no = o_eo + E_OUT * ne
         ti.loop_config(serialize=serial)
-        for el in range(elem_in.shape[0]):
-            ia = ti.cast(elem_in[el, 0], ti.i32)
-            ib = ti.cast(elem_in[el, 1], ti.i32)
-            Xa = vec3(inp[ia, 0], inp[ia, 1], inp[ia, 2])
-            Xb = vec3(inp[ib, 0], inp[ib, 1], inp[ib, 2])
-            VXa = vec3(inp[nn + ia, 0], inp[nn + ia, 1], inp[nn + ia, 2])
-            VXb = vec3(inp[nn + ib, 0], inp[nn + ib, 1], inp[nn + ib, 2])
-            AXa = vec3(inp[2 * nn + ia, 0], inp[2 * nn + ia, 1], inp[2 * nn + ia, 2])
-            AXb = vec3(inp[2 * nn + ib, 0], inp[2 * nn + ib, 1], inp[2 * nn + ib, 2])
-            pa = inp[ia, 3]
-            pb = inp[ib, 3]
-            vpa = inp[nn + ia, 3]
-            vpb = inp[nn + ib, 3]
-            apa = inp[2 * nn + ia, 3]
-            apb = inp[2 * nn + ib, 3]
-            rhoA = elem_in[el, 2]
-            EA = elem_in[el, 3]
-            eta = elem_in[el, 4]
+        for el in range(ne):
+            ei = o_ei + E_IN * el
+            ia = 4 * ti.cast(buf[ei], ti.i32)
+            ib = 4 * ti.cast(buf[ei + 1], ti.i32)
+            Xa = vec3(buf[ia], buf[ia + 1], buf[ia + 2])
+            Xb = vec3(buf[ib], buf[ib + 1], buf[ib + 2])
+            VXa = vec3(buf[o_v + ia], buf[o_v + ia + 1], buf[o_v + ia + 2])
+            VXb = vec3(buf[o_v + ib], buf[o_v + ib + 1], buf[o_v + ib + 2])
+            AXa = vec3(buf[o_a + ia], buf[o_a + ia + 1], buf[o_a + ia + 2])
+            AXb = vec3(buf[o_a + ib], buf[o_a + ib + 1], buf[o_a + ib + 2])
+            pa = buf[ia + 3]
+            pb = buf[ib + 3]
+            vpa = buf[o_v + ia + 3]
+            vpb = buf[o_v + ib + 3]
+            apa = buf[o_a + ia + 3]
+            apb = buf[o_a + ib + 3]
+            rhoA = buf[ei + 2]
+            EA = buf[ei + 3]
+            eta = buf[ei + 4]
+            eo = o_eo + E_OUT * el
             z3 = vec3(0.0, 0.0, 0.0)
             res, _d, tension = _element(Xa, pa, Xb, pb, VXa, vpa, VXb, vpb, AXa, apa, AXb, apb,
                                         z3, 0.0, z3, 0.0, z3, 0.0, z3, 0.0, z3, 0.0, z3, 0.0,
                                         rhoA, EA, eta, mu)
             for i in ti.static(range(8)):
-                elem_out[el, E_RES + i] = res[i]
-            elem_out[el, E_TEN] = tension
+                buf[eo + E_RES + i] = res[i]
+            buf[eo + E_TEN] = tension
             if want_jac != 0:
                 for kk in ti.static(range(8)):
                     # unit tangent on element coordinate kk (node kk // 4, component kk % 4)
                     comp = kk % 4
-                    sq = inp[3 * nn, comp]
-                    sv = inp[3 * nn + 1, comp]
-                    sa = inp[3 * nn + 2, comp]
+                    sq = buf[o_s + comp]
+                    sv = buf[o_s + 4 + comp]
+                    sa = buf[o_s + 8 + comp]
                     dXa = vec3(0.0, 0.0, 0.0)
                     dXb = vec3(0.0, 0.0, 0.0)
                     dpa = 0.0
@@ -275,25 +299,26 @@ def _make_kernel(serial: bool):
                         sa * dXa, sa * dpa, sa * dXb, sa * dpb,
                         rhoA, EA, eta, mu)
                     for i in ti.static(range(8)):
-                        elem_out[el, E_JAC + 8 * i + kk] = dres[i]
+                        buf[eo + E_JAC + 8 * i + kk] = dres[i]
         ti.loop_config(serialize=serial)
         for n in range(nn):
-            m = node_buf[n, N_MASS]
-            X = vec3(inp[n, 0], inp[n, 1], inp[n, 2])
-            A = vec3(inp[2 * nn + n, 0], inp[2 * nn + n, 1], inp[2 * nn + n, 2])
+            m = buf[o_m + n]
+            X = vec3(buf[4 * n], buf[4 * n + 1], buf[4 * n + 2])
+            A = vec3(buf[o_a + 4 * n], buf[o_a + 4 * n + 1], buf[o_a + 4 * n + 2])
+            no = o_no + N_OUT * n
             g, _dg, _phi, _dphi = _gravity(X, vec3(0.0, 0.0, 0.0), mu)
             for i in ti.static(range(3)):
-                node_buf[n, N_RES + i] = m * (A[i] - g[i])
+                buf[no + N_RES + i] = m * (A[i] - g[i])
             if want_jac != 0:
                 for kk in ti.static(range(3)):
                     dX = vec3(0.0, 0.0, 0.0)
                     dX[kk] = 1.0
                     _g, dg, _p, _dp = _gravity(X, dX, mu)
                     for i in ti.static(range(3)):
-                        val = -m * dg[i] * inp[3 * nn, kk]
+                        val = -m * dg[i] * buf[o_s + kk]
                         if ti.static(i == kk):
-                            val += m * inp[3 * nn + 2, kk]
-                        node_buf[n, N_JAC + 3 * i + kk] = val
+                            val += m * buf[o_s + 8 + kk]
+                        buf[no + N_JAC + 3 * i + kk] = val
 
     return kernel
 
@@ -320,25 +345,33 @@ class ElementEvaluator:
         elem_nodes = np.asarray(elem_nodes)
         ne, nn = elem_nodes.shape[0], len(node_mass)
         self.mu = float(mu)
-        self.n_nodes = nn
-        self.elem_in = np.empty((ne, E_IN))
-        self.elem_in[:, :2] = elem_nodes         # node indices < 2^53: exact as floats
-        self.elem_in[:, 2:] = elem_prop
-        self.elem_out = np.zeros((ne, E_OUT))
-        self.node_buf = np.zeros((nn, N_BUF))
-        self.node_buf[:, N_MASS] = node_mass
-        self.inp = np.zeros((3 * nn + 3, 4))
-        self.scales = self.inp[3 * nn:]
+        self.n_elements, self.n_nodes = ne, nn
+        lay = buffer_layout(ne, nn)
+        self.buf = np.zeros(sum(n for _o, n in lay.values()))
+
+        def section(name, shape):
+            off, n = lay[name]
+            return self.buf[off:off + n].reshape(shape)
+
+        state = section("state", (12 * nn + 12,))
+        self._q, self._v, self._a = (state[k * 4 * nn:(k + 1) * 4 * nn].reshape(nn, 4) for k in range(3))
+        self.scales = state[12 * nn:].reshape(3, 4)
+        elem_in = section("elem_in", (ne, E_IN))
+        elem_in[:, :2] = elem_nodes              # node indices < 2^53: exact as floats
+        elem_in[:, 2:] = elem_prop
+        section("node_mass", (nn,))[:] = node_mass
+        elem_out = section("elem_out", (ne, E_OUT))
+        node_out = section("node_out", (nn, N_OUT))
         if parallel is None:
             parallel = ne >= PARALLEL_MIN_ELEMENTS
         self._kernel = _KERNEL[not parallel]
-        # views of the packed outputs
-        self.elem_res = self.elem_out[:, E_RES:E_RES + 8]
-        self.elem_jac = self.elem_out[:, E_JAC:E_JAC + 64].reshape(ne, 8, 8)
-        self.elem_tension = self.elem_out[:, E_TEN]
-        self.node_res = self.node_buf[:, N_RES:N_RES + 3]
-        self.node_jac = self.node_buf[:, N_JAC:N_JAC + 9].reshape(nn, 3, 3)
-        assert np.shares_memory(self.elem_jac, self.elem_out) and np.shares_memory(self.node_jac, self.node_buf)
+        # views of the outputs
+        self.elem_res = elem_out[:, E_RES:E_RES + 8]
+        self.elem_jac = elem_out[:, E_JAC:E_JAC + 64].reshape(ne, 8, 8)
+        self.elem_tension = elem_out[:, E_TEN]
+        self.node_res = node_out[:, N_RES:N_RES + 3]
+        self.node_jac = node_out[:, N_JAC:N_JAC + 9].reshape(nn, 3, 3)
+        assert np.shares_memory(self.elem_jac, self.buf) and np.shares_memory(self.node_jac, self.buf)
 
     def evaluate(self, q: np.ndarray, v: np.ndarray, a: np.ndarray,
                  sv=0.0, sa=0.0, jacobian: bool = True, sq=1.0) -> None:
@@ -347,12 +380,11 @@ class ElementEvaluator:
         q, v, a: (N, 4) arrays [X, Y, Z, p] of positions, velocities, accelerations.
         sq, sv, sa: tangent scales (scalar or 4 per-component values) for dq, dv and da.
         """
-        nn = self.n_nodes
-        inp = self.inp
-        inp[:nn] = q
-        inp[nn:2 * nn] = v
-        inp[2 * nn:3 * nn] = a
-        inp[3 * nn] = sq
-        inp[3 * nn + 1] = sv
-        inp[3 * nn + 2] = sa
-        self._kernel(inp, self.elem_in, self.elem_out, self.node_buf, self.mu, 1 if jacobian else 0)
+        self._q[:] = q
+        self._v[:] = v
+        self._a[:] = a
+        sc = self.scales
+        sc[0] = sq
+        sc[1] = sv
+        sc[2] = sa
+        self._kernel(self.buf, self.n_elements, self.n_nodes, self.mu, 1 if jacobian else 0)

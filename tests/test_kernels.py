@@ -60,9 +60,9 @@ def test_serial_and_parallel_kernels_agree_bit_for_bit():
     for parallel in (False, True):
         ev = ElementEvaluator(en, prop, mass, MU_EARTH, parallel=parallel)
         ev.evaluate(q, v, a, 0.8, np.array([0.3, 0.45, 0.6, 0.7]))
-        out.append((ev.elem_out.copy(), ev.node_buf.copy()))
-    assert np.array_equal(out[0][0], out[1][0]) and np.array_equal(out[0][1], out[1][1])
-    assert np.any(out[0][0] != 0.0)
+        out.append(ev.buf.copy())
+    assert np.array_equal(out[0], out[1])
+    assert np.any(ev.elem_jac != 0.0) and np.any(ev.node_res != 0.0)
 
 
 def test_mass_matrix_rank_and_kinetic_energy():
