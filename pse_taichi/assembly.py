@@ -77,16 +77,13 @@ class NewtonSystem:
         mu_p = mult[:N]
         mu_3 = mult[N:]
         c3, gv, hv = self.support.evaluate(q[:, :3], mu_3)
-        res = np.zeros(self.n)
         dyn = np.bincount(self._res_dof, weights=ev.elem_res.ravel(), minlength=4 * N)
         dyn.reshape(N, 4)[:, :3] += ev.node_res
         dyn *= h2
         dyn[3::4] += mu_p
         if self.n3:
-            np.add.at(dyn, self._g_col, gv * mu_3[self._g_row])
-        res[:4 * N] = dyn
-        res[self.p_row0:self.c3_row0] = q[:, 3] - p_target
-        res[self.c3_row0:] = c3
+            dyn += np.bincount(self._g_col, weights=gv * mu_3[self._g_row], minlength=4 * N)
+        res = np.concatenate([dyn, q[:, 3] - p_target, c3])
         if not jacobian:
             return res, None
         v = self._vals
