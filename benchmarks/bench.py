@@ -12,11 +12,9 @@ main     cases C and J (J: remeshing, tether contact; run on through contact wit
          real-time factor, steps, Newton iterations per step; the share of the stepping time
          in the element kernel, the assembly, the sparse LU (factorization and solves) and
          the rest, from a *separate* run with timer wrappers (the timed runs are plain); the
-         max |alpha| error against a converged reference of the same span (SDIRK3 with
-         slack/taut switches located, dt = 0.25 s: the BDF2 family at small dt drifts, see
-         benchmarks/README.md).
-settings candidate integrators and steps (BDF2 dt = 1, 1/2, 1/4, 1/8 s; SDIRK3 dt = 2,
-         1, 1/2 s) over the preset span against the main reference: the table the preset
+         max |alpha| error against a converged reference of the same span (BDF2 at
+         dt = 0.0625 s, checked against dt = 0.125 s).
+settings candidate steps (BDF2 dt = 1, 1/2, 1/3, 1/4, 1/8 s) over the preset span against the main reference: the table the preset
          defaults are chosen from (the fastest within 1e-5 rad).
 order    Backward Euler at dt = 1, 0.5, 0.25 s (quick: 1, 0.5) over the preset span against
          the same reference: observed order, and the error of the paper's dt = 0.001 s
@@ -358,9 +356,8 @@ def bench_main(args) -> list[dict]:
 
 
 ACCURACY_BOUND = 1e-5  # rad, max |alpha| error over the run (issue 5)
-CANDIDATES = (("bdf2", 1.0), ("bdf2", 0.5), ("bdf2", 0.25), ("bdf2", 0.125), ("sdirk3", 2.0), ("sdirk3", 1.0),
-              ("sdirk3", 0.5))
-CANDIDATES_QUICK = (("bdf2", 1.0), ("bdf2", 0.25), ("sdirk3", 2.0), ("sdirk3", 1.0))
+CANDIDATES = (("bdf2", 1.0), ("bdf2", 0.5), ("bdf2", 1 / 3), ("bdf2", 0.25), ("bdf2", 0.125))
+CANDIDATES_QUICK = (("bdf2", 1.0), ("bdf2", 0.5), ("bdf2", 0.25))
 
 
 def bench_settings(args) -> list[dict]:
@@ -894,8 +891,8 @@ def main(argv=None) -> int:
                     help="also run case C (preset, quick span) under cProfile; top functions to a .txt")
     ap.add_argument("--preset-span", type=float, help="span of the preset runs, s (default 16000, quick 2000)")
     ap.add_argument("--paper-span", type=float, help="span of the paper-settings runs, s (default 5, quick 2)")
-    ap.add_argument("--ref-integrator", default="sdirk3", help="integrator of the reference runs")
-    ap.add_argument("--ref-dt", type=float, default=0.25, help="reference dt for the preset runs, s")
+    ap.add_argument("--ref-integrator", default="bdf2", help="integrator of the reference runs")
+    ap.add_argument("--ref-dt", type=float, default=0.0625, help="reference dt for the preset runs, s")
     ap.add_argument("--paper-ref-dt", type=float, default=0.0005, help="reference dt for the paper runs, s")
     ap.add_argument("--elements", default="8,64,512,4096", help="scaling: elements per tether")
     ap.add_argument("--scaling-steps", type=int, help="scaling: timed steps (default 20, quick 10)")

@@ -91,12 +91,11 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "sub_mass": Key(FLOAT, 1e4, "sub-satellite mass per tether, kg", _pos),
     },
     "solver": {
-        "integrator": Key(str, "bdf2", "'sdirk3' (third order, one-step), 'bdf2' (second order) or 'euler' (Backward Euler)", _integrator),
+        "integrator": Key(str, "bdf2", "'bdf2' (second order) or 'euler' (Backward Euler)", _integrator),
         "dt": Key(FLOAT, 0.25, "internal time step h, s (the presets: BDF2 at 0.25 s is within 1e-5 rad of libration over a case C transfer)", _pos),
         "tolerance": Key(FLOAT, 1e-11, "Newton tolerance: max update of X and p, relative to the tether length", _pos),
         "max_iterations": Key(int, 100, "Newton iterations per step", _int_pos),
         "max_retries": Key(int, 6, "step halvings after a Newton failure before the run stops", _nonneg),
-        "locate_switches": Key(bool, True, "end a step where an element goes slack or taut (sdirk3 only)"),
         "t_end": Key(FLOAT, 16000.0, "end time, s", _pos),
         "output_interval": Key(FLOAT, 10.0, "time between output rows, s", _pos),
     },

@@ -29,7 +29,7 @@ from .assembly import NewtonSystem
 from .climbers import ScheduleDrive
 from .constants import MU_EARTH
 from .equilibrium import relative_equilibrium
-from .integrators import DIRK, bdf_coefficients
+from .integrators import bdf_coefficients
 from .kernels import ElementEvaluator
 from . import remesh
 from .mesh import SupportConstraints, build_mesh, tether_params
@@ -81,7 +81,6 @@ class Simulation:
     """One PSE model and its state.  All quantities SI (m, s, kg, N, rad)."""
 
     RAMP = 64  # first step after a kink or remeshing is dt / RAMP
-    SWITCH_DT = 1e-3  # slack/taut switches are located to this fraction of dt
 
     def __init__(self, scenario: Scenario, mu: float = MU_EARTH):
         self.scenario = scenario
@@ -92,7 +91,6 @@ class Simulation:
         self.dt = d["solver"]["dt"]
         self.max_iter = d["solver"]["max_iterations"]
         self.max_retries = d["solver"]["max_retries"]
-        self.locate_switches = d["solver"]["locate_switches"] and self.integrator in DIRK
         self.length_ref = d["tether"]["length"]
         self.tol = d["solver"]["tolerance"] * self.length_ref
         self.contact_distance = scenario.contact_distance()
@@ -258,15 +256,13 @@ class Simulation:
         lam = sol[4 * N:]                    # multipliers of C1, C2, C3 just after the kink, N
         cn = self.mesh.climber_node
         self.power = -float(lam[cn] @ self.v[cn, 3])
-        # multistep formulas restart with short steps; one-step (DIRK) methods need no history
-        ramp = 1 if self.integrator in DIRK else self.RAMP
-        h = self.dt / ramp
+        h = self.dt / self.RAMP
         self.mult = h * h * lam
         self.acc = acc
         self.h_prev = h
         self.q_prev, self.v_prev = self.q.copy(), self.v.copy()  # unused until depth 2; sized
         self.depth = 0
-        self._ramp = ramp
+        self._ramp = self.RAMP
         self._kink_pending = False
 
     def step(self, h: float) -> int:
@@ -276,29 +272,10 @@ class Simulation:
         """
         t1 = self.t + h
         mult = self.mult * (h / self.h_prev) ** 2
-        dirk = DIRK.get(self.integrator)
-        if dirk is None:
-            c0, c1, c2 = bdf_coefficients(self.integrator, h, self.h_prev, self.depth)
-            q = self.q + h * self.v + 0.5 * h * h * self.acc
-            q, v, a, mult, its, _lu = self._solve(t1, h, c0, c1 * self.q + c2 * self.q_prev,
-                                                  c1 * self.v + c2 * self.v_prev, q, mult, None)
-        else:
-            g = dirk.gamma
-            V, A = [], []
-            its, lu = 0, None
-            for i in range(dirk.stages):
-                row = dirk.A[i]
-                known_q = self.q + h * sum(row[j] * V[j] for j in range(i))
-                known_v = self.v + h * sum(row[j] * A[j] for j in range(i))
-                hc = dirk.c[i] * h
-                q = self.q + hc * self.v + 0.5 * hc * hc * self.acc
-                # the factorization of the first stage serves every stage of the step (the
-                # stage matrices differ only by the state they are evaluated at)
-                q, v, a, mult, it, lu = self._solve(self.t + hc, h, 1.0 / g, -known_q / g, -known_v / g,
-                                                    q, mult, lu)
-                V.append(v)
-                A.append(a)
-                its += it
+        c0, c1, c2 = bdf_coefficients(self.integrator, h, self.h_prev, self.depth)
+        q = self.q + h * self.v + 0.5 * h * h * self.acc
+        q, v, a, mult, its = self._solve(t1, h, c0, c1 * self.q + c2 * self.q_prev, c1 * self.v + c2 * self.v_prev,
+                                         q, mult)
         h2 = h * h
         # drive power -lambda_c pdot_c; trapezoidal except across a kink, where the
         # impulsive start makes the power at t_n meaningless
@@ -316,12 +293,11 @@ class Simulation:
         self.stats["newton_iterations"] += its
         return its
 
-    def _solve(self, t1, h, c0, hist_q, hist_v, q, mult, lu):
-        """Newton for one implicit stage at time t1: q from the predictor ``q``.
+    def _solve(self, t1, h, c0, hist_q, hist_v, q, mult):
+        """Newton for the implicit equations of a step ending at t1, from the predictor ``q``.
 
-        Returns (q, v, a, mult, iterations, lu).  The Jacobian is that of the first iterate
-        (or the given factorization ``lu``), refreshed only when the convergence slows:
-        later iterations need the residual alone.  Nothing is kept across steps, so a step
+        Returns (q, v, a, mult, iterations).  The Jacobian is that of the first iterate,
+        refreshed only when the convergence slows: later iterations need the residual alone.  Nothing is kept across steps, so a step
         depends on the state only (FMU rollbacks redo it bit for bit).
         """
         N = self.mesh.n_nodes
@@ -330,6 +306,7 @@ class Simulation:
         q[:, 3] = p_tgt
         sv, sa, h2 = c0 / h, (c0 / h) ** 2, h * h
         ns = self.newton
+        lu = None
         prev = math.inf
         for it in range(1, self.max_iter + 1):
             v = (c0 * q + hist_q) / h
@@ -360,52 +337,7 @@ class Simulation:
         q[:, 3] = p_tgt  # C1/C2 are linear: satisfied exactly, not to round-off
         v = (c0 * q + hist_q) / h
         a = (c0 * v + hist_v) / h
-        return q, v, a, mult, it, lu
-
-    # ----- slack/taut switches ---------------------------------------------
-    _STEP_STATE = ("t", "q", "v", "acc", "mult", "q_prev", "v_prev", "h_prev", "depth", "power", "climber_work")
-
-    def _strains(self) -> np.ndarray:
-        """Axial strain of every element (the elastic force switches off where it is <= 0)."""
-        en = self.mesh.elem_nodes
-        q = self.q
-        d = q[en[:, 1], :3] - q[en[:, 0], :3]
-        return np.sqrt(np.einsum("ij,ij->i", d, d)) / (q[en[:, 1], 3] - q[en[:, 0], 3]) - 1.0
-
-    def _step_to_switch(self, h: float) -> float:
-        """One step, shortened to end where the first element inside it goes slack or taut.
-
-        The axial force has a kink at zero strain; a step across it loses the method's
-        order (its local error is O(h^3) times the kink whatever the order), and the
-        undamped presets switch ~200 times per transfer.  The switch time is found by the
-        secant of the strain between the step's ends (refined while the shortened step
-        still contains it); a switch within ``SWITCH_DT * dt`` of either end is left inside.
-        Only for the one-step integrators (``solver.locate_switches``), whose accuracy does
-        not depend on equal steps.  Returns the step taken, s.
-        """
-        if not self.locate_switches:
-            self.step(h)
-            return h
-        s0 = self._strains()
-        saved = {k: getattr(self, k) for k in self._STEP_STATE}
-        stats = dict(self.stats)
-        self.step(h)
-        near = self.SWITCH_DT * self.dt
-        for _ in range(4):
-            s1 = self._strains()
-            crossed = (s0 > 0.0) != (s1 > 0.0)
-            if not crossed.any():
-                break
-            h_sw = h * float(np.min(s0[crossed] / (s0[crossed] - s1[crossed])))
-            if h_sw < near or h - h_sw < near:
-                break
-            for k, x in saved.items():
-                setattr(self, k, x)
-            stats["switch_trials"] = stats.get("switch_trials", 0) + 1  # steps redone shorter
-            self.stats = dict(stats)
-            self.step(h_sw)
-            h = h_sw
-        return h
+        return q, v, a, mult, it
 
     # ----- driving the clock -----------------------------------------------
     def advance(self, t_target: float) -> bool:
@@ -431,9 +363,7 @@ class Simulation:
             landing_on_break = abs(self.t + h - brk) <= eps_t
             for attempt in range(self.max_retries + 1):
                 try:
-                    h_taken = self._step_to_switch(h)
-                    if h_taken < h:
-                        landing_on_break = False
+                    self.step(h)
                     break
                 except NewtonFailure as exc:
                     self.stats["rejected_steps"] += 1

@@ -353,7 +353,7 @@ def test_bad_input_is_discarded_and_changes_nothing(pse_fmu, instances):
 @pytest.mark.parametrize("name, value, why", [
     ("tether.length", -1.0, "must be > 0"),
     ("orbit.eccentricity", 1.5, "must be in [0, 1)"),
-    ("solver.integrator", "rk4", "must be one of 'euler', 'bdf2', 'sdirk3'"),
+    ("solver.integrator", "rk4", "must be one of 'euler', 'bdf2'"),
     ("tether[1].climber[1].start", 2e6, "strictly inside"),
     ("tether[1].climber[1].start", 50e3, "on its track"),
     ("satellites.main_mass", math.nan, "finite"),

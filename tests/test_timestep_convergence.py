@@ -32,16 +32,3 @@ def test_libration_converges_at_integrator_order(reference, integrator, order):
     rate = np.log2(e1 / e2)
     assert order - 0.25 < rate < order + 0.35, (e1, e2, rate)
 
-
-def test_sdirk3_is_third_order_once_slack_switches_are_located():
-    """Each slack/taut switch is a kink of the axial force: a step across it has an
-    O(h^3) local error whatever the method, which caps SDIRK3 at order 2.  Ending the
-    steps at the switches restores order 3 (measured: rates 3.1, 3.2; unlocated 2.0, 1.8)."""
-    ref = alphas("sdirk3", 0.25)
-    hs = (10.0, 5.0, 2.5)
-    located = [np.max(np.abs(alphas("sdirk3", h) - ref)) for h in hs]
-    rates = np.log2(np.array(located[:-1]) / np.array(located[1:]))
-    assert np.all(rates > 2.7), (located, rates)
-    plain = [np.max(np.abs(alphas("sdirk3", h, **{"solver.locate_switches": False}) - ref)) for h in hs[:2]]
-    assert np.log2(plain[0] / plain[1]) < 2.4, plain
-    assert plain[1] > 10 * located[1], (plain, located)  # the kinks dominate the error
