@@ -61,12 +61,11 @@ def segment_distance(P0, P1, Q0, Q1):
     c = np.sum(d1 * r, -1)
     b = np.sum(d1 * d2, -1)
     denom = a * e - b * b
-    with np.errstate(divide="ignore", invalid="ignore"):
-        s = np.where(denom > 1e-14 * a * e, np.clip((b * f - c * e) / denom, 0, 1), 0.0)
-        t = (b * s + f) / e
-        t_c = np.clip(t, 0, 1)
-        s = np.where(t < 0, np.clip(-c / a, 0, 1), np.where(t > 1, np.clip((b - c) / a, 0, 1), s))
-        t = t_c
+    # (nearly) parallel segments: s = 0, as the division is skipped there (no warning)
+    s = np.clip(np.divide(b * f - c * e, denom, out=np.zeros_like(denom), where=denom > 1e-14 * a * e), 0, 1)
+    t = (b * s + f) / e
+    s = np.where(t < 0, np.clip(-c / a, 0, 1), np.where(t > 1, np.clip((b - c) / a, 0, 1), s))
+    t = np.clip(t, 0, 1)
     diff = (P0 + s[..., None] * d1) - (Q0 + t[..., None] * d2)
     return np.sqrt(np.sum(diff * diff, -1)), s, t
 
@@ -80,16 +79,17 @@ def polyline_separation(A: np.ndarray, B: np.ndarray):
     return float(d[i, k]), int(i), float(s[i, k]), int(k), float(t[i, k])
 
 
-def along_track_gap(A_o: np.ndarray, B_o: np.ndarray) -> float:
+def along_track_gap(xa: np.ndarray, za: np.ndarray, xb: np.ndarray, zb: np.ndarray) -> float:
     """Smallest along-track gap x_B - x_A at equal radial height, over both node sets, m.
 
-    A_o, B_o: polylines in the orbital frame, ordered top (largest Z_o) to bottom.  It
-    changes sign when the tethers pass through each other in the orbit plane.
+    (x, z): along-track and radial coordinates of the nodes of tethers A and B in an
+    orbit-plane frame, ordered top (largest z) to bottom.  It changes sign when the
+    tethers pass through each other in the orbit plane; NaN if the tethers do not overlap
+    in height or fold over.
     """
-    za, xa = A_o[::-1, 2], A_o[::-1, 0]
-    zb, xb = B_o[::-1, 2], B_o[::-1, 0]
+    za, xa, zb, xb = za[::-1], xa[::-1], zb[::-1], xb[::-1]
     lo, hi = max(za[0], zb[0]), min(za[-1], zb[-1])
-    if not (np.all(np.diff(za) > 0) and np.all(np.diff(zb) > 0)) or lo >= hi:
+    if lo >= hi or not ((za[1:] > za[:-1]).all() and (zb[1:] > zb[:-1]).all()):
         return np.nan
     zs = np.concatenate([za, zb])
     zs = zs[(zs >= lo) & (zs <= hi)]

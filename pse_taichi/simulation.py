@@ -181,6 +181,8 @@ class Simulation:
         self.support = SupportConstraints(self.mesh, d["spacing_top"], d["spacing_bottom"])
         self.ev = ElementEvaluator(self.mesh.elem_nodes, self.mesh.elem_prop, self.mesh.node_mass, self.mu)
         self.newton = NewtonSystem(self.mesh, self.support)
+        self._tether_idx = [self.mesh.tether_nodes(j) for j in range(self.mesh.n_tethers)]
+        self._top_idx = self.mesh.top_nodes()
         self._breaks = sorted({t for dr in self.drives for t in dr.breakpoints()})
 
     # ----- prescribed material coordinates ---------------------------------
@@ -422,10 +424,9 @@ class Simulation:
         return R, (self.q[:, :3] - r) @ R.T
 
     def _separations(self) -> np.ndarray:
-        mesh = self.mesh
         X = self.q[:, :3]
-        return np.array([obs.polyline_separation(X[mesh.tether_nodes(j)], X[mesh.tether_nodes(j + 1)])[0]
-                         for j in range(mesh.n_tethers - 1)])
+        idx = self._tether_idx
+        return np.array([obs.polyline_separation(X[a], X[b])[0] for a, b in zip(idx, idx[1:])])
 
     def _gaps(self) -> np.ndarray:
         """Along-track gaps at equal height, in the frame of the support (checked every step).
@@ -434,19 +435,18 @@ class Simulation:
         the mean main-satellite direction, along-track = the support direction (which lies
         along X_o); it needs no centre of mass.
         """
-        mesh = self.mesh
-        if mesh.n_tethers < 2:
+        idx = self._tether_idx
+        if len(idx) < 2:
             return np.zeros(0)
         X = self.q[:, :3]
-        top = X[mesh.top_nodes()]
+        top = X[self._top_idx]
         z = top.mean(axis=0)
         z /= np.sqrt(z @ z)
         x = top[-1] - top[0]
         x -= (x @ z) * z
         x /= np.sqrt(x @ x)
-        Xo = np.stack([X @ x, np.zeros(len(X)), X @ z], axis=1)
-        return np.array([obs.along_track_gap(Xo[mesh.tether_nodes(j)], Xo[mesh.tether_nodes(j + 1)])
-                         for j in range(mesh.n_tethers - 1)])
+        xo, zo = X @ x, X @ z
+        return np.array([obs.along_track_gap(xo[a], zo[a], xo[b], zo[b]) for a, b in zip(idx, idx[1:])])
 
     def _check_contact(self) -> bool:
         """Separation after a step; contact when closer than contact_distance or passed through."""
