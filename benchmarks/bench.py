@@ -315,6 +315,7 @@ def bench_main(args) -> list[dict]:
             err = alpha_error(r, ref)
             if label == "preset":
                 args.refs[case] = (ref, span)
+                args.ref_errors[case] = alpha_error(chk, ref) / (2 ** ORDER[args.ref_integrator] - 1)
             t_contact = first_event_time(ref, ("contact",))
             t_remesh = first_event_time(ref, ("divide", "merge"))
             err_split = {"first_3_4_span": alpha_error_until(r, ref, 0.75 * span),
@@ -378,7 +379,12 @@ def bench_settings(args) -> list[dict]:
                          "steps": st["steps"], "newton_per_step": st["newton_iterations"] / st["steps"],
                          "alpha_error": alpha_error(r, ref), "preset": (integ, dt) == preset_settings(case),
                          "contact": first_event_time(r, ("contact",))})
-        ok = [r for r in rows if r["case"] == case and r["alpha_error"] <= ACCURACY_BOUND]
+        # within the bound even if the reference is off by its own error estimate
+        ref_err = args.ref_errors.get(case, 0.0)
+        for r in rows:
+            if r["case"] == case:
+                r["reference_self_error"] = ref_err
+        ok = [r for r in rows if r["case"] == case and r["alpha_error"] + ref_err <= ACCURACY_BOUND]
         if ok:
             min(ok, key=lambda r: r["stepping_wall"])["fastest_within_bound"] = True
     return rows
@@ -386,8 +392,8 @@ def bench_settings(args) -> list[dict]:
 
 def print_settings(rows, echo=print):
     echo("")
-    echo(f"Settings: candidate integrators over the preset span vs the main reference; bound {ACCURACY_BOUND:g} rad "
-         "(* = fastest within the bound, P = the preset)")
+    echo(f"Settings: candidate steps over the preset span vs the main reference; bound {ACCURACY_BOUND:g} rad "
+         "(* = fastest with error + the reference's own error estimate within the bound, P = the preset)")
     hdr = (f"{'case':4s} {'settings':18s} {'span s':>7s} {'stepping s':>10s} {'steps':>7s} {'Newton/step':>11s} "
            f"{'max|dalpha| rad':>15s} {'contact s':>9s}")
     echo(hdr)
@@ -901,6 +907,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     args.cases = [c.strip() for c in args.cases.split(",") if c.strip()]
     args.refs = {}
+    args.ref_errors = {}
     args.elements = [int(x) for x in args.elements.split(",") if x.strip()]
     only = set(args.only.split(","))
     mode = "quick" if args.quick else "full"

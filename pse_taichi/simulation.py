@@ -30,6 +30,7 @@ from .climbers import ScheduleDrive
 from .constants import MU_EARTH
 from .equilibrium import relative_equilibrium
 from .integrators import bdf_coefficients
+from .contact_kernel import ContactEvaluator
 from .kernels import ElementEvaluator
 from . import remesh
 from .mesh import SupportConstraints, build_mesh, tether_params
@@ -143,8 +144,7 @@ class Simulation:
         self.events: list[Event] = []
         self.stats = {"steps": 0, "newton_iterations": 0, "factorizations": 0, "retries": 0, "rejected_steps": 0}
         self._window_sep_min = math.inf
-        self._last_gap = self._gaps()
-        self._sep_now = self._separations()
+        self._sep_now, self._last_gap = self._contact_geometry()
 
     # ----- set-up ------------------------------------------------------------
     def _make_drives(self) -> list[ScheduleDrive]:
@@ -181,8 +181,7 @@ class Simulation:
         self.support = SupportConstraints(self.mesh, d["spacing_top"], d["spacing_bottom"])
         self.ev = ElementEvaluator(self.mesh.elem_nodes, self.mesh.elem_prop, self.mesh.node_mass, self.mu)
         self.newton = NewtonSystem(self.mesh, self.support)
-        self._tether_idx = [self.mesh.tether_nodes(j) for j in range(self.mesh.n_tethers)]
-        self._top_idx = self.mesh.top_nodes()
+        self.contact = ContactEvaluator(self.mesh.tether_offsets)
         self._breaks = sorted({t for dr in self.drives for t in dr.breakpoints()})
 
     # ----- prescribed material coordinates ---------------------------------
@@ -423,37 +422,20 @@ class Simulation:
         R = obs.orbital_frame(r, vc)
         return R, (self.q[:, :3] - r) @ R.T
 
-    def _separations(self) -> np.ndarray:
-        X = self.q[:, :3]
-        idx = self._tether_idx
-        return np.array([obs.polyline_separation(X[a], X[b])[0] for a, b in zip(idx, idx[1:])])
+    def _contact_geometry(self) -> tuple[np.ndarray, np.ndarray]:
+        """Separations and along-track gaps of adjacent tethers, m (one kernel launch).
 
-    def _gaps(self) -> np.ndarray:
-        """Along-track gaps at equal height, in the frame of the support (checked every step).
-
-        Only the sign matters, so the frame is the cheap one the support defines: radial =
-        the mean main-satellite direction, along-track = the support direction (which lies
-        along X_o); it needs no centre of mass.
+        The gaps are taken in the frame the support defines (radial = the mean main-
+        satellite direction, along-track = the support direction, which lies along X_o):
+        only their sign matters, and this frame needs no centre of mass.
         """
-        idx = self._tether_idx
-        if len(idx) < 2:
-            return np.zeros(0)
-        X = self.q[:, :3]
-        top = X[self._top_idx]
-        z = top.mean(axis=0)
-        z /= np.sqrt(z @ z)
-        x = top[-1] - top[0]
-        x -= (x @ z) * z
-        x /= np.sqrt(x @ x)
-        xo, zo = X @ x, X @ z
-        return np.array([obs.along_track_gap(xo[a], zo[a], xo[b], zo[b]) for a, b in zip(idx, idx[1:])])
+        return self.contact.evaluate(self.q[:, :3])
 
     def _check_contact(self) -> bool:
         """Separation after a step; contact when closer than contact_distance or passed through."""
         if self.mesh.n_tethers < 2:
             return False
-        sep = self._separations()
-        gaps = self._gaps()
+        sep, gaps = self._contact_geometry()
         self._sep_now = sep
         self._window_sep_min = min(self._window_sep_min, float(sep.min()))
         crossed = (np.sign(gaps) != np.sign(self._last_gap)) & np.isfinite(gaps) & np.isfinite(self._last_gap)

@@ -1,0 +1,144 @@
+"""Taichi kernel for the contact check after every step: separations and along-track gaps.
+
+For every pair of adjacent tethers (j, j+1), in one launch:
+
+- the minimum distance between the two polylines (segment to segment, all pairs), m;
+- the smallest along-track gap x_{j+1} - x_j at equal radial height, m, in the frame the
+  support defines (radial z = the mean main-satellite direction, along-track x = the
+  support direction); its sign changes when the tethers pass through each other.
+
+The same quantities, with the closest points, are computed in NumPy by
+:func:`pse_taichi.observables.polyline_separation` and
+:func:`pse_taichi.observables.along_track_gap` (the reference the tests compare with, and
+what reports a contact event).  Done with NumPy every step, the check cost about a third
+of a case C step (~40 array operations on 3-node polylines); one launch costs ~30 us.
+"""
+
+import numpy as np
+
+from .kernels import init_taichi, ti, vec3
+
+_nd1 = ti.types.ndarray(dtype=ti.f64, ndim=1)
+
+
+@ti.func
+def _segment_distance(P0, P1, Q0, Q1):
+    """Minimum distance between segments P0P1 and Q0Q1 (as observables.segment_distance)."""
+    d1 = P1 - P0
+    d2 = Q1 - Q0
+    r = P0 - Q0
+    a = d1.dot(d1)
+    e = d2.dot(d2)
+    f = d2.dot(r)
+    c = d1.dot(r)
+    b = d1.dot(d2)
+    denom = a * e - b * b
+    s = 0.0
+    if denom > 1e-14 * a * e:
+        s = ti.min(ti.max((b * f - c * e) / denom, 0.0), 1.0)
+    t = (b * s + f) / e
+    if t < 0.0:
+        s = ti.min(ti.max(-c / a, 0.0), 1.0)
+        t = 0.0
+    elif t > 1.0:
+        s = ti.min(ti.max((b - c) / a, 0.0), 1.0)
+        t = 1.0
+    diff = (P0 + s * d1) - (Q0 + t * d2)
+    return ti.sqrt(diff.dot(diff))
+
+
+@ti.func
+def _x_at(buf: ti.template(), i0, i1, x, z, zq):
+    """Along-track coordinate of polyline nodes i0..i1-1 (z decreasing) at height zq."""
+    out = 0.0
+    for i in range(i0, i1 - 1):
+        Pa = vec3(buf[3 * i], buf[3 * i + 1], buf[3 * i + 2])
+        Pb = vec3(buf[3 * i + 3], buf[3 * i + 4], buf[3 * i + 5])
+        za = Pa.dot(z)
+        zb = Pb.dot(z)
+        if zb <= zq and zq <= za:
+            w = (zq - zb) / (za - zb)
+            out = Pb.dot(x) + w * (Pa.dot(x) - Pb.dot(x))
+    return out
+
+
+@ti.kernel
+def _contact(buf: _nd1, n_nodes: ti.i32, m: ti.i32):
+    # buf: X (3 n_nodes) | tether node offsets (m + 1, exact as floats) | out: sep (m - 1),
+    # gap (m - 1), gap defined (m - 1; 0: the tethers fold over or do not overlap in height)
+    o_off = 3 * n_nodes
+    o_out = o_off + m + 1
+    ti.loop_config(serialize=True)
+    for _once in range(1):
+        z = vec3(0.0, 0.0, 0.0)
+        for j in range(m):
+            n = ti.cast(buf[o_off + j], ti.i32)
+            z += vec3(buf[3 * n], buf[3 * n + 1], buf[3 * n + 2])
+        z = z / ti.sqrt(z.dot(z))
+        n0 = ti.cast(buf[o_off], ti.i32)
+        n1 = ti.cast(buf[o_off + m - 1], ti.i32)
+        x = vec3(buf[3 * n1] - buf[3 * n0], buf[3 * n1 + 1] - buf[3 * n0 + 1], buf[3 * n1 + 2] - buf[3 * n0 + 2])
+        x -= x.dot(z) * z
+        x = x / ti.sqrt(x.dot(x))
+        for j in range(m - 1):
+            a0 = ti.cast(buf[o_off + j], ti.i32)
+            a1 = ti.cast(buf[o_off + j + 1], ti.i32)
+            b1 = ti.cast(buf[o_off + j + 2], ti.i32)
+            dmin = 1e300
+            for i in range(a0, a1 - 1):
+                P0 = vec3(buf[3 * i], buf[3 * i + 1], buf[3 * i + 2])
+                P1 = vec3(buf[3 * i + 3], buf[3 * i + 4], buf[3 * i + 5])
+                for k in range(a1, b1 - 1):
+                    Q0 = vec3(buf[3 * k], buf[3 * k + 1], buf[3 * k + 2])
+                    Q1 = vec3(buf[3 * k + 3], buf[3 * k + 4], buf[3 * k + 5])
+                    dmin = ti.min(dmin, _segment_distance(P0, P1, Q0, Q1))
+            buf[o_out + j] = dmin
+            # along-track gap at the heights of both node sets inside their common range
+            ok = 1
+            for i in range(a0, b1 - 1):
+                if i != a1 - 1:  # not across the two tethers
+                    zi = vec3(buf[3 * i], buf[3 * i + 1], buf[3 * i + 2]).dot(z)
+                    zn = vec3(buf[3 * i + 3], buf[3 * i + 4], buf[3 * i + 5]).dot(z)
+                    if zn >= zi:
+                        ok = 0
+            ztop_a = vec3(buf[3 * a0], buf[3 * a0 + 1], buf[3 * a0 + 2]).dot(z)
+            ztop_b = vec3(buf[3 * a1], buf[3 * a1 + 1], buf[3 * a1 + 2]).dot(z)
+            zbot_a = vec3(buf[3 * (a1 - 1)], buf[3 * (a1 - 1) + 1], buf[3 * (a1 - 1) + 2]).dot(z)
+            zbot_b = vec3(buf[3 * (b1 - 1)], buf[3 * (b1 - 1) + 1], buf[3 * (b1 - 1) + 2]).dot(z)
+            lo = ti.max(zbot_a, zbot_b)
+            hi = ti.min(ztop_a, ztop_b)
+            if lo >= hi:
+                ok = 0
+            gmin = 1e300
+            if ok == 1:
+                for i in range(a0, b1):
+                    zq = vec3(buf[3 * i], buf[3 * i + 1], buf[3 * i + 2]).dot(z)
+                    if lo <= zq and zq <= hi:
+                        g = _x_at(buf, a1, b1, x, z, zq) - _x_at(buf, a0, a1, x, z, zq)
+                        gmin = ti.min(gmin, g)
+            buf[o_out + m - 1 + j] = gmin
+            buf[o_out + 2 * (m - 1) + j] = ok
+
+
+class ContactEvaluator:
+    """Separations and along-track gaps of adjacent tethers (m); rebuild when the mesh changes."""
+
+    def __init__(self, tether_offsets: np.ndarray):
+        init_taichi()
+        off = np.asarray(tether_offsets)
+        self.m = len(off) - 1
+        self.n_nodes = int(off[-1])
+        self.buf = np.zeros(3 * self.n_nodes + self.m + 1 + 3 * max(self.m - 1, 0))
+        self.buf[3 * self.n_nodes:3 * self.n_nodes + self.m + 1] = off
+        self._X = self.buf[:3 * self.n_nodes].reshape(self.n_nodes, 3)
+        o = 3 * self.n_nodes + self.m + 1
+        k = self.m - 1
+        self._sep, self._gap, self._ok = self.buf[o:o + k], self.buf[o + k:o + 2 * k], self.buf[o + 2 * k:]
+
+    def evaluate(self, X: np.ndarray):
+        """(separations, along-track gaps; NaN where undefined), m, for node positions X (N, 3)."""
+        if self.m < 2:
+            return np.zeros(0), np.zeros(0)
+        self._X[:] = X
+        _contact(self.buf, self.n_nodes, self.m)
+        return self._sep.copy(), np.where(self._ok > 0, self._gap, np.nan)

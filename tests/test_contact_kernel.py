@@ -1,0 +1,54 @@
+"""The per-step contact kernel against the NumPy observables (separation and along-track gap)."""
+import numpy as np
+import pytest
+
+from pse_taichi import Scenario, Simulation
+from pse_taichi import observables as obs
+from pse_taichi.contact_kernel import ContactEvaluator
+
+
+def numpy_reference(X, offsets):
+    idx = [np.arange(offsets[j], offsets[j + 1]) for j in range(len(offsets) - 1)]
+    top = X[offsets[:-1]]
+    z = top.mean(axis=0)
+    z /= np.linalg.norm(z)
+    x = top[-1] - top[0]
+    x -= (x @ z) * z
+    x /= np.linalg.norm(x)
+    xo, zo = X @ x, X @ z
+    sep = [obs.polyline_separation(X[a], X[b])[0] for a, b in zip(idx, idx[1:])]
+    gap = [obs.along_track_gap(xo[a], zo[a], xo[b], zo[b]) for a, b in zip(idx, idx[1:])]
+    return np.array(sep), np.array(gap)
+
+
+@pytest.mark.parametrize("tethers,elements,seed", [(2, 2, 0), (2, 8, 1), (3, 5, 2), (4, 3, 3)])
+def test_contact_kernel_matches_numpy(tethers, elements, seed):
+    rng = np.random.default_rng(seed)
+    sim = Simulation(Scenario.load("C").with_overrides({"tether.count": tethers, "tether.elements": elements,
+                                                        "climber.1.speed": 0.0, "climber.2.speed": 0.0}))
+    offsets = sim.mesh.tether_offsets
+    ev = ContactEvaluator(offsets)
+    for trial in range(20):
+        X = sim.q[:, :3] + rng.normal(0.0, 3e3 if trial < 10 else 2e4, (sim.mesh.n_nodes, 3))
+        if trial == 19:  # a fold: the gap is undefined
+            X[offsets[0] + 1] = X[offsets[0] + 2] - 5e3 * X[offsets[0]] / np.linalg.norm(X[offsets[0]])
+        sep, gap = ev.evaluate(X)
+        sep_ref, gap_ref = numpy_reference(X, offsets)
+        assert np.allclose(sep, sep_ref, rtol=1e-10, atol=1e-6)
+        assert np.array_equal(np.isnan(gap), np.isnan(gap_ref))
+        ok = ~np.isnan(gap)
+        assert np.allclose(gap[ok], gap_ref[ok], rtol=1e-10, atol=1e-6)
+    assert np.isnan(gap).any()  # the fold of the last trial
+
+
+def test_crossing_tethers_change_the_sign_of_the_gap():
+    sim = Simulation(Scenario.load("C").with_overrides({"solver.t_end": 10.0}))
+    ev = ContactEvaluator(sim.mesh.tether_offsets)
+    X = sim.q[:, :3].copy()
+    _sep, g0 = ev.evaluate(X)
+    # move tether 2's middle node to the other side of tether 1 along the support direction
+    na, nb = sim.mesh.tether_nodes(0), sim.mesh.tether_nodes(1)
+    X[nb[1]] = X[na[1]] - (X[nb[0]] - X[na[0]])
+    sep, g1 = ev.evaluate(X)
+    assert g0[0] > 0 > g1[0]
+    assert sep[0] == pytest.approx(numpy_reference(X, sim.mesh.tether_offsets)[0][0], rel=1e-10)
