@@ -195,6 +195,12 @@ class Profiler:
 # ----------------------------------------------------------------------------------------
 # helpers
 # ----------------------------------------------------------------------------------------
+def echo_header(echo, hdr: str) -> None:
+    """A table's column header and its rule."""
+    echo(hdr)
+    echo("-" * len(hdr))
+
+
 def log(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
@@ -396,8 +402,7 @@ def print_settings(rows, echo=print):
          "(* = fastest with error + the reference's own error estimate within the bound, P = the preset)")
     hdr = (f"{'case':4s} {'settings':18s} {'span s':>7s} {'stepping s':>10s} {'steps':>7s} {'Newton/step':>11s} "
            f"{'max|dalpha| rad':>15s} {'contact s':>9s}")
-    echo(hdr)
-    echo("-" * len(hdr))
+    echo_header(echo, hdr)
     for r in rows:
         mark = ("*" if r.get("fastest_within_bound") else " ") + ("P" if r["preset"] else " ")
         echo(f"{r['case']:4s} {r['integrator'] + ' dt=' + format(r['dt'], '.4g'):18s} {r['span']:7g} "
@@ -448,8 +453,7 @@ def print_order(rows, echo=print):
          "dt = 0.001 extrapolated (observed order of the two finest dt) only where that order is 0.7-1.3")
     hdr = (f"{'case':4s} {'span s':>7s} {'settings':17s} {'max|dalpha| rad':>16s} {'t<=3/4 span':>12s} "
            f"{'stepping s':>10s} {'Newton/step':>11s}")
-    echo(hdr)
-    echo("-" * len(hdr))
+    echo_header(echo, hdr)
 
     def fmt(x):
         return f"{x:.3e}" if math.isfinite(x) else "n/a"
@@ -471,8 +475,7 @@ def print_main(rows, echo=print):
     hdr = (f"{'case':4s} {'settings':16s} {'span s':>7s} {'wall(span) s':>12s} {'setup s':>7s} "
            f"{'wall(16000 s) s':>16s} {'RTF':>8s} {'steps':>7s} {'Newton/step':>11s} {'ms/Newton':>9s} "
            f"{'max|dalpha| rad':>15s} {'vs reference':>16s}")
-    echo(hdr)
-    echo("-" * len(hdr))
+    echo_header(echo, hdr)
     for r in rows:
         sett = f"{r['integrator']} dt={r['dt']:g}"
         full = f"{r['wall_full_transfer']:.1f}" + (" extrap" if r["extrapolated"] else "       ")
@@ -485,8 +488,7 @@ def print_main(rows, echo=print):
     hdr = (f"{'case':4s} {'settings':16s} {'whole span':>11s} {'t<=3/4 span':>11s} {'pre-remesh':>11s} {'(t remesh)':>10s} "
            f"{'pre-contact':>11s} {'(t contact)':>11s} {'ref self-err':>12s} {'peak|alpha|':>11s} "
            f"{'contact t: run / ref / ref(2dt)':>32s}")
-    echo(hdr)
-    echo("-" * len(hdr))
+    echo_header(echo, hdr)
     for r in rows:
         e = r["alpha_error_split"]
         ct = r["contact_times"]
@@ -501,8 +503,7 @@ def print_main(rows, echo=print):
     hdr = (f"{'case':4s} {'settings':16s} {'kernel':>7s} {'assembly':>8s} {'linear':>7s} {'(factor':>8s} "
            f"{'solve)':>7s} {'rest':>6s} | rest = {'step-py':>7s} {'contact':>7s} {'observ':>7s} "
            f"{'remesh':>7s} {'v-jump':>7s} {'other':>6s} | {'overhead':>8s}")
-    echo(hdr)
-    echo("-" * len(hdr))
+    echo_header(echo, hdr)
     for r in rows:
         s = r["profile"]["share"]
         sett = f"{r['integrator']} dt={r['dt']:g}"
@@ -518,8 +519,7 @@ def print_main(rows, echo=print):
          "Python of step() per iteration, contact check per step")
     hdr = (f"{'case':4s} {'settings':16s} {'kernel':>8s} {'assembly':>9s} {'factor':>8s} {'solve':>8s} "
            f"{'step-py/it':>10s} {'contact/step':>12s} {'ms/step':>8s}")
-    echo(hdr)
-    echo("-" * len(hdr))
+    echo_header(echo, hdr)
     for r in rows:
         p = r["profile"]
         sec, calls = p["seconds"], p["calls"]
@@ -601,8 +601,7 @@ def print_scaling(rows, echo=print):
     hdr = (f"{'elements':>8s} {'unknowns':>8s} {'setup s':>8s} {'ms/step min':>11s} {'ms/step med':>11s} "
            f"{'Newton/step':>11s} {'ms/Newton':>9s} {'kernel':>7s} {'assem':>6s} {'linear':>7s} {'rest':>6s} | "
            f"{'Taichi ms':>9s} {'NumPy ms':>9s} {'NumPy/Ti':>8s} | {'Ti res ms':>9s} {'NumPy res':>9s} {'ratio':>6s}")
-    echo(hdr)
-    echo("-" * len(hdr))
+    echo_header(echo, hdr)
     for r in rows:
         if r["status"] != "ok":
             echo(f"{r['elements']:8d} {r['status']}")
@@ -694,8 +693,7 @@ def print_startup(s, echo=print):
     echo("Start-up: python -c 'import pse_taichi; init_taichi(); first kernel call' (seconds)")
     hdr = (f"{'offline cache':44s} {'process':>8s} {'import':>7s} {'ti.init':>7s} {'1st kernel':>10s} "
            f"{'2nd kernel':>10s} {'RSS MiB':>8s}")
-    echo(hdr)
-    echo("-" * len(hdr))
+    echo_header(echo, hdr)
     for label, r in (("cold (empty private dir)", s["cold"]),
                      ("warm (same dir, next run = 2nd run)", s["warm"]),
                      ("warm (same dir, 3rd run)", s["warm_runs"][1]),
@@ -769,8 +767,7 @@ def print_launch(r, echo=print):
     echo("")
     echo("Kernel launch overhead (2000 calls each, interleaved, microseconds)")
     hdr = f"{'kernel':52s} {'min':>7s} {'median':>7s}"
-    echo(hdr)
-    echo("-" * len(hdr))
+    echo_header(echo, hdr)
     for k, v in r.items():
         echo(f"{k:52s} {1e6 * v['min']:7.1f} {1e6 * v['median']:7.1f}")
 
