@@ -321,7 +321,6 @@ def bench_main(args) -> list[dict]:
             err = alpha_error(r, ref)
             if label == "preset":
                 args.refs[case] = (ref, span)
-                args.ref_errors[case] = alpha_error(chk, ref) / (2 ** ORDER[args.ref_integrator] - 1)
             t_contact = first_event_time(ref, ("contact",))
             t_remesh = first_event_time(ref, ("divide", "merge"))
             err_split = {"first_3_4_span": alpha_error_until(r, ref, 0.75 * span),
@@ -331,6 +330,8 @@ def bench_main(args) -> list[dict]:
                          "contact_time": t_contact}
             # Richardson: error of ref ~ |chk - ref| / (2^p - 1), p the reference's order
             ref_err = alpha_error(chk, ref) / (2 ** ORDER[args.ref_integrator] - 1)
+            if label == "preset":
+                args.ref_errors[case] = ref_err
             st = r.stats
             setup = st["setup_time"]
             extrapolated = span < FULL_SPAN * (1 - 1e-9)
@@ -618,11 +619,9 @@ def print_scaling(rows, echo=print):
          "(NumPy: complex step), min of repeats; 'res': residual only")
 
 
-# ----------------------------------------------------------------------------------------
-# 3. start-up
-# ----------------------------------------------------------------------------------------
-STARTUP_SNIPPET = r"""
-import json, time, resource
+# the peak RSS of a subprocess, prepended to the start-up and RSS snippets
+HWM_SNIPPET = r"""
+import resource
 def _hwm_kib():
     # VmHWM: peak RSS of this process image (ru_maxrss would also count the parent's RSS
     # at fork time: Linux keeps the high-water mark across fork + execve)
@@ -633,6 +632,14 @@ def _hwm_kib():
     except OSError:
         pass
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+"""
+
+
+# ----------------------------------------------------------------------------------------
+# 3. start-up
+# ----------------------------------------------------------------------------------------
+STARTUP_SNIPPET = HWM_SNIPPET + r"""
+import json, time
 t0 = time.perf_counter()
 import numpy as np
 import pse_taichi
@@ -775,18 +782,8 @@ def print_launch(r, echo=print):
 # ----------------------------------------------------------------------------------------
 # 4. peak RSS of a case J transfer
 # ----------------------------------------------------------------------------------------
-RSS_SNIPPET = r"""
-import json, resource, sys, time
-def _hwm_kib():
-    # VmHWM: peak RSS of this process image (ru_maxrss would also count the parent's RSS
-    # at fork time: Linux keeps the high-water mark across fork + execve)
-    try:
-        for line in open("/proc/self/status"):
-            if line.startswith("VmHWM:"):
-                return int(line.split()[1])
-    except OSError:
-        pass
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+RSS_SNIPPET = HWM_SNIPPET + r"""
+import json, sys, time
 from pse_taichi import Scenario, simulate
 if sys.argv[1] == "single":
     from pse_taichi.simulation import Simulation
@@ -915,9 +912,12 @@ def main(argv=None) -> int:
            "profile_method": "monkeypatched perf_counter wrappers (exclusive times), separate run"}
     log(f"bench ({mode}); load average {os.getloadavg()}")
     out_path.parent.mkdir(parents=True, exist_ok=True)
-    sections = (("main", bench_main), ("settings", bench_settings), ("order", bench_order), ("scaling", bench_scaling),
-                ("startup", bench_startup), ("launch", bench_launch), ("rss", bench_rss))
-    for name, fn in sections:
+    # (name, measure, print), in the order they run and print
+    sections = (("main", bench_main, print_main), ("settings", bench_settings, print_settings),
+                ("order", bench_order, print_order), ("scaling", bench_scaling, print_scaling),
+                ("startup", bench_startup, print_startup), ("launch", bench_launch, print_launch),
+                ("rss", bench_rss, print_rss))
+    for name, fn, _print in sections:
         if name in only:
             res[name] = fn(args)
             out_path.write_text(json.dumps(jsonable(res), indent=1))  # partial results survive a crash
@@ -932,20 +932,9 @@ def main(argv=None) -> int:
          f"SciPy {m['scipy']}, Taichi {m['taichi']}")
     echo(f"load average at start {tuple(round(x, 2) for x in m['loadavg_start'])}, "
          f"at end {tuple(round(x, 2) for x in m['loadavg_end'])}; suite wall {res['bench_wall']:.0f} s")
-    if "main" in res:
-        print_main(res["main"], echo)
-    if "settings" in res:
-        print_settings(res["settings"], echo)
-    if "order" in res:
-        print_order(res["order"], echo)
-    if "scaling" in res:
-        print_scaling(res["scaling"], echo)
-    if "startup" in res:
-        print_startup(res["startup"], echo)
-    if "launch" in res:
-        print_launch(res["launch"], echo)
-    if "rss" in res:
-        print_rss(res["rss"], echo)
+    for name, _fn, print_section in sections:
+        if name in res:
+            print_section(res[name], echo)
     text = "\n".join(lines)
     print(text)
     res["table"] = text

@@ -22,6 +22,12 @@ _nd1 = ti.types.ndarray(dtype=ti.f64, ndim=1)
 
 
 @ti.func
+def _point(buf: ti.template(), i):
+    """Position of node i, m (the first section of the buffer)."""
+    return vec3(buf[3 * i], buf[3 * i + 1], buf[3 * i + 2])
+
+
+@ti.func
 def _segment_distance(P0, P1, Q0, Q1):
     """Minimum distance between segments P0P1 and Q0Q1 (as observables.segment_distance)."""
     d1 = P1 - P0
@@ -52,8 +58,8 @@ def _x_at(buf: ti.template(), i0, i1, x, z, zq):
     """Along-track coordinate of polyline nodes i0..i1-1 (z decreasing) at height zq."""
     out = 0.0
     for i in range(i0, i1 - 1):
-        Pa = vec3(buf[3 * i], buf[3 * i + 1], buf[3 * i + 2])
-        Pb = vec3(buf[3 * i + 3], buf[3 * i + 4], buf[3 * i + 5])
+        Pa = _point(buf, i)
+        Pb = _point(buf, i + 1)
         za = Pa.dot(z)
         zb = Pb.dot(z)
         if zb <= zq and zq <= za:
@@ -73,11 +79,11 @@ def _contact(buf: _nd1, n_nodes: ti.i32, m: ti.i32):
         z = vec3(0.0, 0.0, 0.0)
         for j in range(m):
             n = ti.cast(buf[o_off + j], ti.i32)
-            z += vec3(buf[3 * n], buf[3 * n + 1], buf[3 * n + 2])
+            z += _point(buf, n)
         z = z / ti.sqrt(z.dot(z))
         n0 = ti.cast(buf[o_off], ti.i32)
         n1 = ti.cast(buf[o_off + m - 1], ti.i32)
-        x = vec3(buf[3 * n1] - buf[3 * n0], buf[3 * n1 + 1] - buf[3 * n0 + 1], buf[3 * n1 + 2] - buf[3 * n0 + 2])
+        x = _point(buf, n1) - _point(buf, n0)
         x -= x.dot(z) * z
         x = x / ti.sqrt(x.dot(x))
         for j in range(m - 1):
@@ -86,33 +92,25 @@ def _contact(buf: _nd1, n_nodes: ti.i32, m: ti.i32):
             b1 = ti.cast(buf[o_off + j + 2], ti.i32)
             dmin = 1e300
             for i in range(a0, a1 - 1):
-                P0 = vec3(buf[3 * i], buf[3 * i + 1], buf[3 * i + 2])
-                P1 = vec3(buf[3 * i + 3], buf[3 * i + 4], buf[3 * i + 5])
+                P0 = _point(buf, i)
+                P1 = _point(buf, i + 1)
                 for k in range(a1, b1 - 1):
-                    Q0 = vec3(buf[3 * k], buf[3 * k + 1], buf[3 * k + 2])
-                    Q1 = vec3(buf[3 * k + 3], buf[3 * k + 4], buf[3 * k + 5])
-                    dmin = ti.min(dmin, _segment_distance(P0, P1, Q0, Q1))
+                    dmin = ti.min(dmin, _segment_distance(P0, P1, _point(buf, k), _point(buf, k + 1)))
             buf[o_out + j] = dmin
             # along-track gap at the heights of both node sets inside their common range
             ok = 1
             for i in range(a0, b1 - 1):
                 if i != a1 - 1:  # not across the two tethers
-                    zi = vec3(buf[3 * i], buf[3 * i + 1], buf[3 * i + 2]).dot(z)
-                    zn = vec3(buf[3 * i + 3], buf[3 * i + 4], buf[3 * i + 5]).dot(z)
-                    if zn >= zi:
+                    if _point(buf, i + 1).dot(z) >= _point(buf, i).dot(z):
                         ok = 0
-            ztop_a = vec3(buf[3 * a0], buf[3 * a0 + 1], buf[3 * a0 + 2]).dot(z)
-            ztop_b = vec3(buf[3 * a1], buf[3 * a1 + 1], buf[3 * a1 + 2]).dot(z)
-            zbot_a = vec3(buf[3 * (a1 - 1)], buf[3 * (a1 - 1) + 1], buf[3 * (a1 - 1) + 2]).dot(z)
-            zbot_b = vec3(buf[3 * (b1 - 1)], buf[3 * (b1 - 1) + 1], buf[3 * (b1 - 1) + 2]).dot(z)
-            lo = ti.max(zbot_a, zbot_b)
-            hi = ti.min(ztop_a, ztop_b)
+            lo = ti.max(_point(buf, a1 - 1).dot(z), _point(buf, b1 - 1).dot(z))  # the higher bottom
+            hi = ti.min(_point(buf, a0).dot(z), _point(buf, a1).dot(z))          # the lower top
             if lo >= hi:
                 ok = 0
             gmin = 1e300
             if ok == 1:
                 for i in range(a0, b1):
-                    zq = vec3(buf[3 * i], buf[3 * i + 1], buf[3 * i + 2]).dot(z)
+                    zq = _point(buf, i).dot(z)
                     if lo <= zq and zq <= hi:
                         g = _x_at(buf, a1, b1, x, z, zq) - _x_at(buf, a0, a1, x, z, zq)
                         gmin = ti.min(gmin, g)

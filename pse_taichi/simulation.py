@@ -297,13 +297,13 @@ class Simulation:
     def _solve(self, t1, h, c0, hist_q, hist_v, q, mult):
         """Newton for the implicit equations of a step ending at t1, from the predictor ``q``.
 
-        Returns (q, v, a, mult, iterations).  The Jacobian is that of the first iterate,
-        refreshed only when the convergence slows: later iterations need the residual alone.  Nothing is kept across steps, so a step
-        depends on the state only (FMU rollbacks redo it bit for bit).
+        Returns (q, v, a, mult, iterations); ``q`` is overwritten.  The Jacobian is that of
+        the first iterate, refreshed only when the convergence slows: later iterations need
+        the residual alone.  Nothing is kept across steps, so a step depends on the state
+        only (FMU rollbacks redo it bit for bit).
         """
         N = self.mesh.n_nodes
         p_tgt = self.p_target(t1)
-        q = q.copy()
         q[:, 3] = p_tgt
         sv, sa, h2 = c0 / h, (c0 / h) ** 2, h * h
         ns = self.newton

@@ -115,19 +115,10 @@ def test_rigid_limit_single_tether():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("ea_factor, dt", [(1e2, 1.0), (1e2, 0.5), (1e3, 0.5)])
-def test_rigid_limit_sensitivity(ea_factor, dt):
-    """The agreement holds for a softer tether and a smaller step too."""
-    _db, ref, _ = reference()
-    _res, fe = fe_run(ea_factor, dt)
-    err = relative_error(fe, ref)
-    assert np.all(err <= 0.01), f"EA x {ea_factor:g}, dt = {dt}: error / peak = {err}"
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("ea_factor, dt", [(1e3, 2.0), (1e4, 1.0)])
-def test_rigid_limit_stiffer_or_coarser(ea_factor, dt):
-    """A stiffer tether or a coarser step must converge to the rigid dumbbell as well."""
+@pytest.mark.parametrize("ea_factor, dt", [(1e2, 1.0), (1e2, 0.5), (1e3, 0.5), (1e3, 2.0), (1e4, 1.0)])
+def test_rigid_limit_other_stiffness_and_step(ea_factor, dt):
+    """The agreement holds for a softer and a stiffer tether, and a smaller and a coarser
+    step: a stiffer tether must converge to the rigid dumbbell as well."""
     _db, ref, _ = reference()
     _res, fe = fe_run(ea_factor, dt)
     err = relative_error(fe, ref)
