@@ -248,7 +248,7 @@ class PSE(Fmi2Slave):
             P.append(_Param(f"{pre}.position_max", None, Real, "m", 0.0, None, desc=f"lower end of the track of climber {k} of tether {j} (largest p; clipped to the mesh)", climber=c.index))
         P.append(_Param("mesh.remesh", "mesh.remesh", Boolean, desc="divide/merge elements next to the climbers (moving mesh); "
                         "without it a climber stays between its neighbouring mesh nodes"))
-        P.append(_Param("solver.integrator", "solver.integrator", String, desc="'bdf2' (second order) or 'euler' (Backward Euler)"))
+        P.append(_Param("solver.integrator", "solver.integrator", String, desc=self._pse.integrators.DESCRIPTION))
         P.append(_Param("solver.dt", "solver.dt", Real, "s", 0.0, None, tunable=True, desc="internal time step (> 0); the communication step is divided into steps of at most dt", positive=True))
         P.append(_Param("solver.tolerance", "solver.tolerance", Real, None, 0.0, None, desc="Newton tolerance: largest update of X and p relative to the tether length (> 0)", positive=True))
         P.append(_Param("solver.max_iterations", "solver.max_iterations", Integer, None, 1, None, desc="Newton iterations per step"))

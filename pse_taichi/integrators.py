@@ -4,8 +4,29 @@
 
 so every formula has the same Newton system (tangent scales sv = c0/h, sa = c0^2/h^2).
 
-- ``euler``: Backward Euler, c = (1, -1); first order.
-- ``bdf2``: variable-step BDF2, ratio w = h/h_prev, c = ((1+2w)/(1+w), -(1+w), w^2/(1+w)).
+- ``euler``: Backward Euler, c0 = 1, hist_q = -q_n, hist_v = -v_n; first order, L-stable.
+- ``bdf2``: variable-step BDF2, ratio w = h/h_prev, c = ((1+2w)/(1+w), -(1+w), w^2/(1+w))
+  on (q_{n+1}, q_n, q_{n-1}) and likewise on v; second order, L-stable (it damps an
+  undamped oscillation of frequency omega by ~ (omega h)^4 / 4 per step).
+- ``generalized_alpha``: the generalized-alpha method of Chung & Hulbert (1993) in the
+  form Arnold & Bruls (2007) proved convergent for constrained mechanical systems
+  (equations and constraints at t_{n+1}, true acceleration a, pseudo-acceleration b):
+
+      q_{n+1} = q_n + h v_n + h^2 ((1/2 - beta) b_n + beta b_{n+1})
+      v_{n+1} = v_n + h ((1 - gamma) b_n + gamma b_{n+1})
+      (1 - alpha_m) b_{n+1} + alpha_m b_n = (1 - alpha_f) a_{n+1} + alpha_f a_n,  b_0 = a_0
+
+  with alpha_m = (2 rho - 1)/(rho + 1), alpha_f = rho/(rho + 1), gamma = 1/2 - alpha_m +
+  alpha_f, beta = (1 - alpha_m + alpha_f)^2 / 4 and rho = RHO_INF, the amplification of
+  the highest frequencies.  Second order; at rho = 1 it is the trapezoidal rule
+  (Newmark's average acceleration), which on these index-3 equations keeps an
+  alternating (-1)^n error in the accelerations and multipliers for ever (measured on
+  case C: the sub-satellite support multiplier swung by +-770 N s^2 every step, and
+  every step needed a second Newton iteration); RHO_INF < 1 damps that mode by rho per
+  step while the low frequencies keep the trapezoidal rule's small error (measured:
+  the same libration error at twice BDF2's step).  A one-step method: any step ratio.
+  It starts from the consistent acceleration of the relative equilibrium or of a
+  velocity jump, never from a Backward Euler step (whose a is O(h) off).
 
 Tried and not offered (measured with this code):
 
@@ -22,8 +43,21 @@ Tried and not offered (measured with this code):
 """
 from __future__ import annotations
 
-INTEGRATORS = ("euler", "bdf2")
-ORDER = {"euler": 1, "bdf2": 2}
+import numpy as np
+
+INTEGRATORS = ("euler", "bdf2", "generalized_alpha")
+ORDER = {"euler": 1, "bdf2": 2, "generalized_alpha": 2}
+DESCRIPTION = ("'generalized_alpha' (second order, little numerical damping), 'bdf2' (second order, "
+               "L-stable) or 'euler' (Backward Euler)")
+RHO_INF = 0.9
+
+
+def alpha_parameters(rho: float = RHO_INF) -> tuple[float, float, float, float]:
+    """(alpha_m, alpha_f, gamma, beta) of the generalized-alpha method for rho_infinity."""
+    am = (2 * rho - 1) / (rho + 1)
+    af = rho / (rho + 1)
+    gamma = 0.5 - am + af
+    return am, af, gamma, 0.25 * (1 - am + af) ** 2
 
 
 def bdf_coefficients(integrator: str, h: float, h_prev: float, depth: int) -> tuple[float, float, float]:
@@ -37,3 +71,38 @@ def bdf_coefficients(integrator: str, h: float, h_prev: float, depth: int) -> tu
         if 0.5 <= w <= 2.0:
             return (1 + 2 * w) / (1 + w), -(1 + w), w * w / (1 + w)
     return 1.0, -1.0, 0.0
+
+
+def implicit_form(integrator: str, h: float, h_prev: float, depth: int, q: np.ndarray, v: np.ndarray,
+                  a: np.ndarray, b: np.ndarray, q_prev: np.ndarray, v_prev: np.ndarray,
+                  rho: float = RHO_INF) -> tuple[float, float, np.ndarray, np.ndarray]:
+    """(cv, ca, hist_q, hist_v) of a step of h seconds from (q, v, a, b) at t_n:
+
+        v_{n+1} = (cv q_{n+1} + hist_q) / h,    a_{n+1} = (ca v_{n+1} + hist_v) / h
+
+    (tangent scales dv/dq = cv/h, da/dq = cv ca / h^2).  ``b``: the pseudo-acceleration
+    (generalized-alpha only); ``q_prev``, ``v_prev``: the state at t_n - h_prev and
+    ``depth``, the steps since the last restart (0 right after a kink or remeshing), for
+    BDF2 only.
+    """
+    if integrator == "generalized_alpha":
+        am, af, gamma, beta = alpha_parameters(rho)
+        cv = gamma / beta
+        hist_q = h * (v + (1 - gamma) * h * b) - cv * (q + h * v + (0.5 - beta) * h * h * b)
+        ca = (1 - am) / (gamma * (1 - af))
+        hist_v = (h * (am * b - af * a) - (1 - am) / gamma * (v + (1 - gamma) * h * b)) / (1 - af)
+        return cv, ca, hist_q, hist_v
+    c0, c1, c2 = bdf_coefficients(integrator, h, h_prev, depth)
+    if c2 == 0.0:
+        return c0, c0, c1 * q, c1 * v
+    return c0, c0, c1 * q + c2 * q_prev, c1 * v + c2 * v_prev
+
+
+def pseudo_acceleration(integrator: str, h: float, v_new: np.ndarray, v: np.ndarray, b: np.ndarray,
+                        rho: float = RHO_INF) -> np.ndarray | None:
+    """b_{n+1} of a generalized-alpha step (from v_{n+1} = v_n + h ((1-gamma) b_n + gamma b_{n+1}));
+    None for the other integrators."""
+    if integrator != "generalized_alpha":
+        return None
+    _am, _af, gamma, _beta = alpha_parameters(rho)
+    return (v_new - v - (1 - gamma) * h * b) / (gamma * h)

@@ -14,7 +14,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from .integrators import INTEGRATORS
+from .integrators import DESCRIPTION as INTEGRATOR_DESCRIPTION, INTEGRATORS
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -91,7 +91,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "sub_mass": Key(FLOAT, 1e4, "sub-satellite mass per tether, kg", _pos),
     },
     "solver": {
-        "integrator": Key(str, "bdf2", "'bdf2' (second order) or 'euler' (Backward Euler)", _integrator),
+        "integrator": Key(str, "bdf2", INTEGRATOR_DESCRIPTION, _integrator),
         "dt": Key(FLOAT, 0.25, "internal time step h, s (the presets: BDF2 at 0.25 s is within 1e-5 rad of libration over a case C transfer)", _pos),
         "tolerance": Key(FLOAT, 1e-11, "Newton tolerance: max update of X and p, relative to the tether length", _pos),
         "max_iterations": Key(int, 100, "Newton iterations per step", _int_pos),

@@ -1,16 +1,19 @@
-"""Time integration of the constrained PSE equations: Backward Euler or BDF2 + Newton-Raphson.
+"""Time integration of the constrained PSE equations: Backward Euler, BDF2 or generalized-alpha
++ Newton-Raphson.
 
 A step from t_n to t_{n+1} = t_n + h solves, for z = [q_{n+1}, h^2 lambda],
 
     h^2 [M(q) a + F_p(q, v) - F_e(q, v) - F_g(q)] + C_q^T (h^2 lambda) = 0,   C(q, t_{n+1}) = 0,
 
-with v = (c0 q + sum_k c_k q_{n-k}) / h and a = (c0 v + sum_k c_k v_{n-k}) / h.  Backward
-Euler: c = (1, -1).  BDF2 (variable step, ratio w = h/h_prev): c = ((1+2w)/(1+w), -(1+w),
-w^2/(1+w)).  A kink of a prescribed climber trajectory (start, stop, a new FMU speed) is an
-impulse: :meth:`Simulation.velocity_jump` applies it exactly and restarts the integrator
-with short Backward Euler steps and BDF2 doubling the step back to dt; after a step-size
-jump (ratio outside [0.5, 2]) and after a failed step the next two steps are Backward
-Euler.
+with v = (cv q + hist_q) / h and a = (ca v + hist_v) / h (:mod:`pse_taichi.integrators`).
+Backward Euler: cv = ca = 1, hist = -(q_n, v_n).  BDF2 (variable step, ratio w = h/h_prev):
+cv = ca and c = ((1+2w)/(1+w), -(1+w), w^2/(1+w)) on q_{n+1}, q_n, q_{n-1} and on v.
+Generalized-alpha: see the module.  A kink of a prescribed climber trajectory (start,
+stop, a new FMU speed) is an impulse: :meth:`Simulation.velocity_jump` applies it exactly
+and restarts the integrator with short steps (dt/64) doubling back to dt; BDF2 makes its
+first two steps Backward Euler, there and after a failed step or a step-size jump (ratio
+outside [0.5, 2]); generalized-alpha, a one-step method, starts from the consistent
+acceleration.
 
 Newton converges when the largest update of any position or material coordinate is at
 most ``tolerance * L`` (L the longest tether; 1e-11 * 1000 km = 10 micrometres).
@@ -29,7 +32,7 @@ from .assembly import NewtonSystem
 from .climbers import ScheduleDrive
 from .constants import MU_EARTH
 from .equilibrium import relative_equilibrium
-from .integrators import bdf_coefficients
+from .integrators import implicit_form, pseudo_acceleration
 from .contact_kernel import ContactEvaluator
 from .kernels import ElementEvaluator
 from . import remesh
@@ -124,6 +127,7 @@ class Simulation:
         self.q, self.v = q, v
         self.acc = np.zeros_like(q)
         self.acc[:, :2] = -rate * rate * q[:, :2]
+        self.acc_b = self.acc                # pseudo-acceleration (generalized-alpha)
         # Before t = 0 the PSE rotates rigidly, so BDF2 can start from the exact history
         # at t = -dt, unless a climber starts moving at t = 0 (a kink: start with BE).
         c, s = math.cos(rate * self.dt), math.sin(rate * self.dt)
@@ -226,10 +230,10 @@ class Simulation:
         velocities (L-stable, so the stiff transient a damped tether shows after the jump is
         harmless, and so short that Backward Euler's dissipation of the orbital motion,
         ~ (Omega h)^2 of the kinetic energy per step, stays ~1e2 J) and BDF2 with the step
-        doubling back to dt (ratio 2, within BDF2's variable-step stability).  The
-        consistent acceleration after the jump (M a + B^T lambda = -r(q, v+, 0), the
-        constraints at acceleration level) gives the predictor, the multipliers and the
-        drive power at t+.
+        doubling back to dt (ratio 2, within BDF2's variable-step stability);
+        generalized-alpha makes the same short steps, from the consistent acceleration.
+        That acceleration (M a + B^T lambda = -r(q, v+, 0), the constraints at acceleration
+        level) gives the predictor, the multipliers and the drive power at t+.
         """
         N = self.mesh.n_nodes
         zero = np.zeros_like(self.q)
@@ -260,6 +264,7 @@ class Simulation:
         h = self.dt / self.RAMP
         self.mult = h * h * lam
         self.acc = acc
+        self.acc_b = acc                     # generalized-alpha starts with b = a
         self.h_prev = h
         self.q_prev, self.v_prev = self.q.copy(), self.v.copy()  # unused until depth 2; sized
         self.depth = 0
@@ -273,10 +278,11 @@ class Simulation:
         """
         t1 = self.t + h
         mult = self.mult * (h / self.h_prev) ** 2
-        c0, c1, c2 = bdf_coefficients(self.integrator, h, self.h_prev, self.depth)
+        cv, ca, hist_q, hist_v = implicit_form(self.integrator, h, self.h_prev, self.depth, self.q, self.v,
+                                               self.acc, self.acc_b, self.q_prev, self.v_prev)
         q = self.q + h * self.v + 0.5 * h * h * self.acc
-        q, v, a, mult, its = self._solve(t1, h, c0, c1 * self.q + c2 * self.q_prev, c1 * self.v + c2 * self.v_prev,
-                                         q, mult)
+        q, v, a, mult, its = self._solve(t1, h, cv, ca, hist_q, hist_v, q, mult)
+        b = pseudo_acceleration(self.integrator, h, v, self.v, self.acc_b)
         h2 = h * h
         # drive power -lambda_c pdot_c; trapezoidal except across a kink, where the
         # impulsive start makes the power at t_n meaningless
@@ -286,6 +292,7 @@ class Simulation:
         self.power = power
         self.q_prev, self.v_prev = self.q, self.v
         self.q, self.v, self.acc = q, v, a
+        self.acc_b = a if b is None else b
         self.mult = mult
         self.h_prev = h
         self.depth += 1
@@ -294,7 +301,7 @@ class Simulation:
         self.stats["newton_iterations"] += its
         return its
 
-    def _solve(self, t1, h, c0, hist_q, hist_v, q, mult):
+    def _solve(self, t1, h, cv, ca, hist_q, hist_v, q, mult):
         """Newton for the implicit equations of a step ending at t1, from the predictor ``q``.
 
         Returns (q, v, a, mult, iterations); ``q`` is overwritten.  The Jacobian is that of
@@ -305,13 +312,13 @@ class Simulation:
         N = self.mesh.n_nodes
         p_tgt = self.p_target(t1)
         q[:, 3] = p_tgt
-        sv, sa, h2 = c0 / h, (c0 / h) ** 2, h * h
+        sv, sa, h2 = cv / h, (cv / h) * (ca / h), h * h
         ns = self.newton
         lu = None
         prev = math.inf
         for it in range(1, self.max_iter + 1):
-            v = (c0 * q + hist_q) / h
-            a = (c0 * v + hist_v) / h
+            v = (cv * q + hist_q) / h
+            a = (ca * v + hist_v) / h
             fresh = lu is None
             self.ev.evaluate(q, v, a, sv, sa, jacobian=fresh)
             res, J = ns.assemble(self.ev, q, mult, p_tgt, h2, jacobian=fresh)
@@ -336,8 +343,8 @@ class Simulation:
             raise NewtonFailure(f"Newton did not converge in {self.max_iter} iterations at t = {t1:.6g} s "
                                 f"(last update {upd:.3g} m, tolerance {self.tol:.3g} m)")
         q[:, 3] = p_tgt  # C1/C2 are linear: satisfied exactly, not to round-off
-        v = (c0 * q + hist_q) / h
-        a = (c0 * v + hist_v) / h
+        v = (cv * q + hist_q) / h
+        a = (ca * v + hist_v) / h
         return q, v, a, mult, it
 
     # ----- driving the clock -----------------------------------------------
@@ -517,7 +524,7 @@ class Simulation:
                 "node_pdot": self.v[:, 3].copy(), "node_mass": m.node_mass.copy()}
 
     # ----- state for restarts and FMU rollback ----------------------------
-    _STATE = ("mesh", "t", "q", "v", "acc", "_ramp", "remesh_energy", "q_prev", "v_prev", "h_prev", "depth", "mult", "climber_work", "power",
+    _STATE = ("mesh", "t", "q", "v", "acc", "acc_b", "_ramp", "remesh_energy", "q_prev", "v_prev", "h_prev", "depth", "mult", "climber_work", "power",
               "_kink_pending",
               "contact_event", "_window_sep_min", "_last_gap", "_sep_now")
 

@@ -26,6 +26,7 @@ def drift_H(integrator, dt, t_end):
     # with large steps it shows (the short Backward Euler restarts at the climber's start
     # and stop, h/16 each, contribute an O(h^2) part)
     ("bdf2", 2, 32.0, 16000.0, 2e-7),
+    ("generalized_alpha", 2, 32.0, 16000.0, 2e-7),
 ])
 def test_angular_momentum_drift_order_with_moving_climbers(integrator, order, dt, t_end, bound):
     d1, d2 = drift_H(integrator, dt, t_end), drift_H(integrator, dt / 2, t_end)
@@ -47,7 +48,7 @@ def perturbed_energy_drift(integrator, dt, t_end=200.0):
     return abs(sim.diagnostics()["energy"] - e0), sim.diagnostics()["energy_kinetic"]
 
 
-@pytest.mark.parametrize("integrator,order", [("euler", 1), ("bdf2", 2)])
+@pytest.mark.parametrize("integrator,order", [("euler", 1), ("bdf2", 2), ("generalized_alpha", 2)])
 def test_energy_drift_order_climbers_at_rest(integrator, order):
     d1, _ = perturbed_energy_drift(integrator, 1.0)
     d2, _ = perturbed_energy_drift(integrator, 0.5)

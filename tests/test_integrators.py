@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from pse_taichi.integrators import bdf_coefficients
+from pse_taichi.integrators import RHO_INF, bdf_coefficients, implicit_form, pseudo_acceleration
 
 
 def test_bdf2_coefficients_reduce_to_constant_step_and_fall_back_to_euler():
@@ -22,3 +22,46 @@ def test_bdf3_would_amplify_an_undamped_oscillation():
         bdf2 = np.abs(np.roots([1.5 - z, -2.0, 0.5])).max()
         bdf3 = np.abs(np.roots([11 / 6 - z, -3.0, 1.5, -1 / 3])).max()
         assert bdf2 < 1.0 < bdf3
+
+
+def test_generalized_alpha_is_exact_for_constant_acceleration():
+    # q = t^2 (a = b = 2): from t = 0.3 a step of h = 0.5 must give v = 1.6, a = 2 exactly
+    t, h = 0.3, 0.5
+    q, v, a = np.array([t * t]), np.array([2 * t]), np.array([2.0])
+    for rho in (1.0, RHO_INF, 0.5):
+        cv, ca, hq, hv = implicit_form("generalized_alpha", h, 7.0, 0, q, v, a, a, None, None, rho)
+        v1 = (cv * (t + h) ** 2 + hq) / h
+        assert v1 == pytest.approx([2 * (t + h)]) and (ca * v1 + hv) / h == pytest.approx([2.0])
+        assert pseudo_acceleration("generalized_alpha", h, v1, v, a, rho) == pytest.approx([2.0])
+
+
+def one_step_matrix(integrator, y, rho=RHO_INF):
+    """State map (q, v, a, b) -> (q1, v1, a1, b1) of q'' = -omega^2 q at h = 1, omega = y."""
+    cols = []
+    for e in np.eye(4):
+        q, v, a, b = e[:1], e[1:2], e[2:3], e[3:]
+        cv, ca, hq, hv = implicit_form(integrator, 1.0, 1.0, 1, q, v, a, b, None, None, rho)
+        # a1 = ca v1 + hv, v1 = cv q1 + hq  and  a1 = -y^2 q1  (h = 1)
+        q1 = -(ca * hq + hv) / (cv * ca + y * y)
+        v1 = cv * q1 + hq
+        b1 = pseudo_acceleration(integrator, 1.0, v1, v, b, rho)
+        cols.append(np.concatenate([q1, v1, -y * y * q1, v1 * 0 if b1 is None else b1]))
+    return np.array(cols).T
+
+
+def spectral_radius(integrator, y, rho=RHO_INF):
+    return np.abs(np.linalg.eigvals(one_step_matrix(integrator, y, rho))).max()
+
+
+@pytest.mark.parametrize("y", [0.03, 0.3, 3.0])
+def test_generalized_alpha_damps_as_designed(y):
+    """rho = 1 (the trapezoidal rule) keeps an undamped oscillation; rho < 1 damps it
+    little at low frequency (much less than BDF2) and by rho at the highest."""
+    assert spectral_radius("generalized_alpha", y, 1.0) == pytest.approx(1.0, abs=1e-12)
+    r = spectral_radius("generalized_alpha", y)
+    assert r < 1.0
+    bdf2 = np.abs(np.roots([1.5 - 1j * y, -2.0, 0.5])).max()    # BDF2 on the same oscillation
+    if y < 1:
+        assert 1 - r < 0.01 * (1 - bdf2), (r, bdf2)
+    assert spectral_radius("generalized_alpha", 1e6) == pytest.approx(RHO_INF, rel=1e-3)
+    assert spectral_radius("euler", y) < 1.0

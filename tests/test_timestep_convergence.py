@@ -24,7 +24,7 @@ def reference():
     return alphas("bdf2", 0.0625)
 
 
-@pytest.mark.parametrize("integrator,order", [("euler", 1), ("bdf2", 2)])
+@pytest.mark.parametrize("integrator,order", [("euler", 1), ("bdf2", 2), ("generalized_alpha", 2)])
 def test_libration_converges_at_integrator_order(reference, integrator, order):
     e1 = np.max(np.abs(alphas(integrator, 2.0) - reference))
     e2 = np.max(np.abs(alphas(integrator, 1.0) - reference))
