@@ -12,9 +12,11 @@ main     cases C and J (J: remeshing, tether contact; run on through contact wit
          real-time factor, steps, Newton iterations per step; the share of the stepping time
          in the element kernel, the assembly, the sparse LU (factorization and solves) and
          the rest, from a *separate* run with timer wrappers (the timed runs are plain); the
-         max |alpha| error against a converged reference of the same span (BDF2 at
-         dt = 0.0625 s, checked against dt = 0.125 s).
-settings candidate steps (BDF2 dt = 1, 1/2, 1/3, 1/4, 1/8 s) over the preset span against the main reference: the table the preset
+         max |alpha| error against a converged reference of the same span
+         (generalized-alpha at dt = 0.0625 s; its own error estimate is its distance
+         from the same at dt = 0.125 s).
+settings candidate steps (generalized-alpha dt = 1, 2/3, 1/2, 1/4 s; BDF2 1/2, 1/4, 1/8 s) over the
+         preset span against the main reference: the table the preset
          defaults are chosen from (the fastest within 1e-5 rad).
 order    Backward Euler at dt = 1, 0.5, 0.25 s (quick: 1, 0.5) over the preset span against
          the same reference: observed order, and the error of the paper's dt = 0.001 s
@@ -57,7 +59,6 @@ from pse_taichi import assembly as _assembly  # noqa: E402
 from pse_taichi import element_numpy as _ref  # noqa: E402
 from pse_taichi import kernels as _kernels  # noqa: E402
 from pse_taichi import simulation as _simulation  # noqa: E402
-from pse_taichi.integrators import ORDER  # noqa: E402
 from pse_taichi.studies import alpha_error  # noqa: E402
 
 FULL_SPAN = 16000.0  # s, the full transfer (climbers 800 km at 50 m/s)
@@ -328,8 +329,10 @@ def bench_main(args) -> list[dict]:
                          "first_remesh_time": t_remesh,
                          "before_contact": alpha_error_until(r, ref, t_contact - 1e-6),
                          "contact_time": t_contact}
-            # Richardson: error of ref ~ |chk - ref| / (2^p - 1), p the reference's order
-            ref_err = alpha_error(chk, ref) / (2 ** ORDER[args.ref_integrator] - 1)
+            # |chk - ref| itself, not Richardson's |chk - ref| / (2^p - 1): below ~0.1 s the
+            # runs stop converging at the integrator's order (round-off of the second
+            # differences of ~4e7 m inertial coordinates), so the estimate must not assume it
+            ref_err = alpha_error(chk, ref)
             if label == "preset":
                 args.ref_errors[case] = ref_err
             st = r.stats
@@ -364,8 +367,9 @@ def bench_main(args) -> list[dict]:
 
 
 ACCURACY_BOUND = 1e-5  # rad, max |alpha| error over the run (issue 5)
-CANDIDATES = (("bdf2", 1.0), ("bdf2", 0.5), ("bdf2", 1 / 3), ("bdf2", 0.25), ("bdf2", 0.125))
-CANDIDATES_QUICK = (("bdf2", 1.0), ("bdf2", 0.5), ("bdf2", 0.25))
+CANDIDATES = (("generalized_alpha", 1.0), ("generalized_alpha", 2 / 3), ("generalized_alpha", 0.5),
+              ("generalized_alpha", 0.25), ("bdf2", 0.5), ("bdf2", 0.25), ("bdf2", 0.125))
+CANDIDATES_QUICK = (("generalized_alpha", 1.0), ("generalized_alpha", 0.5), ("bdf2", 0.25))
 
 
 def bench_settings(args) -> list[dict]:
@@ -891,7 +895,7 @@ def main(argv=None) -> int:
                     help="also run case C (preset, quick span) under cProfile; top functions to a .txt")
     ap.add_argument("--preset-span", type=float, help="span of the preset runs, s (default 16000, quick 2000)")
     ap.add_argument("--paper-span", type=float, help="span of the paper-settings runs, s (default 5, quick 2)")
-    ap.add_argument("--ref-integrator", default="bdf2", help="integrator of the reference runs")
+    ap.add_argument("--ref-integrator", default="generalized_alpha", help="integrator of the reference runs")
     ap.add_argument("--ref-dt", type=float, default=0.0625, help="reference dt for the preset runs, s")
     ap.add_argument("--paper-ref-dt", type=float, default=0.0005, help="reference dt for the paper runs, s")
     ap.add_argument("--elements", default="8,64,512,4096", help="scaling: elements per tether")

@@ -91,8 +91,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "sub_mass": Key(FLOAT, 1e4, "sub-satellite mass per tether, kg", _pos),
     },
     "solver": {
-        "integrator": Key(str, "bdf2", INTEGRATOR_DESCRIPTION, _integrator),
-        "dt": Key(FLOAT, 0.25, "internal time step h, s (the presets: BDF2 at 0.25 s is within 1e-5 rad of libration over a case C transfer)", _pos),
+        "integrator": Key(str, "generalized_alpha", INTEGRATOR_DESCRIPTION, _integrator),
+        "dt": Key(FLOAT, 0.5, "internal time step h, s (the presets: generalized-alpha at 0.5 s is within 1e-5 rad of libration over a case C transfer)", _pos),
         "tolerance": Key(FLOAT, 1e-11, "Newton tolerance: max update of X and p, relative to the tether length", _pos),
         "max_iterations": Key(int, 100, "Newton iterations per step", _int_pos),
         "max_retries": Key(int, 6, "step halvings after a Newton failure before the run stops", _nonneg),

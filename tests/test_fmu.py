@@ -78,7 +78,7 @@ def test_build_validate_and_model_description(pse_fmu):
                                         "tether.spacing_top", "tether.spacing_bottom", "satellites.main_mass",
                                         "satellites.sub_mass", "tether[1].climber[1].mass",
                                         "tether[2].climber[1].start", "solver.integrator", "solver.dt"}
-    assert v["solver.integrator"].type == "String" and v["solver.integrator"].start == "bdf2"
+    assert v["solver.integrator"].type == "String" and v["solver.integrator"].start == "generalized_alpha"
     assert [u.variable.name for u in md.initialUnknowns] == ["tether.EA"]
     assert {d.name for d in md.initialUnknowns[0].dependencies} == {"tether.youngs_modulus", "tether.area"}
     assert all(u.dependencies == [] for u in md.outputs)   # no direct feedthrough
@@ -353,7 +353,7 @@ def test_bad_input_is_discarded_and_changes_nothing(pse_fmu, instances):
 @pytest.mark.parametrize("name, value, why", [
     ("tether.length", -1.0, "must be > 0"),
     ("orbit.eccentricity", 1.5, "must be in [0, 1)"),
-    ("solver.integrator", "rk4", "must be one of 'euler', 'bdf2'"),
+    ("solver.integrator", "rk4", "must be one of 'euler', 'bdf2', 'generalized_alpha'"),
     ("tether[1].climber[1].start", 2e6, "strictly inside"),
     ("tether[1].climber[1].start", 50e3, "on its track"),
     ("satellites.main_mass", math.nan, "finite"),
@@ -361,7 +361,7 @@ def test_bad_input_is_discarded_and_changes_nothing(pse_fmu, instances):
 ])
 def test_parameter_out_of_range(pse_fmu, instances, name, value, why):
     inst = instances(pse_fmu, start={name: value})
-    default = {"tether.length": 1e6, "orbit.eccentricity": 0.0, "solver.integrator": "bdf2",
+    default = {"tether.length": 1e6, "orbit.eccentricity": 0.0, "solver.integrator": "generalized_alpha",
                "tether[1].climber[1].start": 9e5, "satellites.main_mass": 1e7, "tether.elements": 2}[name]
     assert inst.get(name) == default                    # the old value is kept
     assert inst.rec.find("rejected", ERROR) and inst.rec.find(why)
