@@ -13,9 +13,11 @@ main     cases C and J (J: remeshing, tether contact; run on through contact wit
          in the element kernel, the assembly, the sparse LU (factorization and solves) and
          the rest, from a *separate* run with timer wrappers (the timed runs are plain); the
          max |alpha| error against a converged reference of the same span
-         (generalized-alpha at dt = 0.0625 s; its own error estimate is its distance
-         from the same at dt = 0.125 s).
-settings candidate steps (generalized-alpha dt = 1, 2/3, 1/2, 1/4 s; BDF2 1/2, 1/4, 1/8 s) over the
+         (generalized-alpha at dt = 0.125 s; its own error estimate is its distance
+         from the same at dt = 0.25 s.  Not finer: at 0.0625 s generalized-alpha and BDF2
+         drift away from every other run, by ~1e-6 rad per 2000 s of case C, while the
+         trapezoidal rule at 0.0625 s stays within 2.1e-6 rad of this reference).
+settings candidate steps (generalized-alpha dt = 1, 2/3, 1/2, 1/4 s; BDF2 1/2, 1/4 s) over the
          preset span against the main reference: the table the preset
          defaults are chosen from (the fastest within 1e-5 rad).
 order    Backward Euler at dt = 1, 0.5, 0.25 s (quick: 1, 0.5) over the preset span against
@@ -368,7 +370,7 @@ def bench_main(args) -> list[dict]:
 
 ACCURACY_BOUND = 1e-5  # rad, max |alpha| error over the run (issue 5)
 CANDIDATES = (("generalized_alpha", 1.0), ("generalized_alpha", 2 / 3), ("generalized_alpha", 0.5),
-              ("generalized_alpha", 0.25), ("bdf2", 0.5), ("bdf2", 0.25), ("bdf2", 0.125))
+              ("generalized_alpha", 0.25), ("bdf2", 0.5), ("bdf2", 0.25))
 CANDIDATES_QUICK = (("generalized_alpha", 1.0), ("generalized_alpha", 0.5), ("bdf2", 0.25))
 
 
@@ -896,7 +898,7 @@ def main(argv=None) -> int:
     ap.add_argument("--preset-span", type=float, help="span of the preset runs, s (default 16000, quick 2000)")
     ap.add_argument("--paper-span", type=float, help="span of the paper-settings runs, s (default 5, quick 2)")
     ap.add_argument("--ref-integrator", default="generalized_alpha", help="integrator of the reference runs")
-    ap.add_argument("--ref-dt", type=float, default=0.0625, help="reference dt for the preset runs, s")
+    ap.add_argument("--ref-dt", type=float, default=0.125, help="reference dt for the preset runs, s")
     ap.add_argument("--paper-ref-dt", type=float, default=0.0005, help="reference dt for the paper runs, s")
     ap.add_argument("--elements", default="8,64,512,4096", help="scaling: elements per tether")
     ap.add_argument("--scaling-steps", type=int, help="scaling: timed steps (default 20, quick 10)")

@@ -525,7 +525,7 @@ class PSE(Fmi2Slave):
             if not math.isfinite(v):
                 return self._discard("doStep: input {} = {!r} is not finite".format(
                     "tether[{}].climber[{}].speed".format(*self._ck[i]), v))
-        sim.dt = self._params["solver.dt"]   # tunable; BDF2 takes the step ratio in its stride
+        sim.dt = self._params["solver.dt"]   # tunable; BDF2 takes the step ratio in its stride (generalized-alpha is one-step)
         for i, v in enumerate(self._speed):
             if self._applied[i] is None or v != self._applied[i]:
                 sim.set_climber_speed(i, v)

@@ -72,13 +72,14 @@ def cases_table(cases=("A", "B", "C", "D", "E", "F", "G"), overrides=None, out=N
 
 
 def timestep_study(case="C", t_end=16000.0, dts=(8.0, 4.0, 2.0, 1.0), ref_dt=0.25,
-                   integrators=("bdf2", "euler"), out=None, echo=print):
+                   integrators=("generalized_alpha", "bdf2", "euler"), out=None, echo=print,
+                   ref_integrator="generalized_alpha"):
     base = {"solver.t_end": t_end, "solver.output_interval": 10.0}
     t0 = time.perf_counter()
-    ref = simulate(Scenario.load(case).with_overrides({**base, "solver.dt": ref_dt, "solver.integrator": "bdf2"}))
-    echo(f"reference: {case}, bdf2, dt = {ref_dt} s, {time.perf_counter() - t0:.1f} s wall, "
+    ref = simulate(Scenario.load(case).with_overrides({**base, "solver.dt": ref_dt, "solver.integrator": ref_integrator}))
+    echo(f"reference: {case}, {ref_integrator}, dt = {ref_dt} s, {time.perf_counter() - t0:.1f} s wall, "
          f"peak |alpha| = {math.degrees(peak_alpha(ref)):.4f} deg")
-    echo(f"{'integrator':10s} {'dt s':>6s} {'max|dalpha| rad':>16s} {'|dH|/H':>10s} {'Newton it/step':>15s} {'wall s':>7s}")
+    echo(f"{'integrator':17s} {'dt s':>6s} {'max|dalpha| rad':>16s} {'|dH|/H':>10s} {'Newton it/step':>15s} {'wall s':>7s}")
     rows = []
     for integ in integrators:
         for dt in dts:
@@ -89,7 +90,7 @@ def timestep_study(case="C", t_end=16000.0, dts=(8.0, 4.0, 2.0, 1.0), ref_dt=0.2
                    "momentum_drift": momentum_drift(r),
                    "newton_per_step": r.stats["newton_iterations"] / max(r.stats["steps"], 1), "wall_s": wall}
             rows.append(row)
-            echo(f"{integ:10s} {dt:6.3g} {row['alpha_error_rad']:16.3e} {row['momentum_drift']:10.2e} "
+            echo(f"{integ:17s} {dt:6.3g} {row['alpha_error_rad']:16.3e} {row['momentum_drift']:10.2e} "
                  f"{row['newton_per_step']:15.2f} {wall:7.1f}")
     if out:
         _write_rows(rows, out)
@@ -170,12 +171,12 @@ def register(sub) -> None:
     c.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE")
     c.add_argument("--out", help="CSV file")
     c.set_defaults(func=lambda a: cases_table(a.cases.split(","), a.set, a.out) and 0)
-    t = ss.add_parser("timestep", help="time-step convergence of both integrators against a fine reference")
+    t = ss.add_parser("timestep", help="time-step convergence of the integrators against a fine reference")
     t.add_argument("--case", default="C")
     t.add_argument("--t-end", type=float, default=16000.0)
     t.add_argument("--dts", default="8,4,2,1")
     t.add_argument("--ref-dt", type=float, default=0.25)
-    t.add_argument("--integrators", default="bdf2,euler")
+    t.add_argument("--integrators", default="generalized_alpha,bdf2,euler")
     t.add_argument("--out", help="CSV file")
     m = ss.add_parser("mesh", help="paper Table 5: climber-position ratio R between mesh refinements")
     m.add_argument("--elements", default="2,4,6,8,12", help="elements per tether")

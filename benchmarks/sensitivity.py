@@ -1,0 +1,78 @@
+"""How far a run's libration moves when its initial state is nudged: the accuracy a
+reference can have at all.
+
+    python benchmarks/sensitivity.py J --eps 1e-6 1e-7     # ~1 min per run
+    python benchmarks/sensitivity.py C --eps 1e-6 1e-3
+
+Runs the preset (contact.stop = false, so J goes on through contact) and copies whose
+climber node of tether 1 starts ``eps`` metres off along X; prints, for each eps, the
+max |alpha difference| over all libration angles up to a few times, and each run's first
+contact.  A difference that grows with time in proportion to eps is a sensitivity of the
+model itself (of its slack/taut switches), which no time step removes; one that stays
+at the same size for every eps is the Newton-tolerance noise of the runs.  eps must be
+above the spacing of doubles at the node's inertial position (~7e-9 m at 4.3e7 m).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("TI_SKIP_VERSION_CHECK", "ON")
+
+import numpy as np  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from pse_taichi import Scenario  # noqa: E402
+from pse_taichi.simulation import Simulation  # noqa: E402
+
+CHECKPOINTS = (500, 1000, 2000, 4000, 8000, 12000, 16000)
+
+
+def run(case: str, eps: float, t_end: float, dt: float | None, interval: float = 10.0):
+    """alpha outputs (rows at each interval) and the first contact time of one run."""
+    over = {"contact.stop": False}
+    if dt is not None:
+        over["solver.dt"] = dt
+    sim = Simulation(Scenario.load(case).with_overrides(over))
+    sim.q[sim.mesh.climber_node[0], 0] += eps
+    names = [n for n in sim.output_names() if ".alpha[" in n]
+    rows, t = [], 0.0
+    while t < t_end - 1e-9:
+        t = min(t + interval, t_end)
+        sim.advance(t)
+        out = sim.outputs()
+        rows.append([out[n] for n in names])
+    contact = sim.contact_event.time if sim.contact_event is not None else None
+    return np.array(rows), contact
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("case")
+    ap.add_argument("--eps", type=float, nargs="+", default=[1e-6], help="nudges, m (> 1e-8)")
+    ap.add_argument("--t-end", type=float, default=16000.0)
+    ap.add_argument("--dt", type=float, default=None, help="time step, s (default: the preset's)")
+    args = ap.parse_args(argv)
+    if any(not e > 1e-8 for e in args.eps):
+        ap.error("--eps must be > 1e-8 m (below it the nudge is lost in the position's round-off)")
+    t0 = time.perf_counter()
+    base, c0 = run(args.case, 0.0, args.t_end, args.dt)
+    print(f"{args.case}: unperturbed run {time.perf_counter() - t0:.1f} s wall, first contact "
+          f"{'none' if c0 is None else f'{c0:.1f} s'}")
+    times = (np.arange(len(base)) + 1) * 10.0
+    marks = [c for c in CHECKPOINTS if c <= args.t_end]
+    print(f"{'eps m':>8} " + " ".join(f"{'<=' + str(c) + ' s':>10}" for c in marks) + "   first contact")
+    for eps in args.eps:
+        rows, c = run(args.case, eps, args.t_end, args.dt)
+        d = np.max(np.abs(rows - base), axis=1)
+        cells = " ".join(f"{np.max(d[times <= m + 1e-9]):10.2e}" for m in marks)
+        print(f"{eps:8.0e} {cells}   {'none' if c is None else f'{c:.1f} s'}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
