@@ -106,3 +106,18 @@ def pseudo_acceleration(integrator: str, h: float, v_new: np.ndarray, v: np.ndar
         return None
     _am, _af, gamma, _beta = alpha_parameters(rho)
     return (v_new - v - (1 - gamma) * h * b) / (gamma * h)
+
+
+def predictor(integrator: str, h: float, h_prev: float, q: np.ndarray, v: np.ndarray, a: np.ndarray,
+              b: np.ndarray, b_prev: np.ndarray | None, rho: float = RHO_INF) -> np.ndarray:
+    """Newton's starting guess for q_{n+1}, m.
+
+    Generalized-alpha with a previous pseudo-acceleration: its own position update with
+    b_{n+1} extrapolated linearly from b_{n-1}, b_n (error O(h^4)), so that most steps
+    converge in one iteration; otherwise the Taylor guess q + h v + h^2 a / 2 (O(h^3)).
+    """
+    if integrator == "generalized_alpha" and b_prev is not None:
+        _am, _af, _gamma, beta = alpha_parameters(rho)
+        b1 = b + (h / h_prev) * (b - b_prev)
+        return q + h * v + h * h * ((0.5 - beta) * b + beta * b1)
+    return q + h * v + 0.5 * h * h * a

@@ -32,7 +32,7 @@ from .assembly import NewtonSystem
 from .climbers import ScheduleDrive
 from .constants import MU_EARTH
 from .equilibrium import relative_equilibrium
-from .integrators import implicit_form, pseudo_acceleration
+from .integrators import implicit_form, predictor, pseudo_acceleration
 from .contact_kernel import ContactEvaluator
 from .kernels import ElementEvaluator
 from . import remesh
@@ -128,6 +128,7 @@ class Simulation:
         self.acc = np.zeros_like(q)
         self.acc[:, :2] = -rate * rate * q[:, :2]
         self.acc_b = self.acc                # pseudo-acceleration (generalized-alpha)
+        self.acc_b_prev = None               # and that of the step before (the predictor)
         # Before t = 0 the PSE rotates rigidly, so BDF2 can start from the exact history
         # at t = -dt, unless a climber starts moving at t = 0 (a kink: start with BE).
         c, s = math.cos(rate * self.dt), math.sin(rate * self.dt)
@@ -265,6 +266,7 @@ class Simulation:
         self.mult = h * h * lam
         self.acc = acc
         self.acc_b = acc                     # generalized-alpha starts with b = a
+        self.acc_b_prev = None
         self.h_prev = h
         self.q_prev, self.v_prev = self.q.copy(), self.v.copy()  # unused until depth 2; sized
         self.depth = 0
@@ -280,7 +282,7 @@ class Simulation:
         mult = self.mult * (h / self.h_prev) ** 2
         cv, ca, hist_q, hist_v = implicit_form(self.integrator, h, self.h_prev, self.depth, self.q, self.v,
                                                self.acc, self.acc_b, self.q_prev, self.v_prev)
-        q = self.q + h * self.v + 0.5 * h * h * self.acc
+        q = predictor(self.integrator, h, self.h_prev, self.q, self.v, self.acc, self.acc_b, self.acc_b_prev)
         q, v, a, mult, its = self._solve(t1, h, cv, ca, hist_q, hist_v, q, mult)
         b = pseudo_acceleration(self.integrator, h, v, self.v, self.acc_b)
         h2 = h * h
@@ -292,6 +294,7 @@ class Simulation:
         self.power = power
         self.q_prev, self.v_prev = self.q, self.v
         self.q, self.v, self.acc = q, v, a
+        self.acc_b_prev = self.acc_b if b is not None else None
         self.acc_b = a if b is None else b
         self.mult = mult
         self.h_prev = h
@@ -524,7 +527,7 @@ class Simulation:
                 "node_pdot": self.v[:, 3].copy(), "node_mass": m.node_mass.copy()}
 
     # ----- state for restarts and FMU rollback ----------------------------
-    _STATE = ("mesh", "t", "q", "v", "acc", "acc_b", "_ramp", "remesh_energy", "q_prev", "v_prev", "h_prev", "depth", "mult", "climber_work", "power",
+    _STATE = ("mesh", "t", "q", "v", "acc", "acc_b", "acc_b_prev", "_ramp", "remesh_energy", "q_prev", "v_prev", "h_prev", "depth", "mult", "climber_work", "power",
               "_kink_pending",
               "contact_event", "_window_sep_min", "_last_gap", "_sep_now")
 

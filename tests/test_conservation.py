@@ -48,10 +48,12 @@ def perturbed_energy_drift(integrator, dt, t_end=200.0):
     return abs(sim.diagnostics()["energy"] - e0), sim.diagnostics()["energy_kinetic"]
 
 
-@pytest.mark.parametrize("integrator,order", [("euler", 1), ("bdf2", 2), ("generalized_alpha", 2)])
-def test_energy_drift_order_climbers_at_rest(integrator, order):
-    d1, _ = perturbed_energy_drift(integrator, 1.0)
-    d2, _ = perturbed_energy_drift(integrator, 0.5)
+# generalized-alpha barely damps this oscillation: its drift at dt = 0.5 s (~1e2 J) is at
+# the round-off floor of the energy (~1e-11 of 9e13 J), so it is measured at 2 s and 1 s
+@pytest.mark.parametrize("integrator,order,dt", [("euler", 1, 1.0), ("bdf2", 2, 1.0), ("generalized_alpha", 2, 2.0)])
+def test_energy_drift_order_climbers_at_rest(integrator, order, dt):
+    d1, _ = perturbed_energy_drift(integrator, dt)
+    d2, _ = perturbed_energy_drift(integrator, dt / 2)
     assert d1 / d2 > 2 ** order * 0.85, (d1, d2)
     assert d1 / d2 < 2 ** (order + 1) * 1.15, (d1, d2)
 

@@ -65,3 +65,13 @@ def test_generalized_alpha_damps_as_designed(y):
         assert 1 - r < 0.01 * (1 - bdf2), (r, bdf2)
     assert spectral_radius("generalized_alpha", 1e6) == pytest.approx(RHO_INF, rel=1e-3)
     assert spectral_radius("euler", y) < 1.0
+
+
+def test_generalized_alpha_predictor_saves_the_second_newton_iteration():
+    """The predictor extrapolates the pseudo-acceleration (O(h^4)): on case C at the preset
+    step most steps converge in one iteration (the Taylor guess needed 1.86 per step)."""
+    from pse_taichi import Scenario, simulate
+
+    r = simulate(Scenario.load("C").with_overrides({"solver.t_end": 1000.0, "solver.output_interval": 100.0}))
+    assert r.scenario.data["solver"]["integrator"] == "generalized_alpha"
+    assert r.stats["newton_iterations"] / r.stats["steps"] < 1.15, r.stats
