@@ -109,6 +109,7 @@ class Simulation:
             self.rule = RemeshRule(ls, d["mesh"]["max_ratio"], d["mesh"]["min_ratio"], d["mesh"]["delta"])
         self.drives = self._make_drives()
         self.remesh_energy = 0.0         # energy changed by remeshing events (node removals), J
+        self._lu_point = None            # (key, q, v, a, mult, p_target, age, taut) of the LU in use
         # consecutive climbers on one tether (in order of p): they must not meet
         self._climber_pairs = []
         for j in range(len(self.params)):
@@ -187,6 +188,7 @@ class Simulation:
         self.ev = ElementEvaluator(self.mesh.elem_nodes, self.mesh.elem_prop, self.mesh.node_mass, self.mu)
         self.newton = NewtonSystem(self.mesh, self.support)
         self.contact = ContactEvaluator(self.mesh.tether_offsets)
+        self._lu = None                  # factorized Newton matrix (rebuilt from _lu_point)
         self._breaks = sorted({t for dr in self.drives for t in dr.breakpoints()})
 
     # ----- prescribed material coordinates ---------------------------------
@@ -307,23 +309,29 @@ class Simulation:
     def _solve(self, t1, h, cv, ca, hist_q, hist_v, q, mult):
         """Newton for the implicit equations of a step ending at t1, from the predictor ``q``.
 
-        Returns (q, v, a, mult, iterations); ``q`` is overwritten.  The Jacobian is that of
-        the first iterate, refreshed only when the convergence slows: later iterations need
-        the residual alone.  Nothing is kept across steps, so a step depends on the state
-        only (FMU rollbacks redo it bit for bit).
+        Returns (q, v, a, mult, iterations); ``q`` is overwritten.  The factorized Newton
+        matrix is reused across steps of the same size (see :meth:`_reusable_lu`) and
+        refreshed when the convergence slows, so most iterations need the residual alone.
+        The point it was formed at is part of the state, so a step still depends on the
+        state only (FMU rollbacks redo it bit for bit).
         """
         N = self.mesh.n_nodes
         p_tgt = self.p_target(t1)
         q[:, 3] = p_tgt
         sv, sa, h2 = cv / h, (cv / h) * (ca / h), h * h
         ns = self.newton
-        lu = None
+        key = (h, cv, ca)
+        lu = self._reusable_lu(key)
         prev = math.inf
         for it in range(1, self.max_iter + 1):
             v = (cv * q + hist_q) / h
             a = (ca * v + hist_v) / h
             fresh = lu is None
             self.ev.evaluate(q, v, a, sv, sa, jacobian=fresh)
+            if not fresh and not np.array_equal(self.ev.elem_tension > 0.0, self._lu_point[-1]):
+                # an element went slack or taut: the stiffness jumped, the old matrix is off
+                fresh = True
+                self.ev.evaluate(q, v, a, sv, sa, jacobian=True)
             res, J = ns.assemble(self.ev, q, mult, p_tgt, h2, jacobian=fresh)
             if fresh:
                 try:
@@ -331,8 +339,11 @@ class Simulation:
                 except RuntimeError as exc:  # singular factor
                     raise NewtonFailure(f"singular Newton matrix at t = {t1:.6g} s: {exc}") from None
                 self.stats["factorizations"] += 1
+                self._lu = lu
+                self._lu_point = (key, q.copy(), v, a, mult.copy(), p_tgt, 0, self.ev.elem_tension > 0.0)
             dz = lu.solve(-res)
             if not np.all(np.isfinite(dz)):
+                self._lu = self._lu_point = None
                 raise NewtonFailure(f"non-finite Newton update at t = {t1:.6g} s")
             q = q + dz[:4 * N].reshape(N, 4)
             mult = mult + dz[4 * N:]
@@ -343,12 +354,36 @@ class Simulation:
                 lu = None
             prev = upd
         else:
+            self._lu = self._lu_point = None
             raise NewtonFailure(f"Newton did not converge in {self.max_iter} iterations at t = {t1:.6g} s "
                                 f"(last update {upd:.3g} m, tolerance {self.tol:.3g} m)")
         q[:, 3] = p_tgt  # C1/C2 are linear: satisfied exactly, not to round-off
         v = (cv * q + hist_q) / h
         a = (ca * v + hist_v) / h
         return q, v, a, mult, it
+
+    # A factorization is reused for at most this many steps: with the slack/taut pattern
+    # unchanged the matrix drifts only with the slow libration and the orbit's rotation
+    # (~1e-4 relative per step at dt = 0.5 s), and an accepted update of at most the
+    # tolerance is then off by that fraction of it.
+    LU_MAX_AGE = 32
+
+    def _reusable_lu(self, key):
+        """The factorized Newton matrix of an earlier step, if it may serve a step with
+        ``key`` = (h, cv, ca): same step and formula, younger than LU_MAX_AGE steps.
+        Refactorized from its stored point after a state restore (same matrix, bit for bit).
+        """
+        point = self._lu_point
+        if point is None or point[0] != key or point[6] >= self.LU_MAX_AGE:
+            return None
+        if self._lu is None:
+            _key, q, v, a, mult, p_tgt, _age, _taut = point
+            h, cv, ca = key
+            self.ev.evaluate(q, v, a, cv / h, (cv / h) * (ca / h), jacobian=True)
+            _res, J = self.newton.assemble(self.ev, q, mult, p_tgt, h * h)
+            self._lu = spla.splu(J)
+        self._lu_point = point[:6] + (point[6] + 1, point[7])
+        return self._lu
 
     # ----- driving the clock -----------------------------------------------
     def advance(self, t_target: float) -> bool:
@@ -422,6 +457,7 @@ class Simulation:
                 self.events.append(Event(self.t, op[0], info))
                 self.stats["remesh_" + op[0]] = self.stats.get("remesh_" + op[0], 0) + 1
             self._rebuild()
+            self._lu_point = None        # another mesh: another matrix
             self.remesh_energy += obs.energy(self.mesh, self.q, self.v, self.mu)["total"] - e0
             self.velocity_jump(remesh=True)  # also applies a kink due at this very time
         raise SimulationStopped(f"remeshing did not settle at t = {self.t:.6g} s")
@@ -527,7 +563,7 @@ class Simulation:
                 "node_pdot": self.v[:, 3].copy(), "node_mass": m.node_mass.copy()}
 
     # ----- state for restarts and FMU rollback ----------------------------
-    _STATE = ("mesh", "t", "q", "v", "acc", "acc_b", "acc_b_prev", "_ramp", "remesh_energy", "q_prev", "v_prev", "h_prev", "depth", "mult", "climber_work", "power",
+    _STATE = ("mesh", "t", "q", "v", "acc", "acc_b", "acc_b_prev", "_ramp", "remesh_energy", "q_prev", "v_prev", "h_prev", "depth", "mult", "climber_work", "power", "_lu_point",
               "_kink_pending",
               "contact_event", "_window_sep_min", "_last_gap", "_sep_now")
 
