@@ -12,6 +12,8 @@ The same quantities, with the closest points, are computed in NumPy by
 :func:`pse_taichi.observables.along_track_gap` (the reference the tests compare with, and
 what reports a contact event).  Done with NumPy every step, the check cost about a third
 of a case C step (~40 array operations on 3-node polylines); one launch costs ~30 us.
+The element kernel (:mod:`pse_taichi.kernels`) runs the same :func:`contact_geometry`
+in its own launch, for the state of the step before: the check then costs no launch.
 """
 
 import numpy as np
@@ -22,9 +24,10 @@ _nd1 = ti.types.ndarray(dtype=ti.f64, ndim=1)
 
 
 @ti.func
-def _point(buf: ti.template(), i):
-    """Position of node i, m (the first section of the buffer)."""
-    return vec3(buf[3 * i], buf[3 * i + 1], buf[3 * i + 2])
+def _point(buf: ti.template(), o, stride, i):
+    """Position of node i, m: node rows of ``stride`` values from buf[o], X, Y, Z first."""
+    k = o + stride * i
+    return vec3(buf[k], buf[k + 1], buf[k + 2])
 
 
 @ti.func
@@ -54,12 +57,12 @@ def _segment_distance(P0, P1, Q0, Q1):
 
 
 @ti.func
-def _x_at(buf: ti.template(), i0, i1, x, z, zq):
+def _x_at(buf: ti.template(), o, stride, i0, i1, x, z, zq):
     """Along-track coordinate of polyline nodes i0..i1-1 (z decreasing) at height zq."""
     out = 0.0
     for i in range(i0, i1 - 1):
-        Pa = _point(buf, i)
-        Pb = _point(buf, i + 1)
+        Pa = _point(buf, o, stride, i)
+        Pb = _point(buf, o, stride, i + 1)
         za = Pa.dot(z)
         zb = Pb.dot(z)
         if zb <= zq and zq <= za:
@@ -68,54 +71,70 @@ def _x_at(buf: ti.template(), i0, i1, x, z, zq):
     return out
 
 
+@ti.func
+def contact_geometry(buf: ti.template(), o, stride, o_off, o_out, m):
+    """Separations, along-track gaps and gap flags of the m - 1 adjacent tether pairs.
+
+    Node positions: rows of ``stride`` values from buf[o]; tether node offsets (m + 1,
+    exact as floats) at buf[o_off]; out at buf[o_out]: sep (m - 1), gap (m - 1), gap
+    defined (m - 1; 0: the tethers fold over or do not overlap in height).  Call it from
+    a serialized loop.
+    """
+    z = vec3(0.0, 0.0, 0.0)
+    for j in range(m):
+        n = ti.cast(buf[o_off + j], ti.i32)
+        z += _point(buf, o, stride, n)
+    z = z / ti.sqrt(z.dot(z))
+    n0 = ti.cast(buf[o_off], ti.i32)
+    n1 = ti.cast(buf[o_off + m - 1], ti.i32)
+    x = _point(buf, o, stride, n1) - _point(buf, o, stride, n0)
+    x -= x.dot(z) * z
+    x = x / ti.sqrt(x.dot(x))
+    for j in range(m - 1):
+        a0 = ti.cast(buf[o_off + j], ti.i32)
+        a1 = ti.cast(buf[o_off + j + 1], ti.i32)
+        b1 = ti.cast(buf[o_off + j + 2], ti.i32)
+        dmin = 1e300
+        for i in range(a0, a1 - 1):
+            P0 = _point(buf, o, stride, i)
+            P1 = _point(buf, o, stride, i + 1)
+            for k in range(a1, b1 - 1):
+                dmin = ti.min(dmin, _segment_distance(P0, P1, _point(buf, o, stride, k),
+                                                      _point(buf, o, stride, k + 1)))
+        buf[o_out + j] = dmin
+        # along-track gap at the heights of both node sets inside their common range
+        ok = 1
+        for i in range(a0, b1 - 1):
+            if i != a1 - 1:  # not across the two tethers
+                if _point(buf, o, stride, i + 1).dot(z) >= _point(buf, o, stride, i).dot(z):
+                    ok = 0
+        lo = ti.max(_point(buf, o, stride, a1 - 1).dot(z), _point(buf, o, stride, b1 - 1).dot(z))  # higher bottom
+        hi = ti.min(_point(buf, o, stride, a0).dot(z), _point(buf, o, stride, a1).dot(z))          # lower top
+        if lo >= hi:
+            ok = 0
+        gmin = 1e300
+        if ok == 1:
+            for i in range(a0, b1):
+                zq = _point(buf, o, stride, i).dot(z)
+                if lo <= zq and zq <= hi:
+                    g = _x_at(buf, o, stride, a1, b1, x, z, zq) - _x_at(buf, o, stride, a0, a1, x, z, zq)
+                    gmin = ti.min(gmin, g)
+        buf[o_out + m - 1 + j] = gmin
+        buf[o_out + 2 * (m - 1) + j] = ok
+
+
 @ti.kernel
 def _contact(buf: _nd1, n_nodes: ti.i32, m: ti.i32):
-    # buf: X (3 n_nodes) | tether node offsets (m + 1, exact as floats) | out: sep (m - 1),
-    # gap (m - 1), gap defined (m - 1; 0: the tethers fold over or do not overlap in height)
-    o_off = 3 * n_nodes
-    o_out = o_off + m + 1
+    # buf: X (3 n_nodes) | tether node offsets (m + 1) | out (3 (m - 1))
     ti.loop_config(serialize=True)
     for _once in range(1):
-        z = vec3(0.0, 0.0, 0.0)
-        for j in range(m):
-            n = ti.cast(buf[o_off + j], ti.i32)
-            z += _point(buf, n)
-        z = z / ti.sqrt(z.dot(z))
-        n0 = ti.cast(buf[o_off], ti.i32)
-        n1 = ti.cast(buf[o_off + m - 1], ti.i32)
-        x = _point(buf, n1) - _point(buf, n0)
-        x -= x.dot(z) * z
-        x = x / ti.sqrt(x.dot(x))
-        for j in range(m - 1):
-            a0 = ti.cast(buf[o_off + j], ti.i32)
-            a1 = ti.cast(buf[o_off + j + 1], ti.i32)
-            b1 = ti.cast(buf[o_off + j + 2], ti.i32)
-            dmin = 1e300
-            for i in range(a0, a1 - 1):
-                P0 = _point(buf, i)
-                P1 = _point(buf, i + 1)
-                for k in range(a1, b1 - 1):
-                    dmin = ti.min(dmin, _segment_distance(P0, P1, _point(buf, k), _point(buf, k + 1)))
-            buf[o_out + j] = dmin
-            # along-track gap at the heights of both node sets inside their common range
-            ok = 1
-            for i in range(a0, b1 - 1):
-                if i != a1 - 1:  # not across the two tethers
-                    if _point(buf, i + 1).dot(z) >= _point(buf, i).dot(z):
-                        ok = 0
-            lo = ti.max(_point(buf, a1 - 1).dot(z), _point(buf, b1 - 1).dot(z))  # the higher bottom
-            hi = ti.min(_point(buf, a0).dot(z), _point(buf, a1).dot(z))          # the lower top
-            if lo >= hi:
-                ok = 0
-            gmin = 1e300
-            if ok == 1:
-                for i in range(a0, b1):
-                    zq = _point(buf, i).dot(z)
-                    if lo <= zq and zq <= hi:
-                        g = _x_at(buf, a1, b1, x, z, zq) - _x_at(buf, a0, a1, x, z, zq)
-                        gmin = ti.min(gmin, g)
-            buf[o_out + m - 1 + j] = gmin
-            buf[o_out + 2 * (m - 1) + j] = ok
+        contact_geometry(buf, 0, 3, 3 * n_nodes, 3 * n_nodes + m + 1, m)
+
+
+def contact_result(out: np.ndarray, m: int):
+    """(separations, along-track gaps; NaN where undefined), m, from an output section."""
+    k = m - 1
+    return out[:k].copy(), np.where(out[2 * k:3 * k] > 0, out[k:2 * k], np.nan)
 
 
 class ContactEvaluator:
@@ -129,9 +148,7 @@ class ContactEvaluator:
         self.buf = np.zeros(3 * self.n_nodes + self.m + 1 + 3 * max(self.m - 1, 0))
         self.buf[3 * self.n_nodes:3 * self.n_nodes + self.m + 1] = off
         self._X = self.buf[:3 * self.n_nodes].reshape(self.n_nodes, 3)
-        o = 3 * self.n_nodes + self.m + 1
-        k = self.m - 1
-        self._sep, self._gap, self._ok = self.buf[o:o + k], self.buf[o + k:o + 2 * k], self.buf[o + 2 * k:]
+        self._out = self.buf[3 * self.n_nodes + self.m + 1:]
 
     def evaluate(self, X: np.ndarray):
         """(separations, along-track gaps; NaN where undefined), m, for node positions X (N, 3)."""
@@ -139,4 +156,4 @@ class ContactEvaluator:
             return np.zeros(0), np.zeros(0)
         self._X[:] = X
         _contact(self.buf, self.n_nodes, self.m)
-        return self._sep.copy(), np.where(self._ok > 0, self._gap, np.nan)
+        return contact_result(self._out, self.m)

@@ -212,15 +212,20 @@ _nd1 = ti.types.ndarray(dtype=ti.f64, ndim=1)
 #   lumped node masses (nn)
 #   element outputs (ne x E_OUT): residual (8), Jacobian block row-major (64), tension
 #   node outputs (nn x N_OUT): residual (3), Jacobian 3 x 3
+#   contact (with m >= 2 tethers): positions of the state to check (nn x 4, as q), tether
+#   node offsets (m + 1), out (3 (m - 1): see contact_kernel.contact_geometry)
 E_IN = 5
 E_RES, E_JAC, E_TEN, E_OUT = 0, 8, 72, 73
 N_RES, N_JAC, N_OUT = 0, 3, 12
 
 
-def buffer_layout(ne: int, nn: int) -> dict[str, tuple[int, int]]:
-    """(offset, length) of each section of the flat buffer."""
+def buffer_layout(ne: int, nn: int, m: int = 0) -> dict[str, tuple[int, int]]:
+    """(offset, length) of each section of the flat buffer (m: tethers, for the contact check)."""
+    mc = m if m >= 2 else 0
     sizes = (("state", 12 * nn + 12), ("elem_in", E_IN * ne), ("node_mass", nn),
-             ("elem_out", E_OUT * ne), ("node_out", N_OUT * nn))
+             ("elem_out", E_OUT * ne), ("node_out", N_OUT * nn),
+             ("contact_q", 4 * nn if mc else 0), ("contact_off", mc + 1 if mc else 0),
+             ("contact_out", 3 * (mc - 1) if mc else 0))
     out, off = {}, 0
     for name, n in sizes:
         out[name] = (off, n)
@@ -235,8 +240,10 @@ def _make_kernel(serial: bool):
     than the arithmetic of a few dozen elements, so small meshes use the serial variant.
     """
 
+    from .contact_kernel import contact_geometry  # it imports ti and vec3 from here
+
     @ti.kernel
-    def kernel(buf: _nd1, ne: ti.i32, nn: ti.i32, mu: ti.f64, want_jac: ti.i32):
+    def kernel(buf: _nd1, ne: ti.i32, nn: ti.i32, mu: ti.f64, want_jac: ti.i32, n_teth: ti.i32, want_contact: ti.i32):
         # section offsets, as in buffer_layout
         o_v = 4 * nn
         o_a = 8 * nn
@@ -319,12 +326,26 @@ def _make_kernel(serial: bool):
                         if ti.static(i == kk):
                             val += m * buf[o_s + 8 + kk]
                         buf[no + N_JAC + 3 * i + kk] = val
+        # the contact check of the state before this step, riding on this launch
+        o_cq = o_no + N_OUT * nn
+        o_coff = o_cq + 4 * nn
+        ti.loop_config(serialize=True)
+        for _once in range(want_contact):
+            contact_geometry(buf, o_cq, 4, o_coff, o_coff + n_teth + 1, n_teth)
 
     return kernel
 
 
-# compiled lazily on first use; a run at a few dozen elements never compiles the parallel one
-_KERNEL = {True: _make_kernel(True), False: _make_kernel(False)}
+_KERNEL: dict[bool, object] = {}
+
+
+def _kernel_variant(serial: bool):
+    """The serial or parallel kernel, defined on first use (contact_kernel, which it calls,
+    imports this module) and compiled on its first launch: a run at a few dozen elements
+    never compiles the parallel one."""
+    if serial not in _KERNEL:
+        _KERNEL[serial] = _make_kernel(serial)
+    return _KERNEL[serial]
 
 # Below this many elements the serial loops are faster (measured on 2 cores: the element
 # with its Jacobian costs ~2 us, a parallel launch ~100 us more than a serial one).
@@ -340,13 +361,15 @@ class ElementEvaluator:
     """
 
     def __init__(self, elem_nodes: np.ndarray, elem_prop: np.ndarray, node_mass: np.ndarray, mu: float,
-                 parallel: bool | None = None):
+                 parallel: bool | None = None, tether_offsets: np.ndarray | None = None):
         init_taichi()
         elem_nodes = np.asarray(elem_nodes)
         ne, nn = elem_nodes.shape[0], len(node_mass)
         self.mu = float(mu)
         self.n_elements, self.n_nodes = ne, nn
-        lay = buffer_layout(ne, nn)
+        m = 0 if tether_offsets is None else len(tether_offsets) - 1
+        self.n_tethers = m if m >= 2 else 0       # 0: no contact check in this evaluator
+        lay = buffer_layout(ne, nn, m)
         self.buf = np.zeros(sum(n for _o, n in lay.values()))
 
         def section(name, shape):
@@ -364,7 +387,7 @@ class ElementEvaluator:
         node_out = section("node_out", (nn, N_OUT))
         if parallel is None:
             parallel = ne >= PARALLEL_MIN_ELEMENTS
-        self._kernel = _KERNEL[not parallel]
+        self._kernel = _kernel_variant(not parallel)
         # views of the outputs
         self.elem_res = elem_out[:, E_RES:E_RES + 8]
         self.elem_jac = elem_out[:, E_JAC:E_JAC + 64].reshape(ne, 8, 8)
@@ -372,13 +395,19 @@ class ElementEvaluator:
         self.node_res = node_out[:, N_RES:N_RES + 3]
         self.node_jac = node_out[:, N_JAC:N_JAC + 9].reshape(nn, 3, 3)
         assert np.shares_memory(self.elem_jac, self.buf) and np.shares_memory(self.node_jac, self.buf)
+        if self.n_tethers:
+            self._contact_q = section("contact_q", (nn, 4))
+            section("contact_off", (m + 1,))[:] = tether_offsets
+            self._contact_out = section("contact_out", (3 * (m - 1),))
 
     def evaluate(self, q: np.ndarray, v: np.ndarray, a: np.ndarray,
-                 sv=0.0, sa=0.0, jacobian: bool = True, sq=1.0) -> None:
+                 sv=0.0, sa=0.0, jacobian: bool = True, sq=1.0, contact_q: np.ndarray | None = None) -> None:
         """Fill elem_res, elem_jac, elem_tension, node_res, node_jac.
 
         q, v, a: (N, 4) arrays [X, Y, Z, p] of positions, velocities, accelerations.
         sq, sv, sa: tangent scales (scalar or 4 per-component values) for dq, dv and da.
+        contact_q: (N, 4) positions of another state whose contact geometry the same launch
+        computes (see :meth:`contact_result`; needs ``tether_offsets``).
         """
         self._q[:] = q
         self._v[:] = v
@@ -387,4 +416,15 @@ class ElementEvaluator:
         sc[0] = sq
         sc[1] = sv
         sc[2] = sa
-        self._kernel(self.buf, self.n_elements, self.n_nodes, self.mu, 1 if jacobian else 0)
+        want_contact = 0
+        if contact_q is not None and self.n_tethers:
+            self._contact_q[:] = contact_q
+            want_contact = 1
+        self._kernel(self.buf, self.n_elements, self.n_nodes, self.mu, 1 if jacobian else 0, self.n_tethers,
+                     want_contact)
+
+    def contact_result(self) -> tuple[np.ndarray, np.ndarray]:
+        """(separations, along-track gaps; NaN where undefined), m, of the last ``contact_q``."""
+        from .contact_kernel import contact_result
+
+        return contact_result(self._contact_out, self.n_tethers)

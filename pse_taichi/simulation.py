@@ -49,6 +49,11 @@ class SimulationStopped(RuntimeError):
     """The run cannot go on (retries exhausted); the state is the last good step."""
 
 
+class _ContactStop(Exception):
+    """The contact check of the last step, made in the next step's first launch, found the
+    first contact and the run stops there (the next step is abandoned, the state kept)."""
+
+
 @dataclass
 class Event:
     time: float
@@ -151,6 +156,7 @@ class Simulation:
         self.stats = {"steps": 0, "newton_iterations": 0, "factorizations": 0, "retries": 0, "rejected_steps": 0}
         self._window_sep_min = math.inf
         self._sep_now, self._last_gap = self._contact_geometry()
+        self._contact_due = False        # the last step's contact check is still to be made
 
     # ----- set-up ------------------------------------------------------------
     def _make_drives(self) -> list[ScheduleDrive]:
@@ -185,7 +191,8 @@ class Simulation:
     def _rebuild(self) -> None:
         d = self.scenario.data["tether"]
         self.support = SupportConstraints(self.mesh, d["spacing_top"], d["spacing_bottom"])
-        self.ev = ElementEvaluator(self.mesh.elem_nodes, self.mesh.elem_prop, self.mesh.node_mass, self.mu)
+        self.ev = ElementEvaluator(self.mesh.elem_nodes, self.mesh.elem_prop, self.mesh.node_mass, self.mu,
+                                   tether_offsets=self.mesh.tether_offsets)
         self.newton = NewtonSystem(self.mesh, self.support)
         self.contact = ContactEvaluator(self.mesh.tether_offsets)
         self._lu = None                  # factorized Newton matrix (rebuilt from _lu_point)
@@ -323,11 +330,17 @@ class Simulation:
         key = (h, cv, ca)
         lu = self._reusable_lu(key)
         prev = math.inf
+        # the contact check of the state this step starts from rides on the first launch
+        check = self._contact_due and self.ev.n_tethers > 0
         for it in range(1, self.max_iter + 1):
             v = (cv * q + hist_q) / h
             a = (ca * v + hist_v) / h
             fresh = lu is None
-            self.ev.evaluate(q, v, a, sv, sa, jacobian=fresh)
+            self.ev.evaluate(q, v, a, sv, sa, jacobian=fresh, contact_q=self.q if check else None)
+            if self._contact_due:
+                self._contact_due = False
+                if check and self._apply_contact(*self.ev.contact_result()):
+                    raise _ContactStop
             if not fresh and not np.array_equal(self.ev.elem_tension > 0.0, self._lu_point[-1]):
                 # an element went slack or taut: the stiffness jumped, the old matrix is off
                 fresh = True
@@ -392,10 +405,21 @@ class Simulation:
         Returns False if the run stopped early at a contact (stop_at_contact).  A failed
         step is retried with half the step up to ``max_retries`` times; then
         :class:`SimulationStopped` is raised and the state is that of the last good step.
+        The contact check after a step is made by the next step's first kernel launch (no
+        launch of its own), or at the end; a contact found there stops the run at the
+        checked step, as if checked at once.
         """
+        try:
+            return self._advance(t_target) and not self._flush_contact()
+        except _ContactStop:
+            return False
+
+    def _advance(self, t_target: float) -> bool:
         eps_t = 1e-9 * self.dt
         while self.t < t_target - eps_t:
             if self._kink_pending:
+                if self._flush_contact():  # the state at a contact stop is the step's, not the jump's
+                    return False
                 self.velocity_jump()
             brk = self.next_break(self.t)
             # equal steps up to the next stop (output time or kink): no short sliver step,
@@ -414,6 +438,7 @@ class Simulation:
                 except NewtonFailure as exc:
                     self.stats["rejected_steps"] += 1
                     if attempt == self.max_retries:
+                        self._flush_contact()
                         self.events.append(Event(self.t, "newton_failure", {"message": str(exc)}))
                         raise SimulationStopped(f"{exc}; gave up after {self.max_retries} step halvings "
                                                 f"(last h = {h:.3g} s)") from None
@@ -428,8 +453,7 @@ class Simulation:
                 self._kink_pending = True
             if self.rule is not None:
                 self._remesh()
-            if self._check_contact():
-                return False
+            self._contact_due = True     # checked by the next step's first launch, or below
         return True
 
     def _check_climber_gaps(self) -> None:
@@ -477,11 +501,23 @@ class Simulation:
         """
         return self.contact.evaluate(self.q[:, :3])
 
+    def _flush_contact(self) -> bool:
+        """Make the last step's contact check now if no step made it; True: stop there."""
+        if not self._contact_due:
+            return False
+        self._contact_due = False
+        return self._check_contact()
+
     def _check_contact(self) -> bool:
-        """Separation after a step; contact when closer than contact_distance or passed through."""
+        """The contact check of the current state in a launch of its own."""
         if self.mesh.n_tethers < 2:
             return False
-        sep, gaps = self._contact_geometry()
+        return self._apply_contact(*self._contact_geometry())
+
+    def _apply_contact(self, sep: np.ndarray, gaps: np.ndarray) -> bool:
+        """Separation after a step; contact when closer than contact_distance or passed through.
+
+        Returns True when the run is to stop here (the first contact, stop_at_contact)."""
         self._sep_now = sep
         self._window_sep_min = min(self._window_sep_min, float(sep.min()))
         crossed = (np.sign(gaps) != np.sign(self._last_gap)) & np.isfinite(gaps) & np.isfinite(self._last_gap)
@@ -565,7 +601,7 @@ class Simulation:
     # ----- state for restarts and FMU rollback ----------------------------
     _STATE = ("mesh", "t", "q", "v", "acc", "acc_b", "acc_b_prev", "_ramp", "remesh_energy", "q_prev", "v_prev", "h_prev", "depth", "mult", "climber_work", "power", "_lu_point",
               "_kink_pending",
-              "contact_event", "_window_sep_min", "_last_gap", "_sep_now")
+              "contact_event", "_window_sep_min", "_last_gap", "_sep_now", "_contact_due")
 
     def get_state(self) -> dict:
         """A deep copy of everything that determines the future of the run (picklable)."""

@@ -52,3 +52,29 @@ def test_crossing_tethers_change_the_sign_of_the_gap():
     sep, g1 = ev.evaluate(X)
     assert g0[0] > 0 > g1[0]
     assert sep[0] == pytest.approx(numpy_reference(X, sim.mesh.tether_offsets)[0][0], rel=1e-10)
+
+
+@pytest.mark.parametrize("parallel", [False, True])
+def test_element_kernel_launch_gives_the_same_contact_geometry(parallel):
+    """The step's first element-kernel launch carries the contact check of the state before
+    it: the same numbers as the launch of its own, bit for bit, in both loop variants."""
+    from pse_taichi.kernels import ElementEvaluator
+
+    rng = np.random.default_rng(7)
+    sim = Simulation(Scenario.load("C").with_overrides({"tether.count": 3, "tether.elements": 4,
+                                                        "climber.1.speed": 0.0, "climber.2.speed": 0.0}))
+    m = sim.mesh
+    ev = ElementEvaluator(m.elem_nodes, m.elem_prop, m.node_mass, sim.mu, parallel=parallel,
+                          tether_offsets=m.tether_offsets)
+    alone = ContactEvaluator(m.tether_offsets)
+    z = np.zeros_like(sim.q)
+    for trial in range(5):
+        q = sim.q.copy()
+        q[:, :3] += rng.normal(0.0, 2e4, (m.n_nodes, 3))
+        ev.evaluate(sim.q, z, z, contact_q=q)
+        sep, gap = ev.contact_result()
+        sep_ref, gap_ref = alone.evaluate(q[:, :3])
+        assert np.array_equal(sep, sep_ref) and np.array_equal(gap, gap_ref, equal_nan=True)
+    before = ev.elem_res.copy()
+    ev.evaluate(sim.q, z, z)                       # without contact_q: the elements alone
+    assert np.array_equal(ev.elem_res, before)
