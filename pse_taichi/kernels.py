@@ -203,9 +203,10 @@ def _element(Xa, pa, Xb, pb, VXa, vpa, VXb, vpb, AXa, apa, AXb, apb,
 
 _nd1 = ti.types.ndarray(dtype=ti.f64, ndim=1)
 
-# One flat f64 buffer per model holds everything a launch reads and writes: Taichi's
-# Python-side handling costs ~8 us per array argument (measured: 4 arrays 51 us, one
-# array and 4 scalars 28 us per serial launch), which matters at a few elements.
+# One flat f64 buffer per model holds everything a launch reads and writes, scalars
+# included: Taichi's Python-side handling costs ~8 us per array argument (measured: 4
+# arrays 51 us, one array and 4 scalars 28 us per serial launch) and a few us per scalar,
+# which matters at a few elements.
 # Sections, in this order (nn nodes, ne elements, row-major):
 #   q, v, a (nn x 4 each), tangent scales sq, sv, sa (3 x 4)          written per call
 #   element inputs (ne x E_IN): node a, node b (exact as floats), rhoA, EA, eta
@@ -214,7 +215,10 @@ _nd1 = ti.types.ndarray(dtype=ti.f64, ndim=1)
 #   node outputs (nn x N_OUT): residual (3), Jacobian 3 x 3
 #   contact (with m >= 2 tethers): positions of the state to check (nn x 4, as q), tether
 #   node offsets (m + 1), out (3 (m - 1): see contact_kernel.contact_geometry)
+#   header, the last HEADER values: elements, nodes, mu, want Jacobian, tethers (0: no
+#   contact section), want contact (the counts and flags exact as floats)
 E_IN = 5
+HEADER = 6
 E_RES, E_JAC, E_TEN, E_OUT = 0, 8, 72, 73
 N_RES, N_JAC, N_OUT = 0, 3, 12
 
@@ -225,7 +229,7 @@ def buffer_layout(ne: int, nn: int, m: int = 0) -> dict[str, tuple[int, int]]:
     sizes = (("state", 12 * nn + 12), ("elem_in", E_IN * ne), ("node_mass", nn),
              ("elem_out", E_OUT * ne), ("node_out", N_OUT * nn),
              ("contact_q", 4 * nn if mc else 0), ("contact_off", mc + 1 if mc else 0),
-             ("contact_out", 3 * (mc - 1) if mc else 0))
+             ("contact_out", 3 * (mc - 1) if mc else 0), ("header", HEADER))
     out, off = {}, 0
     for name, n in sizes:
         out[name] = (off, n)
@@ -243,7 +247,14 @@ def _make_kernel(serial: bool):
     from .contact_kernel import contact_geometry  # it imports ti and vec3 from here
 
     @ti.kernel
-    def kernel(buf: _nd1, ne: ti.i32, nn: ti.i32, mu: ti.f64, want_jac: ti.i32, n_teth: ti.i32, want_contact: ti.i32):
+    def kernel(buf: _nd1):
+        o_h = buf.shape[0] - HEADER
+        ne = ti.cast(buf[o_h], ti.i32)
+        nn = ti.cast(buf[o_h + 1], ti.i32)
+        mu = buf[o_h + 2]
+        want_jac = ti.cast(buf[o_h + 3], ti.i32)
+        n_teth = ti.cast(buf[o_h + 4], ti.i32)
+        want_contact = ti.cast(buf[o_h + 5], ti.i32)
         # section offsets, as in buffer_layout
         o_v = 4 * nn
         o_a = 8 * nn
@@ -395,6 +406,8 @@ class ElementEvaluator:
         self.node_res = node_out[:, N_RES:N_RES + 3]
         self.node_jac = node_out[:, N_JAC:N_JAC + 9].reshape(nn, 3, 3)
         assert np.shares_memory(self.elem_jac, self.buf) and np.shares_memory(self.node_jac, self.buf)
+        self._header = section("header", (HEADER,))
+        self._header[:] = (ne, nn, self.mu, 1, self.n_tethers, 0)
         if self.n_tethers:
             self._contact_q = section("contact_q", (nn, 4))
             section("contact_off", (m + 1,))[:] = tether_offsets
@@ -416,12 +429,13 @@ class ElementEvaluator:
         sc[0] = sq
         sc[1] = sv
         sc[2] = sa
-        want_contact = 0
+        hd = self._header
+        hd[3] = 1.0 if jacobian else 0.0
+        hd[5] = 0.0
         if contact_q is not None and self.n_tethers:
             self._contact_q[:] = contact_q
-            want_contact = 1
-        self._kernel(self.buf, self.n_elements, self.n_nodes, self.mu, 1 if jacobian else 0, self.n_tethers,
-                     want_contact)
+            hd[5] = 1.0
+        self._kernel(self.buf)
 
     def contact_result(self) -> tuple[np.ndarray, np.ndarray]:
         """(separations, along-track gaps; NaN where undefined), m, of the last ``contact_q``."""
