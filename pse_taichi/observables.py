@@ -12,6 +12,14 @@ from .kernels import GAUSS_W, GAUSS_XI
 from .mesh import Mesh
 
 
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b over the last axis (3); the same arithmetic as np.cross, which costs ~15 us
+    per call on a few vectors (it is called at every output)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
 def _elements(mesh: Mesh, q, v):
     a, b = mesh.elem_nodes[:, 0], mesh.elem_nodes[:, 1]
     l = q[b, 3] - q[a, 3]
@@ -34,9 +42,9 @@ def centre_of_mass(mesh: Mesh, q, v):
 def orbital_frame(r_cm, v_cm) -> np.ndarray:
     """Rows X_o (along-track), Y_o (orbit normal), Z_o (radial out) of the orbital frame."""
     z = r_cm / np.linalg.norm(r_cm)
-    y = np.cross(r_cm, v_cm)
+    y = cross(r_cm, v_cm)
     y /= np.linalg.norm(y)
-    x = np.cross(y, z)
+    x = cross(y, z)
     return np.stack([x, y, z])
 
 
@@ -124,6 +132,6 @@ def angular_momentum(mesh: Mesh, q, v) -> np.ndarray:
     a, b, l, _e, ua, ub = _elements(mesh, q, v)
     me = mesh.elem_prop[:, 0] * l
     Xa, Xb = q[a, :3], q[b, :3]
-    h = np.cross(q[:, :3], v[:, :3]).T @ mesh.node_mass
-    h += (me[:, None] * (np.cross(Xa, ua / 3 + ub / 6) + np.cross(Xb, ua / 6 + ub / 3))).sum(0)
+    h = cross(q[:, :3], v[:, :3]).T @ mesh.node_mass
+    h += (me[:, None] * (cross(Xa, ua / 3 + ub / 6) + cross(Xb, ua / 6 + ub / 3))).sum(0)
     return h

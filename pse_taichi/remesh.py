@@ -170,4 +170,4 @@ def _momenta(mesh: Mesh, q, v, origin) -> np.ndarray:
     """[linear momentum (3), angular momentum about ``origin`` (3)], SI."""
     _r, vc, M = obs.centre_of_mass(mesh, q, v)
     P = M * vc
-    return np.concatenate([P, obs.angular_momentum(mesh, q, v) - np.cross(origin, P)])
+    return np.concatenate([P, obs.angular_momentum(mesh, q, v) - obs.cross(origin, P)])
