@@ -114,7 +114,7 @@ class Simulation:
             self.rule = RemeshRule(ls, d["mesh"]["max_ratio"], d["mesh"]["min_ratio"], d["mesh"]["delta"])
         self.drives = self._make_drives()
         self.remesh_energy = 0.0         # energy changed by remeshing events (node removals), J
-        self._lu_point = None            # (key, q, v, a, mult, p_target, age, taut) of the LU in use
+        self._lu_point = None            # (key, q, v, a, mult, p_target, age, taut bytes) of the LU in use
         # consecutive climbers on one tether (in order of p): they must not meet
         self._climber_pairs = []
         for j in range(len(self.params)):
@@ -341,7 +341,7 @@ class Simulation:
                 self._contact_due = False
                 if check and self._apply_contact(*self.ev.contact_result()):
                     raise _ContactStop
-            if not fresh and not np.array_equal(self.ev.elem_tension > 0.0, self._lu_point[-1]):
+            if not fresh and (self.ev.elem_tension > 0.0).tobytes() != self._lu_point[-1]:
                 # an element went slack or taut: the stiffness jumped, the old matrix is off
                 fresh = True
                 self.ev.evaluate(q, v, a, sv, sa, jacobian=True)
@@ -353,14 +353,14 @@ class Simulation:
                     raise NewtonFailure(f"singular Newton matrix at t = {t1:.6g} s: {exc}") from None
                 self.stats["factorizations"] += 1
                 self._lu = lu
-                self._lu_point = (key, q.copy(), v, a, mult.copy(), p_tgt, 0, self.ev.elem_tension > 0.0)
+                self._lu_point = (key, q.copy(), v, a, mult.copy(), p_tgt, 0, (self.ev.elem_tension > 0.0).tobytes())
             dz = lu.solve(-res)
-            if not np.all(np.isfinite(dz)):
+            if not np.isfinite(dz).all():
                 self._lu = self._lu_point = None
                 raise NewtonFailure(f"non-finite Newton update at t = {t1:.6g} s")
             q = q + dz[:4 * N].reshape(N, 4)
             mult = mult + dz[4 * N:]
-            upd = np.max(np.abs(dz[:4 * N]))
+            upd = np.abs(dz[:4 * N]).max()
             if upd <= self.tol:
                 break
             if not fresh and upd > 0.25 * prev:
