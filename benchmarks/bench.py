@@ -491,7 +491,7 @@ def print_main(rows, echo=print):
              f"{r['alpha_error']:15.3e} {r['reference']['integrator'] + ' dt=' + format(r['reference']['dt'], 'g'):>16s}")
     echo("")
     echo("Accuracy detail: max|dalpha| (rad) over the whole span, its first 3/4, before the reference's first "
-         "remesh event and before its first contact; reference self-error ~ |ref(2 dt_ref) - ref(dt_ref)| / 3")
+         "remesh event and before its first contact; reference self-error ~ |ref(2 dt_ref) - ref(dt_ref)|")
     hdr = (f"{'case':4s} {'settings':16s} {'whole span':>11s} {'t<=3/4 span':>11s} {'pre-remesh':>11s} {'(t remesh)':>10s} "
            f"{'pre-contact':>11s} {'(t contact)':>11s} {'ref self-err':>12s} {'peak|alpha|':>11s} "
            f"{'contact t: run / ref / ref(2dt)':>32s}")
@@ -566,6 +566,7 @@ def bench_scaling(args) -> list[dict]:
             sim = _simulation.Simulation(sc)
             row["setup"] = perf() - t0
             dt = sim.dt
+            row["integrator"], row["dt"] = sim.integrator, dt
             sim.advance(sim.t + 2 * dt)  # warm-up
             it0 = sim.stats["newton_iterations"]
             per = []
@@ -604,7 +605,9 @@ def bench_scaling(args) -> list[dict]:
 
 def print_scaling(rows, echo=print):
     echo("")
-    echo("Scaling: preset 'single' (1 tether), climber at rest, BDF2 dt = 1 s; per step after 2 warm-up steps")
+    first = rows[0] if rows else {}
+    echo(f"Scaling: preset 'single' (1 tether), climber at rest, {first.get('integrator')} dt = {first.get('dt')} s "
+         "(the preset's; the factorization is reused across steps); per step after 2 warm-up steps")
     hdr = (f"{'elements':>8s} {'unknowns':>8s} {'setup s':>8s} {'ms/step min':>11s} {'ms/step med':>11s} "
            f"{'Newton/step':>11s} {'ms/Newton':>9s} {'kernel':>7s} {'assem':>6s} {'linear':>7s} {'rest':>6s} | "
            f"{'Taichi ms':>9s} {'NumPy ms':>9s} {'NumPy/Ti':>8s} | {'Ti res ms':>9s} {'NumPy res':>9s} {'ratio':>6s}")
