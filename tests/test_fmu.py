@@ -450,9 +450,13 @@ def work():
         out["error"] = repr(e)
 th = threading.Thread(target=work); th.start(); th.join()
 f.terminate(); f.freeInstance()
-import pse_taichi
+import os, pse_taichi
 out["pse_taichi"] = pse_taichi.__file__
 print("RESULT " + json.dumps(out), flush=True)
+# the clean exit of a host that loaded a PythonFMU FMU (test_fmu_plugin): skip the
+# interpreter finalization, where PythonFMU 0.7.0 can abort with heap corruption
+sys.stderr.flush()
+os._exit(0)
 """
 
 
