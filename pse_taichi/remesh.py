@@ -96,6 +96,13 @@ def plan(mesh: Mesh, q: np.ndarray, rule: RemeshRule) -> list[tuple]:
     return ops
 
 
+# Singular values of the (mass-scaled) merge correction below RCOND x the largest are
+# dropped: the sixth, a velocity of both neighbours along their line, moves the angular
+# momentum only through the elements beyond them, and a correction along it came out at
+# 2e8 m/s (measured: 128 elements per tether, a forced merge 202 m off the chord).
+RCOND = 1e-6
+
+
 def _material(q, v, a, b):
     """Material (ALE) velocities u_a, u_b of element (a, b) for a velocity-like array v."""
     e = (q[b, :3] - q[a, :3]) / (q[b, 3] - q[a, 3])
@@ -158,7 +165,7 @@ def apply(mesh: Mesh, params: list[TetherParams], climber_mass: list[float], q: 
             dv[n, comp] = 1.0
             A[:, col] = _momenta(new_mesh, q_new, v + dv, origin) - base_m
         w = 1.0 / np.sqrt(np.array([A[c % 3, c] for c in range(6)]))  # 1/sqrt(mass) of each dof
-        y = np.linalg.lstsq(A * w, target - base_m, rcond=1e-10)[0]
+        y = np.linalg.lstsq(A * w, target - base_m, rcond=RCOND)[0]
         corr = w * y
         v[aa, :3] += corr[:3]
         v[bb, :3] += corr[3:]
@@ -167,7 +174,15 @@ def apply(mesh: Mesh, params: list[TetherParams], climber_mass: list[float], q: 
 
 
 def _momenta(mesh: Mesh, q, v, origin) -> np.ndarray:
-    """[linear momentum (3), angular momentum about ``origin`` (3)], SI."""
+    """[linear momentum (3), angular momentum about ``origin`` (3)], SI.
+
+    The positions are taken relative to ``origin`` before the cross products.  Taken about
+    the Earth's centre (r ~ 4e7 m, H ~ 1e18 kg m^2/s) and shifted by origin x P, H loses
+    ~1e2 to cancellation: noise that gives the rank-5 system of a merge a sixth singular
+    value far above lstsq's cut-off, and a correction along that null direction of up to
+    3.6e5 m/s (measured: 128 elements per tether, a forced merge 63 m off the chord).
+    """
     _r, vc, M = obs.centre_of_mass(mesh, q, v)
-    P = M * vc
-    return np.concatenate([P, obs.angular_momentum(mesh, q, v) - obs.cross(origin, P)])
+    rel = q.copy()
+    rel[:, :3] -= origin
+    return np.concatenate([M * vc, obs.angular_momentum(mesh, rel, v)])

@@ -130,3 +130,20 @@ def test_climbers_driven_into_each_other_stop_the_run():
         sim.advance(400.0)
     assert 190.0 < sim.t < 200.0
     assert sim.events[-1].kind == "climber_collision"
+
+
+def test_fine_mesh_forced_merges_get_bounded_corrections():
+    """128 elements per tether: forced merges next to a climber, up to ~280 m off the chord.
+    An ill-conditioned direction of their 6 x 6 momentum system, kept by lstsq, once gave
+    the two neighbours a velocity correction of 3.6e5 m/s at t = 1243 s, and the run blew
+    up (|alpha| 42 deg by 2000 s).  The corrections now stay below ~60 m/s (what a merge
+    far off the chord needs; such merges are still not energy-clean: see the README)."""
+    L, n = 1e6, 128
+    r = simulate(Scenario.load("J").with_overrides(
+        {"tether.elements": n, "mesh.standard_length": [1.028 * L / n, 1.228 * L / n], "solver.t_end": 1300.0,
+         "solver.output_interval": 50.0}))
+    merges = [e for e in r.events if e.kind == "merge"]
+    assert len(merges) >= 10 and max(e.detail["chord_offset"] for e in merges) > 100.0   # forced, far off
+    assert max(e.detail["velocity_correction"] for e in merges) < 100.0, [str(e) for e in merges]
+    alpha = max(np.max(np.abs(r[k])) for k in r.names if ".alpha[" in k)
+    assert alpha < np.radians(10.0), np.degrees(alpha)
