@@ -1,6 +1,6 @@
 """Benchmark suite of the PSE simulator: speed, solver profile and accuracy.
 
-    python benchmarks/bench.py            # full suite (make bench), ~20-30 min on 2 cores
+    python benchmarks/bench.py            # full suite (make bench), ~8 min on 2 cores
     python benchmarks/bench.py --quick    # a few minutes: shorter spans, extrapolated
 
 Sections (each can be skipped, see --help):
