@@ -82,7 +82,9 @@ class Profiler:
     factorize     scipy.sparse.linalg.splu
     solve         SuperLU.solve (back substitution), via a proxy of the LU object
     step_python   Simulation.step outside the calls above (predictor, history, updates)
-    contact       Simulation._check_contact (separations, gaps)
+    contact       Simulation._check_contact (its own launch: at the end of advance() and
+                  before a kink) and _apply_contact (the bookkeeping of every check); the
+                  geometry computed in the next step's element launch counts as kernel
     observables   Simulation.outputs / diagnostics / snapshot (output rows)
     remesh        Simulation._remesh outside the calls above (plan, apply, rebuild)
     velocity_jump Simulation.velocity_jump outside the calls above (climber kinks)
@@ -167,6 +169,7 @@ class Profiler:
         self._patch(spla, "splu", splu)
         self._patch(Sim, "step", self._wrap("step_python", Sim.step))
         self._patch(Sim, "_check_contact", self._wrap("contact", Sim._check_contact))
+        self._patch(Sim, "_apply_contact", self._wrap("contact", Sim._apply_contact))
         for name in ("outputs", "diagnostics", "snapshot"):
             self._patch(Sim, name, self._wrap("observables", getattr(Sim, name)))
         self._patch(Sim, "_remesh", self._wrap("remesh", Sim._remesh))
