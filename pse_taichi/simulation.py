@@ -383,11 +383,14 @@ class Simulation:
 
     def _reusable_lu(self, key):
         """The factorized Newton matrix of an earlier step, if it may serve a step with
-        ``key`` = (h, cv, ca): same step and formula, younger than LU_MAX_AGE steps.
+        ``key`` = (h, cv, ca): same step and formula (to 1e-9), younger than LU_MAX_AGE steps.
         Refactorized from its stored point after a state restore (same matrix, bit for bit).
         """
         point = self._lu_point
-        if point is None or point[0] != key or point[6] >= self.LU_MAX_AGE:
+        # equal up to round-off: an output interval that is not a multiple of dt in binary
+        # (10 s / (2/3 s)) gives steps that differ in the last bits
+        if point is None or point[6] >= self.LU_MAX_AGE or any(
+                abs(x - y) > 1e-9 * abs(y) for x, y in zip(point[0], key)):
             return None
         if self._lu is None:
             _key, q, v, a, mult, p_tgt, _age, _taut = point

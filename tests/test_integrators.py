@@ -67,14 +67,17 @@ def test_generalized_alpha_damps_as_designed(y):
     assert spectral_radius("euler", y) < 1.0
 
 
-def test_preset_needs_about_one_newton_iteration_and_few_factorizations_per_step():
+@pytest.mark.parametrize("dt", [None, 2 / 3])
+def test_preset_needs_about_one_newton_iteration_and_few_factorizations_per_step(dt):
     """The predictor extrapolates the pseudo-acceleration (O(h^4)): on case C at the preset
     step most steps converge in one iteration (the Taylor guess needed 1.86 per step); the
     factorized matrix is reused across steps (refreshed at slack/taut switches, after
-    LU_MAX_AGE steps and when the convergence slows)."""
+    LU_MAX_AGE steps and when the convergence slows); dt = 2/3 s: steps that differ in the
+    last bits (10 s / 15) share it too."""
     from pse_taichi import Scenario, simulate
 
-    r = simulate(Scenario.load("C").with_overrides({"solver.t_end": 1000.0, "solver.output_interval": 100.0}))
+    over = {} if dt is None else {"solver.dt": dt}
+    r = simulate(Scenario.load("C").with_overrides({"solver.t_end": 1000.0, "solver.output_interval": 10.0, **over}))
     assert r.scenario.data["solver"]["integrator"] == "generalized_alpha"
-    assert r.stats["newton_iterations"] / r.stats["steps"] < 1.15, r.stats
+    assert r.stats["newton_iterations"] / r.stats["steps"] < (1.15 if dt is None else 1.4), r.stats
     assert r.stats["factorizations"] < 0.1 * r.stats["steps"], r.stats
