@@ -1,8 +1,9 @@
 """Time-integration formulas, written as one implicit solve per step of the form
 
-    v = (c0 q + hist_q) / h,    a = (c0 v + hist_v) / h,
+    v = (cv q + hist_q) / h,    a = (ca v + hist_v) / h,
 
-so every formula has the same Newton system (tangent scales sv = c0/h, sa = c0^2/h^2).
+so every formula has the same Newton system (tangent scales, :func:`tangent_scales`:
+sv = cv/h, sa = cv ca/h^2; BDF: cv = ca = c0).
 
 - ``euler``: Backward Euler, c0 = 1, hist_q = -q_n, hist_v = -v_n; first order, L-stable.
 - ``bdf2``: variable-step BDF2, ratio w = h/h_prev, c = ((1+2w)/(1+w), -(1+w), w^2/(1+w))
@@ -43,6 +44,8 @@ Tried and not offered (measured with this code):
 """
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 INTEGRATORS = ("euler", "bdf2", "generalized_alpha")
@@ -52,12 +55,18 @@ DESCRIPTION = ("'generalized_alpha' (second order, little numerical damping), 'b
 RHO_INF = 0.9
 
 
+@lru_cache(maxsize=8)  # three calls per step, always with the same rho
 def alpha_parameters(rho: float = RHO_INF) -> tuple[float, float, float, float]:
     """(alpha_m, alpha_f, gamma, beta) of the generalized-alpha method for rho_infinity."""
     am = (2 * rho - 1) / (rho + 1)
     af = rho / (rho + 1)
     gamma = 0.5 - am + af
     return am, af, gamma, 0.25 * (1 - am + af) ** 2
+
+
+def tangent_scales(h: float, cv: float, ca: float) -> tuple[float, float]:
+    """(sv, sa) = (dv/dq, da/dq) of the form v = (cv q + hist_q)/h, a = (ca v + hist_v)/h, 1/s and 1/s^2."""
+    return cv / h, (cv / h) * (ca / h)
 
 
 def bdf_coefficients(integrator: str, h: float, h_prev: float, depth: int) -> tuple[float, float, float]:

@@ -358,6 +358,7 @@ def _kernel_variant(serial: bool):
         _KERNEL[serial] = _make_kernel(serial)
     return _KERNEL[serial]
 
+
 # Below this many elements the serial loops are faster (measured on 2 cores: the element
 # with its Jacobian costs ~2 us, a parallel launch ~100 us more than a serial one).
 PARALLEL_MIN_ELEMENTS = 256

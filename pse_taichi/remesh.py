@@ -176,11 +176,10 @@ def apply(mesh: Mesh, params: list[TetherParams], climber_mass: list[float], q: 
 def _momenta(mesh: Mesh, q, v, origin) -> np.ndarray:
     """[linear momentum (3), angular momentum about ``origin`` (3)], SI.
 
-    The positions are taken relative to ``origin`` before the cross products.  Taken about
-    the Earth's centre (r ~ 4e7 m, H ~ 1e18 kg m^2/s) and shifted by origin x P, H loses
-    ~1e2 to cancellation: noise that gives the rank-5 system of a merge a sixth singular
-    value far above lstsq's cut-off, and a correction along that null direction of up to
-    3.6e5 m/s (measured: 128 elements per tether, a forced merge 63 m off the chord).
+    The positions are taken relative to ``origin`` before the cross products: taken about
+    the Earth's centre (r ~ 4e7 m, H ~ 1e18 kg m^2/s) and shifted by origin x P, H would
+    lose ~1e2 to cancellation, noise in the rows of the merge system.  (That alone did
+    not stop the huge corrections of fine meshes; RCOND did.)
     """
     _r, vc, M = obs.centre_of_mass(mesh, q, v)
     rel = q.copy()

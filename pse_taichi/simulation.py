@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 import time as _time
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 import scipy.sparse.linalg as spla
@@ -32,7 +33,7 @@ from .assembly import NewtonSystem
 from .climbers import ScheduleDrive
 from .constants import MU_EARTH
 from .equilibrium import relative_equilibrium
-from .integrators import implicit_form, predictor, pseudo_acceleration
+from .integrators import implicit_form, predictor, pseudo_acceleration, tangent_scales
 from .contact_kernel import ContactEvaluator
 from .kernels import ElementEvaluator
 from . import remesh
@@ -52,6 +53,18 @@ class SimulationStopped(RuntimeError):
 class _ContactStop(Exception):
     """The contact check of the last step, made in the next step's first launch, found the
     first contact and the run stops there (the next step is abandoned, the state kept)."""
+
+
+class _LUPoint(NamedTuple):
+    """Where the factorized Newton matrix in use was formed: enough to form it again."""
+    key: tuple            # (h, cv, ca)
+    q: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    mult: np.ndarray
+    p_target: np.ndarray
+    age: int              # steps it has served since
+    taut: bytes           # slack/taut pattern of the elements (tension > 0) there
 
 
 @dataclass
@@ -114,7 +127,7 @@ class Simulation:
             self.rule = RemeshRule(ls, d["mesh"]["max_ratio"], d["mesh"]["min_ratio"], d["mesh"]["delta"])
         self.drives = self._make_drives()
         self.remesh_energy = 0.0         # energy changed by remeshing events (node removals), J
-        self._lu_point = None            # (key, q, v, a, mult, p_target, age, taut bytes) of the LU in use
+        self._lu_point: _LUPoint | None = None  # where the LU in use was formed
         # consecutive climbers on one tether (in order of p): they must not meet
         self._climber_pairs = []
         for j in range(len(self.params)):
@@ -325,7 +338,7 @@ class Simulation:
         N = self.mesh.n_nodes
         p_tgt = self.p_target(t1)
         q[:, 3] = p_tgt
-        sv, sa, h2 = cv / h, (cv / h) * (ca / h), h * h
+        (sv, sa), h2 = tangent_scales(h, cv, ca), h * h
         ns = self.newton
         key = (h, cv, ca)
         lu = self._reusable_lu(key)
@@ -341,7 +354,7 @@ class Simulation:
                 self._contact_due = False
                 if check and self._apply_contact(*self.ev.contact_result()):
                     raise _ContactStop
-            if not fresh and (self.ev.elem_tension > 0.0).tobytes() != self._lu_point[-1]:
+            if not fresh and (self.ev.elem_tension > 0.0).tobytes() != self._lu_point.taut:
                 # an element went slack or taut: the stiffness jumped, the old matrix is off
                 fresh = True
                 self.ev.evaluate(q, v, a, sv, sa, jacobian=True)
@@ -353,7 +366,8 @@ class Simulation:
                     raise NewtonFailure(f"singular Newton matrix at t = {t1:.6g} s: {exc}") from None
                 self.stats["factorizations"] += 1
                 self._lu = lu
-                self._lu_point = (key, q.copy(), v, a, mult.copy(), p_tgt, 0, (self.ev.elem_tension > 0.0).tobytes())
+                self._lu_point = _LUPoint(key, q.copy(), v, a, mult.copy(), p_tgt, 0,
+                                          (self.ev.elem_tension > 0.0).tobytes())
             dz = lu.solve(-res)
             if not np.isfinite(dz).all():
                 self._lu = self._lu_point = None
@@ -389,16 +403,15 @@ class Simulation:
         point = self._lu_point
         # equal up to round-off: an output interval that is not a multiple of dt in binary
         # (10 s / (2/3 s)) gives steps that differ in the last bits
-        if point is None or point[6] >= self.LU_MAX_AGE or any(
-                abs(x - y) > 1e-9 * abs(y) for x, y in zip(point[0], key)):
+        if point is None or point.age >= self.LU_MAX_AGE or any(
+                abs(x - y) > 1e-9 * abs(y) for x, y in zip(point.key, key)):
             return None
         if self._lu is None:
-            _key, q, v, a, mult, p_tgt, _age, _taut = point
-            h, cv, ca = key
-            self.ev.evaluate(q, v, a, cv / h, (cv / h) * (ca / h), jacobian=True)
-            _res, J = self.newton.assemble(self.ev, q, mult, p_tgt, h * h)
+            h, cv, ca = point.key
+            self.ev.evaluate(point.q, point.v, point.a, *tangent_scales(h, cv, ca), jacobian=True)
+            _res, J = self.newton.assemble(self.ev, point.q, point.mult, point.p_target, h * h)
             self._lu = spla.splu(J)
-        self._lu_point = point[:6] + (point[6] + 1, point[7])
+        self._lu_point = point._replace(age=point.age + 1)
         return self._lu
 
     # ----- driving the clock -----------------------------------------------
