@@ -19,6 +19,7 @@ in its own launch, for the state of the step before: the check then costs no lau
 import numpy as np
 
 from .kernels import init_taichi, ti, vec3
+from .launch import BoundKernel
 
 _nd1 = ti.types.ndarray(dtype=ti.f64, ndim=1)
 
@@ -149,11 +150,12 @@ class ContactEvaluator:
         self.buf[3 * self.n_nodes:3 * self.n_nodes + self.m + 1] = off
         self._X = self.buf[:3 * self.n_nodes].reshape(self.n_nodes, 3)
         self._out = self.buf[3 * self.n_nodes + self.m + 1:]
+        self._launch = BoundKernel(_contact, self.buf, self.n_nodes, self.m)
 
     def evaluate(self, X: np.ndarray):
         """(separations, along-track gaps; NaN where undefined), m, for node positions X (N, 3)."""
         if self.m < 2:
             return np.zeros(0), np.zeros(0)
         self._X[:] = X
-        _contact(self.buf, self.n_nodes, self.m)
+        self._launch()
         return contact_result(self._out, self.m)

@@ -34,6 +34,8 @@ os.environ.setdefault("TI_LOG_LEVEL", "error")
 
 import taichi as ti  # noqa: E402
 
+from .launch import BoundKernel  # noqa: E402
+
 # Gauss-Legendre on [0, 1].  Three points integrate the gravity work to O((l/r)^6):
 # the tension comes from the gravity gradient, a 1e-2 effect of g over the tether.
 GAUSS_XI = (0.5 - 0.5 * np.sqrt(3.0 / 5.0), 0.5, 0.5 + 0.5 * np.sqrt(3.0 / 5.0))
@@ -399,7 +401,7 @@ class ElementEvaluator:
         node_out = section("node_out", (nn, N_OUT))
         if parallel is None:
             parallel = ne >= PARALLEL_MIN_ELEMENTS
-        self._kernel = _kernel_variant(not parallel)
+        self._kernel = BoundKernel(_kernel_variant(not parallel), self.buf)
         # views of the outputs
         self.elem_res = elem_out[:, E_RES:E_RES + 8]
         self.elem_jac = elem_out[:, E_JAC:E_JAC + 64].reshape(ne, 8, 8)
@@ -436,7 +438,7 @@ class ElementEvaluator:
         if contact_q is not None and self.n_tethers:
             self._contact_q[:] = contact_q
             hd[5] = 1.0
-        self._kernel(self.buf)
+        self._kernel()
 
     def contact_result(self) -> tuple[np.ndarray, np.ndarray]:
         """(separations, along-track gaps; NaN where undefined), m, of the last ``contact_q``."""

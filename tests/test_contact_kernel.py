@@ -39,6 +39,7 @@ def test_contact_kernel_matches_numpy(tethers, elements, seed):
         ok = ~np.isnan(gap)
         assert np.allclose(gap[ok], gap_ref[ok], rtol=1e-10, atol=1e-6)
     assert np.isnan(gap).any()  # the fold of the last trial
+    assert ev._launch.bound     # trials 2-20 took the direct launch (pse_taichi.launch)
 
 
 def test_crossing_tethers_change_the_sign_of_the_gap():

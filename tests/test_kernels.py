@@ -65,6 +65,27 @@ def test_serial_and_parallel_kernels_agree_bit_for_bit():
     assert np.any(ev.elem_jac != 0.0) and np.any(ev.node_res != 0.0)
 
 
+@pytest.mark.parametrize("parallel", [False, True])
+def test_bound_launch_matches_taichi_call_bit_for_bit(parallel):
+    """The direct launch (pse_taichi.launch) computes what Taichi's own call does, on new
+    inputs each time (the buffer is bound by address, so in-place writes reach it)."""
+    rng = np.random.default_rng(5)
+    q, v, a, en, prop, mass = random_state(rng, 300, 4)
+    ev = ElementEvaluator(en, prop, mass, MU_EARTH, parallel=parallel)
+    for k in range(3):
+        qk, vk = q + k * 10.0, v * (1 + 0.1 * k)
+        ev.evaluate(qk, vk, a, 0.8, 0.3, jacobian=k != 1)
+        assert ev._kernel.bound
+        direct = ev.buf.copy()
+        outs = [ev.elem_res, ev.elem_tension, ev.node_res] + ([ev.elem_jac, ev.node_jac] if k != 1 else [])
+        for x in outs:
+            x[...] = np.nan                    # outputs scribbled over...
+        ev.evaluate(qk, vk, a, 0.8, 0.3, jacobian=k != 1)
+        assert np.array_equal(ev.buf, direct)  # ...and recomputed
+        ev._kernel._plain()                    # Taichi's own dispatch
+        assert np.array_equal(ev.buf, direct)
+
+
 def test_mass_matrix_rank_and_kinetic_energy():
     rng = np.random.default_rng(3)
     q, v, _a, en, prop, _m = random_state(rng, 5)
