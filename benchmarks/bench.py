@@ -60,6 +60,7 @@ from pse_taichi import Scenario, simulate  # noqa: E402
 from pse_taichi import assembly as _assembly  # noqa: E402
 from pse_taichi import element_numpy as _ref  # noqa: E402
 from pse_taichi import kernels as _kernels  # noqa: E402
+from pse_taichi.launch import BoundKernel  # noqa: E402
 from pse_taichi import simulation as _simulation  # noqa: E402
 from pse_taichi.studies import alpha_error  # noqa: E402
 
@@ -770,7 +771,10 @@ def bench_launch(args) -> dict:
            "evaluate (8 elements, residual only)": lambda: ev.evaluate(q, z, z, 1.5, 2.25, jacobian=False),
            "empty kernel, same 12 ndarray + 2 scalar args": lambda: empty14(*a14),
            "empty kernel, 4 ndarray + 2 scalar args (packed)": lambda: empty4(*a4),
-           "empty kernel, 1 ndarray arg": lambda: empty1(q)}
+           "element kernel launch (8 elements), Taichi's call": lambda: ev._kernel._plain(),
+           "element kernel launch (8 elements), bound": lambda: ev._kernel(),
+           "empty kernel, 1 ndarray arg": lambda: empty1(q),
+           "empty kernel, 1 ndarray arg, bound": BoundKernel(empty1, q)}
     ts = {k: [] for k in fns}
     for fn in fns.values():
         fn()

@@ -403,8 +403,10 @@ class Simulation:
         point = self._lu_point
         # equal up to round-off: an output interval that is not a multiple of dt in binary
         # (10 s / (2/3 s)) gives steps that differ in the last bits
-        if point is None or point.age >= self.LU_MAX_AGE or any(
-                abs(x - y) > 1e-9 * abs(y) for x, y in zip(point.key, key)):
+        if point is None or point.age >= self.LU_MAX_AGE:
+            return None
+        (h0, cv0, ca0), (h, cv, ca) = point.key, key
+        if abs(h - h0) > 1e-9 * h or abs(cv - cv0) > 1e-9 * abs(cv) or abs(ca - ca0) > 1e-9 * abs(ca):
             return None
         if self._lu is None:
             h, cv, ca = point.key
@@ -536,7 +538,9 @@ class Simulation:
         Returns True when the run is to stop here (the first contact, stop_at_contact)."""
         self._sep_now = sep
         self._window_sep_min = min(self._window_sep_min, float(sep.min()))
-        crossed = (np.sign(gaps) != np.sign(self._last_gap)) & np.isfinite(gaps) & np.isfinite(self._last_gap)
+        # the sign changed (to or from zero included); False where either gap is NaN
+        last = self._last_gap
+        crossed = (gaps * last <= 0.0) & (gaps != last)
         hit = (sep < self.contact_distance) | crossed
         self._last_gap = gaps
         if hit.any() and self.contact_event is None:
