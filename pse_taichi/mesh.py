@@ -160,6 +160,7 @@ class SupportConstraints:
                     w2 = i / (m - 1)
                     self.lin.append((int(ends[i]), int(ends[0]), int(ends[-1]), w2))
         self.n = len(self.dist) + 3 * len(self.lin)
+        self._g_lin = [g for (_j, _a, _b, w2) in self.lin for g in (1.0, -(1.0 - w2), -w2) * 3]
 
     def pattern(self) -> tuple[list, list, list, list]:
         """(rows, cols) of the constraint Jacobian G (n x 4N) and of the Hessian blocks."""
@@ -195,25 +196,21 @@ class SupportConstraints:
 
     def evaluate(self, X: np.ndarray, mult: np.ndarray):
         """Constraint values c (n,), Jacobian values (pattern order) and Hessian values mult.c''."""
+        # a handful of rows: Python floats from one array call per row are cheaper than
+        # NumPy calls per value (same arithmetic: dX @ dX, dX / D, mult / D)
         c = np.zeros(self.n)
         gv, hv = [], []
         row = 0
         for (j, k, D) in self.dist:
             dX = X[j] - X[k]
             c[row] = (D * D - dX @ dX) / (2 * D)
-            for i in range(3):
-                gv += [-dX[i] / D, dX[i] / D]
-            lam = mult[row] / D
-            for sa in (1, -1):
-                for sb in (1, -1):
-                    hv += [-sa * sb * lam] * 3
+            g0, g1, g2 = (dX / D).tolist()
+            gv += [-g0, g0, -g1, g1, -g2, g2]
+            lam = float(mult[row] / D)
+            hv += [-lam, -lam, -lam, lam, lam, lam, lam, lam, lam, -lam, -lam, -lam]
             row += 1
         for (j, a, b, w2) in self.lin:
-            w1 = 1.0 - w2
-            r = X[j] - w1 * X[a] - w2 * X[b]
-            for i in range(3):
-                c[row] = r[i]
-                gv += [1.0, -w1, -w2]
-                row += 1
-        return c, np.array(gv), np.array(hv)
+            c[row:row + 3] = X[j] - (1.0 - w2) * X[a] - w2 * X[b]
+            row += 3
+        return c, np.array(gv + self._g_lin), np.array(hv)
 
