@@ -63,7 +63,6 @@ class _LUPoint(NamedTuple):
     a: np.ndarray
     mult: np.ndarray
     p_target: np.ndarray
-    age: int              # steps it has served since
     taut: bytes           # slack/taut pattern of the elements (tension > 0) there
 
 
@@ -128,6 +127,7 @@ class Simulation:
         self.drives = self._make_drives()
         self.remesh_energy = 0.0         # energy changed by remeshing events (node removals), J
         self._lu_point: _LUPoint | None = None  # where the LU in use was formed
+        self._lu_age = 0                 # steps it has served since
         # consecutive climbers on one tether (in order of p): they must not meet
         self._climber_pairs = []
         for j in range(len(self.params)):
@@ -366,8 +366,9 @@ class Simulation:
                     raise NewtonFailure(f"singular Newton matrix at t = {t1:.6g} s: {exc}") from None
                 self.stats["factorizations"] += 1
                 self._lu = lu
-                self._lu_point = _LUPoint(key, q.copy(), v, a, mult.copy(), p_tgt, 0,
+                self._lu_point = _LUPoint(key, q.copy(), v, a, mult.copy(), p_tgt,
                                           (self.ev.elem_tension > 0.0).tobytes())
+                self._lu_age = 0
             dz = lu.solve(-res)
             if not np.isfinite(dz).all():
                 self._lu = self._lu_point = None
@@ -403,7 +404,7 @@ class Simulation:
         point = self._lu_point
         # equal up to round-off: an output interval that is not a multiple of dt in binary
         # (10 s / (2/3 s)) gives steps that differ in the last bits
-        if point is None or point.age >= self.LU_MAX_AGE:
+        if point is None or self._lu_age >= self.LU_MAX_AGE:
             return None
         (h0, cv0, ca0), (h, cv, ca) = point.key, key
         if abs(h - h0) > 1e-9 * h or abs(cv - cv0) > 1e-9 * abs(cv) or abs(ca - ca0) > 1e-9 * abs(ca):
@@ -413,7 +414,7 @@ class Simulation:
             self.ev.evaluate(point.q, point.v, point.a, *tangent_scales(h, cv, ca), jacobian=True)
             _res, J = self.newton.assemble(self.ev, point.q, point.mult, point.p_target, h * h)
             self._lu = spla.splu(J)
-        self._lu_point = point._replace(age=point.age + 1)
+        self._lu_age += 1
         return self._lu
 
     # ----- driving the clock -----------------------------------------------
@@ -536,28 +537,31 @@ class Simulation:
         """Separation after a step; contact when closer than contact_distance or passed through.
 
         Returns True when the run is to stop here (the first contact, stop_at_contact)."""
-        self._sep_now = sep
-        self._window_sep_min = min(self._window_sep_min, float(sep.min()))
-        # the sign changed (to or from zero included); False where either gap is NaN
-        last = self._last_gap
-        crossed = (gaps * last <= 0.0) & (gaps != last)
-        hit = (sep < self.contact_distance) | crossed
-        self._last_gap = gaps
-        if hit.any() and self.contact_event is None:
-            j = int(np.argmax(hit))
-            mesh = self.mesh
-            X = self.q[:, :3]
-            na, nb = mesh.tether_nodes(j), mesh.tether_nodes(j + 1)
-            d, i, s, k, t = obs.polyline_separation(X[na], X[nb])
-            pa = (1 - s) * self.q[na[i], 3] + s * self.q[na[i + 1], 3]
-            pb = (1 - t) * self.q[nb[k], 3] + t * self.q[nb[k + 1], 3]
-            if crossed[j]:
-                self._window_sep_min = 0.0
-            self.contact_event = Event(self.t, "contact", {"tethers": f"{j + 1}-{j + 2}", "p_a": pa, "p_b": pb,
-                                                            "distance": d, "passed_through": bool(crossed[j])})
-            self.events.append(self.contact_event)
-            return self.stop_at_contact
-        return False
+        # a few tether pairs: Python floats (NumPy calls on 1-3 values cost more)
+        s_now, g_now, g_last = sep.tolist(), gaps.tolist(), self._last_gap.tolist()
+        self._sep_now, self._last_gap = sep, gaps
+        self._window_sep_min = min(self._window_sep_min, min(s_now))
+        if self.contact_event is not None:
+            return False
+        for j, (sep_j, gap_j, gap_0) in enumerate(zip(s_now, g_now, g_last)):
+            # the sign changed (to or from zero included); False where either gap is NaN
+            crossed = gap_j * gap_0 <= 0.0 and gap_j != gap_0
+            if sep_j < self.contact_distance or crossed:
+                break
+        else:
+            return False
+        mesh = self.mesh
+        X = self.q[:, :3]
+        na, nb = mesh.tether_nodes(j), mesh.tether_nodes(j + 1)
+        d, i, s, k, t = obs.polyline_separation(X[na], X[nb])
+        pa = (1 - s) * self.q[na[i], 3] + s * self.q[na[i + 1], 3]
+        pb = (1 - t) * self.q[nb[k], 3] + t * self.q[nb[k + 1], 3]
+        if crossed:
+            self._window_sep_min = 0.0
+        self.contact_event = Event(self.t, "contact", {"tethers": f"{j + 1}-{j + 2}", "p_a": pa, "p_b": pb,
+                                                        "distance": d, "passed_through": crossed})
+        self.events.append(self.contact_event)
+        return self.stop_at_contact
 
     def output_names(self) -> list[str]:
         names = []
@@ -619,7 +623,7 @@ class Simulation:
                 "node_pdot": self.v[:, 3].copy(), "node_mass": m.node_mass.copy()}
 
     # ----- state for restarts and FMU rollback ----------------------------
-    _STATE = ("mesh", "t", "q", "v", "acc", "acc_b", "acc_b_prev", "_ramp", "remesh_energy", "q_prev", "v_prev", "h_prev", "depth", "mult", "climber_work", "power", "_lu_point",
+    _STATE = ("mesh", "t", "q", "v", "acc", "acc_b", "acc_b_prev", "_ramp", "remesh_energy", "q_prev", "v_prev", "h_prev", "depth", "mult", "climber_work", "power", "_lu_point", "_lu_age",
               "_kink_pending",
               "contact_event", "_window_sep_min", "_last_gap", "_sep_now", "_contact_due")
 
