@@ -25,6 +25,7 @@ restarts the integrator.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -50,11 +51,15 @@ class RemeshRule:
 
 def chord_offset(X: np.ndarray, a: int, i: int, b: int) -> float:
     """Distance of node i from the straight line through nodes a and b, m."""
-    d = X[b] - X[a]
-    r = X[i] - X[a]
-    t = d / np.sqrt(d @ d)
-    off = r - (r @ t) * t
-    return float(np.sqrt(off @ off))
+    # Python floats: called at every step while an element waits for its merge
+    (xa, ya, za), (xi, yi, zi), (xb, yb, zb) = X[a].tolist(), X[i].tolist(), X[b].tolist()
+    dx, dy, dz = xb - xa, yb - ya, zb - za
+    rx, ry, rz = xi - xa, yi - ya, zi - za
+    n = math.sqrt(dx * dx + dy * dy + dz * dz)
+    tx, ty, tz = dx / n, dy / n, dz / n
+    s = rx * tx + ry * ty + rz * tz
+    ox, oy, oz = rx - s * tx, ry - s * ty, rz - s * tz
+    return math.sqrt(ox * ox + oy * oy + oz * oz)
 
 
 def plan(mesh: Mesh, q: np.ndarray, rule: RemeshRule) -> list[tuple]:
@@ -62,32 +67,36 @@ def plan(mesh: Mesh, q: np.ndarray, rule: RemeshRule) -> list[tuple]:
 
     At most one operation per tether per call; q (N, 4) the current state.
     """
-    p = q[:, 3]
+    # runs after every step: Python scalars throughout (the same IEEE operations as NumPy's)
+    p = q[:, 3].tolist()
+    climber = mesh.node_climber.tolist()
+    off = mesh.tether_offsets.tolist()
+    climber_nodes = sorted(mesh.climber_node.tolist())
     ops = []
     for j in range(mesh.n_tethers):
-        nodes = mesh.tether_nodes(j)
-        first, last = nodes[0], nodes[-1]
+        first, last = off[j], off[j + 1] - 1
         lo, hi = rule.bounds(j)
         ls = rule.standard[j]
-        for c in nodes[mesh.node_climber[nodes] >= 0]:
+        for c in climber_nodes:
+            if not first <= c <= last:
+                continue
             op = None
             for a, b in ((c - 1, c), (c, c + 1)):
                 length = p[b] - p[a]
-                a_fixed, b_fixed = mesh.node_climber[a] < 0, mesh.node_climber[b] < 0
                 if length > hi:
-                    if a_fixed:
+                    if climber[a] < 0:
                         p_new = p[a] + ls
-                    elif b_fixed:
+                    elif climber[b] < 0:
                         p_new = p[b] - ls
                     else:
                         p_new = 0.5 * (p[a] + p[b])
-                    op = ("divide", j, int(a), int(b), float(p_new))
+                    op = ("divide", j, a, b, p_new)
                 elif length < lo:
                     other = a if b == c else b
-                    if mesh.node_climber[other] < 0 and other not in (first, last):
+                    if climber[other] < 0 and other not in (first, last):
                         straight = chord_offset(q[:, :3], other - 1, other, other + 1) <= rule.delta
                         if straight or length < rule.FLOOR * lo:
-                            op = ("merge", j, int(other), int(other - 1), int(other + 1))
+                            op = ("merge", j, other, other - 1, other + 1)
                 if op:
                     break
             if op:
