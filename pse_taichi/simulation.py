@@ -63,7 +63,7 @@ class _LUPoint(NamedTuple):
     a: np.ndarray
     mult: np.ndarray
     p_target: np.ndarray
-    taut: bytes           # slack/taut pattern of the elements (tension > 0) there
+    taut: bytes           # slack/taut pattern of the elements (tension > 0) it last served
 
 
 @dataclass
@@ -166,7 +166,8 @@ class Simulation:
         self.power = 0.0                 # drive power at the current step, W
         self.contact_event: Event | None = None
         self.events: list[Event] = []
-        self.stats = {"steps": 0, "newton_iterations": 0, "factorizations": 0, "retries": 0, "rejected_steps": 0}
+        self.stats = {"steps": 0, "newton_iterations": 0, "factorizations": 0, "lu_kept_at_switch": 0, "retries": 0,
+                      "rejected_steps": 0}
         self._window_sep_min = math.inf
         self._sep_now, self._last_gap = self._contact_geometry()
         self._contact_due = False        # the last step's contact check is still to be made
@@ -343,6 +344,7 @@ class Simulation:
         key = (h, cv, ca)
         lu = self._reusable_lu(key)
         prev = math.inf
+        switched = None  # the slack/taut pattern, where it differs from the matrix's
         # the contact check of the state this step starts from rides on the first launch
         check = self._contact_due and self.ev.n_tethers > 0
         for it in range(1, self.max_iter + 1):
@@ -354,10 +356,12 @@ class Simulation:
                 self._contact_due = False
                 if check and self._apply_contact(*self.ev.contact_result()):
                     raise _ContactStop
-            if not fresh and (self.ev.elem_tension > 0.0).tobytes() != self._lu_point.taut:
-                # an element went slack or taut: the stiffness jumped, the old matrix is off
-                fresh = True
-                self.ev.evaluate(q, v, a, sv, sa, jacobian=True)
+            if not fresh:
+                taut = (self.ev.elem_tension > 0.0).tobytes()
+                if taut != self._lu_point.taut:
+                    # an element went slack or taut: the matrix lacks that stiffness jump.
+                    # It is kept while the iteration still contracts (see below)
+                    switched = taut
             res, J = ns.assemble(self.ev, q, mult, p_tgt, h2, jacobian=fresh)
             if fresh:
                 try:
@@ -369,6 +373,7 @@ class Simulation:
                 self._lu_point = _LUPoint(key, q.copy(), v, a, mult.copy(), p_tgt,
                                           (self.ev.elem_tension > 0.0).tobytes())
                 self._lu_age = 0
+                switched = None
             dz = lu.solve(-res)
             if not np.isfinite(dz).all():
                 self._lu = self._lu_point = None
@@ -376,7 +381,9 @@ class Simulation:
             q = q + dz[:4 * N].reshape(N, 4)
             mult = mult + dz[4 * N:]
             upd = np.abs(dz[:4 * N]).max()
-            if upd <= self.tol:
+            # after a slack/taut switch an update is accepted only once the iteration has
+            # shown that it contracts with the old matrix (its update then bounds the error)
+            if upd <= self.tol and (switched is None or upd <= 0.25 * prev):
                 break
             if not fresh and upd > 0.25 * prev:
                 lu = None
@@ -385,6 +392,9 @@ class Simulation:
             self._lu = self._lu_point = None
             raise NewtonFailure(f"Newton did not converge in {self.max_iter} iterations at t = {t1:.6g} s "
                                 f"(last update {upd:.3g} m, tolerance {self.tol:.3g} m)")
+        if switched is not None:  # the old matrix served the new pattern: compare with that
+            self._lu_point = self._lu_point._replace(taut=switched)
+            self.stats["lu_kept_at_switch"] += 1
         q[:, 3] = p_tgt  # C1/C2 are linear: satisfied exactly, not to round-off
         v = (cv * q + hist_q) / h
         a = (ca * v + hist_v) / h
@@ -393,7 +403,11 @@ class Simulation:
     # A factorization is reused for at most this many steps: with the slack/taut pattern
     # unchanged the matrix drifts only with the slow libration and the orbit's rotation
     # (~1e-4 relative per step at dt = 0.5 s), and an accepted update of at most the
-    # tolerance is then off by that fraction of it.
+    # tolerance is then off by that fraction of it.  A slack/taut switch changes it more
+    # (an element's EA/l, against the lumped masses' M/h^2 that dominate at the preset
+    # steps); there the matrix is kept only if the next update shows the iteration still
+    # contracting (by 4x), else it is refreshed.  Case J: 1053 -> 274 factorizations over
+    # 4000 s at 3 % more iterations.
     LU_MAX_AGE = 32
 
     def _reusable_lu(self, key):

@@ -71,8 +71,8 @@ def test_generalized_alpha_damps_as_designed(y):
 def test_preset_needs_about_one_newton_iteration_and_few_factorizations_per_step(dt):
     """The predictor extrapolates the pseudo-acceleration (O(h^4)): on case C at the preset
     step most steps converge in one iteration (the Taylor guess needed 1.86 per step); the
-    factorized matrix is reused across steps (refreshed at slack/taut switches, after
-    LU_MAX_AGE steps and when the convergence slows); dt = 2/3 s: steps that differ in the
+    factorized matrix is reused across steps (refreshed after LU_MAX_AGE steps and when
+    the convergence slows, also after a slack/taut switch); dt = 2/3 s: steps that differ in the
     last bits (10 s / 15) share it too."""
     from pse_taichi import Scenario, simulate
 
@@ -81,3 +81,22 @@ def test_preset_needs_about_one_newton_iteration_and_few_factorizations_per_step
     assert r.scenario.data["solver"]["integrator"] == "generalized_alpha"
     assert r.stats["newton_iterations"] / r.stats["steps"] < (1.15 if dt is None else 1.4), r.stats
     assert r.stats["factorizations"] < 0.1 * r.stats["steps"], r.stats
+
+
+def test_matrix_kept_across_slack_taut_switches_gives_the_fresh_matrix_solution(monkeypatch):
+    """Case J (elements go slack and taut at ~10 % of the steps): the factorized matrix is
+    kept across a switch when the iteration still contracts, and the run stays within
+    round-off-growth distance of one that factorizes afresh at every step."""
+    from pse_taichi import Scenario, simulate
+    from pse_taichi.simulation import Simulation
+
+    sc = Scenario.load("J").with_overrides({"solver.t_end": 600.0})
+    kept = simulate(sc)
+    with monkeypatch.context() as m:
+        m.setattr(Simulation, "LU_MAX_AGE", 0)   # a new factorization at every step
+        fresh = simulate(sc)
+    assert kept.stats["lu_kept_at_switch"] > 50, kept.stats
+    assert fresh.stats["factorizations"] == fresh.stats["steps"]
+    assert kept.stats["factorizations"] < 0.1 * kept.stats["steps"], kept.stats
+    names = [n for n in kept.names if ".alpha[" in n]
+    assert max(np.max(np.abs(kept[n] - fresh[n])) for n in names) < 1e-8
