@@ -95,16 +95,29 @@ def implicit_form(integrator: str, h: float, h_prev: float, depth: int, q: np.nd
     BDF2 only.
     """
     if integrator == "generalized_alpha":
-        am, af, gamma, beta = alpha_parameters(rho)
-        cv = gamma / beta
-        hist_q = h * (v + (1 - gamma) * h * b) - cv * (q + h * v + (0.5 - beta) * h * h * b)
-        ca = (1 - am) / (gamma * (1 - af))
-        hist_v = (h * (am * b - af * a) - (1 - am) / gamma * (v + (1 - gamma) * h * b)) / (1 - af)
-        return cv, ca, hist_q, hist_v
+        cv, ca, (kq, kv, kb), (lv, la, lb) = _alpha_history(h, rho)
+        return cv, ca, kq * q + kv * v + kb * b, lv * v + la * a + lb * b
     c0, c1, c2 = bdf_coefficients(integrator, h, h_prev, depth)
     if c2 == 0.0:
         return c0, c0, c1 * q, c1 * v
     return c0, c0, c1 * q + c2 * q_prev, c1 * v + c2 * v_prev
+
+
+@lru_cache(maxsize=16)  # a few step sizes per run
+def _alpha_history(h: float, rho: float):
+    """cv, ca and the coefficients of hist_q = kq q + kv v + kb b, hist_v = lv v + la a + lb b
+    (generalized-alpha), from
+
+        hist_q = h (v + (1 - gamma) h b) - cv (q + h v + (1/2 - beta) h^2 b)
+        hist_v = (h (alpha_m b - alpha_f a) - (1 - alpha_m) / gamma (v + (1 - gamma) h b)) / (1 - alpha_f)
+
+    collected per array: three array products instead of a dozen array operations."""
+    am, af, gamma, beta = alpha_parameters(rho)
+    cv = gamma / beta
+    ca = (1 - am) / (gamma * (1 - af))
+    w = (1 - am) / gamma
+    return (cv, ca, (-cv, h * (1 - cv), h * h * ((1 - gamma) - cv * (0.5 - beta))),
+            (-w / (1 - af), -h * af / (1 - af), h * (am - w * (1 - gamma)) / (1 - af)))
 
 
 def pseudo_acceleration(integrator: str, h: float, v_new: np.ndarray, v: np.ndarray, b: np.ndarray,
@@ -126,7 +139,8 @@ def predictor(integrator: str, h: float, h_prev: float, q: np.ndarray, v: np.nda
     converge in one iteration; otherwise the Taylor guess q + h v + h^2 a / 2 (O(h^3)).
     """
     if integrator == "generalized_alpha" and b_prev is not None:
-        _am, _af, _gamma, beta = alpha_parameters(rho)
-        b1 = b + (h / h_prev) * (b - b_prev)
-        return q + h * v + h * h * ((0.5 - beta) * b + beta * b1)
+        # q + h v + h^2 ((1/2 - beta) b + beta b1) with b1 = b + (h / h_prev) (b - b_prev)
+        beta = alpha_parameters(rho)[3]
+        r = h / h_prev
+        return q + h * v + (h * h * (0.5 + beta * r)) * b - (h * h * beta * r) * b_prev
     return q + h * v + 0.5 * h * h * a
