@@ -301,7 +301,7 @@ def bench_main(args) -> list[dict]:
     paper_span = args.paper_span or (2.0 if quick else 5.0)
     settings = [
         # label, integrator, dt, span, output interval, reference dt, reference-check dt, repeats
-        ("preset", None, None, preset_span, 10.0, args.ref_dt, 2 * args.ref_dt, 2 if quick else 1),
+        ("preset", None, None, preset_span, 10.0, args.ref_dt, 2 * args.ref_dt, 3),
         ("paper", "euler", 0.001, paper_span, 0.1, args.paper_ref_dt, 2 * args.paper_ref_dt, 3),
     ]
     # warm-up: compile the kernel (or load it from the offline cache) outside any timing
