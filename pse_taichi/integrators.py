@@ -1,11 +1,11 @@
 """Time-integration formulas, written as one implicit solve per step of the form
 
-    v = (cv q + hist_q) / h,    a = (ca v + hist_v) / h,
+    v = (cv / h) (q - Q) + V,    a = (ca / h) (v - W) + A,
 
 so every formula has the same Newton system (tangent scales, :func:`tangent_scales`:
 sv = cv/h, sa = cv ca/h^2; BDF: cv = ca = c0).
 
-- ``euler``: Backward Euler, c0 = 1, hist_q = -q_n, hist_v = -v_n; first order, L-stable.
+- ``euler``: Backward Euler, c0 = 1, Q = q_n, W = v_n, V = A = 0; first order, L-stable.
 - ``bdf2``: variable-step BDF2, ratio w = h/h_prev, c = ((1+2w)/(1+w), -(1+w), w^2/(1+w))
   on (q_{n+1}, q_n, q_{n-1}) and likewise on v; second order, L-stable (it damps an
   undamped oscillation of frequency omega by ~ (omega h)^4 / 4 per step).
@@ -65,7 +65,7 @@ def alpha_parameters(rho: float = RHO_INF) -> tuple[float, float, float, float]:
 
 
 def tangent_scales(h: float, cv: float, ca: float) -> tuple[float, float]:
-    """(sv, sa) = (dv/dq, da/dq) of the form v = (cv q + hist_q)/h, a = (ca v + hist_v)/h, 1/s and 1/s^2."""
+    """(sv, sa) = (dv/dq, da/dq) of the form v = (cv/h) (q - Q) + V, a = (ca/h) (v - W) + A, 1/s and 1/s^2."""
     return cv / h, (cv / h) * (ca / h)
 
 
@@ -84,63 +84,55 @@ def bdf_coefficients(integrator: str, h: float, h_prev: float, depth: int) -> tu
 
 def implicit_form(integrator: str, h: float, h_prev: float, depth: int, q: np.ndarray, v: np.ndarray,
                   a: np.ndarray, b: np.ndarray, q_prev: np.ndarray, v_prev: np.ndarray,
-                  rho: float = RHO_INF) -> tuple[float, float, np.ndarray, np.ndarray]:
-    """(cv, ca, hist_q, hist_v) of a step of h seconds from (q, v, a, b) at t_n:
+                  rho: float = RHO_INF) -> tuple:
+    """(cv, ca, Q, V, W, A) of a step of h seconds from (q, v, a, b) at t_n:
 
-        v_{n+1} = (cv q_{n+1} + hist_q) / h,    a_{n+1} = (ca v_{n+1} + hist_v) / h
+        v_{n+1} = (cv / h) (q_{n+1} - Q) + V,    a_{n+1} = (ca / h) (v_{n+1} - W) + A
 
     (tangent scales dv/dq = cv/h, da/dq = cv ca / h^2).  ``b``: the pseudo-acceleration
     (generalized-alpha only); ``q_prev``, ``v_prev``: the state at t_n - h_prev and
     ``depth``, the steps since the last restart (0 right after a kink or remeshing), for
     BDF2 only.
+
+    Q and W are the positions and velocities the step extrapolates from its history, so
+    the unknown enters as the small difference q_{n+1} - Q, which floating point takes
+    exactly: written as cv q_{n+1} + (terms of q_n), the ~4e7 m inertial positions would
+    leave a rounding error of ~1e-8 m / h in v and ~1e-8 m / h^2 in a at every step
+    (measured: generalized-alpha at dt = 0.001 s over 5 s of case C drifted 5.7e-8 rad
+    from dt = 0.0005 s that way, against 1e-9 in this form).
     """
     if integrator == "generalized_alpha":
-        cv, ca, (kq, kv, kb), (lv, la, lb) = _alpha_history(h, rho)
-        return cv, ca, kq * q + kv * v + kb * b, lv * v + la * a + lb * b
+        am, af, gamma, beta = alpha_parameters(rho)
+        Q = q + h * v + ((0.5 - beta) * h * h) * b
+        V = v + ((1 - gamma) * h) * b
+        A = (am / (1 - af)) * b - (af / (1 - af)) * a
+        return gamma / beta, (1 - am) / (gamma * (1 - af)), Q, V, V, A
     c0, c1, c2 = bdf_coefficients(integrator, h, h_prev, depth)
-    if c2 == 0.0:
-        return c0, c0, c1 * q, c1 * v
-    return c0, c0, c1 * q + c2 * q_prev, c1 * v + c2 * v_prev
+    if c2 == 0.0:   # Backward Euler
+        return c0, c0, q, 0.0, v, 0.0
+    return c0, c0, (c1 * q + c2 * q_prev) / -c0, 0.0, (c1 * v + c2 * v_prev) / -c0, 0.0
 
 
-@lru_cache(maxsize=16)  # a few step sizes per run
-def _alpha_history(h: float, rho: float):
-    """cv, ca and the coefficients of hist_q = kq q + kv v + kb b, hist_v = lv v + la a + lb b
-    (generalized-alpha), from
-
-        hist_q = h (v + (1 - gamma) h b) - cv (q + h v + (1/2 - beta) h^2 b)
-        hist_v = (h (alpha_m b - alpha_f a) - (1 - alpha_m) / gamma (v + (1 - gamma) h b)) / (1 - alpha_f)
-
-    collected per array: three array products instead of a dozen array operations."""
-    am, af, gamma, beta = alpha_parameters(rho)
-    cv = gamma / beta
-    ca = (1 - am) / (gamma * (1 - af))
-    w = (1 - am) / gamma
-    return (cv, ca, (-cv, h * (1 - cv), h * h * ((1 - gamma) - cv * (0.5 - beta))),
-            (-w / (1 - af), -h * af / (1 - af), h * (am - w * (1 - gamma)) / (1 - af)))
-
-
-def pseudo_acceleration(integrator: str, h: float, v_new: np.ndarray, v: np.ndarray, b: np.ndarray,
+def pseudo_acceleration(integrator: str, h: float, v_new: np.ndarray, V: np.ndarray,
                         rho: float = RHO_INF) -> np.ndarray | None:
-    """b_{n+1} of a generalized-alpha step (from v_{n+1} = v_n + h ((1-gamma) b_n + gamma b_{n+1}));
-    None for the other integrators."""
+    """b_{n+1} of a generalized-alpha step, from v_{n+1} = V + gamma h b_{n+1} (``V`` of
+    :func:`implicit_form`); None for the other integrators."""
     if integrator != "generalized_alpha":
         return None
-    _am, _af, gamma, _beta = alpha_parameters(rho)
-    return (v_new - v - (1 - gamma) * h * b) / (gamma * h)
+    return (v_new - V) / (alpha_parameters(rho)[2] * h)
 
 
 def predictor(integrator: str, h: float, h_prev: float, q: np.ndarray, v: np.ndarray, a: np.ndarray,
-              b: np.ndarray, b_prev: np.ndarray | None, rho: float = RHO_INF) -> np.ndarray:
-    """Newton's starting guess for q_{n+1}, m.
+              b: np.ndarray, b_prev: np.ndarray | None, Q: np.ndarray, rho: float = RHO_INF) -> np.ndarray:
+    """Newton's starting guess for q_{n+1} - Q (``Q`` of :func:`implicit_form`), m.
 
-    Generalized-alpha with a previous pseudo-acceleration: its own position update with
-    b_{n+1} extrapolated linearly from b_{n-1}, b_n (error O(h^4)), so that most steps
-    converge in one iteration; otherwise the Taylor guess q + h v + h^2 a / 2 (O(h^3)).
+    Generalized-alpha with a previous pseudo-acceleration: its own position update
+    q_{n+1} = Q + beta h^2 b_{n+1} with b_{n+1} extrapolated linearly from b_{n-1}, b_n
+    (error O(h^4)), so that most steps converge in one iteration; otherwise the Taylor
+    guess q + h v + h^2 a / 2 (O(h^3)).
     """
     if integrator == "generalized_alpha" and b_prev is not None:
-        # q + h v + h^2 ((1/2 - beta) b + beta b1) with b1 = b + (h / h_prev) (b - b_prev)
         beta = alpha_parameters(rho)[3]
         r = h / h_prev
-        return q + h * v + (h * h * (0.5 + beta * r)) * b - (h * h * beta * r) * b_prev
-    return q + h * v + 0.5 * h * h * a
+        return (beta * h * h) * ((1 + r) * b - r * b_prev)
+    return (q - Q) + h * v + (0.5 * h * h) * a

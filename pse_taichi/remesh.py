@@ -105,10 +105,10 @@ def plan(mesh: Mesh, q: np.ndarray, rule: RemeshRule) -> list[tuple]:
     return ops
 
 
-# Singular values of the (mass-scaled) merge correction below RCOND x the largest are
-# dropped: the sixth, a velocity of both neighbours along their line, moves the angular
-# momentum only through the elements beyond them, and a correction along it came out at
-# 2e8 m/s (measured: 128 elements per tether, a forced merge 202 m off the chord).
+# Singular values of the merge correction (columns mass-scaled, rows in momentum units)
+# below RCOND x the largest are dropped: the sixth, a velocity of both neighbours along
+# their line, carries no momentum about it (1e-18 of the largest; the five others are
+# above 0.1 of it, measured at 128 elements per tether with merges 350 m off the chord).
 RCOND = 1e-6
 
 
@@ -159,22 +159,32 @@ def apply(mesh: Mesh, params: list[TetherParams], climber_mass: list[float], q: 
     if kind == "merge":
         # keep linear and angular momentum: correct the X-velocities of the two neighbours
         # by the smallest kinetic-energy change (mass-weighted minimum norm).  Angular
-        # momentum is taken about the pair's midpoint (equivalent, P being kept), so that
-        # the rows have comparable scales; the system has rank 5 (a velocity along the
-        # line a-b carries no angular momentum about that line).
+        # momentum is taken about the pair's midpoint (equivalent, P being kept) and its
+        # rows divided by the half-distance of the pair, so that all rows are momenta of
+        # comparable size; the system has rank 5 (a velocity along the line a-b carries
+        # no angular momentum about that line).  Unscaled, the angular-momentum rows
+        # (~4e3 x the others) left a direction at 6e-5 of the largest singular value, and
+        # merges 10-30 m off the chord got 400-1200 m/s corrections along it (128
+        # elements per tether).
         aa, bb = a, b - 1  # their indices after the deletion
         origin = 0.5 * (q_new[aa, :3] + q_new[bb, :3])
         target = _momenta(mesh, q, rates[0], origin)
         v = new_rates[0]
         base_m = _momenta(new_mesh, q_new, v, origin)
+        # the momenta are linear in the velocities: a column is the momenta of the unit
+        # velocity alone (a difference with the whole PSE's, ~1e16 kg m^2/s, would keep
+        # only ~1e-5 of the ~1e5 a neighbour contributes, noise that lstsq amplified into
+        # km/s corrections)
         A = np.zeros((6, 6))
         dofs = [(aa, 0), (aa, 1), (aa, 2), (bb, 0), (bb, 1), (bb, 2)]
         for col, (n, comp) in enumerate(dofs):
             dv = np.zeros_like(v)
             dv[n, comp] = 1.0
-            A[:, col] = _momenta(new_mesh, q_new, v + dv, origin) - base_m
+            A[:, col] = _momenta(new_mesh, q_new, dv, origin)
         w = 1.0 / np.sqrt(np.array([A[c % 3, c] for c in range(6)]))  # 1/sqrt(mass) of each dof
-        y = np.linalg.lstsq(A * w, target - base_m, rcond=RCOND)[0]
+        # angular momentum over the neighbours' lever arm: momentum units in every row
+        rows = np.r_[np.ones(3), np.full(3, 2.0 / np.linalg.norm(q_new[bb, :3] - q_new[aa, :3]))]
+        y = np.linalg.lstsq(rows[:, None] * A * w, rows * (target - base_m), rcond=RCOND)[0]
         corr = w * y
         v[aa, :3] += corr[:3]
         v[bb, :3] += corr[3:]
@@ -187,8 +197,7 @@ def _momenta(mesh: Mesh, q, v, origin) -> np.ndarray:
 
     The positions are taken relative to ``origin`` before the cross products: taken about
     the Earth's centre (r ~ 4e7 m, H ~ 1e18 kg m^2/s) and shifted by origin x P, H would
-    lose ~1e2 to cancellation, noise in the rows of the merge system.  (That alone did
-    not stop the huge corrections of fine meshes; RCOND did.)
+    lose ~1e2 to cancellation, noise in the rows of the merge system.
     """
     _r, vc, M = obs.centre_of_mass(mesh, q, v)
     rel = q.copy()

@@ -5,7 +5,7 @@ A step from t_n to t_{n+1} = t_n + h solves, for z = [q_{n+1}, h^2 lambda],
 
     h^2 [M(q) a + F_p(q, v) - F_e(q, v) - F_g(q)] + C_q^T (h^2 lambda) = 0,   C(q, t_{n+1}) = 0,
 
-with v = (cv q + hist_q) / h and a = (ca v + hist_v) / h (:mod:`pse_taichi.integrators`).
+with v = (cv / h) (q - Q) + V and a = (ca / h) (v - W) + A (:mod:`pse_taichi.integrators`).
 Backward Euler: cv = ca = 1, hist = -(q_n, v_n).  BDF2 (variable step, ratio w = h/h_prev):
 cv = ca and c = ((1+2w)/(1+w), -(1+w), w^2/(1+w)) on q_{n+1}, q_n, q_{n-1} and on v.
 Generalized-alpha: see the module.  A kink of a prescribed climber trajectory (start,
@@ -303,11 +303,12 @@ class Simulation:
         """
         t1 = self.t + h
         mult = self.mult * (h / self.h_prev) ** 2
-        cv, ca, hist_q, hist_v = implicit_form(self.integrator, h, self.h_prev, self.depth, self.q, self.v,
-                                               self.acc, self.acc_b, self.q_prev, self.v_prev)
-        q = predictor(self.integrator, h, self.h_prev, self.q, self.v, self.acc, self.acc_b, self.acc_b_prev)
-        q, v, a, mult, its = self._solve(t1, h, cv, ca, hist_q, hist_v, q, mult)
-        b = pseudo_acceleration(self.integrator, h, v, self.v, self.acc_b)
+        form = implicit_form(self.integrator, h, self.h_prev, self.depth, self.q, self.v, self.acc, self.acc_b,
+                             self.q_prev, self.v_prev)
+        dq = predictor(self.integrator, h, self.h_prev, self.q, self.v, self.acc, self.acc_b, self.acc_b_prev,
+                       form[2])
+        q, v, a, mult, its = self._solve(t1, h, form, dq, mult)
+        b = pseudo_acceleration(self.integrator, h, v, form[3])
         h2 = h * h
         # drive power -lambda_c pdot_c; trapezoidal except across a kink, where the
         # impulsive start makes the power at t_n meaningless
@@ -327,19 +328,28 @@ class Simulation:
         self.stats["newton_iterations"] += its
         return its
 
-    def _solve(self, t1, h, cv, ca, hist_q, hist_v, q, mult):
-        """Newton for the implicit equations of a step ending at t1, from the predictor ``q``.
+    def _solve(self, t1, h, form, dq, mult):
+        """Newton for the implicit equations of a step ending at t1, from the predictor
+        ``dq`` = q_{n+1} - Q (the :func:`implicit_form` of the step, ``form``).
 
-        Returns (q, v, a, mult, iterations); ``q`` is overwritten.  The factorized Newton
+        The unknown is that increment, not the ~4e7 m inertial position: the velocity and
+        acceleration follow from it without the position's rounding (whose spacing, 7.5e-9
+        m, would quantize the h^2-sized part of the increment that carries the
+        acceleration: 1e-4 of it at dt = 0.125 s, all of it below dt ~ 0.001 s).  The
+        positions the kernel sees are Q + dq, rounded.
+
+        Returns (q, v, a, mult, iterations); ``dq`` is overwritten.  The factorized Newton
         matrix is reused across steps of the same size (see :meth:`_reusable_lu`) and
         refreshed when the convergence slows, so most iterations need the residual alone.
         The point it was formed at is part of the state, so a step still depends on the
         state only (FMU rollbacks redo it bit for bit).
         """
         N = self.mesh.n_nodes
+        cv, ca, Q, V, W, A = form
         p_tgt = self.p_target(t1)
-        q[:, 3] = p_tgt
+        dq[:, 3] = p_tgt - Q[:, 3]
         (sv, sa), h2 = tangent_scales(h, cv, ca), h * h
+        ka = ca / h
         ns = self.newton
         key = (h, cv, ca)
         lu = self._reusable_lu(key)
@@ -348,8 +358,9 @@ class Simulation:
         # the contact check of the state this step starts from rides on the first launch
         check = self._contact_due and self.ev.n_tethers > 0
         for it in range(1, self.max_iter + 1):
-            v = (cv * q + hist_q) / h
-            a = (ca * v + hist_v) / h
+            q = Q + dq
+            v = sv * dq + V
+            a = ka * (v - W) + A
             fresh = lu is None
             self.ev.evaluate(q, v, a, sv, sa, jacobian=fresh, contact_q=self.q if check else None)
             if self._contact_due:
@@ -378,7 +389,7 @@ class Simulation:
             if not np.isfinite(dz).all():
                 self._lu = self._lu_point = None
                 raise NewtonFailure(f"non-finite Newton update at t = {t1:.6g} s")
-            q = q + dz[:4 * N].reshape(N, 4)
+            dq = dq + dz[:4 * N].reshape(N, 4)
             mult = mult + dz[4 * N:]
             upd = np.abs(dz[:4 * N]).max()
             # after a slack/taut switch an update is accepted only once the iteration has
@@ -395,9 +406,11 @@ class Simulation:
         if switched is not None:  # the old matrix served the new pattern: compare with that
             self._lu_point = self._lu_point._replace(taut=switched)
             self.stats["lu_kept_at_switch"] += 1
-        q[:, 3] = p_tgt  # C1/C2 are linear: satisfied exactly, not to round-off
-        v = (cv * q + hist_q) / h
-        a = (ca * v + hist_v) / h
+        dq[:, 3] = p_tgt - Q[:, 3]  # C1/C2 are linear: satisfied exactly, not to round-off
+        q = Q + dq
+        q[:, 3] = p_tgt
+        v = sv * dq + V
+        a = ka * (v - W) + A
         return q, v, a, mult, it
 
     # A factorization is reused for at most this many steps: with the slack/taut pattern

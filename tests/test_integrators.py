@@ -29,10 +29,10 @@ def test_generalized_alpha_is_exact_for_constant_acceleration():
     t, h = 0.3, 0.5
     q, v, a = np.array([t * t]), np.array([2 * t]), np.array([2.0])
     for rho in (1.0, RHO_INF, 0.5):
-        cv, ca, hq, hv = implicit_form("generalized_alpha", h, 7.0, 0, q, v, a, a, None, None, rho)
-        v1 = (cv * (t + h) ** 2 + hq) / h
-        assert v1 == pytest.approx([2 * (t + h)]) and (ca * v1 + hv) / h == pytest.approx([2.0])
-        assert pseudo_acceleration("generalized_alpha", h, v1, v, a, rho) == pytest.approx([2.0])
+        cv, ca, Q, V, W, A = implicit_form("generalized_alpha", h, 7.0, 0, q, v, a, a, None, None, rho)
+        v1 = (cv / h) * ((t + h) ** 2 - Q) + V
+        assert v1 == pytest.approx([2 * (t + h)]) and (ca / h) * (v1 - W) + A == pytest.approx([2.0])
+        assert pseudo_acceleration("generalized_alpha", h, v1, V, rho) == pytest.approx([2.0])
 
 
 def one_step_matrix(integrator, y, rho=RHO_INF):
@@ -40,11 +40,11 @@ def one_step_matrix(integrator, y, rho=RHO_INF):
     cols = []
     for e in np.eye(4):
         q, v, a, b = e[:1], e[1:2], e[2:3], e[3:]
-        cv, ca, hq, hv = implicit_form(integrator, 1.0, 1.0, 1, q, v, a, b, None, None, rho)
-        # a1 = ca v1 + hv, v1 = cv q1 + hq  and  a1 = -y^2 q1  (h = 1)
-        q1 = -(ca * hq + hv) / (cv * ca + y * y)
-        v1 = cv * q1 + hq
-        b1 = pseudo_acceleration(integrator, 1.0, v1, v, b, rho)
+        cv, ca, Q, V, W, A = implicit_form(integrator, 1.0, 1.0, 1, q, v, a, b, None, None, rho)
+        # v1 = cv (q1 - Q) + V, a1 = ca (v1 - W) + A  and  a1 = -y^2 q1  (h = 1)
+        q1 = (ca * cv * Q - ca * (V - W) - A) / (cv * ca + y * y)
+        v1 = cv * (q1 - Q) + V
+        b1 = pseudo_acceleration(integrator, 1.0, v1, V, rho)
         cols.append(np.concatenate([q1, v1, -y * y * q1, v1 * 0 if b1 is None else b1]))
     return np.array(cols).T
 

@@ -136,7 +136,7 @@ def test_fine_mesh_forced_merges_get_bounded_corrections():
     """128 elements per tether: forced merges next to a climber, up to ~280 m off the chord.
     An ill-conditioned direction of their 6 x 6 momentum system, kept by lstsq, once gave
     the two neighbours a velocity correction of 3.6e5 m/s at t = 1243 s, and the run blew
-    up (|alpha| 42 deg by 2000 s).  The corrections now stay below ~60 m/s (what a merge
+    up (|alpha| 42 deg by 2000 s); with its rows unscaled, 1.2 km/s.  The corrections now stay below ~60 m/s (what a merge
     far off the chord needs; such merges are still not energy-clean: see the README)."""
     L, n = 1e6, 128
     r = simulate(Scenario.load("J").with_overrides(
@@ -145,5 +145,9 @@ def test_fine_mesh_forced_merges_get_bounded_corrections():
     merges = [e for e in r.events if e.kind == "merge"]
     assert len(merges) >= 10 and max(e.detail["chord_offset"] for e in merges) > 100.0   # forced, far off
     assert max(e.detail["velocity_correction"] for e in merges) < 100.0, [str(e) for e in merges]
+    # ...and in proportion to how far off the chord the node was (an ill-scaled system once
+    # gave 1.2 km/s to a merge 12 m off it)
+    assert all(e.detail["velocity_correction"] <= 5.0 + 0.3 * e.detail["chord_offset"] for e in merges), \
+        [str(e) for e in merges]
     alpha = max(np.max(np.abs(r[k])) for k in r.names if ".alpha[" in k)
     assert alpha < np.radians(10.0), np.degrees(alpha)
