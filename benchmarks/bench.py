@@ -306,69 +306,76 @@ def bench_main(args) -> list[dict]:
     ]
     # warm-up: compile the kernel (or load it from the offline cache) outside any timing
     simulate(Scenario.load("C").with_overrides({"solver.t_end": 2.0}))
+    jobs = []
     for case in args.cases:
         for label, integ, dt, span, dto, ref_dt, chk_dt, reps in settings:
             if label == "preset":  # the settings of the preset file
                 integ, dt = preset_settings(case)
             base = {"solver.t_end": span, "solver.output_interval": dto}
             sc = case_scenario(case, {**base, "solver.integrator": integ, "solver.dt": dt})
-            log(f"[main] {case} {label}: {integ} dt={dt} over {span:g} s, {reps} timed run(s)")
-            runs = []
-            for _ in range(reps):
+            jobs.append((case, label, integ, dt, span, base, sc, ref_dt, chk_dt, reps, []))
+    # the timed runs in rounds over all settings, so that a slow spell of the shared
+    # machine (seen lasting ~20 s) does not fall on every run of one setting
+    for rnd in range(max(j[9] for j in jobs)):
+        for case, label, integ, dt, span, base, sc, ref_dt, chk_dt, reps, runs in jobs:
+            if rnd < reps:
+                log(f"[main] {case} {label}: {integ} dt={dt} over {span:g} s, timed run {rnd + 1} of {reps}")
                 r, stepping, _ = timed_simulate(sc)
                 runs.append((stepping, r))
-            stepping, r = min(runs, key=lambda x: x[0])
-            log(f"[main]   stepping {stepping:.2f} s (runs: {', '.join(f'{s:.2f}' for s, _ in runs)}); profiled run")
-            _rp, stepping_prof, prof = timed_simulate(sc, profile=True)
-            log(f"[main]   reference {args.ref_integrator} dt={ref_dt} and check dt={chk_dt}")
-            t0 = perf()
-            ref = simulate(case_scenario(case, {**base, "solver.integrator": args.ref_integrator, "solver.dt": ref_dt}))
-            ref_wall = perf() - t0
-            chk = simulate(case_scenario(case, {**base, "solver.integrator": args.ref_integrator, "solver.dt": chk_dt}))
-            err = alpha_error(r, ref)
-            if label == "preset":
-                args.refs[case] = (ref, span)
-            t_contact = first_event_time(ref, ("contact",))
-            t_remesh = first_event_time(ref, ("divide", "merge"))
-            err_split = {"first_3_4_span": alpha_error_until(r, ref, 0.75 * span),
-                         "before_first_remesh": alpha_error_until(r, ref, t_remesh - 1e-6),
-                         "first_remesh_time": t_remesh,
-                         "before_contact": alpha_error_until(r, ref, t_contact - 1e-6),
-                         "contact_time": t_contact}
-            # |chk - ref| itself, not Richardson's |chk - ref| / (2^p - 1): below ~0.1 s the
-            # runs stop converging at the integrator's order (round-off of the second
-            # differences of ~4e7 m inertial coordinates), so the estimate must not assume it
-            ref_err = alpha_error(chk, ref)
-            if label == "preset":
-                args.ref_errors[case] = ref_err
-            st = r.stats
-            setup = st["setup_time"]
-            extrapolated = span < FULL_SPAN * (1 - 1e-9)
-            row = {
-                "case": case, "settings": label, "integrator": integ, "dt": dt, "span": span,
-                "extrapolated": extrapolated, "status": r.status,
-                "wall_span": stepping + setup, "setup": setup, "stepping_wall": stepping,
-                "stepping_wall_runs": [s for s, _ in runs],
-                "wall_full_transfer": setup + stepping * FULL_SPAN / span,
-                "rtf": span / stepping, "steps": st["steps"], "newton_iterations": st["newton_iterations"],
-                "factorizations": st["factorizations"], "newton_per_step": st["newton_iterations"] / st["steps"],
-                "wall_per_newton": stepping / st["newton_iterations"],
-                "remesh": {k: v for k, v in st.items() if k.startswith("remesh_")},
-                "contact": str(r.first_contact()) if r.first_contact() else None,
-                "profile": prof, "profiled_stepping_wall": stepping_prof,
-                "contact_times": {"run": first_event_time(r, ("contact",)), "reference": t_contact,
-                                  "check": first_event_time(chk, ("contact",))},
-                "alpha_error": err, "alpha_error_split": err_split, "reference": {"integrator": args.ref_integrator, "dt": ref_dt, "wall": ref_wall,
-                                                  "status": ref.status, "self_error_estimate": ref_err,
-                                                  "check_dt": chk_dt,
-                                                  "contact": str(ref.first_contact()) if ref.first_contact() else None,
-                                                  "check_contact": (str(chk.first_contact()) if chk.first_contact()
-                                                                    else None)},
-                "peak_alpha": max(float(np.max(np.abs(ref[n]))) for n in ref.names if ".alpha[" in n),
-            }
-            rows.append(row)
-            log(f"[main]   -> RTF {row['rtf']:.1f}, {row['newton_per_step']:.2f} it/step, "
-                f"alpha error {err:.2e} rad (ref self-error ~{ref_err:.1e})")
+    for case, label, integ, dt, span, base, sc, ref_dt, chk_dt, reps, runs in jobs:
+        stepping, r = min(runs, key=lambda x: x[0])
+        log(f"[main] {case} {label}: stepping {stepping:.2f} s (runs: {', '.join(f'{s:.2f}' for s, _ in runs)}); "
+            f"profiled run")
+        _rp, stepping_prof, prof = timed_simulate(sc, profile=True)
+        log(f"[main]   reference {args.ref_integrator} dt={ref_dt} and check dt={chk_dt}")
+        t0 = perf()
+        ref = simulate(case_scenario(case, {**base, "solver.integrator": args.ref_integrator, "solver.dt": ref_dt}))
+        ref_wall = perf() - t0
+        chk = simulate(case_scenario(case, {**base, "solver.integrator": args.ref_integrator, "solver.dt": chk_dt}))
+        err = alpha_error(r, ref)
+        if label == "preset":
+            args.refs[case] = (ref, span)
+        t_contact = first_event_time(ref, ("contact",))
+        t_remesh = first_event_time(ref, ("divide", "merge"))
+        err_split = {"first_3_4_span": alpha_error_until(r, ref, 0.75 * span),
+                     "before_first_remesh": alpha_error_until(r, ref, t_remesh - 1e-6),
+                     "first_remesh_time": t_remesh,
+                     "before_contact": alpha_error_until(r, ref, t_contact - 1e-6),
+                     "contact_time": t_contact}
+        # |chk - ref| itself, not Richardson's |chk - ref| / (2^p - 1): below ~0.1 s the
+        # runs stop converging at the integrator's order (round-off of the second
+        # differences of ~4e7 m inertial coordinates), so the estimate must not assume it
+        ref_err = alpha_error(chk, ref)
+        if label == "preset":
+            args.ref_errors[case] = ref_err
+        st = r.stats
+        setup = st["setup_time"]
+        extrapolated = span < FULL_SPAN * (1 - 1e-9)
+        row = {
+            "case": case, "settings": label, "integrator": integ, "dt": dt, "span": span,
+            "extrapolated": extrapolated, "status": r.status,
+            "wall_span": stepping + setup, "setup": setup, "stepping_wall": stepping,
+            "stepping_wall_runs": [s for s, _ in runs],
+            "wall_full_transfer": setup + stepping * FULL_SPAN / span,
+            "rtf": span / stepping, "steps": st["steps"], "newton_iterations": st["newton_iterations"],
+            "factorizations": st["factorizations"], "newton_per_step": st["newton_iterations"] / st["steps"],
+            "wall_per_newton": stepping / st["newton_iterations"],
+            "remesh": {k: v for k, v in st.items() if k.startswith("remesh_")},
+            "contact": str(r.first_contact()) if r.first_contact() else None,
+            "profile": prof, "profiled_stepping_wall": stepping_prof,
+            "contact_times": {"run": first_event_time(r, ("contact",)), "reference": t_contact,
+                              "check": first_event_time(chk, ("contact",))},
+            "alpha_error": err, "alpha_error_split": err_split, "reference": {"integrator": args.ref_integrator, "dt": ref_dt, "wall": ref_wall,
+                                              "status": ref.status, "self_error_estimate": ref_err,
+                                              "check_dt": chk_dt,
+                                              "contact": str(ref.first_contact()) if ref.first_contact() else None,
+                                              "check_contact": (str(chk.first_contact()) if chk.first_contact()
+                                                                else None)},
+            "peak_alpha": max(float(np.max(np.abs(ref[n]))) for n in ref.names if ".alpha[" in n),
+        }
+        rows.append(row)
+        log(f"[main]   -> RTF {row['rtf']:.1f}, {row['newton_per_step']:.2f} it/step, "
+            f"alpha error {err:.2e} rad (ref self-error ~{ref_err:.1e})")
     return rows
 
 
