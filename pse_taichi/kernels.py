@@ -294,24 +294,19 @@ def _make_kernel(serial: bool):
                 buf[eo + E_RES + i] = res[i]
             buf[eo + E_TEN] = tension
             if want_jac != 0:
-                for kk in ti.static(range(8)):
+                # a loop at run time, not unrolled: one inlined copy of the element instead
+                # of eight, which is what the start-up spends its time on (LLVM codegen of
+                # the kernel, also when loaded from the offline cache)
+                for kk in range(8):
                     # unit tangent on element coordinate kk (node kk // 4, component kk % 4)
                     comp = kk % 4
                     sq = buf[o_s + comp]
                     sv = buf[o_s + 4 + comp]
                     sa = buf[o_s + 8 + comp]
-                    dXa = vec3(0.0, 0.0, 0.0)
-                    dXb = vec3(0.0, 0.0, 0.0)
-                    dpa = 0.0
-                    dpb = 0.0
-                    if ti.static(kk < 3):
-                        dXa[kk] = 1.0
-                    elif ti.static(kk == 3):
-                        dpa = 1.0
-                    elif ti.static(kk < 7):
-                        dXb[kk - 4] = 1.0
-                    else:
-                        dpb = 1.0
+                    dXa = vec3(ti.cast(kk == 0, ti.f64), ti.cast(kk == 1, ti.f64), ti.cast(kk == 2, ti.f64))
+                    dXb = vec3(ti.cast(kk == 4, ti.f64), ti.cast(kk == 5, ti.f64), ti.cast(kk == 6, ti.f64))
+                    dpa = ti.cast(kk == 3, ti.f64)
+                    dpb = ti.cast(kk == 7, ti.f64)
                     _r, dres, _t = _element(
                         Xa, pa, Xb, pb, VXa, vpa, VXb, vpb, AXa, apa, AXb, apb,
                         sq * dXa, sq * dpa, sq * dXb, sq * dpb,
