@@ -3,6 +3,7 @@ reference can have at all.
 
     python benchmarks/sensitivity.py J --eps 1e-6 1e-7     # ~1 min per run
     python benchmarks/sensitivity.py C --eps 1e-6 1e-3
+    python benchmarks/sensitivity.py J --dt-ladder 0.0625 0.125 0.25 0.5 1 --t-end 2200
 
 Runs the preset (contact.stop = false, so J goes on through contact) and copies whose
 climber node of tether 1 starts ``eps`` metres off along X; prints, for each eps, the
@@ -11,6 +12,10 @@ contact.  A difference that grows with time in proportion to eps is a sensitivit
 model itself (of its slack/taut switches), which no time step removes; one that stays
 at the same size for every eps is the Newton-tolerance noise of the runs.  eps must be
 above the spacing of doubles at the node's inertial position (~7e-9 m at 4.3e7 m).
+
+``--dt-ladder``: instead of nudges, unperturbed runs at each step size (generalized-alpha
+unless --integrator), each compared with the first (the finest) up to the checkpoints:
+how far the time-step error has grown by then.
 """
 from __future__ import annotations
 
@@ -29,14 +34,17 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from pse_taichi import Scenario  # noqa: E402
 from pse_taichi.simulation import Simulation  # noqa: E402
 
-CHECKPOINTS = (500, 1000, 2000, 4000, 8000, 12000, 16000)
+CHECKPOINTS = (500, 1000, 1500, 2000, 4000, 8000, 12000, 16000)
 
 
-def run(case: str, eps: float, t_end: float, dt: float | None, interval: float = 10.0):
+def run(case: str, eps: float, t_end: float, dt: float | None, interval: float = 10.0,
+        integrator: str | None = None):
     """alpha outputs (rows at each interval) and the first contact time of one run."""
     over = {"contact.stop": False}
     if dt is not None:
         over["solver.dt"] = dt
+    if integrator is not None:
+        over["solver.integrator"] = integrator
     sim = Simulation(Scenario.load(case).with_overrides(over))
     sim.q[sim.mesh.climber_node[0], 0] += eps
     names = [n for n in sim.output_names() if ".alpha[" in n]
@@ -56,7 +64,22 @@ def main(argv=None) -> int:
     ap.add_argument("--eps", type=float, nargs="+", default=[1e-6], help="nudges, m (> 1e-8)")
     ap.add_argument("--t-end", type=float, default=16000.0)
     ap.add_argument("--dt", type=float, default=None, help="time step, s (default: the preset's)")
+    ap.add_argument("--dt-ladder", type=float, nargs="+", default=None,
+                    help="compare unperturbed runs at these steps (s, finest first) instead of nudges")
+    ap.add_argument("--integrator", default=None, help="with --dt-ladder (default: the preset's)")
     args = ap.parse_args(argv)
+    marks = [c for c in CHECKPOINTS if c <= args.t_end] or [args.t_end]
+    if args.dt_ladder:
+        runs = [(dt, *run(args.case, 0.0, args.t_end, dt, integrator=args.integrator)) for dt in args.dt_ladder]
+        _dt0, base, _c0 = runs[0]
+        times = (np.arange(len(base)) + 1) * 10.0
+        print(f"{args.case}: max |alpha - alpha(dt = {args.dt_ladder[0]:g} s)| rad up to")
+        print(f"{'dt s':>8} " + " ".join(f"{'<=' + str(c) + ' s':>10}" for c in marks) + "   first contact")
+        for dt, rows, c in runs[1:]:
+            d = np.max(np.abs(rows - base), axis=1)
+            cells = " ".join(f"{np.max(d[times <= m + 1e-9]):10.2e}" for m in marks)
+            print(f"{dt:8g} {cells}   {'none' if c is None else f'{c:.1f} s'}", flush=True)
+        return 0
     if any(not e > 1e-8 for e in args.eps):
         ap.error("--eps must be > 1e-8 m (below it the nudge is lost in the position's round-off)")
     t0 = time.perf_counter()
@@ -64,7 +87,6 @@ def main(argv=None) -> int:
     print(f"{args.case}: unperturbed run {time.perf_counter() - t0:.1f} s wall, first contact "
           f"{'none' if c0 is None else f'{c0:.1f} s'}")
     times = (np.arange(len(base)) + 1) * 10.0
-    marks = [c for c in CHECKPOINTS if c <= args.t_end]
     print(f"{'eps m':>8} " + " ".join(f"{'<=' + str(c) + ' s':>10}" for c in marks) + "   first contact")
     for eps in args.eps:
         rows, c = run(args.case, eps, args.t_end, args.dt)
