@@ -98,8 +98,9 @@ def implicit_form(integrator: str, h: float, h_prev: float, depth: int, q: np.nd
     the unknown enters as the small difference q_{n+1} - Q, which floating point takes
     exactly: written as cv q_{n+1} + (terms of q_n), the ~4e7 m inertial positions would
     leave a rounding error of ~1e-8 m / h in v and ~1e-8 m / h^2 in a at every step
-    (measured: generalized-alpha at dt = 0.001 s over 5 s of case C drifted 5.7e-8 rad
-    from dt = 0.0005 s that way, against 1e-9 in this form).
+    (measured, generalized-alpha on 5 s of case C: dt = 0.001 s and 0.0005 s differed by
+    1.1e-9 rad written that way, by 5.7e-8 with its coefficients collected per array, and
+    by 1.5e-13 in this form, with Newton on q_{n+1} - Q).
     """
     if integrator == "generalized_alpha":
         am, af, gamma, beta = alpha_parameters(rho)

@@ -1,10 +1,10 @@
 """Repeated launches of a Taichi kernel on fixed arguments, without Taichi's per-call dispatch.
 
 A call ``kernel(*args)`` makes Taichi re-derive the argument features, look the compiled
-kernel up and build a launch context, every time: ~25 us of Python against ~3 us for
-the launch itself at the size of the paper's cases (measured on the 2-core CI machine;
-``benchmarks/bench.py`` section *launch*).  A step of case C launches the element
-kernel once, so that dispatch was ~13 % of the run.
+kernel up and build a launch context, every time: ~33 us of Python against ~2 us for
+the launch itself at the size of the paper's cases (``benchmarks/bench.py`` section
+*launch*, 2-core VM).  A step of case C launches the element kernel once, so that
+dispatch was ~15 % of a step (C ran in 0.65 of the time without it, benchmarks/ab.py).
 
 :class:`BoundKernel` makes its first call through Taichi (which compiles the kernel or
 loads it from the offline cache), then keeps what Taichi built for it: the compiled

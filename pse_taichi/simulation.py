@@ -6,8 +6,9 @@ A step from t_n to t_{n+1} = t_n + h solves, for z = [q_{n+1}, h^2 lambda],
     h^2 [M(q) a + F_p(q, v) - F_e(q, v) - F_g(q)] + C_q^T (h^2 lambda) = 0,   C(q, t_{n+1}) = 0,
 
 with v = (cv / h) (q - Q) + V and a = (ca / h) (v - W) + A (:mod:`pse_taichi.integrators`).
-Backward Euler: cv = ca = 1, hist = -(q_n, v_n).  BDF2 (variable step, ratio w = h/h_prev):
-cv = ca and c = ((1+2w)/(1+w), -(1+w), w^2/(1+w)) on q_{n+1}, q_n, q_{n-1} and on v.
+Backward Euler: cv = ca = 1, Q = q_n, W = v_n, V = A = 0.  BDF2 (variable step, ratio
+w = h/h_prev): cv = ca and c = ((1+2w)/(1+w), -(1+w), w^2/(1+w)) on q_{n+1}, q_n, q_{n-1}
+and on v.  Newton iterates on the increment q - Q (see :meth:`Simulation._solve`).
 Generalized-alpha: see the module.  A kink of a prescribed climber trajectory (start,
 stop, a new FMU speed) is an impulse: :meth:`Simulation.velocity_jump` applies it exactly
 and restarts the integrator with short steps (dt/64) doubling back to dt; BDF2 makes its
