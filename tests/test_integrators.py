@@ -100,3 +100,19 @@ def test_matrix_kept_across_slack_taut_switches_gives_the_fresh_matrix_solution(
     assert kept.stats["factorizations"] < 0.1 * kept.stats["steps"], kept.stats
     names = [n for n in kept.names if ".alpha[" in n]
     assert max(np.max(np.abs(kept[n] - fresh[n])) for n in names) < 1e-8
+
+
+def test_small_steps_converge_to_round_off():
+    """Newton on the increment q_{n+1} - Q: at dt = 0.001 s the h^2-sized part of a step
+    (~1e-10 m) is far below the 7.5e-9 m spacing of the inertial positions, and the
+    velocities and accelerations must not see that spacing.  Written on q_{n+1} itself,
+    dt = 0.001 and 0.0005 s differed by 1.1e-9 rad after 5 s of case C (second order
+    would give ~1e-13)."""
+    from pse_taichi import Scenario, simulate
+
+    runs = [simulate(Scenario.load("C").with_overrides({"solver.t_end": 2.0, "solver.output_interval": 0.1,
+                                                        "solver.dt": dt})) for dt in (0.001, 0.0005)]
+    names = [n for n in runs[0].names if ".alpha[" in n]
+    peak = max(np.max(np.abs(runs[1][n])) for n in names)
+    assert peak > 1e-7                                  # the climbers have moved the lines
+    assert max(np.max(np.abs(runs[0][n] - runs[1][n])) for n in names) < 1e-11
