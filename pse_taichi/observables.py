@@ -6,6 +6,8 @@ u = Xdot - e pdot (SPEC 2), not through the nodal velocities.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .kernels import GAUSS_W, GAUSS_XI
@@ -20,7 +22,15 @@ def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
 
 
-def _elements(mesh: Mesh, q, v):
+def row_norms(x: np.ndarray) -> np.ndarray:
+    """|x| of each row: np.linalg.norm(x, axis=1)'s arithmetic without its conj/real copies."""
+    return np.sqrt(np.add.reduce(x * x, axis=1))
+
+
+def element_kinematics(mesh: Mesh, q, v):
+    """(a, b, l, e, u_a, u_b) of every element: node indices, unstretched length (m), dX/dp
+    and the material velocities (m/s) at its ends.  The functions below take it as ``el``
+    when one state feeds several of them (an output row)."""
     a, b = mesh.elem_nodes[:, 0], mesh.elem_nodes[:, 1]
     l = q[b, 3] - q[a, 3]
     e = (q[b, :3] - q[a, :3]) / l[:, None]
@@ -29,9 +39,9 @@ def _elements(mesh: Mesh, q, v):
     return a, b, l, e, ua, ub
 
 
-def centre_of_mass(mesh: Mesh, q, v):
+def centre_of_mass(mesh: Mesh, q, v, el=None):
     """Position (3,) m and velocity (3,) m/s of the centre of mass, and the total mass kg."""
-    a, b, l, _e, ua, ub = _elements(mesh, q, v)
+    a, b, l, _e, ua, ub = element_kinematics(mesh, q, v) if el is None else el
     me = mesh.elem_prop[:, 0] * l
     M = mesh.node_mass.sum() + me.sum()
     r = (mesh.node_mass @ q[:, :3] + me @ (0.5 * (q[a, :3] + q[b, :3]))) / M
@@ -39,13 +49,20 @@ def centre_of_mass(mesh: Mesh, q, v):
     return r, vc, M
 
 
+def _cross3(a, b) -> list:
+    """a x b of two 3-sequences of floats (the arithmetic of :func:`cross`)."""
+    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+
+
 def orbital_frame(r_cm, v_cm) -> np.ndarray:
     """Rows X_o (along-track), Y_o (orbit normal), Z_o (radial out) of the orbital frame."""
-    z = r_cm / np.linalg.norm(r_cm)
-    y = cross(r_cm, v_cm)
-    y /= np.linalg.norm(y)
-    x = cross(y, z)
-    return np.stack([x, y, z])
+    # one frame per output row: Python floats; the norms as np.linalg.norm takes them
+    # (the square root of the dot product)
+    r, vc = np.asarray(r_cm, float), np.asarray(v_cm, float)
+    z = (r / math.sqrt(r @ r)).tolist()
+    y = np.array(_cross3(r.tolist(), vc.tolist()))
+    y = (y / math.sqrt(y @ y)).tolist()
+    return np.array([_cross3(y, z), y, z])
 
 
 def libration_angles(R: np.ndarray):
@@ -108,28 +125,28 @@ def tensions(mesh: Mesh, q) -> np.ndarray:
     """Elastic axial force EA<eps> per element, N (Kelvin-Voigt part not included)."""
     a, b = mesh.elem_nodes[:, 0], mesh.elem_nodes[:, 1]
     l = q[b, 3] - q[a, 3]
-    eps = np.linalg.norm(q[b, :3] - q[a, :3], axis=1) / l - 1.0
+    eps = row_norms(q[b, :3] - q[a, :3]) / l - 1.0
     return mesh.elem_prop[:, 1] * np.maximum(eps, 0.0)
 
 
-def energy(mesh: Mesh, q, v, mu: float) -> dict:
+def energy(mesh: Mesh, q, v, mu: float, el=None) -> dict:
     """Kinetic, elastic and gravitational energy, J."""
-    a, b, l, _e, ua, ub = _elements(mesh, q, v)
+    a, b, l, _e, ua, ub = element_kinematics(mesh, q, v) if el is None else el
     rhoA, EA = mesh.elem_prop[:, 0], mesh.elem_prop[:, 1]
     kin = np.sum(rhoA * l / 6 * (np.sum(ua * ua, 1) + np.sum(ua * ub, 1) + np.sum(ub * ub, 1)))
     kin += 0.5 * np.sum(mesh.node_mass * np.sum(v[:, :3] ** 2, 1))
-    eps = np.linalg.norm(q[b, :3] - q[a, :3], axis=1) / l - 1.0
+    eps = row_norms(q[b, :3] - q[a, :3]) / l - 1.0
     el = np.sum(0.5 * EA * l * np.maximum(eps, 0.0) ** 2)
-    grav = -mu * np.sum(mesh.node_mass / np.linalg.norm(q[:, :3], axis=1))
+    grav = -mu * np.sum(mesh.node_mass / row_norms(q[:, :3]))
     for xi, w in zip(GAUSS_XI, GAUSS_W):
         r = (1 - xi) * q[a, :3] + xi * q[b, :3]
-        grav += np.sum(rhoA * l * w * (-mu / np.linalg.norm(r, axis=1)))
+        grav += np.sum(rhoA * l * w * (-mu / row_norms(r)))
     return {"kinetic": kin, "elastic": el, "gravity": grav, "total": kin + el + grav}
 
 
-def angular_momentum(mesh: Mesh, q, v) -> np.ndarray:
+def angular_momentum(mesh: Mesh, q, v, el=None) -> np.ndarray:
     """Total angular momentum about the Earth's centre (3,), kg m^2/s."""
-    a, b, l, _e, ua, ub = _elements(mesh, q, v)
+    a, b, l, _e, ua, ub = element_kinematics(mesh, q, v) if el is None else el
     me = mesh.elem_prop[:, 0] * l
     Xa, Xb = q[a, :3], q[b, :3]
     h = cross(q[:, :3], v[:, :3]).T @ mesh.node_mass

@@ -211,6 +211,7 @@ class Simulation:
         self.newton = NewtonSystem(self.mesh, self.support)
         self.contact = ContactEvaluator(self.mesh.tether_offsets)
         self._lu = None                  # factorized Newton matrix (rebuilt from _lu_point)
+        self._plan = None                # index arrays and names of outputs() for this mesh
         self._breaks = sorted({t for dr in self.drives for t in dr.breakpoints()})
 
     # ----- prescribed material coordinates ---------------------------------
@@ -604,28 +605,44 @@ class Simulation:
         names += ["separation_min", "contact"]
         return names
 
-    def outputs(self, reset_window: bool = True) -> dict[str, float]:
-        """Current outputs by name (SPEC 5).  separation_min covers every step since the last reset."""
+    def _output_plan(self):
+        """Per tether: (slice of its libration lines, alpha names, beta names, climber nodes,
+        climber names, [first, last] element, tension names), and the line end nodes of all
+        tethers; made once per mesh (outputs() runs at every output row)."""
         mesh = self.mesh
-        R, Xo = self._frame_coords()
-        ten = obs.tensions(mesh, self.q)
-        out: dict[str, float] = {}
+        if self._plan is not None and self._plan[0] is mesh:
+            return self._plan[1:]
+        tethers, a0, a1 = [], [], []
         for j in range(mesh.n_tethers):
             anchors = mesh.climber_anchor_nodes(j)
-            lines = Xo[anchors[1:]] - Xo[anchors[:-1]]
-            al, be = obs.libration_angles(lines)
-            for i, x in enumerate(al):
-                out[f"tether[{j + 1}].alpha[{i + 1}]"] = float(x)
-            for i, x in enumerate(be):
-                out[f"tether[{j + 1}].beta[{i + 1}]"] = float(x)
-            for k, n in enumerate(anchors[1:-1]):
-                out[f"tether[{j + 1}].climber[{k + 1}].position"] = float(self.q[n, 3])
+            nl = len(anchors) - 1
             els = np.flatnonzero(mesh.elem_tether == j)
-            out[f"tether[{j + 1}].tension_top"] = float(ten[els[0]])
-            out[f"tether[{j + 1}].tension_bottom"] = float(ten[els[-1]])
+            tethers.append((slice(len(a0), len(a0) + nl),
+                            [f"tether[{j + 1}].alpha[{i + 1}]" for i in range(nl)],
+                            [f"tether[{j + 1}].beta[{i + 1}]" for i in range(nl)],
+                            anchors[1:-1], [f"tether[{j + 1}].climber[{k + 1}].position" for k in range(nl - 1)],
+                            [els[0], els[-1]], [f"tether[{j + 1}].tension_top", f"tether[{j + 1}].tension_bottom"]))
+            a0 += anchors[:-1].tolist()
+            a1 += anchors[1:].tolist()
+        self._plan = (mesh, tethers, np.array(a0, int), np.array(a1, int))
+        return self._plan[1:]
+
+    def outputs(self, reset_window: bool = True) -> dict[str, float]:
+        """Current outputs by name (SPEC 5).  separation_min covers every step since the last reset."""
+        tethers, a0, a1 = self._output_plan()
+        R, Xo = self._frame_coords()
+        ten = obs.tensions(self.mesh, self.q)
+        al, be = obs.libration_angles(Xo[a1] - Xo[a0])
+        al, be, p = al.tolist(), be.tolist(), self.q[:, 3]
+        out: dict[str, float] = {}
+        for lines, n_al, n_be, cnodes, n_c, els, n_ten in tethers:
+            out.update(zip(n_al, al[lines]))
+            out.update(zip(n_be, be[lines]))
+            out.update(zip(n_c, p[cnodes].tolist()))
+            out.update(zip(n_ten, ten[els].tolist()))
         sep = self._sep_now
-        for j, s in enumerate(sep):
-            out[f"separation[{j + 1}]"] = float(s)
+        for j, s in enumerate(sep.tolist()):
+            out[f"separation[{j + 1}]"] = s
         wmin = min(self._window_sep_min, float(sep.min())) if len(sep) else math.inf
         out["separation_min"] = wmin if len(sep) else math.nan
         out["contact"] = self.contact_event is not None
@@ -634,12 +651,14 @@ class Simulation:
         return out
 
     def diagnostics(self) -> dict[str, float]:
-        e = obs.energy(self.mesh, self.q, self.v, self.mu)
-        h = obs.angular_momentum(self.mesh, self.q, self.v)
-        r, vc, _ = obs.centre_of_mass(self.mesh, self.q, self.v)
+        mesh, q, v = self.mesh, self.q, self.v
+        el = obs.element_kinematics(mesh, q, v)   # shared by the three below
+        e = obs.energy(mesh, q, v, self.mu, el)
+        h = obs.angular_momentum(mesh, q, v, el)
+        r, vc, _ = obs.centre_of_mass(mesh, q, v, el)
         return {"energy": e["total"], "energy_kinetic": e["kinetic"], "energy_elastic": e["elastic"],
                 "energy_gravity": e["gravity"], "climber_work": self.climber_work,
-                "remesh_energy": self.remesh_energy, "nodes": float(self.mesh.n_nodes),
+                "remesh_energy": self.remesh_energy, "nodes": float(mesh.n_nodes),
                 "angular_momentum_x": h[0], "angular_momentum_y": h[1], "angular_momentum_z": h[2],
                 "cm_radius": float(np.linalg.norm(r)),
                 "cm_x": r[0], "cm_y": r[1], "cm_z": r[2], "cm_vx": vc[0], "cm_vy": vc[1], "cm_vz": vc[2]}
