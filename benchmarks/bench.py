@@ -1,6 +1,6 @@
 """Benchmark suite of the PSE simulator: speed, solver profile and accuracy.
 
-    python benchmarks/bench.py            # full suite (make bench), ~8 min on 2 cores
+    python benchmarks/bench.py            # full suite (make bench), ~5 min on 2 cores
     python benchmarks/bench.py --quick    # a few minutes: shorter spans, extrapolated
 
 Sections (each can be skipped, see --help):
@@ -14,9 +14,9 @@ main     cases C and J (J: remeshing, tether contact; run on through contact wit
          the rest, from a *separate* run with timer wrappers (the timed runs are plain); the
          max |alpha| error against a converged reference of the same span
          (generalized-alpha at dt = 0.125 s; its own error estimate is its distance
-         from the same at dt = 0.25 s.  Not finer: at 0.0625 s generalized-alpha and BDF2
-         drift away from every other run, by ~1e-6 rad per 2000 s of case C, while the
-         trapezoidal rule at 0.0625 s stays within 2.1e-6 rad of this reference).
+         from the same at dt = 0.25 s.  Not finer: over a C transfer 0.125 and 0.25 s
+         are both ~7e-7 rad from 0.0625 s, the floor a near-grazing slack/taut switch
+         near its end sets; benchmarks/sensitivity.py --dt-ladder).
 settings candidate steps (generalized-alpha dt = 1, 2/3, 1/2, 1/4 s; BDF2 1/2, 1/4 s) over the
          preset span against the main reference: the table the preset
          defaults are chosen from (the fastest within 1e-5 rad).
@@ -45,6 +45,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import NamedTuple
 
 os.environ.setdefault("TI_SKIP_VERSION_CHECK", "ON")
 
@@ -294,6 +295,20 @@ def best_of(fn, min_time: float = 0.3, min_reps: int = 3, max_reps: int = 200) -
 # ----------------------------------------------------------------------------------------
 # 1. main: cases C and J, preset and paper settings
 # ----------------------------------------------------------------------------------------
+class _MainJob(NamedTuple):
+    case: str
+    label: str
+    integrator: str
+    dt: float
+    span: float
+    base: dict
+    scenario: Scenario
+    ref_dt: float
+    chk_dt: float
+    reps: int
+    runs: list            # (stepping wall, Result) of each timed run
+
+
 def bench_main(args) -> list[dict]:
     rows = []
     quick = args.quick
@@ -313,10 +328,10 @@ def bench_main(args) -> list[dict]:
                 integ, dt = preset_settings(case)
             base = {"solver.t_end": span, "solver.output_interval": dto}
             sc = case_scenario(case, {**base, "solver.integrator": integ, "solver.dt": dt})
-            jobs.append((case, label, integ, dt, span, base, sc, ref_dt, chk_dt, reps, []))
+            jobs.append(_MainJob(case, label, integ, dt, span, base, sc, ref_dt, chk_dt, reps, []))
     # the timed runs in rounds over all settings, so that a slow spell of the shared
     # machine (seen lasting ~20 s) does not fall on every run of one setting
-    for rnd in range(max(j[9] for j in jobs)):
+    for rnd in range(max(j.reps for j in jobs)):
         for case, label, integ, dt, span, base, sc, ref_dt, chk_dt, reps, runs in jobs:
             if rnd < reps:
                 log(f"[main] {case} {label}: {integ} dt={dt} over {span:g} s, timed run {rnd + 1} of {reps}")
@@ -342,9 +357,10 @@ def bench_main(args) -> list[dict]:
                      "first_remesh_time": t_remesh,
                      "before_contact": alpha_error_until(r, ref, t_contact - 1e-6),
                      "contact_time": t_contact}
-        # |chk - ref| itself, not Richardson's |chk - ref| / (2^p - 1): below ~0.1 s the
-        # runs stop converging at the integrator's order (round-off of the second
-        # differences of ~4e7 m inertial coordinates), so the estimate must not assume it
+        # |chk - ref| itself, not Richardson's |chk - ref| / (2^p - 1): at the end of a C
+        # transfer the runs at 0.25, 0.125 and 0.0625 s no longer converge at the
+        # integrator's order (a near-grazing slack/taut switch), so the estimate must not
+        # assume it
         ref_err = alpha_error(chk, ref)
         if label == "preset":
             args.ref_errors[case] = ref_err
