@@ -369,12 +369,11 @@ class Simulation:
                 self._contact_due = False
                 if check and self._apply_contact(*self.ev.contact_result()):
                     raise _ContactStop
-            if not fresh:
-                taut = (self.ev.elem_tension > 0.0).tobytes()
-                if taut != self._lu_point.taut:
-                    # an element went slack or taut: the matrix lacks that stiffness jump.
-                    # It is kept while the iteration still contracts (see below)
-                    switched = taut
+            taut = (self.ev.elem_tension > 0.0).tobytes()
+            if not fresh and taut != self._lu_point.taut:
+                # an element went slack or taut: the matrix lacks that stiffness jump.
+                # It is kept while the iteration still contracts (see below)
+                switched = taut
             res, J = ns.assemble(self.ev, q, mult, p_tgt, h2, jacobian=fresh)
             if fresh:
                 try:
@@ -383,8 +382,7 @@ class Simulation:
                     raise NewtonFailure(f"singular Newton matrix at t = {t1:.6g} s: {exc}") from None
                 self.stats["factorizations"] += 1
                 self._lu = lu
-                self._lu_point = _LUPoint(key, q.copy(), v, a, mult.copy(), p_tgt,
-                                          (self.ev.elem_tension > 0.0).tobytes())
+                self._lu_point = _LUPoint(key, q.copy(), v, a, mult.copy(), p_tgt, taut)
                 self._lu_age = 0
                 switched = None
             dz = lu.solve(-res)
@@ -593,43 +591,38 @@ class Simulation:
         return self.stop_at_contact
 
     def output_names(self) -> list[str]:
+        tethers, _a0, _a1, n_sep = self._output_plan()
         names = []
-        mesh = self.mesh
-        for j in range(mesh.n_tethers):
-            nl = len(mesh.climber_anchor_nodes(j)) - 1
-            names += [f"tether[{j + 1}].alpha[{i + 1}]" for i in range(nl)]
-            names += [f"tether[{j + 1}].beta[{i + 1}]" for i in range(nl)]
-            names += [f"tether[{j + 1}].climber[{k + 1}].position" for k in range(nl - 1)]
-            names += [f"tether[{j + 1}].tension_top", f"tether[{j + 1}].tension_bottom"]
-        names += [f"separation[{j + 1}]" for j in range(mesh.n_tethers - 1)]
-        names += ["separation_min", "contact"]
-        return names
+        for _lines, n_al, n_be, _cnodes, n_c, _els, n_ten in tethers:
+            names += n_al + n_be + n_c + n_ten
+        return names + n_sep + ["separation_min", "contact"]
 
     def _output_plan(self):
         """Per tether: (slice of its libration lines, alpha names, beta names, climber nodes,
-        climber names, [first, last] element, tension names), and the line end nodes of all
-        tethers; made once per mesh (outputs() runs at every output row)."""
-        mesh = self.mesh
-        if self._plan is not None and self._plan[0] is mesh:
-            return self._plan[1:]
-        tethers, a0, a1 = [], [], []
-        for j in range(mesh.n_tethers):
-            anchors = mesh.climber_anchor_nodes(j)
-            nl = len(anchors) - 1
-            els = np.flatnonzero(mesh.elem_tether == j)
-            tethers.append((slice(len(a0), len(a0) + nl),
-                            [f"tether[{j + 1}].alpha[{i + 1}]" for i in range(nl)],
-                            [f"tether[{j + 1}].beta[{i + 1}]" for i in range(nl)],
-                            anchors[1:-1], [f"tether[{j + 1}].climber[{k + 1}].position" for k in range(nl - 1)],
-                            [els[0], els[-1]], [f"tether[{j + 1}].tension_top", f"tether[{j + 1}].tension_bottom"]))
-            a0 += anchors[:-1].tolist()
-            a1 += anchors[1:].tolist()
-        self._plan = (mesh, tethers, np.array(a0, int), np.array(a1, int))
-        return self._plan[1:]
+        climber names, [first, last] element, tension names); the line end nodes of all
+        tethers; the separation names.  Made once per mesh (:meth:`_rebuild` drops it):
+        outputs() runs at every output row."""
+        if self._plan is None:
+            mesh = self.mesh
+            tethers, a0, a1 = [], [], []
+            for j in range(mesh.n_tethers):
+                anchors = mesh.climber_anchor_nodes(j)
+                nl = len(anchors) - 1
+                els = np.flatnonzero(mesh.elem_tether == j)
+                tethers.append((slice(len(a0), len(a0) + nl),
+                                [f"tether[{j + 1}].alpha[{i + 1}]" for i in range(nl)],
+                                [f"tether[{j + 1}].beta[{i + 1}]" for i in range(nl)],
+                                anchors[1:-1], [f"tether[{j + 1}].climber[{k + 1}].position" for k in range(nl - 1)],
+                                [els[0], els[-1]], [f"tether[{j + 1}].tension_top", f"tether[{j + 1}].tension_bottom"]))
+                a0 += anchors[:-1].tolist()
+                a1 += anchors[1:].tolist()
+            n_sep = [f"separation[{j + 1}]" for j in range(mesh.n_tethers - 1)]
+            self._plan = (tethers, np.array(a0, int), np.array(a1, int), n_sep)
+        return self._plan
 
     def outputs(self, reset_window: bool = True) -> dict[str, float]:
         """Current outputs by name (SPEC 5).  separation_min covers every step since the last reset."""
-        tethers, a0, a1 = self._output_plan()
+        tethers, a0, a1, n_sep = self._output_plan()
         R, Xo = self._frame_coords()
         ten = obs.tensions(self.mesh, self.q)
         al, be = obs.libration_angles(Xo[a1] - Xo[a0])
@@ -641,8 +634,7 @@ class Simulation:
             out.update(zip(n_c, p[cnodes].tolist()))
             out.update(zip(n_ten, ten[els].tolist()))
         sep = self._sep_now
-        for j, s in enumerate(sep.tolist()):
-            out[f"separation[{j + 1}]"] = s
+        out.update(zip(n_sep, sep.tolist()))
         wmin = min(self._window_sep_min, float(sep.min())) if len(sep) else math.inf
         out["separation_min"] = wmin if len(sep) else math.nan
         out["contact"] = self.contact_event is not None
