@@ -206,9 +206,10 @@ def _element(Xa, pa, Xb, pb, VXa, vpa, VXb, vpb, AXa, apa, AXb, apb,
 _nd1 = ti.types.ndarray(dtype=ti.f64, ndim=1)
 
 # One flat f64 buffer per model holds everything a launch reads and writes, scalars
-# included: Taichi's Python-side handling costs ~8 us per array argument (measured: 4
-# arrays 51 us, one array and 4 scalars 28 us per serial launch) and a few us per scalar,
-# which matters at a few elements.
+# included.  It was chosen when Taichi's per-call argument handling cost ~8 us per array
+# (4 arrays 51 us, one array and 4 scalars 28 us per serial launch); the bound launch
+# (launch.py) now skips that handling, and the one buffer keeps the binding to one
+# address, written in place.
 # Sections, in this order (nn nodes, ne elements, row-major):
 #   q, v, a (nn x 4 each), tangent scales sq, sv, sa (3 x 4)          written per call
 #   element inputs (ne x E_IN): node a, node b (exact as floats), rhoA, EA, eta
