@@ -28,7 +28,7 @@ from matplotlib.lines import Line2D
 
 from .observables import orbital_frame
 
-__all__ = ["plot_result", "plot_compare_alpha", "plot_geometry"]
+__all__ = ["plot_result", "plot_compare_alpha", "plot_geometry", "plot_ensemble"]
 
 DPI = 120
 _LINE_RE = re.compile(r"^tether\[(\d+)\]\.(alpha|beta)\[(\d+)\]$")
@@ -52,7 +52,10 @@ def _save(fig: Figure, path: Path) -> Path:
 
 def _time_scale(*results) -> tuple[float, str]:
     """Seconds per displayed unit and its label: hours for runs longer than 2 h."""
-    t_max = max((float(np.max(r.time)) for r in results if r is not None and len(r.time)), default=0.0)
+    return _time_unit(max((float(np.max(r.time)) for r in results if r is not None and len(r.time)), default=0.0))
+
+
+def _time_unit(t_max: float) -> tuple[float, str]:
     return (3600.0, "h") if t_max > 7200.0 else (1.0, "s")
 
 
@@ -500,4 +503,45 @@ def plot_compare_alpha(results: dict, out_path, title: str | None = None) -> Pat
         _finish_time_axis(axes[last, col], unit)
         axes[last, col].xaxis.set_tick_params(labelbottom=True)
     fig.suptitle(title or "in-plane libration angles: " + ", ".join(results), fontsize=11)
+    return _save(fig, out_path)
+
+
+def plot_ensemble(ens, out_path) -> Path:
+    """An ensemble (:mod:`pse_taichi.ensemble`): the libration line with the largest peak
+    |alpha|, for every member, one colour per time step, contacts marked; below, the spread
+    of alpha over the members against the horizon bound (log scale)."""
+    out_path = Path(out_path)
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    fig, axes = _new_figure(2, 1, width=9.0, height_per_row=3.2)
+    scale, unit = _time_unit(max(float(m["time"][-1]) for runs in ens.runs.values() for m in runs))
+    top, bottom = axes[0, 0], axes[1, 0]
+    first = next(iter(ens.runs.values()))
+    line = int(np.argmax(np.max([np.max(np.abs(m["alpha"]), axis=1) for m in first], axis=0)))
+    handles = []
+    for c, (dt, runs) in enumerate(ens.runs.items()):
+        color = _COLORS[c % 10]
+        for m in runs:
+            y = np.degrees(m["alpha"][line])
+            top.plot(m["time"] / scale, y, color=color, lw=0.7, alpha=0.6)
+            if math.isfinite(m["contact_time"]):
+                top.plot(m["contact_time"] / scale, y[-1], "x", color=color, ms=6)
+        t, s = ens.spread(dt)
+        pos = s > 0
+        bottom.semilogy(t[pos] / scale, s[pos], color=color, lw=1.2)
+        handles.append(Line2D([], [], color=color, label=f"dt = {dt:g} s ({len(runs)} members)"))
+    name = first[0]["alpha_names"][line]
+    m_ = _LINE_RE.match(name)
+    label = rf"$\alpha_{{{m_.group(3)},{m_.group(1)}}}$" if m_ else name
+    top.set_ylabel(f"{label} deg")
+    top.legend(handles=handles + [Line2D([], [], ls="", marker="x", color="k", label="first contact")],
+               fontsize=8, loc="best")
+    bottom.axhline(ens.bound, color="k", ls="--", lw=0.8)
+    bottom.text(0.01, ens.bound, f" {ens.bound:g} rad", transform=bottom.get_yaxis_transform(),
+                va="bottom", fontsize=8)
+    bottom.set_ylabel("spread of alpha, rad")
+    for ax in (top, bottom):
+        ax.grid(True, alpha=0.3)
+    _finish_time_axis(bottom, unit)
+    fig.suptitle(f"{ens.source}: ensemble of {len(ens.displacements)} runs, nudges of {ens.eps:g} m "
+                 "(spread: max over lines of the std over members)", fontsize=10)
     return _save(fig, out_path)

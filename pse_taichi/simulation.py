@@ -173,6 +173,22 @@ class Simulation:
         self._sep_now, self._last_gap = self._contact_geometry()
         self._contact_due = False        # the last step's contact check is still to be made
 
+    def nudge_climber(self, index: int, displacement) -> None:
+        """Move climber ``index``'s node by ``displacement`` (m, inertial 3-vector) before the
+        first step, in its history too: the initial-state perturbation of sensitivity and
+        ensemble studies."""
+        if self.stats["steps"]:
+            raise RuntimeError("nudge_climber: only before the first step")
+        if not 0 <= index < len(self.climbers):
+            raise ValueError(f"nudge_climber: climber {index} of {len(self.climbers)}")
+        dx = np.asarray(displacement, float)
+        if dx.shape != (3,) or not np.all(np.isfinite(dx)):
+            raise ValueError(f"nudge_climber: displacement must be 3 finite numbers, got {displacement!r}")
+        n = self.mesh.climber_node[index]
+        self.q[n, :3] += dx
+        self.q_prev[n, :3] += dx
+        self._sep_now, self._last_gap = self._contact_geometry()
+
     # ----- set-up ------------------------------------------------------------
     def _make_drives(self) -> list[ScheduleDrive]:
         """One drive per climber, limited to stay inside its two fixed neighbouring nodes
@@ -688,10 +704,14 @@ class Simulation:
 
 
 def simulate(scenario: Scenario, t_end: float | None = None, output_interval: float | None = None,
-             callback=None) -> Result:
-    """Run a scenario from its initial equilibrium; ``callback(sim)`` is called at each output."""
+             callback=None, prepare=None) -> Result:
+    """Run a scenario from its initial equilibrium; ``prepare(sim)`` is called once before
+    the first output (e.g. :meth:`Simulation.nudge_climber`), ``callback(sim)`` at each
+    output."""
     wall0 = _time.perf_counter()
     sim = Simulation(scenario)
+    if prepare is not None:
+        prepare(sim)
     d = scenario.data["solver"]
     t_end = d["t_end"] if t_end is None else t_end
     dto = d["output_interval"] if output_interval is None else output_interval

@@ -1,13 +1,16 @@
-"""Studies behind the presets and the README numbers: ``pse study cases|timestep``.
+"""Studies behind the presets and the README numbers: ``pse study cases|timestep|mesh|ensemble``.
 
 - ``cases``: run cases A-G (full transfers) and print final and peak |alpha|, minimum
   separation and first contact time; writes a CSV.
 - ``timestep``: time-step convergence of one case for both integrators against a
   reference run at a small step; the libration error and the angular-momentum drift per
   setting; it is how the preset integrator and dt were chosen.
+- ``mesh``: the paper's Table 5, climber positions between mesh refinements.
+- ``ensemble``: runs from nudged initial states (:mod:`pse_taichi.ensemble`).
 """
 from __future__ import annotations
 
+import argparse
 import csv
 import math
 import sys
@@ -16,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import ensemble
 from .scenario import Scenario
 from .simulation import Result, simulate
 
@@ -32,14 +36,27 @@ def final_alpha(result: Result) -> float:
     return max(abs(float(result[n][-1])) for n in alpha_names(result))
 
 
-def alpha_error(result: Result, reference: Result) -> float:
-    """max over lines and common output times of |alpha - alpha_ref|, rad."""
+def alpha_error_series(result: Result, reference: Result) -> np.ndarray:
+    """At each output time of ``result``: max over lines of |alpha - alpha_ref| (the
+    reference interpolated linearly to that time), rad."""
     t = result.time
-    err = 0.0
+    err = np.zeros(len(t))
     for n in alpha_names(result):
-        ref = np.interp(t, reference.time, reference[n])
-        err = max(err, float(np.max(np.abs(result[n] - ref))))
+        np.maximum(err, np.abs(result[n] - np.interp(t, reference.time, reference[n])), out=err)
     return err
+
+
+def alpha_error(result: Result, reference: Result, t_max: float = math.inf) -> float:
+    """max over lines and output times t <= t_max of |alpha - alpha_ref|, rad (NaN if none)."""
+    err = alpha_error_series(result, reference)[result.time <= t_max + 1e-9]
+    return float(err.max()) if len(err) else math.nan
+
+
+def accuracy_horizon(result: Result, reference: Result, bound: float) -> float:
+    """First output time at which ``result`` is more than ``bound`` (rad) off the
+    reference in alpha (inf if never), s."""
+    over = np.flatnonzero(alpha_error_series(result, reference) > bound)
+    return float(result.time[over[0]]) if len(over) else math.inf
 
 
 def momentum_drift(result: Result) -> float:
@@ -163,8 +180,22 @@ def _write_rows(rows, out):
         w.writerows(rows)
 
 
+def _ensemble_command(a) -> int:
+    dts = [float(x) for x in a.dts.split(",")] if a.dts else None
+    ens = ensemble.run_ensemble(a.case, a.members, a.eps, dts, a.seed, a.set, a.jobs, a.bound)
+    ensemble.print_summary(ens)
+    if a.out:
+        _write_rows(ens.member_rows(), a.out)
+        print(f"wrote {a.out}")
+    if a.plot:
+        from .plotting import plot_ensemble
+
+        print(f"wrote {plot_ensemble(ens, a.plot)}")
+    return 0
+
+
 def register(sub) -> None:
-    s = sub.add_parser("study", help="studies: case table A-G, time-step convergence")
+    s = sub.add_parser("study", help="studies: case table, time-step convergence, mesh refinement, ensembles")
     ss = s.add_subparsers(dest="study", required=True)
     c = ss.add_parser("cases", help="final/peak |alpha|, min separation, contact time for cases A-G")
     c.add_argument("--cases", default="A,B,C,D,E,F,G")
@@ -185,6 +216,20 @@ def register(sub) -> None:
     m.add_argument("--out", help="CSV file")
     m.set_defaults(func=lambda a: mesh_study([int(x) for x in a.elements.split(",")], a.t_end, a.moving,
                                              out=a.out) and 0)
+    e = ss.add_parser("ensemble", help="runs from nudged initial states: the statistics of a chaotic case (H-L)",
+                      description=ensemble.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    e.add_argument("case", help="preset name or scenario TOML file")
+    e.add_argument("--members", type=int, default=8, help="runs per time step, the first one un-nudged (default 8)")
+    e.add_argument("--eps", type=float, default=1e-6, help="nudge of the first climber's node, m (default 1e-6)")
+    e.add_argument("--dts", default=None, help="time steps, s, comma-separated; the first is the one compared "
+                                              "against (default: the scenario's)")
+    e.add_argument("--seed", type=int, default=0, help="seed of the nudge directions (default 0)")
+    e.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
+    e.add_argument("--bound", type=float, default=1e-5, help="spread of alpha that ends the horizon, rad")
+    e.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE")
+    e.add_argument("--out", help="CSV file, one row per run")
+    e.add_argument("--plot", metavar="FILE.png", help="figure of the members and the spread")
+    e.set_defaults(func=_ensemble_command)
     t.set_defaults(func=lambda a: timestep_study(a.case, a.t_end, [float(x) for x in a.dts.split(",")], a.ref_dt,
                                                  a.integrators.split(","), a.out) and 0)
 

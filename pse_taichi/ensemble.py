@@ -1,0 +1,201 @@
+"""Ensembles of runs from nudged initial states: ``pse study ensemble``.
+
+The moving-mesh cases (H-L) are chaotic: the rounding of one run already moves case J's
+libration by ~1e-3 rad within 4000 s and its first contact by thousands of seconds, for
+any time step and Newton tolerance (``benchmarks/sensitivity.py``).  One run of such a case
+is one sample; what a time step, a mesh or a design change has to preserve is the
+distribution.  An ensemble runs the scenario ``members`` times, member 0 as given and
+member k >= 1 with the first climber's node moved by ``eps`` metres in a random direction
+(seeded, so an ensemble repeats bit for bit), at one or several time steps, and reports
+per time step:
+
+- the first contact: how many members touch, and the mean, spread and range of the time;
+- peak and final |alpha| (max over libration lines, deg) and the minimum separation;
+- the spread of alpha over the members at each output time (max over lines of the
+  standard deviation, rad) and the *horizon*: the first time it exceeds ``bound``, up to
+  which one run gives the libration to ``bound``;
+- against the ensemble at the first time step: the two-sample Kolmogorov-Smirnov p-value
+  of the contact times and of the peak |alpha| (scipy.stats.ks_2samp).  A small p says
+  that the two steps sample different distributions.
+
+Members run in ``jobs`` worker processes (spawned, each with its own Taichi runtime).
+"""
+from __future__ import annotations
+
+import math
+import multiprocessing
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .scenario import Scenario, ScenarioError
+from .simulation import simulate
+
+HORIZON_BOUND = 1e-5  # rad: the libration accuracy the benchmark targets ask of one run
+
+
+def nudges(members: int, eps: float, seed: int = 0) -> np.ndarray:
+    """(members, 3) displacements, m: row 0 zero, the others of length ``eps`` in random
+    directions from ``numpy.random.default_rng(seed)``."""
+    if members < 1:
+        raise ValueError(f"an ensemble needs at least one member, got {members}")
+    if not eps > 0 or not math.isfinite(eps):
+        raise ValueError(f"eps must be a positive length (m), got {eps}")
+    d = np.random.default_rng(seed).normal(size=(members, 3))
+    d *= eps / np.linalg.norm(d, axis=1, keepdims=True)
+    d[0] = 0.0
+    return d
+
+
+def run_member(source: str, overrides, dt: float | None, displacement) -> dict:
+    """One member: the scenario ``source`` (preset or TOML path) with ``overrides``, at
+    ``dt`` (s; None: the scenario's), its first climber's node moved by ``displacement``.
+    Returns the time series of alpha and the summary numbers (picklable: a worker's
+    return value)."""
+    sc = Scenario.load(source).with_overrides(overrides)
+    if dt is not None:
+        sc = sc.with_overrides({"solver.dt": dt})
+    if not sc.climbers():
+        raise ScenarioError(f"{source}: an ensemble nudges the first climber, and there is none")
+    t0 = time.perf_counter()
+    r = simulate(sc, prepare=lambda sim: sim.nudge_climber(0, displacement))
+    names = [n for n in r.names if ".alpha[" in n]
+    alpha = np.array([r[n] for n in names])
+    ev = r.first_contact()
+    sep = r.series.get("separation_min")
+    return {"dt": sc.data["solver"]["dt"], "status": r.status, "time": r.time, "alpha_names": names,
+            "alpha": alpha, "contact_time": ev.time if ev is not None else math.nan,
+            "peak_alpha": float(np.max(np.abs(alpha))), "final_alpha": float(np.max(np.abs(alpha[:, -1]))),
+            "min_separation": float(np.nanmin(sep)) if sep is not None and len(sep) else math.nan,
+            "steps": r.stats["steps"], "wall": time.perf_counter() - t0}
+
+
+@dataclass
+class Ensemble:
+    """The members of each time step (in member order) and the nudges they started from."""
+    source: str
+    eps: float
+    seed: int
+    displacements: np.ndarray                       # (members, 3), m
+    runs: dict[float, list[dict]] = field(default_factory=dict)  # dt -> members
+    bound: float = HORIZON_BOUND
+
+    def spread(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """Output times at which every member is still running, and there the max over
+        libration lines of the standard deviation of alpha over the members, rad."""
+        runs = self.runs[dt]
+        n = min(len(m["time"]) for m in runs)
+        a = np.stack([m["alpha"][:, :n] for m in runs])        # (members, lines, times)
+        s = np.std(a, axis=0, ddof=1).max(axis=0) if len(runs) > 1 else np.zeros(n)
+        return runs[0]["time"][:n], s
+
+    def horizon(self, dt: float) -> float:
+        """First output time at which the spread exceeds ``bound`` (inf if it never does
+        while every member runs), s."""
+        t, s = self.spread(dt)
+        over = np.flatnonzero(s > self.bound)
+        return float(t[over[0]]) if len(over) else math.inf
+
+    def summary(self) -> list[dict]:
+        """One row per time step (in the order run): the statistics of the module doc."""
+        from scipy.stats import ks_2samp
+
+        rows, first = [], None
+        for dt, runs in self.runs.items():
+            ct = np.array([m["contact_time"] for m in runs])
+            touched = ct[np.isfinite(ct)]
+            peak = np.degrees([m["peak_alpha"] for m in runs])
+            final = np.degrees([m["final_alpha"] for m in runs])
+            row = {"dt": dt, "members": len(runs), "contacts": len(touched),
+                   "contact_mean_s": _mean(touched), "contact_std_s": _std(touched),
+                   "contact_min_s": float(touched.min()) if len(touched) else math.nan,
+                   "contact_max_s": float(touched.max()) if len(touched) else math.nan,
+                   "peak_alpha_mean_deg": _mean(peak), "peak_alpha_std_deg": _std(peak),
+                   "final_alpha_mean_deg": _mean(final), "final_alpha_std_deg": _std(final),
+                   "min_separation_km": float(np.nanmin([m["min_separation"] for m in runs])) / 1e3,
+                   "horizon_s": self.horizon(dt), "wall_mean_s": _mean([m["wall"] for m in runs])}
+            if first is None:
+                first = (touched, peak)
+                row["ks_p_contact"] = row["ks_p_peak_alpha"] = math.nan
+            else:
+                row["ks_p_contact"] = (float(ks_2samp(first[0], touched).pvalue)
+                                       if len(first[0]) > 1 and len(touched) > 1 else math.nan)
+                row["ks_p_peak_alpha"] = (float(ks_2samp(first[1], peak).pvalue)
+                                          if len(first[1]) > 1 and len(peak) > 1 else math.nan)
+            rows.append(row)
+        return rows
+
+    def member_rows(self) -> list[dict]:
+        """One row per (time step, member), for the CSV file."""
+        return [{"dt": dt, "member": k, "nudge_x_m": float(self.displacements[k, 0]),
+                 "nudge_y_m": float(self.displacements[k, 1]), "nudge_z_m": float(self.displacements[k, 2]),
+                 "status": m["status"], "contact_time_s": m["contact_time"],
+                 "peak_alpha_deg": math.degrees(m["peak_alpha"]), "final_alpha_deg": math.degrees(m["final_alpha"]),
+                 "min_separation_km": m["min_separation"] / 1e3, "steps": m["steps"], "wall_s": m["wall"]}
+                for dt, runs in self.runs.items() for k, m in enumerate(runs)]
+
+
+def _mean(x) -> float:
+    return float(np.mean(x)) if len(x) else math.nan
+
+
+def _std(x) -> float:
+    return float(np.std(x, ddof=1)) if len(x) > 1 else math.nan
+
+
+def run_ensemble(source: str, members: int = 8, eps: float = 1e-6, dts=None, seed: int = 0, overrides=None,
+                 jobs: int = 1, bound: float = HORIZON_BOUND, echo=print) -> Ensemble:
+    """Run the ensemble of ``members`` runs at each of ``dts`` (s; None: the scenario's
+    step) in ``jobs`` processes; see the module doc.  ``eps`` in m."""
+    base = Scenario.load(source).with_overrides(overrides)   # bad names and keys fail here, not in a worker
+    if not base.climbers():
+        raise ScenarioError(f"{source}: an ensemble nudges the first climber, and there is none")
+    if jobs < 1:
+        raise ValueError(f"jobs must be >= 1, got {jobs}")
+    dts = [base.data["solver"]["dt"]] if not dts else [float(d) for d in dts]
+    for dt in dts:
+        if not dt > 0 or not math.isfinite(dt):
+            raise ScenarioError(f"time step must be > 0 s, got {dt}")
+    disp = nudges(members, eps, seed)
+    ens = Ensemble(source, eps, seed, disp, {dt: [None] * members for dt in dts}, bound)
+    tasks = [(dt, k) for dt in dts for k in range(members)]
+    done = 0
+
+    def report(dt, k, m):
+        nonlocal done
+        done += 1
+        ens.runs[dt][k] = m
+        contact = "no contact" if math.isnan(m["contact_time"]) else f"contact at {m['contact_time']:.1f} s"
+        echo(f"[{done}/{len(tasks)}] dt = {dt:g} s, member {k}: {m['status']}, {contact}, "
+             f"peak |alpha| {math.degrees(m['peak_alpha']):.3f} deg, {m['wall']:.1f} s wall")
+
+    if jobs == 1:
+        for dt, k in tasks:
+            report(dt, k, run_member(source, overrides, dt, disp[k]))
+    else:
+        # spawn: a forked child would inherit the parent's Taichi runtime and its threads
+        with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+            futures = {pool.submit(run_member, source, overrides, dt, disp[k]): (dt, k) for dt, k in tasks}
+            for f in as_completed(futures):
+                report(*futures[f], f.result())
+    return ens
+
+
+def print_summary(ens: Ensemble, echo=print) -> None:
+    echo(f"{ens.source}: {len(ens.displacements)} members, nudge {ens.eps:g} m (seed {ens.seed}); "
+         f"horizon = first time the spread of alpha over the members exceeds {ens.bound:g} rad")
+    echo(f"{'dt s':>7s} {'contacts':>8s} {'contact t mean +- std s':>24s} {'[min, max] s':>18s} "
+         f"{'peak|alpha| deg':>16s} {'final|alpha| deg':>17s} {'min sep km':>10s} {'horizon s':>9s} "
+         f"{'KS p: contact':>13s} {'peak':>6s}")
+
+    def pm(m, s, f):
+        return f"{m:{f}} +- {s:{f}}" if math.isfinite(m) else "-"
+
+    for r in ens.summary():
+        rng = f"[{r['contact_min_s']:.0f}, {r['contact_max_s']:.0f}]" if r["contacts"] else "-"
+        echo(f"{r['dt']:7g} {r['contacts']:4d}/{r['members']:<3d} {pm(r['contact_mean_s'], r['contact_std_s'], '.0f'):>24s} "
+             f"{rng:>18s} {pm(r['peak_alpha_mean_deg'], r['peak_alpha_std_deg'], '.3f'):>16s} "
+             f"{pm(r['final_alpha_mean_deg'], r['final_alpha_std_deg'], '.3f'):>17s} {r['min_separation_km']:10.3f} "
+             f"{r['horizon_s']:9.0f} {r['ks_p_contact']:13.3f} {r['ks_p_peak_alpha']:6.3f}")

@@ -1,0 +1,86 @@
+"""Ensembles from nudged initial states (pse_taichi.ensemble): the nudge, determinism
+across worker processes, and the finding they exist for: case J's libration is chaotic
+(its spread grows by orders of magnitude in 1000 s), case C's is not."""
+import csv
+import math
+
+import numpy as np
+import pytest
+
+from pse_taichi import Scenario, ScenarioError, Simulation, simulate
+from pse_taichi.cli import main
+from pse_taichi.ensemble import nudges, run_ensemble
+
+QUIET = dict(echo=lambda *a: None)
+
+
+def test_nudges_are_seeded_and_of_length_eps():
+    d = nudges(5, 1e-6, seed=3)
+    assert d.shape == (5, 3)
+    np.testing.assert_array_equal(d[0], 0.0)
+    np.testing.assert_allclose(np.linalg.norm(d[1:], axis=1), 1e-6, rtol=1e-12)
+    np.testing.assert_array_equal(d, nudges(5, 1e-6, seed=3))
+    assert not np.array_equal(d, nudges(5, 1e-6, seed=4))
+    for bad in ((0, 1e-6), (3, 0.0), (3, -1.0), (3, math.nan)):
+        with pytest.raises(ValueError):
+            nudges(*bad)
+
+
+def test_nudge_climber_moves_the_node_and_only_before_the_first_step():
+    sim = Simulation(Scenario.load("C").with_overrides({"solver.t_end": 10.0}))
+    n = sim.mesh.climber_node[1]
+    before = sim.q[n, :3].copy()
+    sim.nudge_climber(1, (0.0, 2e-3, 0.0))
+    np.testing.assert_allclose(sim.q[n, :3] - before, [0.0, 2e-3, 0.0], rtol=0, atol=1e-8)
+    with pytest.raises(ValueError):
+        sim.nudge_climber(5, (0.0, 0.0, 0.0))
+    with pytest.raises(ValueError):
+        sim.nudge_climber(0, (1.0, 2.0))
+    sim.advance(1.0)
+    with pytest.raises(RuntimeError):
+        sim.nudge_climber(0, (1e-6, 0.0, 0.0))
+
+
+def test_member_zero_is_the_plain_run_and_workers_repeat_it_bit_for_bit():
+    over = {"solver.t_end": 60.0, "solver.output_interval": 10.0}
+    serial = run_ensemble("C", 2, 1e-3, overrides=over, **QUIET)
+    parallel = run_ensemble("C", 2, 1e-3, overrides=over, jobs=2, **QUIET)
+    plain = simulate(Scenario.load("C").with_overrides(over))
+    (dt, runs), = serial.runs.items()
+    np.testing.assert_array_equal(runs[0]["alpha"], np.array([plain[n] for n in runs[0]["alpha_names"]]))
+    for a, b in zip(runs, parallel.runs[dt]):
+        np.testing.assert_array_equal(a["alpha"], b["alpha"])
+    # the nudged member differs (a 1 mm nudge moves alpha by ~1e-8 rad, far above round-off)
+    assert np.max(np.abs(runs[1]["alpha"] - runs[0]["alpha"])) > 1e-10
+
+
+def test_j_is_chaotic_and_c_is_not():
+    """Spread of alpha over 3 members nudged by 1 mm: case J's grows by orders of magnitude
+    from 1000 to 2000 s (its lower elements go slack and taut), case C's does not grow
+    (measured: J x470, C x0.45)."""
+    growth = {}
+    for case in ("C", "J"):
+        ens = run_ensemble(case, 3, 1e-3, overrides={"solver.t_end": 2000.0, "contact.stop": False}, **QUIET)
+        t, s = ens.spread(next(iter(ens.runs)))
+        growth[case] = s[np.searchsorted(t, 2000.0)] / s[np.searchsorted(t, 1000.0)]
+    assert growth["J"] > 50.0, growth
+    assert growth["C"] < 5.0, growth
+
+
+def test_ensemble_command_writes_rows_and_rejects_bad_input(tmp_path, capsys):
+    out = tmp_path / "e.csv"
+    rc = main(["study", "ensemble", "C", "--members", "2", "--dts", "1,2", "--set", "solver.t_end=40",
+               "--out", str(out), "--plot", str(tmp_path / "e.png")])
+    assert rc == 0
+    rows = list(csv.DictReader(out.open()))
+    assert [(float(r["dt"]), int(r["member"])) for r in rows] == [(1.0, 0), (1.0, 1), (2.0, 0), (2.0, 1)]
+    assert float(rows[0]["nudge_x_m"]) == 0.0 and rows[0]["status"] == "completed"
+    assert (tmp_path / "e.png").stat().st_size > 10_000
+    text = capsys.readouterr().out
+    assert "horizon" in text and "KS p" in text
+    with pytest.raises(ScenarioError):
+        run_ensemble("no-such-case", 2, **QUIET)
+    with pytest.raises(ScenarioError):
+        run_ensemble("C", 2, dts=[0.0], **QUIET)
+    with pytest.raises(ValueError):
+        run_ensemble("C", 2, jobs=0, **QUIET)
