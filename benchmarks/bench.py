@@ -63,7 +63,7 @@ from pse_taichi import element_numpy as _ref  # noqa: E402
 from pse_taichi import kernels as _kernels  # noqa: E402
 from pse_taichi.launch import BoundKernel  # noqa: E402
 from pse_taichi import simulation as _simulation  # noqa: E402
-from pse_taichi.studies import alpha_error  # noqa: E402
+from pse_taichi.studies import accuracy_horizon, alpha_error  # noqa: E402
 
 FULL_SPAN = 16000.0  # s, the full transfer (climbers 800 km at 50 m/s)
 
@@ -249,19 +249,6 @@ def preset_settings(case: str) -> tuple[str, float]:
     return solver["integrator"], solver["dt"]
 
 
-def alpha_error_until(result, reference, t_max: float) -> float:
-    """alpha_error restricted to output times t <= t_max (NaN if none)."""
-    keep = result.time <= t_max + 1e-9
-    if not keep.any():
-        return math.nan
-    err = 0.0
-    for n in result.names:
-        if ".alpha[" in n:
-            ref = np.interp(result.time[keep], reference.time, reference[n])
-            err = max(err, float(np.max(np.abs(result[n][keep] - ref))))
-    return err
-
-
 def first_event_time(result, kinds) -> float:
     return next((e.time for e in result.events if e.kind in kinds), math.inf)
 
@@ -352,11 +339,14 @@ def bench_main(args) -> list[dict]:
             args.refs[case] = (ref, span)
         t_contact = first_event_time(ref, ("contact",))
         t_remesh = first_event_time(ref, ("divide", "merge"))
-        err_split = {"first_3_4_span": alpha_error_until(r, ref, 0.75 * span),
-                     "before_first_remesh": alpha_error_until(r, ref, t_remesh - 1e-6),
+        err_split = {"first_3_4_span": alpha_error(r, ref, 0.75 * span),
+                     "before_first_remesh": alpha_error(r, ref, t_remesh - 1e-6),
                      "first_remesh_time": t_remesh,
-                     "before_contact": alpha_error_until(r, ref, t_contact - 1e-6),
-                     "contact_time": t_contact}
+                     "before_contact": alpha_error(r, ref, t_contact - 1e-6),
+                     "contact_time": t_contact,
+                     # how long the run, and the reference's own check, stay within the bound
+                     "horizon_run": accuracy_horizon(r, ref, ACCURACY_BOUND),
+                     "horizon_check": accuracy_horizon(chk, ref, ACCURACY_BOUND)}
         # |chk - ref| itself, not Richardson's |chk - ref| / (2^p - 1): at the end of a C
         # transfer the runs at 0.25, 0.125 and 0.0625 s no longer converge at the
         # integrator's order (a near-grazing slack/taut switch), so the estimate must not
@@ -462,7 +452,7 @@ def bench_order(args) -> list[dict]:
         for dt in dts:
             log(f"[order] {case}: euler dt={dt} over {span:g} s")
             r = simulate(case_scenario(case, {**base, "solver.integrator": "euler", "solver.dt": dt}))
-            errs[dt] = (alpha_error(r, ref), alpha_error_until(r, ref, t_early))
+            errs[dt] = (alpha_error(r, ref), alpha_error(r, ref, t_early))
             rows.append({"case": case, "span": span, "t_early": t_early, "integrator": "euler", "dt": dt,
                          "alpha_error": errs[dt][0], "alpha_error_early": errs[dt][1],
                          "stepping_wall": r.stats["wall_time"] - r.stats["setup_time"], "steps": r.stats["steps"],
@@ -502,6 +492,13 @@ def print_order(rows, echo=print):
                  f"{r['stepping_wall']:10.2f} {r['newton_per_step']:11.3f}")
 
 
+def _fmt_horizon(split: dict) -> str:
+    """'run / check' horizons of an accuracy split ('-' in results written before them)."""
+    if "horizon_run" not in split:
+        return "-"
+    return " / ".join(format(split[k], ".0f") for k in ("horizon_run", "horizon_check"))
+
+
 def print_main(rows, echo=print):
     echo("")
     echo("Main: wall time, real-time factor (simulated s / stepping wall s), Newton iterations, accuracy")
@@ -518,10 +515,12 @@ def print_main(rows, echo=print):
              f"{r['alpha_error']:15.3e} {r['reference']['integrator'] + ' dt=' + format(r['reference']['dt'], 'g'):>16s}")
     echo("")
     echo("Accuracy detail: max|dalpha| (rad) over the whole span, its first 3/4, before the reference's first "
-         "remesh event and before its first contact; reference self-error ~ |ref(2 dt_ref) - ref(dt_ref)|")
+         "remesh event and before its first contact; reference self-error ~ |ref(2 dt_ref) - ref(dt_ref)|;")
+    echo(f"  within {ACCURACY_BOUND:g}: until when the run and ref(2 dt_ref) stay within the bound of the reference "
+         "(s; inf = the whole span)")
     hdr = (f"{'case':4s} {'settings':16s} {'whole span':>11s} {'t<=3/4 span':>11s} {'pre-remesh':>11s} {'(t remesh)':>10s} "
            f"{'pre-contact':>11s} {'(t contact)':>11s} {'ref self-err':>12s} {'peak|alpha|':>11s} "
-           f"{'contact t: run / ref / ref(2dt)':>32s}")
+           f"{'contact t: run / ref / ref(2dt)':>32s} {'within: run / ref(2dt)':>22s}")
     echo_header(echo, hdr)
     for r in rows:
         e = r["alpha_error_split"]
@@ -531,7 +530,8 @@ def print_main(rows, echo=print):
              f"{e['before_first_remesh']:11.3e} "
              f"{e['first_remesh_time']:10.1f} {e['before_contact']:11.3e} {e['contact_time']:11.1f} "
              f"{r['reference']['self_error_estimate']:12.2e} {r['peak_alpha']:11.4f} "
-             f"{' / '.join(format(x, '.1f') if math.isfinite(x) else 'none' for x in ct.values()):>32s}")
+             f"{' / '.join(format(x, '.1f') if math.isfinite(x) else 'none' for x in ct.values()):>32s} "
+             f"{_fmt_horizon(e):>22s}")
     echo("")
     echo("Profile (separate run with timer wrappers; exclusive times, % of the stepping wall)")
     hdr = (f"{'case':4s} {'settings':16s} {'kernel':>7s} {'assembly':>8s} {'linear':>7s} {'(factor':>8s} "
