@@ -14,9 +14,10 @@ per time step:
 - the spread of alpha over the members at each output time (max over lines of the
   standard deviation, rad) and the *horizon*: the first time it exceeds ``bound``, up to
   which one run gives the libration to ``bound``;
-- against the ensemble at the first time step: the two-sample Kolmogorov-Smirnov p-value
-  of the contact times and of the peak |alpha| (scipy.stats.ks_2samp).  A small p says
-  that the two steps sample different distributions.
+- against the ensemble at the first time step: Fisher's exact p-value of the number of
+  members that touch (scipy.stats.fisher_exact), and the two-sample Kolmogorov-Smirnov
+  p-values of the contact times and of the peak |alpha| (scipy.stats.ks_2samp).  A small
+  p says that the two steps sample different distributions.
 
 Members run in ``jobs`` worker processes (spawned, each with its own Taichi runtime).
 """
@@ -100,7 +101,7 @@ class Ensemble:
 
     def summary(self) -> list[dict]:
         """One row per time step (in the order run): the statistics of the module doc."""
-        from scipy.stats import ks_2samp
+        from scipy.stats import fisher_exact, ks_2samp
 
         rows, first = [], None
         for dt, runs in self.runs.items():
@@ -118,8 +119,10 @@ class Ensemble:
                    "horizon_s": self.horizon(dt), "wall_mean_s": _mean([m["wall"] for m in runs])}
             if first is None:
                 first = (touched, peak)
-                row["ks_p_contact"] = row["ks_p_peak_alpha"] = math.nan
+                row["fisher_p_contacts"] = row["ks_p_contact"] = row["ks_p_peak_alpha"] = math.nan
             else:
+                n0, k0 = len(first[1]), len(first[0])
+                row["fisher_p_contacts"] = float(fisher_exact([[k0, n0 - k0], [len(touched), len(runs) - len(touched)]]).pvalue)
                 row["ks_p_contact"] = (float(ks_2samp(first[0], touched).pvalue)
                                        if len(first[0]) > 1 and len(touched) > 1 else math.nan)
                 row["ks_p_peak_alpha"] = (float(ks_2samp(first[1], peak).pvalue)
@@ -188,7 +191,7 @@ def print_summary(ens: Ensemble, echo=print) -> None:
          f"horizon = first time the spread of alpha over the members exceeds {ens.bound:g} rad")
     echo(f"{'dt s':>7s} {'contacts':>8s} {'contact t mean +- std s':>24s} {'[min, max] s':>18s} "
          f"{'peak|alpha| deg':>16s} {'final|alpha| deg':>17s} {'min sep km':>10s} {'horizon s':>9s} "
-         f"{'KS p: contact':>13s} {'peak':>6s}")
+         f"{'p: contacts':>11s} {'KS contact t':>12s} {'KS peak':>7s}")
 
     def pm(m, s, f):
         return f"{m:{f}} +- {s:{f}}" if math.isfinite(m) else "-"
@@ -198,4 +201,4 @@ def print_summary(ens: Ensemble, echo=print) -> None:
         echo(f"{r['dt']:7g} {r['contacts']:4d}/{r['members']:<3d} {pm(r['contact_mean_s'], r['contact_std_s'], '.0f'):>24s} "
              f"{rng:>18s} {pm(r['peak_alpha_mean_deg'], r['peak_alpha_std_deg'], '.3f'):>16s} "
              f"{pm(r['final_alpha_mean_deg'], r['final_alpha_std_deg'], '.3f'):>17s} {r['min_separation_km']:10.3f} "
-             f"{r['horizon_s']:9.0f} {r['ks_p_contact']:13.3f} {r['ks_p_peak_alpha']:6.3f}")
+             f"{r['horizon_s']:9.0f} {r['fisher_p_contacts']:11.3f} {r['ks_p_contact']:12.3f} {r['ks_p_peak_alpha']:7.3f}")

@@ -9,7 +9,7 @@ import pytest
 
 from pse_taichi import Scenario, ScenarioError, Simulation, simulate
 from pse_taichi.cli import main
-from pse_taichi.ensemble import nudges, run_ensemble
+from pse_taichi.ensemble import Ensemble, nudges, run_ensemble
 
 QUIET = dict(echo=lambda *a: None)
 
@@ -77,10 +77,36 @@ def test_ensemble_command_writes_rows_and_rejects_bad_input(tmp_path, capsys):
     assert float(rows[0]["nudge_x_m"]) == 0.0 and rows[0]["status"] == "completed"
     assert (tmp_path / "e.png").stat().st_size > 10_000
     text = capsys.readouterr().out
-    assert "horizon" in text and "KS p" in text
+    assert "horizon" in text and "p: contacts" in text and "KS peak" in text
     with pytest.raises(ScenarioError):
         run_ensemble("no-such-case", 2, **QUIET)
     with pytest.raises(ScenarioError):
         run_ensemble("C", 2, dts=[0.0], **QUIET)
     with pytest.raises(ValueError):
         run_ensemble("C", 2, jobs=0, **QUIET)
+
+
+def _member(t, alpha, contact=math.nan):
+    a = np.atleast_2d(alpha)
+    return {"time": t, "alpha": a, "alpha_names": [f"tether[1].alpha[{i + 1}]" for i in range(len(a))],
+            "contact_time": contact, "peak_alpha": float(np.max(np.abs(a))), "final_alpha": float(np.max(np.abs(a[:, -1]))),
+            "min_separation": 1e4, "status": "contact" if math.isfinite(contact) else "completed", "steps": 1, "wall": 0.0}
+
+
+def test_spread_horizon_and_statistics_of_a_made_up_ensemble():
+    """Known answers: members that part as 1e-7 * 10**(t/100) cross 1e-5 rad at t = 185 s;
+    the spread only covers the times every member reaches; the contact counts and times."""
+    t = np.arange(0.0, 401.0, 10.0)
+    part = 1e-7 * 10.0 ** (t / 100.0)
+    runs = [_member(t, 0.1 + part), _member(t, 0.1 - part), _member(t[:31], 0.1 + 0 * t[:31], contact=300.0)]
+    ens = Ensemble("made-up", 1e-6, 0, np.zeros((3, 3)), {0.5: runs, 0.25: runs[:2]})
+    times, s = ens.spread(0.25)
+    np.testing.assert_allclose(s, np.sqrt(2.0) * part, rtol=1e-8)   # std (ddof=1) of 0.1 +- part
+    assert ens.horizon(0.25) == 190.0                      # sqrt(2) 1e-7 10^(t/100) > 1e-5 from t = 185 s
+    times, s = ens.spread(0.5)
+    assert times[-1] == 300.0 and len(s) == 31                            # the third member stops at 300 s
+    rows = {r["dt"]: r for r in ens.summary()}
+    assert rows[0.5]["contacts"] == 1 and rows[0.5]["contact_mean_s"] == 300.0
+    assert rows[0.25]["contacts"] == 0 and math.isnan(rows[0.25]["contact_mean_s"])
+    assert math.isnan(rows[0.5]["fisher_p_contacts"]) and rows[0.25]["fisher_p_contacts"] == pytest.approx(1.0)
+    assert rows[0.5]["peak_alpha_mean_deg"] == pytest.approx(np.degrees(np.mean([0.1 + part[-1], 0.1, 0.1])), rel=1e-5)
