@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from . import ensemble
-from .scenario import Scenario
+from .scenario import Scenario, ScenarioError
 from .simulation import Result, simulate
 
 
@@ -66,10 +66,10 @@ def momentum_drift(result: Result) -> float:
 
 def cases_table(cases=("A", "B", "C", "D", "E", "F", "G"), overrides=None, out=None, echo=print):
     rows = []
+    scenarios = [Scenario.load(c).with_overrides(overrides) for c in cases]  # bad names fail before any run
     echo(f"{'case':5s} {'status':9s} {'final|alpha| deg':>17s} {'peak|alpha| deg':>16s} "
          f"{'min sep km':>11s} {'contact s':>10s} {'wall s':>7s}")
-    for c in cases:
-        sc = Scenario.load(c).with_overrides(overrides)
+    for c, sc in zip(cases, scenarios):
         t0 = time.perf_counter()
         r = simulate(sc)
         wall = time.perf_counter() - t0
@@ -180,9 +180,32 @@ def _write_rows(rows, out):
         w.writerows(rows)
 
 
+def _list_of(kind):
+    """argparse type: a comma-separated list of ``kind`` (float or int)."""
+    def parse(text: str) -> list:
+        try:
+            return [kind(x) for x in text.split(",")]
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected comma-separated {kind.__name__}s, got {text!r}") from None
+    return parse
+
+
+def _guarded(fn):
+    """A study command that reports bad input (unknown case, bad key or value) as one
+    line and exit code 2, as ``pse run`` does, instead of a traceback."""
+    def run(a) -> int:
+        from .cli import EXIT_USAGE
+
+        try:
+            return fn(a)
+        except (ScenarioError, ValueError) as exc:
+            print(f"pse study {a.study}: error: {exc}", file=sys.stderr)
+            return EXIT_USAGE
+    return run
+
+
 def _ensemble_command(a) -> int:
-    dts = [float(x) for x in a.dts.split(",")] if a.dts else None
-    ens = ensemble.run_ensemble(a.case, a.members, a.eps, dts, a.seed, a.set, a.jobs, a.bound)
+    ens = ensemble.run_ensemble(a.case, a.members, a.eps, a.dts, a.seed, a.set, a.jobs, a.bound)
     ensemble.print_summary(ens)
     if a.out:
         _write_rows(ens.member_rows(), a.out)
@@ -201,27 +224,26 @@ def register(sub) -> None:
     c.add_argument("--cases", default="A,B,C,D,E,F,G")
     c.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE")
     c.add_argument("--out", help="CSV file")
-    c.set_defaults(func=lambda a: cases_table(a.cases.split(","), a.set, a.out) and 0)
+    c.set_defaults(func=_guarded(lambda a: cases_table(a.cases.split(","), a.set, a.out) and 0))
     t = ss.add_parser("timestep", help="time-step convergence of the integrators against a fine reference")
     t.add_argument("--case", default="C")
     t.add_argument("--t-end", type=float, default=16000.0)
-    t.add_argument("--dts", default="8,4,2,1")
+    t.add_argument("--dts", type=_list_of(float), default=[8.0, 4.0, 2.0, 1.0])
     t.add_argument("--ref-dt", type=float, default=0.25)
     t.add_argument("--integrators", default="generalized_alpha,bdf2,euler")
     t.add_argument("--out", help="CSV file")
     m = ss.add_parser("mesh", help="paper Table 5: climber-position ratio R between mesh refinements")
-    m.add_argument("--elements", default="2,4,6,8,12", help="elements per tether")
+    m.add_argument("--elements", type=_list_of(int), default=[2, 4, 6, 8, 12], help="elements per tether")
     m.add_argument("--t-end", type=float, default=100.0)
     m.add_argument("--moving", action="store_true", help="climbers move as in case C (default: at rest)")
     m.add_argument("--out", help="CSV file")
-    m.set_defaults(func=lambda a: mesh_study([int(x) for x in a.elements.split(",")], a.t_end, a.moving,
-                                             out=a.out) and 0)
+    m.set_defaults(func=_guarded(lambda a: mesh_study(a.elements, a.t_end, a.moving, out=a.out) and 0))
     e = ss.add_parser("ensemble", help="runs from nudged initial states: the statistics of a chaotic case (H-L)",
                       description=ensemble.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     e.add_argument("case", help="preset name or scenario TOML file")
     e.add_argument("--members", type=int, default=8, help="runs per time step, the first one un-nudged (default 8)")
     e.add_argument("--eps", type=float, default=1e-6, help="nudge of the first climber's node, m (default 1e-6)")
-    e.add_argument("--dts", default=None, help="time steps, s, comma-separated; the first is the one compared "
+    e.add_argument("--dts", type=_list_of(float), default=None, help="time steps, s, comma-separated; the first is the one compared "
                                               "against (default: the scenario's)")
     e.add_argument("--seed", type=int, default=0, help="seed of the nudge directions (default 0)")
     e.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
@@ -229,9 +251,9 @@ def register(sub) -> None:
     e.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE")
     e.add_argument("--out", help="CSV file, one row per run")
     e.add_argument("--plot", metavar="FILE.png", help="figure of the members and the spread")
-    e.set_defaults(func=_ensemble_command)
-    t.set_defaults(func=lambda a: timestep_study(a.case, a.t_end, [float(x) for x in a.dts.split(",")], a.ref_dt,
-                                                 a.integrators.split(","), a.out) and 0)
+    e.set_defaults(func=_guarded(_ensemble_command))
+    t.set_defaults(func=_guarded(lambda a: timestep_study(a.case, a.t_end, a.dts, a.ref_dt,
+                                                          a.integrators.split(","), a.out) and 0))
 
 
 if __name__ == "__main__":  # pragma: no cover

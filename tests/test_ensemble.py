@@ -78,6 +78,15 @@ def test_ensemble_command_writes_rows_and_rejects_bad_input(tmp_path, capsys):
     assert (tmp_path / "e.png").stat().st_size > 10_000
     text = capsys.readouterr().out
     assert "horizon" in text and "p: contacts" in text and "KS peak" in text
+    # the command line: one line on stderr and exit code 2, no traceback
+    assert main(["study", "ensemble", "no-such-case"]) == 2
+    assert main(["study", "ensemble", "C", "--members", "0"]) == 2
+    err = capsys.readouterr().err
+    assert "pse study ensemble: error: no preset or file named 'no-such-case'" in err
+    assert "at least one member" in err and "Traceback" not in err
+    with pytest.raises(SystemExit) as exc:
+        main(["study", "ensemble", "C", "--dts", "0.5,x"])
+    assert exc.value.code == 2 and "comma-separated floats" in capsys.readouterr().err
     with pytest.raises(ScenarioError):
         run_ensemble("no-such-case", 2, **QUIET)
     with pytest.raises(ScenarioError):
