@@ -6,7 +6,7 @@ climber work (int -lambda_c pdot_c dt) and the energy the remeshing events chang
 
 The case's mesh is refined to ``--elements`` per tether with its standard lengths L_s
 scaled by the same factor (J: 128.5 / 153.5 km at 8 elements).  Prints, per setting, the
-largest |E - E0|, the climber work and remeshing energy at the end, and the imbalance
+largest |E - E0|, E - E0, the climber work and the remeshing energy at the end, and the imbalance
 (E - E0) - W - E_remesh (its largest value, also as a share of the largest |E - E0|).  An
 imbalance that shrinks with the step is the step's, not the model's.
 """
@@ -49,7 +49,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     base = refined(args.case, args.elements)
     print(f"{args.case}, {args.elements} elements per tether, {args.t_end:g} s")
-    print(f"{'settings':24s} {'max|E-E0| J':>12s} {'work W J':>11s} {'remesh J':>10s} {'max imbalance J':>15s} "
+    print(f"{'settings':24s} {'max|E-E0| J':>12s} {'E-E0 end J':>11s} {'W end J':>11s} {'remesh J':>10s} {'max imbalance J':>15s} "
           f"{'share':>7s} {'merges':>6s} {'wall s':>6s}")
     for setting in args.settings:
         integ, _, dt = setting.partition(":")
@@ -60,7 +60,7 @@ def main(argv=None) -> int:
         de = np.max(np.abs(e - e[0]))
         bal = np.max(np.abs((e - e[0]) - w - rem))
         merges = sum(ev.kind == "merge" for ev in r.events)
-        print(f"{integ + ' dt=' + dt:24s} {de:12.4e} {w[-1]:11.4e} {rem[-1]:10.3e} {bal:15.4e} "
+        print(f"{integ + ' dt=' + dt:24s} {de:12.4e} {e[-1] - e[0]:11.4e} {w[-1]:11.4e} {rem[-1]:10.3e} {bal:15.4e} "
               f"{100 * bal / de:6.1f}% {merges:6d} {time.perf_counter() - t0:6.0f}", flush=True)
     return 0
 
