@@ -2,8 +2,10 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
+import warnings
 from pathlib import Path
 
 EXIT_OK, EXIT_USAGE, EXIT_FAILED = 0, 2, 3
@@ -50,7 +52,9 @@ def cmd_run(args) -> int:
             bar.set_postfix_str(f"{sim.t / el if el > 0 else 0:.0f}x real time, {sim.stats['steps']} steps")
 
     try:
-        result = simulate(sc, callback=on_output)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", RuntimeWarning)
+            result = simulate(sc, callback=on_output)
     except ScenarioError as exc:
         if bar is not None:
             bar.close()
@@ -58,6 +62,8 @@ def cmd_run(args) -> int:
         return EXIT_USAGE
     if bar is not None:
         bar.close()
+    for w in caught:  # after the bar, as one line each
+        print(f"pse run: warning: {w.message}", file=sys.stderr)
     for out in args.out:
         write_result(result, out)
     if args.plot:
@@ -77,6 +83,7 @@ def cmd_run(args) -> int:
           f"{st['wall_time']:.2f} s wall ({st['simulated_time'] / max(st['wall_time'], 1e-9):.0f}x real time), "
           f"{st['steps']} steps, {st['newton_iterations'] / max(st['steps'], 1):.2f} Newton it/step"
           + (f"; first contact at t = {c.time:.1f} s" if c else "")
+          + (f"; energy balance {100 * st['energy_imbalance']:.3g} %" if math.isfinite(st["energy_imbalance"]) else "")
           + "".join(f"; wrote {o}" for o in args.out))
     return EXIT_OK if result.status != "failed" else EXIT_FAILED
 

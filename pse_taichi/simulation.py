@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 import time as _time
+import warnings
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -703,6 +704,23 @@ class Simulation:
         self.stats = dict(s["stats"])
 
 
+# The presets balance their energy to <= 0.13 % of the energy change (the moving-mesh cases;
+# <= 0.004 % for A-G); J at 128 elements per tether and dt = 0.5 s is off by 13 %.
+ENERGY_BALANCE_WARNING = 0.01
+
+
+def energy_imbalance(diagnostics: dict) -> float:
+    """max |(E - E0) - W - E_remesh| over the output rows as a share of the larger of max
+    |E - E0| and max |W| (W the climber work); NaN when the climbers do no work (then the
+    balance only restates the integrator's drift).  Kelvin-Voigt damping dissipates
+    energy that this does not count."""
+    e, w, rem = diagnostics["energy"], diagnostics["climber_work"], diagnostics["remesh_energy"]
+    scale = max(float(np.max(np.abs(e - e[0]))), float(np.max(np.abs(w))))
+    if not np.any(w):
+        return math.nan
+    return float(np.max(np.abs((e - e[0]) - w - rem))) / scale
+
+
 def simulate(scenario: Scenario, t_end: float | None = None, output_interval: float | None = None,
              callback=None, prepare=None) -> Result:
     """Run a scenario from its initial equilibrium; ``prepare(sim)`` is called once before
@@ -760,5 +778,10 @@ def simulate(scenario: Scenario, t_end: float | None = None, output_interval: fl
     snapshots = {"snap_time": np.array(times), "snap_offsets": offsets}
     for k in snaps[0]:
         snapshots[k] = np.concatenate([s[k] for s in snaps])
+    stats["energy_imbalance"] = share = energy_imbalance(diagnostics)
+    if share > ENERGY_BALANCE_WARNING and scenario.data["tether"]["damping"] == 0.0:
+        warnings.warn(f"{scenario.name}: the energy balance is off by {share:.1%} of the energy change "
+                      f"(E - E0 against the climber work and the remeshing): {sim.integrator} at dt = {sim.dt:g} s "
+                      "does not resolve this run; compare with a smaller step", RuntimeWarning, stacklevel=2)
     return Result(scenario, names, np.array(times), series, diagnostics, snapshots, sim.events,
                   status, message, stats)

@@ -11,6 +11,10 @@ import pytest
 
 from pse_taichi import Scenario, Simulation, simulate
 
+# the coarse steps and Backward Euler runs here are meant not to resolve the motion; that
+# their energy does not balance (the run's RuntimeWarning) is expected
+pytestmark = pytest.mark.filterwarnings("ignore:.*energy balance is off:RuntimeWarning")
+
 
 def drift_H(integrator, dt, t_end):
     r = simulate(Scenario.load("C").with_overrides(
@@ -66,3 +70,15 @@ def test_energy_balance_with_moving_climbers():
     dW = W[-1] - W[1]
     assert abs(dE) > 1e6       # the drive does real work (J)
     assert abs(dE - dW) < 1e-4 * abs(dE)
+
+
+@pytest.mark.parametrize("case", ["C", "J"])
+def test_presets_balance_their_energy_and_do_not_warn(case, recwarn):
+    """Over 3000 s (J: remeshing, slack elements) the balance stays far inside the 1 %
+    at which a run warns (measured over full transfers: C 0.002 %, J 0.12 %)."""
+    r = simulate(Scenario.load(case).with_overrides({"solver.t_end": 3000.0, "solver.output_interval": 50.0}))
+    assert 0.0 < r.stats["energy_imbalance"] < 2e-3, r.stats["energy_imbalance"]
+    assert not [w for w in recwarn if "energy balance" in str(w.message)]
+    at_rest = simulate(Scenario.load(case).with_overrides(
+        {"solver.t_end": 100.0, "climber.1.speed": 0.0, "climber.2.speed": 0.0}))
+    assert np.isnan(at_rest.stats["energy_imbalance"])   # no work: nothing to balance

@@ -93,3 +93,16 @@ def test_cli_newton_failure_saves_last_good_state(tmp_path, capsys):
 def test_console_script_runs():
     r = subprocess.run([sys.executable, "-m", "pse_taichi.cli", "cases"], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0 and "single" in r.stdout
+
+
+def test_cli_run_reports_the_energy_balance_and_warns_when_it_is_off(tmp_path, capsys):
+    out = str(tmp_path / "r.csv")
+    assert main(["run", "C", "--t-end", "300", "--out", out, "--no-progress"]) == 0
+    cap = capsys.readouterr()
+    assert "energy balance 0.00" in cap.out and "warning" not in cap.err
+    # Backward Euler at 4 s dissipates what the drive puts in: the run says so, in one line
+    assert main(["run", "C", "--t-end", "300", "--dt", "4", "--set", "solver.integrator=euler",
+                 "--out", out, "--no-progress"]) == 0
+    cap = capsys.readouterr()
+    assert "pse run: warning: C: the energy balance is off by" in cap.err and "euler at dt = 4 s" in cap.err
+    assert "Traceback" not in cap.err

@@ -140,9 +140,12 @@ def test_fine_mesh_forced_merges_get_bounded_corrections():
     far off the chord needs; the energy balance of such a mesh at the preset step: see the
     README, *Fine remeshed meshes*)."""
     L, n = 1e6, 128
-    r = simulate(Scenario.load("J").with_overrides(
-        {"tether.elements": n, "mesh.standard_length": [1.028 * L / n, 1.228 * L / n], "solver.t_end": 1300.0,
-         "solver.output_interval": 50.0}))
+    # at the preset step this mesh's energy balance is off by ~13 % (README), and the run says so
+    with pytest.warns(RuntimeWarning, match="energy balance is off"):
+        r = simulate(Scenario.load("J").with_overrides(
+            {"tether.elements": n, "mesh.standard_length": [1.028 * L / n, 1.228 * L / n], "solver.t_end": 1300.0,
+             "solver.output_interval": 50.0}))
+    assert r.stats["energy_imbalance"] > 0.05
     merges = [e for e in r.events if e.kind == "merge"]
     assert len(merges) >= 10 and max(e.detail["chord_offset"] for e in merges) > 100.0   # forced, far off
     assert max(e.detail["velocity_correction"] for e in merges) < 100.0, [str(e) for e in merges]

@@ -9,6 +9,10 @@ import pytest
 
 from pse_taichi import Scenario, simulate
 
+# the coarse steps and Backward Euler runs here are meant not to resolve the motion; that
+# their energy does not balance (the run's RuntimeWarning) is expected
+pytestmark = pytest.mark.filterwarnings("ignore:.*energy balance is off:RuntimeWarning")
+
 T_END = 300.0
 
 
