@@ -130,14 +130,17 @@ class Ensemble:
             rows.append(row)
         return rows
 
+    def member_row(self, dt: float, k: int) -> dict:
+        """The CSV row of member k at time step dt (units in the names)."""
+        m, d = self.runs[dt][k], self.displacements[k]
+        return {"dt": dt, "member": k, "nudge_x_m": float(d[0]), "nudge_y_m": float(d[1]), "nudge_z_m": float(d[2]),
+                "status": m["status"], "contact_time_s": m["contact_time"],
+                "peak_alpha_deg": math.degrees(m["peak_alpha"]), "final_alpha_deg": math.degrees(m["final_alpha"]),
+                "min_separation_km": m["min_separation"] / 1e3, "steps": m["steps"], "wall_s": m["wall"]}
+
     def member_rows(self) -> list[dict]:
-        """One row per (time step, member), for the CSV file."""
-        return [{"dt": dt, "member": k, "nudge_x_m": float(self.displacements[k, 0]),
-                 "nudge_y_m": float(self.displacements[k, 1]), "nudge_z_m": float(self.displacements[k, 2]),
-                 "status": m["status"], "contact_time_s": m["contact_time"],
-                 "peak_alpha_deg": math.degrees(m["peak_alpha"]), "final_alpha_deg": math.degrees(m["final_alpha"]),
-                 "min_separation_km": m["min_separation"] / 1e3, "steps": m["steps"], "wall_s": m["wall"]}
-                for dt, runs in self.runs.items() for k, m in enumerate(runs)]
+        """One row per (time step, member), in that order, for the CSV file."""
+        return [self.member_row(dt, k) for dt, runs in self.runs.items() for k in range(len(runs))]
 
 
 def _mean(x) -> float:
@@ -149,9 +152,10 @@ def _std(x) -> float:
 
 
 def run_ensemble(source: str, members: int = 8, eps: float = 1e-6, dts=None, seed: int = 0, overrides=None,
-                 jobs: int = 1, bound: float = HORIZON_BOUND, echo=print) -> Ensemble:
+                 jobs: int = 1, bound: float = HORIZON_BOUND, echo=print, on_member=None) -> Ensemble:
     """Run the ensemble of ``members`` runs at each of ``dts`` (s; None: the scenario's
-    step) in ``jobs`` processes; see the module doc.  ``eps`` in m."""
+    step) in ``jobs`` processes; see the module doc.  ``eps`` in m.  ``on_member(ens, dt,
+    k)`` is called as each member finishes (in the order they finish), e.g. to save it."""
     base = Scenario.load(source).with_overrides(overrides)   # bad names and keys fail here, not in a worker
     if not base.climbers():
         raise ScenarioError(f"{source}: an ensemble nudges the first climber, and there is none")
@@ -173,6 +177,8 @@ def run_ensemble(source: str, members: int = 8, eps: float = 1e-6, dts=None, see
         contact = "no contact" if math.isnan(m["contact_time"]) else f"contact at {m['contact_time']:.1f} s"
         echo(f"[{done}/{len(tasks)}] dt = {dt:g} s, member {k}: {m['status']}, {contact}, "
              f"peak |alpha| {math.degrees(m['peak_alpha']):.3f} deg, {m['wall']:.1f} s wall")
+        if on_member is not None:
+            on_member(ens, dt, k)
 
     if jobs == 1:
         for dt, k in tasks:

@@ -205,7 +205,16 @@ def _guarded(fn):
 
 
 def _ensemble_command(a) -> int:
-    ens = ensemble.run_ensemble(a.case, a.members, a.eps, a.dts, a.seed, a.set, a.jobs, a.bound)
+    saved = []
+
+    def save(ens, dt, k):
+        # each member as it finishes, so that an interrupted ensemble keeps what it ran;
+        # the file is rewritten in (step, member) order at the end
+        saved.append(ens.member_row(dt, k))
+        _write_rows(saved, a.out)
+
+    ens = ensemble.run_ensemble(a.case, a.members, a.eps, a.dts, a.seed, a.set, a.jobs, a.bound,
+                                on_member=save if a.out else None)
     ensemble.print_summary(ens)
     if a.out:
         _write_rows(ens.member_rows(), a.out)

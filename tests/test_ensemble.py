@@ -43,7 +43,10 @@ def test_nudge_climber_moves_the_node_and_only_before_the_first_step():
 
 def test_member_zero_is_the_plain_run_and_workers_repeat_it_bit_for_bit():
     over = {"solver.t_end": 60.0, "solver.output_interval": 10.0}
-    serial = run_ensemble("C", 2, 1e-3, overrides=over, **QUIET)
+    finished = []
+    serial = run_ensemble("C", 2, 1e-3, overrides=over, on_member=lambda e, dt, k: finished.append(e.member_row(dt, k)),
+                          **QUIET)
+    assert [r["member"] for r in finished] == [0, 1] and finished == serial.member_rows()
     parallel = run_ensemble("C", 2, 1e-3, overrides=over, jobs=2, **QUIET)
     plain = simulate(Scenario.load("C").with_overrides(over))
     (dt, runs), = serial.runs.items()
