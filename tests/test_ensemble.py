@@ -122,3 +122,13 @@ def test_spread_horizon_and_statistics_of_a_made_up_ensemble():
     assert rows[0.25]["contacts"] == 0 and math.isnan(rows[0.25]["contact_mean_s"])
     assert math.isnan(rows[0.5]["fisher_p_contacts"]) and rows[0.25]["fisher_p_contacts"] == pytest.approx(1.0)
     assert rows[0.5]["peak_alpha_mean_deg"] == pytest.approx(np.degrees(np.mean([0.1 + part[-1], 0.1, 0.1])), rel=1e-5)
+
+
+def test_j_cannot_be_known_to_1e5_rad_past_3500_s_at_any_step():
+    """The basis of README *Accuracy and speed*: nudges of 1 um, far below any physical
+    uncertainty, spread case J's libration past 1e-5 rad between 1500 and 3500 s at the
+    preset step and at half of it (16 members: 2710 s and 2610 s)."""
+    ens = run_ensemble("J", 4, 1e-6, dts=[0.5, 0.25], jobs=2,
+                       overrides={"solver.t_end": 3500.0, "contact.stop": False}, **QUIET)
+    for dt in (0.5, 0.25):
+        assert 1500.0 < ens.horizon(dt) < 3500.0, (dt, ens.horizon(dt))
