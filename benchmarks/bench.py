@@ -365,6 +365,7 @@ def bench_main(args) -> list[dict]:
             "wall_full_transfer": setup + stepping * FULL_SPAN / span,
             "rtf": span / stepping, "steps": st["steps"], "newton_iterations": st["newton_iterations"],
             "factorizations": st["factorizations"], "newton_per_step": st["newton_iterations"] / st["steps"],
+            "energy_imbalance": st["energy_imbalance"],
             "wall_per_newton": stepping / st["newton_iterations"],
             "remesh": {k: v for k, v in st.items() if k.startswith("remesh_")},
             "contact": str(r.first_contact()) if r.first_contact() else None,
@@ -407,6 +408,7 @@ def bench_settings(args) -> list[dict]:
             st = r.stats
             rows.append({"case": case, "integrator": integ, "dt": dt, "span": span, "stepping_wall": stepping,
                          "steps": st["steps"], "newton_per_step": st["newton_iterations"] / st["steps"],
+                         "energy_imbalance": st["energy_imbalance"],
                          "alpha_error": alpha_error(r, ref), "preset": (integ, dt) == preset_settings(case),
                          "contact": first_event_time(r, ("contact",))})
         # within the bound even if the reference is off by its own error estimate
@@ -423,15 +425,22 @@ def bench_settings(args) -> list[dict]:
 def print_settings(rows, echo=print):
     echo("")
     echo(f"Settings: candidate steps over the preset span vs the main reference; bound {ACCURACY_BOUND:g} rad "
-         "(* = fastest with error + the reference's own error estimate within the bound, P = the preset)")
+         "(* = fastest with error + the reference's own error estimate within the bound, P = the preset);")
+    echo("  energy bal = the run's energy balance, % of the energy change (stats['energy_imbalance']): a check of "
+         "each run by itself, which J's chaos does not blur")
     hdr = (f"{'case':4s} {'settings':18s} {'span s':>7s} {'stepping s':>10s} {'steps':>7s} {'Newton/step':>11s} "
-           f"{'max|dalpha| rad':>15s} {'contact s':>9s}")
+           f"{'max|dalpha| rad':>15s} {'energy bal':>10s} {'contact s':>9s}")
     echo_header(echo, hdr)
     for r in rows:
         mark = ("*" if r.get("fastest_within_bound") else " ") + ("P" if r["preset"] else " ")
         echo(f"{r['case']:4s} {r['integrator'] + ' dt=' + format(r['dt'], '.4g'):18s} {r['span']:7g} "
              f"{r['stepping_wall']:10.2f} {r['steps']:7d} {r['newton_per_step']:11.3f} {r['alpha_error']:15.3e} "
-             f"{r['contact']:9.1f} {mark}")
+             f"{_pct(r.get('energy_imbalance', math.nan)):>10s} {r['contact']:9.1f} {mark}")
+
+
+def _pct(share: float) -> str:
+    """A share as '%', '-' where not measured (NaN, or results written before the column)."""
+    return f"{100 * share:.3g} %" if math.isfinite(share) else "-"
 
 
 def bench_order(args) -> list[dict]:
@@ -517,10 +526,10 @@ def print_main(rows, echo=print):
     echo("Accuracy detail: max|dalpha| (rad) over the whole span, its first 3/4, before the reference's first "
          "remesh event and before its first contact; reference self-error ~ |ref(2 dt_ref) - ref(dt_ref)|;")
     echo(f"  within {ACCURACY_BOUND:g}: until when the run and ref(2 dt_ref) stay within the bound of the reference "
-         "(s; inf = the whole span)")
+         "(s; inf = the whole span); energy bal: the run's energy balance, % of the energy change")
     hdr = (f"{'case':4s} {'settings':16s} {'whole span':>11s} {'t<=3/4 span':>11s} {'pre-remesh':>11s} {'(t remesh)':>10s} "
            f"{'pre-contact':>11s} {'(t contact)':>11s} {'ref self-err':>12s} {'peak|alpha|':>11s} "
-           f"{'contact t: run / ref / ref(2dt)':>32s} {'within: run / ref(2dt)':>22s}")
+           f"{'contact t: run / ref / ref(2dt)':>32s} {'within: run / ref(2dt)':>22s} {'energy bal':>10s}")
     echo_header(echo, hdr)
     for r in rows:
         e = r["alpha_error_split"]
@@ -531,7 +540,7 @@ def print_main(rows, echo=print):
              f"{e['first_remesh_time']:10.1f} {e['before_contact']:11.3e} {e['contact_time']:11.1f} "
              f"{r['reference']['self_error_estimate']:12.2e} {r['peak_alpha']:11.4f} "
              f"{' / '.join(format(x, '.1f') if math.isfinite(x) else 'none' for x in ct.values()):>32s} "
-             f"{_fmt_horizon(e):>22s}")
+             f"{_fmt_horizon(e):>22s} {_pct(r.get('energy_imbalance', math.nan)):>10s}")
     echo("")
     echo("Profile (separate run with timer wrappers; exclusive times, % of the stepping wall)")
     hdr = (f"{'case':4s} {'settings':16s} {'kernel':>7s} {'assembly':>8s} {'linear':>7s} {'(factor':>8s} "
@@ -922,6 +931,10 @@ def print_rss(r, echo=print):
 
 # ----------------------------------------------------------------------------------------
 def main(argv=None) -> int:
+    import warnings
+
+    # the runs' energy balance is a column of the tables; its warning would only repeat it
+    warnings.filterwarnings("ignore", message=".*energy balance is off", category=RuntimeWarning)
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="short spans (extrapolated), a few minutes")
     ap.add_argument("--cases", default="C,J")
