@@ -704,8 +704,9 @@ class Simulation:
         self.stats = dict(s["stats"])
 
 
-# The presets balance their energy to <= 0.13 % of the energy change (the moving-mesh cases;
-# <= 0.004 % for A-G); J at 128 elements per tether and dt = 0.5 s is off by 13 %.
+# The presets balance their energy to <= 0.13 % of the energy change (the moving-mesh cases,
+# stopping at contact; 0.16 % for J through contact; <= 0.004 % for A-G); J at 128 elements
+# per tether and dt = 0.5 s is off by 13 %, BDF2 at 0.5 s on J by 1.5 % (its damping).
 ENERGY_BALANCE_WARNING = 0.01
 
 
