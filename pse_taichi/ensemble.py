@@ -165,6 +165,8 @@ def run_ensemble(source: str, members: int = 8, eps: float = 1e-6, dts=None, see
     for dt in dts:
         if not dt > 0 or not math.isfinite(dt):
             raise ScenarioError(f"time step must be > 0 s, got {dt}")
+    if len(set(dts)) != len(dts):
+        raise ScenarioError(f"time steps must differ, got {dts}")
     disp = nudges(members, eps, seed)
     ens = Ensemble(source, eps, seed, disp, {dt: [None] * members for dt in dts}, bound)
     tasks = [(dt, k) for dt in dts for k in range(members)]
@@ -185,10 +187,16 @@ def run_ensemble(source: str, members: int = 8, eps: float = 1e-6, dts=None, see
             report(dt, k, run_member(source, overrides, dt, disp[k]))
     else:
         # spawn: a forked child would inherit the parent's Taichi runtime and its threads
-        with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+        pool = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"))
+        try:
             futures = {pool.submit(run_member, source, overrides, dt, disp[k]): (dt, k) for dt, k in tasks}
             for f in as_completed(futures):
                 report(*futures[f], f.result())
+        except BaseException:
+            # a failed member or Ctrl-C: drop the members not started instead of running them first
+            pool.shutdown(wait=True, cancel_futures=True)
+            raise
+        pool.shutdown()
     return ens
 
 

@@ -94,6 +94,8 @@ def test_ensemble_command_writes_rows_and_rejects_bad_input(tmp_path, capsys):
         run_ensemble("no-such-case", 2, **QUIET)
     with pytest.raises(ScenarioError):
         run_ensemble("C", 2, dts=[0.0], **QUIET)
+    with pytest.raises(ScenarioError):
+        run_ensemble("C", 2, dts=[0.5, 0.5], **QUIET)
     with pytest.raises(ValueError):
         run_ensemble("C", 2, jobs=0, **QUIET)
 
