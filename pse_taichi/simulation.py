@@ -710,16 +710,22 @@ class Simulation:
 ENERGY_BALANCE_WARNING = 0.01
 
 
+def energy_residual(diagnostics: dict) -> np.ndarray:
+    """(E - E0) - W - E_remesh at each output row, J (W the climber work): zero for a run
+    whose energy balances.  Kelvin-Voigt damping dissipates energy that this does not count."""
+    e = diagnostics["energy"]
+    return (e - e[0]) - diagnostics["climber_work"] - diagnostics["remesh_energy"]
+
+
 def energy_imbalance(diagnostics: dict) -> float:
-    """max |(E - E0) - W - E_remesh| over the output rows as a share of the larger of max
-    |E - E0| and max |W| (W the climber work); NaN when the climbers do no work (then the
-    balance only restates the integrator's drift).  Kelvin-Voigt damping dissipates
-    energy that this does not count."""
-    e, w, rem = diagnostics["energy"], diagnostics["climber_work"], diagnostics["remesh_energy"]
-    scale = max(float(np.max(np.abs(e - e[0]))), float(np.max(np.abs(w))))
+    """max |:func:`energy_residual`| as a share of the larger of max |E - E0| and max |W|;
+    NaN when the climbers do no work (then the balance only restates the integrator's
+    drift)."""
+    e, w = diagnostics["energy"], diagnostics["climber_work"]
     if not np.any(w):
         return math.nan
-    return float(np.max(np.abs((e - e[0]) - w - rem))) / scale
+    scale = max(float(np.max(np.abs(e - e[0]))), float(np.max(np.abs(w))))
+    return float(np.max(np.abs(energy_residual(diagnostics)))) / scale
 
 
 def simulate(scenario: Scenario, t_end: float | None = None, output_interval: float | None = None,
