@@ -33,6 +33,7 @@ import numpy as np
 
 from .scenario import Scenario, ScenarioError
 from .simulation import simulate
+from .studies import alpha_names, final_alpha, peak_alpha
 
 HORIZON_BOUND = 1e-5  # rad: the libration accuracy the benchmark targets ask of one run
 
@@ -62,13 +63,12 @@ def run_member(source: str, overrides, dt: float | None, displacement) -> dict:
         raise ScenarioError(f"{source}: an ensemble nudges the first climber, and there is none")
     t0 = time.perf_counter()
     r = simulate(sc, prepare=lambda sim: sim.nudge_climber(0, displacement))
-    names = [n for n in r.names if ".alpha[" in n]
-    alpha = np.array([r[n] for n in names])
+    names = alpha_names(r)
     ev = r.first_contact()
     sep = r.series.get("separation_min")
     return {"dt": sc.data["solver"]["dt"], "status": r.status, "time": r.time, "alpha_names": names,
-            "alpha": alpha, "contact_time": ev.time if ev is not None else math.nan,
-            "peak_alpha": float(np.max(np.abs(alpha))), "final_alpha": float(np.max(np.abs(alpha[:, -1]))),
+            "alpha": np.array([r[n] for n in names]), "contact_time": ev.time if ev is not None else math.nan,
+            "peak_alpha": peak_alpha(r), "final_alpha": final_alpha(r),
             "min_separation": float(np.nanmin(sep)) if sep is not None and len(sep) else math.nan,
             "steps": r.stats["steps"], "wall": time.perf_counter() - t0}
 

@@ -19,7 +19,6 @@ from pathlib import Path
 
 import numpy as np
 
-from . import ensemble
 from .scenario import Scenario, ScenarioError
 from .simulation import Result, simulate
 
@@ -205,6 +204,8 @@ def _guarded(fn):
 
 
 def _ensemble_command(a) -> int:
+    from . import ensemble
+
     saved = []
 
     def save(ens, dt, k):
@@ -227,6 +228,7 @@ def _ensemble_command(a) -> int:
 
 
 def register(sub) -> None:
+    from . import ensemble   # it uses the helpers above
     s = sub.add_parser("study", help="studies: case table, time-step convergence, mesh refinement, ensembles")
     ss = s.add_subparsers(dest="study", required=True)
     c = ss.add_parser("cases", help="final/peak |alpha|, min separation, contact time for cases A-G")
