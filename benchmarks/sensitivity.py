@@ -34,35 +34,30 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from pse_taichi import Scenario  # noqa: E402
+from pse_taichi import Scenario, simulate  # noqa: E402
 from pse_taichi.observables import tensions  # noqa: E402
-from pse_taichi.simulation import Simulation  # noqa: E402
+from pse_taichi.studies import alpha_names  # noqa: E402
 
 CHECKPOINTS = (500, 750, 1000, 1500, 2000, 3000, 4000, 8000, 12000, 16000)
 
 
 def run(case: str, eps: float, t_end: float, dt: float | None, interval: float = 10.0,
         integrator: str | None = None, settings: list[str] | None = None):
-    """alpha outputs (rows at each interval), the number of slack elements at each row and
-    the first contact time of one run; ``settings`` are ``section.key=value`` overrides
-    applied first."""
+    """alpha outputs (rows at each interval after t = 0), the number of slack elements at
+    each row and the first contact time of one run; ``settings`` are ``section.key=value``
+    overrides applied first."""
     over = {"contact.stop": False}
     if dt is not None:
         over["solver.dt"] = dt
     if integrator is not None:
         over["solver.integrator"] = integrator
-    sim = Simulation(Scenario.load(case).with_overrides(settings).with_overrides(over))
-    sim.nudge_climber(0, (eps, 0.0, 0.0))
-    names = [n for n in sim.output_names() if ".alpha[" in n]
-    rows, slack, t = [], [], 0.0
-    while t < t_end - 1e-9:
-        t = min(t + interval, t_end)
-        sim.advance(t)
-        out = sim.outputs()
-        rows.append([out[n] for n in names])
-        slack.append(int(np.count_nonzero(tensions(sim.mesh, sim.q) <= 0.0)))
-    contact = sim.contact_event.time if sim.contact_event is not None else None
-    return np.array(rows), np.array(slack), contact
+    sc = Scenario.load(case).with_overrides(settings).with_overrides(over)
+    slack = []
+    r = simulate(sc, t_end, interval, prepare=lambda sim: sim.nudge_climber(0, (eps, 0.0, 0.0)),
+                 callback=lambda sim: slack.append(int(np.count_nonzero(tensions(sim.mesh, sim.q) <= 0.0))))
+    rows = np.array([r[n] for n in alpha_names(r)]).T
+    contact = r.first_contact()
+    return rows[1:], np.array(slack[1:]), contact.time if contact is not None else None
 
 
 def main(argv=None) -> int:
