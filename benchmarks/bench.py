@@ -25,7 +25,7 @@ order    Backward Euler at dt = 1, 0.5, 0.25 s (quick: 1, 0.5) over the preset s
          over the span extrapolated from it where the order is ~1 (labelled so).
 scaling  one tether (preset ``single``, climber at rest) with 8 ... 4096 elements: wall
          time per step and per Newton iteration, its profile, and the Taichi element kernel
-         against the NumPy reference implementation (pse_taichi.element_numpy).
+         against the NumPy reference implementation (pse_taichi.core.element_numpy).
 startup  import + Taichi init + first kernel compile, with the offline cache warm and cold
          (TI_OFFLINE_CACHE_FILE_PATH pointed at an empty temporary directory).
 rss      peak resident memory of a case J transfer and of a run ten times longer, in
@@ -58,12 +58,12 @@ ROOT = HERE.parent
 sys.path.insert(0, str(ROOT))
 
 from pse_taichi import Scenario, simulate  # noqa: E402
-from pse_taichi import assembly as _assembly  # noqa: E402
-from pse_taichi import element_numpy as _ref  # noqa: E402
-from pse_taichi import kernels as _kernels  # noqa: E402
-from pse_taichi.launch import BoundKernel  # noqa: E402
+from pse_taichi.core import assembly as _assembly  # noqa: E402
+from pse_taichi.core import element_numpy as _ref  # noqa: E402
+from pse_taichi.core import kernels as _kernels  # noqa: E402
+from pse_taichi.core.launch import BoundKernel  # noqa: E402
 from pse_taichi import simulation as _simulation  # noqa: E402
-from pse_taichi.studies import accuracy_horizon, alpha_error  # noqa: E402
+from pse_taichi.analysis.studies import accuracy_horizon, alpha_error  # noqa: E402
 
 FULL_SPAN = 16000.0  # s, the full transfer (climbers 800 km at 50 m/s)
 
@@ -688,7 +688,7 @@ import json, time
 t0 = time.perf_counter()
 import numpy as np
 import pse_taichi
-from pse_taichi import kernels
+from pse_taichi.core import kernels
 t1 = time.perf_counter()
 kernels.init_taichi()
 t2 = time.perf_counter()

@@ -35,8 +35,8 @@ import numpy as np  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from pse_taichi import Scenario, simulate  # noqa: E402
-from pse_taichi.observables import tensions  # noqa: E402
-from pse_taichi.studies import alpha_names  # noqa: E402
+from pse_taichi.core.observables import tensions  # noqa: E402
+from pse_taichi.analysis.studies import alpha_names  # noqa: E402
 
 CHECKPOINTS = (500, 750, 1000, 1500, 2000, 3000, 4000, 8000, 12000, 16000)
 

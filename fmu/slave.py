@@ -81,7 +81,7 @@ def _import_model(resources: str | None):
             if where not in sys.path:
                 sys.path.insert(0, where)
     import pse_taichi
-    from pse_taichi import kernels
+    from pse_taichi.core import kernels
 
     return pse_taichi, kernels
 
@@ -112,7 +112,7 @@ def _persistent_bundle(bundle: Path, resources: Path) -> Path:
 def _init_taichi_if_imported() -> None:
     """After a failed set-up: initialise Taichi if it was imported (see PSE._setup)."""
     try:
-        k = sys.modules.get("pse_taichi.kernels")
+        k = sys.modules.get("pse_taichi.core.kernels")
         if k is not None:
             k.init_taichi()
     except Exception:
@@ -248,7 +248,7 @@ class PSE(Fmi2Slave):
             P.append(_Param(f"{pre}.position_max", None, Real, "m", 0.0, None, desc=f"lower end of the track of climber {k} of tether {j} (largest p; clipped to the mesh)", climber=c.index))
         P.append(_Param("mesh.remesh", "mesh.remesh", Boolean, desc="divide/merge elements next to the climbers (moving mesh); "
                         "without it a climber stays between its neighbouring mesh nodes"))
-        P.append(_Param("solver.integrator", "solver.integrator", String, desc=self._pse.integrators.DESCRIPTION))
+        P.append(_Param("solver.integrator", "solver.integrator", String, desc=self._pse.scenario.INTEGRATOR_DESCRIPTION))
         P.append(_Param("solver.dt", "solver.dt", Real, "s", 0.0, None, tunable=True, desc="internal time step (> 0); the communication step is divided into steps of at most dt", positive=True))
         P.append(_Param("solver.tolerance", "solver.tolerance", Real, None, 0.0, None, desc="Newton tolerance: largest update of X and p relative to the tether length (> 0)", positive=True))
         P.append(_Param("solver.max_iterations", "solver.max_iterations", Integer, None, 1, None, desc="Newton iterations per step"))

@@ -1,4 +1,10 @@
-"""Command line: ``pse run``, ``pse cases`` (and the sub-commands registered below)."""
+"""Command line: ``pse run``, ``pse cases``, ``pse study ...`` and, where the FMU package
+is installed, ``pse fmu ...``.
+
+This module owns all argument parsing; the library functions it calls print nothing of
+their own.  Everything heavy (Taichi, SciPy, matplotlib) is imported inside the command
+that needs it, so ``pse --help`` and ``pse cases`` answer at once.
+"""
 from __future__ import annotations
 
 import argparse
@@ -96,6 +102,155 @@ def cmd_cases(_args) -> int:
     return EXIT_OK
 
 
+# ----------------------------------------------------------------- pse study
+def _list_of(kind):
+    """argparse type: a comma-separated list of ``kind`` (float or int)."""
+    def parse(text: str) -> list:
+        try:
+            return [kind(x) for x in text.split(",")]
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected comma-separated {kind.__name__}s, got {text!r}") from None
+    return parse
+
+
+def _guarded(fn):
+    """A study command that reports bad input (unknown case, bad key or value) as one
+    line and exit code 2, as ``pse run`` does, instead of a traceback."""
+    def run(a) -> int:
+        from .scenario import ScenarioError
+
+        try:
+            return fn(a)
+        except (ScenarioError, ValueError) as exc:
+            print(f"pse study {a.study}: error: {exc}", file=sys.stderr)
+            return EXIT_USAGE
+    return run
+
+
+def _save_rows(rows: list[dict], out: str | None) -> None:
+    if out:
+        from .io import write_rows
+
+        write_rows(rows, out)
+        print(f"wrote {out}")
+
+
+def _study_cases(a) -> int:
+    from .analysis.studies import cases_table
+
+    _save_rows(cases_table(a.cases.split(","), a.set, echo=print), a.out)
+    return EXIT_OK
+
+
+def _study_timestep(a) -> int:
+    from .analysis.studies import timestep_study
+
+    _save_rows(timestep_study(a.case, a.t_end, a.dts, a.ref_dt, a.integrators.split(","), echo=print), a.out)
+    return EXIT_OK
+
+
+def _study_mesh(a) -> int:
+    from .analysis.studies import mesh_study
+
+    _save_rows(mesh_study(a.elements, a.t_end, a.moving, echo=print), a.out)
+    return EXIT_OK
+
+
+def _study_ensemble(a) -> int:
+    from .analysis import ensemble
+    from .io import write_rows
+
+    saved = []
+
+    def save(ens, dt, k):
+        # each member as it finishes, so that an interrupted ensemble keeps what it ran;
+        # the file is rewritten in (step, member) order at the end
+        saved.append(ens.member_row(dt, k))
+        write_rows(saved, a.out)
+
+    ens = ensemble.run_ensemble(a.case, a.members, a.eps, a.dts, a.seed, a.set, a.jobs, a.bound,
+                                on_member=save if a.out else None)
+    ensemble.print_summary(ens)
+    _save_rows(ens.member_rows(), a.out)
+    if a.plot:
+        from .plotting import plot_ensemble
+
+        print(f"wrote {plot_ensemble(ens, a.plot)}")
+    return EXIT_OK
+
+
+ENSEMBLE_DESCRIPTION = """\
+Runs from nudged initial states: the statistics of a chaotic case (the moving-mesh
+presets H-L).  Member 0 is the scenario as given; the others move the first climber's
+node by --eps metres in a seeded random direction before the first step.  Per time
+step it prints the contact count (with Fisher's exact p against the first step), the
+contact time, peak and final |alpha|, the minimum separation and the horizon (the first
+time the spread of alpha over the members exceeds --bound)."""
+
+
+def _add_study(sub) -> None:
+    s = sub.add_parser("study", help="studies: case table, time-step convergence, mesh refinement, ensembles")
+    ss = s.add_subparsers(dest="study", required=True)
+    c = ss.add_parser("cases", help="final/peak |alpha|, min separation and contact time of presets (full transfers)")
+    c.add_argument("--cases", default="A,B,C,D,E,F,G", help="comma-separated presets (default A,B,C,D,E,F,G)")
+    c.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help="override a key in every run; repeatable")
+    c.add_argument("--out", metavar="FILE.csv", help="write the table as CSV")
+    c.set_defaults(func=_guarded(_study_cases))
+    t = ss.add_parser("timestep", help="time-step convergence of the integrators against a fine reference")
+    t.add_argument("--case", default="C", help="preset or scenario file (default C)")
+    t.add_argument("--t-end", type=float, default=16000.0, help="simulated span, s (default 16000)")
+    t.add_argument("--dts", type=_list_of(float), default=[8.0, 4.0, 2.0, 1.0],
+                   help="time steps, s, comma-separated (default 8,4,2,1)")
+    t.add_argument("--ref-dt", type=float, default=0.25, help="time step of the reference run, s (default 0.25)")
+    t.add_argument("--integrators", default="generalized_alpha,bdf2,euler",
+                   help="comma-separated integrators (default generalized_alpha,bdf2,euler)")
+    t.add_argument("--out", metavar="FILE.csv", help="write the table as CSV")
+    t.set_defaults(func=_guarded(_study_timestep))
+    m = ss.add_parser("mesh", help="paper Table 5: climber-position ratio R between mesh refinements")
+    m.add_argument("--elements", type=_list_of(int), default=[2, 4, 6, 8, 12],
+                   help="elements per tether, comma-separated (default 2,4,6,8,12)")
+    m.add_argument("--t-end", type=float, default=100.0, help="simulated span, s (default 100)")
+    m.add_argument("--moving", action="store_true", help="climbers move as in case C (default: at rest)")
+    m.add_argument("--out", metavar="FILE.csv", help="write the table as CSV")
+    m.set_defaults(func=_guarded(_study_mesh))
+    e = ss.add_parser("ensemble", help="runs from nudged initial states: the statistics of a chaotic case (H-L)",
+                      description=ENSEMBLE_DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter)
+    e.add_argument("case", help="preset name or scenario TOML file")
+    e.add_argument("--members", type=int, default=8, help="runs per time step, the first one un-nudged (default 8)")
+    e.add_argument("--eps", type=float, default=1e-6, help="nudge of the first climber's node, m (default 1e-6)")
+    e.add_argument("--dts", type=_list_of(float), default=None,
+                   help="time steps, s, comma-separated; the first is the one compared against (default: the scenario's)")
+    e.add_argument("--seed", type=int, default=0, help="seed of the nudge directions (default 0)")
+    e.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
+    e.add_argument("--bound", type=float, default=1e-5, help="spread of alpha that ends the horizon, rad (default 1e-5)")
+    e.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help="override a key in every run; repeatable")
+    e.add_argument("--out", metavar="FILE.csv", help="CSV file, one row per run (written as members finish)")
+    e.add_argument("--plot", metavar="FILE.png", help="figure of the members and the spread")
+    e.set_defaults(func=_guarded(_study_ensemble))
+
+
+def _add_fmu(sub) -> None:
+    """``pse fmu ...`` from the FMU package (``pse-taichi[fmu]``), or a pointer to it."""
+    from importlib.util import find_spec
+
+    try:
+        from pse_fmu import build
+    except ImportError as exc:
+        missing = [str(exc)]
+    else:
+        missing = [m for m in getattr(build, "REQUIRES", ("fmpy", "pythonfmu")) if find_spec(m) is None]
+    if not missing:
+        build.register(sub)
+        return
+    f = sub.add_parser("fmu", help="build the FMI 2.0 co-simulation FMU (needs pse-taichi[fmu])")
+
+    def unavailable(_a) -> int:
+        print(f"pse fmu: error: the FMU tools need {', '.join(missing)}; "
+              "install them with: pip install 'pse-taichi[fmu]'", file=sys.stderr)
+        return EXIT_USAGE
+    f.set_defaults(func=unavailable)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="pse", description="Partial space elevator simulator (NPFEM-ALE, Taichi).")
     sub = p.add_subparsers(dest="command", required=True)
@@ -116,12 +271,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.set_defaults(func=cmd_run)
     c = sub.add_parser("cases", help="list the preset scenarios")
     c.set_defaults(func=cmd_cases)
-    from pse_fmu.build import register as register_fmu  # the FMU builder (fmu/ in the repo)
-
-    from . import studies
-
-    studies.register(sub)
-    register_fmu(sub)
+    _add_study(sub)
+    _add_fmu(sub)
     return p
 
 

@@ -12,10 +12,14 @@ from __future__ import annotations
 import csv
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .simulation import Result
+from .core.constants import MU_EARTH
+
+if TYPE_CHECKING:
+    from .simulation import Result
 
 
 def write_csv(result: Result, path: str | Path) -> Path:
@@ -48,7 +52,7 @@ def write_npz(result: Result, path: str | Path) -> Path:
     arrays.update(result.snapshots)
     arrays["rhoA"] = np.float64(d["density"] * d["area"])
     arrays["EA"] = np.float64(d["youngs_modulus"] * d["area"])
-    arrays["mu"] = np.float64(result.stats.get("mu", 3.986004418e14))
+    arrays["mu"] = np.float64(result.stats.get("mu", MU_EARTH))
     arrays["scenario_toml"] = np.array(result.scenario.to_toml())
     arrays["events_json"] = np.array(json.dumps([{"time": e.time, "kind": e.kind, **e.detail}
                                                  for e in result.events]))
@@ -66,6 +70,17 @@ def write_result(result: Result, path: str | Path) -> Path:
     if suffix == ".npz":
         return write_npz(result, path)
     raise ValueError(f"output file must end in .csv or .npz: {path}")
+
+
+def write_rows(rows: list[dict], path: str | Path) -> Path:
+    """A table (one dict per row, the first row's keys as columns) as CSV, strings quoted."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]) if rows else [], quoting=csv.QUOTE_NONNUMERIC)
+        w.writeheader()
+        w.writerows(rows)
+    return path
 
 
 def snapshot_nodes(npz, k: int) -> dict[str, np.ndarray]:

@@ -26,7 +26,7 @@ from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
-from .observables import orbital_frame
+from .core.observables import orbital_frame
 
 __all__ = ["plot_result", "plot_compare_alpha", "plot_geometry", "plot_ensemble"]
 
@@ -507,7 +507,7 @@ def plot_compare_alpha(results: dict, out_path, title: str | None = None) -> Pat
 
 
 def plot_ensemble(ens, out_path) -> Path:
-    """An ensemble (:mod:`pse_taichi.ensemble`): the libration line with the largest peak
+    """An ensemble (:mod:`pse_taichi.analysis.ensemble`): the libration line with the largest peak
     |alpha|, for every member, one colour per time step, contacts marked; below, the spread
     of alpha over the members against the horizon bound (log scale)."""
     out_path = Path(out_path)

@@ -14,7 +14,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from .integrators import DESCRIPTION as INTEGRATOR_DESCRIPTION, INTEGRATORS
+from .core.integrators import DESCRIPTION as INTEGRATOR_DESCRIPTION, INTEGRATORS
+from .core.mesh import TetherParams
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -292,6 +293,12 @@ class Scenario:
         m = self.data["tether"]["count"]
         return list(v) if isinstance(v, list) else [v] * m
 
+    def tether_params(self) -> list[TetherParams]:
+        """Material and end masses of each tether (SI)."""
+        t, s = self.data["tether"], self.data["satellites"]
+        return [TetherParams(t["length"], t["density"] * t["area"], t["youngs_modulus"] * t["area"], t["damping"],
+                             s["main_mass"], s["sub_mass"]) for _ in range(t["count"])]
+
     def contact_distance(self) -> float:
         d = self.data["contact"]["distance"]
         return 2.0 * math.sqrt(self.data["tether"]["area"] / math.pi) if d is None else d
@@ -315,7 +322,7 @@ class Scenario:
 
 def _check_no_overtaking(j: int, cl: list) -> None:
     """Climbers on one tether move piecewise linearly: their gaps are extremal at breakpoints."""
-    from .climbers import ScheduleDrive
+    from .core.drives import ScheduleDrive
 
     drives = [(i, ScheduleDrive(c["start"], c["stop"], c["speed"], c["delay"])) for i, c in cl]
     times = sorted({0.0, *[t for _i, d in drives for t in d.breakpoints()]})

@@ -5,7 +5,7 @@ A step from t_n to t_{n+1} = t_n + h solves, for z = [q_{n+1}, h^2 lambda],
 
     h^2 [M(q) a + F_p(q, v) - F_e(q, v) - F_g(q)] + C_q^T (h^2 lambda) = 0,   C(q, t_{n+1}) = 0,
 
-with v = (cv / h) (q - Q) + V and a = (ca / h) (v - W) + A (:mod:`pse_taichi.integrators`).
+with v = (cv / h) (q - Q) + V and a = (ca / h) (v - W) + A (:mod:`pse_taichi.core.integrators`).
 Backward Euler: cv = ca = 1, Q = q_n, W = v_n, V = A = 0.  BDF2 (variable step, ratio
 w = h/h_prev): cv = ca and c = ((1+2w)/(1+w), -(1+w), w^2/(1+w)) on q_{n+1}, q_n, q_{n-1}
 and on v.  Newton iterates on the increment q - Q (see :meth:`Simulation._solve`).
@@ -30,17 +30,17 @@ from typing import NamedTuple
 import numpy as np
 import scipy.sparse.linalg as spla
 
-from . import observables as obs
-from .assembly import NewtonSystem
-from .climbers import ScheduleDrive
-from .constants import MU_EARTH
-from .equilibrium import relative_equilibrium
-from .integrators import implicit_form, predictor, pseudo_acceleration, tangent_scales
-from .contact_kernel import ContactEvaluator
-from .kernels import ElementEvaluator
-from . import remesh
-from .mesh import SupportConstraints, build_mesh, tether_params
-from .remesh import RemeshRule
+from .core import observables as obs
+from .core.assembly import NewtonSystem
+from .core.drives import ScheduleDrive
+from .core.constants import MU_EARTH
+from .core.equilibrium import relative_equilibrium
+from .core.integrators import implicit_form, predictor, pseudo_acceleration, tangent_scales
+from .core.contact_kernel import ContactEvaluator
+from .core.kernels import ElementEvaluator
+from .core import remesh
+from .core.mesh import MeshError, SupportConstraints, build_mesh
+from .core.remesh import RemeshRule
 from .scenario import Scenario, ScenarioError
 
 
@@ -118,8 +118,12 @@ class Simulation:
         self.tol = d["solver"]["tolerance"] * self.length_ref
         self.contact_distance = scenario.contact_distance()
         self.stop_at_contact = d["contact"]["stop"]
-        self.params = tether_params(scenario)
-        self.mesh = build_mesh(scenario)
+        self.params = scenario.tether_params()
+        try:
+            self.mesh = build_mesh(self.params, [c.tether for c in self.climbers], [c.start for c in self.climbers],
+                                   [c.mass for c in self.climbers], scenario.per_tether("tether", "elements"))
+        except MeshError as exc:
+            raise ScenarioError(str(exc)) from None
         self.rule = None
         if d["mesh"]["remesh"]:
             n_el = scenario.per_tether("tether", "elements")
@@ -529,7 +533,7 @@ class Simulation:
                                         f"meet at t = {self.t:.6g} s (gap {gap:.3g} m)")
 
     def _remesh(self) -> None:
-        """Divide/merge elements next to the climbers if due (see :mod:`pse_taichi.remesh`)."""
+        """Divide/merge elements next to the climbers if due (see :mod:`pse_taichi.core.remesh`)."""
         for _ in range(8):
             ops = remesh.plan(self.mesh, self.q, self.rule)
             if not ops:

@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 
 from pse_taichi import Scenario, Simulation
-from pse_taichi import observables as obs
-from pse_taichi.contact_kernel import ContactEvaluator
+from pse_taichi.core import observables as obs
+from pse_taichi.core.contact_kernel import ContactEvaluator
 
 
 def numpy_reference(X, offsets):
@@ -39,7 +39,7 @@ def test_contact_kernel_matches_numpy(tethers, elements, seed):
         ok = ~np.isnan(gap)
         assert np.allclose(gap[ok], gap_ref[ok], rtol=1e-10, atol=1e-6)
     assert np.isnan(gap).any()  # the fold of the last trial
-    assert ev._launch.bound     # trials 2-20 took the direct launch (pse_taichi.launch)
+    assert ev._launch.bound     # trials 2-20 took the direct launch (pse_taichi.core.launch)
 
 
 def test_crossing_tethers_change_the_sign_of_the_gap():
@@ -59,7 +59,7 @@ def test_crossing_tethers_change_the_sign_of_the_gap():
 def test_element_kernel_launch_gives_the_same_contact_geometry(parallel):
     """The step's first element-kernel launch carries the contact check of the state before
     it: the same numbers as the launch of its own, bit for bit, in both loop variants."""
-    from pse_taichi.kernels import ElementEvaluator
+    from pse_taichi.core.kernels import ElementEvaluator
 
     rng = np.random.default_rng(7)
     sim = Simulation(Scenario.load("C").with_overrides({"tether.count": 3, "tether.elements": 4,

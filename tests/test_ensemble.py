@@ -1,4 +1,4 @@
-"""Ensembles from nudged initial states (pse_taichi.ensemble): the nudge, determinism
+"""Ensembles from nudged initial states (pse_taichi.analysis.ensemble): the nudge, determinism
 across worker processes, and the finding they exist for: case J's libration is chaotic
 (its spread grows by orders of magnitude in 1000 s), case C's is not."""
 import csv
@@ -9,7 +9,7 @@ import pytest
 
 from pse_taichi import Scenario, ScenarioError, Simulation, simulate
 from pse_taichi.cli import main
-from pse_taichi.ensemble import Ensemble, nudges, run_ensemble
+from pse_taichi.analysis.ensemble import Ensemble, nudges, run_ensemble
 
 QUIET = dict(echo=lambda *a: None)
 

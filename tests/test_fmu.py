@@ -92,7 +92,7 @@ def test_build_validate_and_model_description(pse_fmu):
         module = z.read("resources/slavemodule.txt").decode().strip()
     assert module.startswith("pse_slave_") and f"resources/{module}.py" in names
     assert {"resources/scenario.toml", "resources/python/pse_taichi/simulation.py",
-            "resources/python/pse_taichi/kernels.py", "binaries/linux64/PSE.so"} <= names
+            "resources/python/pse_taichi/core/kernels.py", "binaries/linux64/PSE.so"} <= names
     assert not any("__pycache__" in n for n in names)
 
 

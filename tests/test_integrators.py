@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from pse_taichi.integrators import RHO_INF, bdf_coefficients, implicit_form, pseudo_acceleration
+from pse_taichi.core.integrators import RHO_INF, bdf_coefficients, implicit_form, pseudo_acceleration
 
 
 def test_bdf2_coefficients_reduce_to_constant_step_and_fall_back_to_euler():

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from pse_taichi import Scenario, Simulation
-from pse_taichi import element_numpy as ref
-from pse_taichi.constants import MU_EARTH
-from pse_taichi.kernels import ElementEvaluator
+from pse_taichi.core import element_numpy as ref
+from pse_taichi.core.constants import MU_EARTH
+from pse_taichi.core.kernels import ElementEvaluator
 
 
 def random_state(rng, E, slack_every=0):
@@ -67,7 +67,7 @@ def test_serial_and_parallel_kernels_agree_bit_for_bit():
 
 @pytest.mark.parametrize("parallel", [False, True])
 def test_bound_launch_matches_taichi_call_bit_for_bit(parallel):
-    """The direct launch (pse_taichi.launch) computes what Taichi's own call does, on new
+    """The direct launch (pse_taichi.core.launch) computes what Taichi's own call does, on new
     inputs each time (the buffer is bound by address, so in-place writes reach it)."""
     rng = np.random.default_rng(5)
     q, v, a, en, prop, mass = random_state(rng, 300, 4)

@@ -3,7 +3,7 @@ separates, D reaches contact, and the Coriolis direction of a moving climber."""
 import numpy as np
 import pytest
 
-from pse_taichi import observables as obs
+from pse_taichi.core import observables as obs
 from pse_taichi.io import snapshot_nodes
 
 FULL = {"solver.dt": 2.0}

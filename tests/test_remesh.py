@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 
 from pse_taichi import Scenario, Simulation, simulate
-from pse_taichi import observables as obs
-from pse_taichi import remesh
+from pse_taichi.core import observables as obs
+from pse_taichi.core import remesh
 from pse_taichi.io import snapshot_nodes
 
 
@@ -108,7 +108,7 @@ def test_two_climbers_per_tether_move_together():
 
 def test_mesh_refinement_trend_of_table5():
     """Paper Table 5: the climber-position ratio R falls as the mesh is refined."""
-    from pse_taichi.studies import mesh_study
+    from pse_taichi.analysis.studies import mesh_study
 
     rows = mesh_study(echo=lambda *a: None)
     last = rows[-1]

@@ -31,8 +31,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .scenario import Scenario, ScenarioError
-from .simulation import simulate
+from ..scenario import Scenario, ScenarioError
+from ..simulation import simulate
 from .studies import alpha_names, final_alpha, peak_alpha
 
 HORIZON_BOUND = 1e-5  # rad: the libration accuracy the benchmark targets ask of one run

@@ -8,17 +8,17 @@ For every pair of adjacent tethers (j, j+1), in one launch:
   support direction); its sign changes when the tethers pass through each other.
 
 The same quantities, with the closest points, are computed in NumPy by
-:func:`pse_taichi.observables.polyline_separation` and
-:func:`pse_taichi.observables.along_track_gap` (the reference the tests compare with, and
+:func:`pse_taichi.core.observables.polyline_separation` and
+:func:`pse_taichi.core.observables.along_track_gap` (the reference the tests compare with, and
 what reports a contact event).  Done with NumPy every step, the check cost about a third
 of a case C step (~40 array operations on 3-node polylines); one launch costs ~30 us.
-The element kernel (:mod:`pse_taichi.kernels`) runs the same :func:`contact_geometry`
+The element kernel (:mod:`pse_taichi.core.kernels`) runs the same :func:`contact_geometry`
 in its own launch, for the state of the step before: the check then costs no launch.
 """
 
 import numpy as np
 
-from .kernels import init_taichi, ti, vec3
+from .runtime import init_taichi, ti, vec3
 from .launch import BoundKernel
 
 _nd1 = ti.types.ndarray(dtype=ti.f64, ndim=1)

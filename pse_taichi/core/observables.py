@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from .kernels import GAUSS_W, GAUSS_XI
+from .quadrature import GAUSS_W, GAUSS_XI
 from .mesh import Mesh
 
 

@@ -10,7 +10,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .scenario import Scenario, ScenarioError
 
 
 @dataclass
@@ -60,20 +59,15 @@ class Mesh:
         return np.concatenate([[nodes[0]], inner, [nodes[-1]]])
 
 
-def tether_params(sc: Scenario) -> list[TetherParams]:
-    t = sc.data["tether"]
-    s = sc.data["satellites"]
-    rhoA = t["density"] * t["area"]
-    EA = t["youngs_modulus"] * t["area"]
-    return [TetherParams(t["length"], rhoA, EA, t["damping"], s["main_mass"], s["sub_mass"])
-            for _ in range(t["count"])]
+class MeshError(ValueError):
+    """A mesh cannot be made from the given layout (too few elements for the climbers)."""
 
 
 def split_elements(segments: np.ndarray, n: int) -> np.ndarray:
     """Distribute n elements over segments in proportion to their length, at least one each."""
     k = len(segments)
     if n < k:
-        raise ScenarioError(f"{n} elements per tether cannot hold {k - 1} climber(s): need at least {k}")
+        raise MeshError(f"{n} elements per tether cannot hold {k - 1} climber(s): need at least {k}")
     share = segments / segments.sum() * n
     counts = np.maximum(np.floor(share).astype(int), 1)
     while counts.sum() > n:
@@ -85,23 +79,25 @@ def split_elements(segments: np.ndarray, n: int) -> np.ndarray:
     return counts
 
 
-def build_mesh(sc: Scenario) -> Mesh:
-    """Initial mesh: climbers are nodes; each segment between anchors gets uniform elements."""
-    params = tether_params(sc)
-    climbers = sc.climbers()
-    n_el = sc.per_tether("tether", "elements")
+def build_mesh(params: list[TetherParams], climber_tether, climber_start, climber_mass,
+               elements: list[int]) -> Mesh:
+    """Initial mesh: climbers are nodes; each segment between anchors gets uniform elements.
+
+    ``climber_tether`` (0-based), ``climber_start`` (m) and ``climber_mass`` (kg) have one
+    entry per climber, in the order that numbers them; ``elements`` one count per tether.
+    """
     layout = []
     for j, tp in enumerate(params):
-        mine = sorted([c for c in climbers if c.tether == j], key=lambda c: c.start)
-        anchors = np.array([0.0] + [c.start for c in mine] + [tp.length])
-        counts = split_elements(np.diff(anchors), n_el[j])
+        mine = sorted((i for i, tj in enumerate(climber_tether) if tj == j), key=lambda i: climber_start[i])
+        anchors = np.array([0.0] + [climber_start[i] for i in mine] + [tp.length])
+        counts = split_elements(np.diff(anchors), elements[j])
         ps = [0.0]
         kinds = [-1]
         for s, cnt in enumerate(counts):
             ps += list(np.linspace(anchors[s], anchors[s + 1], cnt + 1)[1:])
-            kinds += [-1] * (cnt - 1) + ([mine[s].index] if s < len(mine) else [-1])
+            kinds += [-1] * (cnt - 1) + ([mine[s]] if s < len(mine) else [-1])
         layout.append((np.array(ps), np.array(kinds, int)))
-    return mesh_from_layout(params, [c.mass for c in climbers], layout)
+    return mesh_from_layout(params, list(climber_mass), layout)
 
 
 def mesh_from_layout(params: list[TetherParams], climber_mass: list[float], layout) -> Mesh:

@@ -1,26 +1,26 @@
-"""Studies behind the presets and the README numbers: ``pse study cases|timestep|mesh|ensemble``.
+"""Studies behind the presets and the documented numbers (``pse study cases|timestep|mesh|ensemble``).
 
-- ``cases``: run cases A-G (full transfers) and print final and peak |alpha|, minimum
-  separation and first contact time; writes a CSV.
+Each study returns its rows (one dict per row, SI units unless the column name says
+otherwise); ``echo``, where given, receives each row as a line of text while the study
+runs (the command line passes ``print``).
+
+- ``cases``: run presets (full transfers): final and peak |alpha|, minimum separation
+  and first contact time.
 - ``timestep``: time-step convergence of one case for both integrators against a
   reference run at a small step; the libration error and the angular-momentum drift per
   setting; it is how the preset integrator and dt were chosen.
 - ``mesh``: the paper's Table 5, climber positions between mesh refinements.
-- ``ensemble``: runs from nudged initial states (:mod:`pse_taichi.ensemble`).
+- ``ensemble``: runs from nudged initial states (:mod:`pse_taichi.analysis.ensemble`).
 """
 from __future__ import annotations
 
-import argparse
-import csv
 import math
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-from .scenario import Scenario, ScenarioError
-from .simulation import Result, simulate
+from ..scenario import Scenario, ScenarioError
+from ..simulation import Result, simulate
 
 
 def alpha_names(result: Result) -> list[str]:
@@ -63,7 +63,13 @@ def momentum_drift(result: Result) -> float:
     return float(np.max(np.abs(h - h[0])) / abs(h[0]))
 
 
-def cases_table(cases=("A", "B", "C", "D", "E", "F", "G"), overrides=None, out=None, echo=print):
+def _quiet(*_args, **_kw) -> None:
+    pass
+
+
+def cases_table(cases=("A", "B", "C", "D", "E", "F", "G"), overrides=None, echo=_quiet) -> list[dict]:
+    """One row per preset: status, final and peak |alpha| (deg), minimum separation (km),
+    first contact time (s, NaN without contact), wall time (s), steps."""
     rows = []
     scenarios = [Scenario.load(c).with_overrides(overrides) for c in cases]  # bad names fail before any run
     echo(f"{'case':5s} {'status':9s} {'final|alpha| deg':>17s} {'peak|alpha| deg':>16s} "
@@ -81,15 +87,20 @@ def cases_table(cases=("A", "B", "C", "D", "E", "F", "G"), overrides=None, out=N
                "steps": r.stats["steps"]}
         rows.append(row)
         echo(f"{c:5s} {r.status:9s} {row['final_alpha_deg']:17.4f} {row['peak_alpha_deg']:16.4f} "
-             f"{row['min_separation_km']:11.3f} {row['contact_time_s']:10.1f} {wall:7.1f}")
-    if out:
-        _write_rows(rows, out)
+             f"{_num(row['min_separation_km'], 11, 3)} {_num(row['contact_time_s'], 10, 1)} {wall:7.1f}")
     return rows
 
 
+def _num(x: float, width: int, digits: int) -> str:
+    """A table cell: '-' where there is no value (no contact, a single tether)."""
+    return f"{'-':>{width}s}" if math.isnan(x) else f"{x:{width}.{digits}f}"
+
+
 def timestep_study(case="C", t_end=16000.0, dts=(8.0, 4.0, 2.0, 1.0), ref_dt=0.25,
-                   integrators=("generalized_alpha", "bdf2", "euler"), out=None, echo=print,
-                   ref_integrator="generalized_alpha"):
+                   integrators=("generalized_alpha", "bdf2", "euler"), echo=_quiet,
+                   ref_integrator="generalized_alpha") -> list[dict]:
+    """Time-step convergence of ``case`` against a reference at ``ref_dt`` (s): one row per
+    (integrator, dt) with the max libration error (rad) and angular-momentum drift."""
     base = {"solver.t_end": t_end, "solver.output_interval": 10.0}
     t0 = time.perf_counter()
     ref = simulate(Scenario.load(case).with_overrides({**base, "solver.dt": ref_dt, "solver.integrator": ref_integrator}))
@@ -108,8 +119,6 @@ def timestep_study(case="C", t_end=16000.0, dts=(8.0, 4.0, 2.0, 1.0), ref_dt=0.2
             rows.append(row)
             echo(f"{integ:17s} {dt:6.3g} {row['alpha_error_rad']:16.3e} {row['momentum_drift']:10.2e} "
                  f"{row['newton_per_step']:15.2f} {wall:7.1f}")
-    if out:
-        _write_rows(rows, out)
     return rows
 
 
@@ -119,7 +128,7 @@ def climber_positions(result: Result) -> np.ndarray:
     The climber nodes of a tether are its interior nodes with a lumped mass, in order of p;
     climbers never pass each other, so that order is the order of their start positions.
     """
-    from .io import snapshot_nodes
+    from ..io import snapshot_nodes
 
     climbers = result.scenario.climbers()
     out = np.zeros((len(result.time), len(climbers), 3))
@@ -134,7 +143,7 @@ def climber_positions(result: Result) -> np.ndarray:
     return out
 
 
-def mesh_study(ns=(2, 4, 6, 8, 12), t_end=100.0, moving=False, case="C", out=None, echo=print):
+def mesh_study(ns=(2, 4, 6, 8, 12), t_end=100.0, moving=False, case="C", echo=_quiet) -> list[dict]:
     """Paper Table 5: ratio R_{j,k} (%) of climber positions between discretisations.
 
     Labels are total element counts (two tethers), as in the paper: R_{4,8} compares 2 and
@@ -165,109 +174,4 @@ def mesh_study(ns=(2, 4, 6, 8, 12), t_end=100.0, moving=False, case="C", out=Non
     echo("  ".join(f"{c:>22s}" for c in cols))
     for row in rows:
         echo("  ".join(f"{row[c]:22.3e}" if c != "time" else f"{row[c]:22.0f}" for c in cols))
-    if out:
-        _write_rows(rows, out)
     return rows
-
-
-def _write_rows(rows, out):
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    with out.open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]), quoting=csv.QUOTE_NONNUMERIC)
-        w.writeheader()
-        w.writerows(rows)
-
-
-def _list_of(kind):
-    """argparse type: a comma-separated list of ``kind`` (float or int)."""
-    def parse(text: str) -> list:
-        try:
-            return [kind(x) for x in text.split(",")]
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected comma-separated {kind.__name__}s, got {text!r}") from None
-    return parse
-
-
-def _guarded(fn):
-    """A study command that reports bad input (unknown case, bad key or value) as one
-    line and exit code 2, as ``pse run`` does, instead of a traceback."""
-    def run(a) -> int:
-        from .cli import EXIT_USAGE
-
-        try:
-            return fn(a)
-        except (ScenarioError, ValueError) as exc:
-            print(f"pse study {a.study}: error: {exc}", file=sys.stderr)
-            return EXIT_USAGE
-    return run
-
-
-def _ensemble_command(a) -> int:
-    from . import ensemble
-
-    saved = []
-
-    def save(ens, dt, k):
-        # each member as it finishes, so that an interrupted ensemble keeps what it ran;
-        # the file is rewritten in (step, member) order at the end
-        saved.append(ens.member_row(dt, k))
-        _write_rows(saved, a.out)
-
-    ens = ensemble.run_ensemble(a.case, a.members, a.eps, a.dts, a.seed, a.set, a.jobs, a.bound,
-                                on_member=save if a.out else None)
-    ensemble.print_summary(ens)
-    if a.out:
-        _write_rows(ens.member_rows(), a.out)
-        print(f"wrote {a.out}")
-    if a.plot:
-        from .plotting import plot_ensemble
-
-        print(f"wrote {plot_ensemble(ens, a.plot)}")
-    return 0
-
-
-def register(sub) -> None:
-    from . import ensemble   # it uses the helpers above
-    s = sub.add_parser("study", help="studies: case table, time-step convergence, mesh refinement, ensembles")
-    ss = s.add_subparsers(dest="study", required=True)
-    c = ss.add_parser("cases", help="final/peak |alpha|, min separation, contact time for cases A-G")
-    c.add_argument("--cases", default="A,B,C,D,E,F,G")
-    c.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE")
-    c.add_argument("--out", help="CSV file")
-    c.set_defaults(func=_guarded(lambda a: cases_table(a.cases.split(","), a.set, a.out) and 0))
-    t = ss.add_parser("timestep", help="time-step convergence of the integrators against a fine reference")
-    t.add_argument("--case", default="C")
-    t.add_argument("--t-end", type=float, default=16000.0)
-    t.add_argument("--dts", type=_list_of(float), default=[8.0, 4.0, 2.0, 1.0])
-    t.add_argument("--ref-dt", type=float, default=0.25)
-    t.add_argument("--integrators", default="generalized_alpha,bdf2,euler")
-    t.add_argument("--out", help="CSV file")
-    m = ss.add_parser("mesh", help="paper Table 5: climber-position ratio R between mesh refinements")
-    m.add_argument("--elements", type=_list_of(int), default=[2, 4, 6, 8, 12], help="elements per tether")
-    m.add_argument("--t-end", type=float, default=100.0)
-    m.add_argument("--moving", action="store_true", help="climbers move as in case C (default: at rest)")
-    m.add_argument("--out", help="CSV file")
-    m.set_defaults(func=_guarded(lambda a: mesh_study(a.elements, a.t_end, a.moving, out=a.out) and 0))
-    e = ss.add_parser("ensemble", help="runs from nudged initial states: the statistics of a chaotic case (H-L)",
-                      description=ensemble.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    e.add_argument("case", help="preset name or scenario TOML file")
-    e.add_argument("--members", type=int, default=8, help="runs per time step, the first one un-nudged (default 8)")
-    e.add_argument("--eps", type=float, default=1e-6, help="nudge of the first climber's node, m (default 1e-6)")
-    e.add_argument("--dts", type=_list_of(float), default=None, help="time steps, s, comma-separated; the first is the one compared "
-                                              "against (default: the scenario's)")
-    e.add_argument("--seed", type=int, default=0, help="seed of the nudge directions (default 0)")
-    e.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
-    e.add_argument("--bound", type=float, default=1e-5, help="spread of alpha that ends the horizon, rad")
-    e.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE")
-    e.add_argument("--out", help="CSV file, one row per run")
-    e.add_argument("--plot", metavar="FILE.png", help="figure of the members and the spread")
-    e.set_defaults(func=_guarded(_ensemble_command))
-    t.set_defaults(func=_guarded(lambda a: timestep_study(a.case, a.t_end, a.dts, a.ref_dt,
-                                                          a.integrators.split(","), a.out) and 0))
-
-
-if __name__ == "__main__":  # pragma: no cover
-    from .cli import main
-
-    sys.exit(main(["study", *sys.argv[1:]]))

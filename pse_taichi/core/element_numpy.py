@@ -1,6 +1,6 @@
 """Plain NumPy reference of the element residual (the oracle for the Taichi kernels).
 
-Written independently of :mod:`pse_taichi.kernels`, straight from SPEC section 2.1:
+Written independently of :mod:`pse_taichi.core.kernels`, straight from SPEC section 2.1:
 the explicit 8x8 mass matrix M_e, the transport force F_p, the elastic force F_e and
 the gravity force F_g by Gauss quadrature.  Jacobian blocks are obtained by the
 complex-step derivative of the residual (exact to round-off, no subtractive
@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .kernels import GAUSS_W, GAUSS_XI
+from .quadrature import GAUSS_W, GAUSS_XI
 
 
 def _dot(a, b):

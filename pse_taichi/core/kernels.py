@@ -21,57 +21,12 @@ No data lives in module-level Taichi fields: all arrays are ndarray arguments, s
 number of models can share one process.
 """
 
-import contextlib
-import io
-import os
-import threading
-
 import numpy as np
 
-os.environ.setdefault("TI_SKIP_VERSION_CHECK", "ON")
-os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "False")  # keep stdout for results
-os.environ.setdefault("TI_LOG_LEVEL", "error")
+from .launch import BoundKernel
+from .quadrature import GAUSS_W, GAUSS_XI
+from .runtime import init_taichi, ti, vec3, vec8
 
-import taichi as ti  # noqa: E402
-
-from .launch import BoundKernel  # noqa: E402
-
-# Gauss-Legendre on [0, 1].  Three points integrate the gravity work to O((l/r)^6):
-# the tension comes from the gravity gradient, a 1e-2 effect of g over the tether.
-GAUSS_XI = (0.5 - 0.5 * np.sqrt(3.0 / 5.0), 0.5, 0.5 + 0.5 * np.sqrt(3.0 / 5.0))
-GAUSS_W = (5.0 / 18.0, 8.0 / 18.0, 5.0 / 18.0)
-
-_init_lock = threading.Lock()
-_initialised = False
-_init_thread = None
-
-
-def init_taichi() -> None:
-    """Initialise Taichi once per process (CPU, f64, no fast math).
-
-    A second ``ti.init`` would invalidate compiled kernels, so this is idempotent.
-    """
-    global _initialised, _init_thread
-    with _init_lock:
-        if _initialised:
-            return
-        nthreads = os.cpu_count() or 1
-        with contextlib.redirect_stdout(io.StringIO()):  # ti.init prints a banner to stdout
-            ti.init(
-                arch=ti.cpu,
-                default_fp=ti.f64,
-                default_ip=ti.i32,
-                fast_math=False,
-                log_level=ti.ERROR,
-                cpu_max_num_threads=nthreads,
-                offline_cache=True,
-            )
-        _initialised = True
-        _init_thread = threading.get_ident()
-
-
-vec3 = ti.types.vector(3, ti.f64)
-vec8 = ti.types.vector(8, ti.f64)
 
 
 @ti.func
@@ -247,7 +202,7 @@ def _make_kernel(serial: bool):
     than the arithmetic of a few dozen elements, so small meshes use the serial variant.
     """
 
-    from .contact_kernel import contact_geometry  # it imports ti and vec3 from here
+    from .contact_kernel import contact_geometry
 
     @ti.kernel
     def kernel(buf: _nd1):

@@ -1,0 +1,19 @@
+"""The physics core: arrays and numbers only (SI units throughout).
+
+Nothing here knows a scenario, a file, a plot or a command line: every function takes
+NumPy arrays and numbers.  The modules, from the bottom up:
+
+- :mod:`~pse_taichi.core.runtime`: the process's one Taichi runtime;
+- :mod:`~pse_taichi.core.quadrature`: Gauss points of the element integrals;
+- :mod:`~pse_taichi.core.kernels`, :mod:`~pse_taichi.core.contact_kernel`,
+  :mod:`~pse_taichi.core.launch`: Taichi kernels for element residuals/Jacobian blocks
+  and tether separation, and their bound launch;
+- :mod:`~pse_taichi.core.element_numpy`: the NumPy reference of the element (the oracle);
+- :mod:`~pse_taichi.core.mesh`, :mod:`~pse_taichi.core.assembly`: nodes, elements,
+  support constraints and the sparse Newton system;
+- :mod:`~pse_taichi.core.integrators`: Backward Euler, BDF2, generalized-alpha;
+- :mod:`~pse_taichi.core.drives`: prescribed climber trajectories;
+- :mod:`~pse_taichi.core.remesh`, :mod:`~pse_taichi.core.equilibrium`,
+  :mod:`~pse_taichi.core.observables`: element dividing/merging, the initial relative
+  equilibrium, energy, momentum, libration angles, separations.
+"""
