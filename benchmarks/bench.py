@@ -11,7 +11,7 @@ main     cases C and J (J: remeshing, tether contact; run on through contact wit
          Euler, dt = 0.001 s, a short span, extrapolated per simulated second).  Wall time,
          real-time factor, steps, Newton iterations per step; the share of the stepping time
          in the element kernel, the assembly, the sparse LU (factorization and solves) and
-         the rest, from a *separate* run with timer wrappers (the timed runs are plain); the
+         the rest, from a *separate* run with the stepper's timing hooks (the timed runs are plain); the
          max |alpha| error against a converged reference of the same span
          (generalized-alpha at dt = 0.125 s; its own error estimate is its distance
          from the same at dt = 0.25 s.  Not finer: over a C transfer 0.125 and 0.25 s
@@ -58,9 +58,9 @@ ROOT = HERE.parent
 sys.path.insert(0, str(ROOT))
 
 from pse_taichi import Scenario, simulate  # noqa: E402
-from pse_taichi.core import assembly as _assembly  # noqa: E402
 from pse_taichi.core import element_numpy as _ref  # noqa: E402
 from pse_taichi.core import kernels as _kernels  # noqa: E402
+from pse_taichi.core import remesh as _remesh  # noqa: E402
 from pse_taichi.core.launch import BoundKernel  # noqa: E402
 from pse_taichi import simulation as _simulation  # noqa: E402
 from pse_taichi.analysis.studies import accuracy_horizon, alpha_error  # noqa: E402
@@ -71,124 +71,101 @@ perf = time.perf_counter
 
 
 # ----------------------------------------------------------------------------------------
-# Exclusive-time profiler: monkeypatched timer wrappers (no cProfile)
+# Exclusive-time profiler: the stepper's timing hooks (no cProfile)
 # ----------------------------------------------------------------------------------------
 class Profiler:
-    """Wraps the functions of interest with perf_counter timers while active.
+    """Exclusive times per category, from the stepper's timing hooks
+    (:attr:`pse_taichi.core.stepper.Stepper.timer`) and timers around the public output
+    methods of :class:`Simulation` and the public functions of :mod:`pse_taichi.core.remesh`.
 
-    Times are *exclusive*: a wrapped call inside another wrapped call (the kernel inside
-    a remeshing event, say) is charged to the inner category only.  Categories:
+    Times are *exclusive*: a timed call inside another (the kernel inside a velocity
+    jump, say) is charged to the inner category only.  Categories:
 
     kernel        ElementEvaluator.evaluate (the Taichi launch, residual and Jacobian)
-    assembly      NewtonSystem.assemble (bincount scatter, support constraints)
+    assembly      NewtonSystem.assemble (residual and CSC values of the Newton matrix)
     factorize     scipy.sparse.linalg.splu
-    solve         SuperLU.solve (back substitution), via a proxy of the LU object
-    step_python   Simulation.step outside the calls above (predictor, history, updates)
-    contact       Simulation._check_contact (its own launch: at the end of advance() and
-                  before a kink) and _apply_contact (the bookkeeping of every check); the
-                  geometry computed in the next step's element launch counts as kernel
+    solve         SuperLU.solve (back substitution)
+    step_python   Stepper.step outside the calls above (predictor, history, updates,
+                  convergence test)
+    contact       the contact check's bookkeeping in a step (the geometry is computed in
+                  the step's element launch and counts as kernel)
     observables   Simulation.outputs / diagnostics / snapshot (output rows)
-    remesh        Simulation._remesh outside the calls above (plan, apply, rebuild)
-    velocity_jump Simulation.velocity_jump outside the calls above (climber kinks)
-    other         the measured wall minus all of the above (advance loop, simulate)
+    remesh        remesh.plan and remesh.apply (the evaluator rebuilt after an event and
+                  its velocity jump are other / velocity_jump)
+    velocity_jump Stepper.velocity_jump outside the calls above (climber kinks)
+    other         the measured wall minus all of the above (advance loop, simulate, the
+                  contact check's own launch at the end of advance() and before a kink)
 
-    Counting starts when a Simulation has been constructed (the equilibrium solve of
-    set-up is excluded); ``reset()`` restarts it by hand.  Overhead: ~1 us per call.
+    ``attach(sim)`` starts counting on a Simulation (``simulate(prepare=prof.attach)``:
+    after its set-up, the equilibrium solve, and before the first step); the timers
+    around the output methods run while the profiler is entered.  Overhead: ~1 us per
+    timed call; none once it has exited (the hooks are None).
     """
 
     CATS = ("kernel", "assembly", "factorize", "solve", "step_python", "contact", "observables",
             "remesh", "velocity_jump")
+    _HOOK = {"step": "step_python"}      # the stepper's category names where they differ
 
     def __init__(self):
         self.reset()
         self._saved = []
+        self._sims = []
 
     def reset(self):
         self.time = {c: 0.0 for c in self.CATS}
         self.calls = {c: 0 for c in self.CATS}
-        self._stack = []
+        self._stack = []                 # [category, start, time of timed children]
 
-    def _enter(self):
-        self._stack.append(0.0)  # child time
-        return perf()
+    # the timer protocol of Stepper.timer
+    def enter(self, cat):
+        self._stack.append([self._HOOK.get(cat, cat), perf(), 0.0])
 
-    def _exit(self, cat, t0):
+    def exit(self, _cat):
+        cat, t0, child = self._stack.pop()
         total = perf() - t0
-        child = self._stack.pop()
         self.time[cat] += total - child
         self.calls[cat] += 1
         if self._stack:
-            self._stack[-1] += total
+            self._stack[-1][2] += total
+
+    def attach(self, sim):
+        """Count the steps of ``sim`` from now on (and restart the counts)."""
+        self.reset()
+        sim.stepper.timer = self
+        self._sims.append(sim)
 
     def _wrap(self, cat, fn):
         prof = self
 
         def wrapper(*args, **kwargs):
-            t0 = prof._enter()
+            prof.enter(cat)
             try:
                 return fn(*args, **kwargs)
             finally:
-                prof._exit(cat, t0)
+                prof.exit(cat)
 
         wrapper.__wrapped__ = fn
         return wrapper
 
-    def _patch(self, owner, name, new):
-        self._saved.append((owner, name, getattr(owner, name)))
-        setattr(owner, name, new)
+    def _patch(self, owner, name, cat):
+        fn = getattr(owner, name)
+        self._saved.append((owner, name, fn))
+        setattr(owner, name, self._wrap(cat, fn))
 
     def __enter__(self):
-        prof = self
-        Sim = _simulation.Simulation
-        self._patch(_kernels.ElementEvaluator, "evaluate", self._wrap("kernel", _kernels.ElementEvaluator.evaluate))
-        self._patch(_assembly.NewtonSystem, "assemble", self._wrap("assembly", _assembly.NewtonSystem.assemble))
-        orig_splu = spla.splu
-
-        class TimedLU:
-            __slots__ = ("lu",)
-
-            def __init__(self, lu):
-                self.lu = lu
-
-            def solve(self, *a, **k):
-                t0 = prof._enter()
-                try:
-                    return self.lu.solve(*a, **k)
-                finally:
-                    prof._exit("solve", t0)
-
-            def __getattr__(self, name):
-                return getattr(self.lu, name)
-
-        def splu(*a, **k):
-            t0 = prof._enter()
-            try:
-                lu = orig_splu(*a, **k)
-            finally:
-                prof._exit("factorize", t0)
-            return TimedLU(lu)
-
-        self._patch(spla, "splu", splu)
-        self._patch(Sim, "step", self._wrap("step_python", Sim.step))
-        self._patch(Sim, "_check_contact", self._wrap("contact", Sim._check_contact))
-        self._patch(Sim, "_apply_contact", self._wrap("contact", Sim._apply_contact))
         for name in ("outputs", "diagnostics", "snapshot"):
-            self._patch(Sim, name, self._wrap("observables", getattr(Sim, name)))
-        self._patch(Sim, "_remesh", self._wrap("remesh", Sim._remesh))
-        self._patch(Sim, "velocity_jump", self._wrap("velocity_jump", Sim.velocity_jump))
-        orig_init = Sim.__init__
-
-        def init(sim, *a, **k):
-            orig_init(sim, *a, **k)
-            prof.reset()  # exclude the set-up (equilibrium) from the profile
-
-        self._patch(Sim, "__init__", init)
+            self._patch(_simulation.Simulation, name, "observables")
+        for name in ("plan", "apply"):
+            self._patch(_remesh, name, "remesh")
         return self
 
     def __exit__(self, *exc):
         for owner, name, fn in reversed(self._saved):
             setattr(owner, name, fn)
         self._saved = []
+        for sim in self._sims:
+            sim.stepper.timer = None
+        self._sims = []
         return False
 
     def shares(self, wall: float) -> dict:
@@ -257,7 +234,7 @@ def timed_simulate(sc: Scenario, profile: bool = False):
     """simulate() with the stepping wall (total minus set-up); optionally profiled."""
     if profile:
         with Profiler() as prof:
-            r = simulate(sc)
+            r = simulate(sc, prepare=prof.attach)
         stepping = r.stats["wall_time"] - r.stats["setup_time"]
         return r, stepping, prof.shares(stepping)
     r = simulate(sc)
@@ -542,7 +519,7 @@ def print_main(rows, echo=print):
              f"{' / '.join(format(x, '.1f') if math.isfinite(x) else 'none' for x in ct.values()):>32s} "
              f"{_fmt_horizon(e):>22s} {_pct(r.get('energy_imbalance', math.nan)):>10s}")
     echo("")
-    echo("Profile (separate run with timer wrappers; exclusive times, % of the stepping wall)")
+    echo("Profile (separate run with the stepper's timing hooks; exclusive times, % of the stepping wall)")
     hdr = (f"{'case':4s} {'settings':16s} {'kernel':>7s} {'assembly':>8s} {'linear':>7s} {'(factor':>8s} "
            f"{'solve)':>7s} {'rest':>6s} | rest = {'step-py':>7s} {'contact':>7s} {'observ':>7s} "
            f"{'remesh':>7s} {'v-jump':>7s} {'other':>6s} | {'overhead':>8s}")
@@ -615,6 +592,7 @@ def bench_scaling(args) -> list[dict]:
                        step_min=min(per), step_median=float(np.median(per)), step_total=sum(per),
                        newton_iterations=iters, per_newton=sum(per) / iters)
             with Profiler() as prof:
+                prof.attach(sim)
                 t0 = perf()
                 for _ in range(steps):
                     sim.advance(sim.t + dt)
@@ -961,7 +939,7 @@ def main(argv=None) -> int:
     out_path = Path(args.out) if args.out else HERE / "results" / f"{mode}-{stamp}.json"
     t_start = perf()
     res = {"mode": mode, "started": stamp, "machine": machine_info(), "argv": sys.argv[1:],
-           "profile_method": "monkeypatched perf_counter wrappers (exclusive times), separate run"}
+           "profile_method": "the stepper's timing hooks and timers around the public output and remesh calls (exclusive times), separate run"}
     log(f"bench ({mode}); load average {os.getloadavg()}")
     out_path.parent.mkdir(parents=True, exist_ok=True)
     # (name, measure, print), in the order they run and print

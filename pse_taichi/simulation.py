@@ -8,7 +8,7 @@ A step from t_n to t_{n+1} = t_n + h solves, for z = [q_{n+1}, h^2 lambda],
 with v = (cv / h) (q - Q) + V and a = (ca / h) (v - W) + A (:mod:`pse_taichi.core.integrators`).
 Backward Euler: cv = ca = 1, Q = q_n, W = v_n, V = A = 0.  BDF2 (variable step, ratio
 w = h/h_prev): cv = ca and c = ((1+2w)/(1+w), -(1+w), w^2/(1+w)) on q_{n+1}, q_n, q_{n-1}
-and on v.  Newton iterates on the increment q - Q (see :meth:`Simulation._solve`).
+and on v.  Newton iterates on the increment q - Q (see :meth:`pse_taichi.core.stepper.Stepper.solve`).
 Generalized-alpha: see the module.  A kink of a prescribed climber trajectory (start,
 stop, a new FMU speed) is an impulse: :meth:`Simulation.velocity_jump` applies it exactly
 and restarts the integrator with short steps (dt/64) doubling back to dt; BDF2 makes its
@@ -25,27 +25,21 @@ import math
 import time as _time
 import warnings
 from dataclasses import dataclass, field
-from typing import NamedTuple
 
 import numpy as np
-import scipy.sparse.linalg as spla
 
 from .core import observables as obs
 from .core.assembly import NewtonSystem
 from .core.drives import ScheduleDrive
 from .core.constants import MU_EARTH
 from .core.equilibrium import relative_equilibrium
-from .core.integrators import implicit_form, predictor, pseudo_acceleration, tangent_scales
 from .core.contact_kernel import ContactEvaluator
 from .core.kernels import ElementEvaluator
 from .core import remesh
 from .core.mesh import MeshError, SupportConstraints, build_mesh
 from .core.remesh import RemeshRule
+from .core.stepper import NewtonFailure, StepState, Stepper
 from .scenario import Scenario, ScenarioError
-
-
-class NewtonFailure(RuntimeError):
-    """A step's Newton iteration did not converge (the state is unchanged)."""
 
 
 class SimulationStopped(RuntimeError):
@@ -55,17 +49,6 @@ class SimulationStopped(RuntimeError):
 class _ContactStop(Exception):
     """The contact check of the last step, made in the next step's first launch, found the
     first contact and the run stops there (the next step is abandoned, the state kept)."""
-
-
-class _LUPoint(NamedTuple):
-    """Where the factorized Newton matrix in use was formed: enough to form it again."""
-    key: tuple            # (h, cv, ca)
-    q: np.ndarray
-    v: np.ndarray
-    a: np.ndarray
-    mult: np.ndarray
-    p_target: np.ndarray
-    taut: bytes           # slack/taut pattern of the elements (tension > 0) it last served
 
 
 @dataclass
@@ -100,10 +83,37 @@ class Result:
         return next((e for e in self.events if e.kind == "contact"), None)
 
 
+def _step_state(name: str) -> property:
+    """The attribute ``name`` of the stepper's :class:`StepState`, read and written."""
+    return property(lambda self: getattr(self.stepper.state, name),
+                    lambda self, value: setattr(self.stepper.state, name, value),
+                    doc=f"StepState.{name} of the stepper")
+
+
 class Simulation:
-    """One PSE model and its state.  All quantities SI (m, s, kg, N, rad)."""
+    """One PSE model and its state.  All quantities SI (m, s, kg, N, rad).
+
+    A coordinator: the drives, remeshing, contact checks and outputs are here; the Newton
+    step is :class:`pse_taichi.core.stepper.Stepper` (``self.stepper``), whose
+    :class:`~pse_taichi.core.stepper.StepState` holds t, q, v, acc and the integrator's
+    history (the attributes of those names are that state's).
+    """
 
     RAMP = 64  # first step after a kink or remeshing is dt / RAMP
+
+    t = _step_state("t")
+    q = _step_state("q")
+    v = _step_state("v")
+    acc = _step_state("acc")
+    acc_b = _step_state("acc_b")
+    acc_b_prev = _step_state("acc_b_prev")
+    q_prev = _step_state("q_prev")
+    v_prev = _step_state("v_prev")
+    h_prev = _step_state("h_prev")
+    depth = _step_state("depth")
+    mult = _step_state("mult")
+    climber_work = _step_state("climber_work")
+    power = _step_state("power")
 
     def __init__(self, scenario: Scenario, mu: float = MU_EARTH):
         self.scenario = scenario
@@ -132,8 +142,8 @@ class Simulation:
             self.rule = RemeshRule(ls, d["mesh"]["max_ratio"], d["mesh"]["min_ratio"], d["mesh"]["delta"])
         self.drives = self._make_drives()
         self.remesh_energy = 0.0         # energy changed by remeshing events (node removals), J
-        self._lu_point: _LUPoint | None = None  # where the LU in use was formed
-        self._lu_age = 0                 # steps it has served since
+        # the Newton step; its StepState holds t, q, v, acc, ... (properties below)
+        self.stepper = Stepper(self.integrator, self.tol, self.max_iter)
         # consecutive climbers on one tether (in order of p): they must not meet
         self._climber_pairs = []
         for j in range(len(self.params)):
@@ -148,8 +158,7 @@ class Simulation:
         v = np.zeros_like(q)
         v[:, 0] = -rate * q[:, 1]
         v[:, 1] = rate * q[:, 0]
-        self.t = 0.0
-        self.q, self.v = q, v
+        self.stepper.state = StepState(t=0.0, q=q, v=v)
         self.acc = np.zeros_like(q)
         self.acc[:, :2] = -rate * rate * q[:, :2]
         self.acc_b = self.acc                # pseudo-acceleration (generalized-alpha)
@@ -172,7 +181,7 @@ class Simulation:
         self.power = 0.0                 # drive power at the current step, W
         self.contact_event: Event | None = None
         self.events: list[Event] = []
-        self.stats = {"steps": 0, "newton_iterations": 0, "factorizations": 0, "lu_kept_at_switch": 0, "retries": 0,
+        self.stepper.stats = self.stats = {"steps": 0, "newton_iterations": 0, "factorizations": 0, "lu_kept_at_switch": 0, "retries": 0,
                       "rejected_steps": 0}
         self._window_sep_min = math.inf
         self._sep_now, self._last_gap = self._contact_geometry()
@@ -231,7 +240,7 @@ class Simulation:
                                    tether_offsets=self.mesh.tether_offsets)
         self.newton = NewtonSystem(self.mesh, self.support)
         self.contact = ContactEvaluator(self.mesh.tether_offsets)
-        self._lu = None                  # factorized Newton matrix (rebuilt from _lu_point)
+        self.stepper.bind(self.mesh, self.support, self.ev, self.newton)
         self._plan = None                # index arrays and names of outputs() for this mesh
         self._breaks = sorted({t for dr in self.drives for t in dr.breakpoints()})
 
@@ -280,190 +289,33 @@ class Simulation:
         doubling back to dt (ratio 2, within BDF2's variable-step stability);
         generalized-alpha makes the same short steps, from the consistent acceleration.
         That acceleration (M a + B^T lambda = -r(q, v+, 0), the constraints at acceleration
-        level) gives the predictor, the multipliers and the drive power at t+.
+        level) gives the predictor, the multipliers and the drive power at t+
+        (:meth:`pse_taichi.core.stepper.Stepper.velocity_jump`).
         """
-        N = self.mesh.n_nodes
-        zero = np.zeros_like(self.q)
-        no_mult = np.zeros(self.newton.n - 4 * N)
-        self.ev.evaluate(self.q, self.v, zero, sq=0.0, sv=0.0, sa=1.0)  # Jacobian blocks = M
-        _res, J = self.newton.assemble(self.ev, self.q, no_mult, self.p_target(self.t), 1.0)
-        lu = spla.splu(J.tocsc())
-        M = J[:4 * N, :4 * N]
-        v0 = self.v.ravel()
-        rates = np.zeros(N)
+        rates = np.zeros(self.mesh.n_nodes)
         for c, drv in zip(self.climbers, self.drives):
             rates[self.mesh.climber_node[c.index]] = drv.rate(self.t)
-        v1 = lu.solve(np.concatenate([M @ v0, rates, np.zeros(self.support.n)]))[:4 * N]
-        dT = 0.5 * (v1 @ (M @ v1) - v0 @ (M @ v0))
+        dT = self.stepper.velocity_jump(self.p_target(self.t), rates, self.dt / self.RAMP)
         if remesh:
             self.remesh_energy += dT
         else:
             self.climber_work += dT
-        self.v = v1.reshape(N, 4)
-        self.ev.evaluate(self.q, self.v, zero, jacobian=False)
-        r0, _J = self.newton.assemble(self.ev, self.q, no_mult, self.p_target(self.t), 1.0)
-        rhs = np.concatenate([-r0[:4 * N], np.zeros(N), self.support.acceleration_rhs(self.v[:, :3])])
-        sol = lu.solve(rhs)
-        acc = sol[:4 * N].reshape(N, 4)
-        lam = sol[4 * N:]                    # multipliers of C1, C2, C3 just after the kink, N
-        cn = self.mesh.climber_node
-        self.power = -float(lam[cn] @ self.v[cn, 3])
-        h = self.dt / self.RAMP
-        self.mult = h * h * lam
-        self.acc = acc
-        self.acc_b = acc                     # generalized-alpha starts with b = a
-        self.acc_b_prev = None
-        self.h_prev = h
-        self.q_prev, self.v_prev = self.q.copy(), self.v.copy()  # unused until depth 2; sized
-        self.depth = 0
         self._ramp = self.RAMP
         self._kink_pending = False
 
     def step(self, h: float) -> int:
         """Advance by h seconds.  Returns the Newton iteration count; raises NewtonFailure.
 
-        The state is unchanged unless the step succeeds.
+        The state is unchanged unless the step succeeds (:class:`pse_taichi.core.stepper.Stepper`).
         """
-        t1 = self.t + h
-        mult = self.mult * (h / self.h_prev) ** 2
-        form = implicit_form(self.integrator, h, self.h_prev, self.depth, self.q, self.v, self.acc, self.acc_b,
-                             self.q_prev, self.v_prev)
-        dq = predictor(self.integrator, h, self.h_prev, self.q, self.v, self.acc, self.acc_b, self.acc_b_prev,
-                       form[2])
-        q, v, a, mult, its = self._solve(t1, h, form, dq, mult)
-        b = pseudo_acceleration(self.integrator, h, v, form[3])
-        h2 = h * h
-        # drive power -lambda_c pdot_c; trapezoidal except across a kink, where the
-        # impulsive start makes the power at t_n meaningless
-        cn = self.mesh.climber_node
-        power = -float(np.sum(mult[cn] / h2 * v[cn, 3]))
-        self.climber_work += h * (0.5 * (power + self.power) if self.depth >= 1 else power)
-        self.power = power
-        self.q_prev, self.v_prev = self.q, self.v
-        self.q, self.v, self.acc = q, v, a
-        self.acc_b_prev = self.acc_b if b is not None else None
-        self.acc_b = a if b is None else b
-        self.mult = mult
-        self.h_prev = h
-        self.depth += 1
-        self.t = t1
-        self.stats["steps"] += 1
-        self.stats["newton_iterations"] += its
-        return its
-
-    def _solve(self, t1, h, form, dq, mult):
-        """Newton for the implicit equations of a step ending at t1, from the predictor
-        ``dq`` = q_{n+1} - Q (the :func:`implicit_form` of the step, ``form``).
-
-        The unknown is that increment, not the ~4e7 m inertial position: the velocity and
-        acceleration follow from it without the position's rounding (whose spacing, 7.5e-9
-        m, would quantize the h^2-sized part of the increment that carries the
-        acceleration: 1e-4 of it at dt = 0.125 s, all of it below dt ~ 0.001 s).  The
-        positions the kernel sees are Q + dq, rounded.
-
-        Returns (q, v, a, mult, iterations); ``dq`` is overwritten.  The factorized Newton
-        matrix is reused across steps of the same size (see :meth:`_reusable_lu`) and
-        refreshed when the convergence slows, so most iterations need the residual alone.
-        The point it was formed at is part of the state, so a step still depends on the
-        state only (FMU rollbacks redo it bit for bit).
-        """
-        N = self.mesh.n_nodes
-        cv, ca, Q, V, W, A = form
-        p_tgt = self.p_target(t1)
-        dq[:, 3] = p_tgt - Q[:, 3]
-        (sv, sa), h2 = tangent_scales(h, cv, ca), h * h
-        ka = ca / h
-        ns = self.newton
-        key = (h, cv, ca)
-        lu = self._reusable_lu(key)
-        prev = math.inf
-        switched = None  # the slack/taut pattern, where it differs from the matrix's
-        # the contact check of the state this step starts from rides on the first launch
+        # the contact check of the state this step starts from rides on its first launch
         check = self._contact_due and self.ev.n_tethers > 0
-        for it in range(1, self.max_iter + 1):
-            q = Q + dq
-            v = sv * dq + V
-            a = ka * (v - W) + A
-            fresh = lu is None
-            self.ev.evaluate(q, v, a, sv, sa, jacobian=fresh, contact_q=self.q if check else None)
-            if self._contact_due:
-                self._contact_due = False
-                if check and self._apply_contact(*self.ev.contact_result()):
-                    raise _ContactStop
-            taut = (self.ev.elem_tension > 0.0).tobytes()
-            if not fresh and taut != self._lu_point.taut:
-                # an element went slack or taut: the matrix lacks that stiffness jump.
-                # It is kept while the iteration still contracts (see below)
-                switched = taut
-            res, J = ns.assemble(self.ev, q, mult, p_tgt, h2, jacobian=fresh)
-            if fresh:
-                try:
-                    lu = spla.splu(J)
-                except RuntimeError as exc:  # singular factor
-                    raise NewtonFailure(f"singular Newton matrix at t = {t1:.6g} s: {exc}") from None
-                self.stats["factorizations"] += 1
-                self._lu = lu
-                self._lu_point = _LUPoint(key, q.copy(), v, a, mult.copy(), p_tgt, taut)
-                self._lu_age = 0
-                switched = None
-            dz = lu.solve(-res)
-            if not np.isfinite(dz).all():
-                self._lu = self._lu_point = None
-                raise NewtonFailure(f"non-finite Newton update at t = {t1:.6g} s")
-            dq = dq + dz[:4 * N].reshape(N, 4)
-            mult = mult + dz[4 * N:]
-            upd = np.abs(dz[:4 * N]).max()
-            # after a slack/taut switch an update is accepted only once the iteration has
-            # shown that it contracts with the old matrix (its update then bounds the error)
-            if upd <= self.tol and (switched is None or upd <= 0.25 * prev):
-                break
-            if not fresh and upd > 0.25 * prev:
-                lu = None
-            prev = upd
-        else:
-            self._lu = self._lu_point = None
-            raise NewtonFailure(f"Newton did not converge in {self.max_iter} iterations at t = {t1:.6g} s "
-                                f"(last update {upd:.3g} m, tolerance {self.tol:.3g} m)")
-        if switched is not None:  # the old matrix served the new pattern: compare with that
-            self._lu_point = self._lu_point._replace(taut=switched)
-            self.stats["lu_kept_at_switch"] += 1
-        dq[:, 3] = p_tgt - Q[:, 3]  # C1/C2 are linear: satisfied exactly, not to round-off
-        q = Q + dq
-        q[:, 3] = p_tgt
-        v = sv * dq + V
-        a = ka * (v - W) + A
-        return q, v, a, mult, it
+        self._contact_due = False
+        return self.stepper.step(h, self.p_target(self.t + h), self._contact_in_step if check else None)
 
-    # A factorization is reused for at most this many steps: with the slack/taut pattern
-    # unchanged the matrix drifts only with the slow libration and the orbit's rotation
-    # (~1e-4 relative per step at dt = 0.5 s), and an accepted update of at most the
-    # tolerance is then off by that fraction of it.  A slack/taut switch changes it more
-    # (an element's EA/l, against the lumped masses' M/h^2 that dominate at the preset
-    # steps); there the matrix is kept only if the next update shows the iteration still
-    # contracting (by 4x), else it is refreshed.  Case J: 1053 -> 274 factorizations over
-    # 4000 s at 3 % more iterations.
-    LU_MAX_AGE = 32
-
-    def _reusable_lu(self, key):
-        """The factorized Newton matrix of an earlier step, if it may serve a step with
-        ``key`` = (h, cv, ca): same step and formula (to 1e-9), younger than LU_MAX_AGE steps.
-        Refactorized from its stored point after a state restore (same matrix, bit for bit).
-        """
-        point = self._lu_point
-        # equal up to round-off: an output interval that is not a multiple of dt in binary
-        # (10 s / (2/3 s)) gives steps that differ in the last bits
-        if point is None or self._lu_age >= self.LU_MAX_AGE:
-            return None
-        (h0, cv0, ca0), (h, cv, ca) = point.key, key
-        if abs(h - h0) > 1e-9 * h or abs(cv - cv0) > 1e-9 * abs(cv) or abs(ca - ca0) > 1e-9 * abs(ca):
-            return None
-        if self._lu is None:
-            h, cv, ca = point.key
-            self.ev.evaluate(point.q, point.v, point.a, *tangent_scales(h, cv, ca), jacobian=True)
-            _res, J = self.newton.assemble(self.ev, point.q, point.mult, point.p_target, h * h)
-            self._lu = spla.splu(J)
-        self._lu_age += 1
-        return self._lu
+    def _contact_in_step(self, sep: np.ndarray, gaps: np.ndarray) -> None:
+        if self._apply_contact(sep, gaps):
+            raise _ContactStop
 
     # ----- driving the clock -----------------------------------------------
     def advance(self, t_target: float) -> bool:
@@ -548,7 +400,7 @@ class Simulation:
                 self.events.append(Event(self.t, op[0], info))
                 self.stats["remesh_" + op[0]] = self.stats.get("remesh_" + op[0], 0) + 1
             self._rebuild()
-            self._lu_point = None        # another mesh: another matrix
+            self.stepper.forget_lu()     # another mesh: another matrix
             self.remesh_energy += obs.energy(self.mesh, self.q, self.v, self.mu)["total"] - e0
             self.velocity_jump(remesh=True)  # also applies a kink due at this very time
         raise SimulationStopped(f"remeshing did not settle at t = {self.t:.6g} s")
@@ -683,14 +535,15 @@ class Simulation:
                 "node_pdot": self.v[:, 3].copy(), "node_mass": m.node_mass.copy()}
 
     # ----- state for restarts and FMU rollback ----------------------------
-    _STATE = ("mesh", "t", "q", "v", "acc", "acc_b", "acc_b_prev", "_ramp", "remesh_energy", "q_prev", "v_prev", "h_prev", "depth", "mult", "climber_work", "power", "_lu_point", "_lu_age",
-              "_kink_pending",
+    # the integrator's state is the stepper's StepState; these are the coordinator's
+    _STATE = ("mesh", "_ramp", "remesh_energy", "_kink_pending",
               "contact_event", "_window_sep_min", "_last_gap", "_sep_now", "_contact_due")
 
     def get_state(self) -> dict:
         """A deep copy of everything that determines the future of the run (picklable)."""
         import copy
         s = {k: copy.deepcopy(getattr(self, k)) for k in self._STATE}
+        s["step"] = self.stepper.state.copy()
         s["drives"] = [d.state() for d in self.drives]
         s["events"] = copy.deepcopy(self.events)
         s["stats"] = dict(self.stats)
@@ -700,12 +553,13 @@ class Simulation:
         import copy
         for k in self._STATE:
             setattr(self, k, copy.deepcopy(s[k]))
+        self.stepper.state = s["step"].copy()
         self._rebuild()  # the mesh may differ (remeshing); the buffers follow it
         for d, ds in zip(self.drives, s["drives"]):
             d.restore(ds)
         self._breaks = sorted({t for dr in self.drives for t in dr.breakpoints()})
         self.events = copy.deepcopy(s["events"])
-        self.stats = dict(s["stats"])
+        self.stepper.stats = self.stats = dict(s["stats"])
 
 
 # The presets balance their energy to <= 0.13 % of the energy change (the moving-mesh cases,

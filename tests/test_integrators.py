@@ -88,12 +88,12 @@ def test_matrix_kept_across_slack_taut_switches_gives_the_fresh_matrix_solution(
     kept across a switch when the iteration still contracts, and the run stays within
     round-off-growth distance of one that factorizes afresh at every step."""
     from pse_taichi import Scenario, simulate
-    from pse_taichi.simulation import Simulation
+    from pse_taichi.core.stepper import Stepper
 
     sc = Scenario.load("J").with_overrides({"solver.t_end": 600.0})
     kept = simulate(sc)
     with monkeypatch.context() as m:
-        m.setattr(Simulation, "LU_MAX_AGE", 0)   # a new factorization at every step
+        m.setattr(Stepper, "LU_MAX_AGE", 0)   # a new factorization at every step
         fresh = simulate(sc)
     assert kept.stats["lu_kept_at_switch"] > 50, kept.stats
     assert fresh.stats["factorizations"] == fresh.stats["steps"]
