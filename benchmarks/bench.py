@@ -17,6 +17,9 @@ main     cases C and J (J: remeshing, tether contact; run on through contact wit
          from the same at dt = 0.25 s.  Not finer: over a C transfer 0.125 and 0.25 s
          are both ~7e-7 rad from 0.0625 s, the floor a near-grazing slack/taut switch
          near its end sets; benchmarks/sensitivity.py --dt-ladder).
+floor    the least a SciPy-Newton iteration costs on case C's mesh (a bound launch of the
+         element kernel, one SuperLU.solve of C's Newton matrix, the update copied and the
+         convergence test), and C's and J's preset ms/step as multiples of it, in one run.
 settings candidate steps (generalized-alpha dt = 1, 2/3, 1/2, 1/4 s; BDF2 1/2, 1/4 s) over the
          preset span against the main reference: the table the preset
          defaults are chosen from (the fastest within 1e-5 rad).
@@ -737,6 +740,104 @@ def print_startup(s, echo=print):
 
 
 # ----------------------------------------------------------------------------------------
+# 3a. floor: the least a SciPy-Newton iteration costs; the preset steps as multiples of it
+# ----------------------------------------------------------------------------------------
+FLOOR_ITERATIONS = 2000
+
+
+def floor_parts(case: str = "C"):
+    """(loop, launch, solve) on ``case``'s mesh after 10 s of its preset run: callables of
+    FLOOR_ITERATIONS iterations of the floor loop, of the bound launch alone and of the
+    solve alone.  The floor loop is what a Newton iteration cannot do without: one bound
+    launch of the element kernel (residual only: the matrix is reused), one
+    SuperLU.solve of the case's Newton matrix (factorized at that state), the update
+    copied into a preallocated array (it has to reach the kernel's inputs) and the
+    convergence test max |dz| <= tol."""
+    from pse_taichi.core.integrators import implicit_form, tangent_scales
+    sim = _simulation.Simulation(Scenario.load(case))
+    sim.advance(10.0)
+    st, ev, h = sim.stepper.state, sim.ev, sim.dt
+    cv, ca, *_ = implicit_form(sim.integrator, h, st.h_prev, st.depth, st.q, st.v, st.acc, st.acc_b, st.q_prev,
+                               st.v_prev)
+    sv, sa = tangent_scales(h, cv, ca)
+    ev.evaluate(st.q, st.v, st.acc, sv, sa, jacobian=True)
+    res, J = sim.newton.assemble(ev, st.q, st.mult, sim.p_target(sim.t), h * h)
+    lu = spla.splu(J)
+    rhs = -res
+    ev.evaluate(st.q, st.v, st.acc, sv, sa, jacobian=False)  # the header now asks for the residual only
+    launch, solve, tol, dzbuf = ev.launch, lu.solve, sim.tol, np.empty_like(rhs)
+    n = FLOOR_ITERATIONS
+
+    def loop():
+        for _ in range(n):
+            launch()
+            dz = solve(rhs)
+            dzbuf[:] = dz
+            _converged = np.abs(dz).max() <= tol
+
+    def launches():
+        for _ in range(n):
+            launch()
+
+    def solves():
+        for _ in range(n):
+            solve(rhs)
+
+    return loop, launches, solves
+
+
+def bench_floor(args) -> dict:
+    """The floor (floor_parts) and cases C and J at their preset settings over the preset
+    span, with the output rows every 10 s and without (one row at the end: the same
+    steps), in interleaved rounds; the minimum of each."""
+    span = args.preset_span or (2000.0 if args.quick else FULL_SPAN)
+    rounds = 3
+    loop, launches, solves = floor_parts("C")
+    simulate(Scenario.load("C").with_overrides({"solver.t_end": 2.0}))   # warm-up
+    parts = {"floor": loop, "launch": launches, "solve": solves}
+    best = {k: math.inf for k in parts}
+    runs = {(c, rows): [] for c in ("C", "J") for rows in (True, False)}
+    for rnd in range(rounds):
+        for k, fn in parts.items():
+            t0 = perf()
+            fn()
+            best[k] = min(best[k], (perf() - t0) / FLOOR_ITERATIONS)
+        for (case, rows), out in runs.items():
+            log(f"[floor] round {rnd + 1} of {rounds}: {case} preset over {span:g} s, "
+                f"{'rows every 10 s' if rows else 'no output rows'}")
+            r, stepping, _ = timed_simulate(case_scenario(case, {"solver.t_end": span,
+                                                                 "solver.output_interval": 10.0 if rows else span}))
+            out.append((stepping, r.stats["steps"], r.stats["newton_iterations"]))
+    cases = {}
+    for (case, rows), out in runs.items():
+        stepping, steps, its = min(out)
+        cases.setdefault(case, {"steps": steps, "newton_per_step": its / steps})[
+            "with_rows" if rows else "no_rows"] = {"ms_per_step": 1e3 * stepping / steps,
+                                                   "floor_multiple": stepping / steps / best["floor"],
+                                                   "stepping_runs": [x[0] for x in out]}
+    return {"span": span, "rounds": rounds, "iterations": FLOOR_ITERATIONS, "floor": best["floor"],
+            "launch": best["launch"], "solve": best["solve"], "cases": cases}
+
+
+def print_floor(r, echo=print):
+    echo("")
+    echo(f"Floor: per Newton iteration, one bound launch of the element kernel (residual) on case C's mesh + one "
+         f"SuperLU.solve of C's Newton matrix + the update copied and max|dz| <= tol; min of {r['rounds']} rounds "
+         f"of {r['iterations']} iterations, interleaved with the runs below")
+    echo(f"  floor {1e6 * r['floor']:.1f} us (launch alone {1e6 * r['launch']:.1f} us, solve alone "
+         f"{1e6 * r['solve']:.1f} us)")
+    hdr = (f"{'case':4s} {'span s':>7s} {'steps':>6s} {'Newton/step':>11s} {'ms/step':>8s} {'x floor':>8s} | "
+           f"{'no rows: ms/step':>16s} {'x floor':>8s}")
+    echo_header(echo, hdr)
+    for case, c in r["cases"].items():
+        a, b = c["with_rows"], c["no_rows"]
+        echo(f"{case:4s} {r['span']:7g} {c['steps']:6d} {c['newton_per_step']:11.3f} {a['ms_per_step']:8.4f} "
+             f"{a['floor_multiple']:8.2f} | {b['ms_per_step']:16.4f} {b['floor_multiple']:8.2f}")
+    echo("  ms/step: the preset run's stepping wall per step (output rows every 10 s, contact checks, remeshing "
+         "included); no rows: the same steps with one output row at the end")
+
+
+# ----------------------------------------------------------------------------------------
 # 3b. kernel launch overhead (empty kernels with the evaluator's signature)
 # ----------------------------------------------------------------------------------------
 def bench_launch(args) -> dict:
@@ -916,7 +1017,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="short spans (extrapolated), a few minutes")
     ap.add_argument("--cases", default="C,J")
-    ap.add_argument("--only", default="main,settings,order,scaling,startup,launch,rss", help="sections to run")
+    ap.add_argument("--only", default="main,floor,settings,order,scaling,startup,launch,rss", help="sections to run")
     ap.add_argument("--cprofile", action="store_true",
                     help="also run case C (preset, quick span) under cProfile; top functions to a .txt")
     ap.add_argument("--preset-span", type=float, help="span of the preset runs, s (default 16000, quick 2000)")
@@ -943,7 +1044,8 @@ def main(argv=None) -> int:
     log(f"bench ({mode}); load average {os.getloadavg()}")
     out_path.parent.mkdir(parents=True, exist_ok=True)
     # (name, measure, print), in the order they run and print
-    sections = (("main", bench_main, print_main), ("settings", bench_settings, print_settings),
+    sections = (("main", bench_main, print_main), ("floor", bench_floor, print_floor),
+                ("settings", bench_settings, print_settings),
                 ("order", bench_order, print_order), ("scaling", bench_scaling, print_scaling),
                 ("startup", bench_startup, print_startup), ("launch", bench_launch, print_launch),
                 ("rss", bench_rss, print_rss))

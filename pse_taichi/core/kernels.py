@@ -195,6 +195,83 @@ def buffer_layout(ne: int, nn: int, m: int = 0) -> dict[str, tuple[int, int]]:
     return out
 
 
+@ti.func
+def eval_element(buf: ti.template(), el, o_v, o_a, o_s, o_ei, o_eo, mu, want_jac):
+    """Element ``el``: its residual, tension and (want_jac != 0) Jacobian block, from the
+    state sections of ``buf`` (positions at 0, velocities at o_v, accelerations at o_a,
+    tangent scales at o_s) into its output row at o_eo (layout of buffer_layout)."""
+    ei = o_ei + E_IN * el
+    ia = 4 * ti.cast(buf[ei], ti.i32)
+    ib = 4 * ti.cast(buf[ei + 1], ti.i32)
+    Xa = vec3(buf[ia], buf[ia + 1], buf[ia + 2])
+    Xb = vec3(buf[ib], buf[ib + 1], buf[ib + 2])
+    VXa = vec3(buf[o_v + ia], buf[o_v + ia + 1], buf[o_v + ia + 2])
+    VXb = vec3(buf[o_v + ib], buf[o_v + ib + 1], buf[o_v + ib + 2])
+    AXa = vec3(buf[o_a + ia], buf[o_a + ia + 1], buf[o_a + ia + 2])
+    AXb = vec3(buf[o_a + ib], buf[o_a + ib + 1], buf[o_a + ib + 2])
+    pa = buf[ia + 3]
+    pb = buf[ib + 3]
+    vpa = buf[o_v + ia + 3]
+    vpb = buf[o_v + ib + 3]
+    apa = buf[o_a + ia + 3]
+    apb = buf[o_a + ib + 3]
+    rhoA = buf[ei + 2]
+    EA = buf[ei + 3]
+    eta = buf[ei + 4]
+    eo = o_eo + E_OUT * el
+    z3 = vec3(0.0, 0.0, 0.0)
+    res, _d, tension = _element(Xa, pa, Xb, pb, VXa, vpa, VXb, vpb, AXa, apa, AXb, apb,
+                                z3, 0.0, z3, 0.0, z3, 0.0, z3, 0.0, z3, 0.0, z3, 0.0,
+                                rhoA, EA, eta, mu)
+    for i in ti.static(range(8)):
+        buf[eo + E_RES + i] = res[i]
+    buf[eo + E_TEN] = tension
+    if want_jac != 0:
+        # a loop at run time, not unrolled: one inlined copy of the element instead
+        # of eight, which is what the start-up spends its time on (LLVM codegen of
+        # the kernel, also when loaded from the offline cache)
+        for kk in range(8):
+            # unit tangent on element coordinate kk (node kk // 4, component kk % 4)
+            comp = kk % 4
+            sq = buf[o_s + comp]
+            sv = buf[o_s + 4 + comp]
+            sa = buf[o_s + 8 + comp]
+            dXa = vec3(ti.cast(kk == 0, ti.f64), ti.cast(kk == 1, ti.f64), ti.cast(kk == 2, ti.f64))
+            dXb = vec3(ti.cast(kk == 4, ti.f64), ti.cast(kk == 5, ti.f64), ti.cast(kk == 6, ti.f64))
+            dpa = ti.cast(kk == 3, ti.f64)
+            dpb = ti.cast(kk == 7, ti.f64)
+            _r, dres, _t = _element(
+                Xa, pa, Xb, pb, VXa, vpa, VXb, vpb, AXa, apa, AXb, apb,
+                sq * dXa, sq * dpa, sq * dXb, sq * dpb,
+                sv * dXa, sv * dpa, sv * dXb, sv * dpb,
+                sa * dXa, sa * dpa, sa * dXb, sa * dpb,
+                rhoA, EA, eta, mu)
+            for i in ti.static(range(8)):
+                buf[eo + E_JAC + 8 * i + kk] = dres[i]
+
+
+@ti.func
+def eval_node(buf: ti.template(), n, o_a, o_s, o_m, o_no, mu, want_jac):
+    """Lumped mass ``n``: its residual m (a - g) and (want_jac != 0) Jacobian 3 x 3."""
+    m = buf[o_m + n]
+    X = vec3(buf[4 * n], buf[4 * n + 1], buf[4 * n + 2])
+    A = vec3(buf[o_a + 4 * n], buf[o_a + 4 * n + 1], buf[o_a + 4 * n + 2])
+    no = o_no + N_OUT * n
+    g, _dg, _phi, _dphi = _gravity(X, vec3(0.0, 0.0, 0.0), mu)
+    for i in ti.static(range(3)):
+        buf[no + N_RES + i] = m * (A[i] - g[i])
+    if want_jac != 0:
+        for kk in ti.static(range(3)):
+            dX = vec3(0.0, 0.0, 0.0)
+            dX[kk] = 1.0
+            _g, dg, _p, _dp = _gravity(X, dX, mu)
+            for i in ti.static(range(3)):
+                val = -m * dg[i] * buf[o_s + kk]
+                if ti.static(i == kk):
+                    val += m * buf[o_s + 8 + kk]
+                buf[no + N_JAC + 3 * i + kk] = val
+
+
 def _make_kernel(serial: bool):
     """The fused kernel, with its two loops serial or parallel.
 
@@ -223,73 +300,10 @@ def _make_kernel(serial: bool):
         o_no = o_eo + E_OUT * ne
         ti.loop_config(serialize=serial)
         for el in range(ne):
-            ei = o_ei + E_IN * el
-            ia = 4 * ti.cast(buf[ei], ti.i32)
-            ib = 4 * ti.cast(buf[ei + 1], ti.i32)
-            Xa = vec3(buf[ia], buf[ia + 1], buf[ia + 2])
-            Xb = vec3(buf[ib], buf[ib + 1], buf[ib + 2])
-            VXa = vec3(buf[o_v + ia], buf[o_v + ia + 1], buf[o_v + ia + 2])
-            VXb = vec3(buf[o_v + ib], buf[o_v + ib + 1], buf[o_v + ib + 2])
-            AXa = vec3(buf[o_a + ia], buf[o_a + ia + 1], buf[o_a + ia + 2])
-            AXb = vec3(buf[o_a + ib], buf[o_a + ib + 1], buf[o_a + ib + 2])
-            pa = buf[ia + 3]
-            pb = buf[ib + 3]
-            vpa = buf[o_v + ia + 3]
-            vpb = buf[o_v + ib + 3]
-            apa = buf[o_a + ia + 3]
-            apb = buf[o_a + ib + 3]
-            rhoA = buf[ei + 2]
-            EA = buf[ei + 3]
-            eta = buf[ei + 4]
-            eo = o_eo + E_OUT * el
-            z3 = vec3(0.0, 0.0, 0.0)
-            res, _d, tension = _element(Xa, pa, Xb, pb, VXa, vpa, VXb, vpb, AXa, apa, AXb, apb,
-                                        z3, 0.0, z3, 0.0, z3, 0.0, z3, 0.0, z3, 0.0, z3, 0.0,
-                                        rhoA, EA, eta, mu)
-            for i in ti.static(range(8)):
-                buf[eo + E_RES + i] = res[i]
-            buf[eo + E_TEN] = tension
-            if want_jac != 0:
-                # a loop at run time, not unrolled: one inlined copy of the element instead
-                # of eight, which is what the start-up spends its time on (LLVM codegen of
-                # the kernel, also when loaded from the offline cache)
-                for kk in range(8):
-                    # unit tangent on element coordinate kk (node kk // 4, component kk % 4)
-                    comp = kk % 4
-                    sq = buf[o_s + comp]
-                    sv = buf[o_s + 4 + comp]
-                    sa = buf[o_s + 8 + comp]
-                    dXa = vec3(ti.cast(kk == 0, ti.f64), ti.cast(kk == 1, ti.f64), ti.cast(kk == 2, ti.f64))
-                    dXb = vec3(ti.cast(kk == 4, ti.f64), ti.cast(kk == 5, ti.f64), ti.cast(kk == 6, ti.f64))
-                    dpa = ti.cast(kk == 3, ti.f64)
-                    dpb = ti.cast(kk == 7, ti.f64)
-                    _r, dres, _t = _element(
-                        Xa, pa, Xb, pb, VXa, vpa, VXb, vpb, AXa, apa, AXb, apb,
-                        sq * dXa, sq * dpa, sq * dXb, sq * dpb,
-                        sv * dXa, sv * dpa, sv * dXb, sv * dpb,
-                        sa * dXa, sa * dpa, sa * dXb, sa * dpb,
-                        rhoA, EA, eta, mu)
-                    for i in ti.static(range(8)):
-                        buf[eo + E_JAC + 8 * i + kk] = dres[i]
+            eval_element(buf, el, o_v, o_a, o_s, o_ei, o_eo, mu, want_jac)
         ti.loop_config(serialize=serial)
         for n in range(nn):
-            m = buf[o_m + n]
-            X = vec3(buf[4 * n], buf[4 * n + 1], buf[4 * n + 2])
-            A = vec3(buf[o_a + 4 * n], buf[o_a + 4 * n + 1], buf[o_a + 4 * n + 2])
-            no = o_no + N_OUT * n
-            g, _dg, _phi, _dphi = _gravity(X, vec3(0.0, 0.0, 0.0), mu)
-            for i in ti.static(range(3)):
-                buf[no + N_RES + i] = m * (A[i] - g[i])
-            if want_jac != 0:
-                for kk in ti.static(range(3)):
-                    dX = vec3(0.0, 0.0, 0.0)
-                    dX[kk] = 1.0
-                    _g, dg, _p, _dp = _gravity(X, dX, mu)
-                    for i in ti.static(range(3)):
-                        val = -m * dg[i] * buf[o_s + kk]
-                        if ti.static(i == kk):
-                            val += m * buf[o_s + 8 + kk]
-                        buf[no + N_JAC + 3 * i + kk] = val
+            eval_node(buf, n, o_a, o_s, o_m, o_no, mu, want_jac)
         # the contact check of the state before this step, riding on this launch
         o_cq = o_no + N_OUT * nn
         o_coff = o_cq + 4 * nn
@@ -352,7 +366,9 @@ class ElementEvaluator:
         node_out = section("node_out", (nn, N_OUT))
         if parallel is None:
             parallel = ne >= PARALLEL_MIN_ELEMENTS
+        self.parallel = parallel
         self._kernel = BoundKernel(_kernel_variant(not parallel), self.buf)
+        self.launch = self._kernel  # launch() on the buffer as it is (evaluate() writes the inputs first)
         # views of the outputs
         self.elem_res = elem_out[:, E_RES:E_RES + 8]
         self.elem_jac = elem_out[:, E_JAC:E_JAC + 64].reshape(ne, 8, 8)
