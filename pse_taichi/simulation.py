@@ -85,8 +85,8 @@ class Result:
 
 def _step_state(name: str) -> property:
     """The attribute ``name`` of the stepper's :class:`StepState`, read and written."""
-    return property(lambda self: getattr(self.stepper.state, name),
-                    lambda self, value: setattr(self.stepper.state, name, value),
+    return property(lambda self: getattr(self.stepper, name),
+                    lambda self, value: setattr(self.stepper, name, value),
                     doc=f"StepState.{name} of the stepper")
 
 

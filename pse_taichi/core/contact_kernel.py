@@ -135,7 +135,10 @@ def _contact(buf: _nd1, n_nodes: ti.i32, m: ti.i32):
 def contact_result(out: np.ndarray, m: int):
     """(separations, along-track gaps; NaN where undefined), m, from an output section."""
     k = m - 1
-    return out[:k].copy(), np.where(out[2 * k:3 * k] > 0, out[k:2 * k], np.nan)
+    r = out[:2 * k].copy()              # once per step: one copy, NaN only where needed
+    if 0.0 in out[2 * k:3 * k].tolist():
+        r[k:][out[2 * k:3 * k] <= 0] = np.nan
+    return r[:k], r[k:]
 
 
 class ContactEvaluator:

@@ -114,6 +114,34 @@ def implicit_form(integrator: str, h: float, h_prev: float, depth: int, q: np.nd
     return c0, c0, (c1 * q + c2 * q_prev) / -c0, 0.0, (c1 * v + c2 * v_prev) / -c0, 0.0
 
 
+def form_coefficients(integrator: str, h: float, h_prev: float, depth: int,
+                      rho: float = RHO_INF) -> tuple[int, float, float, tuple]:
+    """The scalars of :func:`implicit_form`, :func:`predictor` and
+    :func:`pseudo_acceleration` for a step kernel that applies them per array entry
+    (:mod:`.step_kernel`): (code, cv, ca, coefficients), code 0 Backward Euler, 1 BDF2,
+    2 generalized-alpha, coefficients (cq, cV, cA1, cA2, cp, r1, r, ct, c1, c2, -c0, gh) in
+    the kernel's order, each computed as those functions compute it, so the kernel's
+    arithmetic is theirs:
+
+    - generalized-alpha: Q = q + h v + cq b, V = W = v + cV b, A = cA1 b - cA2 a; the
+      predictor cp (r1 b - r b_prev) (with a previous b), b_{n+1} = (v_{n+1} - V) / gh;
+    - BDF2: Q = (c1 q + c2 q_prev) / -c0, W = (c1 v + c2 v_prev) / -c0, V = A = 0;
+    - Backward Euler: Q = q, W = v, V = A = 0;
+    - the Taylor predictor otherwise: (q - Q) + h v + ct a.
+    """
+    ct = 0.5 * h * h
+    if integrator == "generalized_alpha":
+        am, af, gamma, beta = alpha_parameters(rho)
+        r = h / h_prev
+        coef = ((0.5 - beta) * h * h, (1 - gamma) * h, am / (1 - af), af / (1 - af), beta * h * h, 1 + r, r, ct,
+                0.0, 0.0, 0.0, gamma * h)
+        return 2, gamma / beta, (1 - am) / (gamma * (1 - af)), coef
+    c0, c1, c2 = bdf_coefficients(integrator, h, h_prev, depth)
+    if c2 == 0.0:   # Backward Euler
+        return 0, c0, c0, (0.0,) * 7 + (ct, 0.0, 0.0, 0.0, 0.0)
+    return 1, c0, c0, (0.0,) * 7 + (ct, c1, c2, -c0, 0.0)
+
+
 def pseudo_acceleration(integrator: str, h: float, v_new: np.ndarray, V: np.ndarray,
                         rho: float = RHO_INF) -> np.ndarray | None:
     """b_{n+1} of a generalized-alpha step, from v_{n+1} = V + gamma h b_{n+1} (``V`` of

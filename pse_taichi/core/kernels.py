@@ -23,6 +23,7 @@ number of models can share one process.
 
 import numpy as np
 
+from .contact_kernel import contact_result as _contact_result
 from .launch import BoundKernel
 from .quadrature import GAUSS_W, GAUSS_XI
 from .runtime import init_taichi, ti, vec3, vec8
@@ -357,6 +358,7 @@ class ElementEvaluator:
 
         state = section("state", (12 * nn + 12,))
         self._q, self._v, self._a = (state[k * 4 * nn:(k + 1) * 4 * nn].reshape(nn, 4) for k in range(3))
+        self.q_in, self.v_in, self.a_in = self._q, self._v, self._a   # the inputs of a launch (N, 4)
         self.scales = state[12 * nn:].reshape(3, 4)
         elem_in = section("elem_in", (ne, E_IN))
         elem_in[:, :2] = elem_nodes              # node indices < 2^53: exact as floats
@@ -409,6 +411,4 @@ class ElementEvaluator:
 
     def contact_result(self) -> tuple[np.ndarray, np.ndarray]:
         """(separations, along-track gaps; NaN where undefined), m, of the last ``contact_q``."""
-        from .contact_kernel import contact_result
-
-        return contact_result(self._contact_out, self.n_tethers)
+        return _contact_result(self._contact_out, self.n_tethers)

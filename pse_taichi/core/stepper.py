@@ -24,7 +24,9 @@ from typing import NamedTuple
 import numpy as np
 import scipy.sparse.linalg as spla
 
-from .integrators import implicit_form, predictor, pseudo_acceleration, tangent_scales
+from .integrators import form_coefficients, tangent_scales
+from .step_kernel import (EVAL_POINT, H_CONTACT, H_FRESH, H_H2, H_HASBP, H_MODE, H_POWER, H_SA, H_STATUS, H_SV,
+                          H_SWITCHED, H_UPD, ST_CONVERGED, ST_NONFINITE, START, UPDATE, StepKernel)
 
 
 class NewtonFailure(RuntimeError):
@@ -77,8 +79,35 @@ class StepState:
 
 
 
+def _state_array(name: str) -> property:
+    """An array of the step state: a view of the step kernel's buffer while bound, a plain
+    array in between (a remeshing sets the arrays of the new mesh before rebinding)."""
+
+    def get(self):
+        k = self._k
+        if name == "acc_b_prev" and not self.has_b_prev:
+            return None
+        return k.views[name] if k is not None else self._arrays.get(name)
+
+    def put(self, value):
+        if name == "acc_b_prev":
+            self.has_b_prev = value is not None
+            if value is None:
+                return
+        value = np.asarray(value, dtype=float)
+        k = self._k
+        if k is not None and k.views[name].shape == value.shape:
+            k.views[name][...] = value
+            return
+        self._unbind()
+        self._arrays[name] = value.copy()
+
+    return property(get, put, doc=f"StepState.{name}")
+
+
 class Stepper:
-    """Steps of one integrator on one mesh; ``state`` is the :class:`StepState` it advances.
+    """Steps of one integrator on one mesh; the state it advances is its attributes t, q,
+    v, acc, ... (those of :class:`StepState`; :attr:`state` gives and takes them as one).
 
     ``timer``: None, or an object with ``enter(category)`` / ``exit(category)`` called
     around the parts of a step (categories ``step``, ``kernel``, ``assembly``,
@@ -96,69 +125,100 @@ class Stepper:
     # 4000 s at 3 % more iterations.
     LU_MAX_AGE = 32
 
+    q = _state_array("q")
+    v = _state_array("v")
+    acc = _state_array("acc")
+    acc_b = _state_array("acc_b")
+    acc_b_prev = _state_array("acc_b_prev")
+    q_prev = _state_array("q_prev")
+    v_prev = _state_array("v_prev")
+    mult = _state_array("mult")
+    _SCALARS = ("t", "h_prev", "depth", "climber_work", "power", "lu_point", "lu_age")
+
     def __init__(self, integrator: str, tol: float, max_iter: int, stats: dict | None = None):
         self.integrator = integrator
         self.tol = tol                    # m, largest accepted Newton update
         self.max_iter = max_iter
-        self.state = StepState()
         self.stats = {} if stats is None else stats
         self.timer = None
         self.mesh = self.support = self.ev = self.newton = None
+        self._k: StepKernel | None = None
+        self._arrays: dict[str, np.ndarray] = {}
+        self._has_b_prev = False
+        self._lu = None
+        self._form = None                # (h, h_prev, depth class) of the formula in the header
+        self._coef_form = None           # and of the one computed last (_key, _header)
+        self.state = StepState()
+
+    # ----- the state -----------------------------------------------------------
+    @property
+    def has_b_prev(self) -> bool:
+        return bool(self._k.hdr[H_HASBP]) if self._k is not None else self._has_b_prev
+
+    @has_b_prev.setter
+    def has_b_prev(self, flag: bool) -> None:
+        self._has_b_prev = bool(flag)
+        if self._k is not None:
+            self._k.hdr[H_HASBP] = float(flag)
+
+    @property
+    def state(self) -> StepState:
+        """A copy of the step state (picklable; arrays copied)."""
+        arrays = {}
+        for name in StepKernel.STATE:
+            a = getattr(self, name)
+            arrays[name] = None if a is None else a.copy()
+        return StepState(**arrays, **{k: getattr(self, k) for k in self._SCALARS})
+
+    @state.setter
+    def state(self, st: StepState) -> None:
+        for k in self._SCALARS:
+            setattr(self, k, getattr(st, k))
+        for name in StepKernel.STATE:
+            a = getattr(st, name)
+            if a is not None or name == "acc_b_prev":
+                setattr(self, name, a)
+        self._lu = None                  # formed again from lu_point when needed
+
+    def _unbind(self) -> None:
+        """Keep the state in plain arrays until the next bind (the mesh is changing)."""
+        if self._k is None:
+            return
+        self._has_b_prev = self.has_b_prev
+        self._arrays = {name: a.copy() for name, a in self._k.views.items()}
+        self._k = None
         self._lu = None
 
     def bind(self, mesh, support, ev, newton) -> None:
         """Work on this mesh (its support constraints, element evaluator and Newton
-        system) from now on; the factorized matrix is formed again from its point."""
+        system) from now on; the state arrays that fit it are kept, the factorized matrix
+        is formed again from its point."""
+        self._unbind()
         self.mesh, self.support, self.ev, self.newton = mesh, support, ev, newton
+        self._k = k = StepKernel(mesh, support, ev, newton)
+        for name, a in self._arrays.items():
+            if a is not None and a.shape == k.views[name].shape:
+                k.views[name][...] = a
+        k.hdr[H_HASBP] = float(self._has_b_prev)
+        self._arrays = {}
         self._lu = None
+        self._form = None                # the header's formula is written at the next step
 
     def forget_lu(self) -> None:
         """Drop the factorized matrix and its point (another mesh: another matrix)."""
         self._lu = None
-        self.state.lu_point = None
+        self.lu_point = None
 
-    # ----- a step ------------------------------------------------------------
-    def step(self, h: float, p_target: np.ndarray, contact=None) -> int:
-        """Advance by h seconds to the material coordinates ``p_target`` (N,) at t + h.
-
-        Returns the Newton iteration count; raises NewtonFailure with the state
-        unchanged.  ``contact``: None, or ``contact(separations, gaps)`` called with the
-        contact geometry of the state this step starts from, computed by the step's first
-        kernel launch (it may raise to abandon the step).
-        """
+    # ----- timed parts ---------------------------------------------------------
+    def _launch(self):
         tm = self.timer
-        if tm is not None:
-            tm.enter("step")
+        if tm is None:
+            return self._k.launch()
+        tm.enter("kernel")
         try:
-            st = self.state
-            t1 = st.t + h
-            mult = st.mult * (h / st.h_prev) ** 2
-            form = implicit_form(self.integrator, h, st.h_prev, st.depth, st.q, st.v, st.acc, st.acc_b,
-                                 st.q_prev, st.v_prev)
-            dq = predictor(self.integrator, h, st.h_prev, st.q, st.v, st.acc, st.acc_b, st.acc_b_prev, form[2])
-            q, v, a, mult, its = self.solve(t1, h, form, dq, mult, p_target, contact)
-            b = pseudo_acceleration(self.integrator, h, v, form[3])
-            h2 = h * h
-            # drive power -lambda_c pdot_c; trapezoidal except across a kink, where the
-            # impulsive start makes the power at t_n meaningless
-            cn = self.mesh.climber_node
-            power = -float(np.sum(mult[cn] / h2 * v[cn, 3]))
-            st.climber_work += h * (0.5 * (power + st.power) if st.depth >= 1 else power)
-            st.power = power
-            st.q_prev, st.v_prev = st.q, st.v
-            st.q, st.v, st.acc = q, v, a
-            st.acc_b_prev = st.acc_b if b is not None else None
-            st.acc_b = a if b is None else b
-            st.mult = mult
-            st.h_prev = h
-            st.depth += 1
-            st.t = t1
-            self.stats["steps"] += 1
-            self.stats["newton_iterations"] += its
-            return its
+            return self._k.launch()
         finally:
-            if tm is not None:
-                tm.exit("step")
+            tm.exit("kernel")
 
     def _evaluate(self, *args, **kwargs):
         tm = self.timer
@@ -210,108 +270,135 @@ class Stepper:
         finally:
             tm.exit("contact")
 
-    def solve(self, t1, h, form, dq, mult, p_tgt, contact=None):
-        """Newton for the implicit equations of a step ending at t1, from the predictor
-        ``dq`` = q_{n+1} - Q (the :func:`implicit_form` of the step, ``form``).
+    # ----- a step ------------------------------------------------------------
+    def step(self, h: float, p_target: np.ndarray, contact=None) -> int:
+        """Advance by h seconds to the material coordinates ``p_target`` (N,) at t + h.
 
-        The unknown is that increment, not the ~4e7 m inertial position: the velocity and
-        acceleration follow from it without the position's rounding (whose spacing, 7.5e-9
-        m, would quantize the h^2-sized part of the increment that carries the
-        acceleration: 1e-4 of it at dt = 0.125 s, all of it below dt ~ 0.001 s).  The
-        positions the kernel sees are Q + dq, rounded.
+        Returns the Newton iteration count; raises NewtonFailure with the state
+        unchanged.  ``contact``: None, or ``contact(separations, gaps)`` called with the
+        contact geometry of the state this step starts from, computed by the step's first
+        kernel launch (it may raise to abandon the step).
 
-        Returns (q, v, a, mult, iterations); ``dq`` is overwritten.  The factorized Newton
-        matrix is reused across steps of the same size (see :meth:`reusable_lu`) and
-        refreshed when the convergence slows, so most iterations need the residual alone.
-        The point it was formed at is part of the state, so a step still depends on the
-        state only (FMU rollbacks redo it bit for bit).
+        Newton is for the implicit equations of the step (:func:`.integrators.implicit_form`),
+        from the predictor (:func:`.integrators.predictor`), on the increment q_{n+1} - Q,
+        not on the ~4e7 m inertial position: the velocity and acceleration follow from it
+        without the position's rounding (whose spacing, 7.5e-9 m, would quantize the
+        h^2-sized part of the increment that carries the acceleration: 1e-4 of it at dt =
+        0.125 s, all of it below dt ~ 0.001 s).  The positions the kernel sees are Q + dq,
+        rounded.  The iteration converges when the largest update of a position or
+        material coordinate is at most ``tol``; after a slack/taut switch of an element
+        under a reused matrix only once the iteration has also shown that it contracts
+        (by 4x).  The factorized Newton matrix is reused across steps of the same size
+        (:meth:`reusable_lu`) and refreshed when the convergence slows, so most
+        iterations need the residual alone.  The point it was formed at is part of the
+        state, so a step depends on the state only (FMU rollbacks redo it bit for bit).
+
+        The arithmetic between the solves is the step kernel's (:mod:`.step_kernel`):
+        one launch before the first solve and one after each.
         """
-        st = self.state
-        N = self.mesh.n_nodes
-        cv, ca, Q, V, W, A = form
-        dq[:, 3] = p_tgt - Q[:, 3]
-        (sv, sa), h2 = tangent_scales(h, cv, ca), h * h
-        ka = ca / h
-        ns = self.newton
-        key = (h, cv, ca)
-        lu = self.reusable_lu(key)
-        prev = math.inf
-        switched = None  # the slack/taut pattern, where it differs from the matrix's
-        # the contact check of the state this step starts from rides on the first launch
-        check = contact is not None and self.ev.n_tethers > 0
-        for it in range(1, self.max_iter + 1):
-            q = Q + dq
-            v = sv * dq + V
-            a = ka * (v - W) + A
+        tm = self.timer
+        if tm is not None:
+            tm.enter("step")
+        try:
+            k = self._k
+            hdr = k.hdr
+            t1 = self.t + h
+            # the step's formula: the same for every step of a run at constant dt
+            form = (h, self.h_prev, min(self.depth, 2))
+            if form != self._coef_form:
+                code, cv, ca, coef = form_coefficients(self.integrator, h, self.h_prev, self.depth)
+                sv, sa = tangent_scales(h, cv, ca)
+                self._coef_form = form
+                self._key = (h, cv, ca)
+                self._header = (START, code, h, sv, sa, ca / h, h * h, (h / self.h_prev) ** 2, self.tol) + coef
+            key = self._key
+            lu = self.reusable_lu(key)       # (its refactorization writes the header)
+            if form != self._form:
+                hdr[:H_CONTACT] = self._header
+                self._form = form
             fresh = lu is None
-            self._evaluate(q, v, a, sv, sa, jacobian=fresh, contact_q=st.q if check else None)
+            check = contact is not None and self.ev.n_tethers > 0
+            hdr[H_MODE] = START
+            hdr[H_CONTACT:H_HASBP] = (1.0 if check else 0.0, 1.0 if fresh else 0.0, 0.0, math.inf)
+            k.p_target[:] = p_target
+            self._launch()
             if check:
-                check = False
                 self._contact(contact)
-            taut = (self.ev.elem_tension > 0.0).tobytes()
-            if not fresh and taut != st.lu_point.taut:
-                # an element went slack or taut: the matrix lacks that stiffness jump.
-                # It is kept while the iteration still contracts (see below)
-                switched = taut
-            res, J = self._assemble(self.ev, q, mult, p_tgt, h2, jacobian=fresh)
-            if fresh:
-                try:
-                    lu = self._factorize(J)
-                except RuntimeError as exc:  # singular factor
-                    raise NewtonFailure(f"singular Newton matrix at t = {t1:.6g} s: {exc}") from None
-                self.stats["factorizations"] += 1
-                self._lu = lu
-                st.lu_point = LUPoint(key, q.copy(), v, a, mult.copy(), p_tgt, taut)
-                st.lu_age = 0
-                switched = None
-            dz = self._lu_solve(lu, -res)
-            if not np.isfinite(dz).all():
-                self._lu = st.lu_point = None
-                raise NewtonFailure(f"non-finite Newton update at t = {t1:.6g} s")
-            dq = dq + dz[:4 * N].reshape(N, 4)
-            mult = mult + dz[4 * N:]
-            upd = np.abs(dz[:4 * N]).max()
-            # after a slack/taut switch an update is accepted only once the iteration has
-            # shown that it contracts with the old matrix (its update then bounds the error)
-            if upd <= self.tol and (switched is None or upd <= 0.25 * prev):
-                break
-            if not fresh and upd > 0.25 * prev:
-                lu = None
-            prev = upd
-        else:
-            self._lu = st.lu_point = None
-            raise NewtonFailure(f"Newton did not converge in {self.max_iter} iterations at t = {t1:.6g} s "
-                                f"(last update {upd:.3g} m, tolerance {self.tol:.3g} m)")
-        if switched is not None:  # the old matrix served the new pattern: compare with that
-            st.lu_point = st.lu_point._replace(taut=switched)
-            self.stats["lu_kept_at_switch"] += 1
-        dq[:, 3] = p_tgt - Q[:, 3]  # C1/C2 are linear: satisfied exactly, not to round-off
-        q = Q + dq
-        q[:, 3] = p_tgt
-        v = sv * dq + V
-        a = ka * (v - W) + A
-        return q, v, a, mult, it
+            for it in range(1, self.max_iter + 1):
+                if fresh:
+                    try:
+                        lu = self._factorize(k.matrix)
+                    except RuntimeError as exc:  # singular factor
+                        raise NewtonFailure(f"singular Newton matrix at t = {t1:.6g} s: {exc}") from None
+                    self.stats["factorizations"] += 1
+                    self._lu = lu
+                    ev = self.ev
+                    k.lu_taut[:] = k.taut
+                    self.lu_point = LUPoint(key, ev.q_in.copy(), ev.v_in.copy(), ev.a_in.copy(), k.mult_it.copy(),
+                                            p_target, (k.taut > 0.5).tobytes())
+                    self.lu_age = 0
+                k.dz[:] = self._lu_solve(lu, k.nres)
+                hdr[H_MODE] = UPDATE
+                self._launch()
+                status = hdr.item(H_STATUS)
+                if status == ST_CONVERGED:
+                    break
+                if status == ST_NONFINITE:
+                    self._lu = self.lu_point = None
+                    raise NewtonFailure(f"non-finite Newton update at t = {t1:.6g} s")
+                fresh = hdr.item(H_FRESH) != 0.0
+            else:
+                self._lu = self.lu_point = None
+                raise NewtonFailure(f"Newton did not converge in {self.max_iter} iterations at t = {t1:.6g} s "
+                                    f"(last update {hdr[H_UPD]:.3g} m, tolerance {self.tol:.3g} m)")
+            if hdr.item(H_SWITCHED) != 0.0:  # the old matrix served the new pattern: compare with that
+                k.lu_taut[:] = k.sw_taut
+                self.lu_point = self.lu_point._replace(taut=(k.sw_taut > 0.5).tobytes())
+                self.stats["lu_kept_at_switch"] += 1
+            # drive power -lambda_c pdot_c (the kernel's); trapezoidal except across a
+            # kink, where the impulsive start makes the power at t_n meaningless
+            power = hdr.item(H_POWER)
+            self.climber_work += h * (0.5 * (power + self.power) if self.depth >= 1 else power)
+            self.power = power
+            self.h_prev = h
+            self.depth += 1
+            self.t = t1
+            stats = self.stats
+            stats["steps"] += 1
+            stats["newton_iterations"] += it
+            return it
+        finally:
+            if tm is not None:
+                tm.exit("step")
 
     def reusable_lu(self, key):
         """The factorized Newton matrix of an earlier step, if it may serve a step with
         ``key`` = (h, cv, ca): same step and formula (to 1e-9), younger than LU_MAX_AGE steps.
         Refactorized from its stored point after a state restore (same matrix, bit for bit).
         """
-        st = self.state
-        point = st.lu_point
+        point = self.lu_point
         # equal up to round-off: an output interval that is not a multiple of dt in binary
         # (10 s / (2/3 s)) gives steps that differ in the last bits
-        if point is None or st.lu_age >= self.LU_MAX_AGE:
+        if point is None or self.lu_age >= self.LU_MAX_AGE:
             return None
         (h0, cv0, ca0), (h, cv, ca) = point.key, key
         if abs(h - h0) > 1e-9 * h or abs(cv - cv0) > 1e-9 * abs(cv) or abs(ca - ca0) > 1e-9 * abs(ca):
             return None
         if self._lu is None:
             h, cv, ca = point.key
-            self._evaluate(point.q, point.v, point.a, *tangent_scales(h, cv, ca), jacobian=True)
-            _res, J = self._assemble(self.ev, point.q, point.mult, point.p_target, h * h)
-            self._lu = self._factorize(J)
-        st.lu_age += 1
+            k, ev = self._k, self.ev
+            ev.q_in[:] = point.q
+            ev.v_in[:] = point.v
+            ev.a_in[:] = point.a
+            k.mult_it[:] = point.mult
+            k.p_target[:] = point.p_target
+            sv, sa = tangent_scales(h, cv, ca)
+            k.hdr[[H_MODE, H_SV, H_SA, H_H2]] = (EVAL_POINT, sv, sa, h * h)
+            self._form = None                # the step's own scales are written again
+            self._launch()
+            self._lu = self._factorize(k.matrix)
+            k.lu_taut[:] = np.frombuffer(point.taut, dtype=bool)
+        self.lu_age += 1
         return self._lu
 
     # ----- a kink of the prescribed motion ------------------------------------
@@ -333,7 +420,7 @@ class Stepper:
         if tm is not None:
             tm.enter("velocity_jump")
         try:
-            st = self.state
+            st = self
             N = self.mesh.n_nodes
             zero = np.zeros_like(st.q)
             no_mult = np.zeros(self.newton.n - 4 * N)

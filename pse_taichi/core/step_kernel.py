@@ -1,0 +1,514 @@
+"""The Newton step of :class:`pse_taichi.core.stepper.Stepper` as Taichi launches around
+SciPy's sparse LU.
+
+A step of a few dozen elements costs little arithmetic; done as NumPy calls on (N, 4)
+arrays (the integration formula, the predictor, the iterate, the scatter of element
+residuals into the Newton residual, the support constraints, the update and the
+convergence test, the history) it was ~60 calls of ~1 us each, five times the launch
+and the solve together (benchmarks/bench.py, section *floor*).  Here one launch does
+all of that between two solves:
+
+- ``START``: the step's implicit form (Q, V, W, A of :func:`.integrators.implicit_form`)
+  and predictor (:func:`.integrators.predictor`), then ``EVAL`` at the predictor;
+- ``UPDATE``: the Newton update dz (written by the caller from ``SuperLU.solve``), the
+  finiteness and convergence tests, then either the step's end (the state and its
+  history advanced, the drive power) or ``EVAL`` at the new iterate (with the Jacobian
+  where the iteration stopped contracting);
+- ``EVAL``: the element and lumped-mass kernels (:func:`.kernels.eval_element`,
+  :func:`.kernels.eval_node`) at the iterate, the slack/taut pattern against the one the
+  factorized matrix was formed with, the support constraints (:class:`.mesh.SupportConstraints`),
+  the negated residual ready for the solve and, with the Jacobian, the CSC values of the
+  Newton matrix (:class:`.assembly.NewtonSystem`'s pattern);
+- ``EVAL_POINT``: ``EVAL`` with the Jacobian at an iterate the caller wrote (a stored
+  factorization point, after a state restore).
+
+The sums are the NumPy code's, in its order: each residual entry and each CSC value is
+summed from zero over its contributions in the order ``np.bincount`` adds them, so the
+matrix and residual are those of :meth:`.assembly.NewtonSystem.assemble`.
+
+Buffers: ``buf``, the element evaluator's (:func:`.kernels.buffer_layout`: the iterate's
+q, v, a and tangent scales in, element and node outputs, the contact section); ``sb``
+(f64), this module's (:func:`step_layout`): a header of scalars, the step state (q, v,
+acc, b, b_prev, q_prev, v_prev, mult) and the scratch of a step; ``ix`` (i32): section
+offsets and sizes, then the index tables.
+"""
+
+import numpy as np
+import scipy.sparse as sp
+
+from .kernels import E_IN, E_JAC, E_OUT, E_RES, E_TEN, N_JAC, N_OUT, N_RES, buffer_layout, eval_element, eval_node
+from .launch import BoundKernel
+from .runtime import ti, vec3
+
+START, UPDATE, EVAL_POINT, NOOP = 0, 1, 2, 3
+BE, BDF2, GA = 0, 1, 2            # the integrator codes of the header
+
+# header of sb (f64): scalars written by the caller (in) or by the kernel (out)
+(H_MODE, H_INTEG, H_H, H_SV, H_SA, H_KA, H_H2, H_MS, H_TOL,               # in
+ H_CQ, H_CV, H_CA1, H_CA2, H_CP, H_R1, H_R, H_CT, H_C1, H_C2, H_NC0, H_GH,  # in: formula coefficients
+ H_CONTACT,                                                               # in: contact check in START
+ H_FRESH, H_SWITCHED, H_PREV, H_HASBP,                                    # in and out
+ H_UPD, H_STATUS, H_POWER, H_NDIFF, H_DOEVAL) = range(31)                 # out
+HEADER = 32
+H_MU = HEADER - 1                 # the gravitational parameter, m^3/s^2
+ST_CONTINUE, ST_CONVERGED, ST_NONFINITE = 0, 1, 2
+
+# ix (i32): the first I_COUNT values are offsets and sizes, by these names
+_IX_NAMES = ("N", "E", "n", "nm", "n3", "nnz", "L", "ng", "nh", "nd", "nl", "nc", "m",
+             # buf offsets
+             "b_v", "b_a", "b_s", "b_ei", "b_m", "b_eo", "b_no", "b_cq", "b_coff", "b_cout",
+             # sb offsets
+             "s_q", "s_v", "s_acc", "s_b", "s_bp", "s_qp", "s_vp", "s_mult",
+             "x_Q", "x_V", "x_W", "x_A", "x_dq", "x_mult", "x_pt", "x_dz", "x_nres", "x_taut", "x_lutaut",
+             "x_swtaut", "x_data", "x_vals", "x_c3", "x_gv", "x_hv", "x_D", "x_w2", "x_1w2",
+             # ix tables
+             "t_rptr", "t_ridx", "t_gptr", "t_gidx", "t_grow", "t_cptr", "t_cidx", "t_climb",
+             "t_dj", "t_dk", "t_lj", "t_la", "t_lb")
+IX = {name: i for i, name in enumerate(_IX_NAMES)}
+I_COUNT = len(_IX_NAMES)
+
+_nd1 = ti.types.ndarray(dtype=ti.f64, ndim=1)
+_ni1 = ti.types.ndarray(dtype=ti.i32, ndim=1)
+
+
+def _csr(keys: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """(ptr, positions) grouping the positions 0..len(keys)-1 by key, in increasing
+    position within each group (the order np.bincount adds them in)."""
+    order = np.argsort(keys, kind="stable")
+    ptr = np.searchsorted(keys[order], np.arange(n + 1))
+    return ptr, order
+
+
+class StepKernel:
+    """The buffers, index tables and bound launch of the step kernel for one mesh.
+
+    ``q``, ``v``, ... (views of ``sb``) hold the step state; :attr:`matrix` is the Newton
+    matrix whose CSC values the kernel writes (``EVAL`` with the Jacobian).
+    """
+
+    STATE = ("q", "v", "acc", "acc_b", "acc_b_prev", "q_prev", "v_prev", "mult")
+
+    def __init__(self, mesh, support, ev, newton):
+        N, E, n, n3 = mesh.n_nodes, mesh.elem_nodes.shape[0], newton.n, support.n
+        nm = n - 4 * N
+        nd, nl = len(support.dist), len(support.lin)
+        ng, nh = 6 * nd + 9 * nl, 12 * nd
+        L = newton._vals.shape[0]
+        nnz = newton.nnz
+        m = ev.n_tethers
+        lay = buffer_layout(E, N, mesh.n_tethers)
+        b_s = 12 * N
+        sizes = (("hdr", HEADER), ("s_q", 4 * N), ("s_v", 4 * N), ("s_acc", 4 * N), ("s_b", 4 * N),
+                 ("s_bp", 4 * N), ("s_qp", 4 * N), ("s_vp", 4 * N), ("s_mult", nm),
+                 ("x_Q", 4 * N), ("x_V", 4 * N), ("x_W", 4 * N), ("x_A", 4 * N), ("x_dq", 4 * N),
+                 ("x_mult", nm), ("x_pt", N), ("x_dz", n), ("x_nres", n), ("x_taut", E), ("x_lutaut", E),
+                 ("x_swtaut", E), ("x_data", nnz), ("x_vals", L), ("x_c3", n3), ("x_gv", ng), ("x_hv", nh),
+                 ("x_D", nd), ("x_w2", nl), ("x_1w2", nl))
+        off, o = {}, 0
+        for name, k in sizes:
+            off[name] = o
+            o += k
+        self.sb = sb = np.zeros(o)
+        self.hdr = sb[:HEADER]
+
+        def view(name, k, shape=None):
+            a = sb[off[name]:off[name] + k]
+            return a if shape is None else a.reshape(shape)
+
+        self.views = {"q": view("s_q", 4 * N, (N, 4)), "v": view("s_v", 4 * N, (N, 4)),
+                      "acc": view("s_acc", 4 * N, (N, 4)), "acc_b": view("s_b", 4 * N, (N, 4)),
+                      "acc_b_prev": view("s_bp", 4 * N, (N, 4)), "q_prev": view("s_qp", 4 * N, (N, 4)),
+                      "v_prev": view("s_vp", 4 * N, (N, 4)), "mult": view("s_mult", nm)}
+        self.mult_it = view("x_mult", nm)
+        self.p_target = view("x_pt", N)
+        self.dz = view("x_dz", n)
+        self.nres = view("x_nres", n)
+        self.taut = view("x_taut", E)
+        self.lu_taut = view("x_lutaut", E)
+        self.sw_taut = view("x_swtaut", E)
+        self.data = view("x_data", nnz)
+        # the support: distances D, linear weights, and the constant Jacobian of its linear rows
+        view("x_D", nd)[:] = [D for (_j, _k, D) in support.dist]
+        view("x_w2", nl)[:] = [w2 for (_j, _a, _b, w2) in support.lin]
+        view("x_1w2", nl)[:] = [1.0 - w2 for (_j, _a, _b, w2) in support.lin]
+        view("x_gv", ng)[6 * nd:] = support._g_lin
+        # index tables: residual rows from the element outputs, G^T mu_3, CSC values
+        res_dof = newton._res_dof
+        rptr, rpos = _csr(res_dof, 4 * N)
+        e, j = np.divmod(rpos, 8)
+        ridx = lay["elem_out"][0] + E_OUT * e + E_RES + j
+        gptr, gpos = _csr(newton._g_col, 4 * N)
+        cptr, cpos = _csr(newton.inverse, nnz)
+        tables = (("t_rptr", rptr), ("t_ridx", ridx), ("t_gptr", gptr), ("t_gidx", gpos),
+                  ("t_grow", newton._g_row), ("t_cptr", cptr), ("t_cidx", cpos), ("t_climb", mesh.climber_node),
+                  ("t_dj", [d[0] for d in support.dist]), ("t_dk", [d[1] for d in support.dist]),
+                  ("t_lj", [x[0] for x in support.lin]), ("t_la", [x[1] for x in support.lin]),
+                  ("t_lb", [x[2] for x in support.lin]))
+        counts = {"N": N, "E": E, "n": n, "nm": nm, "n3": n3, "nnz": nnz, "L": L, "ng": ng, "nh": nh, "nd": nd,
+                  "nl": nl, "nc": len(mesh.climber_node), "m": m,
+                  "b_v": 4 * N, "b_a": 8 * N, "b_s": b_s, "b_ei": lay["elem_in"][0], "b_m": lay["node_mass"][0],
+                  "b_eo": lay["elem_out"][0], "b_no": lay["node_out"][0], "b_cq": lay["contact_q"][0],
+                  "b_coff": lay["contact_off"][0], "b_cout": lay["contact_out"][0]}
+        counts.update({name: off[name] for name, _k in sizes if name != "hdr"})
+        pos = I_COUNT
+        for name, t in tables:
+            counts[name] = pos
+            pos += len(t)
+        self.ix = ix = np.zeros(pos, np.int32)
+        ix[:I_COUNT] = [counts[name] for name in _IX_NAMES]
+        for name, t in tables:
+            ix[counts[name]:counts[name] + len(t)] = t
+        assert buf_ok(ev, lay)
+        self.ev = ev
+        self.matrix = sp.csc_matrix((np.zeros(nnz), newton.matrix.indices, newton.matrix.indptr), shape=(n, n))
+        self.matrix.data = self.data     # the kernel's values, in place
+        assert np.shares_memory(self.matrix.data, sb)
+        self.hdr[H_MU] = ev.mu
+        self.launch = BoundKernel(_kernel_variant(not ev.parallel), ev.buf, sb, ix)
+        # compiled (or loaded from the offline cache) and bound now, on the thread that
+        # builds the model: an FMU master may step it from another thread, where a first
+        # compilation deadlocks (fmu/slave.py)
+        self.hdr[H_MODE] = NOOP
+        self.launch()
+
+
+def buf_ok(ev, lay) -> bool:
+    """The evaluator's buffer has the layout this module reads (a guard on a rebuild)."""
+    return ev.buf.shape[0] == sum(k for _o, k in lay.values())
+
+
+@ti.func
+def _square_add(x, s):
+    """x * x + s rounded once, as a fused multiply-add does (NumPy's 3-vector dot, which
+    SupportConstraints.evaluate uses, is such a chain in OpenBLAS): the exact square by
+    Dekker's product (Veltkamp's split), the exact sum by Knuth's TwoSum, then one
+    rounding (double rounding possible only within ~2^-50 of a tie)."""
+    p = x * x
+    c = 134217729.0 * x
+    xh = c - (c - x)
+    xl = x - xh
+    e = ((xh * xh - p) + 2.0 * xh * xl) + xl * xl
+    hi = p + s
+    bb = hi - p
+    lo = (p - (hi - bb)) + (s - bb)
+    return hi + (lo + e)
+
+
+def _make_kernel(serial: bool):
+    from .contact_kernel import contact_geometry
+
+    @ti.kernel
+    def kernel(buf: _nd1, sb: _nd1, ix: _ni1):
+        N = ix[ti.static(IX['N'])]
+        E = ix[ti.static(IX['E'])]
+        n = ix[ti.static(IX['n'])]
+        nm = ix[ti.static(IX['nm'])]
+        n3 = ix[ti.static(IX['n3'])]
+        nnz = ix[ti.static(IX['nnz'])]
+        L = ix[ti.static(IX['L'])]
+        ng = ix[ti.static(IX['ng'])]
+        nh = ix[ti.static(IX['nh'])]
+        nd = ix[ti.static(IX['nd'])]
+        nl = ix[ti.static(IX['nl'])]
+        nc = ix[ti.static(IX['nc'])]
+        m = ix[ti.static(IX['m'])]
+        b_v = ix[ti.static(IX['b_v'])]
+        b_a = ix[ti.static(IX['b_a'])]
+        b_s = ix[ti.static(IX['b_s'])]
+        b_ei = ix[ti.static(IX['b_ei'])]
+        b_m = ix[ti.static(IX['b_m'])]
+        b_eo = ix[ti.static(IX['b_eo'])]
+        b_no = ix[ti.static(IX['b_no'])]
+        b_cq = ix[ti.static(IX['b_cq'])]
+        b_coff = ix[ti.static(IX['b_coff'])]
+        b_cout = ix[ti.static(IX['b_cout'])]
+        s_q = ix[ti.static(IX['s_q'])]
+        s_v = ix[ti.static(IX['s_v'])]
+        s_acc = ix[ti.static(IX['s_acc'])]
+        s_b = ix[ti.static(IX['s_b'])]
+        s_bp = ix[ti.static(IX['s_bp'])]
+        s_qp = ix[ti.static(IX['s_qp'])]
+        s_vp = ix[ti.static(IX['s_vp'])]
+        s_mult = ix[ti.static(IX['s_mult'])]
+        x_Q = ix[ti.static(IX['x_Q'])]
+        x_V = ix[ti.static(IX['x_V'])]
+        x_W = ix[ti.static(IX['x_W'])]
+        x_A = ix[ti.static(IX['x_A'])]
+        x_dq = ix[ti.static(IX['x_dq'])]
+        x_mult = ix[ti.static(IX['x_mult'])]
+        x_pt = ix[ti.static(IX['x_pt'])]
+        x_dz = ix[ti.static(IX['x_dz'])]
+        x_nres = ix[ti.static(IX['x_nres'])]
+        x_taut = ix[ti.static(IX['x_taut'])]
+        x_lutaut = ix[ti.static(IX['x_lutaut'])]
+        x_swtaut = ix[ti.static(IX['x_swtaut'])]
+        x_data = ix[ti.static(IX['x_data'])]
+        x_vals = ix[ti.static(IX['x_vals'])]
+        x_c3 = ix[ti.static(IX['x_c3'])]
+        x_gv = ix[ti.static(IX['x_gv'])]
+        x_hv = ix[ti.static(IX['x_hv'])]
+        x_D = ix[ti.static(IX['x_D'])]
+        x_w2 = ix[ti.static(IX['x_w2'])]
+        x_1w2 = ix[ti.static(IX['x_1w2'])]
+        t_rptr = ix[ti.static(IX['t_rptr'])]
+        t_ridx = ix[ti.static(IX['t_ridx'])]
+        t_gptr = ix[ti.static(IX['t_gptr'])]
+        t_gidx = ix[ti.static(IX['t_gidx'])]
+        t_grow = ix[ti.static(IX['t_grow'])]
+        t_cptr = ix[ti.static(IX['t_cptr'])]
+        t_cidx = ix[ti.static(IX['t_cidx'])]
+        t_climb = ix[ti.static(IX['t_climb'])]
+        t_dj = ix[ti.static(IX['t_dj'])]
+        t_dk = ix[ti.static(IX['t_dk'])]
+        t_lj = ix[ti.static(IX['t_lj'])]
+        t_la = ix[ti.static(IX['t_la'])]
+        t_lb = ix[ti.static(IX['t_lb'])]
+        mu = sb[H_MU]
+        # ---- START / UPDATE: the form, predictor, update, convergence, the step's end
+        ti.loop_config(serialize=True)
+        for _once in range(1):
+            mode = ti.cast(sb[H_MODE], ti.i32)
+            integ = ti.cast(sb[H_INTEG], ti.i32)
+            sv = sb[H_SV]
+            ka = sb[H_KA]
+            do_eval = 1
+            if mode == 0:      # START
+                ms = sb[H_MS]
+                for i in range(nm):
+                    sb[x_mult + i] = sb[s_mult + i] * ms
+                h = sb[H_H]
+                for i in range(4 * N):
+                    q = sb[s_q + i]
+                    v = sb[s_v + i]
+                    a = sb[s_acc + i]
+                    b = sb[s_b + i]
+                    Q = q
+                    V = 0.0
+                    W = v
+                    A = 0.0
+                    if integ == 2:
+                        Q = q + h * v + sb[H_CQ] * b
+                        V = v + sb[H_CV] * b
+                        W = V
+                        A = sb[H_CA1] * b - sb[H_CA2] * a
+                    elif integ == 1:
+                        Q = (sb[H_C1] * q + sb[H_C2] * sb[s_qp + i]) / sb[H_NC0]
+                        W = (sb[H_C1] * v + sb[H_C2] * sb[s_vp + i]) / sb[H_NC0]
+                    sb[x_Q + i] = Q
+                    sb[x_V + i] = V
+                    sb[x_W + i] = W
+                    sb[x_A + i] = A
+                    dq = 0.0
+                    if integ == 2 and sb[H_HASBP] != 0.0:
+                        dq = sb[H_CP] * (sb[H_R1] * b - sb[H_R] * sb[s_bp + i])
+                    else:
+                        dq = (q - Q) + h * v + sb[H_CT] * a
+                    if i % 4 == 3:
+                        dq = sb[x_pt + i // 4] - Q
+                    sb[x_dq + i] = dq
+                sb[H_SWITCHED] = 0.0
+                sb[H_STATUS] = 0.0
+                if sb[H_CONTACT] != 0.0:
+                    for i in range(4 * N):
+                        buf[b_cq + i] = sb[s_q + i]
+                    contact_geometry(buf, b_cq, 4, b_coff, b_cout, m)
+            elif mode == 1:    # UPDATE
+                finite = 1
+                for i in range(n):
+                    z = sb[x_dz + i]
+                    if not (z - z == 0.0):       # NaN or +-inf
+                        finite = 0
+                if finite == 0:
+                    sb[H_STATUS] = 2.0
+                    do_eval = 0
+                else:
+                    upd = 0.0
+                    for i in range(4 * N):
+                        z = sb[x_dz + i]
+                        sb[x_dq + i] = sb[x_dq + i] + z
+                        upd = ti.max(upd, ti.abs(z))
+                    for i in range(nm):
+                        sb[x_mult + i] = sb[x_mult + i] + sb[x_dz + 4 * N + i]
+                    sb[H_UPD] = upd
+                    prev = sb[H_PREV]
+                    fresh = sb[H_FRESH]
+                    if upd <= sb[H_TOL] and (sb[H_SWITCHED] == 0.0 or upd <= 0.25 * prev):
+                        do_eval = 0
+                        sb[H_STATUS] = 1.0
+                        # the step's end: C1/C2 exactly, the state and its history
+                        h2 = sb[H_H2]
+                        gh = sb[H_GH]
+                        for i in range(4 * N):
+                            Q = sb[x_Q + i]
+                            dq = sb[x_dq + i]
+                            qn = 0.0
+                            if i % 4 == 3:
+                                dq = sb[x_pt + i // 4] - Q
+                                qn = sb[x_pt + i // 4]
+                            else:
+                                qn = Q + dq
+                            V = sb[x_V + i]
+                            vn = sv * dq + V
+                            an = ka * (vn - sb[x_W + i]) + sb[x_A + i]
+                            sb[s_qp + i] = sb[s_q + i]
+                            sb[s_vp + i] = sb[s_v + i]
+                            sb[s_q + i] = qn
+                            sb[s_v + i] = vn
+                            sb[s_acc + i] = an
+                            if integ == 2:
+                                sb[s_bp + i] = sb[s_b + i]
+                                sb[s_b + i] = (vn - V) / gh
+                            else:
+                                sb[s_b + i] = an
+                        sb[H_HASBP] = 0.0
+                        if integ == 2:
+                            sb[H_HASBP] = 1.0
+                        for i in range(nm):
+                            sb[s_mult + i] = sb[x_mult + i]
+                        # drive power -lambda_c pdot_c, summed in order as np.sum does below
+                        # 8 climbers (from 8 on, NumPy sums pairwise: may differ in the last bit)
+                        pw = 0.0
+                        for c in range(nc):
+                            k = ix[t_climb + c]
+                            x = sb[s_mult + k] / h2 * sb[s_v + 4 * k + 3]
+                            if c == 0:
+                                pw = x
+                            else:
+                                pw += x
+                        sb[H_POWER] = -pw
+                    else:
+                        sb[H_FRESH] = 0.0
+                        if fresh == 0.0 and upd > 0.25 * prev:
+                            sb[H_FRESH] = 1.0
+                        sb[H_PREV] = upd
+                        sb[H_STATUS] = 0.0
+            elif mode == 2:    # EVAL_POINT: the iterate is in buf already
+                sb[H_FRESH] = 1.0
+            else:              # NOOP
+                do_eval = 0
+            sb[H_DOEVAL] = do_eval * 1.0
+            if do_eval != 0 and mode != 2:
+                for i in range(4 * N):
+                    dq = sb[x_dq + i]
+                    v = sv * dq + sb[x_V + i]
+                    buf[i] = sb[x_Q + i] + dq
+                    buf[b_v + i] = v
+                    buf[b_a + i] = ka * (v - sb[x_W + i]) + sb[x_A + i]
+            if do_eval != 0:
+                for c in range(4):
+                    buf[b_s + c] = 1.0
+                    buf[b_s + 4 + c] = sv
+                    buf[b_s + 8 + c] = sb[H_SA]
+        # ---- EVAL: elements and lumped masses at the iterate
+        do = ti.cast(sb[H_DOEVAL], ti.i32)
+        ne_run = do * E
+        nn_run = do * N
+        want_jac = ti.cast(sb[H_FRESH], ti.i32)
+        ti.loop_config(serialize=serial)
+        for el in range(ne_run):
+            eval_element(buf, el, b_v, b_a, b_s, b_ei, b_eo, mu, want_jac)
+        ti.loop_config(serialize=serial)
+        for k in range(nn_run):
+            eval_node(buf, k, b_a, b_s, b_m, b_no, mu, want_jac)
+        # ---- EVAL: slack/taut pattern, support, residual, CSC values
+        ti.loop_config(serialize=True)
+        for _once in range(do):
+            fresh = sb[H_FRESH]
+            ndiff = 0
+            for e in range(E):
+                t = 0.0
+                if buf[b_eo + E_OUT * e + E_TEN] > 0.0:
+                    t = 1.0
+                sb[x_taut + e] = t
+                if t != sb[x_lutaut + e]:
+                    ndiff += 1
+            if fresh != 0.0:          # the caller writes the new matrix's pattern to lu_taut
+                sb[H_SWITCHED] = 0.0
+            elif ndiff > 0:
+                sb[H_SWITCHED] = 1.0
+                for e in range(E):
+                    sb[x_swtaut + e] = sb[x_taut + e]
+            sb[H_NDIFF] = ndiff * 1.0
+            # support constraints at the iterate (SupportConstraints.evaluate)
+            for r in range(nd):
+                j = ix[t_dj + r]
+                k = ix[t_dk + r]
+                D = sb[x_D + r]
+                dX = vec3(buf[4 * j] - buf[4 * k], buf[4 * j + 1] - buf[4 * k + 1], buf[4 * j + 2] - buf[4 * k + 2])
+                sb[x_c3 + r] = (D * D - _square_add(dX[2], _square_add(dX[1], dX[0] * dX[0]))) / (2 * D)
+                g = dX / D
+                for i in ti.static(range(3)):
+                    sb[x_gv + 6 * r + 2 * i] = -g[i]
+                    sb[x_gv + 6 * r + 2 * i + 1] = g[i]
+                lam = sb[x_mult + N + r] / D
+                for i in ti.static(range(12)):
+                    if ti.static(i < 3 or i >= 9):
+                        sb[x_hv + 12 * r + i] = -lam
+                    else:
+                        sb[x_hv + 12 * r + i] = lam
+            for r in range(nl):
+                j = ix[t_lj + r]
+                a = ix[t_la + r]
+                b = ix[t_lb + r]
+                w1 = sb[x_1w2 + r]
+                w2 = sb[x_w2 + r]
+                for i in ti.static(range(3)):
+                    sb[x_c3 + nd + 3 * r + i] = buf[4 * j + i] - w1 * buf[4 * a + i] - w2 * buf[4 * b + i]
+            # residual (NewtonSystem.assemble), negated for the solve
+            h2 = sb[H_H2]
+            for d in range(4 * N):
+                s = 0.0
+                for k in range(ix[t_rptr + d], ix[t_rptr + d + 1]):
+                    s += buf[ix[t_ridx + k]]
+                node = d // 4
+                c = d % 4
+                if c < 3:
+                    s += buf[b_no + N_OUT * node + N_RES + c]
+                s *= h2
+                if c == 3:
+                    s += sb[x_mult + node]
+                if n3 > 0:
+                    gs = 0.0
+                    for k in range(ix[t_gptr + d], ix[t_gptr + d + 1]):
+                        kk = ix[t_gidx + k]
+                        gs += sb[x_gv + kk] * sb[x_mult + N + ix[t_grow + kk]]
+                    s += gs
+                sb[x_nres + d] = -s
+            for i in range(N):
+                sb[x_nres + 4 * N + i] = -(buf[4 * i + 3] - sb[x_pt + i])
+            for r in range(n3):
+                sb[x_nres + 5 * N + r] = -sb[x_c3 + r]
+            if fresh != 0.0:
+                # the value list of NewtonSystem.assemble, then each CSC value summed over it
+                a0 = 64 * E
+                b0 = a0 + 9 * N
+                for e in range(E):
+                    for i in range(64):
+                        sb[x_vals + 64 * e + i] = buf[b_eo + E_OUT * e + E_JAC + i] * h2
+                for k in range(N):
+                    for i in range(9):
+                        sb[x_vals + a0 + 9 * k + i] = buf[b_no + N_OUT * k + N_JAC + i] * h2
+                for i in range(2 * N):
+                    sb[x_vals + b0 + i] = 1.0
+                c0 = b0 + 2 * N
+                for i in range(ng):
+                    sb[x_vals + c0 + i] = sb[x_gv + i]
+                    sb[x_vals + c0 + ng + i] = sb[x_gv + i]
+                for i in range(nh):
+                    sb[x_vals + c0 + 2 * ng + i] = sb[x_hv + i]
+                for jj in range(nnz):
+                    s = 0.0
+                    for k in range(ix[t_cptr + jj], ix[t_cptr + jj + 1]):
+                        s += sb[x_vals + ix[t_cidx + k]]
+                    sb[x_data + jj] = s
+
+    return kernel
+
+
+_KERNEL: dict[bool, object] = {}
+
+
+def _kernel_variant(serial: bool):
+    if serial not in _KERNEL:
+        _KERNEL[serial] = _make_kernel(serial)
+    return _KERNEL[serial]

@@ -1,0 +1,135 @@
+"""The Newton step (pse_taichi.core.stepper, step_kernel): the step kernel against the NumPy
+assembly and a NumPy Newton step, the state as one picklable object (rollback bit for
+bit), and the timing hooks."""
+import pickle
+
+import numpy as np
+import pytest
+import scipy.sparse.linalg as spla
+
+from pse_taichi import Scenario, Simulation
+from pse_taichi.core.integrators import implicit_form, predictor, pseudo_acceleration, tangent_scales
+from pse_taichi.core.stepper import StepState, Stepper
+
+
+@pytest.mark.parametrize("over", [{}, {"tether.count": 3}])
+def test_step_kernel_newton_system_is_the_numpy_assembly_bit_for_bit(over):
+    """At a stored factorization point, the kernel's negated residual and CSC values are
+    NewtonSystem.assemble's (three tethers: the support's linear rows too)."""
+    sim = Simulation(Scenario.load("C").with_overrides(over))
+    sim.advance(20.0)
+    st, k = sim.stepper, sim.stepper._k
+    point = st.lu_point
+    h, cv, ca = point.key
+    st._lu = None
+    st.reusable_lu(point.key)            # refactorizes from the point: one kernel launch
+    sim.ev.evaluate(point.q, point.v, point.a, *tangent_scales(h, cv, ca), jacobian=True)
+    res, J = sim.newton.assemble(sim.ev, point.q, point.mult, point.p_target, h * h)
+    assert sim.support.n == (2 if not over else 2 + 3 * 2)
+    assert np.array_equal(k.nres, -res)
+    assert np.array_equal(k.data, J.data)
+    assert np.any(k.data != 0.0)
+
+
+def numpy_step(sim, h):
+    """One step by the NumPy formulas (integrators + ElementEvaluator + NewtonSystem), a
+    fresh factorization at its first iteration: (q, v, a, b, mult, iterations)."""
+    st, N = sim.stepper, sim.mesh.n_nodes
+    form = implicit_form(sim.integrator, h, st.h_prev, st.depth, st.q, st.v, st.acc, st.acc_b, st.q_prev, st.v_prev)
+    cv, ca, Q, V, W, A = form
+    dq = predictor(sim.integrator, h, st.h_prev, st.q, st.v, st.acc, st.acc_b, st.acc_b_prev, Q)
+    p_tgt = sim.p_target(st.t + h)
+    dq[:, 3] = p_tgt - Q[:, 3]
+    sv, sa = tangent_scales(h, cv, ca)
+    mult = st.mult * (h / st.h_prev) ** 2
+    lu, prev = None, np.inf
+    for it in range(1, 50):
+        q, v = Q + dq, sv * dq + V
+        a = (ca / h) * (v - W) + A
+        fresh = lu is None
+        sim.ev.evaluate(q, v, a, sv, sa, jacobian=fresh)
+        res, J = sim.newton.assemble(sim.ev, q, mult, p_tgt, h * h, jacobian=fresh)
+        if fresh:
+            lu = spla.splu(J)
+        dz = lu.solve(-res)
+        dq = dq + dz[:4 * N].reshape(N, 4)
+        mult = mult + dz[4 * N:]
+        upd = np.abs(dz[:4 * N]).max()
+        if upd <= sim.tol:
+            break
+        if not fresh and upd > 0.25 * prev:
+            lu = None
+        prev = upd
+    dq[:, 3] = p_tgt - Q[:, 3]
+    q = Q + dq
+    q[:, 3] = p_tgt
+    v = sv * dq + V
+    a = (ca / h) * (v - W) + A
+    b = pseudo_acceleration(sim.integrator, h, v, V)
+    return q, v, a, (a if b is None else b), mult, it
+
+
+@pytest.mark.parametrize("integrator", ["generalized_alpha", "bdf2", "euler"])
+def test_kernel_step_is_the_numpy_step_bit_for_bit(integrator, monkeypatch):
+    """With a fresh factorization at every step, the kernel's step (form, predictor,
+    iterate, update, convergence test, history) is the NumPy formulas', bit for bit, over
+    the short steps after the climbers' start and the first full ones."""
+    monkeypatch.setattr(Stepper, "LU_MAX_AGE", 0)
+    sim = Simulation(Scenario.load("C").with_overrides({"solver.integrator": integrator}))
+    sim.velocity_jump()
+    for h in [sim.dt / 64] * 3 + [sim.dt / 16, sim.dt / 4, sim.dt, sim.dt]:
+        want = numpy_step(sim, h)
+        its = sim.step(h)
+        got = (sim.q, sim.v, sim.acc, sim.acc_b, sim.mult)
+        for name, x, y in zip(("q", "v", "acc", "acc_b", "mult"), got, want):
+            assert np.array_equal(x, y), (integrator, h, name, np.max(np.abs(x - y)))
+        assert its == want[-1]
+    assert sim.depth == 7 and (sim.acc_b_prev is not None) == (integrator == "generalized_alpha")
+
+
+def test_state_is_one_picklable_object_and_a_rollback_redoes_the_run_bit_for_bit():
+    """Case J (remeshing: the mesh changes size within the span): get_state, pickled and
+    restored, makes the next 300 s the same to the bit, the factorized matrix formed
+    again from its stored point."""
+    sim = Simulation(Scenario.load("J").with_overrides({"contact.stop": False}))
+    sim.advance(2200.0)
+    saved = pickle.loads(pickle.dumps(sim.get_state()))
+    assert isinstance(saved["step"], StepState) and saved["step"].lu_point is not None
+    n0 = sim.mesh.n_nodes
+    sim.advance(2500.0)
+    first = (sim.t, sim.q.copy(), sim.v.copy(), sim.mult.copy(), dict(sim.stats), sim.climber_work)
+    assert sim.mesh.n_nodes != n0 or sim.stats.get("remesh_divide", 0) + sim.stats.get("remesh_merge", 0) > 0
+    sim.set_state(saved)
+    assert sim.mesh.n_nodes == n0 and sim.t == 2200.0
+    sim.advance(2500.0)
+    again = (sim.t, sim.q, sim.v, sim.mult, dict(sim.stats), sim.climber_work)
+    assert first[0] == again[0] and first[4] == again[4] and first[5] == again[5]
+    for x, y in zip(first[1:4], again[1:4]):
+        assert np.array_equal(x, y)
+
+
+class _Recorder:
+    def __init__(self):
+        self.stack, self.seen = [], []
+
+    def enter(self, cat):
+        self.stack.append(cat)
+        self.seen.append(tuple(self.stack))
+
+    def exit(self, cat):
+        assert self.stack.pop() == cat
+
+
+def test_timing_hooks_nest_and_cost_nothing_when_none():
+    sim = Simulation(Scenario.load("C"))
+    sim.stepper.timer = rec = _Recorder()
+    sim.advance(2.0)                     # the climbers' start: a velocity jump, short steps
+    sim.stepper.timer = None
+    seen = set(rec.seen)
+    assert not rec.stack
+    assert {("velocity_jump",), ("velocity_jump", "kernel"), ("velocity_jump", "factorize"), ("step",),
+            ("step", "kernel"), ("step", "solve"), ("step", "factorize")} <= seen
+    assert ("step", "contact") in seen   # two tethers: the contact check rides on the step
+    n = len(rec.seen)
+    sim.advance(4.0)
+    assert len(rec.seen) == n
