@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 import time as _time
+from operator import attrgetter
 import warnings
 from dataclasses import dataclass, field
 
@@ -85,7 +86,7 @@ class Result:
 
 def _step_state(name: str) -> property:
     """The attribute ``name`` of the stepper's :class:`StepState`, read and written."""
-    return property(lambda self: getattr(self.stepper, name),
+    return property(attrgetter("stepper." + name),   # (read at every step: attrgetter, not a lambda)
                     lambda self, value: setattr(self.stepper, name, value),
                     doc=f"StepState.{name} of the stepper")
 

@@ -40,7 +40,7 @@ class BoundKernel:
         self.bound = False        # True once calls bypass Taichi's dispatch
 
     def __call__(self) -> None:
-        if impl.get_runtime() is self._runtime:
+        if impl.pytaichi is self._runtime:   # impl.get_runtime(), without its call
             self._launch()
             return
         self._plain()                # compiles the kernel or loads it from the offline cache

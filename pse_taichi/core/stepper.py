@@ -312,7 +312,13 @@ class Stepper:
                 self._key = (h, cv, ca)
                 self._header = (START, code, h, sv, sa, ca / h, h * h, (h / self.h_prev) ** 2, self.tol) + coef
             key = self._key
-            lu = self.reusable_lu(key)       # (its refactorization writes the header)
+            point = self.lu_point
+            if (point is not None and point.key is key and self._lu is not None
+                    and self.lu_age < self.LU_MAX_AGE):   # the common case of reusable_lu
+                self.lu_age += 1
+                lu = self._lu
+            else:
+                lu = self.reusable_lu(key)   # (its refactorization writes the header)
             if form != self._form:
                 hdr[:H_CONTACT] = self._header
                 self._form = form
@@ -321,7 +327,9 @@ class Stepper:
             hdr[H_MODE] = START
             hdr[H_CONTACT:H_HASBP] = (1.0 if check else 0.0, 1.0 if fresh else 0.0, 0.0, math.inf)
             k.p_target[:] = p_target
-            self._launch()
+            # without a timer, the launch and the solve are called directly
+            launch = k.launch if tm is None else self._launch
+            launch()
             if check:
                 self._contact(contact)
             for it in range(1, self.max_iter + 1):
@@ -337,9 +345,9 @@ class Stepper:
                     self.lu_point = LUPoint(key, ev.q_in.copy(), ev.v_in.copy(), ev.a_in.copy(), k.mult_it.copy(),
                                             p_target, (k.taut > 0.5).tobytes())
                     self.lu_age = 0
-                k.dz[:] = self._lu_solve(lu, k.nres)
+                k.dz[:] = lu.solve(k.nres) if tm is None else self._lu_solve(lu, k.nres)
                 hdr[H_MODE] = UPDATE
-                self._launch()
+                launch()
                 status = hdr.item(H_STATUS)
                 if status == ST_CONVERGED:
                     break
