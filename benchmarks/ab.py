@@ -8,6 +8,8 @@ revisions (``--repeat`` rounds, each a fresh subprocess that imports that revisi
 ``pse_taichi``, warms the kernels and times ``simulate()``), so machine load affects all
 alike.  Prints the minimum and median stepping wall per revision, the Newton iteration
 counts (equal iteration counts mean the same numerics) and the ratio to the first
+revision, and the runs per core-hour: 3600 s over the least CPU time (process time,
+all threads) of one ``simulate()`` call, set-up included, and its ratio to the first
 revision.  Absolute times on a shared machine drift; the ratio within one run is the
 number to quote.
 """
@@ -30,8 +32,11 @@ from pse_taichi import Scenario, simulate
 import pse_taichi
 case, span, over = sys.argv[1], float(sys.argv[2]), json.loads(sys.argv[3])
 simulate(Scenario.load(case).with_overrides({"solver.t_end": 2.0}))   # compile / load the kernels
+cpu0 = time.process_time()
 r = simulate(Scenario.load(case).with_overrides({**over, "solver.t_end": span}))
+cpu = time.process_time() - cpu0
 print(json.dumps({"file": pse_taichi.__file__, "stepping": r.stats["wall_time"] - r.stats["setup_time"],
+                  "wall": r.stats["wall_time"], "cpu": cpu,
                   "steps": r.stats["steps"], "newton": r.stats["newton_iterations"]}))
 """
 
@@ -83,11 +88,14 @@ def main(argv=None) -> int:
                 subprocess.run(["git", "worktree", "remove", "--force", str(path)], cwd=ROOT, capture_output=True)
     print(f"case {args.case}, {args.span:g} s simulated, overrides {over}, {args.repeat} alternating rounds")
     base = min(x["stepping"] for x in results[args.rev[0]])
+    base_cpu = min(x["cpu"] for x in results[args.rev[0]])
     for rev, runs in results.items():
         walls = [x["stepping"] for x in runs]
+        cpu = min(x["cpu"] for x in runs)
         print(f"{rev:>12s}: stepping min {min(walls):7.3f} s, median {statistics.median(walls):7.3f} s, "
               f"steps {runs[0]['steps']}, Newton {runs[0]['newton']}, min ratio to {args.rev[0]}: "
-              f"{min(walls) / base:.3f}")
+              f"{min(walls) / base:.3f}; runs per core-hour {3600 / cpu:7.0f} (CPU s of a run, set-up "
+              f"included, min {cpu:.3f} s), {base_cpu / cpu:.2f}x {args.rev[0]}")
     return 0
 
 

@@ -756,7 +756,7 @@ def floor_parts(case: str = "C"):
     from pse_taichi.core.integrators import implicit_form, tangent_scales
     sim = _simulation.Simulation(Scenario.load(case))
     sim.advance(10.0)
-    st, ev, h = sim.stepper.state, sim.ev, sim.dt
+    st, ev, h = sim, sim.ev, sim.dt      # (the Simulation's state attributes: older commits have them too)
     cv, ca, *_ = implicit_form(sim.integrator, h, st.h_prev, st.depth, st.q, st.v, st.acc, st.acc_b, st.q_prev,
                                st.v_prev)
     sv, sa = tangent_scales(h, cv, ca)
@@ -765,7 +765,8 @@ def floor_parts(case: str = "C"):
     lu = spla.splu(J)
     rhs = -res
     ev.evaluate(st.q, st.v, st.acc, sv, sa, jacobian=False)  # the header now asks for the residual only
-    launch, solve, tol, dzbuf = ev.launch, lu.solve, sim.tol, np.empty_like(rhs)
+    launch = getattr(ev, "launch", None) or ev._kernel   # (older commits: the private name)
+    solve, tol, dzbuf = lu.solve, sim.tol, np.empty_like(rhs)
     n = FLOOR_ITERATIONS
 
     def loop():
