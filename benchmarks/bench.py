@@ -743,6 +743,7 @@ def print_startup(s, echo=print):
 # 3a. floor: the least a SciPy-Newton iteration costs; the preset steps as multiples of it
 # ----------------------------------------------------------------------------------------
 FLOOR_ITERATIONS = 2000
+STEP_ALONE = 1000   # steps of Simulation.step alone, from t = 10 s (J remeshes first at ~2240 s)
 
 
 def floor_parts(case: str = "C"):
@@ -798,11 +799,20 @@ def bench_floor(args) -> dict:
     parts = {"floor": loop, "launch": launches, "solve": solves}
     best = {k: math.inf for k in parts}
     runs = {(c, rows): [] for c in ("C", "J") for rows in (True, False)}
+    alone = {"C": math.inf, "J": math.inf}
     for rnd in range(rounds):
         for k, fn in parts.items():
             t0 = perf()
             fn()
             best[k] = min(best[k], (perf() - t0) / FLOOR_ITERATIONS)
+        for case in alone:
+            # Simulation.step alone: no advance loop, output rows, contact checks or remeshing
+            sim = _simulation.Simulation(case_scenario(case, {}))
+            sim.advance(10.0)
+            t0 = perf()
+            for _ in range(STEP_ALONE):
+                sim.step(sim.dt)
+            alone[case] = min(alone[case], (perf() - t0) / STEP_ALONE)
         for (case, rows), out in runs.items():
             log(f"[floor] round {rnd + 1} of {rounds}: {case} preset over {span:g} s, "
                 f"{'rows every 10 s' if rows else 'no output rows'}")
@@ -812,7 +822,9 @@ def bench_floor(args) -> dict:
     cases = {}
     for (case, rows), out in runs.items():
         stepping, steps, its = min(out)
-        cases.setdefault(case, {"steps": steps, "newton_per_step": its / steps})[
+        cases.setdefault(case, {"steps": steps, "newton_per_step": its / steps,
+                                "step_alone": {"ms_per_step": 1e3 * alone[case],
+                                               "floor_multiple": alone[case] / best["floor"]}})[
             "with_rows" if rows else "no_rows"] = {"ms_per_step": 1e3 * stepping / steps,
                                                    "floor_multiple": stepping / steps / best["floor"],
                                                    "stepping_runs": [x[0] for x in out]}
@@ -828,14 +840,17 @@ def print_floor(r, echo=print):
     echo(f"  floor {1e6 * r['floor']:.1f} us (launch alone {1e6 * r['launch']:.1f} us, solve alone "
          f"{1e6 * r['solve']:.1f} us)")
     hdr = (f"{'case':4s} {'span s':>7s} {'steps':>6s} {'Newton/step':>11s} {'ms/step':>8s} {'x floor':>8s} | "
-           f"{'no rows: ms/step':>16s} {'x floor':>8s}")
+           f"{'no rows: ms/step':>16s} {'x floor':>8s} | {'step alone: ms':>14s} {'x floor':>8s}")
     echo_header(echo, hdr)
     for case, c in r["cases"].items():
         a, b = c["with_rows"], c["no_rows"]
+        d = c.get("step_alone", {"ms_per_step": math.nan, "floor_multiple": math.nan})
         echo(f"{case:4s} {r['span']:7g} {c['steps']:6d} {c['newton_per_step']:11.3f} {a['ms_per_step']:8.4f} "
-             f"{a['floor_multiple']:8.2f} | {b['ms_per_step']:16.4f} {b['floor_multiple']:8.2f}")
+             f"{a['floor_multiple']:8.2f} | {b['ms_per_step']:16.4f} {b['floor_multiple']:8.2f} | "
+             f"{d['ms_per_step']:14.4f} {d['floor_multiple']:8.2f}")
     echo("  ms/step: the preset run's stepping wall per step (output rows every 10 s, contact checks, remeshing "
-         "included); no rows: the same steps with one output row at the end")
+         "included); no rows: the same steps with one output row at the end; step alone: Simulation.step(dt) "
+         f"{STEP_ALONE} times from t = 10 s (no advance loop, rows, contact checks or remeshing)")
 
 
 # ----------------------------------------------------------------------------------------

@@ -84,7 +84,8 @@ def compare_fingerprint(path: str, t_end: float) -> None:
             d[np.isnan(a) & np.isnan(b)] = 0.0
             if ".alpha[" in k:
                 da = max(da, float(np.max(d)))
-            scale = float(np.nanmax(np.abs(b))) if b.size else 0.0
+            finite = np.abs(b[np.isfinite(b)])
+            scale = float(finite.max()) if finite.size else 0.0
             r = float(np.max(d)) / scale if scale > 0 else float(np.max(d))
             if r > rel:
                 rel, worst_key = r, k.split("/", 1)[1]

@@ -8,7 +8,7 @@ A step from t_n to t_{n+1} = t_n + h solves, for z = [q_{n+1}, h^2 lambda],
 with v = (cv / h) (q - Q) + V and a = (ca / h) (v - W) + A (:mod:`pse_taichi.core.integrators`).
 Backward Euler: cv = ca = 1, Q = q_n, W = v_n, V = A = 0.  BDF2 (variable step, ratio
 w = h/h_prev): cv = ca and c = ((1+2w)/(1+w), -(1+w), w^2/(1+w)) on q_{n+1}, q_n, q_{n-1}
-and on v.  Newton iterates on the increment q - Q (see :meth:`pse_taichi.core.stepper.Stepper.solve`).
+and on v.  Newton iterates on the increment q - Q (see :meth:`pse_taichi.core.stepper.Stepper.step`).
 Generalized-alpha: see the module.  A kink of a prescribed climber trajectory (start,
 stop, a new FMU speed) is an impulse: :meth:`Simulation.velocity_jump` applies it exactly
 and restarts the integrator with short steps (dt/64) doubling back to dt; BDF2 makes its
@@ -85,7 +85,7 @@ class Result:
 
 
 def _step_state(name: str) -> property:
-    """The attribute ``name`` of the stepper's :class:`StepState`, read and written."""
+    """The stepper's state attribute ``name`` (a field of its StepState), read and written."""
     return property(attrgetter("stepper." + name),   # (read at every step: attrgetter, not a lambda)
                     lambda self, value: setattr(self.stepper, name, value),
                     doc=f"StepState.{name} of the stepper")
@@ -95,9 +95,9 @@ class Simulation:
     """One PSE model and its state.  All quantities SI (m, s, kg, N, rad).
 
     A coordinator: the drives, remeshing, contact checks and outputs are here; the Newton
-    step is :class:`pse_taichi.core.stepper.Stepper` (``self.stepper``), whose
-    :class:`~pse_taichi.core.stepper.StepState` holds t, q, v, acc and the integrator's
-    history (the attributes of those names are that state's).
+    step is :class:`pse_taichi.core.stepper.Stepper` (``self.stepper``), which holds t, q,
+    v, acc and the integrator's history (the attributes of those names are the stepper's;
+    get_state/set_state keep them as one :class:`~pse_taichi.core.stepper.StepState`).
     """
 
     RAMP = 64  # first step after a kink or remeshing is dt / RAMP
@@ -143,7 +143,7 @@ class Simulation:
             self.rule = RemeshRule(ls, d["mesh"]["max_ratio"], d["mesh"]["min_ratio"], d["mesh"]["delta"])
         self.drives = self._make_drives()
         self.remesh_energy = 0.0         # energy changed by remeshing events (node removals), J
-        # the Newton step; its StepState holds t, q, v, acc, ... (properties below)
+        # the Newton step; it holds t, q, v, acc, ... (the properties above)
         self.stepper = Stepper(self.integrator, self.tol, self.max_iter)
         # consecutive climbers on one tether (in order of p): they must not meet
         self._climber_pairs = []
@@ -182,8 +182,9 @@ class Simulation:
         self.power = 0.0                 # drive power at the current step, W
         self.contact_event: Event | None = None
         self.events: list[Event] = []
-        self.stepper.stats = self.stats = {"steps": 0, "newton_iterations": 0, "factorizations": 0, "lu_kept_at_switch": 0, "retries": 0,
+        self.stats = {"steps": 0, "newton_iterations": 0, "factorizations": 0, "lu_kept_at_switch": 0, "retries": 0,
                       "rejected_steps": 0}
+        self.stepper.stats = self.stats  # the stepper counts steps, iterations, factorizations
         self._window_sep_min = math.inf
         self._sep_now, self._last_gap = self._contact_geometry()
         self._contact_due = False        # the last step's contact check is still to be made

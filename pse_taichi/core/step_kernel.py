@@ -36,7 +36,7 @@ offsets and sizes, then the index tables.
 import numpy as np
 import scipy.sparse as sp
 
-from .kernels import E_IN, E_JAC, E_OUT, E_RES, E_TEN, N_JAC, N_OUT, N_RES, buffer_layout, eval_element, eval_node
+from .kernels import E_JAC, E_OUT, E_RES, E_TEN, N_JAC, N_OUT, N_RES, buffer_layout, eval_element, eval_node
 from .launch import BoundKernel
 from .runtime import ti, vec3
 

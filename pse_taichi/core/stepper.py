@@ -11,9 +11,11 @@ Newton iterates on the increment q - Q (see :meth:`Stepper.solve`) and converges
 the largest update of any position or material coordinate is at most ``tol`` (m).
 
 :class:`Stepper` knows a mesh, its element evaluator, support constraints and Newton
-system, and the prescribed material coordinates it is handed per step; what carries over
-from step to step is one :class:`StepState` (picklable; :meth:`StepState.copy` is the
-deep copy a rollback keeps).  Units SI (m, s, kg, N).
+system, and the prescribed material coordinates it is handed per step.  The arithmetic
+between the sparse solves is the step kernel's (:mod:`.step_kernel`), whose buffer holds
+the state arrays; what carries over from step to step is given and taken as one
+:class:`StepState` (:attr:`Stepper.state`: picklable, a copy; a rollback restores it).
+Units SI (m, s, kg, N).
 """
 from __future__ import annotations
 
