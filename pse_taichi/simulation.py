@@ -41,6 +41,7 @@ from .core.kernels import ElementEvaluator
 from .core import remesh
 from .core.mesh import MeshError, SupportConstraints, build_mesh
 from .core.remesh import RemeshRule
+from . import outputs as outputs_table
 from .scenario import Scenario, ScenarioError
 
 
@@ -612,38 +613,34 @@ class Simulation:
         return self.stop_at_contact
 
     def output_names(self) -> list[str]:
-        tethers, _a0, _a1, n_sep = self._output_plan()
-        names = []
-        for _lines, n_al, n_be, _cnodes, n_c, _els, n_ten in tethers:
-            names += n_al + n_be + n_c + n_ten
-        return names + n_sep + ["separation_min", "contact"]
+        """The names of :meth:`outputs`, in the order of a result's columns (:mod:`pse_taichi.outputs`)."""
+        return self._output_plan()[4]
 
     def _output_plan(self):
         """Per tether: (slice of its libration lines, alpha names, beta names, climber nodes,
         climber names, [first, last] element, tension names); the line end nodes of all
-        tethers; the separation names.  Made once per mesh (:meth:`_rebuild` drops it):
-        outputs() runs at every output row."""
+        tethers; the separation names; all names.  Made once per mesh (:meth:`_rebuild`
+        drops it): outputs() runs at every output row."""
         if self._plan is None:
             mesh = self.mesh
+            anchors = [mesh.climber_anchor_nodes(j) for j in range(mesh.n_tethers)]
+            lines = [len(a) - 1 for a in anchors]
+            per_tether = outputs_table.tether_names(lines)
             tethers, a0, a1 = [], [], []
-            for j in range(mesh.n_tethers):
-                anchors = mesh.climber_anchor_nodes(j)
-                nl = len(anchors) - 1
+            for j, (anc, nl, names) in enumerate(zip(anchors, lines, per_tether)):
                 els = np.flatnonzero(mesh.elem_tether == j)
-                tethers.append((slice(len(a0), len(a0) + nl),
-                                [f"tether[{j + 1}].alpha[{i + 1}]" for i in range(nl)],
-                                [f"tether[{j + 1}].beta[{i + 1}]" for i in range(nl)],
-                                anchors[1:-1], [f"tether[{j + 1}].climber[{k + 1}].position" for k in range(nl - 1)],
-                                [els[0], els[-1]], [f"tether[{j + 1}].tension_top", f"tether[{j + 1}].tension_bottom"]))
-                a0 += anchors[:-1].tolist()
-                a1 += anchors[1:].tolist()
-            n_sep = [f"separation[{j + 1}]" for j in range(mesh.n_tethers - 1)]
-            self._plan = (tethers, np.array(a0, int), np.array(a1, int), n_sep)
+                n_al, n_be, n_c, n_ten = names[:nl], names[nl:2 * nl], names[2 * nl:3 * nl - 1], names[3 * nl - 1:]
+                tethers.append((slice(len(a0), len(a0) + nl), n_al, n_be, anc[1:-1], n_c, [els[0], els[-1]], n_ten))
+                a0 += anc[:-1].tolist()
+                a1 += anc[1:].tolist()
+            all_names = outputs_table.result_names(lines)
+            n_sep = outputs_table.of_kind(all_names, "separation")
+            self._plan = (tethers, np.array(a0, int), np.array(a1, int), n_sep, all_names)
         return self._plan
 
     def outputs(self, reset_window: bool = True) -> dict[str, float]:
         """Current outputs by name (SPEC 5).  separation_min covers every step since the last reset."""
-        tethers, a0, a1, n_sep = self._output_plan()
+        tethers, a0, a1, n_sep, _names = self._output_plan()
         R, Xo = self._frame_coords()
         ten = obs.tensions(self.mesh, self.q)
         al, be = obs.libration_angles(Xo[a1] - Xo[a0])

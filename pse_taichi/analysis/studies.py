@@ -19,12 +19,14 @@ import time
 
 import numpy as np
 
-from ..scenario import Scenario, ScenarioError
+from ..outputs import of_kind
+from ..scenario import Scenario
 from ..simulation import Result, simulate
 
 
 def alpha_names(result: Result) -> list[str]:
-    return [n for n in result.names if ".alpha[" in n]
+    """The in-plane libration outputs of a result, in column order."""
+    return of_kind(result.names, "alpha")
 
 
 def peak_alpha(result: Result) -> float:
