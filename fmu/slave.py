@@ -311,10 +311,8 @@ class PSE(Fmi2Slave):
         sim = self._pse.Simulation(sc)
         for c in self._climbers:
             pre = "tether[{}].climber[{}]".format(*self._ck[c.index])
-            mlo, mhi = sim.drives[c.index].limits
             want = self._params[pre + ".position_min"], self._params[pre + ".position_max"]
-            lo, hi = max(float(mlo), want[0]), min(float(mhi), want[1])
-            sim.drives[c.index].limits = (lo, hi)
+            lo, hi = sim.set_climber_limits(c.index, *want)
             if (lo, hi) != want and self._initialized is not None:
                 self.log(f"the track of {pre} is clipped to [{lo:.6g}, {hi:.6g}] m by its neighbouring mesh nodes "
                          f"(asked [{want[0]:.6g}, {want[1]:.6g}] m): on a fixed mesh a climber stays between them "
@@ -525,7 +523,7 @@ class PSE(Fmi2Slave):
             if not math.isfinite(v):
                 return self._discard("doStep: input {} = {!r} is not finite".format(
                     "tether[{}].climber[{}].speed".format(*self._ck[i]), v))
-        sim.dt = self._params["solver.dt"]   # tunable; BDF2 takes the step ratio in its stride (generalized-alpha is one-step)
+        sim.set_time_step(self._params["solver.dt"])   # tunable; BDF2 takes the step ratio in its stride (generalized-alpha is one-step)
         for i, v in enumerate(self._speed):
             if self._applied[i] is None or v != self._applied[i]:
                 sim.set_climber_speed(i, v)
@@ -641,7 +639,7 @@ class PSE(Fmi2Slave):
                     self._params, self._user_set = saved
                     raise
             self.sim.set_state(state["sim"])
-            self.sim.dt = state["sim_dt"]
+            self.sim.set_time_step(state["sim_dt"])
             for k in self._FMU_FIELDS:
                 setattr(self, k, copy.deepcopy(state[k]))
         except Exception as exc:

@@ -249,6 +249,33 @@ class Simulation:
                 return b
         return math.inf
 
+    def set_time_step(self, dt: float) -> None:
+        """Use internal steps of at most ``dt`` seconds from now on (> 0, finite).
+
+        Generalized-alpha is a one-step method; BDF2 takes the step ratio into its
+        variable-step formula, and restarts with Backward Euler where the ratio leaves
+        [0.5, 2]."""
+        dt = float(dt)
+        if not (dt > 0.0 and math.isfinite(dt)):
+            raise ValueError(f"the time step must be > 0 s and finite, got {dt!r}")
+        self.dt = dt
+
+    def climber_limits(self, index: int) -> tuple[float, float]:
+        """The track of climber ``index`` (scenario order, 0-based): the smallest and
+        largest material coordinate p (m) its drive may reach."""
+        return tuple(float(x) for x in self.drives[index].limits)
+
+    def set_climber_limits(self, index: int, lo: float, hi: float) -> tuple[float, float]:
+        """Narrow the track of climber ``index`` to [lo, hi] m (clipped to the mesh's own
+        limits: its neighbouring nodes on a fixed mesh, L_min/2 off the satellites with
+        remeshing).  Returns the track in force."""
+        mlo, mhi = self.climber_limits(index)
+        track = (max(mlo, float(lo)), min(mhi, float(hi)))
+        if not track[0] < track[1]:
+            raise ScenarioError(f"climber {index + 1}: the track [{lo}, {hi}] m leaves nothing of [{mlo}, {mhi}] m")
+        self.drives[index].limits = track
+        return track
+
     def set_climber_speed(self, index: int, speed: float) -> float | None:
         """Drive climber ``index`` (scenario order, 0-based) at ``speed`` m/s (up > 0) from now on.
 
