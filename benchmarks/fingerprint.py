@@ -5,8 +5,11 @@ compared bit for bit: the check that a change of code structure left the numbers
     python benchmarks/fingerprint.py --t-end 3000 --compare before.npz
 
 ``--compare`` prints, per preset, the largest absolute difference of any output or
-diagnostic and whether the events and step statistics are identical; it exits 1 if any
-preset differs at all.
+diagnostic, the largest difference relative to the series' largest magnitude, and
+whether the events and step statistics are identical; it exits 1 if any preset differs
+by more than ``--rtol`` (default 0: bit for bit) or in its events and statistics.
+Outputs derived from a state by another summation order differ at round-off
+(``--rtol 1e-13``) while the trajectory is the same.
 """
 from __future__ import annotations
 
@@ -41,12 +44,12 @@ def fingerprint(cases, t_end: float) -> dict[str, np.ndarray]:
     return out
 
 
-def compare(new: dict, old: dict, cases) -> bool:
+def compare(new: dict, old: dict, cases, rtol: float = 0.0) -> bool:
     same = True
     for case in cases:
         keys = sorted(k for k in set(new) | set(old) if k.startswith(case + "/") and not k.endswith("/meta"))
         missing = [k for k in keys if k not in new or k not in old]
-        worst = 0.0
+        worst = rel = 0.0
         for k in keys:
             if k in missing:
                 continue
@@ -58,12 +61,16 @@ def compare(new: dict, old: dict, cases) -> bool:
             both_nan = np.isnan(a) & np.isnan(b)
             diff[both_nan] = 0.0
             worst = max(worst, float(np.nanmax(diff, initial=0.0)) if diff.size else 0.0)
+            scale = float(np.nanmax(np.abs(b), initial=0.0)) if b.size else 0.0
+            if scale > 0:
+                rel = max(rel, float(np.nanmax(diff, initial=0.0)) / scale)
             if np.isnan(diff).any():
-                worst = np.inf
+                worst = rel = np.inf
         meta_same = str(new[f"{case}/meta"]) == str(old[f"{case}/meta"])
-        ok = worst == 0.0 and not missing and meta_same
+        ok = (worst == 0.0 if rtol == 0.0 else rel <= rtol) and not missing and meta_same
         same &= ok
-        print(f"{case:7s} {'identical' if ok else 'DIFFERS'}: max |diff| {worst:.3g}, "
+        word = "identical" if worst == 0.0 and ok else ("within rtol" if ok else "DIFFERS")
+        print(f"{case:7s} {word}: max |diff| {worst:.3g}, relative {rel:.3g}, "
               f"events+stats {'same' if meta_same else 'differ'}"
               + (f", names differ: {missing[:4]}" if missing else ""))
     return same
@@ -78,6 +85,8 @@ def main(argv=None) -> int:
     g = p.add_mutually_exclusive_group(required=True)
     g.add_argument("--save", metavar="FILE.npz")
     g.add_argument("--compare", metavar="FILE.npz")
+    p.add_argument("--rtol", type=float, default=0.0,
+                   help="with --compare: allowed difference relative to each series' largest magnitude (default 0)")
     a = p.parse_args(argv)
     cases = a.cases or list(list_cases())
     new = fingerprint(cases, a.t_end)
@@ -87,7 +96,7 @@ def main(argv=None) -> int:
         return 0
     with np.load(a.compare) as f:
         old = dict(f)
-    return 0 if compare(new, old, cases) else 1
+    return 0 if compare(new, old, cases, a.rtol) else 1
 
 
 if __name__ == "__main__":

@@ -36,7 +36,9 @@ from .core.drives import ScheduleDrive
 from .core.constants import MU_EARTH
 from .core.equilibrium import relative_equilibrium
 from .core.integrators import implicit_form, predictor, pseudo_acceleration, tangent_scales
+from .core import row_kernel as rk
 from .core.contact_kernel import ContactEvaluator
+from .core.row_kernel import RowEvaluator
 from .core.kernels import ElementEvaluator
 from .core import remesh
 from .core.mesh import MeshError, SupportConstraints, build_mesh
@@ -193,6 +195,7 @@ class Simulation:
         n = self.mesh.climber_node[index]
         self.q[n, :3] += dx
         self.q_prev[n, :3] += dx
+        self._row_key = None             # q changed in place
         self._sep_now, self._last_gap = self._contact_geometry()
 
     # ----- set-up ------------------------------------------------------------
@@ -232,6 +235,8 @@ class Simulation:
                                    tether_offsets=self.mesh.tether_offsets)
         self.newton = NewtonSystem(self.mesh, self.support)
         self.contact = ContactEvaluator(self.mesh.tether_offsets)
+        self.row_ev = RowEvaluator(self.mesh.elem_nodes, self.mesh.elem_prop, self.mesh.node_mass, self.mu)
+        self._row_key = None             # the (q, v) whose row observables are in _row_out
         self._lu = None                  # factorized Newton matrix (rebuilt from _lu_point)
         self._plan = None                # index arrays and names of outputs() for this mesh
         self._breaks = sorted({t for dr in self.drives for t in dr.breakpoints()})
@@ -582,10 +587,13 @@ class Simulation:
         raise SimulationStopped(f"remeshing did not settle at t = {self.t:.6g} s")
 
     # ----- observables -------------------------------------------------------
-    def _frame_coords(self):
-        r, vc, _M = obs.centre_of_mass(self.mesh, self.q, self.v)
-        R = obs.orbital_frame(r, vc)
-        return R, (self.q[:, :3] - r) @ R.T
+    def _row_values(self) -> np.ndarray:
+        """The row kernel's observables of the current state (:mod:`pse_taichi.core.row_kernel`),
+        evaluated once per state: outputs() and diagnostics() of one row share them."""
+        if self._row_key is None or self._row_key[0] is not self.q or self._row_key[1] is not self.v:
+            self._row_out = self.row_ev.evaluate(self.q, self.v)
+            self._row_key = (self.q, self.v)
+        return self._row_out
 
     def _contact_geometry(self) -> tuple[np.ndarray, np.ndarray]:
         """Separations and along-track gaps of adjacent tethers, m (one kernel launch).
@@ -668,9 +676,11 @@ class Simulation:
     def outputs(self, reset_window: bool = True) -> dict[str, float]:
         """Current outputs by name (SPEC 5).  separation_min covers every step since the last reset."""
         tethers, a0, a1, n_sep, _names = self._output_plan()
-        R, Xo = self._frame_coords()
-        ten = obs.tensions(self.mesh, self.q)
-        al, be = obs.libration_angles(Xo[a1] - Xo[a0])
+        row = self._row_values()
+        R = obs.orbital_frame(row[rk.R_CM:rk.R_CM + 3], row[rk.V_CM:rk.V_CM + 3])
+        X = self.q[:, :3]
+        ten = row[rk.TENSIONS:]
+        al, be = obs.libration_angles((X[a1] - X[a0]) @ R.T)
         al, be, p = al.tolist(), be.tolist(), self.q[:, 3]
         out: dict[str, float] = {}
         for lines, n_al, n_be, cnodes, n_c, els, n_ten in tethers:
@@ -688,16 +698,16 @@ class Simulation:
         return out
 
     def diagnostics(self) -> dict[str, float]:
-        mesh, q, v = self.mesh, self.q, self.v
-        el = obs.element_kinematics(mesh, q, v)   # shared by the three below
-        e = obs.energy(mesh, q, v, self.mu, el)
-        h = obs.angular_momentum(mesh, q, v, el)
-        r, vc, _ = obs.centre_of_mass(mesh, q, v, el)
-        return {"energy": e["total"], "energy_kinetic": e["kinetic"], "energy_elastic": e["elastic"],
-                "energy_gravity": e["gravity"], "climber_work": self.climber_work,
-                "remesh_energy": self.remesh_energy, "nodes": float(mesh.n_nodes),
+        """Energy (J), angular momentum (kg m^2/s), centre of mass (m, m/s) of the current
+        state, the climber work and remeshing energy so far (J), the node count."""
+        row = self._row_values().tolist()
+        kin, ela, grav = row[rk.KINETIC], row[rk.ELASTIC], row[rk.GRAVITY]
+        h, r, vc = row[rk.H:rk.H + 3], row[rk.R_CM:rk.R_CM + 3], row[rk.V_CM:rk.V_CM + 3]
+        return {"energy": kin + ela + grav, "energy_kinetic": kin, "energy_elastic": ela,
+                "energy_gravity": grav, "climber_work": self.climber_work,
+                "remesh_energy": self.remesh_energy, "nodes": float(self.mesh.n_nodes),
                 "angular_momentum_x": h[0], "angular_momentum_y": h[1], "angular_momentum_z": h[2],
-                "cm_radius": float(np.linalg.norm(r)),
+                "cm_radius": math.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2]),
                 "cm_x": r[0], "cm_y": r[1], "cm_z": r[2], "cm_vx": vc[0], "cm_vy": vc[1], "cm_vz": vc[2]}
 
     def snapshot(self) -> dict[str, np.ndarray]:

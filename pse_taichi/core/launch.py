@@ -21,10 +21,10 @@ the binding rebuild itself.  tests/test_kernels.py checks bound = plain, bit for
 from __future__ import annotations
 
 import numpy as np
-from taichi.lang import impl
-from taichi.types import ndarray_type, primitive_types
 
-from .runtime import ti
+from .runtime import ti  # first: it sets Taichi's environment before Taichi is imported
+from taichi.lang import impl  # noqa: E402, I001
+from taichi.types import ndarray_type, primitive_types  # noqa: E402
 
 _SIGNED_INT_IDS = {id(t) for t in (ti.i8, ti.i16, ti.i32, ti.i64, int)}
 
