@@ -95,7 +95,7 @@ def cmd_run(args) -> int:
 
 
 def cmd_cases(_args) -> int:
-    from .scenario import list_cases
+    from .cases import list_cases
 
     for name, desc in list_cases().items():
         print(f"{name:8s} {desc}")

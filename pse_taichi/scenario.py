@@ -10,10 +10,10 @@ import copy
 import math
 import sys
 from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from .cases import list_cases, preset_text
 from .core.integrators import DESCRIPTION as INTEGRATOR_DESCRIPTION, INTEGRATORS
 from .core.mesh import TetherParams
 
@@ -364,25 +364,11 @@ def _split_assignment(s: str):
     return k, value
 
 
-def _preset_dir():
-    return resources.files("pse_taichi") / "cases"
-
-
-def list_cases() -> dict[str, str]:
-    """Preset name -> one-line description."""
-    out = {}
-    for f in sorted(_preset_dir().iterdir(), key=lambda f: f.name):
-        if f.name.endswith(".toml"):
-            d = tomllib.loads(f.read_text())
-            out[f.name[:-5]] = d.get("description", "")
-    return out
-
-
 def _preset_text(name: str) -> str:
-    f = _preset_dir() / f"{name}.toml"
-    if not f.is_file():
+    text = preset_text(name)
+    if text is None:
         raise ScenarioError(f"no preset or file named {name!r} (presets: {', '.join(list_cases())})")
-    return f.read_text()
+    return text
 
 
 def schema_markdown() -> str:
