@@ -127,7 +127,7 @@ def test_spread_horizon_and_statistics_of_a_made_up_ensemble():
 
 
 def test_j_cannot_be_known_to_1e5_rad_past_3500_s_at_any_step():
-    """The basis of README *Accuracy and speed*: nudges of 1 um, far below any physical
+    """The basis of docs/validation.md §4: nudges of 1 um, far below any physical
     uncertainty, spread case J's libration past 1e-5 rad between 1500 and 3500 s at the
     preset step and at half of it (16 members: 2710 s and 2610 s)."""
     ens = run_ensemble("J", 4, 1e-6, dts=[0.5, 0.25], jobs=2,

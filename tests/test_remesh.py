@@ -138,9 +138,9 @@ def test_fine_mesh_forced_merges_get_bounded_corrections():
     the two neighbours a velocity correction of 3.6e5 m/s at t = 1243 s, and the run blew
     up (|alpha| 42 deg by 2000 s); with its rows unscaled, 1.2 km/s.  The corrections now stay below ~60 m/s (what a merge
     far off the chord needs; the energy balance of such a mesh at the preset step: see the
-    README, *Fine remeshed meshes*)."""
+    docs/validation.md §5)."""
     L, n = 1e6, 128
-    # at the preset step this mesh's energy balance is off by ~13 % (README), and the run says so
+    # at the preset step this mesh's energy balance is off by ~13 % (docs/validation.md §5), and the run says so
     with pytest.warns(RuntimeWarning, match="energy balance is off"):
         r = simulate(Scenario.load("J").with_overrides(
             {"tether.elements": n, "mesh.standard_length": [1.028 * L / n, 1.228 * L / n], "solver.t_end": 1300.0,
