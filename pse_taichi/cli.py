@@ -122,7 +122,15 @@ def build_parser() -> argparse.ArgumentParser:
 
     studies.register(sub)
     register_fmu(sub)
+    _register_sweep(sub)
     return p
+
+
+def _register_sweep(sub) -> None:
+    """``pse sweep`` (pse_taichi.analysis.sweep; Dask is imported only when it runs)."""
+    from .analysis.sweep import register
+
+    register(sub)
 
 
 def main(argv=None) -> int:

@@ -1,0 +1,1 @@
+"""Studies over many runs: sweeps, ensembles, designs, and the runner they share."""

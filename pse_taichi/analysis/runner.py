@@ -1,0 +1,304 @@
+"""One runner for many simulations: Dask distributed, on one machine or a cluster.
+
+``pse sweep``, ``pse study ensemble`` and ``pse design`` run their simulations through
+:class:`Runner`.  It owns a Dask client and, unless it is given an existing scheduler, a
+``LocalCluster`` of worker *processes* (one thread each, as many as cores): a Taichi
+runtime is one per process (``ti.init`` once), so simulations never share a process
+with another running simulation.  Each worker initialises Taichi and compiles the
+kernels once, when it starts (:class:`TaichiWarmup`, a Dask worker plugin, also run on a
+worker that the nanny restarts), so the first task on a worker costs what the others do.
+
+Which cluster (first that applies):
+
+1. ``Runner(scheduler="tcp://HOST:PORT")`` (``--scheduler`` on the command line);
+2. the environment variable ``PSE_SCHEDULER``;
+3. Dask's own configuration key ``scheduler-address`` (for instance the environment
+   variable ``DASK_SCHEDULER_ADDRESS``, or ``~/.config/dask/*.yaml``);
+4. otherwise a ``LocalCluster`` of ``workers`` processes (default: ``os.cpu_count()``).
+
+``Runner(inline=True)`` runs every task in the calling process, one after another,
+without Dask: the same interface for debugging and for the one-process default of
+``pse study ensemble --jobs 1``.
+
+Interface (all a design optimizer needs)::
+
+    with Runner(workers=4) as runner:          # or Runner(scheduler="tcp://10.0.0.5:8786")
+        ys = runner.map(f, xs)                 # [f(x) for x in xs], in order, in parallel
+        for key, value, error in runner.as_completed(f, {"a": (1,), "b": (2,)}):
+            ...                                # each key once, in the order tasks finish
+
+- ``map(fn, items)`` returns ``[fn(x) for x in items]`` in order and raises the first
+  task's exception.  The runner itself is callable the same way, so it can be given as
+  ``scipy.optimize.differential_evolution(..., workers=runner)``.
+- ``as_completed(fn, tasks)`` takes ``{key: args}`` (args a tuple) and yields
+  ``(key, result, None)`` or ``(key, None, exception)`` as tasks finish; a failing task
+  does not stop the others.  Keys name the Dask tasks (``pse-<key>``), so a key
+  submitted twice runs once.  ``on_progress(done, running, failed, total)`` is called as
+  tasks finish and about twice a second while they run.
+- ``fn`` must be importable by the workers (a module-level function of an installed
+  module) and its arguments and results picklable.
+- A worker that dies mid-task (killed, out of memory) has its task rerun by the
+  scheduler on another worker (up to Dask's ``distributed.scheduler.allowed-failures``,
+  default 3, then the task fails with ``KilledWorker``); each key is still yielded once.
+- Leaving the ``with`` block (normally, on an exception or on Ctrl-C) cancels the tasks
+  not finished and closes the client and the cluster it started.
+
+``dashboard_link`` is the Dask dashboard's address, or None where there is none (the
+dashboard needs ``bokeh``, which is optional).
+"""
+from __future__ import annotations
+
+import importlib.util
+import logging
+import os
+import time
+from typing import Any, Callable, Iterable, Iterator, Mapping
+
+ENV_SCHEDULER = "PSE_SCHEDULER"
+WARMUP_NAME = "pse-taichi-warmup"
+
+
+def warm_taichi() -> float:
+    """Initialise Taichi in this process and compile the element kernel by one step of
+    case C; returns the time it took, s."""
+    os.environ.setdefault("TI_SKIP_VERSION_CHECK", "ON")
+    t0 = time.perf_counter()
+    from pse_taichi.scenario import Scenario
+    from pse_taichi.simulation import simulate
+
+    simulate(Scenario.load("C").with_overrides({"solver.t_end": 0.5, "solver.output_interval": 0.5}))
+    return time.perf_counter() - t0
+
+
+def _worker_plugin_base():
+    from distributed.diagnostics.plugin import WorkerPlugin
+    return WorkerPlugin
+
+
+class TaichiWarmup(_worker_plugin_base()):
+    """Dask worker plugin: :func:`warm_taichi` once per worker process, when it starts
+    (the scheduler runs it on workers that join later, restarted ones included).  The
+    time it took is kept as ``worker.pse_warm_s``."""
+
+    name = WARMUP_NAME
+
+    def setup(self, worker):
+        import asyncio
+
+        # in the worker's task thread, the one that launches the kernels; awaited, so the
+        # worker's event loop (heartbeats) goes on meanwhile
+        fut = worker.executors["default"].submit(warm_taichi)
+
+        async def wait():
+            worker.pse_warm_s = await asyncio.wrap_future(fut)
+        return wait()
+
+
+def scheduler_address(scheduler: str | None = None) -> str | None:
+    """The address of the existing cluster to use (see the module doc), or None."""
+    if scheduler:
+        return scheduler
+    if os.environ.get(ENV_SCHEDULER):
+        return os.environ[ENV_SCHEDULER]
+    import dask
+
+    return dask.config.get("scheduler-address", None)
+
+
+def worker_name() -> str:
+    """The address of the Dask worker running the calling task, or ``local`` outside one."""
+    try:
+        from distributed import get_worker
+
+        return get_worker().address
+    except (ImportError, ValueError):
+        return "local"
+
+
+class Runner:
+    """Runs picklable tasks on Dask worker processes (see the module doc).
+
+    Parameters
+    ----------
+    workers : number of worker processes of the LocalCluster (default ``os.cpu_count()``);
+        ignored when connecting to an existing cluster.
+    scheduler : address of an existing Dask scheduler, ``tcp://HOST:PORT``.
+    inline : run the tasks in this process, one after another, without Dask.
+    warm : register :class:`TaichiWarmup` on the workers.
+    dashboard : start the LocalCluster's dashboard (on a free port) if bokeh is installed.
+    """
+
+    def __init__(self, workers: int | None = None, scheduler: str | None = None, *, inline: bool = False,
+                 warm: bool = True, dashboard: bool = True):
+        if workers is not None and workers < 1:
+            raise ValueError(f"workers must be >= 1, got {workers}")
+        self.inline = inline
+        self.address = None if inline else scheduler_address(scheduler)
+        self.workers = workers
+        self.warm = warm
+        self.dashboard = dashboard
+        self.client = None
+        self.cluster = None
+        self._futures: list = []
+
+    # ----- life cycle -----------------------------------------------------
+    def __enter__(self) -> "Runner":
+        self.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def start(self) -> "Runner":
+        if self.inline or self.client is not None:
+            return self
+        import dask
+        from distributed import Client, LocalCluster
+
+        if self.address:
+            self.client = Client(self.address, timeout="30s")
+        else:
+            # one task at a time per one-thread worker: "processing" is then "running", and a
+            # worker that dies loses one task, not a queue of them
+            with dask.config.set({"distributed.scheduler.worker-saturation": 1.0}):
+                self.cluster = LocalCluster(
+                    n_workers=self.workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
+                    dashboard_address=":0" if self.dashboard and _have_bokeh() else None,
+                    silence_logs=logging.ERROR)
+            self.client = Client(self.cluster)
+        if self.warm:
+            self.client.register_plugin(TaichiWarmup(), name=WARMUP_NAME)
+        return self
+
+    def close(self) -> None:
+        if self.client is not None:
+            if self._futures:
+                self.client.cancel(self._futures)
+            self._futures = []
+            self.client.close()
+            self.client = None
+        if self.cluster is not None:
+            self.cluster.close()
+            self.cluster = None
+
+    # ----- about the cluster ---------------------------------------------
+    @property
+    def dashboard_link(self) -> str | None:
+        if self.client is None:
+            return None
+        if self.cluster is not None:
+            return self.cluster.dashboard_link if self.dashboard and _have_bokeh() else None
+        services = self.client.scheduler_info().get("services", {})
+        return self.client.dashboard_link if "dashboard" in services else None
+
+    def nthreads(self) -> int:
+        """Task slots: worker threads in the cluster now (1 inline)."""
+        if self.client is None:
+            return 1
+        return sum(self.client.nthreads().values())
+
+    def worker_pids(self) -> dict[str, int]:
+        """Worker address -> process id (for tests and diagnostics)."""
+        if self.client is None:
+            return {"local": os.getpid()}
+        return self.client.run(os.getpid)
+
+    def describe(self) -> str:
+        if self.inline:
+            return "in this process"
+        where = f"scheduler {self.address}" if self.address else "LocalCluster"
+        return f"{where}, {self.nthreads()} worker threads"
+
+    # ----- work -----------------------------------------------------------
+    def map(self, fn: Callable, items: Iterable) -> list:
+        """``[fn(x) for x in items]`` computed on the workers, in order; raises the first
+        task's exception."""
+        items = list(items)
+        if self.client is None and not self.inline:
+            self.start()
+        if self.inline:
+            return [fn(x) for x in items]
+        futures = self.client.map(fn, items, pure=False)
+        self._futures += futures
+        try:
+            return self.client.gather(futures)
+        finally:
+            self._forget(futures)
+
+    __call__ = map
+
+    def as_completed(self, fn: Callable, tasks: Mapping[str, tuple],
+                     on_progress: Callable[[int, int, int, int], Any] | None = None
+                     ) -> Iterator[tuple[str, Any, BaseException | None]]:
+        """``fn(*args)`` for each ``key: args`` of ``tasks``; yields ``(key, result, None)``
+        or ``(key, None, exception)`` in the order the tasks finish, each key once."""
+        total, done, failed = len(tasks), 0, 0
+
+        def progress(running):
+            if on_progress is not None:
+                on_progress(done, running, failed, total)
+
+        if self.client is None and not self.inline:
+            self.start()
+        if self.inline:
+            for key, args in tasks.items():
+                progress(1)
+                try:
+                    value, error = fn(*args), None
+                except Exception as exc:  # a failed task is reported, the others go on
+                    value, error = None, exc
+                done += 1
+                failed += error is not None
+                progress(0)
+                yield key, value, error
+            return
+        from distributed import as_completed
+
+        futures = {self.client.submit(fn, *args, key=f"pse-{key}", pure=False): key for key, args in tasks.items()}
+        self._futures += list(futures)
+        pending = set(futures)
+        ac = as_completed(list(futures))
+        last = 0.0
+        try:
+            progress(self._running(pending))
+            while not ac.is_empty():
+                batch = ac.next_batch(block=False)
+                if not batch:
+                    if on_progress is not None and time.monotonic() - last > 0.5:
+                        last = time.monotonic()
+                        progress(self._running(pending))
+                    time.sleep(0.05)
+                    continue
+                for f in batch:
+                    pending.discard(f)
+                    try:
+                        value, error = f.result(), None
+                    except Exception as exc:
+                        value, error = None, exc
+                    done += 1
+                    failed += error is not None
+                    self._forget([f])
+                    progress(min(len(pending), self.nthreads()))
+                    yield futures[f], value, error
+        finally:
+            if pending:
+                self.client.cancel(list(pending))
+                self._forget(pending)
+
+    def _running(self, pending) -> int:
+        """Tasks of ``pending`` that a worker is running now."""
+        if not pending:
+            return 0
+        keys = {f.key for f in pending}
+        try:
+            return sum(1 for ks in self.client.processing().values() for k in ks if k in keys)
+        except Exception:  # the scheduler is busy or going away: a progress line is not worth a failure
+            return 0
+
+    def _forget(self, futures) -> None:
+        drop = {id(f) for f in futures}
+        self._futures = [f for f in self._futures if id(f) not in drop]
+
+
+def _have_bokeh() -> bool:
+    return importlib.util.find_spec("bokeh") is not None

@@ -1,0 +1,654 @@
+"""Parameter sweeps: ``pse sweep SCENARIO``, one tidy table of many runs.
+
+A sweep varies scenario keys (any ``--set`` key: ``section.key``, ``climber.N.key``):
+
+- a grid: ``--grid KEY=v1,v2,...`` (TOML literals) or ``--grid KEY=lo:hi:n`` (n values
+  evenly spaced from lo to hi); several ``--grid`` options are crossed;
+- samples: ``--sample KEY=lo:hi`` with ``--samples N --sampler lhs|sobol --seed S``
+  (``scipy.stats.qmc``; the keys of all ``--sample`` options share one design of N
+  points); crossed with the grid;
+- nudged members: ``--members M --eps EPS`` crosses every point with M runs, member 0 as
+  given and member k with the first climber's node moved by EPS m in a seeded random
+  direction (:func:`pse_taichi.ensemble.nudges`, the ensemble's nudges).
+
+``KEY1+KEY2=...`` gives the same value to several keys (one column named ``KEY1+KEY2``),
+e.g. ``tether.spacing_top+tether.spacing_bottom`` for the spacing D of both ends.  A key
+whose value in the scenario is an integer gets sampled values rounded.
+
+Every run is keyed by a hash of its full scenario (:meth:`Scenario.to_toml`) and nudge
+(:func:`run_key`).  The table (``--out FILE.csv``, one row per run) gets each row as it
+finishes (appended and flushed) and is rewritten in sweep order, atomically, at the end
+or on Ctrl-C; ``--resume`` keeps the rows already there and runs only the keys missing
+(or whose row has status ``error``).  Columns: the swept keys, ``member``, the nudge
+(m), ``status`` (``completed``, ``contact``: stopped at the first contact, ``failed``:
+the simulation stopped, ``invalid``: the combination of values is not a valid scenario,
+not run, ``error``: the task raised or its worker died too often), ``message``, then the
+metrics of :func:`run_metrics`, ``wall_s``, ``worker``, ``npz``.
+
+Bad specifications (unknown keys, a value not valid for its key on the scenario as
+given, ``lo >= hi``, two points giving the same scenario) raise :class:`SweepError`
+before anything runs.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import hashlib
+import itertools
+import math
+import os
+import sys
+import time
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from pse_taichi.scenario import Scenario, ScenarioError, _split_assignment
+
+SAMPLERS = ("lhs", "sobol")
+ERROR = "error"          # the task did not produce a result: rerun by --resume
+INVALID = "invalid"      # the values do not make a scenario: not run
+BASE_COLUMNS = ["member", "nudge_x_m", "nudge_y_m", "nudge_z_m", "status", "message", "simulated_s", "steps",
+                "arrival_s", "contact_time_s", "min_separation_km", "peak_alpha_deg", "final_alpha_deg",
+                "residual_alpha_deg"]
+LINE_METRICS = ("peak_alpha_deg", "final_alpha_deg", "residual_alpha_deg")
+TAIL_COLUMNS = ["energy_imbalance", "wall_s", "worker", "npz"]
+
+
+class SweepError(ScenarioError):
+    """A sweep specification that cannot be run (reported before any run starts)."""
+
+
+# ----- the specification -------------------------------------------------------
+@dataclass
+class Axis:
+    """One column of the sweep: the keys it sets (one value to all) and its values."""
+    keys: tuple[str, ...]
+    values: list
+
+    @property
+    def column(self) -> str:
+        return "+".join(self.keys)
+
+
+@dataclass
+class Run:
+    """One point of the sweep: its key, column values, member and nudge (m), and the
+    scenario's TOML text (None where the values are ``invalid``: then ``message``)."""
+    key: str
+    params: dict
+    member: int
+    nudge: tuple[float, float, float]
+    toml: str | None
+    message: str = ""
+
+
+@dataclass
+class Sweep:
+    base: Scenario
+    grid: list[Axis] = field(default_factory=list)
+    sample: list[Axis] = field(default_factory=list)   # values: (lo, hi)
+    samples: int = 0
+    sampler: str = "lhs"
+    seed: int = 0
+    members: int = 1
+    eps: float = 1e-6
+
+    @property
+    def columns(self) -> list[str]:
+        return [a.column for a in self.grid + self.sample]
+
+
+def _current(sc: Scenario, key: str):
+    """The scenario's value of a dotted key; unknown keys raise the override's error."""
+    parts = key.split(".")
+    try:
+        if parts[0] == "climber" and len(parts) == 3 and parts[1].isdigit() and int(parts[1]) >= 1:
+            return sc.data["climber"][int(parts[1]) - 1][parts[2]]
+        if len(parts) == 2 and parts[1] in sc.data.get(parts[0], {}):
+            return sc.data[parts[0]][parts[1]]
+        if len(parts) == 1 and parts[0] in ("name", "description"):
+            return sc.data[parts[0]]
+    except (IndexError, KeyError, TypeError):
+        pass
+    sc.with_overrides({key: 0})        # raises the precise "unknown key" message
+    raise SweepError(f"{key}: unknown key")
+
+
+def _axis_keys(base: Scenario, text: str, flag: str) -> tuple[tuple[str, ...], str]:
+    if "=" not in text:
+        raise SweepError(f"{flag} {text!r}: expected KEY=VALUES")
+    lhs, rhs = text.split("=", 1)
+    keys = tuple(k.strip() for k in lhs.split("+"))
+    if not all(keys) or len(set(keys)) != len(keys):
+        raise SweepError(f"{flag} {text!r}: expected KEY or KEY1+KEY2 before '='")
+    for k in keys:
+        try:
+            _current(base, k)
+        except ScenarioError as exc:
+            raise SweepError(f"{flag} {lhs}: {exc}") from None
+    return keys, rhs.strip()
+
+
+def _check_value(base: Scenario, keys, value, flag: str) -> None:
+    try:
+        base.with_overrides({k: value for k in keys})
+    except ScenarioError as exc:
+        raise SweepError(f"{flag} {'+'.join(keys)}: value {value!r}: {exc}") from None
+
+
+def parse_grid(base: Scenario, text: str) -> Axis:
+    """``KEY[+KEY]=v1,v2,...`` or ``KEY[+KEY]=lo:hi:n``."""
+    keys, rhs = _axis_keys(base, text, "--grid")
+    parts = rhs.split(":")
+    if len(parts) == 3 and "," not in rhs:
+        try:
+            lo, hi, n = float(parts[0]), float(parts[1]), int(parts[2])
+        except ValueError:
+            raise SweepError(f"--grid {text!r}: expected lo:hi:n (numbers, n an integer)") from None
+        if n < 1 or not (math.isfinite(lo) and math.isfinite(hi)):
+            raise SweepError(f"--grid {text!r}: expected finite lo, hi and n >= 1")
+        values = np.linspace(lo, hi, n).tolist()
+        if isinstance(_current(base, keys[0]), int) and not isinstance(_current(base, keys[0]), bool):
+            values = sorted({int(round(v)) for v in values})
+    else:
+        values = [_split_assignment(f"v={v}")[1] for v in rhs.split(",") if v.strip()]
+    if not values:
+        raise SweepError(f"--grid {text!r}: no values")
+    if len({repr(v) for v in values}) != len(values):
+        raise SweepError(f"--grid {text!r}: a value is repeated")
+    for v in values:
+        _check_value(base, keys, v, "--grid")
+    return Axis(keys, values)
+
+
+def parse_sample(base: Scenario, text: str) -> Axis:
+    """``KEY[+KEY]=lo:hi``."""
+    keys, rhs = _axis_keys(base, text, "--sample")
+    try:
+        lo, hi = (float(x) for x in rhs.split(":"))
+    except ValueError:
+        raise SweepError(f"--sample {text!r}: expected KEY=lo:hi (numbers)") from None
+    if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+        raise SweepError(f"--sample {text!r}: expected finite lo < hi")
+    for v in (lo, hi):
+        _check_value(base, keys, v, "--sample")
+    return Axis(keys, [lo, hi])
+
+
+def build_sweep(source: str, grid=(), sample=(), samples: int = 0, sampler: str = "lhs", seed: int = 0,
+                members: int = 1, eps: float = 1e-6, overrides=None) -> Sweep:
+    """The sweep of the module doc over the scenario ``source`` (preset or TOML file)
+    with ``overrides`` (``--set`` strings or a dict); ``grid`` and ``sample`` are the
+    option texts.  Raises :class:`SweepError` (or ScenarioError) for bad input."""
+    base = Scenario.load(source).with_overrides(overrides)
+    sw = Sweep(base, [parse_grid(base, g) for g in grid], [parse_sample(base, s) for s in sample],
+               samples, sampler, seed, members, eps)
+    keys = [k for a in sw.grid + sw.sample for k in a.keys]
+    if len(set(keys)) != len(keys):
+        raise SweepError(f"a key is swept twice: {', '.join(sorted(k for k in set(keys) if keys.count(k) > 1))}")
+    if sampler not in SAMPLERS:
+        raise SweepError(f"--sampler {sampler!r}: one of {', '.join(SAMPLERS)}")
+    if sw.sample and samples < 1:
+        raise SweepError("--sample needs --samples N (N >= 1)")
+    if samples and not sw.sample:
+        raise SweepError("--samples without a --sample KEY=lo:hi")
+    if members < 1:
+        raise SweepError(f"--members must be >= 1, got {members}")
+    if members > 1:
+        if not (eps > 0 and math.isfinite(eps)):
+            raise SweepError(f"--eps must be a positive length (m), got {eps}")
+        if not base.climbers():
+            raise SweepError(f"{source}: nudged members move the first climber, and there is none")
+    return sw
+
+
+def _sample_points(sw: Sweep) -> list[list]:
+    if not sw.sample:
+        return [[]]
+    from scipy.stats import qmc
+
+    d = len(sw.sample)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)   # Sobol's "not a power of 2": the user's choice
+        eng = qmc.LatinHypercube(d, seed=sw.seed) if sw.sampler == "lhs" else qmc.Sobol(d, seed=sw.seed)
+        u = eng.random(sw.samples)
+    pts = qmc.scale(u, [a.values[0] for a in sw.sample], [a.values[1] for a in sw.sample])
+    out = []
+    for row in pts:
+        vals = []
+        for a, v in zip(sw.sample, row):
+            cur = _current(sw.base, a.keys[0])
+            vals.append(int(round(v)) if isinstance(cur, int) and not isinstance(cur, bool) else float(v))
+        out.append(vals)
+    return out
+
+
+def run_key(scenario_toml: str, nudge=(0.0, 0.0, 0.0)) -> str:
+    """The run's key: 16 hex digits of the SHA-256 of its scenario's TOML text and its
+    nudge (m; a zero nudge is the plain run)."""
+    text = scenario_toml
+    if any(x != 0.0 for x in nudge):
+        text += "\n# nudge of the first climber, m\nnudge = [" + ", ".join(repr(float(x)) for x in nudge) + "]\n"
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def expand(sw: Sweep) -> list[Run]:
+    """The runs of the sweep, in order: grid (last axis fastest) x samples x members.
+    Raises :class:`SweepError` if two of them are the same run."""
+    try:   # the ensemble's module moves into this package; either place serves
+        from pse_taichi.analysis.ensemble import nudges
+    except ImportError:
+        from pse_taichi.ensemble import nudges
+
+    disp = nudges(sw.members, sw.eps, sw.seed) if sw.members > 1 else np.zeros((1, 3))
+    axes = sw.grid
+    runs, seen = [], {}
+    for gvals in itertools.product(*[a.values for a in axes]):
+        for svals in _sample_points(sw):
+            params = dict(zip(sw.columns, [*gvals, *svals]))
+            over = {k: v for a, v in zip(sw.grid + sw.sample, [*gvals, *svals]) for k in a.keys}
+            try:
+                toml, msg = sw.base.with_overrides(over).to_toml(), ""
+            except ScenarioError as exc:
+                toml, msg = None, str(exc)
+            for m in range(sw.members):
+                nudge = tuple(float(x) for x in disp[m])
+                key = run_key(toml if toml is not None else sw.base.to_toml() + repr(sorted(over.items())), nudge)
+                if key in seen:
+                    raise SweepError(f"runs {seen[key] + 1} and {len(runs) + 1} are the same scenario "
+                                     f"({params} and {runs[seen[key]].params})")
+                seen[key] = len(runs)
+                runs.append(Run(key, params, m, nudge, toml, msg))
+    return runs
+
+
+# ----- one run (on a worker) -----------------------------------------------------
+def line_names(sc: Scenario) -> list[str]:
+    """The libration lines of a scenario, as the simulator names them (SPEC 5): line i of
+    tether j joins its (i-1)-th and i-th mass points, climbers between the end masses."""
+    per = [0] * sc.data["tether"]["count"]
+    for c in sc.climbers():
+        per[c.tether] += 1
+    return [f"tether[{j + 1}].alpha[{i + 1}]" for j, n in enumerate(per) for i in range(n + 1)]
+
+
+def arrival_time(sc: Scenario) -> float:
+    """When the last climber stops, s (0 if none moves; NaN without climbers)."""
+    from pse_taichi.climbers import ScheduleDrive
+
+    cl = sc.climbers()
+    if not cl:
+        return math.nan
+    return max([0.0, *[t for c in cl for t in ScheduleDrive(c.start, c.stop, c.speed, c.delay).breakpoints()]])
+
+
+def residual_libration(t: np.ndarray, alpha: np.ndarray, t_arrival: float, omega: float) -> float:
+    """SPEC 8: A = sqrt(alpha^2 + (alpha_dot / (sqrt(3) omega))^2) at ``t_arrival`` (s),
+    rad; ``omega`` the orbital rate, rad/s.  alpha and alpha_dot come from a quadratic
+    through the three output rows nearest ``t_arrival`` on the side after it (the free
+    libration; the climber's stop is a velocity jump), or before it where the run ends
+    sooner; NaN if the run ends before ``t_arrival`` or has fewer than three rows."""
+    t, alpha = np.asarray(t, float), np.asarray(alpha, float)
+    if not math.isfinite(t_arrival) or len(t) < 3 or t[-1] < t_arrival - 1e-9:
+        return math.nan
+    after = np.flatnonzero(t >= t_arrival - 1e-9)
+    idx = after[:3] if len(after) >= 3 else np.flatnonzero(t <= t_arrival + 1e-9)[-3:]
+    if len(idx) < 3:
+        return math.nan
+    c = np.polyfit(t[idx] - t_arrival, alpha[idx], 2)
+    a, adot = c[2], c[1]
+    return float(math.hypot(a, adot / (math.sqrt(3.0) * omega)))
+
+
+def run_metrics(result, t_arrival: float) -> dict:
+    """The table's numbers of one Result: status, message, simulated time (s), steps, the
+    first contact (s, NaN if none), the minimum separation (km), per libration line and
+    their max over lines: peak and final |alpha| and the residual libration at
+    ``t_arrival`` (deg), and the energy balance (share of the energy change)."""
+    names = [n for n in result.names if ".alpha[" in n]
+    ev = result.first_contact()
+    sep = result.series.get("separation_min")
+    omega = result.stats["omega0"]
+    row = {"status": result.status, "message": result.message, "simulated_s": result.stats["simulated_time"],
+           "steps": result.stats["steps"], "arrival_s": t_arrival,
+           "contact_time_s": ev.time if ev is not None else math.nan,
+           "min_separation_km": float(np.nanmin(sep)) / 1e3 if sep is not None and len(sep) else math.nan}
+    per = {}
+    for n in names:
+        a = result[n]
+        per[n] = (math.degrees(float(np.max(np.abs(a)))), math.degrees(abs(float(a[-1]))),
+                  math.degrees(residual_libration(result.time, a, t_arrival, omega)))
+    for i, m in enumerate(LINE_METRICS):
+        vals = [v[i] for v in per.values()]
+        row[m] = max(vals) if vals and not all(math.isnan(v) for v in vals) else math.nan
+    for n, vals in per.items():
+        row.update({f"{n}.{m}": v for m, v in zip(LINE_METRICS, vals)})
+    row["energy_imbalance"] = result.stats.get("energy_imbalance", math.nan)
+    return row
+
+
+def run_task(toml: str, nudge=(0.0, 0.0, 0.0), npz: str | None = None) -> dict:
+    """One run on a worker: the scenario ``toml`` with the first climber nudged by
+    ``nudge`` (m), through :func:`pse_taichi.simulation.simulate`; the NPZ file written
+    atomically to ``npz`` if given.  Returns :func:`run_metrics` with ``wall_s``,
+    ``worker`` and ``npz``; an exception of the run is a row of status ``error``."""
+    from pse_taichi.analysis.runner import worker_name
+    from pse_taichi.scenario import tomllib
+    from pse_taichi.simulation import simulate
+
+    t0 = time.perf_counter()
+    try:
+        sc = Scenario(tomllib.loads(toml), "sweep")
+        prepare = (lambda sim: sim.nudge_climber(0, nudge)) if any(x != 0.0 for x in nudge) else None
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", RuntimeWarning)
+            result = simulate(sc, prepare=prepare)
+        row = run_metrics(result, arrival_time(sc))
+        if caught:
+            row["message"] += "; warning: " + "; ".join(str(w.message) for w in caught)
+        if npz:
+            _write_npz_atomically(result, npz)
+    except Exception as exc:   # a row, not the end of the sweep
+        row = {"status": ERROR, "message": f"{type(exc).__name__}: {exc}"}
+    row.update(wall_s=time.perf_counter() - t0, worker=worker_name(), npz=npz or "")
+    return row
+
+
+def _write_npz_atomically(result, path: str) -> None:
+    from pse_taichi.io import write_npz
+
+    p = Path(path)
+    tmp = p.with_name(f".{p.stem}.{os.getpid()}.tmp.npz")   # same folder: os.replace is atomic there
+    try:
+        write_npz(result, tmp)
+        os.replace(tmp, p)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+# ----- the table -------------------------------------------------------------------
+def table_columns(sw: Sweep, runs: list[Run]) -> list[str]:
+    """The table's columns: key, the swept columns, the run's numbers, then per libration
+    line of any run its peak, final and residual |alpha|."""
+    from pse_taichi.scenario import tomllib
+
+    keys = [k for a in sw.grid + sw.sample for k in a.keys]
+    structural = any(k == "tether.count" or (k.startswith("climber.") and k.endswith(".tether")) for k in keys)
+    scenarios = [Scenario(tomllib.loads(r.toml)) for r in runs if r.toml is not None] if structural else [sw.base]
+    lines = list(dict.fromkeys(n for sc in scenarios for n in line_names(sc)))
+    return (["key", *sw.columns, *BASE_COLUMNS] + [f"{n}.{m}" for n in lines for m in LINE_METRICS]
+            + TAIL_COLUMNS)
+
+
+def read_table(path) -> dict[str, dict]:
+    """key -> row of a sweep table (strings as read; rows cut short by a killed writer
+    and rows of status ``error`` left out)."""
+    p = Path(path)
+    if not p.is_file():
+        return {}
+    out = {}
+    with p.open(newline="") as f:
+        rd = csv.DictReader(f)
+        if not rd.fieldnames or "key" not in rd.fieldnames:
+            raise SweepError(f"--resume: {p} is not a sweep table (no 'key' column)")
+        for row in rd:
+            if None in row.values() or None in row or not row.get("status") or row["status"] == ERROR:
+                continue
+            out[row["key"]] = row
+    return out
+
+
+def _atomic_rows(path: Path, columns: list[str], rows) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with tmp.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=columns, extrasaction="ignore")
+        w.writeheader()
+        w.writerows(rows)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+class Table:
+    """The sweep's CSV: rows appended and flushed as runs finish, the whole rewritten in
+    sweep order atomically by :meth:`finish` (also after an interrupt)."""
+
+    def __init__(self, path, columns: list[str], runs: list[Run], resume: bool):
+        self.path = Path(path)
+        self.columns = columns
+        self.order = {r.key: i for i, r in enumerate(runs)}
+        old = read_table(self.path) if resume else {}
+        self.rows = {k: v for k, v in old.items() if k in self.order}
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        _atomic_rows(self.path, columns, self._ordered())   # header + the rows kept
+        self._f = self.path.open("a", newline="")
+        self._w = csv.DictWriter(self._f, fieldnames=columns, extrasaction="ignore")
+
+    def _ordered(self):
+        return [self.rows[k] for k in sorted(self.rows, key=self.order.__getitem__)]
+
+    def add(self, row: dict) -> None:
+        self.rows[row["key"]] = row
+        self._w.writerow(row)
+        self._f.flush()
+
+    def finish(self) -> None:
+        self._f.close()
+        _atomic_rows(self.path, self.columns, self._ordered())
+
+
+# ----- running ---------------------------------------------------------------------
+def run_sweep(runs: list[Run], runner, table: Table | None = None, npz_dir=None, on_row=None,
+              on_progress=None) -> dict[str, dict]:
+    """Run ``runs`` (skipping keys already in ``table``) on ``runner``
+    (:class:`pse_taichi.analysis.runner.Runner`); each row goes to ``table`` and
+    ``on_row(row)`` as it finishes.  Returns key -> row of every run done, in any order."""
+    rows = dict(table.rows) if table is not None else {}
+
+    def land(row):
+        rows[row["key"]] = row
+        if table is not None:
+            table.add(row)
+        if on_row is not None:
+            on_row(row)
+
+    by_key = {r.key: r for r in runs}
+    todo = {}
+    for r in runs:
+        if r.key in rows:
+            continue
+        if r.toml is None:
+            land(_row(r, {"status": INVALID, "message": r.message}))
+            continue
+        npz = str(Path(npz_dir).resolve() / f"{r.key}.npz") if npz_dir else None
+        todo[r.key] = (r.toml, r.nudge, npz)
+    for key, value, error in runner.as_completed(run_task, todo, on_progress=on_progress):
+        if error is not None:
+            value = {"status": ERROR, "message": f"{type(error).__name__}: {error}"}
+        land(_row(by_key[key], value))
+    return rows
+
+
+def _row(run: Run, metrics: dict) -> dict:
+    return {"key": run.key, **run.params, "member": run.member, "nudge_x_m": run.nudge[0],
+            "nudge_y_m": run.nudge[1], "nudge_z_m": run.nudge[2], **metrics}
+
+
+# ----- summary plots ------------------------------------------------------------------
+METRICS_PLOTTED = (("peak_alpha_deg", "peak |alpha|, deg"), ("residual_alpha_deg", "residual libration, deg"),
+                   ("contact_time_s", "first contact, s"), ("min_separation_km", "min separation, km"))
+
+
+def _num(v) -> float:
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def plot_sweep(rows: list[dict], columns: list[str], out_dir) -> list[Path]:
+    """PNG figures of a sweep table's rows: for each swept numeric column, the metrics
+    against it (one point per run); over the first two, the contact map (share of the
+    runs at a point that touch, and their mean first contact time)."""
+    from pse_taichi.plotting import _new_figure, _save
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    files = []
+    numeric = [c for c in columns if rows and all(math.isfinite(_num(r.get(c))) for r in rows)]
+    for c in numeric:
+        fig, axes = _new_figure(len(METRICS_PLOTTED), 1, width=7.0, height_per_row=2.2)
+        x = np.array([_num(r[c]) for r in rows])
+        for ax, (m, label) in zip(axes[:, 0], METRICS_PLOTTED):
+            y = np.array([_num(r.get(m)) for r in rows])
+            ax.plot(x, y, "o", ms=4, alpha=0.7)
+            ax.set_ylabel(label)
+            ax.grid(alpha=0.3)
+        axes[-1, 0].set_xlabel(c)
+        fig.suptitle(f"{len(rows)} runs")
+        files.append(_save(fig, out / f"sweep_vs_{_safe(c)}.png"))
+    if len(numeric) >= 2:
+        cx, cy = numeric[:2]
+        pts: dict[tuple, list] = {}
+        for r in rows:
+            pts.setdefault((_num(r[cx]), _num(r[cy])), []).append(_num(r.get("contact_time_s")))
+        xy = np.array(list(pts))
+        share = np.array([np.mean(np.isfinite(v)) for v in pts.values()])
+        mean = np.array([np.nanmean(v) if np.any(np.isfinite(v)) else np.nan for v in pts.values()])
+        fig, axes = _new_figure(1, 2, width=11.0, height_per_row=4.0, sharex=False)
+        for ax, val, label, cmap in ((axes[0, 0], share, "share of runs that touch", "viridis"),
+                                     (axes[0, 1], mean, "mean first contact, s", "plasma")):
+            ok = np.isfinite(val)
+            if np.any(~ok):
+                ax.scatter(xy[~ok, 0], xy[~ok, 1], marker="s", s=60, c="lightgrey", label="no contact")
+                ax.legend(loc="best", fontsize=8)
+            sc = ax.scatter(xy[ok, 0], xy[ok, 1], c=val[ok], marker="s", s=60, cmap=cmap)
+            fig.colorbar(sc, ax=ax, label=label)
+            ax.set_xlabel(cx)
+            ax.set_ylabel(cy)
+        fig.suptitle(f"contact map, {len(rows)} runs")
+        files.append(_save(fig, out / "contact_map.png"))
+    return files
+
+
+def _safe(name: str) -> str:
+    return "".join(ch if ch.isalnum() or ch in "._-" else "_" for ch in name)
+
+
+# ----- command line -------------------------------------------------------------------
+def _progress_bar(total: int, enabled: bool):
+    if not enabled:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="run", dynamic_ncols=True, file=sys.stderr,
+                bar_format="{l_bar}{bar}| {n}/{total} runs [{elapsed}<{remaining}{postfix}]")
+
+
+def cmd_sweep(a) -> int:
+    from pse_taichi.cli import EXIT_FAILED, EXIT_OK, EXIT_USAGE
+
+    try:
+        over = list(a.set or [])
+        if a.t_end is not None:
+            over.append(f"solver.t_end={a.t_end!r}")
+        if a.out and Path(a.out).suffix.lower() != ".csv":
+            raise SweepError(f"--out {a.out}: the table is a .csv file")
+        if a.resume and not a.out:
+            raise SweepError("--resume needs --out FILE.csv (the table to resume)")
+        if a.workers is not None and a.workers < 1:
+            raise SweepError(f"--workers must be >= 1, got {a.workers}")
+        sw = build_sweep(a.scenario, a.grid or [], a.sample or [], a.samples, a.sampler, a.seed, a.members,
+                         a.eps, over)
+        runs = expand(sw)
+        columns = table_columns(sw, runs)
+        table = Table(a.out, columns, runs, a.resume) if a.out else None
+    except ScenarioError as exc:
+        print(f"pse sweep: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    from pse_taichi.analysis.runner import Runner
+
+    kept = len(table.rows) if table else 0
+    show = sys.stderr.isatty() if a.progress is None else a.progress
+    bar = None
+    counts = {}
+    t0 = time.perf_counter()
+    interrupted = False
+    runner = Runner(a.workers, a.scheduler, inline=a.inline)
+    try:
+        runner.start()
+    except (OSError, TimeoutError) as exc:
+        print(f"pse sweep: error: cannot start or reach the Dask cluster ({runner.address or 'LocalCluster'}): {exc}",
+              file=sys.stderr)
+        return EXIT_USAGE
+    try:
+        with runner:
+            link = runner.dashboard_link
+            if link:
+                print(f"pse sweep: dashboard {link}", file=sys.stderr)
+            print(f"pse sweep: {len(runs)} runs ({kept} in {a.out} already) on {runner.describe()}", file=sys.stderr)
+            bar = _progress_bar(len(runs), show)
+            if bar is not None:
+                bar.update(kept)
+
+            def on_row(row):
+                counts[row["status"]] = counts.get(row["status"], 0) + 1
+
+            def on_progress(done, running, failed, total):
+                if bar is not None:
+                    bar.n = kept + counts.get(INVALID, 0) + done
+                    bad = sum(counts.get(s, 0) for s in ("failed", ERROR, INVALID))
+                    bar.set_postfix_str(f"running {running}, failed {bad}", refresh=True)
+
+            rows = run_sweep(runs, runner, table, a.npz, on_row, on_progress)
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        if bar is not None:
+            bar.close()
+        if table is not None:
+            table.finish()
+    wall = time.perf_counter() - t0
+    done = len(table.rows) if table is not None else sum(counts.values())
+    summary = ", ".join(f"{n} {s}" for s, n in sorted(counts.items()))
+    if interrupted:
+        print(f"pse sweep: interrupted after {wall:.1f} s: {done} of {len(runs)} runs in "
+              f"{a.out or '(no table)'}; rerun with --resume to run the rest", file=sys.stderr)
+        return 130
+    print(f"pse sweep: {len(runs)} runs in {wall:.1f} s ({summary or 'nothing new'}; {kept} kept)"
+          + (f"; wrote {a.out}" if a.out else ""))
+    if a.plot:
+        all_rows = [table.rows[r.key] for r in runs] if table is not None else [rows[r.key] for r in runs]
+        for f in plot_sweep(all_rows, sw.columns, a.plot):
+            print(f"wrote {f}")
+    return EXIT_FAILED if counts.get(ERROR) else EXIT_OK
+
+
+def register(sub) -> None:
+    """Add ``pse sweep`` to the command line's sub-parsers."""
+    s = sub.add_parser("sweep", help="parameter sweep (grid, LHS/Sobol samples, nudged members) on Dask",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    s.add_argument("scenario", help="preset name or scenario TOML file")
+    s.add_argument("--grid", action="append", metavar="KEY=v1,v2,...|KEY=lo:hi:n", help="grid values; repeatable (crossed)")
+    s.add_argument("--sample", action="append", metavar="KEY=lo:hi", help="sampled range; repeatable (one design)")
+    s.add_argument("--samples", type=int, default=0, help="number of sample points")
+    s.add_argument("--sampler", default="lhs", help="lhs (Latin hypercube, default) or sobol")
+    s.add_argument("--seed", type=int, default=0, help="seed of the samples and the nudges (default 0)")
+    s.add_argument("--members", type=int, default=1, help="nudged runs per point, the first un-nudged (default 1)")
+    s.add_argument("--eps", type=float, default=1e-6, help="nudge of the first climber's node, m (default 1e-6)")
+    s.add_argument("--t-end", type=float, help="end time, s (solver.t_end)")
+    s.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help="override a scenario key; repeatable")
+    s.add_argument("--out", metavar="FILE.csv", help="the results table, one row per run")
+    s.add_argument("--resume", action="store_true", help="keep the rows in --out and run only the missing ones")
+    s.add_argument("--npz", metavar="DIR", help="write each run's NPZ file to DIR/KEY.npz (a folder the workers reach)")
+    s.add_argument("--plot", metavar="DIR", help="summary figures: metrics against each swept key, contact map")
+    s.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                   help="existing Dask scheduler (default: $PSE_SCHEDULER, Dask's scheduler-address, else a LocalCluster)")
+    s.add_argument("--workers", type=int, help="LocalCluster worker processes (default: the cores)")
+    s.add_argument("--inline", action="store_true", help="run in this process, without Dask (debugging)")
+    s.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                   help="progress bar (default: when stderr is a terminal)")
+    s.set_defaults(func=cmd_sweep)
