@@ -19,14 +19,13 @@ per time step:
   p-values of the contact times and of the peak |alpha| (scipy.stats.ks_2samp).  A small
   p says that the two steps sample different distributions.
 
-Members run in ``jobs`` worker processes (spawned, each with its own Taichi runtime).
+Members run on the Dask runner of :mod:`pse_taichi.analysis.runner` (worker processes,
+each with its own Taichi runtime; or an existing cluster), in this process for one job.
 """
 from __future__ import annotations
 
 import math
-import multiprocessing
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -152,10 +151,14 @@ def _std(x) -> float:
 
 
 def run_ensemble(source: str, members: int = 8, eps: float = 1e-6, dts=None, seed: int = 0, overrides=None,
-                 jobs: int = 1, bound: float = HORIZON_BOUND, echo=print, on_member=None) -> Ensemble:
+                 jobs: int = 1, bound: float = HORIZON_BOUND, echo=print, on_member=None,
+                 scheduler: str | None = None) -> Ensemble:
     """Run the ensemble of ``members`` runs at each of ``dts`` (s; None: the scenario's
-    step) in ``jobs`` processes; see the module doc.  ``eps`` in m.  ``on_member(ens, dt,
-    k)`` is called as each member finishes (in the order they finish), e.g. to save it."""
+    step) on :class:`pse_taichi.analysis.runner.Runner`: ``jobs`` worker processes of a
+    LocalCluster, or the Dask cluster at ``scheduler`` (or ``$PSE_SCHEDULER``); one job
+    and no scheduler runs them in this process.  See the module doc.  ``eps`` in m.
+    ``on_member(ens, dt, k)`` is called as each member finishes (in the order they
+    finish), e.g. to save it."""
     base = Scenario.load(source).with_overrides(overrides)   # bad names and keys fail here, not in a worker
     if not base.climbers():
         raise ScenarioError(f"{source}: an ensemble nudges the first climber, and there is none")
@@ -182,21 +185,18 @@ def run_ensemble(source: str, members: int = 8, eps: float = 1e-6, dts=None, see
         if on_member is not None:
             on_member(ens, dt, k)
 
-    if jobs == 1:
-        for dt, k in tasks:
-            report(dt, k, run_member(source, overrides, dt, disp[k]))
-    else:
-        # spawn: a forked child would inherit the parent's Taichi runtime and its threads
-        pool = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"))
-        try:
-            futures = {pool.submit(run_member, source, overrides, dt, disp[k]): (dt, k) for dt, k in tasks}
-            for f in as_completed(futures):
-                report(*futures[f], f.result())
-        except BaseException:
-            # a failed member or Ctrl-C: drop the members not started instead of running them first
-            pool.shutdown(wait=True, cancel_futures=True)
-            raise
-        pool.shutdown()
+    from pse_taichi.analysis.runner import Runner, scheduler_address
+    from pse_taichi.analysis.sweep import run_key
+
+    # keyed by the run's scenario and nudge, as pse sweep keys its runs
+    keys = {f"member-{run_key(base.with_overrides({'solver.dt': dt}).to_toml(), disp[k])}": (dt, k) for dt, k in tasks}
+    inline = jobs == 1 and scheduler_address(scheduler) is None
+    with Runner(jobs, scheduler, inline=inline) as runner:
+        for key, m, error in runner.as_completed(run_member, {key: (source, overrides, dt, disp[k])
+                                                              for key, (dt, k) in keys.items()}):
+            if error is not None:
+                raise error   # leaving the runner cancels the members not finished
+            report(*keys[key], m)
     return ens
 
 

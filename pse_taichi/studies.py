@@ -215,7 +215,7 @@ def _ensemble_command(a) -> int:
         _write_rows(saved, a.out)
 
     ens = ensemble.run_ensemble(a.case, a.members, a.eps, a.dts, a.seed, a.set, a.jobs, a.bound,
-                                on_member=save if a.out else None)
+                                on_member=save if a.out else None, scheduler=a.scheduler)
     ensemble.print_summary(ens)
     if a.out:
         _write_rows(ens.member_rows(), a.out)
@@ -257,7 +257,8 @@ def register(sub) -> None:
     e.add_argument("--dts", type=_list_of(float), default=None, help="time steps, s, comma-separated; the first is the one compared "
                                               "against (default: the scenario's)")
     e.add_argument("--seed", type=int, default=0, help="seed of the nudge directions (default 0)")
-    e.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
+    e.add_argument("--jobs", type=int, default=1, help="Dask LocalCluster worker processes (default 1: in this process)")
+    e.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="existing Dask scheduler (default: $PSE_SCHEDULER)")
     e.add_argument("--bound", type=float, default=1e-5, help="spread of alpha that ends the horizon, rad")
     e.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE")
     e.add_argument("--out", help="CSV file, one row per run")

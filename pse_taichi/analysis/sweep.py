@@ -117,6 +117,11 @@ def _current(sc: Scenario, key: str):
     raise SweepError(f"{key}: unknown key")
 
 
+def _int_key(base: Scenario, key: str) -> bool:
+    v = _current(base, key)
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
 def _axis_keys(base: Scenario, text: str, flag: str) -> tuple[tuple[str, ...], str]:
     if "=" not in text:
         raise SweepError(f"{flag} {text!r}: expected KEY=VALUES")
@@ -151,7 +156,7 @@ def parse_grid(base: Scenario, text: str) -> Axis:
         if n < 1 or not (math.isfinite(lo) and math.isfinite(hi)):
             raise SweepError(f"--grid {text!r}: expected finite lo, hi and n >= 1")
         values = np.linspace(lo, hi, n).tolist()
-        if isinstance(_current(base, keys[0]), int) and not isinstance(_current(base, keys[0]), bool):
+        if _int_key(base, keys[0]):
             values = sorted({int(round(v)) for v in values})
     else:
         values = [_split_assignment(f"v={v}")[1] for v in rhs.split(",") if v.strip()]
@@ -174,7 +179,7 @@ def parse_sample(base: Scenario, text: str) -> Axis:
     if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
         raise SweepError(f"--sample {text!r}: expected finite lo < hi")
     for v in (lo, hi):
-        _check_value(base, keys, v, "--sample")
+        _check_value(base, keys, int(round(v)) if _int_key(base, keys[0]) else v, "--sample")
     return Axis(keys, [lo, hi])
 
 
@@ -216,14 +221,8 @@ def _sample_points(sw: Sweep) -> list[list]:
         eng = qmc.LatinHypercube(d, seed=sw.seed) if sw.sampler == "lhs" else qmc.Sobol(d, seed=sw.seed)
         u = eng.random(sw.samples)
     pts = qmc.scale(u, [a.values[0] for a in sw.sample], [a.values[1] for a in sw.sample])
-    out = []
-    for row in pts:
-        vals = []
-        for a, v in zip(sw.sample, row):
-            cur = _current(sw.base, a.keys[0])
-            vals.append(int(round(v)) if isinstance(cur, int) and not isinstance(cur, bool) else float(v))
-        out.append(vals)
-    return out
+    ints = [_int_key(sw.base, a.keys[0]) for a in sw.sample]
+    return [[int(round(v)) if i else float(v) for i, v in zip(ints, row)] for row in pts]
 
 
 def run_key(scenario_toml: str, nudge=(0.0, 0.0, 0.0)) -> str:

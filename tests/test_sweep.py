@@ -1,0 +1,247 @@
+"""pse sweep (pse_taichi.analysis.sweep) with real Dask components: the specification
+and its errors, the run keys, the residual libration, a sweep on a LocalCluster of two
+workers, and on a real ``dask scheduler`` with two ``dask worker`` processes started
+here: connected from ``pse sweep --scheduler``, a worker killed mid-sweep, a sweep
+interrupted by SIGINT and resumed."""
+import csv
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pse_taichi.analysis.runner import Runner
+from pse_taichi.analysis.sweep import (Table, build_sweep, expand, residual_libration, run_key, run_sweep,
+                                       table_columns)
+from pse_taichi.cli import main
+from pse_taichi.ensemble import nudges
+from pse_taichi.scenario import Scenario
+from pse_taichi.simulation import simulate
+
+BIN = Path(sys.executable).parent
+PSE = [sys.executable, "-m", "pse_taichi.cli"]
+
+
+def rows_of(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+# ----- the specification (nothing runs) -------------------------------------------
+@pytest.mark.parametrize("args, text", [
+    (["--grid", "solver.nope=1,2"], "unknown key 'nope' in [solver]"),
+    (["--grid", "climber.3.delay=0,1"], "there are 2 climbers"),
+    (["--grid", "solver.dt=0.5,abc"], "value 'abc': solver.dt: expected int/float"),
+    (["--grid", "solver.dt=0.5,0.5"], "a value is repeated"),
+    (["--grid", "solver.dt=-1,1"], "solver.dt = -1"),
+    (["--grid", "solver.dt=1:0:x"], "lo:hi:n"),
+    (["--sample", "climber.2.delay=10:0", "--samples", "4"], "finite lo < hi"),
+    (["--sample", "climber.2.delay=0:10"], "--sample needs --samples"),
+    (["--grid", "solver.dt=1,2", "--sample", "solver.dt=0.5:2", "--samples", "2"], "a key is swept twice: solver.dt"),
+    (["--sample", "climber.2.delay=0:10", "--samples", "4", "--sampler", "halton"], "--sampler 'halton'"),
+    (["--members", "0"], "--members must be >= 1"),
+    (["--out", "x.parquet"], "the table is a .csv file"),
+    (["--resume"], "--resume needs --out"),
+    (["--grid", "solver.dt"], "expected KEY=VALUES"),
+])
+def test_bad_specifications_are_one_line_and_exit_2_before_anything_runs(args, text, capsys, tmp_path):
+    table = [] if "--out" in args or "--resume" in args else ["--out", str(tmp_path / "t.csv")]
+    assert main(["sweep", "C", *args, *table]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("pse sweep: error: ") and text in err[0], err
+    assert not (tmp_path / "t.csv").exists()
+
+
+def test_runs_keys_and_order():
+    sw = build_sweep("C", ["climber.2.delay=0:300:4", "tether.spacing_top+tether.spacing_bottom=5e3,1e4"],
+                     ["tether.elements=2:9"], samples=3, members=2, eps=1e-3, seed=7,
+                     overrides=["solver.t_end=30"])
+    runs = expand(sw)
+    assert len(runs) == 4 * 2 * 3 * 2 and len({r.key for r in runs}) == len(runs)
+    assert [r.params["climber.2.delay"] for r in runs[::12]] == [0.0, 100.0, 200.0, 300.0]
+    assert {r.params["tether.elements"] for r in runs} <= set(range(2, 10))       # an integer key: rounded
+    assert all(isinstance(r.params["tether.elements"], int) for r in runs)
+    d = nudges(2, 1e-3, seed=7)
+    assert [r.nudge for r in runs[:2]] == [tuple(d[0]), tuple(d[1])] and runs[0].member == 0
+    r = runs[13]
+    sc = Scenario.load("C").with_overrides({"solver.t_end": 30.0, "climber.2.delay": r.params["climber.2.delay"],
+                                            "tether.spacing_top": r.params["tether.spacing_top+tether.spacing_bottom"],
+                                            "tether.spacing_bottom": r.params["tether.spacing_top+tether.spacing_bottom"],
+                                            "tether.elements": r.params["tether.elements"]})
+    assert r.key == run_key(sc.to_toml(), r.nudge) and r.toml == sc.to_toml()
+    assert run_key(sc.to_toml()) == run_key(sc.to_toml(), (0.0, 0.0, 0.0)) != run_key(sc.to_toml(), (1e-9, 0, 0))
+    assert [x.key for x in expand(sw)] == [x.key for x in runs]                    # the same sweep, the same keys
+    sob = expand(build_sweep("C", sample=["climber.2.delay=0:100"], samples=8, sampler="sobol"))
+    assert all(0 <= x.params["climber.2.delay"] <= 100 for x in sob) and len(sob) == 8
+    cols = table_columns(sw, runs)
+    assert cols[:4] == ["key", "climber.2.delay", "tether.spacing_top+tether.spacing_bottom", "tether.elements"]
+    assert "tether[2].alpha[2].residual_alpha_deg" in cols
+
+
+def test_residual_libration_of_a_free_libration_is_its_amplitude():
+    """alpha = A cos(sqrt(3) Omega t + phi) has A_i = A at every time (SPEC 8), to the
+    one-sided quadratic's (sqrt(3) Omega h)^2 ~ 1.5e-6 at h = 10 s."""
+    omega, amp = 7.04e-5, 2e-3
+    t = np.arange(0.0, 20001.0, 10.0)
+    a = amp * np.cos(math.sqrt(3) * omega * t + 0.4)
+    for ta in (5000.0, 12345.0, 19995.0, 20000.0):
+        assert residual_libration(t, a, ta, omega) == pytest.approx(amp, rel=5e-6)
+    assert math.isnan(residual_libration(t, a, 20010.0, omega))        # the run ended before the arrival
+    # a kink at the arrival: the side after it counts
+    kinked = np.where(t < 8000.0, 0.0, a)
+    assert residual_libration(t, kinked, 8000.0, omega) == pytest.approx(amp, rel=5e-6)
+
+
+# ----- a LocalCluster of two workers ------------------------------------------------
+def test_sweep_on_a_local_cluster(tmp_path, capsys):
+    """Grid x nudged members; a Newton failure is a row; an invalid combination is a row
+    not run; each row's numbers equal the run of its scenario in this process."""
+    out = tmp_path / "t.csv"
+    rc = main(["sweep", "C", "--t-end", "40", "--workers", "2", "--set", "solver.max_retries=0",
+               "--grid", "solver.max_iterations=1,100", "--grid", "climber.1.start=900e3,300e3",
+               "--grid", "climber.1.stop=100e3,500e3", "--out", str(out), "--npz", str(tmp_path / "npz"),
+               "--plot", str(tmp_path / "plots"), "--no-progress"])
+    assert rc == 0
+    rows = rows_of(out)
+    assert len(rows) == 8 and len({r["key"] for r in rows}) == 8
+    by = {(r["solver.max_iterations"], float(r["climber.1.start"]), float(r["climber.1.stop"])): r for r in rows}
+    bad = by[("100", 300e3, 500e3)]
+    assert bad["status"] == "invalid" and "does not lead from start" in bad["message"] and bad["npz"] == ""
+    assert by[("1", 900e3, 100e3)]["status"] == "failed" and "Newton" in by[("1", 900e3, 100e3)]["message"]
+    ok = by[("100", 900e3, 100e3)]
+    assert ok["status"] == "completed" and ok["worker"].startswith("tcp://127.0.0.1:")
+    ref = simulate(Scenario.load("C").with_overrides({"solver.t_end": 40.0, "solver.max_retries": 0}))
+    assert float(ok["tether[1].alpha[2].peak_alpha_deg"]) == math.degrees(np.max(np.abs(ref["tether[1].alpha[2]"])))
+    assert int(ok["steps"]) == ref.stats["steps"] and float(ok["arrival_s"]) == 16000.0
+    assert math.isnan(float(ok["residual_alpha_deg"]))                  # 40 s: no climber has arrived
+    with np.load(ok["npz"]) as z:
+        assert str(z["status"]) == "completed"
+        np.testing.assert_array_equal(z["tether[1].alpha[2]"], ref["tether[1].alpha[2]"])
+    assert not [p for p in (tmp_path / "npz").iterdir() if p.name.startswith(".")]   # no temp files left
+    figs = sorted(p.name for p in (tmp_path / "plots").iterdir())
+    assert "contact_map.png" in figs and "sweep_vs_climber.1.start.png" in figs
+    assert "8 runs" in capsys.readouterr().out
+
+
+# ----- a real scheduler and two workers ---------------------------------------------
+@pytest.fixture(scope="module")
+def cluster(tmp_path_factory):
+    """``dask scheduler`` and two ``dask worker`` processes (one thread each, with their
+    nannies) on 127.0.0.1; yields the scheduler address."""
+    d = tmp_path_factory.mktemp("cluster")
+    sfile = d / "scheduler.json"
+    env = {**os.environ, "TI_SKIP_VERSION_CHECK": "ON", "DASK_DISTRIBUTED__SCHEDULER__WORKER_SATURATION": "1.0"}
+    address = None
+    procs = [subprocess.Popen([str(BIN / "dask"), "scheduler", "--host", "127.0.0.1", "--port", "0",
+                               "--no-dashboard", "--scheduler-file", str(sfile)],
+                              env=env, cwd=d, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    try:
+        t0 = time.monotonic()
+        while not sfile.exists() and time.monotonic() - t0 < 60:
+            time.sleep(0.2)
+        for i in range(2):
+            procs.append(subprocess.Popen([str(BIN / "dask"), "worker", "--scheduler-file", str(sfile),
+                                           "--nthreads", "1", "--host", "127.0.0.1", "--no-dashboard",
+                                           "--name", f"w{i}"], env=env, cwd=d,
+                                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        import json
+
+        from distributed import Client
+
+        address = json.loads(sfile.read_text())["address"]
+        with Client(address, timeout="60s") as c:
+            c.wait_for_workers(2, timeout=60)
+        yield address
+    finally:
+        try:
+            from distributed import Client
+
+            if address is None:
+                raise RuntimeError("no scheduler came up")
+            with Client(address, timeout="10s") as c:
+                c.shutdown()      # the scheduler and its workers, at once
+        except Exception:
+            for p in procs:
+                p.send_signal(signal.SIGINT)
+        for p in reversed(procs):
+            try:
+                p.wait(20)
+            except subprocess.TimeoutExpired:
+                p.kill()
+
+
+def test_pse_sweep_connects_to_an_existing_scheduler(cluster, tmp_path):
+    out = tmp_path / "t.csv"
+    p = subprocess.run([*PSE, "sweep", "C", "--t-end", "30", "--scheduler", cluster, "--grid", "climber.2.delay=0:70:8",
+                        "--out", str(out)], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert f"scheduler {cluster}, 2 worker threads" in p.stderr
+    rows = rows_of(out)
+    assert [float(r["climber.2.delay"]) for r in rows] == [10.0 * k for k in range(8)]
+    assert all(r["status"] == "completed" for r in rows)
+    assert len({r["worker"] for r in rows}) == 2       # both dask worker processes ran some
+
+
+@pytest.mark.slow   # ~15 s on an idle 2-core machine (a worker restart and its warm-up)
+def test_a_worker_killed_mid_sweep_costs_nothing(cluster, tmp_path):
+    """SIGKILL to the worker process running a task (its nanny starts a new one): the
+    scheduler reruns the task, and every run lands exactly once, completed."""
+    sw = build_sweep("C", ["climber.2.delay=0:1000:6"], overrides={"solver.t_end": 3000.0})
+    runs = expand(sw)
+    table = Table(tmp_path / "t.csv", table_columns(sw, runs), runs, resume=False)
+    killed = []
+    with Runner(scheduler=cluster) as runner:
+        def kill_one(row):
+            if killed:
+                return
+            busy = [w for w, keys in runner.client.processing().items() if keys]
+            if busy:
+                pid = runner.worker_pids()[busy[0]]
+                os.kill(pid, signal.SIGKILL)
+                killed.append((busy[0], pid))
+        run_sweep(runs, runner, table, on_row=kill_one)
+    table.finish()
+    assert killed, "no worker was busy when the first run landed"
+    rows = rows_of(tmp_path / "t.csv")
+    assert [r["key"] for r in rows] == [r.key for r in runs]
+    assert all(r["status"] == "completed" for r in rows), [r["message"] for r in rows]
+    with pytest.raises(ProcessLookupError):
+        os.kill(killed[0][1], 0)
+
+
+@pytest.mark.slow   # ~25 s on an idle 2-core machine (two pse processes)
+def test_sigint_then_resume_runs_only_what_is_missing(cluster, tmp_path):
+    out = tmp_path / "t.csv"
+    args = [*PSE, "sweep", "C", "--scheduler", cluster, "--grid", "climber.2.delay=0:1100:12", "--t-end", "3000",
+            "--out", str(out)]
+    p = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    t0 = time.monotonic()
+    while (not out.exists() or len(rows_of(out)) < 2) and time.monotonic() - t0 < 120:
+        time.sleep(0.1)
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 130, err
+    assert "rerun with --resume" in err
+    first = rows_of(out)
+    assert 2 <= len(first) < 12 and len({r["key"] for r in first}) == len(first)
+    q = subprocess.run([*args, "--resume"], capture_output=True, text=True, timeout=180)
+    assert q.returncode == 0, q.stderr
+    assert f"({len(first)} in {out} already)" in q.stderr
+    assert f"{12 - len(first)} completed; {len(first)} kept" in q.stdout
+    rows = rows_of(out)
+    assert [float(r["climber.2.delay"]) for r in rows] == [100.0 * k for k in range(12)]
+    assert all(r["status"] == "completed" for r in rows)
+    assert [r for r in rows if r["key"] in {f["key"] for f in first}] == first      # kept as they were, not rerun
+
+
+def test_study_ensemble_on_the_existing_scheduler(cluster, tmp_path, capsys):
+    out = tmp_path / "e.csv"
+    assert main(["study", "ensemble", "C", "--members", "3", "--set", "solver.t_end=30", "--scheduler", cluster,
+                 "--out", str(out)]) == 0
+    rows = rows_of(out)
+    assert [int(r["member"]) for r in rows] == [0, 1, 2] and all(r["status"] == "completed" for r in rows)
