@@ -132,7 +132,7 @@ def test_sweep_on_a_local_cluster(tmp_path, capsys):
 @pytest.fixture(scope="module")
 def cluster(tmp_path_factory):
     """``dask scheduler`` and two ``dask worker`` processes (one thread each, with their
-    nannies) on 127.0.0.1; yields the scheduler address."""
+    nannies) on 127.0.0.1; yields the scheduler's address and its scheduler file."""
     d = tmp_path_factory.mktemp("cluster")
     sfile = d / "scheduler.json"
     env = {**os.environ, "TI_SKIP_VERSION_CHECK": "ON", "DASK_DISTRIBUTED__SCHEDULER__WORKER_SATURATION": "1.0"}
@@ -156,7 +156,7 @@ def cluster(tmp_path_factory):
         address = json.loads(sfile.read_text())["address"]
         with Client(address, timeout="60s") as c:
             c.wait_for_workers(2, timeout=60)
-        yield address
+        yield address, str(sfile)
     finally:
         try:
             from distributed import Client
@@ -176,6 +176,7 @@ def cluster(tmp_path_factory):
 
 
 def test_pse_sweep_connects_to_an_existing_scheduler(cluster, tmp_path):
+    cluster, _ = cluster
     out = tmp_path / "t.csv"
     p = subprocess.run([*PSE, "sweep", "C", "--t-end", "30", "--scheduler", cluster, "--grid", "climber.2.delay=0:70:8",
                         "--out", str(out)], capture_output=True, text=True, timeout=120)
@@ -216,6 +217,7 @@ def test_a_worker_killed_mid_sweep_costs_nothing(cluster, tmp_path):
 
 @pytest.mark.slow   # ~25 s on an idle 2-core machine (two pse processes)
 def test_sigint_then_resume_runs_only_what_is_missing(cluster, tmp_path):
+    cluster, _ = cluster
     out = tmp_path / "t.csv"
     args = [*PSE, "sweep", "C", "--scheduler", cluster, "--grid", "climber.2.delay=0:1100:12", "--t-end", "3000",
             "--out", str(out)]
@@ -240,8 +242,10 @@ def test_sigint_then_resume_runs_only_what_is_missing(cluster, tmp_path):
 
 
 def test_study_ensemble_on_the_existing_scheduler(cluster, tmp_path, capsys):
+    """Given by its scheduler file, as a batch system hands it over."""
+    _, scheduler_file = cluster
     out = tmp_path / "e.csv"
-    assert main(["study", "ensemble", "C", "--members", "3", "--set", "solver.t_end=30", "--scheduler", cluster,
+    assert main(["study", "ensemble", "C", "--members", "3", "--set", "solver.t_end=30", "--scheduler", scheduler_file,
                  "--out", str(out)]) == 0
     rows = rows_of(out)
     assert [int(r["member"]) for r in rows] == [0, 1, 2] and all(r["status"] == "completed" for r in rows)

@@ -10,7 +10,8 @@ worker that the nanny restarts), so the first task on a worker costs what the ot
 
 Which cluster (first that applies):
 
-1. ``Runner(scheduler="tcp://HOST:PORT")`` (``--scheduler`` on the command line);
+1. ``Runner(scheduler="tcp://HOST:PORT")`` (``--scheduler`` on the command line), or the
+   path of a scheduler file ``*.json`` (``dask scheduler --scheduler-file FILE``);
 2. the environment variable ``PSE_SCHEDULER``;
 3. Dask's own configuration key ``scheduler-address`` (for instance the environment
    variable ``DASK_SCHEDULER_ADDRESS``, or ``~/.config/dask/*.yaml``);
@@ -122,7 +123,8 @@ class Runner:
     ----------
     workers : number of worker processes of the LocalCluster (default ``os.cpu_count()``);
         ignored when connecting to an existing cluster.
-    scheduler : address of an existing Dask scheduler, ``tcp://HOST:PORT``.
+    scheduler : address of an existing Dask scheduler, ``tcp://HOST:PORT``, or its
+        scheduler file (``*.json``).
     inline : run the tasks in this process, one after another, without Dask.
     warm : register :class:`TaichiWarmup` on the workers.
     dashboard : start the LocalCluster's dashboard (on a free port) if bokeh is installed.
@@ -155,7 +157,10 @@ class Runner:
         import dask
         from distributed import Client, LocalCluster
 
-        if self.address:
+        if self.address and self.address.endswith(".json"):
+            # a scheduler file (dask scheduler --scheduler-file), the usual hand-over on a batch system
+            self.client = Client(scheduler_file=self.address, timeout="30s")
+        elif self.address:
             self.client = Client(self.address, timeout="30s")
         else:
             # one task at a time per one-thread worker: "processing" is then "running", and a

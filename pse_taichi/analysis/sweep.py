@@ -644,8 +644,9 @@ def register(sub) -> None:
     s.add_argument("--resume", action="store_true", help="keep the rows in --out and run only the missing ones")
     s.add_argument("--npz", metavar="DIR", help="write each run's NPZ file to DIR/KEY.npz (a folder the workers reach)")
     s.add_argument("--plot", metavar="DIR", help="summary figures: metrics against each swept key, contact map")
-    s.add_argument("--scheduler", metavar="tcp://HOST:PORT",
-                   help="existing Dask scheduler (default: $PSE_SCHEDULER, Dask's scheduler-address, else a LocalCluster)")
+    s.add_argument("--scheduler", metavar="tcp://HOST:PORT|FILE.json",
+                   help="existing Dask scheduler, or its scheduler file (default: $PSE_SCHEDULER, "
+                        "Dask's scheduler-address, else a LocalCluster)")
     s.add_argument("--workers", type=int, help="LocalCluster worker processes (default: the cores)")
     s.add_argument("--inline", action="store_true", help="run in this process, without Dask (debugging)")
     s.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
