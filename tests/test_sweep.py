@@ -97,6 +97,30 @@ def test_residual_libration_of_a_free_libration_is_its_amplitude():
     assert residual_libration(t, kinked, 8000.0, omega) == pytest.approx(amp, rel=5e-6)
 
 
+def test_resume_keeps_whole_rows_and_reruns_cut_and_error_rows(tmp_path):
+    """In this process (Runner(inline=True)): a table whose second row has status
+    ``error`` and whose third was cut mid-row by a killed writer resumes with the first
+    row as it was and runs the other three, then holds all four in sweep order."""
+    sw = build_sweep("C", ["climber.2.delay=0:30:4"], overrides={"solver.t_end": 20.0})
+    runs = expand(sw)
+    cols = table_columns(sw, runs)
+    path = tmp_path / "t.csv"
+    t = Table(path, cols, runs, resume=False)
+    run_sweep(runs[:3], Runner(inline=True), t)
+    t.finish()
+    head, r0, r1, r2 = path.read_text().splitlines(keepends=True)
+    path.write_text(head + r0 + r1.replace(",completed,", ",error,") + r2[:len(r2) // 2])
+    t = Table(path, cols, runs, resume=True)
+    assert list(t.rows) == [runs[0].key]
+    landed = []
+    run_sweep(runs, Runner(inline=True), t, on_row=lambda row: landed.append(row["key"]))
+    t.finish()
+    assert landed == [r.key for r in runs[1:]]
+    rows = rows_of(path)
+    assert [r["key"] for r in rows] == [r.key for r in runs] and all(r["status"] == "completed" for r in rows)
+    assert path.read_text().splitlines(keepends=True)[1] == r0
+
+
 # ----- a LocalCluster of two workers ------------------------------------------------
 def test_sweep_on_a_local_cluster(tmp_path, capsys):
     """Grid x nudged members; a Newton failure is a row; an invalid combination is a row

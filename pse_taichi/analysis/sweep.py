@@ -34,6 +34,7 @@ from __future__ import annotations
 import argparse
 import csv
 import hashlib
+import io
 import itertools
 import math
 import os
@@ -388,15 +389,17 @@ def read_table(path) -> dict[str, dict]:
     p = Path(path)
     if not p.is_file():
         return {}
+    text = p.read_text()
+    if text and not text.endswith("\n"):
+        text = text[:text.rfind("\n") + 1]      # a row cut short: its writer was killed mid-row
     out = {}
-    with p.open(newline="") as f:
-        rd = csv.DictReader(f)
-        if not rd.fieldnames or "key" not in rd.fieldnames:
-            raise SweepError(f"--resume: {p} is not a sweep table (no 'key' column)")
-        for row in rd:
-            if None in row.values() or None in row or not row.get("status") or row["status"] == ERROR:
-                continue
-            out[row["key"]] = row
+    rd = csv.DictReader(io.StringIO(text))
+    if not rd.fieldnames or "key" not in rd.fieldnames:
+        raise SweepError(f"--resume: {p} is not a sweep table (no 'key' column)")
+    for row in rd:
+        if None in row.values() or None in row or not row.get("status") or row["status"] == ERROR:
+            continue
+        out[row["key"]] = row
     return out
 
 
