@@ -168,7 +168,9 @@ class Runner:
             with dask.config.set({"distributed.scheduler.worker-saturation": 1.0}):
                 self.cluster = LocalCluster(
                     n_workers=self.workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
-                    dashboard_address=":0" if self.dashboard and _have_bokeh() else None,
+                    # a free port: the HTTP server (health, metrics; the dashboard with bokeh)
+                    # starts either way, and the default port may be another cluster's
+                    dashboard_address=":0",
                     silence_logs=logging.ERROR)
             self.client = Client(self.cluster)
         if self.warm:
@@ -291,12 +293,13 @@ class Runner:
                 self._forget(pending)
 
     def _running(self, pending) -> int:
-        """Tasks of ``pending`` that a worker is running now."""
+        """Tasks of ``pending`` that a worker is running now: those assigned to workers
+        (a worker may hold one more than it runs), at most the worker threads."""
         if not pending:
             return 0
         keys = {f.key for f in pending}
         try:
-            return sum(1 for ks in self.client.processing().values() for k in ks if k in keys)
+            return min(sum(1 for ks in self.client.processing().values() for k in ks if k in keys), self.nthreads())
         except Exception:  # the scheduler is busy or going away: a progress line is not worth a failure
             return 0
 

@@ -521,13 +521,13 @@ def plot_sweep(rows: list[dict], columns: list[str], out_dir) -> list[Path]:
         share = np.array([np.mean(np.isfinite(v)) for v in pts.values()])
         mean = np.array([np.nanmean(v) if np.any(np.isfinite(v)) else np.nan for v in pts.values()])
         fig, axes = _new_figure(1, 2, width=11.0, height_per_row=4.0, sharex=False)
-        for ax, val, label, cmap in ((axes[0, 0], share, "share of runs that touch", "viridis"),
-                                     (axes[0, 1], mean, "mean first contact, s", "plasma")):
+        for ax, val, label, cmap, lim in ((axes[0, 0], share, "share of runs that touch", "viridis", (0.0, 1.0)),
+                                          (axes[0, 1], mean, "mean first contact, s", "plasma", (None, None))):
             ok = np.isfinite(val)
             if np.any(~ok):
                 ax.scatter(xy[~ok, 0], xy[~ok, 1], marker="s", s=60, c="lightgrey", label="no contact")
                 ax.legend(loc="best", fontsize=8)
-            sc = ax.scatter(xy[ok, 0], xy[ok, 1], c=val[ok], marker="s", s=60, cmap=cmap)
+            sc = ax.scatter(xy[ok, 0], xy[ok, 1], c=val[ok], marker="s", s=60, cmap=cmap, vmin=lim[0], vmax=lim[1])
             fig.colorbar(sc, ax=ax, label=label)
             ax.set_xlabel(cx)
             ax.set_ylabel(cy)
@@ -541,12 +541,14 @@ def _safe(name: str) -> str:
 
 
 # ----- command line -------------------------------------------------------------------
-def _progress_bar(total: int, enabled: bool):
+def _progress_bar(total: int, kept: int, enabled: bool):
+    """Runs done of ``total`` (``kept`` of them before this sweep: not in its rate), elapsed
+    and remaining time, and the postfix the sweep sets (running, failed)."""
     if not enabled:
         return None
     from tqdm import tqdm
 
-    return tqdm(total=total, unit="run", dynamic_ncols=True, file=sys.stderr,
+    return tqdm(total=total, initial=kept, unit="run", dynamic_ncols=True, file=sys.stderr,
                 bar_format="{l_bar}{bar}| {n}/{total} runs [{elapsed}<{remaining}{postfix}]")
 
 
@@ -577,24 +579,27 @@ def cmd_sweep(a) -> int:
     show = sys.stderr.isatty() if a.progress is None else a.progress
     bar = None
     counts = {}
-    t0 = time.perf_counter()
     interrupted = False
     runner = Runner(a.workers, a.scheduler, inline=a.inline)
     try:
         runner.start()
-    except (OSError, TimeoutError) as exc:
+    except (OSError, TimeoutError, KeyboardInterrupt) as exc:
+        runner.close()
+        if table is not None:
+            table.finish()
+        if isinstance(exc, KeyboardInterrupt):
+            return 130
         print(f"pse sweep: error: cannot start or reach the Dask cluster ({runner.address or 'LocalCluster'}): {exc}",
               file=sys.stderr)
         return EXIT_USAGE
+    t0 = time.perf_counter()    # the sweep, not the cluster's start and close
     try:
         with runner:
             link = runner.dashboard_link
             if link:
                 print(f"pse sweep: dashboard {link}", file=sys.stderr)
             print(f"pse sweep: {len(runs)} runs ({kept} in {a.out} already) on {runner.describe()}", file=sys.stderr)
-            bar = _progress_bar(len(runs), show)
-            if bar is not None:
-                bar.update(kept)
+            bar = _progress_bar(len(runs), kept, show)
 
             def on_row(row):
                 counts[row["status"]] = counts.get(row["status"], 0) + 1
@@ -606,6 +611,7 @@ def cmd_sweep(a) -> int:
                     bar.set_postfix_str(f"running {running}, failed {bad}", refresh=True)
 
             rows = run_sweep(runs, runner, table, a.npz, on_row, on_progress)
+            wall = time.perf_counter() - t0
     except KeyboardInterrupt:
         interrupted = True
     finally:
@@ -613,7 +619,8 @@ def cmd_sweep(a) -> int:
             bar.close()
         if table is not None:
             table.finish()
-    wall = time.perf_counter() - t0
+    if interrupted:
+        wall = time.perf_counter() - t0
     done = len(table.rows) if table is not None else sum(counts.values())
     summary = ", ".join(f"{n} {s}" for s, n in sorted(counts.items()))
     if interrupted:
