@@ -169,7 +169,7 @@ def _study_ensemble(a) -> int:
         write_rows(saved, a.out)
 
     ens = ensemble.run_ensemble(a.case, a.members, a.eps, a.dts, a.seed, a.set, a.jobs, a.bound,
-                                on_member=save if a.out else None)
+                                on_member=save if a.out else None, scheduler=a.scheduler)
     ensemble.print_summary(ens)
     _save_rows(ens.member_rows(), a.out)
     if a.plot:
@@ -221,7 +221,8 @@ def _add_study(sub) -> None:
     e.add_argument("--dts", type=_list_of(float), default=None,
                    help="time steps, s, comma-separated; the first is the one compared against (default: the scenario's)")
     e.add_argument("--seed", type=int, default=0, help="seed of the nudge directions (default 0)")
-    e.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
+    e.add_argument("--jobs", type=int, default=1, help="Dask LocalCluster worker processes (default 1: in this process)")
+    e.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="existing Dask scheduler (default: $PSE_SCHEDULER)")
     e.add_argument("--bound", type=float, default=1e-5, help="spread of alpha that ends the horizon, rad (default 1e-5)")
     e.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help="override a key in every run; repeatable")
     e.add_argument("--out", metavar="FILE.csv", help="CSV file, one row per run (written as members finish)")
@@ -272,8 +273,16 @@ def build_parser() -> argparse.ArgumentParser:
     c = sub.add_parser("cases", help="list the preset scenarios")
     c.set_defaults(func=cmd_cases)
     _add_study(sub)
+    _register_sweep(sub)
     _add_fmu(sub)
     return p
+
+
+def _register_sweep(sub) -> None:
+    """``pse sweep`` (pse_taichi.analysis.sweep; Dask is imported only when it runs)."""
+    from .analysis.sweep import register
+
+    register(sub)
 
 
 def main(argv=None) -> int:
