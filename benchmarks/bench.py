@@ -11,12 +11,15 @@ main     cases C and J (J: remeshing, tether contact; run on through contact wit
          Euler, dt = 0.001 s, a short span, extrapolated per simulated second).  Wall time,
          real-time factor, steps, Newton iterations per step; the share of the stepping time
          in the element kernel, the assembly, the sparse LU (factorization and solves) and
-         the rest, from a *separate* run with timer wrappers (the timed runs are plain); the
+         the rest, from a *separate* run with the stepper's timing hooks (the timed runs are plain); the
          max |alpha| error against a converged reference of the same span
          (generalized-alpha at dt = 0.125 s; its own error estimate is its distance
          from the same at dt = 0.25 s.  Not finer: over a C transfer 0.125 and 0.25 s
          are both ~7e-7 rad from 0.0625 s, the floor a near-grazing slack/taut switch
          near its end sets; benchmarks/sensitivity.py --dt-ladder).
+floor    the least a SciPy-Newton iteration costs on case C's mesh (a bound launch of the
+         element kernel, one SuperLU.solve of C's Newton matrix, the update copied and the
+         convergence test), and C's and J's preset ms/step as multiples of it, in one run.
 settings candidate steps (generalized-alpha dt = 1, 2/3, 1/2, 1/4 s; BDF2 1/2, 1/4 s) over the
          preset span against the main reference: the table the preset
          defaults are chosen from (the fastest within 1e-5 rad).
@@ -58,9 +61,9 @@ ROOT = HERE.parent
 sys.path.insert(0, str(ROOT))
 
 from pse_taichi import Scenario, simulate  # noqa: E402
-from pse_taichi.core import assembly as _assembly  # noqa: E402
 from pse_taichi.core import element_numpy as _ref  # noqa: E402
 from pse_taichi.core import kernels as _kernels  # noqa: E402
+from pse_taichi.core import remesh as _remesh  # noqa: E402
 from pse_taichi.core.launch import BoundKernel  # noqa: E402
 from pse_taichi import simulation as _simulation  # noqa: E402
 from pse_taichi.analysis.studies import accuracy_horizon, alpha_error  # noqa: E402
@@ -71,124 +74,101 @@ perf = time.perf_counter
 
 
 # ----------------------------------------------------------------------------------------
-# Exclusive-time profiler: monkeypatched timer wrappers (no cProfile)
+# Exclusive-time profiler: the stepper's timing hooks (no cProfile)
 # ----------------------------------------------------------------------------------------
 class Profiler:
-    """Wraps the functions of interest with perf_counter timers while active.
+    """Exclusive times per category, from the stepper's timing hooks
+    (:attr:`pse_taichi.core.stepper.Stepper.timer`) and timers around the public output
+    methods of :class:`Simulation` and the public functions of :mod:`pse_taichi.core.remesh`.
 
-    Times are *exclusive*: a wrapped call inside another wrapped call (the kernel inside
-    a remeshing event, say) is charged to the inner category only.  Categories:
+    Times are *exclusive*: a timed call inside another (the kernel inside a velocity
+    jump, say) is charged to the inner category only.  Categories:
 
     kernel        ElementEvaluator.evaluate (the Taichi launch, residual and Jacobian)
-    assembly      NewtonSystem.assemble (bincount scatter, support constraints)
+    assembly      NewtonSystem.assemble (residual and CSC values of the Newton matrix)
     factorize     scipy.sparse.linalg.splu
-    solve         SuperLU.solve (back substitution), via a proxy of the LU object
-    step_python   Simulation.step outside the calls above (predictor, history, updates)
-    contact       Simulation._check_contact (its own launch: at the end of advance() and
-                  before a kink) and _apply_contact (the bookkeeping of every check); the
-                  geometry computed in the next step's element launch counts as kernel
+    solve         SuperLU.solve (back substitution)
+    step_python   Stepper.step outside the calls above (predictor, history, updates,
+                  convergence test)
+    contact       the contact check's bookkeeping in a step (the geometry is computed in
+                  the step's element launch and counts as kernel)
     observables   Simulation.outputs / diagnostics / snapshot (output rows)
-    remesh        Simulation._remesh outside the calls above (plan, apply, rebuild)
-    velocity_jump Simulation.velocity_jump outside the calls above (climber kinks)
-    other         the measured wall minus all of the above (advance loop, simulate)
+    remesh        remesh.plan and remesh.apply (the evaluator rebuilt after an event and
+                  its velocity jump are other / velocity_jump)
+    velocity_jump Stepper.velocity_jump outside the calls above (climber kinks)
+    other         the measured wall minus all of the above (advance loop, simulate, the
+                  contact check's own launch at the end of advance() and before a kink)
 
-    Counting starts when a Simulation has been constructed (the equilibrium solve of
-    set-up is excluded); ``reset()`` restarts it by hand.  Overhead: ~1 us per call.
+    ``attach(sim)`` starts counting on a Simulation (``simulate(prepare=prof.attach)``:
+    after its set-up, the equilibrium solve, and before the first step); the timers
+    around the output methods run while the profiler is entered.  Overhead: ~1 us per
+    timed call; none once it has exited (the hooks are None).
     """
 
     CATS = ("kernel", "assembly", "factorize", "solve", "step_python", "contact", "observables",
             "remesh", "velocity_jump")
+    _HOOK = {"step": "step_python"}      # the stepper's category names where they differ
 
     def __init__(self):
         self.reset()
         self._saved = []
+        self._sims = []
 
     def reset(self):
         self.time = {c: 0.0 for c in self.CATS}
         self.calls = {c: 0 for c in self.CATS}
-        self._stack = []
+        self._stack = []                 # [category, start, time of timed children]
 
-    def _enter(self):
-        self._stack.append(0.0)  # child time
-        return perf()
+    # the timer protocol of Stepper.timer
+    def enter(self, cat):
+        self._stack.append([self._HOOK.get(cat, cat), perf(), 0.0])
 
-    def _exit(self, cat, t0):
+    def exit(self, _cat):
+        cat, t0, child = self._stack.pop()
         total = perf() - t0
-        child = self._stack.pop()
         self.time[cat] += total - child
         self.calls[cat] += 1
         if self._stack:
-            self._stack[-1] += total
+            self._stack[-1][2] += total
+
+    def attach(self, sim):
+        """Count the steps of ``sim`` from now on (and restart the counts)."""
+        self.reset()
+        sim.stepper.timer = self
+        self._sims.append(sim)
 
     def _wrap(self, cat, fn):
         prof = self
 
         def wrapper(*args, **kwargs):
-            t0 = prof._enter()
+            prof.enter(cat)
             try:
                 return fn(*args, **kwargs)
             finally:
-                prof._exit(cat, t0)
+                prof.exit(cat)
 
         wrapper.__wrapped__ = fn
         return wrapper
 
-    def _patch(self, owner, name, new):
-        self._saved.append((owner, name, getattr(owner, name)))
-        setattr(owner, name, new)
+    def _patch(self, owner, name, cat):
+        fn = getattr(owner, name)
+        self._saved.append((owner, name, fn))
+        setattr(owner, name, self._wrap(cat, fn))
 
     def __enter__(self):
-        prof = self
-        Sim = _simulation.Simulation
-        self._patch(_kernels.ElementEvaluator, "evaluate", self._wrap("kernel", _kernels.ElementEvaluator.evaluate))
-        self._patch(_assembly.NewtonSystem, "assemble", self._wrap("assembly", _assembly.NewtonSystem.assemble))
-        orig_splu = spla.splu
-
-        class TimedLU:
-            __slots__ = ("lu",)
-
-            def __init__(self, lu):
-                self.lu = lu
-
-            def solve(self, *a, **k):
-                t0 = prof._enter()
-                try:
-                    return self.lu.solve(*a, **k)
-                finally:
-                    prof._exit("solve", t0)
-
-            def __getattr__(self, name):
-                return getattr(self.lu, name)
-
-        def splu(*a, **k):
-            t0 = prof._enter()
-            try:
-                lu = orig_splu(*a, **k)
-            finally:
-                prof._exit("factorize", t0)
-            return TimedLU(lu)
-
-        self._patch(spla, "splu", splu)
-        self._patch(Sim, "step", self._wrap("step_python", Sim.step))
-        self._patch(Sim, "_check_contact", self._wrap("contact", Sim._check_contact))
-        self._patch(Sim, "_apply_contact", self._wrap("contact", Sim._apply_contact))
         for name in ("outputs", "diagnostics", "snapshot"):
-            self._patch(Sim, name, self._wrap("observables", getattr(Sim, name)))
-        self._patch(Sim, "_remesh", self._wrap("remesh", Sim._remesh))
-        self._patch(Sim, "velocity_jump", self._wrap("velocity_jump", Sim.velocity_jump))
-        orig_init = Sim.__init__
-
-        def init(sim, *a, **k):
-            orig_init(sim, *a, **k)
-            prof.reset()  # exclude the set-up (equilibrium) from the profile
-
-        self._patch(Sim, "__init__", init)
+            self._patch(_simulation.Simulation, name, "observables")
+        for name in ("plan", "apply"):
+            self._patch(_remesh, name, "remesh")
         return self
 
     def __exit__(self, *exc):
         for owner, name, fn in reversed(self._saved):
             setattr(owner, name, fn)
         self._saved = []
+        for sim in self._sims:
+            sim.stepper.timer = None
+        self._sims = []
         return False
 
     def shares(self, wall: float) -> dict:
@@ -257,7 +237,7 @@ def timed_simulate(sc: Scenario, profile: bool = False):
     """simulate() with the stepping wall (total minus set-up); optionally profiled."""
     if profile:
         with Profiler() as prof:
-            r = simulate(sc)
+            r = simulate(sc, prepare=prof.attach)
         stepping = r.stats["wall_time"] - r.stats["setup_time"]
         return r, stepping, prof.shares(stepping)
     r = simulate(sc)
@@ -542,7 +522,7 @@ def print_main(rows, echo=print):
              f"{' / '.join(format(x, '.1f') if math.isfinite(x) else 'none' for x in ct.values()):>32s} "
              f"{_fmt_horizon(e):>22s} {_pct(r.get('energy_imbalance', math.nan)):>10s}")
     echo("")
-    echo("Profile (separate run with timer wrappers; exclusive times, % of the stepping wall)")
+    echo("Profile (separate run with the stepper's timing hooks; exclusive times, % of the stepping wall)")
     hdr = (f"{'case':4s} {'settings':16s} {'kernel':>7s} {'assembly':>8s} {'linear':>7s} {'(factor':>8s} "
            f"{'solve)':>7s} {'rest':>6s} | rest = {'step-py':>7s} {'contact':>7s} {'observ':>7s} "
            f"{'remesh':>7s} {'v-jump':>7s} {'other':>6s} | {'overhead':>8s}")
@@ -615,6 +595,7 @@ def bench_scaling(args) -> list[dict]:
                        step_min=min(per), step_median=float(np.median(per)), step_total=sum(per),
                        newton_iterations=iters, per_newton=sum(per) / iters)
             with Profiler() as prof:
+                prof.attach(sim)
                 t0 = perf()
                 for _ in range(steps):
                     sim.advance(sim.t + dt)
@@ -756,6 +737,104 @@ def print_startup(s, echo=print):
          f"the private dir; default-dir runs: {', '.join(format(r['process_wall'], '.2f') for r in s['default_runs'])} s")
     echo("  process = subprocess wall incl. interpreter start; 1st kernel = ElementEvaluator + first "
          "evaluate (compile, or load from the cache + LLVM codegen)")
+
+
+# ----------------------------------------------------------------------------------------
+# 3a. floor: the least a SciPy-Newton iteration costs; the preset steps as multiples of it
+# ----------------------------------------------------------------------------------------
+FLOOR_ITERATIONS = 2000
+
+
+def floor_parts(case: str = "C"):
+    """(loop, launch, solve) on ``case``'s mesh after 10 s of its preset run: callables of
+    FLOOR_ITERATIONS iterations of the floor loop, of the bound launch alone and of the
+    solve alone.  The floor loop is what a Newton iteration cannot do without: one bound
+    launch of the element kernel (residual only: the matrix is reused), one
+    SuperLU.solve of the case's Newton matrix (factorized at that state), the update
+    copied into a preallocated array (it has to reach the kernel's inputs) and the
+    convergence test max |dz| <= tol."""
+    from pse_taichi.core.integrators import implicit_form, tangent_scales
+    sim = _simulation.Simulation(Scenario.load(case))
+    sim.advance(10.0)
+    st, ev, h = sim.stepper.state, sim.ev, sim.dt
+    cv, ca, *_ = implicit_form(sim.integrator, h, st.h_prev, st.depth, st.q, st.v, st.acc, st.acc_b, st.q_prev,
+                               st.v_prev)
+    sv, sa = tangent_scales(h, cv, ca)
+    ev.evaluate(st.q, st.v, st.acc, sv, sa, jacobian=True)
+    res, J = sim.newton.assemble(ev, st.q, st.mult, sim.p_target(sim.t), h * h)
+    lu = spla.splu(J)
+    rhs = -res
+    ev.evaluate(st.q, st.v, st.acc, sv, sa, jacobian=False)  # the header now asks for the residual only
+    launch, solve, tol, dzbuf = ev.launch, lu.solve, sim.tol, np.empty_like(rhs)
+    n = FLOOR_ITERATIONS
+
+    def loop():
+        for _ in range(n):
+            launch()
+            dz = solve(rhs)
+            dzbuf[:] = dz
+            _converged = np.abs(dz).max() <= tol
+
+    def launches():
+        for _ in range(n):
+            launch()
+
+    def solves():
+        for _ in range(n):
+            solve(rhs)
+
+    return loop, launches, solves
+
+
+def bench_floor(args) -> dict:
+    """The floor (floor_parts) and cases C and J at their preset settings over the preset
+    span, with the output rows every 10 s and without (one row at the end: the same
+    steps), in interleaved rounds; the minimum of each."""
+    span = args.preset_span or (2000.0 if args.quick else FULL_SPAN)
+    rounds = 3
+    loop, launches, solves = floor_parts("C")
+    simulate(Scenario.load("C").with_overrides({"solver.t_end": 2.0}))   # warm-up
+    parts = {"floor": loop, "launch": launches, "solve": solves}
+    best = {k: math.inf for k in parts}
+    runs = {(c, rows): [] for c in ("C", "J") for rows in (True, False)}
+    for rnd in range(rounds):
+        for k, fn in parts.items():
+            t0 = perf()
+            fn()
+            best[k] = min(best[k], (perf() - t0) / FLOOR_ITERATIONS)
+        for (case, rows), out in runs.items():
+            log(f"[floor] round {rnd + 1} of {rounds}: {case} preset over {span:g} s, "
+                f"{'rows every 10 s' if rows else 'no output rows'}")
+            r, stepping, _ = timed_simulate(case_scenario(case, {"solver.t_end": span,
+                                                                 "solver.output_interval": 10.0 if rows else span}))
+            out.append((stepping, r.stats["steps"], r.stats["newton_iterations"]))
+    cases = {}
+    for (case, rows), out in runs.items():
+        stepping, steps, its = min(out)
+        cases.setdefault(case, {"steps": steps, "newton_per_step": its / steps})[
+            "with_rows" if rows else "no_rows"] = {"ms_per_step": 1e3 * stepping / steps,
+                                                   "floor_multiple": stepping / steps / best["floor"],
+                                                   "stepping_runs": [x[0] for x in out]}
+    return {"span": span, "rounds": rounds, "iterations": FLOOR_ITERATIONS, "floor": best["floor"],
+            "launch": best["launch"], "solve": best["solve"], "cases": cases}
+
+
+def print_floor(r, echo=print):
+    echo("")
+    echo(f"Floor: per Newton iteration, one bound launch of the element kernel (residual) on case C's mesh + one "
+         f"SuperLU.solve of C's Newton matrix + the update copied and max|dz| <= tol; min of {r['rounds']} rounds "
+         f"of {r['iterations']} iterations, interleaved with the runs below")
+    echo(f"  floor {1e6 * r['floor']:.1f} us (launch alone {1e6 * r['launch']:.1f} us, solve alone "
+         f"{1e6 * r['solve']:.1f} us)")
+    hdr = (f"{'case':4s} {'span s':>7s} {'steps':>6s} {'Newton/step':>11s} {'ms/step':>8s} {'x floor':>8s} | "
+           f"{'no rows: ms/step':>16s} {'x floor':>8s}")
+    echo_header(echo, hdr)
+    for case, c in r["cases"].items():
+        a, b = c["with_rows"], c["no_rows"]
+        echo(f"{case:4s} {r['span']:7g} {c['steps']:6d} {c['newton_per_step']:11.3f} {a['ms_per_step']:8.4f} "
+             f"{a['floor_multiple']:8.2f} | {b['ms_per_step']:16.4f} {b['floor_multiple']:8.2f}")
+    echo("  ms/step: the preset run's stepping wall per step (output rows every 10 s, contact checks, remeshing "
+         "included); no rows: the same steps with one output row at the end")
 
 
 # ----------------------------------------------------------------------------------------
@@ -938,7 +1017,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="short spans (extrapolated), a few minutes")
     ap.add_argument("--cases", default="C,J")
-    ap.add_argument("--only", default="main,settings,order,scaling,startup,launch,rss", help="sections to run")
+    ap.add_argument("--only", default="main,floor,settings,order,scaling,startup,launch,rss", help="sections to run")
     ap.add_argument("--cprofile", action="store_true",
                     help="also run case C (preset, quick span) under cProfile; top functions to a .txt")
     ap.add_argument("--preset-span", type=float, help="span of the preset runs, s (default 16000, quick 2000)")
@@ -961,11 +1040,12 @@ def main(argv=None) -> int:
     out_path = Path(args.out) if args.out else HERE / "results" / f"{mode}-{stamp}.json"
     t_start = perf()
     res = {"mode": mode, "started": stamp, "machine": machine_info(), "argv": sys.argv[1:],
-           "profile_method": "monkeypatched perf_counter wrappers (exclusive times), separate run"}
+           "profile_method": "the stepper's timing hooks and timers around the public output and remesh calls (exclusive times), separate run"}
     log(f"bench ({mode}); load average {os.getloadavg()}")
     out_path.parent.mkdir(parents=True, exist_ok=True)
     # (name, measure, print), in the order they run and print
-    sections = (("main", bench_main, print_main), ("settings", bench_settings, print_settings),
+    sections = (("main", bench_main, print_main), ("floor", bench_floor, print_floor),
+                ("settings", bench_settings, print_settings),
                 ("order", bench_order, print_order), ("scaling", bench_scaling, print_scaling),
                 ("startup", bench_startup, print_startup), ("launch", bench_launch, print_launch),
                 ("rss", bench_rss, print_rss))
