@@ -27,11 +27,79 @@ def _progress(total: float, enabled: bool):
                 bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} s simulated [{elapsed}<{remaining}{postfix}]")
 
 
-def cmd_run(args) -> int:
-    from .io import write_result
-    from .scenario import Scenario, ScenarioError
-    from .simulation import simulate
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where the run is (a KeyboardInterrupt, so that the run's files are
+    marked ``interrupted`` as for Ctrl-C)."""
 
+    def __init__(self, signum: int = 15):
+        super().__init__("SIGTERM")
+        self.signum = signum
+
+
+def _signal_name(exc: KeyboardInterrupt) -> tuple[str, int]:
+    """The signal's name and the exit code a shell gives it (128 + number)."""
+    return ("SIGTERM", 128 + exc.signum) if isinstance(exc, Terminated) else ("SIGINT", 130)
+
+
+def _usage_error(text: str) -> int:
+    print(f"pse run: error: {text}", file=sys.stderr)
+    return EXIT_USAGE
+
+
+def _plot_into(plot_dir: str, result, **kw) -> list[Path]:
+    """The run's figures, drawn into a hidden folder inside ``plot_dir`` and renamed into
+    place (a reader sees a figure whole or not at all)."""
+    import os
+    import shutil
+    import tempfile
+
+    from .io import deferred_signals
+    from .plotting import plot_result
+
+    target = Path(plot_dir)
+    target.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=".pse-plot.", dir=target))
+    try:
+        drawn = plot_result(result, tmp, **kw)
+        placed = []
+        with deferred_signals():
+            for f in drawn:
+                os.replace(f, target / Path(f).name)
+                placed.append(target / Path(f).name)
+        return placed
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _equilibrium_progress(sc) -> None:
+    """For a mesh whose initial equilibrium takes long: one line with the estimate, then
+    the equilibrium's Newton iterations on stderr."""
+    import logging
+
+    from .core import equilibrium
+
+    note = equilibrium.size_note(equilibrium.scenario_nodes(sc.data))
+    if note is None:
+        return
+    print(f"pse run: {note}", file=sys.stderr)
+    log = logging.getLogger(equilibrium.__name__)
+    if not log.handlers:
+        h = logging.StreamHandler(sys.stderr)
+        h.setFormatter(logging.Formatter("pse run: %(message)s"))
+        log.addHandler(h)
+    log.setLevel(logging.INFO)
+
+
+def cmd_run(args) -> int:
+    outs = list(args.out or [])
+    if not outs and not args.plot:
+        return _usage_error("nothing to write: give --out FILE.csv|FILE.npz (repeatable) and/or --plot DIR")
+    if args.compare and not args.plot:
+        return _usage_error("--compare draws the second run into the figures: it needs --plot DIR")
+    from .io import OutputPathError, ResultWriter, check_output_path
+    from .scenario import Scenario, ScenarioError
+
+    # every input and every output path is checked before anything is simulated
     try:
         sc = Scenario.load(args.scenario)
         over = list(args.set or [])
@@ -40,12 +108,22 @@ def cmd_run(args) -> int:
             if flag is not None:
                 over.append(f"{key}={flag!r}")
         sc = sc.with_overrides(over)
-        for out in args.out:
-            if Path(out).suffix.lower() not in (".csv", ".npz"):
-                raise ScenarioError(f"--out {out}: must end in .csv or .npz")
+        try:
+            csc = Scenario.load(args.compare).with_overrides(over) if args.compare else None
+        except ScenarioError as exc:
+            raise ScenarioError(f"--compare {args.compare}: {exc}") from None
+        for out in outs:
+            check_output_path(out)
+        if args.plot:
+            check_output_path(args.plot, folder=True)
+        writer = ResultWriter(outs) if outs else None
     except ScenarioError as exc:
-        print(f"pse run: error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
+        return _usage_error(str(exc))
+    except OutputPathError as exc:
+        return _usage_error(f"output {exc}")
+    from .simulation import simulate
+
+    _equilibrium_progress(sc)
     t_end = sc.data["solver"]["t_end"]
     show = sys.stderr.isatty() if args.progress is None else args.progress
     bar = _progress(t_end, show)
@@ -60,28 +138,31 @@ def cmd_run(args) -> int:
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", RuntimeWarning)
-            result = simulate(sc, callback=on_output)
+            result = simulate(sc, callback=on_output, sink=writer)
     except ScenarioError as exc:
+        return _usage_error(str(exc))
+    except KeyboardInterrupt as exc:
+        name, code = _signal_name(exc)
+        if writer is not None and writer.writes:
+            what = f"the rows simulated are in {', '.join(outs)} (status {writer.last_status})"
+        else:
+            what = "nothing was written" + (" (earlier files left as they were)" if outs else "")
+        print(f"pse run: interrupted by {name} before the end: {what}", file=sys.stderr)
+        return code
+    finally:
         if bar is not None:
             bar.close()
-        print(f"pse run: error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
-    if bar is not None:
-        bar.close()
     for w in caught:  # after the bar, as one line each
         print(f"pse run: warning: {w.message}", file=sys.stderr)
-    for out in args.out:
-        write_result(result, out)
+    figures = []
     if args.plot:
-        from .plotting import plot_result
-
         compare = None
-        if args.compare:
-            csc = Scenario.load(args.compare).with_overrides(over)
+        if csc is not None:
             compare = simulate(csc)
             print(f"compare run {csc.name}: {compare.status} — {compare.message}")
-        for f in plot_result(result, args.plot, compare=compare, label=sc.name,
-                             compare_label=compare.scenario.name if compare else None):
+        figures = _plot_into(args.plot, result, compare=compare, label=sc.name,
+                             compare_label=compare.scenario.name if compare else None)
+        for f in figures:
             print(f"wrote {f}")
     st = result.stats
     c = result.first_contact()
@@ -90,7 +171,7 @@ def cmd_run(args) -> int:
           f"{st['steps']} steps, {st['newton_iterations'] / max(st['steps'], 1):.2f} Newton it/step"
           + (f"; first contact at t = {c.time:.1f} s" if c else "")
           + (f"; energy balance {100 * st['energy_imbalance']:.3g} %" if math.isfinite(st["energy_imbalance"]) else "")
-          + "".join(f"; wrote {o}" for o in args.out))
+          + "".join(f"; wrote {o}" for o in outs))
     return EXIT_OK if result.status != "failed" else EXIT_FAILED
 
 
@@ -261,8 +342,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--output-interval", type=float, help="time between output rows, s")
     r.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
                    help="override a scenario key (climber.N.key for the N-th [[climber]]); repeatable")
-    r.add_argument("--out", action="append", required=True, metavar="FILE.csv|FILE.npz",
-                   help="result file; repeatable")
+    r.add_argument("--out", action="append", metavar="FILE.csv|FILE.npz",
+                   help="result file, written as the run goes (status in the NPZ and in FILE.csv.json); "
+                        "repeatable; optional with --plot")
     r.add_argument("--plot", metavar="DIR", help="write PNG figures into DIR")
     r.add_argument("--compare", metavar="CASE_OR_FILE",
                    help="with --plot: also run this scenario (same --set/--t-end/--dt) and draw it dashed")
@@ -276,9 +358,28 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _raise_terminated(signum, _frame):
+    raise Terminated(signum)
+
+
 def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
-    return args.func(args)
+    """The ``pse`` command.  Ctrl-C (SIGINT) and SIGTERM at any point, imports included,
+    end it with one line and the exit code of the signal (130, 143)."""
+    import signal
+    import threading
+
+    in_main = threading.current_thread() is threading.main_thread()
+    old = signal.signal(signal.SIGTERM, _raise_terminated) if in_main else None
+    try:
+        args = build_parser().parse_args(argv)
+        return args.func(args)
+    except KeyboardInterrupt as exc:
+        name, code = _signal_name(exc)
+        print(f"pse: interrupted by {name}", file=sys.stderr)
+        return code
+    finally:
+        if in_main:
+            signal.signal(signal.SIGTERM, old)
 
 
 if __name__ == "__main__":  # pragma: no cover

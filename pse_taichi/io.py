@@ -1,16 +1,44 @@
-"""Result files: CSV time series (FMI cross-check layout) and NPZ (series + state snapshots).
+"""Result files: CSV time series (FMI cross-check layout) and NPZ (series + state snapshots),
+written so that a reader never sees a torn file or a pair from two runs.
 
 CSV: first column ``time``, then the output names of SPEC section 5, one row per output
 time, header quoted.  NPZ: the same series under their names, ``diag.<name>`` for
 diagnostics (energy, angular momentum, climber work), the snapshots in the flattened
 layout ``snap_time (S)``, ``snap_offsets (S+1)``, ``node_tether``, ``node_r (N,3)``,
 ``node_v (N,3)``, ``node_p``, ``node_pdot``, ``node_mass``, the scalars ``rhoA``, ``EA``,
-``mu``, and ``scenario_toml`` (the scenario that produced it).
+``mu``, ``scenario_toml`` (the scenario that produced it), ``events_json``, ``status``,
+``message`` and ``run_id``.
+
+Safety (see the README, *Outputs and files*):
+
+- every file is written to a hidden temporary file in its own folder
+  (``.NAME.XXXX.tmp``), flushed to disk (fsync) and renamed over the target
+  (``os.replace``, atomic on POSIX): a reader sees the old file or the new one;
+- a run's files are a set (:class:`ResultWriter`): all of them are staged completely
+  before the first rename, the renames follow each other with SIGINT/SIGTERM held back,
+  and every file carries the run's ``run_id`` (NPZ key; for a CSV, its sidecar);
+- a CSV's run status lives in the sidecar ``FILE.csv.json`` (``run_id``, ``status``,
+  ``message``, ``rows``, ``t_last`` and the SHA-256 of every file of the set), so that the
+  CSV itself stays plain numbers that fmpy, NumPy and pandas read unchanged;
+  :func:`read_status` reads it and checks the CSV against its hash;
+- ``status`` is ``completed``, ``contact`` (stopped at the first contact), ``failed``
+  (Newton gave up; the rows up to the last good state), ``interrupted`` (SIGINT/SIGTERM;
+  the rows simulated) or ``running`` (a snapshot streamed while the run goes on: a file
+  left so was written by a run killed without warning, e.g. SIGKILL).
 """
 from __future__ import annotations
 
+import contextlib
 import csv
+import hashlib
+import io as _io
 import json
+import os
+import signal
+import tempfile
+import threading
+import time
+import uuid
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -21,17 +49,150 @@ from .core.constants import MU_EARTH
 if TYPE_CHECKING:
     from .simulation import Result
 
+RESULT_SUFFIXES = (".csv", ".npz")
+SIDECAR_FORMAT = "pse-taichi run status 1"
 
-def write_csv(result: Result, path: str | Path) -> Path:
+
+class OutputPathError(ValueError):
+    """An output path cannot be written (no folder, not a folder, not writable, wrong suffix)."""
+
+
+# ----------------------------------------------------------------- atomic files
+@contextlib.contextmanager
+def deferred_signals(signums=(signal.SIGINT, signal.SIGTERM)):
+    """Hold SIGINT/SIGTERM back inside the block and deliver them once it is done.
+
+    Only the main thread can install handlers; elsewhere the block runs unprotected.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    pending: list[int] = []
+    old = {}
+    for s in signums:
+        h = signal.getsignal(s)
+        if h is None:          # installed outside Python: leave it alone
+            continue
+        old[s] = h
+        signal.signal(s, lambda signum, _frame: pending.append(signum))
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        if pending:
+            signal.raise_signal(pending[0])
+
+
+def _new_mode(target: Path) -> int:
+    """The permission bits a new file gets (those of the file it replaces, else 0666 - umask)."""
+    try:
+        return target.stat().st_mode & 0o7777
+    except OSError:
+        mask = os.umask(0)
+        os.umask(mask)
+        return 0o666 & ~mask
+
+
+def _stage(target: Path, write) -> Path:
+    """``write(binary file)`` into a hidden temporary file next to ``target``, synced to disk;
+    returns its path (the caller renames it into place or removes it)."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            write(f)
+            f.flush()
+            os.fchmod(f.fileno(), _new_mode(target))
+            os.fsync(f.fileno())
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+    return Path(tmp)
+
+
+def _sync_dir(folder: Path) -> None:
+    with contextlib.suppress(OSError):  # not every file system lets a folder be synced
+        fd = os.open(folder, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
+def _commit(staged: list[tuple[Path, Path]]) -> None:
+    """Rename staged files into place, one after the other with SIGINT/SIGTERM held back."""
+    try:
+        with deferred_signals():
+            for tmp, target in staged:
+                os.replace(tmp, target)
+            for folder in {t.parent for _tmp, t in staged}:
+                _sync_dir(folder)
+    finally:
+        for tmp, _t in staged:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+
+
+def atomic_write(path: str | Path, data: bytes | str) -> Path:
+    """Write ``data`` to ``path`` through a temporary file and a rename (folders are created)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    with path.open("w", newline="") as f:
-        w = csv.writer(f, quoting=csv.QUOTE_NONNUMERIC)
-        w.writerow(["time", *result.names])
-        cols = [result.time] + [result.series[n] for n in result.names]
-        for row in zip(*cols):
-            w.writerow([float(x) for x in row])
+    raw = data.encode() if isinstance(data, str) else data
+    _commit([(_stage(path, lambda f: f.write(raw)), path)])
     return path
+
+
+# ----------------------------------------------------------------- checks before a run
+def check_output_path(path: str | Path, suffixes=RESULT_SUFFIXES, folder: bool = False) -> Path:
+    """Refuse, before anything is computed, an output path that cannot be written.
+
+    A file path needs one of ``suffixes`` and must not be a folder; ``folder=True``: the
+    path is a folder of outputs (``--plot DIR``) and must not be a file.  The folder (or
+    the nearest folder above it that exists) is tried by creating and removing a file in
+    it, which is what counts (permission bits do not tell for root or /proc).  Missing
+    folders are created only when the write comes.  Raises :class:`OutputPathError`.
+    """
+    p = Path(path)
+    if folder:
+        if p.exists() and not p.is_dir():
+            raise OutputPathError(f"{p}: exists and is not a folder")
+        where = p
+    else:
+        if suffixes and p.suffix.lower() not in suffixes:
+            raise OutputPathError(f"{p}: must end in {' or '.join(suffixes)}")
+        if p.is_dir():
+            raise OutputPathError(f"{p}: is a folder")
+        where = p.parent
+    probe = where
+    while not probe.exists():
+        if probe.parent == probe:
+            break
+        probe = probe.parent
+    if not probe.is_dir():
+        raise OutputPathError(f"{p}: {probe} is not a folder")
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=".pse-write-check.", dir=probe)
+        os.close(fd)
+        os.unlink(tmp)
+    except OSError as exc:
+        raise OutputPathError(f"{p}: cannot write in {probe} ({exc.strerror or exc})") from None
+    return p
+
+
+# ----------------------------------------------------------------- CSV
+def _csv_bytes(result: Result) -> bytes:
+    buf = _io.StringIO(newline="")
+    w = csv.writer(buf, quoting=csv.QUOTE_NONNUMERIC)
+    w.writerow(["time", *result.names])
+    cols = [result.time] + [result.series[n] for n in result.names]
+    w.writerows([float(x) for x in row] for row in zip(*cols))
+    return buf.getvalue().encode()
+
+
+def write_csv(result: Result, path: str | Path) -> Path:
+    """The time series as CSV (atomically; no status sidecar: see :class:`ResultWriter`)."""
+    return atomic_write(path, _csv_bytes(result))
 
 
 def read_csv(path: str | Path) -> tuple[list[str], np.ndarray]:
@@ -43,9 +204,8 @@ def read_csv(path: str | Path) -> tuple[list[str], np.ndarray]:
     return header[1:], data
 
 
-def write_npz(result: Result, path: str | Path) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+# ----------------------------------------------------------------- NPZ
+def _npz_arrays(result: Result, run_id: str = "") -> dict:
     d = result.scenario.data["tether"]
     arrays = {"time": result.time, **result.series}
     arrays.update({f"diag.{k}": v for k, v in result.diagnostics.items()})
@@ -58,29 +218,145 @@ def write_npz(result: Result, path: str | Path) -> Path:
                                                  for e in result.events]))
     arrays["status"] = np.array(result.status)
     arrays["message"] = np.array(result.message)
-    np.savez_compressed(path, **arrays)
+    arrays["run_id"] = np.array(run_id)
+    return arrays
+
+
+def _npz_writer(result: Result, run_id: str, compress: bool):
+    arrays = _npz_arrays(result, run_id)
+    save = np.savez_compressed if compress else np.savez
+    return lambda f: save(f, **arrays)
+
+
+def write_npz(result: Result, path: str | Path, run_id: str = "") -> Path:
+    """Series, diagnostics, snapshots and the run's status as NPZ (atomically)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    _commit([(_stage(path, _npz_writer(result, run_id, True)), path)])
     return path
+
+
+# ----------------------------------------------------------------- a run's set of files
+def new_run_id() -> str:
+    """A run id: UTC time and 8 random hex digits (sortable, unique enough)."""
+    return time.strftime("%Y%m%dT%H%M%SZ", time.gmtime()) + "-" + uuid.uuid4().hex[:8]
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with path.open("rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+class ResultWriter:
+    """The result files of one run (``.csv`` with its ``.csv.json`` sidecar, ``.npz``),
+    written as one set, as often as it is called (the run streams snapshots through it).
+
+    Each call stages every file completely (temporary files next to the targets), then
+    renames them into place one after the other with SIGINT/SIGTERM held back, data files
+    first and sidecars last.  All files of a call carry the same ``run_id`` and each
+    sidecar the SHA-256 of every file of the set, so a set that a hard kill (SIGKILL,
+    power loss) split between two renames is recognisable: :func:`read_status` reports
+    ``verified = False`` for a CSV that is not the one its sidecar describes.
+
+    Snapshots with status ``running`` are written uncompressed (cheaper, and replaced
+    soon); the final files are compressed.
+    """
+
+    def __init__(self, paths, run_id: str | None = None):
+        self.paths = [Path(p) for p in paths]
+        for p in self.paths:
+            if p.suffix.lower() not in RESULT_SUFFIXES:
+                raise OutputPathError(f"{p}: output file must end in .csv or .npz")
+        if len({p.resolve() for p in self.paths}) != len(self.paths):
+            raise OutputPathError("the same output file is named twice")
+        self.run_id = run_id or new_run_id()
+        self.writes = 0
+        self.last_status: str | None = None
+
+    def __call__(self, result: Result) -> list[Path]:
+        """Write ``result`` to every path of the set; returns the paths."""
+        final = result.status != "running"
+        with deferred_signals() if final else contextlib.nullcontext():
+            self._write(result, compress=final)
+        self.writes += 1
+        self.last_status = result.status
+        return self.paths
+
+    def _write(self, result: Result, compress: bool) -> None:
+        staged: list[tuple[Path, Path]] = []
+        try:
+            for p in self.paths:
+                p.parent.mkdir(parents=True, exist_ok=True)
+                if p.suffix.lower() == ".csv":
+                    data = _csv_bytes(result)
+                    staged.append((_stage(p, lambda f, d=data: f.write(d)), p))
+                else:
+                    staged.append((_stage(p, _npz_writer(result, self.run_id, compress)), p))
+            files = [{"name": t.name, "sha256": _sha256(tmp)} for tmp, t in staged]
+            info = {"format": SIDECAR_FORMAT, "run_id": self.run_id, "status": result.status,
+                    "message": result.message, "scenario": result.scenario.name,
+                    "rows": int(len(result.time)),
+                    "t_last": float(result.time[-1]) if len(result.time) else None,
+                    "written": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+                    "files": files}
+            text = (json.dumps(info, indent=1) + "\n").encode()
+            for p in self.paths:
+                if p.suffix.lower() == ".csv":
+                    side = sidecar_path(p)
+                    staged.append((_stage(side, lambda f: f.write(text)), side))
+        except BaseException:
+            for tmp, _t in staged:
+                with contextlib.suppress(OSError):
+                    os.unlink(tmp)
+            raise
+        _commit(staged)
+
+
+def sidecar_path(csv_path: str | Path) -> Path:
+    """``FILE.csv.json``: the run status of ``FILE.csv``."""
+    p = Path(csv_path)
+    return p.with_name(p.name + ".json")
+
+
+def read_status(path: str | Path) -> dict:
+    """The run status of a result file: ``status``, ``message``, ``run_id`` and ``verified``.
+
+    NPZ: its own keys (``verified`` True).  CSV: its sidecar; ``verified`` is True when
+    the CSV is the file the sidecar describes (same SHA-256), False when not (the pair was
+    split by a hard kill between two renames, or the CSV was edited) and None without a
+    sidecar (``status`` None then).
+    """
+    p = Path(path)
+    if p.suffix.lower() == ".npz":
+        with np.load(p) as z:
+            get = (lambda k: str(z[k]) if k in z.files else None)
+            return {"status": get("status"), "message": get("message"), "run_id": get("run_id"),
+                    "rows": int(len(z["time"])), "verified": True}
+    side = sidecar_path(p)
+    if not side.is_file():
+        return {"status": None, "message": None, "run_id": None, "rows": None, "verified": None}
+    info = json.loads(side.read_text())
+    sha = _sha256(p) if p.is_file() else None
+    info["verified"] = any(f.get("name") == p.name and f.get("sha256") == sha for f in info.get("files", []))
+    return info
 
 
 def write_result(result: Result, path: str | Path) -> Path:
-    """Write by suffix: .csv or .npz."""
-    suffix = Path(path).suffix.lower()
-    if suffix == ".csv":
-        return write_csv(result, path)
-    if suffix == ".npz":
-        return write_npz(result, path)
-    raise ValueError(f"output file must end in .csv or .npz: {path}")
+    """Write by suffix: .csv (with its status sidecar ``.csv.json``) or .npz."""
+    return ResultWriter([path])(result)[0]
 
 
 def write_rows(rows: list[dict], path: str | Path) -> Path:
-    """A table (one dict per row, the first row's keys as columns) as CSV, strings quoted."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with path.open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]) if rows else [], quoting=csv.QUOTE_NONNUMERIC)
-        w.writeheader()
-        w.writerows(rows)
-    return path
+    """A table (one dict per row, the first row's keys as columns) as CSV, strings quoted
+    (atomically)."""
+    buf = _io.StringIO(newline="")
+    w = csv.DictWriter(buf, fieldnames=list(rows[0]) if rows else [], quoting=csv.QUOTE_NONNUMERIC)
+    w.writeheader()
+    w.writerows(rows)
+    return atomic_write(path, buf.getvalue())
 
 
 def snapshot_nodes(npz, k: int) -> dict[str, np.ndarray]:

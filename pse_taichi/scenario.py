@@ -23,6 +23,21 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 
+# Plausibility limits (README, *Scenarios*; docs/errors.md): values outside them are out of
+# any physical range for this model, or beyond what the numerics can resolve.
+DT_MIN = 1e-6                 # s: shorter steps drown in the rounding of t (1.5e-11 s at 1e5 s)
+MIN_STEPS_PER_ORBIT = 100     # dt <= the orbital period / 100
+R_EARTH = 6.371e6             # m: the whole PSE (radius - length) must lie above the surface
+R_MAX = 9.2e8                 # m: beyond Earth's sphere of influence the Sun dominates
+MASS_SHARE_MAX = 1e-9         # the PSE's total mass <= 1e-9 Earth masses (Earth stays a fixed centre)
+MASS_MIN = 1e-3               # kg: the smallest satellite or climber
+DENSITY_RANGE = (1.0, 1e5)    # kg/m^3: aerogels to beyond osmium
+CLIMBER_SPEED_SHARE = 1.0     # |speed| < this share of the axial wave speed sqrt(E/rho)
+STRAIN_MAX = 0.5              # estimated static strain under the gravity-gradient load
+MAX_OUTPUT_ROWS = 10_000_000  # t_end / output_interval
+M_EARTH = 5.972e24            # kg
+
+
 class ScenarioError(ValueError):
     """A scenario key is unknown, missing, of the wrong type or out of range."""
 
@@ -166,13 +181,7 @@ class Scenario:
         """Load a preset by name (see :func:`list_cases`) or a TOML file."""
         p = Path(name_or_path)
         if p.suffix == ".toml" or p.exists():
-            if not p.is_file():
-                raise ScenarioError(f"scenario file not found: {p}")
-            try:
-                data = tomllib.loads(p.read_text())
-            except tomllib.TOMLDecodeError as exc:
-                raise ScenarioError(f"{p}: not valid TOML: {exc}") from None
-            return cls(data, str(p))
+            return cls(_read_toml(p), str(p))
         name = str(name_or_path)
         text = _preset_text(name)
         return cls(tomllib.loads(text), f"preset {name}")
@@ -278,6 +287,7 @@ class Scenario:
             raise ScenarioError("mesh.min_ratio must be smaller than mesh.max_ratio")
         if d["solver"]["output_interval"] < d["solver"]["dt"] * (1 - 1e-12):
             raise ScenarioError("solver.output_interval must be >= solver.dt")
+        _check_plausible(d)
 
     # ----- derived --------------------------------------------------------
     @property
@@ -318,6 +328,108 @@ class Scenario:
             lines.append("\n[[climber]]")
             lines += [f"{k} = {_toml_value(v)}" for k, v in c.items()]
         return "\n".join(lines) + "\n"
+
+
+def _read_toml(p: Path) -> dict:
+    """The table of a scenario file; ScenarioError for a file that is missing, not a file,
+    unreadable, not UTF-8 text (binary) or not TOML."""
+    if not p.exists():
+        raise ScenarioError(f"scenario file not found: {p}")
+    if not p.is_file():
+        raise ScenarioError(f"{p}: not a file")
+    try:
+        raw = p.read_bytes()
+    except OSError as exc:
+        raise ScenarioError(f"{p}: cannot read ({exc.strerror or exc})") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"{p}: not a UTF-8 text file (byte {exc.start}: {raw[exc.start:exc.start + 1]!r}); "
+                            "a scenario is TOML text") from None
+    if "\x00" in text:
+        raise ScenarioError(f"{p}: contains NUL bytes (a binary file?); a scenario is TOML text")
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{p}: not valid TOML: {exc}") from None
+
+
+def orbital_period(radius: float) -> float:
+    """Period of a circular orbit of ``radius`` m about the Earth, s."""
+    from .core.constants import MU_EARTH
+
+    return 2.0 * math.pi * math.sqrt(radius ** 3 / MU_EARTH)
+
+
+def axial_wave_speed(d: dict) -> float:
+    """sqrt(E / rho) of the tether material, m/s."""
+    return math.sqrt(d["tether"]["youngs_modulus"] / d["tether"]["density"])
+
+
+def _check_plausible(d: dict) -> None:
+    """Values that pass each key's own check but lie outside any physical range of this
+    model, or beyond what its numerics resolve (the limits: module constants, README)."""
+    from .core.constants import MU_EARTH
+
+    t, s, so = d["tether"], d["satellites"], d["solver"]
+    R, L = d["orbit"]["radius"], t["length"]
+    if R - L <= R_EARTH:
+        raise ScenarioError(f"orbit.radius = {R:g} m: the PSE reaches up to tether.length = {L:g} m below its "
+                            f"centre of mass and would lie inside the Earth (radius {R_EARTH:g} m); "
+                            f"orbit.radius must exceed {R_EARTH + L:g} m")
+    if R > R_MAX:
+        raise ScenarioError(f"orbit.radius = {R:g} m: beyond Earth's sphere of influence ({R_MAX:g} m) the "
+                            "Sun's gravity dominates, which this model leaves out")
+    if not DENSITY_RANGE[0] <= t["density"] <= DENSITY_RANGE[1]:
+        raise ScenarioError(f"tether.density = {t['density']:g} kg/m^3: outside the range of solid materials "
+                            f"[{DENSITY_RANGE[0]:g}, {DENSITY_RANGE[1]:g}] kg/m^3")
+    masses = [("satellites.main_mass", s["main_mass"]), ("satellites.sub_mass", s["sub_mass"])]
+    masses += [(f"climber.{i}.mass", c["mass"]) for i, c in enumerate(d["climber"], start=1)]
+    for key, m in masses:
+        if m < MASS_MIN:
+            raise ScenarioError(f"{key} = {m:g} kg: below {MASS_MIN:g} kg, not a satellite or climber")
+    rhoA = t["density"] * t["area"]
+    total = t["count"] * (s["main_mass"] + s["sub_mass"] + rhoA * L) + sum(c["mass"] for c in d["climber"])
+    if total > MASS_SHARE_MAX * M_EARTH:
+        heaviest = max(masses, key=lambda km: km[1])
+        raise ScenarioError(f"{heaviest[0]} = {heaviest[1]:g} kg: the PSE would weigh {total:.3g} kg, more than "
+                            f"{MASS_SHARE_MAX:g} Earth masses ({MASS_SHARE_MAX * M_EARTH:.3g} kg); the model "
+                            "takes the Earth as a fixed centre")
+    # the gravity-gradient load at most: 3 Omega^2 L times all that hangs on one tether
+    w2 = MU_EARTH / R ** 3
+    hang = max([s["sub_mass"] + rhoA * L + sum(c["mass"] for c in d["climber"] if c["tether"] == j + 1)
+                for j in range(t["count"])])
+    strain = 3.0 * w2 * L * hang / (t["youngs_modulus"] * t["area"])
+    if strain > STRAIN_MAX:
+        raise ScenarioError(f"tether.youngs_modulus = {t['youngs_modulus']:g} Pa, tether.area = {t['area']:g} m^2: "
+                            f"EA = {t['youngs_modulus'] * t['area']:.3g} N would stretch the tether by about "
+                            f"{strain:.3g} (strain) under the gravity-gradient load of {3 * w2 * L * hang:.3g} N; "
+                            f"at most {STRAIN_MAX:g} is physical")
+    c_ax = axial_wave_speed(d)
+    for i, c in enumerate(d["climber"], start=1):
+        if abs(c["speed"]) >= CLIMBER_SPEED_SHARE * c_ax:
+            raise ScenarioError(f"climber.{i}.speed = {c['speed']:g} m/s: must stay below the tether's axial wave "
+                                f"speed sqrt(E/rho) = {c_ax:.4g} m/s")
+    period = orbital_period(R)
+    if not DT_MIN <= so["dt"] <= period / MIN_STEPS_PER_ORBIT:
+        raise ScenarioError(f"solver.dt = {so['dt']:g} s: must lie in [{DT_MIN:g}, {period / MIN_STEPS_PER_ORBIT:.4g}] s "
+                            f"(at least {MIN_STEPS_PER_ORBIT} steps per orbit of {period:.6g} s)")
+    rows = so["t_end"] / so["output_interval"]
+    if rows > MAX_OUTPUT_ROWS:
+        raise ScenarioError(f"solver.t_end / solver.output_interval = {rows:.3g} output rows: at most "
+                            f"{MAX_OUTPUT_ROWS:g}")
+    if t["count"] > 1:
+        cd = d["contact"]["distance"]
+        cd = 2.0 * math.sqrt(t["area"] / math.pi) if cd is None else cd
+        for k in ("spacing_top", "spacing_bottom"):
+            if t[k] <= cd:
+                raise ScenarioError(f"tether.{k} = {t[k]:g} m: adjacent tethers would touch at t = 0 (the contact "
+                                    f"distance, {'contact.distance' if d['contact']['distance'] is not None else 'the sum of the tether radii'}, is {cd:.3g} m)")
+    from .core.equilibrium import check_size, scenario_nodes
+
+    msg = check_size(scenario_nodes(d))
+    if msg:
+        raise ScenarioError(f"tether.elements = {t['elements']}: {msg}")
 
 
 def _check_no_overtaking(j: int, cl: list) -> None:

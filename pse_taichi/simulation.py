@@ -21,6 +21,7 @@ most ``tolerance * L`` (L the longest tether; 1e-11 * 1000 km = 10 micrometres).
 """
 from __future__ import annotations
 
+import itertools
 import math
 import time as _time
 import warnings
@@ -34,14 +35,14 @@ from .core import observables as obs
 from .core.assembly import NewtonSystem
 from .core.drives import ScheduleDrive
 from .core.constants import MU_EARTH
-from .core.equilibrium import relative_equilibrium
+from .core.equilibrium import EquilibriumError, relative_equilibrium
 from .core.integrators import implicit_form, predictor, pseudo_acceleration, tangent_scales
 from .core.contact_kernel import ContactEvaluator
 from .core.kernels import ElementEvaluator
 from .core import remesh
 from .core.mesh import MeshError, SupportConstraints, build_mesh
 from .core.remesh import RemeshRule
-from .scenario import Scenario, ScenarioError
+from .scenario import DT_MIN, MIN_STEPS_PER_ORBIT, Scenario, ScenarioError
 
 
 class NewtonFailure(RuntimeError):
@@ -140,8 +141,11 @@ class Simulation:
             mine = sorted((c for c in self.climbers if c.tether == j), key=lambda c: c.start)
             self._climber_pairs += [(a.index, b.index) for a, b in zip(mine, mine[1:])]
         self._rebuild()
-        q, omega = relative_equilibrium(self.mesh, self.support, self.ev, d["orbit"]["radius"], mu,
-                                        d["tether"]["spacing_top"], d["tether"]["spacing_bottom"])
+        try:
+            q, omega = relative_equilibrium(self.mesh, self.support, self.ev, d["orbit"]["radius"], mu,
+                                            d["tether"]["spacing_top"], d["tether"]["spacing_bottom"])
+        except EquilibriumError as exc:
+            raise ScenarioError(f"no initial equilibrium for these parameters: {exc}") from None
         self.omega0 = omega
         ecc = d["orbit"]["eccentricity"]
         rate = omega * math.sqrt(1.0 + ecc)  # perigee: rigid rotation at the orbital rate there
@@ -325,7 +329,7 @@ class Simulation:
         The state is unchanged unless the step succeeds.
         """
         t1 = self.t + h
-        mult = self.mult * (h / self.h_prev) ** 2
+        mult = self._mult_guess(h)
         form = implicit_form(self.integrator, h, self.h_prev, self.depth, self.q, self.v, self.acc, self.acc_b,
                              self.q_prev, self.v_prev)
         dq = predictor(self.integrator, h, self.h_prev, self.q, self.v, self.acc, self.acc_b, self.acc_b_prev,
@@ -350,6 +354,16 @@ class Simulation:
         self.stats["steps"] += 1
         self.stats["newton_iterations"] += its
         return its
+
+    def _mult_guess(self, h: float) -> np.ndarray:
+        """The last step's h^2 lambda scaled to a step of h: Newton's first guess of the
+        multipliers.  After a step far shorter than h (a restart at dt / RAMP with an
+        absurd dt, later corrected), h_prev^2 lambda has underflowed and (h / h_prev)^2
+        would overflow: the guess is then zero, which Newton corrects."""
+        r = h / self.h_prev
+        if not r < 1e150:
+            return np.zeros_like(self.mult)
+        return self.mult * r ** 2
 
     def _solve(self, t1, h, form, dq, mult):
         """Newton for the implicit equations of a step ending at t1, from the predictor
@@ -474,12 +488,25 @@ class Simulation:
         :class:`SimulationStopped` is raised and the state is that of the last good step.
         The contact check after a step is made by the next step's first kernel launch (no
         launch of its own), or at the end; a contact found there stops the run at the
-        checked step, as if checked at once.
+        checked step, as if checked at once.  An internal step ``dt`` outside
+        [DT_MIN, dt_max] or a target that is not finite is refused the same way, before
+        any step (state unchanged; a corrected ``dt`` goes on from there); dt_max is the
+        orbital period / MIN_STEPS_PER_ORBIT.
         """
+        self._check_clock(t_target)
         try:
             return self._advance(t_target) and not self._flush_contact()
         except _ContactStop:
             return False
+
+    def _check_clock(self, t_target: float) -> None:
+        dt, dt_max = self.dt, 2.0 * math.pi / self.omega0 / MIN_STEPS_PER_ORBIT
+        if not (isinstance(dt, (int, float)) and DT_MIN <= dt <= dt_max):
+            raise SimulationStopped(f"the internal step dt = {dt!r} s is outside [{DT_MIN:g}, {dt_max:.4g}] s "
+                                    f"(the orbital period / {MIN_STEPS_PER_ORBIT}); state unchanged at "
+                                    f"t = {self.t:.6g} s")
+        if not math.isfinite(t_target):
+            raise SimulationStopped(f"advance: target time {t_target!r} s is not finite")
 
     def _advance(self, t_target: float) -> bool:
         eps_t = 1e-9 * self.dt
@@ -733,10 +760,19 @@ def energy_imbalance(diagnostics: dict) -> float:
 
 
 def simulate(scenario: Scenario, t_end: float | None = None, output_interval: float | None = None,
-             callback=None, prepare=None) -> Result:
+             callback=None, prepare=None, sink=None, sink_interval: float = 5.0) -> Result:
     """Run a scenario from its initial equilibrium; ``prepare(sim)`` is called once before
     the first output (e.g. :meth:`Simulation.nudge_climber`), ``callback(sim)`` at each
-    output."""
+    output.
+
+    ``sink(result)`` (e.g. an :class:`pse_taichi.io.ResultWriter`) receives the rows so far
+    as a :class:`Result` with status ``running`` every ``sink_interval`` wall seconds (or
+    ten times as long as its last call took, whichever is longer, so that streaming costs
+    at most ~10 % of the run), and the final result once.  When the run is broken off by
+    an exception (KeyboardInterrupt, a SIGTERM handler's exception, an error) the sink
+    receives the rows simulated with status ``interrupted`` (KeyboardInterrupt and its
+    subclasses) or ``failed`` (anything else) and the exception propagates.
+    """
     wall0 = _time.perf_counter()
     sim = Simulation(scenario)
     if prepare is not None:
@@ -751,48 +787,76 @@ def simulate(scenario: Scenario, t_end: float | None = None, output_interval: fl
     names = sim.output_names()
     rows, diag, snaps, times = [], [], [], []
     setup_wall = _time.perf_counter() - wall0
+    next_sink = [wall0 + sink_interval]
 
     def record():
-        times.append(sim.t)
         o = sim.outputs()
-        rows.append([o[n] for n in names])
-        diag.append(sim.diagnostics())
-        snaps.append(sim.snapshot())
+        row, dg, sn = [o[n] for n in names], sim.diagnostics(), sim.snapshot()
+        times.append(sim.t)          # the four lists grow together (see assemble)
+        rows.append(row)
+        diag.append(dg)
+        snaps.append(sn)
         if callback is not None:
             callback(sim)
+        if sink is not None and _time.perf_counter() >= next_sink[0]:
+            w0 = _time.perf_counter()
+            sink(assemble("running", f"running: t = {sim.t:g} s of {t_end:g} s"))
+            w1 = _time.perf_counter()
+            next_sink[0] = w1 + max(sink_interval, 10.0 * (w1 - w0))
 
-    record()
-    n_out = int(math.floor(t_end / dto + 1e-9))
-    targets = [dto * (k + 1) for k in range(n_out)]
-    if not targets or t_end - targets[-1] > 1e-9 * dto:
-        targets.append(t_end)
+    def assemble(status, message):
+        return _result(scenario, sim, names, times, rows, diag, snaps, status, message, wall0, setup_wall)
+
     status, message = "completed", f"reached t = {t_end:g} s"
-    for tt in targets:
-        try:
-            going = sim.advance(tt)
-        except SimulationStopped as exc:
-            status, message = "failed", str(exc)
-            record()
-            break
+    try:
         record()
-        if not going:
-            ev = sim.contact_event
-            status, message = "contact", f"stopped at the first contact: {ev}"
-            break
+        n_out = int(math.floor(t_end / dto + 1e-9))
+        targets = (dto * (k + 1) for k in range(n_out))
+        last = dto * n_out
+        for tt in itertools.chain(targets, [t_end] if n_out == 0 or t_end - last > 1e-9 * dto else []):
+            try:
+                going = sim.advance(tt)
+            except SimulationStopped as exc:
+                status, message = "failed", str(exc)
+                record()
+                break
+            record()
+            if not going:
+                ev = sim.contact_event
+                status, message = "contact", f"stopped at the first contact: {ev}"
+                break
+    except BaseException as exc:
+        if sink is not None and times:
+            broke = "interrupted" if isinstance(exc, KeyboardInterrupt) else "failed"
+            why = str(exc) or type(exc).__name__
+            sink(assemble(broke, f"{broke} at t = {times[-1]:g} s of {t_end:g} s ({why})"))
+        raise
+    result = assemble(status, message)
+    share = result.stats["energy_imbalance"]
+    if share > ENERGY_BALANCE_WARNING and scenario.data["tether"]["damping"] == 0.0:
+        warnings.warn(f"{scenario.name}: the energy balance is off by {share:.1%} of the energy change "
+                      f"(E - E0 against the climber work and the remeshing): {sim.integrator} at dt = {sim.dt:g} s "
+                      "does not resolve this run; compare with a smaller step", RuntimeWarning, stacklevel=2)
+    if sink is not None:
+        sink(result)
+    return result
+
+
+def _result(scenario, sim, names, times, rows, diag, snaps, status, message, wall0, setup_wall) -> Result:
+    """A Result of the output rows recorded so far (the first n of each list: an
+    interruption may have left one list a row longer than the others)."""
+    n = min(len(times), len(rows), len(diag), len(snaps))
+    times, rows, diag, snaps = times[:n], rows[:n], diag[:n], snaps[:n]
     wall = _time.perf_counter() - wall0
     stats = dict(sim.stats, wall_time=wall, setup_time=setup_wall, omega0=sim.omega0, mu=sim.mu,
-                 simulated_time=sim.t)
-    arr = np.array(rows, dtype=float)
-    series = {n: arr[:, i] for i, n in enumerate(names)}
+                 simulated_time=times[-1] if n else 0.0)
+    arr = np.array(rows, dtype=float).reshape(n, len(names))
+    series = {nm: arr[:, i] for i, nm in enumerate(names)}
     diagnostics = {k: np.array([dd[k] for dd in diag]) for k in diag[0]}
     offsets = np.concatenate([[0], np.cumsum([s["node_p"].shape[0] for s in snaps])])
     snapshots = {"snap_time": np.array(times), "snap_offsets": offsets}
     for k in snaps[0]:
         snapshots[k] = np.concatenate([s[k] for s in snaps])
-    stats["energy_imbalance"] = share = energy_imbalance(diagnostics)
-    if share > ENERGY_BALANCE_WARNING and scenario.data["tether"]["damping"] == 0.0:
-        warnings.warn(f"{scenario.name}: the energy balance is off by {share:.1%} of the energy change "
-                      f"(E - E0 against the climber work and the remeshing): {sim.integrator} at dt = {sim.dt:g} s "
-                      "does not resolve this run; compare with a smaller step", RuntimeWarning, stacklevel=2)
-    return Result(scenario, names, np.array(times), series, diagnostics, snapshots, sim.events,
+    stats["energy_imbalance"] = energy_imbalance(diagnostics)
+    return Result(scenario, names, np.array(times), series, diagnostics, snapshots, list(sim.events),
                   status, message, stats)

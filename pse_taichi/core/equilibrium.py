@@ -13,6 +13,9 @@ makes the system square and regular; nu = 0 at the solution since t^T (forces) =
 """
 from __future__ import annotations
 
+import logging
+import os
+
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
@@ -20,8 +23,71 @@ import scipy.sparse.linalg as spla
 from .mesh import Mesh, SupportConstraints
 
 
+_log = logging.getLogger(__name__)
+
+
 class EquilibriumError(RuntimeError):
-    pass
+    """No relative equilibrium (or not the one with the tethers side by side) was found."""
+
+
+# The solve's memory and time grow faster than the node count N (the centre-of-mass rows
+# and the Omega/nu columns are dense, so the sparse LU fills in).  Measured peak memory
+# above the process's own (benchmarks/equilibrium_size.py, case C with one climber per
+# tether, remeshing on, this 2-core machine): N = 1002: 78 MB, 2002: 225 MB,
+# 4002: 661 MB, 8002: 1.9 GB; fitted MEMORY_COEF * N^MEMORY_EXP bytes.
+MEMORY_COEF, MEMORY_EXP = 2.2e2, 1.55
+TIME_COEF, TIME_EXP = 2.6e-8, 2.5        # s, fitted the same way (1.6 s, 15 s at N = 2002, 4002)
+MEMORY_LIMIT = 4 * 2 ** 30               # bytes: larger solves are refused
+PROGRESS_NODES = 2000                    # above this many nodes the solve reports each iteration
+
+
+def memory_estimate(n_nodes: int) -> float:
+    """Peak memory of :func:`relative_equilibrium` for a mesh of ``n_nodes`` nodes, bytes."""
+    return MEMORY_COEF * float(n_nodes) ** MEMORY_EXP
+
+
+def time_estimate(n_nodes: int) -> float:
+    """Wall time of :func:`relative_equilibrium` on the measuring machine, s."""
+    return TIME_COEF * float(n_nodes) ** TIME_EXP
+
+
+def _available_memory() -> float:
+    """MemAvailable of /proc/meminfo, bytes (inf where there is none)."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return float(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return float("inf")
+
+
+def scenario_nodes(data: dict) -> int:
+    """Nodes of the mesh a scenario's data builds: elements + 1 per tether, one per climber."""
+    t = data["tether"]
+    el = t["elements"] if isinstance(t["elements"], list) else [t["elements"]] * t["count"]
+    return sum(n + 1 for n in el) + len(data["climber"])
+
+
+def check_size(n_nodes: int) -> str | None:
+    """Why the equilibrium of a mesh of ``n_nodes`` nodes is refused (None: it is not):
+    its estimated memory exceeds MEMORY_LIMIT or the memory available now."""
+    need = memory_estimate(n_nodes)
+    limit = min(MEMORY_LIMIT, 0.8 * _available_memory())
+    if need <= limit:
+        return None
+    return (f"{n_nodes} nodes: the initial equilibrium would need about {need / 2 ** 30:.3g} GiB and "
+            f"{time_estimate(n_nodes) / 60:.2g} min; the limit is {limit / 2 ** 30:.3g} GiB "
+            f"(the lesser of {MEMORY_LIMIT / 2 ** 30:g} GiB and 80 % of the memory available)")
+
+
+def size_note(n_nodes: int) -> str | None:
+    """One line on the equilibrium's expected cost, for meshes above PROGRESS_NODES."""
+    if n_nodes <= PROGRESS_NODES:
+        return None
+    return (f"{n_nodes} nodes: the initial equilibrium needs about {memory_estimate(n_nodes) / 2 ** 20:.0f} MB "
+            f"and {time_estimate(n_nodes):.0f} s on 2 cores")
 
 
 def _initial_guess(mesh: Mesh, radius: float, mu: float, spacing_top: float, spacing_bottom: float):
@@ -128,8 +194,28 @@ def relative_equilibrium(mesh: Mesh, support: SupportConstraints, ev, radius: fl
         lam = lam + du[nX:nX + n3]
         omega += du[iO]
         nu += du[inu]
+        if N > PROGRESS_NODES:
+            _log.info("equilibrium: Newton iteration %d, largest update %.3g m", it + 1, np.max(np.abs(du[:nX])))
         if np.max(np.abs(du[:nX])) < 1e-7 and it > 0:
             q[:, :3] = X
+            _check_side_by_side(mesh, X)
             return q, omega
     raise EquilibriumError(f"no relative equilibrium found in {max_iter} Newton iterations "
                            f"(last update {np.max(np.abs(du[:nX])):.3g} m)")
+
+
+def _check_side_by_side(mesh: Mesh, X: np.ndarray) -> None:
+    """The equilibrium sought has adjacent tethers side by side: their end satellites apart
+    along track (Y), as in the initial guess.  A light main satellite lets Newton find
+    another one, with the rigid support turned radial (satellites one above the other),
+    from which the tethers touch at once."""
+    for j in range(mesh.n_tethers - 1):
+        a, b = mesh.tether_nodes(j), mesh.tether_nodes(j + 1)
+        for end, name in ((0, "main satellites"), (-1, "sub-satellites")):
+            d = X[b[end]] - X[a[end]]
+            if not d[1] > abs(d[0]):
+                raise EquilibriumError(
+                    f"the only equilibrium found has the {name} of tethers {j + 1} and {j + 2} "
+                    f"{abs(d[0]):.4g} m apart radially and {d[1]:.4g} m along track: the support is turned "
+                    f"radial, not across the orbit (the main satellites are too light for what hangs below them)")
+
