@@ -132,7 +132,7 @@ class Stepper:
         try:
             st = self.state
             t1 = st.t + h
-            mult = st.mult * (h / st.h_prev) ** 2
+            mult = _mult_guess(st.mult, h, st.h_prev)
             form = implicit_form(self.integrator, h, st.h_prev, st.depth, st.q, st.v, st.acc, st.acc_b,
                                  st.q_prev, st.v_prev)
             dq = predictor(self.integrator, h, st.h_prev, st.q, st.v, st.acc, st.acc_b, st.acc_b_prev, form[2])
@@ -364,3 +364,14 @@ class Stepper:
         finally:
             if tm is not None:
                 tm.exit("velocity_jump")
+
+
+def _mult_guess(mult: np.ndarray, h: float, h_prev: float) -> np.ndarray:
+    """The last step's h^2 lambda scaled to a step of h: Newton's first guess of the
+    multipliers.  After a step far shorter than h (a restart at dt / RAMP with an absurd
+    dt, later corrected), h_prev^2 lambda has underflowed and (h / h_prev)^2 would
+    overflow: the guess is then zero, which Newton corrects."""
+    r = h / h_prev
+    if not r < 1e150:
+        return np.zeros_like(mult)
+    return mult * r ** 2
