@@ -12,89 +12,123 @@ Headless: every figure is a :class:`matplotlib.figure.Figure` rendered by the Ag
 Conventions (SPEC 3): angles are stored in rad and shown in deg; the orbital frame has
 its origin at the PSE centre of mass, X_o along-track, Z_o radial outward; line i of
 tether j joins the i-th and (i+1)-th mass point counted from the main satellite.
+
+Reading rules shared by all figures of one call:
+- one time unit for the whole set, chosen from the run's length (:func:`time_unit`);
+- every scale factor sits in the axis label ("energy (MJ)", "drift (10^-12)"); tick
+  labels are plain numbers, never an offset or a "1e7" above the axis;
+- a planar run (every |beta| below :data:`PLANAR_BETA` rad) gets no beta figure: one
+  line of text on the alpha figure says so and gives the largest |beta|;
+- a compare run is paired by meaning, not by index (:func:`pair_lines`): tether j with
+  tether j (every tether with tether 1 of a single-tether run), and libration line with
+  the line of that tether that joins the same kind of end points.
+
+Output names (SPEC 5) are read by one function, :func:`parse_output_name`.
 """
 from __future__ import annotations
 
 import math
 import re
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.cm import ScalarMappable
-from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
+from matplotlib.ticker import MaxNLocator
 
 from .core.observables import orbital_frame
 
-__all__ = ["plot_result", "plot_compare_alpha", "plot_geometry", "plot_ensemble"]
+__all__ = ["plot_result", "figures", "plot_compare_alpha", "plot_geometry", "plot_ensemble",
+           "parse_output_name", "line_ends", "pair_lines", "time_unit", "PLANAR_BETA"]
 
-DPI = 120
-_LINE_RE = re.compile(r"^tether\[(\d+)\]\.(alpha|beta)\[(\d+)\]$")
+DPI = 100
+PLANAR_BETA = 1e-9          # rad: below this on every line a run counts as planar
 _COLORS = ["C0", "C1", "C2", "C3", "C4", "C5", "C6", "C7", "C8", "C9"]
 
 
-# ----- small helpers --------------------------------------------------------
-def _new_figure(nrows: int = 1, ncols: int = 1, width: float = 9.0, height_per_row: float = 3.0,
-                sharex: bool = True):
-    fig = Figure(figsize=(width, max(3.2, 0.9 + height_per_row * nrows)), layout="constrained")
-    FigureCanvasAgg(fig)
-    axes = fig.subplots(nrows, ncols, sharex=sharex, squeeze=False)
-    return fig, axes
+# ----- output names (SPEC 5) --------------------------------------------------------
+class OutputName(NamedTuple):
+    """A parsed output name: quantity, 1-based tether (or adjacent pair) and index."""
+    quantity: str            # alpha, beta, climber_position, tension_top, tension_bottom,
+                             # separation, separation_min, contact
+    tether: int | None = None
+    index: int | None = None
 
 
-def _save(fig: Figure, path: Path) -> Path:
-    fig.savefig(path, dpi=DPI)
-    fig.clear()
-    return path
+_NAME_PATTERNS = [
+    (re.compile(r"^tether\[(\d+)\]\.(alpha|beta)\[(\d+)\]$"), lambda m: OutputName(m[2], int(m[1]), int(m[3]))),
+    (re.compile(r"^tether\[(\d+)\]\.climber\[(\d+)\]\.position$"),
+     lambda m: OutputName("climber_position", int(m[1]), int(m[2]))),
+    (re.compile(r"^tether\[(\d+)\]\.(tension_top|tension_bottom)$"), lambda m: OutputName(m[2], int(m[1]))),
+    (re.compile(r"^separation\[(\d+)\]$"), lambda m: OutputName("separation", int(m[1]))),
+    (re.compile(r"^(separation_min|contact)$"), lambda m: OutputName(m[1])),
+]
 
 
-def _time_scale(*results) -> tuple[float, str]:
-    """Seconds per displayed unit and its label: hours for runs longer than 2 h."""
-    return _time_unit(max((float(np.max(r.time)) for r in results if r is not None and len(r.time)), default=0.0))
-
-
-def _time_unit(t_max: float) -> tuple[float, str]:
-    return (3600.0, "h") if t_max > 7200.0 else (1.0, "s")
-
-
-def _clip(result, compare):
-    """Time and a series getter of ``compare`` restricted to the time range of ``result``."""
-    t_end = float(result.time[-1]) if len(result.time) else 0.0
-    keep = compare.time <= t_end + 1e-9 * max(1.0, abs(t_end))
-    return compare.time[keep], (lambda name: compare.series[name][keep])
-
-
-def _status_text(result) -> str:
-    st = getattr(result, "status", "?")
-    if st == "completed":
-        return "completed"
-    t_last = float(result.time[-1]) if len(result.time) else float("nan")
-    return f"{st} at t = {t_last:.1f} s"
-
-
-def _title(result, what: str, compare=None, compare_label: str | None = None) -> str:
-    name = result.scenario.name
-    s = f"{what} — case {name} ({_status_text(result)})"
-    if compare is not None:
-        s += f"\nsolid: {name}, dashed: {compare_label or compare.scenario.name}"
-    return s
-
-
-def _style(n: int) -> dict:
-    """Markers for very short series, so that a single output row is still visible."""
-    return {"marker": "o", "markersize": 4} if n <= 3 else {}
+def parse_output_name(name: str) -> OutputName | None:
+    """``tether[2].alpha[3]`` -> OutputName('alpha', 2, 3); None for a name outside SPEC 5."""
+    for rx, make in _NAME_PATTERNS:
+        m = rx.match(name)
+        if m:
+            return make(m)
+    return None
 
 
 def _libration_lines(result, kind: str) -> dict[int, list[int]]:
     """{tether: [line indices]} for the alpha or beta outputs of a result."""
     out: dict[int, list[int]] = {}
     for name in result.names:
-        m = _LINE_RE.match(name)
-        if m and m.group(2) == kind:
-            out.setdefault(int(m.group(1)), []).append(int(m.group(3)))
+        p = parse_output_name(name)
+        if p is not None and p.quantity == kind:
+            out.setdefault(p.tether, []).append(p.index)
     return {j: sorted(v) for j, v in sorted(out.items())}
+
+
+# ----- what a libration line joins, and the pairing of two runs' lines ---------------
+_END_TEXT = {"main": "main sat.", "climber": "climber", "sub": "sub-sat."}
+
+
+def line_ends(i: int, n_lines: int) -> tuple[str, str]:
+    """Kinds of the two end points of line i (1-based) of a tether with n_lines lines.
+
+    Lines are counted from the main satellite (SPEC 3): line 1 starts at the main
+    satellite, line n_lines ends at the sub-satellite, every other end is a climber.
+    """
+    if not 1 <= i <= n_lines:
+        raise ValueError(f"line {i} of a tether with {n_lines} lines")
+    return ("main" if i == 1 else "climber"), ("sub" if i == n_lines else "climber")
+
+
+def _line_text(i: int, n_lines: int) -> str:
+    a, b = line_ends(i, n_lines)
+    return f"{_END_TEXT[a]}–{_END_TEXT[b]}"
+
+
+def _line_key(i: int, n_lines: int) -> tuple:
+    """Lines of two runs are the same line when their keys are equal.
+
+    The end-point kinds, and for the climber-climber lines between them their place
+    and their number, so that those pair only between tethers with as many climbers.
+    """
+    ends = line_ends(i, n_lines)
+    return ends + ((i, n_lines) if ends == ("climber", "climber") else ())
+
+
+def pair_lines(lines: list[int], other: list[int]) -> dict[int, int | None]:
+    """{line of this tether: the line of the other tether joining the same kind of ends}.
+
+    Rule: the top line (main satellite - first climber) pairs with the top line, the
+    bottom line (last climber - sub-satellite) with the bottom line, a line from main
+    satellite to sub-satellite (no climber) with its like; a middle line (climber -
+    climber) pairs only with the same middle line of a tether with as many climbers,
+    otherwise it stays unpaired (None).  Example: case L (3 lines) against J (2 lines):
+    {1: 1, 2: None, 3: 2}.
+    """
+    n, m = len(lines), len(other)
+    theirs = {_line_key(k + 1, m): line for k, line in enumerate(sorted(other))}
+    return {line: theirs.get(_line_key(k + 1, n)) for k, line in enumerate(sorted(lines))}
 
 
 def _n_tethers(result) -> int:
@@ -111,79 +145,218 @@ def _compare_tether(result, compare, j: int) -> int | None:
     return j if j <= nc else None
 
 
-def _finish_time_axis(ax, unit: str) -> None:
-    ax.set_xlabel(f"time ({unit})")
+# ----- time unit and scale factors ---------------------------------------------------
+def time_unit(span: float) -> tuple[float, str]:
+    """Seconds per displayed unit and its name, from a run's length in s.
+
+    Up to 15 min: s; up to 3 h: min; longer: h.
+    """
+    if not math.isfinite(span) or span <= 900.0:
+        return 1.0, "s"
+    if span <= 3 * 3600.0:
+        return 60.0, "min"
+    return 3600.0, "h"
 
 
-def _no_offset(ax) -> None:
-    try:
-        ax.ticklabel_format(axis="y", useOffset=False)
-    except AttributeError:  # log axes
-        pass
+def _span(*results) -> float:
+    return max((float(np.max(r.time)) for r in results if r is not None and len(r.time)), default=0.0)
 
 
-def _small_range(ax, values_list, floor: float, unit: str) -> None:
-    """Keep an axis readable when all curves are ~0: fixed symmetric range and a note."""
-    vals = np.concatenate([np.abs(np.asarray(v, float)).ravel() for v in values_list]) if values_list else np.zeros(0)
-    vals = vals[np.isfinite(vals)]
-    vmax = float(vals.max()) if vals.size else 0.0
-    if vmax < floor:
-        ax.set_ylim(-floor, floor)
-        ax.text(0.01, 0.97, f"max |value| = {vmax:.2g} {unit} (planar motion)", transform=ax.transAxes,
-                va="top", ha="left", fontsize=8, color="0.35")
+_SI = {-9: "n", -6: "µ", -3: "m", 0: "", 3: "k", 6: "M", 9: "G", 12: "T"}
 
 
-# ----- libration angles -------------------------------------------------------
-def _plot_libration(result, kind: str, path: Path, compare=None, label=None, compare_label=None) -> Path:
+def _scale(values, unit: str) -> tuple[float, str]:
+    """A factor to divide ``values`` by and the unit text for the label: 'MJ', '10$^{-12}$'.
+
+    SI units get a prefix (up to 4 digits before the point are kept: 1773 N, not
+    1.77 kN); degrees and pure numbers outside 0.01 .. 10^4 get a power of ten.
+    """
+    v = np.abs(np.asarray(values, float)).ravel()
+    v = v[np.isfinite(v)]
+    vmax = float(v.max()) if v.size else 0.0
+    if vmax == 0.0:
+        return 1.0, unit
+    e = math.floor(math.log10(vmax))
+    k3 = 3 * (e // 3)
+    if e > 0 and e % 3 == 0:
+        k3 -= 3
+    if unit in ("N", "J", "m") and k3 in _SI:
+        return 10.0 ** k3, _SI[k3] + unit
+    if -2 <= e < 4:
+        return 1.0, unit
+    power = rf"$10^{{{k3}}}$"
+    return 10.0 ** k3, (f"{power} {unit}" if unit else power)
+
+
+def _label(what: str, unit: str) -> str:
+    return f"{what} ({unit})" if unit else what
+
+
+def _plain(ax) -> None:
+    """Tick labels as plain numbers: no offset and no scientific multiplier on linear axes."""
+    for axis in ("x", "y"):
+        if getattr(ax, f"get_{axis}scale")() == "linear":
+            ax.ticklabel_format(axis=axis, style="plain", useOffset=False)
+
+
+# ----- figure frame: fixed margins, no layout engine ----------------------------------
+def _new_figure(nrows: int = 1, ncols: int = 1, width: float = 9.0, axes_h: float = 2.3,
+                title_lines: int = 1, note: bool = False, sharex: bool = True, left: float = 0.85,
+                wgap: float = 0.9):
+    """A figure with fixed margins in inches (a layout engine costs more than the drawing)."""
+    top = 0.45 + 0.2 * title_lines
+    bottom = 0.55 + (0.3 if note else 0.0)
+    gap = 0.5
+    height = top + bottom + nrows * axes_h + (nrows - 1) * gap
+    right = 0.2
+    axes_w = (width - left - right - (ncols - 1) * wgap) / ncols
+    fig = Figure(figsize=(width, height), dpi=DPI)
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(nrows, ncols, sharex=sharex, squeeze=False, gridspec_kw=dict(
+        left=left / width, right=1 - right / width, top=1 - top / height, bottom=bottom / height,
+        hspace=gap / axes_h, wspace=wgap / axes_w))
+    return fig, axes
+
+
+def _suptitle(fig: Figure, text: str) -> None:
+    fig.suptitle(text, fontsize=11, y=1 - 0.1 / fig.get_figheight(), va="top")
+
+
+def _note(fig: Figure, text: str) -> None:
+    """One line of text at the bottom of a figure (made with ``note=True``)."""
+    fig.text(0.01, 0.08 / fig.get_figheight(), text, fontsize=9, color="0.25", va="bottom", ha="left")
+
+
+def _save(fig: Figure, path: Path) -> Path:
+    fig.savefig(path, dpi=DPI)
+    return path
+
+
+def _status_text(result) -> str:
+    st = getattr(result, "status", "?")
+    if st == "completed":
+        return "completed"
+    t_last = float(result.time[-1]) if len(result.time) else float("nan")
+    return f"{st} at t = {t_last:.1f} s"
+
+
+def _title(result, what: str, compare=None, compare_label: str | None = None, extra: str = "") -> str:
+    name = result.scenario.name
+    s = f"{what} — case {name} ({_status_text(result)})"
+    if compare is not None:
+        s += f"\nsolid: {name}, dashed: {compare_label or compare.scenario.name}{extra}"
+    return s
+
+
+def _style(n: int) -> dict:
+    """Markers for very short series, so that a single output row is still visible."""
+    return {"marker": "o", "markersize": 4} if n <= 3 else {}
+
+
+def _clip(result, compare):
+    """Time and a series getter of ``compare`` restricted to the time range of ``result``."""
+    t_end = float(result.time[-1]) if len(result.time) else 0.0
+    keep = compare.time <= t_end + 1e-9 * max(1.0, abs(t_end))
+    return compare.time[keep], (lambda name: compare.series[name][keep])
+
+
+def _axes_title(ax, text: str) -> None:
+    # a fixed y: matplotlib would otherwise measure every tick label to place the title
+    ax.set_title(text, fontsize=10, loc="left", y=1.0, pad=5)
+
+
+def _finish(ax) -> None:
+    ax.grid(True, alpha=0.3)
+    _plain(ax)
+
+
+def _legend(ax, **kw) -> None:
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=8, **{"loc": "upper left", **kw})
+
+
+# ----- libration angles -----------------------------------------------------------------
+def _max_abs(result, kind: str) -> float:
+    vals = [np.max(np.abs(result.series[f"tether[{j}].{kind}[{i}]"]), initial=0.0)
+            for j, lines in _libration_lines(result, kind).items() for i in lines]
+    return float(max(vals, default=0.0))
+
+
+def _is_planar(result, compare=None) -> bool:
+    """Every |beta| of the run (and of the compare run) below PLANAR_BETA rad."""
+    return all(_max_abs(r, "beta") < PLANAR_BETA for r in (result, compare) if r is not None)
+
+
+_PAIRING_TEXT = "; lines paired by their end points (top with top, bottom with bottom)"
+
+
+def _fig_libration(result, kind: str, scale: float, unit: str, compare=None, label=None,
+                   compare_label=None, note: str | None = None) -> Figure:
+    """One panel per tether: its lines solid, the paired lines of ``compare`` dashed in the
+    same colour (rule: :func:`pair_lines`)."""
     lines = _libration_lines(result, kind)
     tethers = list(lines) or [1]
-    fig, axes = _new_figure(len(tethers), 1)
-    scale, unit = _time_scale(result)
+    fig, axes = _new_figure(len(tethers), 1, title_lines=1 if compare is None else 2, note=note is not None)
     sym = r"\alpha" if kind == "alpha" else r"\beta"
     label = label or result.scenario.name
     clabel = compare_label or (compare.scenario.name if compare is not None else "")
+    clines = _libration_lines(compare, kind) if compare is not None else {}
+    if compare is not None:
+        tc, get_c = _clip(result, compare)
+    curves = []  # (axes, x, y, style) collected first: one angle scale for the whole figure
     for row, j in enumerate(tethers):
         ax = axes[row, 0]
-        shown = []
+        n = len(lines.get(j, []))
         jc = _compare_tether(result, compare, j)
-        if compare is not None:
-            tc, get_c = _clip(result, compare)
-        for i in lines.get(j, []):
-            col = _COLORS[(i - 1) % len(_COLORS)]
+        pairs = pair_lines(lines.get(j, []), clines.get(jc, [])) if jc is not None else {}
+        nc = len(clines.get(jc, []))
+        for k, i in enumerate(lines.get(j, [])):
+            col = _COLORS[k % len(_COLORS)]
             y = np.degrees(result.series[f"tether[{j}].{kind}[{i}]"])
-            shown.append(y)
-            ax.plot(result.time / scale, y, color=col, label=rf"${sym}_{{{i},{j}}}$ {label}", **_style(len(y)))
-            cname = f"tether[{jc}].{kind}[{i}]" if jc is not None else None
-            if cname is not None and cname in compare.series:
-                yc = np.degrees(get_c(cname))
-                shown.append(yc)
-                ax.plot(tc / scale, yc, color=col, ls="--", lw=1.2,
-                        label=rf"${sym}_{{{i},{jc}}}$ {clabel}", **_style(len(yc)))
-        if not lines.get(j):
+            text = rf"${sym}_{{{i},{j}}}$ {_line_text(i, n)}"
+            ic = pairs.get(i)
+            if compare is not None and ic is None:
+                text += f" (no {clabel} line with these ends)"
+            curves.append((ax, result.time, y, dict(color=col, lw=1.5, label=text, **_style(len(y)))))
+            if ic is not None:
+                yc = np.degrees(get_c(f"tether[{jc}].{kind}[{ic}]"))
+                curves.append((ax, tc, yc, dict(color=col, ls="--", lw=1.2, label=rf"${sym}_{{{ic},{jc}}}$ {clabel}",
+                                                **_style(len(yc)))))
+        if not n:
             ax.text(0.5, 0.5, "no libration outputs", transform=ax.transAxes, ha="center")
-        ax.set_ylabel(rf"${sym}_{{i,{j}}}$ (deg)")
-        ax.set_title(f"tether {j}", fontsize=10, loc="left")
-        ax.grid(True, alpha=0.3)
-        _no_offset(ax)
-        if kind == "beta":
-            _small_range(ax, shown, 1e-3, "deg")
-        if ax.get_legend_handles_labels()[0]:
-            ax.legend(fontsize=8, ncol=2, loc="best")
-    _finish_time_axis(axes[-1, 0], unit)
+        _axes_title(ax, f"tether {j}" + (f" (dashed: {clabel} tether {jc})" if jc is not None and nc else ""))
+    factor, yunit = _scale([c[2] for c in curves] or [0.0], "deg")
+    for ax, x, y, st in curves:
+        ax.plot(x / scale, y / factor, **st)
+    for row, j in enumerate(tethers):
+        ax = axes[row, 0]
+        ax.set_ylabel(_label(rf"${sym}_{{i,{j}}}$", yunit))
+        _finish(ax)
+        _legend(ax, ncol=2)
+    axes[-1, 0].set_xlabel(f"time ({unit})")
     what = "in-plane libration angles α" if kind == "alpha" else "out-of-plane libration angles β"
-    fig.suptitle(_title(result, what, compare, clabel), fontsize=11)
-    return _save(fig, path)
+    _suptitle(fig, _title(result, what, compare, clabel, _PAIRING_TEXT))
+    if note:
+        _note(fig, note)
+    return fig
 
 
-# ----- tensions ---------------------------------------------------------------
-def _plot_tension(result, path: Path, compare=None, label=None, compare_label=None) -> Path:
+def _planar_note(result, compare=None) -> str:
+    b = max(_max_abs(r, "beta") for r in (result, compare) if r is not None)
+    size = "β = 0" if b == 0.0 else f"|β| ≤ {b:.1e} rad"
+    return f"out of plane: {size} on every line of every tether{' of both runs' if compare is not None else ''} " \
+           "(planar motion), so no β figure"
+
+
+# ----- tensions ---------------------------------------------------------------------
+def _fig_tension(result, scale: float, unit: str, compare=None, label=None, compare_label=None) -> Figure:
     n = _n_tethers(result)
-    fig, axes = _new_figure(n, 2, width=11.0)
-    scale, unit = _time_scale(result)
+    fig, axes = _new_figure(n, 2, width=11.0, title_lines=1 if compare is None else 2)
     if compare is not None:
         tc, get_c = _clip(result, compare)
     label = label or result.scenario.name
     clabel = compare_label or (compare.scenario.name if compare is not None else "")
+    curves = []
     for j in range(1, n + 1):
         jc = _compare_tether(result, compare, j)
         for col, end in enumerate(("top", "bottom")):
@@ -191,24 +364,27 @@ def _plot_tension(result, path: Path, compare=None, label=None, compare_label=No
             name = f"tether[{j}].tension_{end}"
             if name in result.series:
                 y = result.series[name]
-                ax.plot(result.time / scale, y, color="C0", label=label, **_style(len(y)))
+                curves.append((ax, result.time, y, dict(color="C0", label=label, **_style(len(y)))))
             if jc is not None and f"tether[{jc}].tension_{end}" in compare.series:
                 yc = get_c(f"tether[{jc}].tension_{end}")
-                ax.plot(tc / scale, yc, color="C3", ls="--", label=f"{clabel} (tether {jc})",
-                        **_style(len(yc)))
+                curves.append((ax, tc, yc, dict(color="C3", ls="--", label=f"{clabel} (tether {jc})",
+                                                **_style(len(yc)))))
             where = "at the main satellite (top)" if end == "top" else "at the sub-satellite (bottom)"
-            ax.set_title(f"tether {j}: tension {where}", fontsize=10, loc="left")
-            ax.set_ylabel("tension (N)")
-            ax.grid(True, alpha=0.3)
-            _no_offset(ax)
-            ax.legend(fontsize=8, loc="best")
+            _axes_title(ax, f"tether {j}: tension {where}")
+    factor, yunit = _scale([c[2] for c in curves] or [0.0], "N")
+    for ax, x, y, st in curves:
+        ax.plot(x / scale, y / factor, **st)
+    for ax in axes.ravel():
+        ax.set_ylabel(_label("tension", yunit))
+        _finish(ax)
+        _legend(ax, loc="upper right")
     for col in range(2):
-        _finish_time_axis(axes[-1, col], unit)
-    fig.suptitle(_title(result, "tether tension at the end satellites", compare, clabel), fontsize=11)
-    return _save(fig, path)
+        axes[-1, col].set_xlabel(f"time ({unit})")
+    _suptitle(fig, _title(result, "tether tension at the end satellites", compare, clabel))
+    return fig
 
 
-# ----- geometric configuration --------------------------------------------------
+# ----- geometric configuration --------------------------------------------------------
 def _snapshot_frame(result, k: int):
     """Node arrays of snapshot k in the orbital frame (km, relative to the CoM)."""
     snap = result.snapshots
@@ -235,71 +411,70 @@ def _snapshot_frame(result, k: int):
     return Xo, tether, mass
 
 
-def _snapshot_indices(n_snap: int, count: int) -> list[int]:
-    if n_snap <= 0:
-        return []
-    return sorted({int(round(x)) for x in np.linspace(0, n_snap - 1, min(count, n_snap))})
+def _snapshot_indices(snap_t: np.ndarray, count: int, scale: float) -> list[int]:
+    """Snapshots nearest to round times of the display unit (0, 1, 2 ... h), and the last."""
+    n = len(snap_t)
+    if n <= 2 or count <= 2:
+        return list(range(min(n, max(count, 1))))
+    lo, hi = float(snap_t[0]) / scale, float(snap_t[-1]) / scale
+    ticks = MaxNLocator(nbins=count - 1, steps=[1, 2, 2.5, 5, 10]).tick_values(lo, hi)
+    ticks = [t for t in ticks if lo - 1e-9 <= t <= hi + 1e-9]
+    step = ticks[1] - ticks[0] if len(ticks) > 1 else hi - lo
+    if not ticks or hi - ticks[-1] > 0.25 * step:
+        ticks.append(hi)
+    else:
+        ticks[-1] = hi
+    return sorted({int(np.argmin(np.abs(snap_t / scale - t))) for t in ticks})
 
 
-def _draw_configuration(ax, result, indices, cmap, norm, scale, ls="-", lw=1.4, markers=True):
-    snap_t = result.snapshots["snap_time"]
-    for k in indices:
+def _fmt_time(t: float, scale: float, unit: str) -> str:
+    return f"t = {t / scale:.3g} {unit}" if scale != 1.0 else f"t = {t:.0f} s"
+
+
+def _draw_configuration(ax, result, indices, colors, ls="-", lw=1.4, markers=True):
+    for k, col in zip(indices, colors):
         Xo, tether, mass = _snapshot_frame(result, k)
-        col = cmap(norm(snap_t[k] / scale))
         for j in np.unique(tether):
             idx = np.flatnonzero(tether == j)
             ax.plot(Xo[idx, 0], Xo[idx, 2], ls=ls, lw=lw, color=col)
             if markers:
-                ax.plot(Xo[idx[0], 0], Xo[idx[0], 2], "s", color=col, ms=6, mec="k", mew=0.5)
-                ax.plot(Xo[idx[-1], 0], Xo[idx[-1], 2], "^", color=col, ms=6, mec="k", mew=0.5)
                 inner = idx[1:-1]
                 cl = inner[mass[inner] > 0]
-                ax.plot(Xo[cl, 0], Xo[cl, 2], "o", color=col, ms=6, mec="k", mew=0.5)
+                for sel, mk in (([idx[0]], "s"), ([idx[-1]], "^"), (cl, "o")):
+                    ax.plot(Xo[sel, 0], Xo[sel, 2], mk, color=col, ms=6, mec="k", mew=0.5, ls="")
 
 
-def plot_geometry(result, path, compare=None, label=None, compare_label=None, count: int = 6) -> Path:
-    """Tether polylines at ``count`` evenly spaced snapshot times in the orbital frame (km)."""
-    path = Path(path)
-    fig = Figure(figsize=(8.0, 8.0), layout="constrained")
+def _fig_geometry(result, scale: float, unit: str, compare=None, label=None, compare_label=None,
+                  count: int = 6) -> Figure:
+    fig = Figure(figsize=(9.5, 8.0), dpi=DPI)
     FigureCanvasAgg(fig)
+    top = 0.45 + 0.2 * (1 if compare is None else 2)
+    fig.subplots_adjust(left=0.9 / 9.5, right=1 - 2.3 / 9.5, top=1 - top / 8.0, bottom=0.6 / 8.0)
     ax = fig.add_subplot()
-    scale, unit = 1.0, "s"   # snapshot times are round numbers of seconds
-    snap_t = result.snapshots["snap_time"]
-    indices = _snapshot_indices(len(snap_t), count)
+    snap_t = result.snapshots.get("snap_time", np.zeros(0))
+    indices = _snapshot_indices(snap_t, count, scale)
     cmap = _get_cmap("viridis")
-    t_sel = snap_t[indices] / scale if indices else np.zeros(1)
-    lo, hi = float(t_sel.min()), float(t_sel.max())
-    norm = Normalize(lo, hi if hi > lo else lo + 1.0)
-    _draw_configuration(ax, result, indices, cmap, norm, scale)
+    colors = [cmap(x) for x in (np.linspace(0.0, 0.9, len(indices)) if len(indices) > 1 else [0.0])]
+    _draw_configuration(ax, result, indices, colors)
     clabel = compare_label or (compare.scenario.name if compare is not None else "")
-    handles = [Line2D([], [], color="0.3", lw=1.4, label=label or result.scenario.name)]
+    handles = [Line2D([], [], color=c, lw=2.0, label=_fmt_time(snap_t[k], scale, unit)) for k, c in zip(indices, colors)]
     if compare is not None and len(compare.snapshots.get("snap_time", [])):
         ct = compare.snapshots["snap_time"]
-        cidx = sorted({int(np.argmin(np.abs(ct - snap_t[k]))) for k in indices})
-        _draw_configuration(ax, compare, cidx, cmap, norm, scale, ls="--", lw=1.0, markers=False)
-        handles.append(Line2D([], [], color="0.3", lw=1.0, ls="--", label=clabel))
+        cidx = [int(np.argmin(np.abs(ct - snap_t[k]))) for k in indices]
+        _draw_configuration(ax, compare, cidx, colors, ls="--", lw=1.0, markers=False)
+        handles.append(Line2D([], [], color="0.3", lw=1.0, ls="--", label=f"{clabel} (same times)"))
     handles += [Line2D([], [], ls="", marker="s", color="0.6", mec="k", label="main satellite"),
                 Line2D([], [], ls="", marker="^", color="0.6", mec="k", label="sub-satellite"),
                 Line2D([], [], ls="", marker="o", color="0.6", mec="k", label="climber")]
-    ax.legend(handles=handles, fontsize=8, loc="best")
-    if len(indices) > 1:
-        sm = ScalarMappable(norm=norm, cmap=cmap)
-        cb = fig.colorbar(sm, ax=ax, shrink=0.85)
-        cb.set_label(f"snapshot time ({unit})")
-        cb.set_ticks(t_sel)
-        cb.set_ticklabels([f"{t:.0f}" if abs(t) >= 100 else f"{t:.3g}" for t in t_sel])
-    elif indices:
-        ax.text(0.01, 0.01, f"t = {snap_t[indices[0]]:.4g} s", transform=ax.transAxes, fontsize=9)
-    else:
+    ax.legend(handles=handles, fontsize=9, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0,
+              title=label or result.scenario.name, title_fontsize=9)
+    if not indices:
         ax.text(0.5, 0.5, "no snapshots", transform=ax.transAxes, ha="center")
-    ax.set_xlabel(r"$X_o$ along-track (km)  [axes not to scale: $X_o$ stretched]")
-    ax.set_ylabel(r"$Z_o$ radial, relative to the centre of mass (km)")
-    ax.set_aspect("auto")
-    ax.grid(True, alpha=0.3)
-    _no_offset(ax)
-    ax.ticklabel_format(axis="x", useOffset=False)
-    fig.suptitle(_title(result, "geometric configuration in the orbital frame", compare, clabel), fontsize=11)
-    return _save(fig, path)
+    ax.set_xlabel(r"$X_o$ along-track (km; stretched, axes not to scale)")
+    ax.set_ylabel(r"$Z_o$ radial, from the centre of mass (km)")
+    _finish(ax)
+    _suptitle(fig, _title(result, "geometric configuration in the orbital frame", compare, clabel))
+    return fig
 
 
 def _get_cmap(name: str):
@@ -311,7 +486,7 @@ def _get_cmap(name: str):
         return cm.get_cmap(name)
 
 
-# ----- separation ---------------------------------------------------------------
+# ----- separation -----------------------------------------------------------------------
 def _along_track_gaps(result, j: int) -> tuple[np.ndarray, np.ndarray]:
     """Smallest and largest along-track gap x_{j+1} - x_j at equal radial height, per snapshot, km.
 
@@ -338,13 +513,18 @@ def _along_track_gaps(result, j: int) -> tuple[np.ndarray, np.ndarray]:
     return gmin, gmax
 
 
-def _mark_contact(ax, ev, scale: float, t_max: float, text: bool) -> None:
+def _fmt_quantity(x: float, unit: str) -> str:
+    f, u = _scale([x], unit)
+    return f"{x / f:.3g} {u}"
+
+
+def _mark_contact(ax, ev, scale: float, unit: str, t_max: float, text: bool) -> None:
     tc = ev.time / scale
     ax.axvline(tc, color="r", lw=1.2, ls="--")
     if not text:
         return
     det = ev.detail or {}
-    parts = [f"first contact t = {ev.time:.1f} s"]
+    parts = [f"first contact {_fmt_time(ev.time, scale, unit)}" + (f" ({ev.time:.1f} s)" if scale != 1.0 else "")]
     if "tethers" in det:
         parts.append(f"tethers {det['tethers']}")
     if "p_a" in det and "p_b" in det:
@@ -357,10 +537,9 @@ def _mark_contact(ax, ev, scale: float, t_max: float, text: bool) -> None:
                 va="center", fontsize=8, color="r", bbox=dict(boxstyle="round", fc="white", ec="r", alpha=0.85))
 
 
-def _plot_separation(result, path: Path) -> Path:
+def _fig_separation(result, scale: float, unit: str) -> Figure:
     n = _n_tethers(result)
-    fig, axes = _new_figure(2, 1, height_per_row=3.2)
-    scale, unit = _time_scale(result)
+    fig, axes = _new_figure(2, 1, axes_h=2.6)
     t = result.time / scale
     t_max = float(t.max()) if len(t) else 0.0
     ev = result.first_contact() if hasattr(result, "first_contact") else None
@@ -380,13 +559,13 @@ def _plot_separation(result, path: Path) -> Path:
     except Exception:  # noqa: BLE001 - a scenario without the helper
         cd = None
     if cd:
-        ax.axhline(cd / 1e3, color="0.5", lw=0.8, label=f"contact distance ({cd:.3g} m)")
+        ax.axhline(cd / 1e3, color="0.5", lw=0.8, label=f"contact distance ({_fmt_quantity(cd, 'm')})")
     if ev is not None:
-        _mark_contact(ax, ev, scale, t_max, text=True)
+        _mark_contact(ax, ev, scale, unit, t_max, text=True)
     ax.set_ylabel("distance (km)")
     ax.set_ylim(bottom=0.0)
-    ax.set_title("minimum distance between the polylines of adjacent tethers", fontsize=10, loc="left")
-    ax.legend(fontsize=8, loc="lower left")
+    _axes_title(ax, "minimum distance between the polylines of adjacent tethers")
+    _legend(ax, loc="lower left")
     ax = axes[1, 0]
     ts = result.snapshots.get("snap_time", np.zeros(0)) / scale
     for j in range(1, n):
@@ -396,113 +575,148 @@ def _plot_separation(result, path: Path) -> Path:
         ax.plot(ts, gmin, color=col, ls="--", label=f"smallest gap, tethers {j}-{j + 1}", **_style(len(ts)))
     ax.axhline(0.0, color="0.5", lw=0.8)
     if ev is not None:
-        _mark_contact(ax, ev, scale, t_max, text=False)
+        _mark_contact(ax, ev, scale, unit, t_max, text=False)
     ax.set_ylabel("gap (km)")
-    ax.set_title(r"along-track gap $X_{o,j+1} - X_{o,j}$ at equal radial height (< 0: passed through)",
-                 fontsize=10, loc="left")
-    ax.legend(fontsize=8, loc="best")
+    _axes_title(ax, r"along-track gap $X_{o,j+1} - X_{o,j}$ at equal radial height (< 0: passed through)")
+    _legend(ax, loc="upper right")
     for row in range(2):
-        axes[row, 0].grid(True, alpha=0.3)
-        _no_offset(axes[row, 0])
-    _finish_time_axis(axes[-1, 0], unit)
-    fig.suptitle(_title(result, "separation of adjacent tethers"), fontsize=11)
-    return _save(fig, path)
+        _finish(axes[row, 0])
+    axes[-1, 0].set_xlabel(f"time ({unit})")
+    _suptitle(fig, _title(result, "separation of adjacent tethers"))
+    return fig
 
 
-# ----- conservation diagnostics ---------------------------------------------------
-def _plot_energy(result, path: Path) -> Path:
-    fig, axes = _new_figure(3, 1, height_per_row=2.6)
-    scale, unit = _time_scale(result)
+# ----- conservation diagnostics ------------------------------------------------------------
+def _fig_energy(result, scale: float, unit: str) -> Figure:
+    fig, axes = _new_figure(3, 1, axes_h=2.1)
     t = result.time / scale
     d = result.diagnostics
+    has_e = "energy" in d and len(d["energy"])
     ax = axes[0, 0]
+    label = r"$(H_z - H_{z,0}) / H_{z,0}$"
     if "angular_momentum_z" in d and len(d["angular_momentum_z"]):
         h = np.asarray(d["angular_momentum_z"], float)
-        ax.plot(t, (h - h[0]) / h[0], color="C0", **_style(len(h)))
-    ax.set_ylabel(r"$(H_z - H_{z,0}) / H_{z,0}$")
-    ax.set_title("relative drift of the angular momentum about the Earth's axis", fontsize=10, loc="left")
+        drift = (h - h[0]) / h[0]
+        f, u = _scale(drift, "")
+        ax.plot(t, drift / f, color="C0", **_style(len(h)))
+        label = _label(label, u)
+    ax.set_ylabel(label)
+    _axes_title(ax, "relative drift of the angular momentum about the Earth's axis")
     ax = axes[1, 0]
-    if "energy" in d and len(d["energy"]):
-        e = np.asarray(d["energy"], float)
-        ax.plot(t, e - e[0], color="C0", label=r"$E - E_0$", **_style(len(e)))
-        if "climber_work" in d:
-            w = np.asarray(d["climber_work"], float)
-            ax.plot(t, w, color="C1", ls="--", label=r"$W$ climber drives", **_style(len(w)))
-        ax.legend(fontsize=8, loc="best")
     ax.set_ylabel("energy (J)")
-    ax.set_title("change of total energy and work done by the climber drives", fontsize=10, loc="left")
+    if has_e:
+        e = np.asarray(d["energy"], float)
+        w = np.asarray(d["climber_work"], float) if "climber_work" in d else None
+        f, u = _scale([e - e[0]] + ([w] if w is not None else []), "J")
+        ax.plot(t, (e - e[0]) / f, color="C0", label=r"$E - E_0$", **_style(len(e)))
+        if w is not None:
+            ax.plot(t, w / f, color="C1", ls="--", label=r"$W$ climber drives", **_style(len(w)))
+        ax.set_ylabel(_label("energy", u))
+        _legend(ax)
+    _axes_title(ax, "change of total energy and work done by the climber drives")
     ax = axes[2, 0]
-    if "energy" in d and len(d["energy"]):
+    ax.set_ylabel(r"$E - E_0 - W$ (J)")
+    if has_e:
         e = np.asarray(d["energy"], float)
         w = np.asarray(d.get("climber_work", np.zeros_like(e)), float)
-        ax.plot(t, e - e[0] - w, color="C2", **_style(len(e)))
-    ax.set_ylabel(r"$E - E_0 - W$ (J)")
+        res = e - e[0] - w
+        f, u = _scale(res, "J")
+        ax.plot(t, res / f, color="C2", **_style(len(e)))
+        ax.set_ylabel(_label(r"$E - E_0 - W$", u))
     damping = result.scenario.data["tether"].get("damping", 0.0)
     note = "" if not damping else f" (damping = {damping:g}: dissipation included)"
-    ax.set_title("energy balance residual" + note, fontsize=10, loc="left")
+    _axes_title(ax, "energy balance residual" + note)
     for row in range(3):
-        axes[row, 0].grid(True, alpha=0.3)
-        _no_offset(axes[row, 0])
-    _finish_time_axis(axes[-1, 0], unit)
-    fig.suptitle(_title(result, "conservation diagnostics"), fontsize=11)
-    return _save(fig, path)
+        _finish(axes[row, 0])
+    axes[-1, 0].set_xlabel(f"time ({unit})")
+    _suptitle(fig, _title(result, "conservation diagnostics"))
+    return fig
 
 
-# ----- public API -----------------------------------------------------------------
+# ----- public API ---------------------------------------------------------------------------
+def figures(result, compare=None, label: str | None = None, compare_label: str | None = None):
+    """The standard figures of a run, one at a time: (file name, Figure).
+
+    libration_alpha.png, libration_beta.png (only for a non-planar run; a planar run's
+    alpha figure says so in one line), tension.png, geometry.png, separation.png (two or
+    more tethers), energy.png.  All share one time unit (:func:`time_unit` of the run).
+    """
+    scale, unit = time_unit(_span(result))
+    planar = _is_planar(result, compare)
+    kw = dict(compare=compare, label=label, compare_label=compare_label)
+    yield "libration_alpha.png", _fig_libration(result, "alpha", scale, unit, **kw,
+                                                note=_planar_note(result, compare) if planar else None)
+    if not planar:
+        yield "libration_beta.png", _fig_libration(result, "beta", scale, unit, **kw)
+    yield "tension.png", _fig_tension(result, scale, unit, **kw)
+    yield "geometry.png", _fig_geometry(result, scale, unit, **kw)
+    if _n_tethers(result) >= 2:
+        yield "separation.png", _fig_separation(result, scale, unit)
+    yield "energy.png", _fig_energy(result, scale, unit)
+
+
 def plot_result(result, out_dir, compare=None, label: str | None = None,
                 compare_label: str | None = None) -> list[Path]:
-    """Write the standard figures of a run into ``out_dir``; returns their paths.
+    """Write the standard figures of a run (:func:`figures`) into ``out_dir``; returns their paths.
 
     ``compare`` (another Result, e.g. the single-tether reference) is drawn dashed: every
-    tether against tether 1 of a single-tether compare run, otherwise tether by tether.
+    tether against tether 1 of a single-tether compare run, otherwise tether by tether;
+    libration lines are paired by their end points (:func:`pair_lines`), never by index.
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    files = [
-        _plot_libration(result, "alpha", out / "libration_alpha.png", compare, label, compare_label),
-        _plot_libration(result, "beta", out / "libration_beta.png", compare, label, compare_label),
-        _plot_tension(result, out / "tension.png", compare, label, compare_label),
-        plot_geometry(result, out / "geometry.png", compare, label, compare_label),
-    ]
-    if _n_tethers(result) >= 2:
-        files.append(_plot_separation(result, out / "separation.png"))
-    files.append(_plot_energy(result, out / "energy.png"))
-    return files
+    return [_save(fig, out / name) for name, fig in figures(result, compare, label, compare_label)]
+
+
+def plot_geometry(result, path, compare=None, label=None, compare_label=None, count: int = 6) -> Path:
+    """Tether polylines at about ``count`` round snapshot times in the orbital frame (km)."""
+    scale, unit = time_unit(_span(result))
+    return _save(_fig_geometry(result, scale, unit, compare, label, compare_label, count), Path(path))
+
+
+def _line_order(key: tuple) -> int:
+    """Place of a line along the tether: top line first, bottom line last."""
+    if key[0] == "main":
+        return 0
+    return key[2] if key[1] == "climber" else 1 << 20
 
 
 def plot_compare_alpha(results: dict, out_path, title: str | None = None) -> Path:
-    """Overlay the in-plane angles of several runs, one subplot per (tether, line)."""
+    """Overlay the in-plane angles of several runs, one subplot per (tether, line); lines of
+    different runs share a subplot when they join the same kind of end points (:func:`pair_lines`)."""
     out_path = Path(out_path)
     out_path.parent.mkdir(parents=True, exist_ok=True)
-    keys = sorted({(j, i) for r in results.values() for j, ls in _libration_lines(r, "alpha").items() for i in ls})
-    if not keys:
-        keys = [(1, 1)]
+    panels: dict[tuple, str] = {}
+    members: dict[tuple, list] = {}
+    for lab, r in results.items():
+        for j, lines in _libration_lines(r, "alpha").items():
+            for k, i in enumerate(lines):
+                key = (j, _line_key(k + 1, len(lines)))
+                panels.setdefault(key, f"tether {j}, {_line_text(k + 1, len(lines))}")
+                members.setdefault(key, []).append((lab, r, f"tether[{j}].alpha[{i}]", i))
+    keys = sorted(panels, key=lambda k: (k[0], _line_order(k[1]))) or [(1, ())]
     n = len(keys)
     ncols = 2 if n > 1 else 1
     nrows = math.ceil(n / ncols)
-    fig, axes = _new_figure(nrows, ncols, width=6.0 * ncols, height_per_row=2.8)
-    scale, unit = _time_scale(*results.values())
-    for idx, (j, i) in enumerate(keys):
+    fig, axes = _new_figure(nrows, ncols, width=6.0 * ncols, axes_h=2.3, sharex=False)
+    scale, unit = time_unit(_span(*results.values()))
+    order = {lab: c for c, lab in enumerate(results)}
+    for idx, key in enumerate(keys):
         ax = axes[idx // ncols, idx % ncols]
-        for c, (lab, r) in enumerate(results.items()):
-            name = f"tether[{j}].alpha[{i}]"
-            if name in r.series:
-                y = np.degrees(r.series[name])
-                ax.plot(r.time / scale, y, color=_COLORS[c % 10], ls=["-", "--", "-.", ":"][c % 4], lw=1.2,
-                        label=f"{lab}" + ("" if r.status == "completed" else f" [{r.status}]"), **_style(len(y)))
-        ax.set_title(rf"$\alpha_{{{i},{j}}}$ (tether {j}, line {i})", fontsize=10, loc="left")
-        ax.set_ylabel("deg")
-        ax.grid(True, alpha=0.3)
-        _no_offset(ax)
-        if ax.get_legend_handles_labels()[0]:
-            ax.legend(fontsize=8, loc="best")
+        for lab, r, name, i in members.get(key, []):
+            c = order[lab]
+            y = np.degrees(r.series[name])
+            ax.plot(r.time / scale, y, color=_COLORS[c % 10], ls=["-", "--", "-.", ":"][c % 4], lw=1.2,
+                    label=f"{lab} (line {i})" + ("" if r.status == "completed" else f" [{r.status}]"),
+                    **_style(len(y)))
+        _axes_title(ax, panels.get(key, "no libration outputs"))
+        ax.set_ylabel(r"$\alpha$ (deg)")
+        ax.set_xlabel(f"time ({unit})")
+        _finish(ax)
+        _legend(ax)
     for idx in range(n, nrows * ncols):
         axes[idx // ncols, idx % ncols].set_visible(False)
-    for col in range(ncols):
-        last = max(r for r in range(nrows) if r * ncols + col < n) if any(r * ncols + col < n for r in range(nrows)) else nrows - 1
-        _finish_time_axis(axes[last, col], unit)
-        axes[last, col].xaxis.set_tick_params(labelbottom=True)
-    fig.suptitle(title or "in-plane libration angles: " + ", ".join(results), fontsize=11)
+    _suptitle(fig, title or "in-plane libration angles: " + ", ".join(results))
     return _save(fig, out_path)
 
 
@@ -512,8 +726,8 @@ def plot_ensemble(ens, out_path) -> Path:
     of alpha over the members against the horizon bound (log scale)."""
     out_path = Path(out_path)
     out_path.parent.mkdir(parents=True, exist_ok=True)
-    fig, axes = _new_figure(2, 1, width=9.0, height_per_row=3.2)
-    scale, unit = _time_unit(max(float(m["time"][-1]) for runs in ens.runs.values() for m in runs))
+    fig, axes = _new_figure(2, 1, width=9.0, axes_h=2.6)
+    scale, unit = time_unit(max(float(m["time"][-1]) for runs in ens.runs.values() for m in runs))
     top, bottom = axes[0, 0], axes[1, 0]
     first = next(iter(ens.runs.values()))
     line = int(np.argmax(np.max([np.max(np.abs(m["alpha"]), axis=1) for m in first], axis=0)))
@@ -530,18 +744,18 @@ def plot_ensemble(ens, out_path) -> Path:
         bottom.semilogy(t[pos] / scale, s[pos], color=color, lw=1.2)
         handles.append(Line2D([], [], color=color, label=f"dt = {dt:g} s ({len(runs)} members)"))
     name = first[0]["alpha_names"][line]
-    m_ = _LINE_RE.match(name)
-    label = rf"$\alpha_{{{m_.group(3)},{m_.group(1)}}}$" if m_ else name
-    top.set_ylabel(f"{label} deg")
+    p = parse_output_name(name)
+    label = rf"$\alpha_{{{p.index},{p.tether}}}$" if p is not None and p.quantity == "alpha" else name
+    top.set_ylabel(f"{label} (deg)")
     top.legend(handles=handles + [Line2D([], [], ls="", marker="x", color="k", label="first contact")],
-               fontsize=8, loc="best")
+               fontsize=8, loc="upper left")
     bottom.axhline(ens.bound, color="k", ls="--", lw=0.8)
     bottom.text(0.01, ens.bound, f" {ens.bound:g} rad", transform=bottom.get_yaxis_transform(),
                 va="bottom", fontsize=8)
-    bottom.set_ylabel("spread of alpha, rad")
+    bottom.set_ylabel("spread of α (rad)")
     for ax in (top, bottom):
-        ax.grid(True, alpha=0.3)
-    _finish_time_axis(bottom, unit)
-    fig.suptitle(f"{ens.source}: ensemble of {len(ens.displacements)} runs, nudges of {ens.eps:g} m "
-                 "(spread: max over lines of the std over members)", fontsize=10)
+        _finish(ax)
+    bottom.set_xlabel(f"time ({unit})")
+    _suptitle(fig, f"{ens.source}: ensemble of {len(ens.displacements)} runs, nudges of {ens.eps:g} m "
+                   "(spread: max over lines of the std over members)")
     return _save(fig, out_path)

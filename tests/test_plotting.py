@@ -1,17 +1,24 @@
-"""Figures of a run: files written, valid PNGs, robust to short or stopped runs."""
+"""Figures of a run: files written, valid PNGs, robust to short or stopped runs, readable
+(plain tick labels, scale factors in the labels, one time unit, no empty beta panel),
+compare lines paired by meaning, and written in a fraction of the simulation time."""
 from __future__ import annotations
 
 import dataclasses
+import re
+import time
 
 import numpy as np
 import pytest
 
 from pse_taichi import Scenario, simulate
-from pse_taichi.plotting import plot_compare_alpha, plot_geometry, plot_result
+from pse_taichi.plotting import (PLANAR_BETA, figures, pair_lines, parse_output_name, plot_compare_alpha,
+                                 plot_geometry, plot_result, time_unit)
+from pse_taichi.plotting import _scale
 from pse_taichi.simulation import Event
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 SHORT = {"solver.t_end": 60.0, "solver.output_interval": 10.0}
+PLANAR_NAMES = ["libration_alpha.png", "tension.png", "geometry.png", "separation.png", "energy.png"]
 
 
 @pytest.fixture(scope="module")
@@ -48,6 +55,36 @@ def _truncate(result, n_rows: int, status: str, message: str, events=None):
         status=status, message=message, events=list(events if events is not None else result.events))
 
 
+def _stretched(result, factor: float):
+    """The same run with every time multiplied by ``factor`` (a longer run, for the time unit)."""
+    snaps = dict(result.snapshots, snap_time=result.snapshots["snap_time"] * factor)
+    return dataclasses.replace(result, time=result.time * factor, snapshots=snaps)
+
+
+def _with_beta(result, amplitude: float):
+    """The run with an out-of-plane wobble of ``amplitude`` rad added to every beta line."""
+    series = dict(result.series)
+    for name in result.names:
+        p = parse_output_name(name)
+        if p is not None and p.quantity == "beta":
+            series[name] = series[name] + amplitude * np.sin(result.time / 7.0 + p.index)
+    return dataclasses.replace(result, series=series)
+
+
+def _label_factor(label: str) -> float:
+    """The power of ten that an axis label puts on its values ('... ($10^{-3}$ deg)' -> 1e-3)."""
+    m = re.search(r"10\^\{(-?\d+)\}", label)
+    return 10.0 ** int(m.group(1)) if m else 1.0
+
+
+def _drawn(result, **kw) -> dict:
+    out = {}
+    for name, fig in figures(result, **kw):
+        fig.canvas.draw()
+        out[name] = fig
+    return out
+
+
 def test_plot_result_with_compare(runs, tmp_path):
     import matplotlib.pyplot as plt
 
@@ -56,9 +93,7 @@ def test_plot_result_with_compare(runs, tmp_path):
     open_before = len(plt.get_fignums())
     files = plot_result(main, out, compare=ref, label="C (parallel)", compare_label="single tether")
     assert len(plt.get_fignums()) == open_before      # nothing left in pyplot's registry
-    names = [f.name for f in files]
-    assert names == ["libration_alpha.png", "libration_beta.png", "tension.png", "geometry.png",
-                     "separation.png", "energy.png"]
+    assert [f.name for f in files] == PLANAR_NAMES
     for f in files:
         assert f.parent == out
         _check_png(f)
@@ -67,8 +102,7 @@ def test_plot_result_with_compare(runs, tmp_path):
 def test_single_tether_has_no_separation_figure(runs, tmp_path):
     _main, ref = runs
     files = plot_result(ref, tmp_path)
-    assert "separation.png" not in [f.name for f in files]
-    assert len(files) == 5
+    assert [f.name for f in files] == [n for n in PLANAR_NAMES if n != "separation.png"]
     for f in files:
         _check_png(f)
 
@@ -77,7 +111,7 @@ def test_one_row_and_stopped_runs_still_plot(runs, tmp_path):
     main, ref = runs
     one = _truncate(main, 1, "failed", "Newton did not converge at t = 1 s")
     files = plot_result(one, tmp_path / "one", compare=_truncate(ref, 1, "failed", "x"))
-    assert len(files) == 6
+    assert len(files) == 5
     for f in files:
         _check_png(f, min_bytes=4_000)
     # a run stopped at a (made-up) contact: the event is marked on the separation figure
@@ -104,3 +138,138 @@ def test_plot_compare_alpha(runs, tmp_path):
     path = plot_compare_alpha({"dt = 1 s": main, "single": ref}, tmp_path / "sub" / "alpha.png")
     assert path == tmp_path / "sub" / "alpha.png"
     _check_png(path)
+
+
+# ----- readable at a glance ---------------------------------------------------------------
+def test_no_offset_text_and_plain_tick_labels(runs):
+    """The drift of H_z (~1e-12) and the energies (~1e7 J) used to get '1e-12' / '1e7' over
+    their axes; the scale now sits in the label and every tick label is a plain number."""
+    main, ref = runs
+    for name, fig in _drawn(_with_beta(main, 3e-6), compare=ref).items():
+        for ax in fig.axes:
+            for axis in (ax.xaxis, ax.yaxis):
+                assert axis.get_offset_text().get_text() == "", (name, ax.get_title(), axis.get_offset_text())
+                for t in axis.get_ticklabels():
+                    s = t.get_text()
+                    assert "e" not in s.lower() and "10^" not in s and "×" not in s, (name, ax.get_title(), s)
+    energy = _drawn(main)["energy.png"]
+    drift_ax = energy.axes[0]
+    assert "10^{-" in drift_ax.get_ylabel(), drift_ax.get_ylabel()   # the drift's power of ten
+    ys = np.concatenate([ln.get_ydata() for ln in drift_ax.get_lines()])
+    assert 0.1 <= np.max(np.abs(ys)) < 1e4   # plotted in the units of its label
+
+
+def test_scale_factors():
+    assert _scale([1.2e7, -3.0], "J") == (1e6, "MJ")
+    assert _scale([1773.0], "N") == (1.0, "N")           # four digits are kept
+    assert _scale([2.5e4], "N") == (1e3, "kN")
+    assert _scale([1.6e-3], "m") == (1e-3, "mm")
+    f, u = _scale([-9.9e-12], "")
+    assert f == pytest.approx(1e-12) and u == "$10^{-12}$"
+    assert _scale([7.0], "deg") == (1.0, "deg")
+    f, u = _scale([3e-5], "deg")
+    assert f == pytest.approx(1e-6) and u == "$10^{-6}$ deg"
+    assert _scale([0.0], "N") == (1.0, "N")
+
+
+@pytest.mark.parametrize("span, unit", [(60.0, "s"), (900.0, "s"), (3000.0, "min"), (10800.0, "min"),
+                                        (16000.0, "h")])
+def test_time_unit_follows_the_span(span, unit):
+    assert time_unit(span)[1] == unit
+
+
+@pytest.mark.parametrize("factor, unit", [(1.0, "s"), (100.0, "min"), (300.0, "h")])
+def test_one_time_unit_per_figure_set(runs, factor, unit):
+    """60 s, 6000 s and 18000 s runs: every time axis (and the snapshot legend) in s, min or h."""
+    main, ref = runs
+    figs = _drawn(_stretched(main, factor), compare=_stretched(ref, factor))
+    labels = {ax.get_xlabel() for fig in figs.values() for ax in fig.axes if ax.get_xlabel().startswith("time")}
+    assert labels == {f"time ({unit})"}
+    geo = figs["geometry.png"].axes[0].get_legend()
+    times = [t.get_text() for t in geo.get_texts() if t.get_text().startswith("t = ")]
+    assert len(times) >= 2 and all(t.endswith(f" {unit}") for t in times), times
+    for fig in figs.values():    # the plotted time ends at the run's end in that unit
+        for ax in fig.axes:
+            if ax.get_xlabel().startswith("time") and ax.get_lines():
+                t_end = max(np.max(ln.get_xdata()) for ln in ax.get_lines() if len(ln.get_xdata()) > 3)
+                assert t_end == pytest.approx(main.time[-1] * factor / time_unit(main.time[-1] * factor)[0])
+
+
+def test_planar_beta_is_one_line_of_text(runs):
+    main, _ref = runs
+    assert max(np.max(np.abs(main.series[n])) for n in main.names if ".beta[" in n) < PLANAR_BETA
+    figs = _drawn(main)
+    assert "libration_beta.png" not in figs
+    texts = [t.get_text() for t in figs["libration_alpha.png"].texts]
+    assert any("planar" in t and "β" in t for t in texts), texts
+    # an out-of-plane motion gets its beta figure, one panel per tether, the wobble drawn
+    figs = _drawn(_with_beta(main, 1e-4))
+    assert list(figs)[:2] == ["libration_alpha.png", "libration_beta.png"]
+    beta = figs["libration_beta.png"]
+    assert len(beta.axes) == 2
+    amp = max(np.max(np.abs(ln.get_ydata())) for ax in beta.axes for ln in ax.get_lines())
+    assert all("$10^{-3}$ deg" in ax.get_ylabel() for ax in beta.axes), [ax.get_ylabel() for ax in beta.axes]
+    assert amp * 1e-3 == pytest.approx(np.degrees(1e-4), rel=0.05)   # 5.7e-3 deg drawn as 5.7
+    assert not any("planar" in t.get_text() for t in figs["libration_alpha.png"].texts)
+
+
+# ----- compare: lines paired by meaning ----------------------------------------------------
+def test_parse_output_name():
+    assert parse_output_name("tether[2].alpha[3]") == ("alpha", 2, 3)
+    assert parse_output_name("tether[1].beta[12]") == ("beta", 1, 12)
+    assert parse_output_name("tether[2].climber[1].position") == ("climber_position", 2, 1)
+    assert parse_output_name("tether[1].tension_top") == ("tension_top", 1, None)
+    assert parse_output_name("tether[1].tension_bottom") == ("tension_bottom", 1, None)
+    assert parse_output_name("separation[1]") == ("separation", 1, None)
+    assert parse_output_name("separation_min") == ("separation_min", None, None)
+    assert parse_output_name("contact") == ("contact", None, None)
+    for bad in ("time", "tether[1].alpha", "tether[x].alpha[1]", "tether[1].alpha[1].x", "energy"):
+        assert parse_output_name(bad) is None, bad
+
+
+def test_pair_lines_by_end_points():
+    assert pair_lines([1, 2, 3], [1, 2]) == {1: 1, 2: None, 3: 2}        # L against J
+    assert pair_lines([1, 2], [1, 2, 3]) == {1: 1, 2: 3}                 # J against L
+    assert pair_lines([1, 2, 3], [1, 2, 3]) == {1: 1, 2: 2, 3: 3}
+    assert pair_lines([1, 2, 3, 4], [1, 2, 3]) == {1: 1, 2: None, 3: None, 4: 3}
+    assert pair_lines([1], [1, 2]) == {1: None}                          # no climber: main-sub
+    assert pair_lines([1, 2], []) == {1: None, 2: None}
+
+
+def test_compare_L_against_J_pairs_top_with_top_and_bottom_with_bottom(run_case):
+    """Case L (2 climbers, 3 lines per tether) against J (1 climber, 2 lines): J's bottom
+    line is drawn against L's bottom line (3), never against the middle line (2)."""
+    L = run_case("L", **SHORT)
+    J = run_case("J", **SHORT)
+    fig = dict(figures(L, compare=J))["libration_alpha.png"]
+    for row, j in enumerate((1, 2)):
+        ax = fig.axes[row]
+        solid = {ln.get_color(): ln for ln in ax.get_lines() if ln.get_linestyle() == "-"}
+        dashed = {ln.get_color(): ln for ln in ax.get_lines() if ln.get_linestyle() == "--"}
+        assert len(solid) == 3 and len(dashed) == 2
+        f = _label_factor(ax.get_ylabel())   # 60 s of libration: 10^-k deg
+        by_line = {}
+        for col, ln in solid.items():
+            i = next(i for i in (1, 2, 3) if np.allclose(ln.get_ydata() * f, np.degrees(L[f"tether[{j}].alpha[{i}]"])))
+            by_line[i] = col
+        assert sorted(by_line) == [1, 2, 3]
+        for i_L, i_J in ((1, 1), (3, 2)):
+            np.testing.assert_allclose(dashed[by_line[i_L]].get_ydata() * f, np.degrees(J[f"tether[{j}].alpha[{i_J}]"]))
+        assert by_line[2] not in dashed
+        labels = [t.get_text() for t in ax.get_legend().get_texts()]
+        assert any("climber–climber" in t and "no J line" in t for t in labels), labels
+    assert "top with top, bottom with bottom" in fig._suptitle.get_text()
+
+
+# ----- time -------------------------------------------------------------------------------------
+@pytest.mark.slow
+def test_figures_take_at_most_30_percent_of_a_C_transfer(tmp_path):
+    """SPEC case C over its full transfer (16 000 s), then its figures, in one process."""
+    t0 = time.perf_counter()
+    res = simulate(Scenario.load("C"))
+    t_sim = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    files = plot_result(res, tmp_path)
+    t_plot = time.perf_counter() - t0
+    assert len(files) == 5
+    assert t_plot <= 0.3 * t_sim, f"figures {t_plot:.2f} s vs simulation {t_sim:.2f} s"
