@@ -166,12 +166,13 @@ _SI = {-9: "n", -6: "µ", -3: "m", 0: "", 3: "k", 6: "M", 9: "G", 12: "T"}
 
 
 def _scale(values, unit: str) -> tuple[float, str]:
-    """A factor to divide ``values`` by and the unit text for the label: 'MJ', '10$^{-12}$'.
+    """A factor to divide ``values`` (an array or a list of arrays of any lengths) by and the unit text for the label: 'MJ', '10$^{-12}$'.
 
     SI units get a prefix (up to 4 digits before the point are kept: 1773 N, not
     1.77 kN); degrees and pure numbers outside 0.01 .. 10^4 get a power of ten.
     """
-    v = np.abs(np.asarray(values, float)).ravel()
+    parts = [np.asarray(x, float).ravel() for x in values] if isinstance(values, (list, tuple)) else [values]
+    v = np.abs(np.concatenate([np.asarray(x, float).ravel() for x in parts])) if parts else np.zeros(0)
     v = v[np.isfinite(v)]
     vmax = float(v.max()) if v.size else 0.0
     if vmax == 0.0:
@@ -202,13 +203,12 @@ def _plain(ax) -> None:
 # ----- figure frame: fixed margins, no layout engine ----------------------------------
 def _new_figure(nrows: int = 1, ncols: int = 1, width: float = 9.0, axes_h: float = 2.3,
                 title_lines: int = 1, note: bool = False, sharex: bool = True, left: float = 0.85,
-                wgap: float = 0.9):
+                wgap: float = 0.9, right: float = 0.2):
     """A figure with fixed margins in inches (a layout engine costs more than the drawing)."""
     top = 0.45 + 0.2 * title_lines
     bottom = 0.55 + (0.3 if note else 0.0)
     gap = 0.5
     height = top + bottom + nrows * axes_h + (nrows - 1) * gap
-    right = 0.2
     axes_w = (width - left - right - (ncols - 1) * wgap) / ncols
     fig = Figure(figsize=(width, height), dpi=DPI)
     FigureCanvasAgg(fig)
@@ -296,7 +296,9 @@ def _fig_libration(result, kind: str, scale: float, unit: str, compare=None, lab
     same colour (rule: :func:`pair_lines`)."""
     lines = _libration_lines(result, kind)
     tethers = list(lines) or [1]
-    fig, axes = _new_figure(len(tethers), 1, title_lines=1 if compare is None else 2, note=note is not None)
+    # the legend sits right of the panels, where it hides no curve
+    fig, axes = _new_figure(len(tethers), 1, width=11.5, right=2.9, title_lines=1 if compare is None else 2,
+                            note=note is not None)
     sym = r"\alpha" if kind == "alpha" else r"\beta"
     label = label or result.scenario.name
     clabel = compare_label or (compare.scenario.name if compare is not None else "")
@@ -316,7 +318,7 @@ def _fig_libration(result, kind: str, scale: float, unit: str, compare=None, lab
             text = rf"${sym}_{{{i},{j}}}$ {_line_text(i, n)}"
             ic = pairs.get(i)
             if compare is not None and ic is None:
-                text += f" (no {clabel} line with these ends)"
+                text += ", unpaired"
             curves.append((ax, result.time, y, dict(color=col, lw=1.5, label=text, **_style(len(y)))))
             if ic is not None:
                 yc = np.degrees(get_c(f"tether[{jc}].{kind}[{ic}]"))
@@ -332,7 +334,7 @@ def _fig_libration(result, kind: str, scale: float, unit: str, compare=None, lab
         ax = axes[row, 0]
         ax.set_ylabel(_label(rf"${sym}_{{i,{j}}}$", yunit))
         _finish(ax)
-        _legend(ax, ncol=2)
+        _legend(ax, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     axes[-1, 0].set_xlabel(f"time ({unit})")
     what = "in-plane libration angles α" if kind == "alpha" else "out-of-plane libration angles β"
     _suptitle(fig, _title(result, what, compare, clabel, _PAIRING_TEXT))
@@ -374,13 +376,14 @@ def _fig_tension(result, scale: float, unit: str, compare=None, label=None, comp
     factor, yunit = _scale([c[2] for c in curves] or [0.0], "N")
     for ax, x, y, st in curves:
         ax.plot(x / scale, y / factor, **st)
-    for ax in axes.ravel():
+    for ax in axes.ravel():   # no legend: the title says which run is solid and which dashed
         ax.set_ylabel(_label("tension", yunit))
         _finish(ax)
-        _legend(ax, loc="upper right")
     for col in range(2):
         axes[-1, col].set_xlabel(f"time ({unit})")
-    _suptitle(fig, _title(result, "tether tension at the end satellites", compare, clabel))
+    one = compare is not None and _n_tethers(compare) == 1 and n > 1
+    _suptitle(fig, _title(result, "tether tension at the end satellites", compare, clabel,
+                          " (its one tether in every row)" if one else ""))
     return fig
 
 
@@ -623,8 +626,12 @@ def _fig_energy(result, scale: float, unit: str) -> Figure:
         f, u = _scale(res, "J")
         ax.plot(t, res / f, color="C2", **_style(len(e)))
         ax.set_ylabel(_label(r"$E - E_0 - W$", u))
+        w_max = float(np.max(np.abs(w)))
+        share = f": at most {100 * np.max(np.abs(res)) / w_max:.2g} % of max |W|" if w_max > 0 else ""
+    else:
+        share = ""
     damping = result.scenario.data["tether"].get("damping", 0.0)
-    note = "" if not damping else f" (damping = {damping:g}: dissipation included)"
+    note = share + ("" if not damping else f" (damping = {damping:g}: dissipation included)")
     _axes_title(ax, "energy balance residual" + note)
     for row in range(3):
         _finish(axes[row, 0])

@@ -114,6 +114,9 @@ def test_one_row_and_stopped_runs_still_plot(runs, tmp_path):
     assert len(files) == 5
     for f in files:
         _check_png(f, min_bytes=4_000)
+    # a compare run that stopped before the run: its curves are shorter
+    files = plot_result(main, tmp_path / "short_ref", compare=_truncate(ref, 3, "failed", "x"))
+    assert len(files) == 5
     # a run stopped at a (made-up) contact: the event is marked on the separation figure
     ev = Event(float(main.time[3]), "contact", {"tethers": "1-2", "p_a": 5e5, "p_b": 5.1e5, "distance": 1e-3,
                                                  "passed_through": True})
@@ -257,7 +260,7 @@ def test_compare_L_against_J_pairs_top_with_top_and_bottom_with_bottom(run_case)
             np.testing.assert_allclose(dashed[by_line[i_L]].get_ydata() * f, np.degrees(J[f"tether[{j}].alpha[{i_J}]"]))
         assert by_line[2] not in dashed
         labels = [t.get_text() for t in ax.get_legend().get_texts()]
-        assert any("climber–climber" in t and "no J line" in t for t in labels), labels
+        assert any("climber–climber, unpaired" in t for t in labels), labels
     assert "top with top, bottom with bottom" in fig._suptitle.get_text()
 
 
