@@ -15,7 +15,7 @@ tether j joins the i-th and (i+1)-th mass point counted from the main satellite.
 
 Reading rules shared by all figures of one call:
 - one time unit for the whole set, chosen from the run's length (:func:`time_unit`);
-- every scale factor sits in the axis label ("energy (MJ)", "drift (10^-12)"); tick
+- every scale factor sits in the axis label ("energy (MJ)", "drift (10⁻¹²)"); tick
   labels are plain numbers, never an offset or a "1e7" above the axis;
 - a planar run (every |beta| below :data:`PLANAR_BETA` rad) gets no beta figure: one
   line of text on the alpha figure says so and gives the largest |beta|;
@@ -166,7 +166,8 @@ _SI = {-9: "n", -6: "µ", -3: "m", 0: "", 3: "k", 6: "M", 9: "G", 12: "T"}
 
 
 def _scale(values, unit: str) -> tuple[float, str]:
-    """A factor to divide ``values`` (an array or a list of arrays of any lengths) by and the unit text for the label: 'MJ', '10$^{-12}$'.
+    """A factor to divide ``values`` (an array or a list of arrays of any lengths) by, and the
+    unit text for the label: 'MJ', '10⁻¹²'.
 
     SI units get a prefix (up to 4 digits before the point are kept: 1773 N, not
     1.77 kN); degrees and pure numbers outside 0.01 .. 10^4 get a power of ten.
@@ -185,8 +186,18 @@ def _scale(values, unit: str) -> tuple[float, str]:
         return 10.0 ** k3, _SI[k3] + unit
     if -2 <= e < 4:
         return 1.0, unit
-    power = rf"$10^{{{k3}}}$"
+    power = "10" + str(k3).translate(_SUP)
     return 10.0 ** k3, (f"{power} {unit}" if unit else power)
+
+
+# Unicode sub- and superscripts instead of mathtext: the same look, without its parser
+_SUB = str.maketrans("0123456789ij", "₀₁₂₃₄₅₆₇₈₉ᵢⱼ")
+_SUP = str.maketrans("0123456789-", "⁰¹²³⁴⁵⁶⁷⁸⁹⁻")
+
+
+def _sub(line, tether) -> str:
+    """Subscript 'line,tether' as in the paper's alpha_{i,j}."""
+    return f"{line}".translate(_SUB) + "," + f"{tether}".translate(_SUB)
 
 
 def _label(what: str, unit: str) -> str:
@@ -228,7 +239,8 @@ def _note(fig: Figure, text: str) -> None:
 
 
 def _save(fig: Figure, path: Path) -> Path:
-    fig.savefig(path, dpi=DPI)
+    # zlib level 3 instead of 6: a third of the encoding time for ~10 % larger files
+    fig.savefig(path, dpi=DPI, pil_kwargs={"compress_level": 3})
     return path
 
 
@@ -268,6 +280,11 @@ def _axes_title(ax, text: str) -> None:
 def _finish(ax) -> None:
     ax.grid(True, alpha=0.3)
     _plain(ax)
+    # about six ticks per axis: enough to read values off, and each tick costs (a
+    # deep copy of its markers in matplotlib) more than all the curves together
+    for axis, scale in ((ax.xaxis, ax.get_xscale()), (ax.yaxis, ax.get_yscale())):
+        if scale == "linear":
+            axis.set_major_locator(MaxNLocator(nbins=6, steps=[1, 2, 2.5, 5, 10]))
 
 
 def _legend(ax, **kw) -> None:
@@ -299,7 +316,7 @@ def _fig_libration(result, kind: str, scale: float, unit: str, compare=None, lab
     # the legend sits right of the panels, where it hides no curve
     fig, axes = _new_figure(len(tethers), 1, width=11.5, right=2.9, title_lines=1 if compare is None else 2,
                             note=note is not None)
-    sym = r"\alpha" if kind == "alpha" else r"\beta"
+    sym = "α" if kind == "alpha" else "β"
     label = label or result.scenario.name
     clabel = compare_label or (compare.scenario.name if compare is not None else "")
     clines = _libration_lines(compare, kind) if compare is not None else {}
@@ -315,14 +332,14 @@ def _fig_libration(result, kind: str, scale: float, unit: str, compare=None, lab
         for k, i in enumerate(lines.get(j, [])):
             col = _COLORS[k % len(_COLORS)]
             y = np.degrees(result.series[f"tether[{j}].{kind}[{i}]"])
-            text = rf"${sym}_{{{i},{j}}}$ {_line_text(i, n)}"
+            text = f"{sym}{_sub(i, j)} {_line_text(i, n)}"
             ic = pairs.get(i)
             if compare is not None and ic is None:
                 text += ", unpaired"
             curves.append((ax, result.time, y, dict(color=col, lw=1.5, label=text, **_style(len(y)))))
             if ic is not None:
                 yc = np.degrees(get_c(f"tether[{jc}].{kind}[{ic}]"))
-                curves.append((ax, tc, yc, dict(color=col, ls="--", lw=1.2, label=rf"${sym}_{{{ic},{jc}}}$ {clabel}",
+                curves.append((ax, tc, yc, dict(color=col, ls="--", lw=1.2, label=f"{sym}{_sub(ic, jc)} {clabel}",
                                                 **_style(len(yc)))))
         if not n:
             ax.text(0.5, 0.5, "no libration outputs", transform=ax.transAxes, ha="center")
@@ -332,7 +349,7 @@ def _fig_libration(result, kind: str, scale: float, unit: str, compare=None, lab
         ax.plot(x / scale, y / factor, **st)
     for row, j in enumerate(tethers):
         ax = axes[row, 0]
-        ax.set_ylabel(_label(rf"${sym}_{{i,{j}}}$", yunit))
+        ax.set_ylabel(_label(f"{sym}{_sub('i', j)}", yunit))
         _finish(ax)
         _legend(ax, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     axes[-1, 0].set_xlabel(f"time ({unit})")
@@ -388,30 +405,49 @@ def _fig_tension(result, scale: float, unit: str, compare=None, label=None, comp
 
 
 # ----- geometric configuration --------------------------------------------------------
+def _has_cm(result) -> bool:
+    d, n = result.diagnostics, len(result.snapshots["snap_time"])
+    return all(f"cm_{c}" in d and len(d[f"cm_{c}"]) == n for c in ("x", "y", "z", "vx", "vy", "vz"))
+
+
+def _centre(result, k: int, has_cm: bool):
+    """Position and velocity of the centre of mass at snapshot k (m, m/s)."""
+    d = result.diagnostics
+    if has_cm:
+        return (np.array([d["cm_x"][k], d["cm_y"][k], d["cm_z"][k]]),
+                np.array([d["cm_vx"][k], d["cm_vy"][k], d["cm_vz"][k]]))
+    # fallback: lumped masses plus tether mass at element midpoints (no ALE term)
+    snap = result.snapshots
+    sl = slice(int(snap["snap_offsets"][k]), int(snap["snap_offsets"][k + 1]))
+    tether, mass = snap["node_tether"][sl], snap["node_mass"][sl]
+    rhoA = result.scenario.data["tether"]["density"] * result.scenario.data["tether"]["area"]
+    p, r, v = snap["node_p"][sl], snap["node_r"][sl], snap["node_v"][sl]
+    w = mass.astype(float).copy()
+    me = np.where(tether[1:] == tether[:-1], rhoA * np.abs(np.diff(p)), 0.0)
+    w[:-1] += 0.5 * me
+    w[1:] += 0.5 * me
+    return w @ r / w.sum(), w @ v / w.sum()
+
+
 def _snapshot_frame(result, k: int):
     """Node arrays of snapshot k in the orbital frame (km, relative to the CoM)."""
     snap = result.snapshots
-    o = snap["snap_offsets"]
-    sl = slice(int(o[k]), int(o[k + 1]))
-    r = snap["node_r"][sl]
-    tether = snap["node_tether"][sl]
-    mass = snap["node_mass"][sl]
-    d = result.diagnostics
-    if all(f"cm_{c}" in d and len(d[f"cm_{c}"]) == len(snap["snap_time"]) for c in ("x", "y", "z", "vx", "vy", "vz")):
-        r_cm = np.array([d["cm_x"][k], d["cm_y"][k], d["cm_z"][k]])
-        v_cm = np.array([d["cm_vx"][k], d["cm_vy"][k], d["cm_vz"][k]])
-    else:  # fallback: lumped masses plus tether mass at element midpoints (no ALE term)
-        rhoA = result.scenario.data["tether"]["density"] * result.scenario.data["tether"]["area"]
-        p, v = snap["node_p"][sl], snap["node_v"][sl]
-        w = mass.astype(float).copy()
-        same = tether[1:] == tether[:-1]
-        me = np.where(same, rhoA * np.abs(np.diff(p)), 0.0)
-        w[:-1] += 0.5 * me
-        w[1:] += 0.5 * me
-        r_cm, v_cm = w @ r / w.sum(), w @ v / w.sum()
-    R = orbital_frame(r_cm, v_cm)
-    Xo = (r - r_cm) @ R.T / 1e3
-    return Xo, tether, mass
+    sl = slice(int(snap["snap_offsets"][k]), int(snap["snap_offsets"][k + 1]))
+    r_cm, v_cm = _centre(result, k, _has_cm(result))
+    Xo = (snap["node_r"][sl] - r_cm) @ orbital_frame(r_cm, v_cm).T / 1e3
+    return Xo, snap["node_tether"][sl], snap["node_mass"][sl]
+
+
+def _orbital_coords(result) -> np.ndarray:
+    """Every node of every snapshot in the orbital frame of its snapshot (km), (N, 3)."""
+    snap = result.snapshots
+    n_snap = len(snap["snap_time"])
+    has_cm = _has_cm(result)
+    centres = [_centre(result, k, has_cm) for k in range(n_snap)]
+    R = np.array([orbital_frame(rc, vc) for rc, vc in centres]).reshape(n_snap, 3, 3)
+    rc = np.array([c[0] for c in centres]).reshape(n_snap, 3)
+    owner = np.repeat(np.arange(n_snap), np.diff(snap["snap_offsets"]).astype(int))
+    return np.einsum("nij,nj->ni", R[owner], snap["node_r"] - rc[owner]) / 1e3
 
 
 def _snapshot_indices(snap_t: np.ndarray, count: int, scale: float) -> list[int]:
@@ -473,8 +509,8 @@ def _fig_geometry(result, scale: float, unit: str, compare=None, label=None, com
               title=label or result.scenario.name, title_fontsize=9)
     if not indices:
         ax.text(0.5, 0.5, "no snapshots", transform=ax.transAxes, ha="center")
-    ax.set_xlabel(r"$X_o$ along-track (km; stretched, axes not to scale)")
-    ax.set_ylabel(r"$Z_o$ radial, from the centre of mass (km)")
+    ax.set_xlabel("Xₒ along-track (km; stretched, axes not to scale)")
+    ax.set_ylabel("Zₒ radial, from the centre of mass (km)")
     _finish(ax)
     _suptitle(fig, _title(result, "geometric configuration in the orbital frame", compare, clabel))
     return fig
@@ -498,8 +534,12 @@ def _along_track_gaps(result, j: int) -> tuple[np.ndarray, np.ndarray]:
     """
     n_snap = len(result.snapshots.get("snap_time", []))
     gmin, gmax = np.full(n_snap, np.nan), np.full(n_snap, np.nan)
+    if not n_snap:
+        return gmin, gmax
+    X_all = _orbital_coords(result)
+    off, tether_all = result.snapshots["snap_offsets"], result.snapshots["node_tether"]
     for k in range(n_snap):
-        Xo, tether, _m = _snapshot_frame(result, k)
+        Xo, tether = X_all[int(off[k]):int(off[k + 1])], tether_all[int(off[k]):int(off[k + 1])]
         a, b = Xo[tether == j - 1], Xo[tether == j]   # node_tether is 0-based, top to bottom
         if len(a) < 2 or len(b) < 2:
             continue
@@ -580,7 +620,7 @@ def _fig_separation(result, scale: float, unit: str) -> Figure:
     if ev is not None:
         _mark_contact(ax, ev, scale, unit, t_max, text=False)
     ax.set_ylabel("gap (km)")
-    _axes_title(ax, r"along-track gap $X_{o,j+1} - X_{o,j}$ at equal radial height (< 0: passed through)")
+    _axes_title(ax, "along-track gap Xₒ(tether j+1) − Xₒ(tether j) at equal radial height (< 0: passed through)")
     _legend(ax, loc="upper right")
     for row in range(2):
         _finish(axes[row, 0])
@@ -596,7 +636,7 @@ def _fig_energy(result, scale: float, unit: str) -> Figure:
     d = result.diagnostics
     has_e = "energy" in d and len(d["energy"])
     ax = axes[0, 0]
-    label = r"$(H_z - H_{z,0}) / H_{z,0}$"
+    label = "(H − H₀) / H₀"
     if "angular_momentum_z" in d and len(d["angular_momentum_z"]):
         h = np.asarray(d["angular_momentum_z"], float)
         drift = (h - h[0]) / h[0]
@@ -604,28 +644,28 @@ def _fig_energy(result, scale: float, unit: str) -> Figure:
         ax.plot(t, drift / f, color="C0", **_style(len(h)))
         label = _label(label, u)
     ax.set_ylabel(label)
-    _axes_title(ax, "relative drift of the angular momentum about the Earth's axis")
+    _axes_title(ax, "relative drift of the angular momentum H about the Earth's axis")
     ax = axes[1, 0]
     ax.set_ylabel("energy (J)")
     if has_e:
         e = np.asarray(d["energy"], float)
         w = np.asarray(d["climber_work"], float) if "climber_work" in d else None
         f, u = _scale([e - e[0]] + ([w] if w is not None else []), "J")
-        ax.plot(t, (e - e[0]) / f, color="C0", label=r"$E - E_0$", **_style(len(e)))
+        ax.plot(t, (e - e[0]) / f, color="C0", label="E − E₀", **_style(len(e)))
         if w is not None:
-            ax.plot(t, w / f, color="C1", ls="--", label=r"$W$ climber drives", **_style(len(w)))
+            ax.plot(t, w / f, color="C1", ls="--", label="W climber drives", **_style(len(w)))
         ax.set_ylabel(_label("energy", u))
         _legend(ax)
     _axes_title(ax, "change of total energy and work done by the climber drives")
     ax = axes[2, 0]
-    ax.set_ylabel(r"$E - E_0 - W$ (J)")
+    ax.set_ylabel("E − E₀ − W (J)")
     if has_e:
         e = np.asarray(d["energy"], float)
         w = np.asarray(d.get("climber_work", np.zeros_like(e)), float)
         res = e - e[0] - w
         f, u = _scale(res, "J")
         ax.plot(t, res / f, color="C2", **_style(len(e)))
-        ax.set_ylabel(_label(r"$E - E_0 - W$", u))
+        ax.set_ylabel(_label("E − E₀ − W", u))
         w_max = float(np.max(np.abs(w)))
         share = f": at most {100 * np.max(np.abs(res)) / w_max:.2g} % of max |W|" if w_max > 0 else ""
     else:
@@ -717,7 +757,7 @@ def plot_compare_alpha(results: dict, out_path, title: str | None = None) -> Pat
                     label=f"{lab} (line {i})" + ("" if r.status == "completed" else f" [{r.status}]"),
                     **_style(len(y)))
         _axes_title(ax, panels.get(key, "no libration outputs"))
-        ax.set_ylabel(r"$\alpha$ (deg)")
+        ax.set_ylabel("α (deg)")
         ax.set_xlabel(f"time ({unit})")
         _finish(ax)
         _legend(ax)
@@ -752,7 +792,7 @@ def plot_ensemble(ens, out_path) -> Path:
         handles.append(Line2D([], [], color=color, label=f"dt = {dt:g} s ({len(runs)} members)"))
     name = first[0]["alpha_names"][line]
     p = parse_output_name(name)
-    label = rf"$\alpha_{{{p.index},{p.tether}}}$" if p is not None and p.quantity == "alpha" else name
+    label = f"α{_sub(p.index, p.tether)}" if p is not None and p.quantity == "alpha" else name
     top.set_ylabel(f"{label} (deg)")
     top.legend(handles=handles + [Line2D([], [], ls="", marker="x", color="k", label="first contact")],
                fontsize=8, loc="upper left")

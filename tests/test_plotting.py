@@ -72,9 +72,9 @@ def _with_beta(result, amplitude: float):
 
 
 def _label_factor(label: str) -> float:
-    """The power of ten that an axis label puts on its values ('... ($10^{-3}$ deg)' -> 1e-3)."""
-    m = re.search(r"10\^\{(-?\d+)\}", label)
-    return 10.0 ** int(m.group(1)) if m else 1.0
+    """The power of ten that an axis label puts on its values ('α (10⁻³ deg)' -> 1e-3)."""
+    m = re.search("10([⁻⁰¹²³⁴⁵⁶⁷⁸⁹]+)", label)
+    return 10.0 ** int(m.group(1).translate(str.maketrans("⁻⁰¹²³⁴⁵⁶⁷⁸⁹", "-0123456789"))) if m else 1.0
 
 
 def _drawn(result, **kw) -> dict:
@@ -154,12 +154,15 @@ def test_no_offset_text_and_plain_tick_labels(runs):
                 assert axis.get_offset_text().get_text() == "", (name, ax.get_title(), axis.get_offset_text())
                 for t in axis.get_ticklabels():
                     s = t.get_text()
-                    assert "e" not in s.lower() and "10^" not in s and "×" not in s, (name, ax.get_title(), s)
+                    assert "e" not in s.lower() and "10" + "⁻" not in s and "×" not in s, (name, ax.get_title(), s)
     energy = _drawn(main)["energy.png"]
     drift_ax = energy.axes[0]
-    assert "10^{-" in drift_ax.get_ylabel(), drift_ax.get_ylabel()   # the drift's power of ten
+    f = _label_factor(drift_ax.get_ylabel())      # the drift's power of ten, e.g. '(10⁻¹⁵)'
+    assert f <= 1e-9, drift_ax.get_ylabel()
     ys = np.concatenate([ln.get_ydata() for ln in drift_ax.get_lines()])
-    assert 0.1 <= np.max(np.abs(ys)) < 1e4   # plotted in the units of its label
+    assert 1.0 <= np.max(np.abs(ys)) < 1e3   # plotted in the units of its label
+    h = main.diagnostics["angular_momentum_z"]
+    assert np.max(np.abs(ys)) * f == pytest.approx(np.max(np.abs((h - h[0]) / h[0])))
 
 
 def test_scale_factors():
@@ -168,10 +171,10 @@ def test_scale_factors():
     assert _scale([2.5e4], "N") == (1e3, "kN")
     assert _scale([1.6e-3], "m") == (1e-3, "mm")
     f, u = _scale([-9.9e-12], "")
-    assert f == pytest.approx(1e-12) and u == "$10^{-12}$"
+    assert f == pytest.approx(1e-12) and u == "10⁻¹²"
     assert _scale([7.0], "deg") == (1.0, "deg")
     f, u = _scale([3e-5], "deg")
-    assert f == pytest.approx(1e-6) and u == "$10^{-6}$ deg"
+    assert f == pytest.approx(1e-6) and u == "10⁻⁶ deg"
     assert _scale([0.0], "N") == (1.0, "N")
 
 
@@ -211,7 +214,7 @@ def test_planar_beta_is_one_line_of_text(runs):
     beta = figs["libration_beta.png"]
     assert len(beta.axes) == 2
     amp = max(np.max(np.abs(ln.get_ydata())) for ax in beta.axes for ln in ax.get_lines())
-    assert all("$10^{-3}$ deg" in ax.get_ylabel() for ax in beta.axes), [ax.get_ylabel() for ax in beta.axes]
+    assert all("10⁻³ deg" in ax.get_ylabel() for ax in beta.axes), [ax.get_ylabel() for ax in beta.axes]
     assert amp * 1e-3 == pytest.approx(np.degrees(1e-4), rel=0.05)   # 5.7e-3 deg drawn as 5.7
     assert not any("planar" in t.get_text() for t in figs["libration_alpha.png"].texts)
 
