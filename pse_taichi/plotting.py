@@ -214,11 +214,10 @@ def _plain(ax) -> None:
 # ----- figure frame: fixed margins, no layout engine ----------------------------------
 def _new_figure(nrows: int = 1, ncols: int = 1, width: float = 9.0, axes_h: float = 2.3,
                 title_lines: int = 1, note: bool = False, sharex: bool = True, left: float = 0.85,
-                wgap: float = 0.9, right: float = 0.2):
+                wgap: float = 0.9, right: float = 0.2, gap: float = 0.5):
     """A figure with fixed margins in inches (a layout engine costs more than the drawing)."""
     top = 0.45 + 0.2 * title_lines
     bottom = 0.55 + (0.3 if note else 0.0)
-    gap = 0.5
     height = top + bottom + nrows * axes_h + (nrows - 1) * gap
     axes_w = (width - left - right - (ncols - 1) * wgap) / ncols
     fig = Figure(figsize=(width, height), dpi=DPI)
@@ -608,7 +607,7 @@ def _fig_separation(result, scale: float, unit: str) -> Figure:
     ax.set_ylabel("distance (km)")
     ax.set_ylim(bottom=0.0)
     _axes_title(ax, "minimum distance between the polylines of adjacent tethers")
-    _legend(ax, loc="lower left")
+    _legend(ax, loc="best")
     ax = axes[1, 0]
     ts = result.snapshots.get("snap_time", np.zeros(0)) / scale
     for j in range(1, n):
@@ -729,10 +728,15 @@ def _line_order(key: tuple) -> int:
 
 
 def plot_compare_alpha(results: dict, out_path, title: str | None = None) -> Path:
-    """Overlay the in-plane angles of several runs, one subplot per (tether, line); lines of
-    different runs share a subplot when they join the same kind of end points (:func:`pair_lines`)."""
+    """Overlay the in-plane angles of several runs ({label: Result}): one row per tether, one
+    panel per line, top line left; lines of different runs share a panel when they are on
+    the same tether and join the same kind of end points (:func:`pair_lines`)."""
     out_path = Path(out_path)
     out_path.parent.mkdir(parents=True, exist_ok=True)
+    return _save(_fig_compare_alpha(results, title), out_path)
+
+
+def _fig_compare_alpha(results: dict, title: str | None = None) -> Figure:
     panels: dict[tuple, str] = {}
     members: dict[tuple, list] = {}
     for lab, r in results.items():
@@ -741,30 +745,34 @@ def plot_compare_alpha(results: dict, out_path, title: str | None = None) -> Pat
                 key = (j, _line_key(k + 1, len(lines)))
                 panels.setdefault(key, f"tether {j}, {_line_text(k + 1, len(lines))}")
                 members.setdefault(key, []).append((lab, r, f"tether[{j}].alpha[{i}]", i))
-    keys = sorted(panels, key=lambda k: (k[0], _line_order(k[1]))) or [(1, ())]
-    n = len(keys)
-    ncols = 2 if n > 1 else 1
-    nrows = math.ceil(n / ncols)
-    fig, axes = _new_figure(nrows, ncols, width=6.0 * ncols, axes_h=2.3, sharex=False)
+    rows: dict[int, list] = {}
+    for key in sorted(panels, key=lambda k: (k[0], _line_order(k[1]))):
+        rows.setdefault(key[0], []).append(key)
+    grid = list(rows.values()) or [[(1, ())]]
+    nrows, ncols = len(grid), max(len(r) for r in grid)
+    fig, axes = _new_figure(nrows, ncols, width=0.85 + 4.9 * ncols, axes_h=2.3, sharex=False, gap=0.85, wgap=0.85)
     scale, unit = time_unit(_span(*results.values()))
     order = {lab: c for c, lab in enumerate(results)}
-    for idx, key in enumerate(keys):
-        ax = axes[idx // ncols, idx % ncols]
-        for lab, r, name, i in members.get(key, []):
-            c = order[lab]
-            y = np.degrees(r.series[name])
-            ax.plot(r.time / scale, y, color=_COLORS[c % 10], ls=["-", "--", "-.", ":"][c % 4], lw=1.2,
-                    label=f"{lab} (line {i})" + ("" if r.status == "completed" else f" [{r.status}]"),
-                    **_style(len(y)))
-        _axes_title(ax, panels.get(key, "no libration outputs"))
-        ax.set_ylabel("α (deg)")
-        ax.set_xlabel(f"time ({unit})")
-        _finish(ax)
-        _legend(ax)
-    for idx in range(n, nrows * ncols):
-        axes[idx // ncols, idx % ncols].set_visible(False)
+    for row, keys in enumerate(grid):
+        for col in range(ncols):
+            ax = axes[row, col]
+            if col >= len(keys):
+                ax.set_visible(False)
+                continue
+            key = keys[col]
+            for lab, r, name, i in members.get(key, []):
+                c = order[lab]
+                y = np.degrees(r.series[name])
+                ax.plot(r.time / scale, y, color=_COLORS[c % 10], ls=["-", "--", "-.", ":"][c % 4], lw=1.2,
+                        label=f"{lab} (line {i})" + ("" if r.status == "completed" else f" [{r.status}]"),
+                        **_style(len(y)))
+            _axes_title(ax, panels.get(key, "no libration outputs"))
+            ax.set_ylabel("α (deg)")
+            ax.set_xlabel(f"time ({unit})")
+            _finish(ax)
+            _legend(ax, loc="best")
     _suptitle(fig, title or "in-plane libration angles: " + ", ".join(results))
-    return _save(fig, out_path)
+    return fig
 
 
 def plot_ensemble(ens, out_path) -> Path:

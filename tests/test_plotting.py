@@ -13,7 +13,7 @@ import pytest
 from pse_taichi import Scenario, simulate
 from pse_taichi.plotting import (PLANAR_BETA, figures, pair_lines, parse_output_name, plot_compare_alpha,
                                  plot_geometry, plot_result, time_unit)
-from pse_taichi.plotting import _scale
+from pse_taichi.plotting import _fig_compare_alpha, _scale
 from pse_taichi.simulation import Event
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -265,6 +265,24 @@ def test_compare_L_against_J_pairs_top_with_top_and_bottom_with_bottom(run_case)
         labels = [t.get_text() for t in ax.get_legend().get_texts()]
         assert any("climber–climber, unpaired" in t for t in labels), labels
     assert "top with top, bottom with bottom" in fig._suptitle.get_text()
+
+
+def test_plot_compare_alpha_panels_by_kind_of_line(run_case, tmp_path):
+    """L and J overlaid: one row per tether, panels top / middle / bottom line; J's bottom
+    line (2) shares the panel of L's bottom line (3), L's middle line is alone."""
+    import matplotlib.image as mpimg
+
+    L = run_case("L", **SHORT)
+    J = run_case("J", **SHORT)
+    path = plot_compare_alpha({"L": L, "J": J}, tmp_path / "alpha.png")
+    img = mpimg.imread(path)
+    assert img.shape[1] > img.shape[0]          # 3 panels wide, 2 rows
+    fig = _fig_compare_alpha({"L": L, "J": J})
+    panels = {ax.get_title(loc="left"): sorted(t.get_text() for t in ax.get_legend().get_texts())
+              for ax in fig.axes if ax.get_visible()}
+    assert panels == {f"tether {j}, {kind}": labels for j in (1, 2) for kind, labels in (
+        ("main sat.–climber", ["J (line 1)", "L (line 1)"]), ("climber–climber", ["L (line 2)"]),
+        ("climber–sub-sat.", ["J (line 2)", "L (line 3)"]))}
 
 
 # ----- time -------------------------------------------------------------------------------------
