@@ -574,7 +574,8 @@ def _mark_contact(ax, ev, scale: float, unit: str, t_max: float, text: bool) -> 
     if det.get("passed_through"):
         parts.append("(passed through)")
     right = t_max > 0 and tc < 0.4 * t_max   # room on the right of the line
-    ax.annotate("\n".join(parts), xy=(tc, 0.55), xycoords=("data", "axes fraction"),
+    # high in the panel: the separation is falling towards zero just left of the line
+    ax.annotate("\n".join(parts), xy=(tc, 0.8), xycoords=("data", "axes fraction"),
                 xytext=(8 if right else -8, 0), textcoords="offset points", ha="left" if right else "right",
                 va="center", fontsize=8, color="r", bbox=dict(boxstyle="round", fc="white", ec="r", alpha=0.85))
 
@@ -620,7 +621,7 @@ def _fig_separation(result, scale: float, unit: str) -> Figure:
         _mark_contact(ax, ev, scale, unit, t_max, text=False)
     ax.set_ylabel("gap (km)")
     _axes_title(ax, "along-track gap Xₒ(tether j+1) − Xₒ(tether j) at equal radial height (< 0: passed through)")
-    _legend(ax, loc="upper right")
+    _legend(ax, loc="best")
     for row in range(2):
         _finish(axes[row, 0])
     axes[-1, 0].set_xlabel(f"time ({unit})")
