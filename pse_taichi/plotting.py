@@ -172,8 +172,8 @@ def _scale(values, unit: str) -> tuple[float, str]:
     SI units get a prefix (up to 4 digits before the point are kept: 1773 N, not
     1.77 kN); degrees and pure numbers outside 0.01 .. 10^4 get a power of ten.
     """
-    parts = [np.asarray(x, float).ravel() for x in values] if isinstance(values, (list, tuple)) else [values]
-    v = np.abs(np.concatenate([np.asarray(x, float).ravel() for x in parts])) if parts else np.zeros(0)
+    parts = values if isinstance(values, (list, tuple)) else [values]
+    v = np.abs(np.concatenate([np.asarray(x, float).ravel() for x in parts] or [np.zeros(0)]))
     v = v[np.isfinite(v)]
     vmax = float(v.max()) if v.size else 0.0
     if vmax == 0.0:
@@ -191,7 +191,7 @@ def _scale(values, unit: str) -> tuple[float, str]:
 
 
 # Unicode sub- and superscripts instead of mathtext: the same look, without its parser
-_SUB = str.maketrans("0123456789ij", "₀₁₂₃₄₅₆₇₈₉ᵢⱼ")
+_SUB = str.maketrans("0123456789", "₀₁₂₃₄₅₆₇₈₉")
 _SUP = str.maketrans("0123456789-", "⁰¹²³⁴⁵⁶⁷⁸⁹⁻")
 
 
@@ -238,7 +238,7 @@ def _note(fig: Figure, text: str) -> None:
 
 
 def _save(fig: Figure, path: Path) -> Path:
-    # zlib level 3 instead of 6: a third of the encoding time for ~10 % larger files
+    # zlib level 3 instead of PIL's 6: case C's five PNGs encode in 0.6x the time, 12 % larger
     fig.savefig(path, dpi=DPI, pil_kwargs={"compress_level": 3})
     return path
 
@@ -251,11 +251,12 @@ def _status_text(result) -> str:
     return f"{st} at t = {t_last:.1f} s"
 
 
-def _title(result, what: str, compare=None, compare_label: str | None = None, extra: str = "") -> str:
+def _title(result, what: str, compare=None, compare_label: str | None = None, extra: str = "",
+           label: str | None = None) -> str:
     name = result.scenario.name
     s = f"{what} — case {name} ({_status_text(result)})"
     if compare is not None:
-        s += f"\nsolid: {name}, dashed: {compare_label or compare.scenario.name}{extra}"
+        s += f"\nsolid: {label or name}, dashed: {compare_label or compare.scenario.name}{extra}"
     return s
 
 
@@ -316,7 +317,6 @@ def _fig_libration(result, kind: str, scale: float, unit: str, compare=None, lab
     fig, axes = _new_figure(len(tethers), 1, width=11.5, right=2.9, title_lines=1 if compare is None else 2,
                             note=note is not None)
     sym = "α" if kind == "alpha" else "β"
-    label = label or result.scenario.name
     clabel = compare_label or (compare.scenario.name if compare is not None else "")
     clines = _libration_lines(compare, kind) if compare is not None else {}
     if compare is not None:
@@ -348,12 +348,12 @@ def _fig_libration(result, kind: str, scale: float, unit: str, compare=None, lab
         ax.plot(x / scale, y / factor, **st)
     for row, j in enumerate(tethers):
         ax = axes[row, 0]
-        ax.set_ylabel(_label(f"{sym}{_sub('i', j)}", yunit))
+        ax.set_ylabel(_label(sym, yunit))   # which line: the legend; which tether: the title
         _finish(ax)
         _legend(ax, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     axes[-1, 0].set_xlabel(f"time ({unit})")
     what = "in-plane libration angles α" if kind == "alpha" else "out-of-plane libration angles β"
-    _suptitle(fig, _title(result, what, compare, clabel, _PAIRING_TEXT))
+    _suptitle(fig, _title(result, what, compare, clabel, _PAIRING_TEXT, label))
     if note:
         _note(fig, note)
     return fig
@@ -399,7 +399,7 @@ def _fig_tension(result, scale: float, unit: str, compare=None, label=None, comp
         axes[-1, col].set_xlabel(f"time ({unit})")
     one = compare is not None and _n_tethers(compare) == 1 and n > 1
     _suptitle(fig, _title(result, "tether tension at the end satellites", compare, clabel,
-                          " (its one tether in every row)" if one else ""))
+                          " (its one tether in every row)" if one else "", label))
     return fig
 
 
@@ -511,7 +511,7 @@ def _fig_geometry(result, scale: float, unit: str, compare=None, label=None, com
     ax.set_xlabel("Xₒ along-track (km; stretched, axes not to scale)")
     ax.set_ylabel("Zₒ radial, from the centre of mass (km)")
     _finish(ax)
-    _suptitle(fig, _title(result, "geometric configuration in the orbital frame", compare, clabel))
+    _suptitle(fig, _title(result, "geometric configuration in the orbital frame", compare, clabel, label=label))
     return fig
 
 
