@@ -466,7 +466,7 @@ def _snapshot_indices(snap_t: np.ndarray, count: int, scale: float) -> list[int]
 
 
 def _fmt_time(t: float, scale: float, unit: str) -> str:
-    return f"t = {t / scale:.3g} {unit}" if scale != 1.0 else f"t = {t:.0f} s"
+    return f"t = {t / scale:.3g} {unit}" if scale != 1.0 else f"t = {t:.4g} s"
 
 
 def _draw_configuration(ax, result, indices, colors, ls="-", lw=1.4, markers=True):
