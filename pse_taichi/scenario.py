@@ -66,6 +66,20 @@ def _lengths(v, _s=None):
     return None
 
 
+def _profile(v, _s=None):
+    from .core.drives import ProfileError, _check_table
+
+    if any(isinstance(x, bool) for row in v if isinstance(row, list) for x in row):
+        return "must be a list of [t, v] pairs of numbers (s, m/s)"
+    if not all(isinstance(row, list) and len(row) == 2 for row in v):
+        return "must be a list of [t, v] pairs (s, m/s)"
+    try:
+        _check_table(v)
+    except ProfileError as exc:
+        return str(exc)
+    return None
+
+
 def _integrator(v, _s=None):
     return None if v in INTEGRATORS else "must be one of " + ", ".join(f"'{x}'" for x in INTEGRATORS)
 
@@ -119,7 +133,15 @@ CLIMBER: dict[str, Key] = {
     "stop": Key(FLOAT, None, "final material coordinate p, m"),
     "speed": Key(FLOAT, 0.0, "speed along the tether, m/s, positive upward (toward the main satellite)"),
     "delay": Key(FLOAT, 0.0, "start delay, s", _nonneg),
+    "accel": Key(FLOAT, None, "acceleration limit, m/s^2: with it the climber leaves at `delay`, speeds up to the "
+                 "cruise `speed` and slows down to rest at `stop` (a trapezoid); without it and `profile` it starts and "
+                 "stops instantly (the paper's case)", _pos),
+    "decel": Key(FLOAT, None, "deceleration before the stop, m/s^2 (with `accel`; default `accel`)", _pos),
+    "profile": Key(list, None, "speed-time table [[t, v], ...] (s, m/s positive upward), linear between the points, "
+                   "held after the last, at rest before the first; the climber stops where it first reaches `stop`. "
+                   "Two points at one time are a jump of the speed. Replaces `speed`, `delay` and `accel`", _profile),
 }
+OPTIONAL_CLIMBER = ("accel", "decel", "profile")
 TOP: dict[str, Key] = {
     "name": Key(str, "", "scenario name"),
     "description": Key(str, "", "free text"),
@@ -151,6 +173,9 @@ class Climber:
     speed: float
     delay: float
     index: int  # position in the scenario's [[climber]] list
+    # speed-time table ((t s, v m/s), ...) of a profile or trapezoid; None: the paper's
+    # instantaneous start at ``delay`` and stop
+    profile: tuple | None = None
 
 
 class Scenario:
@@ -244,8 +269,13 @@ class Scenario:
             for k, key in CLIMBER.items():
                 v = c.get(k, key.default)
                 if v is None:
+                    if k in OPTIONAL_CLIMBER:
+                        cc[k] = None
+                        continue
                     raise ScenarioError(f"climber {i}: missing key {k!r}")
                 cc[k] = _typed(v, key, f"climber.{i}.{k}")
+            if cc["profile"] is not None:
+                cc["profile"] = [[float(t), float(s)] for t, s in cc["profile"]]
             out["climber"].append(cc)
         Scenario._check_consistency(out)
         return out
@@ -271,6 +301,17 @@ class Scenario:
                     raise ScenarioError(
                         f"climber.{i}: speed {c['speed']} m/s (positive = upward, p decreasing) "
                         f"does not lead from start {c['start']} to stop {c['stop']}")
+            if c["profile"] is not None and (c["speed"] != 0 or c["delay"] != 0 or c["accel"] is not None
+                                             or c["decel"] is not None):
+                raise ScenarioError(f"climber.{i}: profile replaces speed, delay, accel and decel: give one or the other")
+            if c["decel"] is not None and c["accel"] is None:
+                raise ScenarioError(f"climber.{i}.decel: needs accel (the trapezoid's acceleration)")
+            if c["accel"] is not None and (c["speed"] == 0 or c["start"] == c["stop"]):
+                raise ScenarioError(f"climber.{i}.accel: needs a cruise speed != 0 and stop != start")
+            try:
+                _drive(c)
+            except ValueError as exc:
+                raise ScenarioError(f"climber.{i}: {exc}") from None
             per_tether.setdefault(c["tether"], []).append((i, c))
         for j, cl in per_tether.items():
             _check_no_overtaking(j, cl)
@@ -285,8 +326,8 @@ class Scenario:
         return self.data["name"] or self.source
 
     def climbers(self) -> list[Climber]:
-        return [Climber(c["tether"] - 1, c["mass"], c["start"], c["stop"], c["speed"], c["delay"], i)
-                for i, c in enumerate(self.data["climber"])]
+        return [Climber(c["tether"] - 1, c["mass"], c["start"], c["stop"], c["speed"], c["delay"], i,
+                        _speed_table(c)) for i, c in enumerate(self.data["climber"])]
 
     def per_tether(self, section: str, key: str) -> list:
         v = self.data[section][key]
@@ -316,20 +357,37 @@ class Scenario:
                     lines.append(f"{k} = {_toml_value(v)}")
         for c in self.data["climber"]:
             lines.append("\n[[climber]]")
-            lines += [f"{k} = {_toml_value(v)}" for k, v in c.items()]
+            lines += [f"{k} = {_toml_value(v)}" for k, v in c.items() if v is not None]
         return "\n".join(lines) + "\n"
 
 
-def _check_no_overtaking(j: int, cl: list) -> None:
-    """Climbers on one tether move piecewise linearly: their gaps are extremal at breakpoints."""
+def _speed_table(c: dict) -> tuple | None:
+    """The climber's speed-time table (from ``profile`` or the ``accel`` trapezoid), or None."""
+    from .core.drives import trapezoid
+
+    if c["profile"] is not None:
+        return tuple(tuple(row) for row in c["profile"])
+    if c["accel"] is not None:
+        return tuple(tuple(row) for row in trapezoid(c["start"], c["stop"], c["speed"], c["accel"], c["delay"],
+                                                     c["decel"]))
+    return None
+
+
+def _drive(c: dict):
     from .core.drives import ScheduleDrive
 
-    drives = [(i, ScheduleDrive(c["start"], c["stop"], c["speed"], c["delay"])) for i, c in cl]
-    times = sorted({0.0, *[t for _i, d in drives for t in d.breakpoints()]})
+    return ScheduleDrive(c["start"], c["stop"], c["speed"], c["delay"], profile=_speed_table(c))
+
+
+def _check_no_overtaking(j: int, cl: list) -> None:
+    """Climbers on one tether move piecewise quadratically: their gaps are extremal at
+    breakpoints and turning points (:func:`pse_taichi.core.drives.gap_extrema`)."""
+    from .core.drives import gap_extrema
+
+    drives = [(i, _drive(c)) for i, c in cl]
     for (i1, d1), (i2, d2) in [(a, b) for n, a in enumerate(drives) for b in drives[n + 1:]]:
         order = None
-        for t in times + [times[-1] + 1.0]:
-            gap = d2.position(t) - d1.position(t)
+        for t, gap in gap_extrema(d1, d2):
             if gap == 0:
                 raise ScenarioError(f"climbers {i1} and {i2} on tether {j} meet (t = {t} s)")
             s = gap > 0

@@ -204,21 +204,23 @@ class Simulation:
             for c in self.climbers:
                 gap = 0.5 * self.rule.min_ratio * self.rule.standard[c.tether]
                 L = self.params[c.tether].length
-                for p in ((c.start, c.stop) if c.speed != 0 else (c.start,)):
+                drv = ScheduleDrive(c.start, c.stop, c.speed, c.delay, limits=(gap, L - gap), profile=c.profile)
+                for p in drv.extent():
                     if not gap <= p <= L - gap:
                         raise ScenarioError(f"climber {c.index + 1} (tether {c.tether + 1}): {p} m is closer than "
                                             f"L_min/2 = {gap:.6g} m to a satellite")
-                drives.append(ScheduleDrive(c.start, c.stop, c.speed, c.delay, limits=(gap, L - gap)))
+                drives.append(drv)
             return drives
         for c in self.climbers:
             n = mesh.climber_node[c.index]
             lo, hi = mesh.node_p[n - 1], mesh.node_p[n + 1]
             gap = 1e-3 * (hi - lo)
-            drv = ScheduleDrive(c.start, c.stop, c.speed, c.delay, limits=(lo + gap, hi - gap))
-            for p in ((c.start, c.stop) if c.speed != 0 else (c.start,)):
+            drv = ScheduleDrive(c.start, c.stop, c.speed, c.delay, limits=(lo + gap, hi - gap), profile=c.profile)
+            for p in drv.extent():
                 if not lo + gap <= p <= hi - gap:
                     raise ScenarioError(
-                        f"climber {c.index + 1} (tether {c.tether + 1}) moves from {c.start} to {c.stop} m, past "
+                        f"climber {c.index + 1} (tether {c.tether + 1}) moves from {c.start} to {c.stop} m"
+                        + (f" (reaching {p:.6g} m)" if p not in (c.start, c.stop) else "") + ", past "
                         f"its neighbouring mesh node ({lo:.6g} or {hi:.6g} m): on a fixed mesh a climber stays "
                         f"between its neighbours; use fewer elements or mesh.remesh")
             drives.append(drv)
@@ -233,7 +235,13 @@ class Simulation:
         self.contact = ContactEvaluator(self.mesh.tether_offsets)
         self._lu = None                  # factorized Newton matrix (rebuilt from _lu_point)
         self._plan = None                # index arrays and names of outputs() for this mesh
+        self._set_breaks()
+
+    def _set_breaks(self) -> None:
+        """The drives' breakpoints (steps land on each) and among them the speed jumps
+        (impulses: :meth:`velocity_jump`); at the others only the acceleration jumps."""
         self._breaks = sorted({t for dr in self.drives for t in dr.breakpoints()})
+        self._jumps = {t for dr in self.drives for t in dr.speed_jumps()}
 
     # ----- prescribed material coordinates ---------------------------------
     def p_target(self, t: float) -> np.ndarray:
@@ -257,7 +265,7 @@ class Simulation:
         if drv.rate(self.t) == -speed:
             return None
         t_hit = drv.set_speed(self.t, speed)
-        self._breaks = sorted({t for dr in self.drives for t in dr.breakpoints()})
+        self._set_breaks()
         self._kink_pending = True
         return t_hit
 
@@ -497,7 +505,7 @@ class Simulation:
             h = min(h, self.dt / self._ramp)
             if self.t + h > stop - eps_t:
                 h = stop - self.t
-            landing_on_break = abs(self.t + h - brk) <= eps_t
+            landing_on_break = abs(self.t + h - brk) <= eps_t and brk in self._jumps
             for attempt in range(self.max_retries + 1):
                 try:
                     self.step(h)
@@ -703,7 +711,7 @@ class Simulation:
         self._rebuild()  # the mesh may differ (remeshing); the buffers follow it
         for d, ds in zip(self.drives, s["drives"]):
             d.restore(ds)
-        self._breaks = sorted({t for dr in self.drives for t in dr.breakpoints()})
+        self._set_breaks()
         self.events = copy.deepcopy(s["events"])
         self.stats = dict(s["stats"])
 

@@ -8,7 +8,9 @@ at the bottom, joined by two rigid massless rods of prescribed lengths
 
 with p_c(t) the climber's material coordinate: at rest at ``start`` until ``delay``, then
 moving at ``speed`` (m/s, positive upward, so dp_c/dt = -speed) until ``stop``, then at
-rest again.
+rest again.  With ``accel`` > 0 it speeds up to ``speed`` and slows down to rest at
+``stop`` at that rate (a trapezoid of the speed; a triangle when the distance is short),
+so p_c is piecewise quadratic and the rates are continuous.
 
 Generalized coordinates q = (x, y, th1, th2): the main satellite's inertial position and
 the two rod angles (measured from +X, counter-clockwise), so
@@ -16,8 +18,8 @@ the two rod angles (measured from +X, counter-clockwise), so
     r_m = (x, y),  r_c = r_m + l1 (cos th1, sin th1),  r_s = r_c + l2 (cos th2, sin th2).
 
 The Lagrangian L = T - V, T = 1/2 sum m_i |v_i|^2, V = -mu sum m_i / |r_i|, with l1, l2
-known functions of time, gives M(q, l) qdd = f(q, qd, l, ld) (ldd = 0 between the kinks
-of p_c).  SymPy derives M and f once (lambdified to NumPy); the integration is SciPy's
+known functions of time, gives M(q, l) qdd = f(q, qd, l, ld) - B(q, l) ldd, constant
+ldd between the kinks of p_c.  SymPy derives M and f once (lambdified to NumPy); the integration is SciPy's
 solve_ivp (DOP853), split at the kinks of p_c.  At a kink the rod-length rates jump; the
 generalized momenta P = dT/dqd = M qd + B ld stay continuous (the rods' impulses do no
 virtual work on q at fixed l), so the velocities jump by qd+ = qd- - M^{-1} B (ld+ - ld-).
@@ -102,26 +104,42 @@ class Dumbbell:
     delay: float = 0.0
     radius: float = 43164e3
     mu: float = MU
+    accel: float = 0.0          # m/s^2; 0: instantaneous start and stop (the paper's case)
 
     # ----- prescribed climber coordinate
-    def kinks(self) -> list[float]:
+    def _phases(self) -> list[tuple[float, float, float, float]]:
+        """(t0, p, dp/dt, d2p/dt2) at the start of each phase of p_c(t), in time order."""
+        rest = [(0.0, self.start, 0.0, 0.0)]
         if self.speed == 0.0 or self.stop == self.start:
-            return []
-        return [self.delay, self.delay + abs(self.stop - self.start) / abs(self.speed)]
+            return rest
+        dist, v, s = abs(self.stop - self.start), abs(self.speed), -math.copysign(1.0, self.speed)
+        if self.accel == 0.0:
+            return rest + [(self.delay, self.start, s * v, 0.0), (self.delay + dist / v, self.stop, 0.0, 0.0)]
+        a = self.accel
+        v = min(v, math.sqrt(a * dist))
+        t1 = self.delay + v / a
+        t2 = t1 + (dist - v * v / a) / v
+        out = rest + [(self.delay, self.start, 0.0, s * a), (t1, self.start + s * 0.5 * v * v / a, s * v, 0.0)]
+        if t2 == t1:
+            out.pop()
+        return out + [(t2, self.stop - s * 0.5 * v * v / a, s * v, -s * a), (t2 + v / a, self.stop, 0.0, 0.0)]
 
-    def p_climber(self, t: float) -> tuple[float, float]:
-        """p_c(t) and dp_c/dt just after t."""
-        k = self.kinks()
-        if not k or t < k[0]:
-            return self.start, 0.0
-        if t < k[1]:
-            rate = -self.speed
-            return self.start + rate * (t - k[0]), rate
-        return self.stop, 0.0
+    def kinks(self) -> list[float]:
+        return [ph[0] for ph in self._phases()[1:]]
+
+    def p_climber(self, t: float) -> tuple[float, float, float]:
+        """p_c(t), dp_c/dt and d2p_c/dt2 just after t."""
+        t0, p, pd, pdd = [ph for ph in self._phases() if ph[0] <= t][-1]
+        tau = t - t0
+        return p + pd * tau + 0.5 * pdd * tau * tau, pd + pdd * tau, pdd
 
     def lengths(self, t: float):
-        p, pd = self.p_climber(t)
+        p, pd, _ = self.p_climber(t)
         return p, self.length - p, pd, -pd
+
+    def length_accels(self, t: float):
+        pdd = self.p_climber(t)[2]
+        return pdd, -pdd
 
     @property
     def masses(self) -> np.ndarray:
@@ -145,13 +163,19 @@ class Dumbbell:
 
     # ----- equations of motion
     def rhs(self, t, z, l):
-        fM, ff, _ = _equations()
-        l1, l2, l1d, l2d = l
+        """dz/dt at t seconds into a segment whose lengths start at ``l`` = (l1, l2, l1d,
+        l2d, l1dd, l2dd): M qdd = f - B ldd."""
+        fM, ff, fB = _equations()
+        l1, l2, l1d, l2d, l1dd, l2dd = l
         x, y, t1, t2, xd, yd, t1d, t2d = z
         mm, mc, ms = self.masses
-        M = np.asarray(fM(x, y, t1, t2, l1 + l1d * t, l2 + l2d * t, mm, mc, ms), float)
-        f = np.asarray(ff(x, y, t1, t2, xd, yd, t1d, t2d, l1 + l1d * t, l2 + l2d * t, l1d, l2d,
+        L1, L2 = l1 + l1d * t + 0.5 * l1dd * t * t, l2 + l2d * t + 0.5 * l2dd * t * t
+        L1d, L2d = l1d + l1dd * t, l2d + l2dd * t
+        M = np.asarray(fM(x, y, t1, t2, L1, L2, mm, mc, ms), float)
+        f = np.asarray(ff(x, y, t1, t2, xd, yd, t1d, t2d, L1, L2, L1d, L2d,
                           mm, mc, ms, self.mu), float).ravel()
+        if l1dd or l2dd:
+            f = f - np.asarray(fB(x, y, t1, t2, L1, L2, mm, mc, ms), float) @ np.array([l1dd, l2dd])
         return np.concatenate([z[4:], np.linalg.solve(M, f)])
 
     def _jump(self, z, t, ld_old, ld_new):
@@ -183,14 +207,15 @@ class Dumbbell:
         for k in range(len(edges)):
             ta = edges[k]
             l1, l2, l1d, l2d = self.lengths(ta)
-            if (l1d, l2d) != ld_prev:
+            l1dd, l2dd = self.length_accels(ta)
+            if max(abs(l1d - ld_prev[0]), abs(l2d - ld_prev[1])) > 1e-9:   # not a rounding of a ramp's end
                 z = self._jump(z, ta, ld_prev, (l1d, l2d))
-            ld_prev = (l1d, l2d)
             if k == len(edges) - 1:
                 out[times == ta] = z
                 break
             tb = edges[k + 1]
-            lin = (l1, l2, l1d, l2d)   # lengths affine in (t - ta) on this segment
+            lin = (l1, l2, l1d, l2d, l1dd, l2dd)   # lengths quadratic in (t - ta) on this segment
+            ld_prev = (l1d + l1dd * (tb - ta), l2d + l2dd * (tb - ta))
             sol = solve_ivp(lambda tt, zz: self.rhs(tt - ta, zz, lin), (ta, tb), z, method=method,
                             rtol=rtol, atol=atol, dense_output=True)
             if not sol.success:
