@@ -1,4 +1,4 @@
-"""Command line: ``pse run``, ``pse cases``, ``pse study ...`` and, where the FMU package
+"""Command line: ``pse run``, ``pse cases``, ``pse study ...``, ``pse design`` and, where the FMU package
 is installed, ``pse fmu ...``.
 
 This module owns all argument parsing; the library functions it calls print nothing of
@@ -229,6 +229,103 @@ def _add_study(sub) -> None:
     e.set_defaults(func=_guarded(_study_ensemble))
 
 
+# ----------------------------------------------------------------- pse design
+DESIGN_DESCRIPTION = """\
+Searches climber schedules (start delay, cruise speed, acceleration, an optional
+reversal or pause) within bounds for the named objectives (residual libration at
+arrival, peak libration, transfer time; each scaled by its value for the scenario as
+given) under constraints (no contact, minimum separation, transfer-time limit), with
+SciPy's differential evolution.  Writes into --out: candidates.csv (every candidate, as
+it is judged), best.toml (a scenario for pse run), summary.csv (before/after),
+pareto.png and convergence.png.  Example:
+
+  pse design single --vary climber.1.speed=40:100 --fix climber.1.accel=0.05 \\
+      --vary climber.1.reverse_at=1000:12000 --vary climber.1.reverse_for=0:4000 \\
+      --vary climber.1.reverse_speed=0:50 --max-time 17600 --out results/design"""
+
+
+def _design(a) -> int:
+    from .analysis import design as dz
+    from .scenario import ScenarioError
+
+    try:
+        prob = dz.make_problem(a.scenario, a.vary, a.fix, a.objective, a.max_time, a.min_separation, a.dt,
+                               a.half_step, a.members, a.eps, a.seed, a.set, a.max_speed, a.max_accel)
+        if a.popsize < 1 or a.maxiter < 0 or a.jobs < 1:
+            raise dz.DesignError("--popsize and --jobs must be >= 1, --maxiter >= 0")
+    except (dz.DesignError, ScenarioError) as exc:
+        print(f"pse design: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    pool = None
+    workers = map
+    if a.jobs > 1:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        # spawn: a forked child would inherit the parent's Taichi runtime and its threads
+        pool = ProcessPoolExecutor(a.jobs, mp_context=multiprocessing.get_context("spawn"))
+        workers = pool.map
+    try:
+        d = dz.run_design(prob, workers, a.popsize, a.maxiter, out / "candidates.csv", a.resume, echo=print, tol=a.tol)
+    except dz.DesignError as exc:
+        print(f"pse design: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    finally:
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)
+    from .io import write_rows
+
+    rows = dz.summary_rows(d)
+    write_rows(rows, out / "summary.csv")
+    for r in rows:
+        print(f"{r['schedule']:>9s}: feasible {r['feasible']}, contacts {r['contacts']}/{r['members']}, "
+              f"min separation {r['min_separation_km']:.3f} km, peak |alpha| {r['peak_alpha_deg']:.4f} deg, "
+              f"residual {r['residual_deg']:.4f} deg, transfer {r['transfer_time_s']:.0f} s")
+    files = [out / "candidates.csv", out / "summary.csv"]
+    if d.best is not None and d.best.get("feasible"):
+        best = dz.best_scenario(d)
+        (out / "best.toml").write_text(best.to_toml())
+        files.append(out / "best.toml")
+    else:
+        print("pse design: no candidate met the constraints; no best.toml written", file=sys.stderr)
+    files += [dz.plot_pareto(d, out / "pareto.png"), dz.plot_convergence(d, out / "convergence.png")]
+    print(f"{d.evaluations} candidates ({d.simulations} simulations) in {d.wall:.0f} s wall; {d.message}")
+    print("wrote " + ", ".join(str(f) for f in files))
+    return EXIT_OK if d.best is not None and d.best.get("feasible") else EXIT_FAILED
+
+
+def _add_design(sub) -> None:
+    g = sub.add_parser("design", help="search climber schedules for objectives under constraints",
+                       description=DESIGN_DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter)
+    g.add_argument("scenario", help="preset name or scenario TOML file")
+    g.add_argument("--vary", action="append", metavar="climber.K.NAME=LO:HI", default=[],
+                   help="search NAME (delay s, speed m/s, accel m/s^2, reverse_at s, reverse_for s, "
+                        "reverse_speed m/s) of climber K within [LO, HI]; repeatable")
+    g.add_argument("--fix", action="append", metavar="climber.K.NAME=VALUE", default=[],
+                   help="hold a schedule parameter at VALUE; repeatable")
+    g.add_argument("--objective", action="append", metavar="NAME[:WEIGHT]",
+                   help="residual, peak or time (default residual); repeatable (weighted sum)")
+    g.add_argument("--max-time", type=float, help="transfer-time limit, s")
+    g.add_argument("--min-separation", type=float, default=0.0, help="separation margin, m (default 0: no contact)")
+    g.add_argument("--max-speed", type=float, help="speed limit, m/s (the bounds must respect it)")
+    g.add_argument("--max-accel", type=float, help="acceleration limit, m/s^2 (the bounds must respect it)")
+    g.add_argument("--dt", type=float, help="design time step, s (default the scenario's)")
+    g.add_argument("--half-step", action="store_true", help="recheck candidates that pass at half the step")
+    g.add_argument("--members", type=int, default=1, help="nudged runs per candidate (default 1)")
+    g.add_argument("--eps", type=float, default=1e-6, help="nudge of the members' first climber, m (default 1e-6)")
+    g.add_argument("--seed", type=int, default=0, help="seed of the search and the nudges (default 0)")
+    g.add_argument("--popsize", type=int, default=8, help="population per variable (default 8)")
+    g.add_argument("--maxiter", type=int, default=10, help="generations (default 10)")
+    g.add_argument("--tol", type=float, default=0.01, help="relative convergence tolerance (default 0.01)")
+    g.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
+    g.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help="override a scenario key; repeatable")
+    g.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    g.add_argument("--resume", action="store_true", help="answer candidates already in DIR/candidates.csv from it")
+    g.set_defaults(func=_design)
+
+
 def _add_fmu(sub) -> None:
     """``pse fmu ...`` from the FMU package (``pse-taichi[fmu]``), or a pointer to it."""
     from importlib.util import find_spec
@@ -272,6 +369,7 @@ def build_parser() -> argparse.ArgumentParser:
     c = sub.add_parser("cases", help="list the preset scenarios")
     c.set_defaults(func=cmd_cases)
     _add_study(sub)
+    _add_design(sub)
     _add_fmu(sub)
     return p
 

@@ -1,0 +1,740 @@
+"""Climber schedule design (``pse design``): search the schedules within bounds for the
+objectives and constraints the user names, with SciPy's differential evolution.
+
+**Schedule** of climber k (:func:`schedule_table`): leave at ``delay`` (s), speed up at
+``accel`` (m/s^2; none: an instantaneous start, the paper's case) to the cruise ``speed``
+(m/s, its sign from the direction start -> stop), and slow down at the same rate to rest at
+``stop`` (at ``decel`` if given); optionally, after cruising ``reverse_at`` seconds, slow down to ``-reverse_speed``
+(m/s, back toward the start; 0: a pause; negative: a slower stretch forward), hold it for ``reverse_for`` seconds and speed up
+to the cruise speed again.  Each of these is fixed (``--fix``) or searched within bounds
+(``--vary``); the schedule becomes the climber's ``profile`` table.
+
+**Judging a candidate**: the scenario with the candidate's profiles runs to the arrival
+of the last climber (plus two output rows), over ``members`` runs whose first climber's
+node is nudged by ``eps`` metres (:func:`pse_taichi.analysis.ensemble.nudges`; member 0
+un-nudged), at the design step; a candidate that passes there is rechecked at half the
+step (``half_step``).  With a separation margin the runs take it as their contact distance (a run that
+comes closer stops there and counts as a contact).  Its measures are those of the worst
+member: contacts (of N),
+minimum separation, peak |alpha|, the residual libration at arrival (max over lines,
+:func:`pse_taichi.analysis.metrics.residual_libration`) and the transfer time (arrival of
+the last climber - departure of the first).
+
+**Score**: the sum of the named objectives, each divided by its value for the scenario as
+given (the baseline, evaluated first), weighted; a candidate that breaks a constraint
+(contact, separation < margin, transfer time > limit, a schedule that cannot be built)
+scores ``INFEASIBLE`` + the size of its violations instead, so that every feasible
+candidate ranks above every infeasible one.
+
+**Parallel evaluation**: every simulation is a call of :func:`evaluate_run` (a top-level
+function of plain data: the scenario TOML text, the end time, a nudge) through the
+``workers`` map passed in (``workers(fn, items)`` returning results in order: the built-in
+``map``, a process pool's ``map`` or the Dask runner's ``Runner.map``).  Differential
+evolution runs with ``updating='deferred'`` so that a generation is one batch.
+
+**Resume**: every candidate is appended to the CSV table as it is judged, with its
+parameters in full precision; ``resume`` reads them back and answers those candidates from
+the table, so that the same seeded search replays to where it stopped and goes on.
+"""
+from __future__ import annotations
+
+import csv
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..core.drives import ProfileError, ScheduleDrive, trapezoid
+from ..scenario import Scenario, ScenarioError
+from .metrics import arrival_time, departure_time, residual_libration
+
+PARAMETERS = {   # name: (unit, lower limit allowed)
+    "delay": ("s", 0.0),
+    "speed": ("m/s", 0.0),
+    "accel": ("m/s^2", 0.0),
+    "decel": ("m/s^2", 0.0),
+    "reverse_at": ("s", 0.0),
+    "reverse_for": ("s", 0.0),
+    "reverse_speed": ("m/s", -math.inf),
+}
+POSITIVE = ("speed", "accel", "decel")
+OBJECTIVES = ("residual", "peak", "time")
+INFEASIBLE = 1e3
+
+
+class DesignError(ValueError):
+    """Bad bounds, names or constraints of a design (one line for the command line)."""
+
+
+# ----------------------------------------------------------------------------- schedules
+def schedule_table(start: float, stop: float, speed: float, delay: float = 0.0, accel: float | None = None,
+                   reverse_at: float | None = None, reverse_for: float = 0.0,
+                   reverse_speed: float = 0.0, decel: float | None = None) -> list[list[float]]:
+    """The speed-time table (s, m/s positive upward) of the schedule in the module doc.
+
+    ``speed`` is the cruise speed's magnitude (m/s); ``accel`` None: instantaneous
+    changes of speed; ``decel``: the final slow-down's rate (default ``accel``);
+    ``reverse_at``: cruise time before the reversal (s).  Raises :class:`ProfileError`
+    when the reversal leaves no room for the rest of the transfer.
+    """
+    dist = abs(stop - start)
+    v = abs(speed)
+    sense = 1.0 if stop < start else -1.0            # upward: positive speeds
+    if v == 0.0 or dist == 0.0:
+        raise ProfileError("a schedule needs a cruise speed > 0 and stop != start")
+    if reverse_at is None:
+        if accel is None:
+            return [[delay, sense * v]]
+        return trapezoid(start, stop, sense * v, accel, delay, decel)
+    r = float(reverse_speed)
+    if not -v < r:
+        raise ProfileError(f"reverse_speed {r:g} m/s: a slower stretch forward must stay below the cruise speed {v:g} m/s")
+    ramp = 0.0 if accel is None else v / accel        # 0 -> v
+    stop_ramp = 0.0 if accel is None else v / (decel or accel)
+    turn = 0.0 if accel is None else (v + r) / accel  # v -> -r and back
+    ramp_d = 0.5 * v * ramp
+    turn_d = 0.5 * (v - r) * turn                     # signed distance of one turn (toward stop)
+    covered = ramp_d + v * reverse_at + turn_d - r * reverse_for + turn_d + 0.5 * v * stop_ramp
+    rest = dist - covered
+    if rest < 0.0:
+        raise ProfileError(f"the reversal ends {-rest:.6g} m past the stop: nothing is left to cruise")
+    t1 = delay + ramp + reverse_at                    # begins to slow down
+    t2 = t1 + turn                                    # at -r
+    t3 = t2 + reverse_for                             # begins to speed up again
+    t4 = t3 + turn                                    # back at v
+    t5 = t4 + rest / v                                # begins the final slow-down
+    s = sense
+    rows = [[delay, 0.0], [delay + ramp, s * v], [t1, s * v], [t2, -s * r], [t3, -s * r], [t4, s * v],
+            [t5, s * v], [t5 + stop_ramp, 0.0]]
+    if accel is None:
+        rows = rows[1:]                                # starts at v, stops hard at `stop`
+        rows = rows[:-1] if rows[-1][0] == rows[-2][0] else rows
+    return _dedupe(rows)
+
+
+def _dedupe(rows):
+    """Drop repeated points (same time and speed) that zero-length phases leave."""
+    out = []
+    for t, v in rows:
+        if out and out[-1][0] == t and out[-1][1] == v:
+            continue
+        out.append([float(t), float(v)])
+    # at most two points per instant: keep the first and the last
+    kept = []
+    for k, row in enumerate(out):
+        if 0 < k < len(out) - 1 and out[k - 1][0] == row[0] == out[k + 1][0]:
+            continue
+        kept.append(row)
+    return kept
+
+
+# ----------------------------------------------------------------------------- the problem
+@dataclass(frozen=True)
+class Variable:
+    climber: int        # 0-based
+    name: str
+    lo: float
+    hi: float
+
+    @property
+    def label(self) -> str:
+        return f"climber.{self.climber + 1}.{self.name}"
+
+
+@dataclass
+class Problem:
+    """A design problem (plain data; units SI)."""
+    scenario_toml: str
+    variables: list[Variable]
+    fixed: dict = field(default_factory=dict)          # (climber, name) -> value
+    objectives: dict = field(default_factory=lambda: {"residual": 1.0})  # name -> weight
+    max_time: float | None = None                      # s, transfer-time limit
+    min_separation: float = 0.0                        # m, margin (contact is always a violation)
+    dt: float | None = None                            # s, design step (None: the scenario's)
+    half_step: bool = False                            # recheck passing candidates at dt / 2
+    members: int = 1
+    eps: float = 1e-6                                  # m, nudge of members >= 1
+    seed: int = 0
+
+    def base(self) -> Scenario:
+        return Scenario(_loads(self.scenario_toml), "design base")
+
+
+def _loads(text: str) -> dict:
+    from ..scenario import tomllib
+
+    return tomllib.loads(text)
+
+
+def make_problem(scenario: str, vary: list[str], fix: list[str] | None = None, objectives=None,
+                 max_time: float | None = None, min_separation: float = 0.0, dt: float | None = None,
+                 half_step: bool = False, members: int = 1, eps: float = 1e-6, seed: int = 0,
+                 overrides=None, max_speed: float | None = None, max_accel: float | None = None) -> Problem:
+    """A checked :class:`Problem` from command-line style text: ``vary`` items
+    ``climber.K.NAME=LO:HI``, ``fix`` items ``climber.K.NAME=VALUE``, ``objectives``
+    ``NAME`` or ``NAME:WEIGHT``.  Raises :class:`DesignError` (bad bounds, names, limits,
+    or constraints no schedule within the bounds can meet) or ScenarioError."""
+    sc = Scenario.load(scenario).with_overrides(overrides)
+    if dt is not None:
+        sc = sc.with_overrides({"solver.dt": dt})
+    climbers = sc.climbers()
+    if not climbers:
+        raise DesignError(f"{scenario}: there is no climber to schedule")
+
+    def target(text, what):
+        if "=" not in text:
+            raise DesignError(f"--{what} {text!r}: expected climber.K.NAME={'LO:HI' if what == 'vary' else 'VALUE'}")
+        key, val = (s.strip() for s in text.split("=", 1))
+        parts = key.split(".")
+        if len(parts) != 3 or parts[0] != "climber" or not parts[1].isdigit():
+            raise DesignError(f"--{what} {key}: expected climber.K.NAME")
+        k = int(parts[1]) - 1
+        if not 0 <= k < len(climbers):
+            raise DesignError(f"--{what} {key}: there are {len(climbers)} climbers")
+        if parts[2] not in PARAMETERS:
+            raise DesignError(f"--{what} {key}: unknown schedule parameter {parts[2]!r} "
+                              f"(known: {', '.join(PARAMETERS)})")
+        return k, parts[2], val
+
+    def number(text, key):
+        try:
+            x = float(text)
+        except ValueError:
+            raise DesignError(f"{key}: {text!r} is not a number") from None
+        if not math.isfinite(x):
+            raise DesignError(f"{key}: must be finite, got {text}")
+        return x
+
+    variables, seen = [], set()
+    for item in vary or []:
+        k, name, val = target(item, "vary")
+        if ":" not in val:
+            raise DesignError(f"--vary {item}: bounds are LO:HI")
+        lo, hi = (number(x, f"--vary climber.{k + 1}.{name}") for x in val.split(":", 1))
+        unit, floor = PARAMETERS[name]
+        if not lo < hi:
+            raise DesignError(f"--vary climber.{k + 1}.{name}: lower bound {lo:g} must be below the upper {hi:g} {unit}")
+        if lo < floor or (name in POSITIVE and lo <= 0.0):
+            raise DesignError(f"--vary climber.{k + 1}.{name}: bounds must be {'> 0' if name in POSITIVE else '>= 0'} "
+                              f"{unit}, got {lo:g}")
+        if (k, name) in seen:
+            raise DesignError(f"--vary climber.{k + 1}.{name} given twice")
+        seen.add((k, name))
+        variables.append(Variable(k, name, lo, hi))
+    if not variables:
+        raise DesignError("nothing to search: give at least one --vary climber.K.NAME=LO:HI")
+    fixed = {}
+    for item in fix or []:
+        k, name, val = target(item, "fix")
+        if (k, name) in seen:
+            raise DesignError(f"--fix climber.{k + 1}.{name} is also varied")
+        x = number(val, f"--fix climber.{k + 1}.{name}")
+        if x < PARAMETERS[name][1] or (name in POSITIVE and x <= 0):
+            raise DesignError(f"--fix climber.{k + 1}.{name}: must be {'> 0' if name in POSITIVE else '>= 0'}")
+        fixed[(k, name)] = x
+    objs = {}
+    for item in objectives or ["residual"]:
+        name, _, w = item.partition(":")
+        if name not in OBJECTIVES:
+            raise DesignError(f"--objective {name!r}: known objectives are {', '.join(OBJECTIVES)}")
+        weight = number(w, f"--objective {name}") if w else 1.0
+        if not weight > 0:
+            raise DesignError(f"--objective {name}: the weight must be > 0")
+        objs[name] = weight
+    if members < 1:
+        raise DesignError(f"--members must be >= 1, got {members}")
+    if members > 1 and not eps > 0:
+        raise DesignError(f"--eps must be > 0 m, got {eps}")
+    if min_separation < 0:
+        raise DesignError(f"--min-separation must be >= 0 m, got {min_separation}")
+    d = sc.data["tether"]
+    if d["count"] < 2 and min_separation > 0:
+        raise DesignError("--min-separation: a single tether has no separation")
+    if d["count"] >= 2 and min_separation >= min(d["spacing_top"], d["spacing_bottom"]):
+        raise DesignError(f"--min-separation {min_separation:g} m is infeasible: the tethers start "
+                          f"{min(d['spacing_top'], d['spacing_bottom']):g} m apart")
+    # limits: the box must lie inside them
+    for v in variables:
+        if v.name == "speed" and max_speed is not None and v.hi > max_speed:
+            raise DesignError(f"--vary {v.label}: upper bound {v.hi:g} m/s exceeds --max-speed {max_speed:g}")
+        if v.name in ("accel", "decel") and max_accel is not None and v.hi > max_accel:
+            raise DesignError(f"--vary {v.label}: upper bound {v.hi:g} m/s^2 exceeds --max-accel {max_accel:g}")
+    prob = Problem(sc.to_toml(), variables, fixed, objs, max_time, min_separation, dt, half_step, members, eps, seed)
+    if max_time is not None:
+        fastest = _fastest_transfer(prob, max_speed, max_accel)
+        if max_time < fastest:
+            raise DesignError(f"--max-time {max_time:g} s is infeasible: within the bounds the shortest transfer "
+                              f"takes {fastest:.6g} s")
+    return prob
+
+
+def _fastest_transfer(prob: Problem, max_speed, max_accel) -> float:
+    """A lower bound of the transfer time within the bounds (each climber alone at its
+    highest speed and acceleration, no reversal), s."""
+    base = prob.base()
+    hi = {(v.climber, v.name): v.hi for v in prob.variables}
+    out = 0.0
+    for c in base.climbers():
+        if c.start == c.stop:
+            continue
+        v = hi.get((c.index, "speed"), prob.fixed.get((c.index, "speed"), abs(c.speed)))
+        if max_speed is not None:
+            v = min(v, max_speed)
+        a = hi.get((c.index, "accel"), prob.fixed.get((c.index, "accel"), c.profile and _table_accel(c.profile)))
+        d = hi.get((c.index, "decel"), prob.fixed.get((c.index, "decel"), a))
+        if v <= 0:
+            continue
+        dist = abs(c.stop - c.start)
+        t = dist / v + (0.5 * v / a if a else 0.0) + (0.5 * v / d if d else 0.0)
+        out = max(out, t)
+    return out
+
+
+def _table_accel(table) -> float | None:
+    rates = [abs(v1 - v0) / (t1 - t0) for (t0, v0), (t1, v1) in zip(table, table[1:]) if t1 > t0]
+    return max(rates) if rates else None
+
+
+def candidate_scenario(prob: Problem, x) -> Scenario:
+    """The base scenario with the candidate ``x`` (one value per variable) as profiles.
+    Raises ProfileError / ScenarioError for a schedule that cannot be built."""
+    base = prob.base()
+    vals = dict(prob.fixed)
+    vals.update({(v.climber, v.name): float(xi) for v, xi in zip(prob.variables, x)})
+    over = {}
+    for c in base.climbers():
+        mine = {n: vals[(c.index, n)] for n in PARAMETERS if (c.index, n) in vals}
+        if not mine:
+            continue
+        given = base.data["climber"][c.index]
+        accel = mine.get("accel", given["accel"] or (_table_accel(c.profile) if c.profile is not None else None))
+        if accel is None and "decel" in mine:
+            raise ProfileError(f"climber {c.index + 1}: decel needs accel (vary or fix it too)")
+        table = schedule_table(c.start, c.stop, mine.get("speed", abs(c.speed) or _cruise(c)),
+                               mine.get("delay", c.delay), accel,
+                               mine.get("reverse_at"), mine.get("reverse_for", 0.0), mine.get("reverse_speed", 0.0),
+                               mine.get("decel", given["decel"]))
+        n = c.index + 1
+        over.update({f"climber.{n}.speed": 0.0, f"climber.{n}.delay": 0.0, f"climber.{n}.profile": table,
+                     f"climber.{n}.accel": None, f"climber.{n}.decel": None})
+    return _override(base, over)
+
+
+def _cruise(c) -> float:
+    return max(abs(v) for _t, v in c.profile) if c.profile else 0.0
+
+
+def _override(base: Scenario, over: dict) -> Scenario:
+    import copy
+
+    data = copy.deepcopy(base.data)
+    for key, value in over.items():
+        _, n, name = key.split(".")
+        data["climber"][int(n) - 1][name] = value
+    for c in data["climber"]:
+        for k in [k for k, v in c.items() if v is None]:
+            del c[k]
+    return Scenario(data, base.source)
+
+
+# ----------------------------------------------------------------------------- one run
+def evaluate_run(task: dict) -> dict:
+    """One simulation of a candidate (a worker's job; plain data in and out).
+
+    ``task``: ``toml`` (scenario text), ``t_end`` (s), ``nudge`` (3 floats, m, or None:
+    the first climber's node is moved by it before the first step).  Returns the run's
+    measures: status, contact time (NaN: none), minimum separation (m; inf for one
+    tether), peak |alpha| and the residual libration at arrival (max over lines, rad;
+    NaN when the run stopped before the arrival), steps and wall time (s)."""
+    from ..simulation import simulate
+
+    t0 = time.perf_counter()
+    sc = Scenario(_loads(task["toml"]), "design candidate")
+    nudge = task.get("nudge")
+    prep = None if nudge is None else (lambda sim: sim.nudge_climber(0, nudge))
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)   # a coarse design step's energy balance
+        r = simulate(sc, t_end=task["t_end"], prepare=prep)
+    ev = r.first_contact()
+    sep = r.series.get("separation_min")
+    names = [n for n in r.names if ".alpha[" in n]
+    peak = max(float(np.max(np.abs(r[n]))) for n in names)
+    t_arr = arrival_time(sc)
+    if r.status == "completed" and r.time[-1] > t_arr:
+        resid = max(residual_libration(r, t_arr).values())
+    else:
+        resid = math.nan
+    return {"status": r.status, "contact_time": ev.time if ev is not None else math.nan,
+            "min_separation": float(np.min(sep[np.isfinite(sep)], initial=math.inf)) if sep is not None else math.inf,
+            "peak_alpha": peak, "residual": resid, "steps": r.stats["steps"], "wall": time.perf_counter() - t0}
+
+
+# ----------------------------------------------------------------------------- judging
+def _tasks(prob: Problem, sc: Scenario, dt: float) -> list[dict]:
+    from .ensemble import nudges
+
+    over = {"solver.dt": dt}
+    if prob.min_separation > 0:
+        # a run that comes closer than the margin is rejected there: it stops as at a contact
+        over.update({"contact.distance": prob.min_separation, "contact.stop": True})
+    sc = sc.with_overrides(over)
+    t_arr = arrival_time(sc)
+    if not math.isfinite(t_arr):
+        raise ProfileError("a climber never stops")
+    dto = sc.data["solver"]["output_interval"]
+    t_end = max(t_arr, dto) + 2.0 * dto
+    text = sc.to_toml()
+    disp = nudges(prob.members, prob.eps if prob.eps > 0 else 1e-6, prob.seed)
+    return [{"toml": text, "t_end": t_end, "nudge": None if k == 0 else [float(v) for v in disp[k]]}
+            for k in range(prob.members)]
+
+
+def _aggregate(prob: Problem, sc: Scenario, runs: list[dict]) -> dict:
+    touched = [r for r in runs if math.isfinite(r["contact_time"])]
+    t_end = arrival_time(sc)
+    # how early the runs touch (0: none, 1: at once), so that a later contact ranks better
+    early = sum(1.0 - min(r["contact_time"] / t_end, 1.0) for r in touched) / len(runs) if t_end > 0 else 0.0
+    return {"contacts": len(touched), "members": len(runs), "contact_earliness": early,
+            "contact_time": min((r["contact_time"] for r in touched), default=math.nan),
+            "min_separation": min(r["min_separation"] for r in runs),
+            "peak_alpha": max(r["peak_alpha"] for r in runs),
+            "residual": max(r["residual"] for r in runs) if all(math.isfinite(r["residual"]) for r in runs) else math.nan,
+            "failed": sum(r["status"] == "failed" for r in runs),
+            "transfer_time": arrival_time(sc) - departure_time(sc),
+            "wall": sum(r["wall"] for r in runs), "steps": sum(r["steps"] for r in runs)}
+
+
+def _violation(prob: Problem, m: dict) -> float:
+    v = 0.0
+    if m["contacts"] or m["failed"]:
+        v += 1.0 + m.get("contact_earliness", 0.0) + m["failed"] / m["members"]
+    if prob.min_separation > 0 and m["min_separation"] < prob.min_separation:
+        v += (prob.min_separation - m["min_separation"]) / prob.min_separation
+    if prob.max_time is not None and m["transfer_time"] > prob.max_time:
+        v += (m["transfer_time"] - prob.max_time) / prob.max_time
+    if "residual" in prob.objectives and not math.isfinite(m["residual"]):
+        v += 1.0
+    return v
+
+
+def judge(prob: Problem, xs: list, workers=map, baseline: dict | None = None) -> list[dict]:
+    """Measures and score of each candidate in ``xs`` (all simulations of the batch
+    through one ``workers`` map, then the half-step recheck of those that pass)."""
+    base_dt = prob.base().data["solver"]["dt"]
+    rows, jobs = [], []
+    for x in xs:
+        row = {"x": [float(v) for v in x], "error": ""}
+        try:
+            sc = candidate_scenario(prob, x)
+            tasks = _tasks(prob, sc, base_dt)
+        except (ProfileError, ScenarioError) as exc:
+            row.update(error=str(exc), score=INFEASIBLE + 10.0, feasible=False)
+            rows.append(row)
+            continue
+        row["scenario"] = sc
+        rows.append(row)
+        jobs.append((row, tasks))
+    flat = [t for _row, tasks in jobs for t in tasks]
+    results = iter(list(workers(evaluate_run, flat)))
+    for row, tasks in jobs:
+        row["measures"] = _aggregate(prob, row["scenario"], [next(results) for _ in tasks])
+        row["violation"] = _violation(prob, row["measures"])
+    if prob.half_step:
+        again = [(row, _tasks(prob, row["scenario"], 0.5 * base_dt)) for row, _t in jobs if row["violation"] == 0.0]
+        flat = [t for _row, tasks in again for t in tasks]
+        results = iter(list(workers(evaluate_run, flat)))
+        for row, tasks in again:
+            half = _aggregate(prob, row["scenario"], [next(results) for _ in tasks])
+            row["half_step"] = half
+            m = row["measures"]
+            for k in ("contacts", "failed", "contact_earliness"):
+                m[k] = max(m[k], half[k])
+            m["members"] += half["members"]
+            m["min_separation"] = min(m["min_separation"], half["min_separation"])
+            for k in ("peak_alpha", "residual"):
+                m[k] = max(m[k], half[k]) if math.isfinite(half[k]) else math.nan
+            m["wall"] += half["wall"]
+            m["steps"] += half["steps"]
+            row["violation"] = _violation(prob, m)
+    for row, _t in jobs:
+        row["feasible"] = row["violation"] == 0.0
+        row["score"] = _score(prob, row["measures"], baseline) if row["feasible"] else INFEASIBLE + row["violation"]
+    return rows
+
+
+def _score(prob: Problem, m: dict, baseline: dict | None) -> float:
+    key = {"residual": "residual", "peak": "peak_alpha", "time": "transfer_time"}
+    s = 0.0
+    for name, w in prob.objectives.items():
+        ref = baseline.get(key[name]) if baseline else None
+        scale = ref if ref and math.isfinite(ref) and ref > 0 else 1.0
+        s += w * m[key[name]] / scale
+    return s
+
+
+# ----------------------------------------------------------------------------- the table
+def _csv_row(prob: Problem, n: int, gen: int, row: dict) -> dict:
+    out = {"evaluation": n, "generation": gen}
+    out.update({v.label: repr(float(x)) for v, x in zip(prob.variables, row["x"])})
+    m = row.get("measures", {})
+    out.update({"score": row["score"], "feasible": row["feasible"], "contacts": m.get("contacts", ""),
+                "members": m.get("members", ""), "min_separation_km": m.get("min_separation", math.nan) / 1e3,
+                "peak_alpha_deg": math.degrees(m.get("peak_alpha", math.nan)),
+                "residual_deg": math.degrees(m.get("residual", math.nan)),
+                "transfer_time_s": m.get("transfer_time", math.nan),
+                "contact_time_s": m.get("contact_time", math.nan),
+                "wall_s": m.get("wall", 0.0), "error": row.get("error", "")})
+    return out
+
+
+def read_table(prob: Problem, path: Path) -> dict[tuple, dict]:
+    """The candidates of an earlier design's CSV, by their parameters (for ``resume``)."""
+    out = {}
+    if not path.is_file():
+        return out
+    with path.open() as f:
+        for r in csv.DictReader(f):
+            try:
+                x = tuple(float(r[v.label]) for v in prob.variables)
+            except (KeyError, ValueError):
+                raise DesignError(f"--resume: {path} is not a table of this design's variables") from None
+            out[x] = r
+    return out
+
+
+# ----------------------------------------------------------------------------- the search
+@dataclass
+class Design:
+    """What a design run found: every candidate (in order), the baseline and the best."""
+    problem: Problem
+    candidates: list[dict]
+    baseline: dict
+    best: dict | None
+    evaluations: int
+    simulations: int
+    wall: float
+    message: str
+
+
+def run_design(prob: Problem, workers=map, popsize: int = 8, maxiter: int = 10, out_csv: str | Path | None = None,
+               resume: bool = False, echo=None, tol: float = 0.01, x0=None) -> Design:
+    """Differential evolution over ``prob``'s variables (SciPy, seeded, deferred updating,
+    no polishing: the objective is a simulation); see the module doc.
+
+    ``workers(fn, items)``: the map that runs the simulations.  ``out_csv``: the table of
+    every candidate, appended as each generation is judged.  ``resume``: answer the
+    candidates already in ``out_csv`` from it.  ``x0``: a first candidate to include."""
+    from scipy.optimize import differential_evolution
+
+    t_start = time.perf_counter()
+    path = Path(out_csv) if out_csv else None
+    done = read_table(prob, path) if (path is not None and resume) else {}
+    if path is not None and not resume and path.exists():
+        path.unlink()
+    base_sc = prob.base()
+    base_rows = _baseline(prob, base_sc, workers)
+    baseline = base_rows["measures"]
+    if echo:
+        echo(f"baseline (the scenario as given): {_describe(base_rows)}")
+    state = {"n": 0, "gen": 0, "sims": 0, "all": [], "scores": {}}
+    header_written = path is not None and path.is_file()
+
+    def batch(_func, xs):
+        xs = [tuple(float(v) for v in x) for x in xs]
+        todo = [x for x in xs if x not in state["scores"] and x not in done]
+        fresh = judge(prob, todo, workers, baseline) if todo else []
+        by_x = {tuple(r["x"]): r for r in fresh}
+        rows_out = []
+        for x in xs:
+            if x in state["scores"]:
+                continue
+            if x in by_x:
+                r = by_x[x]
+                state["sims"] += r.get("measures", {}).get("members", 0)
+                state["n"] += 1
+                rows_out.append(_csv_row(prob, state["n"], state["gen"], r))
+                state["all"].append(r)
+                state["scores"][x] = r["score"]
+            else:
+                old = done[x]
+                state["n"] += 1
+                state["scores"][x] = float(old["score"])
+                state["all"].append({"x": list(x), "score": float(old["score"]), "feasible": old["feasible"] == "True",
+                                     "measures": _measures_from_csv(old), "resumed": True})
+        if path is not None and rows_out:
+            nonlocal header_written
+            with path.open("a", newline="") as f:
+                w = csv.DictWriter(f, fieldnames=list(rows_out[0]), quoting=csv.QUOTE_NONNUMERIC)
+                if not header_written:
+                    w.writeheader()
+                    header_written = True
+                w.writerows(rows_out)
+        state["gen"] += 1
+        if echo:
+            best = min(state["scores"].values())
+            echo(f"generation {state['gen'] - 1}: {len(xs)} candidates ({len(rows_out)} simulated, "
+                 f"{len(xs) - len(rows_out)} from the table or repeated), best score {best:.4g}, "
+                 f"{time.perf_counter() - t_start:.0f} s")
+        return [state["scores"][x] for x in xs]
+
+    def objective(x):   # only looked up: batch() has judged every x it is asked for
+        return state["scores"][tuple(float(v) for v in x)]
+
+    bounds = [(v.lo, v.hi) for v in prob.variables]
+    init = "latinhypercube"
+    if x0 is not None:
+        rng = np.random.default_rng(prob.seed)
+        n = max(popsize * len(bounds), 5)
+        lo, hi = np.array(bounds).T
+        pop = lo + rng.random((n, len(bounds))) * (hi - lo)
+        pop[0] = np.clip(np.asarray(x0, float), lo, hi)
+        init = pop
+    res = differential_evolution(objective, bounds, seed=prob.seed, popsize=popsize, maxiter=maxiter, tol=tol,
+                                 polish=False, updating="deferred", workers=batch, init=init)
+    best = min((r for r in state["all"]), key=lambda r: r["score"])
+    return Design(prob, state["all"], base_rows, best, state["n"], state["sims"],
+                  time.perf_counter() - t_start, str(res.message))
+
+
+def _baseline(prob: Problem, sc: Scenario, workers) -> dict:
+    """The scenario as given, judged like a candidate (its measures scale the objectives)."""
+    tasks = _tasks(prob, sc, sc.data["solver"]["dt"])
+    runs = list(workers(evaluate_run, tasks))
+    m = _aggregate(prob, sc, runs)
+    v = _violation(prob, m)
+    return {"x": None, "measures": m, "violation": v, "feasible": v == 0.0, "scenario": sc,
+            "score": _score(prob, m, m) if v == 0.0 else INFEASIBLE + v}
+
+
+def _measures_from_csv(r: dict) -> dict:
+    def f(k):
+        try:
+            return float(r[k])
+        except (KeyError, ValueError):
+            return math.nan
+    return {"contacts": f("contacts"), "members": f("members"), "min_separation": 1e3 * f("min_separation_km"),
+            "peak_alpha": math.radians(f("peak_alpha_deg")), "residual": math.radians(f("residual_deg")),
+            "transfer_time": f("transfer_time_s"), "contact_time": f("contact_time_s"), "wall": f("wall_s")}
+
+
+def _describe(row: dict) -> str:
+    m = row.get("measures")
+    if not m:
+        return f"not built: {row.get('error', '')}"
+    sep = "-" if not math.isfinite(m["min_separation"]) else f"{m['min_separation'] / 1e3:.3f} km"
+    return (f"contacts {m['contacts']:.0f}/{m['members']:.0f}, min separation {sep}, "
+            f"peak |alpha| {math.degrees(m['peak_alpha']):.4f} deg, residual {math.degrees(m['residual']):.4f} deg, "
+            f"transfer {m['transfer_time']:.0f} s")
+
+
+def best_scenario(design: Design) -> Scenario:
+    """The best candidate as a scenario (profiles in its climbers; the base's solver
+    settings, t_end at the arrival plus two output rows)."""
+    prob = design.problem
+    sc = candidate_scenario(prob, design.best["x"])
+    dto = sc.data["solver"]["output_interval"]
+    return sc.with_overrides({"solver.t_end": float(math.ceil((arrival_time(sc) + 2 * dto) / dto) * dto),
+                              "name": (sc.data["name"] or "design") + "-designed",
+                              "description": f"climber schedule from pse design ({', '.join(prob.objectives)})"})
+
+
+def summary_rows(design: Design) -> list[dict]:
+    """The before/after table: the scenario as given and the best candidate."""
+    out = []
+    for label, row in (("as given", design.baseline), ("designed", design.best)):
+        m = row.get("measures", {})
+        out.append({"schedule": label, "feasible": row.get("feasible"), "contacts": m.get("contacts"),
+                    "members": m.get("members"), "min_separation_km": m.get("min_separation", math.nan) / 1e3,
+                    "peak_alpha_deg": math.degrees(m.get("peak_alpha", math.nan)),
+                    "residual_deg": math.degrees(m.get("residual", math.nan)),
+                    "transfer_time_s": m.get("transfer_time", math.nan)})
+    return out
+
+
+# ----------------------------------------------------------------------------- figures
+def plot_pareto(design: Design, path: str | Path) -> Path:
+    """Transfer time against residual libration of every judged candidate: contact-free
+    (feasible) points filled, the others hollow, the feasible Pareto front joined, the
+    scenario as given and the best marked."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    pts = [(r["measures"]["transfer_time"], math.degrees(r["measures"]["residual"]), r["feasible"],
+            r["measures"].get("contacts", 0)) for r in design.candidates if r.get("measures")]
+    fig, ax = plt.subplots(figsize=(7, 5))
+    ok = np.array([(t, a) for t, a, f, _c in pts if f and math.isfinite(a)]).reshape(-1, 2)
+    clear = np.array([(t, a) for t, a, f, c in pts if not f and not c and math.isfinite(a)]).reshape(-1, 2)
+    touch = np.array([(t, a) for t, a, f, c in pts if c and math.isfinite(a)]).reshape(-1, 2)
+    if len(ok):
+        ax.scatter(ok[:, 0], ok[:, 1], s=14, c="tab:blue", label="feasible (no contact, constraints met)")
+        front = _pareto_front(ok)
+        ax.plot(front[:, 0], front[:, 1], "-", c="tab:blue", lw=1)
+    if len(clear):
+        ax.scatter(clear[:, 0], clear[:, 1], s=14, facecolors="none", edgecolors="tab:orange",
+                   label="no contact, another constraint broken")
+    if len(touch):
+        ax.scatter(touch[:, 0], touch[:, 1], s=14, marker="x", c="tab:red", label="contact")
+    b = design.baseline["measures"]
+    if math.isfinite(b["residual"]):
+        ax.scatter([b["transfer_time"]], [math.degrees(b["residual"])], marker="s", s=50, c="k", label="as given")
+    m = design.best.get("measures") if design.best else None
+    if m and math.isfinite(m["residual"]):
+        ax.scatter([m["transfer_time"]], [math.degrees(m["residual"])], marker="*", s=120, c="gold",
+                   edgecolors="k", label="best", zorder=5)
+    ax.set_xlabel("transfer time, s")
+    ax.set_ylabel("residual libration at arrival (max over lines), deg")
+    ax.set_yscale("log")
+    ax.legend(fontsize=8)
+    ax.set_title(f"{len(pts)} candidates")
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def _pareto_front(pts: np.ndarray) -> np.ndarray:
+    """The points not dominated in (time, residual), both minimized, sorted by time."""
+    order = pts[np.lexsort((pts[:, 1], pts[:, 0]))]
+    front, best = [], math.inf
+    for t, a in order:
+        if a < best:
+            front.append((t, a))
+            best = a
+    return np.array(front)
+
+
+def plot_convergence(design: Design, path: str | Path) -> Path:
+    """Score of each candidate and the best so far against the evaluation number."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    s = np.array([r["score"] for r in design.candidates])
+    fig, ax = plt.subplots(figsize=(7, 4))
+    feas = s < INFEASIBLE
+    n = np.arange(1, len(s) + 1)
+    ax.scatter(n[feas], s[feas], s=8, c="tab:blue", label="feasible candidate")
+    best = np.minimum.accumulate(np.where(feas, s, np.inf))
+    ax.step(n, best, where="post", c="k", label="best so far")
+    if design.baseline.get("feasible"):
+        ax.axhline(design.baseline["score"], ls="--", c="gray", label="as given")
+    ax.set_xlabel("evaluation")
+    ax.set_ylabel("score (objectives / their values as given)")
+    ax.set_yscale("log")
+    ax.legend(fontsize=8)
+    ax.set_title(f"{(~feas).sum()} of {len(s)} candidates infeasible (not drawn)")
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path

@@ -1,0 +1,181 @@
+"""``pse design``: schedules, the residual libration, the search and its command line."""
+import csv
+import math
+
+import numpy as np
+import pytest
+
+from pse_taichi import Scenario, simulate
+from pse_taichi.analysis import design as dz
+from pse_taichi.analysis.metrics import (arrival_time, departure_time, libration_amplitude, residual_libration,
+                                         slack_fraction)
+from pse_taichi.cli import main
+from pse_taichi.core.drives import ProfileError, ScheduleDrive
+
+pytestmark = pytest.mark.filterwarnings("ignore:.*energy balance is off:RuntimeWarning")
+
+# case A shortened to a 50 km transfer per climber: runs of ~1000 s
+SHORT_A = ["climber.1.stop=850e3", "climber.2.stop=850e3", "solver.output_interval=20.0"]
+
+
+# ----------------------------------------------------------------------------- schedules
+@pytest.mark.parametrize("kw", [
+    dict(speed=60.0, accel=0.05),
+    dict(speed=60.0, accel=0.05, decel=0.01),
+    dict(speed=60.0, accel=0.02, reverse_at=2000.0, reverse_for=1000.0, reverse_speed=20.0),
+    dict(speed=60.0, accel=0.02, reverse_at=2000.0, reverse_for=3000.0, reverse_speed=-20.0, decel=0.01),
+    dict(speed=60.0, reverse_at=5000.0, reverse_for=1000.0, reverse_speed=0.0),
+])
+def test_schedules_arrive_at_the_stop(kw):
+    table = dz.schedule_table(900e3, 100e3, delay=100.0, **kw)
+    d = ScheduleDrive(900e3, 100e3, 0.0, profile=table)
+    t = d.arrival()
+    assert d.position(t) == pytest.approx(100e3, abs=1e-6) and d.position(50.0) == 900e3
+    lo, hi = d.extent()
+    assert lo == pytest.approx(100e3) and hi == 900e3
+    if kw.get("accel"):
+        assert d.speed_jumps() == []                  # smooth: no impulse anywhere
+    if kw.get("reverse_speed", 0) > 0:                # the reversal went back down for a while
+        t_rev = 100.0 + 60.0 / kw["accel"] + kw["reverse_at"] + 80.0 / kw["accel"]
+        assert d.rate(t_rev + 0.5 * kw["reverse_for"]) == pytest.approx(kw["reverse_speed"])
+
+
+def test_schedule_that_overshoots_is_refused():
+    with pytest.raises(ProfileError, match="past the stop"):
+        dz.schedule_table(900e3, 100e3, 60.0, accel=0.05, reverse_at=14000.0, reverse_for=10.0, reverse_speed=5.0)
+    with pytest.raises(ProfileError, match="below the cruise speed"):
+        dz.schedule_table(900e3, 100e3, 60.0, accel=0.05, reverse_at=100.0, reverse_for=10.0, reverse_speed=-70.0)
+
+
+# ----------------------------------------------------------------------------- residual libration
+def test_residual_libration_of_a_free_libration_is_its_amplitude():
+    """alpha = A0 cos(sqrt(3) Omega t + phi) sampled at 10 s: A = A0 at every row (the
+    centred difference is second order: error ~ (sqrt(3) Omega h)^2 / 6 ~ 2.5e-7)."""
+    omega = 7.04e-5
+    t = np.arange(0.0, 60000.0, 10.0)
+    a0 = 0.05
+    A, rate = libration_amplitude(t, a0 * np.cos(math.sqrt(3) * omega * t + 0.3), omega)
+    assert np.allclose(A[1:-1], a0, rtol=1e-6)
+    assert np.allclose(rate[1:-1], -a0 * math.sqrt(3) * omega * np.sin(math.sqrt(3) * omega * t[1:-1] + 0.3),
+                       atol=1e-6 * a0 * omega)
+
+
+def test_residual_libration_of_runs():
+    """At rest the PSE stays in equilibrium: nothing is left.  A transfer leaves a residual
+    of the order of its libration (the instantaneous stop at 1000 s sets the climber
+    swinging, which alpha_dot weighs by the frequency ratio)."""
+    sc = Scenario.load("single").with_overrides({"climber.1.speed": 0.0, "solver.t_end": 200.0})
+    assert arrival_time(sc) == 0.0 and departure_time(sc) == math.inf
+    rest = simulate(sc)
+    assert max(residual_libration(rest, at=100.0).values()) < 1e-8
+    moving = Scenario.load("single").with_overrides({"climber.1.stop": 850e3, "climber.1.delay": 100.0})
+    assert arrival_time(moving) == 1100.0 and departure_time(moving) == 100.0
+    r = simulate(moving, t_end=1200.0)
+    res = residual_libration(r)
+    peak = max(np.abs(r[n]).max() for n in res)
+    assert 0.1 * peak < max(res.values()) < 50 * peak
+    with pytest.raises(ValueError, match="before the arrival"):
+        residual_libration(simulate(moving, t_end=500.0))
+    assert 0.0 <= slack_fraction(r) <= 1.0
+
+
+# ----------------------------------------------------------------------------- the search
+class CountingMap:
+    """The built-in map, counting the simulations it is given (the workers interface)."""
+
+    def __init__(self):
+        self.calls = 0
+        self.items = 0
+
+    def __call__(self, fn, items):
+        items = list(items)
+        self.calls += 1
+        self.items += len(items)
+        assert fn is dz.evaluate_run
+        return map(fn, items)
+
+
+def test_known_optimum_of_a_delay_search():
+    """Case A shortened, climber 2 leaving at 300 s, climber 1's delay searched in
+    [0, 1000] s for the shortest transfer (first departure to last arrival): the optimum
+    is leaving together, delay 300 s; the search finds it within 10 s."""
+    workers = CountingMap()
+    prob = dz.make_problem("A", ["climber.1.delay=0:1000"], ["climber.2.delay=300", "climber.1.accel=0.05",
+                                                             "climber.2.accel=0.05"],
+                           ["time"], dt=4.0, overrides=SHORT_A)
+    d = dz.run_design(prob, workers, popsize=5, maxiter=6, tol=0.0)
+    best = d.best["x"][0]
+    assert abs(best - 300.0) < 20.0, best
+    # the trapezoid's D / v + v / a, and the departures |best - 300| s apart
+    assert d.best["measures"]["transfer_time"] == pytest.approx(50e3 / 50.0 + 1000.0 + abs(best - 300.0), rel=1e-9)
+    assert d.best["feasible"] and d.best["measures"]["contacts"] == 0
+    assert workers.items == d.simulations + 1                      # + the baseline run
+    sc = dz.best_scenario(d)
+    assert sc.climbers()[0].profile[0] == (pytest.approx(best), 0.0)
+
+
+def test_design_finds_at_least_the_best_of_a_scan():
+    """A 1-D residual-libration search (the final slow-down rate of a 50 km single-tether
+    transfer) ends at least as low as the best of an independent scan of 9 rates."""
+    prob = dz.make_problem("single", ["climber.1.decel=0.002:0.05"], ["climber.1.accel=0.05"], ["residual"],
+                           dt=4.0, overrides=["climber.1.stop=850e3", "solver.output_interval=20.0"])
+    scan = []
+    for dec in np.linspace(0.002, 0.05, 9):
+        sc = dz.candidate_scenario(prob, [dec])
+        runs = [dz.evaluate_run(t) for t in dz._tasks(prob, sc, 4.0)]
+        scan.append(runs[0]["residual"])
+    d = dz.run_design(prob, popsize=4, maxiter=6, tol=0.0)
+    assert d.best["measures"]["residual"] <= min(scan) * 1.0001
+    assert d.best["measures"]["residual"] < d.baseline["measures"]["residual"]
+
+
+def test_resume_replays_from_the_table(tmp_path):
+    out = tmp_path / "c.csv"
+    prob = dz.make_problem("single", ["climber.1.decel=0.002:0.05"], ["climber.1.accel=0.05"], ["residual"],
+                           dt=4.0, overrides=["climber.1.stop=850e3", "solver.output_interval=20.0"])
+    first = dz.run_design(prob, popsize=3, maxiter=2, out_csv=out)
+    with out.open() as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == first.evaluations and first.simulations > 0
+    again = CountingMap()
+    second = dz.run_design(prob, again, popsize=3, maxiter=2, out_csv=out, resume=True)
+    assert again.items == 1                            # the baseline only: every candidate from the table
+    assert second.best["x"] == first.best["x"] and second.best["score"] == first.best["score"]
+
+
+# ----------------------------------------------------------------------------- command line
+@pytest.mark.parametrize("args,match", [
+    (["--vary", "climber.1.speed=60:40"], "lower bound 60 must be below"),
+    (["--vary", "climber.1.speed=0:40"], "must be > 0"),
+    (["--vary", "climber.3.speed=1:40"], "there are 1 climbers"),
+    (["--vary", "climber.1.colour=1:2"], "unknown schedule parameter"),
+    (["--vary", "climber.1.speed=a:2"], "not a number"),
+    ([], "nothing to search"),
+    (["--vary", "climber.1.speed=40:60", "--max-time", "1000"], "infeasible: within the bounds"),
+    (["--vary", "climber.1.speed=40:60", "--max-speed", "50"], "exceeds --max-speed"),
+    (["--vary", "climber.1.speed=40:60", "--min-separation", "100"], "single tether has no separation"),
+    (["--vary", "climber.1.speed=40:60", "--objective", "fun"], "known objectives"),
+])
+def test_bad_designs_are_one_error_line(tmp_path, capsys, args, match):
+    assert main(["design", "single", "--out", str(tmp_path / "d"), *args]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("pse design: error:") and match in err[0], err
+
+
+def test_margin_beyond_the_spacing_is_infeasible(tmp_path, capsys):
+    assert main(["design", "D", "--vary", "climber.1.speed=10:50", "--min-separation", "12e3",
+                 "--out", str(tmp_path)]) == 2
+    assert "infeasible: the tethers start 10000 m apart" in capsys.readouterr().err
+
+
+def test_design_command_writes_its_outputs(tmp_path, capsys):
+    out = tmp_path / "d"
+    rc = main(["design", "single", "--dt", "4", "--set", "climber.1.stop=850e3", "--vary",
+               "climber.1.decel=0.005:0.05", "--fix", "climber.1.accel=0.05", "--popsize", "2", "--maxiter", "1",
+               "--out", str(out)])
+    assert rc == 0, capsys.readouterr()
+    for f in ("candidates.csv", "summary.csv", "best.toml", "pareto.png", "convergence.png"):
+        assert (out / f).is_file(), f
+    best = Scenario.load(out / "best.toml")
+    assert best.climbers()[0].profile is not None
+    assert main(["run", str(out / "best.toml"), "--out", str(out / "run.csv")]) == 0
