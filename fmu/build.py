@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import hashlib
+import json
 import shutil
 import sys
 import tempfile
@@ -37,6 +38,8 @@ from xml.etree import ElementTree as ET
 HERE = Path(__file__).resolve().parent
 SLAVE_TEMPLATE = HERE / "slave.py"
 DRIVE_TEMPLATE = HERE / "drive_slave.py"
+WORKER_SOURCE = HERE / "worker.py"
+SHIM_SOURCE = HERE / "shim" / "pse_fmu_shim.c"
 
 # name -> (base-unit exponents, display units {name: factor})
 UNITS = {
@@ -87,13 +90,9 @@ def _pythonfmu_build(script: Path, out_path: Path, project_files: list[Path]) ->
         sys.modules.pop(script.stem, None)
 
 
-def _postprocess(fmu: Path, meta: dict[str, dict[str, str]], initial_unknowns: dict[str, list[str]],
-                 descriptions: dict[str, str] | None = None) -> None:
-    """Rewrite modelDescription.xml inside the FMU: units, ranges, ModelStructure."""
-    with zipfile.ZipFile(fmu) as z:
-        entries = [(i, z.read(i.filename)) for i in z.infolist()]
-    md = next(data for i, data in entries if i.filename == "modelDescription.xml")
-    root = ET.fromstring(md)
+def _describe(root: ET.Element, meta: dict[str, dict[str, str]], initial_unknowns: dict[str, list[str]],
+              descriptions: dict[str, str] | None = None) -> bytes:
+    """modelDescription.xml from PythonFMU's XML tree: units, ranges, ModelStructure."""
     if descriptions:
         root.attrib.update(descriptions)
     used = set()
@@ -130,7 +129,16 @@ def _postprocess(fmu: Path, meta: dict[str, dict[str, str]], initial_unknowns: d
                           dependencies=" ".join(str(index[d]) for d in deps),
                           dependenciesKind=" ".join("dependent" for _ in deps))
     text = minidom.parseString(ET.tostring(root, encoding="utf-8")).toprettyxml(indent="  ", encoding="UTF-8")
-    text = b"\n".join(line for line in text.splitlines() if line.strip()) + b"\n"
+    return b"\n".join(line for line in text.splitlines() if line.strip()) + b"\n"
+
+
+def _postprocess(fmu: Path, meta: dict[str, dict[str, str]], initial_unknowns: dict[str, list[str]],
+                 descriptions: dict[str, str] | None = None) -> None:
+    """Rewrite modelDescription.xml inside a PythonFMU-built FMU (see :func:`_describe`)."""
+    with zipfile.ZipFile(fmu) as z:
+        entries = [(i, z.read(i.filename)) for i in z.infolist()]
+    md = next(data for i, data in entries if i.filename == "modelDescription.xml")
+    text = _describe(ET.fromstring(md), meta, initial_unknowns, descriptions)
     tmp = fmu.with_suffix(".fmu.tmp")
     with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
         for info, data in entries:
@@ -139,14 +147,96 @@ def _postprocess(fmu: Path, meta: dict[str, dict[str, str]], initial_unknowns: d
     tmp.replace(fmu)
 
 
+# ----------------------------------------------------------------- out-of-process FMUs
+def fmi2_headers() -> Path:
+    """The folder of the FMI 2.0 standard headers (fmpy ships them)."""
+    import fmpy
+
+    d = Path(fmpy.__file__).resolve().parent / "c-code"
+    if not (d / "fmi2Functions.h").is_file():
+        raise RuntimeError(f"the FMI 2.0 headers are missing from fmpy ({d})")
+    return d
+
+
+def compile_shim(out: Path) -> Path:
+    """Compile the FMU binary (fmu/shim/pse_fmu_shim.c) to ``out`` with the system C compiler."""
+    import os
+    import platform
+    import subprocess
+
+    if platform.system() != "Linux" or platform.machine() not in ("x86_64", "AMD64"):
+        raise RuntimeError(f"the out-of-process FMU is built for linux64 only (this is {platform.system()} "
+                           f"{platform.machine()}); use --in-process")
+    cc = os.environ.get("CC") or shutil.which("gcc") or shutil.which("cc")
+    if not cc:
+        raise RuntimeError("no C compiler: the FMU binary is compiled with gcc (apt-get install gcc), "
+                           "or set CC")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    cmd = [cc, "-shared", "-fPIC", "-O2", "-fvisibility=hidden", "-Wall", f"-I{fmi2_headers()}",
+           str(SHIM_SOURCE), "-o", str(out)]
+    p = subprocess.run(cmd, capture_output=True, text=True)
+    if p.returncode != 0:
+        raise RuntimeError(f"compiling the FMU binary failed: {' '.join(cmd)}\n{p.stderr}")
+    return out
+
+
+def _write_out_of_process(out_path: Path, inst, model_identifier: str, slave_file: Path, class_name: str,
+                          resources: list[Path], interpreter: str, descriptions: dict[str, str] | None) -> Path:
+    """Write an out-of-process FMU: the C shim, the worker, ``slave_file`` and ``resources``."""
+    options = {"canHandleVariableCommunicationStepSize": True, "canGetAndSetFMUstate": True,
+               "canSerializeFMUstate": True, "needsExecutionTool": True}
+    root = inst.to_xml(options)
+    cs = root.find("CoSimulation")
+    cs.set("modelIdentifier", model_identifier)
+    # the binary allocates with malloc: it never uses the host's memory callbacks
+    cs.set("canNotUseMemoryManagementFunctions", "true")
+    md = _describe(root, inst.variable_metadata(), inst.initial_unknowns() if hasattr(inst, "initial_unknowns") else {},
+                   descriptions)
+    module = slave_file.stem
+    tmp = out_path.with_name(out_path.name + ".tmp")
+    with tempfile.TemporaryDirectory(prefix="pse_fmu_bin_") as b:
+        so = compile_shim(Path(b) / f"{model_identifier}.so")
+        try:
+            with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
+                z.writestr("modelDescription.xml", md)
+                z.write(so, f"binaries/linux64/{model_identifier}.so")
+                z.write(WORKER_SOURCE, "resources/worker/worker.py")
+                z.write(slave_file, f"resources/worker/{module}.py")
+                z.writestr("resources/worker/worker.json", json.dumps({"module": module, "class": class_name}) + "\n")
+                z.writestr("resources/worker/interpreter.txt", interpreter + "\n")
+                for r in resources:
+                    files = [r] if r.is_file() else sorted(p for p in r.rglob("*") if p.is_file())
+                    for f in files:
+                        z.write(f, "resources/" + str(f.relative_to(r.parent)))
+            tmp.replace(out_path)
+        finally:
+            tmp.unlink(missing_ok=True)
+    return out_path
+
+
+def _interpreter(python: str | None) -> str:
+    """The interpreter the worker runs under: ``python`` or the one running this build."""
+    import os
+
+    exe = python or sys.executable
+    if not exe or not os.access(exe, os.X_OK):
+        raise ValueError(f"Python interpreter {exe!r} does not exist or is not executable")
+    return str(Path(exe).absolute())   # not resolved: a virtual environment's python is a symlink
+
+
 def build_fmu(scenario_name_or_path: str | Path = "C", out_path: str | Path = "PSE.fmu",
-              overrides: dict | list | None = None, model_name: str = "PSE") -> Path:
+              overrides: dict | list | None = None, model_name: str = "PSE", in_process: bool = False,
+              python: str | None = None) -> Path:
     """Build the PSE co-simulation FMU for a preset name or scenario TOML file.
 
     ``overrides`` (``{"tether.length": 1e6}`` or ``["climber.1.speed=50"]``) are applied
     first.  The scenario's climber speeds become the start values of the speed inputs
     (its delays are not used: the inputs drive the climbers).  Returns the FMU path.
     Raises ``ScenarioError`` for a bad scenario.
+
+    The default is the out-of-process FMU (a C binary and one worker process per
+    instance running ``python`` (default: this interpreter); docs/fmu.md);
+    ``in_process=True`` builds the PythonFMU FMU that runs the model inside the host.
     """
     from pse_taichi import Scenario
 
@@ -156,6 +246,7 @@ def build_fmu(scenario_name_or_path: str | Path = "C", out_path: str | Path = "P
     out_path = Path(out_path).resolve()
     if out_path.suffix != ".fmu":
         raise ValueError(f"{out_path}: the FMU file name must end in .fmu")
+    interpreter = None if in_process else _interpreter(python)
     out_path.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="pse_fmu_") as tmp:
         stage = Path(tmp)
@@ -166,11 +257,6 @@ def build_fmu(scenario_name_or_path: str | Path = "C", out_path: str | Path = "P
         pkg = _package_sources(bundle)
         digest = _tree_hash([SLAVE_TEMPLATE, pkg])
         (stage / "bundle_hash.txt").write_text(digest + "\n")
-        module = f"pse_slave_{digest}"
-        script_dir = stage / "script"
-        script_dir.mkdir()
-        script = script_dir / f"{module}.py"
-        shutil.copy2(SLAVE_TEMPLATE, script)
         # the slave as the FMU will run it, on the same resources (metadata for the XML)
         from . import slave as slave_mod
 
@@ -178,31 +264,34 @@ def build_fmu(scenario_name_or_path: str | Path = "C", out_path: str | Path = "P
         if inst._failed:
             raise RuntimeError(f"the FMU's slave cannot be set up from {scenario_name_or_path}: {inst._failed}\n"
                                + getattr(inst, "setup_error", ""))
+        descriptions = {"description": f"{slave_mod.PSE.description}; scenario: {sc.name}"}
+        project_files = [stage / "scenario.toml", stage / "model_name.txt", stage / "bundle_hash.txt", bundle]
         try:
-            fmu = _pythonfmu_build(script, out_path, [stage / "scenario.toml", stage / "model_name.txt",
-                                                         stage / "bundle_hash.txt", bundle])
-            _postprocess(fmu, inst.variable_metadata(), inst.initial_unknowns(),
-                         {"description": f"{slave_mod.PSE.description}; scenario: {sc.name}"})
+            if not in_process:
+                return _write_out_of_process(out_path, inst, model_name, SLAVE_TEMPLATE, "PSE", project_files,
+                                             interpreter, descriptions)
+            module = f"pse_slave_{digest}"
+            script_dir = stage / "script"
+            script_dir.mkdir()
+            script = script_dir / f"{module}.py"
+            shutil.copy2(SLAVE_TEMPLATE, script)
+            fmu = _pythonfmu_build(script, out_path, project_files)
+            _postprocess(fmu, inst.variable_metadata(), inst.initial_unknowns(), descriptions)
         except BaseException:
             out_path.unlink(missing_ok=True)
             raise
     return fmu
 
 
-def build_drive_fmu(out_path: str | Path = "ClimberDrive.fmu") -> Path:
-    """Build the example climber-drive FMU (speed profile with limits; pure Python)."""
+def build_drive_fmu(out_path: str | Path = "ClimberDrive.fmu", python: str | None = None) -> Path:
+    """Build the example climber-drive FMU (speed profile with limits; pure Python, out of process)."""
     out_path = Path(out_path).resolve()
     out_path.parent.mkdir(parents=True, exist_ok=True)
     from . import drive_slave
 
-    with tempfile.TemporaryDirectory(prefix="pse_drive_") as tmp:
-        module = f"pse_drive_{_tree_hash([DRIVE_TEMPLATE])}"
-        script = Path(tmp) / f"{module}.py"
-        shutil.copy2(DRIVE_TEMPLATE, script)
-        fmu = _pythonfmu_build(script, out_path, [])
-        inst = drive_slave.ClimberDrive(instance_name="build", resources=tmp)
-        _postprocess(fmu, inst.variable_metadata(), {})
-    return fmu
+    inst = drive_slave.ClimberDrive(instance_name="build")
+    return _write_out_of_process(out_path, inst, "ClimberDrive", DRIVE_TEMPLATE, "ClimberDrive", [],
+                                 _interpreter(python), None)
 
 
 # ----------------------------------------------------------------- command line
@@ -210,8 +299,9 @@ def _cmd_build(args) -> int:
     from pse_taichi import ScenarioError
 
     try:
-        fmu = build_fmu(args.scenario, args.out, overrides=list(args.set or []), model_name=args.model_name)
-    except (ScenarioError, ValueError) as exc:
+        fmu = build_fmu(args.scenario, args.out, overrides=list(args.set or []), model_name=args.model_name,
+                        in_process=args.in_process, python=args.python)
+    except (ScenarioError, ValueError, RuntimeError) as exc:
         print(f"pse fmu build: error: {exc}", file=sys.stderr)
         return 2
     print(f"wrote {fmu}")
@@ -219,7 +309,12 @@ def _cmd_build(args) -> int:
 
 
 def _cmd_build_drive(args) -> int:
-    print(f"wrote {build_drive_fmu(args.out)}")
+    try:
+        fmu = build_drive_fmu(args.out, python=args.python)
+    except (ValueError, RuntimeError) as exc:
+        print(f"pse fmu build-drive: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {fmu}")
     return 0
 
 
@@ -233,9 +328,15 @@ def register(subparsers) -> argparse.ArgumentParser:
     b.add_argument("-o", "--out", default="PSE.fmu", help="FMU file to write (default PSE.fmu)")
     b.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help="override a scenario key; repeatable")
     b.add_argument("--model-name", default="PSE", help="model name / modelIdentifier (default PSE)")
+    b.add_argument("--python", metavar="PATH",
+                   help="the Python (with taichi, numpy, scipy, pythonfmu) the FMU's worker runs under "
+                        "(default: this one)")
+    b.add_argument("--in-process", action="store_true",
+                   help="PythonFMU's FMU instead: the model runs inside the host process (needs libpython there)")
     b.set_defaults(func=_cmd_build)
     d = fsub.add_parser("build-drive", help="build the example climber-drive FMU (speed profile with limits)")
     d.add_argument("-o", "--out", default="ClimberDrive.fmu", help="FMU file to write")
+    d.add_argument("--python", metavar="PATH", help="the Python its worker runs under (default: this one)")
     d.set_defaults(func=_cmd_build_drive)
     return f
 

@@ -50,7 +50,7 @@ BUNDLE_HASH_FILE = "bundle_hash.txt"
 _PI_2 = 0.5 * math.pi
 
 
-def _import_model(resources: str | None):
+def _import_model(resources: str | None, persistent: bool = True):
     """Import pse_taichi: the copy already in this process, else the one bundled in the FMU.
 
     A process holds one ``pse_taichi`` (it owns the process's single ``ti.init``), so an
@@ -61,7 +61,9 @@ def _import_model(resources: str | None):
     its content hash (``$PSE_FMU_CACHE``, default ``$XDG_CACHE_HOME/pse_fmu`` or
     ``~/.cache/pse_fmu``), because hosts such as ``fmpy.simulate_fmu`` delete the
     extracted FMU while the imported modules live on in the process.
-    ``PSE_FMU_USE_INSTALLED=1`` imports an installed ``pse_taichi`` instead.
+    ``PSE_FMU_USE_INSTALLED=1`` imports an installed ``pse_taichi`` instead.  A worker
+    process of the out-of-process FMU (``persistent=False``) imports ``resources/python``
+    itself: it ends in fmi2FreeInstance, before any host deletes the extracted FMU.
     """
     if "pse_taichi" not in sys.modules:
         # check the dependencies before importing any (a half-imported SciPy in an
@@ -77,7 +79,7 @@ def _import_model(resources: str | None):
     if "pse_taichi" not in sys.modules and resources and os.environ.get("PSE_FMU_USE_INSTALLED", "") != "1":
         bundle = Path(resources) / BUNDLE_DIR
         if (bundle / "pse_taichi" / "__init__.py").is_file():
-            where = str(_persistent_bundle(bundle, Path(resources)))
+            where = str(_persistent_bundle(bundle, Path(resources)) if persistent else bundle)
             if where not in sys.path:
                 sys.path.insert(0, where)
     import pse_taichi
@@ -169,10 +171,12 @@ class PSE(Fmi2Slave):
                    "separation out")
     version = "0.1.0"
     license = "MIT"
+    escapes_printf = True    # log() doubles '%' (the host's logger takes a printf format)
 
     # ------------------------------------------------------------------ set-up
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        self._out_of_process = bool(kwargs.get("out_of_process", False))   # run by fmu/worker.py
         self.modelName = "PSE"
         self._failed: str | None = None      # a reason why do_step refuses (set-up, model build)
         self._rejected: dict[str, str] = {}  # parameter -> why its last value was rejected
@@ -198,7 +202,7 @@ class PSE(Fmi2Slave):
         name_file = res / MODEL_NAME_FILE
         if name_file.is_file():
             self.modelName = name_file.read_text().strip() or "PSE"
-        self._pse, self._kernels = _import_model(str(res))
+        self._pse, self._kernels = _import_model(str(res), persistent=not self._out_of_process)
         # ti.init right after the import, on the instantiating thread: it compiles the
         # kernels there (below), and an interpreter that PythonFMU started and finalizes
         # aborts at exit if taichi was imported but never initialised
@@ -359,18 +363,19 @@ class PSE(Fmi2Slave):
                        initial=Fmi2Initial.exact, description=output_description(name),
                        getter=lambda n=name: self._out[n]), nested=False)
 
-    def _set_param(self, name: str, value) -> None:
+    def _set_param(self, name: str, value) -> bool:
+        """Set a parameter; False (logged) when the value is refused and the old one kept."""
         try:
             p = self._pdef[name]
             if self._initialized and not p.tunable:
                 self._reject(name, value, "a fixed parameter can only be set before exitInitializationMode",
                              fail=False)
-                return
+                return False
             if p.kind is Real:
                 value = float(value)
                 if not math.isfinite(value):
                     self._reject(name, value, "must be finite")
-                    return
+                    return False
             elif p.kind is Integer:
                 value = int(value)
             elif p.kind is Boolean:
@@ -379,24 +384,26 @@ class PSE(Fmi2Slave):
                 value = str(value)
             if p.positive and not value > 0:
                 self._reject(name, value, "must be > 0")
-                return
+                return False
             if p.vmin is not None and value < p.vmin:
                 self._reject(name, value, f"must be >= {p.vmin}")
-                return
+                return False
             trial = dict(self._params, **{name: value})
             try:
                 self._scenario(trial)
             except self._pse.ScenarioError as exc:
                 self._reject(name, value, str(exc))
-                return
+                return False
             self._params[name] = value
             self._user_set.add(name)
             self._rejected.pop(name, None)
             if not self._initialized:
                 self._dirty = True
             self.log(f"parameter {name} = {value!r}", Fmi2Status.ok, "logAll")
+            return True
         except Exception as exc:  # never let an exception reach PythonFMU (fmi2Fatal)
             self._reject(name, value, f"{type(exc).__name__}: {exc}")
+            return False
 
     def _reject(self, name, value, why, fail: bool = True) -> None:
         """Refuse a parameter value (fmi2SetXXX cannot return an error status through PythonFMU).
@@ -411,15 +418,28 @@ class PSE(Fmi2Slave):
             msg += "; doStep returns fmi2Discard until a valid value is set"
         self.log(msg, Fmi2Status.error)
 
-    def _set_speed(self, i: int, value) -> None:
-        # stored as given; doStep refuses a non-finite speed (fmi2SetReal cannot return an error)
+    def _set_speed(self, i: int, value) -> bool:
+        # stored as given; doStep refuses a non-finite speed or one beyond the limit (fmi2Discard),
+        # so that a master sees the refusal where it can retry the step
         try:
             self._speed[i] = float(value)
         except Exception:
             self._speed[i] = math.nan
+        name = "tether[{}].climber[{}].speed".format(*self._ck[i])
         if not math.isfinite(self._speed[i]):
-            self.log("input {} = {!r} is not finite: the next doStep will be discarded".format(
-                "tether[{}].climber[{}].speed".format(*self._ck[i]), value), Fmi2Status.warning)
+            self.log(f"input {name} = {value!r} is not finite: the next doStep will be discarded", Fmi2Status.warning)
+        elif not abs(self._speed[i]) < self.speed_limit():
+            self.log(f"input {name} = {value!r} m/s is beyond the climbers' limit {self.speed_limit():.6g} m/s: "
+                     f"the next doStep will be discarded", Fmi2Status.warning)
+        return True
+
+    def speed_limit(self) -> float:
+        """Largest climber speed, m/s: the tether's axial wave speed sqrt(E / density).
+
+        A climber at or above it would outrun the elastic waves that carry its load along
+        the tether; the model (and any real tether) has no meaning there.
+        """
+        return math.sqrt(self._params["tether.youngs_modulus"] / self._params["tether.density"])
 
     def variable_metadata(self) -> dict[str, dict[str, str]]:
         """Per variable name: the Real attributes (unit, displayUnit, min, max) for modelDescription.xml."""
@@ -440,9 +460,10 @@ class PSE(Fmi2Slave):
                 a["max"] = repr(float(p.vmax))
             meta[p.name] = a
         meta["tether.EA"] = {"unit": "N", "min": "0.0"}
+        lim = self.speed_limit()
         for c in self._climbers:
             meta["tether[{}].climber[{}].speed".format(*self._ck[c.index])] = {
-                "unit": "m/s", "start": _xml_float(self._speed[c.index])}
+                "unit": "m/s", "start": _xml_float(self._speed[c.index]), "min": repr(-lim), "max": repr(lim)}
         for name in self.sim.output_names():
             if name != "contact":
                 start = {"start": _xml_float(self._out[name])}
@@ -521,10 +542,15 @@ class PSE(Fmi2Slave):
         if not (math.isfinite(current_time) and abs(current_time - now) <= 1e-9 * max(1.0, abs(now))):
             return self._discard(f"doStep: communication point {current_time!r} s is not the current time "
                                  f"{now!r} s of the FMU (roll back with fmi2SetFMUstate to step from another time)")
+        lim = self.speed_limit()
         for i, v in enumerate(self._speed):
             if not math.isfinite(v):
                 return self._discard("doStep: input {} = {!r} is not finite".format(
                     "tether[{}].climber[{}].speed".format(*self._ck[i]), v))
+            if not abs(v) < lim:
+                return self._discard("doStep: input {} = {!r} m/s is beyond the climbers' limit: |speed| must be "
+                                     "below the axial wave speed sqrt(E / density) = {:.6g} m/s".format(
+                                         "tether[{}].climber[{}].speed".format(*self._ck[i]), v, lim))
         sim.dt = self._params["solver.dt"]   # tunable; BDF2 takes the step ratio in its stride (generalized-alpha is one-step)
         for i, v in enumerate(self._speed):
             if self._applied[i] is None or v != self._applied[i]:
@@ -598,17 +624,38 @@ class PSE(Fmi2Slave):
         r = self._guard("getString", super().get_string, vrs)
         return r if r is not None else [""] * len(vrs)
 
+    def _set_values(self, what: str, kind, vrs, values) -> Fmi2Status:
+        """fmi2SetXXX: every reference is checked first (one bad reference: nothing is set,
+        fmi2Error); then the values are set in order, a refused value keeps its old one and
+        makes the result fmi2Error (the other values are set).  PythonFMU ignores the status."""
+        try:
+            vrs, values = list(vrs), list(values)
+            for vr in vrs:
+                var = self.vars.get(vr)
+                if var is None or not isinstance(var, kind) or var.setter is None \
+                        or var.causality not in (Fmi2Causality.parameter, Fmi2Causality.input):
+                    why = "unknown" if var is None else f"{var.name}: not a settable {kind.__name__}"
+                    self.log(f"{what}({vrs}): value reference {vr} {why}; nothing set", Fmi2Status.error)
+                    return Fmi2Status.error
+            ok = True
+            for vr, value in zip(vrs, values):
+                ok = self.vars[vr].setter(value) is not False and ok
+            return Fmi2Status.ok if ok else Fmi2Status.error
+        except Exception as exc:
+            self.log(f"{what}({vrs}): {type(exc).__name__}: {exc}", Fmi2Status.error)
+            return Fmi2Status.error
+
     def set_real(self, vrs, values):
-        self._guard("setReal", super().set_real, vrs, values)
+        return self._set_values("setReal", Real, vrs, values)
 
     def set_integer(self, vrs, values):
-        self._guard("setInteger", super().set_integer, vrs, values)
+        return self._set_values("setInteger", Integer, vrs, values)
 
     def set_boolean(self, vrs, values):
-        self._guard("setBoolean", super().set_boolean, vrs, values)
+        return self._set_values("setBoolean", Boolean, vrs, values)
 
     def set_string(self, vrs, values):
-        self._guard("setString", super().set_string, vrs, values)
+        return self._set_values("setString", String, vrs, values)
 
     # ------------------------------------------------------------- FMU state
     _FMU_FIELDS = ("_speed", "_t0", "_failed", "_rejected", "_dirty", "_initialized", "_applied",
@@ -626,11 +673,26 @@ class PSE(Fmi2Slave):
             self.log(f"getFMUstate failed: {type(exc).__name__}: {exc}", Fmi2Status.error)
             return {"format": "invalid", "error": str(exc)}
 
-    def _set_fmu_state(self, state):
+    @staticmethod
+    def check_fmu_state(state) -> str | None:
+        """Why ``state`` is not an FMU state of PSE.fmu (None if it is one)."""
+        if isinstance(state, dict) and state.get("format") == STATE_FORMAT:
+            missing = [k for k in ("scenario_toml", "built_params", "sim", "sim_dt", *PSE._FMU_FIELDS) if k not in state]
+            return f"not a complete PSE FMU state (missing {', '.join(missing)})" if missing else None
+        why = state.get("error", state.get("format")) if isinstance(state, dict) else type(state).__name__
+        return f"not a PSE FMU state ({why})"
+
+    def _set_fmu_state(self, state) -> bool:
+        """Restore a state; False (logged, nothing changed) if it is refused.
+
+        A state that fails half way (a truncated or edited model state) is undone: the
+        instance's attributes and its model's state are put back as they were."""
+        saved = {k: v for k, v in self.__dict__.items() if k not in ("vars", "log_queue")}
+        saved_sim = self.sim.get_state() if hasattr(self, "sim") else None
         try:
-            if not isinstance(state, dict) or state.get("format") != STATE_FORMAT:
-                why = state.get("error", state.get("format")) if isinstance(state, dict) else type(state).__name__
-                raise ValueError(f"not a PSE FMU state ({why})")
+            why = self.check_fmu_state(state)
+            if why:
+                raise ValueError(why)
             if state["scenario_toml"] != self._scenario_toml:
                 # a state of an instance with other parameters: rebuild the model first
                 saved = self._params, self._user_set
@@ -644,8 +706,13 @@ class PSE(Fmi2Slave):
             self.sim.dt = state["sim_dt"]
             for k in self._FMU_FIELDS:
                 setattr(self, k, copy.deepcopy(state[k]))
+            return True
         except Exception as exc:
+            self.__dict__.update(saved)
+            if saved_sim is not None:
+                self.sim.set_state(saved_sim)
             self.log(f"setFMUstate failed, state unchanged: {type(exc).__name__}: {exc}", Fmi2Status.error)
+            return False
 
     @staticmethod
     def _fmu_state_to_bytes(state) -> bytes:

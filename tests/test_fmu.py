@@ -1,7 +1,7 @@
-"""PSE.fmu (FMI 2.0 co-simulation, PythonFMU): build, modelDescription, reference results
-(FMI cross-check layout) through fmpy, and the FMU behaviours (variable steps, state
-rollback and serialization, reset, independent instances, threads, bad input, climber
-limits, Newton failure, contact)."""
+"""PSE.fmu (FMI 2.0 co-simulation, out of process): build, modelDescription, reference
+results (FMI cross-check layout) through fmpy, and the FMU behaviours (variable steps,
+state rollback and serialization, reset, independent instances, threads, bad input,
+climber limits, Newton failure, contact, the plain C host)."""
 from __future__ import annotations
 
 import argparse
@@ -22,6 +22,7 @@ pytest_plugins = ["test_fmu_plugin"]
 
 fmpy = pytest.importorskip("fmpy")
 pytest.importorskip("pythonfmu")
+from fmpy.fmi1 import FMICallException  # noqa: E402
 
 OK, DISCARD = 0, 2
 WARNING, ERROR = 1, 3
@@ -64,6 +65,7 @@ def test_build_validate_and_model_description(pse_fmu):
     assert v[P1].unit == "m" and v[S1].unit == "m/s" and v["tether[1].tension_top"].unit == "N"
     assert v["satellites.main_mass"].unit == "kg" and v["solver.dt"].unit == "s"
     assert v[S1].causality == "input" and float(v[S1].start) == 50.0 and float(v[S2].start) == -50.0
+    assert float(v[S1].max) == math.sqrt(72e9 / 1440.0) == -float(v[S2].min)   # the axial wave speed
     outputs = [x for x in md.modelVariables if x.causality == "output"]
     assert {x.name for x in outputs} == {
         *(f"tether[{j}].{q}[{i}]" for j in (1, 2) for q in ("alpha", "beta") for i in (1, 2)),
@@ -89,11 +91,14 @@ def test_build_validate_and_model_description(pse_fmu):
     assert float(v["tether[1].alpha[1]"].start) == o["tether[1].alpha[1]"]
     with zipfile.ZipFile(pse_fmu) as z:
         names = set(z.namelist())
-        module = z.read("resources/slavemodule.txt").decode().strip()
-    assert module.startswith("pse_slave_") and f"resources/{module}.py" in names
+        interpreter = z.read("resources/worker/interpreter.txt").decode().strip()
+        worker = json.loads(z.read("resources/worker/worker.json"))
+    assert interpreter == str(Path(sys.executable).absolute())      # the building interpreter
+    assert worker == {"module": "slave", "class": "PSE"}
     assert {"resources/scenario.toml", "resources/python/pse_taichi/simulation.py",
-            "resources/python/pse_taichi/kernels.py", "binaries/linux64/PSE.so"} <= names
-    assert not any("__pycache__" in n for n in names)
+            "resources/python/pse_taichi/kernels.py", "binaries/linux64/PSE.so", "resources/worker/worker.py",
+            "resources/worker/slave.py"} <= names
+    assert not any("__pycache__" in n or "pythonfmu" in n for n in names)
 
 
 def test_cli_build(tmp_path, capsys):
@@ -235,10 +240,11 @@ def test_serialized_state_with_other_parameters_rebuilds_the_model(pse_fmu, inst
     for r in ref:
         assert b.step(10.0) == OK
         same(r, b.outputs())
-    # a corrupted blob is refused (logged), the state stays
+    # a corrupted blob is refused (fmi2Error), the state stays
     before = b.outputs()
-    b.fmu.setFMUstate(b.fmu.deSerializeFMUstate(b"\x80\x04garbage"))
-    assert b.rec.find("setFMUstate failed", ERROR)
+    with pytest.raises(FMICallException) as e:
+        b.fmu.deSerializeFMUstate(b"\x80\x04garbage")
+    assert e.value.status == ERROR and b.rec.find("fmi2DeSerializeFMUstate", ERROR)
     same(before, b.outputs())
 
 
@@ -333,7 +339,7 @@ def test_bad_input_is_discarded_and_changes_nothing(pse_fmu, instances):
     # a bad tunable value is refused and holds the run until it is fixed
     a.rec.clear()
     dt0 = a.get("solver.dt")
-    a.set("solver.dt", -1.0)
+    assert a.set("solver.dt", -1.0) == ERROR
     assert a.get("solver.dt") == dt0 and a.rec.find("rejected", ERROR)
     assert a.step(10.0) == DISCARD
     a.set("solver.dt", dt0)
@@ -341,12 +347,14 @@ def test_bad_input_is_discarded_and_changes_nothing(pse_fmu, instances):
     same(a.outputs(), good.outputs())
     # a fixed parameter after initialization: refused, nothing changes, the run goes on
     a.rec.clear()
-    a.set("tether.length", 2e6)
+    assert a.set("tether.length", 2e6) == ERROR
     assert a.get("tether.length") == 1e6 and a.rec.find("before exitInitializationMode", ERROR)
     assert a.step(10.0) == OK and good.step(10.0) == OK
     same(a.outputs(), good.outputs())
-    # an unknown value reference does not kill the instance (PythonFMU would make it fatal)
-    assert math.isnan(a.fmu.getReal([10 ** 6])[0]) and a.rec.find("getReal", ERROR)
+    # an unknown value reference: fmi2Error, and the instance goes on
+    with pytest.raises(FMICallException) as e:
+        a.fmu.getReal([10 ** 6])
+    assert e.value.status == ERROR and a.rec.find("unknown value reference", ERROR)
     assert a.step(10.0) == OK
 
 
@@ -372,9 +380,14 @@ def test_parameter_out_of_range(pse_fmu, instances, name, value, why):
 
 
 def test_model_that_cannot_be_built_is_discarded(pse_fmu, instances):
-    # one element per tether cannot hold a climber node
-    inst = instances(pse_fmu, start={"tether.elements": 1})
-    assert inst.rec.find("cannot be built", ERROR)
+    # one element per tether cannot hold a climber node: fmi2ExitInitializationMode says so
+    inst = instances(pse_fmu)
+    inst.fmu.setupExperiment(startTime=0.0)
+    inst.fmu.enterInitializationMode()
+    assert inst.set("tether.elements", 1) == OK
+    with pytest.raises(FMICallException) as e:
+        inst.fmu.exitInitializationMode()
+    assert e.value.status == ERROR and inst.rec.find("cannot be built", ERROR)
     assert inst.step(10.0) == DISCARD
 
 
@@ -436,7 +449,7 @@ md = read_model_description(fmu_path)
 d = extract(fmu_path)
 vr = {v.name: v.valueReference for v in md.modelVariables}
 f = FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier="PSE", instanceName="t")
-f.instantiate()                       # main thread: builds the model, compiles the kernels
+f.instantiate()                       # main thread: starts the worker, which builds the model
 f.setupExperiment(startTime=0.0); f.enterInitializationMode(); f.exitInitializationMode()
 out = {}
 def work():
@@ -450,20 +463,15 @@ def work():
         out["error"] = repr(e)
 th = threading.Thread(target=work); th.start(); th.join()
 f.terminate(); f.freeInstance()
-import os, pse_taichi
-out["pse_taichi"] = pse_taichi.__file__
+out["in_host"] = sorted(m for m in ("pse_taichi", "taichi", "scipy", "numpy") if m in sys.modules)
 print("RESULT " + json.dumps(out), flush=True)
-# the clean exit of a host that loaded a PythonFMU FMU (test_fmu_plugin): skip the
-# interpreter finalization, where PythonFMU 0.7.0 can abort with heap corruption
-sys.stderr.flush()
-os._exit(0)
 """
 
 
 def test_fresh_process_bundled_model_and_steps_from_another_thread(pse_fmu, tmp_path):
-    """A fresh interpreter that has not imported pse_taichi: the FMU imports its bundled
-    copy (from the cache directory), compiles the kernels when instantiated and then
-    steps from a worker thread."""
+    """A fresh host process: the model runs in the worker (the host never imports it, nor
+    taichi or scipy), from the FMU's bundled sources (no cache directory is written); the
+    host steps from a worker thread and exits normally."""
     env = dict(os.environ, PSE_FMU_CACHE=str(tmp_path / "cache"))
     env.pop("PYTHONPATH", None)
     script = tmp_path / "thread_host.py"
@@ -474,7 +482,8 @@ def test_fresh_process_bundled_model_and_steps_from_another_thread(pse_fmu, tmp_
     assert line, p.stdout + p.stderr
     out = json.loads(line[0][7:])
     assert "error" not in out and out["thread"]
-    assert out["pse_taichi"].startswith(str(tmp_path / "cache"))
+    assert out["in_host"] == ["numpy"]          # fmpy's own import; no pse_taichi, taichi, scipy
+    assert not (tmp_path / "cache").exists()
     sim = direct()
     sim.advance(50.0)
     assert out["alpha"] == sim.outputs()["tether[1].alpha[1]"]
@@ -504,38 +513,65 @@ def test_moving_mesh_and_two_climbers_per_tether_match_the_direct_api(case, fmu_
     assert assert_close(res, d.series, d.names, rtol=1e-9) == 0.0
 
 
-def test_non_python_host(pse_fmu, tmp_path):
-    """cosim/c_host/pse_host.c: dlopen + FMI C calls, libpython preloaded (docs/fmu.md)."""
-    import sysconfig
-
+def _c_host(tmp_path) -> Path:
     gcc = shutil.which("gcc") or shutil.which("cc")
-    libpy = Path(sysconfig.get_config_var("LIBDIR") or "") / (sysconfig.get_config_var("LDLIBRARY") or "")
-    if not gcc or not sysconfig.get_config_var("Py_ENABLE_SHARED") or not libpy.is_file():
-        pytest.skip("needs a C compiler and a shared libpython")
+    if not gcc:
+        pytest.skip("needs a C compiler")
+    exe = tmp_path / "pse_host"
+    if not exe.exists():
+        inc = Path(fmpy.__file__).parent / "c-code"
+        subprocess.run([gcc, "-O2", f"-I{inc}", str(ROOT / "cosim" / "c_host" / "pse_host.c"), "-ldl", "-o",
+                        str(exe)], check=True, capture_output=True)
+    return exe
+
+
+def _host_env() -> dict:
+    """The environment of a host with no Python of its own: no PYTHONPATH, PYTHONHOME, LD_PRELOAD."""
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONHOME", "LD_PRELOAD",
+                                                            "VIRTUAL_ENV")}
+    env["PATH"] = "/usr/bin:/bin"
+    return env
+
+
+def run_c_host(pse_fmu, tmp_path, runs: int):
+    """cosim/c_host/pse_host.c: dlopen + FMI C calls, nothing preloaded, normal exit from main."""
     from fmpy import read_model_description
 
-    inc = Path(fmpy.__file__).parent / "c-code"
-    exe = tmp_path / "pse_host"
-    subprocess.run([gcc, "-O2", f"-I{inc}", str(ROOT / "cosim" / "c_host" / "pse_host.c"), "-ldl", "-o", str(exe)],
-                   check=True, capture_output=True)
+    exe = _c_host(tmp_path)
     unzip = tmp_path / "PSE"
-    with zipfile.ZipFile(pse_fmu) as z:
-        z.extractall(unzip)
+    if not unzip.exists():
+        with zipfile.ZipFile(pse_fmu) as z:
+            z.extractall(unzip)
+    needed = subprocess.run(["readelf", "-d", str(unzip / "binaries/linux64/PSE.so")], capture_output=True,
+                            text=True).stdout if shutil.which("readelf") else ""
+    assert "libpython" not in needed
     md = read_model_description(str(pse_fmu))
     names = ["tether[1].alpha[1]", P1, P2, "separation[1]"]
     vr = {v.name: v.valueReference for v in md.modelVariables}
-    env = dict(os.environ, LD_PRELOAD=str(libpy), PYTHONPATH=sysconfig.get_paths()["purelib"],
-               PSE_FMU_CACHE=str(tmp_path / "cache"))
-    p = subprocess.run([str(exe), str(unzip), "PSE", "30", "10", *(str(vr[n]) for n in names)],
-                       capture_output=True, text=True, env=env, timeout=300)
-    assert p.returncode == 0, p.stderr[-3000:]
-    rows = [list(map(float, line.split(","))) for line in p.stdout.split()]
-    assert [r[0] for r in rows] == [0.0, 10.0, 20.0, 30.0]
     sim = direct()
-    for r in rows:
-        sim.advance(r[0])
+    expected = []
+    for t in (0.0, 10.0, 20.0, 30.0):
+        sim.advance(t)
         o = sim.outputs()
-        assert r[1:] == [o[n] for n in names]
+        expected.append([t] + [o[n] for n in names])
+    cmd = [str(exe), str(unzip), "PSE", "30", "10", *(str(vr[n]) for n in names)]
+    codes = []
+    for _ in range(runs):
+        p = subprocess.run(cmd, capture_output=True, text=True, env=_host_env(), timeout=300)
+        codes.append(p.returncode)
+        assert p.returncode == 0, p.stderr[-3000:]
+        rows = [list(map(float, line.split(","))) for line in p.stdout.split()]
+        assert rows == expected
+    return codes
+
+
+def test_non_python_host(pse_fmu, tmp_path):
+    assert run_c_host(pse_fmu, tmp_path, 2) == [0, 0]
+
+
+@pytest.mark.slow
+def test_non_python_host_20_of_20_exits(pse_fmu, tmp_path):
+    assert run_c_host(pse_fmu, tmp_path, 20) == [0] * 20
 
 
 def test_climbers_driven_into_each_other_is_a_discard(fmu_dir, instances):

@@ -9,7 +9,7 @@ import sys
 import numpy as np
 import pytest
 
-from test_fmu_plugin import ROOT, mark_fmu_loaded, rel_err
+from test_fmu_plugin import ROOT, rel_err
 
 pytest_plugins = ["test_fmu_plugin"]
 
@@ -40,7 +40,6 @@ def system_dir(pse_fmu, drive_fmu, tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def fmpy_system(system_dir):
-    mark_fmu_loaded()
     return _load("run_system_fmpy").run_system(system_dir / "OspSystemStructure.xml", T_END)
 
 
@@ -53,7 +52,6 @@ def test_drive_fmu_validates(drive_fmu):
 def test_csv_master_applies_the_speed_signals(pse_fmu, tmp_path):
     from fmpy.util import read_csv
 
-    mark_fmu_loaded()
     run = _load("run_fmu_csv").run
     csv = COSIM / "speeds_C.csv"
     h = 5.0
@@ -86,7 +84,6 @@ def test_system_fmpy_drives_climbers_to_their_limits(fmpy_system):
 
 def test_libcosim_runs_the_same_system(system_dir, fmpy_system):
     pytest.importorskip("libcosimpy")
-    mark_fmu_loaded()
     names_f, rows_f = fmpy_system
     names_l, rows_l = _load("run_libcosim").run_system(system_dir / "OspSystemStructure.xml", T_END,
                                                        log_level="ERROR")

@@ -1,25 +1,13 @@
-"""Shared fixtures and session hooks of the FMU tests (a local pytest plugin, no tests here).
+"""Shared fixtures of the FMU tests (a local pytest plugin, no tests here).
 
-FMU test modules load it with ``pytest_plugins = ["test_fmu_plugin"]``.
-
-- Session fixtures build each FMU once per test session into a session temp directory.
-- Clean exit: a process that loaded PythonFMU 0.7.0 FMUs can abort at exit with heap
-  corruption: its library destructor finalizes an interpreter it started while OpenBLAS
-  (SciPy) threads shut down (measured with a C host, see docs/fmu.md), and its error
-  path for a Python exception releases Python objects that its destructor releases
-  again.  Once an FMU has been loaded in this process, an ``atexit`` handler registered
-  after the session ends (so it runs first) runs the other ``atexit`` handlers, flushes
-  stdout/stderr and ends the process with ``os._exit(<pytest's exit status>)``: the
-  interpreter finalization and the shared-library destructors are skipped; every report
-  (terminal, junit xml, cache) has been written by then.  ``PSE_FMU_HARD_EXIT=0`` turns
-  this off.
+FMU test modules load it with ``pytest_plugins = ["test_fmu_plugin"]``.  Session fixtures
+build each FMU once per test session into a session temp directory.  The FMUs are the
+out-of-process ones (``pse fmu build``): fmpy loads only their C binary into the pytest
+process, the model runs in one worker process per instance.
 """
 from __future__ import annotations
 
-import atexit
 import math
-import os
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -27,32 +15,6 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 REF_ROOT = ROOT / "tests" / "data" / "fmu"
-_state = {"fmu_loaded": False, "exitstatus": None}
-
-
-def mark_fmu_loaded() -> None:
-    """Call before loading an FMU into this process (turns on the clean exit)."""
-    _state["fmu_loaded"] = True
-
-
-def _hard_exit() -> None:
-    try:
-        atexit.unregister(_hard_exit)
-        atexit._run_exitfuncs()
-    except Exception:  # pragma: no cover
-        pass
-    for s in (sys.stdout, sys.stderr, sys.__stdout__, sys.__stderr__):
-        try:
-            s.flush()
-        except Exception:  # pragma: no cover
-            pass
-    os._exit(_state["exitstatus"])
-
-
-def pytest_sessionfinish(session, exitstatus):
-    _state["exitstatus"] = int(exitstatus)
-    if _state["fmu_loaded"] and os.environ.get("PSE_FMU_HARD_EXIT", "1") != "0":
-        atexit.register(_hard_exit)
 
 
 # ------------------------------------------------------------------ fixtures
@@ -67,7 +29,6 @@ _built: dict[str, Path] = {}
 def build(case: str, where: Path, model_name: str = "PSE", **kw) -> Path:
     from pse_fmu.build import build_fmu
 
-    mark_fmu_loaded()
     key = f"{case}:{model_name}:{sorted(kw.items())}"
     if key not in _built:
         _built[key] = build_fmu(case, where / f"{model_name}.fmu", model_name=model_name, **kw)
@@ -77,7 +38,6 @@ def build(case: str, where: Path, model_name: str = "PSE", **kw) -> Path:
 @pytest.fixture(scope="session")
 def pse_fmu(fmu_dir) -> Path:
     """PSE.fmu from preset C (the default build)."""
-    mark_fmu_loaded()
     return build("C", fmu_dir)
 
 
@@ -85,7 +45,6 @@ def pse_fmu(fmu_dir) -> Path:
 def drive_fmu(fmu_dir) -> Path:
     from pse_fmu.build import build_drive_fmu
 
-    mark_fmu_loaded()
     if "drive" not in _built:
         _built["drive"] = build_drive_fmu(fmu_dir / "ClimberDrive.fmu")
     return _built["drive"]
@@ -126,7 +85,6 @@ class Instance:
         from fmpy import extract, read_model_description
         from fmpy.fmi2 import FMU2Slave
 
-        mark_fmu_loaded()
         self.md = read_model_description(str(fmu_path))
         self.dir = unzip or extract(str(fmu_path))
         self._own_dir = unzip is None
@@ -149,10 +107,17 @@ class Instance:
         self.t = t0
         return self
 
-    def set(self, name, value):
+    def set(self, name, value) -> int:
+        """fmi2SetXXX of one variable; returns the fmi2Status (0 ok, 3 error, ...)."""
+        from fmpy.fmi1 import FMICallException
+
         v = self.vars[name]
-        {"Real": self.fmu.setReal, "Integer": self.fmu.setInteger, "Boolean": self.fmu.setBoolean,
-         "String": self.fmu.setString}[v.type]([v.valueReference], [value])
+        try:
+            {"Real": self.fmu.setReal, "Integer": self.fmu.setInteger, "Boolean": self.fmu.setBoolean,
+             "String": self.fmu.setString}[v.type]([v.valueReference], [value])
+        except FMICallException as exc:
+            return exc.status
+        return 0
 
     def get(self, name):
         v = self.vars[name]

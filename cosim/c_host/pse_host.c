@@ -1,20 +1,15 @@
 /*
  * A minimal non-Python FMI 2.0 co-simulation host for PSE.fmu (or any FMU): loads the
  * binary of an extracted FMU with dlopen, instantiates it, steps it with a constant
- * communication step and prints the climber positions and libration angles.
+ * communication step and prints the requested variables (value references) as CSV.
  *
  *   gcc -O2 -I<fmi2 headers> pse_host.c -ldl -o pse_host
- *   LD_PRELOAD=/path/to/libpython3.X.so PYTHONPATH=<site-packages with taichi, numpy, scipy> \
- *       ./pse_host <extracted FMU dir> <model identifier> <t_end> <step> [vr ...]
+ *   ./pse_host <extracted FMU dir> <model identifier> <t_end> <step> [vr ...]
  *
- * PSE.fmu's binary (PythonFMU) starts an embedded Python interpreter and needs the
- * libpython symbols in the global namespace: hence LD_PRELOAD.
- *
- * Exit: PythonFMU finalizes that interpreter from its library destructor while the
- * process exits; with NumPy/SciPy (OpenBLAS threads) and Taichi loaded this corrupts
- * the heap now and then (glibc aborts: "corrupted double-linked list").  So this host
- * frees its instance and then ends with _exit() after flushing its output; set
- * PSE_HOST_NORMAL_EXIT=1 to return from main() instead (to see the problem).
+ * PSE.fmu's binary holds no Python: it runs the model in a worker process (docs/fmu.md),
+ * so this host needs no libpython, no LD_PRELOAD and no PYTHONPATH, and it ends by
+ * returning from main().  Exit status: 0 ok, 2 usage/load error, 3 instantiation or
+ * initialization failed, 4 a doStep failed.
  */
 #include <dlfcn.h>
 #include <limits.h>
@@ -22,7 +17,6 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <unistd.h>
 
 #include "fmi2Functions.h"
 
@@ -89,8 +83,5 @@ int main(int argc, char** argv)
     fmi2Terminate(c);
     fmi2FreeInstance(c);
     dlclose(lib);
-    if (getenv("PSE_HOST_NORMAL_EXIT")) return rc;
-    fflush(stdout);
-    fflush(stderr);
-    _exit(rc);
+    return rc;
 }

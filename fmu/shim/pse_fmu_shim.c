@@ -1,0 +1,879 @@
+/*
+ * The binary of an out-of-process FMU (FMI 2.0 co-simulation): no Python in here.
+ *
+ * fmi2Instantiate starts a worker process (resources/worker/worker.py under the Python
+ * interpreter named in resources/worker/interpreter.txt, or $PSE_FMU_PYTHON) connected
+ * by a Unix socket pair; every later FMI call of the instance is one request on that
+ * socket and one reply (log frames, then a result frame).  fmi2FreeInstance ends the
+ * worker and reaps it.  The protocol is described in fmu/worker.py.
+ *
+ * A worker that dies (killed, crashed) makes the call that finds out, and every later
+ * call of that instance, return fmi2Error; fmi2FreeInstance still frees it.  The worker
+ * ends by itself when the socket closes (the host exited or was killed).
+ *
+ * Built by `pse fmu build`:  gcc -shared -fPIC -O2 -I<fmi2 headers> pse_fmu_shim.c
+ */
+#define _GNU_SOURCE
+#include <errno.h>
+#include <fcntl.h>
+#include <limits.h>
+#include <poll.h>
+#include <pthread.h>
+#include <signal.h>
+#include <spawn.h>
+#include <stdarg.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/socket.h>
+#include <sys/stat.h>
+#include <sys/types.h>
+#include <sys/wait.h>
+#include <time.h>
+#include <unistd.h>
+
+#include "fmi2Functions.h"
+
+extern char** environ;
+
+enum {
+    OP_INSTANTIATE = 1, OP_SETUP_EXPERIMENT = 2, OP_ENTER_INIT = 3, OP_EXIT_INIT = 4, OP_TERMINATE = 5,
+    OP_RESET = 6, OP_FREE = 7, OP_SET_DEBUG_LOGGING = 8,
+    OP_GET_REAL = 10, OP_GET_INTEGER = 11, OP_GET_BOOLEAN = 12, OP_GET_STRING = 13,
+    OP_SET_REAL = 20, OP_SET_INTEGER = 21, OP_SET_BOOLEAN = 22, OP_SET_STRING = 23,
+    OP_DO_STEP = 30, OP_CANCEL_STEP = 31, OP_GET_STATUS = 32,
+    OP_GET_FMU_STATE = 40, OP_SET_FMU_STATE = 41, OP_FREE_FMU_STATE = 42, OP_SERIALIZE = 43, OP_DESERIALIZE = 44
+};
+enum { FRAME_LOG = 1, FRAME_RESULT = 2 };
+
+#define INSTANCE_MAGIC 0x50534531u /* "PSE1" */
+#define STATE_MAGIC 0x50535354u    /* "PSST" */
+
+typedef struct {
+    uint32_t magic;
+    uint32_t id;
+    unsigned char* blob; /* serialized bytes, cached between SerializedFMUstateSize and SerializeFMUstate */
+    size_t blob_len;
+} State;
+
+typedef struct Inst {
+    uint32_t magic;
+    char* name;
+    fmi2CallbackLogger logger;
+    fmi2ComponentEnvironment env;
+    int fd;
+    pid_t pid;
+    int dead;
+    unsigned char* req; /* request being built */
+    size_t req_len, req_cap;
+    unsigned char* rep; /* last reply payload */
+    size_t rep_cap;
+    char** strs; /* fmi2GetString results, valid until the next call */
+    size_t nstrs;
+    struct Inst* next; /* the live instances (ended when the host exits without freeing them) */
+} Inst;
+
+static pthread_mutex_t live_lock = PTHREAD_MUTEX_INITIALIZER;
+static Inst* live = NULL;
+
+/* ------------------------------------------------------------------ logging */
+static void vlog_msg(Inst* c, fmi2Status status, const char* category, const char* fmt, va_list ap)
+{
+    if (!c || !c->logger) return;
+    char text[4096], esc[8192];
+    vsnprintf(text, sizeof text, fmt, ap);
+    /* the logger takes a printf format: double every '%' */
+    size_t j = 0;
+    for (size_t i = 0; text[i] && j + 2 < sizeof esc; i++) {
+        if (text[i] == '%') esc[j++] = '%';
+        esc[j++] = text[i];
+    }
+    esc[j] = 0;
+    c->logger(c->env, c->name ? c->name : "?", status, category, esc);
+}
+
+static void log_msg(Inst* c, fmi2Status status, const char* fmt, ...)
+{
+    va_list ap;
+    va_start(ap, fmt);
+    vlog_msg(c, status, status >= fmi2Error ? "logStatusError" : "logAll", fmt, ap);
+    va_end(ap);
+}
+
+/* ------------------------------------------------------------------ request building */
+static int reserve(Inst* c, size_t extra)
+{
+    if (c->req_len + extra <= c->req_cap) return 1;
+    size_t cap = c->req_cap ? c->req_cap : 256;
+    while (cap < c->req_len + extra) cap *= 2;
+    unsigned char* p = realloc(c->req, cap);
+    if (!p) return 0;
+    c->req = p;
+    c->req_cap = cap;
+    return 1;
+}
+static void put(Inst* c, const void* p, size_t n)
+{
+    if (n && reserve(c, n)) {
+        memcpy(c->req + c->req_len, p, n);
+        c->req_len += n;
+    }
+}
+static void put_u32(Inst* c, uint32_t v) { put(c, &v, 4); }
+static void put_i32(Inst* c, int32_t v) { put(c, &v, 4); }
+static void put_f64(Inst* c, double v) { put(c, &v, 8); }
+static void put_str(Inst* c, const char* s)
+{
+    uint32_t n = s ? (uint32_t)strlen(s) : 0;
+    put_u32(c, n);
+    put(c, s, n);
+}
+static void begin(Inst* c) { c->req_len = 0; }
+
+/* ------------------------------------------------------------------ transport */
+static int send_all(int fd, const void* p, size_t n)
+{
+    const char* q = p;
+    while (n) {
+        ssize_t k = send(fd, q, n, MSG_NOSIGNAL);
+        if (k < 0 && errno == EINTR) continue;
+        if (k <= 0) return 0;
+        q += k;
+        n -= (size_t)k;
+    }
+    return 1;
+}
+
+/* read n bytes; timeout_ms < 0: no timeout.  0 on EOF, error or timeout */
+static int recv_all(int fd, void* p, size_t n, int timeout_ms)
+{
+    char* q = p;
+    while (n) {
+        if (timeout_ms >= 0) {
+            struct pollfd pfd = {fd, POLLIN, 0};
+            int r = poll(&pfd, 1, timeout_ms);
+            if (r < 0 && errno == EINTR) continue;
+            if (r <= 0) return 0;
+        }
+        ssize_t k = recv(fd, q, n, 0);
+        if (k < 0 && errno == EINTR) continue;
+        if (k <= 0) return 0;
+        q += k;
+        n -= (size_t)k;
+    }
+    return 1;
+}
+
+/* wait up to ms for the worker to end; then kill it.  Returns the wait status (or -1). */
+static int reap(pid_t pid, int ms)
+{
+    int st = 0;
+    for (int waited = 0;; waited += 10) {
+        pid_t r = waitpid(pid, &st, WNOHANG);
+        if (r == pid) return st;
+        if (r < 0 && errno != EINTR) return -1; /* not our child any more (SIGCHLD ignored by the host) */
+        if (waited >= ms) break;
+        struct timespec ts = {0, 10 * 1000 * 1000};
+        nanosleep(&ts, NULL);
+    }
+    kill(pid, SIGKILL);
+    while (waitpid(pid, &st, 0) < 0)
+        if (errno != EINTR) return -1;
+    return st;
+}
+
+static void describe_exit(int st, char* out, size_t n)
+{
+    if (st == -1) snprintf(out, n, "its exit status is unknown");
+    else if (WIFSIGNALED(st)) snprintf(out, n, "it was killed by signal %d (%s)", WTERMSIG(st), strsignal(WTERMSIG(st)));
+    else if (WIFEXITED(st)) snprintf(out, n, "it exited with status %d", WEXITSTATUS(st));
+    else snprintf(out, n, "wait status %d", st);
+}
+
+static void worker_lost(Inst* c, const char* during)
+{
+    if (c->dead) return;
+    c->dead = 1;
+    if (c->fd >= 0) close(c->fd);
+    c->fd = -1;
+    char why[160];
+    describe_exit(reap(c->pid, 2000), why, sizeof why);
+    log_msg(c, fmi2Error, "the worker process (pid %d) of this instance ended during %s: %s; "
+            "the instance can only be freed (fmi2FreeInstance)", (int)c->pid, during, why);
+}
+
+static const char* op_name(uint32_t op)
+{
+    switch (op) {
+    case OP_INSTANTIATE: return "fmi2Instantiate";
+    case OP_SETUP_EXPERIMENT: return "fmi2SetupExperiment";
+    case OP_ENTER_INIT: return "fmi2EnterInitializationMode";
+    case OP_EXIT_INIT: return "fmi2ExitInitializationMode";
+    case OP_TERMINATE: return "fmi2Terminate";
+    case OP_RESET: return "fmi2Reset";
+    case OP_FREE: return "fmi2FreeInstance";
+    case OP_DO_STEP: return "fmi2DoStep";
+    default: return "an FMI call";
+    }
+}
+
+/* send the request built in c->req; read log frames and the result.  data/n: the result's data */
+static fmi2Status call_timeout(Inst* c, uint32_t op, const unsigned char** data, size_t* n, int timeout_ms)
+{
+    if (data) *data = NULL;
+    if (n) *n = 0;
+    if (c->dead) {
+        log_msg(c, fmi2Error, "%s: the worker process of this instance has ended; only fmi2FreeInstance is possible",
+                op_name(op));
+        return fmi2Error;
+    }
+    uint32_t head[2] = {op, (uint32_t)c->req_len};
+    if (!send_all(c->fd, head, 8) || !send_all(c->fd, c->req, c->req_len)) {
+        worker_lost(c, op_name(op));
+        return fmi2Error;
+    }
+    for (;;) {
+        uint32_t h[2];
+        if (!recv_all(c->fd, h, 8, timeout_ms)) break;
+        if (h[1] + 1 > c->rep_cap) {
+            unsigned char* p = realloc(c->rep, h[1] + 1);
+            if (!p) break;
+            c->rep = p;
+            c->rep_cap = h[1] + 1;
+        }
+        if (!recv_all(c->fd, c->rep, h[1], timeout_ms)) break;
+        c->rep[h[1]] = 0;
+        if (h[0] == FRAME_LOG && h[1] >= 8) {
+            int32_t status;
+            uint32_t cl;
+            memcpy(&status, c->rep, 4);
+            memcpy(&cl, c->rep + 4, 4);
+            if (8 + (size_t)cl > h[1]) continue;
+            char cat[128];
+            size_t k = cl < sizeof cat - 1 ? cl : sizeof cat - 1;
+            memcpy(cat, c->rep + 8, k);
+            cat[k] = 0;
+            /* the worker escaped '%' already: the message is the format */
+            if (c->logger) c->logger(c->env, c->name, (fmi2Status)status, cat, (const char*)c->rep + 8 + cl);
+            continue;
+        }
+        if (h[0] == FRAME_RESULT && h[1] >= 4) {
+            int32_t status;
+            memcpy(&status, c->rep, 4);
+            if (data) *data = c->rep + 4;
+            if (n) *n = h[1] - 4;
+            return (fmi2Status)status;
+        }
+        break; /* protocol error */
+    }
+    worker_lost(c, op_name(op));
+    return fmi2Error;
+}
+
+static fmi2Status call(Inst* c, uint32_t op, const unsigned char** data, size_t* n)
+{
+    return call_timeout(c, op, data, n, -1);
+}
+
+static Inst* inst(fmi2Component c)
+{
+    Inst* i = (Inst*)c;
+    return (i && i->magic == INSTANCE_MAGIC) ? i : NULL;
+}
+#define INST(comp)                      \
+    Inst* c = inst(comp);               \
+    if (!c) return fmi2Error;
+
+/* ------------------------------------------------------------------ start-up */
+static void uri_to_path(const char* uri, char* out, size_t n)
+{
+    const char* p = uri ? uri : "";
+    if (strncmp(p, "file://localhost/", 17) == 0) p += 16;
+    else if (strncmp(p, "file:///", 8) == 0) p += 7;
+    else if (strncmp(p, "file:/", 6) == 0) p += 5;
+    size_t j = 0;
+    for (; *p && j + 1 < n; p++) {
+        if (p[0] == '%' && p[1] && p[2]) {
+            char hex[3] = {p[1], p[2], 0};
+            out[j++] = (char)strtol(hex, NULL, 16);
+            p += 2;
+        } else out[j++] = *p;
+    }
+    out[j] = 0;
+    while (j > 1 && out[j - 1] == '/') out[--j] = 0;
+}
+
+static int read_first_line(const char* file, char* out, size_t n)
+{
+    FILE* f = fopen(file, "r");
+    if (!f) return 0;
+    int ok = fgets(out, (int)n, f) != NULL;
+    fclose(f);
+    if (!ok) return 0;
+    size_t k = strlen(out);
+    while (k && (out[k - 1] == '\n' || out[k - 1] == '\r' || out[k - 1] == ' ')) out[--k] = 0;
+    return k > 0;
+}
+
+static void put_json_str(Inst* c, const char* key, const char* s, int first)
+{
+    char tmp[16];
+    if (!first) put(c, ",", 1);
+    put(c, "\"", 1);
+    put(c, key, strlen(key));
+    put(c, "\":\"", 3);
+    for (const unsigned char* p = (const unsigned char*)(s ? s : ""); *p; p++) {
+        if (*p == '"' || *p == '\\') {
+            put(c, "\\", 1);
+            put(c, p, 1);
+        } else if (*p < 0x20) {
+            snprintf(tmp, sizeof tmp, "\\u%04x", *p);
+            put(c, tmp, strlen(tmp));
+        } else put(c, p, 1);
+    }
+    put(c, "\"", 1);
+}
+
+static void unlink_live(Inst* c)
+{
+    pthread_mutex_lock(&live_lock);
+    for (Inst** p = &live; *p; p = &(*p)->next)
+        if (*p == c) {
+            *p = c->next;
+            break;
+        }
+    pthread_mutex_unlock(&live_lock);
+}
+
+/* A host that exits (or unloads the binary) without fmi2FreeInstance: close the sockets,
+ * so the workers see EOF and end, and reap them, so none is left behind as an orphan. */
+__attribute__((destructor)) static void end_workers(void)
+{
+    pthread_mutex_lock(&live_lock);
+    for (Inst* c = live; c; c = c->next)
+        if (!c->dead && c->fd >= 0) {
+            close(c->fd);
+            c->fd = -1;
+        }
+    for (Inst* c = live; c; c = c->next)
+        if (!c->dead) {
+            reap(c->pid, 2000);
+            c->dead = 1;
+        }
+    pthread_mutex_unlock(&live_lock);
+}
+
+static void free_inst(Inst* c)
+{
+    unlink_live(c);
+    for (size_t i = 0; i < c->nstrs; i++) free(c->strs[i]);
+    free(c->strs);
+    free(c->req);
+    free(c->rep);
+    free(c->name);
+    c->magic = 0;
+    free(c);
+}
+
+static int start_timeout_ms(void)
+{
+    const char* s = getenv("PSE_FMU_START_TIMEOUT");
+    double v = s ? atof(s) : 600.0;
+    return v > 0 ? (int)(v * 1000.0) : -1;
+}
+
+fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
+                              fmi2String fmuResourceLocation, const fmi2CallbackFunctions* functions,
+                              fmi2Boolean visible, fmi2Boolean loggingOn)
+{
+    Inst* c = calloc(1, sizeof *c);
+    if (!c) return NULL;
+    c->magic = INSTANCE_MAGIC;
+    c->name = strdup(instanceName ? instanceName : "");
+    c->logger = functions ? functions->logger : NULL;
+    c->env = functions ? functions->componentEnvironment : NULL;
+    c->fd = -1;
+    if (fmuType != fmi2CoSimulation) {
+        log_msg(c, fmi2Error, "fmi2Instantiate: this FMU supports co-simulation only");
+        free_inst(c);
+        return NULL;
+    }
+    char res[PATH_MAX], cfg[PATH_MAX + 64], script[PATH_MAX + 64], python[PATH_MAX], interp[PATH_MAX];
+    uri_to_path(fmuResourceLocation, res, sizeof res);
+    snprintf(script, sizeof script, "%s/worker/worker.py", res);
+    snprintf(cfg, sizeof cfg, "%s/worker/interpreter.txt", res);
+    const char* from = "$PSE_FMU_PYTHON";
+    const char* env_py = getenv("PSE_FMU_PYTHON");
+    if (env_py && *env_py) snprintf(interp, sizeof interp, "%s", env_py);
+    else if (read_first_line(cfg, interp, sizeof interp)) from = cfg;
+    else {
+        log_msg(c, fmi2Error, "fmi2Instantiate: cannot start the worker: no interpreter recorded in %s "
+                "(resource location '%s'); set PSE_FMU_PYTHON to a Python that has taichi, numpy, scipy and pythonfmu",
+                cfg, fmuResourceLocation ? fmuResourceLocation : "(null)");
+        free_inst(c);
+        return NULL;
+    }
+    if (interp[0] == '/') snprintf(python, sizeof python, "%s", interp);
+    else snprintf(python, sizeof python, "%s/%s", res, interp); /* relative: inside the FMU (--bundle) */
+    if (access(python, X_OK) != 0) {
+        log_msg(c, fmi2Error, "fmi2Instantiate: cannot start the worker: the Python interpreter %s (from %s) %s; "
+                "set PSE_FMU_PYTHON to a Python that has taichi, numpy, scipy and pythonfmu, or rebuild the FMU "
+                "with `pse fmu build` in such an environment", python, from,
+                errno == ENOENT ? "does not exist" : "is not executable");
+        free_inst(c);
+        return NULL;
+    }
+    if (access(script, R_OK) != 0) {
+        log_msg(c, fmi2Error, "fmi2Instantiate: cannot start the worker: %s is missing (resource location '%s')",
+                script, fmuResourceLocation ? fmuResourceLocation : "(null)");
+        free_inst(c);
+        return NULL;
+    }
+    int sv[2];
+    if (socketpair(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC, 0, sv) != 0) {
+        log_msg(c, fmi2Error, "fmi2Instantiate: socketpair: %s", strerror(errno));
+        free_inst(c);
+        return NULL;
+    }
+    if (sv[1] == 3) { /* dup2(3, 3) would keep close-on-exec */
+        int t = fcntl(sv[1], F_DUPFD_CLOEXEC, 4);
+        close(sv[1]);
+        sv[1] = t;
+    }
+    posix_spawn_file_actions_t fa;
+    posix_spawnattr_t attr;
+    posix_spawn_file_actions_init(&fa);
+    posix_spawn_file_actions_addopen(&fa, 0, "/dev/null", O_RDONLY, 0);
+    posix_spawn_file_actions_adddup2(&fa, 2, 1); /* the worker's stdout is the host's stderr */
+    posix_spawn_file_actions_adddup2(&fa, sv[1], 3);
+    posix_spawnattr_init(&attr);
+    sigset_t none, deflt;
+    sigemptyset(&none);
+    sigemptyset(&deflt);
+    int sigs[] = {SIGPIPE, SIGTERM, SIGINT, SIGHUP, SIGCHLD, SIGUSR1, SIGUSR2, SIGQUIT, SIGALRM};
+    for (size_t i = 0; i < sizeof sigs / sizeof *sigs; i++) sigaddset(&deflt, sigs[i]);
+    posix_spawnattr_setsigmask(&attr, &none);
+    posix_spawnattr_setsigdefault(&attr, &deflt);
+    posix_spawnattr_setflags(&attr, POSIX_SPAWN_SETSIGMASK | POSIX_SPAWN_SETSIGDEF);
+    char ppid[32];
+    snprintf(ppid, sizeof ppid, "%d", (int)getpid());
+    char* argv[] = {python, "-E", "-s", script, "--fd", "3", "--ppid", ppid, NULL};
+    pid_t pid;
+    int rc = posix_spawn(&pid, python, &fa, &attr, argv, environ);
+    posix_spawn_file_actions_destroy(&fa);
+    posix_spawnattr_destroy(&attr);
+    close(sv[1]);
+    if (rc != 0) {
+        close(sv[0]);
+        log_msg(c, fmi2Error, "fmi2Instantiate: cannot start the worker %s %s: %s", python, script, strerror(rc));
+        free_inst(c);
+        return NULL;
+    }
+    c->fd = sv[0];
+    c->pid = pid;
+    begin(c);
+    put(c, "{", 1);
+    put_json_str(c, "instance_name", instanceName, 1);
+    put_json_str(c, "guid", fmuGUID, 0);
+    put_json_str(c, "resources", res, 0);
+    put_json_str(c, "interpreter", python, 0);
+    char flags[64];
+    snprintf(flags, sizeof flags, ",\"visible\":%s,\"logging_on\":%s}", visible ? "true" : "false",
+             loggingOn ? "true" : "false");
+    put(c, flags, strlen(flags));
+    pthread_mutex_lock(&live_lock);
+    c->next = live;
+    live = c;
+    pthread_mutex_unlock(&live_lock);
+    fmi2Status s = call_timeout(c, OP_INSTANTIATE, NULL, NULL, start_timeout_ms());
+    if (s > fmi2Warning) {
+        if (!c->dead) {
+            close(c->fd);
+            c->fd = -1;
+            reap(c->pid, 5000);
+        }
+        log_msg(c, fmi2Error, "fmi2Instantiate failed: the worker (%s %s) could not set up the model "
+                "(see the messages before)", python, script);
+        free_inst(c);
+        return NULL;
+    }
+    return c;
+}
+
+void fmi2FreeInstance(fmi2Component comp)
+{
+    Inst* c = inst(comp);
+    if (!c) return;
+    if (!c->dead) {
+        begin(c);
+        call_timeout(c, OP_FREE, NULL, NULL, 10000);
+        if (!c->dead) {
+            close(c->fd);
+            c->fd = -1;
+            reap(c->pid, 5000);
+        }
+    }
+    free_inst(c);
+}
+
+/* ------------------------------------------------------------------ simple calls */
+const char* fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
+const char* fmi2GetVersion(void) { return fmi2Version; }
+
+fmi2Status fmi2SetDebugLogging(fmi2Component comp, fmi2Boolean loggingOn, size_t n, const fmi2String categories[])
+{
+    INST(comp)
+    begin(c);
+    put_i32(c, loggingOn ? 1 : 0);
+    put_u32(c, (uint32_t)n);
+    for (size_t i = 0; i < n; i++) put_str(c, categories[i]);
+    return call(c, OP_SET_DEBUG_LOGGING, NULL, NULL);
+}
+
+fmi2Status fmi2SetupExperiment(fmi2Component comp, fmi2Boolean toleranceDefined, fmi2Real tolerance,
+                               fmi2Real startTime, fmi2Boolean stopTimeDefined, fmi2Real stopTime)
+{
+    INST(comp)
+    begin(c);
+    put_i32(c, toleranceDefined ? 1 : 0);
+    put_f64(c, tolerance);
+    put_f64(c, startTime);
+    put_i32(c, stopTimeDefined ? 1 : 0);
+    put_f64(c, stopTime);
+    return call(c, OP_SETUP_EXPERIMENT, NULL, NULL);
+}
+
+static fmi2Status simple(fmi2Component comp, uint32_t op)
+{
+    INST(comp)
+    begin(c);
+    return call(c, op, NULL, NULL);
+}
+fmi2Status fmi2EnterInitializationMode(fmi2Component c) { return simple(c, OP_ENTER_INIT); }
+fmi2Status fmi2ExitInitializationMode(fmi2Component c) { return simple(c, OP_EXIT_INIT); }
+fmi2Status fmi2Terminate(fmi2Component c) { return simple(c, OP_TERMINATE); }
+fmi2Status fmi2Reset(fmi2Component c) { return simple(c, OP_RESET); }
+
+/* ------------------------------------------------------------------ get / set */
+static void put_vrs(Inst* c, const fmi2ValueReference vr[], size_t n)
+{
+    put_u32(c, (uint32_t)n);
+    for (size_t i = 0; i < n; i++) put_u32(c, (uint32_t)vr[i]);
+}
+
+fmi2Status fmi2GetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t n, fmi2Real value[])
+{
+    INST(comp)
+    begin(c);
+    put_vrs(c, vr, n);
+    const unsigned char* d;
+    size_t len;
+    fmi2Status s = call(c, OP_GET_REAL, &d, &len);
+    if (s <= fmi2Warning) {
+        if (len != n * 8) return fmi2Error;
+        memcpy(value, d, len);
+    }
+    return s;
+}
+
+static fmi2Status get_ints(fmi2Component comp, uint32_t op, const fmi2ValueReference vr[], size_t n, int value[])
+{
+    INST(comp)
+    begin(c);
+    put_vrs(c, vr, n);
+    const unsigned char* d;
+    size_t len;
+    fmi2Status s = call(c, op, &d, &len);
+    if (s <= fmi2Warning) {
+        if (len != n * 4) return fmi2Error;
+        memcpy(value, d, len);
+    }
+    return s;
+}
+fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer value[])
+{
+    return get_ints(c, OP_GET_INTEGER, vr, n, value);
+}
+fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Boolean value[])
+{
+    return get_ints(c, OP_GET_BOOLEAN, vr, n, value);
+}
+
+fmi2Status fmi2GetString(fmi2Component comp, const fmi2ValueReference vr[], size_t n, fmi2String value[])
+{
+    INST(comp)
+    begin(c);
+    put_vrs(c, vr, n);
+    const unsigned char* d;
+    size_t len;
+    fmi2Status s = call(c, OP_GET_STRING, &d, &len);
+    if (s > fmi2Warning) return s;
+    for (size_t i = 0; i < c->nstrs; i++) free(c->strs[i]);
+    free(c->strs);
+    c->strs = calloc(n ? n : 1, sizeof(char*));
+    c->nstrs = 0;
+    if (!c->strs) return fmi2Error;
+    size_t pos = 0;
+    for (size_t i = 0; i < n; i++) {
+        uint32_t k;
+        if (pos + 4 > len) return fmi2Error;
+        memcpy(&k, d + pos, 4);
+        pos += 4;
+        if (pos + k > len) return fmi2Error;
+        char* str = malloc((size_t)k + 1);
+        if (!str) return fmi2Error;
+        memcpy(str, d + pos, k);
+        str[k] = 0;
+        pos += k;
+        c->strs[c->nstrs++] = str;
+        value[i] = str;
+    }
+    return s;
+}
+
+fmi2Status fmi2SetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t n, const fmi2Real value[])
+{
+    INST(comp)
+    begin(c);
+    put_vrs(c, vr, n);
+    put(c, value, n * 8);
+    return call(c, OP_SET_REAL, NULL, NULL);
+}
+static fmi2Status set_ints(fmi2Component comp, uint32_t op, const fmi2ValueReference vr[], size_t n, const int value[])
+{
+    INST(comp)
+    begin(c);
+    put_vrs(c, vr, n);
+    put(c, value, n * 4);
+    return call(c, op, NULL, NULL);
+}
+fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer value[])
+{
+    return set_ints(c, OP_SET_INTEGER, vr, n, value);
+}
+fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Boolean value[])
+{
+    return set_ints(c, OP_SET_BOOLEAN, vr, n, value);
+}
+fmi2Status fmi2SetString(fmi2Component comp, const fmi2ValueReference vr[], size_t n, const fmi2String value[])
+{
+    INST(comp)
+    begin(c);
+    put_vrs(c, vr, n);
+    for (size_t i = 0; i < n; i++) put_str(c, value[i]);
+    return call(c, OP_SET_STRING, NULL, NULL);
+}
+
+/* ------------------------------------------------------------------ FMU state */
+static State* state_of(fmi2FMUstate s)
+{
+    State* st = (State*)s;
+    return (st && st->magic == STATE_MAGIC) ? st : NULL;
+}
+
+static fmi2Status new_or_update_state(Inst* c, fmi2Status s, const unsigned char* d, size_t len, fmi2FMUstate* FMUstate,
+                                      State* old)
+{
+    if (s > fmi2Warning) return s;
+    if (len != 4) return fmi2Error;
+    State* st = old;
+    if (!st) {
+        st = calloc(1, sizeof *st);
+        if (!st) return fmi2Error;
+        st->magic = STATE_MAGIC;
+    }
+    memcpy(&st->id, d, 4);
+    free(st->blob);
+    st->blob = NULL;
+    st->blob_len = 0;
+    *FMUstate = st;
+    (void)c;
+    return s;
+}
+
+fmi2Status fmi2GetFMUstate(fmi2Component comp, fmi2FMUstate* FMUstate)
+{
+    INST(comp)
+    if (!FMUstate) return fmi2Error;
+    State* old = state_of(*FMUstate);
+    begin(c);
+    put_u32(c, old ? old->id : 0);
+    const unsigned char* d;
+    size_t len;
+    fmi2Status s = call(c, OP_GET_FMU_STATE, &d, &len);
+    return new_or_update_state(c, s, d, len, FMUstate, old);
+}
+
+fmi2Status fmi2SetFMUstate(fmi2Component comp, fmi2FMUstate FMUstate)
+{
+    INST(comp)
+    State* st = state_of(FMUstate);
+    if (!st) {
+        log_msg(c, fmi2Error, "fmi2SetFMUstate: not an FMU state of this FMU; state unchanged");
+        return fmi2Error;
+    }
+    begin(c);
+    put_u32(c, st->id);
+    return call(c, OP_SET_FMU_STATE, NULL, NULL);
+}
+
+fmi2Status fmi2FreeFMUstate(fmi2Component comp, fmi2FMUstate* FMUstate)
+{
+    INST(comp)
+    if (!FMUstate || !*FMUstate) return fmi2OK;
+    State* st = state_of(*FMUstate);
+    if (!st) return fmi2Error;
+    fmi2Status s = fmi2OK;
+    if (!c->dead) {
+        begin(c);
+        put_u32(c, st->id);
+        s = call(c, OP_FREE_FMU_STATE, NULL, NULL);
+    }
+    free(st->blob);
+    st->magic = 0;
+    free(st);
+    *FMUstate = NULL;
+    return s;
+}
+
+static fmi2Status fetch_blob(Inst* c, State* st)
+{
+    if (st->blob) return fmi2OK;
+    begin(c);
+    put_u32(c, st->id);
+    const unsigned char* d;
+    size_t len;
+    fmi2Status s = call(c, OP_SERIALIZE, &d, &len);
+    if (s > fmi2Warning) return s;
+    st->blob = malloc(len ? len : 1);
+    if (!st->blob) return fmi2Error;
+    memcpy(st->blob, d, len);
+    st->blob_len = len;
+    return s;
+}
+
+fmi2Status fmi2SerializedFMUstateSize(fmi2Component comp, fmi2FMUstate FMUstate, size_t* size)
+{
+    INST(comp)
+    State* st = state_of(FMUstate);
+    if (!st || !size) return fmi2Error;
+    fmi2Status s = fetch_blob(c, st);
+    if (s <= fmi2Warning) *size = st->blob_len;
+    return s;
+}
+
+fmi2Status fmi2SerializeFMUstate(fmi2Component comp, fmi2FMUstate FMUstate, fmi2Byte serializedState[], size_t size)
+{
+    INST(comp)
+    State* st = state_of(FMUstate);
+    if (!st) return fmi2Error;
+    fmi2Status s = fetch_blob(c, st);
+    if (s > fmi2Warning) return s;
+    if (size < st->blob_len) {
+        log_msg(c, fmi2Error, "fmi2SerializeFMUstate: buffer of %zu bytes, the state needs %zu", size, st->blob_len);
+        return fmi2Error;
+    }
+    memcpy(serializedState, st->blob, st->blob_len);
+    return s;
+}
+
+fmi2Status fmi2DeSerializeFMUstate(fmi2Component comp, const fmi2Byte serializedState[], size_t size,
+                                   fmi2FMUstate* FMUstate)
+{
+    INST(comp)
+    if (!FMUstate) return fmi2Error;
+    State* old = state_of(*FMUstate);
+    begin(c);
+    put_u32(c, old ? old->id : 0);
+    put(c, serializedState, size);
+    const unsigned char* d;
+    size_t len;
+    fmi2Status s = call(c, OP_DESERIALIZE, &d, &len);
+    return new_or_update_state(c, s, d, len, FMUstate, old);
+}
+
+/* ------------------------------------------------------------------ co-simulation */
+fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real currentCommunicationPoint, fmi2Real communicationStepSize,
+                      fmi2Boolean noSetFMUStatePriorToCurrentPoint)
+{
+    INST(comp)
+    begin(c);
+    put_f64(c, currentCommunicationPoint);
+    put_f64(c, communicationStepSize);
+    put_i32(c, noSetFMUStatePriorToCurrentPoint ? 1 : 0);
+    return call(c, OP_DO_STEP, NULL, NULL);
+}
+
+fmi2Status fmi2CancelStep(fmi2Component c) { return simple(c, OP_CANCEL_STEP); }
+
+static fmi2Status get_status(fmi2Component comp, int32_t kind, fmi2StatusKind which, void* out, size_t size)
+{
+    INST(comp)
+    if (!out) return fmi2Error;
+    begin(c);
+    put_i32(c, kind);
+    put_i32(c, (int32_t)which);
+    const unsigned char* d;
+    size_t len;
+    fmi2Status s = call(c, OP_GET_STATUS, &d, &len);
+    if (s <= fmi2Warning) {
+        if (len != size) return fmi2Error;
+        memcpy(out, d, size);
+    }
+    return s;
+}
+fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status* value)
+{
+    int32_t v = 0;
+    fmi2Status r = get_status(c, 0, s, &v, 4);
+    if (r <= fmi2Warning && value) *value = (fmi2Status)v;
+    return r;
+}
+fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real* value)
+{
+    return get_status(c, 1, s, value, 8);
+}
+fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer* value)
+{
+    return get_status(c, 2, s, value, 4);
+}
+fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean* value)
+{
+    return get_status(c, 3, s, value, 4);
+}
+fmi2Status fmi2GetStringStatus(fmi2Component comp, const fmi2StatusKind s, fmi2String* value)
+{
+    INST(comp)
+    (void)s;
+    (void)value;
+    log_msg(c, fmi2Discard, "fmi2GetStringStatus: no string status is provided");
+    return fmi2Discard;
+}
+
+/* ------------------------------------------------------------------ not provided */
+fmi2Status fmi2GetDirectionalDerivative(fmi2Component comp, const fmi2ValueReference vUnknown_ref[], size_t nUnknown,
+                                        const fmi2ValueReference vKnown_ref[], size_t nKnown,
+                                        const fmi2Real dvKnown[], fmi2Real dvUnknown[])
+{
+    INST(comp)
+    (void)vUnknown_ref, (void)nUnknown, (void)vKnown_ref, (void)nKnown, (void)dvKnown, (void)dvUnknown;
+    log_msg(c, fmi2Error, "fmi2GetDirectionalDerivative: not provided (providesDirectionalDerivative = false)");
+    return fmi2Error;
+}
+fmi2Status fmi2SetRealInputDerivatives(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
+                                       const fmi2Integer order[], const fmi2Real value[])
+{
+    INST(comp)
+    (void)vr, (void)nvr, (void)order, (void)value;
+    log_msg(c, fmi2Error, "fmi2SetRealInputDerivatives: not provided (canInterpolateInputs = false)");
+    return fmi2Error;
+}
+fmi2Status fmi2GetRealOutputDerivatives(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
+                                        const fmi2Integer order[], fmi2Real value[])
+{
+    INST(comp)
+    (void)vr, (void)nvr, (void)order, (void)value;
+    log_msg(c, fmi2Error, "fmi2GetRealOutputDerivatives: not provided (maxOutputDerivativeOrder = 0)");
+    return fmi2Error;
+}

@@ -1,0 +1,445 @@
+"""The worker process of an out-of-process FMU: one per FMU instance, started by the C shim.
+
+The FMU's binary (``fmu/shim/pse_fmu_shim.c``, compiled by ``pse fmu build``) holds no
+Python.  ``fmi2Instantiate`` starts ``<interpreter> -E -s resources/worker/worker.py
+--fd 3 --ppid <host pid>`` with one end of a Unix socket pair as file descriptor 3 and
+forwards every FMI call over it; ``fmi2FreeInstance`` ends the process.  The worker
+drives the same :class:`pythonfmu.fmi2slave.Fmi2Slave` subclass an in-process PythonFMU
+FMU would (``resources/worker/worker.json`` names its module and class: ``slave.PSE`` for
+PSE.fmu, ``drive_slave.ClimberDrive`` for ClimberDrive.fmu), so the model side has one
+implementation; this module adds what PythonFMU's C++ wrapper did (value references,
+FMU state handles, log messages) and the FMI 2.0 co-simulation state machine.
+
+Protocol (native byte order; the shim and the worker run on one machine):
+
+- request: ``uint32 op, uint32 n, n bytes``;
+- reply: any number of log frames ``uint32 1, uint32 n, int32 status, uint32 c,
+  c bytes category, n - 8 - c bytes message`` and then one result frame ``uint32 2,
+  uint32 n, int32 status, n - 4 bytes data``.
+
+The payload of each op is in :data:`OPS` (``struct`` formats; ``V`` = ``uint32 count``
+and that many ``uint32`` value references, ``S`` = strings as ``uint32 length`` + bytes).
+
+Life time: the worker ends when the socket reaches EOF (the host closed it, exited or
+was killed), when the host process dies while it computes (``PR_SET_PDEATHSIG`` with
+SIGTERM; the handler exits only if the host process is gone, not when the host thread
+that started the worker ends), and after ``fmi2FreeInstance``.  SIGINT is ignored (a
+Ctrl-C meant for the host must not kill its model).
+"""
+from __future__ import annotations
+
+import ctypes
+import json
+import math
+import os
+import signal
+import socket
+import struct
+import sys
+import traceback
+from pathlib import Path
+
+OK, WARNING, DISCARD, ERROR, FATAL = 0, 1, 2, 3, 4
+LOG_FRAME, RESULT_FRAME = 1, 2
+
+# op codes (the same numbers as in pse_fmu_shim.c)
+INSTANTIATE, SETUP_EXPERIMENT, ENTER_INIT, EXIT_INIT, TERMINATE, RESET, FREE = 1, 2, 3, 4, 5, 6, 7
+SET_DEBUG_LOGGING = 8
+GET_REAL, GET_INTEGER, GET_BOOLEAN, GET_STRING = 10, 11, 12, 13
+SET_REAL, SET_INTEGER, SET_BOOLEAN, SET_STRING = 20, 21, 22, 23
+DO_STEP, CANCEL_STEP, GET_STATUS = 30, 31, 32
+GET_FMU_STATE, SET_FMU_STATE, FREE_FMU_STATE, SERIALIZE, DESERIALIZE = 40, 41, 42, 43, 44
+
+# FMI 2.0 co-simulation states (the standard's names)
+INSTANTIATED, INITIALIZATION, STEPPING, TERMINATED = "instantiated", "initializationMode", "slaveInitialized", "terminated"
+
+_STOP_TOL = 1e-9   # relative slack of the stop time check (a master's summed steps)
+
+
+class _Reader:
+    def __init__(self, data: bytes):
+        self.data, self.pos = data, 0
+
+    def take(self, fmt: str):
+        vals = struct.unpack_from("=" + fmt, self.data, self.pos)
+        self.pos += struct.calcsize("=" + fmt)
+        return vals
+
+    def vrs(self) -> list[int]:
+        (n,) = self.take("I")
+        return list(self.take(f"{n}I")) if n else []
+
+    def array(self, code: str, n: int) -> list:
+        return list(self.take(f"{n}{code}")) if n else []
+
+    def strings(self, n: int) -> list[str]:
+        out = []
+        for _ in range(n):
+            (k,) = self.take("I")
+            out.append(self.data[self.pos:self.pos + k].decode("utf-8", "replace"))
+            self.pos += k
+        return out
+
+    def rest(self) -> bytes:
+        return self.data[self.pos:]
+
+
+def _strings(values) -> bytes:
+    parts = []
+    for s in values:
+        b = str(s).encode("utf-8")
+        parts.append(struct.pack("=I", len(b)) + b)
+    return b"".join(parts)
+
+
+class FmiError(Exception):
+    """A call refused with a status (message logged)."""
+
+    def __init__(self, msg: str, status: int = ERROR):
+        super().__init__(msg)
+        self.status = status
+
+
+class Worker:
+    """Dispatches the FMI calls of one instance to an Fmi2Slave object."""
+
+    def __init__(self, sock: socket.socket, slave_cls=None):
+        self.sock = sock
+        self.slave_cls = slave_cls
+        self.slave = None
+        self.mode = INSTANTIATED
+        self.logging_on = False
+        self.categories: set[str] | None = None   # None: all
+        self.instance_name = "?"
+        self.args: dict = {}
+        self.stop_time: float | None = None
+        self.states: dict[int, object] = {}
+        self._next_id = 1
+        self._pending: list[tuple[int, str, str]] = []   # log records of the worker itself
+        self._last_ok_time = 0.0
+
+    # ------------------------------------------------------------ transport
+    def recv_exact(self, n: int) -> bytes | None:
+        buf = bytearray()
+        while len(buf) < n:
+            chunk = self.sock.recv(n - len(buf))
+            if not chunk:
+                return None
+            buf += chunk
+        return bytes(buf)
+
+    def send_frame(self, kind: int, payload: bytes) -> None:
+        self.sock.sendall(struct.pack("=II", kind, len(payload)) + payload)
+
+    def log(self, msg: str, status: int = ERROR, category: str | None = None) -> None:
+        # the host's logger takes the message as a printf format
+        self._pending.append((status, category or _category(status), str(msg).replace("%", "%%")))
+
+    def _flush_logs(self) -> None:
+        records = list(self._pending)
+        self._pending.clear()
+        if self.slave is not None:
+            escaped = getattr(self.slave, "escapes_printf", False)
+            for m in self.slave.log_queue:
+                records.append((int(m.status), m.category, m.msg if escaped else m.msg.replace("%", "%%")))
+            self.slave.log_queue.clear()
+        for status, cat, msg in records:
+            # errors always reach the host (a worker that cannot start must say why);
+            # the rest only with loggingOn, as PythonFMU did, and the categories chosen
+            if status < ERROR and not self.logging_on:
+                continue
+            if status < ERROR and self.categories is not None and cat not in self.categories \
+                    and "logAll" not in self.categories:
+                continue
+            c = cat.encode()
+            self.send_frame(LOG_FRAME, struct.pack("=iI", status, len(c)) + c + msg.encode("utf-8", "replace"))
+
+    # ------------------------------------------------------------ main loop
+    def serve(self) -> None:
+        while True:
+            head = self.recv_exact(8)
+            if head is None:
+                return                      # the host is gone
+            op, n = struct.unpack("=II", head)
+            payload = self.recv_exact(n) if n else b""
+            if payload is None:
+                return
+            try:
+                status, data = self.dispatch(op, _Reader(payload))
+            except FmiError as exc:
+                self.log(str(exc), exc.status)
+                status, data = exc.status, b""
+            except Exception as exc:
+                self.log(f"{_OP_NAMES.get(op, op)}: {type(exc).__name__}: {exc}\n{traceback.format_exc()}")
+                status, data = ERROR, b""
+            self._flush_logs()
+            self.send_frame(RESULT_FRAME, struct.pack("=i", status) + data)
+            if op == FREE or (op == INSTANTIATE and status > WARNING):
+                return
+
+    # ------------------------------------------------------------ helpers
+    def _need(self, *modes: str, what: str) -> None:
+        if self.mode not in modes:
+            raise FmiError(f"{what} is not allowed in state {self.mode} (FMI 2.0 allows it in {', '.join(modes)})")
+
+    def _var(self, vr: int, kind: str, what: str):
+        var = self.slave.vars.get(vr) if self.slave is not None else None
+        if var is None:
+            raise FmiError(f"{what}: unknown value reference {vr}; nothing done")
+        if type(var).__name__ != kind:
+            raise FmiError(f"{what}: value reference {vr} ({var.name}) is a {type(var).__name__}, not a {kind}; "
+                           "nothing done")
+        return var
+
+    def _new_slave(self) -> None:
+        self.slave = self.slave_cls(instance_name=self.instance_name, resources=self.args["resources"],
+                                    visible=self.args.get("visible", False), out_of_process=True)
+        failed = getattr(self.slave, "_failed", None)
+        if failed and not getattr(self.slave, "vars", None):
+            err = getattr(self.slave, "setup_error", "")
+            raise FmiError(f"{failed}\n{err}".rstrip())
+
+    def _now(self) -> float:
+        now = getattr(self.slave, "now", None)
+        try:
+            return float(now()) if now is not None else self._last_ok_time
+        except Exception:
+            return self._last_ok_time
+
+    # ------------------------------------------------------------ calls
+    def dispatch(self, op: int, r: _Reader) -> tuple[int, bytes]:
+        if op == INSTANTIATE:
+            self.args = json.loads(r.rest().decode())
+            self.instance_name = self.args.get("instance_name", "?")
+            self.logging_on = bool(self.args.get("logging_on", False))
+            if self.slave_cls is None:
+                self.slave_cls = _load_slave_class(self.args["resources"])
+            self._new_slave()
+            return OK, b""
+        if self.slave is None:
+            raise FmiError("the instance was not created", FATAL)
+        s = self.slave
+        if op == SET_DEBUG_LOGGING:
+            on, n = r.take("iI")
+            cats = r.strings(n)
+            self.logging_on = bool(on)
+            self.categories = set(cats) if cats else None
+            return OK, b""
+        if op == SETUP_EXPERIMENT:
+            tol_def, tol, start, stop_def, stop = r.take("iddid")
+            self._need(INSTANTIATED, what="fmi2SetupExperiment")
+            if not math.isfinite(start):
+                raise FmiError(f"fmi2SetupExperiment: start time {start!r} is not finite")
+            if stop_def and not stop >= start:
+                raise FmiError(f"fmi2SetupExperiment: stop time {stop!r} is before the start time {start!r}")
+            self.stop_time = float(stop) if stop_def else None
+            s.setup_experiment(start, stop if stop_def else None, tol if tol_def else None)
+            self._last_ok_time = float(start)
+            return OK, b""
+        if op == ENTER_INIT:
+            self._need(INSTANTIATED, what="fmi2EnterInitializationMode")
+            s.enter_initialization_mode()
+            self.mode = INITIALIZATION
+            return OK, b""
+        if op == EXIT_INIT:
+            self._need(INITIALIZATION, what="fmi2ExitInitializationMode")
+            s.exit_initialization_mode()
+            self.mode = STEPPING
+            failed = getattr(s, "_failed", None)
+            return (ERROR if failed else OK), b""
+        if op == TERMINATE:
+            self._need(STEPPING, what="fmi2Terminate")
+            s.terminate()
+            self.mode = TERMINATED
+            return OK, b""
+        if op == RESET:
+            self.slave = None
+            self._new_slave()
+            self.mode, self.stop_time, self._last_ok_time = INSTANTIATED, None, 0.0
+            return OK, b""
+        if op == FREE:
+            return OK, b""
+        if op in (GET_REAL, GET_INTEGER, GET_BOOLEAN, GET_STRING):
+            return self._get(op, r.vrs())
+        if op in (SET_REAL, SET_INTEGER, SET_BOOLEAN, SET_STRING):
+            return self._set(op, r)
+        if op == DO_STEP:
+            t, h, _no_prior = r.take("ddi")
+            return self._do_step(t, h)
+        if op == CANCEL_STEP:
+            raise FmiError("fmi2CancelStep: doStep is synchronous (canRunAsynchronuously = false)")
+        if op == GET_STATUS:
+            kind, which = r.take("ii")
+            return self._status(kind, which)
+        if op == GET_FMU_STATE:
+            (sid,) = r.take("I")
+            state = s._get_fmu_state()
+            if isinstance(state, dict) and state.get("format") == "invalid":
+                raise FmiError(f"fmi2GetFMUstate failed: {state.get('error')}")
+            sid = sid or self._new_id()
+            self.states[sid] = state
+            return OK, struct.pack("=I", sid)
+        if op == SET_FMU_STATE:
+            (sid,) = r.take("I")
+            if sid not in self.states:
+                raise FmiError(f"fmi2SetFMUstate: no FMU state {sid} in this instance; state unchanged")
+            if s._set_fmu_state(self.states[sid]) is False:
+                raise FmiError("fmi2SetFMUstate: the state was refused (see the message before); state unchanged")
+            return OK, b""
+        if op == FREE_FMU_STATE:
+            (sid,) = r.take("I")
+            if self.states.pop(sid, None) is None:
+                raise FmiError(f"fmi2FreeFMUstate: no FMU state {sid} in this instance")
+            return OK, b""
+        if op == SERIALIZE:
+            (sid,) = r.take("I")
+            if sid not in self.states:
+                raise FmiError(f"fmi2SerializeFMUstate: no FMU state {sid} in this instance")
+            blob = s._fmu_state_to_bytes(self.states[sid])
+            if not blob:
+                raise FmiError("fmi2SerializeFMUstate: the state cannot be serialized")
+            return OK, blob
+        if op == DESERIALIZE:
+            (sid,) = r.take("I")
+            state = s._fmu_state_from_bytes(r.rest())
+            check = getattr(s, "check_fmu_state", None)
+            why = check(state) if check is not None else None
+            if why:
+                raise FmiError(f"fmi2DeSerializeFMUstate: {why}; no state created")
+            sid = sid or self._new_id()
+            self.states[sid] = state
+            return OK, struct.pack("=I", sid)
+        raise FmiError(f"unknown operation {op}", FATAL)
+
+    def _new_id(self) -> int:
+        sid = self._next_id
+        self._next_id += 1
+        return sid
+
+    def _get(self, op: int, vrs: list[int]) -> tuple[int, bytes]:
+        kind, what = {GET_REAL: ("Real", "fmi2GetReal"), GET_INTEGER: ("Integer", "fmi2GetInteger"),
+                      GET_BOOLEAN: ("Boolean", "fmi2GetBoolean"), GET_STRING: ("String", "fmi2GetString")}[op]
+        for vr in vrs:
+            self._var(vr, kind, what)
+        s = self.slave
+        vals = {GET_REAL: s.get_real, GET_INTEGER: s.get_integer, GET_BOOLEAN: s.get_boolean,
+                GET_STRING: s.get_string}[op](vrs)
+        if op == GET_REAL:
+            return OK, struct.pack(f"={len(vals)}d", *map(float, vals))
+        if op in (GET_INTEGER, GET_BOOLEAN):
+            return OK, struct.pack(f"={len(vals)}i", *map(int, vals))
+        return OK, _strings(vals)
+
+    def _set(self, op: int, r: _Reader) -> tuple[int, bytes]:
+        vrs = r.vrs()
+        kind, what = {SET_REAL: ("Real", "fmi2SetReal"), SET_INTEGER: ("Integer", "fmi2SetInteger"),
+                      SET_BOOLEAN: ("Boolean", "fmi2SetBoolean"), SET_STRING: ("String", "fmi2SetString")}[op]
+        if op == SET_REAL:
+            vals = r.array("d", len(vrs))
+        elif op == SET_STRING:
+            vals = r.strings(len(vrs))
+        else:
+            vals = r.array("i", len(vrs))
+            if op == SET_BOOLEAN:
+                vals = [bool(v) for v in vals]
+        if self.mode == TERMINATED:
+            raise FmiError(f"{what} is not allowed after fmi2Terminate; nothing done")
+        # every reference is checked before any value is applied: one bad reference, nothing set
+        for vr in vrs:
+            var = self._var(vr, kind, what)
+            if var.causality.name not in ("parameter", "input") or var.setter is None:
+                raise FmiError(f"{what}: {var.name} (value reference {vr}) is a{'n' if var.causality.name[0] in 'aeiou' else ''} "
+                               f"{var.causality.name} and cannot be set; nothing done")
+        s = self.slave
+        st = {SET_REAL: s.set_real, SET_INTEGER: s.set_integer, SET_BOOLEAN: s.set_boolean,
+              SET_STRING: s.set_string}[op](vrs, vals)
+        return (int(st) if st is not None else OK), b""
+
+    def _do_step(self, t: float, h: float) -> tuple[int, bytes]:
+        if self.mode == INITIALIZATION:
+            raise FmiError("fmi2DoStep in initialization mode: call fmi2ExitInitializationMode first")
+        if self.mode == INSTANTIATED:
+            raise FmiError("fmi2DoStep before fmi2SetupExperiment/fmi2EnterInitializationMode/"
+                           "fmi2ExitInitializationMode")
+        if self.mode == TERMINATED:
+            raise FmiError("fmi2DoStep after fmi2Terminate (fmi2Reset to start again)")
+        if self.stop_time is not None and math.isfinite(t) and math.isfinite(h) and \
+                t + h > self.stop_time + _STOP_TOL * max(1.0, abs(self.stop_time)):
+            raise FmiError(f"fmi2DoStep({t!r}, {h!r}) would end at {t + h!r} s, after the stop time "
+                           f"{self.stop_time!r} s given to fmi2SetupExperiment; state unchanged")
+        ok = self.slave.do_step(t, h)
+        if ok is False:
+            return DISCARD, b""
+        self._last_ok_time = t + h
+        return OK, b""
+
+    def _status(self, kind: int, which: int) -> tuple[int, bytes]:
+        # kind: 0 status, 1 real, 2 integer, 3 boolean, 4 string (fmi2StatusKind in which)
+        if kind == 1 and which == 2:                       # fmi2LastSuccessfulTime
+            return OK, struct.pack("=d", self._now())
+        if kind == 3 and which == 3:                       # fmi2Terminated
+            return OK, struct.pack("=i", 0)
+        raise FmiError(f"fmi2Get*Status: status kind {which} is not provided", DISCARD)
+
+
+_OP_NAMES = {v: k for k, v in globals().items() if k.isupper() and isinstance(v, int) and k not in
+             ("OK", "WARNING", "DISCARD", "ERROR", "FATAL", "LOG_FRAME", "RESULT_FRAME")}
+
+
+def _category(status: int) -> str:
+    return {WARNING: "logStatusWarning", DISCARD: "logStatusDiscard", ERROR: "logStatusError",
+            FATAL: "logStatusFatal"}.get(status, "logAll")
+
+
+def _load_slave_class(resources: str):
+    """The Fmi2Slave subclass named by resources/worker/worker.json (imported from there)."""
+    import importlib
+
+    here = Path(__file__).resolve().parent
+    cfg = json.loads((here / "worker.json").read_text())
+    if str(here) not in sys.path:
+        sys.path.insert(0, str(here))
+    mod = importlib.import_module(cfg["module"])
+    return getattr(mod, cfg["class"])
+
+
+def _die_with_host(host_pid: int) -> None:
+    """SIGTERM when the thread that started this process ends; exit only if the host is gone."""
+    def on_term(_sig, _frame):
+        if os.getppid() != host_pid:
+            os._exit(0)
+
+    signal.signal(signal.SIGTERM, on_term)
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, int(signal.SIGTERM), 0, 0, 0)        # PR_SET_PDEATHSIG
+    except Exception:
+        pass                                              # not Linux: EOF of the socket still ends it
+    if os.getppid() != host_pid:                          # the host died before prctl
+        os._exit(0)
+
+
+def main(argv=None) -> int:
+    import argparse
+
+    p = argparse.ArgumentParser(description="FMU worker (started by the FMU's binary)")
+    p.add_argument("--fd", type=int, required=True, help="the socket to the FMU's binary")
+    p.add_argument("--ppid", type=int, default=0, help="the host's process id")
+    a = p.parse_args(argv)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if a.ppid:
+        _die_with_host(a.ppid)
+    os.environ.setdefault("TI_SKIP_VERSION_CHECK", "ON")
+    sock = socket.socket(fileno=a.fd)
+    try:
+        Worker(sock).serve()
+    except (BrokenPipeError, ConnectionResetError):
+        pass
+    # no interpreter teardown: nothing is left to write, and Taichi's and OpenBLAS'
+    # shutdown only costs time
+    sys.stderr.flush()
+    os._exit(0)
+
+
+if __name__ == "__main__":
+    main()
