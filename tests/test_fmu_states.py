@@ -1,0 +1,206 @@
+"""PSE.fmu's FMI state machine through fmpy's FMU2Slave: bad FMU states refused with the
+state kept, fmi2SetReal with an invalid reference applying nothing, doStep outside the
+states FMI 2.0 allows, speeds beyond the climbers' limit, and host processes that go
+through all of these and exit normally."""
+from __future__ import annotations
+
+import io
+import math
+import pickle
+import subprocess
+import sys
+
+import pytest
+
+from test_fmu_plugin import Instance
+
+pytest_plugins = ["test_fmu_plugin"]
+
+fmpy = pytest.importorskip("fmpy")
+from fmpy.fmi1 import FMICallException  # noqa: E402
+
+OK, DISCARD, ERROR = 0, 2, 3
+S1, S2 = "tether[1].climber[1].speed", "tether[2].climber[1].speed"
+P1 = "tether[1].climber[1].position"
+
+
+def same(a: dict, b: dict):
+    for n in a:
+        assert a[n] == b[n], f"{n}: {a[n]!r} != {b[n]!r}"
+
+
+def status_of(fn, *args) -> int:
+    try:
+        fn(*args)
+    except FMICallException as exc:
+        return exc.status
+    return OK
+
+
+def future(inst, n=3):
+    rows = []
+    for _ in range(n):
+        assert inst.step(10.0) == OK, inst.rec.messages[-3:]
+        rows.append(inst.outputs())
+    return rows
+
+
+def test_bad_fmu_states_are_errors_and_keep_the_state(pse_fmu, instances):
+    a = instances(pse_fmu, start={})
+    ref = instances(pse_fmu, name="ref", start={})
+    for inst in (a, ref):
+        assert inst.step(10.0) == OK and inst.step(10.0) == OK
+    blob = a.fmu.serializeFMUstate(a.fmu.getFMUstate())
+    before = a.outputs()
+    # junk, truncated, empty: fmi2DeSerializeFMUstate -> fmi2Error, no state
+    for bad in (b"junk", blob[: len(blob) // 2], b"", pickle.dumps({"format": "pse-fmu-state/1"})):
+        a.rec.clear()
+        assert status_of(a.fmu.deSerializeFMUstate, bad) == ERROR
+        assert a.rec.find("fmi2DeSerializeFMUstate", ERROR)
+    # a well-formed state whose model part is broken: accepted by deserialization, refused
+    # by fmi2SetFMUstate half way through, undone
+    state = pickle.load(io.BytesIO(blob))
+    del state["sim"]["q"]
+    bad_state = a.fmu.deSerializeFMUstate(pickle.dumps(state, protocol=4))
+    a.rec.clear()
+    assert status_of(a.fmu.setFMUstate, bad_state) == ERROR
+    assert a.rec.find("setFMUstate failed, state unchanged", ERROR)
+    a.fmu.freeFMUstate(bad_state)
+    same(before, a.outputs())
+    for x, y in zip(future(a), future(ref)):
+        same(x, y)
+
+
+def test_set_real_with_an_invalid_reference_sets_nothing(pse_fmu, instances):
+    a = instances(pse_fmu, start={})
+    ref = instances(pse_fmu, name="ref", start={})
+    vr = {n: v.valueReference for n, v in a.vars.items()}
+    for bad in ([vr["tether[1].alpha[1]"], vr[S1]],           # an output and an input
+                [vr[S1], 10 ** 6],                            # an unknown reference
+                [vr[S1], vr["tether.EA"]],                    # a calculated parameter
+                [vr[S1], vr["tether.elements"]]):             # an Integer through setReal
+        a.rec.clear()
+        assert status_of(a.fmu.setReal, bad, [20.0, 20.0]) == ERROR
+        assert a.rec.find("nothing", ERROR)
+        assert a.get(S1) == 50.0                              # the valid input was not applied
+    # all references valid, one value refused: the others are set, fmi2Error names the refused one
+    a.rec.clear()
+    dt0 = a.get("solver.dt")
+    assert status_of(a.fmu.setReal, [vr[S1], vr["solver.dt"]], [50.0, -1.0]) == ERROR
+    assert a.rec.find("solver.dt = -1.0 rejected", ERROR)
+    assert a.get("solver.dt") == dt0 and a.step(10.0, t=0.0) == DISCARD    # held until fixed
+    assert a.set("solver.dt", dt0) == OK
+    for x, y in zip(future(a), future(ref)):
+        same(x, y)
+
+
+def test_do_step_outside_the_stepping_states_is_an_error(pse_fmu):
+    inst = Instance(pse_fmu)                                   # instantiated only
+    try:
+        assert inst.step(10.0) == ERROR
+        assert inst.rec.find("fmi2DoStep before", ERROR)
+        inst.fmu.setupExperiment(startTime=0.0, stopTime=30.0)
+        assert inst.step(10.0) == ERROR
+        inst.fmu.enterInitializationMode()
+        assert inst.step(10.0) == ERROR
+        assert inst.rec.find("in initialization mode", ERROR)
+        inst.fmu.exitInitializationMode()
+        before = inst.outputs()
+        assert inst.step(40.0) == ERROR                        # past the stop time
+        assert inst.rec.find("after the stop time", ERROR)
+        same(before, inst.outputs())
+        assert inst.step(10.0) == OK and inst.step(20.0) == OK    # up to the stop time exactly
+        assert inst.step(1e-3) == ERROR
+        inst.fmu.terminate()
+        assert inst.step(10.0, t=30.0) == ERROR
+        assert inst.rec.find("after fmi2Terminate", ERROR)
+        assert inst.set(S1, 1.0) == ERROR
+        assert status_of(lambda: inst.fmu.setupExperiment(startTime=0.0)) == ERROR    # not when terminated
+        inst.fmu.reset()                                       # and a fresh start works
+        inst.initialize({})
+        assert inst.step(10.0) == OK
+    finally:
+        inst.close()
+
+
+def test_speed_beyond_the_limit_is_a_discard(pse_fmu, instances):
+    a = instances(pse_fmu, start={})
+    ref = instances(pse_fmu, name="ref", start={})
+    limit = math.sqrt(72e9 / 1440.0)
+    assert a.step(10.0) == OK and ref.step(10.0) == OK
+    before = a.outputs()
+    for v in (1e6, -limit, limit * (1 + 1e-15)):
+        a.rec.clear()
+        assert a.set(S1, v) == OK                              # stored; the step refuses it
+        assert a.rec.find("beyond the climbers' limit")
+        assert a.step(10.0) == DISCARD
+        assert a.rec.find("axial wave speed", ERROR)
+        same(before, a.outputs())
+    assert a.set(S1, 50.0) == OK
+    for x, y in zip(future(a), future(ref)):
+        same(x, y)
+
+
+ERROR_PATHS = r"""
+import pickle, sys
+from fmpy import extract, read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import FMU2Slave
+md = read_model_description(sys.argv[1])
+d = extract(sys.argv[1])
+vr = {v.name: v.valueReference for v in md.modelVariables}
+f = FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier="PSE", instanceName="e")
+f.instantiate()
+codes = []
+def expect(status, fn, *a):
+    try:
+        fn(*a)
+        codes.append(0 == status)
+    except FMICallException as e:
+        codes.append(e.status == status)
+expect(3, f.doStep, 0.0, 10.0)                                   # before setup
+f.setupExperiment(startTime=0.0, stopTime=50.0)
+f.enterInitializationMode()
+expect(3, f.doStep, 0.0, 10.0)                                   # initialization mode
+expect(3, f.setReal, [vr["tether.length"], 10 ** 6], [1.0, 1.0])
+f.exitInitializationMode()
+expect(0, f.doStep, 0.0, 10.0)
+expect(3, f.getReal, [10 ** 6])
+expect(3, f.setReal, [vr["tether[1].alpha[1]"], vr["tether[1].climber[1].speed"]], [1.0, 1.0])
+expect(3, f.deSerializeFMUstate, b"\x80\x04junk")
+expect(3, f.deSerializeFMUstate, f.serializeFMUstate(f.getFMUstate())[:100])
+f.setReal([vr["tether[1].climber[1].speed"]], [1e6])
+expect(2, f.doStep, 10.0, 10.0)                                  # beyond the speed limit
+f.setReal([vr["tether[1].climber[1].speed"]], [float("nan")])
+expect(2, f.doStep, 10.0, 10.0)
+f.setReal([vr["tether[1].climber[1].speed"]], [50.0])
+expect(2, f.doStep, 10.0, -1.0)
+expect(3, f.doStep, 10.0, 100.0)                                 # past the stop time
+expect(0, f.doStep, 10.0, 10.0)
+f.terminate()
+expect(3, f.doStep, 20.0, 10.0)                                  # after terminate
+f.freeInstance()
+print("CODES", "".join("1" if c else "0" for c in codes), flush=True)
+"""
+
+
+def run_error_path_hosts(pse_fmu, tmp_path, n: int) -> list[int]:
+    script = tmp_path / "error_paths.py"
+    script.write_text(ERROR_PATHS)
+    codes = []
+    for _ in range(n):
+        p = subprocess.run([sys.executable, str(script), str(pse_fmu)], capture_output=True, text=True, timeout=300)
+        line = [x for x in p.stdout.splitlines() if x.startswith("CODES ")]
+        assert line and set(line[0].split()[1]) == {"1"}, p.stdout + p.stderr[-3000:]
+        assert p.returncode == 0, p.stderr[-3000:]
+        codes.append(p.returncode)
+    return codes
+
+
+def test_host_processes_through_the_error_paths_exit_normally(pse_fmu, tmp_path):
+    assert run_error_path_hosts(pse_fmu, tmp_path, 2) == [0, 0]
+
+
+@pytest.mark.slow
+def test_50_of_50_host_processes_through_the_error_paths_exit_0(pse_fmu, tmp_path):
+    assert run_error_path_hosts(pse_fmu, tmp_path, 50) == [0] * 50
