@@ -1,0 +1,207 @@
+"""PSE.fmu's worker processes: what the in-process FMU could not do.
+
+A worker killed with SIGKILL (between calls and during a doStep) makes the host's next
+call fmi2Error and the instance can still be freed; no worker is left after
+fmi2FreeInstance, after the host exits without freeing, or after the host is killed
+(idle or in a long doStep); two instances with different meshes (2 and 8 elements per
+tether) stepped alternately in one process each equal the direct API run of their own
+parameters.  Real processes and signals throughout."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from test_fmu_plugin import Instance
+
+pytest_plugins = ["test_fmu_plugin"]
+
+fmpy = pytest.importorskip("fmpy")
+
+OK, DISCARD, ERROR = 0, 2, 3
+
+
+def proc_state(pid: int) -> str | None:
+    """The state letter of a process (R, S, Z, ...), None if it does not exist."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return None
+    return stat.rsplit(")", 1)[1].split()[0]
+
+
+def worker_pids(parent: int | None = None) -> set[int]:
+    """Running FMU workers whose parent is ``parent`` (default: this process)."""
+    parent = os.getpid() if parent is None else parent
+    out = set()
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            stat = (d / "stat").read_text()
+            cmd = (d / "cmdline").read_bytes()
+        except OSError:
+            continue
+        if int(stat.rsplit(")", 1)[1].split()[1]) == parent and b"worker/worker.py" in cmd:
+            out.add(int(d.name))
+    return out
+
+
+def new_instance(fmu, **kw) -> tuple[Instance, int]:
+    before = worker_pids()
+    inst = Instance(fmu, **kw)
+    (pid,) = worker_pids() - before
+    return inst, pid
+
+
+def test_worker_killed_between_calls(pse_fmu):
+    inst, pid = new_instance(pse_fmu, start={})
+    try:
+        assert inst.step(10.0) == OK
+        os.kill(pid, signal.SIGKILL)
+        assert inst.step(10.0) == ERROR
+        assert inst.rec.find("killed by signal 9", ERROR)
+        assert proc_state(pid) is None                       # reaped by the FMU's binary at once
+        assert inst.step(10.0) == ERROR                      # every later call, too
+        assert inst.rec.find("only fmi2FreeInstance is possible", ERROR)
+    finally:
+        inst.close()                                         # terminate fails, freeInstance works
+    assert proc_state(pid) is None
+
+
+def test_worker_killed_during_a_step(pse_fmu):
+    inst, pid = new_instance(pse_fmu, start={"solver.dt": 0.01})
+    try:
+        result = {}
+
+        def long_step():
+            result["status"] = inst.step(2000.0)             # 200 000 internal steps: minutes
+
+        th = threading.Thread(target=long_step)
+        th.start()
+        time.sleep(1.0)
+        assert th.is_alive()
+        os.kill(pid, signal.SIGKILL)
+        th.join(30)
+        assert not th.is_alive() and result["status"] == ERROR
+        assert inst.rec.find("ended during fmi2DoStep", ERROR)
+    finally:
+        inst.close()
+    assert proc_state(pid) is None
+
+
+def test_free_instance_ends_and_reaps_the_worker(pse_fmu):
+    inst, pid = new_instance(pse_fmu, start={})
+    assert inst.step(10.0) == OK
+    inst.close()
+    assert proc_state(pid) is None                           # no zombie: reaped in fmi2FreeInstance
+
+
+HOST = r"""
+import os, sys, time
+from pathlib import Path
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+fmu, mode = sys.argv[1], sys.argv[2]
+md = read_model_description(fmu)
+vr = {v.name: v.valueReference for v in md.modelVariables}
+f = FMU2Slave(guid=md.guid, unzipDirectory=extract(fmu), modelIdentifier="PSE", instanceName="h")
+f.instantiate()
+f.setupExperiment(startTime=0.0)
+f.enterInitializationMode()
+f.setReal([vr["solver.dt"]], [0.01])
+f.exitInitializationMode()
+f.doStep(0.0, 1.0)
+me = str(os.getpid())
+for d in Path("/proc").iterdir():
+    try:
+        if d.name.isdigit() and (d / "stat").read_text().rsplit(")", 1)[1].split()[1] == me \
+                and b"worker/worker.py" in (d / "cmdline").read_bytes():
+            print("WORKER", d.name, flush=True)
+    except OSError:
+        pass
+if mode == "exit":
+    sys.exit(0)                      # no fmi2FreeInstance
+if mode == "kill-idle":
+    time.sleep(600)
+print("BUSY", flush=True)
+f.doStep(1.0, 2000.0)                # minutes of work
+"""
+
+# A subreaper: the host's orphaned workers become its children, so it sees them end
+REAPER = r"""
+import ctypes, os, subprocess, sys, time
+ctypes.CDLL(None).prctl(36, 1, 0, 0, 0)                        # PR_SET_CHILD_SUBREAPER
+host = subprocess.Popen([sys.executable] + sys.argv[1:], stdout=subprocess.PIPE, text=True)
+worker = None
+for line in host.stdout:
+    if line.startswith("WORKER"):
+        worker = int(line.split()[1])
+        if sys.argv[3] == "kill-idle":
+            time.sleep(0.5); host.kill(); break
+    if line.startswith("BUSY"):
+        time.sleep(1.5); host.kill(); break
+host.wait()
+t0 = time.time()
+result = "running"
+while time.time() - t0 < 30:
+    try:
+        pid, st = os.waitpid(worker, os.WNOHANG)
+    except ChildProcessError:          # never became ours: the host reaped it before it exited
+        result = "gone" if not os.path.exists(f"/proc/{worker}") else "elsewhere"
+        break
+    if pid == worker:
+        result = f"orphan-exited-{os.waitstatus_to_exitcode(st)}"
+        break
+    time.sleep(0.02)
+print("RESULT", result, f"{time.time() - t0:.2f}", host.returncode, flush=True)
+"""
+
+
+@pytest.mark.parametrize("mode, expected", [
+    ("exit", "gone"),                       # the FMU binary's destructor ends and reaps it
+    ("kill-idle", "orphan-exited-0"),       # EOF of the socket
+    ("kill-busy", "orphan-exited-0"),       # PR_SET_PDEATHSIG while it computes
+])
+def test_no_worker_left_after_the_host_ends(pse_fmu, tmp_path, mode, expected):
+    (tmp_path / "host.py").write_text(HOST)
+    (tmp_path / "reaper.py").write_text(REAPER)
+    p = subprocess.run([sys.executable, str(tmp_path / "reaper.py"), str(tmp_path / "host.py"), str(pse_fmu), mode],
+                       capture_output=True, text=True, timeout=300)
+    line = [x for x in p.stdout.splitlines() if x.startswith("RESULT")]
+    assert line, p.stdout + p.stderr[-3000:]
+    _, result, seconds, host_rc = line[0].split()
+    assert result == expected, p.stderr[-3000:]
+    assert float(seconds) < 5.0
+    assert int(host_rc) == (0 if mode == "exit" else -9)
+
+
+def test_two_instances_with_different_meshes_in_one_process(pse_fmu):
+    """2 and 8 elements per tether, stepped alternately from one process: each equals the
+    direct API run of its own parameters, bit for bit."""
+    from pse_taichi import Scenario, Simulation
+
+    a = Instance(pse_fmu, name="two", start={"tether.elements": 2})
+    b = Instance(pse_fmu, name="eight", start={"tether.elements": 8, "tether[1].climber[1].speed": 20.0})
+    try:
+        sa = Simulation(Scenario.load("C").with_overrides({"tether.elements": 2}))
+        # a fixed mesh of 8 elements: the direct run needs tracks between the climbers' neighbouring nodes
+        sb = Simulation(Scenario.load("C").with_overrides({"tether.elements": 8, "climber.1.speed": 20.0,
+                                                           "climber.1.stop": 890e3, "climber.2.stop": 110e3}))
+        for _ in range(5):
+            assert a.step(10.0) == OK and b.step(10.0) == OK
+            sa.advance(sa.t + 10.0)
+            sb.advance(sb.t + 10.0)
+            for inst, sim in ((a, sa), (b, sb)):
+                o, ref = inst.outputs(), sim.outputs()
+                assert all(o[n] == ref[n] for n in o), [n for n in o if o[n] != ref[n]]
+        assert a.outputs()["tether[1].alpha[1]"] != b.outputs()["tether[1].alpha[1]"]
+    finally:
+        a.close()
+        b.close()
