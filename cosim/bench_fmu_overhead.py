@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """Wall time of PSE.fmu (through fmpy) against the direct Python API, same scenario.
 
-    python cosim/bench_fmu_overhead.py [--case C] [--t-end 500] [--steps 1,10] [--repeat 3]
+    python cosim/bench_fmu_overhead.py [--case C] [--t-end 500] [--steps 1,10] [--repeat 3] [--latency 2000]
 
 For each communication step h it times, best of ``--repeat`` interleaved runs:
 - ``direct``: ``Simulation.advance(t + h)`` and ``outputs()`` at every communication
@@ -10,9 +10,12 @@ For each communication step h it times, best of ``--repeat`` interleaved runs:
   state snapshots at every output);
 - ``fmu_loop``: FMU2Slave.doStep + getReal/getBoolean of every output per step
   (instantiated and initialised beforehand);
-- ``simulate_fmu``: the whole ``fmpy.simulate_fmu`` call (extract, instantiate, build the
-  model, run, free).
-The FMU runs the same model in the same process (fmpy loads it into this interpreter).
+- ``simulate_fmu``: the whole ``fmpy.simulate_fmu`` call (extract, instantiate, start the
+  worker, build the model, run, free).
+The out-of-process FMU runs the model in its worker process; the host (this process)
+waits for each call.  ``--latency N`` also times N round trips of single calls
+(``fmi2GetReal`` of one output, ``fmi2SetReal`` of one input, ``fmi2GetReal`` of all
+outputs) and of ``fmi2Instantiate`` + ``fmi2FreeInstance``.
 """
 from __future__ import annotations
 
@@ -75,6 +78,39 @@ def bench(case: str, t_end: float, steps: list[float], repeat: int, fmu: Path) -
     return rows
 
 
+def latency(fmu: Path, n: int) -> dict[str, float]:
+    """Mean time per call, s, of single FMI calls through the FMU's binary."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    md = read_model_description(str(fmu))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    outs = [v.valueReference for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
+    unzip = extract(str(fmu))
+    f = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier,
+                  instanceName="lat")
+    w = time.perf_counter()
+    f.instantiate()
+    t_inst = time.perf_counter() - w
+    f.setupExperiment(startTime=0.0)
+    f.enterInitializationMode()
+    f.exitInitializationMode()
+    one, speed = [vr["tether[1].alpha[1]"]], [vr["tether[1].climber[1].speed"]]
+    res = {"instantiate": t_inst}
+    for name, call in (("getReal(1)", lambda: f.getReal(one)), ("setReal(1)", lambda: f.setReal(speed, [50.0])),
+                       (f"getReal({len(outs)})", lambda: f.getReal(outs))):
+        call()
+        w = time.perf_counter()
+        for _ in range(n):
+            call()
+        res[name] = (time.perf_counter() - w) / n
+    f.terminate()
+    w = time.perf_counter()
+    f.freeInstance()
+    res["freeInstance"] = time.perf_counter() - w
+    return res
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     p.add_argument("--case", default="C")
@@ -82,6 +118,7 @@ def main(argv=None) -> int:
     p.add_argument("--steps", default="1,10", help="communication steps, s (comma separated)")
     p.add_argument("--repeat", type=int, default=3)
     p.add_argument("--fmu", help="an existing PSE.fmu of the same case (default: build one)")
+    p.add_argument("--latency", type=int, default=0, metavar="N", help="also time N round trips of single calls")
     a = p.parse_args(argv)
     with tempfile.TemporaryDirectory(prefix="pse_bench_") as tmp:
         fmu = a.fmu
@@ -90,11 +127,17 @@ def main(argv=None) -> int:
 
             fmu = build_fmu(a.case, Path(tmp) / "PSE.fmu")
         rows = bench(a.case, a.t_end, [float(x) for x in a.steps.split(",")], a.repeat, Path(fmu))
+        lat = latency(Path(fmu), a.latency) if a.latency else {}
     print(f"case {a.case}, {a.t_end:g} s simulated, internal step = scenario dt; wall s (best of {a.repeat})")
     print(f"{'h':>6} {'steps':>6} {'direct':>9} {'fmu_loop':>9} {'ratio':>6} {'simulate':>9} {'sim_fmu':>9} {'ratio':>6}")
     for r in rows:
         print(f"{r['step']:6g} {r['n']:6d} {r['direct']:9.3f} {r['fmu_loop']:9.3f} {r['ratio_loop']:6.3f} "
               f"{r['simulate']:9.3f} {r['simulate_fmu']:9.3f} {r['ratio_simulate_fmu']:6.3f}")
+    if lat:
+        print(f"per call (mean of {a.latency}): " + ", ".join(
+            f"{k} {v * 1e6:.1f} us" for k, v in lat.items() if k not in ("instantiate", "freeInstance")))
+        print(f"fmi2Instantiate {lat['instantiate']:.2f} s (worker start, imports, model build), "
+              f"fmi2FreeInstance {lat['freeInstance'] * 1e3:.1f} ms")
     return 0
 
 

@@ -399,7 +399,13 @@ def _load_slave_class(resources: str):
     cfg = json.loads((here / "worker.json").read_text())
     if str(here) not in sys.path:
         sys.path.insert(0, str(here))
-    mod = importlib.import_module(cfg["module"])
+    try:
+        mod = importlib.import_module(cfg["module"])
+    except ModuleNotFoundError as exc:
+        raise FmiError(f"the FMU's worker cannot import {cfg['module']}: the Python package {exc.name!r} is missing "
+                       f"in the interpreter {sys.executable} (Python {sys.version.split()[0]}); it needs taichi, "
+                       f"numpy, scipy and pythonfmu: set PSE_FMU_PYTHON to one that has them or rebuild the FMU "
+                       f"with `pse fmu build --python PATH`") from None
     return getattr(mod, cfg["class"])
 
 

@@ -124,6 +124,20 @@ def test_cli_build(tmp_path, capsys):
     assert args.scenario == "C" and args.out == "PSE.fmu"
 
 
+def test_in_process_build_still_validates(tmp_path):
+    """--in-process: PythonFMU's FMU (not loaded here: it would embed an interpreter)."""
+    from fmpy.validation import validate_fmu
+
+    from pse_fmu.build import build_fmu
+
+    fmu = build_fmu("C", tmp_path / "PSE.fmu", in_process=True)
+    assert validate_fmu(str(fmu)) == []
+    with zipfile.ZipFile(fmu) as z:
+        names = set(z.namelist())
+    assert {"resources/slavemodule.txt", "binaries/linux64/PSE.so", "resources/scenario.toml"} <= names
+    assert "resources/worker/worker.py" not in names
+
+
 def test_register_under_the_pse_command_line():
     from pse_fmu.build import register
     from pse_taichi.cli import build_parser

@@ -205,3 +205,37 @@ def test_two_instances_with_different_meshes_in_one_process(pse_fmu):
     finally:
         a.close()
         b.close()
+
+
+def _instantiate_failure(fmu, env_python: str) -> list[str]:
+    """fmi2Instantiate with $PSE_FMU_PYTHON = env_python: must fail (NULL); the log messages."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    from test_fmu_plugin import Recorder
+
+    md = read_model_description(str(fmu))
+    rec = Recorder()
+    f = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(fmu)), modelIdentifier="PSE", instanceName="x")
+    old = os.environ.get("PSE_FMU_PYTHON")
+    os.environ["PSE_FMU_PYTHON"] = env_python
+    try:
+        with pytest.raises(Exception, match="nstantiate"):
+            f.instantiate(callbacks=rec.callbacks, loggingOn=False)    # errors are logged even so
+    finally:
+        if old is None:
+            os.environ.pop("PSE_FMU_PYTHON")
+        else:
+            os.environ["PSE_FMU_PYTHON"] = old
+    return [m for s, _c, m in rec.messages if s == ERROR]
+
+
+def test_worker_that_cannot_start_fails_instantiate_and_says_why(pse_fmu, tmp_path):
+    before = worker_pids()
+    msgs = _instantiate_failure(pse_fmu, str(tmp_path / "nowhere" / "python"))
+    assert any("does not exist" in m and "PSE_FMU_PYTHON" in m for m in msgs), msgs
+    # an interpreter without the packages: a bare virtual environment
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(tmp_path / "bare")], check=True)
+    msgs = _instantiate_failure(pse_fmu, str(tmp_path / "bare" / "bin" / "python"))
+    assert any("is missing in the interpreter" in m and "pythonfmu" in m for m in msgs), msgs
+    assert worker_pids() == before                         # the worker that failed was reaped
