@@ -594,3 +594,30 @@ def test_climbers_driven_into_each_other_is_a_discard(fmu_dir, instances):
     status = [inst.step(50.0) for _ in range(4)]
     assert status == [OK, OK, OK, DISCARD]          # 10 km apart, closing at 50 m/s
     assert inst.rec.find("meet", ERROR) and inst.rec.find("last good step", ERROR)
+
+
+def test_fmpy_input_interpolation_explains_the_signal_ending_at_the_stop_time(pse_fmu):
+    """simulate_fmu with a constant input signal sampled at 0 and 1000 s (the stop time)
+    differs from the direct API from 670 s on (~1e-7 relative).  fmpy interpolates
+    ``w0 * v0 + (1 - w0) * v1``, which at t = 660 s gives 50 - 7.1e-15 m/s; a signal to
+    2000 s gives 50 at every step.  The FMU applies what it is given: the direct API with
+    the speeds fmpy applies is bit for bit the FMU's run."""
+    import numpy as np
+    from fmpy import simulate_fmu
+    from fmpy.simulation import Input
+
+    T, h = 1000.0, 10.0
+    table = np.array([[50.0, 50.0], [-50.0, -50.0]])
+    applied = [Input.interpolate(time=k * h, t=np.array([0.0, T]), table=table)[0] for k in range(100)]
+    assert [k * h for k, v in enumerate(applied) if list(v) != [50.0, -50.0]] == [660.0]
+    sig = np.array([(0.0, 50.0, -50.0), (T, 50.0, -50.0)], dtype=[("time", float), (S1, float), (S2, float)])
+    res = simulate_fmu(str(pse_fmu), stop_time=T, output_interval=h, input=sig)
+    sim, prev = direct(), [50.0, -50.0]
+    for k, v in enumerate(applied):
+        for i in (0, 1):
+            if v[i] != prev[i]:                      # as the FMU does: only a changed input
+                sim.set_climber_speed(i, float(v[i]))
+                prev[i] = v[i]
+        sim.advance((k + 1) * h)
+        o = sim.outputs()
+        assert all(res[n][k + 1] == o[n] for n in o if n in res.dtype.names), (k + 1) * h
