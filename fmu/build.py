@@ -318,6 +318,23 @@ def _cmd_build_drive(args) -> int:
     return 0
 
 
+def _cmd_crosscheck(args) -> int:
+    from pse_taichi import ScenarioError
+
+    from .reference import write_crosscheck
+
+    bad = 0
+    for case in args.cases:
+        try:
+            d, problems = write_crosscheck(case, args.out, args.t_end, args.step)
+        except (ScenarioError, ValueError, RuntimeError) as exc:
+            print(f"pse fmu crosscheck: error: {case}: {exc}", file=sys.stderr)
+            return 2
+        print(f"wrote {d}: " + ("fmpy cross-check validation passed" if not problems else "; ".join(problems)))
+        bad += bool(problems)
+    return 1 if bad else 0
+
+
 def register(subparsers) -> argparse.ArgumentParser:
     """Add ``fmu build`` and ``fmu build-drive`` to an argparse sub-parsers object."""
     f = subparsers.add_parser("fmu", help="build the FMI 2.0 co-simulation FMU")
@@ -334,6 +351,13 @@ def register(subparsers) -> argparse.ArgumentParser:
     b.add_argument("--in-process", action="store_true",
                    help="PythonFMU's FMU instead: the model runs inside the host process (needs libpython there)")
     b.set_defaults(func=_cmd_build)
+    x = fsub.add_parser("crosscheck", help="write PSE_<case>.fmu with its _in.csv, _ref.csv, _ref.opt and ReadMe "
+                                          "in the FMI cross-check layout")
+    x.add_argument("cases", nargs="*", default=["C", "D"], help="presets (default C D)")
+    x.add_argument("--out", default="crosscheck", help="root folder (default crosscheck/)")
+    x.add_argument("--t-end", type=float, default=200.0, help="stop time, s (default 200)")
+    x.add_argument("--step", type=float, default=10.0, help="communication step, s (default 10)")
+    x.set_defaults(func=_cmd_crosscheck)
     d = fsub.add_parser("build-drive", help="build the example climber-drive FMU (speed profile with limits)")
     d.add_argument("-o", "--out", default="ClimberDrive.fmu", help="FMU file to write")
     d.add_argument("--python", metavar="PATH", help="the Python its worker runs under (default: this one)")

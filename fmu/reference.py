@@ -2,7 +2,8 @@
 
     python -m pse_fmu.reference [--out tests/data/fmu] [--t-end 200] [--step 10] C D
 
-writes ``<out>/2.0/cs/linux64/pse_taichi/<version>/PSE_<case>/`` with
+writes ``<out>/2.0/cs/linux64/pse_taichi/<version>/PSE_<case>/`` with (``pse fmu crosscheck``
+also puts ``PSE_<case>.fmu`` there, see :func:`write_crosscheck`)
 ``PSE_<case>_ref.csv`` (outputs of the direct Python API run, ``pse_taichi.simulate``),
 ``PSE_<case>_in.csv`` (the climber speeds of the scenario as inputs) and
 ``PSE_<case>_ref.opt`` (StartTime, StopTime, StepSize, RelTol).  The FMU built with
@@ -61,6 +62,19 @@ def write_reference(case: str, root: str | Path, t_end: float = 200.0, step: flo
         f"Reference from the direct Python API (pse_taichi.simulate); regenerate with\n"
         f"    python -m pse_fmu.reference --t-end {t_end:g} --step {step:g} {case}\n")
     return d
+
+
+def write_crosscheck(case: str, root: str | Path, t_end: float = 200.0, step: float = 10.0) -> tuple[Path, list[str]]:
+    """The reference files of :func:`write_reference` and ``PSE_<case>.fmu`` next to them: a
+    model folder as the FMI cross-check repository asks of exporters.  Returns the folder
+    and the problems fmpy's cross-check validator finds (none expected)."""
+    from fmpy.cross_check.validate_vendor_repo import validate_test_fmu
+
+    from .build import build_fmu
+
+    d = write_reference(case, root, t_end, step)
+    build_fmu(case, d / f"PSE_{case}.fmu", model_name=f"PSE_{case}")
+    return d, validate_test_fmu(str(d))
 
 
 def main(argv=None) -> int:

@@ -621,3 +621,16 @@ def test_fmpy_input_interpolation_explains_the_signal_ending_at_the_stop_time(ps
         sim.advance((k + 1) * h)
         o = sim.outputs()
         assert all(res[n][k + 1] == o[n] for n in o if n in res.dtype.names), (k + 1) * h
+
+
+def test_crosscheck_command_writes_the_exporter_layout(tmp_path, capsys):
+    from pse_fmu.build import register
+
+    p = argparse.ArgumentParser(prog="pse")
+    register(p.add_subparsers(dest="command", required=True))
+    args = p.parse_args(["fmu", "crosscheck", "D", "--out", str(tmp_path), "--t-end", "20"])
+    assert args.func(args) == 0
+    d = next(tmp_path.glob("2.0/cs/linux64/pse_taichi/*/PSE_D"))
+    assert {f.name for f in d.iterdir()} == {"PSE_D.fmu", "PSE_D_in.csv", "PSE_D_ref.csv", "PSE_D_ref.opt",
+                                            "ReadMe.txt"}
+    assert "validation passed" in capsys.readouterr().out
