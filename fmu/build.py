@@ -205,13 +205,101 @@ def _write_out_of_process(out_path: Path, inst, model_identifier: str, slave_fil
                 z.writestr("resources/worker/worker.json", json.dumps({"module": module, "class": class_name}) + "\n")
                 z.writestr("resources/worker/interpreter.txt", interpreter + "\n")
                 for r in resources:
-                    files = [r] if r.is_file() else sorted(p for p in r.rglob("*") if p.is_file())
+                    files = [r] if r.is_file() else sorted(p for p in r.rglob("*") if p.is_file() and not p.is_symlink())
                     for f in files:
                         z.write(f, "resources/" + str(f.relative_to(r.parent)))
             tmp.replace(out_path)
         finally:
             tmp.unlink(missing_ok=True)
     return out_path
+
+
+BUNDLE_ENV = "python-env"
+# parts of the standard library a worker never imports
+_STDLIB_SKIP = {"site-packages", "test", "tests", "idlelib", "tkinter", "turtledemo", "ensurepip", "lib2to3",
+                "pydoc_data", "__pycache__", "venv"}
+
+_IMPORTS = r"""
+import importlib.metadata as md, json, sys
+sys.path.insert(0, sys.argv[2])
+import slave
+s = slave.PSE(instance_name="bundle", resources=sys.argv[1], out_of_process=True)
+if s._failed:
+    raise SystemExit(s._failed)
+top = {m.split(".")[0] for m in sys.modules}
+dists = md.packages_distributions()
+print(json.dumps(sorted({d for t in top for d in dists.get(t, [])})))
+"""
+
+
+def _dist_closure(names: list[str]) -> list:
+    """The installed distributions ``names`` and what they require (extras left out)."""
+    import importlib.metadata as md
+    import re
+
+    try:
+        from packaging.markers import Marker
+    except ImportError:  # pragma: no cover
+        Marker = None
+    seen, todo, out = set(), list(names), []
+    while todo:
+        n = re.split(r"[\s;<>=!~\[(]", todo.pop(), maxsplit=1)[0].lower().replace("_", "-")
+        if not n or n in seen:
+            continue
+        seen.add(n)
+        try:
+            d = md.distribution(n)
+        except md.PackageNotFoundError:
+            continue
+        out.append(d)
+        for req in d.requires or []:
+            name, _, marker = req.partition(";")
+            if "extra" in marker:
+                continue
+            if marker.strip() and Marker is not None and not Marker(marker.strip()).evaluate():
+                continue
+            todo.append(name)
+    return out
+
+
+def _bundle_env(stage: Path) -> Path:
+    """A relocatable Python inside the FMU: this interpreter's binary, libpython, the
+    standard library (less tests and GUI), and the distributions the worker imports
+    (found by running the slave once, plus what they require)."""
+    import subprocess
+    import sysconfig
+
+    env = stage / BUNDLE_ENV
+    ver = f"python{sys.version_info.major}.{sys.version_info.minor}"
+    exe = Path(sys.executable).resolve()
+    (env / "bin").mkdir(parents=True)
+    shutil.copy2(exe, env / "bin" / ver)
+    lib = env / "lib"
+    lib.mkdir()
+    if sysconfig.get_config_var("Py_ENABLE_SHARED"):
+        so = Path(sysconfig.get_config_var("LIBDIR")) / sysconfig.get_config_var("INSTSONAME")
+        shutil.copy2(so.resolve(), lib / so.name)
+    stdlib = Path(sysconfig.get_paths(vars={"base": sys.base_prefix, "installed_base": sys.base_prefix})["stdlib"])
+    shutil.copytree(stdlib, lib / ver, ignore=lambda d, names: [
+        n for n in names if n in _STDLIB_SKIP or n.startswith("config-") or n.endswith(".pyc")])
+    site = lib / ver / "site-packages"
+    site.mkdir()
+    p = subprocess.run([sys.executable, "-E", "-s", "-c", _IMPORTS, str(stage), str(HERE)], capture_output=True, text=True,
+                       env={**__import__("os").environ, "TI_SKIP_VERSION_CHECK": "ON"})
+    if p.returncode != 0:
+        raise RuntimeError(f"--bundle: running the slave to find its imports failed:\n{p.stderr[-3000:]}")
+    # not the project itself (its sources are in resources/python) nor the packaging tools
+    wanted = [d for d in json.loads(p.stdout.strip().splitlines()[-1]) if d not in ("pse-taichi", "setuptools", "pip")]
+    for d in _dist_closure(wanted + ["taichi", "numpy", "scipy", "pythonfmu"]):
+        root = Path(d.locate_file(""))
+        for f in d.files or []:
+            src = root / f
+            if f.parts[0] == ".." or "__pycache__" in f.parts or f.suffix == ".pyc" or not src.is_file():
+                continue
+            dst = site / f
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(src, dst)
+    return env / "bin" / ver
 
 
 def _interpreter(python: str | None) -> str:
@@ -226,7 +314,7 @@ def _interpreter(python: str | None) -> str:
 
 def build_fmu(scenario_name_or_path: str | Path = "C", out_path: str | Path = "PSE.fmu",
               overrides: dict | list | None = None, model_name: str = "PSE", in_process: bool = False,
-              python: str | None = None) -> Path:
+              python: str | None = None, bundle: bool = False) -> Path:
     """Build the PSE co-simulation FMU for a preset name or scenario TOML file.
 
     ``overrides`` (``{"tether.length": 1e6}`` or ``["climber.1.speed=50"]``) are applied
@@ -237,6 +325,9 @@ def build_fmu(scenario_name_or_path: str | Path = "C", out_path: str | Path = "P
     The default is the out-of-process FMU (a C binary and one worker process per
     instance running ``python`` (default: this interpreter); docs/fmu.md);
     ``in_process=True`` builds the PythonFMU FMU that runs the model inside the host.
+    ``bundle=True`` puts a relocatable copy of this interpreter, its standard library and
+    the packages the worker imports into ``resources/python-env`` (Linux; hundreds of MB):
+    the FMU then runs on a machine of the same platform with no Python installed.
     """
     from pse_taichi import Scenario
 
@@ -246,7 +337,9 @@ def build_fmu(scenario_name_or_path: str | Path = "C", out_path: str | Path = "P
     out_path = Path(out_path).resolve()
     if out_path.suffix != ".fmu":
         raise ValueError(f"{out_path}: the FMU file name must end in .fmu")
-    interpreter = None if in_process else _interpreter(python)
+    if bundle and (in_process or python):
+        raise ValueError("--bundle copies the interpreter running the build: not with --in-process or --python")
+    interpreter = None if in_process or bundle else _interpreter(python)
     out_path.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="pse_fmu_") as tmp:
         stage = Path(tmp)
@@ -267,6 +360,10 @@ def build_fmu(scenario_name_or_path: str | Path = "C", out_path: str | Path = "P
         descriptions = {"description": f"{slave_mod.PSE.description}; scenario: {sc.name}"}
         project_files = [stage / "scenario.toml", stage / "model_name.txt", stage / "bundle_hash.txt", bundle]
         try:
+            if bundle:
+                exe = _bundle_env(stage)
+                project_files.append(stage / BUNDLE_ENV)
+                interpreter = str(exe.relative_to(stage))
             if not in_process:
                 return _write_out_of_process(out_path, inst, model_name, SLAVE_TEMPLATE, "PSE", project_files,
                                              interpreter, descriptions)
@@ -300,7 +397,7 @@ def _cmd_build(args) -> int:
 
     try:
         fmu = build_fmu(args.scenario, args.out, overrides=list(args.set or []), model_name=args.model_name,
-                        in_process=args.in_process, python=args.python)
+                        in_process=args.in_process, python=args.python, bundle=args.bundle)
     except (ScenarioError, ValueError, RuntimeError) as exc:
         print(f"pse fmu build: error: {exc}", file=sys.stderr)
         return 2
@@ -348,6 +445,9 @@ def register(subparsers) -> argparse.ArgumentParser:
     b.add_argument("--python", metavar="PATH",
                    help="the Python (with taichi, numpy, scipy, pythonfmu) the FMU's worker runs under "
                         "(default: this one)")
+    b.add_argument("--bundle", action="store_true",
+                   help="put a relocatable Python with the packages into the FMU (runs where no Python is installed; "
+                        "a few hundred MB)")
     b.add_argument("--in-process", action="store_true",
                    help="PythonFMU's FMU instead: the model runs inside the host process (needs libpython there)")
     b.set_defaults(func=_cmd_build)

@@ -239,3 +239,34 @@ def test_worker_that_cannot_start_fails_instantiate_and_says_why(pse_fmu, tmp_pa
     msgs = _instantiate_failure(pse_fmu, str(tmp_path / "bare" / "bin" / "python"))
     assert any("is missing in the interpreter" in m and "pythonfmu" in m for m in msgs), msgs
     assert worker_pids() == before                         # the worker that failed was reaped
+
+
+@pytest.mark.slow
+def test_bundled_environment_runs_without_the_build_python(tmp_path):
+    """--bundle: the worker runs the interpreter, libpython, standard library and packages
+    inside the extracted FMU (fmpy's extract drops the executable bit; the binary restores
+    it); no file of the building Python or its virtual environment is mapped."""
+    from pse_fmu.build import build_fmu
+    from pse_taichi import Scenario, Simulation
+
+    fmu = build_fmu("C", tmp_path / "PSE.fmu", bundle=True)
+    size = fmu.stat().st_size
+    assert 50e6 < size < 400e6, size
+    inst, pid = new_instance(fmu, start={})
+    try:
+        where = str(inst.dir)
+        exe = os.readlink(f"/proc/{pid}/exe")
+        assert exe.startswith(where), exe
+        mapped = {line.split()[-1] for line in Path(f"/proc/{pid}/maps").read_text().splitlines()
+                  if len(line.split()) >= 6 and line.split()[-1].startswith("/")}
+        foreign = [m for m in mapped if m.startswith((sys.base_prefix, sys.prefix)) and not m.startswith(where)]
+        assert not foreign, foreign
+        assert any("libpython" in m and m.startswith(where) for m in mapped)
+        sim = Simulation(Scenario.load("C"))
+        for _ in range(3):
+            assert inst.step(10.0) == OK
+            sim.advance(sim.t + 10.0)
+            o, ref = inst.outputs(), sim.outputs()
+            assert all(o[n] == ref[n] for n in o)
+    finally:
+        inst.close()

@@ -414,8 +414,11 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         free_inst(c);
         return NULL;
     }
-    if (interp[0] == '/') snprintf(python, sizeof python, "%s", interp);
-    else snprintf(python, sizeof python, "%s/%s", res, interp); /* relative: inside the FMU (--bundle) */
+    int bundled = interp[0] != '/'; /* relative: an environment inside the FMU (--bundle) */
+    if (!bundled) snprintf(python, sizeof python, "%s", interp);
+    else snprintf(python, sizeof python, "%s/%s", res, interp);
+    /* hosts extract FMUs with tools that drop the executable bit */
+    if (bundled && access(python, X_OK) != 0 && access(python, R_OK) == 0) chmod(python, 0755);
     if (access(python, X_OK) != 0) {
         log_msg(c, fmi2Error, "fmi2Instantiate: cannot start the worker: the Python interpreter %s (from %s) %s; "
                 "set PSE_FMU_PYTHON to a Python that has taichi, numpy, scipy and pythonfmu, or rebuild the FMU "
@@ -459,8 +462,36 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     char ppid[32];
     snprintf(ppid, sizeof ppid, "%d", (int)getpid());
     char* argv[] = {python, "-E", "-s", script, "--fd", "3", "--ppid", ppid, NULL};
+    /* a bundled interpreter finds its libpython in <env>/lib */
+    char** envp = environ;
+    char** own_env = NULL;
+    char* ld_path = NULL;
+    if (bundled) {
+        char libdir[PATH_MAX];
+        snprintf(libdir, sizeof libdir, "%s", python);
+        for (int up = 0; up < 2; up++) {
+            char* slash = strrchr(libdir, '/');
+            if (slash) *slash = 0;
+        }
+        const char* old = getenv("LD_LIBRARY_PATH");
+        size_t n = 0;
+        while (environ[n]) n++;
+        own_env = calloc(n + 2, sizeof(char*));
+        ld_path = malloc(strlen(libdir) + (old ? strlen(old) : 0) + 32);
+        if (own_env && ld_path) {
+            sprintf(ld_path, "LD_LIBRARY_PATH=%s/lib%s%s", libdir, old && *old ? ":" : "", old && *old ? old : "");
+            size_t j = 0;
+            for (size_t i = 0; i < n; i++)
+                if (strncmp(environ[i], "LD_LIBRARY_PATH=", 16) != 0) own_env[j++] = environ[i];
+            own_env[j++] = ld_path;
+            own_env[j] = NULL;
+            envp = own_env;
+        }
+    }
     pid_t pid;
-    int rc = posix_spawn(&pid, python, &fa, &attr, argv, environ);
+    int rc = posix_spawn(&pid, python, &fa, &attr, argv, envp);
+    free(own_env);
+    free(ld_path);
     posix_spawn_file_actions_destroy(&fa);
     posix_spawnattr_destroy(&attr);
     close(sv[1]);
