@@ -345,9 +345,9 @@ def build_fmu(scenario_name_or_path: str | Path = "C", out_path: str | Path = "P
         stage = Path(tmp)
         (stage / "scenario.toml").write_text(sc.to_toml())
         (stage / "model_name.txt").write_text(model_name + "\n")
-        bundle = stage / "python"
-        bundle.mkdir()
-        pkg = _package_sources(bundle)
+        sources = stage / "python"
+        sources.mkdir()
+        pkg = _package_sources(sources)
         digest = _tree_hash([SLAVE_TEMPLATE, pkg])
         (stage / "bundle_hash.txt").write_text(digest + "\n")
         # the slave as the FMU will run it, on the same resources (metadata for the XML)
@@ -358,7 +358,7 @@ def build_fmu(scenario_name_or_path: str | Path = "C", out_path: str | Path = "P
             raise RuntimeError(f"the FMU's slave cannot be set up from {scenario_name_or_path}: {inst._failed}\n"
                                + getattr(inst, "setup_error", ""))
         descriptions = {"description": f"{slave_mod.PSE.description}; scenario: {sc.name}"}
-        project_files = [stage / "scenario.toml", stage / "model_name.txt", stage / "bundle_hash.txt", bundle]
+        project_files = [stage / "scenario.toml", stage / "model_name.txt", stage / "bundle_hash.txt", sources]
         try:
             if bundle:
                 exe = _bundle_env(stage)

@@ -340,23 +340,17 @@ def _design(a) -> int:
         return EXIT_USAGE
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    pool = None
-    workers = map
-    if a.jobs > 1:
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
+    from .analysis.runner import Runner, scheduler_address
 
-        # spawn: a forked child would inherit the parent's Taichi runtime and its threads
-        pool = ProcessPoolExecutor(a.jobs, mp_context=multiprocessing.get_context("spawn"))
-        workers = pool.map
+    # one job and no cluster: the candidates run here, one after another (no Dask)
+    inline = a.jobs == 1 and scheduler_address(a.scheduler) is None
     try:
-        d = dz.run_design(prob, workers, a.popsize, a.maxiter, out / "candidates.csv", a.resume, echo=print, tol=a.tol)
+        with Runner(workers=a.jobs, scheduler=a.scheduler, inline=inline) as runner:
+            d = dz.run_design(prob, runner.map, a.popsize, a.maxiter, out / "candidates.csv", a.resume, echo=print,
+                              tol=a.tol)
     except dz.DesignError as exc:
         print(f"pse design: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
-    finally:
-        if pool is not None:
-            pool.shutdown(cancel_futures=True)
     from .io import write_rows
 
     rows = dz.summary_rows(d)
@@ -401,7 +395,9 @@ def _add_design(sub) -> None:
     g.add_argument("--popsize", type=int, default=8, help="population per variable (default 8)")
     g.add_argument("--maxiter", type=int, default=10, help="generations (default 10)")
     g.add_argument("--tol", type=float, default=0.01, help="relative convergence tolerance (default 0.01)")
-    g.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
+    g.add_argument("--jobs", type=int, default=1,
+                   help="Dask LocalCluster worker processes (default 1: the candidates run in this process)")
+    g.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="existing Dask scheduler (default: $PSE_SCHEDULER)")
     g.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help="override a scenario key; repeatable")
     g.add_argument("--out", required=True, metavar="DIR", help="output folder")
     g.add_argument("--resume", action="store_true", help="answer candidates already in DIR/candidates.csv from it")
