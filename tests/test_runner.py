@@ -10,7 +10,7 @@ import pytest
 from scipy.optimize import differential_evolution, rosen
 
 from pse_taichi.analysis.runner import Runner
-from pse_taichi.ensemble import nudges, run_ensemble
+from pse_taichi.analysis.ensemble import nudges, run_ensemble
 from pse_taichi.scenario import Scenario
 from pse_taichi.simulation import simulate
 

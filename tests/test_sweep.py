@@ -19,7 +19,7 @@ from pse_taichi.analysis.runner import Runner
 from pse_taichi.analysis.sweep import (Table, build_sweep, expand, residual_libration, run_key, run_sweep,
                                        table_columns)
 from pse_taichi.cli import main
-from pse_taichi.ensemble import nudges
+from pse_taichi.analysis.ensemble import nudges
 from pse_taichi.scenario import Scenario
 from pse_taichi.simulation import simulate
 

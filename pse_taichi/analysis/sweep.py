@@ -9,7 +9,7 @@ A sweep varies scenario keys (any ``--set`` key: ``section.key``, ``climber.N.ke
   points); crossed with the grid;
 - nudged members: ``--members M --eps EPS`` crosses every point with M runs, member 0 as
   given and member k with the first climber's node moved by EPS m in a seeded random
-  direction (:func:`pse_taichi.ensemble.nudges`, the ensemble's nudges).
+  direction (:func:`pse_taichi.analysis.ensemble.nudges`, the ensemble's nudges).
 
 ``KEY1+KEY2=...`` gives the same value to several keys (one column named ``KEY1+KEY2``),
 e.g. ``tether.spacing_top+tether.spacing_bottom`` for the spacing D of both ends.  A key
@@ -241,7 +241,7 @@ def expand(sw: Sweep) -> list[Run]:
     try:   # the ensemble's module moves into this package; either place serves
         from pse_taichi.analysis.ensemble import nudges
     except ImportError:
-        from pse_taichi.ensemble import nudges
+        from pse_taichi.analysis.ensemble import nudges
 
     disp = nudges(sw.members, sw.eps, sw.seed) if sw.members > 1 else np.zeros((1, 3))
     axes = sw.grid
@@ -277,7 +277,7 @@ def line_names(sc: Scenario) -> list[str]:
 
 def arrival_time(sc: Scenario) -> float:
     """When the last climber stops, s (0 if none moves; NaN without climbers)."""
-    from pse_taichi.climbers import ScheduleDrive
+    from pse_taichi.core.drives import ScheduleDrive
 
     cl = sc.climbers()
     if not cl:
