@@ -285,6 +285,20 @@ def test_plot_compare_alpha_panels_by_kind_of_line(run_case, tmp_path):
         ("climber–sub-sat.", ["J (line 2)", "L (line 3)"]))}
 
 
+def test_cli_run_L_compare_J_writes_the_paired_figures(tmp_path, capsys):
+    """`pse run L --plot DIR --compare J`: the command line hands both runs to plot_result."""
+    from pse_taichi.cli import main
+
+    rc = main(["run", "L", "--t-end", "30", "--out", str(tmp_path / "L.csv"), "--plot", str(tmp_path / "figs"),
+               "--compare", "J"])
+    assert rc == 0
+    out = capsys.readouterr().out
+    assert "compare run J: completed" in out
+    for name in PLANAR_NAMES:
+        assert f"wrote {tmp_path / 'figs' / name}" in out
+        _check_png(tmp_path / "figs" / name)
+
+
 # ----- time -------------------------------------------------------------------------------------
 @pytest.mark.slow
 def test_figures_take_at_most_30_percent_of_a_C_transfer(tmp_path):
