@@ -484,10 +484,10 @@ def _draw_configuration(ax, result, indices, colors, ls="-", lw=1.4, markers=Tru
 
 def _fig_geometry(result, scale: float, unit: str, compare=None, label=None, compare_label=None,
                   count: int = 6) -> Figure:
-    fig = Figure(figsize=(9.5, 8.0), dpi=DPI)
+    fig = Figure(figsize=(10.0, 8.0), dpi=DPI)
     FigureCanvasAgg(fig)
     top = 0.45 + 0.2 * (1 if compare is None else 2)
-    fig.subplots_adjust(left=0.9 / 9.5, right=1 - 2.3 / 9.5, top=1 - top / 8.0, bottom=0.6 / 8.0)
+    fig.subplots_adjust(left=0.9 / 10.0, right=1 - 2.8 / 10.0, top=1 - top / 8.0, bottom=0.6 / 8.0)
     ax = fig.add_subplot()
     snap_t = result.snapshots.get("snap_time", np.zeros(0))
     indices = _snapshot_indices(snap_t, count, scale)
@@ -497,10 +497,15 @@ def _fig_geometry(result, scale: float, unit: str, compare=None, label=None, com
     clabel = compare_label or (compare.scenario.name if compare is not None else "")
     handles = [Line2D([], [], color=c, lw=2.0, label=_fmt_time(snap_t[k], scale, unit)) for k, c in zip(indices, colors)]
     if compare is not None and len(compare.snapshots.get("snap_time", [])):
+        # the compare snapshot at the same time: none where the compare run had stopped
         ct = compare.snapshots["snap_time"]
-        cidx = [int(np.argmin(np.abs(ct - snap_t[k]))) for k in indices]
-        _draw_configuration(ax, compare, cidx, colors, ls="--", lw=1.0, markers=False)
-        handles.append(Line2D([], [], color="0.3", lw=1.0, ls="--", label=f"{clabel} (same times)"))
+        tol = 0.5 * float(np.median(np.diff(ct))) if len(ct) > 1 else 0.0
+        pairs = [(int(np.argmin(np.abs(ct - snap_t[k]))), c) for k, c in zip(indices, colors)]
+        pairs = [(kc, c) for (kc, c), k in zip(pairs, indices) if abs(ct[kc] - snap_t[k]) <= tol + 1e-9]
+        _draw_configuration(ax, compare, [p[0] for p in pairs], [p[1] for p in pairs], ls="--", lw=1.0,
+                            markers=False)
+        handles.append(Line2D([], [], color="0.3", lw=1.0, ls="--", label=f"{clabel} ({len(pairs)} of the times)"
+                              if len(pairs) < len(indices) else clabel))
     handles += [Line2D([], [], ls="", marker="s", color="0.6", mec="k", label="main satellite"),
                 Line2D([], [], ls="", marker="^", color="0.6", mec="k", label="sub-satellite"),
                 Line2D([], [], ls="", marker="o", color="0.6", mec="k", label="climber")]

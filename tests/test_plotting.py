@@ -115,8 +115,16 @@ def test_one_row_and_stopped_runs_still_plot(runs, tmp_path):
     for f in files:
         _check_png(f, min_bytes=4_000)
     # a compare run that stopped before the run: its curves are shorter
-    files = plot_result(main, tmp_path / "short_ref", compare=_truncate(ref, 3, "failed", "x"))
+    short = _truncate(ref, 3, "failed", "x")
+    files = plot_result(main, tmp_path / "short_ref", compare=short)
     assert len(files) == 5
+    # its configuration only at the snapshot times it reached, not its last one repeated
+    geo = dict(figures(main, compare=short))["geometry.png"].axes[0]
+    dashed = [ln for ln in geo.get_lines() if ln.get_linestyle() == "--"]
+    shown = [t.get_text() for t in geo.get_legend().get_texts()]
+    n_times = sum(t.startswith("t = ") for t in shown)
+    assert shown[:n_times] == ["t = 0 s", "t = 20 s", "t = 40 s", "t = 60 s"]
+    assert len(dashed) == 2 and "single (2 of the times)" in shown, shown   # it reached t = 20 s
     # a run stopped at a (made-up) contact: the event is marked on the separation figure
     ev = Event(float(main.time[3]), "contact", {"tethers": "1-2", "p_a": 5e5, "p_b": 5.1e5, "distance": 1e-3,
                                                  "passed_through": True})
