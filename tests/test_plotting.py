@@ -115,8 +115,16 @@ def test_one_row_and_stopped_runs_still_plot(runs, tmp_path):
     for f in files:
         _check_png(f, min_bytes=4_000)
     # a compare run that stopped before the run: its curves are shorter
-    files = plot_result(main, tmp_path / "short_ref", compare=_truncate(ref, 3, "failed", "x"))
+    short = _truncate(ref, 3, "failed", "x")
+    files = plot_result(main, tmp_path / "short_ref", compare=short)
     assert len(files) == 5
+    # its configuration only at the snapshot times it reached, not its last one repeated
+    geo = dict(figures(main, compare=short))["geometry.png"].axes[0]
+    dashed = [ln for ln in geo.get_lines() if ln.get_linestyle() == "--"]
+    shown = [t.get_text() for t in geo.get_legend().get_texts()]
+    n_times = sum(t.startswith("t = ") for t in shown)
+    assert shown[:n_times] == ["t = 0 s", "t = 20 s", "t = 40 s", "t = 60 s"]
+    assert len(dashed) == 2 and "single (2 of the times)" in shown, shown   # it reached t = 20 s
     # a run stopped at a (made-up) contact: the event is marked on the separation figure
     ev = Event(float(main.time[3]), "contact", {"tethers": "1-2", "p_a": 5e5, "p_b": 5.1e5, "distance": 1e-3,
                                                  "passed_through": True})
@@ -283,6 +291,20 @@ def test_plot_compare_alpha_panels_by_kind_of_line(run_case, tmp_path):
     assert panels == {f"tether {j}, {kind}": labels for j in (1, 2) for kind, labels in (
         ("main sat.–climber", ["J (line 1)", "L (line 1)"]), ("climber–climber", ["L (line 2)"]),
         ("climber–sub-sat.", ["J (line 2)", "L (line 3)"]))}
+
+
+def test_cli_run_L_compare_J_writes_the_paired_figures(tmp_path, capsys):
+    """`pse run L --plot DIR --compare J`: the command line hands both runs to plot_result."""
+    from pse_taichi.cli import main
+
+    rc = main(["run", "L", "--t-end", "30", "--out", str(tmp_path / "L.csv"), "--plot", str(tmp_path / "figs"),
+               "--compare", "J"])
+    assert rc == 0
+    out = capsys.readouterr().out
+    assert "compare run J: completed" in out
+    for name in PLANAR_NAMES:
+        assert f"wrote {tmp_path / 'figs' / name}" in out
+        _check_png(tmp_path / "figs" / name)
 
 
 # ----- time -------------------------------------------------------------------------------------
