@@ -404,6 +404,143 @@ def _add_design(sub) -> None:
     g.set_defaults(func=_design)
 
 
+# ----------------------------------------------------------------- pse sweep
+def _sweep_progress(total: int, kept: int, enabled: bool):
+    """Runs done of ``total`` (``kept`` of them before this sweep: not in its rate), elapsed
+    and remaining time, and the postfix the sweep sets (running, failed)."""
+    if not enabled:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, initial=kept, unit="run", dynamic_ncols=True, file=sys.stderr,
+                bar_format="{l_bar}{bar}| {n}/{total} runs [{elapsed}<{remaining}{postfix}]")
+
+
+def _sweep(a) -> int:
+    from .analysis.sweep import (ERROR, INVALID, SweepError, Table, build_sweep, expand, run_sweep,
+                                 table_columns)
+    from .scenario import ScenarioError
+
+    try:
+        over = list(a.set or [])
+        if a.t_end is not None:
+            over.append(f"solver.t_end={a.t_end!r}")
+        if a.out and Path(a.out).suffix.lower() != ".csv":
+            raise SweepError(f"--out {a.out}: the table is a .csv file")
+        if a.resume and not a.out:
+            raise SweepError("--resume needs --out FILE.csv (the table to resume)")
+        if a.workers is not None and a.workers < 1:
+            raise SweepError(f"--workers must be >= 1, got {a.workers}")
+        sw = build_sweep(a.scenario, a.grid or [], a.sample or [], a.samples, a.sampler, a.seed, a.members,
+                         a.eps, over)
+        runs = expand(sw)
+        columns = table_columns(sw, runs)
+        table = Table(a.out, columns, runs, a.resume) if a.out else None
+    except ScenarioError as exc:
+        print(f"pse sweep: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    from .analysis.runner import Runner
+
+    kept = len(table.rows) if table else 0
+    show = sys.stderr.isatty() if a.progress is None else a.progress
+    bar = None
+    counts = {}
+    interrupted = False
+    runner = Runner(a.workers, a.scheduler, inline=a.inline)
+    try:
+        runner.start()
+    except (OSError, TimeoutError, KeyboardInterrupt) as exc:
+        runner.close()
+        if table is not None:
+            table.finish()
+        if isinstance(exc, KeyboardInterrupt):
+            return 130
+        print(f"pse sweep: error: cannot start or reach the Dask cluster ({runner.address or 'LocalCluster'}): {exc}",
+              file=sys.stderr)
+        return EXIT_USAGE
+    t0 = time.perf_counter()    # the sweep, not the cluster's start and close
+    try:
+        with runner:
+            link = runner.dashboard_link
+            if link:
+                print(f"pse sweep: dashboard {link}", file=sys.stderr)
+            print(f"pse sweep: {len(runs)} runs ({kept} in {a.out} already) on {runner.describe()}", file=sys.stderr)
+            bar = _sweep_progress(len(runs), kept, show)
+
+            def on_row(row):
+                counts[row["status"]] = counts.get(row["status"], 0) + 1
+
+            def on_progress(done, running, failed, total):
+                if bar is not None:
+                    bar.n = kept + counts.get(INVALID, 0) + done
+                    bad = sum(counts.get(s, 0) for s in ("failed", ERROR, INVALID))
+                    bar.set_postfix_str(f"running {running}, failed {bad}", refresh=True)
+
+            rows = run_sweep(runs, runner, table, a.npz, on_row, on_progress)
+            wall = time.perf_counter() - t0
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        if bar is not None:
+            bar.close()
+        if table is not None:
+            table.finish()
+    if interrupted:
+        wall = time.perf_counter() - t0
+    done = len(table.rows) if table is not None else sum(counts.values())
+    summary = ", ".join(f"{n} {s}" for s, n in sorted(counts.items()))
+    if interrupted:
+        print(f"pse sweep: interrupted after {wall:.1f} s: {done} of {len(runs)} runs in "
+              f"{a.out or '(no table)'}; rerun with --resume to run the rest", file=sys.stderr)
+        return 130
+    print(f"pse sweep: {len(runs)} runs in {wall:.1f} s ({summary or 'nothing new'}; {kept} kept)"
+          + (f"; wrote {a.out}" if a.out else ""))
+    if a.plot:
+        from .analysis.sweep import plot_sweep
+
+        all_rows = [table.rows[r.key] for r in runs] if table is not None else [rows[r.key] for r in runs]
+        for f in plot_sweep(all_rows, sw.columns, a.plot):
+            print(f"wrote {f}")
+    return EXIT_FAILED if counts.get(ERROR) else EXIT_OK
+
+
+SWEEP_DESCRIPTION = """\
+Runs a scenario over a grid (--grid KEY=v1,v2,... or KEY=lo:hi:n, crossed) or a
+Latin-hypercube / Sobol sample (--sample KEY=lo:hi --samples N) of any scenario keys
+(KEY1+KEY2 sets two keys to one value), optionally with nudged members, on the Dask
+runner: one row per run in --out (written as runs finish, keyed by a hash of the run's
+full scenario; --resume runs only what is missing), optional NPZ files and summary
+figures.  See docs/scale-out.md."""
+
+
+def _add_sweep(sub) -> None:
+    """``pse sweep`` (pse_taichi.analysis.sweep; NumPy and Dask are imported when it runs)."""
+    s = sub.add_parser("sweep", help="parameter sweep (grid, LHS/Sobol samples, nudged members) on Dask",
+                       description=SWEEP_DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter)
+    s.add_argument("scenario", help="preset name or scenario TOML file")
+    s.add_argument("--grid", action="append", metavar="KEY=v1,v2,...|KEY=lo:hi:n", help="grid values; repeatable (crossed)")
+    s.add_argument("--sample", action="append", metavar="KEY=lo:hi", help="sampled range; repeatable (one design)")
+    s.add_argument("--samples", type=int, default=0, help="number of sample points")
+    s.add_argument("--sampler", default="lhs", help="lhs (Latin hypercube, default) or sobol")
+    s.add_argument("--seed", type=int, default=0, help="seed of the samples and the nudges (default 0)")
+    s.add_argument("--members", type=int, default=1, help="nudged runs per point, the first un-nudged (default 1)")
+    s.add_argument("--eps", type=float, default=1e-6, help="nudge of the first climber's node, m (default 1e-6)")
+    s.add_argument("--t-end", type=float, help="end time, s (solver.t_end)")
+    s.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help="override a scenario key; repeatable")
+    s.add_argument("--out", metavar="FILE.csv", help="the results table, one row per run")
+    s.add_argument("--resume", action="store_true", help="keep the rows in --out and run only the missing ones")
+    s.add_argument("--npz", metavar="DIR", help="write each run's NPZ file to DIR/KEY.npz (a folder the workers reach)")
+    s.add_argument("--plot", metavar="DIR", help="summary figures: metrics against each swept key, contact map")
+    s.add_argument("--scheduler", metavar="tcp://HOST:PORT|FILE.json",
+                   help="existing Dask scheduler, or its scheduler file (default: $PSE_SCHEDULER, "
+                        "Dask's scheduler-address, else a LocalCluster)")
+    s.add_argument("--workers", type=int, help="LocalCluster worker processes (default: the cores)")
+    s.add_argument("--inline", action="store_true", help="run in this process, without Dask (debugging)")
+    s.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                   help="progress bar (default: when stderr is a terminal)")
+    s.set_defaults(func=_sweep)
+
+
 def _add_fmu(sub) -> None:
     """``pse fmu ...`` from the FMU package (``pse-taichi[fmu]``), or a pointer to it."""
     from importlib.util import find_spec
@@ -448,17 +585,10 @@ def build_parser() -> argparse.ArgumentParser:
     c = sub.add_parser("cases", help="list the preset scenarios")
     c.set_defaults(func=cmd_cases)
     _add_study(sub)
-    _register_sweep(sub)
+    _add_sweep(sub)
     _add_design(sub)
     _add_fmu(sub)
     return p
-
-
-def _register_sweep(sub) -> None:
-    """``pse sweep`` (pse_taichi.analysis.sweep; Dask is imported only when it runs)."""
-    from .analysis.sweep import register
-
-    register(sub)
 
 
 def _raise_terminated(signum, _frame):

@@ -31,14 +31,12 @@ before anything runs.
 """
 from __future__ import annotations
 
-import argparse
 import csv
 import hashlib
 import io
 import itertools
 import math
 import os
-import sys
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -541,124 +539,3 @@ def _safe(name: str) -> str:
 
 
 # ----- command line -------------------------------------------------------------------
-def _progress_bar(total: int, kept: int, enabled: bool):
-    """Runs done of ``total`` (``kept`` of them before this sweep: not in its rate), elapsed
-    and remaining time, and the postfix the sweep sets (running, failed)."""
-    if not enabled:
-        return None
-    from tqdm import tqdm
-
-    return tqdm(total=total, initial=kept, unit="run", dynamic_ncols=True, file=sys.stderr,
-                bar_format="{l_bar}{bar}| {n}/{total} runs [{elapsed}<{remaining}{postfix}]")
-
-
-def cmd_sweep(a) -> int:
-    from pse_taichi.cli import EXIT_FAILED, EXIT_OK, EXIT_USAGE
-
-    try:
-        over = list(a.set or [])
-        if a.t_end is not None:
-            over.append(f"solver.t_end={a.t_end!r}")
-        if a.out and Path(a.out).suffix.lower() != ".csv":
-            raise SweepError(f"--out {a.out}: the table is a .csv file")
-        if a.resume and not a.out:
-            raise SweepError("--resume needs --out FILE.csv (the table to resume)")
-        if a.workers is not None and a.workers < 1:
-            raise SweepError(f"--workers must be >= 1, got {a.workers}")
-        sw = build_sweep(a.scenario, a.grid or [], a.sample or [], a.samples, a.sampler, a.seed, a.members,
-                         a.eps, over)
-        runs = expand(sw)
-        columns = table_columns(sw, runs)
-        table = Table(a.out, columns, runs, a.resume) if a.out else None
-    except ScenarioError as exc:
-        print(f"pse sweep: error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
-    from pse_taichi.analysis.runner import Runner
-
-    kept = len(table.rows) if table else 0
-    show = sys.stderr.isatty() if a.progress is None else a.progress
-    bar = None
-    counts = {}
-    interrupted = False
-    runner = Runner(a.workers, a.scheduler, inline=a.inline)
-    try:
-        runner.start()
-    except (OSError, TimeoutError, KeyboardInterrupt) as exc:
-        runner.close()
-        if table is not None:
-            table.finish()
-        if isinstance(exc, KeyboardInterrupt):
-            return 130
-        print(f"pse sweep: error: cannot start or reach the Dask cluster ({runner.address or 'LocalCluster'}): {exc}",
-              file=sys.stderr)
-        return EXIT_USAGE
-    t0 = time.perf_counter()    # the sweep, not the cluster's start and close
-    try:
-        with runner:
-            link = runner.dashboard_link
-            if link:
-                print(f"pse sweep: dashboard {link}", file=sys.stderr)
-            print(f"pse sweep: {len(runs)} runs ({kept} in {a.out} already) on {runner.describe()}", file=sys.stderr)
-            bar = _progress_bar(len(runs), kept, show)
-
-            def on_row(row):
-                counts[row["status"]] = counts.get(row["status"], 0) + 1
-
-            def on_progress(done, running, failed, total):
-                if bar is not None:
-                    bar.n = kept + counts.get(INVALID, 0) + done
-                    bad = sum(counts.get(s, 0) for s in ("failed", ERROR, INVALID))
-                    bar.set_postfix_str(f"running {running}, failed {bad}", refresh=True)
-
-            rows = run_sweep(runs, runner, table, a.npz, on_row, on_progress)
-            wall = time.perf_counter() - t0
-    except KeyboardInterrupt:
-        interrupted = True
-    finally:
-        if bar is not None:
-            bar.close()
-        if table is not None:
-            table.finish()
-    if interrupted:
-        wall = time.perf_counter() - t0
-    done = len(table.rows) if table is not None else sum(counts.values())
-    summary = ", ".join(f"{n} {s}" for s, n in sorted(counts.items()))
-    if interrupted:
-        print(f"pse sweep: interrupted after {wall:.1f} s: {done} of {len(runs)} runs in "
-              f"{a.out or '(no table)'}; rerun with --resume to run the rest", file=sys.stderr)
-        return 130
-    print(f"pse sweep: {len(runs)} runs in {wall:.1f} s ({summary or 'nothing new'}; {kept} kept)"
-          + (f"; wrote {a.out}" if a.out else ""))
-    if a.plot:
-        all_rows = [table.rows[r.key] for r in runs] if table is not None else [rows[r.key] for r in runs]
-        for f in plot_sweep(all_rows, sw.columns, a.plot):
-            print(f"wrote {f}")
-    return EXIT_FAILED if counts.get(ERROR) else EXIT_OK
-
-
-def register(sub) -> None:
-    """Add ``pse sweep`` to the command line's sub-parsers."""
-    s = sub.add_parser("sweep", help="parameter sweep (grid, LHS/Sobol samples, nudged members) on Dask",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    s.add_argument("scenario", help="preset name or scenario TOML file")
-    s.add_argument("--grid", action="append", metavar="KEY=v1,v2,...|KEY=lo:hi:n", help="grid values; repeatable (crossed)")
-    s.add_argument("--sample", action="append", metavar="KEY=lo:hi", help="sampled range; repeatable (one design)")
-    s.add_argument("--samples", type=int, default=0, help="number of sample points")
-    s.add_argument("--sampler", default="lhs", help="lhs (Latin hypercube, default) or sobol")
-    s.add_argument("--seed", type=int, default=0, help="seed of the samples and the nudges (default 0)")
-    s.add_argument("--members", type=int, default=1, help="nudged runs per point, the first un-nudged (default 1)")
-    s.add_argument("--eps", type=float, default=1e-6, help="nudge of the first climber's node, m (default 1e-6)")
-    s.add_argument("--t-end", type=float, help="end time, s (solver.t_end)")
-    s.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help="override a scenario key; repeatable")
-    s.add_argument("--out", metavar="FILE.csv", help="the results table, one row per run")
-    s.add_argument("--resume", action="store_true", help="keep the rows in --out and run only the missing ones")
-    s.add_argument("--npz", metavar="DIR", help="write each run's NPZ file to DIR/KEY.npz (a folder the workers reach)")
-    s.add_argument("--plot", metavar="DIR", help="summary figures: metrics against each swept key, contact map")
-    s.add_argument("--scheduler", metavar="tcp://HOST:PORT|FILE.json",
-                   help="existing Dask scheduler, or its scheduler file (default: $PSE_SCHEDULER, "
-                        "Dask's scheduler-address, else a LocalCluster)")
-    s.add_argument("--workers", type=int, help="LocalCluster worker processes (default: the cores)")
-    s.add_argument("--inline", action="store_true", help="run in this process, without Dask (debugging)")
-    s.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
-                   help="progress bar (default: when stderr is a terminal)")
-    s.set_defaults(func=cmd_sweep)
