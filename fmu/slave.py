@@ -47,7 +47,6 @@ SCENARIO_FILE = "scenario.toml"
 MODEL_NAME_FILE = "model_name.txt"
 BUNDLE_DIR = "python"
 BUNDLE_HASH_FILE = "bundle_hash.txt"
-_PI_2 = 0.5 * math.pi
 
 
 def _import_model(resources: str | None, persistent: bool = True):
@@ -83,6 +82,8 @@ def _import_model(resources: str | None, persistent: bool = True):
             if where not in sys.path:
                 sys.path.insert(0, where)
     import pse_taichi
+    import pse_taichi.outputs  # noqa: F401 - the output table and the scenario schema, as pse.outputs/.scenario
+    import pse_taichi.scenario  # noqa: F401
     from pse_taichi.core import kernels
 
     return pse_taichi, kernels
@@ -227,38 +228,61 @@ class PSE(Fmi2Slave):
         self._build_model()
         self._register()
 
+    # the scenario keys the FMU exposes as parameters, with the FMI type and, where the FMU
+    # says more than the scenario table, its own description; units, ranges and the other
+    # descriptions come from the scenario schema (pse_taichi.scenario.SCHEMA)
+    _SCENARIO_PARAMETERS = (
+        ("orbit.radius", Real, None), ("orbit.eccentricity", Real, None),
+        ("tether.length", Real, None), ("tether.density", Real, None),
+        ("tether.youngs_modulus", Real, "Young's modulus E; EA = E * area"), ("tether.area", Real, None),
+        ("tether.damping", Real, None), ("tether.elements", Integer, None),
+        ("tether.spacing_top", Real, None), ("tether.spacing_bottom", Real, None),
+        ("satellites.main_mass", Real, None), ("satellites.sub_mass", Real, None),
+        ("mesh.remesh", Boolean, "divide/merge elements next to the climbers (moving mesh); without it a climber "
+                                 "stays between its neighbouring mesh nodes"),
+        ("solver.integrator", String, None),
+        ("solver.dt", Real, "internal time step; the communication step is divided into steps of at most dt"),
+        ("solver.tolerance", Real, None), ("solver.max_iterations", Integer, None),
+        ("solver.max_retries", Integer, "step halvings after a Newton failure before the step is discarded"),
+        ("contact.distance", Real, "contact when adjacent tethers come closer than this"),
+        ("contact.stop", Boolean, "stop at the first tether contact (doStep returns fmi2Discard there)"),
+    )
+
+    def _schema_param(self, name: str, key: str, spec, kind, desc=None, **kw) -> _Param:
+        """A parameter whose unit, range and description are those of the scenario key ``spec``."""
+        rng = spec.range
+        text = desc or spec.doc
+        if rng is not None:
+            text += f" ({rng.text()})"
+        return _Param(name, key, kind, spec.unit, rng.lo if rng else None, rng.hi if rng else None,
+                      tunable=key == "solver.dt", desc=text,
+                      positive=bool(rng and rng.lo == 0 and rng.lo_open), **kw)
+
     def _parameter_table(self) -> list[_Param]:
         d = self._base.data
+        schema, climber_schema = self._pse.scenario.SCHEMA, self._pse.scenario.CLIMBER
         P = []
-        P.append(_Param("orbit.radius", "orbit.radius", Real, "m", 0.0, None, desc="orbital radius of the centre of mass (> 0)", positive=True))
-        P.append(_Param("orbit.eccentricity", "orbit.eccentricity", Real, None, 0.0, 1.0, desc="orbit eccentricity (0 <= e < 1); the run starts at perigee"))
-        P.append(_Param("tether.length", "tether.length", Real, "m", 0.0, None, desc="unstretched tether length L (> 0)", positive=True))
-        P.append(_Param("tether.density", "tether.density", Real, "kg/m3", 0.0, None, desc="tether material density (> 0)", positive=True))
-        P.append(_Param("tether.youngs_modulus", "tether.youngs_modulus", Real, "Pa", 0.0, None, desc="Young's modulus E (> 0); EA = E * area", positive=True))
-        P.append(_Param("tether.area", "tether.area", Real, "m2", 0.0, None, desc="tether cross-section area A (> 0)", positive=True))
-        P.append(_Param("tether.damping", "tether.damping", Real, "s", 0.0, None, desc="Kelvin-Voigt time constant (N = EA (eps + eta deps/dt))"))
-        if isinstance(d["tether"]["elements"], int):
-            P.append(_Param("tether.elements", "tether.elements", Integer, None, 1, None, desc="elements per tether"))
-        P.append(_Param("tether.spacing_top", "tether.spacing_top", Real, "m", 0.0, None, desc="D1: distance between adjacent main satellites (> 0)", positive=True))
-        P.append(_Param("tether.spacing_bottom", "tether.spacing_bottom", Real, "m", 0.0, None, desc="D2: distance between adjacent sub-satellites (> 0)", positive=True))
-        P.append(_Param("satellites.main_mass", "satellites.main_mass", Real, "kg", 0.0, None, desc="main satellite mass per tether (> 0)", positive=True))
-        P.append(_Param("satellites.sub_mass", "satellites.sub_mass", Real, "kg", 0.0, None, desc="sub-satellite mass per tether (> 0)", positive=True))
+        for key, kind, desc in self._SCENARIO_PARAMETERS:
+            if key == "tether.elements" and not isinstance(d["tether"]["elements"], int):
+                continue      # one count per tether: not a single parameter
+            sec, k = key.split(".")
+            P.append(self._schema_param(key, key, schema[sec][k], kind, desc))
+            if key == "satellites.sub_mass":     # the climbers' parameters follow the satellites'
+                P += self._climber_parameters(climber_schema)
+        return P
+
+    def _climber_parameters(self, climber_schema) -> list[_Param]:
+        P = []
         for c in self._climbers:
             j, k = self._ck[c.index]
             pre = f"tether[{j}].climber[{k}]"
-            P.append(_Param(f"{pre}.mass", f"climber.{c.index + 1}.mass", Real, "kg", 0.0, None, desc=f"mass of climber {k} of tether {j} (> 0)", positive=True, climber=c.index))
-            P.append(_Param(f"{pre}.start", f"climber.{c.index + 1}.start", Real, "m", 0.0, None, desc=f"initial position (material coordinate p from the main satellite) of climber {k} of tether {j}, 0 < p < L", positive=True, climber=c.index))
+            P.append(self._schema_param(f"{pre}.mass", f"climber.{c.index + 1}.mass", climber_schema["mass"], Real,
+                                        f"mass of climber {k} of tether {j}", climber=c.index))
+            P.append(_Param(f"{pre}.start", f"climber.{c.index + 1}.start", Real, climber_schema["start"].unit, 0.0, None,
+                            desc=f"initial position (material coordinate p from the main satellite) of climber {k} of "
+                                 f"tether {j}, 0 < p < L", positive=True, climber=c.index))
             P.append(_Param(f"{pre}.position_min", None, Real, "m", 0.0, None, desc=f"upper end of the track of climber {k} of tether {j} (smallest p; clipped to the mesh)", climber=c.index))
             P.append(_Param(f"{pre}.position_max", None, Real, "m", 0.0, None, desc=f"lower end of the track of climber {k} of tether {j} (largest p; clipped to the mesh)", climber=c.index))
-        P.append(_Param("mesh.remesh", "mesh.remesh", Boolean, desc="divide/merge elements next to the climbers (moving mesh); "
-                        "without it a climber stays between its neighbouring mesh nodes"))
-        P.append(_Param("solver.integrator", "solver.integrator", String, desc=self._pse.scenario.INTEGRATOR_DESCRIPTION))
-        P.append(_Param("solver.dt", "solver.dt", Real, "s", 0.0, None, tunable=True, desc="internal time step (> 0); the communication step is divided into steps of at most dt", positive=True))
-        P.append(_Param("solver.tolerance", "solver.tolerance", Real, None, 0.0, None, desc="Newton tolerance: largest update of X and p relative to the tether length (> 0)", positive=True))
-        P.append(_Param("solver.max_iterations", "solver.max_iterations", Integer, None, 1, None, desc="Newton iterations per step"))
-        P.append(_Param("solver.max_retries", "solver.max_retries", Integer, None, 0, None, desc="step halvings after a Newton failure before the step is discarded"))
-        P.append(_Param("contact.distance", "contact.distance", Real, "m", 0.0, None, desc="contact when adjacent tethers come closer than this"))
-        P.append(_Param("contact.stop", "contact.stop", Boolean, desc="stop at the first tether contact (doStep returns fmi2Discard there)"))
         return P
 
     def _default(self, p: _Param):
@@ -354,11 +378,11 @@ class PSE(Fmi2Slave):
         for name in self.sim.output_names():
             if name == "contact":
                 R(Boolean(name, causality=Fmi2Causality.output, variability=Fmi2Variability.discrete,
-                          initial=Fmi2Initial.exact, description="true once adjacent tethers have touched",
+                          initial=Fmi2Initial.exact, description=self._pse.outputs.description(name),
                           getter=lambda: bool(self._out["contact"])), nested=False)
             else:
                 R(Real(name, causality=Fmi2Causality.output, variability=Fmi2Variability.continuous,
-                       initial=Fmi2Initial.exact, description=output_description(name),
+                       initial=Fmi2Initial.exact, description=self._pse.outputs.description(name),
                        getter=lambda n=name: self._out[n]), nested=False)
 
     def _set_param(self, name: str, value) -> bool:
@@ -446,7 +470,7 @@ class PSE(Fmi2Slave):
             if p.kind is not Real:
                 a = {}
                 if p.kind is Integer and p.vmin is not None:
-                    a["min"] = str(p.vmin)
+                    a["min"] = str(int(p.vmin))
                 meta[p.name] = a
                 continue
             a = {"start": _xml_float(self._params[p.name])}   # 17 digits (PythonFMU writes 16)
@@ -462,21 +486,14 @@ class PSE(Fmi2Slave):
         for c in self._climbers:
             meta["tether[{}].climber[{}].speed".format(*self._ck[c.index])] = {
                 "unit": "m/s", "start": _xml_float(self._speed[c.index]), "min": repr(-lim), "max": repr(lim)}
+        outputs = self._pse.outputs
         for name in self.sim.output_names():
+            q = outputs.parse(name).quantity        # unit, display unit and range from pse_taichi.outputs
+            meta[name] = {k: v for k, v in (("unit", q.unit), ("displayUnit", q.display_unit),
+                                            ("min", None if q.vmin is None else repr(float(q.vmin))),
+                                            ("max", None if q.vmax is None else repr(float(q.vmax)))) if v is not None}
             if name != "contact":
-                start = {"start": _xml_float(self._out[name])}
-            if ".alpha[" in name or ".beta[" in name:
-                meta[name] = {"unit": "rad", "displayUnit": "deg", "min": repr(-_PI_2), "max": repr(_PI_2)}
-            elif name.endswith(".position"):
-                meta[name] = {"unit": "m", "min": "0.0"}
-            elif "tension" in name:
-                meta[name] = {"unit": "N", "min": "0.0"}
-            elif name.startswith("separation"):
-                meta[name] = {"unit": "m", "min": "0.0"}
-            else:
-                meta[name] = {}
-            if name != "contact":
-                meta[name].update(start)
+                meta[name]["start"] = _xml_float(self._out[name])
         return meta
 
     def initial_unknowns(self) -> dict[str, list[str]]:
@@ -735,21 +752,3 @@ def _xml_float(x) -> str:
     if math.isinf(x):
         return "INF" if x > 0 else "-INF"
     return repr(x)
-
-
-def output_description(name: str) -> str:
-    if ".alpha[" in name:
-        return "in-plane libration angle of line i of tether j (paper eq. 7), rad"
-    if ".beta[" in name:
-        return "out-of-plane libration angle of line i of tether j (paper eq. 7), rad"
-    if name.endswith(".position"):
-        return "climber position: material coordinate p (unstretched arc length from the main satellite), m"
-    if name.endswith("tension_top"):
-        return "tension in the element at the main satellite, N"
-    if name.endswith("tension_bottom"):
-        return "tension in the element at the sub-satellite, N"
-    if name.startswith("separation["):
-        return "minimum distance between tether j and tether j+1 (segment to segment), m"
-    if name == "separation_min":
-        return "minimum separation over the internal steps of the last communication step, m"
-    return name

@@ -43,27 +43,47 @@ class ScenarioError(ValueError):
 
 
 @dataclass(frozen=True)
+class Range:
+    """The values a number may take: [lo, hi], either end open or absent.  Called with a
+    value it returns the error text, or None; the FMU's min/max come from it too."""
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False
+    hi_open: bool = False
+
+    def __call__(self, v, _s=None) -> str | None:
+        below = self.lo is not None and (v < self.lo or (self.lo_open and v == self.lo))
+        above = self.hi is not None and (v > self.hi or (self.hi_open and v == self.hi))
+        return self.text() if below or above else None
+
+    def text(self) -> str:
+        lo = None if self.lo is None else f"{self.lo:g}"
+        hi = None if self.hi is None else f"{self.hi:g}"
+        if lo is not None and hi is not None:
+            return f"must be in {'(' if self.lo_open else '['}{lo}, {hi}{')' if self.hi_open else ']'}"
+        if lo is not None:
+            return f"must be {'>' if self.lo_open else '>='} {lo}"
+        return f"must be {'<' if self.hi_open else '<='} {hi}"
+
+
+@dataclass(frozen=True)
 class Key:
+    """One scenario key: its type, default, meaning, SI unit and the values it may take."""
     kind: type | tuple
     default: Any
     doc: str
-    check: Any = None  # callable(value, scenario) -> error text or None
+    check: Any = None        # a Range, or callable(value, scenario) -> error text or None
+    unit: str | None = None  # SI unit as the FMU's unit definitions name it (m, kg/m3, m2, Pa, ...)
+
+    @property
+    def range(self) -> Range | None:
+        return self.check if isinstance(self.check, Range) else None
 
 
-def _pos(v, _s=None):
-    return None if v > 0 else "must be > 0"
-
-
-def _nonneg(v, _s=None):
-    return None if v >= 0 else "must be >= 0"
-
-
-def _ecc(v, _s=None):
-    return None if 0 <= v < 1 else "must be in [0, 1)"
-
-
-def _int_pos(v, _s=None):
-    return None if v >= 1 else "must be >= 1"
+_pos = Range(0.0, lo_open=True)
+_nonneg = Range(0.0)
+_ecc = Range(0.0, 1.0, hi_open=True)
+_int_pos = Range(1)
 
 
 def _elements(v, _s=None):
@@ -102,56 +122,56 @@ def _integrator(v, _s=None):
 FLOAT = (int, float)
 SCHEMA: dict[str, dict[str, Key]] = {
     "orbit": {
-        "radius": Key(FLOAT, 43164e3, "orbital radius of the centre of mass, m", _pos),
+        "radius": Key(FLOAT, 43164e3, "orbital radius of the centre of mass", _pos, "m"),
         "eccentricity": Key(FLOAT, 0.0, "eccentricity; the run starts at perigee", _ecc),
     },
     "tether": {
         "count": Key(int, 2, "number of parallel tethers m", _int_pos),
-        "length": Key(FLOAT, 1000e3, "unstretched length L, m", _pos),
-        "density": Key(FLOAT, 1440.0, "material density, kg/m^3", _pos),
-        "youngs_modulus": Key(FLOAT, 72e9, "Young's modulus E, Pa", _pos),
-        "area": Key(FLOAT, 2e-6, "cross-section area A, m^2", _pos),
-        "damping": Key(FLOAT, 0.0, "Kelvin-Voigt time constant eta (N = EA(eps + eta deps/dt)), s", _nonneg),
+        "length": Key(FLOAT, 1000e3, "unstretched length L", _pos, "m"),
+        "density": Key(FLOAT, 1440.0, "material density", _pos, "kg/m3"),
+        "youngs_modulus": Key(FLOAT, 72e9, "Young's modulus E", _pos, "Pa"),
+        "area": Key(FLOAT, 2e-6, "cross-section area A", _pos, "m2"),
+        "damping": Key(FLOAT, 0.0, "Kelvin-Voigt time constant eta (N = EA(eps + eta deps/dt))", _nonneg, "s"),
         "elements": Key((int, list), 2, "elements per tether (one value or one per tether)", _elements),
-        "spacing_top": Key(FLOAT, 10e3, "D1: distance between adjacent main satellites, m", _pos),
-        "spacing_bottom": Key(FLOAT, 10e3, "D2: distance between adjacent sub-satellites, m", _pos),
+        "spacing_top": Key(FLOAT, 10e3, "D1: distance between adjacent main satellites", _pos, "m"),
+        "spacing_bottom": Key(FLOAT, 10e3, "D2: distance between adjacent sub-satellites", _pos, "m"),
     },
     "satellites": {
-        "main_mass": Key(FLOAT, 1e7, "main satellite mass per tether, kg", _pos),
-        "sub_mass": Key(FLOAT, 1e4, "sub-satellite mass per tether, kg", _pos),
+        "main_mass": Key(FLOAT, 1e7, "main satellite mass per tether", _pos, "kg"),
+        "sub_mass": Key(FLOAT, 1e4, "sub-satellite mass per tether", _pos, "kg"),
     },
     "solver": {
         "integrator": Key(str, "generalized_alpha", INTEGRATOR_DESCRIPTION, _integrator),
-        "dt": Key(FLOAT, 0.5, "internal time step h, s (the presets: generalized-alpha at 0.5 s is within 1e-5 rad of libration over a case C transfer)", _pos),
+        "dt": Key(FLOAT, 0.5, "internal time step h (the presets: generalized-alpha at 0.5 s is within 1e-5 rad of libration over a case C transfer)", _pos, "s"),
         "tolerance": Key(FLOAT, 1e-11, "Newton tolerance: max update of X and p, relative to the tether length", _pos),
         "max_iterations": Key(int, 100, "Newton iterations per step", _int_pos),
         "max_retries": Key(int, 6, "step halvings after a Newton failure before the run stops", _nonneg),
-        "t_end": Key(FLOAT, 16000.0, "end time, s", _pos),
-        "output_interval": Key(FLOAT, 10.0, "time between output rows, s", _pos),
+        "t_end": Key(FLOAT, 16000.0, "end time", _pos, "s"),
+        "output_interval": Key(FLOAT, 10.0, "time between output rows", _pos, "s"),
     },
     "mesh": {
         "remesh": Key(bool, False, "divide/merge the variable-length elements (moving mesh)"),
-        "standard_length": Key((int, float, list), None, "L_s, m (one value or one per tether); default L/elements", _lengths),
+        "standard_length": Key((int, float, list), None, "L_s (one value or one per tether); default L/elements", _lengths, "m"),
         "max_ratio": Key(FLOAT, 1.65, "L_max / L_s", _pos),
         "min_ratio": Key(FLOAT, 0.49, "L_min / L_s", _pos),
-        "delta": Key(FLOAT, 1e-2, "acceptance criterion delta_e, m", _pos),
+        "delta": Key(FLOAT, 1e-2, "acceptance criterion delta_e", _pos, "m"),
     },
     "contact": {
-        "distance": Key(FLOAT, None, "contact when the tethers come closer, m; default the sum of the radii", _nonneg),
+        "distance": Key(FLOAT, None, "contact when the tethers come closer; default the sum of the radii", _nonneg, "m"),
         "stop": Key(bool, True, "stop the run at the first contact"),
     },
 }
 CLIMBER: dict[str, Key] = {
     "tether": Key(int, 1, "tether number, 1-based", _int_pos),
-    "mass": Key(FLOAT, 1500.0, "climber mass, kg", _pos),
-    "start": Key(FLOAT, None, "initial material coordinate p (from the main satellite), m"),
-    "stop": Key(FLOAT, None, "final material coordinate p, m"),
-    "speed": Key(FLOAT, 0.0, "speed along the tether, m/s, positive upward (toward the main satellite)"),
-    "delay": Key(FLOAT, 0.0, "start delay, s", _nonneg),
-    "accel": Key(FLOAT, None, "acceleration limit, m/s^2: with it the climber leaves at `delay`, speeds up to the "
+    "mass": Key(FLOAT, 1500.0, "climber mass", _pos, "kg"),
+    "start": Key(FLOAT, None, "initial material coordinate p (from the main satellite)", None, "m"),
+    "stop": Key(FLOAT, None, "final material coordinate p", None, "m"),
+    "speed": Key(FLOAT, 0.0, "speed along the tether, positive upward (toward the main satellite)", None, "m/s"),
+    "delay": Key(FLOAT, 0.0, "start delay", _nonneg, "s"),
+    "accel": Key(FLOAT, None, "acceleration limit: with it the climber leaves at `delay`, speeds up to the "
                  "cruise `speed` and slows down to rest at `stop` (a trapezoid); without it and `profile` it starts and "
-                 "stops instantly (the paper's case)", _pos),
-    "decel": Key(FLOAT, None, "deceleration before the stop, m/s^2 (with `accel`; default `accel`)", _pos),
+                 "stops instantly (the paper's case)", _pos, "m/s2"),
+    "decel": Key(FLOAT, None, "deceleration before the stop (with `accel`; default `accel`)", _pos, "m/s2"),
     "profile": Key(list, None, "speed-time table [[t, v], ...] (s, m/s positive upward), linear between the points, "
                    "held after the last, at rest before the first; the climber stops where it first reaches `stop`. "
                    "Two points at one time are a jump of the speed. Replaces `speed`, `delay` and `accel`", _profile),
@@ -543,12 +563,11 @@ def _preset_text(name: str) -> str:
 
 def schema_markdown() -> str:
     """The scenario keys as a Markdown table (README)."""
-    rows = ["| key | default | meaning |", "|---|---|---|"]
-    for k, key in TOP.items():
-        rows.append(f"| `{k}` | `{key.default!r}` | {key.doc} |")
-    for sec, keys in SCHEMA.items():
-        for k, key in keys.items():
-            rows.append(f"| `{sec}.{k}` | `{key.default!r}` | {key.doc} |")
-    for k, key in CLIMBER.items():
-        rows.append(f"| `[[climber]] {k}` | `{key.default!r}` | {key.doc} |")
+    def row(name, key):
+        rng = key.range.text().removeprefix("must be ") if key.range else ""
+        return f"| `{name}` | {key.unit or ''} | `{key.default!r}` | {rng} | {key.doc} |"
+    rows = ["| key | unit | default | range | meaning |", "|---|---|---|---|---|"]
+    rows += [row(k, key) for k, key in TOP.items()]
+    rows += [row(f"{sec}.{k}", key) for sec, keys in SCHEMA.items() for k, key in keys.items()]
+    rows += [row(f"[[climber]] {k}", key) for k, key in CLIMBER.items()]
     return "\n".join(rows)
