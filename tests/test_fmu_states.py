@@ -60,7 +60,7 @@ def test_bad_fmu_states_are_errors_and_keep_the_state(pse_fmu, instances):
     # a well-formed state whose model part is broken: accepted by deserialization, refused
     # by fmi2SetFMUstate half way through, undone
     state = pickle.load(io.BytesIO(blob))
-    del state["sim"]["q"]
+    del state["sim"]["step"]          # the integrator state (pse_taichi.core.stepper.StepState)
     bad_state = a.fmu.deSerializeFMUstate(pickle.dumps(state, protocol=4))
     a.rec.clear()
     assert status_of(a.fmu.setFMUstate, bad_state) == ERROR

@@ -500,7 +500,7 @@ def plot_sweep(rows: list[dict], columns: list[str], out_dir) -> list[Path]:
     files = []
     numeric = [c for c in columns if rows and all(math.isfinite(_num(r.get(c))) for r in rows)]
     for c in numeric:
-        fig, axes = _new_figure(len(METRICS_PLOTTED), 1, width=7.0, height_per_row=2.2)
+        fig, axes = _new_figure(len(METRICS_PLOTTED), 1, width=7.0, axes_h=2.2)
         x = np.array([_num(r[c]) for r in rows])
         for ax, (m, label) in zip(axes[:, 0], METRICS_PLOTTED):
             y = np.array([_num(r.get(m)) for r in rows])
@@ -518,7 +518,7 @@ def plot_sweep(rows: list[dict], columns: list[str], out_dir) -> list[Path]:
         xy = np.array(list(pts))
         share = np.array([np.mean(np.isfinite(v)) for v in pts.values()])
         mean = np.array([np.nanmean(v) if np.any(np.isfinite(v)) else np.nan for v in pts.values()])
-        fig, axes = _new_figure(1, 2, width=11.0, height_per_row=4.0, sharex=False)
+        fig, axes = _new_figure(1, 2, width=11.0, axes_h=4.0, sharex=False)
         for ax, val, label, cmap, lim in ((axes[0, 0], share, "share of runs that touch", "viridis", (0.0, 1.0)),
                                           (axes[0, 1], mean, "mean first contact, s", "plasma", (None, None))):
             ok = np.isfinite(val)
