@@ -208,7 +208,6 @@ class Simulation:
         n = self.mesh.climber_node[index]
         self.q[n, :3] += dx
         self.q_prev[n, :3] += dx
-        self._row_key = None             # q changed in place
         self._sep_now, self._last_gap = self._contact_geometry()
 
     # ----- set-up ------------------------------------------------------------
@@ -251,7 +250,6 @@ class Simulation:
         self.newton = NewtonSystem(self.mesh, self.support)
         self.contact = ContactEvaluator(self.mesh.tether_offsets)
         self.row_ev = RowEvaluator(self.mesh.elem_nodes, self.mesh.elem_prop, self.mesh.node_mass, self.mu)
-        self._row_key = None             # the (q, v) whose row observables are in _row_out
         self.stepper.bind(self.mesh, self.support, self.ev, self.newton)
         self._plan = None                # index arrays and names of outputs() for this mesh
         self._set_breaks()
@@ -465,12 +463,10 @@ class Simulation:
 
     # ----- observables -------------------------------------------------------
     def _row_values(self) -> np.ndarray:
-        """The row kernel's observables of the current state (:mod:`pse_taichi.core.row_kernel`),
-        evaluated once per state: outputs() and diagnostics() of one row share them."""
-        if self._row_key is None or self._row_key[0] is not self.q or self._row_key[1] is not self.v:
-            self._row_out = self.row_ev.evaluate(self.q, self.v)
-            self._row_key = (self.q, self.v)
-        return self._row_out
+        """The row kernel's observables of the current state (:mod:`pse_taichi.core.row_kernel`);
+        one launch (~10 us), so outputs() and diagnostics() each make their own rather
+        than trust a cache to notice every change of the state."""
+        return self.row_ev.evaluate(self.q, self.v)
 
     def _contact_geometry(self) -> tuple[np.ndarray, np.ndarray]:
         """Separations and along-track gaps of adjacent tethers, m (one kernel launch).

@@ -29,7 +29,7 @@ def test_row_kernel_equals_numpy_observables(case, t):
 
 
 def test_outputs_and_diagnostics_follow_the_state():
-    """The row values are cached per state: a step, a restore and a nudge refresh them."""
+    """The row values follow the state: a step, a restore and a nudge change them."""
     sim = Simulation(Scenario.load("C"))
     sim.advance(50.0)
     s = sim.get_state()
