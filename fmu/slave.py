@@ -47,10 +47,9 @@ SCENARIO_FILE = "scenario.toml"
 MODEL_NAME_FILE = "model_name.txt"
 BUNDLE_DIR = "python"
 BUNDLE_HASH_FILE = "bundle_hash.txt"
-_PI_2 = 0.5 * math.pi
 
 
-def _import_model(resources: str | None):
+def _import_model(resources: str | None, persistent: bool = True):
     """Import pse_taichi: the copy already in this process, else the one bundled in the FMU.
 
     A process holds one ``pse_taichi`` (it owns the process's single ``ti.init``), so an
@@ -61,7 +60,9 @@ def _import_model(resources: str | None):
     its content hash (``$PSE_FMU_CACHE``, default ``$XDG_CACHE_HOME/pse_fmu`` or
     ``~/.cache/pse_fmu``), because hosts such as ``fmpy.simulate_fmu`` delete the
     extracted FMU while the imported modules live on in the process.
-    ``PSE_FMU_USE_INSTALLED=1`` imports an installed ``pse_taichi`` instead.
+    ``PSE_FMU_USE_INSTALLED=1`` imports an installed ``pse_taichi`` instead.  A worker
+    process of the out-of-process FMU (``persistent=False``) imports ``resources/python``
+    itself: it ends in fmi2FreeInstance, before any host deletes the extracted FMU.
     """
     if "pse_taichi" not in sys.modules:
         # check the dependencies before importing any (a half-imported SciPy in an
@@ -77,10 +78,12 @@ def _import_model(resources: str | None):
     if "pse_taichi" not in sys.modules and resources and os.environ.get("PSE_FMU_USE_INSTALLED", "") != "1":
         bundle = Path(resources) / BUNDLE_DIR
         if (bundle / "pse_taichi" / "__init__.py").is_file():
-            where = str(_persistent_bundle(bundle, Path(resources)))
+            where = str(_persistent_bundle(bundle, Path(resources)) if persistent else bundle)
             if where not in sys.path:
                 sys.path.insert(0, where)
     import pse_taichi
+    import pse_taichi.outputs  # noqa: F401 - the output table and the scenario schema, as pse.outputs/.scenario
+    import pse_taichi.scenario  # noqa: F401
     from pse_taichi.core import kernels
 
     return pse_taichi, kernels
@@ -169,10 +172,12 @@ class PSE(Fmi2Slave):
                    "separation out")
     version = "0.1.0"
     license = "MIT"
+    escapes_printf = True    # log() doubles '%' (the host's logger takes a printf format)
 
     # ------------------------------------------------------------------ set-up
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        self._out_of_process = bool(kwargs.get("out_of_process", False))   # run by fmu/worker.py
         self.modelName = "PSE"
         self._failed: str | None = None      # a reason why do_step refuses (set-up, model build)
         self._rejected: dict[str, str] = {}  # parameter -> why its last value was rejected
@@ -198,7 +203,7 @@ class PSE(Fmi2Slave):
         name_file = res / MODEL_NAME_FILE
         if name_file.is_file():
             self.modelName = name_file.read_text().strip() or "PSE"
-        self._pse, self._kernels = _import_model(str(res))
+        self._pse, self._kernels = _import_model(str(res), persistent=not self._out_of_process)
         # ti.init right after the import, on the instantiating thread: it compiles the
         # kernels there (below), and an interpreter that PythonFMU started and finalizes
         # aborts at exit if taichi was imported but never initialised
@@ -223,38 +228,61 @@ class PSE(Fmi2Slave):
         self._build_model()
         self._register()
 
+    # the scenario keys the FMU exposes as parameters, with the FMI type and, where the FMU
+    # says more than the scenario table, its own description; units, ranges and the other
+    # descriptions come from the scenario schema (pse_taichi.scenario.SCHEMA)
+    _SCENARIO_PARAMETERS = (
+        ("orbit.radius", Real, None), ("orbit.eccentricity", Real, None),
+        ("tether.length", Real, None), ("tether.density", Real, None),
+        ("tether.youngs_modulus", Real, "Young's modulus E; EA = E * area"), ("tether.area", Real, None),
+        ("tether.damping", Real, None), ("tether.elements", Integer, None),
+        ("tether.spacing_top", Real, None), ("tether.spacing_bottom", Real, None),
+        ("satellites.main_mass", Real, None), ("satellites.sub_mass", Real, None),
+        ("mesh.remesh", Boolean, "divide/merge elements next to the climbers (moving mesh); without it a climber "
+                                 "stays between its neighbouring mesh nodes"),
+        ("solver.integrator", String, None),
+        ("solver.dt", Real, "internal time step; the communication step is divided into steps of at most dt"),
+        ("solver.tolerance", Real, None), ("solver.max_iterations", Integer, None),
+        ("solver.max_retries", Integer, "step halvings after a Newton failure before the step is discarded"),
+        ("contact.distance", Real, "contact when adjacent tethers come closer than this"),
+        ("contact.stop", Boolean, "stop at the first tether contact (doStep returns fmi2Discard there)"),
+    )
+
+    def _schema_param(self, name: str, key: str, spec, kind, desc=None, **kw) -> _Param:
+        """A parameter whose unit, range and description are those of the scenario key ``spec``."""
+        rng = spec.range
+        text = desc or spec.doc
+        if rng is not None:
+            text += f" ({rng.text()})"
+        return _Param(name, key, kind, spec.unit, rng.lo if rng else None, rng.hi if rng else None,
+                      tunable=key == "solver.dt", desc=text,
+                      positive=bool(rng and rng.lo == 0 and rng.lo_open), **kw)
+
     def _parameter_table(self) -> list[_Param]:
         d = self._base.data
+        schema, climber_schema = self._pse.scenario.SCHEMA, self._pse.scenario.CLIMBER
         P = []
-        P.append(_Param("orbit.radius", "orbit.radius", Real, "m", 0.0, None, desc="orbital radius of the centre of mass (> 0)", positive=True))
-        P.append(_Param("orbit.eccentricity", "orbit.eccentricity", Real, None, 0.0, 1.0, desc="orbit eccentricity (0 <= e < 1); the run starts at perigee"))
-        P.append(_Param("tether.length", "tether.length", Real, "m", 0.0, None, desc="unstretched tether length L (> 0)", positive=True))
-        P.append(_Param("tether.density", "tether.density", Real, "kg/m3", 0.0, None, desc="tether material density (> 0)", positive=True))
-        P.append(_Param("tether.youngs_modulus", "tether.youngs_modulus", Real, "Pa", 0.0, None, desc="Young's modulus E (> 0); EA = E * area", positive=True))
-        P.append(_Param("tether.area", "tether.area", Real, "m2", 0.0, None, desc="tether cross-section area A (> 0)", positive=True))
-        P.append(_Param("tether.damping", "tether.damping", Real, "s", 0.0, None, desc="Kelvin-Voigt time constant (N = EA (eps + eta deps/dt))"))
-        if isinstance(d["tether"]["elements"], int):
-            P.append(_Param("tether.elements", "tether.elements", Integer, None, 1, None, desc="elements per tether"))
-        P.append(_Param("tether.spacing_top", "tether.spacing_top", Real, "m", 0.0, None, desc="D1: distance between adjacent main satellites (> 0)", positive=True))
-        P.append(_Param("tether.spacing_bottom", "tether.spacing_bottom", Real, "m", 0.0, None, desc="D2: distance between adjacent sub-satellites (> 0)", positive=True))
-        P.append(_Param("satellites.main_mass", "satellites.main_mass", Real, "kg", 0.0, None, desc="main satellite mass per tether (> 0)", positive=True))
-        P.append(_Param("satellites.sub_mass", "satellites.sub_mass", Real, "kg", 0.0, None, desc="sub-satellite mass per tether (> 0)", positive=True))
+        for key, kind, desc in self._SCENARIO_PARAMETERS:
+            if key == "tether.elements" and not isinstance(d["tether"]["elements"], int):
+                continue      # one count per tether: not a single parameter
+            sec, k = key.split(".")
+            P.append(self._schema_param(key, key, schema[sec][k], kind, desc))
+            if key == "satellites.sub_mass":     # the climbers' parameters follow the satellites'
+                P += self._climber_parameters(climber_schema)
+        return P
+
+    def _climber_parameters(self, climber_schema) -> list[_Param]:
+        P = []
         for c in self._climbers:
             j, k = self._ck[c.index]
             pre = f"tether[{j}].climber[{k}]"
-            P.append(_Param(f"{pre}.mass", f"climber.{c.index + 1}.mass", Real, "kg", 0.0, None, desc=f"mass of climber {k} of tether {j} (> 0)", positive=True, climber=c.index))
-            P.append(_Param(f"{pre}.start", f"climber.{c.index + 1}.start", Real, "m", 0.0, None, desc=f"initial position (material coordinate p from the main satellite) of climber {k} of tether {j}, 0 < p < L", positive=True, climber=c.index))
+            P.append(self._schema_param(f"{pre}.mass", f"climber.{c.index + 1}.mass", climber_schema["mass"], Real,
+                                        f"mass of climber {k} of tether {j}", climber=c.index))
+            P.append(_Param(f"{pre}.start", f"climber.{c.index + 1}.start", Real, climber_schema["start"].unit, 0.0, None,
+                            desc=f"initial position (material coordinate p from the main satellite) of climber {k} of "
+                                 f"tether {j}, 0 < p < L", positive=True, climber=c.index))
             P.append(_Param(f"{pre}.position_min", None, Real, "m", 0.0, None, desc=f"upper end of the track of climber {k} of tether {j} (smallest p; clipped to the mesh)", climber=c.index))
             P.append(_Param(f"{pre}.position_max", None, Real, "m", 0.0, None, desc=f"lower end of the track of climber {k} of tether {j} (largest p; clipped to the mesh)", climber=c.index))
-        P.append(_Param("mesh.remesh", "mesh.remesh", Boolean, desc="divide/merge elements next to the climbers (moving mesh); "
-                        "without it a climber stays between its neighbouring mesh nodes"))
-        P.append(_Param("solver.integrator", "solver.integrator", String, desc=self._pse.scenario.INTEGRATOR_DESCRIPTION))
-        P.append(_Param("solver.dt", "solver.dt", Real, "s", 0.0, None, tunable=True, desc="internal time step (> 0); the communication step is divided into steps of at most dt", positive=True))
-        P.append(_Param("solver.tolerance", "solver.tolerance", Real, None, 0.0, None, desc="Newton tolerance: largest update of X and p relative to the tether length (> 0)", positive=True))
-        P.append(_Param("solver.max_iterations", "solver.max_iterations", Integer, None, 1, None, desc="Newton iterations per step"))
-        P.append(_Param("solver.max_retries", "solver.max_retries", Integer, None, 0, None, desc="step halvings after a Newton failure before the step is discarded"))
-        P.append(_Param("contact.distance", "contact.distance", Real, "m", 0.0, None, desc="contact when adjacent tethers come closer than this"))
-        P.append(_Param("contact.stop", "contact.stop", Boolean, desc="stop at the first tether contact (doStep returns fmi2Discard there)"))
         return P
 
     def _default(self, p: _Param):
@@ -311,10 +339,8 @@ class PSE(Fmi2Slave):
         sim = self._pse.Simulation(sc)
         for c in self._climbers:
             pre = "tether[{}].climber[{}]".format(*self._ck[c.index])
-            mlo, mhi = sim.drives[c.index].limits
             want = self._params[pre + ".position_min"], self._params[pre + ".position_max"]
-            lo, hi = max(float(mlo), want[0]), min(float(mhi), want[1])
-            sim.drives[c.index].limits = (lo, hi)
+            lo, hi = sim.set_climber_limits(c.index, *want)
             if (lo, hi) != want and self._initialized is not None:
                 self.log(f"the track of {pre} is clipped to [{lo:.6g}, {hi:.6g}] m by its neighbouring mesh nodes "
                          f"(asked [{want[0]:.6g}, {want[1]:.6g}] m): on a fixed mesh a climber stays between them "
@@ -352,25 +378,26 @@ class PSE(Fmi2Slave):
         for name in self.sim.output_names():
             if name == "contact":
                 R(Boolean(name, causality=Fmi2Causality.output, variability=Fmi2Variability.discrete,
-                          initial=Fmi2Initial.exact, description="true once adjacent tethers have touched",
+                          initial=Fmi2Initial.exact, description=self._pse.outputs.description(name),
                           getter=lambda: bool(self._out["contact"])), nested=False)
             else:
                 R(Real(name, causality=Fmi2Causality.output, variability=Fmi2Variability.continuous,
-                       initial=Fmi2Initial.exact, description=output_description(name),
+                       initial=Fmi2Initial.exact, description=self._pse.outputs.description(name),
                        getter=lambda n=name: self._out[n]), nested=False)
 
-    def _set_param(self, name: str, value) -> None:
+    def _set_param(self, name: str, value) -> bool:
+        """Set a parameter; False (logged) when the value is refused and the old one kept."""
         try:
             p = self._pdef[name]
             if self._initialized and not p.tunable:
                 self._reject(name, value, "a fixed parameter can only be set before exitInitializationMode",
                              fail=False)
-                return
+                return False
             if p.kind is Real:
                 value = float(value)
                 if not math.isfinite(value):
                     self._reject(name, value, "must be finite")
-                    return
+                    return False
             elif p.kind is Integer:
                 value = int(value)
             elif p.kind is Boolean:
@@ -379,24 +406,26 @@ class PSE(Fmi2Slave):
                 value = str(value)
             if p.positive and not value > 0:
                 self._reject(name, value, "must be > 0")
-                return
+                return False
             if p.vmin is not None and value < p.vmin:
                 self._reject(name, value, f"must be >= {p.vmin}")
-                return
+                return False
             trial = dict(self._params, **{name: value})
             try:
                 self._scenario(trial)
             except self._pse.ScenarioError as exc:
                 self._reject(name, value, str(exc))
-                return
+                return False
             self._params[name] = value
             self._user_set.add(name)
             self._rejected.pop(name, None)
             if not self._initialized:
                 self._dirty = True
             self.log(f"parameter {name} = {value!r}", Fmi2Status.ok, "logAll")
+            return True
         except Exception as exc:  # never let an exception reach PythonFMU (fmi2Fatal)
             self._reject(name, value, f"{type(exc).__name__}: {exc}")
+            return False
 
     def _reject(self, name, value, why, fail: bool = True) -> None:
         """Refuse a parameter value (fmi2SetXXX cannot return an error status through PythonFMU).
@@ -411,15 +440,28 @@ class PSE(Fmi2Slave):
             msg += "; doStep returns fmi2Discard until a valid value is set"
         self.log(msg, Fmi2Status.error)
 
-    def _set_speed(self, i: int, value) -> None:
-        # stored as given; doStep refuses a non-finite speed (fmi2SetReal cannot return an error)
+    def _set_speed(self, i: int, value) -> bool:
+        # stored as given; doStep refuses a non-finite speed or one beyond the limit (fmi2Discard),
+        # so that a master sees the refusal where it can retry the step
         try:
             self._speed[i] = float(value)
         except Exception:
             self._speed[i] = math.nan
+        name = "tether[{}].climber[{}].speed".format(*self._ck[i])
         if not math.isfinite(self._speed[i]):
-            self.log("input {} = {!r} is not finite: the next doStep will be discarded".format(
-                "tether[{}].climber[{}].speed".format(*self._ck[i]), value), Fmi2Status.warning)
+            self.log(f"input {name} = {value!r} is not finite: the next doStep will be discarded", Fmi2Status.warning)
+        elif not abs(self._speed[i]) < self.speed_limit():
+            self.log(f"input {name} = {value!r} m/s is beyond the climbers' limit {self.speed_limit():.6g} m/s: "
+                     f"the next doStep will be discarded", Fmi2Status.warning)
+        return True
+
+    def speed_limit(self) -> float:
+        """Largest climber speed, m/s: the tether's axial wave speed sqrt(E / density).
+
+        A climber at or above it would outrun the elastic waves that carry its load along
+        the tether; the model (and any real tether) has no meaning there.
+        """
+        return math.sqrt(self._params["tether.youngs_modulus"] / self._params["tether.density"])
 
     def variable_metadata(self) -> dict[str, dict[str, str]]:
         """Per variable name: the Real attributes (unit, displayUnit, min, max) for modelDescription.xml."""
@@ -428,7 +470,7 @@ class PSE(Fmi2Slave):
             if p.kind is not Real:
                 a = {}
                 if p.kind is Integer and p.vmin is not None:
-                    a["min"] = str(p.vmin)
+                    a["min"] = str(int(p.vmin))
                 meta[p.name] = a
                 continue
             a = {"start": _xml_float(self._params[p.name])}   # 17 digits (PythonFMU writes 16)
@@ -440,24 +482,18 @@ class PSE(Fmi2Slave):
                 a["max"] = repr(float(p.vmax))
             meta[p.name] = a
         meta["tether.EA"] = {"unit": "N", "min": "0.0"}
+        lim = self.speed_limit()
         for c in self._climbers:
             meta["tether[{}].climber[{}].speed".format(*self._ck[c.index])] = {
-                "unit": "m/s", "start": _xml_float(self._speed[c.index])}
+                "unit": "m/s", "start": _xml_float(self._speed[c.index]), "min": repr(-lim), "max": repr(lim)}
+        outputs = self._pse.outputs
         for name in self.sim.output_names():
+            q = outputs.parse(name).quantity        # unit, display unit and range from pse_taichi.outputs
+            meta[name] = {k: v for k, v in (("unit", q.unit), ("displayUnit", q.display_unit),
+                                            ("min", None if q.vmin is None else repr(float(q.vmin))),
+                                            ("max", None if q.vmax is None else repr(float(q.vmax)))) if v is not None}
             if name != "contact":
-                start = {"start": _xml_float(self._out[name])}
-            if ".alpha[" in name or ".beta[" in name:
-                meta[name] = {"unit": "rad", "displayUnit": "deg", "min": repr(-_PI_2), "max": repr(_PI_2)}
-            elif name.endswith(".position"):
-                meta[name] = {"unit": "m", "min": "0.0"}
-            elif "tension" in name:
-                meta[name] = {"unit": "N", "min": "0.0"}
-            elif name.startswith("separation"):
-                meta[name] = {"unit": "m", "min": "0.0"}
-            else:
-                meta[name] = {}
-            if name != "contact":
-                meta[name].update(start)
+                meta[name]["start"] = _xml_float(self._out[name])
         return meta
 
     def initial_unknowns(self) -> dict[str, list[str]]:
@@ -521,11 +557,16 @@ class PSE(Fmi2Slave):
         if not (math.isfinite(current_time) and abs(current_time - now) <= 1e-9 * max(1.0, abs(now))):
             return self._discard(f"doStep: communication point {current_time!r} s is not the current time "
                                  f"{now!r} s of the FMU (roll back with fmi2SetFMUstate to step from another time)")
+        lim = self.speed_limit()
         for i, v in enumerate(self._speed):
             if not math.isfinite(v):
                 return self._discard("doStep: input {} = {!r} is not finite".format(
                     "tether[{}].climber[{}].speed".format(*self._ck[i]), v))
-        sim.dt = self._params["solver.dt"]   # tunable; BDF2 takes the step ratio in its stride (generalized-alpha is one-step)
+            if not abs(v) < lim:
+                return self._discard("doStep: input {} = {!r} m/s is beyond the climbers' limit: |speed| must be "
+                                     "below the axial wave speed sqrt(E / density) = {:.6g} m/s".format(
+                                         "tether[{}].climber[{}].speed".format(*self._ck[i]), v, lim))
+        sim.set_time_step(self._params["solver.dt"])   # tunable; BDF2 takes the step ratio in its stride (generalized-alpha is one-step)
         for i, v in enumerate(self._speed):
             if self._applied[i] is None or v != self._applied[i]:
                 sim.set_climber_speed(i, v)
@@ -559,7 +600,7 @@ class PSE(Fmi2Slave):
                 continue
             drv = sim.drives[i]
             if drv.rate(sim.t) == 0.0:
-                lo, hi = drv.limits
+                lo, hi = sim.climber_limits(i)
                 p = drv.position(sim.t)
                 self.log("climber {} of tether {} is at the end of its track (p = {:.6g} m, track [{:.6g}, {:.6g}] m): "
                          "it stopped there although its speed input is {:g} m/s".format(
@@ -598,17 +639,38 @@ class PSE(Fmi2Slave):
         r = self._guard("getString", super().get_string, vrs)
         return r if r is not None else [""] * len(vrs)
 
+    def _set_values(self, what: str, kind, vrs, values) -> Fmi2Status:
+        """fmi2SetXXX: every reference is checked first (one bad reference: nothing is set,
+        fmi2Error); then the values are set in order, a refused value keeps its old one and
+        makes the result fmi2Error (the other values are set).  PythonFMU ignores the status."""
+        try:
+            vrs, values = list(vrs), list(values)
+            for vr in vrs:
+                var = self.vars.get(vr)
+                if var is None or not isinstance(var, kind) or var.setter is None \
+                        or var.causality not in (Fmi2Causality.parameter, Fmi2Causality.input):
+                    why = "unknown" if var is None else f"{var.name}: not a settable {kind.__name__}"
+                    self.log(f"{what}({vrs}): value reference {vr} {why}; nothing set", Fmi2Status.error)
+                    return Fmi2Status.error
+            ok = True
+            for vr, value in zip(vrs, values):
+                ok = self.vars[vr].setter(value) is not False and ok
+            return Fmi2Status.ok if ok else Fmi2Status.error
+        except Exception as exc:
+            self.log(f"{what}({vrs}): {type(exc).__name__}: {exc}", Fmi2Status.error)
+            return Fmi2Status.error
+
     def set_real(self, vrs, values):
-        self._guard("setReal", super().set_real, vrs, values)
+        return self._set_values("setReal", Real, vrs, values)
 
     def set_integer(self, vrs, values):
-        self._guard("setInteger", super().set_integer, vrs, values)
+        return self._set_values("setInteger", Integer, vrs, values)
 
     def set_boolean(self, vrs, values):
-        self._guard("setBoolean", super().set_boolean, vrs, values)
+        return self._set_values("setBoolean", Boolean, vrs, values)
 
     def set_string(self, vrs, values):
-        self._guard("setString", super().set_string, vrs, values)
+        return self._set_values("setString", String, vrs, values)
 
     # ------------------------------------------------------------- FMU state
     _FMU_FIELDS = ("_speed", "_t0", "_failed", "_rejected", "_dirty", "_initialized", "_applied",
@@ -626,11 +688,26 @@ class PSE(Fmi2Slave):
             self.log(f"getFMUstate failed: {type(exc).__name__}: {exc}", Fmi2Status.error)
             return {"format": "invalid", "error": str(exc)}
 
-    def _set_fmu_state(self, state):
+    @staticmethod
+    def check_fmu_state(state) -> str | None:
+        """Why ``state`` is not an FMU state of PSE.fmu (None if it is one)."""
+        if isinstance(state, dict) and state.get("format") == STATE_FORMAT:
+            missing = [k for k in ("scenario_toml", "built_params", "sim", "sim_dt", *PSE._FMU_FIELDS) if k not in state]
+            return f"not a complete PSE FMU state (missing {', '.join(missing)})" if missing else None
+        why = state.get("error", state.get("format")) if isinstance(state, dict) else type(state).__name__
+        return f"not a PSE FMU state ({why})"
+
+    def _set_fmu_state(self, state) -> bool:
+        """Restore a state; False (logged, nothing changed) if it is refused.
+
+        A state that fails half way (a truncated or edited model state) is undone: the
+        instance's attributes and its model's state are put back as they were."""
+        saved = {k: v for k, v in self.__dict__.items() if k not in ("vars", "log_queue")}
+        saved_sim = self.sim.get_state() if hasattr(self, "sim") else None
         try:
-            if not isinstance(state, dict) or state.get("format") != STATE_FORMAT:
-                why = state.get("error", state.get("format")) if isinstance(state, dict) else type(state).__name__
-                raise ValueError(f"not a PSE FMU state ({why})")
+            why = self.check_fmu_state(state)
+            if why:
+                raise ValueError(why)
             if state["scenario_toml"] != self._scenario_toml:
                 # a state of an instance with other parameters: rebuild the model first
                 saved = self._params, self._user_set
@@ -641,11 +718,16 @@ class PSE(Fmi2Slave):
                     self._params, self._user_set = saved
                     raise
             self.sim.set_state(state["sim"])
-            self.sim.dt = state["sim_dt"]
+            self.sim.set_time_step(state["sim_dt"])
             for k in self._FMU_FIELDS:
                 setattr(self, k, copy.deepcopy(state[k]))
+            return True
         except Exception as exc:
+            self.__dict__.update(saved)
+            if saved_sim is not None:
+                self.sim.set_state(saved_sim)
             self.log(f"setFMUstate failed, state unchanged: {type(exc).__name__}: {exc}", Fmi2Status.error)
+            return False
 
     @staticmethod
     def _fmu_state_to_bytes(state) -> bytes:
@@ -670,21 +752,3 @@ def _xml_float(x) -> str:
     if math.isinf(x):
         return "INF" if x > 0 else "-INF"
     return repr(x)
-
-
-def output_description(name: str) -> str:
-    if ".alpha[" in name:
-        return "in-plane libration angle of line i of tether j (paper eq. 7), rad"
-    if ".beta[" in name:
-        return "out-of-plane libration angle of line i of tether j (paper eq. 7), rad"
-    if name.endswith(".position"):
-        return "climber position: material coordinate p (unstretched arc length from the main satellite), m"
-    if name.endswith("tension_top"):
-        return "tension in the element at the main satellite, N"
-    if name.endswith("tension_bottom"):
-        return "tension in the element at the sub-satellite, N"
-    if name.startswith("separation["):
-        return "minimum distance between tether j and tether j+1 (segment to segment), m"
-    if name == "separation_min":
-        return "minimum separation over the internal steps of the last communication step, m"
-    return name

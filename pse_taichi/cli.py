@@ -1,4 +1,4 @@
-"""Command line: ``pse run``, ``pse cases``, ``pse study ...`` and, where the FMU package
+"""Command line: ``pse run``, ``pse cases``, ``pse study ...``, ``pse design`` and, where the FMU package
 is installed, ``pse fmu ...``.
 
 This module owns all argument parsing; the library functions it calls print nothing of
@@ -27,11 +27,79 @@ def _progress(total: float, enabled: bool):
                 bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} s simulated [{elapsed}<{remaining}{postfix}]")
 
 
-def cmd_run(args) -> int:
-    from .io import write_result
-    from .scenario import Scenario, ScenarioError
-    from .simulation import simulate
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where the run is (a KeyboardInterrupt, so that the run's files are
+    marked ``interrupted`` as for Ctrl-C)."""
 
+    def __init__(self, signum: int = 15):
+        super().__init__("SIGTERM")
+        self.signum = signum
+
+
+def _signal_name(exc: KeyboardInterrupt) -> tuple[str, int]:
+    """The signal's name and the exit code a shell gives it (128 + number)."""
+    return ("SIGTERM", 128 + exc.signum) if isinstance(exc, Terminated) else ("SIGINT", 130)
+
+
+def _usage_error(text: str) -> int:
+    print(f"pse run: error: {text}", file=sys.stderr)
+    return EXIT_USAGE
+
+
+def _plot_into(plot_dir: str, result, **kw) -> list[Path]:
+    """The run's figures, drawn into a hidden folder inside ``plot_dir`` and renamed into
+    place (a reader sees a figure whole or not at all)."""
+    import os
+    import shutil
+    import tempfile
+
+    from .io import deferred_signals
+    from .plotting import plot_result
+
+    target = Path(plot_dir)
+    target.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=".pse-plot.", dir=target))
+    try:
+        drawn = plot_result(result, tmp, **kw)
+        placed = []
+        with deferred_signals():
+            for f in drawn:
+                os.replace(f, target / Path(f).name)
+                placed.append(target / Path(f).name)
+        return placed
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _equilibrium_progress(sc) -> None:
+    """For a mesh whose initial equilibrium takes long: one line with the estimate, then
+    the equilibrium's Newton iterations on stderr."""
+    import logging
+
+    from .core import equilibrium
+
+    note = equilibrium.size_note(equilibrium.scenario_nodes(sc.data))
+    if note is None:
+        return
+    print(f"pse run: {note}", file=sys.stderr)
+    log = logging.getLogger(equilibrium.__name__)
+    if not log.handlers:
+        h = logging.StreamHandler(sys.stderr)
+        h.setFormatter(logging.Formatter("pse run: %(message)s"))
+        log.addHandler(h)
+    log.setLevel(logging.INFO)
+
+
+def cmd_run(args) -> int:
+    outs = list(args.out or [])
+    if not outs and not args.plot:
+        return _usage_error("nothing to write: give --out FILE.csv|FILE.npz (repeatable) and/or --plot DIR")
+    if args.compare and not args.plot:
+        return _usage_error("--compare draws the second run into the figures: it needs --plot DIR")
+    from .io import OutputPathError, ResultWriter, check_output_path
+    from .scenario import Scenario, ScenarioError
+
+    # every input and every output path is checked before anything is simulated
     try:
         sc = Scenario.load(args.scenario)
         over = list(args.set or [])
@@ -40,12 +108,22 @@ def cmd_run(args) -> int:
             if flag is not None:
                 over.append(f"{key}={flag!r}")
         sc = sc.with_overrides(over)
-        for out in args.out:
-            if Path(out).suffix.lower() not in (".csv", ".npz"):
-                raise ScenarioError(f"--out {out}: must end in .csv or .npz")
+        try:
+            csc = Scenario.load(args.compare).with_overrides(over) if args.compare else None
+        except ScenarioError as exc:
+            raise ScenarioError(f"--compare {args.compare}: {exc}") from None
+        for out in outs:
+            check_output_path(out)
+        if args.plot:
+            check_output_path(args.plot, folder=True)
+        writer = ResultWriter(outs) if outs else None
     except ScenarioError as exc:
-        print(f"pse run: error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
+        return _usage_error(str(exc))
+    except OutputPathError as exc:
+        return _usage_error(f"output {exc}")
+    from .simulation import simulate
+
+    _equilibrium_progress(sc)
     t_end = sc.data["solver"]["t_end"]
     show = sys.stderr.isatty() if args.progress is None else args.progress
     bar = _progress(t_end, show)
@@ -60,28 +138,31 @@ def cmd_run(args) -> int:
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", RuntimeWarning)
-            result = simulate(sc, callback=on_output)
+            result = simulate(sc, callback=on_output, sink=writer)
     except ScenarioError as exc:
+        return _usage_error(str(exc))
+    except KeyboardInterrupt as exc:
+        name, code = _signal_name(exc)
+        if writer is not None and writer.writes:
+            what = f"the rows simulated are in {', '.join(outs)} (status {writer.last_status})"
+        else:
+            what = "nothing was written" + (" (earlier files left as they were)" if outs else "")
+        print(f"pse run: interrupted by {name} before the end: {what}", file=sys.stderr)
+        return code
+    finally:
         if bar is not None:
             bar.close()
-        print(f"pse run: error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
-    if bar is not None:
-        bar.close()
     for w in caught:  # after the bar, as one line each
         print(f"pse run: warning: {w.message}", file=sys.stderr)
-    for out in args.out:
-        write_result(result, out)
+    figures = []
     if args.plot:
-        from .plotting import plot_result
-
         compare = None
-        if args.compare:
-            csc = Scenario.load(args.compare).with_overrides(over)
+        if csc is not None:
             compare = simulate(csc)
             print(f"compare run {csc.name}: {compare.status} — {compare.message}")
-        for f in plot_result(result, args.plot, compare=compare, label=sc.name,
-                             compare_label=compare.scenario.name if compare else None):
+        figures = _plot_into(args.plot, result, compare=compare, label=sc.name,
+                             compare_label=compare.scenario.name if compare else None)
+        for f in figures:
             print(f"wrote {f}")
     st = result.stats
     c = result.first_contact()
@@ -90,12 +171,12 @@ def cmd_run(args) -> int:
           f"{st['steps']} steps, {st['newton_iterations'] / max(st['steps'], 1):.2f} Newton it/step"
           + (f"; first contact at t = {c.time:.1f} s" if c else "")
           + (f"; energy balance {100 * st['energy_imbalance']:.3g} %" if math.isfinite(st["energy_imbalance"]) else "")
-          + "".join(f"; wrote {o}" for o in args.out))
+          + "".join(f"; wrote {o}" for o in outs))
     return EXIT_OK if result.status != "failed" else EXIT_FAILED
 
 
 def cmd_cases(_args) -> int:
-    from .scenario import list_cases
+    from .cases import list_cases
 
     for name, desc in list_cases().items():
         print(f"{name:8s} {desc}")
@@ -169,7 +250,7 @@ def _study_ensemble(a) -> int:
         write_rows(saved, a.out)
 
     ens = ensemble.run_ensemble(a.case, a.members, a.eps, a.dts, a.seed, a.set, a.jobs, a.bound,
-                                on_member=save if a.out else None)
+                                on_member=save if a.out else None, scheduler=a.scheduler)
     ensemble.print_summary(ens)
     _save_rows(ens.member_rows(), a.out)
     if a.plot:
@@ -221,12 +302,243 @@ def _add_study(sub) -> None:
     e.add_argument("--dts", type=_list_of(float), default=None,
                    help="time steps, s, comma-separated; the first is the one compared against (default: the scenario's)")
     e.add_argument("--seed", type=int, default=0, help="seed of the nudge directions (default 0)")
-    e.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
+    e.add_argument("--jobs", type=int, default=1, help="Dask LocalCluster worker processes (default 1: in this process)")
+    e.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="existing Dask scheduler (default: $PSE_SCHEDULER)")
     e.add_argument("--bound", type=float, default=1e-5, help="spread of alpha that ends the horizon, rad (default 1e-5)")
     e.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help="override a key in every run; repeatable")
     e.add_argument("--out", metavar="FILE.csv", help="CSV file, one row per run (written as members finish)")
     e.add_argument("--plot", metavar="FILE.png", help="figure of the members and the spread")
     e.set_defaults(func=_guarded(_study_ensemble))
+
+
+# ----------------------------------------------------------------- pse design
+DESIGN_DESCRIPTION = """\
+Searches climber schedules (start delay, cruise speed, acceleration, an optional
+reversal or pause) within bounds for the named objectives (residual libration at
+arrival, peak libration, transfer time; each scaled by its value for the scenario as
+given) under constraints (no contact, minimum separation, transfer-time limit), with
+SciPy's differential evolution.  Writes into --out: candidates.csv (every candidate, as
+it is judged), best.toml (a scenario for pse run), summary.csv (before/after),
+pareto.png and convergence.png.  Example:
+
+  pse design single --vary climber.1.speed=40:100 --fix climber.1.accel=0.05 \\
+      --vary climber.1.reverse_at=1000:12000 --vary climber.1.reverse_for=0:4000 \\
+      --vary climber.1.reverse_speed=0:50 --max-time 17600 --out results/design"""
+
+
+def _design(a) -> int:
+    from .analysis import design as dz
+    from .scenario import ScenarioError
+
+    try:
+        prob = dz.make_problem(a.scenario, a.vary, a.fix, a.objective, a.max_time, a.min_separation, a.dt,
+                               a.half_step, a.members, a.eps, a.seed, a.set, a.max_speed, a.max_accel)
+        if a.popsize < 1 or a.maxiter < 0 or a.jobs < 1:
+            raise dz.DesignError("--popsize and --jobs must be >= 1, --maxiter >= 0")
+    except (dz.DesignError, ScenarioError) as exc:
+        print(f"pse design: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    from .analysis.runner import Runner, scheduler_address
+
+    # one job and no cluster: the candidates run here, one after another (no Dask)
+    inline = a.jobs == 1 and scheduler_address(a.scheduler) is None
+    try:
+        with Runner(workers=a.jobs, scheduler=a.scheduler, inline=inline) as runner:
+            d = dz.run_design(prob, runner.map, a.popsize, a.maxiter, out / "candidates.csv", a.resume, echo=print,
+                              tol=a.tol)
+    except dz.DesignError as exc:
+        print(f"pse design: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    from .io import write_rows
+
+    rows = dz.summary_rows(d)
+    write_rows(rows, out / "summary.csv")
+    for r in rows:
+        print(f"{r['schedule']:>9s}: feasible {r['feasible']}, contacts {r['contacts']}/{r['members']}, "
+              f"min separation {r['min_separation_km']:.3f} km, peak |alpha| {r['peak_alpha_deg']:.4f} deg, "
+              f"residual {r['residual_deg']:.4f} deg, transfer {r['transfer_time_s']:.0f} s")
+    files = [out / "candidates.csv", out / "summary.csv"]
+    if d.best is not None and d.best.get("feasible"):
+        best = dz.best_scenario(d)
+        (out / "best.toml").write_text(best.to_toml())
+        files.append(out / "best.toml")
+    else:
+        print("pse design: no candidate met the constraints; no best.toml written", file=sys.stderr)
+    files += [dz.plot_pareto(d, out / "pareto.png"), dz.plot_convergence(d, out / "convergence.png")]
+    print(f"{d.evaluations} candidates ({d.simulations} simulations) in {d.wall:.0f} s wall; {d.message}")
+    print("wrote " + ", ".join(str(f) for f in files))
+    return EXIT_OK if d.best is not None and d.best.get("feasible") else EXIT_FAILED
+
+
+def _add_design(sub) -> None:
+    g = sub.add_parser("design", help="search climber schedules for objectives under constraints",
+                       description=DESIGN_DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter)
+    g.add_argument("scenario", help="preset name or scenario TOML file")
+    g.add_argument("--vary", action="append", metavar="climber.K.NAME=LO:HI", default=[],
+                   help="search NAME (delay s, speed m/s, accel m/s^2, reverse_at s, reverse_for s, "
+                        "reverse_speed m/s) of climber K within [LO, HI]; repeatable")
+    g.add_argument("--fix", action="append", metavar="climber.K.NAME=VALUE", default=[],
+                   help="hold a schedule parameter at VALUE; repeatable")
+    g.add_argument("--objective", action="append", metavar="NAME[:WEIGHT]",
+                   help="residual, peak or time (default residual); repeatable (weighted sum)")
+    g.add_argument("--max-time", type=float, help="transfer-time limit, s")
+    g.add_argument("--min-separation", type=float, default=0.0, help="separation margin, m (default 0: no contact)")
+    g.add_argument("--max-speed", type=float, help="speed limit, m/s (the bounds must respect it)")
+    g.add_argument("--max-accel", type=float, help="acceleration limit, m/s^2 (the bounds must respect it)")
+    g.add_argument("--dt", type=float, help="design time step, s (default the scenario's)")
+    g.add_argument("--half-step", action="store_true", help="recheck candidates that pass at half the step")
+    g.add_argument("--members", type=int, default=1, help="nudged runs per candidate (default 1)")
+    g.add_argument("--eps", type=float, default=1e-6, help="nudge of the members' first climber, m (default 1e-6)")
+    g.add_argument("--seed", type=int, default=0, help="seed of the search and the nudges (default 0)")
+    g.add_argument("--popsize", type=int, default=8, help="population per variable (default 8)")
+    g.add_argument("--maxiter", type=int, default=10, help="generations (default 10)")
+    g.add_argument("--tol", type=float, default=0.01, help="relative convergence tolerance (default 0.01)")
+    g.add_argument("--jobs", type=int, default=1,
+                   help="Dask LocalCluster worker processes (default 1: the candidates run in this process)")
+    g.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="existing Dask scheduler (default: $PSE_SCHEDULER)")
+    g.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help="override a scenario key; repeatable")
+    g.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    g.add_argument("--resume", action="store_true", help="answer candidates already in DIR/candidates.csv from it")
+    g.set_defaults(func=_design)
+
+
+# ----------------------------------------------------------------- pse sweep
+def _sweep_progress(total: int, kept: int, enabled: bool):
+    """Runs done of ``total`` (``kept`` of them before this sweep: not in its rate), elapsed
+    and remaining time, and the postfix the sweep sets (running, failed)."""
+    if not enabled:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, initial=kept, unit="run", dynamic_ncols=True, file=sys.stderr,
+                bar_format="{l_bar}{bar}| {n}/{total} runs [{elapsed}<{remaining}{postfix}]")
+
+
+def _sweep(a) -> int:
+    from .analysis.sweep import (ERROR, INVALID, SweepError, Table, build_sweep, expand, run_sweep,
+                                 table_columns)
+    from .scenario import ScenarioError
+
+    try:
+        over = list(a.set or [])
+        if a.t_end is not None:
+            over.append(f"solver.t_end={a.t_end!r}")
+        if a.out and Path(a.out).suffix.lower() != ".csv":
+            raise SweepError(f"--out {a.out}: the table is a .csv file")
+        if a.resume and not a.out:
+            raise SweepError("--resume needs --out FILE.csv (the table to resume)")
+        if a.workers is not None and a.workers < 1:
+            raise SweepError(f"--workers must be >= 1, got {a.workers}")
+        sw = build_sweep(a.scenario, a.grid or [], a.sample or [], a.samples, a.sampler, a.seed, a.members,
+                         a.eps, over)
+        runs = expand(sw)
+        columns = table_columns(sw, runs)
+        table = Table(a.out, columns, runs, a.resume) if a.out else None
+    except ScenarioError as exc:
+        print(f"pse sweep: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    from .analysis.runner import Runner
+
+    kept = len(table.rows) if table else 0
+    show = sys.stderr.isatty() if a.progress is None else a.progress
+    bar = None
+    counts = {}
+    interrupted = False
+    runner = Runner(a.workers, a.scheduler, inline=a.inline)
+    try:
+        runner.start()
+    except (OSError, TimeoutError, KeyboardInterrupt) as exc:
+        runner.close()
+        if table is not None:
+            table.finish()
+        if isinstance(exc, KeyboardInterrupt):
+            return 130
+        print(f"pse sweep: error: cannot start or reach the Dask cluster ({runner.address or 'LocalCluster'}): {exc}",
+              file=sys.stderr)
+        return EXIT_USAGE
+    t0 = time.perf_counter()    # the sweep, not the cluster's start and close
+    try:
+        with runner:
+            link = runner.dashboard_link
+            if link:
+                print(f"pse sweep: dashboard {link}", file=sys.stderr)
+            print(f"pse sweep: {len(runs)} runs ({kept} in {a.out} already) on {runner.describe()}", file=sys.stderr)
+            bar = _sweep_progress(len(runs), kept, show)
+
+            def on_row(row):
+                counts[row["status"]] = counts.get(row["status"], 0) + 1
+
+            def on_progress(done, running, failed, total):
+                if bar is not None:
+                    bar.n = kept + counts.get(INVALID, 0) + done
+                    bad = sum(counts.get(s, 0) for s in ("failed", ERROR, INVALID))
+                    bar.set_postfix_str(f"running {running}, failed {bad}", refresh=True)
+
+            rows = run_sweep(runs, runner, table, a.npz, on_row, on_progress)
+            wall = time.perf_counter() - t0
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        if bar is not None:
+            bar.close()
+        if table is not None:
+            table.finish()
+    if interrupted:
+        wall = time.perf_counter() - t0
+    done = len(table.rows) if table is not None else sum(counts.values())
+    summary = ", ".join(f"{n} {s}" for s, n in sorted(counts.items()))
+    if interrupted:
+        print(f"pse sweep: interrupted after {wall:.1f} s: {done} of {len(runs)} runs in "
+              f"{a.out or '(no table)'}; rerun with --resume to run the rest", file=sys.stderr)
+        return 130
+    print(f"pse sweep: {len(runs)} runs in {wall:.1f} s ({summary or 'nothing new'}; {kept} kept)"
+          + (f"; wrote {a.out}" if a.out else ""))
+    if a.plot:
+        from .analysis.sweep import plot_sweep
+
+        all_rows = [table.rows[r.key] for r in runs] if table is not None else [rows[r.key] for r in runs]
+        for f in plot_sweep(all_rows, sw.columns, a.plot):
+            print(f"wrote {f}")
+    return EXIT_FAILED if counts.get(ERROR) else EXIT_OK
+
+
+SWEEP_DESCRIPTION = """\
+Runs a scenario over a grid (--grid KEY=v1,v2,... or KEY=lo:hi:n, crossed) or a
+Latin-hypercube / Sobol sample (--sample KEY=lo:hi --samples N) of any scenario keys
+(KEY1+KEY2 sets two keys to one value), optionally with nudged members, on the Dask
+runner: one row per run in --out (written as runs finish, keyed by a hash of the run's
+full scenario; --resume runs only what is missing), optional NPZ files and summary
+figures.  See docs/scale-out.md."""
+
+
+def _add_sweep(sub) -> None:
+    """``pse sweep`` (pse_taichi.analysis.sweep; NumPy and Dask are imported when it runs)."""
+    s = sub.add_parser("sweep", help="parameter sweep (grid, LHS/Sobol samples, nudged members) on Dask",
+                       description=SWEEP_DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter)
+    s.add_argument("scenario", help="preset name or scenario TOML file")
+    s.add_argument("--grid", action="append", metavar="KEY=v1,v2,...|KEY=lo:hi:n", help="grid values; repeatable (crossed)")
+    s.add_argument("--sample", action="append", metavar="KEY=lo:hi", help="sampled range; repeatable (one design)")
+    s.add_argument("--samples", type=int, default=0, help="number of sample points")
+    s.add_argument("--sampler", default="lhs", help="lhs (Latin hypercube, default) or sobol")
+    s.add_argument("--seed", type=int, default=0, help="seed of the samples and the nudges (default 0)")
+    s.add_argument("--members", type=int, default=1, help="nudged runs per point, the first un-nudged (default 1)")
+    s.add_argument("--eps", type=float, default=1e-6, help="nudge of the first climber's node, m (default 1e-6)")
+    s.add_argument("--t-end", type=float, help="end time, s (solver.t_end)")
+    s.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help="override a scenario key; repeatable")
+    s.add_argument("--out", metavar="FILE.csv", help="the results table, one row per run")
+    s.add_argument("--resume", action="store_true", help="keep the rows in --out and run only the missing ones")
+    s.add_argument("--npz", metavar="DIR", help="write each run's NPZ file to DIR/KEY.npz (a folder the workers reach)")
+    s.add_argument("--plot", metavar="DIR", help="summary figures: metrics against each swept key, contact map")
+    s.add_argument("--scheduler", metavar="tcp://HOST:PORT|FILE.json",
+                   help="existing Dask scheduler, or its scheduler file (default: $PSE_SCHEDULER, "
+                        "Dask's scheduler-address, else a LocalCluster)")
+    s.add_argument("--workers", type=int, help="LocalCluster worker processes (default: the cores)")
+    s.add_argument("--inline", action="store_true", help="run in this process, without Dask (debugging)")
+    s.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                   help="progress bar (default: when stderr is a terminal)")
+    s.set_defaults(func=_sweep)
 
 
 def _add_fmu(sub) -> None:
@@ -261,8 +573,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--output-interval", type=float, help="time between output rows, s")
     r.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE",
                    help="override a scenario key (climber.N.key for the N-th [[climber]]); repeatable")
-    r.add_argument("--out", action="append", required=True, metavar="FILE.csv|FILE.npz",
-                   help="result file; repeatable")
+    r.add_argument("--out", action="append", metavar="FILE.csv|FILE.npz",
+                   help="result file, written as the run goes (status in the NPZ and in FILE.csv.json); "
+                        "repeatable; optional with --plot")
     r.add_argument("--plot", metavar="DIR", help="write PNG figures into DIR")
     r.add_argument("--compare", metavar="CASE_OR_FILE",
                    help="with --plot: also run this scenario (same --set/--t-end/--dt) and draw it dashed")
@@ -272,13 +585,34 @@ def build_parser() -> argparse.ArgumentParser:
     c = sub.add_parser("cases", help="list the preset scenarios")
     c.set_defaults(func=cmd_cases)
     _add_study(sub)
+    _add_sweep(sub)
+    _add_design(sub)
     _add_fmu(sub)
     return p
 
 
+def _raise_terminated(signum, _frame):
+    raise Terminated(signum)
+
+
 def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
-    return args.func(args)
+    """The ``pse`` command.  Ctrl-C (SIGINT) and SIGTERM at any point, imports included,
+    end it with one line and the exit code of the signal (130, 143)."""
+    import signal
+    import threading
+
+    in_main = threading.current_thread() is threading.main_thread()
+    old = signal.signal(signal.SIGTERM, _raise_terminated) if in_main else None
+    try:
+        args = build_parser().parse_args(argv)
+        return args.func(args)
+    except KeyboardInterrupt as exc:
+        name, code = _signal_name(exc)
+        print(f"pse: interrupted by {name}", file=sys.stderr)
+        return code
+    finally:
+        if in_main:
+            signal.signal(signal.SIGTERM, old)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -10,10 +10,10 @@ import copy
 import math
 import sys
 from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from .cases import list_cases, preset_text
 from .core.integrators import DESCRIPTION as INTEGRATOR_DESCRIPTION, INTEGRATORS
 from .core.mesh import TetherParams
 
@@ -23,32 +23,67 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 
+# Plausibility limits (README, *Scenarios*; docs/errors.md): values outside them are out of
+# any physical range for this model, or beyond what the numerics can resolve.
+DT_MIN = 1e-6                 # s: shorter steps drown in the rounding of t (1.5e-11 s at 1e5 s)
+MIN_STEPS_PER_ORBIT = 100     # dt <= the orbital period / 100
+R_EARTH = 6.371e6             # m: the whole PSE (radius - length) must lie above the surface
+R_MAX = 9.2e8                 # m: beyond Earth's sphere of influence the Sun dominates
+MASS_SHARE_MAX = 1e-9         # the PSE's total mass <= 1e-9 Earth masses (Earth stays a fixed centre)
+MASS_MIN = 1e-3               # kg: the smallest satellite or climber
+DENSITY_RANGE = (1e-6, 1e5)   # kg/m^3: a nearly massless tether (the rigid-limit check of SPEC 7 runs at 1.44e-3) to beyond osmium
+CLIMBER_SPEED_SHARE = 1.0     # |speed| < this share of the axial wave speed sqrt(E/rho)
+STRAIN_MAX = 0.5              # estimated static strain under the gravity-gradient load
+MAX_OUTPUT_ROWS = 10_000_000  # t_end / output_interval
+M_EARTH = 5.972e24            # kg
+
+
 class ScenarioError(ValueError):
     """A scenario key is unknown, missing, of the wrong type or out of range."""
 
 
 @dataclass(frozen=True)
+class Range:
+    """The values a number may take: [lo, hi], either end open or absent.  Called with a
+    value it returns the error text, or None; the FMU's min/max come from it too."""
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False
+    hi_open: bool = False
+
+    def __call__(self, v, _s=None) -> str | None:
+        below = self.lo is not None and (v < self.lo or (self.lo_open and v == self.lo))
+        above = self.hi is not None and (v > self.hi or (self.hi_open and v == self.hi))
+        return self.text() if below or above else None
+
+    def text(self) -> str:
+        lo = None if self.lo is None else f"{self.lo:g}"
+        hi = None if self.hi is None else f"{self.hi:g}"
+        if lo is not None and hi is not None:
+            return f"must be in {'(' if self.lo_open else '['}{lo}, {hi}{')' if self.hi_open else ']'}"
+        if lo is not None:
+            return f"must be {'>' if self.lo_open else '>='} {lo}"
+        return f"must be {'<' if self.hi_open else '<='} {hi}"
+
+
+@dataclass(frozen=True)
 class Key:
+    """One scenario key: its type, default, meaning, SI unit and the values it may take."""
     kind: type | tuple
     default: Any
     doc: str
-    check: Any = None  # callable(value, scenario) -> error text or None
+    check: Any = None        # a Range, or callable(value, scenario) -> error text or None
+    unit: str | None = None  # SI unit as the FMU's unit definitions name it (m, kg/m3, m2, Pa, ...)
+
+    @property
+    def range(self) -> Range | None:
+        return self.check if isinstance(self.check, Range) else None
 
 
-def _pos(v, _s=None):
-    return None if v > 0 else "must be > 0"
-
-
-def _nonneg(v, _s=None):
-    return None if v >= 0 else "must be >= 0"
-
-
-def _ecc(v, _s=None):
-    return None if 0 <= v < 1 else "must be in [0, 1)"
-
-
-def _int_pos(v, _s=None):
-    return None if v >= 1 else "must be >= 1"
+_pos = Range(0.0, lo_open=True)
+_nonneg = Range(0.0)
+_ecc = Range(0.0, 1.0, hi_open=True)
+_int_pos = Range(1)
 
 
 def _elements(v, _s=None):
@@ -66,6 +101,20 @@ def _lengths(v, _s=None):
     return None
 
 
+def _profile(v, _s=None):
+    from .core.drives import ProfileError, _check_table
+
+    if any(isinstance(x, bool) for row in v if isinstance(row, list) for x in row):
+        return "must be a list of [t, v] pairs of numbers (s, m/s)"
+    if not all(isinstance(row, list) and len(row) == 2 for row in v):
+        return "must be a list of [t, v] pairs (s, m/s)"
+    try:
+        _check_table(v)
+    except ProfileError as exc:
+        return str(exc)
+    return None
+
+
 def _integrator(v, _s=None):
     return None if v in INTEGRATORS else "must be one of " + ", ".join(f"'{x}'" for x in INTEGRATORS)
 
@@ -73,53 +122,61 @@ def _integrator(v, _s=None):
 FLOAT = (int, float)
 SCHEMA: dict[str, dict[str, Key]] = {
     "orbit": {
-        "radius": Key(FLOAT, 43164e3, "orbital radius of the centre of mass, m", _pos),
+        "radius": Key(FLOAT, 43164e3, "orbital radius of the centre of mass", _pos, "m"),
         "eccentricity": Key(FLOAT, 0.0, "eccentricity; the run starts at perigee", _ecc),
     },
     "tether": {
         "count": Key(int, 2, "number of parallel tethers m", _int_pos),
-        "length": Key(FLOAT, 1000e3, "unstretched length L, m", _pos),
-        "density": Key(FLOAT, 1440.0, "material density, kg/m^3", _pos),
-        "youngs_modulus": Key(FLOAT, 72e9, "Young's modulus E, Pa", _pos),
-        "area": Key(FLOAT, 2e-6, "cross-section area A, m^2", _pos),
-        "damping": Key(FLOAT, 0.0, "Kelvin-Voigt time constant eta (N = EA(eps + eta deps/dt)), s", _nonneg),
+        "length": Key(FLOAT, 1000e3, "unstretched length L", _pos, "m"),
+        "density": Key(FLOAT, 1440.0, "material density", _pos, "kg/m3"),
+        "youngs_modulus": Key(FLOAT, 72e9, "Young's modulus E", _pos, "Pa"),
+        "area": Key(FLOAT, 2e-6, "cross-section area A", _pos, "m2"),
+        "damping": Key(FLOAT, 0.0, "Kelvin-Voigt time constant eta (N = EA(eps + eta deps/dt))", _nonneg, "s"),
         "elements": Key((int, list), 2, "elements per tether (one value or one per tether)", _elements),
-        "spacing_top": Key(FLOAT, 10e3, "D1: distance between adjacent main satellites, m", _pos),
-        "spacing_bottom": Key(FLOAT, 10e3, "D2: distance between adjacent sub-satellites, m", _pos),
+        "spacing_top": Key(FLOAT, 10e3, "D1: distance between adjacent main satellites", _pos, "m"),
+        "spacing_bottom": Key(FLOAT, 10e3, "D2: distance between adjacent sub-satellites", _pos, "m"),
     },
     "satellites": {
-        "main_mass": Key(FLOAT, 1e7, "main satellite mass per tether, kg", _pos),
-        "sub_mass": Key(FLOAT, 1e4, "sub-satellite mass per tether, kg", _pos),
+        "main_mass": Key(FLOAT, 1e7, "main satellite mass per tether", _pos, "kg"),
+        "sub_mass": Key(FLOAT, 1e4, "sub-satellite mass per tether", _pos, "kg"),
     },
     "solver": {
         "integrator": Key(str, "generalized_alpha", INTEGRATOR_DESCRIPTION, _integrator),
-        "dt": Key(FLOAT, 0.5, "internal time step h, s (the presets: generalized-alpha at 0.5 s is within 1e-5 rad of libration over a case C transfer)", _pos),
+        "dt": Key(FLOAT, 0.5, "internal time step h (the presets: generalized-alpha at 0.5 s is within 1e-5 rad of libration over a case C transfer)", _pos, "s"),
         "tolerance": Key(FLOAT, 1e-11, "Newton tolerance: max update of X and p, relative to the tether length", _pos),
         "max_iterations": Key(int, 100, "Newton iterations per step", _int_pos),
         "max_retries": Key(int, 6, "step halvings after a Newton failure before the run stops", _nonneg),
-        "t_end": Key(FLOAT, 16000.0, "end time, s", _pos),
-        "output_interval": Key(FLOAT, 10.0, "time between output rows, s", _pos),
+        "t_end": Key(FLOAT, 16000.0, "end time", _pos, "s"),
+        "output_interval": Key(FLOAT, 10.0, "time between output rows", _pos, "s"),
     },
     "mesh": {
         "remesh": Key(bool, False, "divide/merge the variable-length elements (moving mesh)"),
-        "standard_length": Key((int, float, list), None, "L_s, m (one value or one per tether); default L/elements", _lengths),
+        "standard_length": Key((int, float, list), None, "L_s (one value or one per tether); default L/elements", _lengths, "m"),
         "max_ratio": Key(FLOAT, 1.65, "L_max / L_s", _pos),
         "min_ratio": Key(FLOAT, 0.49, "L_min / L_s", _pos),
-        "delta": Key(FLOAT, 1e-2, "acceptance criterion delta_e, m", _pos),
+        "delta": Key(FLOAT, 1e-2, "acceptance criterion delta_e", _pos, "m"),
     },
     "contact": {
-        "distance": Key(FLOAT, None, "contact when the tethers come closer, m; default the sum of the radii", _nonneg),
+        "distance": Key(FLOAT, None, "contact when the tethers come closer; default the sum of the radii", _nonneg, "m"),
         "stop": Key(bool, True, "stop the run at the first contact"),
     },
 }
 CLIMBER: dict[str, Key] = {
     "tether": Key(int, 1, "tether number, 1-based", _int_pos),
-    "mass": Key(FLOAT, 1500.0, "climber mass, kg", _pos),
-    "start": Key(FLOAT, None, "initial material coordinate p (from the main satellite), m"),
-    "stop": Key(FLOAT, None, "final material coordinate p, m"),
-    "speed": Key(FLOAT, 0.0, "speed along the tether, m/s, positive upward (toward the main satellite)"),
-    "delay": Key(FLOAT, 0.0, "start delay, s", _nonneg),
+    "mass": Key(FLOAT, 1500.0, "climber mass", _pos, "kg"),
+    "start": Key(FLOAT, None, "initial material coordinate p (from the main satellite)", None, "m"),
+    "stop": Key(FLOAT, None, "final material coordinate p", None, "m"),
+    "speed": Key(FLOAT, 0.0, "speed along the tether, positive upward (toward the main satellite)", None, "m/s"),
+    "delay": Key(FLOAT, 0.0, "start delay", _nonneg, "s"),
+    "accel": Key(FLOAT, None, "acceleration limit: with it the climber leaves at `delay`, speeds up to the "
+                 "cruise `speed` and slows down to rest at `stop` (a trapezoid); without it and `profile` it starts and "
+                 "stops instantly (the paper's case)", _pos, "m/s2"),
+    "decel": Key(FLOAT, None, "deceleration before the stop (with `accel`; default `accel`)", _pos, "m/s2"),
+    "profile": Key(list, None, "speed-time table [[t, v], ...] (s, m/s positive upward), linear between the points, "
+                   "held after the last, at rest before the first; the climber stops where it first reaches `stop`. "
+                   "Two points at one time are a jump of the speed. Replaces `speed`, `delay` and `accel`", _profile),
 }
+OPTIONAL_CLIMBER = ("accel", "decel", "profile")
 TOP: dict[str, Key] = {
     "name": Key(str, "", "scenario name"),
     "description": Key(str, "", "free text"),
@@ -151,6 +208,9 @@ class Climber:
     speed: float
     delay: float
     index: int  # position in the scenario's [[climber]] list
+    # speed-time table ((t s, v m/s), ...) of a profile or trapezoid; None: the paper's
+    # instantaneous start at ``delay`` and stop
+    profile: tuple | None = None
 
 
 class Scenario:
@@ -166,13 +226,7 @@ class Scenario:
         """Load a preset by name (see :func:`list_cases`) or a TOML file."""
         p = Path(name_or_path)
         if p.suffix == ".toml" or p.exists():
-            if not p.is_file():
-                raise ScenarioError(f"scenario file not found: {p}")
-            try:
-                data = tomllib.loads(p.read_text())
-            except tomllib.TOMLDecodeError as exc:
-                raise ScenarioError(f"{p}: not valid TOML: {exc}") from None
-            return cls(data, str(p))
+            return cls(_read_toml(p), str(p))
         name = str(name_or_path)
         text = _preset_text(name)
         return cls(tomllib.loads(text), f"preset {name}")
@@ -244,8 +298,13 @@ class Scenario:
             for k, key in CLIMBER.items():
                 v = c.get(k, key.default)
                 if v is None:
+                    if k in OPTIONAL_CLIMBER:
+                        cc[k] = None
+                        continue
                     raise ScenarioError(f"climber {i}: missing key {k!r}")
                 cc[k] = _typed(v, key, f"climber.{i}.{k}")
+            if cc["profile"] is not None:
+                cc["profile"] = [[float(t), float(s)] for t, s in cc["profile"]]
             out["climber"].append(cc)
         Scenario._check_consistency(out)
         return out
@@ -271,6 +330,17 @@ class Scenario:
                     raise ScenarioError(
                         f"climber.{i}: speed {c['speed']} m/s (positive = upward, p decreasing) "
                         f"does not lead from start {c['start']} to stop {c['stop']}")
+            if c["profile"] is not None and (c["speed"] != 0 or c["delay"] != 0 or c["accel"] is not None
+                                             or c["decel"] is not None):
+                raise ScenarioError(f"climber.{i}: profile replaces speed, delay, accel and decel: give one or the other")
+            if c["decel"] is not None and c["accel"] is None:
+                raise ScenarioError(f"climber.{i}.decel: needs accel (the trapezoid's acceleration)")
+            if c["accel"] is not None and (c["speed"] == 0 or c["start"] == c["stop"]):
+                raise ScenarioError(f"climber.{i}.accel: needs a cruise speed != 0 and stop != start")
+            try:
+                _drive(c)
+            except ValueError as exc:
+                raise ScenarioError(f"climber.{i}: {exc}") from None
             per_tether.setdefault(c["tether"], []).append((i, c))
         for j, cl in per_tether.items():
             _check_no_overtaking(j, cl)
@@ -278,6 +348,7 @@ class Scenario:
             raise ScenarioError("mesh.min_ratio must be smaller than mesh.max_ratio")
         if d["solver"]["output_interval"] < d["solver"]["dt"] * (1 - 1e-12):
             raise ScenarioError("solver.output_interval must be >= solver.dt")
+        _check_plausible(d)
 
     # ----- derived --------------------------------------------------------
     @property
@@ -285,8 +356,8 @@ class Scenario:
         return self.data["name"] or self.source
 
     def climbers(self) -> list[Climber]:
-        return [Climber(c["tether"] - 1, c["mass"], c["start"], c["stop"], c["speed"], c["delay"], i)
-                for i, c in enumerate(self.data["climber"])]
+        return [Climber(c["tether"] - 1, c["mass"], c["start"], c["stop"], c["speed"], c["delay"], i,
+                        _speed_table(c)) for i, c in enumerate(self.data["climber"])]
 
     def per_tether(self, section: str, key: str) -> list:
         v = self.data[section][key]
@@ -316,20 +387,139 @@ class Scenario:
                     lines.append(f"{k} = {_toml_value(v)}")
         for c in self.data["climber"]:
             lines.append("\n[[climber]]")
-            lines += [f"{k} = {_toml_value(v)}" for k, v in c.items()]
+            lines += [f"{k} = {_toml_value(v)}" for k, v in c.items() if v is not None]
         return "\n".join(lines) + "\n"
 
 
-def _check_no_overtaking(j: int, cl: list) -> None:
-    """Climbers on one tether move piecewise linearly: their gaps are extremal at breakpoints."""
+def _read_toml(p: Path) -> dict:
+    """The table of a scenario file; ScenarioError for a file that is missing, not a file,
+    unreadable, not UTF-8 text (binary) or not TOML."""
+    if not p.exists():
+        raise ScenarioError(f"scenario file not found: {p}")
+    if not p.is_file():
+        raise ScenarioError(f"{p}: not a file")
+    try:
+        raw = p.read_bytes()
+    except OSError as exc:
+        raise ScenarioError(f"{p}: cannot read ({exc.strerror or exc})") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"{p}: not a UTF-8 text file (byte {exc.start}: {raw[exc.start:exc.start + 1]!r}); "
+                            "a scenario is TOML text") from None
+    if "\x00" in text:
+        raise ScenarioError(f"{p}: contains NUL bytes (a binary file?); a scenario is TOML text")
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{p}: not valid TOML: {exc}") from None
+
+
+def orbital_period(radius: float) -> float:
+    """Period of a circular orbit of ``radius`` m about the Earth, s."""
+    from .core.constants import MU_EARTH
+
+    return 2.0 * math.pi * math.sqrt(radius ** 3 / MU_EARTH)
+
+
+def axial_wave_speed(d: dict) -> float:
+    """sqrt(E / rho) of the tether material, m/s."""
+    return math.sqrt(d["tether"]["youngs_modulus"] / d["tether"]["density"])
+
+
+def _check_plausible(d: dict) -> None:
+    """Values that pass each key's own check but lie outside any physical range of this
+    model, or beyond what its numerics resolve (the limits: module constants, README)."""
+    from .core.constants import MU_EARTH
+
+    t, s, so = d["tether"], d["satellites"], d["solver"]
+    R, L = d["orbit"]["radius"], t["length"]
+    if R - L <= R_EARTH:
+        raise ScenarioError(f"orbit.radius = {R:g} m: the PSE reaches up to tether.length = {L:g} m below its "
+                            f"centre of mass and would lie inside the Earth (radius {R_EARTH:g} m); "
+                            f"orbit.radius must exceed {R_EARTH + L:g} m")
+    if R > R_MAX:
+        raise ScenarioError(f"orbit.radius = {R:g} m: beyond Earth's sphere of influence ({R_MAX:g} m) the "
+                            "Sun's gravity dominates, which this model leaves out")
+    if not DENSITY_RANGE[0] <= t["density"] <= DENSITY_RANGE[1]:
+        raise ScenarioError(f"tether.density = {t['density']:g} kg/m^3: outside the range this model takes "
+                            f"[{DENSITY_RANGE[0]:g}, {DENSITY_RANGE[1]:g}] kg/m^3")
+    masses = [("satellites.main_mass", s["main_mass"]), ("satellites.sub_mass", s["sub_mass"])]
+    masses += [(f"climber.{i}.mass", c["mass"]) for i, c in enumerate(d["climber"], start=1)]
+    for key, m in masses:
+        if m < MASS_MIN:
+            raise ScenarioError(f"{key} = {m:g} kg: below {MASS_MIN:g} kg, not a satellite or climber")
+    rhoA = t["density"] * t["area"]
+    total = t["count"] * (s["main_mass"] + s["sub_mass"] + rhoA * L) + sum(c["mass"] for c in d["climber"])
+    if total > MASS_SHARE_MAX * M_EARTH:
+        heaviest = max(masses, key=lambda km: km[1])
+        raise ScenarioError(f"{heaviest[0]} = {heaviest[1]:g} kg: the PSE would weigh {total:.3g} kg, more than "
+                            f"{MASS_SHARE_MAX:g} Earth masses ({MASS_SHARE_MAX * M_EARTH:.3g} kg); the model "
+                            "takes the Earth as a fixed centre")
+    # the gravity-gradient load at most: 3 Omega^2 L times all that hangs on one tether
+    w2 = MU_EARTH / R ** 3
+    hang = max([s["sub_mass"] + rhoA * L + sum(c["mass"] for c in d["climber"] if c["tether"] == j + 1)
+                for j in range(t["count"])])
+    strain = 3.0 * w2 * L * hang / (t["youngs_modulus"] * t["area"])
+    if strain > STRAIN_MAX:
+        raise ScenarioError(f"tether.youngs_modulus = {t['youngs_modulus']:g} Pa, tether.area = {t['area']:g} m^2: "
+                            f"EA = {t['youngs_modulus'] * t['area']:.3g} N would stretch the tether by about "
+                            f"{strain:.3g} (strain) under the gravity-gradient load of {3 * w2 * L * hang:.3g} N; "
+                            f"at most {STRAIN_MAX:g} is physical")
+    c_ax = axial_wave_speed(d)
+    for i, c in enumerate(d["climber"], start=1):
+        if abs(c["speed"]) >= CLIMBER_SPEED_SHARE * c_ax:
+            raise ScenarioError(f"climber.{i}.speed = {c['speed']:g} m/s: must stay below the tether's axial wave "
+                                f"speed sqrt(E/rho) = {c_ax:.4g} m/s")
+    period = orbital_period(R)
+    if not DT_MIN <= so["dt"] <= period / MIN_STEPS_PER_ORBIT:
+        raise ScenarioError(f"solver.dt = {so['dt']:g} s: must lie in [{DT_MIN:g}, {period / MIN_STEPS_PER_ORBIT:.4g}] s "
+                            f"(at least {MIN_STEPS_PER_ORBIT} steps per orbit of {period:.6g} s)")
+    rows = so["t_end"] / so["output_interval"]
+    if rows > MAX_OUTPUT_ROWS:
+        raise ScenarioError(f"solver.t_end / solver.output_interval = {rows:.3g} output rows: at most "
+                            f"{MAX_OUTPUT_ROWS:g}")
+    if t["count"] > 1:
+        cd = d["contact"]["distance"]
+        cd = 2.0 * math.sqrt(t["area"] / math.pi) if cd is None else cd
+        for k in ("spacing_top", "spacing_bottom"):
+            if t[k] <= cd:
+                raise ScenarioError(f"tether.{k} = {t[k]:g} m: adjacent tethers would touch at t = 0 (the contact "
+                                    f"distance, {'contact.distance' if d['contact']['distance'] is not None else 'the sum of the tether radii'}, is {cd:.3g} m)")
+    from .core.equilibrium import check_size, scenario_nodes
+
+    msg = check_size(scenario_nodes(d))
+    if msg:
+        raise ScenarioError(f"tether.elements = {t['elements']}: {msg}")
+
+
+def _speed_table(c: dict) -> tuple | None:
+    """The climber's speed-time table (from ``profile`` or the ``accel`` trapezoid), or None."""
+    from .core.drives import trapezoid
+
+    if c["profile"] is not None:
+        return tuple(tuple(row) for row in c["profile"])
+    if c["accel"] is not None:
+        return tuple(tuple(row) for row in trapezoid(c["start"], c["stop"], c["speed"], c["accel"], c["delay"],
+                                                     c["decel"]))
+    return None
+
+
+def _drive(c: dict):
     from .core.drives import ScheduleDrive
 
-    drives = [(i, ScheduleDrive(c["start"], c["stop"], c["speed"], c["delay"])) for i, c in cl]
-    times = sorted({0.0, *[t for _i, d in drives for t in d.breakpoints()]})
+    return ScheduleDrive(c["start"], c["stop"], c["speed"], c["delay"], profile=_speed_table(c))
+
+
+def _check_no_overtaking(j: int, cl: list) -> None:
+    """Climbers on one tether move piecewise quadratically: their gaps are extremal at
+    breakpoints and turning points (:func:`pse_taichi.core.drives.gap_extrema`)."""
+    from .core.drives import gap_extrema
+
+    drives = [(i, _drive(c)) for i, c in cl]
     for (i1, d1), (i2, d2) in [(a, b) for n, a in enumerate(drives) for b in drives[n + 1:]]:
         order = None
-        for t in times + [times[-1] + 1.0]:
-            gap = d2.position(t) - d1.position(t)
+        for t, gap in gap_extrema(d1, d2):
             if gap == 0:
                 raise ScenarioError(f"climbers {i1} and {i2} on tether {j} meet (t = {t} s)")
             s = gap > 0
@@ -364,35 +554,20 @@ def _split_assignment(s: str):
     return k, value
 
 
-def _preset_dir():
-    return resources.files("pse_taichi") / "cases"
-
-
-def list_cases() -> dict[str, str]:
-    """Preset name -> one-line description."""
-    out = {}
-    for f in sorted(_preset_dir().iterdir(), key=lambda f: f.name):
-        if f.name.endswith(".toml"):
-            d = tomllib.loads(f.read_text())
-            out[f.name[:-5]] = d.get("description", "")
-    return out
-
-
 def _preset_text(name: str) -> str:
-    f = _preset_dir() / f"{name}.toml"
-    if not f.is_file():
+    text = preset_text(name)
+    if text is None:
         raise ScenarioError(f"no preset or file named {name!r} (presets: {', '.join(list_cases())})")
-    return f.read_text()
+    return text
 
 
 def schema_markdown() -> str:
     """The scenario keys as a Markdown table (README)."""
-    rows = ["| key | default | meaning |", "|---|---|---|"]
-    for k, key in TOP.items():
-        rows.append(f"| `{k}` | `{key.default!r}` | {key.doc} |")
-    for sec, keys in SCHEMA.items():
-        for k, key in keys.items():
-            rows.append(f"| `{sec}.{k}` | `{key.default!r}` | {key.doc} |")
-    for k, key in CLIMBER.items():
-        rows.append(f"| `[[climber]] {k}` | `{key.default!r}` | {key.doc} |")
+    def row(name, key):
+        rng = key.range.text().removeprefix("must be ") if key.range else ""
+        return f"| `{name}` | {key.unit or ''} | `{key.default!r}` | {rng} | {key.doc} |"
+    rows = ["| key | unit | default | range | meaning |", "|---|---|---|---|---|"]
+    rows += [row(k, key) for k, key in TOP.items()]
+    rows += [row(f"{sec}.{k}", key) for sec, keys in SCHEMA.items() for k, key in keys.items()]
+    rows += [row(f"[[climber]] {k}", key) for k, key in CLIMBER.items()]
     return "\n".join(rows)

@@ -21,6 +21,7 @@ most ``tolerance * L`` (L the longest tether; 1e-11 * 1000 km = 10 micrometres).
 """
 from __future__ import annotations
 
+import itertools
 import math
 import time as _time
 from operator import attrgetter
@@ -33,14 +34,17 @@ from .core import observables as obs
 from .core.assembly import NewtonSystem
 from .core.drives import ScheduleDrive
 from .core.constants import MU_EARTH
-from .core.equilibrium import relative_equilibrium
+from .core.equilibrium import EquilibriumError, relative_equilibrium
+from .core import row_kernel as rk
 from .core.contact_kernel import ContactEvaluator
+from .core.row_kernel import RowEvaluator
 from .core.kernels import ElementEvaluator
 from .core import remesh
 from .core.mesh import MeshError, SupportConstraints, build_mesh
 from .core.remesh import RemeshRule
 from .core.stepper import NewtonFailure, StepState, Stepper
-from .scenario import Scenario, ScenarioError
+from . import outputs as outputs_table
+from .scenario import DT_MIN, MIN_STEPS_PER_ORBIT, Scenario, ScenarioError
 
 
 class SimulationStopped(RuntimeError):
@@ -151,8 +155,11 @@ class Simulation:
             mine = sorted((c for c in self.climbers if c.tether == j), key=lambda c: c.start)
             self._climber_pairs += [(a.index, b.index) for a, b in zip(mine, mine[1:])]
         self._rebuild()
-        q, omega = relative_equilibrium(self.mesh, self.support, self.ev, d["orbit"]["radius"], mu,
-                                        d["tether"]["spacing_top"], d["tether"]["spacing_bottom"])
+        try:
+            q, omega = relative_equilibrium(self.mesh, self.support, self.ev, d["orbit"]["radius"], mu,
+                                            d["tether"]["spacing_top"], d["tether"]["spacing_bottom"])
+        except EquilibriumError as exc:
+            raise ScenarioError(f"no initial equilibrium for these parameters: {exc}") from None
         self.omega0 = omega
         ecc = d["orbit"]["eccentricity"]
         rate = omega * math.sqrt(1.0 + ecc)  # perigee: rigid rotation at the orbital rate there
@@ -215,21 +222,23 @@ class Simulation:
             for c in self.climbers:
                 gap = 0.5 * self.rule.min_ratio * self.rule.standard[c.tether]
                 L = self.params[c.tether].length
-                for p in ((c.start, c.stop) if c.speed != 0 else (c.start,)):
+                drv = ScheduleDrive(c.start, c.stop, c.speed, c.delay, limits=(gap, L - gap), profile=c.profile)
+                for p in drv.extent():
                     if not gap <= p <= L - gap:
                         raise ScenarioError(f"climber {c.index + 1} (tether {c.tether + 1}): {p} m is closer than "
                                             f"L_min/2 = {gap:.6g} m to a satellite")
-                drives.append(ScheduleDrive(c.start, c.stop, c.speed, c.delay, limits=(gap, L - gap)))
+                drives.append(drv)
             return drives
         for c in self.climbers:
             n = mesh.climber_node[c.index]
             lo, hi = mesh.node_p[n - 1], mesh.node_p[n + 1]
             gap = 1e-3 * (hi - lo)
-            drv = ScheduleDrive(c.start, c.stop, c.speed, c.delay, limits=(lo + gap, hi - gap))
-            for p in ((c.start, c.stop) if c.speed != 0 else (c.start,)):
+            drv = ScheduleDrive(c.start, c.stop, c.speed, c.delay, limits=(lo + gap, hi - gap), profile=c.profile)
+            for p in drv.extent():
                 if not lo + gap <= p <= hi - gap:
                     raise ScenarioError(
-                        f"climber {c.index + 1} (tether {c.tether + 1}) moves from {c.start} to {c.stop} m, past "
+                        f"climber {c.index + 1} (tether {c.tether + 1}) moves from {c.start} to {c.stop} m"
+                        + (f" (reaching {p:.6g} m)" if p not in (c.start, c.stop) else "") + ", past "
                         f"its neighbouring mesh node ({lo:.6g} or {hi:.6g} m): on a fixed mesh a climber stays "
                         f"between its neighbours; use fewer elements or mesh.remesh")
             drives.append(drv)
@@ -242,9 +251,16 @@ class Simulation:
                                    tether_offsets=self.mesh.tether_offsets)
         self.newton = NewtonSystem(self.mesh, self.support)
         self.contact = ContactEvaluator(self.mesh.tether_offsets)
+        self.row_ev = RowEvaluator(self.mesh.elem_nodes, self.mesh.elem_prop, self.mesh.node_mass, self.mu)
         self.stepper.bind(self.mesh, self.support, self.ev, self.newton)
         self._plan = None                # index arrays and names of outputs() for this mesh
+        self._set_breaks()
+
+    def _set_breaks(self) -> None:
+        """The drives' breakpoints (steps land on each) and among them the speed jumps
+        (impulses: :meth:`velocity_jump`); at the others only the acceleration jumps."""
         self._breaks = sorted({t for dr in self.drives for t in dr.breakpoints()})
+        self._jumps = {t for dr in self.drives for t in dr.speed_jumps()}
 
     # ----- prescribed material coordinates ---------------------------------
     def p_target(self, t: float) -> np.ndarray:
@@ -259,6 +275,33 @@ class Simulation:
                 return b
         return math.inf
 
+    def set_time_step(self, dt: float) -> None:
+        """Use internal steps of at most ``dt`` seconds from now on (> 0, finite).
+
+        Generalized-alpha is a one-step method; BDF2 takes the step ratio into its
+        variable-step formula, and restarts with Backward Euler where the ratio leaves
+        [0.5, 2]."""
+        dt = float(dt)
+        if not (dt > 0.0 and math.isfinite(dt)):
+            raise ValueError(f"the time step must be > 0 s and finite, got {dt!r}")
+        self.dt = dt
+
+    def climber_limits(self, index: int) -> tuple[float, float]:
+        """The track of climber ``index`` (scenario order, 0-based): the smallest and
+        largest material coordinate p (m) its drive may reach."""
+        return tuple(float(x) for x in self.drives[index].limits)
+
+    def set_climber_limits(self, index: int, lo: float, hi: float) -> tuple[float, float]:
+        """Narrow the track of climber ``index`` to [lo, hi] m (clipped to the mesh's own
+        limits: its neighbouring nodes on a fixed mesh, L_min/2 off the satellites with
+        remeshing).  Returns the track in force."""
+        mlo, mhi = self.climber_limits(index)
+        track = (max(mlo, float(lo)), min(mhi, float(hi)))
+        if not track[0] < track[1]:
+            raise ScenarioError(f"climber {index + 1}: the track [{lo}, {hi}] m leaves nothing of [{mlo}, {mhi}] m")
+        self.drives[index].limits = track
+        return track
+
     def set_climber_speed(self, index: int, speed: float) -> float | None:
         """Drive climber ``index`` (scenario order, 0-based) at ``speed`` m/s (up > 0) from now on.
 
@@ -268,7 +311,7 @@ class Simulation:
         if drv.rate(self.t) == -speed:
             return None
         t_hit = drv.set_speed(self.t, speed)
-        self._breaks = sorted({t for dr in self.drives for t in dr.breakpoints()})
+        self._set_breaks()
         self._kink_pending = True
         return t_hit
 
@@ -328,12 +371,25 @@ class Simulation:
         :class:`SimulationStopped` is raised and the state is that of the last good step.
         The contact check after a step is made by the next step's first kernel launch (no
         launch of its own), or at the end; a contact found there stops the run at the
-        checked step, as if checked at once.
+        checked step, as if checked at once.  An internal step ``dt`` outside
+        [DT_MIN, dt_max] or a target that is not finite is refused the same way, before
+        any step (state unchanged; a corrected ``dt`` goes on from there); dt_max is the
+        orbital period / MIN_STEPS_PER_ORBIT.
         """
+        self._check_clock(t_target)
         try:
             return self._advance(t_target) and not self._flush_contact()
         except _ContactStop:
             return False
+
+    def _check_clock(self, t_target: float) -> None:
+        dt, dt_max = self.dt, 2.0 * math.pi / self.omega0 / MIN_STEPS_PER_ORBIT
+        if not (isinstance(dt, (int, float)) and DT_MIN <= dt <= dt_max):
+            raise SimulationStopped(f"the internal step dt = {dt!r} s is outside [{DT_MIN:g}, {dt_max:.4g}] s "
+                                    f"(the orbital period / {MIN_STEPS_PER_ORBIT}); state unchanged at "
+                                    f"t = {self.t:.6g} s")
+        if not math.isfinite(t_target):
+            raise SimulationStopped(f"advance: target time {t_target!r} s is not finite")
 
     def _advance(self, t_target: float) -> bool:
         eps_t = 1e-9 * self.dt
@@ -351,7 +407,7 @@ class Simulation:
             h = min(h, self.dt / self._ramp)
             if self.t + h > stop - eps_t:
                 h = stop - self.t
-            landing_on_break = abs(self.t + h - brk) <= eps_t
+            landing_on_break = abs(self.t + h - brk) <= eps_t and brk in self._jumps
             for attempt in range(self.max_retries + 1):
                 try:
                     self.step(h)
@@ -408,10 +464,11 @@ class Simulation:
         raise SimulationStopped(f"remeshing did not settle at t = {self.t:.6g} s")
 
     # ----- observables -------------------------------------------------------
-    def _frame_coords(self):
-        r, vc, _M = obs.centre_of_mass(self.mesh, self.q, self.v)
-        R = obs.orbital_frame(r, vc)
-        return R, (self.q[:, :3] - r) @ R.T
+    def _row_values(self) -> np.ndarray:
+        """The row kernel's observables of the current state (:mod:`pse_taichi.core.row_kernel`);
+        one launch (~10 us), so outputs() and diagnostics() each make their own rather
+        than trust a cache to notice every change of the state."""
+        return self.row_ev.evaluate(self.q, self.v)
 
     def _contact_geometry(self) -> tuple[np.ndarray, np.ndarray]:
         """Separations and along-track gaps of adjacent tethers, m (one kernel launch).
@@ -466,41 +523,39 @@ class Simulation:
         return self.stop_at_contact
 
     def output_names(self) -> list[str]:
-        tethers, _a0, _a1, n_sep = self._output_plan()
-        names = []
-        for _lines, n_al, n_be, _cnodes, n_c, _els, n_ten in tethers:
-            names += n_al + n_be + n_c + n_ten
-        return names + n_sep + ["separation_min", "contact"]
+        """The names of :meth:`outputs`, in the order of a result's columns (:mod:`pse_taichi.outputs`)."""
+        return self._output_plan()[4]
 
     def _output_plan(self):
         """Per tether: (slice of its libration lines, alpha names, beta names, climber nodes,
         climber names, [first, last] element, tension names); the line end nodes of all
-        tethers; the separation names.  Made once per mesh (:meth:`_rebuild` drops it):
-        outputs() runs at every output row."""
+        tethers; the separation names; all names.  Made once per mesh (:meth:`_rebuild`
+        drops it): outputs() runs at every output row."""
         if self._plan is None:
             mesh = self.mesh
+            anchors = [mesh.climber_anchor_nodes(j) for j in range(mesh.n_tethers)]
+            lines = [len(a) - 1 for a in anchors]
+            per_tether = outputs_table.tether_names(lines)
             tethers, a0, a1 = [], [], []
-            for j in range(mesh.n_tethers):
-                anchors = mesh.climber_anchor_nodes(j)
-                nl = len(anchors) - 1
+            for j, (anc, nl, names) in enumerate(zip(anchors, lines, per_tether)):
                 els = np.flatnonzero(mesh.elem_tether == j)
-                tethers.append((slice(len(a0), len(a0) + nl),
-                                [f"tether[{j + 1}].alpha[{i + 1}]" for i in range(nl)],
-                                [f"tether[{j + 1}].beta[{i + 1}]" for i in range(nl)],
-                                anchors[1:-1], [f"tether[{j + 1}].climber[{k + 1}].position" for k in range(nl - 1)],
-                                [els[0], els[-1]], [f"tether[{j + 1}].tension_top", f"tether[{j + 1}].tension_bottom"]))
-                a0 += anchors[:-1].tolist()
-                a1 += anchors[1:].tolist()
-            n_sep = [f"separation[{j + 1}]" for j in range(mesh.n_tethers - 1)]
-            self._plan = (tethers, np.array(a0, int), np.array(a1, int), n_sep)
+                n_al, n_be, n_c, n_ten = names[:nl], names[nl:2 * nl], names[2 * nl:3 * nl - 1], names[3 * nl - 1:]
+                tethers.append((slice(len(a0), len(a0) + nl), n_al, n_be, anc[1:-1], n_c, [els[0], els[-1]], n_ten))
+                a0 += anc[:-1].tolist()
+                a1 += anc[1:].tolist()
+            all_names = outputs_table.result_names(lines)
+            n_sep = outputs_table.of_kind(all_names, "separation")
+            self._plan = (tethers, np.array(a0, int), np.array(a1, int), n_sep, all_names)
         return self._plan
 
     def outputs(self, reset_window: bool = True) -> dict[str, float]:
         """Current outputs by name (SPEC 5).  separation_min covers every step since the last reset."""
-        tethers, a0, a1, n_sep = self._output_plan()
-        R, Xo = self._frame_coords()
-        ten = obs.tensions(self.mesh, self.q)
-        al, be = obs.libration_angles(Xo[a1] - Xo[a0])
+        tethers, a0, a1, n_sep, _names = self._output_plan()
+        row = self._row_values()
+        R = obs.orbital_frame(row[rk.R_CM:rk.R_CM + 3], row[rk.V_CM:rk.V_CM + 3])
+        X = self.q[:, :3]
+        ten = row[rk.TENSIONS:]
+        al, be = obs.libration_angles((X[a1] - X[a0]) @ R.T)
         al, be, p = al.tolist(), be.tolist(), self.q[:, 3]
         out: dict[str, float] = {}
         for lines, n_al, n_be, cnodes, n_c, els, n_ten in tethers:
@@ -518,16 +573,16 @@ class Simulation:
         return out
 
     def diagnostics(self) -> dict[str, float]:
-        mesh, q, v = self.mesh, self.q, self.v
-        el = obs.element_kinematics(mesh, q, v)   # shared by the three below
-        e = obs.energy(mesh, q, v, self.mu, el)
-        h = obs.angular_momentum(mesh, q, v, el)
-        r, vc, _ = obs.centre_of_mass(mesh, q, v, el)
-        return {"energy": e["total"], "energy_kinetic": e["kinetic"], "energy_elastic": e["elastic"],
-                "energy_gravity": e["gravity"], "climber_work": self.climber_work,
-                "remesh_energy": self.remesh_energy, "nodes": float(mesh.n_nodes),
+        """Energy (J), angular momentum (kg m^2/s), centre of mass (m, m/s) of the current
+        state, the climber work and remeshing energy so far (J), the node count."""
+        row = self._row_values().tolist()
+        kin, ela, grav = row[rk.KINETIC], row[rk.ELASTIC], row[rk.GRAVITY]
+        h, r, vc = row[rk.H:rk.H + 3], row[rk.R_CM:rk.R_CM + 3], row[rk.V_CM:rk.V_CM + 3]
+        return {"energy": kin + ela + grav, "energy_kinetic": kin, "energy_elastic": ela,
+                "energy_gravity": grav, "climber_work": self.climber_work,
+                "remesh_energy": self.remesh_energy, "nodes": float(self.mesh.n_nodes),
                 "angular_momentum_x": h[0], "angular_momentum_y": h[1], "angular_momentum_z": h[2],
-                "cm_radius": float(np.linalg.norm(r)),
+                "cm_radius": math.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2]),
                 "cm_x": r[0], "cm_y": r[1], "cm_z": r[2], "cm_vx": vc[0], "cm_vy": vc[1], "cm_vz": vc[2]}
 
     def snapshot(self) -> dict[str, np.ndarray]:
@@ -559,7 +614,7 @@ class Simulation:
         self._rebuild()  # the mesh may differ (remeshing); the buffers follow it
         for d, ds in zip(self.drives, s["drives"]):
             d.restore(ds)
-        self._breaks = sorted({t for dr in self.drives for t in dr.breakpoints()})
+        self._set_breaks()
         self.events = copy.deepcopy(s["events"])
         self.stepper.stats = self.stats = dict(s["stats"])
 
@@ -589,10 +644,19 @@ def energy_imbalance(diagnostics: dict) -> float:
 
 
 def simulate(scenario: Scenario, t_end: float | None = None, output_interval: float | None = None,
-             callback=None, prepare=None) -> Result:
+             callback=None, prepare=None, sink=None, sink_interval: float = 5.0) -> Result:
     """Run a scenario from its initial equilibrium; ``prepare(sim)`` is called once before
     the first output (e.g. :meth:`Simulation.nudge_climber`), ``callback(sim)`` at each
-    output."""
+    output.
+
+    ``sink(result)`` (e.g. an :class:`pse_taichi.io.ResultWriter`) receives the rows so far
+    as a :class:`Result` with status ``running`` every ``sink_interval`` wall seconds (or
+    ten times as long as its last call took, whichever is longer, so that streaming costs
+    at most ~10 % of the run), and the final result once.  When the run is broken off by
+    an exception (KeyboardInterrupt, a SIGTERM handler's exception, an error) the sink
+    receives the rows simulated with status ``interrupted`` (KeyboardInterrupt and its
+    subclasses) or ``failed`` (anything else) and the exception propagates.
+    """
     wall0 = _time.perf_counter()
     sim = Simulation(scenario)
     if prepare is not None:
@@ -607,48 +671,76 @@ def simulate(scenario: Scenario, t_end: float | None = None, output_interval: fl
     names = sim.output_names()
     rows, diag, snaps, times = [], [], [], []
     setup_wall = _time.perf_counter() - wall0
+    next_sink = [wall0 + sink_interval]
 
     def record():
-        times.append(sim.t)
         o = sim.outputs()
-        rows.append([o[n] for n in names])
-        diag.append(sim.diagnostics())
-        snaps.append(sim.snapshot())
+        row, dg, sn = [o[n] for n in names], sim.diagnostics(), sim.snapshot()
+        times.append(sim.t)          # the four lists grow together (see assemble)
+        rows.append(row)
+        diag.append(dg)
+        snaps.append(sn)
         if callback is not None:
             callback(sim)
+        if sink is not None and _time.perf_counter() >= next_sink[0]:
+            w0 = _time.perf_counter()
+            sink(assemble("running", f"running: t = {sim.t:g} s of {t_end:g} s"))
+            w1 = _time.perf_counter()
+            next_sink[0] = w1 + max(sink_interval, 10.0 * (w1 - w0))
 
-    record()
-    n_out = int(math.floor(t_end / dto + 1e-9))
-    targets = [dto * (k + 1) for k in range(n_out)]
-    if not targets or t_end - targets[-1] > 1e-9 * dto:
-        targets.append(t_end)
+    def assemble(status, message):
+        return _result(scenario, sim, names, times, rows, diag, snaps, status, message, wall0, setup_wall)
+
     status, message = "completed", f"reached t = {t_end:g} s"
-    for tt in targets:
-        try:
-            going = sim.advance(tt)
-        except SimulationStopped as exc:
-            status, message = "failed", str(exc)
-            record()
-            break
+    try:
         record()
-        if not going:
-            ev = sim.contact_event
-            status, message = "contact", f"stopped at the first contact: {ev}"
-            break
+        n_out = int(math.floor(t_end / dto + 1e-9))
+        targets = (dto * (k + 1) for k in range(n_out))
+        last = dto * n_out
+        for tt in itertools.chain(targets, [t_end] if n_out == 0 or t_end - last > 1e-9 * dto else []):
+            try:
+                going = sim.advance(tt)
+            except SimulationStopped as exc:
+                status, message = "failed", str(exc)
+                record()
+                break
+            record()
+            if not going:
+                ev = sim.contact_event
+                status, message = "contact", f"stopped at the first contact: {ev}"
+                break
+    except BaseException as exc:
+        if sink is not None and times:
+            broke = "interrupted" if isinstance(exc, KeyboardInterrupt) else "failed"
+            why = str(exc) or type(exc).__name__
+            sink(assemble(broke, f"{broke} at t = {times[-1]:g} s of {t_end:g} s ({why})"))
+        raise
+    result = assemble(status, message)
+    share = result.stats["energy_imbalance"]
+    if share > ENERGY_BALANCE_WARNING and scenario.data["tether"]["damping"] == 0.0:
+        warnings.warn(f"{scenario.name}: the energy balance is off by {share:.1%} of the energy change "
+                      f"(E - E0 against the climber work and the remeshing): {sim.integrator} at dt = {sim.dt:g} s "
+                      "does not resolve this run; compare with a smaller step", RuntimeWarning, stacklevel=2)
+    if sink is not None:
+        sink(result)
+    return result
+
+
+def _result(scenario, sim, names, times, rows, diag, snaps, status, message, wall0, setup_wall) -> Result:
+    """A Result of the output rows recorded so far (the first n of each list: an
+    interruption may have left one list a row longer than the others)."""
+    n = min(len(times), len(rows), len(diag), len(snaps))
+    times, rows, diag, snaps = times[:n], rows[:n], diag[:n], snaps[:n]
     wall = _time.perf_counter() - wall0
     stats = dict(sim.stats, wall_time=wall, setup_time=setup_wall, omega0=sim.omega0, mu=sim.mu,
-                 simulated_time=sim.t)
-    arr = np.array(rows, dtype=float)
-    series = {n: arr[:, i] for i, n in enumerate(names)}
+                 simulated_time=times[-1] if n else 0.0)
+    arr = np.array(rows, dtype=float).reshape(n, len(names))
+    series = {nm: arr[:, i] for i, nm in enumerate(names)}
     diagnostics = {k: np.array([dd[k] for dd in diag]) for k in diag[0]}
     offsets = np.concatenate([[0], np.cumsum([s["node_p"].shape[0] for s in snaps])])
     snapshots = {"snap_time": np.array(times), "snap_offsets": offsets}
     for k in snaps[0]:
         snapshots[k] = np.concatenate([s[k] for s in snaps])
-    stats["energy_imbalance"] = share = energy_imbalance(diagnostics)
-    if share > ENERGY_BALANCE_WARNING and scenario.data["tether"]["damping"] == 0.0:
-        warnings.warn(f"{scenario.name}: the energy balance is off by {share:.1%} of the energy change "
-                      f"(E - E0 against the climber work and the remeshing): {sim.integrator} at dt = {sim.dt:g} s "
-                      "does not resolve this run; compare with a smaller step", RuntimeWarning, stacklevel=2)
-    return Result(scenario, names, np.array(times), series, diagnostics, snapshots, sim.events,
+    stats["energy_imbalance"] = energy_imbalance(diagnostics)
+    return Result(scenario, names, np.array(times), series, diagnostics, snapshots, list(sim.events),
                   status, message, stats)

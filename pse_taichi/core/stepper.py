@@ -312,7 +312,7 @@ class Stepper:
                 sv, sa = tangent_scales(h, cv, ca)
                 self._coef_form = form
                 self._key = (h, cv, ca)
-                self._header = (START, code, h, sv, sa, ca / h, h * h, (h / self.h_prev) ** 2, self.tol) + coef
+                self._header = (START, code, h, sv, sa, ca / h, h * h, _mult_scale(h, self.h_prev), self.tol) + coef
             key = self._key
             point = self.lu_point
             if (point is not None and point.key is key and self._lu is not None
@@ -461,3 +461,14 @@ class Stepper:
         finally:
             if tm is not None:
                 tm.exit("velocity_jump")
+
+
+def _mult_scale(h: float, h_prev: float) -> float:
+    """(h / h_prev)^2, which scales the last step's h^2 lambda to Newton's first guess of
+    the multipliers of a step of h.  After a step far shorter than h (a restart at dt /
+    RAMP with an absurd dt, later corrected), h_prev^2 lambda has underflowed and the
+    square would overflow: the guess is then zero (the scale 0), which Newton corrects."""
+    r = h / h_prev
+    if not r < 1e150:
+        return 0.0
+    return r ** 2
