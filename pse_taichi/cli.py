@@ -96,6 +96,8 @@ def cmd_run(args) -> int:
         return _usage_error("nothing to write: give --out FILE.csv|FILE.npz (repeatable) and/or --plot DIR")
     if args.compare and not args.plot:
         return _usage_error("--compare draws the second run into the figures: it needs --plot DIR")
+    if not (args.flush > 0 and math.isfinite(args.flush)):
+        return _usage_error(f"--flush {args.flush}: must be > 0 seconds")
     from .io import OutputPathError, ResultWriter, check_output_path
     from .scenario import Scenario, ScenarioError
 
@@ -138,7 +140,7 @@ def cmd_run(args) -> int:
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", RuntimeWarning)
-            result = simulate(sc, callback=on_output, sink=writer)
+            result = simulate(sc, callback=on_output, sink=writer, sink_interval=args.flush)
     except ScenarioError as exc:
         return _usage_error(str(exc))
     except KeyboardInterrupt as exc:
@@ -345,6 +347,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", action="append", metavar="FILE.csv|FILE.npz",
                    help="result file, written as the run goes (status in the NPZ and in FILE.csv.json); "
                         "repeatable; optional with --plot")
+    r.add_argument("--flush", type=float, default=5.0, metavar="S",
+                   help="rewrite the result files with the rows so far every S wall seconds (default 5; "
+                        "at least 10x the time one write takes)")
     r.add_argument("--plot", metavar="DIR", help="write PNG figures into DIR")
     r.add_argument("--compare", metavar="CASE_OR_FILE",
                    help="with --plot: also run this scenario (same --set/--t-end/--dt) and draw it dashed")

@@ -12,7 +12,8 @@ layout ``snap_time (S)``, ``snap_offsets (S+1)``, ``node_tether``, ``node_r (N,3
 Safety (see the README, *Outputs and files*):
 
 - every file is written to a hidden temporary file in its own folder
-  (``.NAME.XXXX.tmp``), flushed to disk (fsync) and renamed over the target
+  (``.NAME.PID.XXXX.tmp``; a writer killed mid-write leaves it, the next
+  :class:`ResultWriter` of that file removes it), flushed to disk (fsync) and renamed over the target
   (``os.replace``, atomic on POSIX): a reader sees the old file or the new one;
 - a run's files are a set (:class:`ResultWriter`): all of them are staged completely
   before the first rename, the renames follow each other with SIGINT/SIGTERM held back,
@@ -97,7 +98,7 @@ def _new_mode(target: Path) -> int:
 def _stage(target: Path, write) -> Path:
     """``write(binary file)`` into a hidden temporary file next to ``target``, synced to disk;
     returns its path (the caller renames it into place or removes it)."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.{os.getpid()}.", suffix=".tmp", dir=target.parent)
     try:
         with os.fdopen(fd, "wb") as f:
             write(f)
@@ -109,6 +110,27 @@ def _stage(target: Path, write) -> Path:
             os.unlink(tmp)
         raise
     return Path(tmp)
+
+
+def remove_stale_temporaries(target: Path) -> int:
+    """Remove the temporary files of ``target`` (``.NAME.PID.XXXX.tmp``) left by writers
+    that were killed mid-write (their process is gone); returns how many."""
+    removed = 0
+    for f in Path(target).parent.glob(f".{Path(target).name}.*.tmp"):
+        parts = f.name[len(Path(target).name) + 2:].split(".")
+        if not parts[0].isdigit():
+            continue
+        try:
+            os.kill(int(parts[0]), 0)
+            continue                      # its writer is alive
+        except ProcessLookupError:
+            pass
+        except OSError:                   # alive but not ours
+            continue
+        with contextlib.suppress(OSError):
+            f.unlink()
+            removed += 1
+    return removed
 
 
 def _sync_dir(folder: Path) -> None:
@@ -272,6 +294,9 @@ class ResultWriter:
                 raise OutputPathError(f"{p}: output file must end in .csv or .npz")
         if len({p.resolve() for p in self.paths}) != len(self.paths):
             raise OutputPathError("the same output file is named twice")
+        for p in self.paths:
+            for t in (p, sidecar_path(p)):
+                remove_stale_temporaries(t)
         self.run_id = run_id or new_run_id()
         self.writes = 0
         self.last_status: str | None = None
@@ -295,7 +320,7 @@ class ResultWriter:
                     staged.append((_stage(p, lambda f, d=data: f.write(d)), p))
                 else:
                     staged.append((_stage(p, _npz_writer(result, self.run_id, compress)), p))
-            files = [{"name": t.name, "sha256": _sha256(tmp)} for tmp, t in staged]
+            files = [{"name": t.name, "path": str(t.resolve()), "sha256": _sha256(tmp)} for tmp, t in staged]
             info = {"format": SIDECAR_FORMAT, "run_id": self.run_id, "status": result.status,
                     "message": result.message, "scenario": result.scenario.name,
                     "rows": int(len(result.time)),
@@ -325,9 +350,10 @@ def read_status(path: str | Path) -> dict:
     """The run status of a result file: ``status``, ``message``, ``run_id`` and ``verified``.
 
     NPZ: its own keys (``verified`` True).  CSV: its sidecar; ``verified`` is True when
-    the CSV is the file the sidecar describes (same SHA-256), False when not (the pair was
+    the CSV is the file the sidecar describes (same SHA-256), False when not (the set was
     split by a hard kill between two renames, or the CSV was edited) and None without a
-    sidecar (``status`` None then).
+    sidecar (``status`` None then); ``set_verified``: every file of the run's set (the
+    NPZ too) is the one the sidecar describes.
     """
     p = Path(path)
     if p.suffix.lower() == ".npz":
@@ -340,7 +366,10 @@ def read_status(path: str | Path) -> dict:
         return {"status": None, "message": None, "run_id": None, "rows": None, "verified": None}
     info = json.loads(side.read_text())
     sha = _sha256(p) if p.is_file() else None
-    info["verified"] = any(f.get("name") == p.name and f.get("sha256") == sha for f in info.get("files", []))
+    files = info.get("files", [])
+    info["verified"] = any(f.get("name") == p.name and f.get("sha256") == sha for f in files)
+    info["set_verified"] = info["verified"] and all(
+        Path(f["path"]).is_file() and _sha256(Path(f["path"])) == f["sha256"] for f in files)
     return info
 
 

@@ -31,12 +31,14 @@ class EquilibriumError(RuntimeError):
 
 
 # The solve's memory and time grow faster than the node count N (the centre-of-mass rows
-# and the Omega/nu columns are dense, so the sparse LU fills in).  Measured peak memory
-# above the process's own (benchmarks/equilibrium_size.py, case C with one climber per
-# tether, remeshing on, this 2-core machine): N = 1002: 78 MB, 2002: 225 MB,
-# 4002: 661 MB, 8002: 1.9 GB; fitted MEMORY_COEF * N^MEMORY_EXP bytes.
-MEMORY_COEF, MEMORY_EXP = 2.2e2, 1.55
-TIME_COEF, TIME_EXP = 2.6e-8, 2.5        # s, fitted the same way (1.6 s, 15 s at N = 2002, 4002)
+# and the Omega/nu columns are dense, so the sparse LU fills in).  Peak memory above the
+# process's own and wall time, measured with benchmarks/equilibrium_size.py (case C, both
+# climbers at rest at mid-tether, remeshing on, the 2-core machine under load):
+# N = 1002: 78 MB, 4.9 s; 2002: 225 MB, 4.6 s; 4002: 661 MB, 17 s; 8002: 892 MB, 26 s;
+# 20002: 4754 MB, 267 s (the times include ~4.5 s of Taichi's start).  The memory estimate bounds these from above (by <= 2x), the time
+# estimate is within 2x of them.
+MEMORY_COEF, MEMORY_EXP = 1.432e4, 1.3   # bytes = MEMORY_COEF * N^MEMORY_EXP
+TIME_COEF, TIME_EXP = 6.6e-7, 2.0        # s = TIME_COEF * N^TIME_EXP
 MEMORY_LIMIT = 4 * 2 ** 30               # bytes: larger solves are refused
 PROGRESS_NODES = 2000                    # above this many nodes the solve reports each iteration
 

@@ -1,0 +1,270 @@
+"""What each bad input to ``pse run`` gets: every case below through the real command line
+(a subprocess each, in a scratch folder), classified and written as the table of
+docs/errors.md.
+
+    python benchmarks/bad_inputs.py                     # prints the counts, rewrites docs/errors.md
+    python benchmarks/bad_inputs.py --no-write          # counts and table on stdout only
+    python benchmarks/bad_inputs.py --pythonpath DIR    # the same cases against another checkout
+
+Outcome of a case: ``clear`` (exit 2 — or 130/143 for a signal — one line on stderr, no
+traceback), ``traceback``, ``crash`` (killed by a signal, or an exit code none of these),
+``accepted wrongly`` (exit 0, or a run that was still going after the time limit, for
+an input that is to be refused), ``accepted`` (exit 0 for a valid control input) and
+``refused wrongly`` (a valid control input refused).  tests/test_reliability.py checks
+the table's fast rows against the command line as it is.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+DOC = ROOT / "docs" / "errors.md"
+
+
+@dataclass
+class Case:
+    kind: str            # the class of input
+    argv: list[str]      # after ``pse``
+    refuse: bool = True  # False: a valid control input, to be accepted
+    signal: int | None = None   # send this signal ...
+    after_rows: int = 0  # ... once this many rows were streamed (0: after `delay` s)
+    delay: float = 0.0
+    fast: bool = True    # refused before any simulation (checked in-process by the tests)
+    label: str = ""
+
+
+FILES = {  # scratch files the cases name (relative paths: the messages do not depend on the folder)
+    "bin.toml": b"\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR binary",
+    "latin1.toml": "name = 'café'\n".encode("latin-1"),
+    "nul.toml": b"name = 'a'\n\x00\n",
+    "bad.toml": b"[tether\ncount = 2\n",
+    "typo.toml": b"[tether]\nlenght = 1e6\n",
+    "good.toml": b"[solver]\nt_end = 20.0\n",
+    "earlier.csv": b"earlier result\n",
+}
+DIRS = ("adir.toml", "figs_file_parent", "out.csv")
+OUT = ["--out", "r.csv"]
+SHORT = ["--t-end", "20", "--no-progress"]
+
+CASES = [
+    # scenario files
+    Case("files", ["run", "bin.toml", *OUT]),
+    Case("files", ["run", "latin1.toml", *OUT]),
+    Case("files", ["run", "nul.toml", *OUT]),
+    Case("files", ["run", "bad.toml", *OUT]),
+    Case("files", ["run", "typo.toml", *OUT]),
+    Case("files", ["run", "missing.toml", *OUT]),
+    Case("files", ["run", "adir.toml", *OUT]),
+    Case("files", ["run", "nosuchcase", *OUT]),
+    Case("files", ["run", "good.toml", *OUT, *SHORT], refuse=False, fast=False),
+    # values out of a key's range
+    Case("values", ["run", "C", "--set", "tether.length=-1", *OUT]),
+    Case("values", ["run", "C", "--set", "tether.colour=1", *OUT]),
+    Case("values", ["run", "C", "--set", "climber.3.speed=1", *OUT]),
+    Case("values", ["run", "C", "--set", "climber.1.speed=nan", *OUT]),
+    Case("values", ["run", "C", "--set", "climber.1.start=0", *OUT]),
+    Case("values", ["run", "C", "--set", "solver.integrator=rk4", *OUT]),
+    Case("values", ["run", "C", "--set", "orbit.eccentricity=1", *OUT]),
+    Case("values", ["run", "C", "--set", "tether.youngs_modulus=steel", *OUT]),
+    Case("values", ["run", "C", "--dt", "0", *OUT]),
+    Case("values", ["run", "C", "--dt", "20", *OUT]),
+    Case("values", ["run", "C", "--set", "tether.elements=4", *OUT], fast=False),
+    # physically impossible: no equilibrium, or out of any physical range
+    Case("impossible", ["run", "C", "--set", "orbit.radius=1", *OUT]),
+    Case("impossible", ["run", "C", "--set", "orbit.radius=1e10", *OUT]),
+    Case("impossible", ["run", "C", "--set", "tether.youngs_modulus=1e-30", *OUT]),
+    Case("impossible", ["run", "C", "--set", "tether.area=1e-40", *OUT]),
+    Case("impossible", ["run", "C", "--set", "tether.density=1e-30", *OUT]),
+    Case("impossible", ["run", "C", "--set", "climber.1.mass=1e30", *OUT]),
+    Case("impossible", ["run", "C", "--set", "satellites.main_mass=1e5", *OUT], fast=False),
+    # nonsense that used to run with exit 0
+    Case("nonsense", ["run", "C", "--set", "climber.1.speed=1e6", *OUT]),
+    Case("nonsense", ["run", "C", "--dt", "1e11", "--output-interval", "1e11", *OUT]),
+    Case("nonsense", ["run", "C", "--dt", "1e-300", *OUT]),
+    Case("nonsense", ["run", "C", "--set", "tether.spacing_top=1e-9", *OUT]),
+    Case("nonsense", ["run", "C", "--set", "satellites.main_mass=1e-30", *OUT]),
+    Case("nonsense", ["run", "C", "--t-end", "1e12", *OUT]),
+    Case("nonsense", ["run", "C", "--set", "tether.elements=10000", "--set", "mesh.remesh=true", *OUT]),
+    # valid controls near the limits
+    Case("controls", ["run", "C", "--set", "tether.youngs_modulus=7.2e13", *OUT, *SHORT], refuse=False, fast=False),
+    Case("controls", ["run", "C", "--dt", "2", *OUT, *SHORT], refuse=False, fast=False),
+    Case("controls", ["run", "single", "--set", "satellites.main_mass=1", *OUT, *SHORT], refuse=False, fast=False),
+    # output paths and options, all checked before the run
+    Case("paths", ["run", "C", "--out", "/proc/r.csv"]),
+    Case("paths", ["run", "C", "--out", "earlier.csv", "--out", "/proc/version/r.npz"]),
+    Case("paths", ["run", "C", "--out", "r.txt"]),
+    Case("paths", ["run", "C", "--out", "out.csv"]),
+    Case("paths", ["run", "C", "--out", "r.csv", "--out", "./r.csv"]),
+    Case("paths", ["run", "C", "--plot", "earlier.csv"]),
+    Case("paths", ["run", "C", "--plot", "figs", "--compare", "nosuchcase"]),
+    Case("paths", ["run", "C", "--out", "r.csv", "--compare", "C"]),
+    Case("paths", ["run", "C"]),
+    Case("paths", ["run", "C", "--plot", "figs", *SHORT], refuse=False, fast=False),
+    # signals sent to a running `pse run`
+    Case("signals", ["run", "C", "--out", "r.csv", "--no-progress"], signal=signal.SIGINT, delay=0.5,
+         fast=False, label="SIGINT at 0.5 s (imports)"),
+    Case("signals", ["run", "C", "--out", "r.csv", "--no-progress"], signal=signal.SIGINT, delay=2.5,
+         fast=False, label="SIGINT at 2.5 s (Taichi start)"),
+    Case("signals", ["run", "J", "--out", "r.csv", "--out", "r.npz", "--no-progress", "--flush", "0.5"],
+         signal=signal.SIGINT, after_rows=30, fast=False, label="SIGINT after 30 rows"),
+    Case("signals", ["run", "J", "--out", "r.csv", "--out", "r.npz", "--no-progress", "--flush", "0.5"],
+         signal=signal.SIGTERM, after_rows=30, fast=False, label="SIGTERM after 30 rows"),
+    Case("signals", ["run", "C", "--t-end", "10", "--set", "solver.max_iterations=1", "--set",
+                     "solver.tolerance=1e-16", "--set", "solver.max_retries=1", "--out", "r.csv", "--out", "r.npz",
+                     "--no-progress"], refuse=False, fast=False, label="Newton fails (exit 3)"),
+]
+
+
+def prepare(folder: Path) -> None:
+    for name, data in FILES.items():
+        (folder / name).write_bytes(data)
+    for d in DIRS:
+        (folder / d).mkdir(exist_ok=True)
+
+
+def _streamed_rows(folder: Path) -> int:
+    try:
+        return json.loads((folder / "r.csv.json").read_text())["rows"]
+    except (OSError, ValueError, KeyError):
+        return 0
+
+
+def files_note(folder: Path) -> str:
+    """What the run left in r.csv / r.npz (status, rows, matching run ids)."""
+    sys.path.insert(0, str(ROOT))
+    from pse_taichi.io import read_status
+
+    notes = []
+    for name in ("r.csv", "r.npz"):
+        f = folder / name
+        if f.exists():
+            st = read_status(f)
+            notes.append(f"{name}: {st['status']}, {st['rows']} rows" + ("" if st["verified"] in (True, None)
+                                                                         else ", NOT the CSV its sidecar describes"))
+    return "; ".join(notes) or "no result file"
+
+
+def run_case(case: Case, python: str, env: dict, timeout: float) -> dict:
+    with tempfile.TemporaryDirectory(prefix="pse-bad-") as tmp:
+        folder = Path(tmp)
+        prepare(folder)
+        cmd = [python, "-m", "pse_taichi.cli", *case.argv]
+        t0 = time.perf_counter()
+        # a background child of a non-interactive shell inherits SIGINT ignored: restore
+        # the default, as a terminal's Ctrl-C finds it
+        p = subprocess.Popen(cmd, cwd=folder, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+        hung = False
+        if case.signal is not None:
+            if case.after_rows:
+                while p.poll() is None and _streamed_rows(folder) < case.after_rows and time.perf_counter() - t0 < timeout:
+                    time.sleep(0.05)
+            else:
+                time.sleep(case.delay)
+            if p.poll() is None:
+                p.send_signal(case.signal)
+        try:
+            out, err = p.communicate(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            out, err = p.communicate()
+            hung = True
+        wall = time.perf_counter() - t0
+        note = files_note(folder) if case.kind == "signals" else ""
+    rc = p.returncode
+    lines = [ln for ln in err.strip().splitlines() if ln.strip()]
+    expected_rc = {None: 2, signal.SIGINT: 130, signal.SIGTERM: 143}[case.signal] if case.refuse or case.signal else 0
+    if case.label == "Newton fails (exit 3)":
+        expected_rc = 3
+    tb = "Traceback" in err
+    if hung:
+        outcome = "accepted wrongly" if case.refuse else "hang"
+    elif tb:
+        outcome = "traceback"
+    elif rc < 0 or rc not in (0, 1, 2, 3, 130, 143):
+        outcome = "crash"
+    elif case.signal is not None or expected_rc == 3:
+        outcome = "clear" if rc == expected_rc and len(lines) <= 1 else "unclear"
+    elif case.refuse:
+        outcome = "clear" if rc == 2 and len(lines) == 1 else ("accepted wrongly" if rc == 0 else "unclear")
+    else:
+        outcome = "accepted" if rc == 0 else "refused wrongly"
+    if case.refuse or case.signal:
+        message = lines[-1] if lines else ""
+    else:
+        message = (out.strip().splitlines() or [""])[-1]
+    return {"kind": case.kind, "input": case.label or "pse " + " ".join(case.argv), "rc": rc if not hung else "timeout",
+            "message": message, "outcome": outcome, "wall": wall, "files": note}
+
+
+def table(rows: list[dict]) -> str:
+    def esc(s):
+        return str(s).replace("|", "\\|")
+    out = ["| class | input | exit | message (stderr; stdout's last line for accepted runs) | outcome |",
+           "|---|---|---|---|---|"]
+    for r in rows:
+        msg = r["message"] if len(r["message"]) <= 400 else r["message"][:400] + " …"
+        files = f" — files: {r['files']}" if r["files"] else ""
+        out.append(f"| {r['kind']} | `{esc(r['input'])}` | {r['rc']} | {esc(msg)}{esc(files)} | {r['outcome']} |")
+    return "\n".join(out)
+
+
+def counts(rows: list[dict]) -> dict:
+    c = {"tried": len(rows)}
+    for r in rows:
+        c[r["outcome"]] = c.get(r["outcome"], 0) + 1
+    return c
+
+
+HEADER = """# What a bad input gets
+
+Every input below was given to `pse run` as a separate process in a scratch folder
+holding the files it names (`python benchmarks/bad_inputs.py` runs them and rewrites this
+page; tests/test_reliability.py checks the rows refused before any simulation against
+the command line).  Exit codes: 0 done, 2 bad input (one line on stderr, before anything
+is simulated), 3 the run failed (Newton gave up; the files say `failed`), 130 / 143
+interrupted by SIGINT / SIGTERM (the rows simulated are kept, marked `interrupted`).
+The plausibility limits are listed in the README (*Scenarios*); the result files and
+their status markers in the README (*Outputs and files*).
+
+"""
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--pythonpath", help="run the cases against the package in this folder")
+    ap.add_argument("--timeout", type=float, default=120.0, help="seconds per case (default 120)")
+    ap.add_argument("--no-write", action="store_true", help="do not rewrite docs/errors.md")
+    ap.add_argument("--only", help="comma-separated classes to run")
+    a = ap.parse_args(argv)
+    env = {**os.environ, "TI_SKIP_VERSION_CHECK": "ON", "PYTHONUNBUFFERED": "1"}
+    if a.pythonpath:
+        env["PYTHONPATH"] = a.pythonpath
+    cases = [c for c in CASES if not a.only or c.kind in a.only.split(",")]
+    rows = []
+    for c in cases:
+        r = run_case(c, sys.executable, env, a.timeout)
+        print(f"{r['outcome']:17s} {r['rc']!s:>7} {r['wall']:6.1f} s  {r['input']}", flush=True)
+        rows.append(r)
+    summary = counts(rows)
+    print(json.dumps(summary))
+    text = HEADER + table(rows) + "\n\nCounts: " + ", ".join(f"{k} {v}" for k, v in summary.items()) + "\n"
+    if a.no_write or a.pythonpath or a.only:
+        print(text)
+    else:
+        DOC.write_text(text)
+        print(f"wrote {DOC}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
