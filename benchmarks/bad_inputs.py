@@ -93,7 +93,8 @@ CASES = [
     Case("nonsense", ["run", "C", "--set", "tether.spacing_top=1e-9", *OUT]),
     Case("nonsense", ["run", "C", "--set", "satellites.main_mass=1e-30", *OUT]),
     Case("nonsense", ["run", "C", "--t-end", "1e12", *OUT]),
-    Case("nonsense", ["run", "C", "--set", "tether.elements=10000", "--set", "mesh.remesh=true", *OUT]),
+    # (not checked in-process by the tests: the limit can be the memory available, which varies)
+    Case("nonsense", ["run", "C", "--set", "tether.elements=10000", "--set", "mesh.remesh=true", *OUT], fast=False),
     # valid controls near the limits
     Case("controls", ["run", "C", "--set", "tether.youngs_modulus=7.2e13", *OUT, *SHORT], refuse=False, fast=False),
     Case("controls", ["run", "C", "--dt", "2", *OUT, *SHORT], refuse=False, fast=False),

@@ -292,8 +292,11 @@ class ResultWriter:
         for p in self.paths:
             if p.suffix.lower() not in RESULT_SUFFIXES:
                 raise OutputPathError(f"{p}: output file must end in .csv or .npz")
-        if len({p.resolve() for p in self.paths}) != len(self.paths):
-            raise OutputPathError("the same output file is named twice")
+        seen = set()
+        for p in self.paths:
+            if p.resolve() in seen:
+                raise OutputPathError(f"{p}: named twice")
+            seen.add(p.resolve())
         for p in self.paths:
             for t in (p, sidecar_path(p)):
                 remove_stale_temporaries(t)

@@ -497,6 +497,35 @@ def _preset_text(name: str) -> str:
     return f.read_text()
 
 
+def limits_markdown() -> str:
+    """The plausibility limits (:func:`_check_plausible`) as a Markdown table (README)."""
+    from .core import equilibrium as eq
+
+    rows = ["| quantity | limit | why |", "|---|---|---|",
+            f"| `orbit.radius` | > {R_EARTH:g} m + `tether.length`, <= {R_MAX:g} m | the whole PSE above the "
+            "Earth's surface; inside Earth's sphere of influence (no Sun in the model) |",
+            f"| `tether.density` | [{DENSITY_RANGE[0]:g}, {DENSITY_RANGE[1]:g}] kg/m^3 | solid materials |",
+            f"| `satellites.main_mass`, `sub_mass`, `[[climber]] mass` | >= {MASS_MIN:g} kg each; the PSE's total "
+            f"<= {MASS_SHARE_MAX:g} Earth masses | point masses that are bodies; the Earth stays a fixed centre |",
+            "| main satellites | heavy enough that the equilibrium has the tethers side by side | otherwise Newton "
+            "ends with the support turned radial (for the preset C: 1e6 kg works, 1e5 kg does not) |",
+            f"| `tether.youngs_modulus` x `area` | static strain 3 Omega^2 L (m_sub + rho A L + climbers) / EA "
+            f"<= {STRAIN_MAX:g} | no material stretches by half under the gravity-gradient load |",
+            f"| `[[climber]] speed` | abs(speed) < {CLIMBER_SPEED_SHARE:g} x sqrt(E/rho) | a drive cannot outrun "
+            "the tether's axial wave speed (7071 m/s for the presets) |",
+            f"| `solver.dt` | [{DT_MIN:g} s, orbital period / {MIN_STEPS_PER_ORBIT}] | shorter steps drown in "
+            "the rounding of t; longer ones do not resolve the orbit (892 s for the presets); also enforced by "
+            "`Simulation.advance` for a dt set at run time |",
+            f"| `solver.t_end / output_interval` | <= {MAX_OUTPUT_ROWS:g} rows | output rows are held in memory |",
+            "| `tether.spacing_top`, `spacing_bottom` | > the contact distance (`contact.distance`, default the "
+            "sum of the tether radii) | tethers that touch at t = 0 |",
+            f"| `tether.elements` | the initial equilibrium's estimated memory <= {eq.MEMORY_LIMIT / 2 ** 30:g} GiB "
+            f"and 80 % of the memory available | its sparse LU fills in: ~{eq.MEMORY_COEF:.3g} N^{eq.MEMORY_EXP:g} "
+            f"bytes for N nodes (about 8100 elements per tether for two tethers); above {eq.PROGRESS_NODES} nodes "
+            "`pse run` prints the estimate and each Newton iteration |"]
+    return "\n".join(rows)
+
+
 def schema_markdown() -> str:
     """The scenario keys as a Markdown table (README)."""
     rows = ["| key | default | meaning |", "|---|---|---|"]

@@ -332,3 +332,41 @@ def test_stepping_goes_on_after_a_restart_at_an_absurd_step():
     assert sim.advance(3.0) and sim.t == pytest.approx(3.0)
     out = sim.outputs()
     assert all(math.isfinite(v) for v in out.values())
+
+
+# ----------------------------------------------------------------- docs/errors.md
+def _errors_table() -> dict[str, tuple[str, str]]:
+    """docs/errors.md: input -> (exit code, message)."""
+    rows = {}
+    for line in (Path(__file__).resolve().parent.parent / "docs" / "errors.md").read_text().splitlines():
+        if line.startswith("| ") and "`" in line:
+            cells = [c.strip() for c in line.replace("\\|", "\0").split("|")[1:-1]]
+            rows[cells[1].strip("`").replace("\0", "|")] = (cells[2], cells[3].replace("\0", "|"))
+    return rows
+
+
+def test_the_errors_table_is_what_the_command_line_says(tmp_path, monkeypatch, capsys):
+    """Every row of docs/errors.md refused before any simulation, run again in-process:
+    the same exit code and the same line (benchmarks/bad_inputs.py wrote the table)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks"))
+    import bad_inputs
+
+    table = _errors_table()
+    monkeypatch.chdir(tmp_path)
+    bad_inputs.prepare(tmp_path)
+    fast = [c for c in bad_inputs.CASES if c.fast]
+    assert len(fast) >= 30
+    for case in fast:
+        key = "pse " + " ".join(case.argv)
+        assert key in table, f"{key} is missing from docs/errors.md: rerun benchmarks/bad_inputs.py"
+        rc = main(case.argv)
+        err = capsys.readouterr().err.strip().splitlines()
+        code, message = table[key]
+        assert (str(rc), err[-1]) == (code, message), key
+
+
+def test_the_readme_lists_the_plausibility_limits_as_enforced():
+    from pse_taichi.scenario import limits_markdown
+
+    readme = (Path(__file__).resolve().parent.parent / "README.md").read_text()
+    assert limits_markdown() in readme
