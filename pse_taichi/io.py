@@ -309,8 +309,8 @@ class ResultWriter:
         final = result.status != "running"
         with deferred_signals() if final else contextlib.nullcontext():
             self._write(result, compress=final)
-        self.writes += 1
-        self.last_status = result.status
+            self.writes += 1      # counted before a signal held back meanwhile is delivered
+            self.last_status = result.status
         return self.paths
 
     def _write(self, result: Result, compress: bool) -> None:
