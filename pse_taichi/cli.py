@@ -8,8 +8,12 @@ that needs it, so ``pse --help`` and ``pse cases`` answer at once.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
+import os
+import signal
 import sys
+import threading
 import time
 import warnings
 from pathlib import Path
@@ -39,6 +43,44 @@ class Terminated(KeyboardInterrupt):
 def _signal_name(exc: KeyboardInterrupt) -> tuple[str, int]:
     """The signal's name and the exit code a shell gives it (128 + number)."""
     return ("SIGTERM", 128 + exc.signum) if isinstance(exc, Terminated) else ("SIGINT", 130)
+
+
+def _exit_at_once(signum, _frame):
+    """SIGINT/SIGTERM before a run has its first output row: nothing to save yet, so end
+    the process here, with one line.  (A KeyboardInterrupt would not do: Taichi's import
+    swallows one that lands in its bare ``except`` clauses, and the run went on.)"""
+    name = "SIGTERM" if signum == signal.SIGTERM else "SIGINT"
+    with contextlib.suppress(Exception):
+        sys.stdout.flush()
+    os.write(2, f"pse run: interrupted by {name} before the first output row: nothing was written\n".encode())
+    os._exit(128 + signum)
+
+
+class _SignalPhases:
+    """``pse run``'s handling of SIGINT/SIGTERM: exit at once until the first output row
+    exists (:func:`_exit_at_once`), then exceptions (KeyboardInterrupt, :class:`Terminated`)
+    so that the run writes its rows, marked ``interrupted``.  A SIGINT that the process
+    inherited as ignored (a background job of a shell) stays ignored."""
+
+    def __init__(self):
+        self.active = threading.current_thread() is threading.main_thread()
+        self.old = {}
+        if self.active:
+            for s in (signal.SIGINT, signal.SIGTERM):
+                self.old[s] = signal.getsignal(s)
+                if self.old[s] is not signal.SIG_IGN:
+                    signal.signal(s, _exit_at_once)
+
+    def rows_exist(self) -> None:
+        if self.active:
+            for s, raising in ((signal.SIGINT, signal.default_int_handler), (signal.SIGTERM, _raise_terminated)):
+                if signal.getsignal(s) is _exit_at_once:
+                    signal.signal(s, raising)
+
+    def restore(self) -> None:
+        for s, h in self.old.items():
+            if h is not None:
+                signal.signal(s, h)
 
 
 def _usage_error(text: str) -> int:
@@ -91,6 +133,14 @@ def _equilibrium_progress(sc) -> None:
 
 
 def cmd_run(args) -> int:
+    phases = _SignalPhases()
+    try:
+        return _run(args, phases)
+    finally:
+        phases.restore()
+
+
+def _run(args, phases: _SignalPhases) -> int:
     outs = list(args.out or [])
     if not outs and not args.plot:
         return _usage_error("nothing to write: give --out FILE.csv|FILE.npz (repeatable) and/or --plot DIR")
@@ -132,6 +182,7 @@ def cmd_run(args) -> int:
     wall0 = time.perf_counter()
 
     def on_output(sim):
+        phases.rows_exist()
         if bar is not None:
             bar.update(sim.t - bar.n)
             el = time.perf_counter() - wall0
@@ -370,9 +421,6 @@ def _raise_terminated(signum, _frame):
 def main(argv=None) -> int:
     """The ``pse`` command.  Ctrl-C (SIGINT) and SIGTERM at any point, imports included,
     end it with one line and the exit code of the signal (130, 143)."""
-    import signal
-    import threading
-
     in_main = threading.current_thread() is threading.main_thread()
     old = signal.signal(signal.SIGTERM, _raise_terminated) if in_main else None
     try:

@@ -90,7 +90,7 @@ class Result:
     diagnostics: dict[str, np.ndarray]
     snapshots: dict[str, np.ndarray]
     events: list[Event]
-    status: str            # 'completed', 'contact' (stopped at contact) or 'failed'
+    status: str            # 'completed', 'contact' (stopped at contact), 'failed'; for a sink also 'running', 'interrupted'
     message: str
     stats: dict
 

@@ -85,10 +85,12 @@ def test_signal_to_a_running_run_keeps_the_rows_marked_interrupted(tmp_path, sig
     assert not list(tmp_path.glob(".*.tmp"))  # no temporary file left behind
 
 
-@pytest.mark.parametrize("delay", [0.5, 1.5, 3.0])
+@pytest.mark.parametrize("delay", [0.3, 0.6, 0.9, 1.2, 1.5, 2.0, 3.0])
 def test_ctrl_c_at_any_time_is_one_line_and_130(tmp_path, delay):
-    """During the imports (0.5 s), Taichi's start and the first steps: never a traceback;
-    an earlier result is kept whole."""
+    """During the imports (Taichi's import swallows a KeyboardInterrupt that lands in its
+    bare excepts: 1 of 8 such runs went on to exit 0 before the handler that exits at
+    once), Taichi's start and the first steps: never a traceback, never ignored; an
+    earlier result is kept whole."""
     out = tmp_path / "r.csv"
     out.write_text("earlier result\n")
     p = _pse(["run", "C", "--out", str(out), "--no-progress"], tmp_path)
