@@ -83,7 +83,6 @@ CASES = [
     Case("impossible", ["run", "C", "--set", "orbit.radius=1e10", *OUT]),
     Case("impossible", ["run", "C", "--set", "tether.youngs_modulus=1e-30", *OUT]),
     Case("impossible", ["run", "C", "--set", "tether.area=1e-40", *OUT]),
-    Case("impossible", ["run", "C", "--set", "tether.density=1e-30", *OUT]),
     Case("impossible", ["run", "C", "--set", "climber.1.mass=1e30", *OUT]),
     Case("impossible", ["run", "C", "--set", "satellites.main_mass=1e5", *OUT], fast=False),
     # nonsense that used to run with exit 0
@@ -99,6 +98,8 @@ CASES = [
     Case("controls", ["run", "C", "--set", "tether.youngs_modulus=7.2e13", *OUT, *SHORT], refuse=False, fast=False),
     Case("controls", ["run", "C", "--dt", "2", *OUT, *SHORT], refuse=False, fast=False),
     Case("controls", ["run", "single", "--set", "satellites.main_mass=1", *OUT, *SHORT], refuse=False, fast=False),
+    # a nearly massless tether: the rigid limit of tests/test_rigid_limit.py
+    Case("controls", ["run", "single", "--set", "tether.density=1.44e-3", *OUT, *SHORT], refuse=False, fast=False),
     # output paths and options, all checked before the run
     Case("paths", ["run", "C", "--out", "/proc/r.csv"]),
     Case("paths", ["run", "C", "--out", "earlier.csv", "--out", "/proc/version/r.npz"]),

@@ -31,7 +31,6 @@ R_EARTH = 6.371e6             # m: the whole PSE (radius - length) must lie abov
 R_MAX = 9.2e8                 # m: beyond Earth's sphere of influence the Sun dominates
 MASS_SHARE_MAX = 1e-9         # the PSE's total mass <= 1e-9 Earth masses (Earth stays a fixed centre)
 MASS_MIN = 1e-3               # kg: the smallest satellite or climber
-DENSITY_RANGE = (1.0, 1e5)    # kg/m^3: aerogels to beyond osmium
 CLIMBER_SPEED_SHARE = 1.0     # |speed| < this share of the axial wave speed sqrt(E/rho)
 STRAIN_MAX = 0.5              # estimated static strain under the gravity-gradient load
 MAX_OUTPUT_ROWS = 10_000_000  # t_end / output_interval
@@ -380,9 +379,6 @@ def _check_plausible(d: dict) -> None:
     if R > R_MAX:
         raise ScenarioError(f"orbit.radius = {R:g} m: beyond Earth's sphere of influence ({R_MAX:g} m) the "
                             "Sun's gravity dominates, which this model leaves out")
-    if not DENSITY_RANGE[0] <= t["density"] <= DENSITY_RANGE[1]:
-        raise ScenarioError(f"tether.density = {t['density']:g} kg/m^3: outside the range of solid materials "
-                            f"[{DENSITY_RANGE[0]:g}, {DENSITY_RANGE[1]:g}] kg/m^3")
     masses = [("satellites.main_mass", s["main_mass"]), ("satellites.sub_mass", s["sub_mass"])]
     masses += [(f"climber.{i}.mass", c["mass"]) for i, c in enumerate(d["climber"], start=1)]
     for key, m in masses:
@@ -504,7 +500,6 @@ def limits_markdown() -> str:
     rows = ["| quantity | limit | why |", "|---|---|---|",
             f"| `orbit.radius` | > {R_EARTH:g} m + `tether.length`, <= {R_MAX:g} m | the whole PSE above the "
             "Earth's surface; inside Earth's sphere of influence (no Sun in the model) |",
-            f"| `tether.density` | [{DENSITY_RANGE[0]:g}, {DENSITY_RANGE[1]:g}] kg/m^3 | solid materials |",
             f"| `satellites.main_mass`, `sub_mass`, `[[climber]] mass` | >= {MASS_MIN:g} kg each; the PSE's total "
             f"<= {MASS_SHARE_MAX:g} Earth masses | point masses that are bodies; the Earth stays a fixed centre |",
             "| main satellites | heavy enough that the equilibrium has the tethers side by side | otherwise Newton "

@@ -164,6 +164,7 @@ def test_a_writer_killed_mid_write_never_leaves_a_torn_file(tmp_path):
             assert k_csv == k_npz and st["message"] == f"write {int(k_csv)}"
         else:                                # a hard kill between two renames: flagged
             split += 1
+    print(f"sets split by the kill: {split} of 15")
     assert split <= 3
     ResultWriter([base.with_suffix(".csv"), base.with_suffix(".npz")])   # removes the killed writers' temporaries
     assert not list(tmp_path.glob(".r.*.tmp"))
@@ -261,7 +262,6 @@ def bad_files(tmp_path):
     (["C", "--set", "tether.spacing_top=1e-9"], "touch at t = 0"),
     (["C", "--set", "satellites.main_mass=1e-30"], "not a satellite"),
     (["C", "--set", "tether.elements=10000", "--set", "mesh.remesh=true"], "initial equilibrium would need"),
-    (["C", "--set", "tether.density=1e-30"], "tether.density"),
     (["C", "--t-end", "1e12"], "output rows"),
 ])
 def test_bad_inputs_get_one_line_and_exit_2(bad_files, capsys, args, match):
