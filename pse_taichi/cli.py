@@ -91,7 +91,6 @@ def _usage_error(text: str) -> int:
 def _plot_into(plot_dir: str, result, **kw) -> list[Path]:
     """The run's figures, drawn into a hidden folder inside ``plot_dir`` and renamed into
     place (a reader sees a figure whole or not at all)."""
-    import os
     import shutil
     import tempfile
 
@@ -125,10 +124,12 @@ def _equilibrium_progress(sc) -> None:
         return
     print(f"pse run: {note}", file=sys.stderr)
     log = logging.getLogger(equilibrium.__name__)
-    if not log.handlers:
-        h = logging.StreamHandler(sys.stderr)
-        h.setFormatter(logging.Formatter("pse run: %(message)s"))
-        log.addHandler(h)
+    for old in [h for h in log.handlers if getattr(h, "pse_run", False)]:
+        log.removeHandler(old)   # one of an earlier run, on the stderr of then
+    h = logging.StreamHandler(sys.stderr)
+    h.pse_run = True
+    h.setFormatter(logging.Formatter("pse run: %(message)s"))
+    log.addHandler(h)
     log.setLevel(logging.INFO)
 
 

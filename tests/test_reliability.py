@@ -372,3 +372,19 @@ def test_the_readme_lists_the_plausibility_limits_as_enforced():
 
     readme = (Path(__file__).resolve().parent.parent / "README.md").read_text()
     assert limits_markdown() in readme
+
+
+def test_a_large_allowed_mesh_shows_the_estimate_and_the_equilibrium_progress(tmp_path, capsys):
+    """1000 elements per tether (2004 nodes, above PROGRESS_NODES): the estimate first, then
+    one line per equilibrium Newton iteration, then the run."""
+    from pse_taichi.core import equilibrium as eq
+
+    assert eq.check_size(2004) is None and eq.size_note(2004) is not None and eq.size_note(2000) is None
+    out = tmp_path / "r.npz"
+    assert main(["run", "C", "--set", "tether.elements=1000", "--set", "mesh.remesh=true", "--t-end", "0.5",
+                 "--output-interval", "0.5", "--out", str(out), "--no-progress"]) == 0
+    err = capsys.readouterr().err.splitlines()
+    assert err[0].startswith("pse run: 2004 nodes: the initial equilibrium needs about")
+    its = [ln for ln in err if "equilibrium: Newton iteration" in ln]
+    assert len(its) >= 2 and its[0].endswith(" m")
+    assert read_status(out)["status"] == "completed"
