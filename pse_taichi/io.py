@@ -185,6 +185,8 @@ def check_output_path(path: str | Path, suffixes=RESULT_SUFFIXES, folder: bool =
             raise OutputPathError(f"{p}: must end in {' or '.join(suffixes)}")
         if p.is_dir():
             raise OutputPathError(f"{p}: is a folder")
+        if p.suffix.lower() == ".csv" and sidecar_path(p).is_dir():
+            raise OutputPathError(f"{p}: its status file {sidecar_path(p)} is a folder")
         where = p.parent
     probe = where
     while not probe.exists():

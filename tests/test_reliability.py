@@ -215,6 +215,7 @@ def _one_line_2(capsys, argv, match):
     (["--out", "{d}/r.txt"], "must end in .csv or .npz"),
     (["--out", "{d}"], "must end in .csv or .npz"),
     (["--out", "{d}/sub.csv"], "is a folder"),
+    (["--out", "{d}/side.csv"], "its status file"),
     (["--plot", "{d}/r.csv"], "exists and is not a folder"),
     (["--plot", "{d}/figs", "--compare", "nosuchcase"], "--compare nosuchcase: no preset"),
     (["--out", "{d}/r.csv", "--compare", "C"], "needs --plot"),
@@ -224,6 +225,7 @@ def _one_line_2(capsys, argv, match):
 def test_bad_paths_are_refused_before_anything_is_simulated(tmp_path, capsys, extra, match):
     (tmp_path / "r.csv").write_text("earlier\n")
     (tmp_path / "sub.csv").mkdir()
+    (tmp_path / "side.csv.json").mkdir()
     argv = ["run", "C", "--no-progress"] + [a.format(d=tmp_path) for a in extra]
     assert _one_line_2(capsys, argv, match) < 2.0   # no equilibrium, no step
     assert (tmp_path / "r.csv").read_text() == "earlier\n"
