@@ -8,8 +8,12 @@ that needs it, so ``pse --help`` and ``pse cases`` answer at once.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
+import os
+import signal
 import sys
+import threading
 import time
 import warnings
 from pathlib import Path
@@ -41,6 +45,44 @@ def _signal_name(exc: KeyboardInterrupt) -> tuple[str, int]:
     return ("SIGTERM", 128 + exc.signum) if isinstance(exc, Terminated) else ("SIGINT", 130)
 
 
+def _exit_at_once(signum, _frame):
+    """SIGINT/SIGTERM before a run has its first output row: nothing to save yet, so end
+    the process here, with one line.  (A KeyboardInterrupt would not do: Taichi's import
+    swallows one that lands in its bare ``except`` clauses, and the run went on.)"""
+    name = "SIGTERM" if signum == signal.SIGTERM else "SIGINT"
+    with contextlib.suppress(Exception):
+        sys.stdout.flush()
+    os.write(2, f"pse run: interrupted by {name} before the first output row: nothing was written\n".encode())
+    os._exit(128 + signum)
+
+
+class _SignalPhases:
+    """``pse run``'s handling of SIGINT/SIGTERM: exit at once until the first output row
+    exists (:func:`_exit_at_once`), then exceptions (KeyboardInterrupt, :class:`Terminated`)
+    so that the run writes its rows, marked ``interrupted``.  A SIGINT that the process
+    inherited as ignored (a background job of a shell) stays ignored."""
+
+    def __init__(self):
+        self.active = threading.current_thread() is threading.main_thread()
+        self.old = {}
+        if self.active:
+            for s in (signal.SIGINT, signal.SIGTERM):
+                self.old[s] = signal.getsignal(s)
+                if self.old[s] is not signal.SIG_IGN:
+                    signal.signal(s, _exit_at_once)
+
+    def rows_exist(self) -> None:
+        if self.active:
+            for s, raising in ((signal.SIGINT, signal.default_int_handler), (signal.SIGTERM, _raise_terminated)):
+                if signal.getsignal(s) is _exit_at_once:
+                    signal.signal(s, raising)
+
+    def restore(self) -> None:
+        for s, h in self.old.items():
+            if h is not None:
+                signal.signal(s, h)
+
+
 def _usage_error(text: str) -> int:
     print(f"pse run: error: {text}", file=sys.stderr)
     return EXIT_USAGE
@@ -49,7 +91,6 @@ def _usage_error(text: str) -> int:
 def _plot_into(plot_dir: str, result, **kw) -> list[Path]:
     """The run's figures, drawn into a hidden folder inside ``plot_dir`` and renamed into
     place (a reader sees a figure whole or not at all)."""
-    import os
     import shutil
     import tempfile
 
@@ -83,19 +124,31 @@ def _equilibrium_progress(sc) -> None:
         return
     print(f"pse run: {note}", file=sys.stderr)
     log = logging.getLogger(equilibrium.__name__)
-    if not log.handlers:
-        h = logging.StreamHandler(sys.stderr)
-        h.setFormatter(logging.Formatter("pse run: %(message)s"))
-        log.addHandler(h)
+    for old in [h for h in log.handlers if getattr(h, "pse_run", False)]:
+        log.removeHandler(old)   # one of an earlier run, on the stderr of then
+    h = logging.StreamHandler(sys.stderr)
+    h.pse_run = True
+    h.setFormatter(logging.Formatter("pse run: %(message)s"))
+    log.addHandler(h)
     log.setLevel(logging.INFO)
 
 
 def cmd_run(args) -> int:
+    phases = _SignalPhases()
+    try:
+        return _run(args, phases)
+    finally:
+        phases.restore()
+
+
+def _run(args, phases: _SignalPhases) -> int:
     outs = list(args.out or [])
     if not outs and not args.plot:
         return _usage_error("nothing to write: give --out FILE.csv|FILE.npz (repeatable) and/or --plot DIR")
     if args.compare and not args.plot:
         return _usage_error("--compare draws the second run into the figures: it needs --plot DIR")
+    if not (args.flush > 0 and math.isfinite(args.flush)):
+        return _usage_error(f"--flush {args.flush}: must be > 0 seconds")
     from .io import OutputPathError, ResultWriter, check_output_path
     from .scenario import Scenario, ScenarioError
 
@@ -130,6 +183,7 @@ def cmd_run(args) -> int:
     wall0 = time.perf_counter()
 
     def on_output(sim):
+        phases.rows_exist()
         if bar is not None:
             bar.update(sim.t - bar.n)
             el = time.perf_counter() - wall0
@@ -138,7 +192,7 @@ def cmd_run(args) -> int:
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", RuntimeWarning)
-            result = simulate(sc, callback=on_output, sink=writer)
+            result = simulate(sc, callback=on_output, sink=writer, sink_interval=args.flush)
     except ScenarioError as exc:
         return _usage_error(str(exc))
     except KeyboardInterrupt as exc:
@@ -576,6 +630,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", action="append", metavar="FILE.csv|FILE.npz",
                    help="result file, written as the run goes (status in the NPZ and in FILE.csv.json); "
                         "repeatable; optional with --plot")
+    r.add_argument("--flush", type=float, default=5.0, metavar="S",
+                   help="rewrite the result files with the rows so far every S wall seconds (default 5; "
+                        "at least 10x the time one write takes)")
     r.add_argument("--plot", metavar="DIR", help="write PNG figures into DIR")
     r.add_argument("--compare", metavar="CASE_OR_FILE",
                    help="with --plot: also run this scenario (same --set/--t-end/--dt) and draw it dashed")
@@ -598,9 +655,6 @@ def _raise_terminated(signum, _frame):
 def main(argv=None) -> int:
     """The ``pse`` command.  Ctrl-C (SIGINT) and SIGTERM at any point, imports included,
     end it with one line and the exit code of the signal (130, 143)."""
-    import signal
-    import threading
-
     in_main = threading.current_thread() is threading.main_thread()
     old = signal.signal(signal.SIGTERM, _raise_terminated) if in_main else None
     try:
