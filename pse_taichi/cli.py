@@ -609,6 +609,7 @@ def _add_fmu(sub) -> None:
         build.register(sub)
         return
     f = sub.add_parser("fmu", help="build the FMI 2.0 co-simulation FMU (needs pse-taichi[fmu])")
+    f.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
 
     def unavailable(_a) -> int:
         print(f"pse fmu: error: the FMU tools need {', '.join(missing)}; "
