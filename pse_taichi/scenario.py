@@ -23,7 +23,7 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 
-# Plausibility limits (README, *Scenarios*; docs/errors.md): values outside them are out of
+# Plausibility limits (docs/scenarios.md; docs/errors.md): values outside them are out of
 # any physical range for this model, or beyond what the numerics can resolve.
 DT_MIN = 1e-6                 # s: shorter steps drown in the rounding of t (1.5e-11 s at 1e5 s)
 MIN_STEPS_PER_ORBIT = 100     # dt <= the orbital period / 100
@@ -428,7 +428,7 @@ def axial_wave_speed(d: dict) -> float:
 
 def _check_plausible(d: dict) -> None:
     """Values that pass each key's own check but lie outside any physical range of this
-    model, or beyond what its numerics resolve (the limits: module constants, README)."""
+    model, or beyond what its numerics resolve (the limits: module constants, docs/scenarios.md)."""
     from .core.constants import MU_EARTH
 
     t, s, so = d["tether"], d["satellites"], d["solver"]
@@ -558,7 +558,7 @@ def _preset_text(name: str) -> str:
 
 
 def limits_markdown() -> str:
-    """The plausibility limits (:func:`_check_plausible`) as a Markdown table (README)."""
+    """The plausibility limits (:func:`_check_plausible`) as a Markdown table (docs/scenarios.md)."""
     from .core import equilibrium as eq
 
     rows = ["| quantity | limit | why |", "|---|---|---|",
@@ -585,12 +585,15 @@ def limits_markdown() -> str:
     return "\n".join(rows)
 
 
-def schema_markdown() -> str:
-    """The scenario keys as a Markdown table (README)."""
+def schema_markdown(ranges: bool = True) -> str:
+    """The scenario keys as a Markdown table (docs/scenarios.md; without the range column,
+    the README's)."""
     def row(name, key):
         rng = key.range.text().removeprefix("must be ") if key.range else ""
-        return f"| `{name}` | {key.unit or ''} | `{key.default!r}` | {rng} | {key.doc} |"
-    rows = ["| key | unit | default | range | meaning |", "|---|---|---|---|---|"]
+        return (f"| `{name}` | {key.unit or ''} | `{key.default!r}` |" + (f" {rng} |" if ranges else "")
+                + f" {key.doc} |")
+    rows = ["| key | unit | default |" + (" range |" if ranges else "") + " meaning |",
+            "|---|---|---|" + ("---|" if ranges else "") + "---|"]
     rows += [row(k, key) for k, key in TOP.items()]
     rows += [row(f"{sec}.{k}", key) for sec, keys in SCHEMA.items() for k, key in keys.items()]
     rows += [row(f"[[climber]] {k}", key) for k, key in CLIMBER.items()]

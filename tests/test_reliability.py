@@ -369,11 +369,11 @@ def test_the_errors_table_is_what_the_command_line_says(tmp_path, monkeypatch, c
         assert (str(rc), err[-1]) == (code, message), key
 
 
-def test_the_readme_lists_the_plausibility_limits_as_enforced():
+def test_the_scenario_reference_lists_the_plausibility_limits_as_enforced():
     from pse_taichi.scenario import limits_markdown
 
-    readme = (Path(__file__).resolve().parent.parent / "README.md").read_text()
-    assert limits_markdown() in readme
+    ref = (Path(__file__).resolve().parent.parent / "docs" / "scenarios.md").read_text()
+    assert limits_markdown() in ref
 
 
 def test_a_large_allowed_mesh_shows_the_estimate_and_the_equilibrium_progress(tmp_path, capsys):
