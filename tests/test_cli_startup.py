@@ -38,3 +38,11 @@ def test_parser_imports_nothing_heavy():
             f"print([m for m in {HEAVY!r} if m in sys.modules])")
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True).stdout
     assert out.strip() == "[]"
+
+
+def test_the_import_graph_has_no_circles_and_the_core_imports_nothing_above_it():
+    """benchmarks/import_graph.py --check: the layers of the package hold."""
+    script = Path(__file__).resolve().parents[1] / "benchmarks" / "import_graph.py"
+    p = subprocess.run([sys.executable, str(script), "--check"], capture_output=True, text=True)
+    assert p.returncode == 0, p.stdout[-2000:]
+    assert "circles: none" in p.stdout and "upward imports: none" in p.stdout

@@ -185,8 +185,7 @@ def run_ensemble(source: str, members: int = 8, eps: float = 1e-6, dts=None, see
         if on_member is not None:
             on_member(ens, dt, k)
 
-    from pse_taichi.analysis.runner import Runner, scheduler_address
-    from pse_taichi.analysis.sweep import run_key
+    from pse_taichi.analysis.runner import Runner, run_key, scheduler_address
 
     # keyed by the run's scenario and nudge, as pse sweep keys its runs
     keys = {f"member-{run_key(base.with_overrides({'solver.dt': dt}).to_toml(), disp[k])}": (dt, k) for dt, k in tasks}

@@ -49,6 +49,7 @@ dashboard needs ``bokeh``, which is optional).
 """
 from __future__ import annotations
 
+import hashlib
 import importlib.util
 import logging
 import os
@@ -114,6 +115,15 @@ def worker_name() -> str:
         return get_worker().address
     except (ImportError, ValueError):
         return "local"
+
+
+def run_key(scenario_toml: str, nudge=(0.0, 0.0, 0.0)) -> str:
+    """The run's key: 16 hex digits of the SHA-256 of its scenario's TOML text and its
+    nudge (m; a zero nudge is the plain run)."""
+    text = scenario_toml
+    if any(x != 0.0 for x in nudge):
+        text += "\n# nudge of the first climber, m\nnudge = [" + ", ".join(repr(float(x)) for x in nudge) + "]\n"
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 class Runner:

@@ -32,7 +32,6 @@ before anything runs.
 from __future__ import annotations
 
 import csv
-import hashlib
 import io
 import itertools
 import math
@@ -44,6 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pse_taichi.analysis.runner import run_key
 from pse_taichi.scenario import Scenario, ScenarioError, _split_assignment
 
 SAMPLERS = ("lhs", "sobol")
@@ -222,15 +222,6 @@ def _sample_points(sw: Sweep) -> list[list]:
     pts = qmc.scale(u, [a.values[0] for a in sw.sample], [a.values[1] for a in sw.sample])
     ints = [_int_key(sw.base, a.keys[0]) for a in sw.sample]
     return [[int(round(v)) if i else float(v) for i, v in zip(ints, row)] for row in pts]
-
-
-def run_key(scenario_toml: str, nudge=(0.0, 0.0, 0.0)) -> str:
-    """The run's key: 16 hex digits of the SHA-256 of its scenario's TOML text and its
-    nudge (m; a zero nudge is the plain run)."""
-    text = scenario_toml
-    if any(x != 0.0 for x in nudge):
-        text += "\n# nudge of the first climber, m\nnudge = [" + ", ".join(repr(float(x)) for x in nudge) + "]\n"
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 def expand(sw: Sweep) -> list[Run]:
