@@ -89,10 +89,11 @@ def test_residual_libration_of_a_free_libration_is_its_amplitude():
     omega, amp = 7.04e-5, 2e-3
     t = np.arange(0.0, 20001.0, 10.0)
     a = amp * np.cos(math.sqrt(3) * omega * t + 0.4)
-    for ta in (5000.0, 12345.0, 19995.0, 20000.0):
+    for ta in (5000.0, 12345.0, 19980.0):
         assert residual_libration(t, a, ta, omega) == pytest.approx(amp, rel=5e-6)
-    assert math.isnan(residual_libration(t, a, 20010.0, omega))        # the run ended before the arrival
-    # a kink at the arrival: the side after it counts
+    for ta in (19985.0, 20000.0, 20010.0):       # fewer than three rows from the arrival on
+        assert math.isnan(residual_libration(t, a, ta, omega))
+    # the climber's stop kinks alpha: only the rows after it count
     kinked = np.where(t < 8000.0, 0.0, a)
     assert residual_libration(t, kinked, 8000.0, omega) == pytest.approx(amp, rel=5e-6)
 

@@ -83,8 +83,18 @@ class TaichiWarmup(_worker_plugin_base()):
 
     name = WARMUP_NAME
 
+    def __init__(self, ignore_sigint: bool = False):
+        self.ignore_sigint = ignore_sigint
+
     def setup(self, worker):
         import asyncio
+        import signal
+        import threading
+
+        if self.ignore_sigint and threading.current_thread() is threading.main_thread():
+            # a LocalCluster's workers share the terminal's process group: Ctrl-C is for the
+            # client, which cancels the tasks and closes the cluster (no traceback per worker)
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
 
         # in the worker's task thread, the one that launches the kernels; awaited, so the
         # worker's event loop (heartbeats) goes on meanwhile
@@ -174,7 +184,7 @@ class Runner:
                     silence_logs=logging.ERROR)
             self.client = Client(self.cluster)
         if self.warm:
-            self.client.register_plugin(TaichiWarmup(), name=WARMUP_NAME)
+            self.client.register_plugin(TaichiWarmup(ignore_sigint=self.cluster is not None), name=WARMUP_NAME)
         return self
 
     def close(self) -> None:

@@ -244,10 +244,10 @@ def expand(sw: Sweep) -> list[Run]:
         from pse_taichi.ensemble import nudges
 
     disp = nudges(sw.members, sw.eps, sw.seed) if sw.members > 1 else np.zeros((1, 3))
-    axes = sw.grid
+    points = _sample_points(sw)
     runs, seen = [], {}
-    for gvals in itertools.product(*[a.values for a in axes]):
-        for svals in _sample_points(sw):
+    for gvals in itertools.product(*[a.values for a in sw.grid]):
+        for svals in points:
             params = dict(zip(sw.columns, [*gvals, *svals]))
             over = {k: v for a, v in zip(sw.grid + sw.sample, [*gvals, *svals]) for k in a.keys}
             try:
@@ -288,14 +288,14 @@ def arrival_time(sc: Scenario) -> float:
 def residual_libration(t: np.ndarray, alpha: np.ndarray, t_arrival: float, omega: float) -> float:
     """SPEC 8: A = sqrt(alpha^2 + (alpha_dot / (sqrt(3) omega))^2) at ``t_arrival`` (s),
     rad; ``omega`` the orbital rate, rad/s.  alpha and alpha_dot come from a quadratic
-    through the three output rows nearest ``t_arrival`` on the side after it (the free
-    libration; the climber's stop is a velocity jump), or before it where the run ends
-    sooner; NaN if the run ends before ``t_arrival`` or has fewer than three rows."""
+    through the first three output rows at or after ``t_arrival``: the free libration
+    (the climber's stop is a jump of alpha_dot, so rows before it do not tell).  NaN if
+    the run has fewer than three rows from ``t_arrival`` on (it stopped sooner, or its
+    t_end is less than two output intervals past the arrival)."""
     t, alpha = np.asarray(t, float), np.asarray(alpha, float)
-    if not math.isfinite(t_arrival) or len(t) < 3 or t[-1] < t_arrival - 1e-9:
+    if not math.isfinite(t_arrival):
         return math.nan
-    after = np.flatnonzero(t >= t_arrival - 1e-9)
-    idx = after[:3] if len(after) >= 3 else np.flatnonzero(t <= t_arrival + 1e-9)[-3:]
+    idx = np.flatnonzero(t >= t_arrival - 1e-9)[:3]
     if len(idx) < 3:
         return math.nan
     c = np.polyfit(t[idx] - t_arrival, alpha[idx], 2)
