@@ -130,7 +130,7 @@ def test_sweep_on_a_local_cluster(tmp_path, capsys):
     rc = main(["sweep", "C", "--t-end", "40", "--workers", "2", "--set", "solver.max_retries=0",
                "--grid", "solver.max_iterations=1,100", "--grid", "climber.1.start=900e3,300e3",
                "--grid", "climber.1.stop=100e3,500e3", "--out", str(out), "--npz", str(tmp_path / "npz"),
-               "--plot", str(tmp_path / "plots"), "--no-progress"])
+               "--plot", str(tmp_path / "plots"), "--progress"])
     assert rc == 0
     rows = rows_of(out)
     assert len(rows) == 8 and len({r["key"] for r in rows}) == 8
@@ -150,7 +150,9 @@ def test_sweep_on_a_local_cluster(tmp_path, capsys):
     assert not [p for p in (tmp_path / "npz").iterdir() if p.name.startswith(".")]   # no temp files left
     figs = sorted(p.name for p in (tmp_path / "plots").iterdir())
     assert "contact_map.png" in figs and "sweep_vs_climber.1.start.png" in figs
-    assert "8 runs" in capsys.readouterr().out
+    text = capsys.readouterr()
+    assert "pse sweep: 8 runs in" in text.out and "3 completed, 3 failed, 2 invalid" in text.out
+    assert "8/8 runs [" in text.err and "running 0, failed 5]" in text.err    # the bar: done, elapsed, running, failed
 
 
 # ----- a real scheduler and two workers ---------------------------------------------
@@ -211,6 +213,15 @@ def test_pse_sweep_connects_to_an_existing_scheduler(cluster, tmp_path):
     assert [float(r["climber.2.delay"]) for r in rows] == [10.0 * k for k in range(8)]
     assert all(r["status"] == "completed" for r in rows)
     assert len({r["worker"] for r in rows}) == 2       # both dask worker processes ran some
+
+
+def test_the_scheduler_from_the_environment(cluster, tmp_path, monkeypatch, capsys):
+    address, _ = cluster
+    monkeypatch.setenv("PSE_SCHEDULER", address)
+    out = tmp_path / "t.csv"
+    assert main(["sweep", "C", "--t-end", "20", "--grid", "climber.2.delay=0,5", "--out", str(out)]) == 0
+    assert f"on scheduler {address}, 2 worker threads" in capsys.readouterr().err
+    assert all(r["worker"].startswith("tcp://127.0.0.1:") for r in rows_of(out))
 
 
 @pytest.mark.slow   # ~15 s on an idle 2-core machine (a worker restart and its warm-up)

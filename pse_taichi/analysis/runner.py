@@ -34,8 +34,8 @@ Interface (all a design optimizer needs)::
 - ``as_completed(fn, tasks)`` takes ``{key: args}`` (args a tuple) and yields
   ``(key, result, None)`` or ``(key, None, exception)`` as tasks finish; a failing task
   does not stop the others.  Keys name the Dask tasks (``pse-<key>``), so a key
-  submitted twice runs once.  ``on_progress(done, running, failed, total)`` is called as
-  tasks finish and about twice a second while they run.
+  submitted twice runs once.  ``on_progress(done, running, failed, total)`` is called
+  after each result has been taken in, and about twice a second while tasks run.
 - ``fn`` must be importable by the workers (a module-level function of an installed
   module) and its arguments and results picklable.
 - A worker that dies mid-task (killed, out of memory) has its task rerun by the
@@ -55,6 +55,8 @@ import os
 import time
 from typing import Any, Callable, Iterable, Iterator, Mapping
 
+from distributed.diagnostics.plugin import WorkerPlugin
+
 ENV_SCHEDULER = "PSE_SCHEDULER"
 WARMUP_NAME = "pse-taichi-warmup"
 
@@ -71,12 +73,7 @@ def warm_taichi() -> float:
     return time.perf_counter() - t0
 
 
-def _worker_plugin_base():
-    from distributed.diagnostics.plugin import WorkerPlugin
-    return WorkerPlugin
-
-
-class TaichiWarmup(_worker_plugin_base()):
+class TaichiWarmup(WorkerPlugin):
     """Dask worker plugin: :func:`warm_taichi` once per worker process, when it starts
     (the scheduler runs it on workers that join later, restarted ones included).  The
     time it took is kept as ``worker.pse_warm_s``."""
@@ -266,8 +263,8 @@ class Runner:
                     value, error = None, exc
                 done += 1
                 failed += error is not None
-                progress(0)
                 yield key, value, error
+                progress(0)     # after the caller has taken the result in
             return
         from distributed import as_completed
 
@@ -295,8 +292,8 @@ class Runner:
                     done += 1
                     failed += error is not None
                     self._forget([f])
-                    progress(min(len(pending), self.nthreads()))
                     yield futures[f], value, error
+                    progress(min(len(pending), self.nthreads()))   # after the caller has taken the result in
         finally:
             if pending:
                 self.client.cancel(list(pending))
