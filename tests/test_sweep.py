@@ -228,6 +228,7 @@ def test_the_scheduler_from_the_environment(cluster, tmp_path, monkeypatch, caps
 def test_a_worker_killed_mid_sweep_costs_nothing(cluster, tmp_path):
     """SIGKILL to the worker process running a task (its nanny starts a new one): the
     scheduler reruns the task, and every run lands exactly once, completed."""
+    cluster, _ = cluster
     sw = build_sweep("C", ["climber.2.delay=0:1000:6"], overrides={"solver.t_end": 3000.0})
     runs = expand(sw)
     table = Table(tmp_path / "t.csv", table_columns(sw, runs), runs, resume=False)
@@ -236,19 +237,23 @@ def test_a_worker_killed_mid_sweep_costs_nothing(cluster, tmp_path):
         def kill_one(row):
             if killed:
                 return
-            busy = [w for w, keys in runner.client.processing().items() if keys]
+            busy = [(w, keys) for w, keys in runner.client.processing().items() if keys]
             if busy:
-                pid = runner.worker_pids()[busy[0]]
+                (address, keys), = busy[:1]
+                pid = runner.worker_pids()[address]
                 os.kill(pid, signal.SIGKILL)
-                killed.append((busy[0], pid))
+                killed.append((address, pid, list(keys)[0]))
         run_sweep(runs, runner, table, on_row=kill_one)
     table.finish()
     assert killed, "no worker was busy when the first run landed"
     rows = rows_of(tmp_path / "t.csv")
     assert [r["key"] for r in rows] == [r.key for r in runs]
     assert all(r["status"] == "completed" for r in rows), [r["message"] for r in rows]
+    address, pid, key = killed[0]
+    (rerun,) = [r for r in rows if f"pse-{r['key']}" == key]
+    assert rerun["worker"] != address            # it ran again, on the other worker or the new process
     with pytest.raises(ProcessLookupError):
-        os.kill(killed[0][1], 0)
+        os.kill(pid, 0)
 
 
 @pytest.mark.slow   # ~25 s on an idle 2-core machine (two pse processes)
