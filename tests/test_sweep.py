@@ -89,10 +89,11 @@ def test_residual_libration_of_a_free_libration_is_its_amplitude():
     omega, amp = 7.04e-5, 2e-3
     t = np.arange(0.0, 20001.0, 10.0)
     a = amp * np.cos(math.sqrt(3) * omega * t + 0.4)
-    for ta in (5000.0, 12345.0, 19995.0, 20000.0):
+    for ta in (5000.0, 12345.0, 19980.0):
         assert residual_libration(t, a, ta, omega) == pytest.approx(amp, rel=5e-6)
-    assert math.isnan(residual_libration(t, a, 20010.0, omega))        # the run ended before the arrival
-    # a kink at the arrival: the side after it counts
+    for ta in (19985.0, 20000.0, 20010.0):       # fewer than three rows from the arrival on
+        assert math.isnan(residual_libration(t, a, ta, omega))
+    # the climber's stop kinks alpha: only the rows after it count
     kinked = np.where(t < 8000.0, 0.0, a)
     assert residual_libration(t, kinked, 8000.0, omega) == pytest.approx(amp, rel=5e-6)
 
@@ -129,7 +130,7 @@ def test_sweep_on_a_local_cluster(tmp_path, capsys):
     rc = main(["sweep", "C", "--t-end", "40", "--workers", "2", "--set", "solver.max_retries=0",
                "--grid", "solver.max_iterations=1,100", "--grid", "climber.1.start=900e3,300e3",
                "--grid", "climber.1.stop=100e3,500e3", "--out", str(out), "--npz", str(tmp_path / "npz"),
-               "--plot", str(tmp_path / "plots"), "--no-progress"])
+               "--plot", str(tmp_path / "plots"), "--progress"])
     assert rc == 0
     rows = rows_of(out)
     assert len(rows) == 8 and len({r["key"] for r in rows}) == 8
@@ -149,7 +150,9 @@ def test_sweep_on_a_local_cluster(tmp_path, capsys):
     assert not [p for p in (tmp_path / "npz").iterdir() if p.name.startswith(".")]   # no temp files left
     figs = sorted(p.name for p in (tmp_path / "plots").iterdir())
     assert "contact_map.png" in figs and "sweep_vs_climber.1.start.png" in figs
-    assert "8 runs" in capsys.readouterr().out
+    text = capsys.readouterr()
+    assert "pse sweep: 8 runs in" in text.out and "3 completed, 3 failed, 2 invalid" in text.out
+    assert "8/8 runs [" in text.err and "running 0, failed 5]" in text.err    # the bar: done, elapsed, running, failed
 
 
 # ----- a real scheduler and two workers ---------------------------------------------
@@ -212,10 +215,20 @@ def test_pse_sweep_connects_to_an_existing_scheduler(cluster, tmp_path):
     assert len({r["worker"] for r in rows}) == 2       # both dask worker processes ran some
 
 
+def test_the_scheduler_from_the_environment(cluster, tmp_path, monkeypatch, capsys):
+    address, _ = cluster
+    monkeypatch.setenv("PSE_SCHEDULER", address)
+    out = tmp_path / "t.csv"
+    assert main(["sweep", "C", "--t-end", "20", "--grid", "climber.2.delay=0,5", "--out", str(out)]) == 0
+    assert f"on scheduler {address}, 2 worker threads" in capsys.readouterr().err
+    assert all(r["worker"].startswith("tcp://127.0.0.1:") for r in rows_of(out))
+
+
 @pytest.mark.slow   # ~15 s on an idle 2-core machine (a worker restart and its warm-up)
 def test_a_worker_killed_mid_sweep_costs_nothing(cluster, tmp_path):
     """SIGKILL to the worker process running a task (its nanny starts a new one): the
     scheduler reruns the task, and every run lands exactly once, completed."""
+    cluster, _ = cluster
     sw = build_sweep("C", ["climber.2.delay=0:1000:6"], overrides={"solver.t_end": 3000.0})
     runs = expand(sw)
     table = Table(tmp_path / "t.csv", table_columns(sw, runs), runs, resume=False)
@@ -224,19 +237,23 @@ def test_a_worker_killed_mid_sweep_costs_nothing(cluster, tmp_path):
         def kill_one(row):
             if killed:
                 return
-            busy = [w for w, keys in runner.client.processing().items() if keys]
+            busy = [(w, keys) for w, keys in runner.client.processing().items() if keys]
             if busy:
-                pid = runner.worker_pids()[busy[0]]
+                (address, keys), = busy[:1]
+                pid = runner.worker_pids()[address]
                 os.kill(pid, signal.SIGKILL)
-                killed.append((busy[0], pid))
+                killed.append((address, pid, list(keys)[0]))
         run_sweep(runs, runner, table, on_row=kill_one)
     table.finish()
     assert killed, "no worker was busy when the first run landed"
     rows = rows_of(tmp_path / "t.csv")
     assert [r["key"] for r in rows] == [r.key for r in runs]
     assert all(r["status"] == "completed" for r in rows), [r["message"] for r in rows]
+    address, pid, key = killed[0]
+    (rerun,) = [r for r in rows if f"pse-{r['key']}" == key]
+    assert rerun["worker"] != address            # it ran again, on the other worker or the new process
     with pytest.raises(ProcessLookupError):
-        os.kill(killed[0][1], 0)
+        os.kill(pid, 0)
 
 
 @pytest.mark.slow   # ~25 s on an idle 2-core machine (two pse processes)
