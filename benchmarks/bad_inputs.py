@@ -10,7 +10,7 @@ Outcome of a case: ``clear`` (exit 2 — or 130/143 for a signal — one line on
 traceback), ``traceback``, ``crash`` (killed by a signal, or an exit code none of these),
 ``accepted wrongly`` (exit 0, or a run that was still going after the time limit, for
 an input that is to be refused), ``accepted`` (exit 0 for a valid control input) and
-``refused wrongly`` (a valid control input refused).  tests/test_reliability.py checks
+``refused wrongly`` (a valid control input refused).  tests/cli/test_reliability.py checks
 the table's fast rows against the command line as it is.
 """
 from __future__ import annotations
@@ -98,7 +98,7 @@ CASES = [
     Case("controls", ["run", "C", "--set", "tether.youngs_modulus=7.2e13", *OUT, *SHORT], refuse=False, fast=False),
     Case("controls", ["run", "C", "--dt", "2", *OUT, *SHORT], refuse=False, fast=False),
     Case("controls", ["run", "single", "--set", "satellites.main_mass=1", *OUT, *SHORT], refuse=False, fast=False),
-    # a nearly massless tether: the rigid limit of tests/test_rigid_limit.py
+    # a nearly massless tether: the rigid limit of tests/physics/test_rigid_limit.py
     Case("controls", ["run", "single", "--set", "tether.density=1.44e-3", *OUT, *SHORT], refuse=False, fast=False),
     # output paths and options, all checked before the run
     Case("paths", ["run", "C", "--out", "/proc/r.csv"]),
@@ -231,7 +231,7 @@ HEADER = """# What a bad input gets
 
 Every input below was given to `pse run` as a separate process in a scratch folder
 holding the files it names (`python benchmarks/bad_inputs.py` runs them and rewrites this
-page; tests/test_reliability.py checks the rows refused before any simulation against
+page; tests/cli/test_reliability.py checks the rows refused before any simulation against
 the command line).  Exit codes: 0 done, 2 bad input (one line on stderr, before anything
 is simulated), 3 the run failed (Newton gave up; the files say `failed`), 130 / 143
 interrupted by SIGINT / SIGTERM (the rows simulated are kept, marked `interrupted`).

@@ -16,7 +16,7 @@ This uses internals of Taichi 1.7 (``Kernel.ensure_compiled``, ``compiled_kernel
 ``make_launch_context``, ``Program.compile_kernel`` / ``launch_kernel``; pyproject pins
 ``taichi>=1.7,<1.8``).  Where they are missing, or the arguments are of a kind not
 handled here, every call goes through Taichi; a ``ti.reset()`` / new ``ti.init`` makes
-the binding rebuild itself.  tests/test_kernels.py checks bound = plain, bit for bit.
+the binding rebuild itself.  tests/numerics/test_kernels.py checks bound = plain, bit for bit.
 """
 from __future__ import annotations
 

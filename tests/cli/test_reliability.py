@@ -342,7 +342,7 @@ def test_stepping_goes_on_after_a_restart_at_an_absurd_step():
 def _errors_table() -> dict[str, tuple[str, str]]:
     """docs/errors.md: input -> (exit code, message)."""
     rows = {}
-    for line in (Path(__file__).resolve().parent.parent / "docs" / "errors.md").read_text().splitlines():
+    for line in (Path(__file__).resolve().parents[2] / "docs" / "errors.md").read_text().splitlines():
         if line.startswith("| ") and "`" in line:
             cells = [c.strip() for c in line.replace("\\|", "\0").split("|")[1:-1]]
             rows[cells[1].strip("`").replace("\0", "|")] = (cells[2], cells[3].replace("\0", "|"))
@@ -352,7 +352,7 @@ def _errors_table() -> dict[str, tuple[str, str]]:
 def test_the_errors_table_is_what_the_command_line_says(tmp_path, monkeypatch, capsys):
     """Every row of docs/errors.md refused before any simulation, run again in-process:
     the same exit code and the same line (benchmarks/bad_inputs.py wrote the table)."""
-    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks"))
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
     import bad_inputs
 
     table = _errors_table()
@@ -372,7 +372,7 @@ def test_the_errors_table_is_what_the_command_line_says(tmp_path, monkeypatch, c
 def test_the_scenario_reference_lists_the_plausibility_limits_as_enforced():
     from pse_taichi.scenario import limits_markdown
 
-    ref = (Path(__file__).resolve().parent.parent / "docs" / "scenarios.md").read_text()
+    ref = (Path(__file__).resolve().parents[2] / "docs" / "scenarios.md").read_text()
     assert limits_markdown() in ref
 
 

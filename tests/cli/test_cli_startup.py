@@ -42,7 +42,7 @@ def test_parser_imports_nothing_heavy():
 
 def test_the_import_graph_has_no_circles_and_the_core_imports_nothing_above_it():
     """benchmarks/import_graph.py --check: the layers of the package hold."""
-    script = Path(__file__).resolve().parents[1] / "benchmarks" / "import_graph.py"
+    script = Path(__file__).resolve().parents[2] / "benchmarks" / "import_graph.py"
     p = subprocess.run([sys.executable, str(script), "--check"], capture_output=True, text=True)
     assert p.returncode == 0, p.stdout[-2000:]
     assert "circles: none" in p.stdout and "upward imports: none" in p.stdout

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 README = ROOT / "README.md"
 FENCE = re.compile(r"(?:<!-- readme-test: skip (?P<skip>[^>]*?) -->\n)?```(?P<lang>\w+)\n(?P<body>.*?)\n```", re.S)
 BLOCK_TIMEOUT = 600  # s, the longest block is the demo (a full case C transfer with figures)
