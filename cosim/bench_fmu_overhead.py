@@ -13,9 +13,10 @@ For each communication step h it times, best of ``--repeat`` interleaved runs:
 - ``simulate_fmu``: the whole ``fmpy.simulate_fmu`` call (extract, instantiate, start the
   worker, build the model, run, free).
 The out-of-process FMU runs the model in its worker process; the host (this process)
-waits for each call.  ``--latency N`` also times N round trips of single calls
-(``fmi2GetReal`` of one output, ``fmi2SetReal`` of one input, ``fmi2GetReal`` of all
-outputs) and of ``fmi2Instantiate`` + ``fmi2FreeInstance``.
+waits for each call.  ``--latency N`` also times N single calls (``fmi2GetReal`` of all
+outputs after a doStep, answered by the FMU's binary; ``fmi2SetReal`` of one input, a
+round trip to the worker; ``fmi2SetReal`` + ``fmi2GetReal``, two round trips) and
+``fmi2Instantiate`` / ``fmi2FreeInstance``.
 """
 from __future__ import annotations
 
@@ -97,8 +98,12 @@ def latency(fmu: Path, n: int) -> dict[str, float]:
     f.exitInitializationMode()
     one, speed = [vr["tether[1].alpha[1]"]], [vr["tether[1].climber[1].speed"]]
     res = {"instantiate": t_inst}
-    for name, call in (("getReal(1)", lambda: f.getReal(one)), ("setReal(1)", lambda: f.setReal(speed, [50.0])),
-                       (f"getReal({len(outs)})", lambda: f.getReal(outs))):
+    f.doStep(0.0, 1.0)
+    # after doStep the binary answers gets from the values the worker sent with its reply;
+    # a set discards them, so set + get are two round trips to the worker
+    for name, call in ((f"getReal({len(outs)}) after doStep", lambda: f.getReal(outs)),
+                       ("setReal(1)", lambda: f.setReal(speed, [50.0])),
+                       ("setReal(1) + getReal(1)", lambda: (f.setReal(speed, [50.0]), f.getReal(one)))):
         call()
         w = time.perf_counter()
         for _ in range(n):

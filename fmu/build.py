@@ -1,25 +1,30 @@
-"""Build ``PSE.fmu`` (and the example ``ClimberDrive.fmu``) with PythonFMU 0.7.0.
+"""Build ``PSE.fmu`` (and the example ``ClimberDrive.fmu``): FMI 2.0 co-simulation, out of process.
 
     pse fmu build [SCENARIO] [-o PSE.fmu] [--set section.key=value ...] [--model-name PSE]
-    pse fmu build-drive [-o ClimberDrive.fmu]
+                  [--python PATH] [--bundle] [--in-process]
+    pse fmu build-drive [-o ClimberDrive.fmu] [--python PATH]
+    pse fmu crosscheck [CASES] [--out DIR] [--t-end 200] [--step 10]
 
 or from Python: :func:`build_fmu`, :func:`build_drive_fmu`.
 
-What goes into PSE.fmu:
-- ``binaries/linux64/<model>.so``: PythonFMU's FMI wrapper (it runs the Python slave in
-  the host's interpreter, or starts one: see docs/fmu.md for LD_PRELOAD);
-- ``resources/pse_slave_<hash>.py``: the slave (``fmu/slave.py``) under a module name
-  unique to its source and the model sources, so two different PSE FMUs can share a
-  process; ``resources/pythonfmu/``: PythonFMU's Python part (added by PythonFMU);
+What goes into PSE.fmu (docs/fmu.md):
+- ``binaries/linux64/<model>.so``: ``fmu/shim/pse_fmu_shim.c`` compiled here with gcc; it
+  starts one worker process per instance and forwards the FMI calls to it;
+- ``resources/worker/``: ``worker.py`` (``fmu/worker.py``), the slave (``slave.py``),
+  ``worker.json`` (which class) and ``interpreter.txt`` (the Python to run it);
 - ``resources/scenario.toml``: the scenario, defaults filled in (the FMU's parameters
   start from it);
-- ``resources/python/pse_taichi/``: the sources of the model package.  The slave imports
-  this copy unless the process has already imported ``pse_taichi`` (a Python host that
-  uses the package itself); the host needs only the dependencies (taichi, numpy, scipy).
+- ``resources/python/pse_taichi/``: the sources of the model package (the worker imports
+  this copy);
+- with ``--bundle``: ``resources/python-env/``, a relocatable Python with the packages.
 
-modelDescription.xml is post-processed (PythonFMU writes no units, ranges, or
-dependencies): unit definitions (rad with display unit deg, m, m/s, N, kg, s, Pa, kg/m3,
-m2), unit/displayUnit/min/max per variable, outputs without direct feedthrough
+``--in-process`` builds PythonFMU 0.7.0's FMU from the same slave instead (the model
+runs in the host's process; ``resources/pse_slave_<hash>.py`` under a module name unique
+to its sources).
+
+modelDescription.xml is PythonFMU's (``Fmi2Slave.to_xml``), post-processed: unit
+definitions (rad with display unit deg, m, m/s, N, kg, s, Pa, kg/m3, m2),
+unit/displayUnit/min/max per variable, outputs without direct feedthrough
 (``dependencies=""``), the calculated parameter ``tether.EA`` in InitialUnknowns.
 """
 from __future__ import annotations
@@ -345,9 +350,9 @@ def build_fmu(scenario_name_or_path: str | Path = "C", out_path: str | Path = "P
         stage = Path(tmp)
         (stage / "scenario.toml").write_text(sc.to_toml())
         (stage / "model_name.txt").write_text(model_name + "\n")
-        bundle = stage / "python"
-        bundle.mkdir()
-        pkg = _package_sources(bundle)
+        sources = stage / "python"
+        sources.mkdir()
+        pkg = _package_sources(sources)
         digest = _tree_hash([SLAVE_TEMPLATE, pkg])
         (stage / "bundle_hash.txt").write_text(digest + "\n")
         # the slave as the FMU will run it, on the same resources (metadata for the XML)
@@ -358,7 +363,7 @@ def build_fmu(scenario_name_or_path: str | Path = "C", out_path: str | Path = "P
             raise RuntimeError(f"the FMU's slave cannot be set up from {scenario_name_or_path}: {inst._failed}\n"
                                + getattr(inst, "setup_error", ""))
         descriptions = {"description": f"{slave_mod.PSE.description}; scenario: {sc.name}"}
-        project_files = [stage / "scenario.toml", stage / "model_name.txt", stage / "bundle_hash.txt", bundle]
+        project_files = [stage / "scenario.toml", stage / "model_name.txt", stage / "bundle_hash.txt", sources]
         try:
             if bundle:
                 exe = _bundle_env(stage)

@@ -17,8 +17,16 @@ Protocol (native byte order; the shim and the worker run on one machine):
   c bytes category, n - 8 - c bytes message`` and then one result frame ``uint32 2,
   uint32 n, int32 status, n - 4 bytes data``.
 
-The payload of each op is in :data:`OPS` (``struct`` formats; ``V`` = ``uint32 count``
-and that many ``uint32`` value references, ``S`` = strings as ``uint32 length`` + bytes).
+The payloads are read and written in :meth:`Worker.dispatch` (``uint32`` counts and value
+references, ``float64`` reals, ``int32`` integers and booleans, strings as ``uint32``
+length + UTF-8 bytes).
+
+The replies of doStep, exitInitializationMode and setFMUstate carry a snapshot of every
+Real, Integer and Boolean variable (``uint32 n`` and n pairs of ``uint32 vr`` and the
+value, per type).  Variables change only through FMI calls, so the binary answers
+``fmi2GetReal/Integer/Boolean`` from the snapshot until the next call that is not a get
+(any such call discards it): the usual set inputs / doStep / get outputs loop costs two
+round trips, not three or more.
 
 Life time: the worker ends when the socket reaches EOF (the host closed it, exited or
 was killed), when the host process dies while it computes (``PR_SET_PDEATHSIG`` with
@@ -246,7 +254,7 @@ class Worker:
             s.exit_initialization_mode()
             self.mode = STEPPING
             failed = getattr(s, "_failed", None)
-            return (ERROR if failed else OK), b""
+            return (ERROR if failed else OK), self._snapshot()
         if op == TERMINATE:
             self._need(STEPPING, what="fmi2Terminate")
             s.terminate()
@@ -285,7 +293,7 @@ class Worker:
                 raise FmiError(f"fmi2SetFMUstate: no FMU state {sid} in this instance; state unchanged")
             if s._set_fmu_state(self.states[sid]) is False:
                 raise FmiError("fmi2SetFMUstate: the state was refused (see the message before); state unchanged")
-            return OK, b""
+            return OK, self._snapshot()
         if op == FREE_FMU_STATE:
             (sid,) = r.take("I")
             if self.states.pop(sid, None) is None:
@@ -369,9 +377,25 @@ class Worker:
                            f"{self.stop_time!r} s given to fmi2SetupExperiment; state unchanged")
         ok = self.slave.do_step(t, h)
         if ok is False:
-            return DISCARD, b""
+            return DISCARD, self._snapshot()
         self._last_ok_time = t + h
-        return OK, b""
+        return OK, self._snapshot()
+
+    def _snapshot(self) -> bytes:
+        """Every Real, Integer and Boolean value, for the binary to answer gets from
+        (a getter that fails is left out: its get goes to the worker and reports the error)."""
+        parts = []
+        for kind, code, conv in (("Real", "d", float), ("Integer", "i", int), ("Boolean", "i", lambda v: int(bool(v)))):
+            vrs, vals = [], []
+            for vr, var in self.slave.vars.items():
+                if type(var).__name__ == kind:
+                    try:
+                        vals.append(conv(var.getter()))
+                    except Exception:
+                        continue
+                    vrs.append(vr)
+            parts.append(struct.pack(f"=I{len(vrs)}I{len(vrs)}{code}", len(vrs), *vrs, *vals))
+        return b"".join(parts)
 
     def _status(self, kind: int, which: int) -> tuple[int, bytes]:
         # kind: 0 status, 1 real, 2 integer, 3 boolean, 4 string (fmi2StatusKind in which)

@@ -72,6 +72,12 @@ typedef struct Inst {
     char** strs; /* fmi2GetString results, valid until the next call */
     size_t nstrs;
     struct Inst* next; /* the live instances (ended when the host exits without freeing them) */
+    /* values of the last snapshot (see fmu/worker.py), indexed by value reference */
+    int have_snap;
+    unsigned char* snap_type; /* 0 none, 1 Real, 2 Integer, 3 Boolean */
+    double* snap_real;
+    int* snap_int;
+    size_t snap_cap;
 } Inst;
 
 static pthread_mutex_t live_lock = PTHREAD_MUTEX_INITIALIZER;
@@ -223,6 +229,7 @@ static fmi2Status call_timeout(Inst* c, uint32_t op, const unsigned char** data,
 {
     if (data) *data = NULL;
     if (n) *n = 0;
+    if (op < OP_GET_REAL || op > OP_GET_STRING) c->have_snap = 0; /* anything but a get may change values */
     if (c->dead) {
         log_msg(c, fmi2Error, "%s: the worker process of this instance has ended; only fmi2FreeInstance is possible",
                 op_name(op));
@@ -274,6 +281,67 @@ static fmi2Status call_timeout(Inst* c, uint32_t op, const unsigned char** data,
 static fmi2Status call(Inst* c, uint32_t op, const unsigned char** data, size_t* n)
 {
     return call_timeout(c, op, data, n, -1);
+}
+
+/* ------------------------------------------------------------------ snapshot of the values */
+static int snap_reserve(Inst* c, size_t vr)
+{
+    if (vr < c->snap_cap) return 1;
+    size_t cap = c->snap_cap ? c->snap_cap : 64;
+    while (cap <= vr) cap *= 2;
+    unsigned char* t = realloc(c->snap_type, cap);
+    if (!t) return 0;
+    c->snap_type = t;
+    double* r = realloc(c->snap_real, cap * sizeof(double));
+    if (!r) return 0;
+    c->snap_real = r;
+    int* i = realloc(c->snap_int, cap * sizeof(int));
+    if (!i) return 0;
+    c->snap_int = i;
+    memset(c->snap_type + c->snap_cap, 0, cap - c->snap_cap);
+    c->snap_cap = cap;
+    return 1;
+}
+
+/* read the snapshot in a reply's data; a malformed one is dropped */
+static void snap_load(Inst* c, const unsigned char* d, size_t n)
+{
+    c->have_snap = 0;
+    if (c->snap_type) memset(c->snap_type, 0, c->snap_cap);
+    size_t pos = 0;
+    for (int kind = 1; kind <= 3; kind++) {
+        uint32_t k;
+        size_t w = kind == 1 ? 8 : 4;
+        if (pos + 4 > n) return;
+        memcpy(&k, d + pos, 4);
+        pos += 4;
+        if (pos + (size_t)k * (4 + w) > n) return;
+        const unsigned char* vrs = d + pos;
+        const unsigned char* vals = d + pos + (size_t)k * 4;
+        for (uint32_t j = 0; j < k; j++) {
+            uint32_t vr;
+            memcpy(&vr, vrs + 4 * j, 4);
+            if (!snap_reserve(c, vr)) return;
+            c->snap_type[vr] = (unsigned char)kind;
+            if (kind == 1) memcpy(&c->snap_real[vr], vals + 8 * j, 8);
+            else memcpy(&c->snap_int[vr], vals + 4 * j, 4);
+        }
+        pos += (size_t)k * (4 + w);
+    }
+    c->have_snap = pos == n;
+}
+
+/* answer a get from the snapshot: 1 if every reference is there with this type */
+static int snap_get(Inst* c, int kind, const fmi2ValueReference vr[], size_t n, void* out)
+{
+    if (!c->have_snap) return 0;
+    for (size_t i = 0; i < n; i++)
+        if (vr[i] >= c->snap_cap || c->snap_type[vr[i]] != kind) return 0;
+    for (size_t i = 0; i < n; i++) {
+        if (kind == 1) ((double*)out)[i] = c->snap_real[vr[i]];
+        else ((int*)out)[i] = c->snap_int[vr[i]];
+    }
+    return 1;
 }
 
 static Inst* inst(fmi2Component c)
@@ -371,6 +439,9 @@ static void free_inst(Inst* c)
     free(c->strs);
     free(c->req);
     free(c->rep);
+    free(c->snap_type);
+    free(c->snap_real);
+    free(c->snap_int);
     free(c->name);
     c->magic = 0;
     free(c);
@@ -582,7 +653,16 @@ static fmi2Status simple(fmi2Component comp, uint32_t op)
     return call(c, op, NULL, NULL);
 }
 fmi2Status fmi2EnterInitializationMode(fmi2Component c) { return simple(c, OP_ENTER_INIT); }
-fmi2Status fmi2ExitInitializationMode(fmi2Component c) { return simple(c, OP_EXIT_INIT); }
+fmi2Status fmi2ExitInitializationMode(fmi2Component comp)
+{
+    INST(comp)
+    begin(c);
+    const unsigned char* d;
+    size_t len;
+    fmi2Status s = call(c, OP_EXIT_INIT, &d, &len);
+    if (s <= fmi2Warning && len) snap_load(c, d, len);
+    return s;
+}
 fmi2Status fmi2Terminate(fmi2Component c) { return simple(c, OP_TERMINATE); }
 fmi2Status fmi2Reset(fmi2Component c) { return simple(c, OP_RESET); }
 
@@ -596,6 +676,7 @@ static void put_vrs(Inst* c, const fmi2ValueReference vr[], size_t n)
 fmi2Status fmi2GetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t n, fmi2Real value[])
 {
     INST(comp)
+    if (snap_get(c, 1, vr, n, value)) return fmi2OK;
     begin(c);
     put_vrs(c, vr, n);
     const unsigned char* d;
@@ -611,6 +692,7 @@ fmi2Status fmi2GetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t
 static fmi2Status get_ints(fmi2Component comp, uint32_t op, const fmi2ValueReference vr[], size_t n, int value[])
 {
     INST(comp)
+    if (snap_get(c, op == OP_GET_INTEGER ? 2 : 3, vr, n, value)) return fmi2OK;
     begin(c);
     put_vrs(c, vr, n);
     const unsigned char* d;
@@ -746,7 +828,11 @@ fmi2Status fmi2SetFMUstate(fmi2Component comp, fmi2FMUstate FMUstate)
     }
     begin(c);
     put_u32(c, st->id);
-    return call(c, OP_SET_FMU_STATE, NULL, NULL);
+    const unsigned char* d;
+    size_t len;
+    fmi2Status s = call(c, OP_SET_FMU_STATE, &d, &len);
+    if (s <= fmi2Warning && len) snap_load(c, d, len);
+    return s;
 }
 
 fmi2Status fmi2FreeFMUstate(fmi2Component comp, fmi2FMUstate* FMUstate)
@@ -833,7 +919,11 @@ fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real currentCommunicationPoint, fm
     put_f64(c, currentCommunicationPoint);
     put_f64(c, communicationStepSize);
     put_i32(c, noSetFMUStatePriorToCurrentPoint ? 1 : 0);
-    return call(c, OP_DO_STEP, NULL, NULL);
+    const unsigned char* d;
+    size_t len;
+    fmi2Status s = call(c, OP_DO_STEP, &d, &len);
+    if (s <= fmi2Discard && len) snap_load(c, d, len);
+    return s;
 }
 
 fmi2Status fmi2CancelStep(fmi2Component c) { return simple(c, OP_CANCEL_STEP); }
