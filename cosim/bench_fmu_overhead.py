@@ -105,10 +105,13 @@ def latency(fmu: Path, n: int) -> dict[str, float]:
                        ("setReal(1)", lambda: f.setReal(speed, [50.0])),
                        ("setReal(1) + getReal(1)", lambda: (f.setReal(speed, [50.0]), f.getReal(one)))):
         call()
-        w = time.perf_counter()
-        for _ in range(n):
-            call()
-        res[name] = (time.perf_counter() - w) / n
+        best = 1e9
+        for _ in range(20):     # the best of 20 batches: a shared machine delays some wake-ups
+            w = time.perf_counter()
+            for _ in range(max(1, n // 20)):
+                call()
+            best = min(best, (time.perf_counter() - w) / max(1, n // 20))
+        res[name] = best
     f.terminate()
     w = time.perf_counter()
     f.freeInstance()
@@ -123,7 +126,8 @@ def main(argv=None) -> int:
     p.add_argument("--steps", default="1,10", help="communication steps, s (comma separated)")
     p.add_argument("--repeat", type=int, default=3)
     p.add_argument("--fmu", help="an existing PSE.fmu of the same case (default: build one)")
-    p.add_argument("--latency", type=int, default=0, metavar="N", help="also time N round trips of single calls")
+    p.add_argument("--latency", type=int, default=0, metavar="N",
+                   help="also time single calls: N of each, in 20 batches (the best batch counts)")
     a = p.parse_args(argv)
     with tempfile.TemporaryDirectory(prefix="pse_bench_") as tmp:
         fmu = a.fmu
@@ -139,7 +143,7 @@ def main(argv=None) -> int:
         print(f"{r['step']:6g} {r['n']:6d} {r['direct']:9.3f} {r['fmu_loop']:9.3f} {r['ratio_loop']:6.3f} "
               f"{r['simulate']:9.3f} {r['simulate_fmu']:9.3f} {r['ratio_simulate_fmu']:6.3f}")
     if lat:
-        print(f"per call (mean of {a.latency}): " + ", ".join(
+        print(f"per call (best of 20 batches of {max(1, a.latency // 20)}): " + ", ".join(
             f"{k} {v * 1e6:.1f} us" for k, v in lat.items() if k not in ("instantiate", "freeInstance")))
         print(f"fmi2Instantiate {lat['instantiate']:.2f} s (worker start, imports, model build), "
               f"fmi2FreeInstance {lat['freeInstance'] * 1e3:.1f} ms")

@@ -8,11 +8,14 @@ the out-of-process PSE.fmu each slave is a worker process of its own, so two sla
 use two cores.  For one and for two slaves (same parameters) it times ``execution.step``
 over ``t_end`` (after a first, untimed step that initializes the slaves), best of
 ``--repeat`` interleaved runs, and checks that the two slaves end where the single one
-does.  Prints the times and the ratio pair / one.
+does.  Prints the times, the ratio pair / one, how much the two workers' doStep calls
+overlapped in time (``PSE_FMU_TRACE``: libcosim does call them in parallel) and the
+load average (on a shared machine the ratio says more about the other users).
 """
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import tempfile
 import time
@@ -46,6 +49,21 @@ def run(fmu: Path, n: int, t_end: float, step: float) -> tuple[float, list[float
         del ex
 
 
+def overlap(trace: Path) -> float:
+    """Of the time the first worker spent in doStep, the share the second one was in doStep too."""
+    calls: dict[int, list[tuple[float, float]]] = {}
+    for line in trace.read_text().split("\n"):
+        if line:
+            pid, op, t0, t1 = line.split()
+            if int(op) == 30:   # DO_STEP
+                calls.setdefault(int(pid), []).append((float(t0), float(t1)))
+    if len(calls) != 2:
+        return float("nan")
+    a, b = calls.values()
+    both = sum(max(0.0, min(a1, b1) - max(a0, b0)) for a0, a1 in a for b0, b1 in b)
+    return both / sum(t1 - t0 for t0, t1 in a)
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     p.add_argument("--fmu", help="PSE.fmu (default: build one from preset C)")
@@ -61,14 +79,22 @@ def main(argv=None) -> int:
             fmu = build_fmu("C", Path(tmp) / "PSE.fmu")
         best = {1: 1e9, 2: 1e9}
         finals = {}
+        trace = Path(tmp) / "trace.txt"
         for _ in range(a.repeat):
             for n in (1, 2):
+                if n == 2:
+                    trace.unlink(missing_ok=True)
+                    os.environ["PSE_FMU_TRACE"] = str(trace)
                 wall, vals = run(Path(fmu), n, a.t_end, a.step)
+                os.environ.pop("PSE_FMU_TRACE", None)
                 best[n] = min(best[n], wall)
                 finals[n] = vals
+        shared = overlap(trace)
     assert finals[2] == finals[1] * 2, finals   # both slaves end where the single one does
     print(f"libcosim, PSE.fmu (preset C), {a.t_end:g} s in steps of {a.step:g} s; wall s, best of {a.repeat}")
     print(f"one slave {best[1]:.3f}  two slaves {best[2]:.3f}  ratio {best[2] / best[1]:.3f}")
+    print(f"two slaves: {100 * shared:.0f} % of one worker's doStep time overlaps the other's (last run)")
+    print(f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())} on {os.cpu_count()} CPUs")
     return 0
 
 

@@ -44,6 +44,7 @@ import signal
 import socket
 import struct
 import sys
+import time
 import traceback
 from pathlib import Path
 
@@ -164,6 +165,10 @@ class Worker:
 
     # ------------------------------------------------------------ main loop
     def serve(self) -> None:
+        # $PSE_FMU_TRACE: append "pid op start end" (monotonic clock, s) per call, to see
+        # how a master schedules its instances (cosim/bench_parallel_libcosim.py)
+        trace = os.environ.get("PSE_FMU_TRACE")
+        trace = open(trace, "a", buffering=1) if trace else None
         while True:
             head = self.recv_exact(8)
             if head is None:
@@ -172,6 +177,7 @@ class Worker:
             payload = self.recv_exact(n) if n else b""
             if payload is None:
                 return
+            t_start = time.monotonic()
             try:
                 status, data = self.dispatch(op, _Reader(payload))
             except FmiError as exc:
@@ -181,6 +187,8 @@ class Worker:
                 self.log(f"{_OP_NAMES.get(op, op)}: {type(exc).__name__}: {exc}\n{traceback.format_exc()}")
                 status, data = ERROR, b""
             self._flush_logs()
+            if trace is not None:
+                trace.write(f"{os.getpid()} {op} {t_start:.6f} {time.monotonic():.6f}\n")
             self.send_frame(RESULT_FRAME, struct.pack("=i", status) + data)
             if op == FREE or (op == INSTANTIATE and status > WARNING):
                 return
