@@ -1,21 +1,24 @@
-"""PSE.fmu: the FMI 2.0 co-simulation slave (PythonFMU 0.7.0) around :class:`pse_taichi.Simulation`.
+"""PSE.fmu: the FMI 2.0 co-simulation slave (a PythonFMU 0.7.0 ``Fmi2Slave``) around :class:`pse_taichi.Simulation`.
 
-This file is the slave *template*.  ``pse_fmu.build`` copies it into the FMU as
-``resources/<module>.py`` with a module name unique to the build (PythonFMU imports the
-slave by file name into ``sys.modules``: two different PSE FMUs in one process must not
-share a module).  The model itself is not copied here: the slave drives the same
+This file is the slave *template*.  The out-of-process FMU (the default build) copies it
+into ``resources/worker/slave.py``, where the worker process (``fmu/worker.py``) runs it
+and adds the FMI state machine and error statuses; the ``--in-process`` build copies it
+as ``resources/<module>.py`` with a module name unique to the build (PythonFMU imports
+the slave by file name into ``sys.modules``: two different PSE FMUs in one process must
+not share a module).  The model itself is not copied here: the slave drives the same
 ``pse_taichi`` package as the Python API (bundled in ``resources/python``; see
 :func:`_import_model`).
 
-FMI behaviour (PythonFMU 0.7.0 maps a Python exception to fmi2Fatal and frees the Python
-object, and ``do_step`` returning False to fmi2Discard, so no method here lets an
-exception escape and every refusal is a Discard with a logged reason):
+FMI behaviour (no method lets an exception escape: PythonFMU 0.7.0 maps one to fmi2Fatal
+and frees the Python object; ``do_step`` returning False is fmi2Discard; the setters
+return an ``Fmi2Status``, which the worker passes on and PythonFMU ignores):
 
 - inputs ``tether[j].climber[k].speed`` (m/s, up > 0) are applied at the start of each
   communication step and held over it; the model sub-steps with its internal step
   ``solver.dt`` and lands exactly on the communication point;
-- NaN/inf speed, a step size <= 0 or not finite, a communication point that is not the
-  FMU's current time, a parameter value that was rejected: fmi2Discard, nothing changes;
+- NaN/inf speed, a speed at or beyond the axial wave speed sqrt(E / density), a step size
+  <= 0 or not finite, a communication point that is not the FMU's current time, a
+  parameter value that was rejected: fmi2Discard, nothing changes;
 - a climber driven past the end of its track (``position_min`` / ``position_max``) stops
   there and a warning is logged once;
 - a Newton failure (after the step halvings of ``solver.max_retries``) or two climbers of
