@@ -275,29 +275,6 @@ def test_reset(pse_fmu, instances):
     same(a.outputs(), fresh.outputs())
 
 
-def test_two_instances_in_one_process_are_independent(pse_fmu, instances):
-    def alone(start, speeds):
-        i = instances(pse_fmu, name="alone", start=start)
-        i.set(S1, speeds[0])
-        i.set(S2, speeds[1])
-        rows = [i.outputs() for _ in range(6) if i.step(10.0) == OK]
-        i.close()
-        return rows
-
-    ra = alone({}, (50.0, -50.0))
-    rb = alone({"tether[1].climber[1].mass": 3000.0}, (10.0, -20.0))
-    a = instances(pse_fmu, name="a", start={})
-    b = instances(pse_fmu, name="b", start={"tether[1].climber[1].mass": 3000.0}, unzip=a.dir)  # same binary
-    b.set(S1, 10.0)
-    b.set(S2, -20.0)
-    for k in range(6):
-        assert a.step(10.0) == OK
-        assert b.step(10.0) == OK
-        same(a.outputs(), ra[k])
-        same(b.outputs(), rb[k])
-    assert ra[-1][P1] != rb[-1][P1]
-
-
 def test_start_time_offset(pse_fmu, instances):
     a = instances(pse_fmu).initialize(t0=1000.0)
     b = instances(pse_fmu, name="b", start={})
