@@ -13,7 +13,8 @@ For each communication step h it times, best of ``--repeat`` interleaved runs:
 - ``simulate_fmu``: the whole ``fmpy.simulate_fmu`` call (extract, instantiate, start the
   worker, build the model, run, free).
 The out-of-process FMU runs the model in its worker process; the host (this process)
-waits for each call.  ``--latency N`` also times N single calls (``fmi2GetReal`` of all
+waits for each call.  Besides wall times it reports CPU times (``direct``: this process;
+FMU loop: this process and the worker), which a shared machine does not inflate.  ``--latency N`` also times N single calls (``fmi2GetReal`` of all
 outputs after a doStep, answered by the FMU's binary; ``fmi2SetReal`` of one input, a
 round trip to the worker; ``fmi2SetReal`` + ``fmi2GetReal``, two round trips) and
 ``fmi2Instantiate`` / ``fmi2FreeInstance``.
@@ -21,10 +22,36 @@ round trip to the worker; ``fmi2SetReal`` + ``fmi2GetReal``, two round trips) an
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+
+def cpu_s(pid: int | str = "self") -> float:
+    """CPU time of all threads of a process, s (Linux schedstat, ns resolution): on a shared
+    machine wall times include waiting for a CPU, CPU times do not."""
+    total = 0
+    for t in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            total += int((t / "schedstat").read_text().split()[0])
+        except OSError:
+            pass
+    return total * 1e-9
+
+
+def worker_pids() -> set[int]:
+    """This process's FMU worker processes."""
+    me, out = str(os.getpid()), set()
+    for d in Path("/proc").iterdir():
+        try:
+            if d.name.isdigit() and (d / "stat").read_text().rsplit(")", 1)[1].split()[1] == me \
+                    and b"worker/worker.py" in (d / "cmdline").read_bytes():
+                out.add(int(d.name))
+        except OSError:
+            pass
+    return out
 
 
 def bench(case: str, t_end: float, steps: list[float], repeat: int, fmu: Path) -> list[dict]:
@@ -42,14 +69,16 @@ def bench(case: str, t_end: float, steps: list[float], repeat: int, fmu: Path) -
     rows = []
     for h in steps:
         n = int(round(t_end / h))
-        best = {"direct": 1e9, "simulate": 1e9, "fmu_loop": 1e9, "simulate_fmu": 1e9}
+        best = {"direct": 1e9, "simulate": 1e9, "fmu_loop": 1e9, "simulate_fmu": 1e9, "direct_cpu": 1e9,
+                "fmu_cpu": 1e9}
         for _ in range(repeat):
             sim = Simulation(sc)
-            w = time.perf_counter()
+            w, c = time.perf_counter(), cpu_s()
             for k in range(n):
                 sim.advance((k + 1) * h)
                 sim.outputs()
             best["direct"] = min(best["direct"], time.perf_counter() - w)
+            best["direct_cpu"] = min(best["direct_cpu"], cpu_s() - c)
 
             w = time.perf_counter()
             simulate(sc, t_end=t_end, output_interval=h)
@@ -57,16 +86,19 @@ def bench(case: str, t_end: float, steps: list[float], repeat: int, fmu: Path) -
 
             f = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier,
                           instanceName="bench")
+            before = worker_pids()
             f.instantiate()
+            (worker,) = worker_pids() - before
             f.setupExperiment(startTime=0.0)
             f.enterInitializationMode()
             f.exitInitializationMode()
-            w = time.perf_counter()
+            w, c = time.perf_counter(), cpu_s() + cpu_s(worker)
             for k in range(n):
                 f.doStep(k * h, h)
                 f.getReal(real_vr)
                 f.getBoolean(bool_vr)
             best["fmu_loop"] = min(best["fmu_loop"], time.perf_counter() - w)
+            best["fmu_cpu"] = min(best["fmu_cpu"], cpu_s() + cpu_s(worker) - c)
             f.terminate()
             f.fmi2FreeInstance(f.component)   # keep the library loaded for the next round
 
@@ -74,7 +106,8 @@ def bench(case: str, t_end: float, steps: list[float], repeat: int, fmu: Path) -
             simulate_fmu(str(fmu), stop_time=t_end, output_interval=h)
             best["simulate_fmu"] = min(best["simulate_fmu"], time.perf_counter() - w)
         best.update(step=h, n=n, ratio_loop=best["fmu_loop"] / best["direct"],
-                    ratio_simulate_fmu=best["simulate_fmu"] / best["simulate"])
+                    ratio_simulate_fmu=best["simulate_fmu"] / best["simulate"],
+                    ratio_cpu=best["fmu_cpu"] / best["direct_cpu"])
         rows.append(best)
     return rows
 
@@ -138,10 +171,14 @@ def main(argv=None) -> int:
         rows = bench(a.case, a.t_end, [float(x) for x in a.steps.split(",")], a.repeat, Path(fmu))
         lat = latency(Path(fmu), a.latency) if a.latency else {}
     print(f"case {a.case}, {a.t_end:g} s simulated, internal step = scenario dt; wall s (best of {a.repeat})")
-    print(f"{'h':>6} {'steps':>6} {'direct':>9} {'fmu_loop':>9} {'ratio':>6} {'simulate':>9} {'sim_fmu':>9} {'ratio':>6}")
+    print(f"{'h':>6} {'steps':>6} {'direct':>9} {'fmu_loop':>9} {'ratio':>6} {'simulate':>9} {'sim_fmu':>9} {'ratio':>6}"
+          f" {'cpu_dir':>8} {'cpu_fmu':>8} {'ratio':>6}")
     for r in rows:
         print(f"{r['step']:6g} {r['n']:6d} {r['direct']:9.3f} {r['fmu_loop']:9.3f} {r['ratio_loop']:6.3f} "
-              f"{r['simulate']:9.3f} {r['simulate_fmu']:9.3f} {r['ratio_simulate_fmu']:6.3f}")
+              f"{r['simulate']:9.3f} {r['simulate_fmu']:9.3f} {r['ratio_simulate_fmu']:6.3f} "
+              f"{r['direct_cpu']:8.3f} {r['fmu_cpu']:8.3f} {r['ratio_cpu']:6.3f}")
+    print("cpu_dir / cpu_fmu: CPU seconds of this process / of this process and the FMU's worker")
+    print(f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())} on {os.cpu_count()} CPUs")
     if lat:
         print(f"per call (best of 20 batches of {max(1, a.latency // 20)}): " + ", ".join(
             f"{k} {v * 1e6:.1f} us" for k, v in lat.items() if k not in ("instantiate", "freeInstance")))

@@ -126,6 +126,7 @@ class Worker:
         self._next_id = 1
         self._pending: list[tuple[int, str, str]] = []   # log records of the worker itself
         self._last_ok_time = 0.0
+        self._plan = None          # (slave, the getters per type) of _snapshot
 
     # ------------------------------------------------------------ transport
     def recv_exact(self, n: int) -> bytes | None:
@@ -392,16 +393,20 @@ class Worker:
     def _snapshot(self) -> bytes:
         """Every Real, Integer and Boolean value, for the binary to answer gets from
         (a getter that fails is left out: its get goes to the worker and reports the error)."""
+        if self._plan is None or self._plan[0] is not self.slave:
+            self._plan = (self.slave, [(code, conv, [(vr, var.getter) for vr, var in self.slave.vars.items()
+                                                     if type(var).__name__ == kind])
+                                       for kind, code, conv in (("Real", "d", float), ("Integer", "i", int),
+                                                                ("Boolean", "i", _as_int_bool))])
         parts = []
-        for kind, code, conv in (("Real", "d", float), ("Integer", "i", int), ("Boolean", "i", lambda v: int(bool(v)))):
+        for code, conv, items in self._plan[1]:
             vrs, vals = [], []
-            for vr, var in self.slave.vars.items():
-                if type(var).__name__ == kind:
-                    try:
-                        vals.append(conv(var.getter()))
-                    except Exception:
-                        continue
-                    vrs.append(vr)
+            for vr, getter in items:
+                try:
+                    vals.append(conv(getter()))
+                except Exception:
+                    continue
+                vrs.append(vr)
             parts.append(struct.pack(f"=I{len(vrs)}I{len(vrs)}{code}", len(vrs), *vrs, *vals))
         return b"".join(parts)
 
@@ -416,6 +421,10 @@ class Worker:
 
 _OP_NAMES = {v: k for k, v in globals().items() if k.isupper() and isinstance(v, int) and k not in
              ("OK", "WARNING", "DISCARD", "ERROR", "FATAL", "LOG_FRAME", "RESULT_FRAME")}
+
+
+def _as_int_bool(v) -> int:
+    return int(bool(v))
 
 
 def _category(status: int) -> str:
