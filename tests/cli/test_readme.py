@@ -47,6 +47,9 @@ def test_readme_blocks_are_known_kinds_and_skips_have_reasons():
 
 @pytest.fixture(scope="module")
 def scratch(tmp_path_factory):
+    # the blocks' make targets use the repository's .venv through a link: bring it up to
+    # date here first (a no-op after make test), or make would try to build it in the link
+    subprocess.run(["make", "-C", str(ROOT), "venv"], check=True, capture_output=True, timeout=1800)
     d = tmp_path_factory.mktemp("readme")
     for entry in ROOT.iterdir():
         if entry.name not in (".git", "results", "PSE.fmu") and not entry.name.startswith(".pytest"):
