@@ -399,11 +399,13 @@ def build_drive_fmu(out_path: str | Path = "ClimberDrive.fmu", python: str | Non
 # ----------------------------------------------------------------- command line
 def _cmd_build(args) -> int:
     from pse_taichi import ScenarioError
+    from pse_taichi.io import OutputPathError, check_output_path
 
     try:
+        check_output_path(args.out, suffixes=(".fmu",))      # before the model is built
         fmu = build_fmu(args.scenario, args.out, overrides=list(args.set or []), model_name=args.model_name,
                         in_process=args.in_process, python=args.python, bundle=args.bundle)
-    except (ScenarioError, ValueError, RuntimeError) as exc:
+    except (ScenarioError, OutputPathError, ValueError, RuntimeError) as exc:
         print(f"pse fmu build: error: {exc}", file=sys.stderr)
         return 2
     print(f"wrote {fmu}")

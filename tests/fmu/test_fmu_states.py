@@ -204,3 +204,13 @@ def test_host_processes_through_the_error_paths_exit_normally(pse_fmu, tmp_path)
 @pytest.mark.slow
 def test_50_of_50_host_processes_through_the_error_paths_exit_0(pse_fmu, tmp_path):
     assert run_error_path_hosts(pse_fmu, tmp_path, 50) == [0] * 50
+
+
+def test_fmu_build_refuses_a_bad_output_path_before_building(capsys, tmp_path):
+    from pse_taichi.cli import main
+
+    for out in ("/proc/version/x.fmu", str(tmp_path / "x.txt"), str(tmp_path)):
+        assert main(["fmu", "build", "C", "-o", out]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("pse fmu build: error:"), err
+    assert list(tmp_path.iterdir()) == []
