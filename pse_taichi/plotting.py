@@ -28,7 +28,6 @@ Output names (SPEC 5) are read by one function, :func:`parse_output_name`.
 from __future__ import annotations
 
 import math
-import re
 from pathlib import Path
 from typing import NamedTuple
 
@@ -38,6 +37,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.ticker import MaxNLocator
 
+from . import outputs
 from .core.observables import orbital_frame
 
 __all__ = ["plot_result", "figures", "plot_compare_alpha", "plot_geometry", "plot_ensemble",
@@ -57,23 +57,14 @@ class OutputName(NamedTuple):
     index: int | None = None
 
 
-_NAME_PATTERNS = [
-    (re.compile(r"^tether\[(\d+)\]\.(alpha|beta)\[(\d+)\]$"), lambda m: OutputName(m[2], int(m[1]), int(m[3]))),
-    (re.compile(r"^tether\[(\d+)\]\.climber\[(\d+)\]\.position$"),
-     lambda m: OutputName("climber_position", int(m[1]), int(m[2]))),
-    (re.compile(r"^tether\[(\d+)\]\.(tension_top|tension_bottom)$"), lambda m: OutputName(m[2], int(m[1]))),
-    (re.compile(r"^separation\[(\d+)\]$"), lambda m: OutputName("separation", int(m[1]))),
-    (re.compile(r"^(separation_min|contact)$"), lambda m: OutputName(m[1])),
-]
-
-
 def parse_output_name(name: str) -> OutputName | None:
-    """``tether[2].alpha[3]`` -> OutputName('alpha', 2, 3); None for a name outside SPEC 5."""
-    for rx, make in _NAME_PATTERNS:
-        m = rx.match(name)
-        if m:
-            return make(m)
-    return None
+    """``tether[2].alpha[3]`` -> OutputName('alpha', 2, 3); None for a name outside SPEC 5
+    (read with the output table, :func:`pse_taichi.outputs.parse`)."""
+    p = outputs.parse(name)
+    if p is None or p.kind not in outputs.OUTPUTS:
+        return None
+    kind = "climber_position" if p.kind == "position" else p.kind
+    return OutputName(kind, p.tether, p.line if p.line is not None else p.climber)
 
 
 def _libration_lines(result, kind: str) -> dict[int, list[int]]:
