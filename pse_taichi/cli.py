@@ -250,7 +250,7 @@ def _design(a) -> int:
 
     try:
         prob = dz.make_problem(a.scenario, a.vary, a.fix, a.objective, a.max_time, a.min_separation, a.dt,
-                               a.half_step, a.members, a.eps, a.seed, a.set, a.max_speed, a.max_accel)
+                               a.half_step, a.members, a.eps, a.seed, a.set, a.max_speed, a.max_accel, a.tie)
         if a.popsize < 1 or a.maxiter < 0 or a.jobs < 1:
             raise dz.DesignError("--popsize and --jobs must be >= 1, --maxiter >= 0")
     except (dz.DesignError, ScenarioError) as exc:
@@ -305,6 +305,8 @@ def _add_design(sub) -> None:
                         "reverse_speed m/s) of climber K within [LO, HI]; repeatable")
     g.add_argument("--fix", action="append", metavar="climber.K.NAME=VALUE", default=[],
                    help="hold a schedule parameter at VALUE; repeatable")
+    g.add_argument("--tie", action="append", metavar="climber.K=climber.J", default=[],
+                   help="climber K's schedule takes climber J's parameters (on its own start and stop); repeatable")
     g.add_argument("--objective", action="append", metavar="NAME[:WEIGHT]",
                    help="residual, peak or time (default residual); repeatable (weighted sum)")
     g.add_argument("--max-time", type=float, help="transfer-time limit, s")

@@ -179,3 +179,16 @@ def test_design_command_writes_its_outputs(tmp_path, capsys):
     best = Scenario.load(out / "best.toml")
     assert best.climbers()[0].profile is not None
     assert main(["run", str(out / "best.toml"), "--out", str(out / "run.csv")]) == 0
+
+
+def test_tied_climbers_share_their_schedule_on_their_own_tracks():
+    prob = dz.make_problem("D", ["climber.1.speed=10:40"], ["climber.1.accel=0.01"], ["time"],
+                           tie=["climber.2=climber.1"])
+    sc = dz.candidate_scenario(prob, [20.0])
+    c1, c2 = sc.climbers()
+    assert [t for t, _v in c1.profile] == [t for t, _v in c2.profile]
+    assert [v for _t, v in c1.profile] == [-v for _t, v in c2.profile]     # down and up
+    with pytest.raises(dz.DesignError, match="do not vary or fix"):
+        dz.make_problem("D", ["climber.2.speed=10:40"], tie=["climber.2=climber.1"])
+    with pytest.raises(dz.DesignError, match="expected climber.K=climber.J"):
+        dz.make_problem("D", ["climber.1.speed=10:40"], tie=["2=1"])

@@ -157,6 +157,7 @@ class Problem:
     members: int = 1
     eps: float = 1e-6                                  # m, nudge of members >= 1
     seed: int = 0
+    ties: dict = field(default_factory=dict)           # climber -> the climber whose parameters it shares
 
     def base(self) -> Scenario:
         return Scenario(_loads(self.scenario_toml), "design base")
@@ -171,10 +172,12 @@ def _loads(text: str) -> dict:
 def make_problem(scenario: str, vary: list[str], fix: list[str] | None = None, objectives=None,
                  max_time: float | None = None, min_separation: float = 0.0, dt: float | None = None,
                  half_step: bool = False, members: int = 1, eps: float = 1e-6, seed: int = 0,
-                 overrides=None, max_speed: float | None = None, max_accel: float | None = None) -> Problem:
+                 overrides=None, max_speed: float | None = None, max_accel: float | None = None,
+                 tie: list[str] | None = None) -> Problem:
     """A checked :class:`Problem` from command-line style text: ``vary`` items
     ``climber.K.NAME=LO:HI``, ``fix`` items ``climber.K.NAME=VALUE``, ``objectives``
-    ``NAME`` or ``NAME:WEIGHT``.  Raises :class:`DesignError` (bad bounds, names, limits,
+    ``NAME`` or ``NAME:WEIGHT``, ``tie`` items ``climber.K=climber.J`` (climber K's schedule
+    takes climber J's parameters, on its own start and stop).  Raises :class:`DesignError` (bad bounds, names, limits,
     or constraints no schedule within the bounds can meet) or ScenarioError."""
     sc = Scenario.load(scenario).with_overrides(overrides)
     if dt is not None:
@@ -234,6 +237,20 @@ def make_problem(scenario: str, vary: list[str], fix: list[str] | None = None, o
         if x < PARAMETERS[name][1] or (name in POSITIVE and x <= 0):
             raise DesignError(f"--fix climber.{k + 1}.{name}: must be {'> 0' if name in POSITIVE else '>= 0'}")
         fixed[(k, name)] = x
+    ties = {}
+    for item in tie or []:
+        ends = [s.strip().split(".") for s in item.split("=", 1)] if "=" in item else []
+        if len(ends) != 2 or any(len(e) != 2 or e[0] != "climber" or not e[1].isdigit() for e in ends):
+            raise DesignError(f"--tie {item!r}: expected climber.K=climber.J")
+        k, j = (int(e[1]) - 1 for e in ends)
+        if not (0 <= k < len(climbers) and 0 <= j < len(climbers)) or k == j:
+            raise DesignError(f"--tie {item}: two different climbers of the {len(climbers)} are needed")
+        ties[k] = j
+    for k, j in ties.items():
+        if j in ties:
+            raise DesignError(f"--tie climber.{k + 1}=climber.{j + 1}: climber {j + 1} is itself tied")
+        if any(v.climber == k for v in variables) or any(kk == k for kk, _n in fixed):
+            raise DesignError(f"--tie climber.{k + 1}: its parameters come from climber {j + 1}; do not vary or fix them")
     objs = {}
     for item in objectives or ["residual"]:
         name, _, w = item.partition(":")
@@ -261,7 +278,8 @@ def make_problem(scenario: str, vary: list[str], fix: list[str] | None = None, o
             raise DesignError(f"--vary {v.label}: upper bound {v.hi:g} m/s exceeds --max-speed {max_speed:g}")
         if v.name in ("accel", "decel") and max_accel is not None and v.hi > max_accel:
             raise DesignError(f"--vary {v.label}: upper bound {v.hi:g} m/s^2 exceeds --max-accel {max_accel:g}")
-    prob = Problem(sc.to_toml(), variables, fixed, objs, max_time, min_separation, dt, half_step, members, eps, seed)
+    prob = Problem(sc.to_toml(), variables, fixed, objs, max_time, min_separation, dt, half_step, members, eps, seed,
+                   ties)
     if max_time is not None:
         fastest = _fastest_transfer(prob, max_speed, max_accel)
         if max_time < fastest:
@@ -305,7 +323,8 @@ def candidate_scenario(prob: Problem, x) -> Scenario:
     vals.update({(v.climber, v.name): float(xi) for v, xi in zip(prob.variables, x)})
     over = {}
     for c in base.climbers():
-        mine = {n: vals[(c.index, n)] for n in PARAMETERS if (c.index, n) in vals}
+        src = prob.ties.get(c.index, c.index)
+        mine = {n: vals[(src, n)] for n in PARAMETERS if (src, n) in vals}
         if not mine:
             continue
         given = base.data["climber"][c.index]
@@ -395,9 +414,12 @@ def _tasks(prob: Problem, sc: Scenario, dt: float) -> list[dict]:
 
 def _aggregate(prob: Problem, sc: Scenario, runs: list[dict]) -> dict:
     touched = [r for r in runs if math.isfinite(r["contact_time"])]
-    t_end = arrival_time(sc)
-    # how early the runs touch (0: none, 1: at once), so that a later contact ranks better
-    early = sum(1.0 - min(r["contact_time"] / t_end, 1.0) for r in touched) / len(runs) if t_end > 0 else 0.0
+    t0, t1 = departure_time(sc), arrival_time(sc)
+    # how early in the transfer the runs touch (0: none or at the end, 1: at departure), so
+    # that a contact later in the transfer ranks better
+    span = t1 - t0 if math.isfinite(t0) and t1 > t0 else 0.0
+    early = (sum(1.0 - min(max(r["contact_time"] - t0, 0.0) / span, 1.0) for r in touched) / len(runs)
+             if span > 0 else float(bool(touched)))
     return {"contacts": len(touched), "members": len(runs), "contact_earliness": early,
             "contact_time": min((r["contact_time"] for r in touched), default=math.nan),
             "min_separation": min(r["min_separation"] for r in runs),
