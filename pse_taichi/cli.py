@@ -253,6 +253,8 @@ def _design(a) -> int:
                                a.half_step, a.members, a.eps, a.seed, a.set, a.max_speed, a.max_accel, a.tie)
         if a.popsize < 1 or a.maxiter < 0 or a.jobs < 1:
             raise dz.DesignError("--popsize and --jobs must be >= 1, --maxiter >= 0")
+        if a.start is not None and len(a.start) != len(prob.variables):
+            raise dz.DesignError(f"--start: {len(a.start)} values for {len(prob.variables)} varied parameters")
     except (dz.DesignError, ScenarioError) as exc:
         print(f"pse design: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
@@ -268,7 +270,8 @@ def _design(a) -> int:
         pool = ProcessPoolExecutor(a.jobs, mp_context=multiprocessing.get_context("spawn"))
         workers = pool.map
     try:
-        d = dz.run_design(prob, workers, a.popsize, a.maxiter, out / "candidates.csv", a.resume, echo=print, tol=a.tol)
+        d = dz.run_design(prob, workers, a.popsize, a.maxiter, out / "candidates.csv", a.resume, echo=print, tol=a.tol,
+                          local=a.local, x0=a.start)
     except dz.DesignError as exc:
         print(f"pse design: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
@@ -320,6 +323,10 @@ def _add_design(sub) -> None:
     g.add_argument("--seed", type=int, default=0, help="seed of the search and the nudges (default 0)")
     g.add_argument("--popsize", type=int, default=8, help="population per variable (default 8)")
     g.add_argument("--maxiter", type=int, default=10, help="generations (default 10)")
+    g.add_argument("--start", type=_list_of(float), metavar="X1,X2,...",
+                   help="a first candidate for the population (one value per --vary, in their order)")
+    g.add_argument("--local", type=int, default=0, metavar="N",
+                   help="then up to N candidates of a Nelder-Mead search from the best (default 0)")
     g.add_argument("--tol", type=float, default=0.01, help="relative convergence tolerance (default 0.01)")
     g.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
     g.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help="override a scenario key; repeatable")

@@ -155,6 +155,7 @@ def test_resume_replays_from_the_table(tmp_path):
     (["--vary", "climber.1.speed=40:60", "--max-speed", "50"], "exceeds --max-speed"),
     (["--vary", "climber.1.speed=40:60", "--min-separation", "100"], "single tether has no separation"),
     (["--vary", "climber.1.speed=40:60", "--objective", "fun"], "known objectives"),
+    (["--vary", "climber.1.speed=40:60", "--start", "45,1"], "2 values for 1 varied"),
 ])
 def test_bad_designs_are_one_error_line(tmp_path, capsys, args, match):
     assert main(["design", "single", "--out", str(tmp_path / "d"), *args]) == 2

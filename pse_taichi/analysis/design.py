@@ -543,13 +543,15 @@ class Design:
 
 
 def run_design(prob: Problem, workers=map, popsize: int = 8, maxiter: int = 10, out_csv: str | Path | None = None,
-               resume: bool = False, echo=None, tol: float = 0.01, x0=None) -> Design:
+               resume: bool = False, echo=None, tol: float = 0.01, x0=None, local: int = 0) -> Design:
     """Differential evolution over ``prob``'s variables (SciPy, seeded, deferred updating,
     no polishing: the objective is a simulation); see the module doc.
 
     ``workers(fn, items)``: the map that runs the simulations.  ``out_csv``: the table of
     every candidate, appended as each generation is judged.  ``resume``: answer the
-    candidates already in ``out_csv`` from it.  ``x0``: a first candidate to include."""
+    candidates already in ``out_csv`` from it.  ``x0``: a first candidate to include.
+    ``local``: after the evolution, at most that many candidates of a Nelder-Mead search
+    (:func:`scipy.optimize.minimize`, within the bounds) from the best one, one at a time."""
     from scipy.optimize import differential_evolution
 
     t_start = time.perf_counter()
@@ -598,7 +600,7 @@ def run_design(prob: Problem, workers=map, popsize: int = 8, maxiter: int = 10, 
         state["gen"] += 1
         if echo:
             best = min(state["scores"].values())
-            echo(f"generation {state['gen'] - 1}: {len(xs)} candidates ({len(rows_out)} simulated, "
+            echo(f"{'local step' if state.get('local') else 'generation'} {state['gen'] - 1}: {len(xs)} candidates ({len(rows_out)} simulated, "
                  f"{len(xs) - len(rows_out)} from the table or repeated), best score {best:.4g}, "
                  f"{time.perf_counter() - t_start:.0f} s")
         return [state["scores"][x] for x in xs]
@@ -617,9 +619,25 @@ def run_design(prob: Problem, workers=map, popsize: int = 8, maxiter: int = 10, 
         init = pop
     res = differential_evolution(objective, bounds, seed=prob.seed, popsize=popsize, maxiter=maxiter, tol=tol,
                                  polish=False, updating="deferred", workers=batch, init=init)
+    message = str(res.message)
+    if local > 0:
+        from scipy.optimize import minimize
+
+        state["local"] = True
+        start = min(state["all"], key=lambda r: r["score"])["x"]
+        span = np.array([v.hi - v.lo for v in prob.variables])
+        # the first simplex: 5 % of each range around the best (the default 5 % of x
+        # would be a zero step for a bound at 0)
+        simplex = np.vstack([start] + [np.clip(np.array(start) + 0.05 * span * np.eye(len(span))[i] *
+                                               (1 if start[i] + 0.05 * span[i] <= prob.variables[i].hi else -1),
+                                               [v.lo for v in prob.variables], [v.hi for v in prob.variables])
+                                       for i in range(len(span))])
+        loc = minimize(lambda x: batch(None, [x])[0], start, method="Nelder-Mead", bounds=bounds,
+                       options={"maxfev": local, "initial_simplex": simplex, "xatol": 1e-6, "fatol": 1e-6})
+        message += f"; Nelder-Mead: {loc.message}"
     best = min((r for r in state["all"]), key=lambda r: r["score"])
     return Design(prob, state["all"], base_rows, best, state["n"], state["sims"],
-                  time.perf_counter() - t_start, str(res.message))
+                  time.perf_counter() - t_start, message)
 
 
 def _baseline(prob: Problem, sc: Scenario, workers) -> dict:
