@@ -112,6 +112,7 @@ def test_known_optimum_of_a_delay_search():
     assert workers.items == d.simulations + 1                      # + the baseline run
     sc = dz.best_scenario(d)
     assert sc.climbers()[0].profile[0] == (pytest.approx(best), 0.0)
+    assert sc.data["solver"]["dt"] == 0.5              # the scenario's step, not the design's
 
 
 def test_design_finds_at_least_the_best_of_a_scan():

@@ -158,6 +158,7 @@ class Problem:
     eps: float = 1e-6                                  # m, nudge of members >= 1
     seed: int = 0
     ties: dict = field(default_factory=dict)           # climber -> the climber whose parameters it shares
+    run_dt: float | None = None                        # s, the scenario's own step (best.toml's)
 
     def base(self) -> Scenario:
         return Scenario(_loads(self.scenario_toml), "design base")
@@ -180,6 +181,7 @@ def make_problem(scenario: str, vary: list[str], fix: list[str] | None = None, o
     takes climber J's parameters, on its own start and stop).  Raises :class:`DesignError` (bad bounds, names, limits,
     or constraints no schedule within the bounds can meet) or ScenarioError."""
     sc = Scenario.load(scenario).with_overrides(overrides)
+    run_dt = sc.data["solver"]["dt"]
     if dt is not None:
         sc = sc.with_overrides({"solver.dt": dt})
     climbers = sc.climbers()
@@ -279,7 +281,7 @@ def make_problem(scenario: str, vary: list[str], fix: list[str] | None = None, o
         if v.name in ("accel", "decel") and max_accel is not None and v.hi > max_accel:
             raise DesignError(f"--vary {v.label}: upper bound {v.hi:g} m/s^2 exceeds --max-accel {max_accel:g}")
     prob = Problem(sc.to_toml(), variables, fixed, objs, max_time, min_separation, dt, half_step, members, eps, seed,
-                   ties)
+                   ties, run_dt)
     if max_time is not None:
         fastest = _fastest_transfer(prob, max_speed, max_accel)
         if max_time < fastest:
@@ -672,12 +674,13 @@ def _describe(row: dict) -> str:
 
 
 def best_scenario(design: Design) -> Scenario:
-    """The best candidate as a scenario (profiles in its climbers; the base's solver
-    settings, t_end at the arrival plus two output rows)."""
+    """The best candidate as a scenario (profiles in its climbers; the scenario's own
+    solver settings, not the design step; t_end at the arrival plus two output rows)."""
     prob = design.problem
     sc = candidate_scenario(prob, design.best["x"])
     dto = sc.data["solver"]["output_interval"]
-    return sc.with_overrides({"solver.t_end": float(math.ceil((arrival_time(sc) + 2 * dto) / dto) * dto),
+    over = {} if prob.run_dt is None else {"solver.dt": prob.run_dt}
+    return sc.with_overrides({**over, "solver.t_end": float(math.ceil((arrival_time(sc) + 2 * dto) / dto) * dto),
                               "name": (sc.data["name"] or "design") + "-designed",
                               "description": f"climber schedule from pse design ({', '.join(prob.objectives)})"})
 
