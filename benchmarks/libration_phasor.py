@@ -1,0 +1,85 @@
+"""Where the single-tether residual libration sits: per-line A_i, the chord's share, and a
+linear model of the rigid-body part.
+
+1. For each scenario (run at ``--dt`` to its arrival + 8000 s): A_i of each line at
+   arrival and the amplitude of the chord main -> sub satellite (whose angle the climber's
+   own swing between the two lines leaves alone: the rigid-body libration).
+2. Linear model of that libration: the response to the climber's Coriolis torque is the
+   phasor Z = int e^{i sqrt(3) Omega t} d(p^2); |Z| / |Z_constant speed| minimized over the
+   ``pse design`` schedule family (speed 40-100 m/s, accel and decel 0.005-0.08 m/s^2, a
+   reversal or slower stretch) for transfer-time limits (SciPy differential evolution).
+
+    python benchmarks/libration_phasor.py single examples/single-designed.toml --limits 16000,17600,20000
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import os
+
+os.environ.setdefault("TI_SKIP_VERSION_CHECK", "ON")
+
+import numpy as np  # noqa: E402
+
+OMEGA_L = math.sqrt(3) * 7.04e-5   # rad/s, the rigid-body libration rate at the presets' orbit
+
+
+def chord(name: str, dt: float) -> None:
+    from pse_taichi.analysis.metrics import arrival_time, libration_amplitude, residual_libration
+    from pse_taichi.scenario import Scenario
+    from pse_taichi.simulation import simulate
+
+    sc = Scenario.load(name).with_overrides({"solver.dt": dt})
+    ta = arrival_time(sc)
+    r = simulate(sc, t_end=ta + 8000.0)
+    L = sc.data["tether"]["length"]
+    p, a1, a2 = r["tether[1].climber[1].position"], r["tether[1].alpha[1]"], r["tether[1].alpha[2]"]
+    ang = np.arctan((p * np.sin(a1) + (L - p) * np.sin(a2)) / (p * np.cos(a1) + (L - p) * np.cos(a2)))
+    A, _ = libration_amplitude(r.time, ang, r.stats["omega0"])
+    after = A[r.time >= ta]
+    lines = ", ".join(f"{n}: {math.degrees(v):.3f}" for n, v in residual_libration(r).items())
+    print(f"{name}: arrival {ta:.0f} s; A_i at arrival (deg) {lines}; chord {math.degrees(np.interp(ta, r.time, A)):.3f} "
+          f"deg at arrival, {math.degrees(after.min()):.3f}-{math.degrees(after.max()):.3f} deg after", flush=True)
+
+
+def phasor(limits) -> None:
+    from scipy.optimize import differential_evolution
+
+    from pse_taichi.analysis.design import schedule_table
+    from pse_taichi.core.drives import ProfileError, ScheduleDrive
+
+    def z(table):
+        d = ScheduleDrive(900e3, 100e3, 0.0, profile=table)
+        t = np.linspace(0.0, d.arrival(), 4000)
+        u = (np.array([d.position(x) for x in t]) / 1e6) ** 2
+        return abs(np.sum(np.exp(1j * OMEGA_L * 0.5 * (t[1:] + t[:-1])) * np.diff(u))), t[-1]
+
+    z0, _ = z([[0.0, 50.0]])
+
+    def f(x, tmax):
+        try:
+            zz, T = z(schedule_table(900e3, 100e3, x[0], 0.0, x[1], x[2], x[3], x[4], x[5]))
+        except ProfileError:
+            return 10.0
+        return zz / z0 + (10.0 if T > tmax else 0.0)
+
+    bounds = [(40, 100), (0.005, 0.08), (0, 12000), (0, 5000), (-40, 40), (0.005, 0.08)]
+    for tmax in limits:
+        r = differential_evolution(f, bounds, args=(tmax,), seed=0, maxiter=60, popsize=15, polish=False)
+        print(f"linear model, transfer <= {tmax:.0f} s: |Z| / |Z_constant speed| = {r.fun:.2f} "
+              f"(speed {r.x[0]:.1f} m/s, reverse_speed {r.x[4]:.1f} m/s for {r.x[3]:.0f} s)", flush=True)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("scenarios", nargs="*")
+    p.add_argument("--dt", type=float, default=4.0)
+    p.add_argument("--limits", default="16000,17600,20000", help="transfer-time limits, s")
+    a = p.parse_args()
+    for s in a.scenarios:
+        chord(s, a.dt)
+    phasor([float(x) for x in a.limits.split(",")])
+
+
+if __name__ == "__main__":
+    main()
