@@ -386,9 +386,11 @@ def _design(a) -> int:
 
     try:
         prob = dz.make_problem(a.scenario, a.vary, a.fix, a.objective, a.max_time, a.min_separation, a.dt,
-                               a.half_step, a.members, a.eps, a.seed, a.set, a.max_speed, a.max_accel)
+                               a.half_step, a.members, a.eps, a.seed, a.set, a.max_speed, a.max_accel, a.tie)
         if a.popsize < 1 or a.maxiter < 0 or a.jobs < 1:
             raise dz.DesignError("--popsize and --jobs must be >= 1, --maxiter >= 0")
+        if a.start is not None and len(a.start) != len(prob.variables):
+            raise dz.DesignError(f"--start: {len(a.start)} values for {len(prob.variables)} varied parameters")
     except (dz.DesignError, ScenarioError) as exc:
         print(f"pse design: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
@@ -401,7 +403,7 @@ def _design(a) -> int:
     try:
         with Runner(workers=a.jobs, scheduler=a.scheduler, inline=inline) as runner:
             d = dz.run_design(prob, runner.map, a.popsize, a.maxiter, out / "candidates.csv", a.resume, echo=print,
-                              tol=a.tol)
+                              tol=a.tol, local=a.local, x0=a.start)
     except dz.DesignError as exc:
         print(f"pse design: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
@@ -435,6 +437,8 @@ def _add_design(sub) -> None:
                         "reverse_speed m/s) of climber K within [LO, HI]; repeatable")
     g.add_argument("--fix", action="append", metavar="climber.K.NAME=VALUE", default=[],
                    help="hold a schedule parameter at VALUE; repeatable")
+    g.add_argument("--tie", action="append", metavar="climber.K=climber.J", default=[],
+                   help="climber K's schedule takes climber J's parameters (on its own start and stop); repeatable")
     g.add_argument("--objective", action="append", metavar="NAME[:WEIGHT]",
                    help="residual, peak or time (default residual); repeatable (weighted sum)")
     g.add_argument("--max-time", type=float, help="transfer-time limit, s")
@@ -448,6 +452,10 @@ def _add_design(sub) -> None:
     g.add_argument("--seed", type=int, default=0, help="seed of the search and the nudges (default 0)")
     g.add_argument("--popsize", type=int, default=8, help="population per variable (default 8)")
     g.add_argument("--maxiter", type=int, default=10, help="generations (default 10)")
+    g.add_argument("--start", type=_list_of(float), metavar="X1,X2,...",
+                   help="a first candidate for the population (one value per --vary, in their order)")
+    g.add_argument("--local", type=int, default=0, metavar="N",
+                   help="then up to N candidates of a Nelder-Mead search from the best (default 0)")
     g.add_argument("--tol", type=float, default=0.01, help="relative convergence tolerance (default 0.01)")
     g.add_argument("--jobs", type=int, default=1,
                    help="Dask LocalCluster worker processes (default 1: the candidates run in this process)")

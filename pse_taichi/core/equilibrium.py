@@ -14,7 +14,6 @@ makes the system square and regular; nu = 0 at the solution since t^T (forces) =
 from __future__ import annotations
 
 import logging
-import os
 
 import numpy as np
 import scipy.sparse as sp

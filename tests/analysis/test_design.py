@@ -112,6 +112,7 @@ def test_known_optimum_of_a_delay_search():
     assert workers.items == d.simulations + 1                      # + the baseline run
     sc = dz.best_scenario(d)
     assert sc.climbers()[0].profile[0] == (pytest.approx(best), 0.0)
+    assert sc.data["solver"]["dt"] == 0.5              # the scenario's step, not the design's
 
 
 def test_design_finds_at_least_the_best_of_a_scan():
@@ -155,6 +156,7 @@ def test_resume_replays_from_the_table(tmp_path):
     (["--vary", "climber.1.speed=40:60", "--max-speed", "50"], "exceeds --max-speed"),
     (["--vary", "climber.1.speed=40:60", "--min-separation", "100"], "single tether has no separation"),
     (["--vary", "climber.1.speed=40:60", "--objective", "fun"], "known objectives"),
+    (["--vary", "climber.1.speed=40:60", "--start", "45,1"], "2 values for 1 varied"),
 ])
 def test_bad_designs_are_one_error_line(tmp_path, capsys, args, match):
     assert main(["design", "single", "--out", str(tmp_path / "d"), *args]) == 2
@@ -197,3 +199,16 @@ def test_design_on_the_dask_runner_equals_the_serial_design(tmp_path):
         with (tmp_path / name).open() as f:
             return [{k: v for k, v in r.items() if "wall" not in k} for r in csv.DictReader(f)]
     assert table("serial.csv") == table("dask.csv") and len(table("serial.csv")) == serial.evaluations
+
+
+def test_tied_climbers_share_their_schedule_on_their_own_tracks():
+    prob = dz.make_problem("D", ["climber.1.speed=10:40"], ["climber.1.accel=0.01"], ["time"],
+                           tie=["climber.2=climber.1"])
+    sc = dz.candidate_scenario(prob, [20.0])
+    c1, c2 = sc.climbers()
+    assert [t for t, _v in c1.profile] == [t for t, _v in c2.profile]
+    assert [v for _t, v in c1.profile] == [-v for _t, v in c2.profile]     # down and up
+    with pytest.raises(dz.DesignError, match="do not vary or fix"):
+        dz.make_problem("D", ["climber.2.speed=10:40"], tie=["climber.2=climber.1"])
+    with pytest.raises(dz.DesignError, match="expected climber.K=climber.J"):
+        dz.make_problem("D", ["climber.1.speed=10:40"], tie=["2=1"])
