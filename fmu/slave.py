@@ -318,6 +318,8 @@ class PSE(Fmi2Slave):
             n = c.index + 1
             over[f"climber.{n}.speed"] = 0.0
             over[f"climber.{n}.delay"] = 0.0
+            for key in ("profile", "accel", "decel"):   # the speed inputs drive the climbers
+                over[f"climber.{n}.{key}"] = None
             over[f"climber.{n}.stop"] = params[f"tether[{self._ck[c.index][0]}].climber[{self._ck[c.index][1]}].start"]
         sc = self._base.with_overrides(over)
         # the numbering tether[j].climber[k] must not change

@@ -9,6 +9,7 @@ import math
 import pickle
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -214,3 +215,15 @@ def test_fmu_build_refuses_a_bad_output_path_before_building(capsys, tmp_path):
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and err[0].startswith("pse fmu build: error:"), err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_scenario_with_climber_profiles_becomes_an_fmu_driven_by_its_inputs(tmp_path):
+    """pse design's best.toml (climber profiles) builds and runs as an FMU: the speed
+    inputs, not the profiles, drive its climbers."""
+    from fmpy import simulate_fmu
+    from pse_fmu.build import build_fmu
+
+    root = Path(__file__).resolve().parents[2]
+    fmu = build_fmu(root / "examples" / "D-designed.toml", tmp_path / "PSE.fmu")
+    r = simulate_fmu(str(fmu), stop_time=40.0, output_interval=10.0)
+    assert len(r) == 5 and all(abs(a) < 1e-3 for a in r["tether[1].alpha[1]"])
