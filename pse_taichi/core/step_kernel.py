@@ -205,7 +205,6 @@ def _make_kernel(serial: bool):
         nm = ix[ti.static(IX['nm'])]
         n3 = ix[ti.static(IX['n3'])]
         nnz = ix[ti.static(IX['nnz'])]
-        L = ix[ti.static(IX['L'])]
         ng = ix[ti.static(IX['ng'])]
         nh = ix[ti.static(IX['nh'])]
         nd = ix[ti.static(IX['nd'])]

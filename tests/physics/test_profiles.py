@@ -12,7 +12,6 @@ m/s^2) still leaves the downward start 4 % of the peak off the rigid dumbbell (r
 while 0 -> 50 m/s in 1000 s (0.05 m/s^2) follows it within 1 % both ways.
 """
 import functools
-import math
 
 import numpy as np
 import pytest
