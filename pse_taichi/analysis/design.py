@@ -699,18 +699,29 @@ def summary_rows(design: Design) -> list[dict]:
 
 
 # ----------------------------------------------------------------------------- figures
+def _figure(axes_h: float):
+    """One panel with the plotting module's fixed margins (no pyplot, no global backend)."""
+    from ..plotting import _new_figure
+
+    fig, axes = _new_figure(1, 1, width=7.0, axes_h=axes_h, sharex=False)
+    return fig, axes[0, 0]
+
+
+def _write(fig, path: str | Path) -> Path:
+    from ..plotting import _save
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return _save(fig, path)
+
+
 def plot_pareto(design: Design, path: str | Path) -> Path:
     """Transfer time against residual libration of every judged candidate: contact-free
     (feasible) points filled, the others hollow, the feasible Pareto front joined, the
     scenario as given and the best marked."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     pts = [(r["measures"]["transfer_time"], math.degrees(r["measures"]["residual"]), r["feasible"],
             r["measures"].get("contacts", 0)) for r in design.candidates if r.get("measures")]
-    fig, ax = plt.subplots(figsize=(7, 5))
+    fig, ax = _figure(axes_h=3.6)
     ok = np.array([(t, a) for t, a, f, _c in pts if f and math.isfinite(a)]).reshape(-1, 2)
     clear = np.array([(t, a) for t, a, f, c in pts if not f and not c and math.isfinite(a)]).reshape(-1, 2)
     touch = np.array([(t, a) for t, a, f, c in pts if c and math.isfinite(a)]).reshape(-1, 2)
@@ -735,12 +746,7 @@ def plot_pareto(design: Design, path: str | Path) -> Path:
     ax.set_yscale("log")
     ax.legend(fontsize=8)
     ax.set_title(f"{len(pts)} candidates")
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _write(fig, path)
 
 
 def _pareto_front(pts: np.ndarray) -> np.ndarray:
@@ -756,13 +762,8 @@ def _pareto_front(pts: np.ndarray) -> np.ndarray:
 
 def plot_convergence(design: Design, path: str | Path) -> Path:
     """Score of each candidate and the best so far against the evaluation number."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     s = np.array([r["score"] for r in design.candidates])
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig, ax = _figure(axes_h=2.8)
     feas = s < INFEASIBLE
     n = np.arange(1, len(s) + 1)
     ax.scatter(n[feas], s[feas], s=8, c="tab:blue", label="feasible candidate")
@@ -775,9 +776,4 @@ def plot_convergence(design: Design, path: str | Path) -> Path:
     ax.set_yscale("log")
     ax.legend(fontsize=8)
     ax.set_title(f"{(~feas).sum()} of {len(s)} candidates infeasible (not drawn)")
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _write(fig, path)
