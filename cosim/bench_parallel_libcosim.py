@@ -1,11 +1,16 @@
 #!/usr/bin/env python
 """Wall time of two PSE.fmu slaves against one, stepped by libcosim, in one run.
 
-    python cosim/bench_parallel_libcosim.py [--fmu PSE.fmu] [--t-end 2000] [--step 10] [--repeat 3]
+    python cosim/bench_parallel_libcosim.py [--fmu PSE.fmu] [--t-end 2000] [--step 10] [--repeat 3] [--pool N]
 
-libcosim's fixed-step algorithm calls each slave's doStep from its worker threads; with
-the out-of-process PSE.fmu each slave is a worker process of its own, so two slaves can
-use two cores.  For one and for two slaves (same parameters) it times ``execution.step``
+libcosim's fixed-step algorithm calls each slave's doStep from the threads of its pool;
+with the out-of-process PSE.fmu each slave is a worker process of its own, so two slaves
+can use two cores.  libcosim sizes that pool as std::thread::hardware_concurrency() - 1
+(``fixed_step_algorithm``, whatever thread count is asked for): one thread on a 2-core
+machine, which steps the two slaves one after the other.  ``--pool N`` gives libcosim an
+N-thread pool on any machine: it compiles ``cosim/preload/hardware_concurrency.c`` and
+runs this benchmark again with it preloaded into this (the master's) process only, where
+hardware_concurrency() then returns N + 1.  For one and for two slaves (same parameters) it times ``execution.step``
 over ``t_end`` (after a first, untimed step that initializes the slaves), best of
 ``--repeat`` interleaved runs, and checks that the two slaves end where the single one
 does.  Prints the times, the ratio pair / one, how much the two workers' doStep calls
@@ -70,7 +75,11 @@ def main(argv=None) -> int:
     p.add_argument("--t-end", type=float, default=2000.0)
     p.add_argument("--step", type=float, default=10.0)
     p.add_argument("--repeat", type=int, default=3)
+    p.add_argument("--pool", type=int, metavar="N",
+                   help="threads of libcosim's pool (default: libcosim's own, hardware_concurrency - 1)")
     a = p.parse_args(argv)
+    if a.pool is not None and os.environ.get("PSE_HW_CONCURRENCY") != str(a.pool + 1):
+        _rerun_with_pool(a.pool)
     with tempfile.TemporaryDirectory(prefix="pse_par_") as tmp:
         fmu = a.fmu
         if fmu is None:
@@ -94,8 +103,25 @@ def main(argv=None) -> int:
     print(f"libcosim, PSE.fmu (preset C), {a.t_end:g} s in steps of {a.step:g} s; wall s, best of {a.repeat}")
     print(f"one slave {best[1]:.3f}  two slaves {best[2]:.3f}  ratio {best[2] / best[1]:.3f}")
     print(f"two slaves: {100 * shared:.0f} % of one worker's doStep time overlaps the other's (last run)")
+    pool = int(os.environ["PSE_HW_CONCURRENCY"]) - 1 if "PSE_HW_CONCURRENCY" in os.environ else max(
+        1, (os.cpu_count() or 1) - 1)
+    print(f"libcosim's thread pool: {pool} thread(s)" + (" (--pool: hardware_concurrency preloaded)"
+                                                        if "PSE_HW_CONCURRENCY" in os.environ else ""))
     print(f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())} on {os.cpu_count()} CPUs")
     return 0
+
+
+def _rerun_with_pool(n: int) -> None:
+    """exec this benchmark again with hardware_concurrency() = n + 1 in this process."""
+    import subprocess
+
+    if n < 1:
+        sys.exit("--pool must be at least 1")
+    src = Path(__file__).resolve().parent / "preload" / "hardware_concurrency.c"
+    lib = Path(tempfile.mkdtemp(prefix="pse_pool_")) / "hardware_concurrency.so"
+    subprocess.run(["gcc", "-shared", "-fPIC", "-O2", "-o", str(lib), str(src)], check=True)
+    env = dict(os.environ, LD_PRELOAD=str(lib), PSE_HW_CONCURRENCY=str(n + 1))
+    os.execve(sys.executable, [sys.executable, *sys.argv], env)
 
 
 if __name__ == "__main__":

@@ -64,6 +64,12 @@ INSTANTIATED, INITIALIZATION, STEPPING, TERMINATED = "instantiated", "initializa
 
 _STOP_TOL = 1e-9   # relative slack of the stop time check (a master's summed steps)
 
+# variables whose values change only through calls other than doStep (FMI 2.0, 2.2.7)
+_SET_ONLY = ("parameter", "calculatedParameter", "input", "constant")
+# calls after which the snapshot's packed parameter and input values still hold
+_KEEPS_FIXED = frozenset((DO_STEP, GET_REAL, GET_INTEGER, GET_BOOLEAN, GET_STRING, GET_STATUS, CANCEL_STEP,
+                          SET_DEBUG_LOGGING, GET_FMU_STATE, FREE_FMU_STATE, SERIALIZE))
+
 
 class _Reader:
     def __init__(self, data: bytes):
@@ -127,6 +133,7 @@ class Worker:
         self._pending: list[tuple[int, str, str]] = []   # log records of the worker itself
         self._last_ok_time = 0.0
         self._plan = None          # (slave, the getters per type) of _snapshot
+        self._fixed_values = None  # the packed parameter and input values of _snapshot, per type
 
     # ------------------------------------------------------------ transport
     def recv_exact(self, n: int) -> bytes | None:
@@ -225,6 +232,8 @@ class Worker:
 
     # ------------------------------------------------------------ calls
     def dispatch(self, op: int, r: _Reader) -> tuple[int, bytes]:
+        if op not in _KEEPS_FIXED:
+            self._fixed_values = None
         if op == INSTANTIATE:
             self.args = json.loads(r.rest().decode())
             self.instance_name = self.args.get("instance_name", "?")
@@ -392,14 +401,38 @@ class Worker:
 
     def _snapshot(self) -> bytes:
         """Every Real, Integer and Boolean value, for the binary to answer gets from
-        (a getter that fails is left out: its get goes to the worker and reports the error)."""
+        (a getter that fails is left out: its get goes to the worker and reports the error).
+
+        Parameters and inputs change only through calls that are not doStep (set, reset,
+        FMU state, initialization), so their values are packed again only after such a
+        call (:meth:`dispatch` drops them); a doStep packs the outputs and locals."""
         if self._plan is None or self._plan[0] is not self.slave:
-            self._plan = (self.slave, [(code, conv, [(vr, var.getter) for vr, var in self.slave.vars.items()
-                                                     if type(var).__name__ == kind])
-                                       for kind, code, conv in (("Real", "d", float), ("Integer", "i", int),
-                                                                ("Boolean", "i", _as_int_bool))])
+            plan = []
+            for kind, code, conv in (("Real", "d", float), ("Integer", "i", int), ("Boolean", "i", _as_int_bool)):
+                fixed, moving = [], []
+                for vr, var in self.slave.vars.items():
+                    if type(var).__name__ == kind:
+                        (fixed if var.causality.name in _SET_ONLY else moving).append((vr, var.getter))
+                items = fixed + moving
+                head = struct.pack(f"=I{len(items)}I", len(items), *[vr for vr, _ in items])
+                plan.append((code, conv, items, head, fixed, struct.Struct(f"={len(fixed)}{code}"), moving,
+                             struct.Struct(f"={len(moving)}{code}")))
+            self._plan = (self.slave, plan)
+            self._fixed_values = None
+        fixed_values = self._fixed_values
         parts = []
-        for code, conv, items in self._plan[1]:
+        try:
+            if fixed_values is None:
+                fixed_values = [fix.pack(*[conv(g()) for _vr, g in fixed])
+                                for code, conv, items, head, fixed, fix, moving, mov in self._plan[1]]
+            for (code, conv, items, head, fixed, fix, moving, mov), packed in zip(self._plan[1], fixed_values):
+                parts.append(head + packed + mov.pack(*[conv(g()) for _vr, g in moving]))
+            self._fixed_values = fixed_values
+            return b"".join(parts)
+        except Exception:
+            pass
+        parts = []                              # some getter fails: the others still go out
+        for code, conv, items, *_ in self._plan[1]:
             vrs, vals = [], []
             for vr, getter in items:
                 try:

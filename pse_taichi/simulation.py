@@ -251,9 +251,11 @@ class Simulation:
                                    tether_offsets=self.mesh.tether_offsets)
         self.newton = NewtonSystem(self.mesh, self.support)
         self.contact = ContactEvaluator(self.mesh.tether_offsets)
-        self.row_ev = RowEvaluator(self.mesh.elem_nodes, self.mesh.elem_prop, self.mesh.node_mass, self.mu)
-        self.stepper.bind(self.mesh, self.support, self.ev, self.newton)
         self._plan = None                # index arrays and names of outputs() for this mesh
+        _gathered, slots, ends, _sep, _names = self._output_plan()
+        self.row_ev = RowEvaluator(self.mesh.elem_nodes, self.mesh.elem_prop, self.mesh.node_mass, self.mu,
+                                   lines=ends, slots=slots)
+        self.stepper.bind(self.mesh, self.support, self.ev, self.newton)
         self._set_breaks()
 
     def _set_breaks(self) -> None:
@@ -465,9 +467,9 @@ class Simulation:
 
     # ----- observables -------------------------------------------------------
     def _row_values(self) -> np.ndarray:
-        """The row kernel's observables of the current state (:mod:`pse_taichi.core.row_kernel`);
-        one launch (~10 us), so outputs() and diagnostics() each make their own rather
-        than trust a cache to notice every change of the state."""
+        """The row kernel's observables of the current state (:mod:`pse_taichi.core.row_kernel`):
+        one launch, which diagnostics() after outputs() of the same state does not repeat
+        (the evaluator compares the state bit for bit)."""
         return self.row_ev.evaluate(self.q, self.v)
 
     def _contact_geometry(self) -> tuple[np.ndarray, np.ndarray]:
@@ -527,42 +529,34 @@ class Simulation:
         return self._output_plan()[4]
 
     def _output_plan(self):
-        """Per tether: (slice of its libration lines, alpha names, beta names, climber nodes,
-        climber names, [first, last] element, tension names); the line end nodes of all
-        tethers; the separation names; all names.  Made once per mesh (:meth:`_rebuild`
-        drops it): outputs() runs at every output row."""
+        """(names of the values the row kernel gathers, their (kind, index) slots, the end
+        nodes of every libration line, the separation names, all names).  Made once per
+        mesh (:meth:`_rebuild`): outputs() runs at every output row."""
         if self._plan is None:
             mesh = self.mesh
             anchors = [mesh.climber_anchor_nodes(j) for j in range(mesh.n_tethers)]
             lines = [len(a) - 1 for a in anchors]
             per_tether = outputs_table.tether_names(lines)
-            tethers, a0, a1 = [], [], []
+            gathered, slots, ends = [], [], []
             for j, (anc, nl, names) in enumerate(zip(anchors, lines, per_tether)):
                 els = np.flatnonzero(mesh.elem_tether == j)
-                n_al, n_be, n_c, n_ten = names[:nl], names[nl:2 * nl], names[2 * nl:3 * nl - 1], names[3 * nl - 1:]
-                tethers.append((slice(len(a0), len(a0) + nl), n_al, n_be, anc[1:-1], n_c, [els[0], els[-1]], n_ten))
-                a0 += anc[:-1].tolist()
-                a1 += anc[1:].tolist()
+                first = len(ends)
+                ends += list(zip(anc[:-1].tolist(), anc[1:].tolist()))
+                slots += [(rk.ALPHA, first + i) for i in range(nl)] + [(rk.BETA, first + i) for i in range(nl)]
+                slots += [(rk.NODE_P, c) for c in anc[1:-1].tolist()]
+                slots += [(rk.TENSION, int(els[0])), (rk.TENSION, int(els[-1]))]
+                gathered += names
             all_names = outputs_table.result_names(lines)
             n_sep = outputs_table.of_kind(all_names, "separation")
-            self._plan = (tethers, np.array(a0, int), np.array(a1, int), n_sep, all_names)
+            self._plan = (gathered, np.array(slots, int).reshape(-1, 2), np.array(ends, int).reshape(-1, 2), n_sep,
+                          all_names)
         return self._plan
 
     def outputs(self, reset_window: bool = True) -> dict[str, float]:
         """Current outputs by name (SPEC 5).  separation_min covers every step since the last reset."""
-        tethers, a0, a1, n_sep, _names = self._output_plan()
-        row = self._row_values()
-        R = obs.orbital_frame(row[rk.R_CM:rk.R_CM + 3], row[rk.V_CM:rk.V_CM + 3])
-        X = self.q[:, :3]
-        ten = row[rk.TENSIONS:]
-        al, be = obs.libration_angles((X[a1] - X[a0]) @ R.T)
-        al, be, p = al.tolist(), be.tolist(), self.q[:, 3]
-        out: dict[str, float] = {}
-        for lines, n_al, n_be, cnodes, n_c, els, n_ten in tethers:
-            out.update(zip(n_al, al[lines]))
-            out.update(zip(n_be, be[lines]))
-            out.update(zip(n_c, p[cnodes].tolist()))
-            out.update(zip(n_ten, ten[els].tolist()))
+        gathered, _slots, _ends, n_sep, _names = self._output_plan()
+        self._row_values()
+        out = dict(zip(gathered, self.row_ev.values.tolist()))
         sep = self._sep_now
         out.update(zip(n_sep, sep.tolist()))
         wmin = min(self._window_sep_min, float(sep.min())) if len(sep) else math.inf

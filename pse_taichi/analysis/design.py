@@ -718,7 +718,9 @@ def _write(fig, path: str | Path) -> Path:
 def plot_pareto(design: Design, path: str | Path) -> Path:
     """Transfer time against residual libration of every judged candidate: contact-free
     (feasible) points filled, the others hollow, the feasible Pareto front joined, the
-    scenario as given and the best marked."""
+    scenario as given and the best marked.  Runs that stopped at a contact before their
+    arrival have no residual: they are marked along the top edge at their planned
+    transfer time."""
     pts = [(r["measures"]["transfer_time"], math.degrees(r["measures"]["residual"]), r["feasible"],
             r["measures"].get("contacts", 0)) for r in design.candidates if r.get("measures")]
     fig, ax = _figure(axes_h=3.6)
@@ -734,9 +736,17 @@ def plot_pareto(design: Design, path: str | Path) -> Path:
                    label="no contact, another constraint broken")
     if len(touch):
         ax.scatter(touch[:, 0], touch[:, 1], s=14, marker="x", c="tab:red", label="contact")
+    top = ax.get_xaxis_transform()          # x in data, y in axes units
+    early = [t for t, a, _f, c in pts if c and not math.isfinite(a)]
+    if early:
+        ax.scatter(early, [0.97] * len(early), s=14, marker="x", c="tab:red", transform=top,
+                   label="contact before arrival (no residual)")
     b = design.baseline["measures"]
     if math.isfinite(b["residual"]):
         ax.scatter([b["transfer_time"]], [math.degrees(b["residual"])], marker="s", s=50, c="k", label="as given")
+    elif math.isfinite(b.get("transfer_time", math.nan)):
+        ax.scatter([b["transfer_time"]], [0.97], marker="s", s=50, c="k", transform=top,
+                   label="as given (contact before arrival)")
     m = design.best.get("measures") if design.best else None
     if m and math.isfinite(m["residual"]):
         ax.scatter([m["transfer_time"]], [math.degrees(m["residual"])], marker="*", s=120, c="gold",

@@ -43,3 +43,46 @@ def test_outputs_and_diagnostics_follow_the_state():
     e0 = fresh.diagnostics()["energy"]
     fresh.nudge_climber(0, [1.0, 0.0, 0.0])
     assert fresh.diagnostics()["energy"] != e0
+
+
+@pytest.mark.parametrize("case, t", [("C", 300.0), ("L", 400.0)])
+def test_row_kernel_angles_and_gathered_outputs(case, t):
+    """The kernel's libration angles are eq. (7) in the orbital frame (NumPy, to round-off),
+    and outputs() gathers them, the climber coordinates and the end tensions by name."""
+    sim = Simulation(Scenario.load(case))
+    sim.advance(t)
+    out = sim.outputs()
+    _gathered, _slots, ends, _sep, _names = sim._output_plan()
+    row = sim.row_ev.evaluate(sim.q, sim.v)
+    R = obs.orbital_frame(row[rk.R_CM:rk.R_CM + 3], row[rk.V_CM:rk.V_CM + 3])
+    X = sim.q[:, :3]
+    al, be = obs.libration_angles((X[ends[:, 1]] - X[ends[:, 0]]) @ R.T)
+    np.testing.assert_allclose(sim.row_ev.angles(), np.stack([al, be], axis=1), rtol=0, atol=1e-14)
+    assert out["tether[1].alpha[1]"] == sim.row_ev.angles()[0, 0]
+    for j in range(sim.mesh.n_tethers):
+        climbers = sim.mesh.climber_anchor_nodes(j)[1:-1]
+        assert [out[f"tether[{j + 1}].climber[{k + 1}].position"] for k in range(len(climbers))] == \
+            sim.q[climbers, 3].tolist()
+    ten = obs.tensions(sim.mesh, sim.q)
+    first = np.flatnonzero(sim.mesh.elem_tether == 0)[0]
+    assert out["tether[1].tension_top"] == pytest.approx(ten[first], rel=1e-10, abs=1e-9)
+
+
+def test_a_state_evaluated_again_is_not_launched_again():
+    """diagnostics() after outputs() of the same state reuses the launch; any change of
+    the state (a step, a nudge of one coordinate by one ulp) launches again."""
+    sim = Simulation(Scenario.load("C"))
+    sim.advance(20.0)
+    ev = sim.row_ev
+    launches = []
+    inner = ev._launch
+    ev._launch = lambda: (launches.append(1), inner())[1]
+    sim.outputs()
+    sim.diagnostics()
+    assert len(launches) == 1
+    sim.advance(30.0)
+    sim.diagnostics()
+    assert len(launches) == 2
+    sim.q[3, 0] = np.nextafter(sim.q[3, 0], np.inf)
+    sim.outputs()
+    assert len(launches) == 3
