@@ -586,11 +586,10 @@ def run_design(prob: Problem, workers=map, popsize: int = 8, maxiter: int = 10, 
                 state["all"].append(r)
                 state["scores"][x] = r["score"]
             else:
-                old = done[x]
+                r = _resumed(prob, x, done[x], baseline)
                 state["n"] += 1
-                state["scores"][x] = float(old["score"])
-                state["all"].append({"x": list(x), "score": float(old["score"]), "feasible": old["feasible"] == "True",
-                                     "measures": _measures_from_csv(old), "resumed": True})
+                state["scores"][x] = r["score"]
+                state["all"].append(r)
         if path is not None and rows_out:
             nonlocal header_written
             with path.open("a", newline="") as f:
@@ -650,6 +649,22 @@ def _baseline(prob: Problem, sc: Scenario, workers) -> dict:
     v = _violation(prob, m)
     return {"x": None, "measures": m, "violation": v, "feasible": v == 0.0, "scenario": sc,
             "score": _score(prob, m, m) if v == 0.0 else INFEASIBLE + v}
+
+
+def _resumed(prob: Problem, x: tuple, old: dict, baseline: dict | None) -> dict:
+    """A candidate answered from the table of an earlier design.  One that was feasible
+    has every measure in the table: it is judged again under this design's objectives
+    and constraints (a resumed design may weigh other objectives or ask a margin).  The
+    others keep their score: a contact or a failed run is infeasible under any
+    constraints, and the table does not keep what ranks them among themselves."""
+    m = _measures_from_csv(old)
+    feasible, score = old["feasible"] == "True", float(old["score"])
+    if feasible:
+        m.update(failed=0, contact_earliness=0.0)
+        violation = _violation(prob, m)
+        feasible = violation == 0.0
+        score = _score(prob, m, baseline) if feasible else INFEASIBLE + violation
+    return {"x": list(x), "score": score, "feasible": feasible, "measures": m, "resumed": True}
 
 
 def _measures_from_csv(r: dict) -> dict:

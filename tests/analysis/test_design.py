@@ -144,6 +144,25 @@ def test_resume_replays_from_the_table(tmp_path):
     assert second.best["x"] == first.best["x"] and second.best["score"] == first.best["score"]
 
 
+def test_resume_judges_the_table_under_the_new_objective(tmp_path):
+    """A design resumed with another objective ranks the table's feasible candidates by
+    it (here the transfer time), without simulating them again."""
+    out = tmp_path / "c.csv"
+    kw = dict(dt=4.0, overrides=["climber.1.stop=850e3", "solver.output_interval=20.0"])
+    vary, fix = ["climber.1.decel=0.002:0.05"], ["climber.1.accel=0.05"]
+    dz.run_design(dz.make_problem("single", vary, fix, ["residual"], **kw), popsize=3, maxiter=1, out_csv=out)
+    with out.open() as f:
+        rows = [r for r in csv.DictReader(f) if r["feasible"] == "True" and r["generation"] == "0"]
+    again = CountingMap()            # (maxiter 0: the first population again)
+    second = dz.run_design(dz.make_problem("single", vary, fix, ["time"], **kw), again, popsize=3, maxiter=0,
+                           out_csv=out, resume=True)
+    assert again.items == 1                            # the baseline only
+    fastest = min(rows, key=lambda r: float(r["transfer_time_s"]))
+    assert second.best["x"] == [float(fastest["climber.1.decel"])]
+    assert second.best["score"] == pytest.approx(float(fastest["transfer_time_s"])
+                                                 / second.baseline["measures"]["transfer_time"], rel=1e-12)
+
+
 # ----------------------------------------------------------------------------- command line
 @pytest.mark.parametrize("args,match", [
     (["--vary", "climber.1.speed=60:40"], "lower bound 60 must be below"),
