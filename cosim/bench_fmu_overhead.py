@@ -71,13 +71,15 @@ def bench(case: str, t_end: float, steps: list[float], repeat: int, fmu: Path) -
         n = int(round(t_end / h))
         best = {"direct": 1e9, "simulate": 1e9, "fmu_loop": 1e9, "simulate_fmu": 1e9, "direct_cpu": 1e9,
                 "fmu_cpu": 1e9}
+        paired = []        # fmu_loop / direct of each round (the two run back to back)
         for _ in range(repeat):
             sim = Simulation(sc)
             w, c = time.perf_counter(), cpu_s()
             for k in range(n):
                 sim.advance((k + 1) * h)
                 sim.outputs()
-            best["direct"] = min(best["direct"], time.perf_counter() - w)
+            direct = time.perf_counter() - w
+            best["direct"] = min(best["direct"], direct)
             best["direct_cpu"] = min(best["direct_cpu"], cpu_s() - c)
 
             w = time.perf_counter()
@@ -97,7 +99,9 @@ def bench(case: str, t_end: float, steps: list[float], repeat: int, fmu: Path) -
                 f.doStep(k * h, h)
                 f.getReal(real_vr)
                 f.getBoolean(bool_vr)
-            best["fmu_loop"] = min(best["fmu_loop"], time.perf_counter() - w)
+            loop = time.perf_counter() - w
+            best["fmu_loop"] = min(best["fmu_loop"], loop)
+            paired.append(loop / direct)
             best["fmu_cpu"] = min(best["fmu_cpu"], cpu_s() + cpu_s(worker) - c)
             f.terminate()
             f.fmi2FreeInstance(f.component)   # keep the library loaded for the next round
@@ -106,6 +110,7 @@ def bench(case: str, t_end: float, steps: list[float], repeat: int, fmu: Path) -
             simulate_fmu(str(fmu), stop_time=t_end, output_interval=h)
             best["simulate_fmu"] = min(best["simulate_fmu"], time.perf_counter() - w)
         best.update(step=h, n=n, ratio_loop=best["fmu_loop"] / best["direct"],
+                    ratio_paired=sorted(paired)[len(paired) // 2],
                     ratio_simulate_fmu=best["simulate_fmu"] / best["simulate"],
                     ratio_cpu=best["fmu_cpu"] / best["direct_cpu"])
         rows.append(best)
@@ -171,13 +176,16 @@ def main(argv=None) -> int:
         rows = bench(a.case, a.t_end, [float(x) for x in a.steps.split(",")], a.repeat, Path(fmu))
         lat = latency(Path(fmu), a.latency) if a.latency else {}
     print(f"case {a.case}, {a.t_end:g} s simulated, internal step = scenario dt; wall s (best of {a.repeat})")
-    print(f"{'h':>6} {'steps':>6} {'direct':>9} {'fmu_loop':>9} {'ratio':>6} {'simulate':>9} {'sim_fmu':>9} {'ratio':>6}"
-          f" {'cpu_dir':>8} {'cpu_fmu':>8} {'ratio':>6}")
+    print(f"{'h':>6} {'steps':>6} {'direct':>9} {'fmu_loop':>9} {'ratio':>6} {'paired':>6} {'simulate':>9} {'sim_fmu':>9}"
+          f" {'ratio':>6} {'cpu_dir':>8} {'cpu_fmu':>8} {'ratio':>6}")
     for r in rows:
         print(f"{r['step']:6g} {r['n']:6d} {r['direct']:9.3f} {r['fmu_loop']:9.3f} {r['ratio_loop']:6.3f} "
+              f"{r['ratio_paired']:6.3f} "
               f"{r['simulate']:9.3f} {r['simulate_fmu']:9.3f} {r['ratio_simulate_fmu']:6.3f} "
               f"{r['direct_cpu']:8.3f} {r['fmu_cpu']:8.3f} {r['ratio_cpu']:6.3f}")
-    print("cpu_dir / cpu_fmu: CPU seconds of this process / of this process and the FMU's worker")
+    print("paired: the median over the rounds of fmu_loop / direct within a round")
+    print("cpu_dir / cpu_fmu: CPU seconds of this process / of this process and the FMU's worker (which polls "
+          "while it waits: $PSE_FMU_SPIN_US)")
     print(f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())} on {os.cpu_count()} CPUs")
     if lat:
         print(f"per call (best of 20 batches of {max(1, a.latency // 20)}): " + ", ".join(

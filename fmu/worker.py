@@ -12,7 +12,8 @@ FMU state handles, log messages) and the FMI 2.0 co-simulation state machine.
 
 Protocol (native byte order; the shim and the worker run on one machine):
 
-- request: ``uint32 op, uint32 n, n bytes``;
+- request: ``uint32 op, uint32 n, n bytes`` (the op's top bit, SPIN_HINT: the worker may
+  poll for the next request after its reply);
 - reply: any number of log frames ``uint32 1, uint32 n, int32 status, uint32 c,
   c bytes category, n - 8 - c bytes message`` and then one result frame ``uint32 2,
   uint32 n, int32 status, n - 4 bytes data``.
@@ -40,6 +41,7 @@ import ctypes
 import json
 import math
 import os
+import select
 import signal
 import socket
 import struct
@@ -61,6 +63,8 @@ GET_FMU_STATE, SET_FMU_STATE, FREE_FMU_STATE, SERIALIZE, DESERIALIZE = 40, 41, 4
 
 # FMI 2.0 co-simulation states (the standard's names)
 INSTANTIATED, INITIALIZATION, STEPPING, TERMINATED = "instantiated", "initializationMode", "slaveInitialized", "terminated"
+
+SPIN_HINT = 0x80000000   # a request's op bit: the worker may poll for the next request (pse_fmu_shim.c)
 
 _STOP_TOL = 1e-9   # relative slack of the stop time check (a master's summed steps)
 
@@ -134,6 +138,7 @@ class Worker:
         self._last_ok_time = 0.0
         self._plan = None          # (slave, the getters per type) of _snapshot
         self._fixed_values = None  # the packed parameter and input values of _snapshot, per type
+        self._spin_s = _spin_budget_s()
 
     # ------------------------------------------------------------ transport
     def recv_exact(self, n: int) -> bytes | None:
@@ -177,11 +182,15 @@ class Worker:
         # how a master schedules its instances (cosim/bench_parallel_libcosim.py)
         trace = os.environ.get("PSE_FMU_TRACE")
         trace = open(trace, "a", buffering=1) if trace else None
+        spin = False
         while True:
+            if spin:
+                self._spin_until_readable()
             head = self.recv_exact(8)
             if head is None:
                 return                      # the host is gone
             op, n = struct.unpack("=II", head)
+            spin, op = bool(op & SPIN_HINT), op & ~SPIN_HINT
             payload = self.recv_exact(n) if n else b""
             if payload is None:
                 return
@@ -200,6 +209,22 @@ class Worker:
             self.send_frame(RESULT_FRAME, struct.pack("=i", status) + data)
             if op == FREE or (op == INSTANTIATE and status > WARNING):
                 return
+
+    def _spin_until_readable(self) -> None:
+        """Poll for the next request for up to $PSE_FMU_SPIN_US (default 1000 us) before
+        blocking in recv, where the last request allowed it (SPIN_HINT: the host had CPUs
+        to spare): the host usually sends the next one within microseconds, and a process
+        woken from a blocking recv on an idle virtual CPU waits for that CPU to wake (the
+        shim polls for the replies likewise; docs/fmu.md, Performance).  sched_yield lets
+        any other runnable process have the CPU meanwhile."""
+        budget = self._spin_s
+        if budget <= 0.0:
+            return
+        fd, t0 = [self.sock], time.perf_counter()
+        while not select.select(fd, (), (), 0.0)[0]:
+            if time.perf_counter() - t0 > budget:
+                return
+            os.sched_yield()
 
     # ------------------------------------------------------------ helpers
     def _need(self, *modes: str, what: str) -> None:
@@ -454,6 +479,13 @@ class Worker:
 
 _OP_NAMES = {v: k for k, v in globals().items() if k.isupper() and isinstance(v, int) and k not in
              ("OK", "WARNING", "DISCARD", "ERROR", "FATAL", "LOG_FRAME", "RESULT_FRAME")}
+
+
+def _spin_budget_s() -> float:
+    try:
+        return max(0.0, float(os.environ.get("PSE_FMU_SPIN_US", "1000"))) * 1e-6
+    except ValueError:
+        return 1e-3
 
 
 def _as_int_bool(v) -> int:

@@ -19,6 +19,7 @@
 #include <limits.h>
 #include <poll.h>
 #include <pthread.h>
+#include <sched.h>
 #include <signal.h>
 #include <spawn.h>
 #include <stdarg.h>
@@ -171,6 +172,60 @@ static int recv_all(int fd, void* p, size_t n, int timeout_ms)
     return 1;
 }
 
+/* Waiting for a reply by polling before blocking in the kernel.
+ *
+ * A call is a round trip to another process.  On a virtual machine whose other CPUs are
+ * idle, waking a process blocked in recv goes through an idle virtual CPU, which can take
+ * longer than the call itself (docs/fmu.md, Performance).  Polling keeps this thread's
+ * CPU awake while the worker computes, and the worker polls for the next request after
+ * its reply.  Both only while each call in flight in this process can have a CPU for its
+ * worker and one for its caller: instances stepped in parallel keep the CPUs busy
+ * anyway, and polling would take them from the workers.  The budget is
+ * $PSE_FMU_SPIN_US (default 5000 us; 0: always block). */
+#define SPIN_HINT 0x80000000u /* in a request's op: the worker may poll for the next request */
+
+static int in_flight; /* calls of all instances of this process waiting for a reply */
+
+static long spin_budget_us(void)
+{
+    static long budget = -1;
+    if (budget < 0) {
+        const char* s = getenv("PSE_FMU_SPIN_US");
+        long v = s && *s ? strtol(s, NULL, 10) : 5000;
+        budget = v < 0 ? 0 : v;
+    }
+    return budget;
+}
+
+static int may_spin(void)
+{
+    static long cpus = 0;
+    if (cpus == 0) {
+        long v = sysconf(_SC_NPROCESSORS_ONLN);
+        cpus = v > 0 ? v : 1;
+    }
+    return spin_budget_us() > 0 && 2L * __atomic_load_n(&in_flight, __ATOMIC_RELAXED) <= cpus;
+}
+
+static double now_us(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return ts.tv_sec * 1e6 + ts.tv_nsec * 1e-3;
+}
+
+/* poll fd for input for up to the budget, while may_spin(); the caller then blocks */
+static void spin_until_readable(int fd)
+{
+    double t0 = now_us();
+    while (may_spin()) {
+        struct pollfd pfd = {fd, POLLIN, 0};
+        if (poll(&pfd, 1, 0) > 0) return;
+        if (now_us() - t0 > (double)spin_budget_us()) return;
+        sched_yield();
+    }
+}
+
 /* wait up to ms for the worker to end; then kill it.  Returns the wait status (or -1). */
 static int reap(pid_t pid, int ms)
 {
@@ -235,11 +290,12 @@ static fmi2Status call_timeout(Inst* c, uint32_t op, const unsigned char** data,
                 op_name(op));
         return fmi2Error;
     }
-    uint32_t head[2] = {op, (uint32_t)c->req_len};
+    uint32_t head[2] = {op | (may_spin() ? SPIN_HINT : 0u), (uint32_t)c->req_len};
     if (!send_all(c->fd, head, 8) || !send_all(c->fd, c->req, c->req_len)) {
         worker_lost(c, op_name(op));
         return fmi2Error;
     }
+    spin_until_readable(c->fd);
     for (;;) {
         uint32_t h[2];
         if (!recv_all(c->fd, h, 8, timeout_ms)) break;
@@ -278,9 +334,17 @@ static fmi2Status call_timeout(Inst* c, uint32_t op, const unsigned char** data,
     return fmi2Error;
 }
 
+static fmi2Status call_counted(Inst* c, uint32_t op, const unsigned char** data, size_t* n, int timeout_ms)
+{
+    __atomic_add_fetch(&in_flight, 1, __ATOMIC_RELAXED);
+    fmi2Status s = call_timeout(c, op, data, n, timeout_ms);
+    __atomic_sub_fetch(&in_flight, 1, __ATOMIC_RELAXED);
+    return s;
+}
+
 static fmi2Status call(Inst* c, uint32_t op, const unsigned char** data, size_t* n)
 {
-    return call_timeout(c, op, data, n, -1);
+    return call_counted(c, op, data, n, -1);
 }
 
 /* ------------------------------------------------------------------ snapshot of the values */
@@ -588,7 +652,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     c->next = live;
     live = c;
     pthread_mutex_unlock(&live_lock);
-    fmi2Status s = call_timeout(c, OP_INSTANTIATE, NULL, NULL, start_timeout_ms());
+    fmi2Status s = call_counted(c, OP_INSTANTIATE, NULL, NULL, start_timeout_ms());
     if (s > fmi2Warning) {
         if (!c->dead) {
             close(c->fd);
@@ -609,7 +673,7 @@ void fmi2FreeInstance(fmi2Component comp)
     if (!c) return;
     if (!c->dead) {
         begin(c);
-        call_timeout(c, OP_FREE, NULL, NULL, 10000);
+        call_counted(c, OP_FREE, NULL, NULL, 10000);
         if (!c->dead) {
             close(c->fd);
             c->fd = -1;
