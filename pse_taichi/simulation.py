@@ -559,12 +559,25 @@ class Simulation:
         out = dict(zip(gathered, self.row_ev.values.tolist()))
         sep = self._sep_now
         out.update(zip(n_sep, sep.tolist()))
-        wmin = min(self._window_sep_min, float(sep.min())) if len(sep) else math.inf
+        wmin = min(self._window_sep_min, min(sep.tolist())) if len(sep) else math.inf
         out["separation_min"] = wmin if len(sep) else math.nan
         out["contact"] = self.contact_event is not None
         if reset_window:
             self._window_sep_min = math.inf
         return out
+
+    def _row_record(self) -> tuple:
+        """The output row and the diagnostics of the current state as copies of the row
+        kernel's buffers, for :func:`simulate`, which keeps one per output time and makes
+        the columns of all of them at once (:func:`_columns`): a row costs one launch and
+        a few copies, not two dicts of Python floats.  Resets the separation window as
+        outputs() does."""
+        self._row_values()
+        ev, sep = self.row_ev, self._sep_now
+        wmin = min(self._window_sep_min, min(sep.tolist())) if len(sep) else math.nan
+        self._window_sep_min = math.inf
+        return (ev.values.copy(), sep.copy(), wmin, self.contact_event is not None, ev.out[:rk.TENSIONS].copy(),
+                self.climber_work, self.remesh_energy, self.mesh.n_nodes, self.q.copy(), self.v.copy(), self.mesh)
 
     def diagnostics(self) -> dict[str, float]:
         """Energy (J), angular momentum (kg m^2/s), centre of mass (m, m/s) of the current
@@ -663,17 +676,14 @@ def simulate(scenario: Scenario, t_end: float | None = None, output_interval: fl
     if not (dto > 0 and math.isfinite(dto)):
         raise ScenarioError(f"output_interval must be > 0, got {dto}")
     names = sim.output_names()
-    rows, diag, snaps, times = [], [], [], []
+    records, times = [], []
     setup_wall = _time.perf_counter() - wall0
     next_sink = [wall0 + sink_interval]
 
     def record():
-        o = sim.outputs()
-        row, dg, sn = [o[n] for n in names], sim.diagnostics(), sim.snapshot()
-        times.append(sim.t)          # the four lists grow together (see assemble)
-        rows.append(row)
-        diag.append(dg)
-        snaps.append(sn)
+        rec = sim._row_record()
+        times.append(sim.t)          # the two lists grow together (see assemble)
+        records.append(rec)
         if callback is not None:
             callback(sim)
         if sink is not None and _time.perf_counter() >= next_sink[0]:
@@ -683,7 +693,7 @@ def simulate(scenario: Scenario, t_end: float | None = None, output_interval: fl
             next_sink[0] = w1 + max(sink_interval, 10.0 * (w1 - w0))
 
     def assemble(status, message):
-        return _result(scenario, sim, names, times, rows, diag, snaps, status, message, wall0, setup_wall)
+        return _result(scenario, sim, names, times, records, status, message, wall0, setup_wall)
 
     status, message = "completed", f"reached t = {t_end:g} s"
     try:
@@ -720,21 +730,47 @@ def simulate(scenario: Scenario, t_end: float | None = None, output_interval: fl
     return result
 
 
-def _result(scenario, sim, names, times, rows, diag, snaps, status, message, wall0, setup_wall) -> Result:
+def _result(scenario, sim, names, times, records, status, message, wall0, setup_wall) -> Result:
     """A Result of the output rows recorded so far (the first n of each list: an
-    interruption may have left one list a row longer than the others)."""
-    n = min(len(times), len(rows), len(diag), len(snaps))
-    times, rows, diag, snaps = times[:n], rows[:n], diag[:n], snaps[:n]
+    interruption may have left one list a row longer than the other)."""
+    n = min(len(times), len(records))
+    times, records = times[:n], records[:n]
     wall = _time.perf_counter() - wall0
     stats = dict(sim.stats, wall_time=wall, setup_time=setup_wall, omega0=sim.omega0, mu=sim.mu,
                  simulated_time=times[-1] if n else 0.0)
-    arr = np.array(rows, dtype=float).reshape(n, len(names))
-    series = {nm: arr[:, i] for i, nm in enumerate(names)}
-    diagnostics = {k: np.array([dd[k] for dd in diag]) for k in diag[0]}
-    offsets = np.concatenate([[0], np.cumsum([s["node_p"].shape[0] for s in snaps])])
-    snapshots = {"snap_time": np.array(times), "snap_offsets": offsets}
-    for k in snaps[0]:
-        snapshots[k] = np.concatenate([s[k] for s in snaps])
+    series, diagnostics, snapshots = _columns(sim, names, times, records)
     stats["energy_imbalance"] = energy_imbalance(diagnostics)
     return Result(scenario, names, np.array(times), series, diagnostics, snapshots, list(sim.events),
                   status, message, stats)
+
+
+def _columns(sim, names, times, records):
+    """The output series, diagnostics and snapshots of the row records
+    (:meth:`Simulation._row_record`), by name; the same numbers as outputs(),
+    diagnostics() and snapshot() at each row."""
+    n = len(records)
+    gathered, _slots, _ends, n_sep, _all = sim._output_plan()
+    order = {nm: i for i, nm in enumerate(list(gathered) + list(n_sep) + ["separation_min", "contact"])}
+    cols = [order[nm] for nm in names]
+    vals = np.array([np.concatenate([r[0], r[1], (r[2], float(r[3]))]) for r in records]).reshape(n, len(order))
+    series = {nm: vals[:, c] for nm, c in zip(names, cols)}
+    row = np.array([r[4] for r in records]).reshape(n, rk.TENSIONS)
+    kin, ela, grav = row[:, rk.KINETIC], row[:, rk.ELASTIC], row[:, rk.GRAVITY]
+    h, r, vc = row[:, rk.H:rk.H + 3], row[:, rk.R_CM:rk.R_CM + 3], row[:, rk.V_CM:rk.V_CM + 3]
+    diagnostics = {"energy": kin + ela + grav, "energy_kinetic": kin, "energy_elastic": ela,
+                   "energy_gravity": grav, "climber_work": np.array([rec[5] for rec in records], float),
+                   "remesh_energy": np.array([rec[6] for rec in records], float),
+                   "nodes": np.array([rec[7] for rec in records], float),
+                   "angular_momentum_x": h[:, 0], "angular_momentum_y": h[:, 1], "angular_momentum_z": h[:, 2],
+                   "cm_radius": np.sqrt(r[:, 0] * r[:, 0] + r[:, 1] * r[:, 1] + r[:, 2] * r[:, 2]),
+                   "cm_x": r[:, 0], "cm_y": r[:, 1], "cm_z": r[:, 2],
+                   "cm_vx": vc[:, 0], "cm_vy": vc[:, 1], "cm_vz": vc[:, 2]}
+    qs, vs, meshes = [rec[8] for rec in records], [rec[9] for rec in records], [rec[10] for rec in records]
+
+    def cat(parts, tail=()):
+        return np.concatenate(parts) if parts else np.zeros((0, *tail))
+    snapshots = {"snap_time": np.array(times), "snap_offsets": np.concatenate([[0], np.cumsum([len(q) for q in qs])]),
+                 "node_tether": cat([m.node_tether for m in meshes]), "node_r": cat([q[:, :3] for q in qs], (3,)),
+                 "node_v": cat([v[:, :3] for v in vs], (3,)), "node_p": cat([q[:, 3] for q in qs]),
+                 "node_pdot": cat([v[:, 3] for v in vs]), "node_mass": cat([m.node_mass for m in meshes])}
+    return series, diagnostics, snapshots

@@ -23,7 +23,6 @@ from .quadrature import GAUSS_W, GAUSS_XI
 from .runtime import init_taichi, ti, vec3
 
 _nd1 = ti.types.ndarray(dtype=ti.f64, ndim=1)
-_nd1i = ti.types.ndarray(dtype=ti.i32, ndim=1)
 
 # layout of the result buffer; the element tensions follow, then alpha, beta of each line
 TOTAL_MASS, R_CM, V_CM, KINETIC, ELASTIC, GRAVITY, H = 0, 1, 4, 7, 8, 9, 10
@@ -34,13 +33,16 @@ ALPHA, BETA, NODE_P, TENSION = 0, 1, 2, 3
 
 
 @ti.func
-def _node(buf: ti.template(), i):
-    return vec3(buf[4 * i], buf[4 * i + 1], buf[4 * i + 2])
+def _node(buf: ti.template(), o, i):
+    return vec3(buf[o + 4 * i], buf[o + 4 * i + 1], buf[o + 4 * i + 2])
 
 
+# One array: a launch costs more with each ndarray argument (~0.4 us each, bound), and
+# the indices are exact as floats.
 @ti.kernel
-def _row(q: _nd1, v: _nd1, en: _nd1i, prop: _nd1, mass: _nd1, n_nodes: ti.i32, n_el: ti.i32, mu: ti.f64,
-         lines: _nd1i, n_lines: ti.i32, slots: _nd1i, n_slots: ti.i32, out: _nd1, vals: _nd1):
+def _row(buf: _nd1, n_nodes: ti.i32, n_el: ti.i32, n_lines: ti.i32, n_slots: ti.i32, mu: ti.f64, o_q: ti.i32,
+         o_v: ti.i32, o_m: ti.i32, o_en: ti.i32, o_prop: ti.i32, o_lines: ti.i32, o_slots: ti.i32, o_out: ti.i32,
+         o_vals: ti.i32):
     ti.loop_config(serialize=True)
     for _once in range(1):
         M = 0.0
@@ -51,10 +53,10 @@ def _row(q: _nd1, v: _nd1, en: _nd1i, prop: _nd1, mass: _nd1, n_nodes: ti.i32, n
         vc = vec3(0.0)
         h = vec3(0.0)
         for i in range(n_nodes):
-            m = mass[i]
+            m = buf[o_m + i]
             if m != 0.0:
-                X = _node(q, i)
-                V = _node(v, i)
+                X = _node(buf, o_q, i)
+                V = _node(buf, o_v, i)
                 M += m
                 r += m * X
                 vc += m * V
@@ -62,17 +64,17 @@ def _row(q: _nd1, v: _nd1, en: _nd1i, prop: _nd1, mass: _nd1, n_nodes: ti.i32, n
                 grav += -mu * m / ti.sqrt(X.dot(X))
                 h += m * X.cross(V)
         for k in range(n_el):
-            a = en[2 * k]
-            b = en[2 * k + 1]
-            Xa = _node(q, a)
-            Xb = _node(q, b)
-            l = q[4 * b + 3] - q[4 * a + 3]
+            a = ti.cast(buf[o_en + 2 * k], ti.i32)
+            b = ti.cast(buf[o_en + 2 * k + 1], ti.i32)
+            Xa = _node(buf, o_q, a)
+            Xb = _node(buf, o_q, b)
+            l = buf[o_q + 4 * b + 3] - buf[o_q + 4 * a + 3]
             d = Xb - Xa
             e = d / l
-            ua = _node(v, a) - e * v[4 * a + 3]
-            ub = _node(v, b) - e * v[4 * b + 3]
-            rhoA = prop[3 * k]
-            EA = prop[3 * k + 1]
+            ua = _node(buf, o_v, a) - e * buf[o_v + 4 * a + 3]
+            ub = _node(buf, o_v, b) - e * buf[o_v + 4 * b + 3]
+            rhoA = buf[o_prop + 3 * k]
+            EA = buf[o_prop + 3 * k + 1]
             me = rhoA * l
             M += me
             r += me * 0.5 * (Xa + Xb)
@@ -84,15 +86,15 @@ def _row(q: _nd1, v: _nd1, en: _nd1i, prop: _nd1, mass: _nd1, n_nodes: ti.i32, n
                 rg = (1.0 - GAUSS_XI[g]) * Xa + GAUSS_XI[g] * Xb
                 grav += me * GAUSS_W[g] * (-mu / ti.sqrt(rg.dot(rg)))
             h += me * (Xa.cross(ua / 3.0 + ub / 6.0) + Xb.cross(ua / 6.0 + ub / 3.0))
-            out[TENSIONS + k] = EA * eps
-        out[TOTAL_MASS] = M
+            buf[o_out + TENSIONS + k] = EA * eps
+        buf[o_out + TOTAL_MASS] = M
         for c in ti.static(range(3)):
-            out[R_CM + c] = r[c] / M
-            out[V_CM + c] = vc[c] / M
-            out[H + c] = h[c]
-        out[KINETIC] = kin
-        out[ELASTIC] = ela
-        out[GRAVITY] = grav
+            buf[o_out + R_CM + c] = r[c] / M
+            buf[o_out + V_CM + c] = vc[c] / M
+            buf[o_out + H + c] = h[c]
+        buf[o_out + KINETIC] = kin
+        buf[o_out + ELASTIC] = ela
+        buf[o_out + GRAVITY] = grav
         # the orbital frame of the centre of mass (observables.orbital_frame) and paper
         # eq. (7) for each line (observables.libration_angles)
         rc = r / M
@@ -102,26 +104,27 @@ def _row(q: _nd1, v: _nd1, en: _nd1i, prop: _nd1, mass: _nd1, n_nodes: ti.i32, n
         x = y.cross(z)
         ang = TENSIONS + n_el
         for i in range(n_lines):
-            d = _node(q, lines[2 * i + 1]) - _node(q, lines[2 * i])
+            d = (_node(buf, o_q, ti.cast(buf[o_lines + 2 * i + 1], ti.i32))
+                 - _node(buf, o_q, ti.cast(buf[o_lines + 2 * i], ti.i32)))
             R0 = x.dot(d)
             R1 = y.dot(d)
             R2 = z.dot(d)
             alpha = ti.atan2(R0 / R2, 1.0)
-            out[ang + 2 * i] = alpha
-            out[ang + 2 * i + 1] = ti.atan2(-R1 / (R2 * ti.cos(alpha) + R0 * ti.sin(alpha)), 1.0)
+            buf[o_out + ang + 2 * i] = alpha
+            buf[o_out + ang + 2 * i + 1] = ti.atan2(-R1 / (R2 * ti.cos(alpha) + R0 * ti.sin(alpha)), 1.0)
         for s in range(n_slots):
-            kind = slots[2 * s]
-            j = slots[2 * s + 1]
+            kind = ti.cast(buf[o_slots + 2 * s], ti.i32)
+            j = ti.cast(buf[o_slots + 2 * s + 1], ti.i32)
             val = 0.0
             if kind == ALPHA:
-                val = out[ang + 2 * j]
+                val = buf[o_out + ang + 2 * j]
             elif kind == BETA:
-                val = out[ang + 2 * j + 1]
+                val = buf[o_out + ang + 2 * j + 1]
             elif kind == NODE_P:
-                val = q[4 * j + 3]
+                val = buf[o_q + 4 * j + 3]
             else:
-                val = out[TENSIONS + j]
-            vals[s] = val
+                val = buf[o_out + TENSIONS + j]
+            buf[o_vals + s] = val
 
 
 class RowEvaluator:
@@ -144,27 +147,25 @@ class RowEvaluator:
                  lines: np.ndarray | None = None, slots: np.ndarray | None = None):
         init_taichi()
         n, ne = len(node_mass), len(elem_nodes)
-        self._q = np.zeros(4 * n)
-        self._v = np.zeros(4 * n)
-        self._en = np.ascontiguousarray(elem_nodes, dtype=np.int32).ravel()
-        self._prop = np.ascontiguousarray(elem_prop, dtype=np.float64).ravel()
-        self._mass = np.ascontiguousarray(node_mass, dtype=np.float64).copy()
         lines = np.zeros((0, 2)) if lines is None else np.asarray(lines)
         slots = np.zeros((0, 2)) if slots is None else np.asarray(slots)
         n_lines, n_slots = len(lines), len(slots)
-        # (a Taichi ndarray argument cannot be empty: one unused pair where there is nothing)
-        self._lines = np.zeros(2 * max(n_lines, 1), np.int32)
-        self._lines[:2 * n_lines] = lines.ravel()
-        self._slots = np.zeros(2 * max(n_slots, 1), np.int32)
-        self._slots[:2 * n_slots] = slots.ravel()
-        self._vals = np.zeros(max(n_slots, 1))
-        self.values = self._vals[:n_slots]
         self._ang = TENSIONS + ne
-        self.out = np.zeros(self._ang + 2 * n_lines)
-        self._q2, self._v2 = self._q.reshape(n, 4), self._v.reshape(n, 4)
-        self._fresh = False       # the buffers hold the evaluation of (_q, _v)
-        self._launch = BoundKernel(_row, self._q, self._v, self._en, self._prop, self._mass, n, ne, float(mu),
-                                   self._lines, n_lines, self._slots, n_slots, self.out, self._vals)
+        sizes = {"q": 4 * n, "v": 4 * n, "m": n, "en": 2 * ne, "prop": 3 * ne, "lines": 2 * n_lines,
+                 "slots": 2 * n_slots, "out": self._ang + 2 * n_lines, "vals": n_slots}
+        off = dict(zip(sizes, np.concatenate([[0], np.cumsum(list(sizes.values()))]).tolist()))
+        self._buf = np.zeros(off["vals"] + n_slots)
+        view = {k: self._buf[off[k]:off[k] + size] for k, size in sizes.items()}
+        view["m"][:] = node_mass
+        view["en"][:] = np.asarray(elem_nodes).ravel()
+        view["prop"][:] = np.asarray(elem_prop, dtype=np.float64).ravel()
+        view["lines"][:] = lines.ravel()
+        view["slots"][:] = slots.ravel()
+        self.out, self.values = view["out"], view["vals"]
+        self._q2, self._v2 = view["q"].reshape(n, 4), view["v"].reshape(n, 4)
+        self._fresh = False       # the buffers hold the evaluation of (_q2, _v2)
+        self._launch = BoundKernel(_row, self._buf, n, ne, n_lines, n_slots, float(mu),
+                                   *(off[k] for k in ("q", "v", "m", "en", "prop", "lines", "slots", "out", "vals")))
 
     def evaluate(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         # compared as bytes: exact (a -0.0 or another NaN is another state), and cheaper

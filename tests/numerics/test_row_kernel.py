@@ -86,3 +86,23 @@ def test_a_state_evaluated_again_is_not_launched_again():
     sim.q[3, 0] = np.nextafter(sim.q[3, 0], np.inf)
     sim.outputs()
     assert len(launches) == 3
+
+
+def test_simulate_columns_equal_outputs_and_diagnostics_at_each_row():
+    """simulate() keeps raw row records and makes the columns at the end: they equal what
+    outputs(), diagnostics() and snapshot() give at each row, bit for bit (L: remeshing,
+    two climbers per tether)."""
+    from pse_taichi import simulate
+    seen = []
+
+    def look(sim):
+        seen.append((sim.outputs(reset_window=False), sim.diagnostics(), sim.snapshot()))
+
+    r = simulate(Scenario.load("L"), t_end=3000.0, callback=look)
+    assert len(seen) == len(r.time) and r.diagnostics["nodes"][-1] != r.diagnostics["nodes"][0]  # it remeshed
+    off = r.snapshots["snap_offsets"]
+    for k, (o, d, snap) in enumerate(seen):
+        assert all(r.series[n][k] == float(o[n]) for n in r.names if n != "separation_min")
+        assert all(r.diagnostics[n][k] == d[n] for n in d)
+        for n, arr in snap.items():
+            assert np.array_equal(r.snapshots[n][off[k]:off[k + 1]], arr)
