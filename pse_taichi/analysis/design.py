@@ -673,7 +673,10 @@ def _measures_from_csv(r: dict) -> dict:
             return float(r[k])
         except (KeyError, ValueError):
             return math.nan
-    return {"contacts": f("contacts"), "members": f("members"), "min_separation": 1e3 * f("min_separation_km"),
+    def count(k):
+        v = f(k)
+        return int(v) if math.isfinite(v) else v
+    return {"contacts": count("contacts"), "members": count("members"), "min_separation": 1e3 * f("min_separation_km"),
             "peak_alpha": math.radians(f("peak_alpha_deg")), "residual": math.radians(f("residual_deg")),
             "transfer_time": f("transfer_time_s"), "contact_time": f("contact_time_s"), "wall": f("wall_s")}
 
@@ -766,6 +769,13 @@ def plot_pareto(design: Design, path: str | Path) -> Path:
     if m and math.isfinite(m["residual"]):
         ax.scatter([m["transfer_time"]], [math.degrees(m["residual"])], marker="*", s=120, c="gold",
                    edgecolors="k", label="best", zorder=5)
+    # the points on the top edge do not take part in autoscaling: the time axis spans them all
+    xs = [t for t, *_ in pts if math.isfinite(t)] + [b.get("transfer_time", math.nan)]
+    xs = [t for t in xs if math.isfinite(t)]
+    if xs:
+        pad = 0.03 * (max(xs) - min(xs)) or 0.01 * abs(xs[0]) or 1.0
+        lo, hi = ax.get_xlim() if len(ok) or len(clear) or len(touch) else (math.inf, -math.inf)
+        ax.set_xlim(min(lo, min(xs) - pad), max(hi, max(xs) + pad))
     ax.set_xlabel("transfer time, s")
     ax.set_ylabel("residual libration at arrival (max over lines), deg")
     ax.set_yscale("log")
