@@ -490,14 +490,28 @@ def judge(prob: Problem, xs: list, workers=map, baseline: dict | None = None) ->
     return rows
 
 
+_OBJECTIVE_KEY = {"residual": "residual", "peak": "peak_alpha", "time": "transfer_time"}
+_OBJECTIVE_UNIT = {"residual": "rad", "peak": "rad", "time": "s"}
+
+
+def _scale(baseline: dict | None, name: str) -> float | None:
+    """The value of objective ``name`` for the scenario as given, if it has one."""
+    ref = baseline.get(_OBJECTIVE_KEY[name]) if baseline else None
+    return ref if ref and math.isfinite(ref) and ref > 0 else None
+
+
 def _score(prob: Problem, m: dict, baseline: dict | None) -> float:
-    key = {"residual": "residual", "peak": "peak_alpha", "time": "transfer_time"}
     s = 0.0
     for name, w in prob.objectives.items():
-        ref = baseline.get(key[name]) if baseline else None
-        scale = ref if ref and math.isfinite(ref) and ref > 0 else 1.0
-        s += w * m[key[name]] / scale
+        s += w * m[_OBJECTIVE_KEY[name]] / (_scale(baseline, name) or 1.0)
     return s
+
+
+def _unscaled_objectives(design: Design) -> list[str]:
+    """The objectives the scenario as given has no value for (a run that touched has no
+    residual), which the score takes unscaled, with their units."""
+    b = design.baseline.get("measures")
+    return [f"{n} in {_OBJECTIVE_UNIT[n]}" for n in design.problem.objectives if _scale(b, n) is None]
 
 
 # ----------------------------------------------------------------------------- the table
@@ -808,6 +822,9 @@ def plot_convergence(design: Design, path: str | Path) -> Path:
         ax.axhline(design.baseline["score"], ls="--", c="gray", label="as given")
     ax.set_xlabel("evaluation")
     ax.set_ylabel("score (objectives / their values as given)")
+    unscaled = _unscaled_objectives(design)
+    if unscaled:   # (_score's fallback: the scenario as given has no value to scale by)
+        ax.set_ylabel("score (" + ", ".join(unscaled) + ": unscaled)")
     ax.set_yscale("log")
     ax.legend(fontsize=8)
     ax.set_title(f"{(~feas).sum()} of {len(s)} candidates infeasible (not drawn)")
