@@ -27,6 +27,7 @@ import time as _time
 from operator import attrgetter
 import warnings
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -86,6 +87,14 @@ class Result:
 
     def first_contact(self) -> Event | None:
         return next((e for e in self.events if e.kind == "contact"), None)
+
+
+class _OutputPlan(NamedTuple):
+    """What outputs() needs of a mesh (:meth:`Simulation._output_plan`)."""
+    row_names: list      # names of an output row's values, in their order: the gathered ones, separations, window, contact
+    slots: np.ndarray    # (S, 2) (kind, index) of each value the row kernel gathers
+    ends: np.ndarray     # (L, 2) end nodes of each libration line
+    names: list          # the output names in the order of a result's columns
 
 
 def _step_state(name: str) -> property:
@@ -252,9 +261,9 @@ class Simulation:
         self.newton = NewtonSystem(self.mesh, self.support)
         self.contact = ContactEvaluator(self.mesh.tether_offsets)
         self._plan = None                # index arrays and names of outputs() for this mesh
-        _gathered, slots, ends, _sep, _names = self._output_plan()
+        plan = self._output_plan()
         self.row_ev = RowEvaluator(self.mesh.elem_nodes, self.mesh.elem_prop, self.mesh.node_mass, self.mu,
-                                   lines=ends, slots=slots)
+                                   lines=plan.ends, slots=plan.slots)
         self.stepper.bind(self.mesh, self.support, self.ev, self.newton)
         self._set_breaks()
 
@@ -526,12 +535,10 @@ class Simulation:
 
     def output_names(self) -> list[str]:
         """The names of :meth:`outputs`, in the order of a result's columns (:mod:`pse_taichi.outputs`)."""
-        return self._output_plan()[4]
+        return self._output_plan().names
 
-    def _output_plan(self):
-        """(names of the values the row kernel gathers, their (kind, index) slots, the end
-        nodes of every libration line, the separation names, all names).  Made once per
-        mesh (:meth:`_rebuild`): outputs() runs at every output row."""
+    def _output_plan(self) -> _OutputPlan:
+        """Made once per mesh (:meth:`_rebuild`): outputs() runs at every output row."""
         if self._plan is None:
             mesh = self.mesh
             anchors = [mesh.climber_anchor_nodes(j) for j in range(mesh.n_tethers)]
@@ -547,24 +554,26 @@ class Simulation:
                 slots += [(rk.TENSION, int(els[0])), (rk.TENSION, int(els[-1]))]
                 gathered += names
             all_names = outputs_table.result_names(lines)
-            n_sep = outputs_table.of_kind(all_names, "separation")
-            self._plan = (gathered, np.array(slots, int).reshape(-1, 2), np.array(ends, int).reshape(-1, 2), n_sep,
-                          all_names)
+            row_names = gathered + outputs_table.of_kind(all_names, "separation") + ["separation_min", "contact"]
+            self._plan = _OutputPlan(row_names, np.array(slots, int).reshape(-1, 2),
+                                     np.array(ends, int).reshape(-1, 2), all_names)
         return self._plan
+
+    def _separation_window(self, reset_window: bool) -> tuple[np.ndarray, float]:
+        """The separations now (m) and their minimum over every step since the last
+        reset (NaN with one tether), which the reset starts again."""
+        sep = self._sep_now
+        wmin = min(self._window_sep_min, min(sep.tolist())) if len(sep) else math.nan
+        if reset_window:
+            self._window_sep_min = math.inf
+        return sep, wmin
 
     def outputs(self, reset_window: bool = True) -> dict[str, float]:
         """Current outputs by name (SPEC 5).  separation_min covers every step since the last reset."""
-        gathered, _slots, _ends, n_sep, _names = self._output_plan()
         self._row_values()
-        out = dict(zip(gathered, self.row_ev.values.tolist()))
-        sep = self._sep_now
-        out.update(zip(n_sep, sep.tolist()))
-        wmin = min(self._window_sep_min, min(sep.tolist())) if len(sep) else math.inf
-        out["separation_min"] = wmin if len(sep) else math.nan
-        out["contact"] = self.contact_event is not None
-        if reset_window:
-            self._window_sep_min = math.inf
-        return out
+        sep, wmin = self._separation_window(reset_window)
+        return dict(zip(self._output_plan().row_names,
+                        self.row_ev.values.tolist() + sep.tolist() + [wmin, self.contact_event is not None]))
 
     def _row_record(self) -> tuple:
         """The output row and the diagnostics of the current state as copies of the row
@@ -572,31 +581,21 @@ class Simulation:
         the columns of all of them at once (:func:`_columns`): a row costs one launch and
         a few copies, not two dicts of Python floats.  Resets the separation window as
         outputs() does."""
-        self._row_values()
-        ev, sep = self.row_ev, self._sep_now
-        wmin = min(self._window_sep_min, min(sep.tolist())) if len(sep) else math.nan
-        self._window_sep_min = math.inf
-        return (ev.values.copy(), sep.copy(), wmin, self.contact_event is not None, ev.out[:rk.TENSIONS].copy(),
+        ev = self.row_ev
+        row = self._row_values()
+        sep, wmin = self._separation_window(True)
+        return (ev.values.copy(), sep.copy(), wmin, self.contact_event is not None, row[:rk.TENSIONS].copy(),
                 self.climber_work, self.remesh_energy, self.mesh.n_nodes, self.q.copy(), self.v.copy(), self.mesh)
 
     def diagnostics(self) -> dict[str, float]:
         """Energy (J), angular momentum (kg m^2/s), centre of mass (m, m/s) of the current
         state, the climber work and remeshing energy so far (J), the node count."""
-        row = self._row_values().tolist()
-        kin, ela, grav = row[rk.KINETIC], row[rk.ELASTIC], row[rk.GRAVITY]
-        h, r, vc = row[rk.H:rk.H + 3], row[rk.R_CM:rk.R_CM + 3], row[rk.V_CM:rk.V_CM + 3]
-        return {"energy": kin + ela + grav, "energy_kinetic": kin, "energy_elastic": ela,
-                "energy_gravity": grav, "climber_work": self.climber_work,
-                "remesh_energy": self.remesh_energy, "nodes": float(self.mesh.n_nodes),
-                "angular_momentum_x": h[0], "angular_momentum_y": h[1], "angular_momentum_z": h[2],
-                "cm_radius": math.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2]),
-                "cm_x": r[0], "cm_y": r[1], "cm_z": r[2], "cm_vx": vc[0], "cm_vy": vc[1], "cm_vz": vc[2]}
+        d = _diagnostics(self._row_values()[:rk.TENSIONS], self.climber_work, self.remesh_energy,
+                         float(self.mesh.n_nodes))
+        return {k: float(v) for k, v in d.items()}
 
     def snapshot(self) -> dict[str, np.ndarray]:
-        m = self.mesh
-        return {"node_tether": m.node_tether.copy(), "node_r": self.q[:, :3].copy(),
-                "node_v": self.v[:, :3].copy(), "node_p": self.q[:, 3].copy(),
-                "node_pdot": self.v[:, 3].copy(), "node_mass": m.node_mass.copy()}
+        return _snapshots([self.q], [self.v], [self.mesh])
 
     # ----- state for restarts and FMU rollback ----------------------------
     # the integrator's state is the stepper's StepState; these are the coordinator's
@@ -749,28 +748,34 @@ def _columns(sim, names, times, records):
     (:meth:`Simulation._row_record`), by name; the same numbers as outputs(),
     diagnostics() and snapshot() at each row."""
     n = len(records)
-    gathered, _slots, _ends, n_sep, _all = sim._output_plan()
-    order = {nm: i for i, nm in enumerate(list(gathered) + list(n_sep) + ["separation_min", "contact"])}
-    cols = [order[nm] for nm in names]
+    order = {nm: i for i, nm in enumerate(sim._output_plan().row_names)}
     vals = np.array([np.concatenate([r[0], r[1], (r[2], float(r[3]))]) for r in records]).reshape(n, len(order))
-    series = {nm: vals[:, c] for nm, c in zip(names, cols)}
-    row = np.array([r[4] for r in records]).reshape(n, rk.TENSIONS)
-    kin, ela, grav = row[:, rk.KINETIC], row[:, rk.ELASTIC], row[:, rk.GRAVITY]
-    h, r, vc = row[:, rk.H:rk.H + 3], row[:, rk.R_CM:rk.R_CM + 3], row[:, rk.V_CM:rk.V_CM + 3]
-    diagnostics = {"energy": kin + ela + grav, "energy_kinetic": kin, "energy_elastic": ela,
-                   "energy_gravity": grav, "climber_work": np.array([rec[5] for rec in records], float),
-                   "remesh_energy": np.array([rec[6] for rec in records], float),
-                   "nodes": np.array([rec[7] for rec in records], float),
-                   "angular_momentum_x": h[:, 0], "angular_momentum_y": h[:, 1], "angular_momentum_z": h[:, 2],
-                   "cm_radius": np.sqrt(r[:, 0] * r[:, 0] + r[:, 1] * r[:, 1] + r[:, 2] * r[:, 2]),
-                   "cm_x": r[:, 0], "cm_y": r[:, 1], "cm_z": r[:, 2],
-                   "cm_vx": vc[:, 0], "cm_vy": vc[:, 1], "cm_vz": vc[:, 2]}
-    qs, vs, meshes = [rec[8] for rec in records], [rec[9] for rec in records], [rec[10] for rec in records]
+    series = {nm: vals[:, order[nm]] for nm in names}
+    diagnostics = _diagnostics(np.array([r[4] for r in records]).reshape(n, rk.TENSIONS),
+                               *(np.array([r[k] for r in records], float) for k in (5, 6, 7)))
+    snapshots = {"snap_time": np.array(times),
+                 "snap_offsets": np.concatenate([[0], np.cumsum([len(r[8]) for r in records])]),
+                 **_snapshots([r[8] for r in records], [r[9] for r in records], [r[10] for r in records])}
+    return series, diagnostics, snapshots
 
+
+def _diagnostics(row, climber_work, remesh_energy, nodes) -> dict:
+    """The diagnostics of row-kernel buffers ``row`` (..., TENSIONS): one state (a 1-D
+    row and scalars) or one per output time (rows and arrays)."""
+    kin, ela, grav = row[..., rk.KINETIC], row[..., rk.ELASTIC], row[..., rk.GRAVITY]
+    h, r, vc = row[..., rk.H:rk.H + 3], row[..., rk.R_CM:rk.R_CM + 3], row[..., rk.V_CM:rk.V_CM + 3]
+    return {"energy": kin + ela + grav, "energy_kinetic": kin, "energy_elastic": ela,
+            "energy_gravity": grav, "climber_work": climber_work, "remesh_energy": remesh_energy, "nodes": nodes,
+            "angular_momentum_x": h[..., 0], "angular_momentum_y": h[..., 1], "angular_momentum_z": h[..., 2],
+            "cm_radius": np.sqrt(r[..., 0] * r[..., 0] + r[..., 1] * r[..., 1] + r[..., 2] * r[..., 2]),
+            "cm_x": r[..., 0], "cm_y": r[..., 1], "cm_z": r[..., 2],
+            "cm_vx": vc[..., 0], "cm_vy": vc[..., 1], "cm_vz": vc[..., 2]}
+
+
+def _snapshots(qs: list, vs: list, meshes: list) -> dict[str, np.ndarray]:
+    """The node arrays of states (q, v (N, 4) and their meshes), one after the other (copies)."""
     def cat(parts, tail=()):
         return np.concatenate(parts) if parts else np.zeros((0, *tail))
-    snapshots = {"snap_time": np.array(times), "snap_offsets": np.concatenate([[0], np.cumsum([len(q) for q in qs])]),
-                 "node_tether": cat([m.node_tether for m in meshes]), "node_r": cat([q[:, :3] for q in qs], (3,)),
-                 "node_v": cat([v[:, :3] for v in vs], (3,)), "node_p": cat([q[:, 3] for q in qs]),
-                 "node_pdot": cat([v[:, 3] for v in vs]), "node_mass": cat([m.node_mass for m in meshes])}
-    return series, diagnostics, snapshots
+    return {"node_tether": cat([m.node_tether for m in meshes]), "node_r": cat([q[:, :3] for q in qs], (3,)),
+            "node_v": cat([v[:, :3] for v in vs], (3,)), "node_p": cat([q[:, 3] for q in qs]),
+            "node_pdot": cat([v[:, 3] for v in vs]), "node_mass": cat([m.node_mass for m in meshes])}
