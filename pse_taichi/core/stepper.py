@@ -212,65 +212,16 @@ class Stepper:
         self.lu_point = None
 
     # ----- timed parts ---------------------------------------------------------
-    def _launch(self):
+    def _timed(self, category: str, fn, *args, **kwargs):
+        """``fn(*args, **kwargs)``, inside ``timer.enter/exit(category)`` when there is a timer."""
         tm = self.timer
         if tm is None:
-            return self._k.launch()
-        tm.enter("kernel")
+            return fn(*args, **kwargs)
+        tm.enter(category)
         try:
-            return self._k.launch()
+            return fn(*args, **kwargs)
         finally:
-            tm.exit("kernel")
-
-    def _evaluate(self, *args, **kwargs):
-        tm = self.timer
-        if tm is None:
-            return self.ev.evaluate(*args, **kwargs)
-        tm.enter("kernel")
-        try:
-            return self.ev.evaluate(*args, **kwargs)
-        finally:
-            tm.exit("kernel")
-
-    def _assemble(self, *args, **kwargs):
-        tm = self.timer
-        if tm is None:
-            return self.newton.assemble(*args, **kwargs)
-        tm.enter("assembly")
-        try:
-            return self.newton.assemble(*args, **kwargs)
-        finally:
-            tm.exit("assembly")
-
-    def _factorize(self, J):
-        tm = self.timer
-        if tm is None:
-            return spla.splu(J)
-        tm.enter("factorize")
-        try:
-            return spla.splu(J)
-        finally:
-            tm.exit("factorize")
-
-    def _lu_solve(self, lu, rhs):
-        tm = self.timer
-        if tm is None:
-            return lu.solve(rhs)
-        tm.enter("solve")
-        try:
-            return lu.solve(rhs)
-        finally:
-            tm.exit("solve")
-
-    def _contact(self, contact):
-        tm = self.timer
-        if tm is None:
-            return contact(*self.ev.contact_result())
-        tm.enter("contact")
-        try:
-            return contact(*self.ev.contact_result())
-        finally:
-            tm.exit("contact")
+            tm.exit(category)
 
     # ----- a step ------------------------------------------------------------
     def step(self, h: float, p_target: np.ndarray, contact=None) -> int:
@@ -330,14 +281,17 @@ class Stepper:
             hdr[H_CONTACT:H_HASBP] = (1.0 if check else 0.0, 1.0 if fresh else 0.0, 0.0, math.inf)
             k.p_target[:] = p_target
             # without a timer, the launch and the solve are called directly
-            launch = k.launch if tm is None else self._launch
+            launch = k.launch if tm is None else (lambda: self._timed("kernel", k.launch))
             launch()
             if check:
-                self._contact(contact)
+                if tm is None:
+                    contact(*self.ev.contact_result())
+                else:
+                    self._timed("contact", lambda: contact(*self.ev.contact_result()))
             for it in range(1, self.max_iter + 1):
                 if fresh:
                     try:
-                        lu = self._factorize(k.matrix)
+                        lu = self._timed("factorize", spla.splu, k.matrix)
                     except RuntimeError as exc:  # singular factor
                         raise NewtonFailure(f"singular Newton matrix at t = {t1:.6g} s: {exc}") from None
                     self.stats["factorizations"] += 1
@@ -347,7 +301,7 @@ class Stepper:
                     self.lu_point = LUPoint(key, ev.q_in.copy(), ev.v_in.copy(), ev.a_in.copy(), k.mult_it.copy(),
                                             p_target, (k.taut > 0.5).tobytes())
                     self.lu_age = 0
-                k.dz[:] = lu.solve(k.nres) if tm is None else self._lu_solve(lu, k.nres)
+                k.dz[:] = lu.solve(k.nres) if tm is None else self._timed("solve", lu.solve, k.nres)
                 hdr[H_MODE] = UPDATE
                 launch()
                 status = hdr.item(H_STATUS)
@@ -405,8 +359,8 @@ class Stepper:
             sv, sa = tangent_scales(h, cv, ca)
             k.hdr[[H_MODE, H_SV, H_SA, H_H2]] = (EVAL_POINT, sv, sa, h * h)
             self._form = None                # the step's own scales are written again
-            self._launch()
-            self._lu = self._factorize(k.matrix)
+            self._timed("kernel", k.launch)
+            self._lu = self._timed("factorize", spla.splu, k.matrix)
             k.lu_taut[:] = np.frombuffer(point.taut, dtype=bool)
         self.lu_age += 1
         return self._lu
@@ -434,18 +388,18 @@ class Stepper:
             N = self.mesh.n_nodes
             zero = np.zeros_like(st.q)
             no_mult = np.zeros(self.newton.n - 4 * N)
-            self._evaluate(st.q, st.v, zero, sq=0.0, sv=0.0, sa=1.0)  # Jacobian blocks = M
-            _res, J = self._assemble(self.ev, st.q, no_mult, p_target, 1.0)
-            lu = self._factorize(J.tocsc())
+            self._timed("kernel", self.ev.evaluate, st.q, st.v, zero, sq=0.0, sv=0.0, sa=1.0)  # Jacobian blocks = M
+            _res, J = self._timed("assembly", self.newton.assemble, self.ev, st.q, no_mult, p_target, 1.0)
+            lu = self._timed("factorize", spla.splu, J.tocsc())
             M = J[:4 * N, :4 * N]
             v0 = st.v.ravel()
-            v1 = self._lu_solve(lu, np.concatenate([M @ v0, rates, np.zeros(self.support.n)]))[:4 * N]
+            v1 = self._timed("solve", lu.solve, np.concatenate([M @ v0, rates, np.zeros(self.support.n)]))[:4 * N]
             dT = 0.5 * (v1 @ (M @ v1) - v0 @ (M @ v0))
             st.v = v1.reshape(N, 4)
-            self._evaluate(st.q, st.v, zero, jacobian=False)
-            r0, _J = self._assemble(self.ev, st.q, no_mult, p_target, 1.0)
+            self._timed("kernel", self.ev.evaluate, st.q, st.v, zero, jacobian=False)
+            r0, _J = self._timed("assembly", self.newton.assemble, self.ev, st.q, no_mult, p_target, 1.0)
             rhs = np.concatenate([-r0[:4 * N], np.zeros(N), self.support.acceleration_rhs(st.v[:, :3])])
-            sol = self._lu_solve(lu, rhs)
+            sol = self._timed("solve", lu.solve, rhs)
             acc = sol[:4 * N].reshape(N, 4)
             lam = sol[4 * N:]                    # multipliers of C1, C2, C3 just after the kink, N
             cn = self.mesh.climber_node
