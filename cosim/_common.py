@@ -4,6 +4,7 @@ from __future__ import annotations
 import csv
 import math
 import shutil
+import time
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
@@ -101,3 +102,34 @@ def system_main(argv, description: str, run_system, default_out: str, label: str
     write_rows(args.out, names, rows)
     print(f"{label}: {args.t_end:g} s simulated in {wall:.2f} s wall; wrote {args.out}")
     return 0
+
+
+def initialized_slave(fmu: str | Path, instance_name: str):
+    """An FMU instance through fmpy, instantiated and initialized: (model description,
+    FMU2Slave, wall time of fmi2Instantiate in s)."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    md = read_model_description(str(fmu))
+    f = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(fmu)), modelIdentifier=md.coSimulation.modelIdentifier,
+                  instanceName=instance_name)
+    w = time.perf_counter()
+    f.instantiate()
+    t_inst = time.perf_counter() - w
+    f.setupExperiment(startTime=0.0)
+    f.enterInitializationMode()
+    f.exitInitializationMode()
+    return md, f, t_inst
+
+
+def time_per_call(call, n: int, batches: int = 20) -> float:
+    """Time of one ``call()``, s: the best of ``batches`` batches of n / batches calls, after
+    one untimed call (on a shared machine some wake-ups wait for a CPU)."""
+    call()
+    k, best = max(1, n // batches), math.inf
+    for _ in range(batches):
+        w = time.perf_counter()
+        for _ in range(k):
+            call()
+        best = min(best, (time.perf_counter() - w) / k)
+    return best

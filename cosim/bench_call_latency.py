@@ -13,12 +13,13 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 
 def main(argv=None) -> int:
-    from fmpy import extract, read_model_description
-    from fmpy.fmi2 import FMU2Slave
+    from _common import initialized_slave, time_per_call
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     p.add_argument("fmu")
@@ -27,28 +28,12 @@ def main(argv=None) -> int:
     p.add_argument("--value", type=float, default=1.0, help="value written to INPUT")
     p.add_argument("--n", type=int, default=2000)
     a = p.parse_args(argv)
-    md = read_model_description(a.fmu)
+    md, f, t_inst = initialized_slave(a.fmu, "latency")
     vr = {v.name: v.valueReference for v in md.modelVariables}
-    f = FMU2Slave(guid=md.guid, unzipDirectory=extract(a.fmu), modelIdentifier=md.coSimulation.modelIdentifier,
-                  instanceName="latency")
-    w = time.perf_counter()
-    f.instantiate()
-    t_inst = time.perf_counter() - w
-    f.setupExperiment(startTime=0.0)
-    f.enterInitializationMode()
-    f.exitInitializationMode()
     out, inp = [vr[a.output]], [vr[a.input]]
-    res = {}
-    for name, call in (("setReal(1)", lambda: f.setReal(inp, [a.value])),
-                       ("setReal(1) + getReal(1)", lambda: (f.setReal(inp, [a.value]), f.getReal(out)))):
-        call()
-        best, k = 1e9, max(1, a.n // 20)
-        for _ in range(20):
-            w = time.perf_counter()
-            for _ in range(k):
-                call()
-            best = min(best, (time.perf_counter() - w) / k)
-        res[name] = best
+    res = {name: time_per_call(call, a.n) for name, call in (
+        ("setReal(1)", lambda: f.setReal(inp, [a.value])),
+        ("setReal(1) + getReal(1)", lambda: (f.setReal(inp, [a.value]), f.getReal(out))))}
     f.terminate()
     f.freeInstance()
     print(f"{a.fmu}: fmi2Instantiate {t_inst:.3f} s; " + ", ".join(f"{k} {v * 1e6:.1f} us" for k, v in res.items())

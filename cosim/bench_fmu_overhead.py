@@ -28,6 +28,8 @@ import tempfile
 import time
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
 
 def cpu_s(pid: int | str = "self") -> float:
     """CPU time of all threads of a process, s (Linux schedstat, ns resolution): on a shared
@@ -119,21 +121,11 @@ def bench(case: str, t_end: float, steps: list[float], repeat: int, fmu: Path) -
 
 def latency(fmu: Path, n: int) -> dict[str, float]:
     """Mean time per call, s, of single FMI calls through the FMU's binary."""
-    from fmpy import extract, read_model_description
-    from fmpy.fmi2 import FMU2Slave
+    from _common import initialized_slave, time_per_call
 
-    md = read_model_description(str(fmu))
+    md, f, t_inst = initialized_slave(fmu, "lat")
     vr = {v.name: v.valueReference for v in md.modelVariables}
     outs = [v.valueReference for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
-    unzip = extract(str(fmu))
-    f = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier,
-                  instanceName="lat")
-    w = time.perf_counter()
-    f.instantiate()
-    t_inst = time.perf_counter() - w
-    f.setupExperiment(startTime=0.0)
-    f.enterInitializationMode()
-    f.exitInitializationMode()
     one, speed = [vr["tether[1].alpha[1]"]], [vr["tether[1].climber[1].speed"]]
     res = {"instantiate": t_inst}
     f.doStep(0.0, 1.0)
@@ -142,14 +134,7 @@ def latency(fmu: Path, n: int) -> dict[str, float]:
     for name, call in ((f"getReal({len(outs)}) after doStep", lambda: f.getReal(outs)),
                        ("setReal(1)", lambda: f.setReal(speed, [50.0])),
                        ("setReal(1) + getReal(1)", lambda: (f.setReal(speed, [50.0]), f.getReal(one)))):
-        call()
-        best = 1e9
-        for _ in range(20):     # the best of 20 batches: a shared machine delays some wake-ups
-            w = time.perf_counter()
-            for _ in range(max(1, n // 20)):
-                call()
-            best = min(best, (time.perf_counter() - w) / max(1, n // 20))
-        res[name] = best
+        res[name] = time_per_call(call, n)
     f.terminate()
     w = time.perf_counter()
     f.freeInstance()
