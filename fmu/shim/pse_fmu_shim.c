@@ -737,44 +737,36 @@ static void put_vrs(Inst* c, const fmi2ValueReference vr[], size_t n)
     for (size_t i = 0; i < n; i++) put_u32(c, (uint32_t)vr[i]);
 }
 
-fmi2Status fmi2GetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t n, fmi2Real value[])
+/* values of n variables of one kind (1 Real, 2 Integer, 3 Boolean; width bytes each):
+ * from the snapshot of the last reply where it has them, else from the worker */
+static fmi2Status get_values(fmi2Component comp, uint32_t op, int kind, size_t width, const fmi2ValueReference vr[],
+                             size_t n, void* value)
 {
     INST(comp)
-    if (snap_get(c, 1, vr, n, value)) return fmi2OK;
-    begin(c);
-    put_vrs(c, vr, n);
-    const unsigned char* d;
-    size_t len;
-    fmi2Status s = call(c, OP_GET_REAL, &d, &len);
-    if (s <= fmi2Warning) {
-        if (len != n * 8) return fmi2Error;
-        memcpy(value, d, len);
-    }
-    return s;
-}
-
-static fmi2Status get_ints(fmi2Component comp, uint32_t op, const fmi2ValueReference vr[], size_t n, int value[])
-{
-    INST(comp)
-    if (snap_get(c, op == OP_GET_INTEGER ? 2 : 3, vr, n, value)) return fmi2OK;
+    if (snap_get(c, kind, vr, n, value)) return fmi2OK;
     begin(c);
     put_vrs(c, vr, n);
     const unsigned char* d;
     size_t len;
     fmi2Status s = call(c, op, &d, &len);
     if (s <= fmi2Warning) {
-        if (len != n * 4) return fmi2Error;
+        if (len != n * width) return fmi2Error;
         memcpy(value, d, len);
     }
     return s;
 }
+
+fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real value[])
+{
+    return get_values(c, OP_GET_REAL, 1, sizeof(fmi2Real), vr, n, value);
+}
 fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer value[])
 {
-    return get_ints(c, OP_GET_INTEGER, vr, n, value);
+    return get_values(c, OP_GET_INTEGER, 2, sizeof(fmi2Integer), vr, n, value);
 }
 fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Boolean value[])
 {
-    return get_ints(c, OP_GET_BOOLEAN, vr, n, value);
+    return get_values(c, OP_GET_BOOLEAN, 3, sizeof(fmi2Boolean), vr, n, value);
 }
 
 fmi2Status fmi2GetString(fmi2Component comp, const fmi2ValueReference vr[], size_t n, fmi2String value[])
@@ -809,29 +801,26 @@ fmi2Status fmi2GetString(fmi2Component comp, const fmi2ValueReference vr[], size
     return s;
 }
 
-fmi2Status fmi2SetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t n, const fmi2Real value[])
+static fmi2Status set_values(fmi2Component comp, uint32_t op, size_t width, const fmi2ValueReference vr[], size_t n,
+                             const void* value)
 {
     INST(comp)
     begin(c);
     put_vrs(c, vr, n);
-    put(c, value, n * 8);
-    return call(c, OP_SET_REAL, NULL, NULL);
-}
-static fmi2Status set_ints(fmi2Component comp, uint32_t op, const fmi2ValueReference vr[], size_t n, const int value[])
-{
-    INST(comp)
-    begin(c);
-    put_vrs(c, vr, n);
-    put(c, value, n * 4);
+    put(c, value, n * width);
     return call(c, op, NULL, NULL);
+}
+fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real value[])
+{
+    return set_values(c, OP_SET_REAL, sizeof(fmi2Real), vr, n, value);
 }
 fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer value[])
 {
-    return set_ints(c, OP_SET_INTEGER, vr, n, value);
+    return set_values(c, OP_SET_INTEGER, sizeof(fmi2Integer), vr, n, value);
 }
 fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Boolean value[])
 {
-    return set_ints(c, OP_SET_BOOLEAN, vr, n, value);
+    return set_values(c, OP_SET_BOOLEAN, sizeof(fmi2Boolean), vr, n, value);
 }
 fmi2Status fmi2SetString(fmi2Component comp, const fmi2ValueReference vr[], size_t n, const fmi2String value[])
 {
