@@ -10,14 +10,18 @@ For each communication step h it times, best of ``--repeat`` interleaved runs:
   state snapshots at every output);
 - ``fmu_loop``: FMU2Slave.doStep + getReal/getBoolean of every output per step
   (instantiated and initialised beforehand);
+- ``fmu_set_loop``: the same with fmi2SetReal of the climber speeds (their preset
+  values) before each doStep, as a master with connected inputs makes it (the binary
+  sends the sets with the doStep: the same one round trip);
 - ``simulate_fmu``: the whole ``fmpy.simulate_fmu`` call (extract, instantiate, start the
   worker, build the model, run, free).
 The out-of-process FMU runs the model in its worker process; the host (this process)
 waits for each call.  Besides wall times it reports CPU times (``direct``: this process;
 FMU loop: this process and the worker), which a shared machine does not inflate.  ``--latency N`` also times N single calls (``fmi2GetReal`` of all
-outputs after a doStep, answered by the FMU's binary; ``fmi2SetReal`` of one input, a
-round trip to the worker; ``fmi2SetReal`` + ``fmi2GetReal``, two round trips) and
-``fmi2Instantiate`` / ``fmi2FreeInstance``.
+outputs after a doStep, answered by the FMU's binary; ``fmi2SetReal`` of one speed
+input, kept by the binary for the next doStep; ``fmi2SetReal`` of a parameter and
+``fmi2GetRealStatus``, each a round trip to the worker) and ``fmi2Instantiate`` /
+``fmi2FreeInstance``.
 """
 from __future__ import annotations
 
@@ -67,13 +71,15 @@ def bench(case: str, t_end: float, steps: list[float], repeat: int, fmu: Path) -
     outs = [v for v in md.modelVariables if v.causality == "output"]
     real_vr = [v.valueReference for v in outs if v.type == "Real"]
     bool_vr = [v.valueReference for v in outs if v.type == "Boolean"]
+    ins = [v for v in md.modelVariables if v.causality == "input"]
+    in_vr, in_start = [v.valueReference for v in ins], [float(v.start) for v in ins]
     unzip = extract(str(fmu))
     rows = []
     for h in steps:
         n = int(round(t_end / h))
-        best = {"direct": 1e9, "simulate": 1e9, "fmu_loop": 1e9, "simulate_fmu": 1e9, "direct_cpu": 1e9,
-                "fmu_cpu": 1e9}
-        paired = []        # fmu_loop / direct of each round (the two run back to back)
+        best = {"direct": 1e9, "simulate": 1e9, "fmu_loop": 1e9, "fmu_set_loop": 1e9, "simulate_fmu": 1e9,
+                "direct_cpu": 1e9, "fmu_cpu": 1e9}
+        paired, paired_set = [], []   # fmu_loop (fmu_set_loop) / direct of each round (run back to back)
         for _ in range(repeat):
             sim = Simulation(sc)
             w, c = time.perf_counter(), cpu_s()
@@ -88,31 +94,36 @@ def bench(case: str, t_end: float, steps: list[float], repeat: int, fmu: Path) -
             simulate(sc, t_end=t_end, output_interval=h)
             best["simulate"] = min(best["simulate"], time.perf_counter() - w)
 
-            f = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier,
-                          instanceName="bench")
-            before = worker_pids()
-            f.instantiate()
-            (worker,) = worker_pids() - before
-            f.setupExperiment(startTime=0.0)
-            f.enterInitializationMode()
-            f.exitInitializationMode()
-            w, c = time.perf_counter(), cpu_s() + cpu_s(worker)
-            for k in range(n):
-                f.doStep(k * h, h)
-                f.getReal(real_vr)
-                f.getBoolean(bool_vr)
-            loop = time.perf_counter() - w
-            best["fmu_loop"] = min(best["fmu_loop"], loop)
-            paired.append(loop / direct)
-            best["fmu_cpu"] = min(best["fmu_cpu"], cpu_s() + cpu_s(worker) - c)
-            f.terminate()
-            f.fmi2FreeInstance(f.component)   # keep the library loaded for the next round
+            for key, sets, pairs in (("fmu_loop", False, paired), ("fmu_set_loop", True, paired_set)):
+                f = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier,
+                              instanceName="bench")
+                before = worker_pids()
+                f.instantiate()
+                (worker,) = worker_pids() - before
+                f.setupExperiment(startTime=0.0)
+                f.enterInitializationMode()
+                f.exitInitializationMode()
+                w, c = time.perf_counter(), cpu_s() + cpu_s(worker)
+                for k in range(n):
+                    if sets:
+                        f.setReal(in_vr, in_start)
+                    f.doStep(k * h, h)
+                    f.getReal(real_vr)
+                    f.getBoolean(bool_vr)
+                loop = time.perf_counter() - w
+                best[key] = min(best[key], loop)
+                pairs.append(loop / direct)
+                if not sets:
+                    best["fmu_cpu"] = min(best["fmu_cpu"], cpu_s() + cpu_s(worker) - c)
+                f.terminate()
+                f.fmi2FreeInstance(f.component)   # keep the library loaded for the next round
 
             w = time.perf_counter()
             simulate_fmu(str(fmu), stop_time=t_end, output_interval=h)
             best["simulate_fmu"] = min(best["simulate_fmu"], time.perf_counter() - w)
         best.update(step=h, n=n, ratio_loop=best["fmu_loop"] / best["direct"],
                     ratio_paired=sorted(paired)[len(paired) // 2],
+                    ratio_set_paired=sorted(paired_set)[len(paired_set) // 2],
                     ratio_simulate_fmu=best["simulate_fmu"] / best["simulate"],
                     ratio_cpu=best["fmu_cpu"] / best["direct_cpu"])
         rows.append(best)
@@ -126,14 +137,17 @@ def latency(fmu: Path, n: int) -> dict[str, float]:
     md, f, t_inst = initialized_slave(fmu, "lat")
     vr = {v.name: v.valueReference for v in md.modelVariables}
     outs = [v.valueReference for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
-    one, speed = [vr["tether[1].alpha[1]"]], [vr["tether[1].climber[1].speed"]]
+    speed, dt = [vr["tether[1].climber[1].speed"]], [vr["solver.dt"]]
     res = {"instantiate": t_inst}
     f.doStep(0.0, 1.0)
-    # after doStep the binary answers gets from the values the worker sent with its reply;
-    # a set discards them, so set + get are two round trips to the worker
+    dt_value = f.getReal(dt)
+    # after doStep the binary answers gets from the values the worker sent with its reply
+    # and keeps a set of speed inputs for the next doStep; a parameter's set and a status
+    # query go to the worker
     for name, call in ((f"getReal({len(outs)}) after doStep", lambda: f.getReal(outs)),
-                       ("setReal(1)", lambda: f.setReal(speed, [50.0])),
-                       ("setReal(1) + getReal(1)", lambda: (f.setReal(speed, [50.0]), f.getReal(one)))):
+                       ("setReal(1) of a speed, kept", lambda: f.setReal(speed, [50.0])),
+                       ("setReal(1) of a parameter", lambda: f.setReal(dt, dt_value)),
+                       ("getRealStatus", lambda: f.getRealStatus(2))):
         res[name] = time_per_call(call, n)
     f.terminate()
     w = time.perf_counter()
@@ -161,14 +175,15 @@ def main(argv=None) -> int:
         rows = bench(a.case, a.t_end, [float(x) for x in a.steps.split(",")], a.repeat, Path(fmu))
         lat = latency(Path(fmu), a.latency) if a.latency else {}
     print(f"case {a.case}, {a.t_end:g} s simulated, internal step = scenario dt; wall s (best of {a.repeat})")
-    print(f"{'h':>6} {'steps':>6} {'direct':>9} {'fmu_loop':>9} {'ratio':>6} {'paired':>6} {'simulate':>9} {'sim_fmu':>9}"
-          f" {'ratio':>6} {'cpu_dir':>8} {'cpu_fmu':>8} {'ratio':>6}")
+    print(f"{'h':>6} {'steps':>6} {'direct':>9} {'fmu_loop':>9} {'ratio':>6} {'paired':>6} {'set_loop':>9} "
+          f"{'paired':>6} {'simulate':>9} {'sim_fmu':>9} {'ratio':>6} {'cpu_dir':>8} {'cpu_fmu':>8} {'ratio':>6}")
     for r in rows:
         print(f"{r['step']:6g} {r['n']:6d} {r['direct']:9.3f} {r['fmu_loop']:9.3f} {r['ratio_loop']:6.3f} "
-              f"{r['ratio_paired']:6.3f} "
+              f"{r['ratio_paired']:6.3f} {r['fmu_set_loop']:9.3f} {r['ratio_set_paired']:6.3f} "
               f"{r['simulate']:9.3f} {r['simulate_fmu']:9.3f} {r['ratio_simulate_fmu']:6.3f} "
               f"{r['direct_cpu']:8.3f} {r['fmu_cpu']:8.3f} {r['ratio_cpu']:6.3f}")
-    print("paired: the median over the rounds of fmu_loop / direct within a round")
+    print("paired: the median over the rounds of fmu_loop (set_loop: with fmi2SetReal of the speeds before each "
+          "doStep) / direct within a round")
     print("cpu_dir / cpu_fmu: CPU seconds of this process / of this process and the FMU's worker (which polls "
           "while it waits: $PSE_FMU_SPIN_US)")
     print(f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())} on {os.cpu_count()} CPUs")

@@ -460,6 +460,14 @@ class PSE(Fmi2Slave):
                      f"the next doStep will be discarded", Fmi2Status.warning)
         return True
 
+    def quiet_inputs(self) -> dict[str, tuple[float, float]]:
+        """The inputs whose fmi2SetReal only stores the value, with fmi2OK and no message,
+        for values strictly inside (lo, hi): the climber speeds below the limit.  The
+        out-of-process FMU's binary keeps such sets and sends them with the next doStep
+        (one round trip per communication step; fmu/worker.py)."""
+        lim = self.speed_limit()
+        return {"tether[{}].climber[{}].speed".format(*self._ck[c.index]): (-lim, lim) for c in self._climbers}
+
     def speed_limit(self) -> float:
         """Largest climber speed, m/s: the tether's axial wave speed sqrt(E / density).
 

@@ -24,10 +24,14 @@ length + UTF-8 bytes).
 
 The replies of doStep, exitInitializationMode and setFMUstate carry a snapshot of every
 Real, Integer and Boolean variable (``uint32 n`` and n pairs of ``uint32 vr`` and the
-value, per type).  Variables change only through FMI calls, so the binary answers
-``fmi2GetReal/Integer/Boolean`` from the snapshot until the next call that is not a get
-(any such call discards it): the usual set inputs / doStep / get outputs loop costs two
-round trips, not three or more.
+value, per type), then the table of quiet inputs (:meth:`Worker._quiet`).  Variables
+change only through FMI calls, so the binary answers ``fmi2GetReal/Integer/Boolean`` from
+the snapshot until the next call that is not a get or a kept set (any such call discards
+it).  A ``fmi2SetReal`` of quiet inputs within their ranges, which the worker would answer
+with fmi2OK and no message, the binary keeps (the snapshot shows the new values) and sends
+before the next call that reaches the worker: in a doStep's own request (its op with the
+SETS_FIRST bit, the SET_REAL payload before the doStep's), else as a SET_REAL request of
+its own.  The usual set inputs / doStep / get outputs loop costs one round trip.
 
 Life time: the worker ends when the socket reaches EOF (the host closed it, exited or
 was killed), when the host process dies while it computes (``PR_SET_PDEATHSIG`` with
@@ -65,13 +69,18 @@ GET_FMU_STATE, SET_FMU_STATE, FREE_FMU_STATE, SERIALIZE, DESERIALIZE = 40, 41, 4
 INSTANTIATED, INITIALIZATION, STEPPING, TERMINATED = "instantiated", "initializationMode", "slaveInitialized", "terminated"
 
 SPIN_HINT = 0x80000000   # a request's op bit: the worker may poll for the next request (pse_fmu_shim.c)
+SETS_FIRST = 0x40000000  # a doStep's op bit: a SET_REAL payload (the binary's deferred sets) precedes its own
 
 _STOP_TOL = 1e-9   # relative slack of the stop time check (a master's summed steps)
 
-# variables whose values change only through calls other than doStep (FMI 2.0, 2.2.7)
-_SET_ONLY = ("parameter", "calculatedParameter", "input", "constant")
-# calls after which the snapshot's packed parameter and input values still hold
-_KEEPS_FIXED = frozenset((DO_STEP, GET_REAL, GET_INTEGER, GET_BOOLEAN, GET_STRING, GET_STATUS, CANCEL_STEP,
+# variables whose values change only through calls other than doStep and the sets of
+# inputs (FMI 2.0, 2.2.7); the inputs, which a master sets before each doStep, are packed
+# with the outputs
+_FIXED = ("parameter", "calculatedParameter", "constant")
+# calls after which the snapshot's packed parameter values still hold (a set, after
+# which they hold where it set inputs only: Worker._set)
+_KEEPS_FIXED = frozenset((DO_STEP, DO_STEP | SETS_FIRST, GET_REAL, GET_INTEGER, GET_BOOLEAN, GET_STRING, GET_STATUS,
+                          CANCEL_STEP, SET_REAL, SET_INTEGER, SET_BOOLEAN, SET_STRING,
                           SET_DEBUG_LOGGING, GET_FMU_STATE, FREE_FMU_STATE, SERIALIZE))
 
 
@@ -314,6 +323,11 @@ class Worker:
             return self._get(op, r.vrs())
         if op in (SET_REAL, SET_INTEGER, SET_BOOLEAN, SET_STRING):
             return self._set(op, r)
+        if op == DO_STEP | SETS_FIRST:
+            st, _ = self._set(SET_REAL, r)
+            if st > WARNING:
+                raise FmiError("fmi2DoStep: the fmi2SetReal values sent with it were refused; no step taken")
+            op = DO_STEP
         if op == DO_STEP:
             t, h, _no_prior = r.take("ddi")
             return self._do_step(t, h)
@@ -401,6 +415,8 @@ class Worker:
             if var.causality.name not in ("parameter", "input") or var.setter is None:
                 raise FmiError(f"{what}: {var.name} (value reference {vr}) is a{'n' if var.causality.name[0] in 'aeiou' else ''} "
                                f"{var.causality.name} and cannot be set; nothing done")
+        if any(self.slave.vars[vr].causality.name != "input" for vr in vrs):
+            self._fixed_values = None        # a parameter may change (and with it the quiet ranges)
         s = self.slave
         st = {SET_REAL: s.set_real, SET_INTEGER: s.set_integer, SET_BOOLEAN: s.set_boolean,
               SET_STRING: s.set_string}[op](vrs, vals)
@@ -426,18 +442,20 @@ class Worker:
 
     def _snapshot(self) -> bytes:
         """Every Real, Integer and Boolean value, for the binary to answer gets from
-        (a getter that fails is left out: its get goes to the worker and reports the error).
+        (a getter that fails is left out: its get goes to the worker and reports the error),
+        then the quiet inputs (:meth:`_quiet`).
 
-        Parameters and inputs change only through calls that are not doStep (set, reset,
-        FMU state, initialization), so their values are packed again only after such a
-        call (:meth:`dispatch` drops them); a doStep packs the outputs and locals."""
+        Parameters change only through calls that are not doStep (a set of parameters,
+        reset, FMU state, initialization), so their values are packed again only after
+        such a call (:meth:`dispatch` and :meth:`_set` drop them); a doStep packs the
+        inputs, outputs and locals."""
         if self._plan is None or self._plan[0] is not self.slave:
             plan = []
             for kind, code, conv in (("Real", "d", float), ("Integer", "i", int), ("Boolean", "i", _as_int_bool)):
                 fixed, moving = [], []
                 for vr, var in self.slave.vars.items():
                     if type(var).__name__ == kind:
-                        (fixed if var.causality.name in _SET_ONLY else moving).append((vr, var.getter))
+                        (fixed if var.causality.name in _FIXED else moving).append((vr, var.getter))
                 items = fixed + moving
                 head = struct.pack(f"=I{len(items)}I", len(items), *[vr for vr, _ in items])
                 plan.append((code, conv, items, head, fixed, struct.Struct(f"={len(fixed)}{code}"), moving,
@@ -450,10 +468,11 @@ class Worker:
             if fixed_values is None:
                 fixed_values = [fix.pack(*[conv(g()) for _vr, g in fixed])
                                 for code, conv, items, head, fixed, fix, moving, mov in self._plan[1]]
+                fixed_values.append(self._quiet())
             for (code, conv, items, head, fixed, fix, moving, mov), packed in zip(self._plan[1], fixed_values):
                 parts.append(head + packed + mov.pack(*[conv(g()) for _vr, g in moving]))
             self._fixed_values = fixed_values
-            return b"".join(parts)
+            return b"".join(parts) + fixed_values[-1]
         except Exception:
             pass
         parts = []                              # some getter fails: the others still go out
@@ -466,7 +485,20 @@ class Worker:
                     continue
                 vrs.append(vr)
             parts.append(struct.pack(f"=I{len(vrs)}I{len(vrs)}{code}", len(vrs), *vrs, *vals))
-        return b"".join(parts)
+        return b"".join(parts) + struct.pack("=I", 0)
+
+    def _quiet(self) -> bytes:
+        """The snapshot's last section: the Real inputs whose fmi2SetReal in (lo, hi) only
+        stores the value (the slave's ``quiet_inputs()``), which the binary then keeps and
+        sends with the next doStep (SETS_FIRST), as ``uint32 k``, k value references and k
+        pairs (lo, hi); none outside the stepping mode, where a set may be refused."""
+        table = getattr(self.slave, "quiet_inputs", None)
+        if table is None or self.mode != STEPPING:
+            return struct.pack("=I", 0)
+        vr_of = {var.name: vr for vr, var in self.slave.vars.items()}
+        quiet = [(vr_of[name], float(lo), float(hi)) for name, (lo, hi) in table().items()]
+        return struct.pack(f"=I{len(quiet)}I{2 * len(quiet)}d", len(quiet), *[q[0] for q in quiet],
+                           *[x for q in quiet for x in q[1:]])
 
     def _status(self, kind: int, which: int) -> tuple[int, bytes]:
         # kind: 0 status, 1 real, 2 integer, 3 boolean, 4 string (fmi2StatusKind in which)

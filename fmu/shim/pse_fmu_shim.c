@@ -17,6 +17,7 @@
 #include <errno.h>
 #include <fcntl.h>
 #include <limits.h>
+#include <math.h>
 #include <poll.h>
 #include <pthread.h>
 #include <sched.h>
@@ -78,7 +79,15 @@ typedef struct Inst {
     unsigned char* snap_type; /* 0 none, 1 Real, 2 Integer, 3 Boolean */
     double* snap_real;
     int* snap_int;
+    double* quiet_lo; /* a Real input whose set only stores a value in (lo, hi): deferred; NaN: never */
+    double* quiet_hi;
     size_t snap_cap;
+    /* deferred fmi2SetReal values, sent with the next call that reaches the worker */
+    uint32_t* pend_vr;
+    double* pend_val;
+    size_t npend, pend_cap;
+    unsigned char* flush; /* their payload as a SET_REAL request */
+    size_t flush_cap;
 } Inst;
 
 static pthread_mutex_t live_lock = PTHREAD_MUTEX_INITIALIZER;
@@ -183,6 +192,7 @@ static int recv_all(int fd, void* p, size_t n, int timeout_ms)
  * anyway, and polling would take them from the workers.  The budget is
  * $PSE_FMU_SPIN_US (default 5000 us; 0: always block). */
 #define SPIN_HINT 0x80000000u /* in a request's op: the worker may poll for the next request */
+#define SETS_FIRST 0x40000000u /* in a doStep request's op: a SET_REAL payload precedes its own */
 
 static int in_flight; /* calls of all instances of this process waiting for a reply */
 
@@ -279,19 +289,13 @@ static const char* op_name(uint32_t op)
     }
 }
 
-/* send the request built in c->req; read log frames and the result.  data/n: the result's data */
-static fmi2Status call_timeout(Inst* c, uint32_t op, const unsigned char** data, size_t* n, int timeout_ms)
+/* send one request (op word, then the bytes a and b); read log frames and the result.
+ * data/n: the result's data, valid until the next exchange */
+static fmi2Status exchange(Inst* c, uint32_t op, uint32_t flags, const void* a, size_t na, const void* b, size_t nb,
+                           const unsigned char** data, size_t* n, int timeout_ms)
 {
-    if (data) *data = NULL;
-    if (n) *n = 0;
-    if (op < OP_GET_REAL || op > OP_GET_STRING) c->have_snap = 0; /* anything but a get may change values */
-    if (c->dead) {
-        log_msg(c, fmi2Error, "%s: the worker process of this instance has ended; only fmi2FreeInstance is possible",
-                op_name(op));
-        return fmi2Error;
-    }
-    uint32_t head[2] = {op | (may_spin() ? SPIN_HINT : 0u), (uint32_t)c->req_len};
-    if (!send_all(c->fd, head, 8) || !send_all(c->fd, c->req, c->req_len)) {
+    uint32_t head[2] = {op | flags | (may_spin() ? SPIN_HINT : 0u), (uint32_t)(na + nb)};
+    if (!send_all(c->fd, head, 8) || (na && !send_all(c->fd, a, na)) || (nb && !send_all(c->fd, b, nb))) {
         worker_lost(c, op_name(op));
         return fmi2Error;
     }
@@ -334,6 +338,56 @@ static fmi2Status call_timeout(Inst* c, uint32_t op, const unsigned char** data,
     return fmi2Error;
 }
 
+/* the deferred sets as a SET_REAL payload in c->flush; its length (0: none, or no memory) */
+static size_t flush_payload(Inst* c)
+{
+    size_t len = 4 + c->npend * 12;
+    if (!c->npend) return 0;
+    if (len > c->flush_cap) {
+        unsigned char* p = realloc(c->flush, len);
+        if (!p) return 0;
+        c->flush = p;
+        c->flush_cap = len;
+    }
+    uint32_t k = (uint32_t)c->npend;
+    memcpy(c->flush, &k, 4);
+    memcpy(c->flush + 4, c->pend_vr, c->npend * 4);
+    memcpy(c->flush + 4 + c->npend * 4, c->pend_val, c->npend * 8);
+    return len;
+}
+
+/* send the request built in c->req, after the deferred sets (with a doStep in its request,
+ * before any other call in one of their own); read log frames and the result */
+static fmi2Status call_timeout(Inst* c, uint32_t op, const unsigned char** data, size_t* n, int timeout_ms)
+{
+    if (data) *data = NULL;
+    if (n) *n = 0;
+    if (op < OP_GET_REAL || op > OP_GET_STRING) c->have_snap = 0; /* anything but a get may change values */
+    if (c->dead) {
+        c->npend = 0;
+        log_msg(c, fmi2Error, "%s: the worker process of this instance has ended; only fmi2FreeInstance is possible",
+                op_name(op));
+        return fmi2Error;
+    }
+    if (op == OP_FREE) c->npend = 0; /* nothing of the instance is left to see them */
+    size_t nf = flush_payload(c);
+    if (c->npend && !nf) {
+        log_msg(c, fmi2Error, "%s: out of memory for the deferred fmi2SetReal values", op_name(op));
+        return fmi2Error;
+    }
+    c->npend = 0;
+    if (nf && op == OP_DO_STEP) return exchange(c, op, SETS_FIRST, c->flush, nf, c->req, c->req_len, data, n, timeout_ms);
+    if (nf) {
+        fmi2Status s = exchange(c, OP_SET_REAL, 0, c->flush, nf, NULL, 0, NULL, NULL, timeout_ms);
+        if (s > fmi2Warning) {
+            log_msg(c, s, "%s not made: the worker refused fmi2SetReal values the FMU had accepted (deferred)",
+                    op_name(op));
+            return s;
+        }
+    }
+    return exchange(c, op, 0, c->req, c->req_len, NULL, 0, data, n, timeout_ms);
+}
+
 static fmi2Status call_counted(Inst* c, uint32_t op, const unsigned char** data, size_t* n, int timeout_ms)
 {
     __atomic_add_fetch(&in_flight, 1, __ATOMIC_RELAXED);
@@ -362,16 +416,26 @@ static int snap_reserve(Inst* c, size_t vr)
     int* i = realloc(c->snap_int, cap * sizeof(int));
     if (!i) return 0;
     c->snap_int = i;
+    double* lo = realloc(c->quiet_lo, cap * sizeof(double));
+    if (!lo) return 0;
+    c->quiet_lo = lo;
+    double* hi = realloc(c->quiet_hi, cap * sizeof(double));
+    if (!hi) return 0;
+    c->quiet_hi = hi;
     memset(c->snap_type + c->snap_cap, 0, cap - c->snap_cap);
+    for (size_t k = c->snap_cap; k < cap; k++) c->quiet_lo[k] = c->quiet_hi[k] = NAN;
     c->snap_cap = cap;
     return 1;
 }
 
-/* read the snapshot in a reply's data; a malformed one is dropped */
+/* read the snapshot in a reply's data; a malformed one is dropped.  After the values of
+ * the three types comes the table of quiet inputs: uint32 k, k value references, k pairs
+ * (lo, hi) of float64 */
 static void snap_load(Inst* c, const unsigned char* d, size_t n)
 {
     c->have_snap = 0;
     if (c->snap_type) memset(c->snap_type, 0, c->snap_cap);
+    for (size_t k = 0; k < c->snap_cap; k++) c->quiet_lo[k] = c->quiet_hi[k] = NAN;
     size_t pos = 0;
     for (int kind = 1; kind <= 3; kind++) {
         uint32_t k;
@@ -392,7 +456,48 @@ static void snap_load(Inst* c, const unsigned char* d, size_t n)
         }
         pos += (size_t)k * (4 + w);
     }
-    c->have_snap = pos == n;
+    uint32_t k;
+    if (pos + 4 > n) return;
+    memcpy(&k, d + pos, 4);
+    pos += 4;
+    if (pos + (size_t)k * 20 != n) return;
+    for (uint32_t j = 0; j < k; j++) {
+        uint32_t vr;
+        memcpy(&vr, d + pos + 4 * j, 4);
+        if (vr >= c->snap_cap || c->snap_type[vr] != 1) return;
+        memcpy(&c->quiet_lo[vr], d + pos + 4 * (size_t)k + 16 * j, 8);
+        memcpy(&c->quiet_hi[vr], d + pos + 4 * (size_t)k + 16 * j + 8, 8);
+    }
+    c->have_snap = 1;
+}
+
+/* keep an fmi2SetReal for the next call that reaches the worker, if every value goes to a
+ * quiet input of the snapshot and lies in its range (a set the worker would answer with
+ * fmi2OK and no message): 1 if kept, the snapshot then showing the new values */
+static int defer_set(Inst* c, const fmi2ValueReference vr[], size_t n, const fmi2Real value[])
+{
+    if (!c->have_snap || c->dead || n == 0) return 0;
+    for (size_t i = 0; i < n; i++)
+        if (vr[i] >= c->snap_cap || c->snap_type[vr[i]] != 1 ||
+            !(c->quiet_lo[vr[i]] < value[i] && value[i] < c->quiet_hi[vr[i]]))
+            return 0;
+    if (c->npend + n > c->pend_cap) {
+        size_t cap = c->pend_cap ? c->pend_cap : 16;
+        while (cap < c->npend + n) cap *= 2;
+        uint32_t* v = realloc(c->pend_vr, cap * sizeof(uint32_t));
+        if (!v) return 0;
+        c->pend_vr = v;
+        double* x = realloc(c->pend_val, cap * sizeof(double));
+        if (!x) return 0;
+        c->pend_val = x;
+        c->pend_cap = cap;
+    }
+    for (size_t i = 0; i < n; i++) {
+        c->pend_vr[c->npend] = (uint32_t)vr[i];
+        c->pend_val[c->npend++] = value[i];
+        c->snap_real[vr[i]] = value[i];
+    }
+    return 1;
 }
 
 /* answer a get from the snapshot: 1 if every reference is there with this type */
@@ -506,6 +611,11 @@ static void free_inst(Inst* c)
     free(c->snap_type);
     free(c->snap_real);
     free(c->snap_int);
+    free(c->quiet_lo);
+    free(c->quiet_hi);
+    free(c->pend_vr);
+    free(c->pend_val);
+    free(c->flush);
     free(c->name);
     c->magic = 0;
     free(c);
@@ -810,8 +920,10 @@ static fmi2Status set_values(fmi2Component comp, uint32_t op, size_t width, cons
     put(c, value, n * width);
     return call(c, op, NULL, NULL);
 }
-fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Real value[])
+fmi2Status fmi2SetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t n, const fmi2Real value[])
 {
+    INST(comp)
+    if (defer_set(c, vr, n, value)) return fmi2OK;
     return set_values(c, OP_SET_REAL, sizeof(fmi2Real), vr, n, value);
 }
 fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer value[])

@@ -270,3 +270,49 @@ def test_bundled_environment_runs_without_the_build_python(tmp_path):
             assert all(o[n] == ref[n] for n in o)
     finally:
         inst.close()
+
+
+def test_speed_sets_ride_on_the_next_do_step(pse_fmu, tmp_path, monkeypatch):
+    """fmi2SetReal of climber speeds below the limit is kept by the FMU's binary and sent
+    in the next doStep's request: the set / doStep / get loop costs one round trip per
+    communication step (the workers' call trace), a get of a speed shows the value set,
+    and the outputs equal, bit for bit, those of a second instance whose every set goes
+    to its worker at once (a call before it, fmi2GetRealStatus, discards the snapshot the
+    binary keeps sets against).  A speed beyond the limit goes to the worker at once,
+    whose warning the host sees at the set."""
+    trace = tmp_path / "calls"
+    monkeypatch.setenv("PSE_FMU_TRACE", str(trace))
+    kept, pid = new_instance(pse_fmu, name="kept")
+    sent, pid_sent = new_instance(pse_fmu, name="sent")
+    try:
+        names = ["tether[1].climber[1].speed", "tether[2].climber[1].speed"]
+        vrs = [kept.vars[n].valueReference for n in names]
+
+        def ops(p: int) -> list[int]:
+            return [int(line.split()[1]) for line in trace.read_text().splitlines() if int(line.split()[0]) == p]
+
+        for inst in (kept, sent):
+            inst.initialize()
+        before, before_sent = len(ops(pid)), len(ops(pid_sent))
+        schedule = [(50.0, -50.0), (50.0, -50.0), (30.0, -50.0), (30.0, 20.0), (0.0, 20.0), (-10.0, 0.0)]
+        for speeds in schedule:
+            kept.fmu.setReal(vrs, list(speeds))
+            assert kept.fmu.getReal(vrs) == list(speeds)
+            sent.fmu.getRealStatus(2)                    # fmi2LastSuccessfulTime: a call to the worker
+            sent.fmu.setReal(vrs, list(speeds))
+            assert kept.step(10.0) == OK and sent.step(10.0) == OK
+            o, ref = kept.outputs(), sent.outputs()
+            assert all(o[n] == ref[n] for n in o), [n for n in o if o[n] != ref[n]]
+        assert ops(pid)[before:] == [30 | 0x40000000] * len(schedule)   # doStep with the sets in its request
+        assert ops(pid_sent)[before_sent:] == [32, 20, 30] * len(schedule)
+        # the speeds reached the model: 10 s at each, upward (p decreasing) positive
+        assert kept.get("tether[1].climber[1].position") == pytest.approx(900e3 - 10.0 * 150.0, abs=1e-6)
+
+        kept.rec.clear()
+        assert kept.set(names[0], 1e6) == OK
+        assert kept.rec.find("beyond the climbers' limit"), kept.rec.messages
+        assert ops(pid)[-1] == 20                                      # a SET_REAL of its own
+        assert kept.step(10.0) == DISCARD
+    finally:
+        kept.close()
+        sent.close()
