@@ -269,7 +269,10 @@ class Simulation:
 
     def _set_breaks(self) -> None:
         """The drives' breakpoints (steps land on each) and among them the speed jumps
-        (impulses: :meth:`velocity_jump`); at the others only the acceleration jumps."""
+        (impulses: :meth:`velocity_jump`); at the others only the acceleration jumps.
+        Called wherever the drives or the mesh change: the material coordinates made
+        ahead for the next step no longer hold."""
+        self._p_ahead = None
         self._breaks = sorted({t for dr in self.drives for t in dr.breakpoints()})
         self._jumps = {t for dr in self.drives for t in dr.speed_jumps()}
 
@@ -311,6 +314,7 @@ class Simulation:
         if not track[0] < track[1]:
             raise ScenarioError(f"climber {index + 1}: the track [{lo}, {hi}] m leaves nothing of [{mlo}, {mhi}] m")
         self.drives[index].limits = track
+        self._p_ahead = None
         return track
 
     def set_climber_speed(self, index: int, speed: float) -> float | None:
@@ -364,10 +368,23 @@ class Simulation:
 
         The state is unchanged unless the step succeeds (:class:`pse_taichi.core.stepper.Stepper`).
         """
+        return self._step(h, None)
+
+    def _step(self, h: float, h_next: float | None) -> int:
+        """step(h), telling the stepper the size of the step expected next (None: not
+        known), which its last launch then starts (:meth:`Stepper.step`, ``following``)."""
         # the contact check of the state this step starts from rides on its first launch
         check = self._contact_due and self.ev.n_tethers > 0
         self._contact_due = False
-        return self.stepper.step(h, self.p_target(self.t + h), self._contact_in_step if check else None)
+        t1 = self.t + h
+        ahead = self._p_ahead           # the material coordinates made for this time by the last step
+        p = ahead[1] if ahead is not None and ahead[0] == t1 else self.p_target(t1)
+        following = None
+        if h_next is not None:
+            t2 = t1 + h_next
+            self._p_ahead = (t2, self.p_target(t2))
+            following = (h_next, self._p_ahead[1])
+        return self.stepper.step(h, p, self._contact_in_step if check else None, following)
 
     def _contact_in_step(self, sep: np.ndarray, gaps: np.ndarray) -> None:
         if self._apply_contact(sep, gaps):
@@ -410,18 +427,16 @@ class Simulation:
                     return False
                 self.velocity_jump()
             brk = self.next_break(self.t)
-            # equal steps up to the next stop (output time or kink): no short sliver step,
-            # which would break the BDF2 history
             stop = min(t_target, brk)
-            span = stop - self.t
-            h = span / max(math.ceil(span / self.dt - 1e-9), 1)
-            h = min(h, self.dt / self._ramp)
-            if self.t + h > stop - eps_t:
-                h = stop - self.t
+            h = self._step_size(self.t, stop)
             landing_on_break = abs(self.t + h - brk) <= eps_t and brk in self._jumps
+            # the step after this one, as this loop will size it (the same stop, the ramp
+            # done): the stepper starts it with this one's last launch
+            t1 = self.t + h
+            h_next = self._step_size(t1, stop) if self._ramp == 1 and t1 < stop - eps_t else None
             for attempt in range(self.max_retries + 1):
                 try:
-                    self.step(h)
+                    self._step(h, h_next)
                     break
                 except NewtonFailure as exc:
                     self.stats["rejected_steps"] += 1
@@ -432,6 +447,7 @@ class Simulation:
                                                 f"(last h = {h:.3g} s)") from None
                     self.stats["retries"] += 1
                     h *= 0.5
+                    h_next = None
                     landing_on_break = False
                     self.depth = 0
             if self._ramp > 1 and self.depth >= 2:
@@ -443,6 +459,13 @@ class Simulation:
                 self._remesh()
             self._contact_due = True     # checked by the next step's first launch, or below
         return True
+
+    def _step_size(self, t: float, stop: float) -> float:
+        """The step from t (s): equal steps of at most dt / ramp up to ``stop`` (an output
+        time or a kink), without a short sliver step, which would break the BDF2 history."""
+        span = stop - t
+        h = min(span / max(math.ceil(span / self.dt - 1e-9), 1), self.dt / self._ramp)
+        return stop - t if t + h > stop - 1e-9 * self.dt else h
 
     def _check_climber_gaps(self) -> None:
         """Stop the run (last good state kept) when two climbers on one tether meet."""

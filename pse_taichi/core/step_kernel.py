@@ -13,7 +13,11 @@ all of that between two solves:
 - ``UPDATE``: the Newton update dz (written by the caller from ``SuperLU.solve``), the
   finiteness and convergence tests, then either the step's end (the state and its
   history advanced, the drive power) or ``EVAL`` at the new iterate (with the Jacobian
-  where the iteration stopped contracting);
+  where the iteration stopped contracting).  At the step's end, where the caller asked
+  for it (``H_NEXT``: the next step has the same formula and reuses the factorized
+  matrix), the next step's ``START`` at the material coordinates ``x_ptn`` and its
+  ``EVAL`` follow in the same launch, so that a step of one Newton iteration costs one
+  launch and one solve, not two launches;
 - ``EVAL``: the element and lumped-mass kernels (:func:`.kernels.eval_element`,
   :func:`.kernels.eval_node`) at the iterate, the slack/taut pattern against the one the
   factorized matrix was formed with, the support constraints (:class:`.mesh.SupportConstraints`),
@@ -36,6 +40,7 @@ offsets and sizes, then the index tables.
 import numpy as np
 import scipy.sparse as sp
 
+from .contact_kernel import contact_geometry as _contact_geometry
 from .kernels import E_JAC, E_OUT, E_RES, E_TEN, N_JAC, N_OUT, N_RES, buffer_layout, eval_element, eval_node
 from .launch import BoundKernel
 from .runtime import ti, vec3
@@ -48,8 +53,10 @@ BE, BDF2, GA = 0, 1, 2            # the integrator codes of the header
  H_CQ, H_CV, H_CA1, H_CA2, H_CP, H_R1, H_R, H_CT, H_C1, H_C2, H_NC0, H_GH,  # in: formula coefficients
  H_CONTACT,                                                               # in: contact check in START
  H_FRESH, H_SWITCHED, H_PREV, H_HASBP,                                    # in and out
- H_UPD, H_STATUS, H_POWER, H_NDIFF, H_DOEVAL) = range(31)                 # out
-HEADER = 32
+ H_UPD, H_STATUS, H_POWER, H_NDIFF, H_DOEVAL,                             # out
+ H_NEXT,                                                                  # in: START the next step
+ H_PRESTARTED, H_SWDONE) = range(34)  # out: the next step started; the ended step's H_SWITCHED
+HEADER = 35
 H_MU = HEADER - 1                 # the gravitational parameter, m^3/s^2
 ST_CONTINUE, ST_CONVERGED, ST_NONFINITE = 0, 1, 2
 
@@ -59,7 +66,7 @@ _IX_NAMES = ("N", "E", "n", "nm", "n3", "nnz", "L", "ng", "nh", "nd", "nl", "nc"
              "b_v", "b_a", "b_s", "b_ei", "b_m", "b_eo", "b_no", "b_cq", "b_coff", "b_cout",
              # sb offsets
              "s_q", "s_v", "s_acc", "s_b", "s_bp", "s_qp", "s_vp", "s_mult",
-             "x_Q", "x_V", "x_W", "x_A", "x_dq", "x_mult", "x_pt", "x_dz", "x_nres", "x_taut", "x_lutaut",
+             "x_Q", "x_V", "x_W", "x_A", "x_dq", "x_mult", "x_pt", "x_ptn", "x_dz", "x_nres", "x_taut", "x_lutaut",
              "x_swtaut", "x_data", "x_vals", "x_c3", "x_gv", "x_hv", "x_D", "x_w2", "x_1w2",
              # ix tables
              "t_rptr", "t_ridx", "t_gptr", "t_gidx", "t_grow", "t_cptr", "t_cidx", "t_climb",
@@ -101,7 +108,7 @@ class StepKernel:
         sizes = (("hdr", HEADER), ("s_q", 4 * N), ("s_v", 4 * N), ("s_acc", 4 * N), ("s_b", 4 * N),
                  ("s_bp", 4 * N), ("s_qp", 4 * N), ("s_vp", 4 * N), ("s_mult", nm),
                  ("x_Q", 4 * N), ("x_V", 4 * N), ("x_W", 4 * N), ("x_A", 4 * N), ("x_dq", 4 * N),
-                 ("x_mult", nm), ("x_pt", N), ("x_dz", n), ("x_nres", n), ("x_taut", E), ("x_lutaut", E),
+                 ("x_mult", nm), ("x_pt", N), ("x_ptn", N), ("x_dz", n), ("x_nres", n), ("x_taut", E), ("x_lutaut", E),
                  ("x_swtaut", E), ("x_data", nnz), ("x_vals", L), ("x_c3", n3), ("x_gv", ng), ("x_hv", nh),
                  ("x_D", nd), ("x_w2", nl), ("x_1w2", nl))
         off, o = {}, 0
@@ -121,6 +128,7 @@ class StepKernel:
                       "v_prev": view("s_vp", 4 * N, (N, 4)), "mult": view("s_mult", nm)}
         self.mult_it = view("x_mult", nm)
         self.p_target = view("x_pt", N)
+        self.p_target_next = view("x_ptn", N)
         self.dz = view("x_dz", n)
         self.nres = view("x_nres", n)
         self.taut = view("x_taut", E)
@@ -194,9 +202,74 @@ def _square_add(x, s):
     return hi + (lo + e)
 
 
-def _make_kernel(serial: bool):
-    from .contact_kernel import contact_geometry
+@ti.func
+def _start(buf: ti.template(), sb: ti.template(), ix: ti.template()):
+    """START: the step's implicit form and predictor from the state and the header's
+    formula, the material coordinates x_pt, the contact geometry of the state if asked."""
+    N = ix[ti.static(IX['N'])]
+    nm = ix[ti.static(IX['nm'])]
+    m = ix[ti.static(IX['m'])]
+    b_cq = ix[ti.static(IX['b_cq'])]
+    b_coff = ix[ti.static(IX['b_coff'])]
+    b_cout = ix[ti.static(IX['b_cout'])]
+    s_q = ix[ti.static(IX['s_q'])]
+    s_v = ix[ti.static(IX['s_v'])]
+    s_acc = ix[ti.static(IX['s_acc'])]
+    s_b = ix[ti.static(IX['s_b'])]
+    s_bp = ix[ti.static(IX['s_bp'])]
+    s_qp = ix[ti.static(IX['s_qp'])]
+    s_vp = ix[ti.static(IX['s_vp'])]
+    s_mult = ix[ti.static(IX['s_mult'])]
+    x_Q = ix[ti.static(IX['x_Q'])]
+    x_V = ix[ti.static(IX['x_V'])]
+    x_W = ix[ti.static(IX['x_W'])]
+    x_A = ix[ti.static(IX['x_A'])]
+    x_dq = ix[ti.static(IX['x_dq'])]
+    x_mult = ix[ti.static(IX['x_mult'])]
+    x_pt = ix[ti.static(IX['x_pt'])]
+    integ = ti.cast(sb[H_INTEG], ti.i32)
+    ms = sb[H_MS]
+    for i in range(nm):
+        sb[x_mult + i] = sb[s_mult + i] * ms
+    h = sb[H_H]
+    for i in range(4 * N):
+        q = sb[s_q + i]
+        v = sb[s_v + i]
+        a = sb[s_acc + i]
+        b = sb[s_b + i]
+        Q = q
+        V = 0.0
+        W = v
+        A = 0.0
+        if integ == 2:
+            Q = q + h * v + sb[H_CQ] * b
+            V = v + sb[H_CV] * b
+            W = V
+            A = sb[H_CA1] * b - sb[H_CA2] * a
+        elif integ == 1:
+            Q = (sb[H_C1] * q + sb[H_C2] * sb[s_qp + i]) / sb[H_NC0]
+            W = (sb[H_C1] * v + sb[H_C2] * sb[s_vp + i]) / sb[H_NC0]
+        sb[x_Q + i] = Q
+        sb[x_V + i] = V
+        sb[x_W + i] = W
+        sb[x_A + i] = A
+        dq = 0.0
+        if integ == 2 and sb[H_HASBP] != 0.0:
+            dq = sb[H_CP] * (sb[H_R1] * b - sb[H_R] * sb[s_bp + i])
+        else:
+            dq = (q - Q) + h * v + sb[H_CT] * a
+        if i % 4 == 3:
+            dq = sb[x_pt + i // 4] - Q
+        sb[x_dq + i] = dq
+    sb[H_SWITCHED] = 0.0
+    sb[H_STATUS] = 0.0
+    if sb[H_CONTACT] != 0.0:
+        for i in range(4 * N):
+            buf[b_cq + i] = sb[s_q + i]
+        _contact_geometry(buf, b_cq, 4, b_coff, b_cout, m)
 
+
+def _make_kernel(serial: bool):
     @ti.kernel
     def kernel(buf: _nd1, sb: _nd1, ix: _ni1):
         N = ix[ti.static(IX['N'])]
@@ -236,6 +309,7 @@ def _make_kernel(serial: bool):
         x_dq = ix[ti.static(IX['x_dq'])]
         x_mult = ix[ti.static(IX['x_mult'])]
         x_pt = ix[ti.static(IX['x_pt'])]
+        x_ptn = ix[ti.static(IX['x_ptn'])]
         x_dz = ix[ti.static(IX['x_dz'])]
         x_nres = ix[ti.static(IX['x_nres'])]
         x_taut = ix[ti.static(IX['x_taut'])]
@@ -272,45 +346,7 @@ def _make_kernel(serial: bool):
             ka = sb[H_KA]
             do_eval = 1
             if mode == 0:      # START
-                ms = sb[H_MS]
-                for i in range(nm):
-                    sb[x_mult + i] = sb[s_mult + i] * ms
-                h = sb[H_H]
-                for i in range(4 * N):
-                    q = sb[s_q + i]
-                    v = sb[s_v + i]
-                    a = sb[s_acc + i]
-                    b = sb[s_b + i]
-                    Q = q
-                    V = 0.0
-                    W = v
-                    A = 0.0
-                    if integ == 2:
-                        Q = q + h * v + sb[H_CQ] * b
-                        V = v + sb[H_CV] * b
-                        W = V
-                        A = sb[H_CA1] * b - sb[H_CA2] * a
-                    elif integ == 1:
-                        Q = (sb[H_C1] * q + sb[H_C2] * sb[s_qp + i]) / sb[H_NC0]
-                        W = (sb[H_C1] * v + sb[H_C2] * sb[s_vp + i]) / sb[H_NC0]
-                    sb[x_Q + i] = Q
-                    sb[x_V + i] = V
-                    sb[x_W + i] = W
-                    sb[x_A + i] = A
-                    dq = 0.0
-                    if integ == 2 and sb[H_HASBP] != 0.0:
-                        dq = sb[H_CP] * (sb[H_R1] * b - sb[H_R] * sb[s_bp + i])
-                    else:
-                        dq = (q - Q) + h * v + sb[H_CT] * a
-                    if i % 4 == 3:
-                        dq = sb[x_pt + i // 4] - Q
-                    sb[x_dq + i] = dq
-                sb[H_SWITCHED] = 0.0
-                sb[H_STATUS] = 0.0
-                if sb[H_CONTACT] != 0.0:
-                    for i in range(4 * N):
-                        buf[b_cq + i] = sb[s_q + i]
-                    contact_geometry(buf, b_cq, 4, b_coff, b_cout, m)
+                _start(buf, sb, ix)
             elif mode == 1:    # UPDATE
                 finite = 1
                 for i in range(n):
@@ -375,6 +411,27 @@ def _make_kernel(serial: bool):
                             else:
                                 pw += x
                         sb[H_POWER] = -pw
+                        # the slack/taut pattern the kept matrix now serves (the caller's
+                        # LUPoint.taut), before the next step's EVAL compares with it
+                        sw = sb[H_SWITCHED]
+                        sb[H_SWDONE] = sw
+                        if sw != 0.0:
+                            E_ = ix[ti.static(IX['E'])]
+                            for e in range(E_):
+                                sb[x_lutaut + e] = sb[x_swtaut + e]
+                        sb[H_PRESTARTED] = 0.0
+                        if sb[H_NEXT] != 0.0:      # the next step's START and EVAL, in this launch
+                            for i in range(N):
+                                sb[x_pt + i] = sb[x_ptn + i]
+                            sb[H_FRESH] = 0.0
+                            sb[H_PREV] = ti.math.inf
+                            sb[H_CONTACT] = 0.0
+                            if m > 0:
+                                sb[H_CONTACT] = 1.0
+                            _start(buf, sb, ix)
+                            sb[H_STATUS] = 1.0
+                            sb[H_PRESTARTED] = 1.0
+                            do_eval = 1
                     else:
                         sb[H_FRESH] = 0.0
                         if fresh == 0.0 and upd > 0.25 * prev:

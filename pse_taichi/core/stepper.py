@@ -27,8 +27,9 @@ import numpy as np
 import scipy.sparse.linalg as spla
 
 from .integrators import form_coefficients, tangent_scales
-from .step_kernel import (EVAL_POINT, H_CONTACT, H_FRESH, H_H2, H_HASBP, H_MODE, H_POWER, H_SA, H_STATUS, H_SV,
-                          H_SWITCHED, H_UPD, ST_CONVERGED, ST_NONFINITE, START, UPDATE, StepKernel)
+from .step_kernel import (EVAL_POINT, H_CONTACT, H_FRESH, H_H2, H_HASBP, H_MODE, H_NEXT, H_POWER, H_PRESTARTED,
+                          H_SA, H_STATUS, H_SV, H_SWDONE, H_UPD, ST_CONVERGED, ST_NONFINITE, START, UPDATE,
+                          StepKernel)
 
 
 class NewtonFailure(RuntimeError):
@@ -92,6 +93,7 @@ def _state_array(name: str) -> property:
         return k.views[name] if k is not None else self._arrays.get(name)
 
     def put(self, value):
+        self._next = None                # the state changes: a started next step is void
         if name == "acc_b_prev":
             self.has_b_prev = value is not None
             if value is None:
@@ -150,6 +152,7 @@ class Stepper:
         self._lu = None
         self._form = None                # (h, h_prev, depth class) of the formula in the header
         self._coef_form = None           # and of the one computed last (_key, _header)
+        self._next = None                # (h, p_target) of the next step started by the last launch
         self.state = StepState()
 
     # ----- the state -----------------------------------------------------------
@@ -159,6 +162,7 @@ class Stepper:
 
     @has_b_prev.setter
     def has_b_prev(self, flag: bool) -> None:
+        self._next = None
         self._has_b_prev = bool(flag)
         if self._k is not None:
             self._k.hdr[H_HASBP] = float(flag)
@@ -174,6 +178,7 @@ class Stepper:
 
     @state.setter
     def state(self, st: StepState) -> None:
+        self._next = None
         for k in self._SCALARS:
             setattr(self, k, getattr(st, k))
         for name in StepKernel.STATE:
@@ -184,6 +189,7 @@ class Stepper:
 
     def _unbind(self) -> None:
         """Keep the state in plain arrays until the next bind (the mesh is changing)."""
+        self._next = None
         if self._k is None:
             return
         self._has_b_prev = self.has_b_prev
@@ -208,6 +214,7 @@ class Stepper:
 
     def forget_lu(self) -> None:
         """Drop the factorized matrix and its point (another mesh: another matrix)."""
+        self._next = None
         self._lu = None
         self.lu_point = None
 
@@ -224,13 +231,18 @@ class Stepper:
             tm.exit(category)
 
     # ----- a step ------------------------------------------------------------
-    def step(self, h: float, p_target: np.ndarray, contact=None) -> int:
+    def step(self, h: float, p_target: np.ndarray, contact=None, following=None) -> int:
         """Advance by h seconds to the material coordinates ``p_target`` (N,) at t + h.
 
         Returns the Newton iteration count; raises NewtonFailure with the state
         unchanged.  ``contact``: None, or ``contact(separations, gaps)`` called with the
         contact geometry of the state this step starts from, computed by the step's first
-        kernel launch (it may raise to abandon the step).
+        kernel launch (it may raise to abandon the step).  ``following``: None, or
+        ``(h_next, p_next)``, the step the caller expects to take next (its size and
+        material coordinates): where it has this step's formula and matrix, the launch
+        that ends this step also starts that one, and a next call ``step(h_next, p_next)``
+        with the same array object (and no change of the state in between) begins with
+        its first solve; any other call starts afresh.
 
         Newton is for the implicit equations of the step (:func:`.integrators.implicit_form`),
         from the predictor (:func:`.integrators.predictor`), on the increment q_{n+1} - Q,
@@ -272,17 +284,27 @@ class Stepper:
                 lu = self._lu
             else:
                 lu = self.reusable_lu(key)   # (its refactorization writes the header)
-            if form != self._form:
-                hdr[:H_CONTACT] = self._header
-                self._form = form
             fresh = lu is None
             check = contact is not None and self.ev.n_tethers > 0
-            hdr[H_MODE] = START
-            hdr[H_CONTACT:H_HASBP] = (1.0 if check else 0.0, 1.0 if fresh else 0.0, 0.0, math.inf)
-            k.p_target[:] = p_target
+            started, self._next = self._next, None
             # without a timer, the launch and the solve are called directly
             launch = k.launch if tm is None else (lambda: self._timed("kernel", k.launch))
-            launch()
+            if (started is None or fresh or form != self._form or started[0] != h
+                    or started[1] is not p_target):
+                if form != self._form:
+                    hdr[:H_CONTACT] = self._header
+                    self._form = form
+                hdr[H_MODE] = START
+                hdr[H_CONTACT:H_HASBP] = (1.0 if check else 0.0, 1.0 if fresh else 0.0, 0.0, math.inf)
+                k.p_target[:] = p_target
+                launch()
+            # the next step is started with this one's end where it has the same formula
+            # (same h, h_prev and depth class) and will reuse this matrix
+            ahead = (following is not None and following[0] == h and form[1] == h and form[2] == 2
+                     and self.lu_age < self.LU_MAX_AGE)
+            if ahead:
+                k.p_target_next[:] = following[1]
+            hdr[H_NEXT] = 1.0 if ahead else 0.0
             if check:
                 if tm is None:
                     contact(*self.ev.contact_result())
@@ -301,6 +323,9 @@ class Stepper:
                     self.lu_point = LUPoint(key, ev.q_in.copy(), ev.v_in.copy(), ev.a_in.copy(), k.mult_it.copy(),
                                             p_target, (k.taut > 0.5).tobytes())
                     self.lu_age = 0
+                    if following is not None and following[0] == h and form[1] == h and form[2] == 2:
+                        k.p_target_next[:] = following[1]
+                        hdr[H_NEXT] = 1.0
                 k.dz[:] = lu.solve(k.nres) if tm is None else self._timed("solve", lu.solve, k.nres)
                 hdr[H_MODE] = UPDATE
                 launch()
@@ -315,10 +340,11 @@ class Stepper:
                 self._lu = self.lu_point = None
                 raise NewtonFailure(f"Newton did not converge in {self.max_iter} iterations at t = {t1:.6g} s "
                                     f"(last update {hdr[H_UPD]:.3g} m, tolerance {self.tol:.3g} m)")
-            if hdr.item(H_SWITCHED) != 0.0:  # the old matrix served the new pattern: compare with that
-                k.lu_taut[:] = k.sw_taut
-                self.lu_point = self.lu_point._replace(taut=(k.sw_taut > 0.5).tobytes())
+            if hdr.item(H_SWDONE) != 0.0:  # the old matrix served the new pattern: the kernel compares with that
+                self.lu_point = self.lu_point._replace(taut=(k.lu_taut > 0.5).tobytes())
                 self.stats["lu_kept_at_switch"] += 1
+            if hdr.item(H_PRESTARTED) != 0.0:
+                self._next = following
             # drive power -lambda_c pdot_c (the kernel's); trapezoidal except across a
             # kink, where the impulsive start makes the power at t_n meaningless
             power = hdr.item(H_POWER)

@@ -133,3 +133,58 @@ def test_timing_hooks_nest_and_cost_nothing_when_none():
     n = len(rec.seen)
     sim.advance(4.0)
     assert len(rec.seen) == n
+
+
+def _without_started_steps(monkeypatch):
+    """Stepper.step never told the next step (each step starts with a launch of its own)."""
+    plain = Stepper.step
+    monkeypatch.setattr(Stepper, "step", lambda self, h, p, contact=None, following=None: plain(self, h, p, contact))
+
+
+@pytest.mark.parametrize("case", ["C", "J", "L"])
+def test_the_next_step_started_by_the_last_launch_changes_no_number(case, monkeypatch):
+    """The launch that ends a step also starts the next one (same formula, matrix reused):
+    the run is bit for bit the one whose every step starts with a launch of its own, through
+    speed kinks, remeshing and slack/taut switches under a kept matrix (J, L), and through
+    a rollback and a speed change between steps (the started step is then void)."""
+    def run():
+        sim = Simulation(Scenario.load(case))
+        sim.advance(300.0)
+        saved = sim.get_state()
+        sim.advance(420.0)
+        sim.set_state(saved)              # a rollback, then the same steps again
+        sim.advance(400.0)
+        sim.set_climber_speed(0, -1.2 * sim.drives[0].rate(sim.t))   # a speed change between two steps
+        sim.advance(2600.0)
+        return sim.q.copy(), sim.v.copy(), dict(sim.stats), [str(e) for e in sim.events]
+
+    started = run()
+    _without_started_steps(monkeypatch)
+    alone = run()
+    assert started[2] == alone[2] and started[3] == alone[3]
+    assert np.array_equal(started[0], alone[0]) and np.array_equal(started[1], alone[1])
+
+
+def test_a_step_of_one_newton_iteration_costs_one_launch(monkeypatch):
+    """Case C at its preset: the step kernel is launched once per Newton iteration (the
+    next step's start rides on the last one), not once more per step."""
+    def launches_per_iteration():
+        sim = Simulation(Scenario.load("C"))
+        sim.advance(10.0)
+        k = sim.stepper._k
+        count, launch = [0], k.launch
+
+        def counted():
+            count[0] += 1
+            launch()
+
+        k.launch = counted
+        it0, steps0 = sim.stats["newton_iterations"], sim.stats["steps"]
+        sim.advance(210.0)
+        return count[0] / (sim.stats["newton_iterations"] - it0), sim.stats["steps"] - steps0
+
+    ratio, steps = launches_per_iteration()
+    assert steps == 400 and ratio < 1.06, ratio
+    _without_started_steps(monkeypatch)
+    ratio_alone, _ = launches_per_iteration()
+    assert ratio_alone > 1.9, ratio_alone
