@@ -795,8 +795,9 @@ def bench_floor(args) -> dict:
     span = args.preset_span or (2000.0 if args.quick else FULL_SPAN)
     rounds = 3
     loop, launches, solves = floor_parts("C")
+    own_j, _l, _s = floor_parts("J")     # J's floor loop on its own mesh: what its iterations cost at least
     simulate(Scenario.load("C").with_overrides({"solver.t_end": 2.0}))   # warm-up
-    parts = {"floor": loop, "launch": launches, "solve": solves}
+    parts = {"floor": loop, "launch": launches, "solve": solves, "floor_J": own_j}
     best = {k: math.inf for k in parts}
     runs = {(c, rows): [] for c in ("C", "J") for rows in (True, False)}
     alone = {"C": math.inf, "J": math.inf}
@@ -829,7 +830,7 @@ def bench_floor(args) -> dict:
                                                    "floor_multiple": stepping / steps / best["floor"],
                                                    "stepping_runs": [x[0] for x in out]}
     return {"span": span, "rounds": rounds, "iterations": FLOOR_ITERATIONS, "floor": best["floor"],
-            "launch": best["launch"], "solve": best["solve"], "cases": cases}
+            "launch": best["launch"], "solve": best["solve"], "floor_J": best["floor_J"], "cases": cases}
 
 
 def print_floor(r, echo=print):
@@ -851,6 +852,10 @@ def print_floor(r, echo=print):
     echo("  ms/step: the preset run's stepping wall per step (output rows every 10 s, contact checks, remeshing "
          "included); no rows: the same steps with one output row at the end; step alone: Simulation.step(dt) "
          f"{STEP_ALONE} times from t = 10 s (no advance loop, rows, contact checks or remeshing)")
+    if "floor_J" in r and "J" in r["cases"]:
+        nj = r["cases"]["J"]["newton_per_step"]
+        echo(f"  J's own floor (the same loop on J's mesh and Newton matrix) {1e6 * r['floor_J']:.1f} us: its "
+             f"{nj:.3f} Newton iterations per step cost at least {nj * r['floor_J'] / r['floor']:.2f}x C's floor")
 
 
 # ----------------------------------------------------------------------------------------

@@ -271,8 +271,10 @@ class Simulation:
         """The drives' breakpoints (steps land on each) and among them the speed jumps
         (impulses: :meth:`velocity_jump`); at the others only the acceleration jumps.
         Called wherever the drives or the mesh change: the material coordinates made
-        ahead for the next step no longer hold."""
+        ahead for the next step and the time before which no remeshing can fall due
+        no longer hold."""
         self._p_ahead = None
+        self._remesh_quiet_until = -math.inf
         self._breaks = sorted({t for dr in self.drives for t in dr.breakpoints()})
         self._jumps = {t for dr in self.drives for t in dr.speed_jumps()}
 
@@ -314,7 +316,7 @@ class Simulation:
         if not track[0] < track[1]:
             raise ScenarioError(f"climber {index + 1}: the track [{lo}, {hi}] m leaves nothing of [{mlo}, {mhi}] m")
         self.drives[index].limits = track
-        self._p_ahead = None
+        self._set_breaks()
         return track
 
     def set_climber_speed(self, index: int, speed: float) -> float | None:
@@ -467,6 +469,16 @@ class Simulation:
         h = min(span / max(math.ceil(span / self.dt - 1e-9), 1), self.dt / self._ramp)
         return stop - t if t + h > stop - 1e-9 * self.dt else h
 
+    def _remesh_quiet_time(self) -> float:
+        """The time before which no remeshing can fall due (s): half the margin covered
+        at twice the climbers' largest speed over the next REMESH_HORIZON s."""
+        t, m = self.t, remesh.margin(self.mesh, self.q, self.rule)
+        if m <= 0.0:
+            return t
+        t_end = t + self.REMESH_HORIZON
+        v = max((d.max_speed(t, t_end) for d in self.drives), default=0.0)
+        return t_end if v == 0.0 else min(t_end, t + 0.25 * m / v)
+
     def _check_climber_gaps(self) -> None:
         """Stop the run (last good state kept) when two climbers on one tether meet."""
         for a, b in self._climber_pairs:
@@ -476,11 +488,21 @@ class Simulation:
                 raise SimulationStopped(f"climbers {a + 1} and {b + 1} on tether {self.climbers[a].tether + 1} "
                                         f"meet at t = {self.t:.6g} s (gap {gap:.3g} m)")
 
+    # how far ahead (s) _remesh looks for the climbers' largest speed
+    REMESH_HORIZON = 1000.0
+
     def _remesh(self) -> None:
-        """Divide/merge elements next to the climbers if due (see :mod:`pse_taichi.core.remesh`)."""
+        """Divide/merge elements next to the climbers if due (see :mod:`pse_taichi.core.remesh`).
+
+        Not looked at again before no climber can have moved by half of the elements'
+        margin to the rule's bounds (:func:`pse_taichi.core.remesh.margin`): until then
+        :func:`pse_taichi.core.remesh.plan` would find nothing to do."""
+        if self.t < self._remesh_quiet_until:
+            return
         for _ in range(8):
             ops = remesh.plan(self.mesh, self.q, self.rule)
             if not ops:
+                self._remesh_quiet_until = self._remesh_quiet_time()
                 return
             e0 = obs.energy(self.mesh, self.q, self.v, self.mu)["total"]
             for op in ops:

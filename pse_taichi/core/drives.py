@@ -115,6 +115,16 @@ class ScheduleDrive:
         a = self.accels[k]
         return self.rates[k] if a == 0.0 else self.rates[k] + a * (t - self.times[k])
 
+    def max_speed(self, t0: float, t1: float) -> float:
+        """The largest |dp/dt| over [t0, t1], m/s (the rate is linear between breakpoints)."""
+        best = 0.0
+        for k in range(self._seg(t0), self._seg(t1) + 1):
+            a = max(t0, self.times[k])
+            b = min(t1, self.times[k + 1]) if k + 1 < len(self.times) else t1
+            for t in (a, b):
+                best = max(best, abs(self.rates[k] + self.accels[k] * (t - self.times[k])))
+        return best
+
     def breakpoints(self) -> list[float]:
         """Times where p(t) is not smooth (the step lands on each)."""
         return self.times[1:]

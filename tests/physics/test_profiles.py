@@ -195,3 +195,14 @@ def test_a_downward_ramp_beyond_the_bottom_tension_is_not_rigid():
     (measured 5 % / 17 %), while upward the same ramp stays within 1 %."""
     assert np.any(_rigid("down", 0.5) > 0.02)
     assert np.all(_rigid("up", 0.5) <= 0.01)
+
+
+def test_max_speed_is_the_largest_rate_over_an_interval():
+    """ScheduleDrive.max_speed against the rate sampled densely (ramps, pause, reversal)."""
+    tab = [[0, 0], [100, 60], [4000, 60], [4100, 0], [5000, 0], [5100, -20], [6000, -20], [6100, 60]]
+    d = ScheduleDrive(900e3, 100e3, 0.0, profile=tab)
+    for t0, t1 in ((0.0, 50.0), (30.0, 4050.0), (4050.0, 5050.0), (4100.0, 5000.0), (5020.0, 5080.0),
+                   (0.0, 2e4), (2e4, 3e4)):
+        sampled = max(abs(d.rate(t)) for t in np.linspace(t0, t1, 2001))
+        assert d.max_speed(t0, t1) == pytest.approx(sampled, rel=1e-3, abs=1e-9), (t0, t1)
+    assert d.max_speed(4100.0, 5000.0) == 0.0

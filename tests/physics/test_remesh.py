@@ -155,3 +155,45 @@ def test_fine_mesh_forced_merges_get_bounded_corrections():
         [str(e) for e in merges]
     alpha = max(np.max(np.abs(r[k])) for k in r.names if ".alpha[" in k)
     assert alpha < np.radians(10.0), np.degrees(alpha)
+
+
+@pytest.mark.parametrize("case", ["J", "L"])
+def test_the_rule_is_not_looked_at_while_no_element_can_reach_a_bound(case, monkeypatch):
+    """Between the times the margin to the rule's bounds allows, _remesh skips the plan:
+    fewer plan calls than steps, and the same events and state, bit for bit, as a run
+    that plans after every step."""
+    calls = [0]
+    plan = remesh.plan
+
+    def counted(*a):
+        calls[0] += 1
+        return plan(*a)
+
+    monkeypatch.setattr(remesh, "plan", counted)
+
+    def run():
+        calls[0] = 0
+        sim = Simulation(Scenario.load(case))
+        sim.advance(3000.0)
+        return sim, calls[0]
+
+    skipping, n_skipping = run()
+    monkeypatch.setattr(Simulation, "_remesh_quiet_time", lambda self: self.t)
+    every, n_every = run()
+    steps = skipping.stats["steps"]
+    assert n_every >= steps and n_skipping < 0.75 * steps, (n_skipping, n_every, steps)   # (again after an op)
+    assert [str(e) for e in skipping.events] == [str(e) for e in every.events]
+    assert any(e.kind == "divide" for e in skipping.events) and any(e.kind == "merge" for e in skipping.events)
+    assert np.array_equal(skipping.q, every.q) and np.array_equal(skipping.v, every.v)
+
+
+def test_margin_is_zero_while_a_merge_waits_and_the_distance_to_a_bound_otherwise(moving_J):
+    sim = moving_J
+    m = remesh.margin(sim.mesh, sim.q, sim.rule)
+    lo, hi = sim.rule.bounds(0)
+    c = sim.mesh.climber_node[0]
+    lengths = [sim.q[c, 3] - sim.q[c - 1, 3], sim.q[c + 1, 3] - sim.q[c, 3]]
+    assert 0.0 < m <= min(hi - max(lengths), min(lengths) - lo) + 1e-9
+    q = sim.q.copy()
+    q[c, 3] = q[c - 1, 3] + 0.9 * lo            # an element shorter than L_min, its node removable
+    assert remesh.margin(sim.mesh, q, sim.rule) == 0.0
