@@ -526,7 +526,7 @@ class Simulation:
         (the evaluator compares the state bit for bit)."""
         return self.row_ev.evaluate(self.q, self.v)
 
-    def _contact_geometry(self) -> tuple[np.ndarray, np.ndarray]:
+    def _contact_geometry(self) -> tuple[list[float], list[float]]:
         """Separations and along-track gaps of adjacent tethers, m (one kernel launch).
 
         The gaps are taken in the frame the support defines (radial = the mean main-
@@ -548,13 +548,14 @@ class Simulation:
             return False
         return self._apply_contact(*self._contact_geometry())
 
-    def _apply_contact(self, sep: np.ndarray, gaps: np.ndarray) -> bool:
+    def _apply_contact(self, s_now: list[float], g_now: list[float]) -> bool:
         """Separation after a step; contact when closer than contact_distance or passed through.
 
+        ``s_now``, ``g_now``: the separations and along-track gaps (m) of the tether pairs,
+        as Python floats (a few pairs: NumPy calls on 1-3 values cost more).
         Returns True when the run is to stop here (the first contact, stop_at_contact)."""
-        # a few tether pairs: Python floats (NumPy calls on 1-3 values cost more)
-        s_now, g_now, g_last = sep.tolist(), gaps.tolist(), self._last_gap.tolist()
-        self._sep_now, self._last_gap = sep, gaps
+        g_last = self._last_gap
+        self._sep_now, self._last_gap = s_now, g_now
         self._window_sep_min = min(self._window_sep_min, min(s_now))
         if self.contact_event is not None:
             return False
@@ -604,11 +605,11 @@ class Simulation:
                                      np.array(ends, int).reshape(-1, 2), all_names)
         return self._plan
 
-    def _separation_window(self, reset_window: bool) -> tuple[np.ndarray, float]:
+    def _separation_window(self, reset_window: bool) -> tuple[list[float], float]:
         """The separations now (m) and their minimum over every step since the last
         reset (NaN with one tether), which the reset starts again."""
         sep = self._sep_now
-        wmin = min(self._window_sep_min, min(sep.tolist())) if len(sep) else math.nan
+        wmin = min(self._window_sep_min, min(sep)) if sep else math.nan
         if reset_window:
             self._window_sep_min = math.inf
         return sep, wmin
@@ -618,7 +619,7 @@ class Simulation:
         self._row_values()
         sep, wmin = self._separation_window(reset_window)
         return dict(zip(self._output_plan().row_names,
-                        self.row_ev.values.tolist() + sep.tolist() + [wmin, self.contact_event is not None]))
+                        self.row_ev.values.tolist() + sep + [wmin, self.contact_event is not None]))
 
     def _row_record(self) -> tuple:
         """The output row and the diagnostics of the current state as copies of the row
@@ -629,7 +630,7 @@ class Simulation:
         ev = self.row_ev
         row = self._row_values()
         sep, wmin = self._separation_window(True)
-        return (ev.values.copy(), sep.copy(), wmin, self.contact_event is not None, row[:rk.TENSIONS].copy(),
+        return (ev.values.copy(), list(sep), wmin, self.contact_event is not None, row[:rk.TENSIONS].copy(),
                 self.climber_work, self.remesh_energy, self.mesh.n_nodes, self.q.copy(), self.v.copy(), self.mesh)
 
     def diagnostics(self) -> dict[str, float]:
@@ -661,6 +662,7 @@ class Simulation:
         import copy
         for k in self._STATE:
             setattr(self, k, copy.deepcopy(s[k]))
+        self._sep_now, self._last_gap = [float(x) for x in s["_sep_now"]], [float(x) for x in s["_last_gap"]]
         self.stepper.state = s["step"].copy()
         self._rebuild()  # the mesh may differ (remeshing); the buffers follow it
         for d, ds in zip(self.drives, s["drives"]):

@@ -16,6 +16,8 @@ The element kernel (:mod:`pse_taichi.core.kernels`) runs the same :func:`contact
 in its own launch, for the state of the step before: the check then costs no launch.
 """
 
+import math
+
 import numpy as np
 
 from .runtime import init_taichi, ti, vec3
@@ -132,13 +134,12 @@ def _contact(buf: _nd1, n_nodes: ti.i32, m: ti.i32):
         contact_geometry(buf, 0, 3, 3 * n_nodes, 3 * n_nodes + m + 1, m)
 
 
-def contact_result(out: np.ndarray, m: int):
-    """(separations, along-track gaps; NaN where undefined), m, from an output section."""
+def contact_result(out: np.ndarray, m: int) -> tuple[list[float], list[float]]:
+    """(separations, along-track gaps; NaN where undefined), m, from an output section,
+    as Python floats: read once per step, by code that compares a few of them."""
     k = m - 1
-    r = out[:2 * k].copy()              # once per step: one copy, NaN only where needed
-    if 0.0 in out[2 * k:3 * k].tolist():
-        r[k:][out[2 * k:3 * k] <= 0] = np.nan
-    return r[:k], r[k:]
+    v = out.tolist()
+    return v[:k], [g if ok > 0.0 else math.nan for g, ok in zip(v[k:2 * k], v[2 * k:3 * k])]
 
 
 class ContactEvaluator:
@@ -155,10 +156,10 @@ class ContactEvaluator:
         self._out = self.buf[3 * self.n_nodes + self.m + 1:]
         self._launch = BoundKernel(_contact, self.buf, self.n_nodes, self.m)
 
-    def evaluate(self, X: np.ndarray):
+    def evaluate(self, X: np.ndarray) -> tuple[list[float], list[float]]:
         """(separations, along-track gaps; NaN where undefined), m, for node positions X (N, 3)."""
         if self.m < 2:
-            return np.zeros(0), np.zeros(0)
+            return [], []
         self._X[:] = X
         self._launch()
         return contact_result(self._out, self.m)

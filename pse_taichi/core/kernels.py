@@ -409,6 +409,6 @@ class ElementEvaluator:
             hd[5] = 1.0
         self._kernel()
 
-    def contact_result(self) -> tuple[np.ndarray, np.ndarray]:
+    def contact_result(self) -> tuple[list[float], list[float]]:
         """(separations, along-track gaps; NaN where undefined), m, of the last ``contact_q``."""
         return _contact_result(self._contact_out, self.n_tethers)

@@ -32,7 +32,7 @@ def test_contact_kernel_matches_numpy(tethers, elements, seed):
         X = sim.q[:, :3] + rng.normal(0.0, 3e3 if trial < 10 else 2e4, (sim.mesh.n_nodes, 3))
         if trial == 19:  # a fold: the gap is undefined
             X[offsets[0] + 1] = X[offsets[0] + 2] - 5e3 * X[offsets[0]] / np.linalg.norm(X[offsets[0]])
-        sep, gap = ev.evaluate(X)
+        sep, gap = (np.array(x) for x in ev.evaluate(X))
         sep_ref, gap_ref = numpy_reference(X, offsets)
         assert np.allclose(sep, sep_ref, rtol=1e-10, atol=1e-6)
         assert np.array_equal(np.isnan(gap), np.isnan(gap_ref))
