@@ -469,10 +469,10 @@ class Simulation:
         h = min(span / max(math.ceil(span / self.dt - 1e-9), 1), self.dt / self._ramp)
         return stop - t if t + h > stop - 1e-9 * self.dt else h
 
-    def _remesh_quiet_time(self) -> float:
-        """The time before which no remeshing can fall due (s): half the margin covered
-        at twice the climbers' largest speed over the next REMESH_HORIZON s."""
-        t, m = self.t, remesh.margin(self.mesh, self.q, self.rule)
+    def _remesh_quiet_time(self, margin: float) -> float:
+        """The time before which no remeshing can fall due (s): half the ``margin`` (m)
+        covered at twice the climbers' largest speed over the next REMESH_HORIZON s."""
+        t, m = self.t, margin
         if m <= 0.0:
             return t
         t_end = t + self.REMESH_HORIZON
@@ -494,15 +494,15 @@ class Simulation:
     def _remesh(self) -> None:
         """Divide/merge elements next to the climbers if due (see :mod:`pse_taichi.core.remesh`).
 
-        Not looked at again before no climber can have moved by half of the elements'
-        margin to the rule's bounds (:func:`pse_taichi.core.remesh.margin`): until then
-        :func:`pse_taichi.core.remesh.plan` would find nothing to do."""
+        Not looked at again before a climber can have moved by half of the elements'
+        margin to the rule's bounds (:func:`pse_taichi.core.remesh.survey`): until then
+        nothing can fall due."""
         if self.t < self._remesh_quiet_until:
             return
         for _ in range(8):
-            ops = remesh.plan(self.mesh, self.q, self.rule)
+            ops, margin = remesh.survey(self.mesh, self.q, self.rule)
             if not ops:
-                self._remesh_quiet_until = self._remesh_quiet_time()
+                self._remesh_quiet_until = self._remesh_quiet_time(margin)
                 return
             e0 = obs.energy(self.mesh, self.q, self.v, self.mu)["total"]
             for op in ops:

@@ -62,75 +62,64 @@ def chord_offset(X: np.ndarray, a: int, i: int, b: int) -> float:
     return math.sqrt(ox * ox + oy * oy + oz * oz)
 
 
-def _climber_elements(mesh: Mesh, p: list, rule: RemeshRule):
-    """Per tether j and climber node c on it, in plan's order: (j, c, the tether's first
-    and last node, c's two elements as (a, b, length in p (m), the node a merge would
-    remove or -1 where none can be: a climber or a satellite), L_min, L_max)."""
-    off = mesh.tether_offsets.tolist()
+def survey(mesh: Mesh, q: np.ndarray, rule: RemeshRule) -> tuple[list[tuple], float]:
+    """The remeshing operations due now and, where there are none, the margin (m) of the
+    elements next to the climbers to the bounds the rule acts on.
+
+    Operations: ('divide', j, a, b, p_new) or ('merge', j, node, a, b), at most one per
+    tether; q (N, 4) the current state.  The margin is the least of L_max - l and, where a
+    merge could remove a node, l - L_min over those elements, in p; 0 where a merge waits
+    for its node to come near the chord.  While each climber has moved by less than half
+    of it, no operation can fall due: the lengths in p change only with the climbers'
+    material coordinates (those of the other nodes are fixed), an element between two
+    climbers at most at the sum of their rates.
+    """
+    # runs after many steps: Python scalars throughout (the same IEEE operations as NumPy's)
+    p = q[:, 3].tolist()
     climber = mesh.node_climber.tolist()
+    off = mesh.tether_offsets.tolist()
     climber_nodes = sorted(mesh.climber_node.tolist())
+    ops = []
+    least = math.inf
     for j in range(mesh.n_tethers):
         first, last = off[j], off[j + 1] - 1
         lo, hi = rule.bounds(j)
+        ls = rule.standard[j]
         for c in climber_nodes:
-            if first <= c <= last:
-                elements = []
-                for a, b in ((c - 1, c), (c, c + 1)):
+            if not first <= c <= last:
+                continue
+            op = None
+            for a, b in ((c - 1, c), (c, c + 1)):
+                length = p[b] - p[a]
+                if hi - length < least:
+                    least = hi - length
+                if length > hi:
+                    if climber[a] < 0:
+                        p_new = p[a] + ls
+                    elif climber[b] < 0:
+                        p_new = p[b] - ls
+                    else:
+                        p_new = 0.5 * (p[a] + p[b])
+                    op = ("divide", j, a, b, p_new)
+                elif length < lo or length - lo < least:
                     other = a if b == c else b
-                    removable = climber[other] < 0 and other not in (first, last)
-                    elements.append((a, b, p[b] - p[a], other if removable else -1))
-                yield j, c, first, last, elements, lo, hi
+                    if climber[other] < 0 and other not in (first, last):
+                        least = min(least, length - lo)
+                        if length < lo:
+                            straight = chord_offset(q[:, :3], other - 1, other, other + 1) <= rule.delta
+                            if straight or length < rule.FLOOR * lo:
+                                op = ("merge", j, other, other - 1, other + 1)
+                if op:
+                    break
+            if op:
+                ops.append(op)
+                break
+    return ops, (0.0 if ops else max(least, 0.0))
 
 
 def plan(mesh: Mesh, q: np.ndarray, rule: RemeshRule) -> list[tuple]:
-    """Remeshing operations due now: ('divide', j, a, b, p_new) or ('merge', j, node, a, b).
-
-    At most one operation per tether per call; q (N, 4) the current state.
-    """
-    # Python scalars throughout (the same IEEE operations as NumPy's)
-    p = q[:, 3].tolist()
-    climber = mesh.node_climber.tolist()
-    ops, done = [], set()
-    for j, _c, _first, _last, elements, lo, hi in _climber_elements(mesh, p, rule):
-        if j in done:
-            continue
-        ls = rule.standard[j]
-        op = None
-        for a, b, length, other in elements:
-            if length > hi:
-                if climber[a] < 0:
-                    p_new = p[a] + ls
-                elif climber[b] < 0:
-                    p_new = p[b] - ls
-                else:
-                    p_new = 0.5 * (p[a] + p[b])
-                op = ("divide", j, a, b, p_new)
-            elif length < lo and other >= 0:
-                straight = chord_offset(q[:, :3], other - 1, other, other + 1) <= rule.delta
-                if straight or length < rule.FLOOR * lo:
-                    op = ("merge", j, other, other - 1, other + 1)
-            if op:
-                break
-        if op:
-            ops.append(op)
-            done.add(j)
-    return ops
-
-
-def margin(mesh: Mesh, q: np.ndarray, rule: RemeshRule) -> float:
-    """How far, in p (m), the elements next to the climbers are from a bound of the rule
-    that :func:`plan` acts on: the least of l - L_min (where a merge can remove a node)
-    and L_max - l over them; 0 where one is due or waits (a merge waiting for its node to
-    come near the chord).  While each climber has moved by less than half of it, plan has
-    nothing to do: the lengths in p change only with the climbers' material coordinates
-    (those of the other nodes are fixed), an element between two climbers at most at the
-    sum of their rates."""
-    p = q[:, 3].tolist()
-    least = math.inf
-    for _j, _c, _first, _last, elements, lo, hi in _climber_elements(mesh, p, rule):
-        for _a, _b, length, other in elements:
-            least = min(least, hi - length, length - lo if other >= 0 else math.inf)
-    return max(least, 0.0)
+    """The remeshing operations due now (:func:`survey`)."""
+    return survey(mesh, q, rule)[0]
 
 
 # Singular values of the merge correction (columns mass-scaled, rows in momentum units)

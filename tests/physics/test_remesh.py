@@ -159,17 +159,17 @@ def test_fine_mesh_forced_merges_get_bounded_corrections():
 
 @pytest.mark.parametrize("case", ["J", "L"])
 def test_the_rule_is_not_looked_at_while_no_element_can_reach_a_bound(case, monkeypatch):
-    """Between the times the margin to the rule's bounds allows, _remesh skips the plan:
-    fewer plan calls than steps, and the same events and state, bit for bit, as a run
-    that plans after every step."""
+    """Between the times the margin to the rule's bounds allows, _remesh skips the
+    survey: fewer surveys than steps, and the same events and state, bit for bit, as a
+    run that surveys after every step."""
     calls = [0]
-    plan = remesh.plan
+    survey = remesh.survey
 
     def counted(*a):
         calls[0] += 1
-        return plan(*a)
+        return survey(*a)
 
-    monkeypatch.setattr(remesh, "plan", counted)
+    monkeypatch.setattr(remesh, "survey", counted)
 
     def run():
         calls[0] = 0
@@ -178,7 +178,7 @@ def test_the_rule_is_not_looked_at_while_no_element_can_reach_a_bound(case, monk
         return sim, calls[0]
 
     skipping, n_skipping = run()
-    monkeypatch.setattr(Simulation, "_remesh_quiet_time", lambda self: self.t)
+    monkeypatch.setattr(Simulation, "_remesh_quiet_time", lambda self, margin: self.t)
     every, n_every = run()
     steps = skipping.stats["steps"]
     assert n_every >= steps and n_skipping < 0.75 * steps, (n_skipping, n_every, steps)   # (again after an op)
@@ -189,11 +189,12 @@ def test_the_rule_is_not_looked_at_while_no_element_can_reach_a_bound(case, monk
 
 def test_margin_is_zero_while_a_merge_waits_and_the_distance_to_a_bound_otherwise(moving_J):
     sim = moving_J
-    m = remesh.margin(sim.mesh, sim.q, sim.rule)
+    ops, m = remesh.survey(sim.mesh, sim.q, sim.rule)
+    assert not ops
     lo, hi = sim.rule.bounds(0)
     c = sim.mesh.climber_node[0]
     lengths = [sim.q[c, 3] - sim.q[c - 1, 3], sim.q[c + 1, 3] - sim.q[c, 3]]
     assert 0.0 < m <= min(hi - max(lengths), min(lengths) - lo) + 1e-9
     q = sim.q.copy()
     q[c, 3] = q[c - 1, 3] + 0.9 * lo            # an element shorter than L_min, its node removable
-    assert remesh.margin(sim.mesh, q, sim.rule) == 0.0
+    assert remesh.survey(sim.mesh, q, sim.rule)[1] == 0.0
