@@ -388,7 +388,7 @@ class Simulation:
             following = (h_next, self._p_ahead[1])
         return self.stepper.step(h, p, self._contact_in_step if check else None, following)
 
-    def _contact_in_step(self, sep: np.ndarray, gaps: np.ndarray) -> None:
+    def _contact_in_step(self, sep: list[float], gaps: list[float]) -> None:
         if self._apply_contact(sep, gaps):
             raise _ContactStop
 
@@ -472,12 +472,12 @@ class Simulation:
     def _remesh_quiet_time(self, margin: float) -> float:
         """The time before which no remeshing can fall due (s): half the ``margin`` (m)
         covered at twice the climbers' largest speed over the next REMESH_HORIZON s."""
-        t, m = self.t, margin
-        if m <= 0.0:
+        t = self.t
+        if margin <= 0.0:
             return t
         t_end = t + self.REMESH_HORIZON
         v = max((d.max_speed(t, t_end) for d in self.drives), default=0.0)
-        return t_end if v == 0.0 else min(t_end, t + 0.25 * m / v)
+        return t_end if v == 0.0 else min(t_end, t + 0.25 * margin / v)
 
     def _check_climber_gaps(self) -> None:
         """Stop the run (last good state kept) when two climbers on one tether meet."""

@@ -91,8 +91,7 @@ def survey(mesh: Mesh, q: np.ndarray, rule: RemeshRule) -> tuple[list[tuple], fl
             op = None
             for a, b in ((c - 1, c), (c, c + 1)):
                 length = p[b] - p[a]
-                if hi - length < least:
-                    least = hi - length
+                least = min(least, hi - length)
                 if length > hi:
                     if climber[a] < 0:
                         p_new = p[a] + ls
@@ -115,11 +114,6 @@ def survey(mesh: Mesh, q: np.ndarray, rule: RemeshRule) -> tuple[list[tuple], fl
                 ops.append(op)
                 break
     return ops, (0.0 if ops else max(least, 0.0))
-
-
-def plan(mesh: Mesh, q: np.ndarray, rule: RemeshRule) -> list[tuple]:
-    """The remeshing operations due now (:func:`survey`)."""
-    return survey(mesh, q, rule)[0]
 
 
 # Singular values of the merge correction (columns mass-scaled, rows in momentum units)

@@ -299,12 +299,12 @@ class Stepper:
                 k.p_target[:] = p_target
                 launch()
             # the next step is started with this one's end where it has the same formula
-            # (same h, h_prev and depth class) and will reuse this matrix
-            ahead = (following is not None and following[0] == h and form[1] == h and form[2] == 2
-                     and self.lu_age < self.LU_MAX_AGE)
-            if ahead:
+            # (same h, h_prev and depth class) and will reuse this matrix (one younger
+            # than LU_MAX_AGE, or the one a refactorization below makes)
+            same_form = following is not None and following[0] == h and form[1] == h and form[2] == 2
+            if same_form:
                 k.p_target_next[:] = following[1]
-            hdr[H_NEXT] = 1.0 if ahead else 0.0
+            hdr[H_NEXT] = 1.0 if same_form and self.lu_age < self.LU_MAX_AGE else 0.0
             if check:
                 if tm is None:
                     contact(*self.ev.contact_result())
@@ -323,8 +323,7 @@ class Stepper:
                     self.lu_point = LUPoint(key, ev.q_in.copy(), ev.v_in.copy(), ev.a_in.copy(), k.mult_it.copy(),
                                             p_target, (k.taut > 0.5).tobytes())
                     self.lu_age = 0
-                    if following is not None and following[0] == h and form[1] == h and form[2] == 2:
-                        k.p_target_next[:] = following[1]
+                    if same_form:
                         hdr[H_NEXT] = 1.0
                 k.dz[:] = lu.solve(k.nres) if tm is None else self._timed("solve", lu.solve, k.nres)
                 hdr[H_MODE] = UPDATE
