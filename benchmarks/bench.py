@@ -92,9 +92,10 @@ class Profiler:
                   convergence test)
     contact       the contact check's bookkeeping in a step (the geometry is computed in
                   the step's element launch and counts as kernel)
-    observables   Simulation.outputs / diagnostics / snapshot (output rows)
-    remesh        remesh.plan and remesh.apply (the evaluator rebuilt after an event and
-                  its velocity jump are other / velocity_jump)
+    observables   Simulation.outputs / diagnostics / snapshot and the row records of
+                  simulate() (output rows)
+    remesh        remesh.survey (plan in older code) and remesh.apply (the evaluator
+                  rebuilt after an event and its velocity jump are other / velocity_jump)
     velocity_jump Stepper.velocity_jump outside the calls above (climber kinks)
     other         the measured wall minus all of the above (advance loop, simulate, the
                   contact check's own launch at the end of advance() and before a kink)
@@ -156,10 +157,13 @@ class Profiler:
         setattr(owner, name, self._wrap(cat, fn))
 
     def __enter__(self):
-        for name in ("outputs", "diagnostics", "snapshot"):
-            self._patch(_simulation.Simulation, name, "observables")
-        for name in ("plan", "apply"):
-            self._patch(_remesh, name, "remesh")
+        # the names this code has (an older checkout lacks _row_record and survey)
+        for name in ("outputs", "diagnostics", "snapshot", "_row_record"):
+            if hasattr(_simulation.Simulation, name):
+                self._patch(_simulation.Simulation, name, "observables")
+        for name in ("survey", "plan", "apply"):
+            if hasattr(_remesh, name):
+                self._patch(_remesh, name, "remesh")
         return self
 
     def __exit__(self, *exc):
