@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """Wall time of PSE.fmu (through fmpy) against the direct Python API, same scenario.
 
-    python cosim/bench_fmu_overhead.py [--case C] [--t-end 500] [--steps 1,10] [--repeat 3] [--latency 2000]
+    python cosim/bench_fmu_overhead.py [--case C] [--t-end 500] [--steps 1,10] [--repeat 3] [--latency 2000] [--split]
 
 For each communication step h it times, best of ``--repeat`` interleaved runs:
 - ``direct``: ``Simulation.advance(t + h)`` and ``outputs()`` at every communication
@@ -21,7 +21,10 @@ FMU loop: this process and the worker), which a shared machine does not inflate.
 outputs after a doStep, answered by the FMU's binary; ``fmi2SetReal`` of one speed
 input, kept by the binary for the next doStep; ``fmi2SetReal`` of a parameter and
 ``fmi2GetRealStatus``, each a round trip to the worker) and ``fmi2Instantiate`` /
-``fmi2FreeInstance``.
+``fmi2FreeInstance``.  ``--split`` traces the worker's calls in the FMU loop and divides
+its time per doStep into the worker's own (the model's steps, the checks, the values
+snapshot) and the rest (the round trip and fmpy's calls): where the worker's own time
+exceeds the direct API's, the model ran slower in the worker process, not in the protocol.
 """
 from __future__ import annotations
 
@@ -60,7 +63,18 @@ def worker_pids() -> set[int]:
     return out
 
 
-def bench(case: str, t_end: float, steps: list[float], repeat: int, fmu: Path) -> list[dict]:
+def traced_step_times(trace: Path, n: int) -> list[float]:
+    """The worker's own time of each of the last n doStep calls in a ``PSE_FMU_TRACE``
+    file (from the request read to the reply's send: the model's steps, the checks and
+    the values snapshot), s."""
+    from pse_fmu.worker import DO_STEP, SETS_FIRST
+
+    ops = (DO_STEP, DO_STEP | SETS_FIRST)
+    rows = [line.split() for line in trace.read_text().splitlines()]
+    return [float(end) - float(start) for _pid, op, start, end in rows if int(op) in ops][-n:]
+
+
+def bench(case: str, t_end: float, steps: list[float], repeat: int, fmu: Path, split: bool = False) -> list[dict]:
     from fmpy import extract, read_model_description, simulate_fmu
     from fmpy.fmi2 import FMU2Slave
 
@@ -80,6 +94,8 @@ def bench(case: str, t_end: float, steps: list[float], repeat: int, fmu: Path) -
         best = {"direct": 1e9, "simulate": 1e9, "fmu_loop": 1e9, "fmu_set_loop": 1e9, "simulate_fmu": 1e9,
                 "direct_cpu": 1e9, "fmu_cpu": 1e9}
         paired, paired_set = [], []   # fmu_loop (fmu_set_loop) / direct of each round (run back to back)
+        worker, transport = [], []    # --split: per round, the worker's own time per doStep and the rest
+        directs = []
         for _ in range(repeat):
             sim = Simulation(sc)
             w, c = time.perf_counter(), cpu_s()
@@ -87,6 +103,7 @@ def bench(case: str, t_end: float, steps: list[float], repeat: int, fmu: Path) -
                 sim.advance((k + 1) * h)
                 sim.outputs()
             direct = time.perf_counter() - w
+            directs.append(direct)
             best["direct"] = min(best["direct"], direct)
             best["direct_cpu"] = min(best["direct_cpu"], cpu_s() - c)
 
@@ -98,12 +115,16 @@ def bench(case: str, t_end: float, steps: list[float], repeat: int, fmu: Path) -
                 f = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier,
                               instanceName="bench")
                 before = worker_pids()
+                trace = Path(tempfile.mkdtemp(prefix="pse_trace_")) / "trace.txt" if split and not sets else None
+                if trace is not None:
+                    os.environ["PSE_FMU_TRACE"] = str(trace)   # the worker inherits it
                 f.instantiate()
-                (worker,) = worker_pids() - before
+                os.environ.pop("PSE_FMU_TRACE", None)
+                (wpid,) = worker_pids() - before
                 f.setupExperiment(startTime=0.0)
                 f.enterInitializationMode()
                 f.exitInitializationMode()
-                w, c = time.perf_counter(), cpu_s() + cpu_s(worker)
+                w, c = time.perf_counter(), cpu_s() + cpu_s(wpid)
                 for k in range(n):
                     if sets:
                         f.setReal(in_vr, in_start)
@@ -114,9 +135,15 @@ def bench(case: str, t_end: float, steps: list[float], repeat: int, fmu: Path) -
                 best[key] = min(best[key], loop)
                 pairs.append(loop / direct)
                 if not sets:
-                    best["fmu_cpu"] = min(best["fmu_cpu"], cpu_s() + cpu_s(worker) - c)
+                    best["fmu_cpu"] = min(best["fmu_cpu"], cpu_s() + cpu_s(wpid) - c)
                 f.terminate()
                 f.fmi2FreeInstance(f.component)   # keep the library loaded for the next round
+                if trace is not None:
+                    own = sum(traced_step_times(trace, n))
+                    worker.append(own / n)
+                    transport.append((loop - own) / n)
+                    trace.unlink()
+                    trace.parent.rmdir()
 
             w = time.perf_counter()
             simulate_fmu(str(fmu), stop_time=t_end, output_interval=h)
@@ -126,6 +153,9 @@ def bench(case: str, t_end: float, steps: list[float], repeat: int, fmu: Path) -
                     ratio_set_paired=sorted(paired_set)[len(paired_set) // 2],
                     ratio_simulate_fmu=best["simulate_fmu"] / best["simulate"],
                     ratio_cpu=best["fmu_cpu"] / best["direct_cpu"])
+        if worker:
+            best.update(worker_step=sorted(worker)[len(worker) // 2], transport=sorted(transport)[len(transport) // 2],
+                        direct_step=sorted(directs)[len(directs) // 2] / n)
         rows.append(best)
     return rows
 
@@ -165,6 +195,10 @@ def main(argv=None) -> int:
     p.add_argument("--fmu", help="an existing PSE.fmu of the same case (default: build one)")
     p.add_argument("--latency", type=int, default=0, metavar="N",
                    help="also time single calls: N of each, in 20 batches (the best batch counts)")
+    p.add_argument("--split", action="store_true",
+                   help="trace the worker's calls in the FMU loop (PSE_FMU_TRACE) and split its time per doStep "
+                        "into the worker's own (the model's steps, checks, snapshot) and the rest (the round trip, "
+                        "fmpy's calls, the trace's write)")
     a = p.parse_args(argv)
     with tempfile.TemporaryDirectory(prefix="pse_bench_") as tmp:
         fmu = a.fmu
@@ -172,7 +206,7 @@ def main(argv=None) -> int:
             from pse_fmu.build import build_fmu
 
             fmu = build_fmu(a.case, Path(tmp) / "PSE.fmu")
-        rows = bench(a.case, a.t_end, [float(x) for x in a.steps.split(",")], a.repeat, Path(fmu))
+        rows = bench(a.case, a.t_end, [float(x) for x in a.steps.split(",")], a.repeat, Path(fmu), a.split)
         lat = latency(Path(fmu), a.latency) if a.latency else {}
     print(f"case {a.case}, {a.t_end:g} s simulated, internal step = scenario dt; wall s (best of {a.repeat})")
     print(f"{'h':>6} {'steps':>6} {'direct':>9} {'fmu_loop':>9} {'ratio':>6} {'paired':>6} {'set_loop':>9} "
@@ -186,6 +220,11 @@ def main(argv=None) -> int:
           "doStep) / direct within a round")
     print("cpu_dir / cpu_fmu: CPU seconds of this process / of this process and the FMU's worker (which polls "
           "while it waits: $PSE_FMU_SPIN_US)")
+    for r in rows:
+        if "worker_step" in r:
+            print(f"h = {r['step']:g} s, per doStep (median over the rounds): direct {r['direct_step'] * 1e6:.0f} us, "
+                  f"the worker's own {r['worker_step'] * 1e6:.0f} us, the rest of the FMU loop "
+                  f"(round trip, fmpy's doStep and gets) {r['transport'] * 1e6:.0f} us")
     print(f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())} on {os.cpu_count()} CPUs")
     if lat:
         print(f"per call (best of 20 batches of {max(1, a.latency // 20)}): " + ", ".join(

@@ -34,6 +34,7 @@ from __future__ import annotations
 import copy
 import io
 import math
+import operator
 import os
 import pickle
 import sys
@@ -459,6 +460,26 @@ class PSE(Fmi2Slave):
             self.log(f"input {name} = {value!r} m/s is beyond the climbers' limit {self.speed_limit():.6g} m/s: "
                      f"the next doStep will be discarded", Fmi2Status.warning)
         return True
+
+    def values_getter(self, names: list[str]):
+        """One call returning the current values of the Real variables ``names`` in this
+        order, for the out-of-process FMU's worker, which packs the inputs and outputs
+        after every doStep (fmu/worker.py): None unless they are climber speeds followed
+        by outputs, as registered."""
+        speed = {"tether[{}].climber[{}].speed".format(*self._ck[c.index]): c.index for c in self._climbers}
+        k = 0
+        while k < len(names) and names[k] in speed:
+            k += 1
+        si, outs = [speed[n] for n in names[:k]], names[k:]
+        if not set(outs) <= set(self.sim.output_names()) - {"contact"}:
+            return None
+        get = operator.itemgetter(*outs) if outs else None
+        pick = get if len(outs) > 1 else (lambda d: (get(d),)) if outs else (lambda d: ())
+
+        def values() -> list[float]:
+            sp = self._speed
+            return [sp[i] for i in si] + list(pick(self._out))
+        return values
 
     def quiet_inputs(self) -> dict[str, tuple[float, float]]:
         """The inputs whose fmi2SetReal only stores the value, with fmi2OK and no message,

@@ -42,6 +42,7 @@ Ctrl-C meant for the host must not kill its model).
 from __future__ import annotations
 
 import ctypes
+import functools
 import json
 import math
 import os
@@ -71,6 +72,9 @@ INSTANTIATED, INITIALIZATION, STEPPING, TERMINATED = "instantiated", "initializa
 SPIN_HINT = 0x80000000   # a request's op bit: the worker may poll for the next request (pse_fmu_shim.c)
 SETS_FIRST = 0x40000000  # a doStep's op bit: a SET_REAL payload (the binary's deferred sets) precedes its own
 
+_HEAD = struct.Struct("=II")            # a request's op and length; a frame's kind and length
+_RESULT_HEAD = struct.Struct("=IIi")    # a result frame's kind, length and status
+
 _STOP_TOL = 1e-9   # relative slack of the stop time check (a master's summed steps)
 
 # variables whose values change only through calls other than doStep and the sets of
@@ -84,13 +88,19 @@ _KEEPS_FIXED = frozenset((DO_STEP, DO_STEP | SETS_FIRST, GET_REAL, GET_INTEGER, 
                           SET_DEBUG_LOGGING, GET_FMU_STATE, FREE_FMU_STATE, SERIALIZE))
 
 
+@functools.lru_cache(maxsize=256)
+def _struct(fmt: str) -> struct.Struct:
+    return struct.Struct("=" + fmt)
+
+
 class _Reader:
     def __init__(self, data: bytes):
         self.data, self.pos = data, 0
 
     def take(self, fmt: str):
-        vals = struct.unpack_from("=" + fmt, self.data, self.pos)
-        self.pos += struct.calcsize("=" + fmt)
+        st = _struct(fmt)
+        vals = st.unpack_from(self.data, self.pos)
+        self.pos += st.size
         return vals
 
     def vrs(self) -> list[int]:
@@ -148,19 +158,43 @@ class Worker:
         self._plan = None          # (slave, the getters per type) of _snapshot
         self._fixed_values = None  # the packed parameter and input values of _snapshot, per type
         self._spin_s = _spin_budget_s()
+        self._rx, self._rx_len = bytearray(1 << 16), 0   # receive buffer and the bytes in it
+        self._trace = None         # $PSE_FMU_TRACE's file (serve)
 
     # ------------------------------------------------------------ transport
-    def recv_exact(self, n: int) -> bytes | None:
-        buf = bytearray()
-        while len(buf) < n:
-            chunk = self.sock.recv(n - len(buf))
-            if not chunk:
+    def recv_request(self) -> tuple[int, bytes] | None:
+        """The next request (op word, payload), None at EOF.  The binary sends a request
+        only after the reply to the last one, so one ``recv_into`` usually holds all of it;
+        bytes past its end (none in this protocol) are kept for the next call."""
+        buf, have = self._rx, self._rx_len
+        while have < 8:
+            have = self._fill(have)
+            if have < 0:
                 return None
-            buf += chunk
-        return bytes(buf)
+        op, n = _HEAD.unpack_from(buf)
+        end = 8 + n
+        if end > len(buf):
+            self._rx = buf = buf + bytearray(end - len(buf))
+        while have < end:
+            have = self._fill(have)
+            if have < 0:
+                return None
+        payload = bytes(buf[8:end])
+        self._rx_len = have - end
+        if self._rx_len:
+            buf[:self._rx_len] = buf[end:have]
+        return op, payload
+
+    def _fill(self, have: int) -> int:
+        """Read what has arrived (blocking for at least a byte) after the first ``have``
+        bytes of the receive buffer: the new count, -1 at EOF."""
+        with memoryview(self._rx) as view:
+            k = self.sock.recv_into(view[have:])
+        self._rx_len = have + k
+        return have + k if k else -1
 
     def send_frame(self, kind: int, payload: bytes) -> None:
-        self.sock.sendall(struct.pack("=II", kind, len(payload)) + payload)
+        self.sock.sendall(_HEAD.pack(kind, len(payload)) + payload)
 
     def log(self, msg: str, status: int = ERROR, category: str | None = None) -> None:
         # the host's logger takes the message as a printf format
@@ -187,37 +221,45 @@ class Worker:
 
     # ------------------------------------------------------------ main loop
     def serve(self) -> None:
+        """Answer requests until the host is gone or frees the instance."""
         # $PSE_FMU_TRACE: append "pid op start end" (monotonic clock, s) per call, to see
         # how a master schedules its instances (cosim/bench_parallel_libcosim.py)
         trace = os.environ.get("PSE_FMU_TRACE")
-        trace = open(trace, "a", buffering=1) if trace else None
+        self._trace = open(trace, "a", buffering=1) if trace else None
         spin = False
-        while True:
+        while spin is not None:
             if spin:
                 self._spin_until_readable()
-            head = self.recv_exact(8)
-            if head is None:
-                return                      # the host is gone
-            op, n = struct.unpack("=II", head)
-            spin, op = bool(op & SPIN_HINT), op & ~SPIN_HINT
-            payload = self.recv_exact(n) if n else b""
-            if payload is None:
-                return
+            spin = self.serve_one()
+
+    def serve_one(self) -> bool | None:
+        """Read one request, dispatch it and send the reply.  Returns whether the worker
+        may poll for the next request (the request's SPIN_HINT), None when it is to end
+        (EOF, fmi2FreeInstance, a failed fmi2Instantiate)."""
+        got = self.recv_request()
+        if got is None:
+            return None                     # the host is gone
+        op, payload = got
+        spin, op = bool(op & SPIN_HINT), op & ~SPIN_HINT
+        trace = self._trace
+        if trace is not None:
             t_start = time.monotonic()
-            try:
-                status, data = self.dispatch(op, _Reader(payload))
-            except FmiError as exc:
-                self.log(str(exc), exc.status)
-                status, data = exc.status, b""
-            except Exception as exc:
-                self.log(f"{_OP_NAMES.get(op, op)}: {type(exc).__name__}: {exc}\n{traceback.format_exc()}")
-                status, data = ERROR, b""
+        try:
+            status, data = self.dispatch(op, _Reader(payload))
+        except FmiError as exc:
+            self.log(str(exc), exc.status)
+            status, data = exc.status, b""
+        except Exception as exc:
+            self.log(f"{_OP_NAMES.get(op, op)}: {type(exc).__name__}: {exc}\n{traceback.format_exc()}")
+            status, data = ERROR, b""
+        if self._pending or (self.slave is not None and self.slave.log_queue):
             self._flush_logs()
-            if trace is not None:
-                trace.write(f"{os.getpid()} {op} {t_start:.6f} {time.monotonic():.6f}\n")
-            self.send_frame(RESULT_FRAME, struct.pack("=i", status) + data)
-            if op == FREE or (op == INSTANTIATE and status > WARNING):
-                return
+        if trace is not None:
+            trace.write(f"{os.getpid()} {op} {t_start:.6f} {time.monotonic():.6f}\n")
+        self.sock.sendall(_RESULT_HEAD.pack(RESULT_FRAME, len(data) + 4, status) + data)
+        if op == FREE or (op == INSTANTIATE and status > WARNING):
+            return None
+        return spin
 
     def _spin_until_readable(self) -> None:
         """Poll for the next request for up to $PSE_FMU_SPIN_US (default 1000 us) before
@@ -279,6 +321,13 @@ class Worker:
         if self.slave is None:
             raise FmiError("the instance was not created", FATAL)
         s = self.slave
+        if (op & ~SETS_FIRST) == DO_STEP:   # the hot path first
+            if op & SETS_FIRST:
+                st, _ = self._set(SET_REAL, r)
+                if st > WARNING:
+                    raise FmiError("fmi2DoStep: the fmi2SetReal values sent with it were refused; no step taken")
+            t, h, _no_prior = r.take("ddi")
+            return self._do_step(t, h)
         if op == SET_DEBUG_LOGGING:
             on, n = r.take("iI")
             cats = r.strings(n)
@@ -323,14 +372,6 @@ class Worker:
             return self._get(op, r.vrs())
         if op in (SET_REAL, SET_INTEGER, SET_BOOLEAN, SET_STRING):
             return self._set(op, r)
-        if op == DO_STEP | SETS_FIRST:
-            st, _ = self._set(SET_REAL, r)
-            if st > WARNING:
-                raise FmiError("fmi2DoStep: the fmi2SetReal values sent with it were refused; no step taken")
-            op = DO_STEP
-        if op == DO_STEP:
-            t, h, _no_prior = r.take("ddi")
-            return self._do_step(t, h)
         if op == CANCEL_STEP:
             raise FmiError("fmi2CancelStep: doStep is synchronous (canRunAsynchronuously = false)")
         if op == GET_STATUS:
@@ -458,8 +499,8 @@ class Worker:
                         (fixed if var.causality.name in _FIXED else moving).append((vr, var.getter))
                 items = fixed + moving
                 head = struct.pack(f"=I{len(items)}I", len(items), *[vr for vr, _ in items])
-                plan.append((code, conv, items, head, fixed, struct.Struct(f"={len(fixed)}{code}"), moving,
-                             struct.Struct(f"={len(moving)}{code}")))
+                plan.append((code, conv, items, head, fixed, struct.Struct(f"={len(fixed)}{code}"),
+                             self._values_of(kind, conv, moving), struct.Struct(f"={len(moving)}{code}")))
             self._plan = (self.slave, plan)
             self._fixed_values = None
         fixed_values = self._fixed_values
@@ -470,7 +511,7 @@ class Worker:
                                 for code, conv, items, head, fixed, fix, moving, mov in self._plan[1]]
                 fixed_values.append(self._quiet())
             for (code, conv, items, head, fixed, fix, moving, mov), packed in zip(self._plan[1], fixed_values):
-                parts.append(head + packed + mov.pack(*[conv(g()) for _vr, g in moving]))
+                parts.append(head + packed + mov.pack(*moving()))
             self._fixed_values = fixed_values
             return b"".join(parts) + fixed_values[-1]
         except Exception:
@@ -486,6 +527,17 @@ class Worker:
                 vrs.append(vr)
             parts.append(struct.pack(f"=I{len(vrs)}I{len(vrs)}{code}", len(vrs), *vrs, *vals))
         return b"".join(parts) + struct.pack("=I", 0)
+
+    def _values_of(self, kind: str, conv, items: list[tuple[int, object]]):
+        """A call that returns the values of ``items`` ((vr, getter) pairs) in order: the
+        slave's ``values_getter(names)`` for Reals where it has one (one call instead of a
+        getter each: the snapshot of every doStep packs them), else the getters."""
+        bulk = getattr(self.slave, "values_getter", None) if kind == "Real" else None
+        fast = bulk([self.slave.vars[vr].name for vr, _ in items]) if bulk is not None and items else None
+        if fast is not None:
+            return fast
+        getters = [g for _vr, g in items]
+        return lambda: [conv(g()) for g in getters]
 
     def _quiet(self) -> bytes:
         """The snapshot's last section: the Real inputs whose fmi2SetReal in (lo, hi) only

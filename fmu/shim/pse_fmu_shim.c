@@ -31,6 +31,7 @@
 #include <sys/socket.h>
 #include <sys/stat.h>
 #include <sys/types.h>
+#include <sys/uio.h>
 #include <sys/wait.h>
 #include <time.h>
 #include <unistd.h>
@@ -148,15 +149,26 @@ static void put_str(Inst* c, const char* s)
 static void begin(Inst* c) { c->req_len = 0; }
 
 /* ------------------------------------------------------------------ transport */
-static int send_all(int fd, const void* p, size_t n)
+/* send the n pieces of iov as one message (one system call where the socket takes it whole) */
+static int send_iov(int fd, struct iovec* iov, int n)
 {
-    const char* q = p;
     while (n) {
-        ssize_t k = send(fd, q, n, MSG_NOSIGNAL);
+        struct msghdr m;
+        memset(&m, 0, sizeof m);
+        m.msg_iov = iov;
+        m.msg_iovlen = (size_t)n;
+        ssize_t k = sendmsg(fd, &m, MSG_NOSIGNAL);
         if (k < 0 && errno == EINTR) continue;
-        if (k <= 0) return 0;
-        q += k;
-        n -= (size_t)k;
+        if (k < 0) return 0;
+        while (n && (size_t)k >= iov->iov_len) {
+            k -= (ssize_t)iov->iov_len;
+            iov++;
+            n--;
+        }
+        if (n) {
+            iov->iov_base = (char*)iov->iov_base + k;
+            iov->iov_len -= (size_t)k;
+        }
     }
     return 1;
 }
@@ -295,7 +307,8 @@ static fmi2Status exchange(Inst* c, uint32_t op, uint32_t flags, const void* a, 
                            const unsigned char** data, size_t* n, int timeout_ms)
 {
     uint32_t head[2] = {op | flags | (may_spin() ? SPIN_HINT : 0u), (uint32_t)(na + nb)};
-    if (!send_all(c->fd, head, 8) || (na && !send_all(c->fd, a, na)) || (nb && !send_all(c->fd, b, nb))) {
+    struct iovec iov[3] = {{head, 8}, {(void*)a, na}, {(void*)b, nb}};
+    if (!send_iov(c->fd, iov, nb ? 3 : na ? 2 : 1)) {
         worker_lost(c, op_name(op));
         return fmi2Error;
     }

@@ -316,3 +316,49 @@ def test_speed_sets_ride_on_the_next_do_step(pse_fmu, tmp_path, monkeypatch):
     finally:
         kept.close()
         sent.close()
+
+
+def test_snapshot_of_the_slaves_bulk_getter_equals_the_getters_one_by_one(pse_fmu, tmp_path):
+    """The worker packs the Real inputs and outputs after every doStep through the slave's
+    ``values_getter`` (one call): the snapshot, byte for byte, is the one packed with a
+    getter call per variable, after steps with new speeds and after a rollback."""
+    import importlib.util
+    import json
+    import struct
+    import zipfile
+
+    from pse_fmu import worker as W
+
+    zipfile.ZipFile(pse_fmu).extractall(tmp_path)
+    spec = importlib.util.spec_from_file_location("pse_fmu_slave_under_test", tmp_path / "resources/worker/slave.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    wk = W.Worker(None, slave_cls=mod.PSE)
+    assert wk.dispatch(W.INSTANTIATE, W._Reader(json.dumps({"resources": str(tmp_path / "resources"),
+                                                             "instance_name": "bulk"}).encode()))[0] == W.OK
+    for op, payload in ((W.SETUP_EXPERIMENT, struct.pack("=iddid", 0, 0.0, 0.0, 0, 0.0)),
+                        (W.ENTER_INIT, b""), (W.EXIT_INIT, b"")):
+        assert wk.dispatch(op, W._Reader(payload))[0] == W.OK
+    s = wk.slave
+    speeds = [vr for vr, v in s.vars.items() if v.causality.name == "input"]
+
+    moving = [v.name for v in s.vars.values() if type(v).__name__ == "Real" and v.causality.name in ("input", "output")]
+    assert s.values_getter(moving) is not None       # the worker's snapshot takes the slave's one call
+
+    def one_by_one() -> bytes:
+        s.values_getter = None                       # hides the method: the worker's generic path
+        wk._plan = None
+        try:
+            return wk._snapshot()
+        finally:
+            del s.values_getter
+            wk._plan = None
+
+    st0 = wk.dispatch(W.GET_FMU_STATE, W._Reader(struct.pack("=I", 0)))[1]
+    for k, (v1, v2) in enumerate([(50.0, -50.0), (20.0, 0.0), (-10.0, 30.0)]):
+        payload = struct.pack("=I2I2d", 2, *speeds, v1, v2) + struct.pack("=ddi", 10.0 * k, 10.0, 1)
+        status, snap = wk.dispatch(W.DO_STEP | W.SETS_FIRST, W._Reader(payload))
+        assert status == W.OK
+        assert snap == wk._snapshot() == one_by_one()
+    status, snap = wk.dispatch(W.SET_FMU_STATE, W._Reader(st0))
+    assert status == W.OK and snap == one_by_one()
