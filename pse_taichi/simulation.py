@@ -277,12 +277,16 @@ class Simulation:
         self._remesh_quiet_until = -math.inf
         self._breaks = sorted({t for dr in self.drives for t in dr.breakpoints()})
         self._jumps = {t for dr in self.drives for t in dr.speed_jumps()}
+        # (mesh node, drive) of each climber, for p_target at every step
+        self._p_slots = [(int(self.mesh.climber_node[c.index]), drv) for c, drv in zip(self.climbers, self.drives)]
 
     # ----- prescribed material coordinates ---------------------------------
     def p_target(self, t: float) -> np.ndarray:
+        """The material coordinates of the nodes at time t (m): the climbers' nodes where
+        their drives put them, the others where they are."""
         p = self.mesh.node_p.copy()
-        for c, drv in zip(self.climbers, self.drives):
-            p[self.mesh.climber_node[c.index]] = drv.position(t)
+        for node, drv in self._p_slots:
+            p[node] = drv.position(t)
         return p
 
     def next_break(self, t: float) -> float:
@@ -423,6 +427,7 @@ class Simulation:
 
     def _advance(self, t_target: float) -> bool:
         eps_t = 1e-9 * self.dt
+        sized = None     # (t, stop, h): the next step as the last one sized it (with the ramp done)
         while self.t < t_target - eps_t:
             if self._kink_pending:
                 if self._flush_contact():  # the state at a contact stop is the step's, not the jump's
@@ -430,12 +435,16 @@ class Simulation:
                 self.velocity_jump()
             brk = self.next_break(self.t)
             stop = min(t_target, brk)
-            h = self._step_size(self.t, stop)
+            if sized is not None and sized[0] == self.t and sized[1] == stop and self._ramp == 1:
+                h = sized[2]             # _step_size(self.t, stop), made one step ahead
+            else:
+                h = self._step_size(self.t, stop)
             landing_on_break = abs(self.t + h - brk) <= eps_t and brk in self._jumps
             # the step after this one, as this loop will size it (the same stop, the ramp
             # done): the stepper starts it with this one's last launch
             t1 = self.t + h
             h_next = self._step_size(t1, stop) if self._ramp == 1 and t1 < stop - eps_t else None
+            sized = (t1, stop, h_next) if h_next is not None else None
             for attempt in range(self.max_retries + 1):
                 try:
                     self._step(h, h_next)
