@@ -277,7 +277,7 @@ class Simulation:
         self._remesh_quiet_until = -math.inf
         self._breaks = sorted({t for dr in self.drives for t in dr.breakpoints()})
         self._jumps = {t for dr in self.drives for t in dr.speed_jumps()}
-        # (mesh node, drive) of each climber, for p_target at every step
+        # (mesh node, drive) of each climber, in the climbers' order: for p_target and _run
         self._p_slots = [(int(self.mesh.climber_node[c.index]), drv) for c, drv in zip(self.climbers, self.drives)]
 
     # ----- prescribed material coordinates ---------------------------------
@@ -439,37 +439,116 @@ class Simulation:
                 h = sized[2]             # _step_size(self.t, stop), made one step ahead
             else:
                 h = self._step_size(self.t, stop)
-            landing_on_break = abs(self.t + h - brk) <= eps_t and brk in self._jumps
             # the step after this one, as this loop will size it (the same stop, the ramp
             # done): the stepper starts it with this one's last launch
             t1 = self.t + h
             h_next = self._step_size(t1, stop) if self._ramp == 1 and t1 < stop - eps_t else None
+            if h_next is not None:
+                made, sized = self._run(h, h_next, stop, brk)
+                if made:
+                    continue
             sized = (t1, stop, h_next) if h_next is not None else None
-            for attempt in range(self.max_retries + 1):
+            self._take_step(h, h_next, abs(t1 - brk) <= eps_t and brk in self._jumps)
+        return True
+
+    # at most this many steps are planned and made as one run (:meth:`_run`)
+    RUN_STEPS = 256
+
+    def _run(self, h: float, h_next: float, stop: float, brk: float) -> tuple[int, tuple | None]:
+        """Make the steps from now that the advance loop would make with nothing between
+        them, as one run of the stepper (:meth:`Stepper.march`, bit for bit the same
+        steps): steps of the sizes the loop would give them (``h`` first, then ``h_next``
+        ...) while each ends before ``stop``, before the time from which a remeshing can
+        fall due and with the climbers apart (the ramp is done and no kink pending), and
+        the step that lands on ``stop`` too where it is no speed jump's breakpoint
+        (``brk``: the next breakpoint).  Their material coordinates are made for the whole
+        run at once.  Returns the number of steps made (0: no run of two steps or more,
+        nothing done) and ``sized`` for the loop's next step (None: to be sized again)."""
+        eps_t = 1e-9 * self.dt
+        quiet = self._remesh_quiet_until if self.rule is not None else math.inf
+        end = min(stop - eps_t, quiet)
+        hs, ts = [h], [self.t + h]     # step j: hs[j] seconds, ending at ts[j]
+        nxt = h_next                   # the size of the step after the last in hs
+        last = False                   # the run ends with the step that lands on stop
+        while len(hs) < self.RUN_STEPS:
+            t2 = ts[-1] + nxt
+            if not t2 < end:
+                last = stop - eps_t <= t2 < quiet and not (abs(t2 - brk) <= eps_t and brk in self._jumps)
+                break
+            hs.append(nxt)
+            ts.append(t2)
+            nxt = self._step_size(t2, stop)
+        hs.append(nxt)
+        ts.append(ts[-1] + nxt)        # the run's last step, or the step after the run
+        n = len(hs) if last else len(hs) - 1
+        if not ts[0] < end:
+            return 0, None
+        t_arr = np.array(ts)
+        pos = [drv.positions(t_arr) for drv in self.drives]
+        for a, b in self._climber_pairs:          # _check_climber_gaps after each step
+            close = np.flatnonzero(pos[b][:n] - pos[a][:n] < 1e-4 * self.length_ref)
+            if close.size:
+                n, last = int(close[0]), False    # that step is the loop's: it stops the run there
+        if n < 2:
+            return 0, None
+        P = np.empty((len(ts), self.mesh.n_nodes))
+        P[:] = self.mesh.node_p
+        for (node, _drv), col in zip(self._p_slots, pos):
+            P[:, node] = col
+        ps = list(P)
+        ahead = self._p_ahead
+        if ahead is not None and ahead[0] == ts[0]:
+            ps[0] = ahead[1]                  # the array the last step started this one with
+        check, self._contact_due = self._contact_due, False
+        self._p_ahead = None
+        contact = self._contact_in_step if self.ev.n_tethers > 0 else None
+        following = None if last else (hs[n], ps[n])
+        try:
+            self.stepper.march(hs[:n], ps[:n], contact, check, following)
+        except NewtonFailure as exc:
+            j = ts.index(self.t) + 1 if self.t in ts else 0   # the step that failed
+            self._take_step(hs[j], None, False, failure=exc)
+            return j + 1, None
+        self._contact_due = True
+        if last:
+            return n, None
+        self._p_ahead = (ts[n], ps[n])
+        return n, (ts[n - 1], stop, hs[n])
+
+    def _take_step(self, h: float, h_next: float | None, landing_on_break: bool,
+                   failure: NewtonFailure | None = None) -> None:
+        """One step of the advance loop with its retries at half the step and what follows
+        it (the climbers' gaps, a kink due, remeshing, the contact check due).
+        ``failure``: the NewtonFailure of a first try of this step made already."""
+        attempt = 0
+        while True:
+            if failure is None:
                 try:
                     self._step(h, h_next)
                     break
                 except NewtonFailure as exc:
-                    self.stats["rejected_steps"] += 1
-                    if attempt == self.max_retries:
-                        self._flush_contact()
-                        self.events.append(Event(self.t, "newton_failure", {"message": str(exc)}))
-                        raise SimulationStopped(f"{exc}; gave up after {self.max_retries} step halvings "
-                                                f"(last h = {h:.3g} s)") from None
-                    self.stats["retries"] += 1
-                    h *= 0.5
-                    h_next = None
-                    landing_on_break = False
-                    self.depth = 0
-            if self._ramp > 1 and self.depth >= 2:
-                self._ramp //= 2
-            self._check_climber_gaps()
-            if landing_on_break:
-                self._kink_pending = True
-            if self.rule is not None:
-                self._remesh()
-            self._contact_due = True     # checked by the next step's first launch, or below
-        return True
+                    failure = exc
+            self.stats["rejected_steps"] += 1
+            if attempt == self.max_retries:
+                self._flush_contact()
+                self.events.append(Event(self.t, "newton_failure", {"message": str(failure)}))
+                raise SimulationStopped(f"{failure}; gave up after {self.max_retries} step halvings "
+                                        f"(last h = {h:.3g} s)") from None
+            self.stats["retries"] += 1
+            h *= 0.5
+            h_next = None
+            landing_on_break = False
+            self.depth = 0
+            attempt += 1
+            failure = None
+        if self._ramp > 1 and self.depth >= 2:
+            self._ramp //= 2
+        self._check_climber_gaps()
+        if landing_on_break:
+            self._kink_pending = True
+        if self.rule is not None:
+            self._remesh()
+        self._contact_due = True     # checked by the next step's first launch, or below
 
     def _step_size(self, t: float, stop: float) -> float:
         """The step from t (s): equal steps of at most dt / ramp up to ``stop`` (an output

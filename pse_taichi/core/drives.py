@@ -24,6 +24,8 @@ from __future__ import annotations
 import math
 from bisect import bisect_right
 
+import numpy as np
+
 ARRIVAL_TOL = 1e-6   # m: a table that ends at rest this close to ``stop`` has arrived there
 
 
@@ -108,6 +110,18 @@ class ScheduleDrive:
         if a == 0.0:                  # the paper's schedules: the linear formula, bit for bit
             return self.points[k] + self.rates[k] * s
         return self.points[k] + self.rates[k] * s + 0.5 * a * s * s
+
+    def positions(self, ts: np.ndarray) -> np.ndarray:
+        """position(t) at each of the times ``ts`` (s, ascending float array), m: the same
+        arithmetic elementwise, so each equals position(t) bit for bit."""
+        k = self._seg(ts[0])
+        if k == self._seg(ts[-1]):        # one segment (a run of steps between breakpoints)
+            p, r, a, s = self.points[k], self.rates[k], self.accels[k], ts - self.times[k]
+            return p + r * s if a == 0.0 else p + r * s + 0.5 * a * s * s
+        k = np.maximum(np.searchsorted(self.times, ts, side="right") - 1, 0)
+        s = ts - np.take(self.times, k)
+        p, r, a = np.take(self.points, k), np.take(self.rates, k), np.take(self.accels, k)
+        return np.where(a == 0.0, p + r * s, p + r * s + 0.5 * a * s * s)
 
     def rate(self, t: float) -> float:
         """dp/dt just after t, m/s."""

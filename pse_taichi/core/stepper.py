@@ -261,100 +261,120 @@ class Stepper:
         The arithmetic between the solves is the step kernel's (:mod:`.step_kernel`):
         one launch before the first solve and one after each.
         """
+        return self.march((h,), (p_target,), contact, True, following)
+
+    def march(self, hs, ps, contact=None, check_first: bool = True, following=None) -> int:
+        """Steps of ``hs[j]`` seconds to the material coordinates ``ps[j]``, one after the
+        other: step j is ``step(hs[j], ps[j], contact, (hs[j + 1], ps[j + 1]))``, the last
+        one's ``following`` is ``following``, and the contact check of the first step's
+        start state is made only where ``check_first``.  Returns the last step's Newton
+        iteration count.  The steps are those of :meth:`step`, bit for bit; a run of them
+        saves the per-call work of the caller and of this method, which is a good part of
+        a step of the paper's small meshes.  A NewtonFailure leaves the state of the last
+        good step (``t`` tells which step failed); an exception of ``contact`` that of the
+        step before.
+        """
         tm = self.timer
         if tm is not None:
             tm.enter("step")
         try:
             k = self._k
             hdr = k.hdr
-            t1 = self.t + h
-            # the step's formula: the same for every step of a run at constant dt
-            form = (h, self.h_prev, min(self.depth, 2))
-            if form != self._coef_form:
-                code, cv, ca, coef = form_coefficients(self.integrator, h, self.h_prev, self.depth)
-                sv, sa = tangent_scales(h, cv, ca)
-                self._coef_form = form
-                self._key = (h, cv, ca)
-                self._header = (START, code, h, sv, sa, ca / h, h * h, _mult_scale(h, self.h_prev), self.tol) + coef
-            key = self._key
-            point = self.lu_point
-            if (point is not None and point.key is key and self._lu is not None
-                    and self.lu_age < self.LU_MAX_AGE):   # the common case of reusable_lu
-                self.lu_age += 1
-                lu = self._lu
-            else:
-                lu = self.reusable_lu(key)   # (its refactorization writes the header)
-            fresh = lu is None
-            check = contact is not None and self.ev.n_tethers > 0
-            started, self._next = self._next, None
+            stats = self.stats
+            check_any = contact is not None and self.ev.n_tethers > 0
             # without a timer, the launch and the solve are called directly
             launch = k.launch if tm is None else (lambda: self._timed("kernel", k.launch))
-            if (started is None or fresh or form != self._form or started[0] != h
-                    or started[1] is not p_target):
-                if form != self._form:
-                    hdr[:H_CONTACT] = self._header
-                    self._form = form
-                hdr[H_MODE] = START
-                hdr[H_CONTACT:H_HASBP] = (1.0 if check else 0.0, 1.0 if fresh else 0.0, 0.0, math.inf)
-                k.p_target[:] = p_target
-                launch()
-            # the next step is started with this one's end where it has the same formula
-            # (same h, h_prev and depth class) and will reuse this matrix (one younger
-            # than LU_MAX_AGE, or the one a refactorization below makes)
-            same_form = following is not None and following[0] == h and form[1] == h and form[2] == 2
-            if same_form:
-                k.p_target_next[:] = following[1]
-            hdr[H_NEXT] = 1.0 if same_form and self.lu_age < self.LU_MAX_AGE else 0.0
-            if check:
-                if tm is None:
-                    contact(*self.ev.contact_result())
+            n = len(hs)
+            it = 0
+            for j in range(n):
+                h, p_target = hs[j], ps[j]
+                nxt = (hs[j + 1], ps[j + 1]) if j + 1 < n else following
+                check = check_any and (check_first or j > 0)
+                t1 = self.t + h
+                # the step's formula: the same for every step of a run at constant dt
+                form = (h, self.h_prev, min(self.depth, 2))
+                if form != self._coef_form:
+                    code, cv, ca, coef = form_coefficients(self.integrator, h, self.h_prev, self.depth)
+                    sv, sa = tangent_scales(h, cv, ca)
+                    self._coef_form = form
+                    self._key = (h, cv, ca)
+                    self._header = (START, code, h, sv, sa, ca / h, h * h, _mult_scale(h, self.h_prev),
+                                    self.tol) + coef
+                key = self._key
+                point = self.lu_point
+                if (point is not None and point.key is key and self._lu is not None
+                        and self.lu_age < self.LU_MAX_AGE):   # the common case of reusable_lu
+                    self.lu_age += 1
+                    lu = self._lu
                 else:
-                    self._timed("contact", lambda: contact(*self.ev.contact_result()))
-            for it in range(1, self.max_iter + 1):
-                if fresh:
-                    try:
-                        lu = self._timed("factorize", spla.splu, k.matrix)
-                    except RuntimeError as exc:  # singular factor
-                        raise NewtonFailure(f"singular Newton matrix at t = {t1:.6g} s: {exc}") from None
-                    self.stats["factorizations"] += 1
-                    self._lu = lu
-                    ev = self.ev
-                    k.lu_taut[:] = k.taut
-                    self.lu_point = LUPoint(key, ev.q_in.copy(), ev.v_in.copy(), ev.a_in.copy(), k.mult_it.copy(),
-                                            p_target, (k.taut > 0.5).tobytes())
-                    self.lu_age = 0
-                    if same_form:
-                        hdr[H_NEXT] = 1.0
-                k.dz[:] = lu.solve(k.nres) if tm is None else self._timed("solve", lu.solve, k.nres)
-                hdr[H_MODE] = UPDATE
-                launch()
-                status = hdr.item(H_STATUS)
-                if status == ST_CONVERGED:
-                    break
-                if status == ST_NONFINITE:
+                    lu = self.reusable_lu(key)   # (its refactorization writes the header)
+                fresh = lu is None
+                started, self._next = self._next, None
+                if (started is None or fresh or form != self._form or started[0] != h
+                        or started[1] is not p_target):
+                    if form != self._form:
+                        hdr[:H_CONTACT] = self._header
+                        self._form = form
+                    hdr[H_MODE] = START
+                    hdr[H_CONTACT:H_HASBP] = (1.0 if check else 0.0, 1.0 if fresh else 0.0, 0.0, math.inf)
+                    k.p_target[:] = p_target
+                    launch()
+                # the next step is started with this one's end where it has the same formula
+                # (same h, h_prev and depth class) and will reuse this matrix (one younger
+                # than LU_MAX_AGE, or the one a refactorization below makes)
+                same_form = nxt is not None and nxt[0] == h and form[1] == h and form[2] == 2
+                if same_form:
+                    k.p_target_next[:] = nxt[1]
+                hdr[H_NEXT] = 1.0 if same_form and self.lu_age < self.LU_MAX_AGE else 0.0
+                if check:
+                    if tm is None:
+                        contact(*self.ev.contact_result())
+                    else:
+                        self._timed("contact", lambda: contact(*self.ev.contact_result()))
+                for it in range(1, self.max_iter + 1):
+                    if fresh:
+                        try:
+                            lu = self._timed("factorize", spla.splu, k.matrix)
+                        except RuntimeError as exc:  # singular factor
+                            raise NewtonFailure(f"singular Newton matrix at t = {t1:.6g} s: {exc}") from None
+                        stats["factorizations"] += 1
+                        self._lu = lu
+                        ev = self.ev
+                        k.lu_taut[:] = k.taut
+                        self.lu_point = LUPoint(key, ev.q_in.copy(), ev.v_in.copy(), ev.a_in.copy(),
+                                                k.mult_it.copy(), p_target, (k.taut > 0.5).tobytes())
+                        self.lu_age = 0
+                        if same_form:
+                            hdr[H_NEXT] = 1.0
+                    k.dz[:] = lu.solve(k.nres) if tm is None else self._timed("solve", lu.solve, k.nres)
+                    hdr[H_MODE] = UPDATE
+                    launch()
+                    status = hdr.item(H_STATUS)
+                    if status == ST_CONVERGED:
+                        break
+                    if status == ST_NONFINITE:
+                        self._lu = self.lu_point = None
+                        raise NewtonFailure(f"non-finite Newton update at t = {t1:.6g} s")
+                    fresh = hdr.item(H_FRESH) != 0.0
+                else:
                     self._lu = self.lu_point = None
-                    raise NewtonFailure(f"non-finite Newton update at t = {t1:.6g} s")
-                fresh = hdr.item(H_FRESH) != 0.0
-            else:
-                self._lu = self.lu_point = None
-                raise NewtonFailure(f"Newton did not converge in {self.max_iter} iterations at t = {t1:.6g} s "
-                                    f"(last update {hdr[H_UPD]:.3g} m, tolerance {self.tol:.3g} m)")
-            if hdr.item(H_SWDONE) != 0.0:  # the old matrix served the new pattern: the kernel compares with that
-                self.lu_point = self.lu_point._replace(taut=(k.lu_taut > 0.5).tobytes())
-                self.stats["lu_kept_at_switch"] += 1
-            if hdr.item(H_PRESTARTED) != 0.0:
-                self._next = following
-            # drive power -lambda_c pdot_c (the kernel's); trapezoidal except across a
-            # kink, where the impulsive start makes the power at t_n meaningless
-            power = hdr.item(H_POWER)
-            self.climber_work += h * (0.5 * (power + self.power) if self.depth >= 1 else power)
-            self.power = power
-            self.h_prev = h
-            self.depth += 1
-            self.t = t1
-            stats = self.stats
-            stats["steps"] += 1
-            stats["newton_iterations"] += it
+                    raise NewtonFailure(f"Newton did not converge in {self.max_iter} iterations at t = {t1:.6g} s "
+                                        f"(last update {hdr[H_UPD]:.3g} m, tolerance {self.tol:.3g} m)")
+                if hdr.item(H_SWDONE) != 0.0:  # the old matrix served the new pattern: the kernel compares with that
+                    self.lu_point = self.lu_point._replace(taut=(k.lu_taut > 0.5).tobytes())
+                    stats["lu_kept_at_switch"] += 1
+                if hdr.item(H_PRESTARTED) != 0.0:
+                    self._next = nxt
+                # drive power -lambda_c pdot_c (the kernel's); trapezoidal except across a
+                # kink, where the impulsive start makes the power at t_n meaningless
+                power = hdr.item(H_POWER)
+                self.climber_work += h * (0.5 * (power + self.power) if self.depth >= 1 else power)
+                self.power = power
+                self.h_prev = h
+                self.depth += 1
+                self.t = t1
+                stats["steps"] += 1
+                stats["newton_iterations"] += it
             return it
         finally:
             if tm is not None:

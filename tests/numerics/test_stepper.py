@@ -8,6 +8,7 @@ import pytest
 import scipy.sparse.linalg as spla
 
 from pse_taichi import Scenario, Simulation
+from pse_taichi.simulation import simulate
 from pse_taichi.core.integrators import implicit_form, predictor, pseudo_acceleration, tangent_scales
 from pse_taichi.core.stepper import StepState, Stepper
 
@@ -136,9 +137,16 @@ def test_timing_hooks_nest_and_cost_nothing_when_none():
 
 
 def _without_started_steps(monkeypatch):
-    """Stepper.step never told the next step (each step starts with a launch of its own)."""
-    plain = Stepper.step
-    monkeypatch.setattr(Stepper, "step", lambda self, h, p, contact=None, following=None: plain(self, h, p, contact))
+    """The stepper never told the next step (each step starts with a launch of its own)."""
+    plain = Stepper.march
+
+    def alone(self, hs, ps, contact=None, check_first=True, following=None):
+        it = 0
+        for j, (h, p) in enumerate(zip(hs, ps)):
+            it = plain(self, (h,), (p,), contact, check_first or j > 0, None)
+        return it
+
+    monkeypatch.setattr(Stepper, "march", alone)
 
 
 @pytest.mark.parametrize("case", ["C", "J", "L"])
@@ -188,3 +196,48 @@ def test_a_step_of_one_newton_iteration_costs_one_launch(monkeypatch):
     _without_started_steps(monkeypatch)
     ratio_alone, _ = launches_per_iteration()
     assert ratio_alone > 1.9, ratio_alone
+
+
+
+@pytest.mark.parametrize("case, over", [("C", {}), ("J", {}), ("L", {}), ("K", {}),
+                                        ("C", {"climber.1.accel": 0.5, "climber.2.delay": 101.3}),
+                                        ("C", {"solver.max_iterations": 1})])
+def test_runs_of_steps_are_the_loops_steps_one_by_one(case, over, monkeypatch):
+    """The advance loop makes the steps between breakpoints, output times and remeshings as
+    runs of the stepper (Simulation._run, Stepper.march): the same run, outputs, events and
+    counts bit for bit as the loop stepping one step at a time, through speed kinks,
+    remeshing, slack/taut switches, a rollback and a speed change, an acceleration's end
+    and a speed jump between output times, and with one Newton iteration allowed (steps of the runs fail and are retried at half the step)."""
+    scenario = Scenario.load(case).with_overrides(over)
+
+    def run():
+        res = simulate(scenario, t_end=600.0)
+        sim = Simulation(scenario)
+        sim.advance(300.0)
+        saved = sim.get_state()
+        sim.advance(420.0)
+        sim.set_state(saved)
+        sim.advance(400.0)
+        sim.set_climber_speed(0, -1.2 * sim.drives[0].rate(sim.t))
+        sim.advance(1500.0)
+        stats = {k: v for k, v in res.stats.items() if k not in ("wall_time", "setup_time")}
+        return (sim.q.copy(), sim.v.copy(), dict(sim.stats), [str(e) for e in sim.events],
+                [res.series[n] for n in res.names], stats, [str(e) for e in res.events])
+
+    made = []
+    plain = Simulation._run
+
+    def counted(self, *args):
+        made.append(plain(self, *args))
+        return made[-1]
+
+    monkeypatch.setattr(Simulation, "_run", counted)
+    runs = run()
+    assert sum(n for n, _ in made) > 0.5 * runs[2]["steps"]   # most steps were made in runs
+    monkeypatch.setattr(Simulation, "_run", lambda self, *args: (0, None))   # every step by the loop alone
+    steps = run()
+    assert runs[2:4] == steps[2:4] and runs[5:] == steps[5:]
+    assert np.array_equal(runs[0], steps[0]) and np.array_equal(runs[1], steps[1])
+    assert all(np.array_equal(a, b) for a, b in zip(runs[4], steps[4], strict=True))
+    if "solver.max_iterations" in over:
+        assert runs[2]["retries"] > 0

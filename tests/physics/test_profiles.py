@@ -206,3 +206,20 @@ def test_max_speed_is_the_largest_rate_over_an_interval():
         sampled = max(abs(d.rate(t)) for t in np.linspace(t0, t1, 2001))
         assert d.max_speed(t0, t1) == pytest.approx(sampled, rel=1e-3, abs=1e-9), (t0, t1)
     assert d.max_speed(4100.0, 5000.0) == 0.0
+
+
+def test_positions_of_many_times_are_position_of_each_bit_for_bit():
+    """ScheduleDrive.positions (a run's material coordinates at once) equals position(t)
+    bit for bit: within one segment, across breakpoints (ramps, pause, reversal), on them,
+    before the first and after the last, and for the paper's schedule."""
+    tab = [[0, 0], [100, 60], [4000, 60], [4100, 0], [5000, 0], [5100, -20], [6000, -20], [6100, 60]]
+    drives = [ScheduleDrive(900e3, 100e3, 0.0, profile=tab), ScheduleDrive(900e3, 100e3, 50.0, delay=30.0)]
+    rng = np.random.default_rng(7)
+    off = 0.1 * np.sqrt(2.0)                        # times off the grid of the table
+    spans = [np.linspace(0.0, 99.0, 23) + off, np.linspace(37.5, 4150.25, 301) + off,
+             np.sort(rng.uniform(0.0, 3e4, 500)), np.array([30.0, 100.0, 4000.0, 4100.0, 6100.0]),
+             np.array([16030.0, 16030.5, 2e4]), np.array([12.5])]
+    for d in drives:
+        for ts in spans:
+            got = d.positions(ts)
+            assert np.array_equal(got, [d.position(t) for t in ts.tolist()]), ts[:3]
