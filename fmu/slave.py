@@ -609,7 +609,9 @@ class PSE(Fmi2Slave):
         t_target = (current_time - self._t0) + step_size
         ok = True
         try:
-            going = sim.advance(t_target)
+            # the next doStep most likely has this one's size: its first step is then started
+            # by this one's last (no change of numbers either way)
+            going = sim.advance(t_target, t_target + step_size)
         except self._pse.SimulationStopped as exc:
             self._out = sim.outputs(reset_window=True)
             self.log(f"doStep: the model stopped at t = {self.now():.9g} s (the state is that of the last good "

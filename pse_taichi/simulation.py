@@ -21,7 +21,6 @@ most ``tolerance * L`` (L the longest tether; 1e-11 * 1000 km = 10 micrometres).
 """
 from __future__ import annotations
 
-import itertools
 import math
 import time as _time
 from operator import attrgetter
@@ -397,7 +396,7 @@ class Simulation:
             raise _ContactStop
 
     # ----- driving the clock -----------------------------------------------
-    def advance(self, t_target: float) -> bool:
+    def advance(self, t_target: float, then: float | None = None) -> bool:
         """Integrate to t_target with equal steps of at most dt, landing on climber kinks.
 
         Returns False if the run stopped early at a contact (stop_at_contact).  A failed
@@ -409,10 +408,15 @@ class Simulation:
         [DT_MIN, dt_max] or a target that is not finite is refused the same way, before
         any step (state unchanged; a corrected ``dt`` goes on from there); dt_max is the
         orbital period / MIN_STEPS_PER_ORBIT.
+
+        ``then``: the target of the next call (s), where the caller knows it (output rows,
+        communication steps): the last step then starts that call's first step, which
+        begins with its first solve if nothing changes in between (the same numbers; the
+        contact check of the state reached rides on that launch too).
         """
         self._check_clock(t_target)
         try:
-            return self._advance(t_target) and not self._flush_contact()
+            return self._advance(t_target, then) and not self._flush_contact()
         except _ContactStop:
             return False
 
@@ -425,7 +429,7 @@ class Simulation:
         if not math.isfinite(t_target):
             raise SimulationStopped(f"advance: target time {t_target!r} s is not finite")
 
-    def _advance(self, t_target: float) -> bool:
+    def _advance(self, t_target: float, then: float | None) -> bool:
         eps_t = 1e-9 * self.dt
         sized = None     # (t, stop, h): the next step as the last one sized it (with the ramp done)
         while self.t < t_target - eps_t:
@@ -439,12 +443,12 @@ class Simulation:
                 h = sized[2]             # _step_size(self.t, stop), made one step ahead
             else:
                 h = self._step_size(self.t, stop)
-            # the step after this one, as this loop will size it (the same stop, the ramp
-            # done): the stepper starts it with this one's last launch
+            # the step after this one, as this loop (or the next call) will size it: the
+            # stepper starts it with this one's last launch
             t1 = self.t + h
-            h_next = self._step_size(t1, stop) if self._ramp == 1 and t1 < stop - eps_t else None
-            if h_next is not None:
-                made, sized = self._run(h, h_next, stop, brk)
+            h_next = self._size_after(t1, stop, brk, t_target, then)
+            if h_next is not None and t1 < stop - eps_t:
+                made, sized = self._run(h, h_next, stop, brk, t_target, then)
                 if made:
                     continue
             sized = (t1, stop, h_next) if h_next is not None else None
@@ -454,41 +458,65 @@ class Simulation:
     # at most this many steps are planned and made as one run (:meth:`_run`)
     RUN_STEPS = 256
 
-    def _run(self, h: float, h_next: float, stop: float, brk: float) -> tuple[int, tuple | None]:
+    def _size_after(self, t1: float, stop: float, brk: float, t_target: float, then: float | None) -> float | None:
+        """The size (s) of the step the advance loop makes after one that ends at ``t1``
+        on its way to ``stop`` (``brk``: the next breakpoint), where it is known now:
+        toward the same stop; past a stop that is a breakpoint without a speed jump,
+        toward the next stop; past ``t_target``, the first step of the next call to
+        ``then``.  None where the ramp after a restart is still on, a kink follows (its
+        velocity jump restarts the integrator) or nothing follows that is known."""
+        if self._ramp != 1:
+            return None
+        eps_t = 1e-9 * self.dt
+        if t1 < stop - eps_t:
+            return self._step_size(t1, stop)
+        if abs(t1 - brk) <= eps_t and brk in self._jumps:
+            return None
+        target = t_target if t1 < t_target - eps_t else then
+        if target is None or not t1 < target - eps_t:
+            return None
+        return self._step_size(t1, min(target, self.next_break(t1)))
+
+    def _run(self, h: float, h_next: float, stop: float, brk: float, t_target: float,
+             then: float | None) -> tuple[int, tuple | None]:
         """Make the steps from now that the advance loop would make with nothing between
         them, as one run of the stepper (:meth:`Stepper.march`, bit for bit the same
         steps): steps of the sizes the loop would give them (``h`` first, then ``h_next``
         ...) while each ends before ``stop``, before the time from which a remeshing can
         fall due and with the climbers apart (the ramp is done and no kink pending), and
         the step that lands on ``stop`` too where it is no speed jump's breakpoint
-        (``brk``: the next breakpoint).  Their material coordinates are made for the whole
-        run at once.  Returns the number of steps made (0: no run of two steps or more,
-        nothing done) and ``sized`` for the loop's next step (None: to be sized again)."""
+        (``brk``: the next breakpoint).  The last step starts the one after the run
+        (:meth:`_size_after`).  Their material coordinates are made for the whole run at
+        once.  Returns the number of steps made (0: no run of two steps or more, nothing
+        done) and ``sized`` for the loop's next step (None: to be sized again)."""
         eps_t = 1e-9 * self.dt
         quiet = self._remesh_quiet_until if self.rule is not None else math.inf
         end = min(stop - eps_t, quiet)
         hs, ts = [h], [self.t + h]     # step j: hs[j] seconds, ending at ts[j]
+        if not ts[0] < end:
+            return 0, None
         nxt = h_next                   # the size of the step after the last in hs
-        last = False                   # the run ends with the step that lands on stop
         while len(hs) < self.RUN_STEPS:
             t2 = ts[-1] + nxt
             if not t2 < end:
-                last = stop - eps_t <= t2 < quiet and not (abs(t2 - brk) <= eps_t and brk in self._jumps)
+                if stop - eps_t <= t2 < quiet and not (abs(t2 - brk) <= eps_t and brk in self._jumps):
+                    hs.append(nxt)     # the step that lands on stop
+                    ts.append(t2)
+                    nxt = self._size_after(t2, stop, brk, t_target, then)
                 break
             hs.append(nxt)
             ts.append(t2)
             nxt = self._step_size(t2, stop)
-        hs.append(nxt)
-        ts.append(ts[-1] + nxt)        # the run's last step, or the step after the run
-        n = len(hs) if last else len(hs) - 1
-        if not ts[0] < end:
-            return 0, None
+        n = len(hs)
+        if nxt is not None:
+            hs.append(nxt)
+            ts.append(ts[-1] + nxt)    # the step after the run, which its last one starts
         t_arr = np.array(ts)
         pos = [drv.positions(t_arr) for drv in self.drives]
         for a, b in self._climber_pairs:          # _check_climber_gaps after each step
             close = np.flatnonzero(pos[b][:n] - pos[a][:n] < 1e-4 * self.length_ref)
             if close.size:
-                n, last = int(close[0]), False    # that step is the loop's: it stops the run there
+                n = int(close[0])                  # that step is the loop's: it stops the run there
         if n < 2:
             return 0, None
         P = np.empty((len(ts), self.mesh.n_nodes))
@@ -502,7 +530,7 @@ class Simulation:
         check, self._contact_due = self._contact_due, False
         self._p_ahead = None
         contact = self._contact_in_step if self.ev.n_tethers > 0 else None
-        following = None if last else (hs[n], ps[n])
+        following = (hs[n], ps[n]) if n < len(hs) else None
         try:
             self.stepper.march(hs[:n], ps[:n], contact, check, following)
         except NewtonFailure as exc:
@@ -510,7 +538,7 @@ class Simulation:
             self._take_step(hs[j], None, False, failure=exc)
             return j + 1, None
         self._contact_due = True
-        if last:
+        if following is None:
             return n, None
         self._p_ahead = (ts[n], ps[n])
         return n, (ts[n - 1], stop, hs[n])
@@ -624,10 +652,13 @@ class Simulation:
         return self.contact.evaluate(self.q[:, :3])
 
     def _flush_contact(self) -> bool:
-        """Make the last step's contact check now if no step made it; True: stop there."""
+        """Make the last step's contact check now if no step made it; True: stop there.
+        Where the last step started the next one, that launch has the geometry already."""
         if not self._contact_due:
             return False
         self._contact_due = False
+        if self.stepper.started and self.ev.n_tethers > 0:
+            return self._apply_contact(*self.ev.contact_result())
         return self._check_contact()
 
     def _check_contact(self) -> bool:
@@ -833,11 +864,11 @@ def simulate(scenario: Scenario, t_end: float | None = None, output_interval: fl
     try:
         record()
         n_out = int(math.floor(t_end / dto + 1e-9))
-        targets = (dto * (k + 1) for k in range(n_out))
         last = dto * n_out
-        for tt in itertools.chain(targets, [t_end] if n_out == 0 or t_end - last > 1e-9 * dto else []):
+        targets = [dto * (k + 1) for k in range(n_out)] + ([t_end] if n_out == 0 or t_end - last > 1e-9 * dto else [])
+        for k, tt in enumerate(targets):
             try:
-                going = sim.advance(tt)
+                going = sim.advance(tt, targets[k + 1] if k + 1 < len(targets) else None)
             except SimulationStopped as exc:
                 status, message = "failed", str(exc)
                 record()

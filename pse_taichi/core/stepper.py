@@ -157,6 +157,12 @@ class Stepper:
 
     # ----- the state -----------------------------------------------------------
     @property
+    def started(self) -> bool:
+        """Whether the last launch also started the step announced as ``following`` (its
+        START and the contact geometry of the current state are in the kernel's buffers)."""
+        return self._next is not None
+
+    @property
     def has_b_prev(self) -> bool:
         return bool(self._k.hdr[H_HASBP]) if self._k is not None else self._has_b_prev
 

@@ -241,3 +241,37 @@ def test_runs_of_steps_are_the_loops_steps_one_by_one(case, over, monkeypatch):
     assert all(np.array_equal(a, b) for a, b in zip(runs[4], steps[4], strict=True))
     if "solver.max_iterations" in over:
         assert runs[2]["retries"] > 0
+
+
+def test_the_next_calls_target_lets_its_first_step_start_early_and_changes_no_number():
+    """advance(t, then): the last step also starts the first step of advance(then), and
+    the contact check of the state reached rides on that launch: per call one step
+    launch and the contact kernel's launch fewer, the same run bit for bit, and a
+    call to another target (the started step void) too."""
+    def run(then: bool):
+        sim = Simulation(Scenario.load("C"))
+        sim.advance(10.0)
+        k, launches, contacts = sim.stepper._k, [0], [0]
+        launch, evaluate = k.launch, sim.contact.evaluate
+
+        def counted():
+            launches[0] += 1
+            launch()
+
+        def counted_contact(X):
+            contacts[0] += 1
+            return evaluate(X)
+
+        k.launch, sim.contact.evaluate = counted, counted_contact
+        seps = []
+        for t in [20.0 + 10.0 * i for i in range(40)] + [415.0, 430.0]:
+            sim.advance(t, t + 10.0 if then else None)
+            out = sim.outputs()
+            seps.append((out["separation[1]"], out["separation_min"]))
+        return sim.q.copy(), sim.v.copy(), dict(sim.stats), seps, launches[0], contacts[0]
+
+    early, alone = run(True), run(False)
+    assert np.array_equal(early[0], alone[0]) and np.array_equal(early[1], alone[1])
+    assert early[2] == alone[2] and early[3] == alone[3]
+    assert alone[5] == 42 and early[5] <= 2, (alone[5], early[5])   # 415 s and 430 s were not announced
+    assert alone[4] - early[4] >= 35, (alone[4], early[4])   # (not where the matrix is refreshed)
