@@ -675,9 +675,17 @@ class Simulation:
         Returns True when the run is to stop here (the first contact, stop_at_contact)."""
         g_last = self._last_gap
         self._sep_now, self._last_gap = s_now, g_now
-        self._window_sep_min = min(self._window_sep_min, min(s_now))
+        least = min(s_now)
+        if least < self._window_sep_min:
+            self._window_sep_min = least
         if self.contact_event is not None:
             return False
+        if least >= self.contact_distance:   # after most steps: every pair apart, no gap's sign changed
+            for gap_j, gap_0 in zip(g_now, g_last):
+                if not gap_j * gap_0 > 0.0:
+                    break
+            else:
+                return False
         for j, (sep_j, gap_j, gap_0) in enumerate(zip(s_now, g_now, g_last)):
             # the sign changed (to or from zero included); False where either gap is NaN
             crossed = gap_j * gap_0 <= 0.0 and gap_j != gap_0

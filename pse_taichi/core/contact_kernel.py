@@ -139,6 +139,8 @@ def contact_result(out: np.ndarray, m: int) -> tuple[list[float], list[float]]:
     as Python floats: read once per step, by code that compares a few of them."""
     k = m - 1
     v = out.tolist()
+    if k == 1:                            # two tethers, one pair: the paper's cases
+        return v[:1], [v[1] if v[2] > 0.0 else math.nan]
     return v[:k], [g if ok > 0.0 else math.nan for g, ok in zip(v[k:2 * k], v[2 * k:3 * k])]
 
 

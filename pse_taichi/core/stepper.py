@@ -290,6 +290,8 @@ class Stepper:
             check_any = contact is not None and self.ev.n_tethers > 0
             # without a timer, the launch and the solve are called directly
             launch = k.launch if tm is None else (lambda: self._timed("kernel", k.launch))
+            item, dz, nres, p_next, contact_result = hdr.item, k.dz, k.nres, k.p_target_next, self.ev.contact_result
+            iterations, max_age = range(1, self.max_iter + 1), self.LU_MAX_AGE
             n = len(hs)
             it = 0
             for j in range(n):
@@ -309,7 +311,7 @@ class Stepper:
                 key = self._key
                 point = self.lu_point
                 if (point is not None and point.key is key and self._lu is not None
-                        and self.lu_age < self.LU_MAX_AGE):   # the common case of reusable_lu
+                        and self.lu_age < max_age):   # the common case of reusable_lu
                     self.lu_age += 1
                     lu = self._lu
                 else:
@@ -330,14 +332,14 @@ class Stepper:
                 # than LU_MAX_AGE, or the one a refactorization below makes)
                 same_form = nxt is not None and nxt[0] == h and form[1] == h and form[2] == 2
                 if same_form:
-                    k.p_target_next[:] = nxt[1]
-                hdr[H_NEXT] = 1.0 if same_form and self.lu_age < self.LU_MAX_AGE else 0.0
+                    p_next[:] = nxt[1]
+                hdr[H_NEXT] = 1.0 if same_form and self.lu_age < max_age else 0.0
                 if check:
                     if tm is None:
-                        contact(*self.ev.contact_result())
+                        contact(*contact_result())
                     else:
-                        self._timed("contact", lambda: contact(*self.ev.contact_result()))
-                for it in range(1, self.max_iter + 1):
+                        self._timed("contact", lambda: contact(*contact_result()))
+                for it in iterations:
                     if fresh:
                         try:
                             lu = self._timed("factorize", spla.splu, k.matrix)
@@ -352,28 +354,28 @@ class Stepper:
                         self.lu_age = 0
                         if same_form:
                             hdr[H_NEXT] = 1.0
-                    k.dz[:] = lu.solve(k.nres) if tm is None else self._timed("solve", lu.solve, k.nres)
+                    dz[:] = lu.solve(nres) if tm is None else self._timed("solve", lu.solve, nres)
                     hdr[H_MODE] = UPDATE
                     launch()
-                    status = hdr.item(H_STATUS)
+                    status = item(H_STATUS)
                     if status == ST_CONVERGED:
                         break
                     if status == ST_NONFINITE:
                         self._lu = self.lu_point = None
                         raise NewtonFailure(f"non-finite Newton update at t = {t1:.6g} s")
-                    fresh = hdr.item(H_FRESH) != 0.0
+                    fresh = item(H_FRESH) != 0.0
                 else:
                     self._lu = self.lu_point = None
                     raise NewtonFailure(f"Newton did not converge in {self.max_iter} iterations at t = {t1:.6g} s "
                                         f"(last update {hdr[H_UPD]:.3g} m, tolerance {self.tol:.3g} m)")
-                if hdr.item(H_SWDONE) != 0.0:  # the old matrix served the new pattern: the kernel compares with that
+                if item(H_SWDONE) != 0.0:  # the old matrix served the new pattern: the kernel compares with that
                     self.lu_point = self.lu_point._replace(taut=(k.lu_taut > 0.5).tobytes())
                     stats["lu_kept_at_switch"] += 1
-                if hdr.item(H_PRESTARTED) != 0.0:
+                if item(H_PRESTARTED) != 0.0:
                     self._next = nxt
                 # drive power -lambda_c pdot_c (the kernel's); trapezoidal except across a
                 # kink, where the impulsive start makes the power at t_n meaningless
-                power = hdr.item(H_POWER)
+                power = item(H_POWER)
                 self.climber_work += h * (0.5 * (power + self.power) if self.depth >= 1 else power)
                 self.power = power
                 self.h_prev = h
