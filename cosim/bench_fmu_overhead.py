@@ -4,8 +4,9 @@
     python cosim/bench_fmu_overhead.py [--case C] [--t-end 500] [--steps 1,10] [--repeat 3] [--latency 2000] [--split]
 
 For each communication step h it times, best of ``--repeat`` interleaved runs:
-- ``direct``: ``Simulation.advance(t + h)`` and ``outputs()`` at every communication
-  point (the work the FMU does per doStep), model already built;
+- ``direct``: ``Simulation.advance(t + h, t + 2 h)`` and ``outputs()`` at every
+  communication point (the work the FMU does per doStep, the next target announced as
+  the FMU's worker does), model already built;
 - ``simulate``: ``pse_taichi.simulate(output_interval=h)`` (also records diagnostics and
   state snapshots at every output);
 - ``fmu_loop``: FMU2Slave.doStep + getReal/getBoolean of every output per step
@@ -100,7 +101,7 @@ def bench(case: str, t_end: float, steps: list[float], repeat: int, fmu: Path, s
             sim = Simulation(sc)
             w, c = time.perf_counter(), cpu_s()
             for k in range(n):
-                sim.advance((k + 1) * h)
+                sim.advance((k + 1) * h, (k + 2) * h)   # as the FMU's worker calls it
                 sim.outputs()
             direct = time.perf_counter() - w
             directs.append(direct)
