@@ -746,7 +746,8 @@ def print_startup(s, echo=print):
 # ----------------------------------------------------------------------------------------
 # 3a. floor: the least a SciPy-Newton iteration costs; the preset steps as multiples of it
 # ----------------------------------------------------------------------------------------
-FLOOR_ITERATIONS = 2000
+FLOOR_ITERATIONS = 10000   # ~0.1 s a loop, as long as a case run: a burst of the machine favours neither
+FLOOR_ROUNDS = 7    # interleaved rounds (minimum of each): the machine changes speed between them
 STEP_ALONE = 1000   # steps of Simulation.step alone, from t = 10 s (J remeshes first at ~2240 s)
 
 
@@ -797,7 +798,7 @@ def bench_floor(args) -> dict:
     span, with the output rows every 10 s and without (one row at the end: the same
     steps), in interleaved rounds; the minimum of each."""
     span = args.preset_span or (2000.0 if args.quick else FULL_SPAN)
-    rounds = 3
+    rounds = FLOOR_ROUNDS
     loop, launches, solves = floor_parts("C")
     own_j, _l, _s = floor_parts("J")     # J's floor loop on its own mesh: what its iterations cost at least
     simulate(Scenario.load("C").with_overrides({"solver.t_end": 2.0}))   # warm-up
