@@ -412,7 +412,10 @@ class Simulation:
         ``then``: the target of the next call (s), where the caller knows it (output rows,
         communication steps): the last step then starts that call's first step, which
         begins with its first solve if nothing changes in between (the same numbers; the
-        contact check of the state reached rides on that launch too).
+        contact check of the state reached rides on that launch too).  A method of this
+        class that changes the state, or an assignment to a state attribute (``sim.q = q``),
+        voids the started step; an in-place write into a state array (``sim.q[0] += dx``)
+        is not seen by it.
         """
         self._check_clock(t_target)
         try:
