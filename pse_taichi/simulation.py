@@ -485,16 +485,16 @@ class Simulation:
         """Make the steps from now that the advance loop would make with nothing between
         them, as one run of the stepper (:meth:`Stepper.march`, bit for bit the same
         steps): steps of the sizes the loop would give them (``h`` first, then ``h_next``
-        ...) while each ends before ``stop``, before the time from which a remeshing can
-        fall due and with the climbers apart (the ramp is done and no kink pending), and
-        the step that lands on ``stop`` too where it is no speed jump's breakpoint
-        (``brk``: the next breakpoint).  The last step starts the one after the run
-        (:meth:`_size_after`).  Their material coordinates are made for the whole run at
-        once.  Returns the number of steps made (0: no run of two steps or more, nothing
-        done) and ``sized`` for the loop's next step (None: to be sized again)."""
+        ...) while each ends before ``stop`` with the climbers apart (the ramp is done and
+        no kink pending), and the step that lands on ``stop`` too where it is no speed
+        jump's breakpoint (``brk``: the next breakpoint).  The last step starts the one
+        after the run (:meth:`_size_after`).  The remeshing rule is looked at after each
+        step, as the loop does; a remeshing due ends the run there and is made.  Their
+        material coordinates are made for the whole run at once.  Returns the number of
+        steps made (0: no run of two steps or more, nothing done) and ``sized`` for the
+        loop's next step (None: to be sized again)."""
         eps_t = 1e-9 * self.dt
-        quiet = self._remesh_quiet_until if self.rule is not None else math.inf
-        end = min(stop - eps_t, quiet)
+        end = stop - eps_t
         hs, ts = [h], [self.t + h]     # step j: hs[j] seconds, ending at ts[j]
         if not ts[0] < end:
             return 0, None
@@ -502,7 +502,7 @@ class Simulation:
         while len(hs) < self.RUN_STEPS:
             t2 = ts[-1] + nxt
             if not t2 < end:
-                if stop - eps_t <= t2 < quiet and not (abs(t2 - brk) <= eps_t and brk in self._jumps):
+                if not (abs(t2 - brk) <= eps_t and brk in self._jumps):
                     hs.append(nxt)     # the step that lands on stop
                     ts.append(t2)
                     nxt = self._size_after(t2, stop, brk, t_target, then)
@@ -534,12 +534,23 @@ class Simulation:
         self._p_ahead = None
         contact = self._contact_in_step if self.ev.n_tethers > 0 else None
         following = (hs[n], ps[n]) if n < len(hs) else None
+        due = []                               # the remeshing found due after a step
+
+        def go_on() -> bool:
+            due[:] = self._remesh_due()
+            return not due
+
         try:
-            self.stepper.march(hs[:n], ps[:n], contact, check, following)
+            self.stepper.march(hs[:n], ps[:n], contact, check, following,
+                               go_on if self.rule is not None else None)
         except NewtonFailure as exc:
             j = ts.index(self.t) + 1 if self.t in ts else 0   # the step that failed
             self._take_step(hs[j], None, False, failure=exc)
             return j + 1, None
+        if due:                                # the run ended there: the loop's remeshing
+            self._remesh(due)
+            self._contact_due = True
+            return ts.index(self.t) + 1, None
         self._contact_due = True
         if following is None:
             return n, None
@@ -610,18 +621,25 @@ class Simulation:
     # how far ahead (s) _remesh looks for the climbers' largest speed
     REMESH_HORIZON = 1000.0
 
-    def _remesh(self) -> None:
-        """Divide/merge elements next to the climbers if due (see :mod:`pse_taichi.core.remesh`).
+    def _remesh_due(self) -> list[tuple]:
+        """The remeshing operations due now (:func:`pse_taichi.core.remesh.survey`).
 
         Not looked at again before a climber can have moved by half of the elements'
-        margin to the rule's bounds (:func:`pse_taichi.core.remesh.survey`): until then
-        nothing can fall due."""
+        margin to the rule's bounds: until then nothing can fall due (an empty list)."""
         if self.t < self._remesh_quiet_until:
-            return
+            return []
+        ops, margin = remesh.survey(self.mesh, self.q, self.rule)
+        if not ops:
+            self._remesh_quiet_until = self._remesh_quiet_time(margin)
+        return ops
+
+    def _remesh(self, ops: list[tuple] | None = None) -> None:
+        """Divide/merge elements next to the climbers if due (see :mod:`pse_taichi.core.remesh`).
+        ``ops``: the operations found due already (by a run, after its last step)."""
         for _ in range(8):
-            ops, margin = remesh.survey(self.mesh, self.q, self.rule)
+            if ops is None:
+                ops = self._remesh_due()
             if not ops:
-                self._remesh_quiet_until = self._remesh_quiet_time(margin)
                 return
             e0 = obs.energy(self.mesh, self.q, self.v, self.mu)["total"]
             for op in ops:
@@ -636,6 +654,7 @@ class Simulation:
             self.stepper.forget_lu()     # another mesh: another matrix
             self.remesh_energy += obs.energy(self.mesh, self.q, self.v, self.mu)["total"] - e0
             self.velocity_jump(remesh=True)  # also applies a kink due at this very time
+            ops = None
         raise SimulationStopped(f"remeshing did not settle at t = {self.t:.6g} s")
 
     # ----- observables -------------------------------------------------------

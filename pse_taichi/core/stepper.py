@@ -269,12 +269,13 @@ class Stepper:
         """
         return self.march((h,), (p_target,), contact, True, following)
 
-    def march(self, hs, ps, contact=None, check_first: bool = True, following=None) -> int:
+    def march(self, hs, ps, contact=None, check_first: bool = True, following=None, after=None) -> int:
         """Steps of ``hs[j]`` seconds to the material coordinates ``ps[j]``, one after the
         other: step j is ``step(hs[j], ps[j], contact, (hs[j + 1], ps[j + 1]))``, the last
         one's ``following`` is ``following``, and the contact check of the first step's
-        start state is made only where ``check_first``.  Returns the last step's Newton
-        iteration count.  The steps are those of :meth:`step`, bit for bit; a run of them
+        start state is made only where ``check_first``.  ``after``: None, or a callable
+        asked after each step whether the run may go on (False ends it there).  Returns
+        the last step's Newton iteration count.  The steps are those of :meth:`step`, bit for bit; a run of them
         saves the per-call work of the caller and of this method, which is a good part of
         a step of the paper's small meshes.  A NewtonFailure leaves the state of the last
         good step (``t`` tells which step failed); an exception of ``contact`` that of the
@@ -383,6 +384,8 @@ class Stepper:
                 self.t = t1
                 stats["steps"] += 1
                 stats["newton_iterations"] += it
+                if after is not None and not after():
+                    break
             return it
         finally:
             if tm is not None:

@@ -140,10 +140,12 @@ def _without_started_steps(monkeypatch):
     """The stepper never told the next step (each step starts with a launch of its own)."""
     plain = Stepper.march
 
-    def alone(self, hs, ps, contact=None, check_first=True, following=None):
+    def alone(self, hs, ps, contact=None, check_first=True, following=None, after=None):
         it = 0
         for j, (h, p) in enumerate(zip(hs, ps)):
             it = plain(self, (h,), (p,), contact, check_first or j > 0, None)
+            if after is not None and not after():
+                break
         return it
 
     monkeypatch.setattr(Stepper, "march", alone)
@@ -206,7 +208,8 @@ def test_runs_of_steps_are_the_loops_steps_one_by_one(case, over, monkeypatch):
     """The advance loop makes the steps between breakpoints, output times and remeshings as
     runs of the stepper (Simulation._run, Stepper.march): the same run, outputs, events and
     counts bit for bit as the loop stepping one step at a time, through speed kinks,
-    remeshing, slack/taut switches, a rollback and a speed change, an acceleration's end
+    remeshing (looked at after each step of a run, J, K and L remesh inside runs),
+    slack/taut switches, a rollback and a speed change, an acceleration's end
     and a speed jump between output times, and with one Newton iteration allowed (steps of the runs fail and are retried at half the step)."""
     scenario = Scenario.load(case).with_overrides(over)
 
@@ -219,7 +222,7 @@ def test_runs_of_steps_are_the_loops_steps_one_by_one(case, over, monkeypatch):
         sim.set_state(saved)
         sim.advance(400.0)
         sim.set_climber_speed(0, -1.2 * sim.drives[0].rate(sim.t))
-        sim.advance(1500.0)
+        sim.advance(2600.0)              # J, K and L remesh on the way (from 1392 s)
         stats = {k: v for k, v in res.stats.items() if k not in ("wall_time", "setup_time")}
         return (sim.q.copy(), sim.v.copy(), dict(sim.stats), [str(e) for e in sim.events],
                 [res.series[n] for n in res.names], stats, [str(e) for e in res.events])
@@ -234,6 +237,8 @@ def test_runs_of_steps_are_the_loops_steps_one_by_one(case, over, monkeypatch):
     monkeypatch.setattr(Simulation, "_run", counted)
     runs = run()
     assert sum(n for n, _ in made) > 0.5 * runs[2]["steps"]   # most steps were made in runs
+    if case != "C":
+        assert any(e.split()[2] in ("divide", "merge") for e in runs[3])
     monkeypatch.setattr(Simulation, "_run", lambda self, *args: (0, None))   # every step by the loop alone
     steps = run()
     assert runs[2:4] == steps[2:4] and runs[5:] == steps[5:]
