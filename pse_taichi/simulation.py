@@ -418,6 +418,8 @@ class Simulation:
         is not seen by it.
         """
         self._check_clock(t_target)
+        if then is not None and not (isinstance(then, (int, float)) and math.isfinite(then)):
+            then = None                  # a hint only: no step can be started toward it
         try:
             return self._advance(t_target, then) and not self._flush_contact()
         except _ContactStop:
