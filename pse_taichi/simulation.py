@@ -372,8 +372,11 @@ class Simulation:
         """Advance by h seconds.  Returns the Newton iteration count; raises NewtonFailure.
 
         The state is unchanged unless the step succeeds (:class:`pse_taichi.core.stepper.Stepper`).
+        Its last launch also starts a next step of the same size, so that a loop of
+        ``step(h)`` needs one launch per Newton iteration (the same numbers; a call of
+        another size starts afresh).
         """
-        return self._step(h, None)
+        return self._step(h, h)
 
     def _step(self, h: float, h_next: float | None) -> int:
         """step(h), telling the stepper the size of the step expected next (None: not

@@ -200,6 +200,34 @@ def test_a_step_of_one_newton_iteration_costs_one_launch(monkeypatch):
     assert ratio_alone > 1.9, ratio_alone
 
 
+def test_a_loop_of_step_calls_starts_each_next_step_early_and_changes_no_number(monkeypatch):
+    """Simulation.step(h) called in a loop (no advance loop): one launch per Newton
+    iteration, and the same state bit for bit as steps that each start afresh; a step of
+    another size in between starts afresh."""
+    def run():
+        sim = Simulation(Scenario.load("C"))
+        sim.advance(10.0)
+        k, count = sim.stepper._k, [0]
+        launch = k.launch
+
+        def counted():
+            count[0] += 1
+            launch()
+
+        k.launch = counted
+        it0 = sim.stats["newton_iterations"]
+        for i in range(300):
+            sim.step(sim.dt if i != 150 else 0.5 * sim.dt)
+        return sim.q.copy(), sim.v.copy(), dict(sim.stats), count[0] / (sim.stats["newton_iterations"] - it0)
+
+    early = run()
+    _without_started_steps(monkeypatch)
+    alone = run()
+    assert early[2] == alone[2]
+    assert np.array_equal(early[0], alone[0]) and np.array_equal(early[1], alone[1])
+    assert early[3] < 1.1 and alone[3] > 1.9, (early[3], alone[3])
+
+
 
 @pytest.mark.parametrize("case, over", [("C", {}), ("J", {}), ("L", {}), ("K", {}),
                                         ("C", {"climber.1.accel": 0.5, "climber.2.delay": 101.3}),
