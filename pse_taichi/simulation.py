@@ -900,10 +900,15 @@ def simulate(scenario: Scenario, t_end: float | None = None, output_interval: fl
         record()
         n_out = int(math.floor(t_end / dto + 1e-9))
         last = dto * n_out
-        targets = [dto * (k + 1) for k in range(n_out)] + ([t_end] if n_out == 0 or t_end - last > 1e-9 * dto else [])
-        for k, tt in enumerate(targets):
+        count = n_out + (1 if n_out == 0 or t_end - last > 1e-9 * dto else 0)
+
+        def target(k: int) -> float:     # the k-th output time after t = 0, s
+            return dto * (k + 1) if k < n_out else t_end
+
+        for k in range(count):
+            tt = target(k)
             try:
-                going = sim.advance(tt, targets[k + 1] if k + 1 < len(targets) else None)
+                going = sim.advance(tt, target(k + 1) if k + 1 < count else None)
             except SimulationStopped as exc:
                 status, message = "failed", str(exc)
                 record()
