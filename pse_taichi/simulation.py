@@ -439,7 +439,6 @@ class Simulation:
 
     def _advance(self, t_target: float, then: float | None) -> bool:
         eps_t = 1e-9 * self.dt
-        sized = None     # (t, stop, h): the next step as the last one sized it (with the ramp done)
         while self.t < t_target - eps_t:
             if self._kink_pending:
                 if self._flush_contact():  # the state at a contact stop is the step's, not the jump's
@@ -447,24 +446,23 @@ class Simulation:
                 self.velocity_jump()
             brk = self.next_break(self.t)
             stop = min(t_target, brk)
-            if sized is not None and sized[0] == self.t and sized[1] == stop and self._ramp == 1:
-                h = sized[2]             # _step_size(self.t, stop), made one step ahead
-            else:
-                h = self._step_size(self.t, stop)
+            h = self._step_size(self.t, stop)
             # the step after this one, as this loop (or the next call) will size it: the
             # stepper starts it with this one's last launch
             t1 = self.t + h
             h_next = self._size_after(t1, stop, brk, t_target, then)
-            if h_next is not None and t1 < stop - eps_t:
-                made, sized = self._run(h, h_next, stop, brk, t_target, then)
-                if made:
-                    continue
-            sized = (t1, stop, h_next) if h_next is not None else None
-            self._take_step(h, h_next, abs(t1 - brk) <= eps_t and brk in self._jumps)
+            if h_next is not None and t1 < stop - eps_t and self._run(h, h_next, stop, brk, t_target, then):
+                continue
+            self._take_step(h, h_next, self._lands_on_jump(t1, brk))
         return True
 
     # at most this many steps are planned and made as one run (:meth:`_run`)
     RUN_STEPS = 256
+
+    def _lands_on_jump(self, t: float, brk: float) -> bool:
+        """Whether a step ending at t (s) lands on the breakpoint ``brk`` and the speed
+        jumps there (a kink: the velocity jump follows)."""
+        return abs(t - brk) <= 1e-9 * self.dt and brk in self._jumps
 
     def _size_after(self, t1: float, stop: float, brk: float, t_target: float, then: float | None) -> float | None:
         """The size (s) of the step the advance loop makes after one that ends at ``t1``
@@ -478,7 +476,7 @@ class Simulation:
         eps_t = 1e-9 * self.dt
         if t1 < stop - eps_t:
             return self._step_size(t1, stop)
-        if abs(t1 - brk) <= eps_t and brk in self._jumps:
+        if self._lands_on_jump(t1, brk):
             return None
         target = t_target if t1 < t_target - eps_t else then
         if target is None or not t1 < target - eps_t:
@@ -486,7 +484,7 @@ class Simulation:
         return self._step_size(t1, min(target, self.next_break(t1)))
 
     def _run(self, h: float, h_next: float, stop: float, brk: float, t_target: float,
-             then: float | None) -> tuple[int, tuple | None]:
+             then: float | None) -> int:
         """Make the steps from now that the advance loop would make with nothing between
         them, as one run of the stepper (:meth:`Stepper.march`, bit for bit the same
         steps): steps of the sizes the loop would give them (``h`` first, then ``h_next``
@@ -496,18 +494,17 @@ class Simulation:
         after the run (:meth:`_size_after`).  The remeshing rule is looked at after each
         step, as the loop does; a remeshing due ends the run there and is made.  Their
         material coordinates are made for the whole run at once.  Returns the number of
-        steps made (0: no run of two steps or more, nothing done) and ``sized`` for the
-        loop's next step (None: to be sized again)."""
+        steps made (0: no run of two steps or more, nothing done)."""
         eps_t = 1e-9 * self.dt
         end = stop - eps_t
         hs, ts = [h], [self.t + h]     # step j: hs[j] seconds, ending at ts[j]
         if not ts[0] < end:
-            return 0, None
+            return 0
         nxt = h_next                   # the size of the step after the last in hs
         while len(hs) < self.RUN_STEPS:
             t2 = ts[-1] + nxt
             if not t2 < end:
-                if not (abs(t2 - brk) <= eps_t and brk in self._jumps):
+                if not self._lands_on_jump(t2, brk):
                     hs.append(nxt)     # the step that lands on stop
                     ts.append(t2)
                     nxt = self._size_after(t2, stop, brk, t_target, then)
@@ -526,7 +523,7 @@ class Simulation:
             if close.size:
                 n = int(close[0])                  # that step is the loop's: it stops the run there
         if n < 2:
-            return 0, None
+            return 0
         P = np.empty((len(ts), self.mesh.n_nodes))
         P[:] = self.mesh.node_p
         for (node, _drv), col in zip(self._p_slots, pos):
@@ -551,16 +548,15 @@ class Simulation:
         except NewtonFailure as exc:
             j = ts.index(self.t) + 1 if self.t in ts else 0   # the step that failed
             self._take_step(hs[j], None, False, failure=exc)
-            return j + 1, None
+            return j + 1
         if due:                                # the run ended there: the loop's remeshing
             self._remesh(due)
             self._contact_due = True
-            return ts.index(self.t) + 1, None
+            return ts.index(self.t) + 1
         self._contact_due = True
-        if following is None:
-            return n, None
-        self._p_ahead = (ts[n], ps[n])
-        return n, (ts[n - 1], stop, hs[n])
+        if following is not None:
+            self._p_ahead = (ts[n], ps[n])
+        return n
 
     def _take_step(self, h: float, h_next: float | None, landing_on_break: bool,
                    failure: NewtonFailure | None = None) -> None:

@@ -264,10 +264,10 @@ def test_runs_of_steps_are_the_loops_steps_one_by_one(case, over, monkeypatch):
 
     monkeypatch.setattr(Simulation, "_run", counted)
     runs = run()
-    assert sum(n for n, _ in made) > 0.5 * runs[2]["steps"]   # most steps were made in runs
+    assert sum(made) > 0.5 * runs[2]["steps"]   # most steps were made in runs
     if case != "C":
         assert any(e.split()[2] in ("divide", "merge") for e in runs[3])
-    monkeypatch.setattr(Simulation, "_run", lambda self, *args: (0, None))   # every step by the loop alone
+    monkeypatch.setattr(Simulation, "_run", lambda self, *args: 0)   # every step by the loop alone
     steps = run()
     assert runs[2:4] == steps[2:4] and runs[5:] == steps[5:]
     assert np.array_equal(runs[0], steps[0]) and np.array_equal(runs[1], steps[1])
