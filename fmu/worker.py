@@ -190,7 +190,6 @@ class Worker:
         bytes of the receive buffer: the new count, -1 at EOF."""
         with memoryview(self._rx) as view:
             k = self.sock.recv_into(view[have:])
-        self._rx_len = have + k
         return have + k if k else -1
 
     def send_frame(self, kind: int, payload: bytes) -> None:
