@@ -420,13 +420,33 @@ class Simulation:
         voids the started step; an in-place write into a state array (``sim.q[0] += dx``)
         is not seen by it.
         """
-        self._check_clock(t_target)
         if then is not None and not (isinstance(then, (int, float)) and math.isfinite(then)):
             then = None                  # a hint only: no step can be started toward it
+        return self._advance_to(t_target, then)
+
+    def _advance_to(self, t_target: float, then: float | None, rows: "_Rows | None" = None) -> bool:
+        """advance(t_target, then); ``rows``: the output rows of :meth:`_advance_rows`,
+        which runs of steps may pass (the row of t_target itself is the caller's)."""
+        self._check_clock(t_target)
         try:
-            return self._advance(t_target, then) and not self._flush_contact()
+            return self._advance(t_target, then, rows) and not self._flush_contact()
         except _ContactStop:
             return False
+
+    def _advance_rows(self, rows: "_Rows") -> bool:
+        """advance(t_k, t_{k+1}) and the row of t_k for each output time t_k of ``rows``
+        in turn, the same steps and numbers, but with runs of steps that pass output times
+        (:meth:`_run`): a row then costs its own work, not also a run's set-up.  Returns
+        False where the run stopped at a contact (stop_at_contact), after that state's row."""
+        while rows.k < rows.count:
+            t_target, then = rows.goal()
+            going = self._advance_to(t_target, then, rows)
+            if rows.stopped:             # at an output time inside a run: its row is made
+                return False
+            rows.made(not going)
+            if not going:
+                return False
+        return True
 
     def _check_clock(self, t_target: float) -> None:
         dt, dt_max = self.dt, 2.0 * math.pi / self.omega0 / MIN_STEPS_PER_ORBIT
@@ -437,7 +457,7 @@ class Simulation:
         if not math.isfinite(t_target):
             raise SimulationStopped(f"advance: target time {t_target!r} s is not finite")
 
-    def _advance(self, t_target: float, then: float | None) -> bool:
+    def _advance(self, t_target: float, then: float | None, rows: "_Rows | None" = None) -> bool:
         eps_t = 1e-9 * self.dt
         while self.t < t_target - eps_t:
             if self._kink_pending:
@@ -451,7 +471,13 @@ class Simulation:
             # stepper starts it with this one's last launch
             t1 = self.t + h
             h_next = self._size_after(t1, stop, brk, t_target, then)
-            if h_next is not None and t1 < stop - eps_t and self._run(h, h_next, stop, brk, t_target, then):
+            # (with rows, a first step that lands on an output time may begin a run too)
+            if (h_next is not None and (rows is not None or t1 < stop - eps_t)
+                    and self._run(h, stop, brk, t_target, then, rows)):
+                if rows is not None:     # the run may have passed output times and made their rows
+                    if rows.stopped:
+                        return False
+                    t_target, then = rows.goal()
                 continue
             self._take_step(h, h_next, self._lands_on_jump(t1, brk))
         return True
@@ -483,36 +509,52 @@ class Simulation:
             return None
         return self._step_size(t1, min(target, self.next_break(t1)))
 
-    def _run(self, h: float, h_next: float, stop: float, brk: float, t_target: float,
-             then: float | None) -> int:
+    def _run(self, h: float, stop: float, brk: float, t_target: float, then: float | None,
+             rows: "_Rows | None" = None) -> int:
         """Make the steps from now that the advance loop would make with nothing between
         them, as one run of the stepper (:meth:`Stepper.march`, bit for bit the same
-        steps): steps of the sizes the loop would give them (``h`` first, then ``h_next``
-        ...) while each ends before ``stop`` with the climbers apart (the ramp is done and
-        no kink pending), and the step that lands on ``stop`` too where it is no speed
-        jump's breakpoint (``brk``: the next breakpoint).  The last step starts the one
-        after the run (:meth:`_size_after`).  The remeshing rule is looked at after each
-        step, as the loop does; a remeshing due ends the run there and is made.  Their
-        material coordinates are made for the whole run at once.  Returns the number of
-        steps made (0: no run of two steps or more, nothing done)."""
-        eps_t = 1e-9 * self.dt
+        steps): steps of the sizes the loop would give them (``h`` first) while each ends
+        before ``stop`` with the climbers apart (the ramp is done and no kink pending), and
+        the step that lands on ``stop`` too where it is no speed jump's breakpoint (``brk``:
+        the next breakpoint).  With ``rows`` (:meth:`_advance_rows`) the run goes on past
+        such a stop as the next call would, and past an output time after its row is made
+        there (the remeshing due first, then the contact check of that state, as at the end
+        of a call).  The last step starts the one after the run
+        (:meth:`_size_after`).  The remeshing rule is looked at after each step, as the
+        loop does; a remeshing due ends the run there and is made.  Their material
+        coordinates are made for the whole run at once.  Returns the number of steps made
+        (0: no run of two steps or more, nothing done)."""
+        dt, ramp, step_to = self.dt, self._ramp, _equal_step
+        eps_t = 1e-9 * dt
         end = stop - eps_t
-        hs, ts = [h], [self.t + h]     # step j: hs[j] seconds, ending at ts[j]
-        if not ts[0] < end:
-            return 0
-        nxt = h_next                   # the size of the step after the last in hs
+        hs, ts = [], []                # step j: hs[j] seconds, ending at ts[j]
+        t2, nxt = self.t, h            # the end of the last step planned, the size of the next
+        marks = []                     # the steps that land on an output time of rows
+        kk = rows.k if rows is not None else 0       # the index of t_target in rows
         while len(hs) < self.RUN_STEPS:
-            t2 = ts[-1] + nxt
+            t2 += nxt
             if not t2 < end:
-                if not self._lands_on_jump(t2, brk):
-                    hs.append(nxt)     # the step that lands on stop
-                    ts.append(t2)
-                    nxt = self._size_after(t2, stop, brk, t_target, then)
-                break
+                if self._lands_on_jump(t2, brk):
+                    break
+                hs.append(nxt)         # the step that lands on stop
+                ts.append(t2)
+                nxt = self._size_after(t2, stop, brk, t_target, then)
+                if rows is None or nxt is None:
+                    break
+                if not t2 < t_target - eps_t:          # an output time: its row, then on
+                    marks.append(len(hs) - 1)
+                    kk += 1
+                    t_target, then = then, rows.target(kk + 1) if kk + 1 < rows.count else None
+                brk = self.next_break(t2)
+                stop = min(t_target, brk)
+                end = stop - eps_t
+                continue
             hs.append(nxt)
             ts.append(t2)
-            nxt = self._step_size(t2, stop)
+            nxt = step_to(t2, stop, dt, ramp)
         n = len(hs)
+        if n < 2:
+            return 0
         if nxt is not None:
             hs.append(nxt)
             ts.append(ts[-1] + nxt)    # the step after the run, which its last one starts
@@ -537,14 +579,26 @@ class Simulation:
         contact = self._contact_in_step if self.ev.n_tethers > 0 else None
         following = (hs[n], ps[n]) if n < len(hs) else None
         due = []                               # the remeshing found due after a step
+        rule = self.rule
+        row_times = {ts[j] for j in marks if j < n - 1}   # the last step's row is the caller's
 
         def go_on() -> bool:
-            due[:] = self._remesh_due()
-            return not due
+            if rule is not None:
+                due[:] = self._remesh_due()
+                if due:
+                    return False
+            if self.t in row_times:
+                self._contact_due = True
+                stopped = self._flush_contact()
+                rows.made(stopped)
+                return not stopped
+            return True
 
         try:
             self.stepper.march(hs[:n], ps[:n], contact, check, following,
-                               go_on if self.rule is not None else None)
+                               go_on if rule is not None or row_times else None,
+                               None if rule is not None else {j for j in marks if j < n - 1},
+                               {j + 1 for j in marks if j < n - 1})
         except NewtonFailure as exc:
             j = ts.index(self.t) + 1 if self.t in ts else 0   # the step that failed
             self._take_step(hs[j], None, False, failure=exc)
@@ -552,6 +606,8 @@ class Simulation:
         if due:                                # the run ended there: the loop's remeshing
             self._remesh(due)
             self._contact_due = True
+            return ts.index(self.t) + 1
+        if rows is not None and rows.stopped:
             return ts.index(self.t) + 1
         self._contact_due = True
         if following is not None:
@@ -596,9 +652,7 @@ class Simulation:
     def _step_size(self, t: float, stop: float) -> float:
         """The step from t (s): equal steps of at most dt / ramp up to ``stop`` (an output
         time or a kink), without a short sliver step, which would break the BDF2 history."""
-        span = stop - t
-        h = min(span / max(math.ceil(span / self.dt - 1e-9), 1), self.dt / self._ramp)
-        return stop - t if t + h > stop - 1e-9 * self.dt else h
+        return _equal_step(t, stop, self.dt, self._ramp)
 
     def _remesh_quiet_time(self, margin: float) -> float:
         """The time before which no remeshing can fall due (s): half the ``margin`` (m)
@@ -828,6 +882,37 @@ class Simulation:
 ENERGY_BALANCE_WARNING = 0.01
 
 
+def _equal_step(t: float, stop: float, dt: float, ramp: int) -> float:
+    """Simulation._step_size (s) from t to ``stop`` at internal step ``dt`` and ramp
+    divisor ``ramp`` (a function: a run's plan calls it once per step)."""
+    span = stop - t
+    h = min(span / max(math.ceil(span / dt - 1e-9), 1), dt / ramp)
+    return span if t + h > stop - 1e-9 * dt else h
+
+
+class _Rows:
+    """simulate()'s output times and the making of their rows, for
+    :meth:`Simulation._advance_rows`: ``target(k)`` is the k-th output time (s),
+    ``count`` how many there are, ``record()`` makes the row of the current state; ``k``
+    counts the rows made, ``stopped`` tells that the last one ended the run (a contact)."""
+    __slots__ = ("target", "count", "record", "k", "stopped")
+
+    def __init__(self, target, count: int, record):
+        self.target, self.count, self.record = target, count, record
+        self.k, self.stopped = 0, False
+
+    def goal(self) -> tuple[float, float | None]:
+        """(t_target, then) of the next row's advance."""
+        k = self.k
+        return self.target(k), (self.target(k + 1) if k + 1 < self.count else None)
+
+    def made(self, stopped: bool = False) -> None:
+        """Make the row of the current state (``stopped``: a contact stops the run there)."""
+        self.record()
+        self.k += 1
+        self.stopped = stopped
+
+
 def energy_residual(diagnostics: dict) -> np.ndarray:
     """(E - E0) - W - E_remesh at each output row, J (W the climber work): zero for a run
     whose energy balances.  Kelvin-Voigt damping dissipates energy that this does not count."""
@@ -850,7 +935,9 @@ def simulate(scenario: Scenario, t_end: float | None = None, output_interval: fl
              callback=None, prepare=None, sink=None, sink_interval: float = 5.0) -> Result:
     """Run a scenario from its initial equilibrium; ``prepare(sim)`` is called once before
     the first output (e.g. :meth:`Simulation.nudge_climber`), ``callback(sim)`` at each
-    output.
+    output, to look at the state (progress, probes): it may be called between two steps of
+    a run whose next step is started already, so it must not change the state or the
+    drives (drive a run step by step with :meth:`Simulation.advance` for that).
 
     ``sink(result)`` (e.g. an :class:`pse_taichi.io.ResultWriter`) receives the rows so far
     as a :class:`Result` with status ``running`` every ``sink_interval`` wall seconds (or
@@ -901,19 +988,14 @@ def simulate(scenario: Scenario, t_end: float | None = None, output_interval: fl
         def target(k: int) -> float:     # the k-th output time after t = 0, s
             return dto * (k + 1) if k < n_out else t_end
 
-        for k in range(count):
-            tt = target(k)
-            try:
-                going = sim.advance(tt, target(k + 1) if k + 1 < count else None)
-            except SimulationStopped as exc:
-                status, message = "failed", str(exc)
-                record()
-                break
+        try:
+            going = sim._advance_rows(_Rows(target, count, record))
+        except SimulationStopped as exc:
+            status, message = "failed", str(exc)
             record()
+        else:
             if not going:
-                ev = sim.contact_event
-                status, message = "contact", f"stopped at the first contact: {ev}"
-                break
+                status, message = "contact", f"stopped at the first contact: {sim.contact_event}"
     except BaseException as exc:
         if sink is not None and times:
             broke = "interrupted" if isinstance(exc, KeyboardInterrupt) else "failed"

@@ -269,12 +269,15 @@ class Stepper:
         """
         return self.march((h,), (p_target,), contact, True, following)
 
-    def march(self, hs, ps, contact=None, check_first: bool = True, following=None, after=None) -> int:
+    def march(self, hs, ps, contact=None, check_first: bool = True, following=None, after=None,
+              at=None, unchecked=()) -> int:
         """Steps of ``hs[j]`` seconds to the material coordinates ``ps[j]``, one after the
         other: step j is ``step(hs[j], ps[j], contact, (hs[j + 1], ps[j + 1]))``, the last
         one's ``following`` is ``following``, and the contact check of the first step's
-        start state is made only where ``check_first``.  ``after``: None, or a callable
-        asked after each step whether the run may go on (False ends it there).  Returns
+        start state is made only where ``check_first``, of step j's not where j is in
+        ``unchecked`` (the caller's ``after`` made it).  ``after``: None, or a callable
+        asked after each step (after step j for j in ``at`` only, where that is not None)
+        whether the run may go on (False ends it there).  Returns
         the last step's Newton iteration count.  The steps are those of :meth:`step`, bit for bit; a run of them
         saves the per-call work of the caller and of this method, which is a good part of
         a step of the paper's small meshes.  A NewtonFailure leaves the state of the last
@@ -298,7 +301,7 @@ class Stepper:
             for j in range(n):
                 h, p_target = hs[j], ps[j]
                 nxt = (hs[j + 1], ps[j + 1]) if j + 1 < n else following
-                check = check_any and (check_first or j > 0)
+                check = check_any and (check_first or j > 0) and j not in unchecked
                 t1 = self.t + h
                 # the step's formula: the same for every step of a run at constant dt
                 form = (h, self.h_prev, min(self.depth, 2))
@@ -384,7 +387,7 @@ class Stepper:
                 self.t = t1
                 stats["steps"] += 1
                 stats["newton_iterations"] += it
-                if after is not None and not after():
+                if after is not None and (at is None or j in at) and not after():
                     break
             return it
         finally:

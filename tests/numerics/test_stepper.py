@@ -140,11 +140,11 @@ def _without_started_steps(monkeypatch):
     """The stepper never told the next step (each step starts with a launch of its own)."""
     plain = Stepper.march
 
-    def alone(self, hs, ps, contact=None, check_first=True, following=None, after=None):
+    def alone(self, hs, ps, contact=None, check_first=True, following=None, after=None, at=None, unchecked=()):
         it = 0
         for j, (h, p) in enumerate(zip(hs, ps)):
-            it = plain(self, (h,), (p,), contact, check_first or j > 0, None)
-            if after is not None and not after():
+            it = plain(self, (h,), (p,), contact, (check_first or j > 0) and j not in unchecked, None)
+            if after is not None and (at is None or j in at) and not after():
                 break
         return it
 
@@ -274,6 +274,61 @@ def test_runs_of_steps_are_the_loops_steps_one_by_one(case, over, monkeypatch):
     assert all(np.array_equal(a, b) for a, b in zip(runs[4], steps[4], strict=True))
     if "solver.max_iterations" in over:
         assert runs[2]["retries"] > 0
+
+
+@pytest.mark.parametrize("case, over, t_end", [
+    ("C", {}, 600.0),
+    ("C", {"solver.output_interval": 0.7}, 300.0),                            # rows off the step grid
+    ("C", {"climber.1.accel": 0.5, "climber.2.delay": 101.3}, 400.0),        # breakpoints, a speed jump
+    ("D", {}, 2100.0),                                                        # a contact stop between rows
+    ("D", {"solver.output_interval": 0.5}, 2100.0),                           # ... at a row inside a run
+    ("J", {}, 2600.0),                                                        # remeshing between rows
+    ("K", {"solver.output_interval": 0.5}, 1500.0)])                          # ... at rows inside runs
+def test_runs_that_pass_output_rows_give_the_rows_of_one_advance_call_per_row(case, over, t_end, monkeypatch):
+    """simulate()'s runs of steps go on past output times (Simulation._advance_rows): the
+    same rows, events, status and counts bit for bit as one advance(t_k, t_k+1) call per
+    row, with far fewer runs than rows; through a contact stop between rows and at a row,
+    remeshing due between rows and at rows, breakpoints and rows off the step grid."""
+    scenario = Scenario.load(case).with_overrides(over)
+    marches = [0]
+    plain = Stepper.march
+
+    def counted(self, *args, **kwargs):
+        marches[0] += 1
+        return plain(self, *args, **kwargs)
+
+    monkeypatch.setattr(Stepper, "march", counted)
+
+    def run():
+        marches[0] = 0
+        r = simulate(scenario, t_end=t_end)
+        stats = {k: v for k, v in r.stats.items() if k not in ("wall_time", "setup_time")}
+        return r, stats, [str(e) for e in r.events], marches[0]
+
+    passing, stats, events, runs = run()
+    rows = len(passing.time)
+    assert runs < 0.5 * rows, (runs, rows)
+
+    def one_call_per_row(self, rows_):       # simulate's loop of advance calls, one per row
+        for k in range(rows_.count):
+            going = self.advance(rows_.target(k), rows_.target(k + 1) if k + 1 < rows_.count else None)
+            rows_.made(not going)
+            if not going:
+                return False
+        return True
+
+    monkeypatch.setattr(Simulation, "_advance_rows", one_call_per_row)
+    per_call, stats_1, events_1, runs_1 = run()
+    assert runs_1 >= 0.9 * rows
+    assert (passing.status, passing.message, stats, events) == (per_call.status, per_call.message, stats_1, events_1)
+    assert np.array_equal(passing.time, per_call.time) and passing.names == per_call.names
+    assert all(np.array_equal(passing.series[n], per_call.series[n], equal_nan=True) for n in passing.names)
+    assert all(np.array_equal(passing.diagnostics[n], per_call.diagnostics[n], equal_nan=True)
+               for n in passing.diagnostics)
+    if case == "D":
+        assert passing.status == "contact"
+    if case in ("J", "K"):
+        assert any(e.split()[2] in ("divide", "merge") for e in events)
 
 
 def test_the_next_calls_target_lets_its_first_step_start_early_and_changes_no_number():
