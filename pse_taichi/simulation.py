@@ -580,7 +580,8 @@ class Simulation:
         following = (hs[n], ps[n]) if n < len(hs) else None
         due = []                               # the remeshing found due after a step
         rule = self.rule
-        row_times = {ts[j] for j in marks if j < n - 1}   # the last step's row is the caller's
+        marks = [j for j in marks if j < n - 1]   # (the last step's row is the caller's)
+        row_times = {ts[j] for j in marks}
 
         def go_on() -> bool:
             if rule is not None:
@@ -597,8 +598,7 @@ class Simulation:
         try:
             self.stepper.march(hs[:n], ps[:n], contact, check, following,
                                go_on if rule is not None or row_times else None,
-                               None if rule is not None else {j for j in marks if j < n - 1},
-                               {j + 1 for j in marks if j < n - 1})
+                               None if rule is not None else set(marks), {j + 1 for j in marks})
         except NewtonFailure as exc:
             j = ts.index(self.t) + 1 if self.t in ts else 0   # the step that failed
             self._take_step(hs[j], None, False, failure=exc)

@@ -280,6 +280,7 @@ def test_runs_of_steps_are_the_loops_steps_one_by_one(case, over, monkeypatch):
     ("C", {}, 600.0),
     ("C", {"solver.output_interval": 0.7}, 300.0),                            # rows off the step grid
     ("C", {"climber.1.accel": 0.5, "climber.2.delay": 101.3}, 400.0),        # breakpoints, a speed jump
+    ("C", {"climber.2.delay": 100.0}, 300.0),                                 # a speed jump at a row
     ("D", {}, 2100.0),                                                        # a contact stop between rows
     ("D", {"solver.output_interval": 0.5}, 2100.0),                           # ... at a row inside a run
     ("J", {}, 2600.0),                                                        # remeshing between rows
@@ -287,8 +288,9 @@ def test_runs_of_steps_are_the_loops_steps_one_by_one(case, over, monkeypatch):
 def test_runs_that_pass_output_rows_give_the_rows_of_one_advance_call_per_row(case, over, t_end, monkeypatch):
     """simulate()'s runs of steps go on past output times (Simulation._advance_rows): the
     same rows, events, status and counts bit for bit as one advance(t_k, t_k+1) call per
-    row, with far fewer runs than rows; through a contact stop between rows and at a row,
-    remeshing due between rows and at rows, breakpoints and rows off the step grid."""
+    row, with fewer runs than rows; through a contact stop between rows and at a row,
+    remeshing due between rows and at rows, breakpoints, a speed jump at a row and rows off
+    the step grid."""
     scenario = Scenario.load(case).with_overrides(over)
     marches = [0]
     plain = Stepper.march
@@ -307,7 +309,7 @@ def test_runs_that_pass_output_rows_give_the_rows_of_one_advance_call_per_row(ca
 
     passing, stats, events, runs = run()
     rows = len(passing.time)
-    assert runs < 0.5 * rows, (runs, rows)
+    assert runs < (0.25 if not over else 0.7) * rows, (runs, rows)   # (a restart's ramp makes single steps)
 
     def one_call_per_row(self, rows_):       # simulate's loop of advance calls, one per row
         for k in range(rows_.count):
