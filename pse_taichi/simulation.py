@@ -274,6 +274,7 @@ class Simulation:
         no longer hold."""
         self._p_ahead = None
         self._remesh_quiet_until = -math.inf
+        self._remesh_waiting = []          # (a, b, node, L_min) of the merges waiting until then
         self._breaks = sorted({t for dr in self.drives for t in dr.breakpoints()})
         self._jumps = {t for dr in self.drives for t in dr.speed_jumps()}
         # (mesh node, drive) of each climber, in the climbers' order: for p_target and _run
@@ -680,12 +681,16 @@ class Simulation:
         """The remeshing operations due now (:func:`pse_taichi.core.remesh.survey`).
 
         Not looked at again before a climber can have moved by half of the elements'
-        margin to the rule's bounds: until then nothing can fall due (an empty list)."""
-        if self.t < self._remesh_quiet_until:
+        margin to the rule's bounds: until then nothing can fall due (an empty list) but a
+        merge that waits for its node to come near the chord, whose own test alone is made
+        again after each step (:func:`pse_taichi.core.remesh.merge_falls_due`)."""
+        if self.t < self._remesh_quiet_until and not (
+                self._remesh_waiting and remesh.merge_falls_due(self.q, self._remesh_waiting, self.rule)):
             return []
-        ops, margin = remesh.survey(self.mesh, self.q, self.rule)
+        ops, margin, waiting = remesh.survey_waiting(self.mesh, self.q, self.rule)
         if not ops:
             self._remesh_quiet_until = self._remesh_quiet_time(margin)
+            self._remesh_waiting = waiting
         return ops
 
     def _remesh(self, ops: list[tuple] | None = None) -> None:

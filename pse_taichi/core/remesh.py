@@ -74,12 +74,22 @@ def survey(mesh: Mesh, q: np.ndarray, rule: RemeshRule) -> tuple[list[tuple], fl
     material coordinates (those of the other nodes are fixed), an element between two
     climbers at most at the sum of their rates.
     """
+    ops, rest, waiting = survey_waiting(mesh, q, rule)
+    return ops, (0.0 if ops or waiting else max(rest, 0.0))
+
+
+def survey_waiting(mesh: Mesh, q: np.ndarray, rule: RemeshRule) -> tuple[list[tuple], float, list[tuple]]:
+    """:func:`survey` with the merges that wait for their node to come near the chord
+    told apart: (ops, margin, waiting), the margin (m) that of the other bounds (inf where
+    there is none), ``waiting`` the (a, b, node, L_min) of each waiting merge's element
+    and node, whose test :func:`merge_falls_due` makes again.  While the climbers have
+    moved by less than half of that margin, only one of those merges can fall due."""
     # runs after many steps: Python scalars throughout (the same IEEE operations as NumPy's)
     p = q[:, 3].tolist()
     climber = mesh.node_climber.tolist()
     off = mesh.tether_offsets.tolist()
     climber_nodes = sorted(mesh.climber_node.tolist())
-    ops = []
+    ops, waiting = [], []
     least = math.inf
     for j in range(mesh.n_tethers):
         first, last = off[j], off[j + 1] - 1
@@ -103,17 +113,35 @@ def survey(mesh: Mesh, q: np.ndarray, rule: RemeshRule) -> tuple[list[tuple], fl
                 elif length < lo or length - lo < least:
                     other = a if b == c else b
                     if climber[other] < 0 and other not in (first, last):
-                        least = min(least, length - lo)
                         if length < lo:
-                            straight = chord_offset(q[:, :3], other - 1, other, other + 1) <= rule.delta
-                            if straight or length < rule.FLOOR * lo:
+                            if _merge_test(q, length, other, lo, rule):
                                 op = ("merge", j, other, other - 1, other + 1)
+                            else:
+                                waiting.append((a, b, other, lo))
+                        else:
+                            least = min(least, length - lo)
                 if op:
                     break
             if op:
                 ops.append(op)
                 break
-    return ops, (0.0 if ops else max(least, 0.0))
+    return ops, least, waiting
+
+
+def _merge_test(q: np.ndarray, length: float, node: int, lo: float, rule: RemeshRule) -> bool:
+    """An element shorter than L_min (``length`` < ``lo``, m) merges where its removable
+    ``node`` is near the chord of its neighbours, or at once below FLOOR x L_min."""
+    return chord_offset(q[:, :3], node - 1, node, node + 1) <= rule.delta or length < rule.FLOOR * lo
+
+
+def merge_falls_due(q: np.ndarray, waiting: list[tuple], rule: RemeshRule) -> bool:
+    """Whether one of the ``waiting`` merges of :func:`survey_waiting` falls due in the
+    state q (N, 4): the survey's own test of each."""
+    for a, b, node, lo in waiting:
+        length = q[b, 3] - q[a, 3]
+        if length < lo and _merge_test(q, length, node, lo, rule):
+            return True
+    return False
 
 
 # Singular values of the merge correction (columns mass-scaled, rows in momentum units)

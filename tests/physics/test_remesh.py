@@ -160,16 +160,17 @@ def test_fine_mesh_forced_merges_get_bounded_corrections():
 @pytest.mark.parametrize("case", ["J", "L"])
 def test_the_rule_is_not_looked_at_while_no_element_can_reach_a_bound(case, monkeypatch):
     """Between the times the margin to the rule's bounds allows, _remesh skips the
-    survey: fewer surveys than steps, and the same events and state, bit for bit, as a
+    survey, and makes only the test of a merge that waits for its node to come near the
+    chord: far fewer surveys than steps, and the same events and state, bit for bit, as a
     run that surveys after every step."""
     calls = [0]
-    survey = remesh.survey
+    survey = remesh.survey_waiting
 
     def counted(*a):
         calls[0] += 1
         return survey(*a)
 
-    monkeypatch.setattr(remesh, "survey", counted)
+    monkeypatch.setattr(remesh, "survey_waiting", counted)
 
     def run():
         calls[0] = 0
@@ -181,7 +182,7 @@ def test_the_rule_is_not_looked_at_while_no_element_can_reach_a_bound(case, monk
     monkeypatch.setattr(Simulation, "_remesh_quiet_time", lambda self, margin: self.t)
     every, n_every = run()
     steps = skipping.stats["steps"]
-    assert n_every >= steps and n_skipping < 0.75 * steps, (n_skipping, n_every, steps)   # (again after an op)
+    assert n_every >= steps and n_skipping < 0.1 * steps, (n_skipping, n_every, steps)   # (again after an op)
     assert [str(e) for e in skipping.events] == [str(e) for e in every.events]
     assert any(e.kind == "divide" for e in skipping.events) and any(e.kind == "merge" for e in skipping.events)
     assert np.array_equal(skipping.q, every.q) and np.array_equal(skipping.v, every.v)
