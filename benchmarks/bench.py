@@ -94,8 +94,9 @@ class Profiler:
                   the step's element launch and counts as kernel)
     observables   Simulation.outputs / diagnostics / snapshot and the row records of
                   simulate() (output rows)
-    remesh        remesh.survey (plan in older code) and remesh.apply (the evaluator
-                  rebuilt after an event and its velocity jump are other / velocity_jump)
+    remesh        remesh.survey, survey_waiting and merge_falls_due (plan in older code)
+                  and remesh.apply (the evaluator rebuilt after an event and its velocity
+                  jump are other / velocity_jump)
     velocity_jump Stepper.velocity_jump outside the calls above (climber kinks)
     other         the measured wall minus all of the above (advance loop, simulate, the
                   contact check's own launch at the end of advance() and before a kink)
@@ -161,7 +162,8 @@ class Profiler:
         for name in ("outputs", "diagnostics", "snapshot", "_row_record"):
             if hasattr(_simulation.Simulation, name):
                 self._patch(_simulation.Simulation, name, "observables")
-        for name in ("survey", "plan", "apply"):
+        # (survey_waiting and merge_falls_due: what Simulation calls where the code has them)
+        for name in ("survey", "survey_waiting", "merge_falls_due", "plan", "apply"):
             if hasattr(_remesh, name):
                 self._patch(_remesh, name, "remesh")
         return self
