@@ -83,7 +83,7 @@ def survey_waiting(mesh: Mesh, q: np.ndarray, rule: RemeshRule) -> tuple[list[tu
     told apart: (ops, margin, waiting), the margin (m) that of the other bounds (inf where
     there is none), ``waiting`` the (a, b, node, L_min) of each waiting merge's element
     and node, whose test :func:`merge_falls_due` makes again.  While the climbers have
-    moved by less than half of that margin, only one of those merges can fall due."""
+    moved by less than half of that margin, no operation but those merges can fall due."""
     # runs after many steps: Python scalars throughout (the same IEEE operations as NumPy's)
     p = q[:, 3].tolist()
     climber = mesh.node_climber.tolist()
