@@ -520,11 +520,11 @@ class Simulation:
         the next breakpoint).  With ``rows`` (:meth:`_advance_rows`) the run goes on past
         such a stop as the next call would, and past an output time after its row is made
         there (the remeshing due first, then the contact check of that state, as at the end
-        of a call).  The last step starts the one after the run
-        (:meth:`_size_after`).  The remeshing rule is looked at after each step, as the
-        loop does; a remeshing due ends the run there and is made.  Their material
-        coordinates are made for the whole run at once.  Returns the number of steps made
-        (0: no run of two steps or more, nothing done)."""
+        of a call).  The last step starts the one after the run (:meth:`_size_after`).  The
+        remeshing rule is looked at after each step, as the loop does; a remeshing due ends
+        the run there and is made.  Their material coordinates are made for the whole run
+        at once.  Returns the number of steps made (0: no run of two steps or more, nothing
+        done)."""
         dt, ramp, step_to = self.dt, self._ramp, _equal_step
         eps_t = 1e-9 * dt
         end = stop - eps_t
