@@ -2,6 +2,7 @@
 """Wall time of PSE.fmu (through fmpy) against the direct Python API, same scenario.
 
     python cosim/bench_fmu_overhead.py [--case C] [--t-end 500] [--steps 1,10] [--repeat 3] [--latency 2000] [--split]
+    python cosim/bench_fmu_overhead.py --interleave 20 [--case C] [--t-end 8000] [--steps 10] [--split]
 
 For each communication step h it times, best of ``--repeat`` interleaved runs:
 - ``direct``: ``Simulation.advance(t + h, t + 2 h)`` and ``outputs()`` at every
@@ -26,6 +27,16 @@ input, kept by the binary for the next doStep; ``fmi2SetReal`` of a parameter an
 its time per doStep into the worker's own (the model's steps, the checks, the values
 snapshot) and the rest (the round trip and fmpy's calls): where the worker's own time
 exceeds the direct API's, the model ran slower in the worker process, not in the protocol.
+
+``--interleave K`` measures the ratio in another way: one direct simulation and one FMU
+instance run side by side over ``t_end``, alternating blocks of K communication steps
+(which of the two goes first alternates too), each block timed.  Their ratio, the sum of
+the FMU's blocks over the sum of the direct ones, then compares the two over the same
+seconds of the machine's drift, which on a shared virtual machine changes its speed
+several times within a round of the default mode; both must end in the same state.
+What the FMU pays at each block's start it would not pay in a plain loop: its worker
+stopped polling and blocked while the direct side ran, and finds caches the other side
+used (with ``--split``, the median of a block's first doStep is printed apart).
 """
 from __future__ import annotations
 
@@ -161,6 +172,79 @@ def bench(case: str, t_end: float, steps: list[float], repeat: int, fmu: Path, s
     return rows
 
 
+def interleaved(case: str, t_end: float, h: float, block: int, fmu: Path, split: bool = False) -> dict:
+    """A direct simulation and an FMU instance stepped in alternating blocks of ``block``
+    communication steps of h seconds up to t_end (after a first step each, untimed): the
+    summed wall times (s) of each, the ratio of the sums, the median and quartiles of the
+    per-block ratios, and both ends' tether[1].alpha[1], rad (they must agree: the same
+    steps).  ``split``: also the worker's own time of the FMU's doStep calls (s, summed),
+    and its median for a block's first doStep and for the others."""
+    import statistics
+
+    from _common import initialized_slave
+
+    from pse_taichi import Scenario, Simulation
+
+    trace = Path(tempfile.mkdtemp(prefix="pse_trace_")) / "trace.txt" if split else None
+    if trace is not None:
+        os.environ["PSE_FMU_TRACE"] = str(trace)   # the worker inherits it
+    try:
+        md, f, _ = initialized_slave(fmu, "interleave")
+    finally:
+        os.environ.pop("PSE_FMU_TRACE", None)
+    outs = [v for v in md.modelVariables if v.causality == "output"]
+    real_vr = [v.valueReference for v in outs if v.type == "Real"]
+    bool_vr = [v.valueReference for v in outs if v.type == "Boolean"]
+    alpha_vr = {v.name: v.valueReference for v in outs}["tether[1].alpha[1]"]
+    sim = Simulation(Scenario.load(case))
+    n = int(round(t_end / h))
+    direct, fmu_loop, ratios = [], [], []
+
+    def run_direct(k0, k1):
+        w = time.perf_counter()
+        for j in range(k0, k1):
+            sim.advance((j + 1) * h, (j + 2) * h)   # as the FMU's worker calls it
+            sim.outputs()
+        return time.perf_counter() - w
+
+    def run_fmu(k0, k1):
+        w = time.perf_counter()
+        for j in range(k0, k1):
+            f.doStep(j * h, h)
+            f.getReal(real_vr)
+            f.getBoolean(bool_vr)
+        return time.perf_counter() - w
+
+    run_direct(0, 1)   # untimed: the first launches of this process's kernels
+    run_fmu(0, 1)
+    k = 1
+    while k < n:
+        k1 = min(n, k + block)
+        if len(direct) % 2:
+            fmu_loop.append(run_fmu(k, k1))
+            direct.append(run_direct(k, k1))
+        else:
+            direct.append(run_direct(k, k1))
+            fmu_loop.append(run_fmu(k, k1))
+        ratios.append(fmu_loop[-1] / direct[-1])
+        k = k1
+    ends = (sim.outputs()["tether[1].alpha[1]"], f.getReal([alpha_vr])[0])
+    f.terminate()
+    f.freeInstance()
+    q = statistics.quantiles(ratios, n=4) if len(ratios) > 1 else [ratios[0]] * 3
+    row = {"step": h, "n": n - 1, "block": block, "blocks": len(ratios), "direct": sum(direct),
+           "fmu_loop": sum(fmu_loop), "ratio": sum(fmu_loop) / sum(direct), "block_median": q[1],
+           "block_q1": q[0], "block_q3": q[2], "ends": ends}
+    if trace is not None:
+        own = traced_step_times(trace, n - 1)            # the timed doStep calls, in order
+        firsts = own[::block]
+        row.update(worker=sum(own), worker_first=statistics.median(firsts),
+                   worker_other=statistics.median([t for i, t in enumerate(own) if i % block] or firsts))
+        trace.unlink()
+        trace.parent.rmdir()
+    return row
+
+
 def latency(fmu: Path, n: int) -> dict[str, float]:
     """Mean time per call, s, of single FMI calls through the FMU's binary."""
     from _common import initialized_slave, time_per_call
@@ -200,13 +284,21 @@ def main(argv=None) -> int:
                    help="trace the worker's calls in the FMU loop (PSE_FMU_TRACE) and split its time per doStep "
                         "into the worker's own (the model's steps, checks, snapshot) and the rest (the round trip, "
                         "fmpy's calls, the trace's write)")
+    p.add_argument("--interleave", type=int, metavar="K",
+                   help="instead: one direct simulation and one FMU instance stepped side by side in alternating "
+                        "blocks of K communication steps (the ratio over the same seconds of the machine's drift)")
     a = p.parse_args(argv)
+    if a.interleave is not None and a.interleave < 1:
+        p.error("--interleave must be at least 1")
     with tempfile.TemporaryDirectory(prefix="pse_bench_") as tmp:
         fmu = a.fmu
         if fmu is None:
             from pse_fmu.build import build_fmu
 
             fmu = build_fmu(a.case, Path(tmp) / "PSE.fmu")
+        if a.interleave is not None:
+            return _print_interleaved([interleaved(a.case, a.t_end, float(x), a.interleave, Path(fmu), a.split)
+                                       for x in a.steps.split(",")], a)
         rows = bench(a.case, a.t_end, [float(x) for x in a.steps.split(",")], a.repeat, Path(fmu), a.split)
         lat = latency(Path(fmu), a.latency) if a.latency else {}
     print(f"case {a.case}, {a.t_end:g} s simulated, internal step = scenario dt; wall s (best of {a.repeat})")
@@ -232,6 +324,31 @@ def main(argv=None) -> int:
             f"{k} {v * 1e6:.1f} us" for k, v in lat.items() if k not in ("instantiate", "freeInstance")))
         print(f"fmi2Instantiate {lat['instantiate']:.2f} s (worker start, imports, model build), "
               f"fmi2FreeInstance {lat['freeInstance'] * 1e3:.1f} ms")
+    return 0
+
+
+def _print_interleaved(rows: list[dict], a) -> int:
+    print(f"case {a.case}, {a.t_end:g} s simulated, internal step = scenario dt; a direct simulation and a PSE.fmu "
+          f"instance (fmpy) in alternating blocks of {a.interleave} communication steps")
+    print(f"{'h':>6} {'steps':>6} {'blocks':>6} {'direct':>9} {'fmu_loop':>9} {'ratio':>6} "
+          f"{'block ratio: median':>20} {'quartiles':>13}")
+    for r in rows:
+        print(f"{r['step']:6g} {r['n']:6d} {r['blocks']:6d} {r['direct']:9.3f} {r['fmu_loop']:9.3f} {r['ratio']:6.3f} "
+              f"{r['block_median']:20.3f} {r['block_q1']:6.3f}-{r['block_q3']:.3f}")
+    print("direct / fmu_loop: summed wall s of the blocks; ratio: fmu_loop / direct; block ratio: of each block "
+          "against its partner")
+    for r in rows:
+        if "worker" in r:
+            per = 1e6 / r["n"]
+            print(f"h = {r['step']:g} s, per doStep: direct {r['direct'] * per:.0f} us, the worker's own "
+                  f"{r['worker'] * per:.0f} us (median: a block's first doStep {r['worker_first'] * 1e6:.0f} us, the "
+                  f"others {r['worker_other'] * 1e6:.0f} us), the rest {(r['fmu_loop'] - r['worker']) * per:.0f} us")
+    for r in rows:
+        if r["ends"][0] != r["ends"][1]:
+            print(f"h = {r['step']:g} s: the two ended apart (tether[1].alpha[1] {r['ends'][0]!r} against "
+                  f"{r['ends'][1]!r} rad)")
+            return 1
+    print(f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())} on {os.cpu_count()} CPUs")
     return 0
 
 

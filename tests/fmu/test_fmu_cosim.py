@@ -97,3 +97,21 @@ def test_libcosim_runs_the_same_system(system_dir, fmpy_system):
         i, k = 1 + names_f.index(n), 1 + names_l.index(n)
         worst = max(worst, rel_err(lib[:, k], f[:, i]))
     assert worst < 1e-9, worst
+
+
+def test_the_interleaved_benchmarks_time_the_same_steps_on_both_sides(pse_fmu, tmp_path):
+    """``--interleave``: the FMU loop and the direct API (bench_fmu_overhead), and one
+    libcosim slave and two (bench_parallel_libcosim), stepped side by side in alternating
+    blocks: every step timed once, both sides at the same end, the worker's traced time
+    inside the FMU loop's, the two traced workers' doStep calls found."""
+    pytest.importorskip("libcosimpy")
+    over = _load("bench_fmu_overhead").interleaved("C", 200.0, 10.0, 4, pse_fmu, split=True)
+    assert (over["n"], over["blocks"]) == (19, 5)          # 20 steps, the first untimed: 4 + 4 + 4 + 4 + 3
+    assert over["ends"][0] == over["ends"][1]               # the same steps on both sides, bit for bit
+    assert 0.0 < over["worker"] < over["fmu_loop"] and over["direct"] > 0.0
+    par_mod = _load("bench_parallel_libcosim")
+    trace = tmp_path / "trace.txt"
+    par = par_mod.interleaved(pse_fmu, 200.0, 10.0, 4, trace)
+    assert par["blocks"] == 5 and par["one"] > 0.0 and par["two"] > 0.0
+    assert par["finals"][2] == par["finals"][1] * 2         # both slaves of the pair end where the one does
+    assert 0.0 <= par_mod.overlap(trace) <= 1.0             # nan unless both workers' calls were traced
