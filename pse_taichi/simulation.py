@@ -162,6 +162,7 @@ class Simulation:
         for j in range(len(self.params)):
             mine = sorted((c for c in self.climbers if c.tether == j), key=lambda c: c.start)
             self._climber_pairs += [(a.index, b.index) for a, b in zip(mine, mine[1:])]
+        self._breaks_made = 0            # how many times _set_breaks ran (simulate's callback check)
         self._rebuild()
         try:
             q, omega = relative_equilibrium(self.mesh, self.support, self.ev, d["orbit"]["radius"], mu,
@@ -272,6 +273,7 @@ class Simulation:
         Called wherever the drives or the mesh change: the material coordinates made
         ahead for the next step and the time before which no remeshing can fall due
         no longer hold."""
+        self._breaks_made += 1
         self._p_ahead = None
         self._remesh_quiet_until = -math.inf
         self._remesh_waiting = []          # (a, b, node, L_min) of the merges waiting until then
@@ -941,8 +943,11 @@ def simulate(scenario: Scenario, t_end: float | None = None, output_interval: fl
     """Run a scenario from its initial equilibrium; ``prepare(sim)`` is called once before
     the first output (e.g. :meth:`Simulation.nudge_climber`), ``callback(sim)`` at each
     output, to look at the state (progress, probes): it may be called between two steps of
-    a run whose next step is started already, so it must not change the state or the
-    drives (drive a run step by step with :meth:`Simulation.advance` for that).
+    a run whose next step is started already, so it must not change the state, the drives
+    or the time step (drive a run step by step with :meth:`Simulation.advance` for that).
+    A callback that changes the drives (``set_climber_speed``, ``set_climber_limits``), the
+    state (``set_state``) or the time step (``set_time_step``) stops the run with a
+    RuntimeError, since the steps planned and started already would not follow the change.
 
     ``sink(result)`` (e.g. an :class:`pse_taichi.io.ResultWriter`) receives the rows so far
     as a :class:`Result` with status ``running`` every ``sink_interval`` wall seconds (or
@@ -973,7 +978,13 @@ def simulate(scenario: Scenario, t_end: float | None = None, output_interval: fl
         times.append(sim.t)          # the two lists grow together (see assemble)
         records.append(rec)
         if callback is not None:
+            before = (sim._breaks_made, sim.dt)
             callback(sim)
+            if (sim._breaks_made, sim.dt) != before:
+                raise RuntimeError(
+                    f"simulate: the callback changed the drives, the state or the time step at t = {times[-1]:g} s; "
+                    "it is called between two steps of a run whose next step has started, so it may only look at "
+                    "the state (drive a run step by step with Simulation.advance to change it)")
         if sink is not None and _time.perf_counter() >= next_sink[0]:
             w0 = _time.perf_counter()
             sink(assemble("running", f"running: t = {sim.t:g} s of {t_end:g} s"))

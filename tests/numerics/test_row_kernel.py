@@ -106,3 +106,35 @@ def test_simulate_columns_equal_outputs_and_diagnostics_at_each_row():
         assert all(r.diagnostics[n][k] == d[n] for n in d)
         for n, arr in snap.items():
             assert np.array_equal(r.snapshots[n][off[k]:off[k + 1]], arr)
+
+
+@pytest.mark.parametrize("change", ["speed", "limits", "time step", "state"])
+def test_a_simulate_callback_that_changes_the_run_stops_it_with_an_error(change):
+    """simulate()'s callback runs between two steps of a run whose next step has started:
+    a callback that changes the drives, the time step or the state would not be followed
+    by the steps planned already, so the run stops with a RuntimeError that says so; the
+    sink gets the rows so far as failed.  A callback that only looks runs to the end."""
+    from pse_taichi import simulate
+    sc = Scenario.load("C")
+    saved = {}
+
+    def meddle(sim):
+        if sim.t < 100.0:
+            saved.setdefault("state", sim.get_state())
+            return
+        if change == "speed":
+            sim.set_climber_speed(0, 3.0)
+        elif change == "limits":
+            lo, hi = sim.climber_limits(0)
+            sim.set_climber_limits(0, lo, 0.5 * (lo + hi) + 1.0e3)
+        elif change == "time step":
+            sim.set_time_step(0.25)
+        else:
+            sim.set_state(saved["state"])
+
+    got = []
+    with pytest.raises(RuntimeError, match="the callback changed the drives, the state or the time step at t = 100 s"):
+        simulate(sc, t_end=300.0, output_interval=50.0, callback=meddle, sink=got.append)
+    assert got[-1].status == "failed" and got[-1].time[-1] == 100.0
+    r = simulate(sc, t_end=300.0, output_interval=50.0, callback=lambda sim: sim.outputs(reset_window=False))
+    assert r.status == "completed" and r.time[-1] == 300.0
