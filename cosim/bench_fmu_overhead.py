@@ -86,6 +86,37 @@ def traced_step_times(trace: Path, n: int) -> list[float]:
     return [float(end) - float(start) for _pid, op, start, end in rows if int(op) in ops][-n:]
 
 
+def output_refs(md) -> tuple[list[int], list[int]]:
+    """The value references of the FMU's Real and of its Boolean outputs."""
+    outs = [v for v in md.modelVariables if v.causality == "output"]
+    return [v.valueReference for v in outs if v.type == "Real"], [v.valueReference for v in outs if v.type == "Boolean"]
+
+
+def direct_steps(sim, h: float, k0: int, k1: int) -> float:
+    """Communication steps k0..k1-1 of h seconds through the direct API, as the FMU's
+    worker makes them (each advance announces the next target) with ``outputs()`` at
+    each; their wall time, s."""
+    w = time.perf_counter()
+    for k in range(k0, k1):
+        sim.advance((k + 1) * h, (k + 2) * h)
+        sim.outputs()
+    return time.perf_counter() - w
+
+
+def fmu_steps(f, h: float, k0: int, k1: int, real_vr: list[int], bool_vr: list[int], sets=None) -> float:
+    """Communication steps k0..k1-1 of h seconds of the FMU instance f (fmpy's
+    FMU2Slave): doStep, then getReal and getBoolean of every output; with ``sets`` =
+    (value references, values), fmi2SetReal of them before each doStep.  Their wall time, s."""
+    w = time.perf_counter()
+    for k in range(k0, k1):
+        if sets is not None:
+            f.setReal(*sets)
+        f.doStep(k * h, h)
+        f.getReal(real_vr)
+        f.getBoolean(bool_vr)
+    return time.perf_counter() - w
+
+
 def bench(case: str, t_end: float, steps: list[float], repeat: int, fmu: Path, split: bool = False) -> list[dict]:
     from fmpy import extract, read_model_description, simulate_fmu
     from fmpy.fmi2 import FMU2Slave
@@ -94,9 +125,7 @@ def bench(case: str, t_end: float, steps: list[float], repeat: int, fmu: Path, s
 
     sc = Scenario.load(case)
     md = read_model_description(str(fmu))
-    outs = [v for v in md.modelVariables if v.causality == "output"]
-    real_vr = [v.valueReference for v in outs if v.type == "Real"]
-    bool_vr = [v.valueReference for v in outs if v.type == "Boolean"]
+    real_vr, bool_vr = output_refs(md)
     ins = [v for v in md.modelVariables if v.causality == "input"]
     in_vr, in_start = [v.valueReference for v in ins], [float(v.start) for v in ins]
     unzip = extract(str(fmu))
@@ -110,11 +139,8 @@ def bench(case: str, t_end: float, steps: list[float], repeat: int, fmu: Path, s
         directs = []
         for _ in range(repeat):
             sim = Simulation(sc)
-            w, c = time.perf_counter(), cpu_s()
-            for k in range(n):
-                sim.advance((k + 1) * h, (k + 2) * h)   # as the FMU's worker calls it
-                sim.outputs()
-            direct = time.perf_counter() - w
+            c = cpu_s()
+            direct = direct_steps(sim, h, 0, n)
             directs.append(direct)
             best["direct"] = min(best["direct"], direct)
             best["direct_cpu"] = min(best["direct_cpu"], cpu_s() - c)
@@ -136,14 +162,8 @@ def bench(case: str, t_end: float, steps: list[float], repeat: int, fmu: Path, s
                 f.setupExperiment(startTime=0.0)
                 f.enterInitializationMode()
                 f.exitInitializationMode()
-                w, c = time.perf_counter(), cpu_s() + cpu_s(wpid)
-                for k in range(n):
-                    if sets:
-                        f.setReal(in_vr, in_start)
-                    f.doStep(k * h, h)
-                    f.getReal(real_vr)
-                    f.getBoolean(bool_vr)
-                loop = time.perf_counter() - w
+                c = cpu_s() + cpu_s(wpid)
+                loop = fmu_steps(f, h, 0, n, real_vr, bool_vr, (in_vr, in_start) if sets else None)
                 best[key] = min(best[key], loop)
                 pairs.append(loop / direct)
                 if not sets:
@@ -192,40 +212,22 @@ def interleaved(case: str, t_end: float, h: float, block: int, fmu: Path, split:
         md, f, _ = initialized_slave(fmu, "interleave")
     finally:
         os.environ.pop("PSE_FMU_TRACE", None)
-    outs = [v for v in md.modelVariables if v.causality == "output"]
-    real_vr = [v.valueReference for v in outs if v.type == "Real"]
-    bool_vr = [v.valueReference for v in outs if v.type == "Boolean"]
-    alpha_vr = {v.name: v.valueReference for v in outs}["tether[1].alpha[1]"]
+    real_vr, bool_vr = output_refs(md)
+    alpha_vr = {v.name: v.valueReference for v in md.modelVariables}["tether[1].alpha[1]"]
     sim = Simulation(Scenario.load(case))
     n = int(round(t_end / h))
     direct, fmu_loop, ratios = [], [], []
-
-    def run_direct(k0, k1):
-        w = time.perf_counter()
-        for j in range(k0, k1):
-            sim.advance((j + 1) * h, (j + 2) * h)   # as the FMU's worker calls it
-            sim.outputs()
-        return time.perf_counter() - w
-
-    def run_fmu(k0, k1):
-        w = time.perf_counter()
-        for j in range(k0, k1):
-            f.doStep(j * h, h)
-            f.getReal(real_vr)
-            f.getBoolean(bool_vr)
-        return time.perf_counter() - w
-
-    run_direct(0, 1)   # untimed: the first launches of this process's kernels
-    run_fmu(0, 1)
+    direct_steps(sim, h, 0, 1)   # untimed: the first launches of this process's kernels
+    fmu_steps(f, h, 0, 1, real_vr, bool_vr)
     k = 1
     while k < n:
         k1 = min(n, k + block)
         if len(direct) % 2:
-            fmu_loop.append(run_fmu(k, k1))
-            direct.append(run_direct(k, k1))
+            fmu_loop.append(fmu_steps(f, h, k, k1, real_vr, bool_vr))
+            direct.append(direct_steps(sim, h, k, k1))
         else:
-            direct.append(run_direct(k, k1))
-            fmu_loop.append(run_fmu(k, k1))
+            direct.append(direct_steps(sim, h, k, k1))
+            fmu_loop.append(fmu_steps(f, h, k, k1, real_vr, bool_vr))
         ratios.append(fmu_loop[-1] / direct[-1])
         k = k1
     ends = (sim.outputs()["tether[1].alpha[1]"], f.getReal([alpha_vr])[0])
@@ -251,7 +253,7 @@ def latency(fmu: Path, n: int) -> dict[str, float]:
 
     md, f, t_inst = initialized_slave(fmu, "lat")
     vr = {v.name: v.valueReference for v in md.modelVariables}
-    outs = [v.valueReference for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
+    outs = output_refs(md)[0]
     speed, dt = [vr["tether[1].climber[1].speed"]], [vr["solver.dt"]]
     res = {"instantiate": t_inst}
     f.doStep(0.0, 1.0)
