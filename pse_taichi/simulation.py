@@ -162,7 +162,6 @@ class Simulation:
         for j in range(len(self.params)):
             mine = sorted((c for c in self.climbers if c.tether == j), key=lambda c: c.start)
             self._climber_pairs += [(a.index, b.index) for a, b in zip(mine, mine[1:])]
-        self._breaks_made = 0            # how many times _set_breaks ran (simulate's callback check)
         self._rebuild()
         try:
             q, omega = relative_equilibrium(self.mesh, self.support, self.ev, d["orbit"]["radius"], mu,
@@ -273,7 +272,6 @@ class Simulation:
         Called wherever the drives or the mesh change: the material coordinates made
         ahead for the next step and the time before which no remeshing can fall due
         no longer hold."""
-        self._breaks_made += 1
         self._p_ahead = None
         self._remesh_quiet_until = -math.inf
         self._remesh_waiting = []          # (a, b, node, L_min) of the merges waiting until then
@@ -978,9 +976,10 @@ def simulate(scenario: Scenario, t_end: float | None = None, output_interval: fl
         times.append(sim.t)          # the two lists grow together (see assemble)
         records.append(rec)
         if callback is not None:
-            before = (sim._breaks_made, sim.dt)
+            # every change of the drives or the state goes through _set_breaks, which makes a new list
+            breaks, dt = sim._breaks, sim.dt
             callback(sim)
-            if (sim._breaks_made, sim.dt) != before:
+            if sim._breaks is not breaks or sim.dt != dt:
                 raise RuntimeError(
                     f"simulate: the callback changed the drives, the state or the time step at t = {times[-1]:g} s; "
                     "it is called between two steps of a run whose next step has started, so it may only look at "
