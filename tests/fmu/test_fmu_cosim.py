@@ -101,9 +101,10 @@ def test_libcosim_runs_the_same_system(system_dir, fmpy_system):
 
 def test_the_interleaved_benchmarks_time_the_same_steps_on_both_sides(pse_fmu, tmp_path):
     """``--interleave``: the FMU loop and the direct API (bench_fmu_overhead), and one
-    libcosim slave and two (bench_parallel_libcosim), stepped side by side in alternating
-    blocks: every step timed once, both sides at the same end, the worker's traced time
-    inside the FMU loop's, the two traced workers' doStep calls found."""
+    libcosim slave and two (bench_parallel_libcosim) beside the direct API's one process
+    and two (the machine's own pair), stepped side by side in alternating blocks: every
+    step timed once, every side at the same end, the worker's traced time inside the FMU
+    loop's, the two traced workers' doStep calls found."""
     pytest.importorskip("libcosimpy")
     over = _load("bench_fmu_overhead").interleaved("C", 200.0, 10.0, 4, pse_fmu, split=True)
     assert (over["n"], over["blocks"]) == (19, 5)          # 20 steps, the first untimed: 4 + 4 + 4 + 4 + 3
@@ -111,7 +112,19 @@ def test_the_interleaved_benchmarks_time_the_same_steps_on_both_sides(pse_fmu, t
     assert 0.0 < over["worker"] < over["fmu_loop"] and over["direct"] > 0.0
     par_mod = _load("bench_parallel_libcosim")
     trace = tmp_path / "trace.txt"
-    par = par_mod.interleaved(pse_fmu, 200.0, 10.0, 4, trace)
-    assert par["blocks"] == 5 and par["one"] > 0.0 and par["two"] > 0.0
+    direct = par_mod.DirectPair("C", 10.0)
+    try:
+        par = par_mod.interleaved(pse_fmu, 200.0, 10.0, 4, trace, direct)
+        direct.reset()                                      # back to the first step's end: the same run again
+        direct.step(1, 9)
+        assert direct.finals[1] != par["direct_finals"][1]  # at 100 s, not at the end
+        direct.step(1, 10)
+        assert direct.finals[1] == par["direct_finals"][1]
+    finally:
+        direct.close()
+    assert all(p.p.returncode == 0 for p in direct.procs)
+    assert par["blocks"] == 5 and min(par["one"], par["two"], par["direct_one"], par["direct_two"]) > 0.0
     assert par["finals"][2] == par["finals"][1] * 2         # both slaves of the pair end where the one does
+    # and so do the direct API's three processes, the machine's own pair: the same steps
+    assert par["direct_finals"] == {1: par["finals"][1], 2: par["finals"][1] * 2}
     assert 0.0 <= par_mod.overlap(trace) <= 1.0             # nan unless both workers' calls were traced
