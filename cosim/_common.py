@@ -1,8 +1,10 @@
 """Shared helpers of the co-simulation examples: building the FMUs, the OSP system file, CSV."""
 from __future__ import annotations
 
+import contextlib
 import csv
 import math
+import os
 import shutil
 import time
 from pathlib import Path
@@ -102,6 +104,20 @@ def system_main(argv, description: str, run_system, default_out: str, label: str
     write_rows(args.out, names, rows)
     print(f"{label}: {args.t_end:g} s simulated in {wall:.2f} s wall; wrote {args.out}")
     return 0
+
+
+@contextlib.contextmanager
+def worker_trace(trace: str | Path | None):
+    """``PSE_FMU_TRACE`` = trace while the block runs: PSE.fmu's workers started in it
+    (fmi2Instantiate) append "pid op start end" per call to that file; None: no trace."""
+    if trace is None:
+        yield
+        return
+    os.environ["PSE_FMU_TRACE"] = str(trace)   # the workers inherit it
+    try:
+        yield
+    finally:
+        os.environ.pop("PSE_FMU_TRACE", None)
 
 
 def initialized_slave(fmu: str | Path, instance_name: str):

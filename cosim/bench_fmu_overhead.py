@@ -118,6 +118,7 @@ def fmu_steps(f, h: float, k0: int, k1: int, real_vr: list[int], bool_vr: list[i
 
 
 def bench(case: str, t_end: float, steps: list[float], repeat: int, fmu: Path, split: bool = False) -> list[dict]:
+    from _common import worker_trace
     from fmpy import extract, read_model_description, simulate_fmu
     from fmpy.fmi2 import FMU2Slave
 
@@ -154,10 +155,8 @@ def bench(case: str, t_end: float, steps: list[float], repeat: int, fmu: Path, s
                               instanceName="bench")
                 before = worker_pids()
                 trace = Path(tempfile.mkdtemp(prefix="pse_trace_")) / "trace.txt" if split and not sets else None
-                if trace is not None:
-                    os.environ["PSE_FMU_TRACE"] = str(trace)   # the worker inherits it
-                f.instantiate()
-                os.environ.pop("PSE_FMU_TRACE", None)
+                with worker_trace(trace):
+                    f.instantiate()
                 (wpid,) = worker_pids() - before
                 f.setupExperiment(startTime=0.0)
                 f.enterInitializationMode()
@@ -201,17 +200,13 @@ def interleaved(case: str, t_end: float, h: float, block: int, fmu: Path, split:
     and its median for a block's first doStep and for the others."""
     import statistics
 
-    from _common import initialized_slave
+    from _common import initialized_slave, worker_trace
 
     from pse_taichi import Scenario, Simulation
 
     trace = Path(tempfile.mkdtemp(prefix="pse_trace_")) / "trace.txt" if split else None
-    if trace is not None:
-        os.environ["PSE_FMU_TRACE"] = str(trace)   # the worker inherits it
-    try:
+    with worker_trace(trace):
         md, f, _ = initialized_slave(fmu, "interleave")
-    finally:
-        os.environ.pop("PSE_FMU_TRACE", None)
     real_vr, bool_vr = output_refs(md)
     alpha_vr = {v.name: v.valueReference for v in md.modelVariables}["tether[1].alpha[1]"]
     sim = Simulation(Scenario.load(case))

@@ -42,6 +42,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from _common import worker_trace  # noqa: E402
+
 
 class _Execution:
     """A libcosim execution of ``n`` PSE.fmu slaves with a last-value observer, stepped
@@ -187,11 +189,8 @@ def interleaved(fmu: Path, t_end: float, step: float, block: int, trace: Path,
     import statistics
 
     one = _Execution(fmu, 1, step)
-    os.environ["PSE_FMU_TRACE"] = str(trace)   # the pair's workers inherit it
-    try:
+    with worker_trace(trace):
         two = _Execution(fmu, 2, step)
-    finally:
-        os.environ.pop("PSE_FMU_TRACE", None)
     sides = {1: one.step, 2: two.step}
     if direct is not None:
         sides.update({-1: lambda k: direct.step(1, k), -2: lambda k: direct.step(2, k)})
@@ -292,11 +291,9 @@ def _time_pairs(a, fmu: Path, trace: Path, direct: DirectPair):
         finals = {}
         for _ in range(a.repeat):
             for n in (1, 2):
-                if n == 2:
-                    trace.unlink(missing_ok=True)
-                    os.environ["PSE_FMU_TRACE"] = str(trace)
-                wall, vals = run(fmu, n, a.t_end, a.step)
-                os.environ.pop("PSE_FMU_TRACE", None)
+                trace.unlink(missing_ok=True)
+                with worker_trace(trace if n == 2 else None):
+                    wall, vals = run(fmu, n, a.t_end, a.step)
                 best[n] = min(best[n], wall)
                 finals[n] = vals
             direct.reset()
