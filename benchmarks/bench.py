@@ -688,8 +688,11 @@ ev.evaluate(q, q * 0, q * 0, 1.0, 1.0)
 t3 = time.perf_counter()
 ev.evaluate(q, q * 0, q * 0, 1.0, 1.0)
 t4 = time.perf_counter()
+from pse_taichi import Scenario, Simulation
+Simulation(Scenario.load("C"))
+t5 = time.perf_counter()
 print(json.dumps({"import": t1 - t0, "init": t2 - t1, "first_kernel": t3 - t2, "second_kernel": t4 - t3,
-                  "inside": t4 - t0, "maxrss_kib": _hwm_kib(),
+                  "simulation": t5 - t4, "inside": t5 - t0, "maxrss_kib": _hwm_kib(),
                   "ru_maxrss_kib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}))
 """
 
@@ -729,20 +732,21 @@ def bench_startup(args) -> dict:
 
 def print_startup(s, echo=print):
     echo("")
-    echo("Start-up: python -c 'import pse_taichi; init_taichi(); first kernel call' (seconds)")
+    echo("Start-up: python -c 'import pse_taichi; init_taichi(); first kernel call; Simulation of C' (seconds)")
     hdr = (f"{'offline cache':44s} {'process':>8s} {'import':>7s} {'ti.init':>7s} {'1st kernel':>10s} "
-           f"{'2nd kernel':>10s} {'RSS MiB':>8s}")
+           f"{'2nd kernel':>10s} {'Sim(C)':>7s} {'RSS MiB':>8s}")
     echo_header(echo, hdr)
     for label, r in (("cold (empty private dir)", s["cold"]),
                      ("warm (same dir, next run = 2nd run)", s["warm"]),
                      ("warm (same dir, 3rd run)", s["warm_runs"][1]),
                      ("default dir ~/.cache/taichi (2nd of 2 runs)", s["default"])):
         echo(f"{label:44s} {r['process_wall']:8.2f} {r['import']:7.2f} {r['init']:7.2f} {r['first_kernel']:10.3f} "
-             f"{r['second_kernel']:10.5f} {r['maxrss_kib'] / 1024:8.1f}")
+             f"{r['second_kernel']:10.5f} {r['simulation']:7.2f} {r['maxrss_kib'] / 1024:8.1f}")
     echo(f"  cold run wrote {s['cold_cache_files']} cache files ({s['cold_cache_bytes'] / 1024:.0f} KiB) into "
          f"the private dir; default-dir runs: {', '.join(format(r['process_wall'], '.2f') for r in s['default_runs'])} s")
     echo("  process = subprocess wall incl. interpreter start; 1st kernel = ElementEvaluator + first "
-         "evaluate (compile, or load from the cache + LLVM codegen)")
+         "evaluate (compile, or load from the cache + LLVM codegen); Sim(C) = Simulation(Scenario.load('C')) "
+         "after it (its step, row and contact kernels, the equilibrium)")
 
 
 # ----------------------------------------------------------------------------------------

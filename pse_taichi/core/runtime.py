@@ -6,8 +6,11 @@ below are set here, before that import, and nowhere else; every kernel module im
 :func:`init_taichi` is idempotent (SPEC 6).
 """
 import contextlib
+import functools
 import io
 import os
+import re
+import textwrap
 import threading
 
 os.environ.setdefault("TI_SKIP_VERSION_CHECK", "ON")
@@ -15,6 +18,44 @@ os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "False")  # keep stdout for 
 os.environ.setdefault("TI_LOG_LEVEL", "error")
 
 import taichi as ti  # noqa: E402
+
+
+class OneLineWrapper(textwrap.TextWrapper):
+    """A TextWrapper whose ``wrap`` answers a line that fits the width and holds no tab
+    or line break at once, with what TextWrapper gives for it: the line less its
+    trailing spaces.  Any other text goes to TextWrapper."""
+
+    _BREAKS = re.compile(r"[\t\n\r\x0b\x0c]")
+
+    def wrap(self, text: str) -> list[str]:
+        line = text.rstrip(" ")
+        if line and len(line) <= self.width and not line[-1].isspace() and not self.initial_indent \
+                and self.max_lines is None and not self._BREAKS.search(line):
+            return [line]
+        return super().wrap(text)
+
+
+def _lighter_front_end() -> None:
+    """Two costs of Taichi 1.7's Python front end that change nothing it builds: it
+    word-wraps the source line and a caret line of every AST node it compiles (kept for
+    an error message, if one comes), and it reads and tokenizes a ti.func's source again
+    at every call site it inlines.  The first goes to :class:`OneLineWrapper`, the second
+    is read once per function.  Together about a third of a Simulation's first
+    construction in a process (``benchmarks/README.md``, start-up).  Left as they are
+    where Taichi's internals differ from 1.7's."""
+    try:
+        from taichi.lang import kernel_impl
+        from taichi.lang.ast import ast_transformer_utils as utils
+    except ImportError:
+        return
+    if getattr(utils, "TextWrapper", None) is textwrap.TextWrapper:
+        utils.TextWrapper = OneLineWrapper
+    read = getattr(kernel_impl, "getsourcelines", None)
+    if callable(read) and not hasattr(read, "cache_info"):
+        kernel_impl.getsourcelines = functools.lru_cache(maxsize=None)(read)
+
+
+_lighter_front_end()
 
 _init_lock = threading.Lock()
 _initialised = False
