@@ -51,8 +51,24 @@ def _lighter_front_end() -> None:
     if getattr(utils, "TextWrapper", None) is textwrap.TextWrapper:
         utils.TextWrapper = OneLineWrapper
     read = getattr(kernel_impl, "getsourcelines", None)
-    if callable(read) and not hasattr(read, "cache_info"):
-        kernel_impl.getsourcelines = functools.lru_cache(maxsize=None)(read)
+    if callable(read) and not hasattr(read, "reads"):
+        kernel_impl.getsourcelines = _read_once(read)
+
+
+def _read_once(read):
+    """``read(obj)`` (inspect's getsourcelines: the lines and the first line number) once
+    per function; ``reads`` is the cache.  The caller makes new lists from the lines."""
+    cached = functools.lru_cache(maxsize=None)(read)
+
+    def read_once(obj):
+        try:
+            hash(obj)
+        except TypeError:
+            return read(obj)
+        return cached(obj)
+
+    read_once.reads = cached
+    return read_once
 
 
 _lighter_front_end()

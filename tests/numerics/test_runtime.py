@@ -49,7 +49,16 @@ def test_taichi_front_end_uses_it_and_reads_a_function_s_source_once():
     from taichi.lang.ast import ast_transformer_utils
 
     assert ast_transformer_utils.TextWrapper is OneLineWrapper
-    assert hasattr(kernel_impl.getsourcelines, "cache_info")
+    read = kernel_impl.getsourcelines
+    before = read.reads.cache_info()
+
+    def some_function():
+        return 1
+
+    first = read(some_function)
+    assert read(some_function) is first and first[0][0].lstrip().startswith("def some_function")
+    after = read.reads.cache_info()
+    assert (after.misses, after.hits) == (before.misses + 1, before.hits + 1)
 
 
 def test_a_kernel_that_does_not_compile_still_names_its_line_with_carets():
