@@ -6,6 +6,7 @@ import csv
 import math
 import os
 import shutil
+import statistics
 import time
 from pathlib import Path
 from xml.etree import ElementTree as ET
@@ -118,6 +119,27 @@ def worker_trace(trace: str | Path | None):
         yield
     finally:
         os.environ.pop("PSE_FMU_TRACE", None)
+
+
+def alternating_blocks(sides: dict, k0: int, n: int, block: int) -> dict[object, list[float]]:
+    """Steps k0..n-1 in blocks of ``block``, each block made by every side in turn: in the
+    order of ``sides`` for the even blocks, the reverse for the odd ones, so that no side
+    always goes first.  ``sides`` maps a name to a call (k, k1) -> wall s of steps
+    k..k1-1.  Each side's block times, s, in order."""
+    times = {name: [] for name in sides}
+    k, j = k0, 0
+    while k < n:
+        k1 = min(n, k + block)
+        for name in (sides if j % 2 == 0 else reversed(sides)):
+            times[name].append(sides[name](k, k1))
+        k, j = k1, j + 1
+    return times
+
+
+def quartiles(ratios: list[float]) -> list[float]:
+    """The first quartile, median and third quartile of per-block ratios (the one ratio
+    thrice where there is one block)."""
+    return statistics.quantiles(ratios, n=4) if len(ratios) > 1 else [ratios[0]] * 3
 
 
 def initialized_slave(fmu: str | Path, instance_name: str):

@@ -200,7 +200,7 @@ def interleaved(case: str, t_end: float, h: float, block: int, fmu: Path, split:
     and its median for a block's first doStep and for the others."""
     import statistics
 
-    from _common import initialized_slave, worker_trace
+    from _common import alternating_blocks, initialized_slave, quartiles, worker_trace
 
     from pse_taichi import Scenario, Simulation
 
@@ -211,24 +211,16 @@ def interleaved(case: str, t_end: float, h: float, block: int, fmu: Path, split:
     alpha_vr = {v.name: v.valueReference for v in md.modelVariables}["tether[1].alpha[1]"]
     sim = Simulation(Scenario.load(case))
     n = int(round(t_end / h))
-    direct, fmu_loop, ratios = [], [], []
     direct_steps(sim, h, 0, 1)   # untimed: the first launches of this process's kernels
     fmu_steps(f, h, 0, 1, real_vr, bool_vr)
-    k = 1
-    while k < n:
-        k1 = min(n, k + block)
-        if len(direct) % 2:
-            fmu_loop.append(fmu_steps(f, h, k, k1, real_vr, bool_vr))
-            direct.append(direct_steps(sim, h, k, k1))
-        else:
-            direct.append(direct_steps(sim, h, k, k1))
-            fmu_loop.append(fmu_steps(f, h, k, k1, real_vr, bool_vr))
-        ratios.append(fmu_loop[-1] / direct[-1])
-        k = k1
+    times = alternating_blocks({"direct": lambda k, k1: direct_steps(sim, h, k, k1),
+                                "fmu": lambda k, k1: fmu_steps(f, h, k, k1, real_vr, bool_vr)}, 1, n, block)
+    direct, fmu_loop = times["direct"], times["fmu"]
+    ratios = [b / a for a, b in zip(direct, fmu_loop)]
     ends = (sim.outputs()["tether[1].alpha[1]"], f.getReal([alpha_vr])[0])
     f.terminate()
     f.freeInstance()
-    q = statistics.quantiles(ratios, n=4) if len(ratios) > 1 else [ratios[0]] * 3
+    q = quartiles(ratios)
     row = {"step": h, "n": n - 1, "block": block, "blocks": len(ratios), "direct": sum(direct),
            "fmu_loop": sum(fmu_loop), "ratio": sum(fmu_loop) / sum(direct), "block_median": q[1],
            "block_q1": q[0], "block_q3": q[2], "ends": ends}

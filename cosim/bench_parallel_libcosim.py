@@ -42,7 +42,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _common import worker_trace  # noqa: E402
+from _common import alternating_blocks, quartiles, worker_trace  # noqa: E402
 
 
 class _Execution:
@@ -186,23 +186,16 @@ def interleaved(fmu: Path, t_end: float, step: float, block: int, trace: Path,
     trace their calls to ``trace``.  With ``direct`` (fresh, one step made), its one and
     two processes step each block after the slaves: ``direct_one``, ``direct_two`` and
     ``direct_ratio`` likewise, and their finals in ``direct_finals``."""
-    import statistics
-
     one = _Execution(fmu, 1, step)
     with worker_trace(trace):
         two = _Execution(fmu, 2, step)
-    sides = {1: one.step, 2: two.step}
+    sides = {1: lambda k, k1: one.step(k1 - k), 2: lambda k, k1: two.step(k1 - k)}
     if direct is not None:
-        sides.update({-1: lambda k: direct.step(1, k), -2: lambda k: direct.step(2, k)})
-    left, times = int(round(t_end / step)) - 1, {n: [] for n in sides}
-    while left > 0:
-        k = min(block, left)
-        for n in (sides if len(times[1]) % 2 == 0 else reversed(sides)):
-            times[n].append(sides[n](k))
-        left -= k
+        sides.update({-1: lambda k, k1: direct.step(1, k1 - k), -2: lambda k, k1: direct.step(2, k1 - k)})
+    times = alternating_blocks(sides, 1, int(round(t_end / step)), block)   # the first step made by _Execution
     t1, t2 = times[1], times[2]
     ratios = [b / a for a, b in zip(t1, t2)]
-    q = statistics.quantiles(ratios, n=4) if len(ratios) > 1 else ratios * 3
+    q = quartiles(ratios)
     out = {"one": sum(t1), "two": sum(t2), "ratio": sum(t2) / sum(t1), "blocks": len(ratios),
            "block_q1": q[0], "block_median": q[1], "block_q3": q[2], "finals": {1: one.finals(), 2: two.finals()}}
     if direct is not None:
