@@ -5,7 +5,7 @@
    max libration error per step and the slope of the log-log fit.
 2. Rigid limit: EA x 1e3, rho x 1e-6, undamped or Kelvin-Voigt ``--eta``, dt = 1 s, the
    whole transfer up (900 -> 100 km) and down (100 -> 900 km), instantaneous and with
-   ramps: max |alpha_FE - alpha_dumbbell| / peak per line (tests/dumbbell_reference.py)
+   ramps: max |alpha_FE - alpha_dumbbell| / peak per line (tests/physics/dumbbell_reference.py)
    and the slack fraction.
 
     python benchmarks/profiles.py --accels 0,0.05,0.5 --etas 0,10
