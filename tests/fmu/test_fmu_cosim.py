@@ -128,3 +128,19 @@ def test_the_interleaved_benchmarks_time_the_same_steps_on_both_sides(pse_fmu, t
     # and so do the direct API's three processes, the machine's own pair: the same steps
     assert par["direct_finals"] == {1: par["finals"][1], 2: par["finals"][1] * 2}
     assert 0.0 <= par_mod.overlap(trace) <= 1.0             # nan unless both workers' calls were traced
+
+
+@pytest.mark.slow
+def test_the_fmu_does_at_most_10_percent_more_work_per_step_than_the_direct_api(pse_fmu, tmp_path):
+    """The overhead at a 10 s communication step in what the machine's speed does not
+    decide: user-space instructions per step (``cosim/count_fmu_work.py``, callgrind),
+    the worker's and the host's together against one process of the direct API making
+    the same steps (1.05-1.06x measured).  The worker makes the direct API's steps and
+    more, the host's share is fmpy's calls and the binary, and both end equal."""
+    if shutil.which("valgrind") is None or shutil.which("callgrind_control") is None:
+        pytest.skip("needs valgrind")
+    r = _load("count_fmu_work").count(pse_fmu, "C", 10.0, 50, tmp_path)
+    assert r["alpha_direct"] == r["alpha_fmu"]
+    assert r["direct"] < r["worker"] < 1.1 * r["direct"]
+    assert 0.0 < r["host"] < 0.1 * r["direct"]
+    assert r["ratio"] <= 1.10, f"the FMU's work per step is {r['ratio']:.3f}x the direct API's"
