@@ -5,7 +5,8 @@
   and the Python and C sources; CHANGELOG.md is history and may name paths that are
   gone.  A name is a path when it starts with one of the repository's top-level folders
   (not in the middle of a longer path, such as an FMU's ``resources/python/pse_taichi/``);
-  a name with ``*`` must match at least one file.
+  a name with ``*`` must match at least one file.  What the project writes (a name with a
+  part that .gitignore ignores, such as ``benchmarks/results/``) is exempt.
 - Every ``--option`` of a ``pse ...`` command line in the documents is one that the
   command's parser has, spelled out (argparse would also take a prefix).
 - Every ``--option`` of a ``python cosim/<name>.py`` or ``python benchmarks/<name>.py``
@@ -14,6 +15,7 @@
 """
 from __future__ import annotations
 
+import fnmatch
 import re
 from pathlib import Path
 
@@ -36,7 +38,16 @@ def named_paths(text: str) -> list[str]:
     return [m.group(0).rstrip(".,;:") for m in PATH.finditer(text)]
 
 
+def _outputs() -> list[str]:
+    """The .gitignore patterns of what the project writes (results/, build/, *.fmu, ...)."""
+    lines = (ROOT / ".gitignore").read_text().splitlines()
+    return [x.strip().rstrip("/") for x in lines if x.strip() and not x.startswith(("#", "!", "/"))]
+
+
 def _exists(name: str) -> bool:
+    """Whether the path is in the repository, or is one of its outputs (a run writes it)."""
+    if any(fnmatch.fnmatch(part, pat) for part in Path(name).parts for pat in _outputs()):
+        return True
     if "*" in name:
         return any(ROOT.glob(name))
     return (ROOT / name).exists()
