@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import shlex
 import shutil
 import subprocess
 import sys
@@ -90,13 +91,13 @@ def _counting(pids: list[int], on: bool) -> None:
                        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
 
-def _count(cmd: list[str], env: dict, counted_pids) -> str:
-    """Run a child (``_ready_then_steps``); count the processes ``counted_pids(child)``
-    between its ``ready`` and its ``done``; its alpha (repr)."""
+def _count(what: str, cmd: list[str], env: dict, counted_pids) -> str:
+    """Run a child (``_ready_then_steps``) called ``what`` in errors; count the processes
+    ``counted_pids(child)`` between its ``ready`` and its ``done``; its alpha (repr)."""
     p = subprocess.Popen(cmd, env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     try:
         if p.stdout.readline().strip() != "ready":
-            raise RuntimeError(f"{cmd[-4]} {cmd[-3]}: the child ended before it was ready (status {p.wait()})")
+            raise RuntimeError(f"{what} ended before it was ready (status {p.wait()})")
         pids = counted_pids(p.pid)
         _counting(pids, True)
         p.stdin.write("go\n")
@@ -106,7 +107,7 @@ def _count(cmd: list[str], env: dict, counted_pids) -> str:
         p.stdin.write("end\n")
         p.stdin.flush()
         if p.wait(timeout=600) != 0 or not done or done[0] != "done":
-            raise RuntimeError(f"the child failed (status {p.returncode})")
+            raise RuntimeError(f"{what} failed (status {p.returncode})")
         return done[1]
     finally:
         if p.poll() is None:
@@ -120,13 +121,14 @@ def count(fmu: Path, case: str, h: float, n: int, tmp: Path) -> dict:
     me = [sys.executable, str(Path(__file__).resolve())]
     env = dict(os.environ, PSE_FMU_SPIN_US="0", PSE_FMU_START_TIMEOUT="3000")
     outs = {k: tmp / f"{k}.callgrind" for k in ("direct", "worker", "host")}
-    alpha_direct = _count(_callgrind(outs["direct"]) + me + ["--direct-child", case, repr(h), str(n)], env,
+    alpha_direct = _count("the direct API's process",
+                          _callgrind(outs["direct"]) + me + ["--direct-child", case, repr(h), str(n)], env,
                           lambda pid: [pid])
-    # the worker's interpreter: valgrind, then the Python that the FMU would start
+    # the worker's interpreter ($PSE_FMU_PYTHON): this Python, under callgrind
     wrapper = tmp / "python-under-callgrind"
-    wrapper.write_text("#!/bin/sh\nexec " + " ".join(_callgrind(outs["worker"])) + f' "{sys.executable}" "$@"\n')
+    wrapper.write_text("#!/bin/sh\nexec " + shlex.join(_callgrind(outs["worker"]) + [sys.executable]) + ' "$@"\n')
     wrapper.chmod(0o755)
-    alpha_fmu = _count(_callgrind(outs["host"]) + me + ["--host-child", str(fmu), repr(h), str(n)],
+    alpha_fmu = _count("the FMU's host", _callgrind(outs["host"]) + me + ["--host-child", str(fmu), repr(h), str(n)],
                        dict(env, PSE_FMU_PYTHON=str(wrapper)), lambda pid: [pid, *_children(pid)])
     per = {k: _totals(out) / n for k, out in outs.items()}
     return {**per, "ratio": (per["worker"] + per["host"]) / per["direct"],

@@ -22,11 +22,17 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[2]
 TOP = ("pse_taichi", "fmu", "cosim", "benchmarks", "tests", "examples", "docs")
 PATH = re.compile(r"(?<![\w./<>-])(?:" + "|".join(TOP) + r")/[\w./*-]*")
+OPTION = re.compile(r"(?<![\w-])--[a-z][a-z-]*")
+
+
+def _markdown() -> list[Path]:
+    """The documents for users: the READMEs and docs/."""
+    return [ROOT / "README.md", ROOT / "benchmarks" / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 
 
 def _documents() -> list[Path]:
-    docs = [ROOT / "README.md", ROOT / "benchmarks" / "README.md", ROOT / "Makefile", ROOT / ".ci" / "run"]
-    docs += sorted((ROOT / "docs").glob("*.md"))
+    """Everything that may name a path: the documents, the Makefile, CI, the sources."""
+    docs = [*_markdown(), ROOT / "Makefile", ROOT / ".ci" / "run"]
     for top in TOP:
         for ext in ("*.py", "*.c"):
             docs += sorted(p for p in (ROOT / top).rglob(ext) if "__pycache__" not in p.parts)
@@ -81,7 +87,7 @@ def _pse_lines() -> list[tuple[str, str]]:
     """(where, command) for each ``pse ...`` command line of the documents, continuation
     lines joined."""
     out = []
-    for doc in [ROOT / "README.md", ROOT / "benchmarks" / "README.md", *sorted((ROOT / "docs").glob("*.md"))]:
+    for doc in _markdown():
         lines = doc.read_text().splitlines()
         i = 0
         while i < len(lines):
@@ -105,7 +111,7 @@ def test_documented_pse_commands_use_options_the_cli_has():
     for where, line in lines:
         parser, rest = _subparser(root, line.split()[1:])
         known = {s for a in parser._actions for s in a.option_strings}
-        unknown += [f"{where}: {parser.prog} has no {flag}" for flag in re.findall(r"(?<![\w-])--[a-z][a-z-]*", " ".join(rest))
+        unknown += [f"{where}: {parser.prog} has no {flag}" for flag in OPTION.findall(" ".join(rest))
                     if flag not in known]
     assert not unknown, "\n".join(unknown)
 
@@ -136,7 +142,7 @@ def test_documented_script_commands_use_options_the_scripts_have():
     the script, or the ``_common.py`` beside it, declares ``--x`` (read from the source,
     without running it; argparse adds ``--help``)."""
     found, unknown = 0, []
-    for doc in [ROOT / "README.md", ROOT / "benchmarks" / "README.md", *sorted((ROOT / "docs").glob("*.md"))]:
+    for doc in _markdown():
         for i, line in enumerate(doc.read_text().splitlines(), 1):
             for m in SCRIPT.finditer(line):
                 found += 1
@@ -144,7 +150,7 @@ def test_documented_script_commands_use_options_the_scripts_have():
                 common = script.parent / "_common.py"
                 source = script.read_text() + (common.read_text() if common.exists() else "") + '"--help"'
                 unknown += [f"{doc.relative_to(ROOT)}:{i}: {m['script']} has no {flag}"
-                            for flag in re.findall(r"(?<![\w-])--[a-z][a-z-]*", m["args"])
+                            for flag in OPTION.findall(m["args"])
                             if f'"{flag}"' not in source]
     assert found > 20, "the documents' script command lines were not found"
     assert not unknown, "\n".join(unknown)

@@ -90,16 +90,17 @@ def test_ctrl_c_at_any_time_is_one_line_and_130(tmp_path, delay):
     """During the imports (Taichi's import swallows a KeyboardInterrupt that lands in its
     bare excepts: 1 of 8 such runs went on to exit 0 before the handler that exits at
     once), Taichi's start and the first steps: never a traceback, never ignored; an
-    earlier result is kept whole.  Four transfers' time (64 000 s) so that the last delay
-    still lands in the run (one transfer of C takes ~1 s of stepping after ~1.5 s of
-    start-up on a quiet machine)."""
+    earlier result is kept whole.  Forty transfers' time (640 000 s) so that the last
+    delay lands in the run on a fast machine too: a run of four transfers took 5.5-6.2 s
+    here, start-up included, and in one fresh-clone CI run it exited 0 with nothing on
+    stderr at the 3 s delay, as a run that has ended does."""
     out = tmp_path / "r.csv"
     out.write_text("earlier result\n")
-    p = _pse(["run", "C", "--t-end", "64000", "--out", str(out), "--no-progress"], tmp_path)
+    p = _pse(["run", "C", "--t-end", "640000", "--out", str(out), "--no-progress"], tmp_path)
     time.sleep(delay)
     p.send_signal(signal.SIGINT)
     _out, err = p.communicate(timeout=60)
-    assert p.returncode == 130, err
+    assert p.returncode == 130, f"exit status {p.returncode}, the file's status {read_status(out)['status']}: {err}"
     assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err
     assert "interrupted by SIGINT" in err
     st = read_status(out)
