@@ -46,10 +46,11 @@ from _common import alternating_blocks, quartiles, worker_trace  # noqa: E402
 
 
 class _Execution:
-    """A libcosim execution of ``n`` PSE.fmu slaves with a last-value observer, stepped
-    once (the slaves' initialization, untimed)."""
+    """A libcosim execution of ``n`` slaves of one FMU (PSE.fmu, or another) with a
+    last-value observer of the Real ``variable``, stepped once (the slaves'
+    initialization, untimed)."""
 
-    def __init__(self, fmu: Path, n: int, step: float):
+    def __init__(self, fmu: Path, n: int, step: float, variable: str = "tether[1].alpha[1]"):
         from fmpy import read_model_description
         from libcosimpy.CosimExecution import CosimExecution
         from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
@@ -58,7 +59,7 @@ class _Execution:
 
         log_output_level(CosimLogLevel.ERROR)
         names = {v.name: v.valueReference for v in read_model_description(str(fmu)).modelVariables}
-        self.vr = names["tether[1].alpha[1]"]
+        self.vr = names[variable]
         self.ex = CosimExecution.from_step_size(int(round(step * 1e9)))
         self.idx = [self.ex.add_local_slave(CosimLocalSlave(fmu_path=str(fmu), instance_name=f"pse{i}"))
                     for i in range(n)]
@@ -74,7 +75,7 @@ class _Execution:
         return time.perf_counter() - w
 
     def finals(self) -> list[float]:
-        """Every slave's tether[1].alpha[1] now, rad."""
+        """Every slave's ``variable`` now (PSE.fmu's tether[1].alpha[1]: rad)."""
         return [self.obs.last_real_values(i, [self.vr])[0] for i in self.idx]
 
 

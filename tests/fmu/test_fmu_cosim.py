@@ -130,6 +130,25 @@ def test_the_interleaved_benchmarks_time_the_same_steps_on_both_sides(pse_fmu, t
     assert 0.0 <= par_mod.overlap(trace) <= 1.0             # nan unless both workers' calls were traced
 
 
+def test_the_busy_fmu_is_a_valid_fmu_and_its_pair_ends_equal(tmp_path):
+    """``bench_libcosim_own_pair``: Busy.fmu compiles and validates, its work per doStep
+    is calibrated, and one slave and two stepped in alternating blocks all end at the
+    same x (the same arithmetic in each), every step timed once."""
+    pytest.importorskip("libcosimpy")
+    if shutil.which("gcc") is None:
+        pytest.skip("Busy.fmu is compiled with gcc")
+    from fmpy.validation import validate_fmu
+
+    mod = _load("bench_libcosim_own_pair")
+    fmu = mod.build_busy_fmu(tmp_path / "Busy.fmu")
+    assert validate_fmu(str(fmu)) == []
+    assert mod.iterations_for(fmu, 200.0) > 1
+    r = mod.own_pair(fmu, 1000, 10, 4)
+    assert r["blocks"] == 3                                 # 9 timed steps: 4 + 4 + 1
+    x = r["finals"][1][0]
+    assert x != 1.0 and r["finals"][2] == [x, x]
+    assert min(r["one"], r["two"]) > 0.0
+
 @pytest.mark.slow
 def test_the_fmu_does_at_most_10_percent_more_work_per_step_than_the_direct_api(pse_fmu, tmp_path):
     """The overhead at a 10 s communication step in what the machine's speed does not
