@@ -108,17 +108,28 @@ def system_main(argv, description: str, run_system, default_out: str, label: str
 
 
 @contextlib.contextmanager
+def environ_set(name: str, value: str):
+    """``os.environ[name]`` = value while the block runs; then as it was before."""
+    old = os.environ.get(name)
+    os.environ[name] = value
+    try:
+        yield
+    finally:
+        if old is None:
+            os.environ.pop(name, None)
+        else:
+            os.environ[name] = old
+
+
+@contextlib.contextmanager
 def worker_trace(trace: str | Path | None):
     """``PSE_FMU_TRACE`` = trace while the block runs: PSE.fmu's workers started in it
     (fmi2Instantiate) append "pid op start end" per call to that file; None: no trace."""
     if trace is None:
         yield
         return
-    os.environ["PSE_FMU_TRACE"] = str(trace)   # the workers inherit it
-    try:
+    with environ_set("PSE_FMU_TRACE", str(trace)):   # the workers inherit it
         yield
-    finally:
-        os.environ.pop("PSE_FMU_TRACE", None)
 
 
 def alternating_blocks(sides: dict, k0: int, n: int, block: int) -> dict[object, list[float]]:

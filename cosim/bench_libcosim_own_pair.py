@@ -29,7 +29,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _common import alternating_blocks, quartiles  # noqa: E402
+from _common import environ_set  # noqa: E402
+from bench_parallel_libcosim import _rerun_with_pool, interleaved  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 MODEL_DESCRIPTION = """<?xml version="1.0" encoding="UTF-8"?>
@@ -44,13 +45,6 @@ MODEL_DESCRIPTION = """<?xml version="1.0" encoding="UTF-8"?>
   <ModelStructure><Outputs><Unknown index="1"/></Outputs></ModelStructure>
 </fmiModelDescription>
 """
-
-
-def _restore(name: str, old: str | None) -> None:
-    if old is None:
-        os.environ.pop(name, None)
-    else:
-        os.environ[name] = old
 
 
 def build_busy_fmu(out: Path) -> Path:
@@ -80,12 +74,8 @@ def iterations_for(fmu: Path, step_us: float) -> int:
         lib.fmi2DoStep.argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int]
         lib.fmi2FreeInstance.argtypes = [ctypes.c_void_p]
         trial = 100_000
-        old = os.environ.get("PSE_BUSY_ITERATIONS")
-        os.environ["PSE_BUSY_ITERATIONS"] = str(trial)
-        try:
+        with environ_set("PSE_BUSY_ITERATIONS", str(trial)):
             c = lib.fmi2Instantiate(b"calibrate", 1, b"", b"", None, 0, 0)
-        finally:
-            _restore("PSE_BUSY_ITERATIONS", old)
         walls = []
         for _ in range(21):
             w = time.perf_counter()
@@ -96,24 +86,10 @@ def iterations_for(fmu: Path, step_us: float) -> int:
 
 
 def own_pair(fmu: Path, iterations: int, steps: int, block: int) -> dict:
-    """One Busy slave and two, two libcosim executions side by side, stepped ``steps``
-    times (the first untimed) in alternating blocks: their summed wall times (s), the
-    ratio, the per-block quartiles and every slave's final x."""
-    from bench_parallel_libcosim import _Execution
-
-    old = os.environ.get("PSE_BUSY_ITERATIONS")
-    os.environ["PSE_BUSY_ITERATIONS"] = str(iterations)     # read by each instance's fmi2Instantiate
-    try:
-        one, two = _Execution(fmu, 1, 1.0, "x"), _Execution(fmu, 2, 1.0, "x")
-    finally:
-        _restore("PSE_BUSY_ITERATIONS", old)
-    times = alternating_blocks({1: lambda k, k1: one.step(k1 - k), 2: lambda k, k1: two.step(k1 - k)},
-                               1, steps, block)
-    ratios = [b / a for a, b in zip(times[1], times[2])]
-    out = {"one": sum(times[1]), "two": sum(times[2]), "ratio": sum(times[2]) / sum(times[1]),
-           "blocks": len(ratios), "block_q": quartiles(ratios), "finals": {1: one.finals(), 2: two.finals()}}
-    del one, two
-    return out
+    """One Busy slave and two, stepped ``steps`` times (the first untimed) in alternating
+    blocks: ``bench_parallel_libcosim.interleaved`` of Busy.fmu, with its output x."""
+    with environ_set("PSE_BUSY_ITERATIONS", str(iterations)):   # read by each fmi2Instantiate
+        return interleaved(fmu, float(steps), 1.0, block, None, variable="x")
 
 
 def main(argv=None) -> int:
@@ -128,8 +104,6 @@ def main(argv=None) -> int:
     if min(a.steps - 1, a.interleave, a.pool) < 1 or a.step_us <= 0:
         p.error("--steps must be at least 2, --interleave and --pool at least 1, --step-us positive")
     if os.environ.get("PSE_HW_CONCURRENCY") != str(a.pool + 1):
-        from bench_parallel_libcosim import _rerun_with_pool
-
         _rerun_with_pool(a.pool)
     with tempfile.TemporaryDirectory(prefix="pse_busy_") as tmp:
         fmu = build_busy_fmu(Path(tmp) / "Busy.fmu")
@@ -137,11 +111,11 @@ def main(argv=None) -> int:
         r = own_pair(fmu, n, a.steps, a.interleave)
     x1 = r["finals"][1][0]
     assert r["finals"] == {1: [x1], 2: [x1, x1]}, r["finals"]   # the same arithmetic in every slave
-    q = r["block_q"]
     print(f"libcosim, Busy.fmu ({n} iterations per doStep, calibrated to {a.step_us:g} us), {a.steps} steps, "
           f"one slave and two side by side in {r['blocks']} alternating blocks of {a.interleave}; wall s")
     print(f"one slave {r['one']:.3f} ({r['one'] / (a.steps - 1) * 1e6:.0f} us per step)  two slaves {r['two']:.3f}  "
-          f"ratio {r['ratio']:.3f}  (block ratio: median {q[1]:.3f}, quartiles {q[0]:.3f}-{q[2]:.3f})")
+          f"ratio {r['ratio']:.3f}  (block ratio: median {r['block_median']:.3f}, "
+          f"quartiles {r['block_q1']:.3f}-{r['block_q3']:.3f})")
     print(f"libcosim's thread pool: {a.pool} thread(s) (hardware_concurrency preloaded); "
           f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())} on {os.cpu_count()} CPUs")
     return 0

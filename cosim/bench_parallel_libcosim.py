@@ -178,18 +178,19 @@ def run(fmu: Path, n: int, t_end: float, step: float) -> tuple[float, list[float
         del ex
 
 
-def interleaved(fmu: Path, t_end: float, step: float, block: int, trace: Path,
-                direct: DirectPair | None = None) -> dict:
+def interleaved(fmu: Path, t_end: float, step: float, block: int, trace: Path | None,
+                direct: DirectPair | None = None, variable: str = "tether[1].alpha[1]") -> dict:
     """One slave and two slaves, two executions side by side, stepped to t_end in
     alternating blocks of ``block`` steps (which goes first alternates too): their summed
     wall times (s), the ratio of the sums, the median and quartiles of the per-block
-    ratios, and the final tether[1].alpha[1] of each slave, rad.  The two slaves' workers
-    trace their calls to ``trace``.  With ``direct`` (fresh, one step made), its one and
+    ratios, and the final ``variable`` of each slave (PSE.fmu's tether[1].alpha[1], rad;
+    any FMU's Real output).  The two slaves' workers trace their calls to ``trace``
+    (None: no trace).  With ``direct`` (fresh, one step made), its one and
     two processes step each block after the slaves: ``direct_one``, ``direct_two`` and
     ``direct_ratio`` likewise, and their finals in ``direct_finals``."""
-    one = _Execution(fmu, 1, step)
+    one = _Execution(fmu, 1, step, variable)
     with worker_trace(trace):
-        two = _Execution(fmu, 2, step)
+        two = _Execution(fmu, 2, step, variable)
     sides = {1: lambda k, k1: one.step(k1 - k), 2: lambda k, k1: two.step(k1 - k)}
     if direct is not None:
         sides.update({-1: lambda k, k1: direct.step(1, k1 - k), -2: lambda k, k1: direct.step(2, k1 - k)})
