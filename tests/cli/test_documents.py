@@ -44,15 +44,14 @@ def named_paths(text: str) -> list[str]:
     return [m.group(0).rstrip(".,;:") for m in PATH.finditer(text)]
 
 
-def _outputs() -> list[str]:
-    """The .gitignore patterns of what the project writes (results/, build/, *.fmu, ...)."""
-    lines = (ROOT / ".gitignore").read_text().splitlines()
-    return [x.strip().rstrip("/") for x in lines if x.strip() and not x.startswith(("#", "!", "/"))]
+# the .gitignore patterns of what the project writes (results/, build/, *.fmu, ...)
+OUTPUTS = [x.strip().rstrip("/") for x in (ROOT / ".gitignore").read_text().splitlines()
+           if x.strip() and not x.startswith(("#", "!", "/"))]
 
 
 def _exists(name: str) -> bool:
     """Whether the path is in the repository, or is one of its outputs (a run writes it)."""
-    if any(fnmatch.fnmatch(part, pat) for part in Path(name).parts for pat in _outputs()):
+    if any(fnmatch.fnmatch(part, pat) for part in Path(name).parts for pat in OUTPUTS):
         return True
     if "*" in name:
         return any(ROOT.glob(name))
@@ -119,10 +118,9 @@ def test_documented_pse_commands_use_options_the_cli_has():
 def test_the_fmu_build_synopsis_lists_every_option():
     from pse_taichi.cli import build_parser
 
-    text = (ROOT / "docs" / "fmu.md").read_text()
+    root, lines = build_parser(), (ROOT / "docs" / "fmu.md").read_text().splitlines()
     for cmd in ("build", "build-drive"):
-        parser, _ = _subparser(build_parser(), ["fmu", cmd])
-        lines = text.splitlines()
+        parser, _ = _subparser(root, ["fmu", cmd])
         i = next(i for i, line in enumerate(lines) if line.split()[:3] == ["pse", "fmu", cmd])
         synopsis = lines[i]
         while lines[i + 1].strip().startswith("["):   # a synopsis wrapped onto indented lines
