@@ -4,7 +4,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: venv test test-slow demo bench fmu clean
+.PHONY: venv test test-slow test-portable demo bench fmu clean
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -14,13 +14,22 @@ $(STAMP): pyproject.toml
 
 venv: $(STAMP)
 
-## the default test suite (fast; < 15 min on 2 cores)
+# pytest-xdist: one worker process per core (each builds its own Taichi runtime)
+XDIST ?= -n 2
+
+## the default test suite (minutes on 2 cores)
 test: $(STAMP)
-	TI_SKIP_VERSION_CHECK=ON $(BIN)/python -m pytest -q
+	TI_SKIP_VERSION_CHECK=ON $(BIN)/python -m pytest -q $(XDIST)
 
 ## long studies marked slow
 test-slow: $(STAMP)
-	TI_SKIP_VERSION_CHECK=ON $(BIN)/python -m pytest -q -m slow
+	TI_SKIP_VERSION_CHECK=ON $(BIN)/python -m pytest -q $(XDIST) -m slow
+
+## the default suite again in a second arithmetic on this machine: the kernels with
+## Taichi's fast math (FMA contraction, reassociation) and OpenBLAS on its Sandy Bridge
+## kernel (AVX without FMA); what another CPU's rounding would change
+test-portable: $(STAMP)
+	PSE_FAST_MATH=1 OPENBLAS_CORETYPE=SandyBridge TI_SKIP_VERSION_CHECK=ON $(BIN)/python -m pytest -q $(XDIST)
 
 ## the main job: case C, full transfer, CSV + NPZ + plots in results/C
 demo: $(STAMP)

@@ -1,5 +1,11 @@
 """The process's one Taichi runtime: CPU, f64, no fast math, initialised once.
 
+``PSE_FAST_MATH=1`` in the environment compiles the kernels with Taichi's ``fast_math``
+instead (FMA contraction and reassociation): a second rounding of the same model on the
+same machine, which the test suite must also pass (``make test-portable``), as it must
+on another CPU whose LLVM target contracts or vectorizes differently.  It is for that
+check only; results are made with it off.
+
 Taichi reads its settings from the environment when it is imported, so the variables
 below are set here, before that import, and nowhere else; every kernel module imports
 ``ti`` from this module.  A second ``ti.init`` would invalidate compiled kernels, so
@@ -78,8 +84,13 @@ _initialised = False
 _init_thread = None
 
 
+def fast_math() -> bool:
+    """Whether the kernels are compiled with Taichi's fast math (``PSE_FAST_MATH=1``)."""
+    return os.environ.get("PSE_FAST_MATH", "").strip().lower() in ("1", "on", "true", "yes")
+
+
 def init_taichi() -> None:
-    """Initialise Taichi once per process (CPU, f64, no fast math).
+    """Initialise Taichi once per process (CPU, f64, fast math only if :func:`fast_math`).
 
     A second ``ti.init`` would invalidate compiled kernels, so this is idempotent.
     """
@@ -93,7 +104,7 @@ def init_taichi() -> None:
                 arch=ti.cpu,
                 default_fp=ti.f64,
                 default_ip=ti.i32,
-                fast_math=False,
+                fast_math=fast_math(),
                 log_level=ti.ERROR,
                 cpu_max_num_threads=nthreads,
                 offline_cache=True,

@@ -12,11 +12,13 @@ from pse_taichi.simulation import simulate
 from pse_taichi.core.integrators import implicit_form, predictor, pseudo_acceleration, tangent_scales
 from pse_taichi.core.stepper import StepState, Stepper
 
+from arith import EPS, assert_within, ulp_of_max
+
 
 @pytest.mark.parametrize("over", [{}, {"tether.count": 3}])
-def test_step_kernel_newton_system_is_the_numpy_assembly_bit_for_bit(over):
+def test_step_kernel_newton_system_is_the_numpy_assembly(over):
     """At a stored factorization point, the kernel's negated residual and CSC values are
-    NewtonSystem.assemble's (three tethers: the support's linear rows too)."""
+    NewtonSystem.assemble's to rounding (three tethers: the support's linear rows too)."""
     sim = Simulation(Scenario.load("C").with_overrides(over))
     sim.advance(20.0)
     st, k = sim.stepper, sim.stepper._k
@@ -27,8 +29,20 @@ def test_step_kernel_newton_system_is_the_numpy_assembly_bit_for_bit(over):
     sim.ev.evaluate(point.q, point.v, point.a, *tangent_scales(h, cv, ca), jacobian=True)
     res, J = sim.newton.assemble(sim.ev, point.q, point.mult, point.p_target, h * h)
     assert sim.support.n == (2 if not over else 2 + 3 * 2)
-    assert np.array_equal(k.nres, -res)
-    assert np.array_equal(k.data, J.data)
+    # The residual is a sum of forces far larger than itself, summed in another order:
+    # what counts is the Newton update it makes, which must agree within a few ulps of the
+    # largest coordinate, the finest change of state the step can represent (fast math
+    # on three tethers uses a quarter of one); its multiplier part, h^2 lambda, within
+    # what those ulps are worth through the rows.
+    move = spla.splu(J.tocsc()).solve(k.nres + res)
+    n_q, dq = 4 * sim.mesh.n_nodes, 8 * ulp_of_max(point.q)
+    assert_within("J^-1 (residual difference), q", move[:n_q], np.zeros(n_q), dq)
+    assert_within("J^-1 (residual difference), multipliers", move[n_q:], np.zeros(len(move) - n_q),
+                  float(np.abs(J.data).max()) * dq)
+    # Each Jacobian entry is a short sum: a few ulps of its column's largest entry.
+    col_max = np.maximum.reduceat(np.abs(J.data), J.indptr[:-1])
+    col_of = np.repeat(np.arange(J.shape[1]), np.diff(J.indptr))
+    assert_within("Jacobian / its column's max", k.data / col_max[col_of], J.data / col_max[col_of], 16 * EPS)
     assert np.any(k.data != 0.0)
 
 
@@ -71,20 +85,30 @@ def numpy_step(sim, h):
 
 
 @pytest.mark.parametrize("integrator", ["generalized_alpha", "bdf2", "euler"])
-def test_kernel_step_is_the_numpy_step_bit_for_bit(integrator, monkeypatch):
+def test_kernel_step_is_the_numpy_step(integrator, monkeypatch):
     """With a fresh factorization at every step, the kernel's step (form, predictor,
-    iterate, update, convergence test, history) is the NumPy formulas', bit for bit, over
-    the short steps after the climbers' start and the first full ones."""
+    iterate, update, convergence test, history) is the NumPy formulas' to rounding (one
+    ulp of the largest coordinate, carried through the step), with the same iteration
+    counts, over the short steps after the climbers' start and the first full ones."""
     monkeypatch.setattr(Stepper, "LU_MAX_AGE", 0)
     sim = Simulation(Scenario.load("C").with_overrides({"solver.integrator": integrator}))
     sim.velocity_jump()
     for h in [sim.dt / 64] * 3 + [sim.dt / 16, sim.dt / 4, sim.dt, sim.dt]:
+        st = sim.stepper
+        cv, ca = implicit_form(sim.integrator, h, st.h_prev, st.depth, st.q, st.v, st.acc, st.acc_b,
+                               st.q_prev, st.v_prev)[:2]
+        sv, sa = tangent_scales(h, cv, ca)
         want = numpy_step(sim, h)
         its = sim.step(h)
+        # One ulp of the largest coordinate, carried by the step's formulas: v = sv dq + V,
+        # a = (ca/h)(v - W) + A, and the multipliers through the Jacobian's rows.
+        dq = ulp_of_max(want[0][:, :3])
+        bounds = {"q": dq, "v": sv * dq, "acc": sa * dq, "acc_b": sa * dq,
+                  "mult": float(np.abs(sim.newton.matrix.data).max()) * dq}
         got = (sim.q, sim.v, sim.acc, sim.acc_b, sim.mult)
-        for name, x, y in zip(("q", "v", "acc", "acc_b", "mult"), got, want):
-            assert np.array_equal(x, y), (integrator, h, name, np.max(np.abs(x - y)))
-        assert its == want[-1]
+        for (name, bound), x, y in zip(bounds.items(), got, want):
+            assert_within(f"{integrator}, h = {h} s: {name}", x, y, bound)
+        assert its == want[-1], (integrator, h, its, want[-1])
     assert sim.depth == 7 and (sim.acc_b_prev is not None) == (integrator == "generalized_alpha")
 
 

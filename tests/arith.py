@@ -1,0 +1,38 @@
+"""Comparisons of two implementations of one computation within a bound from the arithmetic.
+
+Two codes that evaluate the same formulas in another order (the Taichi kernels and the
+NumPy oracle, a build for another CPU, Taichi's fast math) agree only to rounding, and
+how far rounding carries depends on the quantity: a position to the ulps of the largest
+coordinate, a velocity or an acceleration derived from it to that times the step's
+rates.  :func:`assert_within` compares against such a bound and, when it fails, names the
+item, where and by how much; bit-for-bit comparisons stay for the same code on the same
+input (rollback, resume, determinism).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+EPS = float(np.finfo(np.float64).eps)
+
+
+def ulp_of_max(x) -> float:
+    """One unit in the last place, relative, of the largest |x| (same unit as x)."""
+    return EPS * float(np.max(np.abs(np.asarray(x, float)))) if np.size(x) else 0.0
+
+
+def assert_within(name: str, got, want, bound: float) -> float:
+    """|got - want| <= bound everywhere (NaNs must match); returns the largest share of the
+    bound used.  The message names ``name``, the worst index, both values and the share."""
+    got, want = np.asarray(got, float), np.asarray(want, float)
+    assert got.shape == want.shape, f"{name}: shape {got.shape} against {want.shape}"
+    nan_g, nan_w = np.isnan(got), np.isnan(want)
+    assert np.array_equal(nan_g, nan_w), f"{name}: NaN at {np.argwhere(nan_g != nan_w)[:5].tolist()} in one only"
+    diff = np.where(nan_g, 0.0, np.abs(got - want))
+    if diff.size == 0:
+        return 0.0
+    worst = np.unravel_index(int(np.argmax(diff)), diff.shape)
+    d = float(diff[worst])
+    assert d <= bound, (f"{name}: |difference| {d:.3g} at {tuple(int(i) for i in worst)} "
+                        f"({got[worst]!r} against {want[worst]!r}) exceeds the bound {bound:.3g} "
+                        f"({d / bound if bound > 0 else np.inf:.3g} of it)")
+    return d / bound if bound > 0 else 0.0
