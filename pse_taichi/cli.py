@@ -83,9 +83,53 @@ class _SignalPhases:
                 signal.signal(s, h)
 
 
-def _usage_error(text: str) -> int:
-    print(f"pse run: error: {text}", file=sys.stderr)
+def _usage_error(text: str, command: str = "run") -> int:
+    print(f"pse {command}: error: {text}", file=sys.stderr)
     return EXIT_USAGE
+
+
+def _writable(path: str, flag: str, folder: bool = False) -> None:
+    """Refuse an output path of option ``flag`` that cannot be written, before anything
+    runs (:func:`pse_taichi.io.check_output_path`; any suffix): a file path must not be a
+    folder and its folder must be writable; ``folder``: a folder of outputs, which must not
+    be a file.  Raises OutputPathError (a ValueError) naming the option."""
+    from .io import OutputPathError, check_output_path
+
+    try:
+        check_output_path(path, (), folder=folder)
+    except OutputPathError as exc:
+        raise OutputPathError(f"{flag} {exc}") from None
+
+
+def _positive(value, flag: str, unit: str, zero: bool = False) -> None:
+    """Refuse a number of option ``flag`` that is not finite and > 0 (>= 0 with ``zero``)."""
+    if value is None:
+        return
+    if not (math.isfinite(value) and (value >= 0 if zero else value > 0)):
+        raise ValueError(f"{flag} {value:g}: must be a finite number {'>= 0' if zero else '> 0'}{unit}")
+
+
+def _add_cluster_options(parser, workers_default, workers_help: str) -> None:
+    """--workers (alias --jobs), --scheduler and --connect-timeout of the commands that run on
+    the Dask runner (pse_taichi.analysis.runner)."""
+    parser.add_argument("--workers", "--jobs", dest="workers", type=int, default=workers_default, metavar="N",
+                        help=workers_help)
+    parser.add_argument("--scheduler", metavar="tcp://HOST:PORT|FILE.json",
+                        help="existing Dask scheduler, or its scheduler file (default: $PSE_SCHEDULER, "
+                             "Dask's scheduler-address, else a LocalCluster)")
+    parser.add_argument("--connect-timeout", type=float, default=5.0, metavar="S",
+                        help="seconds to wait for an existing scheduler to answer (default 5)")
+
+
+def _check_cluster(a, inline: bool = False) -> None:
+    """The cluster options, checked before anything runs (raises ValueError)."""
+    from .analysis.runner import check_scheduler
+
+    if a.workers is not None and a.workers < 1:
+        raise ValueError(f"--workers {a.workers}: the number of worker processes must be >= 1")
+    _positive(a.connect_timeout, "--connect-timeout", " s")
+    if not inline:
+        check_scheduler(a.scheduler)
 
 
 def _plot_into(plot_dir: str, result, **kw) -> list[Path]:
@@ -249,12 +293,17 @@ def _list_of(kind):
 
 
 def _guarded(fn):
-    """A study command that reports bad input (unknown case, bad key or value) as one
-    line and exit code 2, as ``pse run`` does, instead of a traceback."""
+    """A study command that reports bad input (unknown case, bad key or value, an output
+    that cannot be written) as one line and exit code 2, as ``pse run`` does, instead of
+    a traceback; the output paths are checked before the study runs."""
     def run(a) -> int:
         from .scenario import ScenarioError
 
         try:
+            if getattr(a, "out", None):
+                _writable(a.out, "--out")
+            if getattr(a, "plot", None):
+                _writable(a.plot, "--plot")
             return fn(a)
         except (ScenarioError, ValueError) as exc:
             print(f"pse study {a.study}: error: {exc}", file=sys.stderr)
@@ -303,8 +352,10 @@ def _study_ensemble(a) -> int:
         saved.append(ens.member_row(dt, k))
         write_rows(saved, a.out)
 
-    ens = ensemble.run_ensemble(a.case, a.members, a.eps, a.dts, a.seed, a.set, a.jobs, a.bound,
-                                on_member=save if a.out else None, scheduler=a.scheduler)
+    _check_cluster(a)
+    ens = ensemble.run_ensemble(a.case, a.members, a.eps, a.dts, a.seed, a.set, a.workers, a.bound,
+                                on_member=save if a.out else None, scheduler=a.scheduler,
+                                connect_timeout=a.connect_timeout)
     ensemble.print_summary(ens)
     _save_rows(ens.member_rows(), a.out)
     if a.plot:
@@ -356,8 +407,7 @@ def _add_study(sub) -> None:
     e.add_argument("--dts", type=_list_of(float), default=None,
                    help="time steps, s, comma-separated; the first is the one compared against (default: the scenario's)")
     e.add_argument("--seed", type=int, default=0, help="seed of the nudge directions (default 0)")
-    e.add_argument("--jobs", type=int, default=1, help="Dask LocalCluster worker processes (default 1: in this process)")
-    e.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="existing Dask scheduler (default: $PSE_SCHEDULER)")
+    _add_cluster_options(e, 1, "Dask LocalCluster worker processes (default 1: in this process)")
     e.add_argument("--bound", type=float, default=1e-5, help="spread of alpha that ends the horizon, rad (default 1e-5)")
     e.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help="override a key in every run; repeatable")
     e.add_argument("--out", metavar="FILE.csv", help="CSV file, one row per run (written as members finish)")
@@ -385,47 +435,63 @@ def _design(a) -> int:
     from .scenario import ScenarioError
 
     try:
+        for flag, value, unit in (("--max-time", a.max_time, " s"), ("--max-speed", a.max_speed, " m/s"),
+                                  ("--max-accel", a.max_accel, " m/s^2"), ("--dt", a.dt, " s")):
+            _positive(value, flag, unit)
+        _positive(a.min_separation, "--min-separation", " m", zero=True)
+        _positive(a.tol, "--tol", " (a share)", zero=True)
+        for flag, value, least in (("--popsize", a.popsize, 1), ("--maxiter", a.maxiter, 0), ("--local", a.local, 0)):
+            if value < least:
+                raise ValueError(f"{flag} {value}: must be >= {least}")
+        _writable(a.out, "--out", folder=True)
+        from .analysis.runner import scheduler_address
+
+        # one worker and no cluster: the candidates run here, one after another (no Dask)
+        inline = a.workers == 1 and scheduler_address(a.scheduler) is None
+        _check_cluster(a, inline)
         prob = dz.make_problem(a.scenario, a.vary, a.fix, a.objective, a.max_time, a.min_separation, a.dt,
                                a.half_step, a.members, a.eps, a.seed, a.set, a.max_speed, a.max_accel, a.tie)
-        if a.popsize < 1 or a.maxiter < 0 or a.jobs < 1:
-            raise dz.DesignError("--popsize and --jobs must be >= 1, --maxiter >= 0")
         if a.start is not None and len(a.start) != len(prob.variables):
             raise dz.DesignError(f"--start: {len(a.start)} values for {len(prob.variables)} varied parameters")
-    except (dz.DesignError, ScenarioError) as exc:
-        print(f"pse design: error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
+    except (ValueError, ScenarioError) as exc:     # DesignError, OutputPathError, SchedulerError included
+        return _usage_error(str(exc), "design")
     out = Path(a.out)
-    out.mkdir(parents=True, exist_ok=True)
-    from .analysis.runner import Runner, scheduler_address
+    from .analysis.runner import Runner
 
-    # one job and no cluster: the candidates run here, one after another (no Dask)
-    inline = a.jobs == 1 and scheduler_address(a.scheduler) is None
+    runner = Runner(workers=a.workers, scheduler=a.scheduler, inline=inline, connect_timeout=a.connect_timeout)
     try:
-        with Runner(workers=a.jobs, scheduler=a.scheduler, inline=inline) as runner:
+        runner.start()
+    except (OSError, ValueError) as exc:           # SchedulerError: no answer within --connect-timeout
+        runner.close()
+        return _usage_error(str(exc), "design")
+    out.mkdir(parents=True, exist_ok=True)
+    try:
+        with runner:
             d = dz.run_design(prob, runner.map, a.popsize, a.maxiter, out / "candidates.csv", a.resume, echo=print,
                               tol=a.tol, local=a.local, x0=a.start)
-    except dz.DesignError as exc:
-        print(f"pse design: error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
+    except (dz.DesignError, ScenarioError) as exc:  # a resumed table of another design, a base with no equilibrium
+        return _usage_error(str(exc), "design")
     from .io import write_rows
 
     rows = dz.summary_rows(d)
     write_rows(rows, out / "summary.csv")
     for r in rows:
         print(f"{r['schedule']:>9s}: feasible {r['feasible']}, contacts {r['contacts']}/{r['members']}, "
-              f"min separation {r['min_separation_km']:.3f} km, peak |alpha| {r['peak_alpha_deg']:.4f} deg, "
+              f"min separation {dz.separation_text(1e3 * r['min_separation_km'])}, "
+              f"peak |alpha| {r['peak_alpha_deg']:.4f} deg, "
               f"residual {r['residual_deg']:.4f} deg, transfer {r['transfer_time_s']:.0f} s")
     files = [out / "candidates.csv", out / "summary.csv"]
-    if d.best is not None and d.best.get("feasible"):
+    feasible = d.best is not None and d.best.get("feasible")
+    if feasible:
         best = dz.best_scenario(d)
         (out / "best.toml").write_text(best.to_toml())
         files.append(out / "best.toml")
-    else:
-        print("pse design: no candidate met the constraints; no best.toml written", file=sys.stderr)
     files += [dz.plot_pareto(d, out / "pareto.png"), dz.plot_convergence(d, out / "convergence.png")]
     print(f"{d.evaluations} candidates ({d.simulations} simulations) in {d.wall:.0f} s wall; {d.message}")
     print("wrote " + ", ".join(str(f) for f in files))
-    return EXIT_OK if d.best is not None and d.best.get("feasible") else EXIT_FAILED
+    if not feasible:
+        print(f"pse design: no candidate was feasible (of {d.evaluations}); no best.toml written", file=sys.stderr)
+    return EXIT_OK
 
 
 def _add_design(sub) -> None:
@@ -433,8 +499,9 @@ def _add_design(sub) -> None:
                        description=DESIGN_DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter)
     g.add_argument("scenario", help="preset name or scenario TOML file")
     g.add_argument("--vary", action="append", metavar="climber.K.NAME=LO:HI", default=[],
-                   help="search NAME (delay s, speed m/s, accel m/s^2, reverse_at s, reverse_for s, "
-                        "reverse_speed m/s) of climber K within [LO, HI]; repeatable")
+                   help="search NAME (delay s, speed m/s, accel m/s^2, decel m/s^2 (needs accel), "
+                        "reverse_at s, reverse_for s, reverse_speed m/s (these two need reverse_at)) "
+                        "of climber K within [LO, HI]; repeatable")
     g.add_argument("--fix", action="append", metavar="climber.K.NAME=VALUE", default=[],
                    help="hold a schedule parameter at VALUE; repeatable")
     g.add_argument("--tie", action="append", metavar="climber.K=climber.J", default=[],
@@ -457,11 +524,9 @@ def _add_design(sub) -> None:
     g.add_argument("--local", type=int, default=0, metavar="N",
                    help="then up to N candidates of a Nelder-Mead search from the best (default 0)")
     g.add_argument("--tol", type=float, default=0.01, help="relative convergence tolerance (default 0.01)")
-    g.add_argument("--jobs", type=int, default=1,
-                   help="Dask LocalCluster worker processes (default 1: the candidates run in this process)")
-    g.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="existing Dask scheduler (default: $PSE_SCHEDULER)")
+    _add_cluster_options(g, 1, "Dask LocalCluster worker processes (default 1: the candidates run in this process)")
     g.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help="override a scenario key; repeatable")
-    g.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    g.add_argument("--out", required=True, metavar="DIR", help="output folder (created if missing)")
     g.add_argument("--resume", action="store_true", help="answer candidates already in DIR/candidates.csv from it")
     g.set_defaults(func=_design)
 
@@ -479,50 +544,55 @@ def _sweep_progress(total: int, kept: int, enabled: bool):
 
 
 def _sweep(a) -> int:
-    from .analysis.sweep import (ERROR, INVALID, SweepError, Table, build_sweep, expand, run_sweep,
-                                 table_columns)
+    from .analysis.sweep import (ERROR, INVALID, MAX_RUNS, SweepError, Table, build_sweep, expand, read_table,
+                                 run_sweep, table_columns)
     from .scenario import ScenarioError
 
+    # every input and output is checked before the cluster starts and before any file is written
     try:
         over = list(a.set or [])
         if a.t_end is not None:
             over.append(f"solver.t_end={a.t_end!r}")
-        if a.out and Path(a.out).suffix.lower() != ".csv":
-            raise SweepError(f"--out {a.out}: the table is a .csv file")
         if a.resume and not a.out:
             raise SweepError("--resume needs --out FILE.csv (the table to resume)")
-        if a.workers is not None and a.workers < 1:
-            raise SweepError(f"--workers must be >= 1, got {a.workers}")
+        if not a.out and not a.plot:
+            raise SweepError("nothing to write: give --out FILE.csv (the table) and/or --plot DIR")
+        if a.out and Path(a.out).suffix.lower() != ".csv":
+            raise SweepError(f"--out {a.out}: the table is a .csv file")
+        for flag, path, folder in (("--out", a.out, False), ("--plot", a.plot, True), ("--npz", a.npz, True)):
+            if path:
+                _writable(path, flag, folder)
+        if a.resume:
+            read_table(a.out)        # a file that is not a sweep table is refused here
+        _check_cluster(a, a.inline)
         sw = build_sweep(a.scenario, a.grid or [], a.sample or [], a.samples, a.sampler, a.seed, a.members,
-                         a.eps, over)
+                         a.eps, over, max_runs=None if a.allow_large else MAX_RUNS)
         runs = expand(sw)
         columns = table_columns(sw, runs)
-        table = Table(a.out, columns, runs, a.resume) if a.out else None
-    except ScenarioError as exc:
-        print(f"pse sweep: error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
-    from .analysis.runner import Runner
+    except (ScenarioError, ValueError) as exc:     # SweepError, OutputPathError, SchedulerError included
+        return _usage_error(str(exc), "sweep")
+    from .analysis.runner import Runner, SchedulerError
 
-    kept = len(table.rows) if table else 0
     show = sys.stderr.isatty() if a.progress is None else a.progress
-    bar = None
+    bar = table = interrupted = None
     counts = {}
-    interrupted = False
-    runner = Runner(a.workers, a.scheduler, inline=a.inline)
+    runner = Runner(a.workers, a.scheduler, inline=a.inline, connect_timeout=a.connect_timeout)
     try:
         runner.start()
-    except (OSError, TimeoutError, KeyboardInterrupt) as exc:
+    except (OSError, SchedulerError, KeyboardInterrupt) as exc:
         runner.close()
-        if table is not None:
-            table.finish()
         if isinstance(exc, KeyboardInterrupt):
-            return 130
-        print(f"pse sweep: error: cannot start or reach the Dask cluster ({runner.address or 'LocalCluster'}): {exc}",
-              file=sys.stderr)
-        return EXIT_USAGE
+            name, code = _signal_name(exc)
+            print(f"pse sweep: interrupted by {name} while the cluster started: nothing was run", file=sys.stderr)
+            return code
+        if isinstance(exc, SchedulerError):
+            return _usage_error(str(exc), "sweep")
+        return _usage_error(f"cannot start the Dask LocalCluster: {exc}", "sweep")
     t0 = time.perf_counter()    # the sweep, not the cluster's start and close
     try:
         with runner:
+            table = Table(a.out, columns, runs, a.resume) if a.out else None
+            kept = len(table.rows) if table else 0
             link = runner.dashboard_link
             if link:
                 print(f"pse sweep: dashboard {link}", file=sys.stderr)
@@ -539,22 +609,21 @@ def _sweep(a) -> int:
                     bar.set_postfix_str(f"running {running}, failed {bad}", refresh=True)
 
             rows = run_sweep(runs, runner, table, a.npz, on_row, on_progress)
-            wall = time.perf_counter() - t0
-    except KeyboardInterrupt:
-        interrupted = True
+    except KeyboardInterrupt as exc:
+        interrupted = exc
     finally:
         if bar is not None:
             bar.close()
         if table is not None:
             table.finish()
-    if interrupted:
-        wall = time.perf_counter() - t0
+    wall = time.perf_counter() - t0
     done = len(table.rows) if table is not None else sum(counts.values())
     summary = ", ".join(f"{n} {s}" for s, n in sorted(counts.items()))
-    if interrupted:
-        print(f"pse sweep: interrupted after {wall:.1f} s: {done} of {len(runs)} runs in "
+    if interrupted is not None:
+        name, code = _signal_name(interrupted)
+        print(f"pse sweep: interrupted by {name} after {wall:.1f} s: {done} of {len(runs)} runs in "
               f"{a.out or '(no table)'}; rerun with --resume to run the rest", file=sys.stderr)
-        return 130
+        return code
     print(f"pse sweep: {len(runs)} runs in {wall:.1f} s ({summary or 'nothing new'}; {kept} kept)"
           + (f"; wrote {a.out}" if a.out else ""))
     if a.plot:
@@ -589,14 +658,13 @@ def _add_sweep(sub) -> None:
     s.add_argument("--eps", type=float, default=1e-6, help="nudge of the first climber's node, m (default 1e-6)")
     s.add_argument("--t-end", type=float, help="end time, s (solver.t_end)")
     s.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help="override a scenario key; repeatable")
-    s.add_argument("--out", metavar="FILE.csv", help="the results table, one row per run")
+    s.add_argument("--out", metavar="FILE.csv", help="the results table, one row per run (optional with --plot)")
     s.add_argument("--resume", action="store_true", help="keep the rows in --out and run only the missing ones")
     s.add_argument("--npz", metavar="DIR", help="write each run's NPZ file to DIR/KEY.npz (a folder the workers reach)")
     s.add_argument("--plot", metavar="DIR", help="summary figures: metrics against each swept key, contact map")
-    s.add_argument("--scheduler", metavar="tcp://HOST:PORT|FILE.json",
-                   help="existing Dask scheduler, or its scheduler file (default: $PSE_SCHEDULER, "
-                        "Dask's scheduler-address, else a LocalCluster)")
-    s.add_argument("--workers", type=int, help="LocalCluster worker processes (default: the cores)")
+    _add_cluster_options(s, None, "LocalCluster worker processes (default: the cores)")
+    s.add_argument("--allow-large", action="store_true",
+                   help="run a sweep larger than the limit on runs (refused without it; the refusal states the limit)")
     s.add_argument("--inline", action="store_true", help="run in this process, without Dask (debugging)")
     s.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="progress bar (default: when stderr is a terminal)")

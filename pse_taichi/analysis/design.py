@@ -48,7 +48,8 @@ import numpy as np
 
 from ..core.drives import ProfileError, trapezoid
 from ..scenario import Scenario, ScenarioError
-from .metrics import arrival_time, departure_time, residual_libration
+from .ensemble import eps_problem
+from .metrics import arrival_time, departure_time, min_separation, residual_or_nan
 
 PARAMETERS = {   # name: (unit, lower limit allowed)
     "delay": ("s", 0.0),
@@ -253,6 +254,18 @@ def make_problem(scenario: str, vary: list[str], fix: list[str] | None = None, o
             raise DesignError(f"--tie climber.{k + 1}=climber.{j + 1}: climber {j + 1} is itself tied")
         if any(v.climber == k for v in variables) or any(kk == k for kk, _n in fixed):
             raise DesignError(f"--tie climber.{k + 1}: its parameters come from climber {j + 1}; do not vary or fix them")
+    given = {(v.climber, v.name) for v in variables} | set(fixed)
+    for c in climbers:
+        src = ties.get(c.index, c.index)
+        mine = {n for k, n in given if k == src}
+        label = f"climber.{src + 1}"
+        if "decel" in mine and "accel" not in mine and _given_accel(sc, c) is None:
+            raise DesignError(f"--vary/--fix {label}.decel: the slow-down rate needs a speed-up rate: "
+                              f"vary or fix {label}.accel too (the scenario's climber {c.index + 1} has none)")
+        for name in ("reverse_for", "reverse_speed"):
+            if name in mine and "reverse_at" not in mine:
+                raise DesignError(f"--vary/--fix {label}.{name}: a reversal needs its start: "
+                                  f"vary or fix {label}.reverse_at too")
     objs = {}
     for item in objectives or ["residual"]:
         name, _, w = item.partition(":")
@@ -264,8 +277,8 @@ def make_problem(scenario: str, vary: list[str], fix: list[str] | None = None, o
         objs[name] = weight
     if members < 1:
         raise DesignError(f"--members must be >= 1, got {members}")
-    if members > 1 and not eps > 0:
-        raise DesignError(f"--eps must be > 0 m, got {eps}")
+    if members > 1 and eps_problem(eps):
+        raise DesignError(f"--eps {eps_problem(eps)}")
     if min_separation < 0:
         raise DesignError(f"--min-separation must be >= 0 m, got {min_separation}")
     d = sc.data["tether"]
@@ -330,8 +343,8 @@ def candidate_scenario(prob: Problem, x) -> Scenario:
         if not mine:
             continue
         given = base.data["climber"][c.index]
-        accel = mine.get("accel", given["accel"] or (_table_accel(c.profile) if c.profile is not None else None))
-        if accel is None and "decel" in mine:
+        accel = mine.get("accel", _given_accel(base, c))
+        if accel is None and "decel" in mine:   # make_problem refuses it; a hand-made Problem may not
             raise ProfileError(f"climber {c.index + 1}: decel needs accel (vary or fix it too)")
         table = schedule_table(c.start, c.stop, mine.get("speed", abs(c.speed) or _cruise(c)),
                                mine.get("delay", c.delay), accel,
@@ -341,6 +354,12 @@ def candidate_scenario(prob: Problem, x) -> Scenario:
         over.update({f"climber.{n}.speed": 0.0, f"climber.{n}.delay": 0.0, f"climber.{n}.profile": table,
                      f"climber.{n}.accel": None, f"climber.{n}.decel": None})
     return _override(base, over)
+
+
+def _given_accel(sc: Scenario, c) -> float | None:
+    """Climber ``c``'s own speed-up rate in ``sc`` (m/s^2: its ``accel``, or the steepest
+    ramp of its profile), None for an instantaneous start."""
+    return sc.data["climber"][c.index]["accel"] or (_table_accel(c.profile) if c.profile is not None else None)
 
 
 def _cruise(c) -> float:
@@ -381,16 +400,13 @@ def evaluate_run(task: dict) -> dict:
         warnings.simplefilter("ignore", RuntimeWarning)   # a coarse design step's energy balance
         r = simulate(sc, t_end=task["t_end"], prepare=prep)
     ev = r.first_contact()
-    sep = r.series.get("separation_min")
+    sep = min_separation(r)
     names = [n for n in r.names if ".alpha[" in n]
     peak = max(float(np.max(np.abs(r[n]))) for n in names)
-    t_arr = arrival_time(sc)
-    if r.status == "completed" and r.time[-1] > t_arr:
-        resid = max(residual_libration(r, t_arr).values())
-    else:
-        resid = math.nan
+    # a run stopped at a contact has no residual, even one stopped after the arrival
+    resid = max(residual_or_nan(r).values()) if r.status == "completed" else math.nan
     return {"status": r.status, "contact_time": ev.time if ev is not None else math.nan,
-            "min_separation": float(np.min(sep[np.isfinite(sep)], initial=math.inf)) if sep is not None else math.inf,
+            "min_separation": sep if math.isfinite(sep) else math.inf,
             "peak_alpha": peak, "residual": resid, "steps": r.stats["steps"], "wall": time.perf_counter() - t0}
 
 
@@ -699,10 +715,15 @@ def _describe(row: dict) -> str:
     m = row.get("measures")
     if not m:
         return f"not built: {row.get('error', '')}"
-    sep = "-" if not math.isfinite(m["min_separation"]) else f"{m['min_separation'] / 1e3:.3f} km"
-    return (f"contacts {m['contacts']:.0f}/{m['members']:.0f}, min separation {sep}, "
+    return (f"contacts {m['contacts']:.0f}/{m['members']:.0f}, min separation {separation_text(m['min_separation'])}, "
             f"peak |alpha| {math.degrees(m['peak_alpha']):.4f} deg, residual {math.degrees(m['residual']):.4f} deg, "
             f"transfer {m['transfer_time']:.0f} s")
+
+
+def separation_text(metres: float) -> str:
+    """A minimum separation for a line of text: ``12.345 km``, or ``-`` where there is none
+    (one tether, or a candidate that was not run)."""
+    return f"{metres / 1e3:.3f} km" if math.isfinite(metres) else "-"
 
 
 def best_scenario(design: Design) -> Scenario:
@@ -792,10 +813,22 @@ def plot_pareto(design: Design, path: str | Path) -> Path:
         ax.set_xlim(min(lo, min(xs) - pad), max(hi, max(xs) + pad))
     ax.set_xlabel("transfer time, s")
     ax.set_ylabel("residual libration at arrival (max over lines), deg")
-    ax.set_yscale("log")
-    ax.legend(fontsize=8)
+    drawn = [*ok[:, 1], *clear[:, 1], *touch[:, 1], math.degrees(b["residual"])]
+    _log_y(ax, drawn, "no candidate has a residual (none reached its arrival)")
     ax.set_title(f"{len(pts)} candidates")
     return _write(fig, path)
+
+
+def _log_y(ax, values, empty: str) -> None:
+    """A log y axis where some value drawn is positive; else a linear one saying ``empty``
+    (a log axis with no positive data cannot be drawn)."""
+    v = np.asarray(values, float)
+    if np.any(np.isfinite(v) & (v > 0)):
+        ax.set_yscale("log")
+    else:
+        ax.text(0.5, 0.5, empty, transform=ax.transAxes, ha="center", va="center")
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=8)
 
 
 def _pareto_front(pts: np.ndarray) -> np.ndarray:
@@ -817,15 +850,18 @@ def plot_convergence(design: Design, path: str | Path) -> Path:
     n = np.arange(1, len(s) + 1)
     ax.scatter(n[feas], s[feas], s=8, c="tab:blue", label="feasible candidate")
     best = np.minimum.accumulate(np.where(feas, s, np.inf))
-    ax.step(n, best, where="post", c="k", label="best so far")
+    shown = np.isfinite(best)
+    if np.any(shown):
+        ax.step(n[shown], best[shown], where="post", c="k", label="best so far")
+    drawn = list(s[feas])
     if design.baseline.get("feasible"):
         ax.axhline(design.baseline["score"], ls="--", c="gray", label="as given")
+        drawn.append(design.baseline["score"])
     ax.set_xlabel("evaluation")
     ax.set_ylabel("score (objectives / their values as given)")
     unscaled = _unscaled_objectives(design)
     if unscaled:   # (_score's fallback: the scenario as given has no value to scale by)
         ax.set_ylabel("score (" + ", ".join(unscaled) + ": unscaled)")
-    ax.set_yscale("log")
-    ax.legend(fontsize=8)
+    _log_y(ax, drawn, "no candidate was feasible")
     ax.set_title(f"{(~feas).sum()} of {len(s)} candidates infeasible (not drawn)")
     return _write(fig, path)

@@ -31,19 +31,28 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..scenario import Scenario, ScenarioError
-from ..simulation import simulate
-from .studies import alpha_names, final_alpha, peak_alpha
+from .metrics import finite_min
 
 HORIZON_BOUND = 1e-5  # rad: the libration accuracy the benchmark targets ask of one run
 
 
+MAX_EPS = 1.0  # m: a nudge samples the rounding-level spread of a chaotic case, not another scenario
+
+
+def eps_problem(eps: float) -> str | None:
+    """What is wrong with a nudge length ``eps`` (m), or None: it must be 0 < eps <= MAX_EPS."""
+    if eps > 0 and eps <= MAX_EPS:
+        return None
+    return f"must be a length 0 < eps <= {MAX_EPS:g} m (a nudge of the first climber's node), got {eps:g}"
+
+
 def nudges(members: int, eps: float, seed: int = 0) -> np.ndarray:
-    """(members, 3) displacements, m: row 0 zero, the others of length ``eps`` in random
-    directions from ``numpy.random.default_rng(seed)``."""
+    """(members, 3) displacements, m: row 0 zero, the others of length ``eps`` (0 < eps <=
+    :data:`MAX_EPS`) in random directions from ``numpy.random.default_rng(seed)``."""
     if members < 1:
         raise ValueError(f"an ensemble needs at least one member, got {members}")
-    if not eps > 0 or not math.isfinite(eps):
-        raise ValueError(f"eps must be a positive length (m), got {eps}")
+    if eps_problem(eps):
+        raise ValueError(f"eps {eps_problem(eps)}")
     d = np.random.default_rng(seed).normal(size=(members, 3))
     d *= eps / np.linalg.norm(d, axis=1, keepdims=True)
     d[0] = 0.0
@@ -55,6 +64,10 @@ def run_member(source: str, overrides, dt: float | None, displacement) -> dict:
     ``dt`` (s; None: the scenario's), its first climber's node moved by ``displacement``.
     Returns the time series of alpha and the summary numbers (picklable: a worker's
     return value)."""
+    from ..simulation import simulate     # here: the nudges and the spec checks need no Taichi
+    from .metrics import min_separation
+    from .studies import alpha_names, final_alpha, peak_alpha
+
     sc = Scenario.load(source).with_overrides(overrides)
     if dt is not None:
         sc = sc.with_overrides({"solver.dt": dt})
@@ -64,11 +77,9 @@ def run_member(source: str, overrides, dt: float | None, displacement) -> dict:
     r = simulate(sc, prepare=lambda sim: sim.nudge_climber(0, displacement))
     names = alpha_names(r)
     ev = r.first_contact()
-    sep = r.series.get("separation_min")
     return {"dt": sc.data["solver"]["dt"], "status": r.status, "time": r.time, "alpha_names": names,
             "alpha": np.array([r[n] for n in names]), "contact_time": ev.time if ev is not None else math.nan,
-            "peak_alpha": peak_alpha(r), "final_alpha": final_alpha(r),
-            "min_separation": float(np.nanmin(sep)) if sep is not None and len(sep) else math.nan,
+            "peak_alpha": peak_alpha(r), "final_alpha": final_alpha(r), "min_separation": min_separation(r),
             "steps": r.stats["steps"], "wall": time.perf_counter() - t0}
 
 
@@ -114,7 +125,7 @@ class Ensemble:
                    "contact_max_s": float(touched.max()) if len(touched) else math.nan,
                    "peak_alpha_mean_deg": _mean(peak), "peak_alpha_std_deg": _std(peak),
                    "final_alpha_mean_deg": _mean(final), "final_alpha_std_deg": _std(final),
-                   "min_separation_km": float(np.nanmin([m["min_separation"] for m in runs])) / 1e3,
+                   "min_separation_km": finite_min([m["min_separation"] for m in runs]) / 1e3,
                    "horizon_s": self.horizon(dt), "wall_mean_s": _mean([m["wall"] for m in runs])}
             if first is None:
                 first = (touched, peak)
@@ -152,13 +163,14 @@ def _std(x) -> float:
 
 def run_ensemble(source: str, members: int = 8, eps: float = 1e-6, dts=None, seed: int = 0, overrides=None,
                  jobs: int = 1, bound: float = HORIZON_BOUND, echo=print, on_member=None,
-                 scheduler: str | None = None) -> Ensemble:
+                 scheduler: str | None = None, connect_timeout: float | None = None) -> Ensemble:
     """Run the ensemble of ``members`` runs at each of ``dts`` (s; None: the scenario's
     step) on :class:`pse_taichi.analysis.runner.Runner`: ``jobs`` worker processes of a
     LocalCluster, or the Dask cluster at ``scheduler`` (or ``$PSE_SCHEDULER``); one job
     and no scheduler runs them in this process.  See the module doc.  ``eps`` in m.
     ``on_member(ens, dt, k)`` is called as each member finishes (in the order they
-    finish), e.g. to save it."""
+    finish), e.g. to save it.  ``connect_timeout``: seconds to wait for ``scheduler``
+    (default the runner's)."""
     base = Scenario.load(source).with_overrides(overrides)   # bad names and keys fail here, not in a worker
     if not base.climbers():
         raise ScenarioError(f"{source}: an ensemble nudges the first climber, and there is none")
@@ -190,7 +202,8 @@ def run_ensemble(source: str, members: int = 8, eps: float = 1e-6, dts=None, see
     # keyed by the run's scenario and nudge, as pse sweep keys its runs
     keys = {f"member-{run_key(base.with_overrides({'solver.dt': dt}).to_toml(), disp[k])}": (dt, k) for dt, k in tasks}
     inline = jobs == 1 and scheduler_address(scheduler) is None
-    with Runner(jobs, scheduler, inline=inline) as runner:
+    extra = {} if connect_timeout is None else {"connect_timeout": connect_timeout}
+    with Runner(jobs, scheduler, inline=inline, **extra) as runner:
         for key, m, error in runner.as_completed(run_member, {key: (source, overrides, dt, disp[k])
                                                               for key, (dt, k) in keys.items()}):
             if error is not None:

@@ -4,6 +4,8 @@
   transfer ends, ``A_i = sqrt(alpha_i^2 + (alpha_i_dot / (sqrt(3) Omega))^2)`` (small-angle
   in-plane libration of a rigid dumbbell in a circular orbit, frequency sqrt(3) Omega),
   evaluated "at arrival", the moment the last climber stops (:func:`arrival_time`);
+  :func:`residual_or_nan` gives NaN where the run does not reach the arrival;
+- :func:`min_separation`: the closest approach of two tethers (NaN for one tether);
 - :func:`slack_fraction`: the share of output rows in which an end element of some
   tether is slack (tension 0), the trace of the slack/taut bouncing an impulsive start
   leaves in an undamped tether.
@@ -17,12 +19,15 @@ of a line whose climber still swings carries that swing too.  Units: rad, s.
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..core.drives import ScheduleDrive
 from ..scenario import Scenario
-from ..simulation import Result
+
+if TYPE_CHECKING:   # the measures take a Result; importing the simulator would load Taichi
+    from ..simulation import Result
 
 
 def arrival_time(scenario: Scenario) -> float:
@@ -68,6 +73,32 @@ def residual_libration(result: Result, at: float | None = None) -> dict[str, flo
             r = float(np.interp(t_arr, result.time, rate))
             out[n] = math.hypot(a, r / (math.sqrt(3.0) * omega))
     return out
+
+
+def residual_or_nan(result: Result, at: float | None = None) -> dict[str, float]:
+    """:func:`residual_libration` (rad, by line name), with NaN for every line where it
+    has no value: ``at`` (default: the arrival) is not finite (a climber never stops), or
+    the run's rows do not reach it (it ended, at a contact or a failure, before the
+    arrival), or the run has fewer than three rows."""
+    t_arr = arrival_time(result.scenario) if at is None else at
+    if math.isfinite(t_arr) and len(result.time) >= 3 and result.time[0] <= t_arr <= result.time[-1]:
+        return residual_libration(result, t_arr)
+    return {n: math.nan for n in result.names if ".alpha[" in n}
+
+
+def finite_min(values) -> float:
+    """The smallest finite value of ``values``, NaN if there is none (``numpy.nanmin``
+    without its warning for an all-NaN array)."""
+    v = np.asarray(values, float)
+    v = v[np.isfinite(v)]
+    return float(v.min()) if v.size else math.nan
+
+
+def min_separation(result: Result) -> float:
+    """The smallest distance between two tethers over the run's rows, m; NaN where there is
+    none (a single tether)."""
+    sep = result.series.get("separation_min")
+    return finite_min(sep) if sep is not None else math.nan
 
 
 def slack_fraction(result: Result) -> float:

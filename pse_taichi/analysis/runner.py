@@ -11,15 +11,20 @@ worker that the nanny restarts), so the first task on a worker costs what the ot
 Which cluster (first that applies):
 
 1. ``Runner(scheduler="tcp://HOST:PORT")`` (``--scheduler`` on the command line), or the
-   path of a scheduler file ``*.json`` (``dask scheduler --scheduler-file FILE``);
+   path of a scheduler file ``*.json`` (``dask scheduler --scheduler-file FILE``), which
+   must exist;
 2. the environment variable ``PSE_SCHEDULER``;
 3. Dask's own configuration key ``scheduler-address`` (for instance the environment
    variable ``DASK_SCHEDULER_ADDRESS``, or ``~/.config/dask/*.yaml``);
 4. otherwise a ``LocalCluster`` of ``workers`` processes (default: ``os.cpu_count()``).
 
+:func:`check_scheduler` checks the address or file before anything runs; a scheduler that
+does not answer within ``connect_timeout`` seconds (default 5) raises
+:class:`SchedulerError`.
+
 ``Runner(inline=True)`` runs every task in the calling process, one after another,
 without Dask: the same interface for debugging and for the one-process default of
-``pse study ensemble --jobs 1``.
+``pse study ensemble --workers 1``.
 
 Interface (all a design optimizer needs)::
 
@@ -52,6 +57,7 @@ from __future__ import annotations
 import hashlib
 import importlib.util
 import logging
+import math
 import os
 import time
 from typing import Any, Callable, Iterable, Iterator, Mapping
@@ -103,6 +109,51 @@ class TaichiWarmup(WorkerPlugin):
         return wait()
 
 
+SCHEDULER_SCHEMES = ("tcp", "tls", "ws", "wss")
+CONNECT_TIMEOUT = 5.0   # s: a scheduler that answers at all answers well within this
+
+
+class SchedulerError(ValueError):
+    """A scheduler that is neither an address nor a scheduler file, or that does not answer."""
+
+
+def check_scheduler(scheduler: str | None = None) -> str | None:
+    """The address of the existing cluster to use (:func:`scheduler_address`), checked: an
+    address ``tcp://HOST:PORT`` (or tls, ws, wss), or a scheduler file ``*.json`` that
+    exists and holds one (``dask scheduler --scheduler-file``), which is returned read.
+    None: a LocalCluster.  Raises :class:`SchedulerError` naming the value and its source."""
+    import json
+    from urllib.parse import urlsplit
+
+    given = scheduler_address(scheduler)
+    if given is None:
+        return None
+    where = "--scheduler" if scheduler else (f"${ENV_SCHEDULER}" if os.environ.get(ENV_SCHEDULER)
+                                             else "Dask's scheduler-address")
+    allowed = (f"expected {'|'.join(SCHEDULER_SCHEMES)}://HOST:PORT or a scheduler file FILE.json "
+               "(dask scheduler --scheduler-file)")
+    if given.endswith(".json"):
+        try:
+            text = open(given, encoding="utf-8").read()
+        except OSError as exc:
+            raise SchedulerError(f"{where} {given}: cannot read the scheduler file ({exc.strerror or exc})") from None
+        try:
+            address = json.loads(text)["address"]
+        except (ValueError, KeyError, TypeError):
+            raise SchedulerError(f"{where} {given}: not a Dask scheduler file (JSON with an \"address\")") from None
+        if not isinstance(address, str):
+            raise SchedulerError(f"{where} {given}: not a Dask scheduler file (its address is not a string)")
+        given, where = address, f"{where} {given}: address"
+    try:
+        u = urlsplit(given)
+        ok = u.scheme in SCHEDULER_SCHEMES and bool(u.hostname) and u.port is not None and u.path in ("", "/")
+    except ValueError:     # a port that is not a number, a broken IPv6 host
+        ok = False
+    if not ok:
+        raise SchedulerError(f"{where} {given}: {allowed}")
+    return given
+
+
 def scheduler_address(scheduler: str | None = None) -> str | None:
     """The address of the existing cluster to use (see the module doc), or None."""
     if scheduler:
@@ -142,17 +193,21 @@ class Runner:
         ignored when connecting to an existing cluster.
     scheduler : address of an existing Dask scheduler, ``tcp://HOST:PORT``, or its
         scheduler file (``*.json``).
+    connect_timeout : seconds to wait for an existing scheduler to answer.
     inline : run the tasks in this process, one after another, without Dask.
     warm : register :class:`TaichiWarmup` on the workers.
     dashboard : start the LocalCluster's dashboard (on a free port) if bokeh is installed.
     """
 
     def __init__(self, workers: int | None = None, scheduler: str | None = None, *, inline: bool = False,
-                 warm: bool = True, dashboard: bool = True):
+                 warm: bool = True, dashboard: bool = True, connect_timeout: float = CONNECT_TIMEOUT):
         if workers is not None and workers < 1:
             raise ValueError(f"workers must be >= 1, got {workers}")
+        if not (connect_timeout > 0 and math.isfinite(connect_timeout)):
+            raise ValueError(f"connect_timeout must be > 0 s, got {connect_timeout}")
         self.inline = inline
         self.address = None if inline else scheduler_address(scheduler)
+        self.connect_timeout = connect_timeout
         self.workers = workers
         self.warm = warm
         self.dashboard = dashboard
@@ -174,11 +229,15 @@ class Runner:
         import dask
         from distributed import Client, LocalCluster
 
-        if self.address and self.address.endswith(".json"):
-            # a scheduler file (dask scheduler --scheduler-file), the usual hand-over on a batch system
-            self.client = Client(scheduler_file=self.address, timeout="30s")
-        elif self.address:
-            self.client = Client(self.address, timeout="30s")
+        if self.address:
+            # a scheduler file (dask scheduler --scheduler-file, the usual hand-over on a batch
+            # system) is read here: Dask's own reading waits for a missing file to appear
+            address = check_scheduler(self.address)
+            try:
+                self.client = Client(address, timeout=f"{self.connect_timeout}s")
+            except OSError as exc:     # TimeoutError included
+                raise SchedulerError(f"cannot reach the Dask scheduler {self.address} within "
+                                     f"{self.connect_timeout:g} s ({exc})") from None
         else:
             # one task at a time per one-thread worker: "processing" is then "running", and a
             # worker that dies loses one task, not a queue of them
@@ -231,7 +290,9 @@ class Runner:
         if self.inline:
             return "in this process"
         where = f"scheduler {self.address}" if self.address else "LocalCluster"
-        return f"{where}, {self.nthreads()} worker threads"
+        procs = len(self.client.nthreads()) if self.client is not None else 0
+        threads = self.nthreads()
+        return f"{where}, {procs} worker processes" + (f" ({threads} threads)" if threads != procs else "")
 
     # ----- work -----------------------------------------------------------
     def map(self, fn: Callable, items: Iterable) -> list:

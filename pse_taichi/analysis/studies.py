@@ -22,6 +22,7 @@ import numpy as np
 from ..outputs import of_kind
 from ..scenario import Scenario
 from ..simulation import Result, simulate
+from .metrics import min_separation
 
 
 def alpha_names(result: Result) -> list[str]:
@@ -80,11 +81,9 @@ def cases_table(cases=("A", "B", "C", "D", "E", "F", "G"), overrides=None, echo=
         t0 = time.perf_counter()
         r = simulate(sc)
         wall = time.perf_counter() - t0
-        sep = r.series.get("separation_min")
         ev = r.first_contact()
         row = {"case": c, "status": r.status, "final_alpha_deg": math.degrees(final_alpha(r)),
-               "peak_alpha_deg": math.degrees(peak_alpha(r)),
-               "min_separation_km": float(np.nanmin(sep)) / 1e3 if sep is not None else math.nan,
+               "peak_alpha_deg": math.degrees(peak_alpha(r)), "min_separation_km": min_separation(r) / 1e3,
                "contact_time_s": ev.time if ev else math.nan, "wall_s": wall,
                "steps": r.stats["steps"]}
         rows.append(row)
@@ -104,23 +103,26 @@ def timestep_study(case="C", t_end=16000.0, dts=(8.0, 4.0, 2.0, 1.0), ref_dt=0.2
     """Time-step convergence of ``case`` against a reference at ``ref_dt`` (s): one row per
     (integrator, dt) with the max libration error (rad) and angular-momentum drift."""
     base = {"solver.t_end": t_end, "solver.output_interval": 10.0}
+    # every setting is a scenario before the reference runs: a bad step or integrator fails at once
+    ref_sc = Scenario.load(case).with_overrides({**base, "solver.dt": ref_dt, "solver.integrator": ref_integrator})
+    settings = [(integ, dt, Scenario.load(case).with_overrides({**base, "solver.dt": dt, "solver.integrator": integ}))
+                for integ in integrators for dt in dts]
     t0 = time.perf_counter()
-    ref = simulate(Scenario.load(case).with_overrides({**base, "solver.dt": ref_dt, "solver.integrator": ref_integrator}))
+    ref = simulate(ref_sc)
     echo(f"reference: {case}, {ref_integrator}, dt = {ref_dt} s, {time.perf_counter() - t0:.1f} s wall, "
          f"peak |alpha| = {math.degrees(peak_alpha(ref)):.4f} deg")
     echo(f"{'integrator':17s} {'dt s':>6s} {'max|dalpha| rad':>16s} {'|dH|/H':>10s} {'Newton it/step':>15s} {'wall s':>7s}")
     rows = []
-    for integ in integrators:
-        for dt in dts:
-            t0 = time.perf_counter()
-            r = simulate(Scenario.load(case).with_overrides({**base, "solver.dt": dt, "solver.integrator": integ}))
-            wall = time.perf_counter() - t0
-            row = {"integrator": integ, "dt": dt, "alpha_error_rad": alpha_error(r, ref),
-                   "momentum_drift": momentum_drift(r),
-                   "newton_per_step": r.stats["newton_iterations"] / max(r.stats["steps"], 1), "wall_s": wall}
-            rows.append(row)
-            echo(f"{integ:17s} {dt:6.3g} {row['alpha_error_rad']:16.3e} {row['momentum_drift']:10.2e} "
-                 f"{row['newton_per_step']:15.2f} {wall:7.1f}")
+    for integ, dt, sc in settings:
+        t0 = time.perf_counter()
+        r = simulate(sc)
+        wall = time.perf_counter() - t0
+        row = {"integrator": integ, "dt": dt, "alpha_error_rad": alpha_error(r, ref),
+               "momentum_drift": momentum_drift(r),
+               "newton_per_step": r.stats["newton_iterations"] / max(r.stats["steps"], 1), "wall_s": wall}
+        rows.append(row)
+        echo(f"{integ:17s} {dt:6.3g} {row['alpha_error_rad']:16.3e} {row['momentum_drift']:10.2e} "
+             f"{row['newton_per_step']:15.2f} {wall:7.1f}")
     return rows
 
 
@@ -151,13 +153,16 @@ def mesh_study(ns=(2, 4, 6, 8, 12), t_end=100.0, moving=False, case="C", echo=_q
     Labels are total element counts (two tethers), as in the paper: R_{4,8} compares 2 and
     4 elements per tether.  Climbers at rest (SPEC) unless ``moving``.
     """
-    runs = {}
-    for n in ns:
+    scenarios = {}
+    for n in ns:     # all of them first: a bad element count fails before any run
         over = {"tether.elements": n, "solver.t_end": t_end, "solver.output_interval": 10.0,
                 "mesh.remesh": bool(moving and n > 2)}
         if not moving:
             over.update({f"climber.{i + 1}.speed": 0.0 for i in range(2)})
-        runs[n] = simulate(Scenario.load(case).with_overrides(over))
+        scenarios[n] = Scenario.load(case).with_overrides(over)
+    runs = {}
+    for n, sc in scenarios.items():
+        runs[n] = simulate(sc)
         echo(f"{2 * n} elements: {runs[n].status}, {runs[n].stats['wall_time']:.1f} s wall")
     pos = {n: climber_positions(r) for n, r in runs.items()}
     times = runs[ns[0]].time

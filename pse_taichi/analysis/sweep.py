@@ -26,7 +26,8 @@ not run, ``error``: the task raised or its worker died too often), ``message``, 
 metrics of :func:`run_metrics`, ``wall_s``, ``worker``, ``npz``.
 
 Bad specifications (unknown keys, a value not valid for its key on the scenario as
-given, ``lo >= hi``, two points giving the same scenario) raise :class:`SweepError`
+given, ``lo >= hi``, two points giving the same scenario, a nudge outside 0 < EPS <= 1 m,
+more than :data:`MAX_RUNS` runs unless the limit is lifted) raise :class:`SweepError`
 before anything runs.
 """
 from __future__ import annotations
@@ -43,6 +44,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pse_taichi.analysis.ensemble import eps_problem
 from pse_taichi.analysis.runner import run_key
 from pse_taichi.scenario import Scenario, ScenarioError, _split_assignment
 
@@ -54,6 +56,7 @@ BASE_COLUMNS = ["member", "nudge_x_m", "nudge_y_m", "nudge_z_m", "status", "mess
                 "residual_alpha_deg"]
 LINE_METRICS = ("peak_alpha_deg", "final_alpha_deg", "residual_alpha_deg")
 TAIL_COLUMNS = ["energy_imbalance", "wall_s", "worker", "npz"]
+MAX_RUNS = 100_000       # a larger sweep is a typo more often than a plan: refused unless asked for
 
 
 class SweepError(ScenarioError):
@@ -143,17 +146,27 @@ def _check_value(base: Scenario, keys, value, flag: str) -> None:
         raise SweepError(f"{flag} {'+'.join(keys)}: value {value!r}: {exc}") from None
 
 
-def parse_grid(base: Scenario, text: str) -> Axis:
-    """``KEY[+KEY]=v1,v2,...`` or ``KEY[+KEY]=lo:hi:n``."""
+def _too_many(count: int, max_runs: int | None, what: str) -> None:
+    if max_runs is not None and count > max_runs:
+        raise SweepError(f"{what}: {count} runs, more than the limit of {max_runs} (--allow-large runs it anyway)")
+
+
+def parse_grid(base: Scenario, text: str, max_runs: int | None = MAX_RUNS) -> Axis:
+    """``KEY[+KEY]=v1,v2,...`` or ``KEY[+KEY]=lo:hi:n`` (n at most ``max_runs``; None: no limit)."""
     keys, rhs = _axis_keys(base, text, "--grid")
     parts = rhs.split(":")
-    if len(parts) == 3 and "," not in rhs:
+    if ":" in rhs and "," not in rhs and not rhs.startswith(("'", '"')):
+        # a range (a colon in a quoted string value is that string)
         try:
+            if len(parts) != 3:
+                raise ValueError
             lo, hi, n = float(parts[0]), float(parts[1]), int(parts[2])
         except ValueError:
-            raise SweepError(f"--grid {text!r}: expected lo:hi:n (numbers, n an integer)") from None
+            raise SweepError(f"--grid {text!r}: expected KEY=lo:hi:n (two numbers and a count) "
+                             "or KEY=v1,v2,...") from None
         if n < 1 or not (math.isfinite(lo) and math.isfinite(hi)):
             raise SweepError(f"--grid {text!r}: expected finite lo, hi and n >= 1")
+        _too_many(n, max_runs, f"--grid {text}")
         values = np.linspace(lo, hi, n).tolist()
         if _int_key(base, keys[0]):
             values = sorted({int(round(v)) for v in values})
@@ -183,13 +196,19 @@ def parse_sample(base: Scenario, text: str) -> Axis:
 
 
 def build_sweep(source: str, grid=(), sample=(), samples: int = 0, sampler: str = "lhs", seed: int = 0,
-                members: int = 1, eps: float = 1e-6, overrides=None) -> Sweep:
+                members: int = 1, eps: float = 1e-6, overrides=None, max_runs: int | None = MAX_RUNS) -> Sweep:
     """The sweep of the module doc over the scenario ``source`` (preset or TOML file)
     with ``overrides`` (``--set`` strings or a dict); ``grid`` and ``sample`` are the
-    option texts.  Raises :class:`SweepError` (or ScenarioError) for bad input."""
+    option texts; a sweep of more than ``max_runs`` runs (None: no limit) is refused.
+    Raises :class:`SweepError` (or ScenarioError) for bad input."""
     base = Scenario.load(source).with_overrides(overrides)
-    sw = Sweep(base, [parse_grid(base, g) for g in grid], [parse_sample(base, s) for s in sample],
+    # the sizes first: a huge sample or member count is refused before any value is drawn
+    _too_many(samples, max_runs, f"--samples {samples}")
+    _too_many(members, max_runs, f"--members {members}")
+    sw = Sweep(base, [parse_grid(base, g, max_runs) for g in grid], [parse_sample(base, s) for s in sample],
                samples, sampler, seed, members, eps)
+    size = math.prod(len(a.values) for a in sw.grid) * max(samples, 1) * members
+    _too_many(size, max_runs, "the sweep (grid x samples x members)")
     keys = [k for a in sw.grid + sw.sample for k in a.keys]
     if len(set(keys)) != len(keys):
         raise SweepError(f"a key is swept twice: {', '.join(sorted(k for k in set(keys) if keys.count(k) > 1))}")
@@ -202,8 +221,8 @@ def build_sweep(source: str, grid=(), sample=(), samples: int = 0, sampler: str 
     if members < 1:
         raise SweepError(f"--members must be >= 1, got {members}")
     if members > 1:
-        if not (eps > 0 and math.isfinite(eps)):
-            raise SweepError(f"--eps must be a positive length (m), got {eps}")
+        if eps_problem(eps):
+            raise SweepError(f"--eps {eps_problem(eps)}")
         if not base.climbers():
             raise SweepError(f"{source}: nudged members move the first climber, and there is none")
     return sw
@@ -261,52 +280,28 @@ def line_names(sc: Scenario) -> list[str]:
     return [f"tether[{j + 1}].alpha[{i + 1}]" for j, n in enumerate(per) for i in range(n + 1)]
 
 
-def arrival_time(sc: Scenario) -> float:
-    """When the last climber stops, s (0 if none moves; NaN without climbers)."""
-    from pse_taichi.core.drives import ScheduleDrive
-
-    cl = sc.climbers()
-    if not cl:
-        return math.nan
-    return max([0.0, *[t for c in cl for t in ScheduleDrive(c.start, c.stop, c.speed, c.delay).breakpoints()]])
-
-
-def residual_libration(t: np.ndarray, alpha: np.ndarray, t_arrival: float, omega: float) -> float:
-    """SPEC 8: A = sqrt(alpha^2 + (alpha_dot / (sqrt(3) omega))^2) at ``t_arrival`` (s),
-    rad; ``omega`` the orbital rate, rad/s.  alpha and alpha_dot come from a quadratic
-    through the first three output rows at or after ``t_arrival``: the free libration
-    (the climber's stop is a jump of alpha_dot, so rows before it do not tell).  NaN if
-    the run has fewer than three rows from ``t_arrival`` on (it stopped sooner, or its
-    t_end is less than two output intervals past the arrival)."""
-    t, alpha = np.asarray(t, float), np.asarray(alpha, float)
-    if not math.isfinite(t_arrival):
-        return math.nan
-    idx = np.flatnonzero(t >= t_arrival - 1e-9)[:3]
-    if len(idx) < 3:
-        return math.nan
-    c = np.polyfit(t[idx] - t_arrival, alpha[idx], 2)
-    a, adot = c[2], c[1]
-    return float(math.hypot(a, adot / (math.sqrt(3.0) * omega)))
-
-
-def run_metrics(result, t_arrival: float) -> dict:
+def run_metrics(result) -> dict:
     """The table's numbers of one Result: status, message, simulated time (s), steps, the
-    first contact (s, NaN if none), the minimum separation (km), per libration line and
-    their max over lines: peak and final |alpha| and the residual libration at
-    ``t_arrival`` (deg), and the energy balance (share of the energy change)."""
-    names = [n for n in result.names if ".alpha[" in n]
+    arrival of the last climber (s, :func:`pse_taichi.analysis.metrics.arrival_time`; NaN
+    without climbers), the first contact (s, NaN if none), the minimum separation (km),
+    per libration line and their max over lines: peak and final |alpha| and the residual
+    libration at the arrival (deg, :func:`pse_taichi.analysis.metrics.residual_or_nan`:
+    NaN where the run ends before it), and the energy balance (share of the energy
+    change)."""
+    from pse_taichi.analysis.metrics import arrival_time, min_separation, residual_or_nan
+
+    sc = result.scenario
+    t_arrival = arrival_time(sc) if sc.climbers() else math.nan
+    residual = residual_or_nan(result, t_arrival)
     ev = result.first_contact()
-    sep = result.series.get("separation_min")
-    omega = result.stats["omega0"]
     row = {"status": result.status, "message": result.message, "simulated_s": result.stats["simulated_time"],
            "steps": result.stats["steps"], "arrival_s": t_arrival,
            "contact_time_s": ev.time if ev is not None else math.nan,
-           "min_separation_km": float(np.nanmin(sep)) / 1e3 if sep is not None and len(sep) else math.nan}
+           "min_separation_km": min_separation(result) / 1e3}
     per = {}
-    for n in names:
+    for n, res in residual.items():
         a = result[n]
-        per[n] = (math.degrees(float(np.max(np.abs(a)))), math.degrees(abs(float(a[-1]))),
-                  math.degrees(residual_libration(result.time, a, t_arrival, omega)))
+        per[n] = (math.degrees(float(np.max(np.abs(a)))), math.degrees(abs(float(a[-1]))), math.degrees(res))
     for i, m in enumerate(LINE_METRICS):
         vals = [v[i] for v in per.values()]
         row[m] = max(vals) if vals and not all(math.isnan(v) for v in vals) else math.nan
@@ -332,7 +327,7 @@ def run_task(toml: str, nudge=(0.0, 0.0, 0.0), npz: str | None = None) -> dict:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", RuntimeWarning)
             result = simulate(sc, prepare=prepare)
-        row = run_metrics(result, arrival_time(sc))
+        row = run_metrics(result)
         if caught:
             row["message"] += "; warning: " + "; ".join(str(w.message) for w in caught)
         if npz:
@@ -375,17 +370,25 @@ def read_table(path) -> dict[str, dict]:
     p = Path(path)
     if not p.is_file():
         return {}
-    text = p.read_text()
+    try:
+        text = p.read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise SweepError(f"--resume: {p} is not a sweep table (not a text file)") from None
+    except OSError as exc:
+        raise SweepError(f"--resume: cannot read {p} ({exc.strerror or exc})") from None
     if text and not text.endswith("\n"):
         text = text[:text.rfind("\n") + 1]      # a row cut short: its writer was killed mid-row
     out = {}
-    rd = csv.DictReader(io.StringIO(text))
-    if not rd.fieldnames or "key" not in rd.fieldnames:
-        raise SweepError(f"--resume: {p} is not a sweep table (no 'key' column)")
-    for row in rd:
-        if None in row.values() or None in row or not row.get("status") or row["status"] == ERROR:
-            continue
-        out[row["key"]] = row
+    try:
+        rd = csv.DictReader(io.StringIO(text))
+        if not rd.fieldnames or "key" not in rd.fieldnames:
+            raise SweepError(f"--resume: {p} is not a sweep table (no 'key' column)")
+        for row in rd:
+            if None in row.values() or None in row or not row.get("status") or row["status"] == ERROR:
+                continue
+            out[row["key"]] = row
+    except csv.Error as exc:
+        raise SweepError(f"--resume: {p} is not a sweep table ({exc})") from None
     return out
 
 

@@ -176,11 +176,75 @@ def test_resume_judges_the_table_under_the_new_objective(tmp_path):
     (["--vary", "climber.1.speed=40:60", "--min-separation", "100"], "single tether has no separation"),
     (["--vary", "climber.1.speed=40:60", "--objective", "fun"], "known objectives"),
     (["--vary", "climber.1.speed=40:60", "--start", "45,1"], "2 values for 1 varied"),
+    (["--vary", "climber.1.decel=0.01:0.05"], "vary or fix climber.1.accel too"),
+    (["--vary", "climber.1.decel=0.01:0.05", "--fix", "climber.1.speed=50"], "vary or fix climber.1.accel too"),
+    (["--vary", "climber.1.reverse_for=0:100"], "vary or fix climber.1.reverse_at too"),
+    (["--vary", "climber.1.speed=40:60", "--fix", "climber.1.reverse_speed=5"], "climber.1.reverse_at too"),
+    (["--vary", "climber.1.speed=40:60", "--tol", "nan"], "--tol nan: must be a finite number >= 0"),
+    (["--vary", "climber.1.speed=40:60", "--local", "-1"], "--local -1: must be >= 0"),
+    (["--vary", "climber.1.speed=40:60", "--max-time", "nan"], "--max-time nan: must be a finite number > 0"),
+    (["--vary", "climber.1.speed=40:60", "--members", "2", "--eps", "1e30"], "0 < eps <= 1 m"),
+    (["--vary", "climber.1.speed=40:60", "--workers", "0"], "--workers 0: the number of worker processes"),
+    (["--vary", "climber.1.speed=40:60", "--out", "/proc/d"], "--out /proc/d: cannot write in /proc"),
+    (["--vary", "climber.1.speed=40:60", "--scheduler", "http://127.0.0.1:8786"], "expected tcp|tls|ws|wss://HOST:PORT"),
+    (["--vary", "climber.1.speed=40:60", "--connect-timeout", "0"], "--connect-timeout 0: must be"),
 ])
 def test_bad_designs_are_one_error_line(tmp_path, capsys, args, match):
+    """Refused before any run, and before the output folder is made."""
     assert main(["design", "single", "--out", str(tmp_path / "d"), *args]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
+    captured = capsys.readouterr()
+    err = captured.err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("pse design: error:") and match in err[0], err
+    assert captured.out == "" and not (tmp_path / "d").exists()
+
+
+def test_an_existing_file_as_the_output_folder_is_refused(tmp_path, capsys):
+    (tmp_path / "d").write_text("mine")
+    assert main(["design", "single", "--vary", "climber.1.speed=40:60", "--out", str(tmp_path / "d")]) == 2
+    assert capsys.readouterr().err.strip() == f"pse design: error: --out {tmp_path / 'd'}: exists and is not a folder"
+    assert (tmp_path / "d").read_text() == "mine"
+
+
+def test_an_unreachable_scheduler_answers_within_the_connect_timeout(tmp_path, capsys):
+    """Port 1 of this machine: nothing listens there."""
+    import time
+
+    t0 = time.monotonic()
+    assert main(["design", "single", "--vary", "climber.1.speed=40:60", "--workers", "2", "--scheduler",
+                 "tcp://127.0.0.1:1", "--connect-timeout", "1", "--out", str(tmp_path / "d")]) == 2
+    assert time.monotonic() - t0 < 10
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["pse design: error: cannot reach the Dask scheduler tcp://127.0.0.1:1 within 1 s "
+                   "(Timed out trying to connect to tcp://127.0.0.1:1 after 1 s)"], err
+    assert not (tmp_path / "d").exists()
+
+
+def test_help_lists_every_schedule_parameter(capsys):
+    with pytest.raises(SystemExit):
+        main(["design", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    for name in dz.PARAMETERS:
+        assert f"{name} " in text, name
+    assert "--workers N, --jobs N" in text
+
+
+def test_a_design_without_a_feasible_candidate_writes_its_table_and_figures(tmp_path, capsys):
+    """Case D shortened to 50 km with its tethers 300 m apart: the scenario as given touches
+    before it arrives (no residual), and every candidate's reversal overshoots the stop
+    (not built): nothing is feasible and nothing on the figures' log axes; the table and the
+    figures are written all the same, with one line that says so, exit 0."""
+    out = tmp_path / "d"
+    rc = main(["design", "D", "--set", "climber.1.stop=150e3", "--set", "climber.2.stop=850e3",
+               "--set", "solver.output_interval=20", "--set", "tether.spacing_top=300",
+               "--set", "tether.spacing_bottom=300", "--dt", "4", "--vary", "climber.1.reverse_at=100000:200000",
+               "--fix", "climber.1.accel=0.05", "--popsize", "2", "--maxiter", "1", "--out", str(out)])
+    captured = capsys.readouterr()
+    assert rc == 0, captured.err
+    for f in ("candidates.csv", "summary.csv", "pareto.png", "convergence.png"):
+        assert (out / f).is_file(), f
+    assert not (out / "best.toml").exists()
+    assert captured.err.strip().splitlines() == ["pse design: no candidate was feasible (of 10); no best.toml written"]
+    assert "as given: feasible False, contacts 1/1" in captured.out
 
 
 def test_margin_beyond_the_spacing_is_infeasible(tmp_path, capsys):
@@ -194,7 +258,10 @@ def test_design_command_writes_its_outputs(tmp_path, capsys):
     rc = main(["design", "single", "--dt", "4", "--set", "climber.1.stop=850e3", "--vary",
                "climber.1.decel=0.005:0.05", "--fix", "climber.1.accel=0.05", "--popsize", "2", "--maxiter", "1",
                "--out", str(out)])
-    assert rc == 0, capsys.readouterr()
+    text = capsys.readouterr().out
+    assert rc == 0, text
+    # a single tether has no separation: one form, "-", in every line that names it
+    assert "min separation -," in text and "inf km" not in text and "nan km" not in text
     for f in ("candidates.csv", "summary.csv", "best.toml", "pareto.png", "convergence.png"):
         assert (out / f).is_file(), f
     best = Scenario.load(out / "best.toml")

@@ -16,8 +16,7 @@ import numpy as np
 import pytest
 
 from pse_taichi.analysis.runner import Runner
-from pse_taichi.analysis.sweep import (Table, build_sweep, expand, residual_libration, run_key, run_sweep,
-                                       table_columns)
+from pse_taichi.analysis.sweep import SweepError, Table, build_sweep, expand, run_key, run_sweep, table_columns
 from pse_taichi.cli import main
 from pse_taichi.analysis.ensemble import nudges
 from pse_taichi.scenario import Scenario
@@ -48,6 +47,21 @@ def rows_of(path):
     (["--out", "x.parquet"], "the table is a .csv file"),
     (["--resume"], "--resume needs --out"),
     (["--grid", "solver.dt"], "expected KEY=VALUES"),
+    (["--grid", "climber.2.delay=0:600"], "expected KEY=lo:hi:n (two numbers and a count)"),
+    (["--grid", "climber.2.delay=0:100:100000000"], "100000000 runs, more than the limit of 100000 (--allow-large"),
+    (["--sample", "climber.2.delay=0:100", "--samples", "100000000"], "--samples 100000000: 100000000 runs"),
+    (["--members", "10000000"], "--members 10000000: 10000000 runs, more than the limit of 100000"),
+    (["--grid", "climber.2.delay=0:100:1000", "--grid", "climber.1.delay=0:100:1000"],
+     "the sweep (grid x samples x members): 1000000 runs"),
+    (["--members", "2", "--eps", "1e30"], "--eps must be a length 0 < eps <= 1 m"),
+    (["--members", "2", "--eps", "0"], "--eps must be a length 0 < eps <= 1 m"),
+    (["--workers", "0"], "--workers 0: the number of worker processes must be >= 1"),
+    (["--connect-timeout", "nan"], "--connect-timeout nan: must be a finite number > 0 s"),
+    (["--scheduler", "http://127.0.0.1:8786"], "--scheduler http://127.0.0.1:8786: expected tcp|tls|ws|wss://HOST:PORT"),
+    (["--scheduler", "tcp://127.0.0.1"], "--scheduler tcp://127.0.0.1: expected"),
+    (["--scheduler", "nosuch.json"], "--scheduler nosuch.json: cannot read the scheduler file"),
+    (["--out", "/proc/s.csv"], "--out /proc/s.csv: cannot write in /proc"),
+    (["--out", "/nonexistent-dir-pse/t.txt"], "the table is a .csv file"),
 ])
 def test_bad_specifications_are_one_line_and_exit_2_before_anything_runs(args, text, capsys, tmp_path):
     table = [] if "--out" in args or "--resume" in args else ["--out", str(tmp_path / "t.csv")]
@@ -55,6 +69,72 @@ def test_bad_specifications_are_one_line_and_exit_2_before_anything_runs(args, t
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("pse sweep: error: ") and text in err[0], err
     assert not (tmp_path / "t.csv").exists()
+
+
+@pytest.mark.parametrize("case", ["no output", "folder as table", "plot into a file", "resume a binary file",
+                                  "junk scheduler file", "scheduler from the environment"])
+def test_bad_outputs_and_schedulers_are_one_line_and_exit_2(case, tmp_path, capsys, monkeypatch):
+    """Each refused before a cluster starts or a file is touched (their contents are
+    unchanged, no table appears)."""
+    (tmp_path / "dir.csv").mkdir()
+    (tmp_path / "file").write_text("mine")
+    (tmp_path / "bin.csv").write_bytes(bytes(range(256)) * 4)
+    (tmp_path / "junk.json").write_text('{"hello": 1}')
+    table = ["--out", str(tmp_path / "t.csv")]
+    args, text = {
+        "no output": ([], "nothing to write: give --out FILE.csv (the table) and/or --plot DIR"),
+        "folder as table": (["--out", str(tmp_path / "dir.csv")], f"--out {tmp_path / 'dir.csv'}: is a folder"),
+        "plot into a file": ([*table, "--plot", str(tmp_path / "file")], "exists and is not a folder"),
+        "resume a binary file": (["--resume", "--out", str(tmp_path / "bin.csv")], "is not a sweep table (not a text file)"),
+        "junk scheduler file": ([*table, "--scheduler", str(tmp_path / "junk.json")],
+                                'not a Dask scheduler file (JSON with an "address")'),
+        "scheduler from the environment": (table, "$PSE_SCHEDULER junk: expected tcp|tls|ws|wss://HOST:PORT"),
+    }[case]
+    if case == "scheduler from the environment":
+        monkeypatch.setenv("PSE_SCHEDULER", "junk")
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir() if p.is_file()}
+    assert main(["sweep", "C", "--grid", "climber.2.delay=0,5", *args]) == 2
+    captured = capsys.readouterr()
+    err = captured.err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("pse sweep: error: ") and text in err[0], err
+    assert captured.out == ""
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir() if p.is_file()} == before
+
+
+def test_an_unreachable_scheduler_answers_within_the_connect_timeout(tmp_path, capsys):
+    t0 = time.monotonic()
+    assert main(["sweep", "C", "--grid", "climber.2.delay=0,5", "--scheduler", "tcp://127.0.0.1:1",
+                 "--connect-timeout", "1", "--out", str(tmp_path / "t.csv")]) == 2
+    assert time.monotonic() - t0 < 10
+    assert capsys.readouterr().err.strip() == ("pse sweep: error: cannot reach the Dask scheduler tcp://127.0.0.1:1 "
+                                               "within 1 s (Timed out trying to connect to tcp://127.0.0.1:1 after 1 s)")
+    assert not (tmp_path / "t.csv").exists()
+
+
+def test_the_run_limit_is_lifted_on_request():
+    grid = ["climber.2.delay=0:30:4", "climber.1.delay=0:30:2"]
+    with pytest.raises(SweepError, match="the sweep \\(grid x samples x members\\): 8 runs, more than the limit of 7"):
+        build_sweep("C", grid, max_runs=7)
+    with pytest.raises(SweepError, match="--grid climber.2.delay=0:30:4: 4 runs, more than the limit of 3"):
+        build_sweep("C", grid, max_runs=3)
+    assert len(expand(build_sweep("C", grid, max_runs=None))) == len(expand(build_sweep("C", grid, max_runs=8))) == 8
+
+
+def test_sigterm_exits_143_and_keeps_the_rows(tmp_path):
+    """SIGTERM (a batch system's stop) is told from Ctrl-C: exit 128 + 15, the rows that
+    finished are in the table, rewritten whole."""
+    out = tmp_path / "t.csv"
+    p = subprocess.Popen([*PSE, "sweep", "C", "--inline", "--t-end", "400", "--grid", "climber.2.delay=0:100:40",
+                          "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    t0 = time.monotonic()
+    while (not out.exists() or len(rows_of(out)) < 1) and time.monotonic() - t0 < 120 and p.poll() is None:
+        time.sleep(0.05)
+    p.send_signal(signal.SIGTERM)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 143, err
+    assert "pse sweep: interrupted by SIGTERM after" in err and "rerun with --resume" in err
+    rows = rows_of(out)
+    assert 1 <= len(rows) < 40 and all(r["status"] == "completed" for r in rows)
 
 
 def test_runs_keys_and_order():
@@ -83,19 +163,40 @@ def test_runs_keys_and_order():
     assert "tether[2].alpha[2].residual_alpha_deg" in cols
 
 
-def test_residual_libration_of_a_free_libration_is_its_amplitude():
-    """alpha = A cos(sqrt(3) Omega t + phi) has A_i = A at every time (SPEC 8), to the
-    one-sided quadratic's (sqrt(3) Omega h)^2 ~ 1.5e-6 at h = 10 s."""
-    omega, amp = 7.04e-5, 2e-3
-    t = np.arange(0.0, 20001.0, 10.0)
-    a = amp * np.cos(math.sqrt(3) * omega * t + 0.4)
-    for ta in (5000.0, 12345.0, 19980.0):
-        assert residual_libration(t, a, ta, omega) == pytest.approx(amp, rel=5e-6)
-    for ta in (19985.0, 20000.0, 20010.0):       # fewer than three rows from the arrival on
-        assert math.isnan(residual_libration(t, a, ta, omega))
-    # the climber's stop kinks alpha: only the rows after it count
-    kinked = np.where(t < 8000.0, 0.0, a)
-    assert residual_libration(t, kinked, 8000.0, omega) == pytest.approx(amp, rel=5e-6)
+SHORT_PROFILES = ["--set", "climber.1.stop=102e3", "--set", "climber.1.profile=[[0,0],[20,-100],[40,0]]",
+                  "--set", "climber.2.stop=898e3", "--set", "climber.2.profile=[[0,0],[20,100],[40,0]]"]
+
+
+def test_a_sweep_of_profiled_climbers_takes_arrival_and_residual_from_metrics(tmp_path, capsys):
+    """examples/D-designed.toml moves its climbers by ``profile`` tables (speed 0, delay
+    0): the arrival is the profile's end, and the residual is
+    :func:`metrics.residual_libration` of the run at that arrival, to the bit; a run
+    that ends before the arrival has a NaN residual, not an error row."""
+    from pse_taichi.analysis import metrics
+    from pse_taichi.scenario import tomllib
+
+    src = str(Path(__file__).resolve().parents[2] / "examples" / "D-designed.toml")
+    out = tmp_path / "t.csv"
+    assert main(["sweep", src, "--inline", "--t-end", "80", *SHORT_PROFILES, "--grid", "climber.2.mass=1500,1600",
+                 "--out", str(out)]) == 0
+    rows = rows_of(out)
+    assert [r["status"] for r in rows] == ["completed", "completed"]
+    over = [s for s in SHORT_PROFILES if s != "--set"] + ["solver.t_end=80.0"]
+    for r in rows:
+        sc = Scenario.load(src).with_overrides([*over, f"climber.2.mass={r['climber.2.mass']}"])
+        res = simulate(Scenario(tomllib.loads(sc.to_toml())))
+        assert float(r["arrival_s"]) == metrics.arrival_time(sc) == 40.0
+        expect = metrics.residual_libration(res)
+        assert float(r["residual_alpha_deg"]) == math.degrees(max(expect.values())) > 0
+        for n, v in expect.items():
+            assert float(r[f"{n}.residual_alpha_deg"]) == math.degrees(v)
+    short = tmp_path / "short.csv"
+    assert main(["sweep", src, "--inline", "--t-end", "30", "--grid", "climber.2.mass=1500,1600",
+                 "--out", str(short)]) == 0
+    for r in rows_of(short):
+        assert r["status"] == "completed"
+        assert float(r["arrival_s"]) == metrics.arrival_time(Scenario.load(src)) == pytest.approx(73284.6, abs=0.1)
+        assert math.isnan(float(r["residual_alpha_deg"])) and math.isnan(float(r["tether[1].alpha[2].residual_alpha_deg"]))
 
 
 def test_resume_keeps_whole_rows_and_reruns_cut_and_error_rows(tmp_path):
@@ -208,7 +309,7 @@ def test_pse_sweep_connects_to_an_existing_scheduler(cluster, tmp_path):
     p = subprocess.run([*PSE, "sweep", "C", "--t-end", "30", "--scheduler", cluster, "--grid", "climber.2.delay=0:70:8",
                         "--out", str(out)], capture_output=True, text=True, timeout=120)
     assert p.returncode == 0, p.stderr
-    assert f"scheduler {cluster}, 2 worker threads" in p.stderr
+    assert f"scheduler {cluster}, 2 worker processes" in p.stderr
     rows = rows_of(out)
     assert [float(r["climber.2.delay"]) for r in rows] == [10.0 * k for k in range(8)]
     assert all(r["status"] == "completed" for r in rows)
@@ -220,7 +321,7 @@ def test_the_scheduler_from_the_environment(cluster, tmp_path, monkeypatch, caps
     monkeypatch.setenv("PSE_SCHEDULER", address)
     out = tmp_path / "t.csv"
     assert main(["sweep", "C", "--t-end", "20", "--grid", "climber.2.delay=0,5", "--out", str(out)]) == 0
-    assert f"on scheduler {address}, 2 worker threads" in capsys.readouterr().err
+    assert f"on scheduler {address}, 2 worker processes" in capsys.readouterr().err
     assert all(r["worker"].startswith("tcp://127.0.0.1:") for r in rows_of(out))
 
 
