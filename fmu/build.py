@@ -11,7 +11,8 @@ What goes into PSE.fmu (docs/fmu.md):
 - ``binaries/linux64/<model>.so``: ``fmu/shim/pse_fmu_shim.c`` compiled here with gcc; it
   starts one worker process per instance and forwards the FMI calls to it;
 - ``resources/worker/``: ``worker.py`` (``fmu/worker.py``), the slave (``slave.py``),
-  ``worker.json`` (which class) and ``interpreter.txt`` (the Python to run it);
+  ``worker.json`` (which class), ``interpreter.txt`` (the Python to run it) and
+  ``guid.txt`` (the FMU's guid, the identity of its serialized states);
 - ``resources/scenario.toml``: the scenario, defaults filled in (the FMU's parameters
   start from it);
 - ``resources/python/pse_taichi/``: the sources of the model package (the worker imports
@@ -190,7 +191,12 @@ def _write_out_of_process(out_path: Path, inst, model_identifier: str, slave_fil
     """Write an out-of-process FMU: the C shim, the worker, ``slave_file`` and ``resources``."""
     options = {"canHandleVariableCommunicationStepSize": True, "canGetAndSetFMUstate": True,
                "canSerializeFMUstate": True, "needsExecutionTool": True}
+    from pse_taichi import __version__
+
+    from .worker import GUID_FILE
+
     root = inst.to_xml(options)
+    root.set("generationTool", f"pse-taichi {__version__}")
     cs = root.find("CoSimulation")
     cs.set("modelIdentifier", model_identifier)
     # the binary allocates with malloc: it never uses the host's memory callbacks
@@ -209,6 +215,8 @@ def _write_out_of_process(out_path: Path, inst, model_identifier: str, slave_fil
                 z.write(slave_file, f"resources/worker/{module}.py")
                 z.writestr("resources/worker/worker.json", json.dumps({"module": module, "class": class_name}) + "\n")
                 z.writestr("resources/worker/interpreter.txt", interpreter + "\n")
+                # the identity of the FMU's serialized states (fmu/worker.py, seal_state)
+                z.writestr(f"resources/worker/{GUID_FILE}", root.get("guid") + "\n")
                 for r in resources:
                     files = [r] if r.is_file() else sorted(p for p in r.rglob("*") if p.is_file() and not p.is_symlink())
                     for f in files:
@@ -323,8 +331,11 @@ def build_fmu(scenario_name_or_path: str | Path = "C", out_path: str | Path = "P
     """Build the PSE co-simulation FMU for a preset name or scenario TOML file.
 
     ``overrides`` (``{"tether.length": 1e6}`` or ``["climber.1.speed=50"]``) are applied
-    first.  The scenario's climber speeds become the start values of the speed inputs
-    (its delays are not used: the inputs drive the climbers).  Returns the FMU path.
+    first.  The scenario's climber speeds become the start values of the speed inputs.
+    What drives the climbers is the FMU's parameter ``schedule``: "inputs" (the speed
+    inputs; the scenario's delays are not used) or "scenario" (the scenario's own
+    schedules), whose start value is "scenario" where a climber has a profile or an accel
+    trapezoid.  Returns the FMU path.
     Raises ``ScenarioError`` for a bad scenario.
 
     The default is the out-of-process FMU (a C binary and one worker process per
@@ -409,7 +420,20 @@ def _cmd_build(args) -> int:
         print(f"pse fmu build: error: {exc}", file=sys.stderr)
         return 2
     print(f"wrote {fmu}")
+    schedule = start_value(fmu, "schedule")
+    print(f'the climbers follow {"the speed inputs" if schedule == "inputs" else "the scenario schedules"} '
+          f'(parameter schedule = "{schedule}"; "inputs" or "scenario")')
     return 0
+
+
+def start_value(fmu: str | Path, name: str) -> str | None:
+    """The start value (text) of the variable ``name`` in an FMU's modelDescription.xml."""
+    with zipfile.ZipFile(fmu) as z:
+        root = ET.fromstring(z.read("modelDescription.xml"))
+    for sv in root.iter("ScalarVariable"):
+        if sv.get("name") == name:
+            return sv[0].get("start")
+    return None
 
 
 def _cmd_build_drive(args) -> int:

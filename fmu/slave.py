@@ -16,6 +16,9 @@ return an ``Fmi2Status``, which the worker passes on and PythonFMU ignores):
 - inputs ``tether[j].climber[k].speed`` (m/s, up > 0) are applied at the start of each
   communication step and held over it; the model sub-steps with its internal step
   ``solver.dt`` and lands exactly on the communication point;
+- the parameter ``schedule`` = "scenario" (the start value where a climber of the
+  scenario has a profile or an accel trapezoid) makes the climbers follow the scenario's
+  own schedules instead, and the speed inputs are not used (a set warns once);
 - NaN/inf speed, a speed at or beyond the axial wave speed sqrt(E / density), a step size
   <= 0 or not finite, a communication point that is not the FMU's current time, a
   parameter value that was rejected: fmi2Discard, nothing changes;
@@ -47,6 +50,8 @@ from pythonfmu.fmi2slave import Fmi2Slave
 from pythonfmu.variables import Boolean, Integer, Real, String
 
 STATE_FORMAT = "pse-fmu-state/1"
+# the parameter ``schedule``: what drives the climbers
+SCHEDULE_INPUTS, SCHEDULE_SCENARIO = "inputs", "scenario"
 SCENARIO_FILE = "scenario.toml"
 MODEL_NAME_FILE = "model_name.txt"
 BUNDLE_DIR = "python"
@@ -190,6 +195,7 @@ class PSE(Fmi2Slave):
         self._user_set: set[str] = set()     # parameters set by the master (contact.distance follows the area otherwise)
         self._t0 = 0.0
         self._out: dict = {}
+        self._unused_warned: set[str] = set()   # inputs set although schedule = "scenario" (warned once)
         try:
             self._setup()
         except Exception as exc:
@@ -273,6 +279,10 @@ class PSE(Fmi2Slave):
             P.append(self._schema_param(key, key, schema[sec][k], kind, desc))
             if key == "satellites.sub_mass":     # the climbers' parameters follow the satellites'
                 P += self._climber_parameters(climber_schema)
+        P.append(_Param("schedule", None, String,
+                        desc=f'what drives the climbers: "{SCHEDULE_INPUTS}" (the speed inputs) or '
+                             f'"{SCHEDULE_SCENARIO}" (the scenario\'s own schedules: profile, accel/decel '
+                             f'trapezoid, speed and delay; the speed inputs are not used)'))
         return P
 
     def _climber_parameters(self, climber_schema) -> list[_Param]:
@@ -298,6 +308,8 @@ class PSE(Fmi2Slave):
             if parts[0] == "climber":
                 return d["climber"][int(parts[1]) - 1][parts[2]]
             return d[parts[0]][parts[1]]
+        if p.name == "schedule":
+            return self.default_schedule()
         c = self._climbers[p.climber]
         if c.start != c.stop:
             lo, hi = min(c.start, c.stop), max(c.start, c.stop)
@@ -305,8 +317,22 @@ class PSE(Fmi2Slave):
             lo, hi = 0.0, d["tether"]["length"]   # clipped to the mesh when the model is built
         return float(lo if p.name.endswith("position_min") else hi)
 
+    def default_schedule(self) -> str:
+        """The start value of ``schedule``: "scenario" where a climber of the scenario has a
+        profile or an accel trapezoid (the scenario is about its schedules), else "inputs"."""
+        return SCHEDULE_SCENARIO if any(c.profile is not None for c in self._climbers) else SCHEDULE_INPUTS
+
+    def follows_scenario(self) -> bool:
+        """Whether the climbers follow the scenario's schedules (``schedule`` = "scenario")."""
+        return self._params["schedule"] == SCHEDULE_SCENARIO
+
     def _scenario(self, params: dict):
-        """The model scenario for a parameter set: climbers at rest; the inputs drive them."""
+        """The model scenario for a parameter set: with ``schedule`` = "inputs" the climbers
+        at rest, the inputs drive them; with "scenario" the climbers keep the scenario's
+        schedules."""
+        if params["schedule"] not in (SCHEDULE_INPUTS, SCHEDULE_SCENARIO):
+            raise self._pse.ScenarioError(f'schedule must be "{SCHEDULE_INPUTS}" or "{SCHEDULE_SCENARIO}", '
+                                          f'not {params["schedule"]!r}')
         over = {}
         for p in self._params_def:
             if p.key is not None:
@@ -315,7 +341,7 @@ class PSE(Fmi2Slave):
                 over[p.key] = params[p.name]
         dt = params["solver.dt"]
         over["solver.output_interval"] = max(self._base.data["solver"]["output_interval"], dt)
-        for c in self._climbers:
+        for c in self._climbers if params["schedule"] == SCHEDULE_INPUTS else ():
             n = c.index + 1
             over[f"climber.{n}.speed"] = 0.0
             over[f"climber.{n}.delay"] = 0.0
@@ -454,7 +480,13 @@ class PSE(Fmi2Slave):
         except Exception:
             self._speed[i] = math.nan
         name = "tether[{}].climber[{}].speed".format(*self._ck[i])
-        if not math.isfinite(self._speed[i]):
+        if self.follows_scenario():
+            if name not in self._unused_warned:
+                self._unused_warned.add(name)
+                self.log(f'input {name} = {value!r} is not used: the climbers follow the scenario\'s schedules '
+                         f'(schedule = "{SCHEDULE_SCENARIO}"; set schedule = "{SCHEDULE_INPUTS}" before '
+                         f'exitInitializationMode for the inputs to drive them)', Fmi2Status.warning)
+        elif not math.isfinite(self._speed[i]):
             self.log(f"input {name} = {value!r} is not finite: the next doStep will be discarded", Fmi2Status.warning)
         elif not abs(self._speed[i]) < self.speed_limit():
             self.log(f"input {name} = {value!r} m/s is beyond the climbers' limit {self.speed_limit():.6g} m/s: "
@@ -486,6 +518,8 @@ class PSE(Fmi2Slave):
         for values strictly inside (lo, hi): the climber speeds below the limit.  The
         out-of-process FMU's binary keeps such sets and sends them with the next doStep
         (one round trip per communication step; fmu/worker.py)."""
+        if self.follows_scenario():
+            return {}            # a set warns that the input is not used (_set_speed)
         lim = self.speed_limit()
         return {"tether[{}].climber[{}].speed".format(*self._ck[c.index]): (-lim, lim) for c in self._climbers}
 
@@ -592,7 +626,7 @@ class PSE(Fmi2Slave):
             return self._discard(f"doStep: communication point {current_time!r} s is not the current time "
                                  f"{now!r} s of the FMU (roll back with fmi2SetFMUstate to step from another time)")
         lim = self.speed_limit()
-        for i, v in enumerate(self._speed):
+        for i, v in enumerate(() if self.follows_scenario() else self._speed):   # unused inputs are not checked
             if not math.isfinite(v):
                 return self._discard("doStep: input {} = {!r} is not finite".format(
                     "tether[{}].climber[{}].speed".format(*self._ck[i]), v))
@@ -601,7 +635,7 @@ class PSE(Fmi2Slave):
                                      "below the axial wave speed sqrt(E / density) = {:.6g} m/s".format(
                                          "tether[{}].climber[{}].speed".format(*self._ck[i]), v, lim))
         sim.set_time_step(self._params["solver.dt"])   # tunable; BDF2 takes the step ratio in its stride (generalized-alpha is one-step)
-        for i, v in enumerate(self._speed):
+        for i, v in enumerate(() if self.follows_scenario() else self._speed):
             if self._applied[i] is None or v != self._applied[i]:
                 sim.set_climber_speed(i, v)
                 self._applied[i] = v
@@ -746,13 +780,9 @@ class PSE(Fmi2Slave):
                 raise ValueError(why)
             if state["scenario_toml"] != self._scenario_toml:
                 # a state of an instance with other parameters: rebuild the model first
-                saved = self._params, self._user_set
+                # (a failed build is undone with the rest below: ``saved`` holds every attribute)
                 self._params, self._user_set = dict(state["built_params"]), set(state["_user_set"])
-                try:
-                    self._build_model()
-                except Exception:
-                    self._params, self._user_set = saved
-                    raise
+                self._build_model()
             self.sim.set_state(state["sim"])
             self.sim.set_time_step(state["sim_dt"])
             for k in self._FMU_FIELDS:

@@ -43,14 +43,17 @@ from __future__ import annotations
 
 import ctypes
 import functools
+import hashlib
 import json
 import math
 import os
 import select
 import signal
 import socket
+import stat
 import struct
 import sys
+import tempfile
 import time
 import traceback
 from pathlib import Path
@@ -76,6 +79,41 @@ _HEAD = struct.Struct("=II")            # a request's op and length; a frame's k
 _RESULT_HEAD = struct.Struct("=IIi")    # a result frame's kind, length and status
 
 _STOP_TOL = 1e-9   # relative slack of the stop time check (a master's summed steps)
+
+# A serialized FMU state (fmi2SerializeFMUstate's bytes): STATE_MAGIC, uint32 length of
+# the FMU's guid, the SHA-256 of all the other bytes (magic, length, guid, payload), the
+# guid (UTF-8), the payload (the slave's bytes).  The checksum catches a corrupted copy; the guid refuses a state of
+# another FMU (a state moves between instances of one FMU only).
+STATE_MAGIC = b"PSEFMUS1"
+_STATE_HEAD = struct.Struct("=8sI32s")
+GUID_FILE = "guid.txt"     # resources/worker/guid.txt: the FMU's guid, as in modelDescription.xml
+
+
+def seal_state(guid: str, payload: bytes) -> bytes:
+    """The serialized form of the slave's state bytes ``payload`` of the FMU ``guid``."""
+    g = guid.encode("utf-8")
+    return _STATE_HEAD.pack(STATE_MAGIC, len(g), _state_digest(STATE_MAGIC, len(g), g + payload)) + g + payload
+
+
+def _state_digest(magic: bytes, n: int, rest: bytes) -> bytes:
+    return hashlib.sha256(magic + struct.pack("=I", n) + rest).digest()
+
+
+def open_state(blob: bytes, guid: str) -> bytes:
+    """The slave's state bytes in ``blob`` (from :func:`seal_state`); ValueError says why
+    ``blob`` is not an intact serialized state of the FMU ``guid``."""
+    head = _STATE_HEAD.size
+    if len(blob) < head or not blob.startswith(STATE_MAGIC):
+        raise ValueError(f"not a serialized state of this FMU ({len(blob)} bytes without its header "
+                         f"{STATE_MAGIC.decode()})")
+    magic, n, digest = _STATE_HEAD.unpack_from(blob)
+    if head + n > len(blob) or _state_digest(magic, n, blob[head:]) != digest:
+        raise ValueError(f"the serialized state is corrupted (its SHA-256 checksum does not match its "
+                         f"{len(blob)} bytes)")
+    theirs = blob[head:head + n].decode("utf-8", "replace")
+    if theirs != guid:
+        raise ValueError(f"the serialized state is one of another FMU (guid {theirs!r}; this FMU's is {guid!r})")
+    return blob[head + n:]
 
 # variables whose values change only through calls other than doStep and the sets of
 # inputs (FMI 2.0, 2.2.7); the inputs, which a master sets before each doStep, are packed
@@ -149,6 +187,7 @@ class Worker:
         self.logging_on = False
         self.categories: set[str] | None = None   # None: all
         self.instance_name = "?"
+        self.guid = ""             # the FMU's guid: the identity of its serialized states
         self.args: dict = {}
         self.stop_time: float | None = None
         self.states: dict[int, object] = {}
@@ -313,6 +352,7 @@ class Worker:
             self.args = json.loads(r.rest().decode())
             self.instance_name = self.args.get("instance_name", "?")
             self.logging_on = bool(self.args.get("logging_on", False))
+            self.guid = _fmu_guid(self.args["resources"]) or str(self.args.get("guid", ""))
             if self.slave_cls is None:
                 self.slave_cls = _load_slave_class(self.args["resources"])
             self._new_slave()
@@ -403,10 +443,14 @@ class Worker:
             blob = s._fmu_state_to_bytes(self.states[sid])
             if not blob:
                 raise FmiError("fmi2SerializeFMUstate: the state cannot be serialized")
-            return OK, blob
+            return OK, seal_state(self.guid, blob)
         if op == DESERIALIZE:
             (sid,) = r.take("I")
-            state = s._fmu_state_from_bytes(r.rest())
+            try:
+                payload = open_state(r.rest(), self.guid)
+            except ValueError as exc:
+                raise FmiError(f"fmi2DeSerializeFMUstate: {exc}; no state created") from None
+            state = s._fmu_state_from_bytes(payload)
             check = getattr(s, "check_fmu_state", None)
             why = check(state) if check is not None else None
             if why:
@@ -580,6 +624,14 @@ def _category(status: int) -> str:
             FATAL: "logStatusFatal"}.get(status, "logAll")
 
 
+def _fmu_guid(resources: str) -> str:
+    """The FMU's guid as the build recorded it (resources/worker/guid.txt), "" if none."""
+    try:
+        return (Path(resources) / "worker" / GUID_FILE).read_text().strip()
+    except (OSError, UnicodeDecodeError):
+        return ""
+
+
 def _load_slave_class(resources: str):
     """The Fmi2Slave subclass named by resources/worker/worker.json (imported from there)."""
     import importlib
@@ -614,6 +666,45 @@ def _die_with_host(host_pid: int) -> None:
         os._exit(0)
 
 
+def _save_kernel_cache() -> None:
+    """Write the kernels this process compiled to Taichi's offline cache.  Taichi writes
+    it when its program is finalized, which the worker's ``os._exit`` would skip; with
+    nothing new to write this costs nothing measurable (~40 ms after the first start)."""
+    impl = sys.modules.get("taichi.lang.impl")
+    try:
+        prog = impl.get_runtime().prog if impl is not None else None
+        if prog is not None:
+            prog.finalize()
+    except Exception:
+        pass
+
+
+def _ensure_home() -> None:
+    """Give the worker a home of its own where the host gave none (``HOME`` unset or
+    empty, as under ``env -i``): Taichi needs one, for its offline cache of compiled
+    kernels (``$HOME/.cache/taichi``).  The folder is ``<temp dir>/pse-fmu-<uid>``,
+    created with mode 0700 and kept, so later workers find the cache; if that path is
+    not a folder of this user closed to the others, a new private folder is made (no
+    cache from earlier starts)."""
+    if os.environ.get("HOME"):
+        return
+    uid = os.getuid()
+    home = os.path.join(tempfile.gettempdir(), f"pse-fmu-{uid}")
+    try:
+        os.mkdir(home, 0o700)
+    except FileExistsError:
+        pass
+    except OSError:
+        home = None
+    if home is not None:
+        st = os.lstat(home)
+        if not stat.S_ISDIR(st.st_mode) or st.st_uid != uid or st.st_mode & 0o077:
+            home = None
+    if home is None:
+        home = tempfile.mkdtemp(prefix=f"pse-fmu-{uid}-")
+    os.environ["HOME"] = home
+
+
 def main(argv=None) -> int:
     import argparse
 
@@ -625,12 +716,14 @@ def main(argv=None) -> int:
     if a.ppid:
         _die_with_host(a.ppid)
     os.environ.setdefault("TI_SKIP_VERSION_CHECK", "ON")
+    _ensure_home()
     sock = socket.socket(fileno=a.fd)
     try:
         Worker(sock).serve()
     except (BrokenPipeError, ConnectionResetError):
         pass
-    # no interpreter teardown: nothing is left to write, and Taichi's and OpenBLAS'
+    _save_kernel_cache()
+    # no interpreter teardown: nothing else is left to write, and Taichi's and OpenBLAS'
     # shutdown only costs time
     sys.stderr.flush()
     os._exit(0)

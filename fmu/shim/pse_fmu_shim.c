@@ -51,10 +51,12 @@ enum {
 enum { FRAME_LOG = 1, FRAME_RESULT = 2 };
 
 #define INSTANCE_MAGIC 0x50534531u /* "PSE1" */
-#define STATE_MAGIC 0x50535354u    /* "PSST" */
 
+/* An fmi2FMUstate handed to the host: the id of the state the worker keeps.  Each
+ * instance lists the handles it handed out (Inst.states); a handle is looked up there by
+ * its address before it is used, so another instance's, a freed or a made-up handle is
+ * refused (fmi2Error) without being dereferenced. */
 typedef struct {
-    uint32_t magic;
     uint32_t id;
     unsigned char* blob; /* serialized bytes, cached between SerializedFMUstateSize and SerializeFMUstate */
     size_t blob_len;
@@ -89,6 +91,9 @@ typedef struct Inst {
     size_t npend, pend_cap;
     unsigned char* flush; /* their payload as a SET_REAL request */
     size_t flush_cap;
+    /* the FMU states this instance handed out and has not freed */
+    State** states;
+    size_t nstates, states_cap;
 } Inst;
 
 static pthread_mutex_t live_lock = PTHREAD_MUTEX_INITIALIZER;
@@ -629,6 +634,11 @@ static void free_inst(Inst* c)
     free(c->pend_vr);
     free(c->pend_val);
     free(c->flush);
+    for (size_t i = 0; i < c->nstates; i++) {
+        free(c->states[i]->blob);
+        free(c->states[i]);
+    }
+    free(c->states);
     free(c->name);
     c->magic = 0;
     free(c);
@@ -957,12 +967,36 @@ fmi2Status fmi2SetString(fmi2Component comp, const fmi2ValueReference vr[], size
 }
 
 /* ------------------------------------------------------------------ FMU state */
-static State* state_of(fmi2FMUstate s)
+/* the live state of instance c at address s, or NULL (s is compared, never dereferenced) */
+static State* state_of(Inst* c, fmi2FMUstate s)
 {
-    State* st = (State*)s;
-    return (st && st->magic == STATE_MAGIC) ? st : NULL;
+    for (size_t i = 0; s && i < c->nstates; i++)
+        if ((void*)c->states[i] == s) return c->states[i];
+    return NULL;
 }
 
+/* the handle s of an fmi2XXXFMUstate call: a live state of c, else logged and NULL */
+static State* known_state(Inst* c, fmi2FMUstate s, const char* what)
+{
+    State* st = state_of(c, s);
+    if (!st)
+        log_msg(c, fmi2Error, "%s: %p is not a live FMU state of this instance (another instance's, freed, or never "
+                "handed out); state unchanged", what, s);
+    return st;
+}
+
+static void forget_state(Inst* c, State* st)
+{
+    for (size_t i = 0; i < c->nstates; i++)
+        if (c->states[i] == st) {
+            c->states[i] = c->states[--c->nstates];
+            break;
+        }
+    free(st->blob);
+    free(st);
+}
+
+/* a GET/DESERIALIZE reply: the worker's state id into the handle old (kept) or a new one */
 static fmi2Status new_or_update_state(Inst* c, fmi2Status s, const unsigned char* d, size_t len, fmi2FMUstate* FMUstate,
                                       State* old)
 {
@@ -970,24 +1004,42 @@ static fmi2Status new_or_update_state(Inst* c, fmi2Status s, const unsigned char
     if (len != 4) return fmi2Error;
     State* st = old;
     if (!st) {
+        if (c->nstates == c->states_cap) {
+            size_t cap = c->states_cap ? 2 * c->states_cap : 8;
+            State** p = realloc(c->states, cap * sizeof *p);
+            if (!p) return fmi2Error;
+            c->states = p;
+            c->states_cap = cap;
+        }
         st = calloc(1, sizeof *st);
         if (!st) return fmi2Error;
-        st->magic = STATE_MAGIC;
+        c->states[c->nstates++] = st;
     }
     memcpy(&st->id, d, 4);
     free(st->blob);
     st->blob = NULL;
     st->blob_len = 0;
     *FMUstate = st;
-    (void)c;
     return s;
+}
+
+/* FMI 2.0: *FMUstate NULL asks for a new state, else it is one to overwrite */
+static int state_in_out(Inst* c, fmi2FMUstate* FMUstate, const char* what, State** old)
+{
+    *old = NULL;
+    if (!FMUstate) {
+        log_msg(c, fmi2Error, "%s: FMUstate is NULL", what);
+        return 0;
+    }
+    if (*FMUstate && !(*old = known_state(c, *FMUstate, what))) return 0;
+    return 1;
 }
 
 fmi2Status fmi2GetFMUstate(fmi2Component comp, fmi2FMUstate* FMUstate)
 {
     INST(comp)
-    if (!FMUstate) return fmi2Error;
-    State* old = state_of(*FMUstate);
+    State* old;
+    if (!state_in_out(c, FMUstate, "fmi2GetFMUstate", &old)) return fmi2Error;
     begin(c);
     put_u32(c, old ? old->id : 0);
     const unsigned char* d;
@@ -999,11 +1051,8 @@ fmi2Status fmi2GetFMUstate(fmi2Component comp, fmi2FMUstate* FMUstate)
 fmi2Status fmi2SetFMUstate(fmi2Component comp, fmi2FMUstate FMUstate)
 {
     INST(comp)
-    State* st = state_of(FMUstate);
-    if (!st) {
-        log_msg(c, fmi2Error, "fmi2SetFMUstate: not an FMU state of this FMU; state unchanged");
-        return fmi2Error;
-    }
+    State* st = known_state(c, FMUstate, "fmi2SetFMUstate");
+    if (!st) return fmi2Error;
     begin(c);
     put_u32(c, st->id);
     const unsigned char* d;
@@ -1017,7 +1066,7 @@ fmi2Status fmi2FreeFMUstate(fmi2Component comp, fmi2FMUstate* FMUstate)
 {
     INST(comp)
     if (!FMUstate || !*FMUstate) return fmi2OK;
-    State* st = state_of(*FMUstate);
+    State* st = known_state(c, *FMUstate, "fmi2FreeFMUstate");
     if (!st) return fmi2Error;
     fmi2Status s = fmi2OK;
     if (!c->dead) {
@@ -1025,9 +1074,7 @@ fmi2Status fmi2FreeFMUstate(fmi2Component comp, fmi2FMUstate* FMUstate)
         put_u32(c, st->id);
         s = call(c, OP_FREE_FMU_STATE, NULL, NULL);
     }
-    free(st->blob);
-    st->magic = 0;
-    free(st);
+    forget_state(c, st);
     *FMUstate = NULL;
     return s;
 }
@@ -1051,7 +1098,7 @@ static fmi2Status fetch_blob(Inst* c, State* st)
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component comp, fmi2FMUstate FMUstate, size_t* size)
 {
     INST(comp)
-    State* st = state_of(FMUstate);
+    State* st = known_state(c, FMUstate, "fmi2SerializedFMUstateSize");
     if (!st || !size) return fmi2Error;
     fmi2Status s = fetch_blob(c, st);
     if (s <= fmi2Warning) *size = st->blob_len;
@@ -1061,7 +1108,7 @@ fmi2Status fmi2SerializedFMUstateSize(fmi2Component comp, fmi2FMUstate FMUstate,
 fmi2Status fmi2SerializeFMUstate(fmi2Component comp, fmi2FMUstate FMUstate, fmi2Byte serializedState[], size_t size)
 {
     INST(comp)
-    State* st = state_of(FMUstate);
+    State* st = known_state(c, FMUstate, "fmi2SerializeFMUstate");
     if (!st) return fmi2Error;
     fmi2Status s = fetch_blob(c, st);
     if (s > fmi2Warning) return s;
@@ -1077,8 +1124,12 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component comp, const fmi2Byte serialized
                                    fmi2FMUstate* FMUstate)
 {
     INST(comp)
-    if (!FMUstate) return fmi2Error;
-    State* old = state_of(*FMUstate);
+    State* old;
+    if (!state_in_out(c, FMUstate, "fmi2DeSerializeFMUstate", &old)) return fmi2Error;
+    if (size && !serializedState) {
+        log_msg(c, fmi2Error, "fmi2DeSerializeFMUstate: serializedState is NULL");
+        return fmi2Error;
+    }
     begin(c);
     put_u32(c, old ? old->id : 0);
     put(c, serializedState, size);

@@ -53,16 +53,19 @@ def test_bad_fmu_states_are_errors_and_keep_the_state(pse_fmu, instances):
         assert inst.step(10.0) == OK and inst.step(10.0) == OK
     blob = a.fmu.serializeFMUstate(a.fmu.getFMUstate())
     before = a.outputs()
-    # junk, truncated, empty: fmi2DeSerializeFMUstate -> fmi2Error, no state
-    for bad in (b"junk", blob[: len(blob) // 2], b"", pickle.dumps({"format": "pse-fmu-state/1"})):
+    from pse_fmu.worker import open_state, seal_state
+
+    guid = a.md.guid
+    # junk, truncated, empty, an incomplete state: fmi2DeSerializeFMUstate -> fmi2Error, no state
+    for bad in (b"junk", blob[: len(blob) // 2], b"", seal_state(guid, pickle.dumps({"format": "pse-fmu-state/1"}))):
         a.rec.clear()
         assert status_of(a.fmu.deSerializeFMUstate, bad) == ERROR
         assert a.rec.find("fmi2DeSerializeFMUstate", ERROR)
-    # a well-formed state whose model part is broken: accepted by deserialization, refused
-    # by fmi2SetFMUstate half way through, undone
-    state = pickle.load(io.BytesIO(blob))
+    # an intact state whose model part is broken: accepted by deserialization, refused by
+    # fmi2SetFMUstate half way through, undone
+    state = pickle.load(io.BytesIO(open_state(blob, guid)))
     del state["sim"]["step"]          # the integrator state (pse_taichi.core.stepper.StepState)
-    bad_state = a.fmu.deSerializeFMUstate(pickle.dumps(state, protocol=4))
+    bad_state = a.fmu.deSerializeFMUstate(seal_state(guid, pickle.dumps(state, protocol=4)))
     a.rec.clear()
     assert status_of(a.fmu.setFMUstate, bad_state) == ERROR
     assert a.rec.find("setFMUstate failed, state unchanged", ERROR)
@@ -217,13 +220,37 @@ def test_fmu_build_refuses_a_bad_output_path_before_building(capsys, tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
-def test_a_scenario_with_climber_profiles_becomes_an_fmu_driven_by_its_inputs(tmp_path):
-    """pse design's best.toml (climber profiles) builds and runs as an FMU: the speed
-    inputs, not the profiles, drive its climbers."""
-    from fmpy import simulate_fmu
-    from pse_fmu.build import build_fmu
+def test_a_scenario_with_climber_profiles_follows_them(tmp_path, capsys, instances):
+    """pse design's D-designed.toml (climber profiles) builds an FMU whose climbers follow
+    the profiles (``schedule`` starts as "scenario"; the build says so): its outputs are
+    the direct API's bit for bit, and a speed input set meanwhile is not used (a warning).
+    With ``schedule = "inputs"`` the speed inputs (0 m/s) drive them: they stay."""
+    from pse_taichi import Scenario, simulate
+    from pse_taichi.cli import main
 
-    root = Path(__file__).resolve().parents[2]
-    fmu = build_fmu(root / "examples" / "D-designed.toml", tmp_path / "PSE.fmu")
-    r = simulate_fmu(str(fmu), stop_time=40.0, output_interval=10.0)
-    assert len(r) == 5 and all(abs(a) < 1e-3 for a in r["tether[1].alpha[1]"])
+    scenario = Path(__file__).resolve().parents[2] / "examples" / "D-designed.toml"
+    fmu = tmp_path / "PSE.fmu"
+    assert main(["fmu", "build", str(scenario), "-o", str(fmu)]) == 0
+    assert 'the climbers follow the scenario schedules (parameter schedule = "scenario"' in capsys.readouterr().out
+    direct = simulate(Scenario.load(scenario), t_end=100.0, output_interval=10.0)
+    a = instances(fmu, start={})
+    assert a.get("schedule") == "scenario"
+    a.rec.clear()
+    assert a.set(S1, 30.0) == OK
+    assert a.rec.find("is not used: the climbers follow the scenario's schedules")
+    rows = [a.outputs()]
+    for _ in range(10):
+        assert a.step(10.0) == OK, a.rec.messages[-3:]
+        rows.append(a.outputs())
+    for n in direct.names:
+        assert [r[n] for r in rows] == list(direct.series[n]), n
+    assert rows[-1][P1] - rows[0][P1] > 10.0              # it moved down its tether
+    b = instances(fmu, name="inputs")
+    b.fmu.setupExperiment(startTime=0.0)
+    b.fmu.enterInitializationMode()
+    assert b.set("schedule", "profile") == ERROR and b.rec.find('schedule must be "inputs" or "scenario"', ERROR)
+    assert b.set("schedule", "inputs") == OK
+    b.fmu.exitInitializationMode()
+    for _ in range(3):
+        assert b.step(10.0) == OK
+    assert b.get(P1) == rows[0][P1]
