@@ -16,7 +16,9 @@ import argparse
 import sys
 from pathlib import Path
 
-REL_TOL = 1e-9
+# a reference's own tolerance: two roundings of a 200 s run differ by up to 5.7e-8 of a
+# signal's largest magnitude (docs/fmu.md, references)
+REL_TOL = 1e-6
 TOOL = "pse_taichi"
 
 
