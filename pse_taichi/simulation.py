@@ -34,7 +34,8 @@ from .core import observables as obs
 from .core.assembly import NewtonSystem
 from .core.drives import ScheduleDrive
 from .core.constants import MU_EARTH
-from .core.equilibrium import EquilibriumError, relative_equilibrium
+from .core.equilibrium import (INITIAL_STATES, EquilibriumError, interpolated_state, quasi_static_strain,
+                               relative_equilibrium, straight_state)
 from .core import row_kernel as rk
 from .core.contact_kernel import ContactEvaluator
 from .core.row_kernel import RowEvaluator
@@ -128,7 +129,11 @@ class Simulation:
     climber_work = _step_state("climber_work")
     power = _step_state("power")
 
-    def __init__(self, scenario: Scenario, mu: float = MU_EARTH):
+    def __init__(self, scenario: Scenario, mu: float = MU_EARTH, initial: str = "equilibrium"):
+        """``initial``: the initial state, a key of
+        :data:`pse_taichi.core.equilibrium.INITIAL_STATES` (each explained there)."""
+        if initial not in INITIAL_STATES:
+            raise ScenarioError(f"initial = {initial!r}: must be one of {', '.join(map(repr, INITIAL_STATES))}")
         self.scenario = scenario
         d = scenario.data
         self.mu = mu
@@ -163,11 +168,8 @@ class Simulation:
             mine = sorted((c for c in self.climbers if c.tether == j), key=lambda c: c.start)
             self._climber_pairs += [(a.index, b.index) for a, b in zip(mine, mine[1:])]
         self._rebuild()
-        try:
-            q, omega = relative_equilibrium(self.mesh, self.support, self.ev, d["orbit"]["radius"], mu,
-                                            d["tether"]["spacing_top"], d["tether"]["spacing_bottom"])
-        except EquilibriumError as exc:
-            raise ScenarioError(f"no initial equilibrium for these parameters: {exc}") from None
+        q, omega = self._initial_state(initial)
+        self.initial = initial
         self.omega0 = omega
         ecc = d["orbit"]["eccentricity"]
         rate = omega * math.sqrt(1.0 + ecc)  # perigee: rigid rotation at the orbital rate there
@@ -189,8 +191,11 @@ class Simulation:
         self.v_prev[:, :3] = v[:, :3] @ back.T
         self.h_prev = self.dt
         moving_at_start = any(drv.rate(0.0) != 0.0 for drv in self.drives)
-        self.depth = 2 if ecc == 0.0 and not moving_at_start else 0
-        self._kink_pending = moving_at_start
+        # away from the equilibrium the rigid history is no solution: start like after a
+        # kink (the consistent acceleration, Backward Euler steps of dt/64 first)
+        restart = moving_at_start or initial != "equilibrium"
+        self.depth = 2 if ecc == 0.0 and not restart else 0
+        self._kink_pending = restart
         self._ramp = 1                   # steps are capped at dt / _ramp (restart after a kink)
         self.mult = np.zeros(self.newton.n - 4 * self.mesh.n_nodes)
         self.climber_work = 0.0          # int -lambda_c pdot_c dt, J
@@ -203,6 +208,31 @@ class Simulation:
         self._window_sep_min = math.inf
         self._sep_now, self._last_gap = self._contact_geometry()
         self._contact_due = False        # the last step's contact check is still to be made
+
+    def _initial_state(self, initial: str) -> tuple[np.ndarray, float]:
+        """Node array q (N, 4; m) and rotation rate Omega (rad/s) of the initial state
+        ``initial`` (:data:`~pse_taichi.core.equilibrium.INITIAL_STATES`)."""
+        d = self.scenario.data
+        geometry = (d["orbit"]["radius"], self.mu, d["tether"]["spacing_top"], d["tether"]["spacing_bottom"])
+        if initial.startswith("straight-"):
+            strain = quasi_static_strain(self.mesh, *geometry[:2]) if initial == "straight-stretched" else 0.0
+            return straight_state(self.mesh, *geometry, strain=strain)
+        mesh, support, ev = self.mesh, self.support, self.ev
+        if initial == "interpolated":
+            # the coarsest mesh of these climbers: one element between consecutive anchors
+            counts = [1 + sum(c.tether == j for c in self.climbers) for j in range(len(self.params))]
+            mesh = build_mesh(self.params, [c.tether for c in self.climbers], [c.start for c in self.climbers],
+                              [c.mass for c in self.climbers], counts)
+            support = SupportConstraints(mesh, d["tether"]["spacing_top"], d["tether"]["spacing_bottom"])
+            ev = ElementEvaluator(mesh.elem_nodes, mesh.elem_prop, mesh.node_mass, self.mu,
+                                  tether_offsets=mesh.tether_offsets)
+        try:
+            q, omega = relative_equilibrium(mesh, support, ev, *geometry)
+        except EquilibriumError as exc:
+            raise ScenarioError(f"no initial equilibrium for these parameters: {exc}") from None
+        if mesh is not self.mesh:
+            q = interpolated_state(self.mesh, mesh, q)
+        return q, omega
 
     def nudge_climber(self, index: int, displacement) -> None:
         """Move climber ``index``'s node by ``displacement`` (m, inertial 3-vector) before the
@@ -937,8 +967,11 @@ def energy_imbalance(diagnostics: dict) -> float:
 
 
 def simulate(scenario: Scenario, t_end: float | None = None, output_interval: float | None = None,
-             callback=None, prepare=None, sink=None, sink_interval: float = 5.0) -> Result:
-    """Run a scenario from its initial equilibrium; ``prepare(sim)`` is called once before
+             callback=None, prepare=None, sink=None, sink_interval: float = 5.0,
+             initial: str = "equilibrium") -> Result:
+    """Run a scenario from its initial state ``initial`` (its relative equilibrium unless
+    another key of :data:`pse_taichi.core.equilibrium.INITIAL_STATES` is named, as in the
+    mesh study); ``prepare(sim)`` is called once before
     the first output (e.g. :meth:`Simulation.nudge_climber`), ``callback(sim)`` at each
     output, to look at the state (progress, probes): it may be called between two steps of
     a run whose next step is started already, so it must not change the state, the drives
@@ -956,7 +989,7 @@ def simulate(scenario: Scenario, t_end: float | None = None, output_interval: fl
     subclasses) or ``failed`` (anything else) and the exception propagates.
     """
     wall0 = _time.perf_counter()
-    sim = Simulation(scenario)
+    sim = Simulation(scenario, initial=initial)
     if prepare is not None:
         prepare(sim)
     d = scenario.data["solver"]

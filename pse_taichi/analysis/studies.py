@@ -147,22 +147,27 @@ def climber_positions(result: Result) -> np.ndarray:
     return out
 
 
-def mesh_study(ns=(2, 4, 6, 8, 12), t_end=100.0, moving=False, case="C", echo=_quiet) -> list[dict]:
+def mesh_study(ns=(2, 4, 6, 8, 12), t_end=100.0, moving=False, case="C", echo=_quiet,
+               initial="equilibrium", overrides=None) -> list[dict]:
     """Paper Table 5: ratio R_{j,k} (%) of climber positions between discretisations.
 
     Labels are total element counts (two tethers), as in the paper: R_{4,8} compares 2 and
-    4 elements per tether.  Climbers at rest (SPEC) unless ``moving``.
+    4 elements per tether.  Climbers at rest (SPEC) unless ``moving``.  ``initial``: the
+    initial state of every run (:data:`pse_taichi.core.equilibrium.INITIAL_STATES`); from
+    the equilibrium, climbers at rest stay put and R only measures the meshes' different
+    equilibria.  ``overrides``: more scenario overrides for every run (the paper's
+    ``solver.integrator = "euler"``, ``solver.dt = 0.001``).
     """
     scenarios = {}
     for n in ns:     # all of them first: a bad element count fails before any run
-        over = {"tether.elements": n, "solver.t_end": t_end, "solver.output_interval": 10.0,
+        over = {**(overrides or {}), "tether.elements": n, "solver.t_end": t_end, "solver.output_interval": 10.0,
                 "mesh.remesh": bool(moving and n > 2)}
         if not moving:
             over.update({f"climber.{i + 1}.speed": 0.0 for i in range(2)})
         scenarios[n] = Scenario.load(case).with_overrides(over)
     runs = {}
     for n, sc in scenarios.items():
-        runs[n] = simulate(sc)
+        runs[n] = simulate(sc, initial=initial)
         echo(f"{2 * n} elements: {runs[n].status}, {runs[n].stats['wall_time']:.1f} s wall")
     pos = {n: climber_positions(r) for n, r in runs.items()}
     times = runs[ns[0]].time

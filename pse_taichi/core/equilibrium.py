@@ -97,11 +97,7 @@ def _initial_guess(mesh: Mesh, radius: float, mu: float, spacing_top: float, spa
     m = mesh.n_tethers
     w2 = mu / radius ** 3
     p = mesh.node_p
-    lumped = mesh.node_mass.copy()
-    for (a, b), rhoA in zip(mesh.elem_nodes, mesh.elem_prop[:, 0]):
-        half = 0.5 * rhoA * (p[b] - p[a])
-        lumped[a] += half
-        lumped[b] += half
+    lumped = lumped_weights(mesh)
     x = np.full(N, radius)
     X = np.zeros((N, 3))
     for _ in range(3):
@@ -138,11 +134,7 @@ def relative_equilibrium(mesh: Mesh, support: SupportConstraints, ev, radius: fl
     q[:, 3] = p
     zero = np.zeros((N, 4))
     # centre-of-mass weights (p is fixed, so they are constant)
-    wcm = mesh.node_mass.copy()
-    for (a, b), rhoA in zip(mesh.elem_nodes, mesh.elem_prop[:, 0]):
-        half = 0.5 * rhoA * (p[b] - p[a])
-        wcm[a] += half
-        wcm[b] += half
+    wcm = lumped_weights(mesh)
     wcm /= wcm.sum()
     # X-dof bookkeeping: local element coordinates 0,1,2,4,5,6 are positions
     loc = np.array([0, 1, 2, 4, 5, 6])
@@ -203,6 +195,99 @@ def relative_equilibrium(mesh: Mesh, support: SupportConstraints, ev, radius: fl
             return q, omega
     raise EquilibriumError(f"no relative equilibrium found in {max_iter} Newton iterations "
                            f"(last update {np.max(np.abs(du[:nX])):.3g} m)")
+
+
+# ----- initial states other than the relative equilibrium ------------------------------
+# The paper's mesh study (its Table 5) compares runs of different meshes; a start that is
+# the same geometry for every mesh but an equilibrium of none makes each mesh relax
+# differently.  Each kind is one name; simulation.Simulation(initial=...) picks it.
+INITIAL_STATES = {
+    "equilibrium": "the mesh's own relative equilibrium (solved): climbers at rest stay put",
+    "straight-unstretched": "straight tethers on the local vertical at their unstretched length, rotating rigidly "
+                            "at the Kepler rate of the orbit radius: tensions start at 0 and the tethers stretch",
+    "straight-stretched": "the same straight tethers, every element at one axial strain, the mean of a rigid "
+                          "radial PSE's quasi-static tension: the right length, the wrong strain profile",
+    "interpolated": "the relative equilibrium of the coarsest mesh (one element between consecutive anchors), "
+                    "interpolated linearly in p onto the mesh, rotating at that equilibrium's rate",
+}
+_STRAIN_POINTS = 4001  # quadrature points per tether of the quasi-static strain (the mesh's own nodes are not used)
+
+
+def lumped_weights(mesh: Mesh) -> np.ndarray:
+    """Point masses plus half of each adjacent element's mass at every node (kg): the
+    centre of mass of straight, uniformly strained linear elements exactly."""
+    p = mesh.node_p
+    w = mesh.node_mass.copy()
+    for (a, b), rhoA in zip(mesh.elem_nodes, mesh.elem_prop[:, 0]):
+        half = 0.5 * rhoA * (p[b] - p[a])
+        w[a] += half
+        w[b] += half
+    return w
+
+
+def quasi_static_strain(mesh: Mesh, radius: float, mu: float) -> float:
+    """Mean axial strain (-) of straight radial tethers hanging from a PSE that rotates
+    rigidly at the Kepler rate sqrt(mu / radius^3), its centre of mass at ``radius`` (m).
+
+    The tension at p carries the net radial load (gravity less centrifugal) of all below
+    it: the point masses of the mesh (satellites, climbers) and the tether's own mass,
+    integrated on a fine grid of its own so that the strain does not depend on the mesh.
+    Averaged over the length of all tethers (one strain for all keeps the bottom ends
+    level, as the support wants)."""
+    w2 = mu / radius ** 3
+    wts = lumped_weights(mesh)
+    x_top = radius + wts @ mesh.node_p / wts.sum()       # unstretched: x = x_top - p
+    strains = []
+    for j in range(mesh.n_tethers):
+        nodes = mesh.tether_nodes(j)
+        rhoA, EA = mesh.elem_prop[mesh.elem_tether == j][0, :2]
+        L = mesh.node_p[nodes[-1]]
+        s = np.linspace(0.0, L, _STRAIN_POINTS)
+        x = x_top - s
+        load = rhoA * (mu / x ** 2 - w2 * x)                   # N/m, downward (towards the Earth)
+        # tether mass below s: cumulative trapezoid from the bottom up
+        seg = 0.5 * (load[1:] + load[:-1]) * np.diff(s)
+        T = np.concatenate([np.cumsum(seg[::-1])[::-1], [0.0]])
+        for n in nodes:                                          # point masses below s (those at s too)
+            xn = x_top - mesh.node_p[n]
+            T[s <= mesh.node_p[n]] += mesh.node_mass[n] * (mu / xn ** 2 - w2 * xn) * (mesh.node_p[n] > 0)
+        strains.append(np.trapezoid(T, s) / (EA * L))
+    return float(np.mean(strains))
+
+
+def straight_state(mesh: Mesh, radius: float, mu: float, spacing_top: float, spacing_bottom: float,
+                   strain: float = 0.0):
+    """Node array q (N, 4) of straight tethers on the local vertical (the X axis, main
+    satellites on top) at one axial ``strain`` (-) in every element, spaced along track
+    (Y) as the support wants, the centre of mass at (radius, 0, 0) m; and the Kepler rate
+    sqrt(mu / radius^3) (rad/s) at which it is to rotate.  An equilibrium of no mesh."""
+    p = mesh.node_p
+    wts = lumped_weights(mesh)
+    s = (1.0 + strain) * p
+    x_top = radius + wts @ s / wts.sum()
+    q = np.zeros((mesh.n_nodes, 4))
+    q[:, 0] = x_top - s
+    q[:, 3] = p
+    m = mesh.n_tethers
+    for j in range(m):
+        nodes = mesh.tether_nodes(j)
+        L = p[nodes[-1]]
+        c = j - 0.5 * (m - 1)
+        q[nodes, 1] = c * (spacing_top * (1 - p[nodes] / L) + spacing_bottom * p[nodes] / L)
+    return q, float(np.sqrt(mu / radius ** 3))
+
+
+def interpolated_state(mesh: Mesh, coarse: Mesh, coarse_q: np.ndarray) -> np.ndarray:
+    """Node array q (N, 4) of ``mesh`` with each node where the coarse mesh's state
+    ``coarse_q`` (N_coarse, 4) puts material point p of its tether, linear in p between
+    coarse nodes (the coarse nodes, climbers included, keep their positions exactly)."""
+    q = np.zeros((mesh.n_nodes, 4))
+    q[:, 3] = mesh.node_p
+    for j in range(mesh.n_tethers):
+        fine, crs = mesh.tether_nodes(j), coarse.tether_nodes(j)
+        for i in range(3):
+            q[fine, i] = np.interp(mesh.node_p[fine], coarse.node_p[crs], coarse_q[crs, i])
+    return q
 
 
 def _check_side_by_side(mesh: Mesh, X: np.ndarray) -> None:
