@@ -1,4 +1,4 @@
-"""What each bad input to ``pse run`` gets: every case below through the real command line
+"""What each bad input to ``pse`` (run, sweep, design, study) gets: every case below through the real command line
 (a subprocess each, in a scratch folder), classified and written as the table of
 docs/errors.md.
 
@@ -40,6 +40,9 @@ class Case:
     delay: float = 0.0
     fast: bool = True    # refused before any simulation (checked in-process by the tests)
     label: str = ""
+    second: float | None = None     # send `signal` again this many s after the first
+    first: list[str] | None = None  # a run (argv after ``pse``) made before, into the same files
+    expect: int | None = None       # the exit code where it is neither 0 nor that of the signal
 
 
 FILES = {  # scratch files the cases name (relative paths: the messages do not depend on the folder)
@@ -50,8 +53,14 @@ FILES = {  # scratch files the cases name (relative paths: the messages do not d
     "typo.toml": b"[tether]\nlenght = 1e6\n",
     "good.toml": b"[solver]\nt_end = 20.0\n",
     "earlier.csv": b"earlier result\n",
+    "deep.toml": b"[tether]\nlength = " + b"[" * 30000 + b"1" + b"]" * 30000 + b"\n",
+    "junk.json": b"not a scheduler file\n",
 }
-DIRS = ("adir.toml", "figs_file_parent", "out.csv")
+DIRS = ("adir.toml", "figs_file_parent", "out.csv", "A")   # A: a folder with a preset's name
+DEEP = "[" * 30000 + "1" + "]" * 30000
+NEWTON_FAILS = ["--t-end", "10", "--set", "solver.max_iterations=1", "--set", "solver.tolerance=1e-15", "--set",
+                "solver.max_retries=1", "--out", "r.csv", "--out", "r.npz", "--no-progress"]
+VARY = ["--vary", "climber.1.delay=0:100", "--out", "d"]
 OUT = ["--out", "r.csv"]
 SHORT = ["--t-end", "20", "--no-progress"]
 
@@ -66,6 +75,9 @@ CASES = [
     Case("files", ["run", "adir.toml", *OUT]),
     Case("files", ["run", "nosuchcase", *OUT]),
     Case("files", ["run", "good.toml", *OUT, *SHORT], refuse=False, fast=False),
+    Case("files", ["run", "deep.toml", *OUT]),
+    Case("files", ["run", "A", *OUT, *SHORT], refuse=False, fast=False),   # the preset, not the folder A
+    Case("files", ["run", "./A", *OUT]),
     # values out of a key's range
     Case("values", ["run", "C", "--set", "tether.length=-1", *OUT]),
     Case("values", ["run", "C", "--set", "tether.colour=1", *OUT]),
@@ -92,6 +104,15 @@ CASES = [
     Case("nonsense", ["run", "C", "--set", "tether.spacing_top=1e-9", *OUT]),
     Case("nonsense", ["run", "C", "--set", "satellites.main_mass=1e-30", *OUT]),
     Case("nonsense", ["run", "C", "--t-end", "1e12", *OUT]),
+    Case("nonsense", ["run", "C", "--set", f"tether.length={DEEP}", *OUT], fast=False,
+         label="pse run C --set tether.length=[[[...1...]]] (nested 30 000 deep) --out r.csv"),
+    Case("nonsense", ["run", "C", "--set", "solver.tolerance=1e-300", "--set", "solver.max_retries=100000", *OUT]),
+    Case("nonsense", ["run", "C", "--set", "solver.tolerance=1e30", *OUT]),
+    Case("nonsense", ["run", "C", "--set", "solver.max_iterations=1000000000", *OUT]),
+    Case("nonsense", ["run", "C", "--set", "solver.max_retries=40", *OUT]),
+    Case("nonsense", ["run", "C", "--set", "climber.1.speed=0", "--set", "climber.1.profile=[[0,1e9]]", *OUT]),
+    Case("nonsense", ["run", "C", "--set", "orbit.eccentricity=0.999", *OUT]),
+    Case("values", ["run", "C", "--set", "climber.1.profile=[[0,0],[100,50]]", *OUT]),
     # (not checked in-process by the tests: the limit can be the memory available, which varies)
     Case("nonsense", ["run", "C", "--set", "tether.elements=10000", "--set", "mesh.remesh=true", *OUT], fast=False),
     # valid controls near the limits
@@ -121,8 +142,24 @@ CASES = [
     Case("signals", ["run", "J", "--out", "r.csv", "--out", "r.npz", "--no-progress", "--flush", "0.5"],
          signal=signal.SIGTERM, after_rows=30, fast=False, label="SIGTERM after 30 rows"),
     Case("signals", ["run", "C", "--t-end", "10", "--set", "solver.max_iterations=1", "--set",
-                     "solver.tolerance=1e-16", "--set", "solver.max_retries=1", "--out", "r.csv", "--out", "r.npz",
+                     "solver.tolerance=1e-15", "--set", "solver.max_retries=1", "--out", "r.csv", "--out", "r.npz",
                      "--no-progress"], refuse=False, fast=False, label="Newton fails (exit 3)"),
+    Case("signals", ["run", "C", *NEWTON_FAILS], refuse=False, fast=False, expect=3,
+         first=["run", "C", "--t-end", "20", "--out", "r.csv", "--out", "r.npz", "--no-progress"],
+         label="Newton fails at the first step, after a good run into the same files (exit 3)"),
+    *[Case("signals", ["run", "C", "--t-end", "640000", "--out", "r.npz", "--out", "r.csv", "--no-progress",
+                       "--flush", "0.5"], signal=signal.SIGINT, after_rows=30, second=gap, fast=False,
+           label=f"SIGINT after 30 rows, a second one {1000 * gap:g} ms later") for gap in (0.002, 0.01, 0.02)],
+    # other commands (pse sweep, design, study): refused before a cluster starts or a run is made
+    Case("commands", ["sweep", "C", "--t-end", "20", "--scheduler", "junk.json"], fast=False),
+    Case("commands", ["sweep", "C", "--t-end", "20", "--scheduler", "nosuch.json"], fast=False),
+    Case("commands", ["sweep", "C", "--t-end", "20", "--scheduler", "http://127.0.0.1:8786"], fast=False),
+    Case("commands", ["sweep", "C", "--t-end", "20", "--out", "/proc/s.csv"], fast=False),
+    Case("commands", ["sweep", "C", "--t-end", "20", "--members", "2", "--eps", "1e30"], fast=False),
+    Case("commands", ["sweep", "C", "--t-end", "20", "--grid", "climber.2.delay=0:100:100000000"], fast=False),
+    Case("commands", ["design", "C", *VARY, "--tol", "nan"], fast=False),
+    Case("commands", ["design", "C", *VARY, "--local", "-1"], fast=False),
+    Case("commands", ["study", "mesh", "--out", "/proc/x.csv"], fast=False),
 ]
 
 
@@ -159,6 +196,9 @@ def run_case(case: Case, python: str, env: dict, timeout: float) -> dict:
     with tempfile.TemporaryDirectory(prefix="pse-bad-") as tmp:
         folder = Path(tmp)
         prepare(folder)
+        if case.first:
+            subprocess.run([python, "-m", "pse_taichi.cli", *case.first], cwd=folder, env=env, capture_output=True,
+                           timeout=timeout)
         cmd = [python, "-m", "pse_taichi.cli", *case.argv]
         t0 = time.perf_counter()
         # a background child of a non-interactive shell inherits SIGINT ignored: restore
@@ -174,6 +214,10 @@ def run_case(case: Case, python: str, env: dict, timeout: float) -> dict:
                 time.sleep(case.delay)
             if p.poll() is None:
                 p.send_signal(case.signal)
+                if case.second is not None:
+                    time.sleep(case.second)
+                    if p.poll() is None:
+                        p.send_signal(case.signal)
         try:
             out, err = p.communicate(timeout=timeout)
         except subprocess.TimeoutExpired:
@@ -187,6 +231,8 @@ def run_case(case: Case, python: str, env: dict, timeout: float) -> dict:
     expected_rc = {None: 2, signal.SIGINT: 130, signal.SIGTERM: 143}[case.signal] if case.refuse or case.signal else 0
     if case.label == "Newton fails (exit 3)":
         expected_rc = 3
+    if case.expect is not None:
+        expected_rc = case.expect
     tb = "Traceback" in err
     if hung:
         outcome = "accepted wrongly" if case.refuse else "hang"
@@ -229,7 +275,7 @@ def counts(rows: list[dict]) -> dict:
 
 HEADER = """# What a bad input gets
 
-Every input below was given to `pse run` as a separate process in a scratch folder
+Every input below was given to `pse` as a separate process in a scratch folder
 holding the files it names (`python benchmarks/bad_inputs.py` runs them and rewrites this
 page; tests/cli/test_reliability.py checks the rows refused before any simulation against
 the command line).  Exit codes: 0 done, 2 bad input (one line on stderr, before anything

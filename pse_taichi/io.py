@@ -85,6 +85,31 @@ def deferred_signals(signums=(signal.SIGINT, signal.SIGTERM)):
             signal.raise_signal(pending[0])
 
 
+SIGNALS = (signal.SIGINT, signal.SIGTERM)
+held: list[int] = []   # signals that arrived after an interrupting() handler broke a run off
+
+
+def interrupting(make_exception):
+    """A SIGINT/SIGTERM handler that breaks a run off once, so that its rows get written:
+    it raises ``make_exception(signum)`` (KeyboardInterrupt, or a subclass for SIGTERM)
+    after it has made every later SIGINT/SIGTERM only a note in :data:`held`.  A second
+    Ctrl-C a few ms after the first then cannot break off the write of the rows simulated
+    (the final write, or the assembly of the rows before it).  The handler replaces
+    itself, not a signal mask: a process-directed signal goes to any thread that does not
+    block it (Taichi's and tqdm's threads among them), and CPython runs the Python handler
+    in the main thread whichever thread took it.  Restore the handlers when the files are
+    written; the signals held asked for the end that is under way."""
+    def handler(signum, _frame):
+        for s in SIGNALS:
+            signal.signal(s, _hold)
+        raise make_exception(signum)
+    return handler
+
+
+def _hold(signum, _frame):
+    held.append(signum)
+
+
 def _new_mode(target: Path) -> int:
     """The permission bits a new file gets (those of the file it replaces, else 0666 - umask)."""
     try:
@@ -287,6 +312,12 @@ class ResultWriter:
 
     Snapshots with status ``running`` are written uncompressed (cheaper, and replaced
     soon); the final files are compressed.
+
+    Rows that are only the initial state at t = 0 (a run that fails or is interrupted
+    before its first step, or a snapshot streamed before it) are not written where a file
+    of the set exists already and nothing of this writer has been written yet: the
+    earlier files are kept as they were (:attr:`kept` lists them), not replaced by a set
+    with nothing of its own.
     """
 
     def __init__(self, paths, run_id: str | None = None):
@@ -305,10 +336,16 @@ class ResultWriter:
         self.run_id = run_id or new_run_id()
         self.writes = 0
         self.last_status: str | None = None
+        self.kept: list[Path] = []   # earlier files left as they were (see the class docstring)
 
     def __call__(self, result: Result) -> list[Path]:
-        """Write ``result`` to every path of the set; returns the paths."""
+        """Write ``result`` to every path of the set; returns the paths written (none
+        where the earlier files are kept)."""
         final = result.status != "running"
+        if not self.writes and not (len(result.time) and float(np.max(result.time)) > 0.0):
+            self.kept = [p for p in self.paths if p.exists()]
+            if self.kept:
+                return []
         with deferred_signals() if final else contextlib.nullcontext():
             self._write(result, compress=final)
             self.writes += 1      # counted before a signal held back meanwhile is delivered

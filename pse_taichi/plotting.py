@@ -229,9 +229,83 @@ def _note(fig: Figure, text: str) -> None:
 
 
 def _save(fig: Figure, path: Path) -> Path:
+    """Write ``fig`` as PNG, its y labels kept inside it (:func:`_fit_ylabels`) and every
+    panel with nothing to show saying so (:func:`_mark_empty`)."""
+    _fit_ylabels(fig)
+    _mark_empty(fig)
     # zlib level 3 instead of PIL's 6: case C's five PNGs encode in 0.6x the time, 12 % larger
     fig.savefig(path, dpi=DPI, pil_kwargs={"compress_level": 3})
     return path
+
+
+def _fit_ylabels(fig: Figure) -> None:
+    """Keep every y label inside the figure, whose margins are fixed (:func:`_new_figure`):
+    a label longer than its panel is tall goes onto as few lines as fit (broken at spaces),
+    and the panels of a grid move right where those lines and the tick labels would reach
+    past the figure's left edge."""
+    import textwrap
+
+    renderer = fig.canvas.get_renderer()
+    pad = 0.05 * fig.dpi
+    top = fig.get_figheight() * fig.dpi - pad
+    wrapped = []
+    for ax in fig.axes:
+        label = ax.yaxis.label
+        text = label.get_text()
+        box = ax.get_window_extent(renderer)
+        centre = 0.5 * (box.y0 + box.y1)
+        room = 2.0 * min(centre - pad, top - centre)    # the label is centred on its panel
+        spec = ax.get_subplotspec()
+        grid = spec.get_topmost_subplotspec().get_gridspec() if spec is not None else None
+        if grid is not None and grid.nrows > 1:   # and meets its neighbours' halfway
+            room = min(room, box.height * (1.0 + (getattr(grid, "hspace", None) or 0.0)))
+        if not text or label.get_window_extent(renderer).height <= room:
+            continue
+        lines = 2
+        while True:
+            width = math.ceil(len(text) / lines)
+            label.set_text(textwrap.fill(text, width=width))
+            if label.get_window_extent(renderer).height <= room or width <= 12:
+                break
+            lines += 1
+        wrapped.append(ax)
+    if not wrapped:
+        return
+    past = max(pad - ax.yaxis.get_tightbbox(renderer).x0 for ax in wrapped)
+    if past > 0:   # GridSpec.update moves only pyplot's figures' axes: place them here
+        grids = {}
+        for ax in fig.axes:
+            spec = ax.get_subplotspec()
+            if spec is not None:
+                grids.setdefault(id(spec.get_topmost_subplotspec().get_gridspec()), []).append(ax)
+        for axes in grids.values():
+            gs = axes[0].get_subplotspec().get_topmost_subplotspec().get_gridspec()
+            gs.left += past / (fig.get_figwidth() * fig.dpi)
+            for ax in axes:
+                ax.set_position(ax.get_subplotspec().get_position(fig))
+
+
+def _has_data(ax) -> bool:
+    """Whether a panel draws any finite point: a line, a scatter, an image, a bar or patch."""
+    if ax.images or ax.patches:
+        return True
+    for line in ax.lines:
+        if np.any(np.all(np.isfinite(np.asarray(line.get_xydata(), float)), axis=-1)):
+            return True
+    for c in ax.collections:
+        offsets = np.asarray(c.get_offsets(), float)
+        if len(c.get_paths()) and (offsets.size == 0 or np.any(np.all(np.isfinite(offsets), axis=-1))):
+            return True
+    return False
+
+
+def _mark_empty(fig: Figure) -> None:
+    """"no data" across every visible panel that draws nothing and says nothing (a sweep's
+    metric that no run has, a figure of an empty table), so that it reads as empty, not
+    as a figure that failed to draw."""
+    for ax in fig.axes:
+        if ax.axison and not ax.texts and not _has_data(ax):
+            ax.text(0.5, 0.5, "no data", transform=ax.transAxes, ha="center", va="center", color="0.4")
 
 
 def _status_text(result) -> str:

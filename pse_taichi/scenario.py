@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import copy
 import math
+import os
+import reprlib
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -35,6 +37,24 @@ CLIMBER_SPEED_SHARE = 1.0     # |speed| < this share of the axial wave speed sqr
 STRAIN_MAX = 0.5              # estimated static strain under the gravity-gradient load
 MAX_OUTPUT_ROWS = 10_000_000  # t_end / output_interval
 M_EARTH = 5.972e24            # kg
+# solver.tolerance (relative to L): the material coordinates p in [0, L] are stored to one
+# ulp, 1.1e-16 to 2.2e-16 of L, so 1e-15 L (4.5 to 9 ulps of the largest p) is the smallest
+# update a stored state can show; an update of 1e-6 L moves the libration angles by about
+# 1e-6 rad, a tenth of the presets' time-step error (1e-5 rad), and a looser tolerance
+# accepts steps that do not solve the equations (1e30 stopped every step after one iteration)
+TOL_MIN, TOL_MAX = 1e-15, 1e-6
+# solver.max_iterations: an iteration that contracts (the Newton matrix is refreshed unless
+# each update is 4x smaller than the last) gets from an update of L to TOL_MIN in
+# log4(1e15) = 25 iterations; the paper uses 100; more only spend time on a step that diverges
+MAX_ITERATIONS = 1000
+# solver.max_retries: halving is exact in binary, but t + h keeps nothing of a step below
+# one ulp of t: after 52 halvings of dt that is so at every t >= dt (the run would stand
+# still); a retried step must keep HALVED_STEP_BITS bits at t_end (see _check_plausible)
+MAX_RETRIES = 52
+HALVED_STEP_BITS = 10
+# a value's lists (or inline tables) nest at most this deep: a profile needs 2; deeper
+# ones are refused before Python's stack is spent on them (parse, copy, validation)
+MAX_VALUE_NESTING = 4
 
 
 class ScenarioError(ValueError):
@@ -83,6 +103,17 @@ _pos = Range(0.0, lo_open=True)
 _nonneg = Range(0.0)
 _ecc = Range(0.0, 1.0, hi_open=True)
 _int_pos = Range(1)
+_tolerance = Range(TOL_MIN, TOL_MAX)
+_iterations = Range(1, MAX_ITERATIONS)
+_retries = Range(0, MAX_RETRIES)
+
+_REPR = reprlib.Repr()
+_REPR.maxlevel, _REPR.maxlist, _REPR.maxstring, _REPR.maxother = 3, 8, 60, 40
+
+
+def _shown(value) -> str:
+    """``repr(value)`` shortened for a one-line message (a deep or long list is elided)."""
+    return _REPR.repr(value)
 
 
 def _elements(v, _s=None):
@@ -142,9 +173,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
     "solver": {
         "integrator": Key(str, "generalized_alpha", INTEGRATOR_DESCRIPTION, _integrator),
         "dt": Key(FLOAT, 0.5, "internal time step h (the presets: generalized-alpha at 0.5 s is within 1e-5 rad of libration over a case C transfer)", _pos, "s"),
-        "tolerance": Key(FLOAT, 1e-11, "Newton tolerance: max update of X and p, relative to the tether length", _pos),
-        "max_iterations": Key(int, 100, "Newton iterations per step", _int_pos),
-        "max_retries": Key(int, 6, "step halvings after a Newton failure before the run stops", _nonneg),
+        "tolerance": Key(FLOAT, 1e-11, "Newton tolerance: max update of X and p, relative to the tether length", _tolerance),
+        "max_iterations": Key(int, 100, "Newton iterations per step", _iterations),
+        "max_retries": Key(int, 6, "step halvings after a Newton failure before the run stops", _retries),
         "t_end": Key(FLOAT, 16000.0, "end time", _pos, "s"),
         "output_interval": Key(FLOAT, 10.0, "time between output rows", _pos, "s"),
     },
@@ -176,9 +207,19 @@ CLIMBER: dict[str, Key] = {
                    "Two points at one time are a jump of the speed. Replaces `speed`, `delay` and `accel`", _profile),
 }
 OPTIONAL_CLIMBER = ("accel", "decel", "profile")
+def _initial(v, _s=None):
+    from .core.equilibrium import INITIAL_STATES   # here: it imports SciPy's sparse solvers
+
+    return None if v in INITIAL_STATES else "must be one of " + ", ".join(f"'{x}'" for x in INITIAL_STATES)
+
+
 TOP: dict[str, Key] = {
     "name": Key(str, "", "scenario name"),
     "description": Key(str, "", "free text"),
+    "initial": Key(str, "equilibrium", "initial state: 'equilibrium' (the mesh's own relative equilibrium; climbers "
+                   "at rest stay put), 'straight-unstretched', 'straight-stretched' or 'interpolated' (the coarsest "
+                   "mesh's equilibrium on this mesh): starts out of equilibrium, as in the paper's mesh study "
+                   "(Table 5; docs/validation.md)", _initial),
 }
 
 
@@ -187,13 +228,13 @@ def _typed(value, key: Key, where: str):
     if isinstance(value, bool) and bool not in kinds:
         raise ScenarioError(f"{where}: expected {'/'.join(k.__name__ for k in kinds)}, got a Boolean")
     if not isinstance(value, kinds):
-        raise ScenarioError(f"{where}: expected {'/'.join(k.__name__ for k in kinds)}, got {value!r}")
+        raise ScenarioError(f"{where}: expected {'/'.join(k.__name__ for k in kinds)}, got {_shown(value)}")
     if isinstance(value, float) and not math.isfinite(value):
         raise ScenarioError(f"{where}: must be finite, got {value!r}")
     if key.check is not None:
         msg = key.check(value)
         if msg:
-            raise ScenarioError(f"{where} = {value!r}: {msg}")
+            raise ScenarioError(f"{where} = {_shown(value)}: {msg}")
     return float(value) if isinstance(value, int) and not isinstance(value, bool) and key.kind == FLOAT else value
 
 
@@ -217,18 +258,29 @@ class Scenario:
 
     def __init__(self, data: dict, source: str = "<dict>"):
         self.source = source
+        _check_nesting(data)
         self.data = self._validate(copy.deepcopy(data))
 
     # ----- construction ---------------------------------------------------
     @classmethod
     def load(cls, name_or_path: str | Path) -> "Scenario":
-        """Load a preset by name (see :func:`list_cases`) or a TOML file."""
-        p = Path(name_or_path)
-        if p.suffix == ".toml" or p.exists():
-            return cls(_read_toml(p), str(p))
+        """Load a preset by name (see :func:`list_cases`) or a TOML file.
+
+        A name that ends in ``.toml`` or has a folder part (``./C``, ``runs/C``) is a file;
+        otherwise a preset's name loads the preset, even where the working folder holds a
+        file or folder of that name (write ``./C`` for that file); any other name is a file.
+        """
         name = str(name_or_path)
-        text = _preset_text(name)
-        return cls(tomllib.loads(text), f"preset {name}")
+        p = Path(name_or_path)
+        seps = [os.sep] + ([os.altsep] if os.altsep else [])
+        if p.suffix == ".toml" or any(sep in name for sep in seps):
+            return cls(_read_toml(p), name)
+        text = preset_text(name)
+        if text is not None:
+            return cls(tomllib.loads(text), f"preset {name}")
+        if p.exists():
+            return cls(_read_toml(p), name)
+        raise ScenarioError(f"no preset or file named {name!r} (presets: {', '.join(list_cases())})")
 
     def with_overrides(self, overrides: dict[str, Any] | list[str] | None) -> "Scenario":
         """A new scenario with ``section.key`` (or ``climber.N.key``) values replaced.
@@ -329,9 +381,8 @@ class Scenario:
                     raise ScenarioError(
                         f"climber.{i}: speed {c['speed']} m/s (positive = upward, p decreasing) "
                         f"does not lead from start {c['start']} to stop {c['stop']}")
-            if c["profile"] is not None and (c["speed"] != 0 or c["delay"] != 0 or c["accel"] is not None
-                                             or c["decel"] is not None):
-                raise ScenarioError(f"climber.{i}: profile replaces speed, delay, accel and decel: give one or the other")
+            if c["profile"] is not None:
+                _check_profile_alone(i, c)
             if c["decel"] is not None and c["accel"] is None:
                 raise ScenarioError(f"climber.{i}.decel: needs accel (the trapezoid's acceleration)")
             if c["accel"] is not None and (c["speed"] == 0 or c["start"] == c["stop"]):
@@ -412,6 +463,46 @@ def _read_toml(p: Path) -> dict:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{p}: not valid TOML: {exc}") from None
+    except RecursionError:  # the parser recurses once per level of a list or inline table
+        deep = [n for n, line in enumerate(text.splitlines(), start=1)
+                if line.count("[") + line.count("{") > MAX_VALUE_NESTING + 2]
+        raise ScenarioError(f"{p}: {_too_deep(f'line {deep[0]}' if deep else 'a value')}") from None
+
+
+def _check_profile_alone(i: int, c: dict) -> None:
+    """A profile is the whole schedule: the climber's speed, delay, accel and decel must be
+    unset (speed and delay 0); the error says how to unset each one that is set."""
+    fixes = [f"--set climber.{i}.{k}=0" for k in ("speed", "delay") if c[k] != 0]
+    fixes += [f"remove {k} from its [[climber]] table" for k in ("accel", "decel") if c[k] is not None]
+    if fixes:
+        given = ", ".join(f"{k} = {c[k]:g}" for k in ("speed", "delay", "accel", "decel")
+                          if c[k] is not None and c[k] != 0)
+        raise ScenarioError(f"climber.{i}.profile: a profile replaces speed, delay, accel and decel, and this "
+                            f"climber has {given} too; add " + " and ".join(fixes))
+
+
+def _check_nesting(data) -> None:
+    """Refuse a value whose lists or inline tables nest deeper than MAX_VALUE_NESTING,
+    naming its key; the walk is iterative, so a 30 000-deep list is refused here, not by a
+    RecursionError in the copy and validation that follow."""
+    stack = [(data, ())]
+    while stack:
+        v, path = stack.pop()
+        if isinstance(v, dict):
+            items = v.items()
+        elif isinstance(v, list):
+            items = enumerate(v, start=1)
+        else:
+            continue
+        head = 3 if path[:1] == ("climber",) else 1 if path[:1] and path[0] in TOP else 2  # where the key ends
+        if len(path) - head >= MAX_VALUE_NESTING:
+            raise ScenarioError(_too_deep(".".join(path[:head])))
+        stack.extend((x, path + (str(k),)) for k, x in items)
+
+
+def _too_deep(key: str) -> str:
+    return (f"{key}: lists or tables nested more than {MAX_VALUE_NESTING} deep; a value is a number, a string, "
+            "a Boolean or a list of them (a profile: a list of [t, v] pairs)")
 
 
 def orbital_period(radius: float) -> float:
@@ -419,6 +510,12 @@ def orbital_period(radius: float) -> float:
     from .core.constants import MU_EARTH
 
     return 2.0 * math.pi * math.sqrt(radius ** 3 / MU_EARTH)
+
+
+def smallest_halved_step(t_end: float) -> float:
+    """The shortest step, s, that a Newton failure may halve dt to: t + h keeps
+    HALVED_STEP_BITS bits of it up to ``t_end`` s (one ulp of t_end is t_end 2^-52 at most)."""
+    return t_end * 2.0 ** (HALVED_STEP_BITS - 52)
 
 
 def axial_wave_speed(d: dict) -> float:
@@ -440,6 +537,12 @@ def _check_plausible(d: dict) -> None:
     if R > R_MAX:
         raise ScenarioError(f"orbit.radius = {R:g} m: beyond Earth's sphere of influence ({R_MAX:g} m) the "
                             "Sun's gravity dominates, which this model leaves out")
+    e = d["orbit"]["eccentricity"]
+    if R * (1 + e) / (1 - e) > R_MAX:   # the run starts at perigee: orbit.radius is the perigee's
+        raise ScenarioError(f"orbit.eccentricity = {e:g}: the orbit from its perigee at orbit.radius = {R:g} m "
+                            f"would reach {R * (1 + e) / (1 - e):.3g} m at apogee, beyond Earth's sphere of "
+                            f"influence ({R_MAX:g} m, as orbit.radius); with this radius the eccentricity must be "
+                            f"at most {(R_MAX - R) / (R_MAX + R):.4g}")
     masses = [("satellites.main_mass", s["main_mass"]), ("satellites.sub_mass", s["sub_mass"])]
     masses += [(f"climber.{i}.mass", c["mass"]) for i, c in enumerate(d["climber"], start=1)]
     for key, m in masses:
@@ -464,9 +567,13 @@ def _check_plausible(d: dict) -> None:
                             f"at most {STRAIN_MAX:g} is physical")
     c_ax = axial_wave_speed(d)
     for i, c in enumerate(d["climber"], start=1):
-        if abs(c["speed"]) >= CLIMBER_SPEED_SHARE * c_ax:
-            raise ScenarioError(f"climber.{i}.speed = {c['speed']:g} m/s: must stay below the tether's axial wave "
-                                f"speed sqrt(E/rho) = {c_ax:.4g} m/s")
+        speeds = [(f"climber.{i}.speed = {c['speed']:g} m/s", c["speed"])]
+        speeds += [(f"climber.{i}.profile, point {n} (t = {t:g} s): {v:g} m/s", v)
+                   for n, (t, v) in enumerate(c["profile"] or [], start=1)]
+        for what, v in speeds:
+            if abs(v) >= CLIMBER_SPEED_SHARE * c_ax:
+                raise ScenarioError(f"{what}: must stay below the tether's axial wave speed sqrt(E/rho) = "
+                                    f"{c_ax:.4g} m/s")
     period = orbital_period(R)
     if not DT_MIN <= so["dt"] <= period / MIN_STEPS_PER_ORBIT:
         raise ScenarioError(f"solver.dt = {so['dt']:g} s: must lie in [{DT_MIN:g}, {period / MIN_STEPS_PER_ORBIT:.4g}] s "
@@ -475,6 +582,13 @@ def _check_plausible(d: dict) -> None:
     if rows > MAX_OUTPUT_ROWS:
         raise ScenarioError(f"solver.t_end / solver.output_interval = {rows:.3g} output rows: at most "
                             f"{MAX_OUTPUT_ROWS:g}")
+    h_min = smallest_halved_step(so["t_end"])
+    if so["dt"] * 0.5 ** so["max_retries"] < h_min:
+        most = max(0, math.floor(math.log2(so["dt"] / h_min)))
+        raise ScenarioError(f"solver.max_retries = {so['max_retries']}: solver.dt = {so['dt']:g} s halved that often "
+                            f"is a step of {so['dt'] * 0.5 ** so['max_retries']:.3g} s, of which t + h keeps fewer "
+                            f"than {HALVED_STEP_BITS} bits at solver.t_end = {so['t_end']:g} s (the smallest step "
+                            f"there is {h_min:.3g} s); at most {most} for this dt and t_end")
     if t["count"] > 1:
         cd = d["contact"]["distance"]
         cd = 2.0 * math.sqrt(t["area"] / math.pi) if cd is None else cd
@@ -542,6 +656,8 @@ def _split_assignment(s: str):
     k, v = k.strip(), v.strip()
     try:
         value = tomllib.loads(f"v = {v}")["v"]
+    except RecursionError:  # the parser recurses once per level of a list or inline table
+        raise ScenarioError(f"--set {_too_deep(k)}") from None
     except tomllib.TOMLDecodeError:
         if v.lower() in ("nan", "+nan", "-nan", "inf", "+inf", "-inf"):
             value = float(v)
@@ -550,31 +666,32 @@ def _split_assignment(s: str):
     return k, value
 
 
-def _preset_text(name: str) -> str:
-    text = preset_text(name)
-    if text is None:
-        raise ScenarioError(f"no preset or file named {name!r} (presets: {', '.join(list_cases())})")
-    return text
-
-
 def limits_markdown() -> str:
     """The plausibility limits (:func:`_check_plausible`) as a Markdown table (docs/scenarios.md)."""
     from .core import equilibrium as eq
 
+    dt, t_end = SCHEMA["solver"]["dt"].default, SCHEMA["solver"]["t_end"].default
+    retries = math.floor(math.log2(dt / smallest_halved_step(t_end)))
     rows = ["| quantity | limit | why |", "|---|---|---|",
             f"| `orbit.radius` | > {R_EARTH:g} m + `tether.length`, <= {R_MAX:g} m | the whole PSE above the "
             "Earth's surface; inside Earth's sphere of influence (no Sun in the model) |",
+            f"| `orbit.eccentricity` | apogee radius (1 + e) / (1 - e) <= {R_MAX:g} m | `orbit.radius` is the "
+            "perigee (the run starts there); the whole orbit inside Earth's sphere of influence |",
             f"| `satellites.main_mass`, `sub_mass`, `[[climber]] mass` | >= {MASS_MIN:g} kg each; the PSE's total "
             f"<= {MASS_SHARE_MAX:g} Earth masses | point masses that are bodies; the Earth stays a fixed centre |",
             "| main satellites | heavy enough that the equilibrium has the tethers side by side | otherwise Newton "
             "ends with the support turned radial (for the preset C: 1e6 kg works, 1e5 kg does not) |",
             f"| `tether.youngs_modulus` x `area` | static strain 3 Omega^2 L (m_sub + rho A L + climbers) / EA "
             f"<= {STRAIN_MAX:g} | no material stretches by half under the gravity-gradient load |",
-            f"| `[[climber]] speed` | abs(speed) < {CLIMBER_SPEED_SHARE:g} x sqrt(E/rho) | a drive cannot outrun "
-            "the tether's axial wave speed (7071 m/s for the presets) |",
+            f"| `[[climber]] speed` and every speed of its `profile` | abs(speed) < {CLIMBER_SPEED_SHARE:g} x "
+            "sqrt(E/rho) | a drive cannot outrun the tether's axial wave speed (7071 m/s for the presets) |",
             f"| `solver.dt` | [{DT_MIN:g} s, orbital period / {MIN_STEPS_PER_ORBIT}] | shorter steps drown in "
             "the rounding of t; longer ones do not resolve the orbit (892 s for the presets); also enforced by "
             "`Simulation.advance` for a dt set at run time |",
+            f"| `solver.max_retries` | `solver.dt` / 2^max_retries >= `solver.t_end` x 2^-{52 - HALVED_STEP_BITS} "
+            f"| a halved step keeps {HALVED_STEP_BITS} bits in t + h at the end time ({retries} retries for the "
+            f"defaults' {dt:g} s and {t_end:g} s); the key's own range, at most {MAX_RETRIES}, stops a run that would "
+            "stand still |",
             f"| `solver.t_end / output_interval` | <= {MAX_OUTPUT_ROWS:g} rows | output rows are held in memory |",
             "| `tether.spacing_top`, `spacing_bottom` | > the contact distance (`contact.distance`, default the "
             "sum of the tether radii) | tethers that touch at t = 0 |",

@@ -44,6 +44,7 @@ Tried and not offered (measured with this code):
 """
 from __future__ import annotations
 
+import math
 from functools import lru_cache
 
 import numpy as np
@@ -65,8 +66,16 @@ def alpha_parameters(rho: float = RHO_INF) -> tuple[float, float, float, float]:
 
 
 def tangent_scales(h: float, cv: float, ca: float) -> tuple[float, float]:
-    """(sv, sa) = (dv/dq, da/dq) of the form v = (cv/h) (q - Q) + V, a = (ca/h) (v - W) + A, 1/s and 1/s^2."""
-    return cv / h, (cv / h) * (ca / h)
+    """(sv, sa) = (dv/dq, da/dq) of the form v = (cv/h) (q - Q) + V, a = (ca/h) (v - W) + A, 1/s and 1/s^2
+    (``h`` in s).  A step of zero (one halved to nothing) or too small for finite scales is a
+    ValueError that names it, not a ZeroDivisionError or an infinite Newton matrix."""
+    if not h > 0:
+        raise ValueError(f"time step h = {h!r} s: must be > 0 (the Newton matrix scales as 1/h^2)")
+    sv = cv / h
+    sa = sv * (ca / h)
+    if not math.isfinite(sa):
+        raise ValueError(f"time step h = {h!r} s: the Newton matrix, which scales as 1/h^2, overflows")
+    return sv, sa
 
 
 def bdf_coefficients(integrator: str, h: float, h_prev: float, depth: int) -> tuple[float, float, float]:

@@ -82,7 +82,7 @@ def test_cli_bad_input_exit_code(tmp_path, capsys):
 
 def test_cli_newton_failure_saves_last_good_state(tmp_path, capsys):
     out = tmp_path / "f.csv"
-    rc = main(["run", "C", "--t-end", "10", "--set", "solver.max_iterations=1", "--set", "solver.tolerance=1e-16",
+    rc = main(["run", "C", "--t-end", "10", "--set", "solver.max_iterations=1", "--set", "solver.tolerance=1e-15",
                "--set", "solver.max_retries=1", "--out", str(out), "--no-progress"])
     assert rc == 3
     assert "Newton did not converge" in capsys.readouterr().out

@@ -325,3 +325,69 @@ def test_figures_take_at_most_40_percent_of_a_C_transfer(tmp_path):
     t_plot = time.perf_counter() - t0
     assert len(files) == 5
     assert t_plot <= 0.4 * t_sim, f"figures {t_plot:.2f} s vs simulation {t_sim:.2f} s"
+
+
+# ----------------------------------------------------------------- labels kept, empty panels said
+def _label_box(fig, ax):
+    fig.canvas.draw()
+    return ax.yaxis.label.get_window_extent(fig.canvas.get_renderer()), ax.yaxis.get_tightbbox()
+
+
+@pytest.mark.parametrize("words", [6, 12, 30])
+def test_a_long_y_label_stays_inside_the_figure(tmp_path, words):
+    """The design's convergence.png: "score (residual in rad, peak in rad, time in s:
+    unscaled)" ran past the top and bottom of a 2.8 in panel; it is wrapped, and the panel
+    moves right where the lines would reach past the left edge."""
+    from pse_taichi.analysis.design import _figure
+    from pse_taichi.plotting import _save
+
+    fig, ax = _figure(axes_h=2.8)
+    ax.semilogy([1, 2, 3], [1e-12, 1e-3, 1.0])
+    text = " ".join(["residual in rad"] * words)
+    ax.set_ylabel(text)
+    _save(fig, tmp_path / "c.png")
+    label, axis = _label_box(fig, ax)
+    w, h = fig.get_figwidth() * fig.dpi, fig.get_figheight() * fig.dpi
+    assert 0 <= label.y0 and label.y1 <= h and 0 <= axis.x0 and label.x1 < w
+    assert ax.yaxis.label.get_text().replace("\n", " ") == text          # wrapped, not cut
+
+
+def test_a_label_that_fits_is_left_alone(tmp_path):
+    from pse_taichi.analysis.design import _figure
+    from pse_taichi.plotting import _save
+
+    fig, ax = _figure(axes_h=2.8)
+    ax.plot([1, 2], [1, 2])
+    ax.set_ylabel("score (objectives / their values as given)")
+    left = ax.get_position().x0
+    _save(fig, tmp_path / "c.png")
+    assert ax.yaxis.label.get_text() == "score (objectives / their values as given)"
+    assert ax.get_position().x0 == left
+
+
+def test_an_empty_sweep_panel_says_no_data(tmp_path):
+    """A sweep whose runs never touch: its contact-time panel has no point to draw."""
+    from pse_taichi.analysis.sweep import METRICS_PLOTTED, plot_sweep
+    from pse_taichi.plotting import _new_figure, _save
+
+    rows = [{"climber.1.delay": d, "climber.2.delay": 2 * d,
+             **{m: (1.0 + d if "contact" not in m else "") for m, _l in METRICS_PLOTTED}} for d in (0.0, 10.0, 20.0)]
+    import matplotlib.image as mpimg
+
+    files = plot_sweep(rows, ["climber.1.delay", "climber.2.delay"], tmp_path)   # the contact map: colour bars
+    assert [f.name for f in files] == ["sweep_vs_climber.1.delay.png", "sweep_vs_climber.2.delay.png",
+                                       "contact_map.png"]
+    assert all(mpimg.imread(f).shape[0] > 300 for f in files)
+    fig, axes = _new_figure(2, 1)
+    axes[0, 0].plot([0, 1], [np.nan, np.nan], "o")
+    axes[1, 0].plot([0, 1], [0, 1])
+    _save(fig, tmp_path / "e.png")
+    assert [t.get_text() for t in axes[0, 0].texts] == ["no data"] and not axes[1, 0].texts
+
+
+def test_the_figures_of_a_run_have_no_empty_panel(runs):
+    for name, fig in figures(runs[0]):
+        from pse_taichi.plotting import _mark_empty
+
+        _mark_empty(fig)
+        assert not [t for ax in fig.axes for t in ax.texts if t.get_text() == "no data"], name

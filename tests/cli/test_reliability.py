@@ -110,6 +110,39 @@ def test_ctrl_c_at_any_time_is_one_line_and_130(tmp_path, delay):
         assert st["status"] == "interrupted" and st["verified"]
 
 
+@pytest.mark.parametrize("first,second,gap", [
+    (signal.SIGINT, signal.SIGINT, 0.002), (signal.SIGINT, signal.SIGINT, 0.005),
+    (signal.SIGINT, signal.SIGINT, 0.01), (signal.SIGINT, signal.SIGINT, 0.02),
+    (signal.SIGTERM, signal.SIGINT, 0.005)])
+def test_a_second_signal_during_the_final_write_loses_no_row(tmp_path, first, second, gap):
+    """A second Ctrl-C 2-20 ms after the first lands while the rows are assembled and
+    written: it is held back, and the files hold every row simulated, marked interrupted
+    (not the last periodic snapshot, marked running, and the rows since lost)."""
+    csv_, npz = tmp_path / "x.csv", tmp_path / "x.npz"
+    p = _pse(["run", "C", "--t-end", "640000", "--out", str(npz), "--out", str(csv_), "--no-progress",
+              "--flush", "0.5"], tmp_path)
+    try:
+        assert _wait_for(_rows_streamed(sidecar_path(csv_), 30), 240, p), "no rows streamed"
+        streamed = json.loads(sidecar_path(csv_).read_text())["rows"]
+        time.sleep(0.3)          # rows simulated since the last periodic write
+        p.send_signal(first)
+        time.sleep(gap)
+        p.send_signal(second)
+        _out, err = p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 128 + first, err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    st_csv, st_npz = read_status(csv_), read_status(npz)
+    assert (st_csv["status"], st_npz["status"]) == ("interrupted", "interrupted"), (st_csv, st_npz)
+    assert st_csv["set_verified"] and st_csv["run_id"] == st_npz["run_id"]
+    _names, data = read_csv(csv_)
+    with np.load(npz) as z:
+        assert data.shape[0] == len(z["time"]) == st_csv["rows"] >= streamed
+        np.testing.assert_array_equal(data[:, 0], z["time"])
+
+
 # ----------------------------------------------------------------- torn writes
 WRITER = textwrap.dedent("""
     import sys, time
@@ -191,16 +224,50 @@ def test_an_interrupted_write_keeps_the_old_file_and_no_temporary(tmp_path, monk
 
 
 # ----------------------------------------------------------------- failed run
+FAIL_AT_ONCE = ["--t-end", "10", "--set", "solver.max_iterations=1", "--set", "solver.tolerance=1e-15",
+                "--set", "solver.max_retries=1"]
+# the climbers wait 15 s (one Newton iteration per step at rest), then the first moving step fails
+FAIL_AT_15S = ["--t-end", "40", "--output-interval", "5", "--set", "climber.1.delay=15", "--set",
+               "climber.2.delay=15", "--set", "solver.max_iterations=1", "--set", "solver.max_retries=0"]
+
+
 def test_a_failed_run_marks_its_files_failed(tmp_path, capsys):
     csv_, npz = tmp_path / "f.csv", tmp_path / "f.npz"
-    rc = main(["run", "C", "--t-end", "10", "--set", "solver.max_iterations=1", "--set", "solver.tolerance=1e-16",
-               "--set", "solver.max_retries=1", "--out", str(csv_), "--out", str(npz), "--no-progress"])
+    rc = main(["run", "C", *FAIL_AT_ONCE, "--out", str(csv_), "--out", str(npz), "--no-progress"])
     assert rc == 3
     for f in (csv_, npz):
         st = read_status(f)
         assert st["status"] == "failed" and "Newton did not converge" in st["message"]
     _names, data = read_csv(csv_)
     assert np.all(np.isfinite(data[:, 1:-2]))  # angles, positions, tensions, separations
+
+
+def test_a_failed_run_keeps_earlier_files_unless_it_has_rows_of_its_own(tmp_path):
+    """Real processes into one pair of files: a good run; a run whose first step fails
+    (nothing past t = 0) leaves the good files byte for byte; a run that fails at 15.5 s
+    replaces them with its rows, marked failed."""
+    files = [tmp_path / "r.csv", tmp_path / "r.csv.json", tmp_path / "r.npz"]
+    outs = ["--out", str(files[0]), "--out", str(files[2]), "--no-progress"]
+
+    def run(args):
+        p = _pse(["run", "C", *args, *outs], tmp_path)
+        out, err = p.communicate(timeout=120)
+        return p.returncode, out, err
+
+    rc, _out, err = run(["--t-end", "20"])
+    assert rc == 0, err
+    good = [f.read_bytes() for f in files]
+    rc, out, err = run(FAIL_AT_ONCE)
+    assert rc == 3 and "Traceback" not in err, err
+    assert "Newton did not converge" in out
+    assert [f.read_bytes() for f in files] == good
+    assert read_status(files[0])["status"] == "completed"
+    rc, out, err = run(FAIL_AT_15S)
+    assert rc == 3 and "Traceback" not in err, err
+    st_csv, st_npz = read_status(files[0]), read_status(files[2])
+    assert st_csv["status"] == st_npz["status"] == "failed" and st_csv["set_verified"]
+    _names, data = read_csv(files[0])
+    assert data[-1, 0] == st_csv["t_last"] == 15.25 and list(data[:4, 0]) == [0, 5, 10, 15]
 
 
 # ----------------------------------------------------------------- checks before the run
