@@ -63,8 +63,14 @@ class _SignalPhases:
     inherited as ignored (a background job of a shell) stays ignored."""
 
     def __init__(self):
+        from .io import interrupting
+
         self.active = threading.current_thread() is threading.main_thread()
         self.old = {}
+        # once rows exist: break the run off once, then hold any further signal until the
+        # rows are written (pse_taichi.io.interrupting)
+        self.raising = {signal.SIGINT: interrupting(lambda _s: KeyboardInterrupt()),
+                        signal.SIGTERM: interrupting(Terminated)}
         if self.active:
             for s in (signal.SIGINT, signal.SIGTERM):
                 self.old[s] = signal.getsignal(s)
@@ -73,7 +79,7 @@ class _SignalPhases:
 
     def rows_exist(self) -> None:
         if self.active:
-            for s, raising in ((signal.SIGINT, signal.default_int_handler), (signal.SIGTERM, _raise_terminated)):
+            for s, raising in self.raising.items():
                 if signal.getsignal(s) is _exit_at_once:
                     signal.signal(s, raising)
 
@@ -269,7 +275,8 @@ def _run(args, phases: _SignalPhases) -> int:
           f"{st['steps']} steps, {st['newton_iterations'] / max(st['steps'], 1):.2f} Newton it/step"
           + (f"; first contact at t = {c.time:.1f} s" if c else "")
           + (f"; energy balance {100 * st['energy_imbalance']:.3g} %" if math.isfinite(st["energy_imbalance"]) else "")
-          + "".join(f"; wrote {o}" for o in outs))
+          + (f"; kept the earlier {', '.join(map(str, writer.kept))} (the run has no row past t = 0)"
+             if writer is not None and writer.kept else "".join(f"; wrote {o}" for o in outs)))
     return EXIT_OK if result.status != "failed" else EXIT_FAILED
 
 

@@ -129,9 +129,12 @@ class Simulation:
     climber_work = _step_state("climber_work")
     power = _step_state("power")
 
-    def __init__(self, scenario: Scenario, mu: float = MU_EARTH, initial: str = "equilibrium"):
+    def __init__(self, scenario: Scenario, mu: float = MU_EARTH, initial: str | None = None):
         """``initial``: the initial state, a key of
-        :data:`pse_taichi.core.equilibrium.INITIAL_STATES` (each explained there)."""
+        :data:`pse_taichi.core.equilibrium.INITIAL_STATES` (each explained there); None:
+        the scenario's ``initial``."""
+        if initial is None:
+            initial = scenario.data.get("initial", "equilibrium")
         if initial not in INITIAL_STATES:
             raise ScenarioError(f"initial = {initial!r}: must be one of {', '.join(map(repr, INITIAL_STATES))}")
         self.scenario = scenario
@@ -968,10 +971,11 @@ def energy_imbalance(diagnostics: dict) -> float:
 
 def simulate(scenario: Scenario, t_end: float | None = None, output_interval: float | None = None,
              callback=None, prepare=None, sink=None, sink_interval: float = 5.0,
-             initial: str = "equilibrium") -> Result:
-    """Run a scenario from its initial state ``initial`` (its relative equilibrium unless
-    another key of :data:`pse_taichi.core.equilibrium.INITIAL_STATES` is named, as in the
-    mesh study); ``prepare(sim)`` is called once before
+             initial: str | None = None) -> Result:
+    """Run a scenario from its initial state ``initial`` (None: the scenario's ``initial``,
+    by default its relative equilibrium; another key of
+    :data:`pse_taichi.core.equilibrium.INITIAL_STATES`, as in the mesh study);
+    ``prepare(sim)`` is called once before
     the first output (e.g. :meth:`Simulation.nudge_climber`), ``callback(sim)`` at each
     output, to look at the state (progress, probes): it may be called between two steps of
     a run whose next step is started already, so it must not change the state, the drives

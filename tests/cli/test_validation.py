@@ -84,8 +84,8 @@ def test_runtime_speed_must_be_finite():
 
 
 def test_newton_failure_retries_then_stops_with_last_good_state():
-    # one Newton iteration can never reach a 1e-16 relative update: every step fails
-    sc = Scenario.load("C").with_overrides({"solver.max_iterations": 1, "solver.tolerance": 1e-16,
+    # one Newton iteration cannot reach a 1e-15 relative update (1 nm): every step fails
+    sc = Scenario.load("C").with_overrides({"solver.max_iterations": 1, "solver.tolerance": 1e-15,
                                             "solver.max_retries": 2, "solver.t_end": 20.0})
     r = simulate(sc)
     assert r.status == "failed"
