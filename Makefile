@@ -14,8 +14,10 @@ $(STAMP): pyproject.toml
 
 venv: $(STAMP)
 
-# pytest-xdist: one worker process per core (each builds its own Taichi runtime)
-XDIST ?= -n 2
+# pytest-xdist workers, e.g. XDIST='-n 2'; off by default: the suite's Taichi threads,
+# FMU workers and Dask clusters already keep both cores of a 2-core machine busy, and two
+# xdist workers made the default suite slower there, not faster
+XDIST ?=
 
 ## the default test suite (minutes on 2 cores)
 test: $(STAMP)

@@ -5,7 +5,8 @@
   ``.venv``, ``cosim/``, the Makefile are where the README says) and receives the files
   the block writes; blocks run in order in the same folder, so a later block may use an
   earlier block's files.
-- ```toml blocks must be valid scenarios.
+- ```toml blocks must be valid scenarios; one preceded by ``<!-- readme-test: file NAME -->``
+  is also written to NAME in the scratch folder, for the blocks after it.
 - A block may be exempted only by the comment ``<!-- readme-test: skip REASON -->`` on
   the line before it; the test command itself is the one such block.
 - The scenario-key and output tables in the README are the ones the code generates.
@@ -22,7 +23,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 README = ROOT / "README.md"
-FENCE = re.compile(r"(?:<!-- readme-test: skip (?P<skip>[^>]*?) -->\n)?```(?P<lang>\w+)\n(?P<body>.*?)\n```", re.S)
+FENCE = re.compile(r"(?:<!-- readme-test: (?:skip (?P<skip>[^>]*?)|file (?P<file>[\w.-]+)) -->\n)?"
+                   r"```(?P<lang>\w+)\n(?P<body>.*?)\n```", re.S)
 BLOCK_TIMEOUT = 600  # s, the longest block is the demo (a full case C transfer with figures)
 
 
@@ -31,7 +33,7 @@ def blocks() -> list[dict]:
     out = []
     for m in FENCE.finditer(text):
         line = text.count("\n", 0, m.start()) + 1
-        out.append({"lang": m["lang"], "body": m["body"], "skip": m["skip"], "line": line})
+        out.append({"lang": m["lang"], "body": m["body"], "skip": m["skip"], "file": m["file"], "line": line})
     return out
 
 
@@ -67,6 +69,8 @@ def test_readme_blocks_run(scratch):
             continue
         if b["lang"] == "toml":
             _check_scenario(b["body"], where)
+            if b["file"]:
+                (scratch / b["file"]).write_text(b["body"] + "\n")
             continue
         if b["lang"] == "sh":
             cmd = ["bash", "-e", "-c", b["body"]]
