@@ -47,8 +47,8 @@ def ours(initial: str, dt: float, elements=ELEMENTS) -> dict:
     with warnings.catch_warnings():
         # Backward Euler damps the relaxation's axial waves; the energy-balance warning says so for every run
         warnings.simplefilter("ignore", RuntimeWarning)
-        rows = mesh_study(elements, t_end=float(TIMES[-1]), initial=initial,
-                          overrides={"solver.integrator": "euler", "solver.dt": dt})
+        rows = mesh_study(elements, t_end=float(TIMES[-1]),
+                          overrides={"initial": initial, "solver.integrator": "euler", "solver.dt": dt})
     by_time = {round(r["time"]): r for r in rows}
     labels = [f"{2 * a},{2 * b}" for a, b in zip(elements[:-1], elements[1:])]
     table = {c: [[by_time[t][f"R{lab} climber {c} %"] for lab in labels] for t in TIMES] for c in (1, 2)}

@@ -34,7 +34,7 @@ from .core import observables as obs
 from .core.assembly import NewtonSystem
 from .core.drives import ScheduleDrive
 from .core.constants import MU_EARTH
-from .core.equilibrium import (INITIAL_STATES, EquilibriumError, interpolated_state, quasi_static_strain,
+from .core.equilibrium import (EquilibriumError, interpolated_state, quasi_static_strain,
                                relative_equilibrium, straight_state)
 from .core import row_kernel as rk
 from .core.contact_kernel import ContactEvaluator
@@ -129,14 +129,10 @@ class Simulation:
     climber_work = _step_state("climber_work")
     power = _step_state("power")
 
-    def __init__(self, scenario: Scenario, mu: float = MU_EARTH, initial: str | None = None):
-        """``initial``: the initial state, a key of
-        :data:`pse_taichi.core.equilibrium.INITIAL_STATES` (each explained there); None:
-        the scenario's ``initial``."""
-        if initial is None:
-            initial = scenario.data.get("initial", "equilibrium")
-        if initial not in INITIAL_STATES:
-            raise ScenarioError(f"initial = {initial!r}: must be one of {', '.join(map(repr, INITIAL_STATES))}")
+    def __init__(self, scenario: Scenario, mu: float = MU_EARTH):
+        """The run starts from the scenario's ``initial`` state (a key of
+        :data:`pse_taichi.core.equilibrium.INITIAL_STATES`, each explained there)."""
+        initial = scenario.data.get("initial", "equilibrium")
         self.scenario = scenario
         d = scenario.data
         self.mu = mu
@@ -970,11 +966,8 @@ def energy_imbalance(diagnostics: dict) -> float:
 
 
 def simulate(scenario: Scenario, t_end: float | None = None, output_interval: float | None = None,
-             callback=None, prepare=None, sink=None, sink_interval: float = 5.0,
-             initial: str | None = None) -> Result:
-    """Run a scenario from its initial state ``initial`` (None: the scenario's ``initial``,
-    by default its relative equilibrium; another key of
-    :data:`pse_taichi.core.equilibrium.INITIAL_STATES`, as in the mesh study);
+             callback=None, prepare=None, sink=None, sink_interval: float = 5.0) -> Result:
+    """Run a scenario from its ``initial`` state (by default its relative equilibrium);
     ``prepare(sim)`` is called once before
     the first output (e.g. :meth:`Simulation.nudge_climber`), ``callback(sim)`` at each
     output, to look at the state (progress, probes): it may be called between two steps of
@@ -993,7 +986,7 @@ def simulate(scenario: Scenario, t_end: float | None = None, output_interval: fl
     subclasses) or ``failed`` (anything else) and the exception propagates.
     """
     wall0 = _time.perf_counter()
-    sim = Simulation(scenario, initial=initial)
+    sim = Simulation(scenario)
     if prepare is not None:
         prepare(sim)
     d = scenario.data["solver"]

@@ -277,8 +277,8 @@ def make_problem(scenario: str, vary: list[str], fix: list[str] | None = None, o
         objs[name] = weight
     if members < 1:
         raise DesignError(f"--members must be >= 1, got {members}")
-    if members > 1 and eps_problem(eps):
-        raise DesignError(f"--eps {eps_problem(eps)}")
+    if members > 1 and (problem := eps_problem(eps)):
+        raise DesignError(f"--eps {problem}")
     if min_separation < 0:
         raise DesignError(f"--min-separation must be >= 0 m, got {min_separation}")
     d = sc.data["tether"]

@@ -51,8 +51,8 @@ def nudges(members: int, eps: float, seed: int = 0) -> np.ndarray:
     :data:`MAX_EPS`) in random directions from ``numpy.random.default_rng(seed)``."""
     if members < 1:
         raise ValueError(f"an ensemble needs at least one member, got {members}")
-    if eps_problem(eps):
-        raise ValueError(f"eps {eps_problem(eps)}")
+    if problem := eps_problem(eps):
+        raise ValueError(f"eps {problem}")
     d = np.random.default_rng(seed).normal(size=(members, 3))
     d *= eps / np.linalg.norm(d, axis=1, keepdims=True)
     d[0] = 0.0

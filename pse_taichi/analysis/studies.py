@@ -148,15 +148,14 @@ def climber_positions(result: Result) -> np.ndarray:
 
 
 def mesh_study(ns=(2, 4, 6, 8, 12), t_end=100.0, moving=False, case="C", echo=_quiet,
-               initial="equilibrium", overrides=None) -> list[dict]:
+               overrides=None) -> list[dict]:
     """Paper Table 5: ratio R_{j,k} (%) of climber positions between discretisations.
 
     Labels are total element counts (two tethers), as in the paper: R_{4,8} compares 2 and
-    4 elements per tether.  Climbers at rest (SPEC) unless ``moving``.  ``initial``: the
-    initial state of every run (:data:`pse_taichi.core.equilibrium.INITIAL_STATES`); from
-    the equilibrium, climbers at rest stay put and R only measures the meshes' different
-    equilibria.  ``overrides``: more scenario overrides for every run (the paper's
-    ``solver.integrator = "euler"``, ``solver.dt = 0.001``).
+    4 elements per tether.  Climbers at rest (SPEC) unless ``moving``.  ``overrides``: more
+    scenario overrides for every run (the paper's ``solver.integrator = "euler"``,
+    ``solver.dt = 0.001``; an ``initial`` state: from the equilibrium, climbers at rest
+    stay put and R only measures the meshes' different equilibria).
     """
     scenarios = {}
     for n in ns:     # all of them first: a bad element count fails before any run
@@ -167,7 +166,7 @@ def mesh_study(ns=(2, 4, 6, 8, 12), t_end=100.0, moving=False, case="C", echo=_q
         scenarios[n] = Scenario.load(case).with_overrides(over)
     runs = {}
     for n, sc in scenarios.items():
-        runs[n] = simulate(sc, initial=initial)
+        runs[n] = simulate(sc)
         echo(f"{2 * n} elements: {runs[n].status}, {runs[n].stats['wall_time']:.1f} s wall")
     pos = {n: climber_positions(r) for n, r in runs.items()}
     times = runs[ns[0]].time

@@ -221,8 +221,8 @@ def build_sweep(source: str, grid=(), sample=(), samples: int = 0, sampler: str 
     if members < 1:
         raise SweepError(f"--members must be >= 1, got {members}")
     if members > 1:
-        if eps_problem(eps):
-            raise SweepError(f"--eps {eps_problem(eps)}")
+        if problem := eps_problem(eps):
+            raise SweepError(f"--eps {problem}")
         if not base.climbers():
             raise SweepError(f"{source}: nudged members move the first climber, and there is none")
     return sw

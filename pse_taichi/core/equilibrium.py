@@ -200,7 +200,7 @@ def relative_equilibrium(mesh: Mesh, support: SupportConstraints, ev, radius: fl
 # ----- initial states other than the relative equilibrium ------------------------------
 # The paper's mesh study (its Table 5) compares runs of different meshes; a start that is
 # the same geometry for every mesh but an equilibrium of none makes each mesh relax
-# differently.  Each kind is one name; simulation.Simulation(initial=...) picks it.
+# differently.  Each kind is one name; the scenario key ``initial`` picks it.
 INITIAL_STATES = {
     "equilibrium": "the mesh's own relative equilibrium (solved): climbers at rest stay put",
     "straight-unstretched": "straight tethers on the local vertical at their unstretched length, rotating rigidly "

@@ -22,7 +22,7 @@ def test_every_registered_number_is_in_its_document():
         assert texts and all(t for t in texts), e.name
 
 
-def test_a_document_that_loses_a_number_is_reported(tmp_path, monkeypatch):
+def test_a_document_that_loses_a_number_is_reported():
     e = numbers.Number("x", "README.md", "cmd", r"no such text (\d+) here", lambda: [1.0])
     out = io.StringIO()
     assert numbers.run([e], out) == 2 and "MISSING" in out.getvalue()

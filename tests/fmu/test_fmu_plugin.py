@@ -170,6 +170,32 @@ def instances():
         inst.close()
 
 
+def same(a: dict, b: dict):
+    """Every output of ``a`` equal to ``b``'s, bit for bit (the same code on the same input)."""
+    for n in a:
+        assert a[n] == b[n], f"{n}: {a[n]!r} != {b[n]!r}"
+
+
+def status_of(fn, *args) -> int:
+    """The FMI status of ``fn(*args)``: 0 (fmi2OK), or the status fmpy raised it with."""
+    from fmpy.fmi1 import FMICallException
+
+    try:
+        fn(*args)
+    except FMICallException as exc:
+        return exc.status
+    return 0
+
+
+def future(inst, n=3):
+    """The outputs after each of ``n`` further 10 s communication steps of ``inst``."""
+    rows = []
+    for _ in range(n):
+        assert inst.step(10.0) == 0, inst.rec.messages[-3:]
+        rows.append(inst.outputs())
+    return rows
+
+
 def rel_err(a, b, scale=None) -> float:
     """max |a - b| / max(|b|) per signal (signals that are all 0 compare absolutely)."""
     a, b = np.asarray(a, float), np.asarray(b, float)

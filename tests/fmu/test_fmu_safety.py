@@ -17,39 +17,17 @@ from pathlib import Path
 
 import pytest
 
-from test_fmu_plugin import ROOT, Instance, build
+from test_fmu_plugin import ROOT, Instance, build, future, same, status_of
 
 pytest_plugins = ["test_fmu_plugin"]
 
 fmpy = pytest.importorskip("fmpy")
-from fmpy.fmi1 import FMICallException  # noqa: E402
 from fmpy.fmi2 import fmi2FMUstate  # noqa: E402
 
 from pse_fmu import worker as W  # noqa: E402
 
 OK, ERROR = 0, 3
 P1, P2 = "tether[1].climber[1].position", "tether[2].climber[1].position"
-
-
-def same(a: dict, b: dict):
-    for n in a:
-        assert a[n] == b[n], f"{n}: {a[n]!r} != {b[n]!r}"
-
-
-def status_of(fn, *args) -> int:
-    try:
-        fn(*args)
-    except FMICallException as exc:
-        return exc.status
-    return OK
-
-
-def future(inst, n=3):
-    rows = []
-    for _ in range(n):
-        assert inst.step(10.0) == OK, inst.rec.messages[-3:]
-        rows.append(inst.outputs())
-    return rows
 
 
 def resealed(inst: Instance, blob: bytes, edit) -> bytes:

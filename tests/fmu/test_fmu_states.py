@@ -13,37 +13,15 @@ from pathlib import Path
 
 import pytest
 
-from test_fmu_plugin import Instance
+from test_fmu_plugin import Instance, future, same, status_of
 
 pytest_plugins = ["test_fmu_plugin"]
 
 fmpy = pytest.importorskip("fmpy")
-from fmpy.fmi1 import FMICallException  # noqa: E402
 
 OK, DISCARD, ERROR = 0, 2, 3
 S1, S2 = "tether[1].climber[1].speed", "tether[2].climber[1].speed"
 P1 = "tether[1].climber[1].position"
-
-
-def same(a: dict, b: dict):
-    for n in a:
-        assert a[n] == b[n], f"{n}: {a[n]!r} != {b[n]!r}"
-
-
-def status_of(fn, *args) -> int:
-    try:
-        fn(*args)
-    except FMICallException as exc:
-        return exc.status
-    return OK
-
-
-def future(inst, n=3):
-    rows = []
-    for _ in range(n):
-        assert inst.step(10.0) == OK, inst.rec.messages[-3:]
-        rows.append(inst.outputs())
-    return rows
 
 
 def test_bad_fmu_states_are_errors_and_keep_the_state(pse_fmu, instances):

@@ -49,14 +49,14 @@ def test_equilibrium_stays_put_others_move():
     the coarsest) it moves by the relaxation's ~1 m (straight: interior nodes carry a
     uniform strain, so no net elastic force, and fall at the gravity gradient's
     3 Omega^2 dx ~ 1e-2 m/s^2 until the ends' pull arrives)."""
-    drift = {k: climber_drift(Simulation(still(4), initial=k), 20.0) for k in INITIAL_STATES}
+    drift = {k: climber_drift(Simulation(still(4, initial=k)), 20.0) for k in INITIAL_STATES}
     assert drift["equilibrium"] < 0.05, drift
     for k in ("straight-unstretched", "straight-stretched", "interpolated"):
         assert drift[k] > 10 * drift["equilibrium"], (k, drift)
 
 
 def test_unstretched_start_tensions_grow_from_zero_and_tethers_stretch():
-    sim = Simulation(still(), initial="straight-unstretched")
+    sim = Simulation(still(initial="straight-unstretched"))
     np.testing.assert_allclose(lengths(sim), L, rtol=1e-12)
     assert np.max(np.abs(tensions(sim))) < 1e-6          # N: no strain, no tension
     assert np.allclose(sim.q[:, 2], 0.0) and np.allclose(sim.q[:, :3] @ [0.0, 1.0, 0.0], sim.q[:, 1])
@@ -69,7 +69,7 @@ def test_unstretched_start_tensions_grow_from_zero_and_tethers_stretch():
 
 
 def test_stretched_start_one_strain_everywhere():
-    sim = Simulation(still(4), initial="straight-stretched")
+    sim = Simulation(still(4, initial="straight-stretched"))
     eps = quasi_static_strain(sim.mesh, 43164e3, sim.mu)
     assert 1e-4 < eps < 1e-2                              # the rigid PSE's tension / EA
     np.testing.assert_allclose(lengths(sim), L * (1 + eps), rtol=1e-12)
@@ -85,10 +85,10 @@ def test_interpolated_start_is_the_coarse_equilibrium():
     """On the coarsest mesh it is the equilibrium itself; on a finer one its climbers sit
     where the coarse equilibrium has them, its other nodes on the coarse elements."""
     coarse = Simulation(still(2))
-    same = Simulation(still(2), initial="interpolated")
+    same = Simulation(still(2, initial="interpolated"))
     np.testing.assert_array_equal(same.q, coarse.q)       # same code, same input
     assert same.omega0 == coarse.omega0
-    fine = Simulation(still(6), initial="interpolated")
+    fine = Simulation(still(6, initial="interpolated"))
     np.testing.assert_array_equal(fine.q[fine.mesh.climber_node], coarse.q[coarse.mesh.climber_node])
     own = Simulation(still(6))
     gap = np.max(np.linalg.norm(fine.q[:, :3] - own.q[:, :3], axis=1))
@@ -97,4 +97,4 @@ def test_interpolated_start_is_the_coarse_equilibrium():
 
 def test_bad_initial_state_names_the_choices():
     with pytest.raises(ScenarioError, match="initial = 'straight'.*'equilibrium', 'straight-unstretched'"):
-        Simulation(still(), initial="straight")
+        still(initial="straight")
