@@ -246,8 +246,9 @@ def test_a_failed_run_marks_its_files_failed(tmp_path, capsys):
 
 def test_a_failed_run_keeps_earlier_files_unless_it_has_rows_of_its_own(tmp_path):
     """Real processes into one pair of files: a good run; a run whose first step fails
-    (nothing past t = 0) leaves the good files byte for byte; a run that fails at 15.5 s
-    replaces them with its rows, marked failed."""
+    (nothing past t = 0) leaves the good files byte for byte; a run that fails in its first
+    moving steps after 15 s replaces them with its rows, marked failed (which halved step
+    fails first, 15.125 or 15.25 s, depends on the machine's rounding)."""
     files = [tmp_path / "r.csv", tmp_path / "r.csv.json", tmp_path / "r.npz"]
     outs = ["--out", str(files[0]), "--out", str(files[2]), "--no-progress"]
 
@@ -269,7 +270,8 @@ def test_a_failed_run_keeps_earlier_files_unless_it_has_rows_of_its_own(tmp_path
     st_csv, st_npz = read_status(files[0]), read_status(files[2])
     assert st_csv["status"] == st_npz["status"] == "failed" and st_csv["set_verified"]
     _names, data = read_csv(files[0])
-    assert data[-1, 0] == st_csv["t_last"] == 15.25 and list(data[:4, 0]) == [0, 5, 10, 15]
+    assert data[-1, 0] == st_csv["t_last"] and 15.0 < st_csv["t_last"] <= 15.5, st_csv["t_last"]
+    assert list(data[:4, 0]) == [0, 5, 10, 15]
 
 
 # ----------------------------------------------------------------- checks before the run

@@ -8,6 +8,8 @@ from pse_taichi.core import element_numpy as ref
 from pse_taichi.core.constants import MU_EARTH
 from pse_taichi.core.kernels import ElementEvaluator
 
+from arith import EPS, assert_within
+
 
 def random_state(rng, E, slack_every=0):
     N = E + 1
@@ -52,16 +54,23 @@ def test_kernel_matches_numpy_reference(slack_every):
         assert np.sum(ev.elem_tension == 0.0) >= 5  # slack elements carry nothing
 
 
-def test_serial_and_parallel_kernels_agree_bit_for_bit():
-    """Small meshes use the serial variant, large ones the parallel one: same numbers."""
+def test_serial_and_parallel_kernels_agree():
+    """Small meshes use the serial variant, large ones the parallel one: the same numbers
+    to a few ulps of each element's largest entry (two compiled loops, which fast math may
+    vectorize and reassociate differently: 1.5 ulps of the residual with it, none without)."""
     rng = np.random.default_rng(11)
     q, v, a, en, prop, mass = random_state(rng, 300, 4)
     out = []
     for parallel in (False, True):
         ev = ElementEvaluator(en, prop, mass, MU_EARTH, parallel=parallel)
         ev.evaluate(q, v, a, 0.8, np.array([0.3, 0.45, 0.6, 0.7]))
-        out.append(ev.buf.copy())
-    assert np.array_equal(out[0], out[1])
+        out.append({"elem_res": ev.elem_res.copy(), "elem_jac": ev.elem_jac.copy(),
+                    "node_res": ev.node_res.copy(), "elem_tension": ev.elem_tension.copy()})
+    for name, x in out[0].items():
+        y = out[1][name]
+        scale = np.abs(x).reshape(len(x), -1).max(axis=1).reshape((-1,) + (1,) * (x.ndim - 1))
+        scale = np.where(scale > 0, scale, 1.0)
+        assert_within(f"{name} / the element's largest entry", y / scale, x / scale, 4 * EPS)
     assert np.any(ev.elem_jac != 0.0) and np.any(ev.node_res != 0.0)
 
 
