@@ -15,6 +15,18 @@ import numpy as np
 EPS = float(np.finfo(np.float64).eps)
 
 
+ARITHMETIC_VARIABLES = ("PSE_FAST_MATH", "OPENBLAS_CORETYPE")   # make test-portable sets them
+
+
+def arithmetic_environment() -> dict[str, str]:
+    """The variables of this process that choose the arithmetic (empty in the default run),
+    for a child process that must compute as this one does but has an environment of its
+    own."""
+    import os
+
+    return {k: os.environ[k] for k in ARITHMETIC_VARIABLES if k in os.environ}
+
+
 def ulp_of_max(x) -> float:
     """One unit in the last place, relative, of the largest |x| (same unit as x)."""
     return EPS * float(np.max(np.abs(np.asarray(x, float)))) if np.size(x) else 0.0

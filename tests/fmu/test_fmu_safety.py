@@ -17,6 +17,7 @@ from pathlib import Path
 
 import pytest
 
+from arith import arithmetic_environment
 from test_fmu_plugin import ROOT, Instance, build, future, same, status_of
 
 pytest_plugins = ["test_fmu_plugin"]
@@ -167,9 +168,11 @@ def _c_host_rows(exe: Path, unzip: Path, vrs: list[int], env: dict) -> list[list
 
 
 def test_c_host_with_an_empty_environment(pse_fmu, tmp_path):
-    """The C host under ``env -i``: no HOME, no PATH, nothing.  The worker makes a home of
-    its own (``<temp dir>/pse-fmu-<uid>``, mode 0700) where Taichi keeps its offline
-    cache of compiled kernels, and the host prints the direct API's numbers."""
+    """The C host under ``env -i``: no HOME, no PATH, nothing (but the variables that choose
+    the arithmetic, where this run has them, so that the worker computes as the direct API
+    here does).  The worker makes a home of its own (``<temp dir>/pse-fmu-<uid>``, mode
+    0700) where Taichi keeps its offline cache of compiled kernels, and the host prints the
+    direct API's numbers."""
     from fmpy import read_model_description
     from pse_taichi import Scenario, Simulation
     from test_fmu import _c_host
@@ -186,11 +189,12 @@ def test_c_host_with_an_empty_environment(pse_fmu, tmp_path):
         sim.advance(t)
         expected.append([t] + [sim.outputs()[n] for n in names])
     vrs = [vr[n] for n in names]
-    assert _c_host_rows(exe, unzip, vrs, {}) == expected
+    bare = arithmetic_environment()
+    assert _c_host_rows(exe, unzip, vrs, bare) == expected
     # the same with only TMPDIR, to see the home and its cache
     tmp = tmp_path / "tmp"
     tmp.mkdir()
-    assert _c_host_rows(exe, unzip, vrs, {"TMPDIR": str(tmp)}) == expected
+    assert _c_host_rows(exe, unzip, vrs, {**bare, "TMPDIR": str(tmp)}) == expected
     home = tmp / f"pse-fmu-{os.getuid()}"
     assert stat.S_IMODE(home.stat().st_mode) == 0o700 and home.stat().st_uid == os.getuid()
     assert list((home / ".cache" / "taichi" / "ticache").glob("*.tic")), sorted(p for p in home.rglob("*"))
