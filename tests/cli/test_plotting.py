@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import dataclasses
 import re
-import time
 
 import numpy as np
 import pytest
@@ -308,22 +307,40 @@ def test_cli_run_L_compare_J_writes_the_paired_figures(tmp_path, capsys):
 
 
 # ----- time -------------------------------------------------------------------------------------
+_TRANSFER_THEN_FIGURES = """
+import sys, time
+from pse_taichi import Scenario, simulate
+from pse_taichi.plotting import plot_result
+t0 = time.perf_counter()
+res = simulate(Scenario.load("C"))
+t_sim = time.perf_counter() - t0
+t0 = time.perf_counter()
+files = plot_result(res, sys.argv[1])
+print(len(files), t_sim, time.perf_counter() - t0)
+"""
+
+
 @pytest.mark.slow
 def test_figures_take_at_most_40_percent_of_a_C_transfer(tmp_path):
-    """SPEC case C over its full transfer (16 000 s), then its figures, in one process.
+    """SPEC case C over its full transfer (16 000 s), then its figures, in one fresh
+    process (as `pse run C --plot` does).
 
-    The transfer's wall includes the Simulation's build in this process (Taichi's front
+    The transfer's wall includes the Simulation's build in that process (Taichi's front
     end and code generation of its kernels), so a cheaper build raises the figures' share
-    without making them dearer: with the build of pse_taichi/core/runtime.py the figures
-    take 0.25-0.30x of the transfer here (1.1-1.6 s against 4.4-5.2 s), and the bound
-    leaves this machine's noise a margin."""
-    t0 = time.perf_counter()
-    res = simulate(Scenario.load("C"))
-    t_sim = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    files = plot_result(res, tmp_path)
-    t_plot = time.perf_counter() - t0
-    assert len(files) == 5
+    without making them dearer; a process that had built case C before (an earlier test)
+    would leave the build out, hence a process of its own.  With the build of
+    pse_taichi/core/runtime.py the figures take 0.25-0.30x of the transfer here, and the
+    bound leaves this machine's noise a margin."""
+    import os
+    import subprocess
+    import sys
+
+    p = subprocess.run([sys.executable, "-c", _TRANSFER_THEN_FIGURES, str(tmp_path)], capture_output=True,
+                       text=True, timeout=600, env=dict(os.environ, MPLBACKEND="Agg"))
+    assert p.returncode == 0, p.stderr[-3000:]
+    n, t_sim, t_plot = p.stdout.split()[-3:]
+    t_sim, t_plot = float(t_sim), float(t_plot)
+    assert int(n) == 5
     assert t_plot <= 0.4 * t_sim, f"figures {t_plot:.2f} s vs simulation {t_sim:.2f} s"
 
 
