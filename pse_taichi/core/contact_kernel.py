@@ -1,4 +1,4 @@
-"""Taichi kernel for the contact check after every step: separations and along-track gaps.
+"""The contact check after every step, as Taichi funcs: separations and along-track gaps.
 
 For every pair of adjacent tethers (j, j+1), in one launch:
 
@@ -12,8 +12,9 @@ The same quantities, with the closest points, are computed in NumPy by
 :func:`pse_taichi.core.observables.along_track_gap` (the reference the tests compare with, and
 what reports a contact event).  Done with NumPy every step, the check cost about a third
 of a case C step (~40 array operations on 3-node polylines); one launch costs ~30 us.
-The element kernel (:mod:`pse_taichi.core.kernels`) runs the same :func:`contact_geometry`
-in its own launch, for the state of the step before: the check then costs no launch.
+The funcs run in the step kernel (:mod:`pse_taichi.core.step_kernel`): in the launch that
+starts a step, for the state it starts from (the check then costs no launch of its own),
+and alone for :class:`ContactEvaluator`.
 """
 
 import math
@@ -21,9 +22,6 @@ import math
 import numpy as np
 
 from .runtime import init_taichi, ti, vec3
-from .launch import BoundKernel
-
-_nd1 = ti.types.ndarray(dtype=ti.f64, ndim=1)
 
 
 @ti.func
@@ -126,14 +124,6 @@ def contact_geometry(buf: ti.template(), o, stride, o_off, o_out, m):
         buf[o_out + 2 * (m - 1) + j] = ok
 
 
-@ti.kernel
-def _contact(buf: _nd1, n_nodes: ti.i32, m: ti.i32):
-    # buf: X (3 n_nodes) | tether node offsets (m + 1) | out (3 (m - 1))
-    ti.loop_config(serialize=True)
-    for _once in range(1):
-        contact_geometry(buf, 0, 3, 3 * n_nodes, 3 * n_nodes + m + 1, m)
-
-
 def contact_result(out: np.ndarray, m: int) -> tuple[list[float], list[float]]:
     """(separations, along-track gaps; NaN where undefined), m, from an output section,
     as Python floats: read once per step, by code that compares a few of them."""
@@ -149,18 +139,30 @@ class ContactEvaluator:
 
     def __init__(self, tether_offsets: np.ndarray):
         init_taichi()
+        from .kernels import PARALLEL_MIN_ELEMENTS, buffer_layout
+        from .step_kernel import H_CONTACT, element_launch  # the one kernel, which calls this module's funcs
         off = np.asarray(tether_offsets)
         self.m = len(off) - 1
         self.n_nodes = int(off[-1])
-        self.buf = np.zeros(3 * self.n_nodes + self.m + 1 + 3 * max(self.m - 1, 0))
-        self.buf[3 * self.n_nodes:3 * self.n_nodes + self.m + 1] = off
-        self._X = self.buf[:3 * self.n_nodes].reshape(self.n_nodes, 3)
-        self._out = self.buf[3 * self.n_nodes + self.m + 1:]
-        self._launch = BoundKernel(_contact, self.buf, self.n_nodes, self.m)
+        self._launch = None
+        if self.m < 2:
+            return
+        lay = buffer_layout(0, self.n_nodes, self.m)
+        self.buf = np.zeros(sum(n for _o, n in lay.values()))
+        o, n = lay["contact_q"]
+        self._X = self.buf[o:o + n].reshape(self.n_nodes, 4)[:, :3]
+        o, n = lay["contact_off"]
+        self.buf[o:o + n] = off
+        o, n = lay["contact_out"]
+        self._out = self.buf[o:o + n]
+        # the variant the model's evaluator uses (one element fewer than nodes per tether)
+        serial = self.n_nodes - self.m < PARALLEL_MIN_ELEMENTS
+        header, self._launch = element_launch(self.buf, lay, self.n_nodes, 0, self.m, 0.0, serial, loops=False)
+        header[H_CONTACT] = 1.0
 
     def evaluate(self, X: np.ndarray) -> tuple[list[float], list[float]]:
         """(separations, along-track gaps; NaN where undefined), m, for node positions X (N, 3)."""
-        if self.m < 2:
+        if self._launch is None:
             return [], []
         self._X[:] = X
         self._launch()

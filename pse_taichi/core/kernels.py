@@ -1,7 +1,10 @@
-"""Taichi CPU kernels: per-element residuals and Jacobian blocks of the NPFEM-ALE tether.
+"""Taichi CPU funcs: per-element residuals and Jacobian blocks of the NPFEM-ALE tether.
 
-Every element of every tether is evaluated in one parallel loop and every lumped mass
-in a second loop of the same kernel, so one Newton iteration costs one kernel launch.
+Every element of every tether is evaluated in one loop and every lumped mass in a
+second loop of the same launch, so one Newton iteration costs one kernel launch.  The
+loops run in the one kernel of :mod:`pse_taichi.core.step_kernel`, in its step modes and
+in its mode ``ELEMENTS`` for :class:`ElementEvaluator`: a process compiles one kernel,
+not one per use (start-up, ``benchmarks/README.md``).
 
 Element coordinates (per node: X (3, m, inertial), p (1, m, unstretched arc length)):
 ``q_e = [X_a, p_a, X_b, p_b]``.  The element residual is
@@ -24,7 +27,6 @@ number of models can share one process.
 import numpy as np
 
 from .contact_kernel import contact_result as _contact_result
-from .launch import BoundKernel
 from .quadrature import GAUSS_W, GAUSS_XI
 from .runtime import init_taichi, ti, vec3, vec8
 
@@ -159,7 +161,6 @@ def _element(Xa, pa, Xb, pb, VXa, vpa, VXb, vpb, AXa, apa, AXb, apb,
     return res, dres, tension
 
 
-_nd1 = ti.types.ndarray(dtype=ti.f64, ndim=1)
 
 # One flat f64 buffer per model holds everything a launch reads and writes, scalars
 # included.  It was chosen when Taichi's per-call argument handling cost ~8 us per array
@@ -174,10 +175,7 @@ _nd1 = ti.types.ndarray(dtype=ti.f64, ndim=1)
 #   node outputs (nn x N_OUT): residual (3), Jacobian 3 x 3
 #   contact (with m >= 2 tethers): positions of the state to check (nn x 4, as q), tether
 #   node offsets (m + 1), out (3 (m - 1): see contact_kernel.contact_geometry)
-#   header, the last HEADER values: elements, nodes, mu, want Jacobian, tethers (0: no
-#   contact section), want contact (the counts and flags exact as floats)
 E_IN = 5
-HEADER = 6
 E_RES, E_JAC, E_TEN, E_OUT = 0, 8, 72, 73
 N_RES, N_JAC, N_OUT = 0, 3, 12
 
@@ -188,7 +186,7 @@ def buffer_layout(ne: int, nn: int, m: int = 0) -> dict[str, tuple[int, int]]:
     sizes = (("state", 12 * nn + 12), ("elem_in", E_IN * ne), ("node_mass", nn),
              ("elem_out", E_OUT * ne), ("node_out", N_OUT * nn),
              ("contact_q", 4 * nn if mc else 0), ("contact_off", mc + 1 if mc else 0),
-             ("contact_out", 3 * (mc - 1) if mc else 0), ("header", HEADER))
+             ("contact_out", 3 * (mc - 1) if mc else 0))
     out, off = {}, 0
     for name, n in sizes:
         out[name] = (off, n)
@@ -220,33 +218,37 @@ def eval_element(buf: ti.template(), el, o_v, o_a, o_s, o_ei, o_eo, mu, want_jac
     EA = buf[ei + 3]
     eta = buf[ei + 4]
     eo = o_eo + E_OUT * el
-    z3 = vec3(0.0, 0.0, 0.0)
-    res, _d, tension = _element(Xa, pa, Xb, pb, VXa, vpa, VXb, vpb, AXa, apa, AXb, apb,
-                                z3, 0.0, z3, 0.0, z3, 0.0, z3, 0.0, z3, 0.0, z3, 0.0,
-                                rhoA, EA, eta, mu)
-    for i in ti.static(range(8)):
-        buf[eo + E_RES + i] = res[i]
-    buf[eo + E_TEN] = tension
-    if want_jac != 0:
-        # a loop at run time, not unrolled: one inlined copy of the element instead
-        # of eight, which is what the start-up spends its time on (LLVM codegen of
-        # the kernel, also when loaded from the offline cache)
-        for kk in range(8):
-            # unit tangent on element coordinate kk (node kk // 4, component kk % 4)
-            comp = kk % 4
-            sq = buf[o_s + comp]
-            sv = buf[o_s + 4 + comp]
-            sa = buf[o_s + 8 + comp]
-            dXa = vec3(ti.cast(kk == 0, ti.f64), ti.cast(kk == 1, ti.f64), ti.cast(kk == 2, ti.f64))
-            dXb = vec3(ti.cast(kk == 4, ti.f64), ti.cast(kk == 5, ti.f64), ti.cast(kk == 6, ti.f64))
-            dpa = ti.cast(kk == 3, ti.f64)
-            dpb = ti.cast(kk == 7, ti.f64)
-            _r, dres, _t = _element(
-                Xa, pa, Xb, pb, VXa, vpa, VXb, vpb, AXa, apa, AXb, apb,
-                sq * dXa, sq * dpa, sq * dXb, sq * dpb,
-                sv * dXa, sv * dpa, sv * dXb, sv * dpb,
-                sa * dXa, sa * dpa, sa * dXb, sa * dpb,
-                rhoA, EA, eta, mu)
+    # one loop at run time, not unrolled, and one inlined copy of the element: the
+    # residual at kk = -1 (its value does not depend on the tangent), then the tangent
+    # on each element coordinate kk; start-up is mostly Taichi compiling the kernel (its
+    # front end and LLVM, also when loaded from the offline cache), which grows with
+    # every copy
+    for it in range(1 + 8 * ti.cast(want_jac != 0, ti.i32)):
+        kk = it - 1
+        # unit tangent on element coordinate kk (node kk // 4, component kk % 4)
+        comp = ti.max(kk, 0) % 4
+        sq = buf[o_s + comp]
+        sv = buf[o_s + 4 + comp]
+        sa = buf[o_s + 8 + comp]
+        if kk < 0:
+            sq = 0.0
+            sv = 0.0
+            sa = 0.0
+        dXa = vec3(ti.cast(kk == 0, ti.f64), ti.cast(kk == 1, ti.f64), ti.cast(kk == 2, ti.f64))
+        dXb = vec3(ti.cast(kk == 4, ti.f64), ti.cast(kk == 5, ti.f64), ti.cast(kk == 6, ti.f64))
+        dpa = ti.cast(kk == 3, ti.f64)
+        dpb = ti.cast(kk == 7, ti.f64)
+        res, dres, tension = _element(
+            Xa, pa, Xb, pb, VXa, vpa, VXb, vpb, AXa, apa, AXb, apb,
+            sq * dXa, sq * dpa, sq * dXb, sq * dpb,
+            sv * dXa, sv * dpa, sv * dXb, sv * dpb,
+            sa * dXa, sa * dpa, sa * dXb, sa * dpb,
+            rhoA, EA, eta, mu)
+        if kk < 0:
+            for i in ti.static(range(8)):
+                buf[eo + E_RES + i] = res[i]
+            buf[eo + E_TEN] = tension
+        else:
             for i in ti.static(range(8)):
                 buf[eo + E_JAC + 8 * i + kk] = dres[i]
 
@@ -273,67 +275,13 @@ def eval_node(buf: ti.template(), n, o_a, o_s, o_m, o_no, mu, want_jac):
                 buf[no + N_JAC + 3 * i + kk] = val
 
 
-def _make_kernel(serial: bool):
-    """The fused kernel, with its two loops serial or parallel.
-
-    Waking the thread pool costs ~100 us per parallel loop on a 2-core machine, far more
-    than the arithmetic of a few dozen elements, so small meshes use the serial variant.
-    """
-
-    from .contact_kernel import contact_geometry
-
-    @ti.kernel
-    def kernel(buf: _nd1):
-        o_h = buf.shape[0] - HEADER
-        ne = ti.cast(buf[o_h], ti.i32)
-        nn = ti.cast(buf[o_h + 1], ti.i32)
-        mu = buf[o_h + 2]
-        want_jac = ti.cast(buf[o_h + 3], ti.i32)
-        n_teth = ti.cast(buf[o_h + 4], ti.i32)
-        want_contact = ti.cast(buf[o_h + 5], ti.i32)
-        # section offsets, as in buffer_layout
-        o_v = 4 * nn
-        o_a = 8 * nn
-        o_s = 12 * nn
-        o_ei = o_s + 12
-        o_m = o_ei + E_IN * ne
-        o_eo = o_m + nn
-        o_no = o_eo + E_OUT * ne
-        ti.loop_config(serialize=serial)
-        for el in range(ne):
-            eval_element(buf, el, o_v, o_a, o_s, o_ei, o_eo, mu, want_jac)
-        ti.loop_config(serialize=serial)
-        for n in range(nn):
-            eval_node(buf, n, o_a, o_s, o_m, o_no, mu, want_jac)
-        # the contact check of the state before this step, riding on this launch
-        o_cq = o_no + N_OUT * nn
-        o_coff = o_cq + 4 * nn
-        ti.loop_config(serialize=True)
-        for _once in range(want_contact):
-            contact_geometry(buf, o_cq, 4, o_coff, o_coff + n_teth + 1, n_teth)
-
-    return kernel
-
-
-_KERNEL: dict[bool, object] = {}
-
-
-def _kernel_variant(serial: bool):
-    """The serial or parallel kernel, defined on first use (contact_kernel, which it calls,
-    imports this module) and compiled on its first launch: a run at a few dozen elements
-    never compiles the parallel one."""
-    if serial not in _KERNEL:
-        _KERNEL[serial] = _make_kernel(serial)
-    return _KERNEL[serial]
-
-
 # Below this many elements the serial loops are faster (measured on 2 cores: the element
 # with its Jacobian costs ~2 us, a parallel launch ~100 us more than a serial one).
 PARALLEL_MIN_ELEMENTS = 256
 
 
 class ElementEvaluator:
-    """Per-model buffers for the fused residual/Jacobian kernel.
+    """Per-model buffers for the residual/Jacobian loops (the step kernel's mode ``ELEMENTS``).
 
     Holds the element and node arrays of one mesh; rebuild it when the mesh changes.
     Units: positions m, velocities m/s, accelerations m/s^2, residuals N,
@@ -369,7 +317,12 @@ class ElementEvaluator:
         if parallel is None:
             parallel = ne >= PARALLEL_MIN_ELEMENTS
         self.parallel = parallel
-        self._kernel = BoundKernel(_kernel_variant(not parallel), self.buf)
+        # one kernel for the evaluators and the step (step_kernel.element_launch says why);
+        # imported here, as it calls this module's funcs
+        from .step_kernel import H_CONTACT, H_FRESH, element_launch
+        self._header, self._kernel = element_launch(self.buf, lay, nn, ne, self.n_tethers, self.mu, not parallel)
+        self._want_jac, self._want_contact = H_FRESH, H_CONTACT
+        self._header[H_FRESH] = 1.0
         self.launch = self._kernel  # launch() on the buffer as it is (evaluate() writes the inputs first)
         # views of the outputs
         self.elem_res = elem_out[:, E_RES:E_RES + 8]
@@ -378,8 +331,6 @@ class ElementEvaluator:
         self.node_res = node_out[:, N_RES:N_RES + 3]
         self.node_jac = node_out[:, N_JAC:N_JAC + 9].reshape(nn, 3, 3)
         assert np.shares_memory(self.elem_jac, self.buf) and np.shares_memory(self.node_jac, self.buf)
-        self._header = section("header", (HEADER,))
-        self._header[:] = (ne, nn, self.mu, 1, self.n_tethers, 0)
         if self.n_tethers:
             self._contact_q = section("contact_q", (nn, 4))
             section("contact_off", (m + 1,))[:] = tether_offsets
@@ -402,11 +353,11 @@ class ElementEvaluator:
         sc[1] = sv
         sc[2] = sa
         hd = self._header
-        hd[3] = 1.0 if jacobian else 0.0
-        hd[5] = 0.0
+        hd[self._want_jac] = 1.0 if jacobian else 0.0
+        hd[self._want_contact] = 0.0
         if contact_q is not None and self.n_tethers:
             self._contact_q[:] = contact_q
-            hd[5] = 1.0
+            hd[self._want_contact] = 1.0
         self._kernel()
 
     def contact_result(self) -> tuple[list[float], list[float]]:

@@ -59,6 +59,40 @@ def _lighter_front_end() -> None:
     read = getattr(kernel_impl, "getsourcelines", None)
     if callable(read) and not hasattr(read, "reads"):
         kernel_impl.getsourcelines = _read_once(read)
+    ctx = getattr(utils, "ASTTransformerContext", None)
+    get = getattr(ctx, "get_pos_info", None)
+    if callable(get) and not hasattr(get, "messages"):
+        ctx.get_pos_info = _pos_info_once(get)
+
+
+_MULTI_LINE_HEADS = ("For", "While", "FunctionDef", "If")
+
+
+def _pos_info_once(get):
+    """Taichi's ``get_pos_info(ctx, node)`` (the source position and caret lines of an AST
+    node) once per distinct node position and source text: a ti.func inlined at many call
+    sites has its nodes compiled, and these lines made, at each.  The key holds every
+    input the message is made from, the source lines it quotes included; ``messages`` is
+    the cache."""
+    messages = {}
+
+    def get_pos_info(self, node):
+        try:
+            last = node.end_lineno
+            if last != node.lineno and type(node).__name__ in _MULTI_LINE_HEADS:
+                last = max(node.body[0].lineno - 1, node.lineno)
+            key = (self.file, self.lineno_offset, self.func.func.__name__, self.indent, type(node),
+                   node.lineno, node.end_lineno, node.col_offset, node.end_col_offset,
+                   tuple(self.src[node.lineno - 1:last]))
+        except (AttributeError, TypeError, IndexError):
+            return get(self, node)
+        msg = messages.get(key)
+        if msg is None:
+            msg = messages[key] = get(self, node)
+        return msg
+
+    get_pos_info.messages = messages
+    return get_pos_info
 
 
 def _read_once(read):

@@ -24,7 +24,10 @@ all of that between two solves:
   the negated residual ready for the solve and, with the Jacobian, the CSC values of the
   Newton matrix (:class:`.assembly.NewtonSystem`'s pattern);
 - ``EVAL_POINT``: ``EVAL`` with the Jacobian at an iterate the caller wrote (a stored
-  factorization point, after a state restore).
+  factorization point, after a state restore);
+- ``ELEMENTS``: the element and node loops alone, and the contact check, on an
+  evaluator's buffer (:func:`element_launch`: :class:`.kernels.ElementEvaluator`,
+  :class:`.contact_kernel.ContactEvaluator`), so that a process compiles this one kernel.
 
 The sums are the NumPy code's, in its order: each residual entry and each CSC value is
 summed from zero over its contributions in the order ``np.bincount`` adds them, so the
@@ -45,7 +48,7 @@ from .kernels import E_JAC, E_OUT, E_RES, E_TEN, N_JAC, N_OUT, N_RES, buffer_lay
 from .launch import BoundKernel
 from .runtime import ti, vec3
 
-START, UPDATE, EVAL_POINT, NOOP = 0, 1, 2, 3
+START, UPDATE, EVAL_POINT, NOOP, ELEMENTS = 0, 1, 2, 3, 4
 BE, BDF2, GA = 0, 1, 2            # the integrator codes of the header
 
 # header of sb (f64): scalars written by the caller (in) or by the kernel (out)
@@ -104,7 +107,6 @@ class StepKernel:
         nnz = newton.nnz
         m = ev.n_tethers
         lay = buffer_layout(E, N, mesh.n_tethers)
-        b_s = 12 * N
         sizes = (("hdr", HEADER), ("s_q", 4 * N), ("s_v", 4 * N), ("s_acc", 4 * N), ("s_b", 4 * N),
                  ("s_bp", 4 * N), ("s_qp", 4 * N), ("s_vp", 4 * N), ("s_mult", nm),
                  ("x_Q", 4 * N), ("x_V", 4 * N), ("x_W", 4 * N), ("x_A", 4 * N), ("x_dq", 4 * N),
@@ -153,10 +155,7 @@ class StepKernel:
                   ("t_lj", [x[0] for x in support.lin]), ("t_la", [x[1] for x in support.lin]),
                   ("t_lb", [x[2] for x in support.lin]))
         counts = {"N": N, "E": E, "n": n, "nm": nm, "n3": n3, "nnz": nnz, "L": L, "ng": ng, "nh": nh, "nd": nd,
-                  "nl": nl, "nc": len(mesh.climber_node), "m": m,
-                  "b_v": 4 * N, "b_a": 8 * N, "b_s": b_s, "b_ei": lay["elem_in"][0], "b_m": lay["node_mass"][0],
-                  "b_eo": lay["elem_out"][0], "b_no": lay["node_out"][0], "b_cq": lay["contact_q"][0],
-                  "b_coff": lay["contact_off"][0], "b_cout": lay["contact_out"][0]}
+                  "nl": nl, "nc": len(mesh.climber_node), "m": m, **_buffer_offsets(lay, N)}
         counts.update({name: off[name] for name, _k in sizes if name != "hdr"})
         pos = I_COUNT
         for name, t in tables:
@@ -178,6 +177,34 @@ class StepKernel:
         # compilation deadlocks (fmu/slave.py)
         self.hdr[H_MODE] = NOOP
         self.launch()
+
+
+def _buffer_offsets(lay, nn: int) -> dict[str, int]:
+    """The ``b_*`` entries of ``ix``: the sections of an evaluator's buffer of layout ``lay``
+    (:func:`.kernels.buffer_layout`) for ``nn`` nodes."""
+    return {"b_v": 4 * nn, "b_a": 8 * nn, "b_s": 12 * nn, "b_ei": lay["elem_in"][0], "b_m": lay["node_mass"][0],
+            "b_eo": lay["elem_out"][0], "b_no": lay["node_out"][0], "b_cq": lay["contact_q"][0],
+            "b_coff": lay["contact_off"][0], "b_cout": lay["contact_out"][0]}
+
+
+def element_launch(buf: np.ndarray, lay, nn: int, ne: int, m: int, mu: float, serial: bool, loops: bool = True):
+    """(header, launch) of this module's kernel in mode ``ELEMENTS`` on an evaluator's
+    buffer ``buf`` (layout ``lay`` for ``ne`` elements and ``nn`` nodes; ``m`` tethers, 0
+    without a contact section; ``mu`` m^3/s^2): the element and node loops (``loops``; off:
+    the contact check alone), and the contact check of the buffer's contact positions
+    where the header's ``H_CONTACT`` is set; ``H_FRESH`` asks for the Jacobian.
+
+    The evaluators and the step share one compiled kernel per process: Taichi's front
+    end and LLVM compile each kernel, and each ti.func in it, anew in every process, and
+    that, not the arithmetic, is most of a model's start-up (benchmarks/README.md)."""
+    hdr = np.zeros(HEADER)
+    hdr[H_MODE] = ELEMENTS
+    hdr[H_MU] = mu
+    ix = np.zeros(I_COUNT, np.int32)
+    counts = {"N": nn if loops else 0, "E": ne if loops else 0, "m": m, **_buffer_offsets(lay, nn)}
+    for name, v in counts.items():
+        ix[IX[name]] = v
+    return hdr, BoundKernel(_kernel_variant(serial), buf, hdr, ix)
 
 
 def buf_ok(ev, lay) -> bool:
@@ -205,13 +232,9 @@ def _square_add(x, s):
 @ti.func
 def _start(buf: ti.template(), sb: ti.template(), ix: ti.template()):
     """START: the step's implicit form and predictor from the state and the header's
-    formula, the material coordinates x_pt, the contact geometry of the state if asked."""
+    formula, and the material coordinates x_pt."""
     N = ix[ti.static(IX['N'])]
     nm = ix[ti.static(IX['nm'])]
-    m = ix[ti.static(IX['m'])]
-    b_cq = ix[ti.static(IX['b_cq'])]
-    b_coff = ix[ti.static(IX['b_coff'])]
-    b_cout = ix[ti.static(IX['b_cout'])]
     s_q = ix[ti.static(IX['s_q'])]
     s_v = ix[ti.static(IX['s_v'])]
     s_acc = ix[ti.static(IX['s_acc'])]
@@ -263,10 +286,6 @@ def _start(buf: ti.template(), sb: ti.template(), ix: ti.template()):
         sb[x_dq + i] = dq
     sb[H_SWITCHED] = 0.0
     sb[H_STATUS] = 0.0
-    if sb[H_CONTACT] != 0.0:
-        for i in range(4 * N):
-            buf[b_cq + i] = sb[s_q + i]
-        _contact_geometry(buf, b_cq, 4, b_coff, b_cout, m)
 
 
 def _make_kernel(serial: bool):
@@ -291,6 +310,9 @@ def _make_kernel(serial: bool):
         b_m = ix[ti.static(IX['b_m'])]
         b_eo = ix[ti.static(IX['b_eo'])]
         b_no = ix[ti.static(IX['b_no'])]
+        b_cq = ix[ti.static(IX['b_cq'])]
+        b_coff = ix[ti.static(IX['b_coff'])]
+        b_cout = ix[ti.static(IX['b_cout'])]
         s_q = ix[ti.static(IX['s_q'])]
         s_v = ix[ti.static(IX['s_v'])]
         s_acc = ix[ti.static(IX['s_acc'])]
@@ -342,8 +364,9 @@ def _make_kernel(serial: bool):
             sv = sb[H_SV]
             ka = sb[H_KA]
             do_eval = 1
+            start = 0          # 1: START this step; 2: START the next one after this step's end
             if mode == 0:      # START
-                _start(buf, sb, ix)
+                start = 1
             elif mode == 1:    # UPDATE
                 finite = 1
                 for i in range(n):
@@ -425,9 +448,7 @@ def _make_kernel(serial: bool):
                             sb[H_CONTACT] = 0.0
                             if m > 0:
                                 sb[H_CONTACT] = 1.0
-                            _start(buf, sb, ix)
-                            sb[H_STATUS] = 1.0
-                            sb[H_PRESTARTED] = 1.0
+                            start = 2
                             do_eval = 1
                     else:
                         sb[H_FRESH] = 0.0
@@ -437,17 +458,33 @@ def _make_kernel(serial: bool):
                         sb[H_STATUS] = 0.0
             elif mode == 2:    # EVAL_POINT: the iterate is in buf already
                 sb[H_FRESH] = 1.0
-            else:              # NOOP
+            elif mode != 4:    # NOOP (ELEMENTS: the iterate and its scales are in buf already)
                 do_eval = 0
+            # one call site of each: a ti.func is compiled anew at every call site
+            if start != 0:
+                _start(buf, sb, ix)
+                if start == 2:
+                    sb[H_STATUS] = 1.0
+                    sb[H_PRESTARTED] = 1.0
+            contact = 0
+            if sb[H_CONTACT] != 0.0:
+                if start != 0:         # the state the step starts from
+                    for i in range(4 * N):
+                        buf[b_cq + i] = sb[s_q + i]
+                    contact = 1
+                elif mode == 4:        # the caller's positions, in buf already
+                    contact = 1
+            if contact != 0:
+                _contact_geometry(buf, b_cq, 4, b_coff, b_cout, m)
             sb[H_DOEVAL] = do_eval * 1.0
-            if do_eval != 0 and mode != 2:
+            if do_eval != 0 and mode < 2:
                 for i in range(4 * N):
                     dq = sb[x_dq + i]
                     v = sv * dq + sb[x_V + i]
                     buf[i] = sb[x_Q + i] + dq
                     buf[b_v + i] = v
                     buf[b_a + i] = ka * (v - sb[x_W + i]) + sb[x_A + i]
-            if do_eval != 0:
+            if do_eval != 0 and mode != 4:
                 for c in range(4):
                     buf[b_s + c] = 1.0
                     buf[b_s + 4 + c] = sv
@@ -463,9 +500,12 @@ def _make_kernel(serial: bool):
         ti.loop_config(serialize=serial)
         for k in range(nn_run):
             eval_node(buf, k, b_a, b_s, b_m, b_no, mu, want_jac)
-        # ---- EVAL: slack/taut pattern, support, residual, CSC values
+        # ---- EVAL: slack/taut pattern, support, residual, CSC values (not for ELEMENTS)
+        post = do
+        if ti.cast(sb[H_MODE], ti.i32) == 4:
+            post = 0
         ti.loop_config(serialize=True)
-        for _once in range(do):
+        for _once in range(post):
             fresh = sb[H_FRESH]
             ndiff = 0
             for e in range(E):
