@@ -1,15 +1,17 @@
-"""Build ``PSE.fmu`` (and the example ``ClimberDrive.fmu``): FMI 2.0 co-simulation, out of process.
+"""Build ``PSE.fmu`` (and the example ``ClimberDrive.fmu``): FMI 2.0 or 3.0 co-simulation, out of process.
 
     pse fmu build [SCENARIO] [-o PSE.fmu] [--set section.key=value ...] [--model-name PSE]
-                  [--python PATH] [--bundle] [--in-process]
-    pse fmu build-drive [-o ClimberDrive.fmu] [--python PATH]
+                  [--fmi-version {2,3}] [--python PATH] [--bundle] [--in-process]
+    pse fmu build-drive [-o ClimberDrive.fmu] [--fmi-version {2,3}] [--python PATH]
     pse fmu crosscheck [CASES] [--out DIR] [--t-end 200] [--step 10]
 
 or from Python: :func:`build_fmu`, :func:`build_drive_fmu`.
 
 What goes into PSE.fmu (docs/fmu.md):
-- ``binaries/linux64/<model>.so``: ``fmu/shim/pse_fmu_shim.c`` compiled here with gcc; it
-  starts one worker process per instance and forwards the FMI calls to it;
+- ``binaries/linux64/<model>.so`` (FMI 3.0: ``binaries/x86_64-linux/``): the core
+  ``fmu/shim/pse_fmu_shim.c`` with the API layer ``pse_fmi2.c`` or ``pse_fmi3.c``,
+  compiled here with gcc; it starts one worker process per instance and forwards the FMI
+  calls to it;
 - ``resources/worker/``: ``worker.py`` (``fmu/worker.py``), the slave (``slave.py``),
   ``worker.json`` (which class), ``interpreter.txt`` (the Python to run it) and
   ``guid.txt`` (the FMU's guid, the identity of its serialized states);
@@ -26,7 +28,10 @@ to its sources).
 modelDescription.xml is PythonFMU's (``Fmi2Slave.to_xml``), post-processed: unit
 definitions (rad with display unit deg, m, m/s, N, kg, s, Pa, kg/m3, m2),
 unit/displayUnit/min/max per variable, outputs without direct feedthrough
-(``dependencies=""``), the calculated parameter ``tether.EA`` in InitialUnknowns.
+(``dependencies=""``), the calculated parameter ``tether.EA`` in InitialUnknowns.  The
+FMI 3.0 one is that FMI 2.0 description in FMI 3.0's schema (:func:`_fmi3_description`):
+one list of variables, with the same names, value references, start values, units and
+ranges.
 """
 from __future__ import annotations
 
@@ -45,7 +50,12 @@ HERE = Path(__file__).resolve().parent
 SLAVE_TEMPLATE = HERE / "slave.py"
 DRIVE_TEMPLATE = HERE / "drive_slave.py"
 WORKER_SOURCE = HERE / "worker.py"
-SHIM_SOURCE = HERE / "shim" / "pse_fmu_shim.c"
+SHIM_DIR = HERE / "shim"
+# the binary's sources per FMI version: the shared core and the version's API layer
+SHIM_SOURCES = {2: ("pse_fmu_shim.c", "pse_fmi2.c"), 3: ("pse_fmu_shim.c", "pse_fmi3.c")}
+FMI_VERSIONS = (2, 3)
+# where the binary goes in the FMU (the platform folder names of the two standards)
+BINARY_DIR = {2: "binaries/linux64", 3: "binaries/x86_64-linux"}
 
 # name -> (base-unit exponents, display units {name: factor})
 UNITS = {
@@ -134,8 +144,99 @@ def _describe(root: ET.Element, meta: dict[str, dict[str, str]], initial_unknown
             ET.SubElement(iu, "Unknown", index=str(index[name]),
                           dependencies=" ".join(str(index[d]) for d in deps),
                           dependenciesKind=" ".join("dependent" for _ in deps))
+    return _pretty(root)
+
+
+def _pretty(root: ET.Element) -> bytes:
     text = minidom.parseString(ET.tostring(root, encoding="utf-8")).toprettyxml(indent="  ", encoding="UTF-8")
     return b"\n".join(line for line in text.splitlines() if line.strip()) + b"\n"
+
+
+# FMI 2.0 type elements -> FMI 3.0 variable elements
+_FMI3_TYPES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean", "String": "String"}
+
+
+TIME_NAME = "time"   # FMI 3.0's independent variable
+
+
+def _fmi3_description(md2: ET.Element, time_vr: int) -> bytes:
+    """The FMI 3.0 modelDescription.xml of the FMU whose FMI 2.0 one is ``md2`` (from
+    :func:`_describe`): the same variables (names, value references, causality,
+    variability, initial, start values, units, ranges, descriptions), units, log
+    categories, default experiment and dependencies, in FMI 3.0's schema:
+    ``instantiationToken`` for the guid, ``Float64``/``Int32``/``Boolean``/``String``
+    elements, String start values as ``<Start value=...>``, ModelStructure by value
+    reference.  Texts that name FMI 2.0 calls use FMI 3.0's (``worker.fmi3_text``).
+    FMI 3.0 asks for one independent variable: ``time`` (s), value reference ``time_vr``,
+    which the worker answers with the FMU's current time (worker.json ``time_vr``)."""
+    import copy
+
+    from .worker import fmi3_text
+
+    root = ET.Element("fmiModelDescription", fmiVersion="3.0", modelName=md2.get("modelName"),
+                      instantiationToken=md2.get("guid"))
+    for k in ("description", "author", "version", "copyright", "license", "generationTool",
+              "generationDateAndTime", "variableNamingConvention"):
+        if md2.get(k) is not None:
+            root.set(k, fmi3_text(md2.get(k)) if k == "description" else md2.get(k))
+    cs2 = md2.find("CoSimulation")
+    ET.SubElement(root, "CoSimulation", {
+        "modelIdentifier": cs2.get("modelIdentifier"), "needsExecutionTool": cs2.get("needsExecutionTool", "false"),
+        "canBeInstantiatedOnlyOncePerProcess": cs2.get("canBeInstantiatedOnlyOncePerProcess", "false"),
+        "canGetAndSetFMUState": cs2.get("canGetAndSetFMUstate", "false"),
+        "canSerializeFMUState": cs2.get("canSerializeFMUstate", "false"),
+        "providesDirectionalDerivatives": "false", "providesAdjointDerivatives": "false",
+        "providesPerElementDependencies": "false",
+        "canHandleVariableCommunicationStepSize": cs2.get("canHandleVariableCommunicationStepSize", "false"),
+        "maxOutputDerivativeOrder": "0", "providesIntermediateUpdate": "false", "mightReturnEarlyFromDoStep": "false",
+        "canReturnEarlyAfterIntermediateUpdate": "false", "hasEventMode": "false",
+        "providesEvaluateDiscreteStates": "false"})
+    units = md2.find("UnitDefinitions")
+    units = copy.deepcopy(units) if units is not None else ET.Element("UnitDefinitions")
+    if not any(u.get("name") == "s" for u in units):
+        ET.SubElement(ET.SubElement(units, "Unit", name="s"), "BaseUnit", s="1")
+    root.append(units)
+    for tag in ("LogCategories", "DefaultExperiment"):
+        el = md2.find(tag)
+        if el is not None:
+            el = copy.deepcopy(el)
+            for e in el.iter():
+                if e.get("description"):
+                    e.set("description", fmi3_text(e.get("description")))
+            root.append(el)
+    mv = ET.SubElement(root, "ModelVariables")
+    ET.SubElement(mv, "Float64", name=TIME_NAME, valueReference=str(time_vr), causality="independent",
+                  variability="continuous", unit="s", description="simulation time, s")
+    vr_of_index = {}
+    for n, sv in enumerate(md2.find("ModelVariables").findall("ScalarVariable"), start=1):
+        kind = sv[0]
+        if kind.tag not in _FMI3_TYPES:
+            raise ValueError(f"{sv.get('name')}: no FMI 3.0 type for an FMI 2.0 {kind.tag}")
+        vr_of_index[str(n)] = sv.get("valueReference")
+        attrs = {k: v for k, v in sv.attrib.items() if k != "canHandleMultipleSetPerTimeInstant"}
+        if attrs.get("description"):
+            attrs["description"] = fmi3_text(attrs["description"])
+        typed = dict(kind.attrib)
+        start = typed.pop("start", None) if kind.tag == "String" else None
+        v = ET.SubElement(mv, _FMI3_TYPES[kind.tag], {**attrs, **typed})
+        if start is not None:
+            ET.SubElement(v, "Start", value=start)
+    ms = ET.SubElement(root, "ModelStructure")
+    ms2 = md2.find("ModelStructure")
+
+    def unknowns(section: str, tag: str) -> None:
+        el = ms2.find(section)
+        for u in [] if el is None else el.findall("Unknown"):
+            a = {"valueReference": vr_of_index[u.get("index")]}
+            if u.get("dependencies") is not None:
+                a["dependencies"] = " ".join(vr_of_index[i] for i in u.get("dependencies").split())
+            if u.get("dependenciesKind"):
+                a["dependenciesKind"] = u.get("dependenciesKind")
+            ET.SubElement(ms, tag, a)
+
+    unknowns("Outputs", "Output")
+    unknowns("InitialUnknowns", "InitialUnknown")
+    return _pretty(root)
 
 
 def _postprocess(fmu: Path, meta: dict[str, dict[str, str]], initial_unknowns: dict[str, list[str]],
@@ -154,18 +255,19 @@ def _postprocess(fmu: Path, meta: dict[str, dict[str, str]], initial_unknowns: d
 
 
 # ----------------------------------------------------------------- out-of-process FMUs
-def fmi2_headers() -> Path:
-    """The folder of the FMI 2.0 standard headers (fmpy ships them)."""
+def fmi_headers(fmi_version: int = 2) -> Path:
+    """The folder of the FMI 2.0 or 3.0 standard headers (fmpy ships them)."""
     import fmpy
 
     d = Path(fmpy.__file__).resolve().parent / "c-code"
-    if not (d / "fmi2Functions.h").is_file():
-        raise RuntimeError(f"the FMI 2.0 headers are missing from fmpy ({d})")
+    if not (d / f"fmi{fmi_version}Functions.h").is_file():
+        raise RuntimeError(f"the FMI {fmi_version}.0 headers are missing from fmpy ({d})")
     return d
 
 
-def compile_shim(out: Path) -> Path:
-    """Compile the FMU binary (fmu/shim/pse_fmu_shim.c) to ``out`` with the system C compiler."""
+def compile_shim(out: Path, fmi_version: int = 2) -> Path:
+    """Compile the FMU binary (fmu/shim: the core and the FMI ``fmi_version`` API layer)
+    to ``out`` with the system C compiler."""
     import os
     import platform
     import subprocess
@@ -178,8 +280,8 @@ def compile_shim(out: Path) -> Path:
         raise RuntimeError("no C compiler: the FMU binary is compiled with gcc (apt-get install gcc), "
                            "or set CC")
     out.parent.mkdir(parents=True, exist_ok=True)
-    cmd = [cc, "-shared", "-fPIC", "-O2", "-fvisibility=hidden", "-Wall", f"-I{fmi2_headers()}",
-           str(SHIM_SOURCE), "-o", str(out)]
+    cmd = [cc, "-shared", "-fPIC", "-O2", "-fvisibility=hidden", "-Wall", f"-I{fmi_headers(fmi_version)}",
+           *(str(SHIM_DIR / s) for s in SHIM_SOURCES[fmi_version]), "-o", str(out)]
     p = subprocess.run(cmd, capture_output=True, text=True)
     if p.returncode != 0:
         raise RuntimeError(f"compiling the FMU binary failed: {' '.join(cmd)}\n{p.stderr}")
@@ -187,8 +289,10 @@ def compile_shim(out: Path) -> Path:
 
 
 def _write_out_of_process(out_path: Path, inst, model_identifier: str, slave_file: Path, class_name: str,
-                          resources: list[Path], interpreter: str, descriptions: dict[str, str] | None) -> Path:
-    """Write an out-of-process FMU: the C shim, the worker, ``slave_file`` and ``resources``."""
+                          resources: list[Path], interpreter: str, descriptions: dict[str, str] | None,
+                          fmi_version: int = 2) -> Path:
+    """Write an out-of-process FMU of FMI version ``fmi_version`` (2 or 3): the C shim,
+    the worker, ``slave_file`` and ``resources``."""
     options = {"canHandleVariableCommunicationStepSize": True, "canGetAndSetFMUstate": True,
                "canSerializeFMUstate": True, "needsExecutionTool": True}
     from pse_taichi import __version__
@@ -203,17 +307,21 @@ def _write_out_of_process(out_path: Path, inst, model_identifier: str, slave_fil
     cs.set("canNotUseMemoryManagementFunctions", "true")
     md = _describe(root, inst.variable_metadata(), inst.initial_unknowns() if hasattr(inst, "initial_unknowns") else {},
                    descriptions)
+    config = {"module": slave_file.stem, "class": class_name}
+    if fmi_version == 3:
+        config["time_vr"] = max(inst.vars) + 1           # after the slave's own value references
+        md = _fmi3_description(ET.fromstring(md), config["time_vr"])
     module = slave_file.stem
     tmp = out_path.with_name(out_path.name + ".tmp")
     with tempfile.TemporaryDirectory(prefix="pse_fmu_bin_") as b:
-        so = compile_shim(Path(b) / f"{model_identifier}.so")
+        so = compile_shim(Path(b) / f"{model_identifier}.so", fmi_version)
         try:
             with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
                 z.writestr("modelDescription.xml", md)
-                z.write(so, f"binaries/linux64/{model_identifier}.so")
+                z.write(so, f"{BINARY_DIR[fmi_version]}/{model_identifier}.so")
                 z.write(WORKER_SOURCE, "resources/worker/worker.py")
                 z.write(slave_file, f"resources/worker/{module}.py")
-                z.writestr("resources/worker/worker.json", json.dumps({"module": module, "class": class_name}) + "\n")
+                z.writestr("resources/worker/worker.json", json.dumps(config) + "\n")
                 z.writestr("resources/worker/interpreter.txt", interpreter + "\n")
                 # the identity of the FMU's serialized states (fmu/worker.py, seal_state)
                 z.writestr(f"resources/worker/{GUID_FILE}", root.get("guid") + "\n")
@@ -327,7 +435,7 @@ def _interpreter(python: str | None) -> str:
 
 def build_fmu(scenario_name_or_path: str | Path = "C", out_path: str | Path = "PSE.fmu",
               overrides: dict | list | None = None, model_name: str = "PSE", in_process: bool = False,
-              python: str | None = None, bundle: bool = False) -> Path:
+              python: str | None = None, bundle: bool = False, fmi_version: int = 2) -> Path:
     """Build the PSE co-simulation FMU for a preset name or scenario TOML file.
 
     ``overrides`` (``{"tether.length": 1e6}`` or ``["climber.1.speed=50"]``) are applied
@@ -344,9 +452,14 @@ def build_fmu(scenario_name_or_path: str | Path = "C", out_path: str | Path = "P
     ``bundle=True`` puts a relocatable copy of this interpreter, its standard library and
     the packages the worker imports into ``resources/python-env`` (Linux; hundreds of MB):
     the FMU then runs on a machine of the same platform with no Python installed.
+    ``fmi_version`` 3 builds the out-of-process FMU for FMI 3.0 co-simulation (the same
+    worker, variables and behaviour; docs/fmu.md, FMI 2.0 and FMI 3.0).
     """
     from pse_taichi import Scenario
 
+    _check_fmi_version(fmi_version)
+    if fmi_version == 3 and in_process:
+        raise ValueError("--in-process builds PythonFMU's FMI 2.0 FMU: not with --fmi-version 3")
     if not model_name.isidentifier():
         raise ValueError(f"model name {model_name!r} must be an identifier (it names the binary)")
     sc = Scenario.load(scenario_name_or_path).with_overrides(overrides)
@@ -382,7 +495,7 @@ def build_fmu(scenario_name_or_path: str | Path = "C", out_path: str | Path = "P
                 interpreter = str(exe.relative_to(stage))
             if not in_process:
                 return _write_out_of_process(out_path, inst, model_name, SLAVE_TEMPLATE, "PSE", project_files,
-                                             interpreter, descriptions)
+                                             interpreter, descriptions, fmi_version)
             module = f"pse_slave_{digest}"
             script_dir = stage / "script"
             script_dir.mkdir()
@@ -396,15 +509,23 @@ def build_fmu(scenario_name_or_path: str | Path = "C", out_path: str | Path = "P
     return fmu
 
 
-def build_drive_fmu(out_path: str | Path = "ClimberDrive.fmu", python: str | None = None) -> Path:
-    """Build the example climber-drive FMU (speed profile with limits; pure Python, out of process)."""
+def _check_fmi_version(fmi_version) -> None:
+    if fmi_version not in FMI_VERSIONS:
+        raise ValueError(f"FMI version {fmi_version!r}: must be 2 or 3")
+
+
+def build_drive_fmu(out_path: str | Path = "ClimberDrive.fmu", python: str | None = None,
+                    fmi_version: int = 2) -> Path:
+    """Build the example climber-drive FMU (speed profile with limits; pure Python, out of
+    process) for FMI 2.0 or 3.0 co-simulation."""
+    _check_fmi_version(fmi_version)
     out_path = Path(out_path).resolve()
     out_path.parent.mkdir(parents=True, exist_ok=True)
     from . import drive_slave
 
     inst = drive_slave.ClimberDrive(instance_name="build")
     return _write_out_of_process(out_path, inst, "ClimberDrive", DRIVE_TEMPLATE, "ClimberDrive", [],
-                                 _interpreter(python), None)
+                                 _interpreter(python), None, fmi_version)
 
 
 # ----------------------------------------------------------------- command line
@@ -415,7 +536,8 @@ def _cmd_build(args) -> int:
     try:
         check_output_path(args.out, suffixes=(".fmu",))      # before the model is built
         fmu = build_fmu(args.scenario, args.out, overrides=list(args.set or []), model_name=args.model_name,
-                        in_process=args.in_process, python=args.python, bundle=args.bundle)
+                        in_process=args.in_process, python=args.python, bundle=args.bundle,
+                        fmi_version=args.fmi_version)
     except (ScenarioError, OutputPathError, ValueError, RuntimeError) as exc:
         print(f"pse fmu build: error: {exc}", file=sys.stderr)
         return 2
@@ -427,18 +549,21 @@ def _cmd_build(args) -> int:
 
 
 def start_value(fmu: str | Path, name: str) -> str | None:
-    """The start value (text) of the variable ``name`` in an FMU's modelDescription.xml."""
+    """The start value (text) of the variable ``name`` in an FMU's modelDescription.xml (FMI 2.0 or 3.0)."""
     with zipfile.ZipFile(fmu) as z:
         root = ET.fromstring(z.read("modelDescription.xml"))
-    for sv in root.iter("ScalarVariable"):
-        if sv.get("name") == name:
-            return sv[0].get("start")
+    for v in root.find("ModelVariables"):
+        if v.get("name") == name:
+            if v.tag == "ScalarVariable":                 # FMI 2.0: the type element holds it
+                return v[0].get("start")
+            s = v.find("Start")                           # FMI 3.0: an attribute, a String's a child
+            return s.get("value") if s is not None else v.get("start")
     return None
 
 
 def _cmd_build_drive(args) -> int:
     try:
-        fmu = build_drive_fmu(args.out, python=args.python)
+        fmu = build_drive_fmu(args.out, python=args.python, fmi_version=args.fmi_version)
     except (ValueError, RuntimeError) as exc:
         print(f"pse fmu build-drive: error: {exc}", file=sys.stderr)
         return 2
@@ -465,7 +590,7 @@ def _cmd_crosscheck(args) -> int:
 
 def register(subparsers) -> argparse.ArgumentParser:
     """Add ``fmu build`` and ``fmu build-drive`` to an argparse sub-parsers object."""
-    f = subparsers.add_parser("fmu", help="build the FMI 2.0 co-simulation FMU")
+    f = subparsers.add_parser("fmu", help="build the FMI 2.0 or 3.0 co-simulation FMU")
     fsub = f.add_subparsers(dest="fmu_command", required=True)
     b = fsub.add_parser("build", help="build PSE.fmu from a preset or scenario file")
     b.add_argument("scenario", nargs="?", default="C",
@@ -473,6 +598,8 @@ def register(subparsers) -> argparse.ArgumentParser:
     b.add_argument("-o", "--out", default="PSE.fmu", help="FMU file to write (default PSE.fmu)")
     b.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help="override a scenario key; repeatable")
     b.add_argument("--model-name", default="PSE", help="model name / modelIdentifier (default PSE)")
+    b.add_argument("--fmi-version", type=int, choices=FMI_VERSIONS, default=2,
+                   help="FMI 2.0 or 3.0 co-simulation (default 2)")
     b.add_argument("--python", metavar="PATH",
                    help="the Python (with taichi, numpy, scipy, pythonfmu) the FMU's worker runs under "
                         "(default: this one)")
@@ -491,6 +618,8 @@ def register(subparsers) -> argparse.ArgumentParser:
     x.set_defaults(func=_cmd_crosscheck)
     d = fsub.add_parser("build-drive", help="build the example climber-drive FMU (speed profile with limits)")
     d.add_argument("-o", "--out", default="ClimberDrive.fmu", help="FMU file to write")
+    d.add_argument("--fmi-version", type=int, choices=FMI_VERSIONS, default=2,
+                   help="FMI 2.0 or 3.0 co-simulation (default 2)")
     d.add_argument("--python", metavar="PATH", help="the Python its worker runs under (default: this one)")
     d.set_defaults(func=_cmd_build_drive)
     return f

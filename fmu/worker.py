@@ -1,9 +1,14 @@
 """The worker process of an out-of-process FMU: one per FMU instance, started by the C shim.
 
-The FMU's binary (``fmu/shim/pse_fmu_shim.c``, compiled by ``pse fmu build``) holds no
-Python.  ``fmi2Instantiate`` starts ``<interpreter> -E -s resources/worker/worker.py
+The FMU's binary (``fmu/shim/pse_fmu_shim.c`` with the FMI 2.0 or FMI 3.0 API layer,
+compiled by ``pse fmu build``) holds no Python.  ``fmi2Instantiate`` (or
+``fmi3InstantiateCoSimulation``) starts ``<interpreter> -E -s resources/worker/worker.py
 --fd 3 --ppid <host pid>`` with one end of a Unix socket pair as file descriptor 3 and
-forwards every FMI call over it; ``fmi2FreeInstance`` ends the process.  The worker
+forwards every FMI call over it; ``fmi2FreeInstance`` ends the process.  Both versions
+send the same requests (the FMI 3.0 layer maps its calls onto them); the instantiate
+request says which version the binary is, for the words of the messages
+(:func:`fmi3_text`), and an FMI 3.0 FMU's ``worker.json`` names the value reference of
+its independent variable ``time``, whose get the worker answers.  The worker
 drives the same :class:`pythonfmu.fmi2slave.Fmi2Slave` subclass an in-process PythonFMU
 FMU would (``resources/worker/worker.json`` names its module and class: ``slave.PSE`` for
 PSE.fmu, ``drive_slave.ClimberDrive`` for ClimberDrive.fmu), so the model side has one
@@ -47,6 +52,7 @@ import hashlib
 import json
 import math
 import os
+import re
 import select
 import signal
 import socket
@@ -188,6 +194,8 @@ class Worker:
         self.categories: set[str] | None = None   # None: all
         self.instance_name = "?"
         self.guid = ""             # the FMU's guid: the identity of its serialized states
+        self.fmi_version = 2       # the binary's FMI version: the words of the messages (fmi3_text)
+        self.time_vr = None        # FMI 3.0: the value reference of the independent variable time
         self.args: dict = {}
         self.stop_time: float | None = None
         self.states: dict[int, object] = {}
@@ -246,6 +254,8 @@ class Worker:
             for m in self.slave.log_queue:
                 records.append((int(m.status), m.category, m.msg if escaped else m.msg.replace("%", "%%")))
             self.slave.log_queue.clear()
+        if self.fmi_version == 3:
+            records = [(status, cat, fmi3_text(msg)) for status, cat, msg in records]
         for status, cat, msg in records:
             # errors always reach the host (a worker that cannot start must say why);
             # the rest only with loggingOn, as PythonFMU did, and the categories chosen
@@ -321,6 +331,9 @@ class Worker:
             raise FmiError(f"{what} is not allowed in state {self.mode} (FMI 2.0 allows it in {', '.join(modes)})")
 
     def _var(self, vr: int, kind: str, what: str):
+        if vr == self.time_vr:
+            raise FmiError(f"{what}: value reference {vr} is the independent variable time: it is read with "
+                           f"fmi3GetFloat64 and cannot be set; nothing done")
         var = self.slave.vars.get(vr) if self.slave is not None else None
         if var is None:
             raise FmiError(f"{what}: unknown value reference {vr}; nothing done")
@@ -352,6 +365,8 @@ class Worker:
             self.args = json.loads(r.rest().decode())
             self.instance_name = self.args.get("instance_name", "?")
             self.logging_on = bool(self.args.get("logging_on", False))
+            self.fmi_version = int(self.args.get("fmi_version", 2))
+            self.time_vr = _worker_config().get("time_vr")
             self.guid = _fmu_guid(self.args["resources"]) or str(self.args.get("guid", ""))
             if self.slave_cls is None:
                 self.slave_cls = _load_slave_class(self.args["resources"])
@@ -466,6 +481,12 @@ class Worker:
         return sid
 
     def _get(self, op: int, vrs: list[int]) -> tuple[int, bytes]:
+        if op == GET_REAL and self.time_vr is not None and self.time_vr in vrs:
+            # FMI 3.0's independent variable: the FMU's current time
+            rest = [vr for vr in vrs if vr != self.time_vr]
+            st, packed = self._get(op, rest) if rest else (OK, b"")
+            vals, now = iter(struct.unpack(f"={len(rest)}d", packed)), self._now()
+            return st, struct.pack(f"={len(vrs)}d", *[now if vr == self.time_vr else next(vals) for vr in vrs])
         kind, what = {GET_REAL: ("Real", "fmi2GetReal"), GET_INTEGER: ("Integer", "fmi2GetInteger"),
                       GET_BOOLEAN: ("Boolean", "fmi2GetBoolean"), GET_STRING: ("String", "fmi2GetString")}[op]
         for vr in vrs:
@@ -604,6 +625,24 @@ class Worker:
         raise FmiError(f"fmi2Get*Status: status kind {which} is not provided", DISCARD)
 
 
+# FMI 3.0 spells some of the calls and states the worker names in its messages
+# otherwise (the FMU's binary tells the worker its version in the instantiate request)
+_FMI3_WORDS = (("fmi2SetupExperiment/fmi2EnterInitializationMode", "fmi3EnterInitializationMode"),
+               ("fmi2SetupExperiment", "fmi3EnterInitializationMode"),
+               ("fmi2SetReal", "fmi3SetFloat64"), ("fmi2GetReal", "fmi3GetFloat64"),
+               ("fmi2SetInteger", "fmi3SetInt32"), ("fmi2GetInteger", "fmi3GetInt32"),
+               ("fmi2DeSerializeFMUstate", "fmi3DeserializeFMUState"), ("FMUstate", "FMUState"),
+               (STEPPING, "stepMode"), ("FMI 2.0", "FMI 3.0"))
+_FMI2_PREFIX = re.compile(r"\bfmi2(?=[A-Z])")
+
+
+def fmi3_text(text: str) -> str:
+    """``text`` (a message or description that names FMI 2.0 calls) in FMI 3.0's words."""
+    for a, b in _FMI3_WORDS:
+        text = text.replace(a, b)
+    return _FMI2_PREFIX.sub("fmi3", text)
+
+
 _OP_NAMES = {v: k for k, v in globals().items() if k.isupper() and isinstance(v, int) and k not in
              ("OK", "WARNING", "DISCARD", "ERROR", "FATAL", "LOG_FRAME", "RESULT_FRAME")}
 
@@ -632,12 +671,22 @@ def _fmu_guid(resources: str) -> str:
         return ""
 
 
+def _worker_config() -> dict:
+    """resources/worker/worker.json, next to this file: the slave's ``module`` and
+    ``class``; in an FMI 3.0 FMU ``time_vr``, the value reference of the independent
+    variable time.  {} where there is none (a worker run from the sources)."""
+    try:
+        return json.loads((Path(__file__).resolve().parent / "worker.json").read_text())
+    except (OSError, ValueError):
+        return {}
+
+
 def _load_slave_class(resources: str):
     """The Fmi2Slave subclass named by resources/worker/worker.json (imported from there)."""
     import importlib
 
     here = Path(__file__).resolve().parent
-    cfg = json.loads((here / "worker.json").read_text())
+    cfg = _worker_config()
     if str(here) not in sys.path:
         sys.path.insert(0, str(here))
     try:

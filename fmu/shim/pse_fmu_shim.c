@@ -1,17 +1,20 @@
 /*
- * The binary of an out-of-process FMU (FMI 2.0 co-simulation): no Python in here.
+ * The core of the binary of an out-of-process FMU: no Python in here.  The FMI 2.0 and
+ * FMI 3.0 API layers (pse_fmi2.c, pse_fmi3.c; one of them is compiled with this file
+ * into the FMU's binary) call the functions of pse_fmu_shim.h.
  *
- * fmi2Instantiate starts a worker process (resources/worker/worker.py under the Python
+ * Instantiation starts a worker process (resources/worker/worker.py under the Python
  * interpreter named in resources/worker/interpreter.txt, or $PSE_FMU_PYTHON) connected
  * by a Unix socket pair; every later FMI call of the instance is one request on that
- * socket and one reply (log frames, then a result frame).  fmi2FreeInstance ends the
+ * socket and one reply (log frames, then a result frame).  Freeing the instance ends the
  * worker and reaps it.  The protocol is described in fmu/worker.py.
  *
  * A worker that dies (killed, crashed) makes the call that finds out, and every later
- * call of that instance, return fmi2Error; fmi2FreeInstance still frees it.  The worker
+ * call of that instance, return Error; freeing the instance still frees it.  The worker
  * ends by itself when the socket closes (the host exited or was killed).
  *
- * Built by `pse fmu build`:  gcc -shared -fPIC -O2 -I<fmi2 headers> pse_fmu_shim.c
+ * Built by `pse fmu build`:
+ *   gcc -shared -fPIC -O2 -fvisibility=hidden -I<fmi headers> pse_fmu_shim.c pse_fmi2.c (or pse_fmi3.c)
  */
 #define _GNU_SOURCE
 #include <errno.h>
@@ -36,7 +39,7 @@
 #include <time.h>
 #include <unistd.h>
 
-#include "fmi2Functions.h"
+#include "pse_fmu_shim.h"
 
 extern char** environ;
 
@@ -52,21 +55,24 @@ enum { FRAME_LOG = 1, FRAME_RESULT = 2 };
 
 #define INSTANCE_MAGIC 0x50534531u /* "PSE1" */
 
-/* An fmi2FMUstate handed to the host: the id of the state the worker keeps.  Each
+/* An FMU state handle handed to the host: the id of the state the worker keeps.  Each
  * instance lists the handles it handed out (Inst.states); a handle is looked up there by
  * its address before it is used, so another instance's, a freed or a made-up handle is
- * refused (fmi2Error) without being dereferenced. */
+ * refused (Error) without being dereferenced. */
 typedef struct {
     uint32_t id;
     unsigned char* blob; /* serialized bytes, cached between SerializedFMUstateSize and SerializeFMUstate */
     size_t blob_len;
 } State;
 
+
 typedef struct Inst {
     uint32_t magic;
     char* name;
-    fmi2CallbackLogger logger;
-    fmi2ComponentEnvironment env;
+    const PseApi* api; /* the FMI version's names and logger adapter */
+    pse_fn logger;
+    void* env;
+    char opname[64];
     int fd;
     pid_t pid;
     int dead;
@@ -74,7 +80,7 @@ typedef struct Inst {
     size_t req_len, req_cap;
     unsigned char* rep; /* last reply payload */
     size_t rep_cap;
-    char** strs; /* fmi2GetString results, valid until the next call */
+    char** strs; /* GetString results, valid until the next call */
     size_t nstrs;
     struct Inst* next; /* the live instances (ended when the host exits without freeing them) */
     /* values of the last snapshot (see fmu/worker.py), indexed by value reference */
@@ -85,7 +91,7 @@ typedef struct Inst {
     double* quiet_lo; /* a Real input whose set only stores a value in (lo, hi): deferred; NaN: never */
     double* quiet_hi;
     size_t snap_cap;
-    /* deferred fmi2SetReal values, sent with the next call that reaches the worker */
+    /* deferred SetReal values, sent with the next call that reaches the worker */
     uint32_t* pend_vr;
     double* pend_val;
     size_t npend, pend_cap;
@@ -100,26 +106,31 @@ static pthread_mutex_t live_lock = PTHREAD_MUTEX_INITIALIZER;
 static Inst* live = NULL;
 
 /* ------------------------------------------------------------------ logging */
-static void vlog_msg(Inst* c, fmi2Status status, const char* category, const char* fmt, va_list ap)
+/* emit formatted text through the layer's logger adapter (plain text, no printf format) */
+static void vemit(const PseApi* api, pse_fn logger, void* env, const char* instance, int status, const char* fmt,
+                  va_list ap)
 {
-    if (!c || !c->logger) return;
-    char text[4096], esc[8192];
+    if (!logger) return;
+    char text[4096];
     vsnprintf(text, sizeof text, fmt, ap);
-    /* the logger takes a printf format: double every '%' */
-    size_t j = 0;
-    for (size_t i = 0; text[i] && j + 2 < sizeof esc; i++) {
-        if (text[i] == '%') esc[j++] = '%';
-        esc[j++] = text[i];
-    }
-    esc[j] = 0;
-    c->logger(c->env, c->name ? c->name : "?", status, category, esc);
+    api->emit(logger, env, instance ? instance : "?", status, status >= PSE_ERROR ? "logStatusError" : "logAll",
+              text);
 }
 
-static void log_msg(Inst* c, fmi2Status status, const char* fmt, ...)
+void pse_log_host(const PseApi* api, pse_fn logger, void* env, const char* instance, int status, const char* fmt, ...)
 {
     va_list ap;
     va_start(ap, fmt);
-    vlog_msg(c, status, status >= fmi2Error ? "logStatusError" : "logAll", fmt, ap);
+    vemit(api, logger, env, instance, status, fmt, ap);
+    va_end(ap);
+}
+
+void pse_log(Inst* c, int status, const char* fmt, ...)
+{
+    if (!c) return;
+    va_list ap;
+    va_start(ap, fmt);
+    vemit(c->api, c->logger, c->env, c->name, status, fmt, ap);
     va_end(ap);
 }
 
@@ -287,35 +298,40 @@ static void worker_lost(Inst* c, const char* during)
     c->fd = -1;
     char why[160];
     describe_exit(reap(c->pid, 2000), why, sizeof why);
-    log_msg(c, fmi2Error, "the worker process (pid %d) of this instance ended during %s: %s; "
-            "the instance can only be freed (fmi2FreeInstance)", (int)c->pid, during, why);
+    pse_log(c, PSE_ERROR, "the worker process (pid %d) of this instance ended during %s: %s; "
+            "the instance can only be freed (%sFreeInstance)", (int)c->pid, during, why, c->api->prefix);
 }
 
-static const char* op_name(uint32_t op)
+
+static const char* op_name(Inst* c, uint32_t op)
 {
+    const char* base;
     switch (op) {
-    case OP_INSTANTIATE: return "fmi2Instantiate";
-    case OP_SETUP_EXPERIMENT: return "fmi2SetupExperiment";
-    case OP_ENTER_INIT: return "fmi2EnterInitializationMode";
-    case OP_EXIT_INIT: return "fmi2ExitInitializationMode";
-    case OP_TERMINATE: return "fmi2Terminate";
-    case OP_RESET: return "fmi2Reset";
-    case OP_FREE: return "fmi2FreeInstance";
-    case OP_DO_STEP: return "fmi2DoStep";
+    case OP_INSTANTIATE: return c->api->instantiate;
+    case OP_SETUP_EXPERIMENT: return c->api->setup;
+    case OP_ENTER_INIT: base = "EnterInitializationMode"; break;
+    case OP_EXIT_INIT: base = "ExitInitializationMode"; break;
+    case OP_TERMINATE: base = "Terminate"; break;
+    case OP_RESET: base = "Reset"; break;
+    case OP_FREE: base = "FreeInstance"; break;
+    case OP_DO_STEP: base = "DoStep"; break;
     default: return "an FMI call";
     }
+    snprintf(c->opname, sizeof c->opname, "%s%s", c->api->prefix, base);
+    return c->opname;
 }
+
 
 /* send one request (op word, then the bytes a and b); read log frames and the result.
  * data/n: the result's data, valid until the next exchange */
-static fmi2Status exchange(Inst* c, uint32_t op, uint32_t flags, const void* a, size_t na, const void* b, size_t nb,
+static int exchange(Inst* c, uint32_t op, uint32_t flags, const void* a, size_t na, const void* b, size_t nb,
                            const unsigned char** data, size_t* n, int timeout_ms)
 {
     uint32_t head[2] = {op | flags | (may_spin() ? SPIN_HINT : 0u), (uint32_t)(na + nb)};
     struct iovec iov[3] = {{head, 8}, {(void*)a, na}, {(void*)b, nb}};
     if (!send_iov(c->fd, iov, nb ? 3 : na ? 2 : 1)) {
-        worker_lost(c, op_name(op));
-        return fmi2Error;
+        worker_lost(c, op_name(c, op));
+        return PSE_ERROR;
     }
     spin_until_readable(c->fd);
     for (;;) {
@@ -339,8 +355,15 @@ static fmi2Status exchange(Inst* c, uint32_t op, uint32_t flags, const void* a, 
             size_t k = cl < sizeof cat - 1 ? cl : sizeof cat - 1;
             memcpy(cat, c->rep + 8, k);
             cat[k] = 0;
-            /* the worker escaped '%' already: the message is the format */
-            if (c->logger) c->logger(c->env, c->name, (fmi2Status)status, cat, (const char*)c->rep + 8 + cl);
+            /* the worker writes a printf format (every '%' doubled): back to plain text */
+            char* msg = (char*)c->rep + 8 + cl;
+            size_t j = 0;
+            for (size_t i = 0; msg[i]; i++) {
+                msg[j++] = msg[i];
+                if (msg[i] == '%' && msg[i + 1] == '%') i++;
+            }
+            msg[j] = 0;
+            if (c->logger) c->api->emit(c->logger, c->env, c->name, (int)status, cat, msg);
             continue;
         }
         if (h[0] == FRAME_RESULT && h[1] >= 4) {
@@ -348,12 +371,12 @@ static fmi2Status exchange(Inst* c, uint32_t op, uint32_t flags, const void* a, 
             memcpy(&status, c->rep, 4);
             if (data) *data = c->rep + 4;
             if (n) *n = h[1] - 4;
-            return (fmi2Status)status;
+            return (int)status;
         }
         break; /* protocol error */
     }
-    worker_lost(c, op_name(op));
-    return fmi2Error;
+    worker_lost(c, op_name(c, op));
+    return PSE_ERROR;
 }
 
 /* the deferred sets as a SET_REAL payload in c->flush; its length (0: none, or no memory) */
@@ -376,45 +399,45 @@ static size_t flush_payload(Inst* c)
 
 /* send the request built in c->req, after the deferred sets (with a doStep in its request,
  * before any other call in one of their own); read log frames and the result */
-static fmi2Status call_timeout(Inst* c, uint32_t op, const unsigned char** data, size_t* n, int timeout_ms)
+static int call_timeout(Inst* c, uint32_t op, const unsigned char** data, size_t* n, int timeout_ms)
 {
     if (data) *data = NULL;
     if (n) *n = 0;
     if (op < OP_GET_REAL || op > OP_GET_STRING) c->have_snap = 0; /* anything but a get may change values */
     if (c->dead) {
         c->npend = 0;
-        log_msg(c, fmi2Error, "%s: the worker process of this instance has ended; only fmi2FreeInstance is possible",
-                op_name(op));
-        return fmi2Error;
+        pse_log(c, PSE_ERROR, "%s: the worker process of this instance has ended; only %sFreeInstance is possible",
+                op_name(c, op), c->api->prefix);
+        return PSE_ERROR;
     }
     if (op == OP_FREE) c->npend = 0; /* nothing of the instance is left to see them */
     size_t nf = flush_payload(c);
     if (c->npend && !nf) {
-        log_msg(c, fmi2Error, "%s: out of memory for the deferred fmi2SetReal values", op_name(op));
-        return fmi2Error;
+        pse_log(c, PSE_ERROR, "%s: out of memory for the deferred %s values", op_name(c, op), c->api->set_real);
+        return PSE_ERROR;
     }
     c->npend = 0;
     if (nf && op == OP_DO_STEP) return exchange(c, op, SETS_FIRST, c->flush, nf, c->req, c->req_len, data, n, timeout_ms);
     if (nf) {
-        fmi2Status s = exchange(c, OP_SET_REAL, 0, c->flush, nf, NULL, 0, NULL, NULL, timeout_ms);
-        if (s > fmi2Warning) {
-            log_msg(c, s, "%s not made: the worker refused fmi2SetReal values the FMU had accepted (deferred)",
-                    op_name(op));
+        int s = exchange(c, OP_SET_REAL, 0, c->flush, nf, NULL, 0, NULL, NULL, timeout_ms);
+        if (s > PSE_WARNING) {
+            pse_log(c, s, "%s not made: the worker refused %s values the FMU had accepted (deferred)",
+                    op_name(c, op), c->api->set_real);
             return s;
         }
     }
     return exchange(c, op, 0, c->req, c->req_len, NULL, 0, data, n, timeout_ms);
 }
 
-static fmi2Status call_counted(Inst* c, uint32_t op, const unsigned char** data, size_t* n, int timeout_ms)
+static int call_counted(Inst* c, uint32_t op, const unsigned char** data, size_t* n, int timeout_ms)
 {
     __atomic_add_fetch(&in_flight, 1, __ATOMIC_RELAXED);
-    fmi2Status s = call_timeout(c, op, data, n, timeout_ms);
+    int s = call_timeout(c, op, data, n, timeout_ms);
     __atomic_sub_fetch(&in_flight, 1, __ATOMIC_RELAXED);
     return s;
 }
 
-static fmi2Status call(Inst* c, uint32_t op, const unsigned char** data, size_t* n)
+static int call(Inst* c, uint32_t op, const unsigned char** data, size_t* n)
 {
     return call_counted(c, op, data, n, -1);
 }
@@ -489,10 +512,10 @@ static void snap_load(Inst* c, const unsigned char* d, size_t n)
     c->have_snap = 1;
 }
 
-/* keep an fmi2SetReal for the next call that reaches the worker, if every value goes to a
+/* keep a SetReal for the next call that reaches the worker, if every value goes to a
  * quiet input of the snapshot and lies in its range (a set the worker would answer with
- * fmi2OK and no message): 1 if kept, the snapshot then showing the new values */
-static int defer_set(Inst* c, const fmi2ValueReference vr[], size_t n, const fmi2Real value[])
+ * PSE_OK and no message): 1 if kept, the snapshot then showing the new values */
+static int defer_set(Inst* c, const uint32_t vr[], size_t n, const double value[])
 {
     if (!c->have_snap || c->dead || n == 0) return 0;
     for (size_t i = 0; i < n; i++)
@@ -519,7 +542,7 @@ static int defer_set(Inst* c, const fmi2ValueReference vr[], size_t n, const fmi
 }
 
 /* answer a get from the snapshot: 1 if every reference is there with this type */
-static int snap_get(Inst* c, int kind, const fmi2ValueReference vr[], size_t n, void* out)
+static int snap_get(Inst* c, int kind, const uint32_t vr[], size_t n, void* out)
 {
     if (!c->have_snap) return 0;
     for (size_t i = 0; i < n; i++)
@@ -529,34 +552,6 @@ static int snap_get(Inst* c, int kind, const fmi2ValueReference vr[], size_t n, 
         else ((int*)out)[i] = c->snap_int[vr[i]];
     }
     return 1;
-}
-
-static Inst* inst(fmi2Component c)
-{
-    Inst* i = (Inst*)c;
-    return (i && i->magic == INSTANCE_MAGIC) ? i : NULL;
-}
-#define INST(comp)                      \
-    Inst* c = inst(comp);               \
-    if (!c) return fmi2Error;
-
-/* ------------------------------------------------------------------ start-up */
-static void uri_to_path(const char* uri, char* out, size_t n)
-{
-    const char* p = uri ? uri : "";
-    if (strncmp(p, "file://localhost/", 17) == 0) p += 16;
-    else if (strncmp(p, "file:///", 8) == 0) p += 7;
-    else if (strncmp(p, "file:/", 6) == 0) p += 5;
-    size_t j = 0;
-    for (; *p && j + 1 < n; p++) {
-        if (p[0] == '%' && p[1] && p[2]) {
-            char hex[3] = {p[1], p[2], 0};
-            out[j++] = (char)strtol(hex, NULL, 16);
-            p += 2;
-        } else out[j++] = *p;
-    }
-    out[j] = 0;
-    while (j > 1 && out[j - 1] == '/') out[--j] = 0;
 }
 
 static int read_first_line(const char* file, char* out, size_t n)
@@ -601,7 +596,7 @@ static void unlink_live(Inst* c)
     pthread_mutex_unlock(&live_lock);
 }
 
-/* A host that exits (or unloads the binary) without fmi2FreeInstance: close the sockets,
+/* A host that exits (or unloads the binary) without freeing its instances: close the sockets,
  * so the workers see EOF and end, and reap them, so none is left behind as an orphan. */
 __attribute__((destructor)) static void end_workers(void)
 {
@@ -651,24 +646,28 @@ static int start_timeout_ms(void)
     return v > 0 ? (int)(v * 1000.0) : -1;
 }
 
-fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
-                              fmi2String fmuResourceLocation, const fmi2CallbackFunctions* functions,
-                              fmi2Boolean visible, fmi2Boolean loggingOn)
+Inst* pse_inst(void* handle)
+{
+    Inst* i = (Inst*)handle;
+    return (i && i->magic == INSTANCE_MAGIC) ? i : NULL;
+}
+
+Inst* pse_instantiate(const PseApi* api, const char* instanceName, const char* token, const char* resource_dir,
+                      pse_fn logger, void* env, int visible, int loggingOn)
 {
     Inst* c = calloc(1, sizeof *c);
     if (!c) return NULL;
     c->magic = INSTANCE_MAGIC;
+    c->api = api;
     c->name = strdup(instanceName ? instanceName : "");
-    c->logger = functions ? functions->logger : NULL;
-    c->env = functions ? functions->componentEnvironment : NULL;
+    c->logger = logger;
+    c->env = env;
     c->fd = -1;
-    if (fmuType != fmi2CoSimulation) {
-        log_msg(c, fmi2Error, "fmi2Instantiate: this FMU supports co-simulation only");
-        free_inst(c);
-        return NULL;
-    }
+    const char* fmuResourceLocation = resource_dir;
+    const char* fn = api->instantiate;
     char res[PATH_MAX], cfg[PATH_MAX + 64], script[PATH_MAX + 64], python[PATH_MAX], interp[PATH_MAX];
-    uri_to_path(fmuResourceLocation, res, sizeof res);
+    snprintf(res, sizeof res, "%s", resource_dir ? resource_dir : "");
+    for (size_t j = strlen(res); j > 1 && res[j - 1] == '/'; j--) res[j - 1] = 0;
     snprintf(script, sizeof script, "%s/worker/worker.py", res);
     snprintf(cfg, sizeof cfg, "%s/worker/interpreter.txt", res);
     const char* from = "$PSE_FMU_PYTHON";
@@ -676,9 +675,9 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     if (env_py && *env_py) snprintf(interp, sizeof interp, "%s", env_py);
     else if (read_first_line(cfg, interp, sizeof interp)) from = cfg;
     else {
-        log_msg(c, fmi2Error, "fmi2Instantiate: cannot start the worker: no interpreter recorded in %s "
+        pse_log(c, PSE_ERROR, "%s: cannot start the worker: no interpreter recorded in %s "
                 "(resource location '%s'); set PSE_FMU_PYTHON to a Python that has taichi, numpy, scipy and pythonfmu",
-                cfg, fmuResourceLocation ? fmuResourceLocation : "(null)");
+                fn, cfg, fmuResourceLocation ? fmuResourceLocation : "(null)");
         free_inst(c);
         return NULL;
     }
@@ -688,22 +687,22 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     /* hosts extract FMUs with tools that drop the executable bit */
     if (bundled && access(python, X_OK) != 0 && access(python, R_OK) == 0) chmod(python, 0755);
     if (access(python, X_OK) != 0) {
-        log_msg(c, fmi2Error, "fmi2Instantiate: cannot start the worker: the Python interpreter %s (from %s) %s; "
+        pse_log(c, PSE_ERROR, "%s: cannot start the worker: the Python interpreter %s (from %s) %s; "
                 "set PSE_FMU_PYTHON to a Python that has taichi, numpy, scipy and pythonfmu, or rebuild the FMU "
-                "with `pse fmu build` in such an environment", python, from,
+                "with `pse fmu build` in such an environment", fn, python, from,
                 errno == ENOENT ? "does not exist" : "is not executable");
         free_inst(c);
         return NULL;
     }
     if (access(script, R_OK) != 0) {
-        log_msg(c, fmi2Error, "fmi2Instantiate: cannot start the worker: %s is missing (resource location '%s')",
+        pse_log(c, PSE_ERROR, "%s: cannot start the worker: %s is missing (resource location '%s')", fn,
                 script, fmuResourceLocation ? fmuResourceLocation : "(null)");
         free_inst(c);
         return NULL;
     }
     int sv[2];
     if (socketpair(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC, 0, sv) != 0) {
-        log_msg(c, fmi2Error, "fmi2Instantiate: socketpair: %s", strerror(errno));
+        pse_log(c, PSE_ERROR, "%s: socketpair: %s", fn, strerror(errno));
         free_inst(c);
         return NULL;
     }
@@ -765,7 +764,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     close(sv[1]);
     if (rc != 0) {
         close(sv[0]);
-        log_msg(c, fmi2Error, "fmi2Instantiate: cannot start the worker %s %s: %s", python, script, strerror(rc));
+        pse_log(c, PSE_ERROR, "%s: cannot start the worker %s %s: %s", fn, python, script, strerror(rc));
         free_inst(c);
         return NULL;
     }
@@ -774,35 +773,34 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     begin(c);
     put(c, "{", 1);
     put_json_str(c, "instance_name", instanceName, 1);
-    put_json_str(c, "guid", fmuGUID, 0);
+    put_json_str(c, "guid", token, 0);
     put_json_str(c, "resources", res, 0);
     put_json_str(c, "interpreter", python, 0);
     char flags[64];
-    snprintf(flags, sizeof flags, ",\"visible\":%s,\"logging_on\":%s}", visible ? "true" : "false",
-             loggingOn ? "true" : "false");
+    snprintf(flags, sizeof flags, ",\"visible\":%s,\"logging_on\":%s,\"fmi_version\":%d}",
+             visible ? "true" : "false", loggingOn ? "true" : "false", api->fmi_version);
     put(c, flags, strlen(flags));
     pthread_mutex_lock(&live_lock);
     c->next = live;
     live = c;
     pthread_mutex_unlock(&live_lock);
-    fmi2Status s = call_counted(c, OP_INSTANTIATE, NULL, NULL, start_timeout_ms());
-    if (s > fmi2Warning) {
+    int s = call_counted(c, OP_INSTANTIATE, NULL, NULL, start_timeout_ms());
+    if (s > PSE_WARNING) {
         if (!c->dead) {
             close(c->fd);
             c->fd = -1;
             reap(c->pid, 5000);
         }
-        log_msg(c, fmi2Error, "fmi2Instantiate failed: the worker (%s %s) could not set up the model "
-                "(see the messages before)", python, script);
+        pse_log(c, PSE_ERROR, "%s failed: the worker (%s %s) could not set up the model "
+                "(see the messages before)", fn, python, script);
         free_inst(c);
         return NULL;
     }
     return c;
 }
 
-void fmi2FreeInstance(fmi2Component comp)
+void pse_free(Inst* c)
 {
-    Inst* c = inst(comp);
     if (!c) return;
     if (!c->dead) {
         begin(c);
@@ -816,171 +814,179 @@ void fmi2FreeInstance(fmi2Component comp)
     free_inst(c);
 }
 
-/* ------------------------------------------------------------------ simple calls */
-const char* fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
-const char* fmi2GetVersion(void) { return fmi2Version; }
+/* ------------------------------------------------------------------ calls */
+#define CHECK(c) \
+    if (!(c)) return PSE_ERROR;
 
-fmi2Status fmi2SetDebugLogging(fmi2Component comp, fmi2Boolean loggingOn, size_t n, const fmi2String categories[])
+int pse_set_debug_logging(Inst* c, int on, size_t n, const char* const categories[])
 {
-    INST(comp)
+    CHECK(c)
     begin(c);
-    put_i32(c, loggingOn ? 1 : 0);
+    put_i32(c, on ? 1 : 0);
     put_u32(c, (uint32_t)n);
     for (size_t i = 0; i < n; i++) put_str(c, categories[i]);
     return call(c, OP_SET_DEBUG_LOGGING, NULL, NULL);
 }
 
-fmi2Status fmi2SetupExperiment(fmi2Component comp, fmi2Boolean toleranceDefined, fmi2Real tolerance,
-                               fmi2Real startTime, fmi2Boolean stopTimeDefined, fmi2Real stopTime)
+int pse_setup_experiment(Inst* c, int tolerance_defined, double tolerance, double start, int stop_defined, double stop)
 {
-    INST(comp)
+    CHECK(c)
     begin(c);
-    put_i32(c, toleranceDefined ? 1 : 0);
+    put_i32(c, tolerance_defined ? 1 : 0);
     put_f64(c, tolerance);
-    put_f64(c, startTime);
-    put_i32(c, stopTimeDefined ? 1 : 0);
-    put_f64(c, stopTime);
+    put_f64(c, start);
+    put_i32(c, stop_defined ? 1 : 0);
+    put_f64(c, stop);
     return call(c, OP_SETUP_EXPERIMENT, NULL, NULL);
 }
 
-static fmi2Status simple(fmi2Component comp, uint32_t op)
+static int simple(Inst* c, uint32_t op)
 {
-    INST(comp)
+    CHECK(c)
     begin(c);
     return call(c, op, NULL, NULL);
 }
-fmi2Status fmi2EnterInitializationMode(fmi2Component c) { return simple(c, OP_ENTER_INIT); }
-fmi2Status fmi2ExitInitializationMode(fmi2Component comp)
+int pse_enter_init(Inst* c) { return simple(c, OP_ENTER_INIT); }
+int pse_terminate(Inst* c) { return simple(c, OP_TERMINATE); }
+int pse_reset(Inst* c) { return simple(c, OP_RESET); }
+int pse_cancel_step(Inst* c) { return simple(c, OP_CANCEL_STEP); }
+
+int pse_exit_init(Inst* c)
 {
-    INST(comp)
+    CHECK(c)
     begin(c);
     const unsigned char* d;
     size_t len;
-    fmi2Status s = call(c, OP_EXIT_INIT, &d, &len);
-    if (s <= fmi2Warning && len) snap_load(c, d, len);
+    int s = call(c, OP_EXIT_INIT, &d, &len);
+    if (s <= PSE_WARNING && len) snap_load(c, d, len);
     return s;
 }
-fmi2Status fmi2Terminate(fmi2Component c) { return simple(c, OP_TERMINATE); }
-fmi2Status fmi2Reset(fmi2Component c) { return simple(c, OP_RESET); }
 
-/* ------------------------------------------------------------------ get / set */
-static void put_vrs(Inst* c, const fmi2ValueReference vr[], size_t n)
+static void put_vrs(Inst* c, const uint32_t vr[], size_t n)
 {
     put_u32(c, (uint32_t)n);
-    for (size_t i = 0; i < n; i++) put_u32(c, (uint32_t)vr[i]);
+    for (size_t i = 0; i < n; i++) put_u32(c, vr[i]);
 }
 
-/* values of n variables of one kind (1 Real, 2 Integer, 3 Boolean; width bytes each):
- * from the snapshot of the last reply where it has them, else from the worker */
-static fmi2Status get_values(fmi2Component comp, uint32_t op, int kind, size_t width, const fmi2ValueReference vr[],
-                             size_t n, void* value)
+/* values of n variables of one kind: from the snapshot of the last reply where it has
+ * them, else from the worker */
+int pse_get(Inst* c, int kind, const uint32_t vr[], size_t n, void* values)
 {
-    INST(comp)
-    if (snap_get(c, kind, vr, n, value)) return fmi2OK;
+    CHECK(c)
+    if (snap_get(c, kind, vr, n, values)) return PSE_OK;
+    size_t width = kind == PSE_REAL ? 8 : 4;
+    uint32_t op = kind == PSE_REAL ? OP_GET_REAL : kind == PSE_INTEGER ? OP_GET_INTEGER : OP_GET_BOOLEAN;
     begin(c);
     put_vrs(c, vr, n);
     const unsigned char* d;
     size_t len;
-    fmi2Status s = call(c, op, &d, &len);
-    if (s <= fmi2Warning) {
-        if (len != n * width) return fmi2Error;
-        memcpy(value, d, len);
+    int s = call(c, op, &d, &len);
+    if (s <= PSE_WARNING) {
+        if (len != n * width) return PSE_ERROR;
+        memcpy(values, d, len);
     }
     return s;
 }
 
-fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real value[])
+int pse_set(Inst* c, int kind, const uint32_t vr[], size_t n, const void* values)
 {
-    return get_values(c, OP_GET_REAL, 1, sizeof(fmi2Real), vr, n, value);
-}
-fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer value[])
-{
-    return get_values(c, OP_GET_INTEGER, 2, sizeof(fmi2Integer), vr, n, value);
-}
-fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Boolean value[])
-{
-    return get_values(c, OP_GET_BOOLEAN, 3, sizeof(fmi2Boolean), vr, n, value);
+    CHECK(c)
+    if (kind == PSE_REAL && defer_set(c, vr, n, values)) return PSE_OK;
+    size_t width = kind == PSE_REAL ? 8 : 4;
+    uint32_t op = kind == PSE_REAL ? OP_SET_REAL : kind == PSE_INTEGER ? OP_SET_INTEGER : OP_SET_BOOLEAN;
+    begin(c);
+    put_vrs(c, vr, n);
+    put(c, values, n * width);
+    return call(c, op, NULL, NULL);
 }
 
-fmi2Status fmi2GetString(fmi2Component comp, const fmi2ValueReference vr[], size_t n, fmi2String value[])
+int pse_get_strings(Inst* c, const uint32_t vr[], size_t n, const char* values[])
 {
-    INST(comp)
+    CHECK(c)
     begin(c);
     put_vrs(c, vr, n);
     const unsigned char* d;
     size_t len;
-    fmi2Status s = call(c, OP_GET_STRING, &d, &len);
-    if (s > fmi2Warning) return s;
+    int s = call(c, OP_GET_STRING, &d, &len);
+    if (s > PSE_WARNING) return s;
     for (size_t i = 0; i < c->nstrs; i++) free(c->strs[i]);
     free(c->strs);
     c->strs = calloc(n ? n : 1, sizeof(char*));
     c->nstrs = 0;
-    if (!c->strs) return fmi2Error;
+    if (!c->strs) return PSE_ERROR;
     size_t pos = 0;
     for (size_t i = 0; i < n; i++) {
         uint32_t k;
-        if (pos + 4 > len) return fmi2Error;
+        if (pos + 4 > len) return PSE_ERROR;
         memcpy(&k, d + pos, 4);
         pos += 4;
-        if (pos + k > len) return fmi2Error;
+        if (pos + k > len) return PSE_ERROR;
         char* str = malloc((size_t)k + 1);
-        if (!str) return fmi2Error;
+        if (!str) return PSE_ERROR;
         memcpy(str, d + pos, k);
         str[k] = 0;
         pos += k;
         c->strs[c->nstrs++] = str;
-        value[i] = str;
+        values[i] = str;
     }
     return s;
 }
 
-static fmi2Status set_values(fmi2Component comp, uint32_t op, size_t width, const fmi2ValueReference vr[], size_t n,
-                             const void* value)
+int pse_set_strings(Inst* c, const uint32_t vr[], size_t n, const char* const values[])
 {
-    INST(comp)
+    CHECK(c)
     begin(c);
     put_vrs(c, vr, n);
-    put(c, value, n * width);
-    return call(c, op, NULL, NULL);
-}
-fmi2Status fmi2SetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t n, const fmi2Real value[])
-{
-    INST(comp)
-    if (defer_set(c, vr, n, value)) return fmi2OK;
-    return set_values(c, OP_SET_REAL, sizeof(fmi2Real), vr, n, value);
-}
-fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Integer value[])
-{
-    return set_values(c, OP_SET_INTEGER, sizeof(fmi2Integer), vr, n, value);
-}
-fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2Boolean value[])
-{
-    return set_values(c, OP_SET_BOOLEAN, sizeof(fmi2Boolean), vr, n, value);
-}
-fmi2Status fmi2SetString(fmi2Component comp, const fmi2ValueReference vr[], size_t n, const fmi2String value[])
-{
-    INST(comp)
-    begin(c);
-    put_vrs(c, vr, n);
-    for (size_t i = 0; i < n; i++) put_str(c, value[i]);
+    for (size_t i = 0; i < n; i++) put_str(c, values[i]);
     return call(c, OP_SET_STRING, NULL, NULL);
+}
+
+int pse_do_step(Inst* c, double t, double h, int no_set_prior)
+{
+    CHECK(c)
+    begin(c);
+    put_f64(c, t);
+    put_f64(c, h);
+    put_i32(c, no_set_prior ? 1 : 0);
+    const unsigned char* d;
+    size_t len;
+    int s = call(c, OP_DO_STEP, &d, &len);
+    if (s <= PSE_DISCARD && len) snap_load(c, d, len);
+    return s;
+}
+
+int pse_status(Inst* c, int kind, int which, void* out, size_t size)
+{
+    CHECK(c)
+    if (!out) return PSE_ERROR;
+    begin(c);
+    put_i32(c, kind);
+    put_i32(c, which);
+    const unsigned char* d;
+    size_t len;
+    int s = call(c, OP_GET_STATUS, &d, &len);
+    if (s <= PSE_WARNING) {
+        if (len != size) return PSE_ERROR;
+        memcpy(out, d, size);
+    }
+    return s;
 }
 
 /* ------------------------------------------------------------------ FMU state */
 /* the live state of instance c at address s, or NULL (s is compared, never dereferenced) */
-static State* state_of(Inst* c, fmi2FMUstate s)
+static State* state_of(Inst* c, void* s)
 {
     for (size_t i = 0; s && i < c->nstates; i++)
         if ((void*)c->states[i] == s) return c->states[i];
     return NULL;
 }
 
-/* the handle s of an fmi2XXXFMUstate call: a live state of c, else logged and NULL */
-static State* known_state(Inst* c, fmi2FMUstate s, const char* what)
+/* the handle s of an FMU state call: a live state of c, else logged and NULL */
+static State* known_state(Inst* c, void* s, const char* what)
 {
     State* st = state_of(c, s);
     if (!st)
-        log_msg(c, fmi2Error, "%s: %p is not a live FMU state of this instance (another instance's, freed, or never "
+        pse_log(c, PSE_ERROR, "%s: %p is not a live FMU state of this instance (another instance's, freed, or never "
                 "handed out); state unchanged", what, s);
     return st;
 }
@@ -997,233 +1003,142 @@ static void forget_state(Inst* c, State* st)
 }
 
 /* a GET/DESERIALIZE reply: the worker's state id into the handle old (kept) or a new one */
-static fmi2Status new_or_update_state(Inst* c, fmi2Status s, const unsigned char* d, size_t len, fmi2FMUstate* FMUstate,
-                                      State* old)
+static int new_or_update_state(Inst* c, int s, const unsigned char* d, size_t len, void** state, State* old)
 {
-    if (s > fmi2Warning) return s;
-    if (len != 4) return fmi2Error;
+    if (s > PSE_WARNING) return s;
+    if (len != 4) return PSE_ERROR;
     State* st = old;
     if (!st) {
         if (c->nstates == c->states_cap) {
             size_t cap = c->states_cap ? 2 * c->states_cap : 8;
             State** p = realloc(c->states, cap * sizeof *p);
-            if (!p) return fmi2Error;
+            if (!p) return PSE_ERROR;
             c->states = p;
             c->states_cap = cap;
         }
         st = calloc(1, sizeof *st);
-        if (!st) return fmi2Error;
+        if (!st) return PSE_ERROR;
         c->states[c->nstates++] = st;
     }
     memcpy(&st->id, d, 4);
     free(st->blob);
     st->blob = NULL;
     st->blob_len = 0;
-    *FMUstate = st;
+    *state = st;
     return s;
 }
 
-/* FMI 2.0: *FMUstate NULL asks for a new state, else it is one to overwrite */
-static int state_in_out(Inst* c, fmi2FMUstate* FMUstate, const char* what, State** old)
+/* *state NULL asks for a new state, else it is one to overwrite (both standards) */
+static int state_in_out(Inst* c, void** state, const char* what, State** old)
 {
     *old = NULL;
-    if (!FMUstate) {
-        log_msg(c, fmi2Error, "%s: FMUstate is NULL", what);
+    if (!state) {
+        pse_log(c, PSE_ERROR, "%s: the FMU state argument is NULL", what);
         return 0;
     }
-    if (*FMUstate && !(*old = known_state(c, *FMUstate, what))) return 0;
+    if (*state && !(*old = known_state(c, *state, what))) return 0;
     return 1;
 }
 
-fmi2Status fmi2GetFMUstate(fmi2Component comp, fmi2FMUstate* FMUstate)
+int pse_get_state(Inst* c, void** state, const char* what)
 {
-    INST(comp)
+    CHECK(c)
     State* old;
-    if (!state_in_out(c, FMUstate, "fmi2GetFMUstate", &old)) return fmi2Error;
+    if (!state_in_out(c, state, what, &old)) return PSE_ERROR;
     begin(c);
     put_u32(c, old ? old->id : 0);
     const unsigned char* d;
     size_t len;
-    fmi2Status s = call(c, OP_GET_FMU_STATE, &d, &len);
-    return new_or_update_state(c, s, d, len, FMUstate, old);
+    int s = call(c, OP_GET_FMU_STATE, &d, &len);
+    return new_or_update_state(c, s, d, len, state, old);
 }
 
-fmi2Status fmi2SetFMUstate(fmi2Component comp, fmi2FMUstate FMUstate)
+int pse_set_state(Inst* c, void* state, const char* what)
 {
-    INST(comp)
-    State* st = known_state(c, FMUstate, "fmi2SetFMUstate");
-    if (!st) return fmi2Error;
+    CHECK(c)
+    State* st = known_state(c, state, what);
+    if (!st) return PSE_ERROR;
     begin(c);
     put_u32(c, st->id);
     const unsigned char* d;
     size_t len;
-    fmi2Status s = call(c, OP_SET_FMU_STATE, &d, &len);
-    if (s <= fmi2Warning && len) snap_load(c, d, len);
+    int s = call(c, OP_SET_FMU_STATE, &d, &len);
+    if (s <= PSE_WARNING && len) snap_load(c, d, len);
     return s;
 }
 
-fmi2Status fmi2FreeFMUstate(fmi2Component comp, fmi2FMUstate* FMUstate)
+int pse_free_state(Inst* c, void** state, const char* what)
 {
-    INST(comp)
-    if (!FMUstate || !*FMUstate) return fmi2OK;
-    State* st = known_state(c, *FMUstate, "fmi2FreeFMUstate");
-    if (!st) return fmi2Error;
-    fmi2Status s = fmi2OK;
+    CHECK(c)
+    if (!state || !*state) return PSE_OK;
+    State* st = known_state(c, *state, what);
+    if (!st) return PSE_ERROR;
+    int s = PSE_OK;
     if (!c->dead) {
         begin(c);
         put_u32(c, st->id);
         s = call(c, OP_FREE_FMU_STATE, NULL, NULL);
     }
     forget_state(c, st);
-    *FMUstate = NULL;
+    *state = NULL;
     return s;
 }
 
-static fmi2Status fetch_blob(Inst* c, State* st)
+static int fetch_blob(Inst* c, State* st)
 {
-    if (st->blob) return fmi2OK;
+    if (st->blob) return PSE_OK;
     begin(c);
     put_u32(c, st->id);
     const unsigned char* d;
     size_t len;
-    fmi2Status s = call(c, OP_SERIALIZE, &d, &len);
-    if (s > fmi2Warning) return s;
+    int s = call(c, OP_SERIALIZE, &d, &len);
+    if (s > PSE_WARNING) return s;
     st->blob = malloc(len ? len : 1);
-    if (!st->blob) return fmi2Error;
+    if (!st->blob) return PSE_ERROR;
     memcpy(st->blob, d, len);
     st->blob_len = len;
     return s;
 }
 
-fmi2Status fmi2SerializedFMUstateSize(fmi2Component comp, fmi2FMUstate FMUstate, size_t* size)
+int pse_state_size(Inst* c, void* state, size_t* size, const char* what)
 {
-    INST(comp)
-    State* st = known_state(c, FMUstate, "fmi2SerializedFMUstateSize");
-    if (!st || !size) return fmi2Error;
-    fmi2Status s = fetch_blob(c, st);
-    if (s <= fmi2Warning) *size = st->blob_len;
+    CHECK(c)
+    State* st = known_state(c, state, what);
+    if (!st || !size) return PSE_ERROR;
+    int s = fetch_blob(c, st);
+    if (s <= PSE_WARNING) *size = st->blob_len;
     return s;
 }
 
-fmi2Status fmi2SerializeFMUstate(fmi2Component comp, fmi2FMUstate FMUstate, fmi2Byte serializedState[], size_t size)
+int pse_serialize_state(Inst* c, void* state, unsigned char* buf, size_t size, const char* what)
 {
-    INST(comp)
-    State* st = known_state(c, FMUstate, "fmi2SerializeFMUstate");
-    if (!st) return fmi2Error;
-    fmi2Status s = fetch_blob(c, st);
-    if (s > fmi2Warning) return s;
-    if (size < st->blob_len) {
-        log_msg(c, fmi2Error, "fmi2SerializeFMUstate: buffer of %zu bytes, the state needs %zu", size, st->blob_len);
-        return fmi2Error;
+    CHECK(c)
+    State* st = known_state(c, state, what);
+    if (!st) return PSE_ERROR;
+    int s = fetch_blob(c, st);
+    if (s > PSE_WARNING) return s;
+    if (size < st->blob_len || (st->blob_len && !buf)) {
+        pse_log(c, PSE_ERROR, "%s: buffer of %zu bytes, the state needs %zu", what, size, st->blob_len);
+        return PSE_ERROR;
     }
-    memcpy(serializedState, st->blob, st->blob_len);
+    memcpy(buf, st->blob, st->blob_len);
     return s;
 }
 
-fmi2Status fmi2DeSerializeFMUstate(fmi2Component comp, const fmi2Byte serializedState[], size_t size,
-                                   fmi2FMUstate* FMUstate)
+int pse_deserialize_state(Inst* c, const unsigned char* buf, size_t size, void** state, const char* what)
 {
-    INST(comp)
+    CHECK(c)
     State* old;
-    if (!state_in_out(c, FMUstate, "fmi2DeSerializeFMUstate", &old)) return fmi2Error;
-    if (size && !serializedState) {
-        log_msg(c, fmi2Error, "fmi2DeSerializeFMUstate: serializedState is NULL");
-        return fmi2Error;
+    if (!state_in_out(c, state, what, &old)) return PSE_ERROR;
+    if (size && !buf) {
+        pse_log(c, PSE_ERROR, "%s: serializedState is NULL", what);
+        return PSE_ERROR;
     }
     begin(c);
     put_u32(c, old ? old->id : 0);
-    put(c, serializedState, size);
+    put(c, buf, size);
     const unsigned char* d;
     size_t len;
-    fmi2Status s = call(c, OP_DESERIALIZE, &d, &len);
-    return new_or_update_state(c, s, d, len, FMUstate, old);
-}
-
-/* ------------------------------------------------------------------ co-simulation */
-fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real currentCommunicationPoint, fmi2Real communicationStepSize,
-                      fmi2Boolean noSetFMUStatePriorToCurrentPoint)
-{
-    INST(comp)
-    begin(c);
-    put_f64(c, currentCommunicationPoint);
-    put_f64(c, communicationStepSize);
-    put_i32(c, noSetFMUStatePriorToCurrentPoint ? 1 : 0);
-    const unsigned char* d;
-    size_t len;
-    fmi2Status s = call(c, OP_DO_STEP, &d, &len);
-    if (s <= fmi2Discard && len) snap_load(c, d, len);
-    return s;
-}
-
-fmi2Status fmi2CancelStep(fmi2Component c) { return simple(c, OP_CANCEL_STEP); }
-
-static fmi2Status get_status(fmi2Component comp, int32_t kind, fmi2StatusKind which, void* out, size_t size)
-{
-    INST(comp)
-    if (!out) return fmi2Error;
-    begin(c);
-    put_i32(c, kind);
-    put_i32(c, (int32_t)which);
-    const unsigned char* d;
-    size_t len;
-    fmi2Status s = call(c, OP_GET_STATUS, &d, &len);
-    if (s <= fmi2Warning) {
-        if (len != size) return fmi2Error;
-        memcpy(out, d, size);
-    }
-    return s;
-}
-fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status* value)
-{
-    int32_t v = 0;
-    fmi2Status r = get_status(c, 0, s, &v, 4);
-    if (r <= fmi2Warning && value) *value = (fmi2Status)v;
-    return r;
-}
-fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real* value)
-{
-    return get_status(c, 1, s, value, 8);
-}
-fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer* value)
-{
-    return get_status(c, 2, s, value, 4);
-}
-fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean* value)
-{
-    return get_status(c, 3, s, value, 4);
-}
-fmi2Status fmi2GetStringStatus(fmi2Component comp, const fmi2StatusKind s, fmi2String* value)
-{
-    INST(comp)
-    (void)s;
-    (void)value;
-    log_msg(c, fmi2Discard, "fmi2GetStringStatus: no string status is provided");
-    return fmi2Discard;
-}
-
-/* ------------------------------------------------------------------ not provided */
-fmi2Status fmi2GetDirectionalDerivative(fmi2Component comp, const fmi2ValueReference vUnknown_ref[], size_t nUnknown,
-                                        const fmi2ValueReference vKnown_ref[], size_t nKnown,
-                                        const fmi2Real dvKnown[], fmi2Real dvUnknown[])
-{
-    INST(comp)
-    (void)vUnknown_ref, (void)nUnknown, (void)vKnown_ref, (void)nKnown, (void)dvKnown, (void)dvUnknown;
-    log_msg(c, fmi2Error, "fmi2GetDirectionalDerivative: not provided (providesDirectionalDerivative = false)");
-    return fmi2Error;
-}
-fmi2Status fmi2SetRealInputDerivatives(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
-                                       const fmi2Integer order[], const fmi2Real value[])
-{
-    INST(comp)
-    (void)vr, (void)nvr, (void)order, (void)value;
-    log_msg(c, fmi2Error, "fmi2SetRealInputDerivatives: not provided (canInterpolateInputs = false)");
-    return fmi2Error;
-}
-fmi2Status fmi2GetRealOutputDerivatives(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
-                                        const fmi2Integer order[], fmi2Real value[])
-{
-    INST(comp)
-    (void)vr, (void)nvr, (void)order, (void)value;
-    log_msg(c, fmi2Error, "fmi2GetRealOutputDerivatives: not provided (maxOutputDerivativeOrder = 0)");
-    return fmi2Error;
+    int s = call(c, OP_DESERIALIZE, &d, &len);
+    return new_or_update_state(c, s, d, len, state, old);
 }
