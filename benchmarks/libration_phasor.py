@@ -25,7 +25,7 @@ OMEGA_L = math.sqrt(3) * 7.04e-5   # rad/s, the rigid-body libration rate at the
 
 
 def chord(name: str, dt: float) -> None:
-    from pse_taichi.analysis.metrics import arrival_time, libration_amplitude, residual_libration
+    from pse_taichi.analysis.metrics import arrival_time, climber_residual_libration, libration_amplitude
     from pse_taichi.scenario import Scenario
     from pse_taichi.simulation import simulate
 
@@ -37,7 +37,7 @@ def chord(name: str, dt: float) -> None:
     ang = np.arctan((p * np.sin(a1) + (L - p) * np.sin(a2)) / (p * np.cos(a1) + (L - p) * np.cos(a2)))
     A, _ = libration_amplitude(r.time, ang, r.stats["omega0"])
     after = A[r.time >= ta]
-    lines = ", ".join(f"{n}: {math.degrees(v):.3f}" for n, v in residual_libration(r).items())
+    lines = ", ".join(f"{n}: {math.degrees(v):.3f}" for n, v in climber_residual_libration(r).items())
     print(f"{name}: arrival {ta:.0f} s; A_i at arrival (deg) {lines}; chord {math.degrees(np.interp(ta, r.time, A)):.3f} "
           f"deg at arrival, {math.degrees(after.min()):.3f}-{math.degrees(after.max()):.3f} deg after", flush=True)
 

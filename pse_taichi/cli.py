@@ -425,8 +425,10 @@ def _add_study(sub) -> None:
 # ----------------------------------------------------------------- pse design
 DESIGN_DESCRIPTION = """\
 Searches climber schedules (start delay, cruise speed, acceleration, an optional
-reversal or pause) within bounds for the named objectives (residual libration at
-arrival, peak libration, transfer time; each scaled by its value for the scenario as
+reversal or pause) within bounds for the named objectives (residual: the tethers'
+libration at arrival, the chord from main satellite to sub-satellite; climber_residual:
+that of the climbers' lines; swing: the climbers' distance from the chord after
+arrival, m; peak libration; transfer time; each scaled by its value for the scenario as
 given) under constraints (no contact, minimum separation, transfer-time limit), with
 SciPy's differential evolution.  Writes into --out: candidates.csv (every candidate, as
 it is judged), best.toml (a scenario for pse run), summary.csv (before/after),
@@ -514,7 +516,8 @@ def _add_design(sub) -> None:
     g.add_argument("--tie", action="append", metavar="climber.K=climber.J", default=[],
                    help="climber K's schedule takes climber J's parameters (on its own start and stop); repeatable")
     g.add_argument("--objective", action="append", metavar="NAME[:WEIGHT]",
-                   help="residual, peak or time (default residual); repeatable (weighted sum)")
+                   help="residual (the tethers' chords), climber_residual (the climbers' lines), swing (m, the "
+                        "climbers about the chord), peak or time (default residual); repeatable (weighted sum)")
     g.add_argument("--max-time", type=float, help="transfer-time limit, s")
     g.add_argument("--min-separation", type=float, default=0.0, help="separation margin, m (default 0: no contact)")
     g.add_argument("--max-speed", type=float, help="speed limit, m/s (the bounds must respect it)")

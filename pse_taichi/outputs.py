@@ -9,6 +9,9 @@ climbers ``k = 1..`` per tether from the top (the main satellite) down, i.e. in 
 of their material coordinate p at the start, which the schedules keep (climbers never
 pass each other); libration lines ``i = 1..w+1`` per tether, line 1 from the main
 satellite to the first climber, line w+1 from the last climber to the sub-satellite.
+The chord of tether j runs from its main satellite to its sub-satellite, past the climbers:
+its angles (``pitch``, ``roll``) are the tether's rigid-body libration, which a climber's
+swing between the two lines around it leaves alone.
 """
 from __future__ import annotations
 
@@ -34,6 +37,11 @@ OUTPUTS: dict[str, Quantity] = {q.kind: q for q in (
              "in-plane libration angle of line i of tether j (paper eq. 7)"),
     Quantity("beta", "tether[{j}].beta[{i}]", "rad", "deg", -math.pi / 2, math.pi / 2,
              "out-of-plane libration angle of line i of tether j (paper eq. 7)"),
+    Quantity("pitch", "tether[{j}].pitch", "rad", "deg", -math.pi / 2, math.pi / 2,
+             "in-plane libration angle of the chord main satellite - sub-satellite of tether j "
+             "(paper eq. 7): the tether's rigid-body libration"),
+    Quantity("roll", "tether[{j}].roll", "rad", "deg", -math.pi / 2, math.pi / 2,
+             "out-of-plane libration angle of the chord main satellite - sub-satellite of tether j (paper eq. 7)"),
     Quantity("position", "tether[{j}].climber[{k}].position", "m", None, 0.0, None,
              "climber position: material coordinate p (unstretched arc length from the main satellite)"),
     Quantity("tension_top", "tether[{j}].tension_top", "N", None, 0.0, None,
@@ -106,11 +114,13 @@ def of_kind(names, kind: str) -> list[str]:
 
 def tether_names(lines_per_tether: list[int]) -> list[list[str]]:
     """Per tether (in order), its output names in the order of a result's columns: alpha
-    of each line, beta of each line, each climber's position, top and bottom tension."""
+    of each line, beta of each line, pitch and roll of the chord, each climber's position,
+    top and bottom tension."""
     out = []
     for j, nl in enumerate(lines_per_tether, start=1):
         out.append([name("alpha", j, i) for i in range(1, nl + 1)]
                    + [name("beta", j, i) for i in range(1, nl + 1)]
+                   + [name("pitch", j), name("roll", j)]
                    + [name("position", j, climber=k) for k in range(1, nl)]
                    + [name("tension_top", j), name("tension_bottom", j)])
     return out

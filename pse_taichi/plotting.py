@@ -1,4 +1,5 @@
-"""PNG figures of a run, like the paper's: libration angles, tensions, geometric configuration.
+"""PNG figures of a run, like the paper's: libration angles (of the lines and of the
+tethers' chords), tensions, geometric configuration.
 
 Headless: every figure is a :class:`matplotlib.figure.Figure` rendered by the Agg canvas
 (no pyplot, no GUI backend, no global figure registry), dropped after saving.
@@ -51,8 +52,8 @@ _COLORS = ["C0", "C1", "C2", "C3", "C4", "C5", "C6", "C7", "C8", "C9"]
 # ----- output names (SPEC 5) --------------------------------------------------------
 class OutputName(NamedTuple):
     """A parsed output name: quantity, 1-based tether (or adjacent pair) and index."""
-    quantity: str            # alpha, beta, climber_position, tension_top, tension_bottom,
-                             # separation, separation_min, contact
+    quantity: str            # alpha, beta, pitch, roll, climber_position, tension_top,
+                             # tension_bottom, separation, separation_min, contact
     tether: int | None = None
     index: int | None = None
 
@@ -431,6 +432,60 @@ def _planar_note(result, compare=None) -> str:
            "(planar motion), so no β figure"
 
 
+# ----- the chords: the tethers' rigid-body libration ------------------------------------
+def _fig_chord(result, scale: float, unit: str, compare=None, label=None, compare_label=None,
+               planar: bool = False) -> Figure:
+    """The chord angles of every tether (the line main satellite - sub-satellite): pitch in
+    one panel, roll in a second unless the motion is planar, one colour per tether, each
+    panel on its own angle scale (the roll may be orders below the pitch).  A compare run
+    is dashed in the colour of the tether it is matched with (:func:`_compare_tether`);
+    the one tether of a single-tether compare run once, in grey."""
+    kinds = ("pitch",) if planar else ("pitch", "roll")
+    fig, axes = _new_figure(len(kinds), 1, width=11.5, right=2.9, title_lines=1 if compare is None else 2,
+                            note=planar)
+    clabel = compare_label or (compare.scenario.name if compare is not None else "")
+    if compare is not None:
+        tc, get_c = _clip(result, compare)
+    n = _n_tethers(result)
+    one = compare is not None and _n_tethers(compare) == 1 and n > 1
+    for row, kind in enumerate(kinds):
+        ax = axes[row, 0]
+        sym = "θ" if kind == "pitch" else "φ"
+        curves = []
+        for j in range(1, n + 1):
+            col = _COLORS[(j - 1) % len(_COLORS)]
+            name = outputs.name(kind, j)
+            if name in result.series:
+                y = np.degrees(result.series[name])
+                curves.append((result.time, y, dict(color=col, lw=1.5, label=f"{sym}{_sub_tether(j)} tether {j}",
+                                                    **_style(len(y)))))
+            jc = _compare_tether(result, compare, j)
+            cname = outputs.name(kind, jc) if jc is not None and not (one and j > 1) else None
+            if cname is not None and cname in compare.series:
+                yc = np.degrees(get_c(cname))
+                curves.append((tc, yc, dict(color="0.4" if one else col, ls="--", lw=1.2,
+                                            label=f"{sym}{_sub_tether(jc)} {clabel}", **_style(len(yc)))))
+        factor, yunit = _scale([c[1] for c in curves] or [0.0], "deg")
+        for x, y, st in curves:
+            ax.plot(x / scale, y / factor, **st)
+        what = "in-plane" if kind == "pitch" else "out-of-plane"
+        _axes_title(ax, f"{kind} {sym}: {what} angle of the chord main sat.–sub-sat. (paper eq. 7)")
+        ax.set_ylabel(_label(sym, yunit))
+        _finish(ax)
+        _legend(ax, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+    axes[-1, 0].set_xlabel(f"time ({unit})")
+    _suptitle(fig, _title(result, "chord libration: the tethers' rigid-body libration", compare, clabel,
+                          " (its one tether, grey)" if one else "", label))
+    if planar:
+        _note(fig, f"out of plane: the motion is planar (every |β| below {PLANAR_BETA:g} rad), so no roll panel")
+    return fig
+
+
+def _sub_tether(j: int) -> str:
+    """Subscript of a tether number (θ₁ for tether 1)."""
+    return f"{j}".translate(_SUB)
+
+
 # ----- tensions ---------------------------------------------------------------------
 def _fig_tension(result, scale: float, unit: str, compare=None, label=None, compare_label=None) -> Figure:
     n = _n_tethers(result)
@@ -755,8 +810,9 @@ def figures(result, compare=None, label: str | None = None, compare_label: str |
     """The standard figures of a run, one at a time: (file name, Figure).
 
     libration_alpha.png, libration_beta.png (only for a non-planar run; a planar run's
-    alpha figure says so in one line), tension.png, geometry.png, separation.png (two or
-    more tethers), energy.png.  All share one time unit (:func:`time_unit` of the run).
+    alpha figure says so in one line), libration_chord.png (the chords' pitch, and roll
+    for a non-planar run), tension.png, geometry.png, separation.png (two or more
+    tethers), energy.png.  All share one time unit (:func:`time_unit` of the run).
     """
     scale, unit = time_unit(_span(result))
     planar = _is_planar(result, compare)
@@ -765,6 +821,7 @@ def figures(result, compare=None, label: str | None = None, compare_label: str |
                                                 note=_planar_note(result, compare) if planar else None)
     if not planar:
         yield "libration_beta.png", _fig_libration(result, "beta", scale, unit, **kw)
+    yield "libration_chord.png", _fig_chord(result, scale, unit, **kw, planar=planar)
     yield "tension.png", _fig_tension(result, scale, unit, **kw)
     yield "geometry.png", _fig_geometry(result, scale, unit, **kw)
     if _n_tethers(result) >= 2:

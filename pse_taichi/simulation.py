@@ -832,8 +832,10 @@ class Simulation:
             for j, (anc, nl, names) in enumerate(zip(anchors, lines, per_tether)):
                 els = np.flatnonzero(mesh.elem_tether == j)
                 first = len(ends)
-                ends += list(zip(anc[:-1].tolist(), anc[1:].tolist()))
+                # the lines, then the chord main satellite -> sub-satellite (pitch, roll)
+                ends += list(zip(anc[:-1].tolist(), anc[1:].tolist())) + [(int(anc[0]), int(anc[-1]))]
                 slots += [(rk.ALPHA, first + i) for i in range(nl)] + [(rk.BETA, first + i) for i in range(nl)]
+                slots += [(rk.ALPHA, first + nl), (rk.BETA, first + nl)]
                 slots += [(rk.NODE_P, c) for c in anc[1:-1].tolist()]
                 slots += [(rk.TENSION, int(els[0])), (rk.TENSION, int(els[-1]))]
                 gathered += names

@@ -10,15 +10,24 @@ to the cruise speed again.  Each of these is fixed (``--fix``) or searched withi
 (``--vary``); the schedule becomes the climber's ``profile`` table.
 
 **Judging a candidate**: the scenario with the candidate's profiles runs to the arrival
-of the last climber (plus two output rows), over ``members`` runs whose first climber's
-node is nudged by ``eps`` metres (:func:`pse_taichi.analysis.ensemble.nudges`; member 0
-un-nudged), at the design step; a candidate that passes there is rechecked at half the
-step (``half_step``).  With a separation margin the runs take it as their contact distance (a run that
-comes closer stops there and counts as a contact).  Its measures are those of the worst
-member: contacts (of N),
-minimum separation, peak |alpha|, the residual libration at arrival (max over lines,
-:func:`pse_taichi.analysis.metrics.residual_libration`) and the transfer time (arrival of
-the last climber - departure of the first).
+of the last climber plus two output rows (plus :data:`SWING_WINDOW` where ``swing`` is an
+objective, so that the climbers' swing is seen over a whole period; every measure then
+covers that window), over ``members`` runs whose first climber's node is nudged by
+``eps`` metres (:func:`pse_taichi.analysis.ensemble.nudges`; member 0 un-nudged), at the
+design step; a candidate that passes there is rechecked at half the step
+(``half_step``).  With a separation margin the runs take it as their contact distance (a
+run that comes closer stops there and counts as a contact).  Its measures are those of
+the worst member: contacts (of N), minimum separation, peak |alpha|, the tether's
+residual libration at arrival (max over the tethers' chords,
+:func:`pse_taichi.analysis.metrics.residual_libration`), the same of the climbers' lines
+(max over lines, :func:`~pse_taichi.analysis.metrics.climber_residual_libration`), the
+climbers' swing about the chord over the rows after the arrival (m, max over climbers,
+:func:`~pse_taichi.analysis.metrics.climber_swing`) and the transfer time (arrival of the
+last climber - departure of the first).
+
+**Objectives** (:data:`OBJECTIVES`): ``residual`` the tether's (chord) residual libration,
+``climber_residual`` the climbers' lines' residual, ``swing`` the climbers' swing,
+``peak`` the peak |alpha|, ``time`` the transfer time.
 
 **Score**: the sum of the named objectives, each divided by its value for the scenario as
 given (the baseline, evaluated first), weighted; a candidate that breaks a constraint
@@ -49,7 +58,8 @@ import numpy as np
 from ..core.drives import ProfileError, trapezoid
 from ..scenario import Scenario, ScenarioError
 from .ensemble import eps_problem
-from .metrics import arrival_time, departure_time, min_separation, residual_or_nan
+from .metrics import (arrival_time, climber_line_names, departure_time, min_separation, residual_or_nan,
+                      swing_or_nan)
 
 PARAMETERS = {   # name: (unit, lower limit allowed)
     "delay": ("s", 0.0),
@@ -61,8 +71,14 @@ PARAMETERS = {   # name: (unit, lower limit allowed)
     "reverse_speed": ("m/s", -math.inf),
 }
 POSITIVE = ("speed", "accel", "decel")
-OBJECTIVES = ("residual", "peak", "time")
+# objective name: (its measure, unit)
+_OBJECTIVE = {"residual": ("residual", "rad"), "climber_residual": ("climber_residual", "rad"),
+              "swing": ("swing", "m"), "peak": ("peak_alpha", "rad"), "time": ("transfer_time", "s")}
+OBJECTIVES = tuple(_OBJECTIVE)
 INFEASIBLE = 1e3
+# s: how long a candidate runs past its arrival where the swing is an objective: a swing
+# period of a climber 100 km from a satellite (~5000-6000 s, docs/design.md section 3)
+SWING_WINDOW = 6000.0
 
 
 class DesignError(ValueError):
@@ -386,8 +402,11 @@ def evaluate_run(task: dict) -> dict:
     ``task``: ``toml`` (scenario text), ``t_end`` (s), ``nudge`` (3 floats, m, or None:
     the first climber's node is moved by it before the first step).  Returns the run's
     measures: status, contact time (NaN: none), minimum separation (m; inf for one
-    tether), peak |alpha| and the residual libration at arrival (max over lines, rad;
-    NaN when the run stopped before the arrival), steps and wall time (s)."""
+    tether), peak |alpha|, the residual libration at arrival of the tethers' chords
+    (``residual``, max over tethers, rad) and of the climbers' lines (``climber_residual``,
+    max over lines, rad), the climbers' swing about the chord over the rows after the
+    arrival (``swing``, max over climbers, m; these three NaN when the run stopped before
+    the arrival or at a contact), steps and wall time (s)."""
     from ..simulation import simulate
 
     t0 = time.perf_counter()
@@ -404,10 +423,13 @@ def evaluate_run(task: dict) -> dict:
     names = [n for n in r.names if ".alpha[" in n]
     peak = max(float(np.max(np.abs(r[n]))) for n in names)
     # a run stopped at a contact has no residual, even one stopped after the arrival
-    resid = max(residual_or_nan(r).values()) if r.status == "completed" else math.nan
+    done = r.status == "completed"
+    resid = max(residual_or_nan(r).values()) if done else math.nan
+    lines = max(residual_or_nan(r, names=climber_line_names(r)).values()) if done else math.nan
+    swing = swing_or_nan(r) if done else math.nan
     return {"status": r.status, "contact_time": ev.time if ev is not None else math.nan,
-            "min_separation": sep if math.isfinite(sep) else math.inf,
-            "peak_alpha": peak, "residual": resid, "steps": r.stats["steps"], "wall": time.perf_counter() - t0}
+            "min_separation": sep if math.isfinite(sep) else math.inf, "peak_alpha": peak, "residual": resid,
+            "climber_residual": lines, "swing": swing, "steps": r.stats["steps"], "wall": time.perf_counter() - t0}
 
 
 # ----------------------------------------------------------------------------- judging
@@ -423,11 +445,21 @@ def _tasks(prob: Problem, sc: Scenario, dt: float) -> list[dict]:
     if not math.isfinite(t_arr):
         raise ProfileError("a climber never stops")
     dto = sc.data["solver"]["output_interval"]
-    t_end = max(t_arr, dto) + 2.0 * dto
+    t_end = max(t_arr, dto) + 2.0 * dto + (SWING_WINDOW if "swing" in prob.objectives else 0.0)
     text = sc.to_toml()
     disp = nudges(prob.members, prob.eps if prob.eps > 0 else 1e-6, prob.seed)
     return [{"toml": text, "t_end": t_end, "nudge": None if k == 0 else [float(v) for v in disp[k]]}
             for k in range(prob.members)]
+
+
+# the measures taken at or after the arrival: NaN for a run that did not reach it
+_AT_ARRIVAL = ("residual", "climber_residual", "swing")
+
+
+def _worst(values) -> float:
+    """The largest of ``values``, NaN if any is NaN (a member without the measure)."""
+    v = list(values)
+    return max(v) if all(math.isfinite(x) for x in v) else math.nan
 
 
 def _aggregate(prob: Problem, sc: Scenario, runs: list[dict]) -> dict:
@@ -442,7 +474,7 @@ def _aggregate(prob: Problem, sc: Scenario, runs: list[dict]) -> dict:
             "contact_time": min((r["contact_time"] for r in touched), default=math.nan),
             "min_separation": min(r["min_separation"] for r in runs),
             "peak_alpha": max(r["peak_alpha"] for r in runs),
-            "residual": max(r["residual"] for r in runs) if all(math.isfinite(r["residual"]) for r in runs) else math.nan,
+            **{k: _worst(r[k] for r in runs) for k in _AT_ARRIVAL},
             "failed": sum(r["status"] == "failed" for r in runs),
             "transfer_time": arrival_time(sc) - departure_time(sc),
             "wall": sum(r["wall"] for r in runs), "steps": sum(r["steps"] for r in runs)}
@@ -456,8 +488,8 @@ def _violation(prob: Problem, m: dict) -> float:
         v += (prob.min_separation - m["min_separation"]) / prob.min_separation
     if prob.max_time is not None and m["transfer_time"] > prob.max_time:
         v += (m["transfer_time"] - prob.max_time) / prob.max_time
-    if "residual" in prob.objectives and not math.isfinite(m["residual"]):
-        v += 1.0
+    # an objective without a value (a residual of a run that stopped before its arrival)
+    v += sum(1.0 for name in prob.objectives if not math.isfinite(m[_OBJECTIVE[name][0]]))
     return v
 
 
@@ -495,7 +527,7 @@ def judge(prob: Problem, xs: list, workers=map, baseline: dict | None = None) ->
                 m[k] = max(m[k], half[k])
             m["members"] += half["members"]
             m["min_separation"] = min(m["min_separation"], half["min_separation"])
-            for k in ("peak_alpha", "residual"):
+            for k in ("peak_alpha", *_AT_ARRIVAL):
                 m[k] = max(m[k], half[k]) if math.isfinite(half[k]) else math.nan
             m["wall"] += half["wall"]
             m["steps"] += half["steps"]
@@ -506,20 +538,16 @@ def judge(prob: Problem, xs: list, workers=map, baseline: dict | None = None) ->
     return rows
 
 
-_OBJECTIVE_KEY = {"residual": "residual", "peak": "peak_alpha", "time": "transfer_time"}
-_OBJECTIVE_UNIT = {"residual": "rad", "peak": "rad", "time": "s"}
-
-
 def _scale(baseline: dict | None, name: str) -> float | None:
     """The value of objective ``name`` for the scenario as given, if it has one."""
-    ref = baseline.get(_OBJECTIVE_KEY[name]) if baseline else None
+    ref = baseline.get(_OBJECTIVE[name][0]) if baseline else None
     return ref if ref and math.isfinite(ref) and ref > 0 else None
 
 
 def _score(prob: Problem, m: dict, baseline: dict | None) -> float:
     s = 0.0
     for name, w in prob.objectives.items():
-        s += w * m[_OBJECTIVE_KEY[name]] / (_scale(baseline, name) or 1.0)
+        s += w * m[_OBJECTIVE[name][0]] / (_scale(baseline, name) or 1.0)
     return s
 
 
@@ -527,7 +555,7 @@ def _unscaled_objectives(design: Design) -> list[str]:
     """The objectives the scenario as given has no value for (a run that touched has no
     residual), which the score takes unscaled, with their units."""
     b = design.baseline.get("measures")
-    return [f"{n} in {_OBJECTIVE_UNIT[n]}" for n in design.problem.objectives if _scale(b, n) is None]
+    return [f"{n} in {_OBJECTIVE[n][1]}" for n in design.problem.objectives if _scale(b, n) is None]
 
 
 # ----------------------------------------------------------------------------- the table
@@ -537,12 +565,18 @@ def _csv_row(prob: Problem, n: int, gen: int, row: dict) -> dict:
     m = row.get("measures", {})
     out.update({"score": row["score"], "feasible": row["feasible"], "contacts": m.get("contacts", ""),
                 "members": m.get("members", ""), "min_separation_km": m.get("min_separation", math.nan) / 1e3,
-                "peak_alpha_deg": math.degrees(m.get("peak_alpha", math.nan)),
-                "residual_deg": math.degrees(m.get("residual", math.nan)),
-                "transfer_time_s": m.get("transfer_time", math.nan),
+                **_measure_columns(m),
                 "contact_time_s": m.get("contact_time", math.nan),
                 "wall_s": m.get("wall", 0.0), "error": row.get("error", "")})
     return out
+
+
+def _measure_columns(m: dict) -> dict:
+    """The measures of a candidate as the table's and the summary's columns (deg, m, s)."""
+    return {"peak_alpha_deg": math.degrees(m.get("peak_alpha", math.nan)),
+            "residual_deg": math.degrees(m.get("residual", math.nan)),
+            "climber_residual_deg": math.degrees(m.get("climber_residual", math.nan)),
+            "swing_m": m.get("swing", math.nan), "transfer_time_s": m.get("transfer_time", math.nan)}
 
 
 def read_table(prob: Problem, path: Path) -> dict[tuple, dict]:
@@ -551,7 +585,12 @@ def read_table(prob: Problem, path: Path) -> dict[tuple, dict]:
     if not path.is_file():
         return out
     with path.open() as f:
-        for r in csv.DictReader(f):
+        rows = csv.DictReader(f)
+        if rows.fieldnames and not {"climber_residual_deg", "swing_m"} <= set(rows.fieldnames):
+            # a table whose residual_deg was the climbers' lines' residual, not the chord's
+            raise DesignError(f"--resume: {path} has no climber_residual_deg and swing_m columns: it is the table "
+                              f"of an older pse design, whose residual was another measure; start a new --out")
+        for r in rows:
             try:
                 x = tuple(float(r[v.label]) for v in prob.variables)
             except (KeyError, ValueError):
@@ -708,6 +747,7 @@ def _measures_from_csv(r: dict) -> dict:
         return int(v) if math.isfinite(v) else v
     return {"contacts": count("contacts"), "members": count("members"), "min_separation": 1e3 * f("min_separation_km"),
             "peak_alpha": math.radians(f("peak_alpha_deg")), "residual": math.radians(f("residual_deg")),
+            "climber_residual": math.radians(f("climber_residual_deg")), "swing": f("swing_m"),
             "transfer_time": f("transfer_time_s"), "contact_time": f("contact_time_s"), "wall": f("wall_s")}
 
 
@@ -716,7 +756,8 @@ def _describe(row: dict) -> str:
     if not m:
         return f"not built: {row.get('error', '')}"
     return (f"contacts {m['contacts']:.0f}/{m['members']:.0f}, min separation {separation_text(m['min_separation'])}, "
-            f"peak |alpha| {math.degrees(m['peak_alpha']):.4f} deg, residual {math.degrees(m['residual']):.4f} deg, "
+            f"peak |alpha| {math.degrees(m['peak_alpha']):.4f} deg, residual {math.degrees(m['residual']):.4f} deg "
+            f"(climbers' lines {math.degrees(m['climber_residual']):.4f} deg), swing {m['swing']:.1f} m, "
             f"transfer {m['transfer_time']:.0f} s")
 
 
@@ -745,9 +786,7 @@ def summary_rows(design: Design) -> list[dict]:
         m = row.get("measures", {})
         out.append({"schedule": label, "feasible": row.get("feasible"), "contacts": m.get("contacts"),
                     "members": m.get("members"), "min_separation_km": m.get("min_separation", math.nan) / 1e3,
-                    "peak_alpha_deg": math.degrees(m.get("peak_alpha", math.nan)),
-                    "residual_deg": math.degrees(m.get("residual", math.nan)),
-                    "transfer_time_s": m.get("transfer_time", math.nan)})
+                    **_measure_columns(m)})
     return out
 
 
@@ -769,7 +808,7 @@ def _write(fig, path: str | Path) -> Path:
 
 
 def plot_pareto(design: Design, path: str | Path) -> Path:
-    """Transfer time against residual libration of every judged candidate: contact-free
+    """Transfer time against the tether's (chord) residual libration of every judged candidate: contact-free
     (feasible) points filled, the others hollow, the feasible Pareto front joined, the
     scenario as given and the best marked.  Runs that stopped at a contact before their
     arrival have no residual: they are marked along the top edge at their planned
@@ -812,7 +851,7 @@ def plot_pareto(design: Design, path: str | Path) -> Path:
         lo, hi = ax.get_xlim() if len(ok) or len(clear) or len(touch) else (math.inf, -math.inf)
         ax.set_xlim(min(lo, min(xs) - pad), max(hi, max(xs) + pad))
     ax.set_xlabel("transfer time, s")
-    ax.set_ylabel("residual libration at arrival (max over lines), deg")
+    ax.set_ylabel("chord residual libration at arrival (max over tethers), deg")
     drawn = [*ok[:, 1], *clear[:, 1], *touch[:, 1], math.degrees(b["residual"])]
     _log_y(ax, drawn, "no candidate has a residual (none reached its arrival)")
     ax.set_title(f"{len(pts)} candidates")

@@ -1,20 +1,29 @@
 """Measures of a run that a climber schedule is judged by (SPEC 8).
 
-- :func:`residual_libration`: the amplitude each libration line is left with when the
-  transfer ends, ``A_i = sqrt(alpha_i^2 + (alpha_i_dot / (sqrt(3) Omega))^2)`` (small-angle
-  in-plane libration of a rigid dumbbell in a circular orbit, frequency sqrt(3) Omega),
-  evaluated "at arrival", the moment the last climber stops (:func:`arrival_time`);
-  :func:`residual_or_nan` gives NaN where the run does not reach the arrival;
+- :func:`residual_libration`: the amplitude of the tether's rigid-body in-plane
+  libration when the transfer ends, per tether from its chord pitch (the angle of the
+  line main satellite - sub-satellite, output ``tether[j].pitch``):
+  ``A = sqrt(theta^2 + (theta_dot / (sqrt(3) Omega))^2)`` (small-angle in-plane
+  libration of a rigid dumbbell in a circular orbit, frequency sqrt(3) Omega), evaluated
+  "at arrival", the moment the last climber stops (:func:`arrival_time`);
+  :func:`climber_residual_libration` is the same formula on the climbers' libration lines
+  (``tether[j].alpha[i]``), which also carry the climbers' faster swing between the
+  satellites; :func:`residual_or_nan` gives NaN where the run does not reach the arrival;
+- :func:`climber_swing`: how far each climber swings off its tether's chord after the
+  arrival, m (:func:`swing_or_nan`: NaN where the run does not reach it);
 - :func:`min_separation`: the closest approach of two tethers (NaN for one tether);
 - :func:`slack_fraction`: the share of output rows in which an end element of some
   tether is slack (tension 0), the trace of the slack/taut bouncing an impulsive start
   leaves in an undamped tether.
 
-alpha_dot comes from the output rows (:func:`numpy.gradient`: centred differences,
+theta_dot comes from the output rows (:func:`numpy.gradient`: centred differences,
 second order on uneven rows); at 10 s rows the error of that difference is ~(Omega_l h)^2 / 6
-~ 2e-7 of the slow libration (Omega_l = sqrt(3) Omega ~ 1.2e-4 rad/s), but a fast
-oscillation of the climber node in alpha enters alpha_dot with its own frequency, so A_i
-of a line whose climber still swings carries that swing too.  Units: rad, s.
+~ 2e-7 of the slow libration (Omega_l = sqrt(3) Omega ~ 1.2e-4 rad/s).  A climber's swing
+about the chord (period ~6000 s with the climber 100 km from a satellite) moves the
+chord little (the climber's mass against the satellites'), but moves the climber's own
+lines by its offset over their length, and enters their alpha_dot with its own frequency:
+A of a line whose climber still swings carries that swing too, weighted by the frequency
+ratio (~8).  Units: rad, s, m.
 """
 from __future__ import annotations
 
@@ -24,6 +33,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..core.drives import ScheduleDrive
+from ..core.observables import chord_offsets
+from ..outputs import of_kind
 from ..scenario import Scenario
 
 if TYPE_CHECKING:   # the measures take a Result; importing the simulator would load Taichi
@@ -57,33 +68,102 @@ def libration_amplitude(time: np.ndarray, alpha: np.ndarray, omega: float) -> tu
     return np.hypot(alpha, rate / (math.sqrt(3.0) * omega)), rate
 
 
-def residual_libration(result: Result, at: float | None = None) -> dict[str, float]:
-    """A_i of every libration line at time ``at`` (default: the arrival of the last
-    climber), rad, by line name; alpha and alpha_dot are interpolated linearly between
-    the output rows around it.  The run must reach at least one row past ``at``."""
-    t_arr = arrival_time(result.scenario) if at is None else at
+def chord_names(result: Result) -> list[str]:
+    """The chord pitch outputs of a result (``tether[j].pitch``, one per tether)."""
+    return of_kind(result.names, "pitch")
+
+
+def climber_line_names(result: Result) -> list[str]:
+    """The in-plane angles of the libration lines of a result (``tether[j].alpha[i]``)."""
+    return of_kind(result.names, "alpha")
+
+
+def _arrival(result: Result, at: float | None) -> float:
+    """``at``, or the arrival of the last climber (s) where it is None."""
+    return arrival_time(result.scenario) if at is None else at
+
+
+def _reaches(result: Result, t: float) -> bool:
+    """Whether ``t`` is finite and within the run's rows, and the run has three of them."""
+    return math.isfinite(t) and len(result.time) >= 3 and result.time[0] <= t <= result.time[-1]
+
+
+def residual_libration(result: Result, at: float | None = None, names: list[str] | None = None) -> dict[str, float]:
+    """The residual libration A (rad) of each tether's chord at time ``at`` (default:
+    the arrival of the last climber), by the name of its pitch output; ``names`` other
+    in-plane angle outputs instead (:func:`climber_residual_libration`).  The angle and
+    its rate are interpolated linearly between the output rows around ``at``.  The run
+    must reach at least one row past ``at``."""
+    t_arr = _arrival(result, at)
     if not result.time[0] <= t_arr <= result.time[-1]:
         raise ValueError(f"the run ends at {result.time[-1]:g} s, before the arrival at {t_arr:g} s")
     omega = result.stats["omega0"]
     out = {}
-    for n in result.names:
-        if ".alpha[" in n:
-            _a, rate = libration_amplitude(result.time, result[n], omega)
-            a = float(np.interp(t_arr, result.time, result[n]))
-            r = float(np.interp(t_arr, result.time, rate))
-            out[n] = math.hypot(a, r / (math.sqrt(3.0) * omega))
+    for n in chord_names(result) if names is None else names:
+        _a, rate = libration_amplitude(result.time, result[n], omega)
+        a = float(np.interp(t_arr, result.time, result[n]))
+        r = float(np.interp(t_arr, result.time, rate))
+        out[n] = math.hypot(a, r / (math.sqrt(3.0) * omega))
     return out
 
 
-def residual_or_nan(result: Result, at: float | None = None) -> dict[str, float]:
-    """:func:`residual_libration` (rad, by line name), with NaN for every line where it
-    has no value: ``at`` (default: the arrival) is not finite (a climber never stops), or
-    the run's rows do not reach it (it ended, at a contact or a failure, before the
-    arrival), or the run has fewer than three rows."""
-    t_arr = arrival_time(result.scenario) if at is None else at
-    if math.isfinite(t_arr) and len(result.time) >= 3 and result.time[0] <= t_arr <= result.time[-1]:
-        return residual_libration(result, t_arr)
-    return {n: math.nan for n in result.names if ".alpha[" in n}
+def climber_residual_libration(result: Result, at: float | None = None) -> dict[str, float]:
+    """:func:`residual_libration` of every libration line (the climbers' lines, alpha),
+    rad, by line name: the rigid-body libration plus the climbers' swing about the chord
+    weighted by its frequency ratio (module doc)."""
+    return residual_libration(result, at, climber_line_names(result))
+
+
+def residual_or_nan(result: Result, at: float | None = None, names: list[str] | None = None) -> dict[str, float]:
+    """:func:`residual_libration` (rad, by name: the chords, or ``names``), with NaN for
+    each where it has no value: ``at`` (default: the arrival) is not finite (a climber
+    never stops), or the run's rows do not reach it (it ended, at a contact or a failure,
+    before the arrival), or the run has fewer than three rows."""
+    t_arr = _arrival(result, at)
+    if _reaches(result, t_arr):
+        return residual_libration(result, t_arr, names)
+    return {n: math.nan for n in (chord_names(result) if names is None else names)}
+
+
+def climber_swing(result: Result, at: float | None = None) -> dict[str, float]:
+    """How far each climber swings off its tether's chord after time ``at`` (default: the
+    arrival of the last climber), m, by ``tether[j].climber[k]``.
+
+    The swing of a climber is the largest distance of the climber from the straight
+    line through its tether's main satellite and sub-satellite (the chord) over the
+    output rows at or after ``at`` (the result's state snapshots; distances in 3-D, so
+    an out-of-plane swing counts too).  A climber at rest on a straight tether sits on
+    the chord: 0.  For a climber swinging about the chord with amplitude a, this is a
+    when the rows after ``at`` span at least half a swing period (~3000 s for a preset's
+    climber 100 km from a satellite) and at most a over a shorter span: run that long
+    past the arrival to measure the amplitude.  Raises ValueError when no row is at or
+    after ``at``."""
+    t0 = _arrival(result, at)
+    snap = result.snapshots
+    times = np.asarray(snap["snap_time"], float)
+    rows = np.flatnonzero(times >= t0)
+    if not math.isfinite(t0) or not len(rows):
+        last = float(times[-1]) if len(times) else math.nan
+        raise ValueError(f"the run's rows end at {last:g} s, before {t0:g} s")
+    o = snap["snap_offsets"]
+    peak: list[np.ndarray] | None = None
+    for k in rows:
+        sl = slice(int(o[k]), int(o[k + 1]))
+        offs = chord_offsets(snap["node_tether"][sl], snap["node_r"][sl], snap["node_mass"][sl])
+        peak = offs if peak is None else [np.maximum(a, b) for a, b in zip(peak, offs)]
+    return {f"tether[{j}].climber[{k}]": float(d) for j, per in enumerate(peak, start=1)
+            for k, d in enumerate(per, start=1)}
+
+
+def swing_or_nan(result: Result, at: float | None = None) -> float:
+    """The largest :func:`climber_swing` of any climber, m; NaN where the run has no row at
+    or after ``at`` (default: the arrival; not finite where a climber never stops) or
+    no climber."""
+    t0 = _arrival(result, at)
+    times = result.snapshots["snap_time"]
+    if not (math.isfinite(t0) and len(times) and times[-1] >= t0):
+        return math.nan
+    return max(climber_swing(result, t0).values(), default=math.nan)
 
 
 def finite_min(values) -> float:

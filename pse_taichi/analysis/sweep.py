@@ -285,14 +285,14 @@ def run_metrics(result) -> dict:
     arrival of the last climber (s, :func:`pse_taichi.analysis.metrics.arrival_time`; NaN
     without climbers), the first contact (s, NaN if none), the minimum separation (km),
     per libration line and their max over lines: peak and final |alpha| and the residual
-    libration at the arrival (deg, :func:`pse_taichi.analysis.metrics.residual_or_nan`:
-    NaN where the run ends before it), and the energy balance (share of the energy
-    change)."""
-    from pse_taichi.analysis.metrics import arrival_time, min_separation, residual_or_nan
+    libration of the line at the arrival (deg, :func:`pse_taichi.analysis.metrics.residual_or_nan`
+    of the climbers' lines: NaN where the run ends before it), and the energy balance
+    (share of the energy change)."""
+    from pse_taichi.analysis.metrics import arrival_time, climber_line_names, min_separation, residual_or_nan
 
     sc = result.scenario
     t_arrival = arrival_time(sc) if sc.climbers() else math.nan
-    residual = residual_or_nan(result, t_arrival)
+    residual = residual_or_nan(result, t_arrival, names=climber_line_names(result))
     ev = result.first_contact()
     row = {"status": result.status, "message": result.message, "simulated_s": result.stats["simulated_time"],
            "steps": result.stats["steps"], "arrival_s": t_arrival,

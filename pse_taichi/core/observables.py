@@ -1,4 +1,5 @@
-"""Observables of a state: orbital frame, libration angles, separation, tensions, invariants.
+"""Observables of a state: orbital frame, libration angles, climbers' offsets from the
+chord, separation, tensions, invariants.
 
 All functions take the mesh and the node arrays q, v (N, 4) = [X, Y, Z, p] (m, m/s).
 Tether mass enters through the ALE velocity field v(p) = N_a u_a + N_b u_b with
@@ -70,6 +71,31 @@ def libration_angles(R: np.ndarray):
     alpha = np.arctan(R[..., 0] / R[..., 2])
     beta = np.arctan(-R[..., 1] / (R[..., 2] * np.cos(alpha) + R[..., 0] * np.sin(alpha)))
     return alpha, beta
+
+
+def line_distance(P: np.ndarray, A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """Distance (m) of points P from the straight line through A and B (A != B), all
+    (..., 3) in one frame, e.g. a climber from its tether's chord main satellite -
+    sub-satellite: |(P - A) x (B - A)| / |B - A|."""
+    d = B - A
+    c = cross(P - A, d)
+    return np.sqrt(np.sum(c * c, -1) / np.sum(d * d, -1))
+
+
+def chord_offsets(node_tether: np.ndarray, node_r: np.ndarray, node_mass: np.ndarray) -> list[np.ndarray]:
+    """Per tether, the distance (m) of each of its climbers (top first) from its chord,
+    the line through its main satellite (first node) and sub-satellite (last node).
+
+    Takes a state's node arrays as a snapshot keeps them (``node_tether``, ``node_r``
+    (N, 3), ``node_mass``; nodes of a tether consecutive, top first): the climbers are
+    the tether's inner nodes with a mass (a normal node has none)."""
+    out = []
+    for j in range(int(node_tether.max()) + 1 if len(node_tether) else 0):
+        nodes = np.flatnonzero(node_tether == j)
+        inner = nodes[1:-1]
+        climbers = inner[node_mass[inner] > 0.0]
+        out.append(line_distance(node_r[climbers], node_r[nodes[0]], node_r[nodes[-1]]))
+    return out
 
 
 def segment_distance(P0, P1, Q0, Q1):

@@ -186,7 +186,7 @@ def test_a_sweep_of_profiled_climbers_takes_arrival_and_residual_from_metrics(tm
         sc = Scenario.load(src).with_overrides([*over, f"climber.2.mass={r['climber.2.mass']}"])
         res = simulate(Scenario(tomllib.loads(sc.to_toml())))
         assert float(r["arrival_s"]) == metrics.arrival_time(sc) == 40.0
-        expect = metrics.residual_libration(res)
+        expect = metrics.climber_residual_libration(res)
         assert float(r["residual_alpha_deg"]) == math.degrees(max(expect.values())) > 0
         for n, v in expect.items():
             assert float(r[f"{n}.residual_alpha_deg"]) == math.degrees(v)

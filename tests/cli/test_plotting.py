@@ -17,7 +17,7 @@ from pse_taichi.simulation import Event
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 SHORT = {"solver.t_end": 60.0, "solver.output_interval": 10.0}
-PLANAR_NAMES = ["libration_alpha.png", "tension.png", "geometry.png", "separation.png", "energy.png"]
+PLANAR_NAMES = ["libration_alpha.png", "libration_chord.png", "tension.png", "geometry.png", "separation.png", "energy.png"]
 
 
 @pytest.fixture(scope="module")
@@ -110,13 +110,13 @@ def test_one_row_and_stopped_runs_still_plot(runs, tmp_path):
     main, ref = runs
     one = _truncate(main, 1, "failed", "Newton did not converge at t = 1 s")
     files = plot_result(one, tmp_path / "one", compare=_truncate(ref, 1, "failed", "x"))
-    assert len(files) == 5
+    assert len(files) == 6
     for f in files:
         _check_png(f, min_bytes=4_000)
     # a compare run that stopped before the run: its curves are shorter
     short = _truncate(ref, 3, "failed", "x")
     files = plot_result(main, tmp_path / "short_ref", compare=short)
-    assert len(files) == 5
+    assert len(files) == 6
     # its configuration only at the snapshot times it reached, not its last one repeated
     geo = dict(figures(main, compare=short))["geometry.png"].axes[0]
     dashed = [ln for ln in geo.get_lines() if ln.get_linestyle() == "--"]
@@ -340,7 +340,7 @@ def test_figures_take_at_most_40_percent_of_a_C_transfer(tmp_path):
     assert p.returncode == 0, p.stderr[-3000:]
     n, t_sim, t_plot = p.stdout.split()[-3:]
     t_sim, t_plot = float(t_sim), float(t_plot)
-    assert int(n) == 5
+    assert int(n) == 6
     assert t_plot <= 0.4 * t_sim, f"figures {t_plot:.2f} s vs simulation {t_sim:.2f} s"
 
 

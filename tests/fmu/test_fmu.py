@@ -69,6 +69,7 @@ def test_build_validate_and_model_description(pse_fmu):
     outputs = [x for x in md.modelVariables if x.causality == "output"]
     assert {x.name for x in outputs} == {
         *(f"tether[{j}].{q}[{i}]" for j in (1, 2) for q in ("alpha", "beta") for i in (1, 2)),
+        *(f"tether[{j}].{q}" for j in (1, 2) for q in ("pitch", "roll")),
         P1, P2, *(f"tether[{j}].tension_{e}" for j in (1, 2) for e in ("top", "bottom")),
         "separation[1]", "separation_min", "contact"}
     assert all(x.initial == "exact" and x.start is not None for x in outputs)
