@@ -45,7 +45,6 @@ import os
 import platform
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 from typing import NamedTuple
@@ -670,83 +669,15 @@ def _hwm_kib():
 # ----------------------------------------------------------------------------------------
 # 3. start-up
 # ----------------------------------------------------------------------------------------
-STARTUP_SNIPPET = HWM_SNIPPET + r"""
-import json, time
-t0 = time.perf_counter()
-import numpy as np
-import pse_taichi
-from pse_taichi.core import kernels
-t1 = time.perf_counter()
-kernels.init_taichi()
-t2 = time.perf_counter()
-en = np.array([[0, 1]], np.int32)
-prop = np.array([[2.88e-3, 1.44e5, 0.0]])
-mass = np.array([1e7, 1e4])
-q = np.array([[4.3e7, 0.0, 0.0, 0.0], [4.2e7, 0.0, 0.0, 1e6]])
-ev = kernels.ElementEvaluator(en, prop, mass, 3.986e14)
-ev.evaluate(q, q * 0, q * 0, 1.0, 1.0)
-t3 = time.perf_counter()
-ev.evaluate(q, q * 0, q * 0, 1.0, 1.0)
-t4 = time.perf_counter()
-from pse_taichi import Scenario, Simulation
-Simulation(Scenario.load("C"))
-t5 = time.perf_counter()
-print(json.dumps({"import": t1 - t0, "init": t2 - t1, "first_kernel": t3 - t2, "second_kernel": t4 - t3,
-                  "simulation": t5 - t4, "inside": t5 - t0, "maxrss_kib": _hwm_kib(),
-                  "ru_maxrss_kib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}))
-"""
-
-
-def _run_startup(env) -> dict:
-    t0 = perf()
-    p = subprocess.run([sys.executable, "-c", STARTUP_SNIPPET], cwd=ROOT, env=env, capture_output=True,
-                       text=True, timeout=600)
-    wall = perf() - t0
-    if p.returncode != 0:
-        raise RuntimeError(p.stderr[-2000:])
-    out = json.loads(p.stdout.strip().splitlines()[-1])
-    out["process_wall"] = wall
-    return out
-
-
 def bench_startup(args) -> dict:
-    """Cold and warm start in a private cache directory (the default one, ~/.cache/taichi,
-    is shared by every Taichi process of the user and may be rewritten meanwhile); the
-    default location is measured too, for reference."""
-    env = dict(os.environ, TI_SKIP_VERSION_CHECK="ON")
-    env.pop("TI_OFFLINE_CACHE_FILE_PATH", None)
-    with tempfile.TemporaryDirectory(prefix="ticache-") as tmp:
-        env_priv = dict(env, TI_OFFLINE_CACHE_FILE_PATH=tmp)
-        log("[startup] private cache dir (TI_OFFLINE_CACHE_FILE_PATH): cold run, then 2 warm runs")
-        cold = _run_startup(env_priv)
-        files = [f for f in Path(tmp).rglob("*") if f.is_file()]
-        cache_bytes = sum(f.stat().st_size for f in files)
-        warm = [_run_startup(env_priv) for _ in range(2)]
-    log("[startup] default cache location, 2 runs")
-    default = [_run_startup(env) for _ in range(2)]
-    return {"cold": cold, "warm_runs": warm, "warm": warm[0], "default_runs": default, "default": default[1],
-            "cold_cache_files": len(files), "cold_cache_bytes": cache_bytes,
-            "cache_mechanism": "env TI_OFFLINE_CACHE_FILE_PATH (ti.init reads TI_<KEY> for every CompileConfig "
-                               "key; pse_taichi's ti.init call does not pass offline_cache_file_path)"}
+    """benchmarks/startup.py's process measurements (C and J, cold and warm, 2 rounds)."""
+    import startup
+    return {"processes": startup.bench_processes(args.cases, 2, echo=log)}
 
 
 def print_startup(s, echo=print):
-    echo("")
-    echo("Start-up: python -c 'import pse_taichi; init_taichi(); first kernel call; Simulation of C' (seconds)")
-    hdr = (f"{'offline cache':44s} {'process':>8s} {'import':>7s} {'ti.init':>7s} {'1st kernel':>10s} "
-           f"{'2nd kernel':>10s} {'Sim(C)':>7s} {'RSS MiB':>8s}")
-    echo_header(echo, hdr)
-    for label, r in (("cold (empty private dir)", s["cold"]),
-                     ("warm (same dir, next run = 2nd run)", s["warm"]),
-                     ("warm (same dir, 3rd run)", s["warm_runs"][1]),
-                     ("default dir ~/.cache/taichi (2nd of 2 runs)", s["default"])):
-        echo(f"{label:44s} {r['process_wall']:8.2f} {r['import']:7.2f} {r['init']:7.2f} {r['first_kernel']:10.3f} "
-             f"{r['second_kernel']:10.5f} {r['simulation']:7.2f} {r['maxrss_kib'] / 1024:8.1f}")
-    echo(f"  cold run wrote {s['cold_cache_files']} cache files ({s['cold_cache_bytes'] / 1024:.0f} KiB) into "
-         f"the private dir; default-dir runs: {', '.join(format(r['process_wall'], '.2f') for r in s['default_runs'])} s")
-    echo("  process = subprocess wall incl. interpreter start; 1st kernel = ElementEvaluator + first "
-         "evaluate (compile, or load from the cache + LLVM codegen); Sim(C) = Simulation(Scenario.load('C')) "
-         "after it (its step, row and contact kernels, the equilibrium)")
+    import startup
+    startup.report(s, echo)
 
 
 # ----------------------------------------------------------------------------------------

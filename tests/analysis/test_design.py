@@ -61,9 +61,8 @@ def test_residual_libration_of_a_free_libration_is_its_amplitude():
 
 
 def test_residual_libration_of_runs():
-    """At rest the PSE stays in equilibrium: nothing is left.  A transfer leaves a residual
-    of the order of its libration (the instantaneous stop at 1000 s sets the climber
-    swinging, which alpha_dot weighs by the frequency ratio)."""
+    """At rest the PSE stays in equilibrium: nothing is left.  A transfer leaves the
+    tether's chord a residual libration of the order of its libration."""
     sc = Scenario.load("single").with_overrides({"climber.1.speed": 0.0, "solver.t_end": 200.0})
     assert arrival_time(sc) == 0.0 and departure_time(sc) == math.inf
     rest = simulate(sc)
