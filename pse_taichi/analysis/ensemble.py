@@ -9,7 +9,10 @@ member k >= 1 with the first climber's node moved by ``eps`` metres in a random 
 (seeded, so an ensemble repeats bit for bit), at one or several time steps, and reports
 per time step:
 
-- the first contact: how many members touch, and the mean, spread and range of the time;
+- the first contact: how many members touch (k of n), the 95 % one-sided
+  Clopper-Pearson upper bound of the contact probability that k of n allows
+  (:func:`pse_taichi.analysis.metrics.contact_probability_bound`; ``P95 <=``), and the
+  mean, spread and range of the time;
 - peak and final |alpha| (max over libration lines, deg) and the minimum separation;
 - the spread of alpha over the members at each output time (max over lines of the
   standard deviation, rad) and the *horizon*: the first time it exceeds ``bound``, up to
@@ -31,7 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..scenario import Scenario, ScenarioError
-from .metrics import finite_min
+from .metrics import contact_probability_bound, finite_min
 
 HORIZON_BOUND = 1e-5  # rad: the libration accuracy the benchmark targets ask of one run
 
@@ -125,6 +128,7 @@ class Ensemble:
                    "contact_max_s": float(touched.max()) if len(touched) else math.nan,
                    "peak_alpha_mean_deg": _mean(peak), "peak_alpha_std_deg": _std(peak),
                    "final_alpha_mean_deg": _mean(final), "final_alpha_std_deg": _std(final),
+                   "contact_p_upper": contact_probability_bound(len(touched), len(runs)),
                    "min_separation_km": finite_min([m["min_separation"] for m in runs]) / 1e3,
                    "horizon_s": self.horizon(dt), "wall_mean_s": _mean([m["wall"] for m in runs])}
             if first is None:
@@ -215,7 +219,7 @@ def run_ensemble(source: str, members: int = 8, eps: float = 1e-6, dts=None, see
 def print_summary(ens: Ensemble, echo=print) -> None:
     echo(f"{ens.source}: {len(ens.displacements)} members, nudge {ens.eps:g} m (seed {ens.seed}); "
          f"horizon = first time the spread of alpha over the members exceeds {ens.bound:g} rad")
-    echo(f"{'dt s':>7s} {'contacts':>8s} {'contact t mean +- std s':>24s} {'[min, max] s':>18s} "
+    echo(f"{'dt s':>7s} {'contacts':>8s} {'P95 <=':>6s} {'contact t mean +- std s':>24s} {'[min, max] s':>18s} "
          f"{'peak|alpha| deg':>16s} {'final|alpha| deg':>17s} {'min sep km':>10s} {'horizon s':>9s} "
          f"{'p: contacts':>11s} {'KS contact t':>12s} {'KS peak':>7s}")
 
@@ -224,7 +228,7 @@ def print_summary(ens: Ensemble, echo=print) -> None:
 
     for r in ens.summary():
         rng = f"[{r['contact_min_s']:.0f}, {r['contact_max_s']:.0f}]" if r["contacts"] else "-"
-        echo(f"{r['dt']:7g} {r['contacts']:4d}/{r['members']:<3d} {pm(r['contact_mean_s'], r['contact_std_s'], '.0f'):>24s} "
+        echo(f"{r['dt']:7g} {r['contacts']:4d}/{r['members']:<3d} {r['contact_p_upper']:6.3f} {pm(r['contact_mean_s'], r['contact_std_s'], '.0f'):>24s} "
              f"{rng:>18s} {pm(r['peak_alpha_mean_deg'], r['peak_alpha_std_deg'], '.3f'):>16s} "
              f"{pm(r['final_alpha_mean_deg'], r['final_alpha_std_deg'], '.3f'):>17s} {r['min_separation_km']:10.3f} "
              f"{r['horizon_s']:9.0f} {r['fisher_p_contacts']:11.3f} {r['ks_p_contact']:12.3f} {r['ks_p_peak_alpha']:7.3f}")

@@ -14,7 +14,10 @@
 - :func:`min_separation`: the closest approach of two tethers (NaN for one tether);
 - :func:`slack_fraction`: the share of output rows in which an end element of some
   tether is slack (tension 0), the trace of the slack/taut bouncing an impulsive start
-  leaves in an undamped tether.
+  leaves in an undamped tether;
+- :func:`contact_probability_interval` and :func:`contact_probability_bound`: what k
+  contacts in n runs of a chaotic case say of the probability of a contact (Clopper and
+  Pearson's exact binomial bounds: a chaotic run is a sample).
 
 theta_dot comes from the output rows (:func:`numpy.gradient`: centred differences,
 second order on uneven rows); at 10 s rows the error of that difference is ~(Omega_l h)^2 / 6
@@ -187,3 +190,33 @@ def slack_fraction(result: Result) -> float:
     names = [n for n in result.names if n.endswith((".tension_top", ".tension_bottom"))]
     ten = np.array([result[n][1:] for n in names])
     return float(np.mean(np.any(ten <= 0.0, axis=0))) if ten.size else math.nan
+
+
+def contact_probability_interval(k: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
+    """The two-sided Clopper-Pearson interval (lo, hi) of the probability of a contact
+    after k contacts in n independent runs: each bound excludes (1 - confidence) / 2."""
+    _check_counts(k, n, confidence)
+    from scipy.stats import beta
+
+    a = (1.0 - confidence) / 2.0
+    lo = 0.0 if k == 0 else float(beta.ppf(a, k, n - k + 1))
+    hi = 1.0 if k == n else float(beta.ppf(1.0 - a, k + 1, n - k))
+    return lo, hi
+
+
+def contact_probability_bound(k: int, n: int, confidence: float = 0.95) -> float:
+    """The one-sided Clopper-Pearson upper bound of the probability of a contact after k
+    contacts in n independent runs: a probability above it would have given k or fewer
+    contacts with a chance below 1 - confidence (k = 0: 1 - (1 - confidence)^(1/n), about
+    3/n at 95 %)."""
+    _check_counts(k, n, confidence)
+    from scipy.stats import beta
+
+    return 1.0 if k == n else float(beta.ppf(confidence, k + 1, n - k))
+
+
+def _check_counts(k: int, n: int, confidence: float) -> None:
+    if not (isinstance(k, (int, np.integer)) and isinstance(n, (int, np.integer)) and 0 <= k <= n and n >= 1):
+        raise ValueError(f"contacts k = {k!r} of n = {n!r} runs: need whole numbers 0 <= k <= n, n >= 1")
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence {confidence!r}: must lie strictly between 0 and 1")

@@ -134,3 +134,30 @@ def test_j_cannot_be_known_to_1e5_rad_past_3500_s_at_any_step():
                        overrides={"solver.t_end": 3500.0, "contact.stop": False}, **QUIET)
     for dt in (0.5, 0.25):
         assert 1500.0 < ens.horizon(dt) < 3500.0, (dt, ens.horizon(dt))
+
+
+def test_contact_probability_bounds_are_clopper_pearsons():
+    """The bounds against closed forms and the documented J intervals: k = 0 gives
+    1 - 0.05^(1/n) one-sided; the two-sided interval of k of n and the one-sided bound
+    satisfy the binomial tail conditions that define them."""
+    from scipy.stats import binom
+
+    from pse_taichi.analysis.metrics import contact_probability_bound, contact_probability_interval
+
+    assert contact_probability_bound(0, 64) == pytest.approx(1 - 0.05 ** (1 / 64), rel=1e-12)   # 0.0457
+    assert contact_probability_bound(0, 64) < 0.05 < contact_probability_bound(1, 64)
+    assert contact_probability_interval(0, 16)[0] == 0.0 and contact_probability_interval(16, 16)[1] == 1.0
+    assert contact_probability_bound(16, 16) == 1.0
+    for k, n, doc in ((14, 16, (0.62, 0.98)), (6, 16, (0.15, 0.65)), (15, 16, (0.70, 1.00))):
+        lo, hi = contact_probability_interval(k, n)
+        assert (round(lo, 2), round(hi, 2)) == doc                     # docs/validation.md's J table
+        assert binom.sf(k - 1, n, lo) == pytest.approx(0.025, rel=1e-9)  # P(X >= k | lo) = 2.5 %
+        if k < n:
+            assert binom.cdf(k, n, hi) == pytest.approx(0.025, rel=1e-9)  # P(X <= k | hi) = 2.5 %
+        up = contact_probability_bound(k, n)
+        assert lo < up < hi and binom.cdf(k, n, up) == pytest.approx(0.05, rel=1e-9)
+    for bad in ((3, 2), (-1, 4), (1, 0), (1.5, 4)):
+        with pytest.raises(ValueError, match="whole numbers"):
+            contact_probability_bound(*bad)
+    with pytest.raises(ValueError, match="confidence"):
+        contact_probability_interval(1, 4, confidence=1.0)
