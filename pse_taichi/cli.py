@@ -449,7 +449,8 @@ def _design(a) -> int:
             _positive(value, flag, unit)
         _positive(a.min_separation, "--min-separation", " m", zero=True)
         _positive(a.tol, "--tol", " (a share)", zero=True)
-        for flag, value, least in (("--popsize", a.popsize, 1), ("--maxiter", a.maxiter, 0), ("--local", a.local, 0)):
+        for flag, value, least in (("--popsize", a.popsize, 1), ("--maxiter", a.maxiter, 0), ("--local", a.local, 0),
+                                   ("--holdout", a.holdout, 0)):
             if value < least:
                 raise ValueError(f"{flag} {value}: must be >= {least}")
         _writable(a.out, "--out", folder=True)
@@ -462,6 +463,10 @@ def _design(a) -> int:
                                a.half_step, a.members, a.eps, a.seed, a.set, a.max_speed, a.max_accel, a.tie)
         if a.start is not None and len(a.start) != len(prob.variables):
             raise dz.DesignError(f"--start: {len(a.start)} values for {len(prob.variables)} varied parameters")
+        holdout_seed = a.seed + 1 if a.holdout_seed is None else a.holdout_seed
+        if a.holdout and holdout_seed == a.seed:
+            raise dz.DesignError(f"--holdout-seed {holdout_seed} is the search's --seed: its members would not be "
+                                 "held out")
     except (ValueError, ScenarioError) as exc:     # DesignError, OutputPathError, SchedulerError included
         return _usage_error(str(exc), "design")
     out = Path(a.out)
@@ -478,6 +483,11 @@ def _design(a) -> int:
         with runner:
             d = dz.run_design(prob, runner.map, a.popsize, a.maxiter, out / "candidates.csv", a.resume, echo=print,
                               tol=a.tol, local=a.local, x0=a.start)
+            held = None
+            if a.holdout and d.best is not None and d.best.get("feasible"):
+                print(f"held-out check: the best schedule on {a.holdout} members of seed {holdout_seed}, "
+                      "at the design step and at half of it")
+                held = dz.holdout(prob, dz.candidate_scenario(prob, d.best["x"]), a.holdout, holdout_seed, runner.map)
     except (dz.DesignError, ScenarioError) as exc:  # a resumed table of another design, a base with no equilibrium
         return _usage_error(str(exc), "design")
     from .io import write_rows
@@ -490,6 +500,16 @@ def _design(a) -> int:
               f"peak |alpha| {r['peak_alpha_deg']:.4f} deg, "
               f"residual {r['residual_deg']:.4f} deg, transfer {r['transfer_time_s']:.0f} s")
     files = [out / "candidates.csv", out / "summary.csv"]
+    if held is not None:
+        write_rows(held, out / "holdout.csv")
+        files.append(out / "holdout.csv")
+        for r in held:
+            step = "both steps" if r["dt"] == "all" else f"dt {r['dt']:g} s"
+            print(f"held out, {step}: contacts {r['contacts']}/{r['members']} (P(contact) <= "
+                  f"{r['contact_p_upper']:.3f}, 95 %), min separation {dz.separation_text(1e3 * r['min_separation_km'])}, "
+                  f"residual {r['residual_min_deg']:.4f}-{r['residual_max_deg']:.4f} deg (median "
+                  f"{r['residual_median_deg']:.4f}, {r['residual_reached']} reach the arrival), "
+                  f"transfer {r['transfer_time_s']:.0f} s")
     feasible = d.best is not None and d.best.get("feasible")
     if feasible:
         best = dz.best_scenario(d)
@@ -534,6 +554,11 @@ def _add_design(sub) -> None:
     g.add_argument("--local", type=int, default=0, metavar="N",
                    help="then up to N candidates of a Nelder-Mead search from the best (default 0)")
     g.add_argument("--tol", type=float, default=0.01, help="relative convergence tolerance (default 0.01)")
+    g.add_argument("--holdout", type=int, default=0, metavar="N",
+                   help="then run the best schedule on N members the search never saw, at the design step and "
+                        "half of it: contacts with a 95 %% upper bound, into DIR/holdout.csv (default 0: none)")
+    g.add_argument("--holdout-seed", type=int, metavar="S",
+                   help="seed of the held-out members' nudges (default --seed + 1; must differ from --seed)")
     _add_cluster_options(g, 1, "Dask LocalCluster worker processes (default 1: the candidates run in this process)")
     g.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help="override a scenario key; repeatable")
     g.add_argument("--out", required=True, metavar="DIR", help="output folder (created if missing)")

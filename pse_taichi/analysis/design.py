@@ -433,7 +433,9 @@ def evaluate_run(task: dict) -> dict:
 
 
 # ----------------------------------------------------------------------------- judging
-def _tasks(prob: Problem, sc: Scenario, dt: float) -> list[dict]:
+def _tasks(prob: Problem, sc: Scenario, dt: float, displacements=None) -> list[dict]:
+    """The runs of candidate ``sc`` at step ``dt``: ``displacements`` (one 3-vector, m,
+    or None for an un-nudged run, per member; default the search's, member 0 un-nudged)."""
     from .ensemble import nudges
 
     over = {"solver.dt": dt}
@@ -447,9 +449,11 @@ def _tasks(prob: Problem, sc: Scenario, dt: float) -> list[dict]:
     dto = sc.data["solver"]["output_interval"]
     t_end = max(t_arr, dto) + 2.0 * dto + (SWING_WINDOW if "swing" in prob.objectives else 0.0)
     text = sc.to_toml()
-    disp = nudges(prob.members, prob.eps if prob.eps > 0 else 1e-6, prob.seed)
-    return [{"toml": text, "t_end": t_end, "nudge": None if k == 0 else [float(v) for v in disp[k]]}
-            for k in range(prob.members)]
+    if displacements is None:
+        disp = nudges(prob.members, prob.eps if prob.eps > 0 else 1e-6, prob.seed)
+        displacements = [None] + list(disp[1:])
+    return [{"toml": text, "t_end": t_end, "nudge": None if d is None else [float(v) for v in d]}
+            for d in displacements]
 
 
 # the measures taken at or after the arrival: NaN for a run that did not reach it
@@ -777,6 +781,45 @@ def best_scenario(design: Design) -> Scenario:
     return sc.with_overrides({**over, "solver.t_end": float(math.ceil((arrival_time(sc) + 2 * dto) / dto) * dto),
                               "name": (sc.data["name"] or "design") + "-designed",
                               "description": f"climber schedule from pse design ({', '.join(prob.objectives)})"})
+
+
+def holdout(prob: Problem, scenario: Scenario, members: int, seed: int, workers=map) -> list[dict]:
+    """The held-out check of a schedule: ``members`` runs whose first climber is nudged by
+    the search's ``eps`` in directions of another ``seed`` (the search's own members, the
+    un-nudged run among them, are never reused), at the design step and at half of it.
+
+    One row per step and one over both (``dt`` "all"): contacts k of n, the 95 %
+    one-sided Clopper-Pearson upper bound of the contact probability
+    (:func:`~pse_taichi.analysis.metrics.contact_probability_bound`), the minimum
+    separation (km), the tether's residual libration at arrival (deg: min, median, max
+    over the members that reach it; ``residual_reached`` of them), the climbers' lines'
+    largest residual (deg) and swing (m), and the transfer time (s)."""
+    from .ensemble import nudges
+    from .metrics import contact_probability_bound
+
+    if members < 1:
+        raise DesignError(f"--holdout must be >= 1 members, got {members}")
+    if seed == prob.seed:
+        raise DesignError(f"--holdout-seed {seed} is the search's --seed: its members would not be held out")
+    disp = list(nudges(members + 1, prob.eps if prob.eps > 0 else 1e-6, seed)[1:])
+    base_dt = prob.base().data["solver"]["dt"]
+    steps = [(base_dt, _tasks(prob, scenario, base_dt, disp)), (0.5 * base_dt, _tasks(prob, scenario, 0.5 * base_dt, disp))]
+    flat = [t for _dt, tasks in steps for t in tasks]
+    results = iter(list(workers(evaluate_run, flat)))
+    by_step = [(dt, [next(results) for _ in tasks]) for dt, tasks in steps]
+    rows = []
+    for dt, runs in [*by_step, ("all", [r for _dt, rs in by_step for r in rs])]:
+        m = _aggregate(prob, scenario, runs)
+        res = [math.degrees(r["residual"]) for r in runs if math.isfinite(r["residual"])]
+        rows.append({"dt": dt, "members": len(runs), "contacts": m["contacts"],
+                     "contact_p_upper": contact_probability_bound(m["contacts"], len(runs)),
+                     "min_separation_km": m["min_separation"] / 1e3, "residual_reached": len(res),
+                     "residual_min_deg": min(res, default=math.nan),
+                     "residual_median_deg": float(np.median(res)) if res else math.nan,
+                     "residual_max_deg": max(res, default=math.nan),
+                     "climber_residual_max_deg": math.degrees(m["climber_residual"]),
+                     "swing_max_m": m["swing"], "transfer_time_s": m["transfer_time"], "seed": seed})
+    return rows
 
 
 def summary_rows(design: Design) -> list[dict]:

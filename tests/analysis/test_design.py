@@ -297,3 +297,40 @@ def test_tied_climbers_share_their_schedule_on_their_own_tracks():
         dz.make_problem("D", ["climber.2.speed=10:40"], tie=["climber.2=climber.1"])
     with pytest.raises(dz.DesignError, match="expected climber.K=climber.J"):
         dz.make_problem("D", ["climber.1.speed=10:40"], tie=["2=1"])
+
+
+def test_the_best_schedule_is_checked_on_held_out_members(tmp_path, capsys):
+    """--holdout N: the best schedule runs again on N members nudged in directions of
+    another seed, at the design step and at half of it; holdout.csv has a row per step and
+    one over both, with the Clopper-Pearson bound of their contact count, and its
+    residuals are those of runs of the designed scenario with those nudges."""
+    from pse_taichi.analysis import design as dz
+    from pse_taichi.analysis.ensemble import nudges
+    from pse_taichi.analysis.metrics import contact_probability_bound
+
+    out = tmp_path / "d"
+    args = ["design", "single", "--dt", "4", "--set", "climber.1.stop=850e3", "--vary", "climber.1.decel=0.005:0.05",
+            "--fix", "climber.1.accel=0.05", "--popsize", "2", "--maxiter", "1", "--out", str(out)]
+    assert main([*args, "--holdout", "2"]) == 0
+    text = capsys.readouterr().out
+    rows = list(csv.DictReader(open(out / "holdout.csv")))
+    assert [(r["dt"], r["members"], r["contacts"]) for r in rows] == [("4.0", "2", "0"), ("2.0", "2", "0"),
+                                                                      ("all", "4", "0")]
+    assert [float(r["contact_p_upper"]) for r in rows] == [contact_probability_bound(0, n) for n in (2, 2, 4)]
+    assert all(r["seed"] == "1" and r["residual_reached"] == r["members"] for r in rows)
+    assert "held out, dt 4 s: contacts 0/2 (P(contact) <= 0.776, 95 %)" in text
+    # the held-out runs are the designed scenario with the other seed's nudges, not the search's
+    prob = dz.make_problem("single", ["climber.1.decel=0.005:0.05"], ["climber.1.accel=0.05"], dt=4.0,
+                           overrides=["climber.1.stop=850e3"])
+    best = [r for r in csv.DictReader(open(out / "candidates.csv")) if r["feasible"] == "True"]
+    x = min(best, key=lambda r: float(r["score"]))
+    sc = dz.candidate_scenario(prob, [float(x["climber.1.decel"])])
+    d = nudges(3, 1e-6, 1)[1:]
+    runs = [dz.evaluate_run(t) for t in dz._tasks(prob, sc, 4.0, list(d))]
+    got = sorted(math.degrees(r["residual"]) for r in runs)
+    assert (float(rows[0]["residual_min_deg"]), float(rows[0]["residual_max_deg"])) == (got[0], got[1])
+    assert not any(np.array_equal(v, w) for v in d for w in nudges(3, 1e-6, 0))
+    # the search's seed cannot be the held-out one
+    assert main([*args, "--holdout", "2", "--holdout-seed", "0"]) == 2
+    assert capsys.readouterr().err.strip().splitlines()[-1].endswith(
+        "--holdout-seed 0 is the search's --seed: its members would not be held out")
