@@ -3,7 +3,7 @@
     pse fmu build [SCENARIO] [-o PSE.fmu] [--set section.key=value ...] [--model-name PSE]
                   [--fmi-version {2,3}] [--python PATH] [--bundle] [--in-process]
     pse fmu build-drive [-o ClimberDrive.fmu] [--fmi-version {2,3}] [--python PATH]
-    pse fmu crosscheck [CASES] [--out DIR] [--t-end 200] [--step 10]
+    pse fmu crosscheck [CASES] [--out DIR] [--t-end 200] [--step 10] [--fmi-version {2,3}]
 
 or from Python: :func:`build_fmu`, :func:`build_drive_fmu`.
 
@@ -572,14 +572,27 @@ def _cmd_build_drive(args) -> int:
 
 
 def _cmd_crosscheck(args) -> int:
-    from pse_taichi import ScenarioError
+    from pse_taichi import Scenario, ScenarioError
 
-    from .reference import write_crosscheck
+    from .reference import inputs_of, write_crosscheck
 
+    import math
+
+    for name, value in (("--t-end", args.t_end), ("--step", args.step)):
+        if not (math.isfinite(value) and value > 0):
+            print(f"pse fmu crosscheck: error: {name} {value:g}: must be a finite number of seconds > 0",
+                  file=sys.stderr)
+            return 2
+    for case in args.cases:        # every case checked before any folder is written
+        try:
+            inputs_of(Scenario.load(case))
+        except (ScenarioError, ValueError) as exc:
+            print(f"pse fmu crosscheck: error: {case}: {exc}", file=sys.stderr)
+            return 2
     bad = 0
     for case in args.cases:
         try:
-            d, problems = write_crosscheck(case, args.out, args.t_end, args.step)
+            d, problems = write_crosscheck(case, args.out, args.t_end, args.step, args.fmi_version)
         except (ScenarioError, ValueError, RuntimeError) as exc:
             print(f"pse fmu crosscheck: error: {case}: {exc}", file=sys.stderr)
             return 2
@@ -615,6 +628,8 @@ def register(subparsers) -> argparse.ArgumentParser:
     x.add_argument("--out", default="crosscheck", help="root folder (default crosscheck/)")
     x.add_argument("--t-end", type=float, default=200.0, help="stop time, s (default 200)")
     x.add_argument("--step", type=float, default=10.0, help="communication step, s (default 10)")
+    x.add_argument("--fmi-version", type=int, choices=FMI_VERSIONS, default=2,
+                   help="FMI 2.0 (<out>/2.0/cs/linux64/...) or 3.0 (<out>/3.0/cs/x86_64-linux/...) (default 2)")
     x.set_defaults(func=_cmd_crosscheck)
     d = fsub.add_parser("build-drive", help="build the example climber-drive FMU (speed profile with limits)")
     d.add_argument("-o", "--out", default="ClimberDrive.fmu", help="FMU file to write")

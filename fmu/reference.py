@@ -3,7 +3,8 @@
     python -m pse_fmu.reference [--out tests/data/fmu] [--t-end 200] [--step 10] C D
 
 writes ``<out>/2.0/cs/linux64/pse_taichi/<version>/PSE_<case>/`` with (``pse fmu crosscheck``
-also puts ``PSE_<case>.fmu`` there, see :func:`write_crosscheck`)
+also puts ``PSE_<case>.fmu`` there, see :func:`write_crosscheck`; for the FMI 3.0 FMU the
+folder is ``<out>/3.0/cs/x86_64-linux/...``, the platform as FMI 3.0 names it)
 ``PSE_<case>_ref.csv`` (outputs of the direct Python API run, ``pse_taichi.simulate``),
 ``PSE_<case>_in.csv`` (the climber speeds of the scenario as inputs) and
 ``PSE_<case>_ref.opt`` (StartTime, StopTime, StepSize, RelTol).  The FMU built with
@@ -22,10 +23,20 @@ REL_TOL = 1e-6
 TOOL = "pse_taichi"
 
 
-def model_dir(root: str | Path, case: str) -> Path:
+# the cross-check repository's folders per FMI version: the version and the platform
+# (FMI 2.0's "linux64", FMI 3.0's platform tuple "x86_64-linux")
+LAYOUT = {2: ("2.0", "linux64"), 3: ("3.0", "x86_64-linux")}
+
+
+def model_dir(root: str | Path, case: str, fmi_version: int = 2) -> Path:
+    """``<root>/<FMI version>/cs/<platform>/pse_taichi/<version>/PSE_<case>``: the folder
+    of one model in the cross-check layout, for ``fmi_version`` 2 or 3."""
     import pse_taichi
 
-    return Path(root) / "2.0" / "cs" / "linux64" / TOOL / pse_taichi.__version__ / f"PSE_{case}"
+    if fmi_version not in LAYOUT:
+        raise ValueError(f"FMI version {fmi_version!r}: must be 2 or 3")
+    version, platform = LAYOUT[fmi_version]
+    return Path(root) / version / "cs" / platform / TOOL / pse_taichi.__version__ / f"PSE_{case}"
 
 
 def inputs_of(scenario) -> dict[str, float]:
@@ -41,18 +52,21 @@ def inputs_of(scenario) -> dict[str, float]:
     return out
 
 
-def write_reference(case: str, root: str | Path, t_end: float = 200.0, step: float = 10.0) -> Path:
+def write_reference(case: str, root: str | Path, t_end: float = 200.0, step: float = 10.0,
+                    fmi_version: int = 2) -> Path:
+    """Write the reference files of preset ``case`` (``t_end`` and ``step`` in s) into its
+    :func:`model_dir` for ``fmi_version``; returns that folder."""
     from pse_taichi import Scenario, simulate
     from pse_taichi.io import write_csv
 
+    d = model_dir(root, case, fmi_version)
     sc = Scenario.load(case)
-    d = model_dir(root, case)
+    ins = inputs_of(sc)          # before anything is written: a start delay is refused
     d.mkdir(parents=True, exist_ok=True)
     res = simulate(sc, t_end=t_end, output_interval=step)
     if res.status != "completed":
         raise RuntimeError(f"case {case}: {res.message}")
     write_csv(res, d / f"PSE_{case}_ref.csv")
-    ins = inputs_of(sc)
     with (d / f"PSE_{case}_in.csv").open("w") as f:
         f.write(",".join(f'"{n}"' for n in ["time", *ins]) + "\n")
         for t in (0.0, t_end):
@@ -66,16 +80,18 @@ def write_reference(case: str, root: str | Path, t_end: float = 200.0, step: flo
     return d
 
 
-def write_crosscheck(case: str, root: str | Path, t_end: float = 200.0, step: float = 10.0) -> tuple[Path, list[str]]:
-    """The reference files of :func:`write_reference` and ``PSE_<case>.fmu`` next to them: a
-    model folder as the FMI cross-check repository asks of exporters.  Returns the folder
-    and the problems fmpy's cross-check validator finds (none expected)."""
+def write_crosscheck(case: str, root: str | Path, t_end: float = 200.0, step: float = 10.0,
+                     fmi_version: int = 2) -> tuple[Path, list[str]]:
+    """The reference files of :func:`write_reference` and ``PSE_<case>.fmu`` (FMI
+    ``fmi_version``, 2 or 3) next to them: a model folder as the FMI cross-check
+    repository asks of exporters.  ``t_end`` and ``step`` in s.  Returns the folder and
+    the problems fmpy's cross-check validator finds (none expected)."""
     from fmpy.cross_check.validate_vendor_repo import validate_test_fmu
 
     from .build import build_fmu
 
-    d = write_reference(case, root, t_end, step)
-    build_fmu(case, d / f"PSE_{case}.fmu", model_name=f"PSE_{case}")
+    d = write_reference(case, root, t_end, step, fmi_version)
+    build_fmu(case, d / f"PSE_{case}.fmu", model_name=f"PSE_{case}", fmi_version=fmi_version)
     return d, validate_test_fmu(str(d))
 
 
