@@ -459,8 +459,15 @@ def _design(a) -> int:
         # one worker and no cluster: the candidates run here, one after another (no Dask)
         inline = a.workers == 1 and scheduler_address(a.scheduler) is None
         _check_cluster(a, inline)
+        quantile = None
+        if a.robust != "worst":
+            try:
+                quantile = float(a.robust)
+            except ValueError:
+                raise dz.DesignError(f"--robust {a.robust!r}: 'worst' or a quantile between 0 and 1") from None
         prob = dz.make_problem(a.scenario, a.vary, a.fix, a.objective, a.max_time, a.min_separation, a.dt,
-                               a.half_step, a.members, a.eps, a.seed, a.set, a.max_speed, a.max_accel, a.tie)
+                               a.half_step, a.members, a.eps, a.seed, a.set, a.max_speed, a.max_accel, a.tie,
+                               a.uncertain, quantile)
         if a.start is not None and len(a.start) != len(prob.variables):
             raise dz.DesignError(f"--start: {len(a.start)} values for {len(prob.variables)} varied parameters")
         holdout_seed = a.seed + 1 if a.holdout_seed is None else a.holdout_seed
@@ -546,7 +553,13 @@ def _add_design(sub) -> None:
     g.add_argument("--half-step", action="store_true", help="recheck candidates that pass at half the step")
     g.add_argument("--members", type=int, default=1, help="nudged runs per candidate (default 1)")
     g.add_argument("--eps", type=float, default=1e-6, help="nudge of the members' first climber, m (default 1e-6)")
-    g.add_argument("--seed", type=int, default=0, help="seed of the search and the nudges (default 0)")
+    g.add_argument("--seed", type=int, default=0, help="seed of the search, the nudges and the samples (default 0)")
+    g.add_argument("--uncertain", action="append", default=[], metavar="KEY=LO:HI",
+                   help="a scenario key (or schedule.time_scale) drawn uniformly from LO..HI for each member after "
+                        "the first, the same draws for every candidate; repeatable")
+    g.add_argument("--robust", default="worst", metavar="worst|Q",
+                   help="a candidate's measures: its worst member's, or their quantile Q (for instance 0.9; "
+                        "default worst); contacts always count")
     g.add_argument("--popsize", type=int, default=8, help="population per variable (default 8)")
     g.add_argument("--maxiter", type=int, default=10, help="generations (default 10)")
     g.add_argument("--start", type=_list_of(float), metavar="X1,X2,...",

@@ -176,6 +176,8 @@ class Problem:
     seed: int = 0
     ties: dict = field(default_factory=dict)           # climber -> the climber whose parameters it shares
     run_dt: float | None = None                        # s, the scenario's own step (best.toml's)
+    uncertain: tuple = ()                              # (key, lo, hi): sampled per member >= 1
+    quantile: float | None = None                      # a member measure's quantile (None: the worst)
 
     def base(self) -> Scenario:
         return Scenario(_loads(self.scenario_toml), "design base")
@@ -191,12 +193,17 @@ def make_problem(scenario: str, vary: list[str], fix: list[str] | None = None, o
                  max_time: float | None = None, min_separation: float = 0.0, dt: float | None = None,
                  half_step: bool = False, members: int = 1, eps: float = 1e-6, seed: int = 0,
                  overrides=None, max_speed: float | None = None, max_accel: float | None = None,
-                 tie: list[str] | None = None) -> Problem:
+                 tie: list[str] | None = None, uncertain: list[str] | None = None,
+                 quantile: float | None = None) -> Problem:
     """A checked :class:`Problem` from command-line style text: ``vary`` items
     ``climber.K.NAME=LO:HI``, ``fix`` items ``climber.K.NAME=VALUE``, ``objectives``
     ``NAME`` or ``NAME:WEIGHT``, ``tie`` items ``climber.K=climber.J`` (climber K's schedule
-    takes climber J's parameters, on its own start and stop).  Raises :class:`DesignError` (bad bounds, names, limits,
-    or constraints no schedule within the bounds can meet) or ScenarioError."""
+    takes climber J's parameters, on its own start and stop), ``uncertain`` items
+    ``KEY=LO:HI`` (a scenario key, or ``schedule.time_scale``: every member >= 1 draws its
+    value uniformly from LO..HI, :func:`uncertain_samples`), ``quantile`` in (0, 1) (a
+    candidate's measure is that quantile over its members; None: the worst member).
+    Raises :class:`DesignError` (bad bounds, names, limits, or constraints no schedule
+    within the bounds can meet) or ScenarioError."""
     sc = Scenario.load(scenario).with_overrides(overrides)
     run_dt = sc.data["solver"]["dt"]
     if dt is not None:
@@ -293,6 +300,12 @@ def make_problem(scenario: str, vary: list[str], fix: list[str] | None = None, o
         objs[name] = weight
     if members < 1:
         raise DesignError(f"--members must be >= 1, got {members}")
+    unc = _uncertain(sc, uncertain or [], {(v.climber, v.name) for v in variables} | set(fixed), number)
+    if unc and members < 2:
+        raise DesignError("--uncertain: the samples are drawn for members >= 1 (member 1 is the scenario as given): "
+                          "give --members 2 or more")
+    if quantile is not None and not 0.0 < quantile < 1.0:
+        raise DesignError(f"--robust {quantile:g}: a quantile lies strictly between 0 and 1 (or 'worst')")
     if members > 1 and (problem := eps_problem(eps)):
         raise DesignError(f"--eps {problem}")
     if min_separation < 0:
@@ -310,13 +323,105 @@ def make_problem(scenario: str, vary: list[str], fix: list[str] | None = None, o
         if v.name in ("accel", "decel") and max_accel is not None and v.hi > max_accel:
             raise DesignError(f"--vary {v.label}: upper bound {v.hi:g} m/s^2 exceeds --max-accel {max_accel:g}")
     prob = Problem(sc.to_toml(), variables, fixed, objs, max_time, min_separation, dt, half_step, members, eps, seed,
-                   ties, run_dt)
+                   ties, run_dt, unc, quantile)
     if max_time is not None:
         fastest = _fastest_transfer(prob, max_speed, max_accel)
         if max_time < fastest:
             raise DesignError(f"--max-time {max_time:g} s is infeasible: within the bounds the shortest transfer "
                               f"takes {fastest:.6g} s")
     return prob
+
+
+TIME_SCALE = "schedule.time_scale"
+
+
+def _uncertain(sc: Scenario, items: list[str], designed: set, number) -> tuple:
+    """The checked (key, lo, hi) of each ``--uncertain KEY=LO:HI``: both ends must make a
+    valid scenario; a schedule parameter that is designed cannot also be uncertain."""
+    out, seen = [], set()
+    for item in items:
+        key, sep, val = (x.strip() for x in item.partition("="))
+        if not sep or ":" not in val:
+            raise DesignError(f"--uncertain {item!r}: expected KEY=LO:HI (for instance climber.1.mass=1425:1575)")
+        lo, hi = (number(x, f"--uncertain {key}") for x in val.split(":", 1))
+        if not lo < hi:
+            raise DesignError(f"--uncertain {key}: lower bound {lo:g} must be below the upper {hi:g}")
+        if key in seen:
+            raise DesignError(f"--uncertain {key} given twice")
+        seen.add(key)
+        parts = key.split(".")
+        if key == TIME_SCALE:
+            if lo <= 0:
+                raise DesignError(f"--uncertain {key}: a time scale must be > 0, got {lo:g}")
+        elif len(parts) == 3 and parts[0] == "climber" and parts[1].isdigit() and \
+                ((int(parts[1]) - 1, parts[2]) in designed or parts[2] in ("speed", "delay", "accel", "decel",
+                                                                             "profile")):
+            raise DesignError(f"--uncertain {key}: the climbers' schedule is what is designed; its execution "
+                              f"is uncertain through {TIME_SCALE}")
+        else:
+            for v in (lo, hi):
+                try:
+                    sc.with_overrides({key: v})
+                except ScenarioError as exc:
+                    raise DesignError(f"--uncertain {key}={lo:g}:{hi:g}: {exc}") from None
+        out.append((key, lo, hi))
+    return tuple(out)
+
+
+def uncertain_samples(prob: Problem, members: int, seed: int) -> np.ndarray:
+    """(members, len(prob.uncertain)) values, uniform in each (lo, hi), from a stream of
+    its own for ``seed`` (not the nudges'): the same for every candidate of a search
+    (common random numbers), row 0 unused (member 0 is the scenario as given)."""
+    rng = np.random.default_rng([seed, 0x5EED])
+    lo = np.array([u[1] for u in prob.uncertain], float)
+    hi = np.array([u[2] for u in prob.uncertain], float)
+    return lo + (hi - lo) * rng.random((members, len(prob.uncertain)))
+
+
+def time_scaled(sc: Scenario, scale: float) -> Scenario:
+    """``sc`` with every climber's motion ``scale`` times slower (> 1) or faster: its
+    position at time t is the original's at t / scale (a profile's times times scale and
+    its speeds over it; a trapezoid's speed, delay and rates likewise)."""
+    import copy
+
+    data = copy.deepcopy(sc.data)
+    for c in data["climber"]:
+        if c.get("profile") is not None:
+            c["profile"] = [[t * scale, v / scale] for t, v in c["profile"]]
+        else:
+            c["speed"] = c["speed"] / scale
+            c["delay"] = c["delay"] * scale
+            for k in ("accel", "decel"):
+                if c.get(k) is not None:
+                    c[k] = c[k] / scale ** 2
+    return Scenario(data, sc.source)
+
+
+def _member_scenario(prob: Problem, sc: Scenario, sample) -> Scenario:
+    """The candidate ``sc`` as one member runs it: with its sampled uncertain values."""
+    if sample is None or not prob.uncertain:
+        return sc
+    over = {key: float(v) for (key, _lo, _hi), v in zip(prob.uncertain, sample) if key != TIME_SCALE}
+    out = sc.with_overrides(over) if over else sc
+    scale = [float(v) for (key, _lo, _hi), v in zip(prob.uncertain, sample) if key == TIME_SCALE]
+    return time_scaled(out, scale[0]) if scale else out
+
+
+def search_members(prob: Problem) -> list[tuple]:
+    """The (nudge, sample) of each member of the search: member 0 as given, the others
+    nudged (:func:`~pse_taichi.analysis.ensemble.nudges` of ``prob.seed``) and, with
+    uncertain parameters, sampled (:func:`uncertain_samples` of ``prob.seed``)."""
+    return _members(prob, prob.members, prob.seed, held_out=False)
+
+
+def _members(prob: Problem, n: int, seed: int, held_out: bool) -> list[tuple]:
+    from .ensemble import nudges
+
+    k0 = 1 if held_out else 0          # held out: no member as given (the search ran it)
+    disp = nudges(n + k0, prob.eps if prob.eps > 0 else 1e-6, seed)
+    samples = uncertain_samples(prob, n + k0, seed) if prob.uncertain else None
+    return [(None, None) if k == 0 else ([float(v) for v in disp[k]], None if samples is None else samples[k])
+            for k in range(k0, n + k0)]
 
 
 def _fastest_transfer(prob: Problem, max_speed, max_accel) -> float:
@@ -433,11 +538,10 @@ def evaluate_run(task: dict) -> dict:
 
 
 # ----------------------------------------------------------------------------- judging
-def _tasks(prob: Problem, sc: Scenario, dt: float, displacements=None) -> list[dict]:
-    """The runs of candidate ``sc`` at step ``dt``: ``displacements`` (one 3-vector, m,
-    or None for an un-nudged run, per member; default the search's, member 0 un-nudged)."""
-    from .ensemble import nudges
-
+def _tasks(prob: Problem, sc: Scenario, dt: float, members=None) -> list[dict]:
+    """The runs of candidate ``sc`` at step ``dt``: one per ``members`` item (nudge: a
+    3-vector, m, or None; sample: the uncertain values, or None), default the search's
+    (:func:`search_members`)."""
     over = {"solver.dt": dt}
     if prob.min_separation > 0:
         # a run that comes closer than the margin is rejected there: it stops as at a contact
@@ -448,22 +552,29 @@ def _tasks(prob: Problem, sc: Scenario, dt: float, displacements=None) -> list[d
         raise ProfileError("a climber never stops")
     dto = sc.data["solver"]["output_interval"]
     t_end = max(t_arr, dto) + 2.0 * dto + (SWING_WINDOW if "swing" in prob.objectives else 0.0)
+    if members is None:
+        members = search_members(prob)
     text = sc.to_toml()
-    if displacements is None:
-        disp = nudges(prob.members, prob.eps if prob.eps > 0 else 1e-6, prob.seed)
-        displacements = [None] + list(disp[1:])
-    return [{"toml": text, "t_end": t_end, "nudge": None if d is None else [float(v) for v in d]}
-            for d in displacements]
+    out = []
+    for nudge, sample in members:
+        # a time scale moves the arrival: the run's end follows it
+        msc = _member_scenario(prob, sc, sample)
+        t_m = t_end if msc is sc else max(arrival_time(msc), dto) + (t_end - max(t_arr, dto))
+        out.append({"toml": text if msc is sc else msc.to_toml(), "t_end": t_m, "nudge": nudge})
+    return out
 
 
 # the measures taken at or after the arrival: NaN for a run that did not reach it
 _AT_ARRIVAL = ("residual", "climber_residual", "swing")
 
 
-def _worst(values) -> float:
-    """The largest of ``values``, NaN if any is NaN (a member without the measure)."""
+def _worst(values, quantile: float | None = None) -> float:
+    """The largest of ``values`` (or their ``quantile``), NaN if any is NaN (a member
+    without the measure)."""
     v = list(values)
-    return max(v) if all(math.isfinite(x) for x in v) else math.nan
+    if not all(math.isfinite(x) for x in v):
+        return math.nan
+    return max(v) if quantile is None else float(np.quantile(v, quantile))
 
 
 def _aggregate(prob: Problem, sc: Scenario, runs: list[dict]) -> dict:
@@ -477,8 +588,8 @@ def _aggregate(prob: Problem, sc: Scenario, runs: list[dict]) -> dict:
     return {"contacts": len(touched), "members": len(runs), "contact_earliness": early,
             "contact_time": min((r["contact_time"] for r in touched), default=math.nan),
             "min_separation": min(r["min_separation"] for r in runs),
-            "peak_alpha": max(r["peak_alpha"] for r in runs),
-            **{k: _worst(r[k] for r in runs) for k in _AT_ARRIVAL},
+            "peak_alpha": _worst((r["peak_alpha"] for r in runs), prob.quantile),
+            **{k: _worst((r[k] for r in runs), prob.quantile) for k in _AT_ARRIVAL},
             "failed": sum(r["status"] == "failed" for r in runs),
             "transfer_time": arrival_time(sc) - departure_time(sc),
             "wall": sum(r["wall"] for r in runs), "steps": sum(r["steps"] for r in runs)}
@@ -785,8 +896,9 @@ def best_scenario(design: Design) -> Scenario:
 
 def holdout(prob: Problem, scenario: Scenario, members: int, seed: int, workers=map) -> list[dict]:
     """The held-out check of a schedule: ``members`` runs whose first climber is nudged by
-    the search's ``eps`` in directions of another ``seed`` (the search's own members, the
-    un-nudged run among them, are never reused), at the design step and at half of it.
+    the search's ``eps`` in directions of another ``seed``, and whose uncertain values are
+    that seed's samples (the search's own members, the run as given among them, are never
+    reused), at the design step and at half of it.
 
     One row per step and one over both (``dt`` "all"): contacts k of n, the 95 %
     one-sided Clopper-Pearson upper bound of the contact probability
@@ -794,16 +906,15 @@ def holdout(prob: Problem, scenario: Scenario, members: int, seed: int, workers=
     separation (km), the tether's residual libration at arrival (deg: min, median, max
     over the members that reach it; ``residual_reached`` of them), the climbers' lines'
     largest residual (deg) and swing (m), and the transfer time (s)."""
-    from .ensemble import nudges
     from .metrics import contact_probability_bound
 
     if members < 1:
         raise DesignError(f"--holdout must be >= 1 members, got {members}")
     if seed == prob.seed:
         raise DesignError(f"--holdout-seed {seed} is the search's --seed: its members would not be held out")
-    disp = list(nudges(members + 1, prob.eps if prob.eps > 0 else 1e-6, seed)[1:])
+    held = _members(prob, members, seed, held_out=True)
     base_dt = prob.base().data["solver"]["dt"]
-    steps = [(base_dt, _tasks(prob, scenario, base_dt, disp)), (0.5 * base_dt, _tasks(prob, scenario, 0.5 * base_dt, disp))]
+    steps = [(base_dt, _tasks(prob, scenario, base_dt, held)), (0.5 * base_dt, _tasks(prob, scenario, 0.5 * base_dt, held))]
     flat = [t for _dt, tasks in steps for t in tasks]
     results = iter(list(workers(evaluate_run, flat)))
     by_step = [(dt, [next(results) for _ in tasks]) for dt, tasks in steps]

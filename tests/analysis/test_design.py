@@ -326,7 +326,7 @@ def test_the_best_schedule_is_checked_on_held_out_members(tmp_path, capsys):
     x = min(best, key=lambda r: float(r["score"]))
     sc = dz.candidate_scenario(prob, [float(x["climber.1.decel"])])
     d = nudges(3, 1e-6, 1)[1:]
-    runs = [dz.evaluate_run(t) for t in dz._tasks(prob, sc, 4.0, list(d))]
+    runs = [dz.evaluate_run(t) for t in dz._tasks(prob, sc, 4.0, [([float(v) for v in w], None) for w in d])]
     got = sorted(math.degrees(r["residual"]) for r in runs)
     assert (float(rows[0]["residual_min_deg"]), float(rows[0]["residual_max_deg"])) == (got[0], got[1])
     assert not any(np.array_equal(v, w) for v in d for w in nudges(3, 1e-6, 0))
@@ -334,3 +334,69 @@ def test_the_best_schedule_is_checked_on_held_out_members(tmp_path, capsys):
     assert main([*args, "--holdout", "2", "--holdout-seed", "0"]) == 2
     assert capsys.readouterr().err.strip().splitlines()[-1].endswith(
         "--holdout-seed 0 is the search's --seed: its members would not be held out")
+
+
+def test_uncertain_parameters_are_sampled_per_member_the_same_for_every_candidate(tmp_path):
+    """--uncertain: members >= 1 run with values drawn from LO..HI (member 0 as given),
+    the same draws for every candidate and another set for another seed; a time scale runs
+    the schedule slower or faster (position at t = the original's at t / scale) and moves
+    the run's end with the arrival; a quantile replaces the worst member."""
+    prob = dz.make_problem("single", ["climber.1.speed=40:60"], members=4, seed=3,
+                           uncertain=["climber.1.mass=1425:1575", "schedule.time_scale=0.99:1.01"], quantile=0.5)
+    s = dz.uncertain_samples(prob, 4, 3)
+    assert s.shape == (4, 2) and np.all((s[1:, 0] >= 1425) & (s[1:, 0] <= 1575))
+    assert np.all((s[1:, 1] >= 0.99) & (s[1:, 1] <= 1.01))
+    np.testing.assert_array_equal(s, dz.uncertain_samples(prob, 4, 3))
+    assert not np.any(s[1:] == dz.uncertain_samples(prob, 4, 4)[1:])
+    tasks = {}
+    for x in (45.0, 55.0):
+        sc = dz.candidate_scenario(prob, [x])
+        tasks[x] = dz._tasks(prob, sc, 0.5)
+        assert tasks[x][0]["toml"] == sc.with_overrides({"solver.dt": 0.5}).to_toml() and tasks[x][0]["nudge"] is None
+        for k in (1, 2, 3):
+            m = Scenario(dz._loads(tasks[x][k]["toml"]))
+            assert m.climbers()[0].mass == s[k, 0]
+            ta = arrival_time(m)
+            assert ta == pytest.approx(s[k, 1] * arrival_time(sc), rel=1e-12)
+            assert tasks[x][k]["t_end"] - ta == pytest.approx(tasks[x][0]["t_end"] - arrival_time(sc), abs=1e-9)
+    assert [t["nudge"] for t in tasks[45.0]] == [t["nudge"] for t in tasks[55.0]]
+    # a time scale: the same path, scale times slower
+    sc = dz.candidate_scenario(prob, [50.0])
+    slow = dz.time_scaled(sc, 1.25)
+    a, b = sc.climbers()[0], slow.climbers()[0]
+    da = ScheduleDrive(a.start, a.stop, a.speed, a.delay, profile=a.profile)
+    db = ScheduleDrive(b.start, b.stop, b.speed, b.delay, profile=b.profile)
+    for t in np.linspace(0.0, 1.3 * arrival_time(sc), 23):
+        assert db.position(1.25 * t) == pytest.approx(da.position(t), rel=1e-12, abs=1e-6)
+    assert dz._worst([1.0, 2.0, 3.0, 10.0], 0.5) == 2.5 and dz._worst([1.0, 2.0, 3.0, 10.0]) == 10.0
+    assert math.isnan(dz._worst([1.0, math.nan], 0.5))
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--uncertain", "climber.1.mass"], "expected KEY=LO:HI"),
+    (["--uncertain", "climber.1.mass=1600:1500"], "lower bound 1600 must be below the upper 1500"),
+    (["--uncertain", "climber.1.speed=40:50"], "the climbers' schedule is what is designed"),
+    (["--uncertain", "schedule.time_scale=0:1.01"], "a time scale must be > 0"),
+    (["--uncertain", "tether.youngs_modulus=-1:7e10"], "--uncertain tether.youngs_modulus=-1:7e+10:"),
+    (["--uncertain", "tether.nosuch=1:2"], "--uncertain tether.nosuch=1:2:"),
+    (["--members", "1", "--uncertain", "climber.1.mass=1425:1575"], "give --members 2 or more"),
+    (["--robust", "1.5"], "a quantile lies strictly between 0 and 1"),
+    (["--robust", "most"], "--robust 'most': 'worst' or a quantile"),
+])
+def test_bad_uncertain_or_robust_options_are_one_line_and_exit_2(tmp_path, capsys, args, message):
+    base = ["design", "single", "--vary", "climber.1.speed=40:60", "--members", "2", "--out", str(tmp_path / "d")]
+    assert main([*base, *args]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0], err
+    assert not (tmp_path / "d").exists()
+
+
+def test_a_robust_design_runs_its_members_with_their_samples(tmp_path, capsys):
+    out = tmp_path / "d"
+    rc = main(["design", "single", "--dt", "4", "--set", "climber.1.stop=850e3", "--vary", "climber.1.decel=0.005:0.05",
+               "--fix", "climber.1.accel=0.05", "--members", "3", "--uncertain", "climber.1.mass=1425:1575",
+               "--uncertain", "schedule.time_scale=0.99:1.01", "--robust", "0.5", "--popsize", "2", "--maxiter", "1",
+               "--out", str(out)])
+    assert rc == 0, capsys.readouterr().err
+    rows = list(csv.DictReader(open(out / "candidates.csv")))
+    assert rows and all(r["members"] == "3" for r in rows if r["error"] == "")
