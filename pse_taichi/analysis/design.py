@@ -511,7 +511,9 @@ def evaluate_run(task: dict) -> dict:
     (``residual``, max over tethers, rad) and of the climbers' lines (``climber_residual``,
     max over lines, rad), the climbers' swing about the chord over the rows after the
     arrival (``swing``, max over climbers, m; these three NaN when the run stopped before
-    the arrival or at a contact), steps and wall time (s)."""
+    the arrival or at a contact), steps and wall time (s); status ``invalid`` and the
+    reason (``error``) where the model refuses the schedule (a reversal that runs past the
+    end of the climber's track)."""
     from ..simulation import simulate
 
     t0 = time.perf_counter()
@@ -522,7 +524,12 @@ def evaluate_run(task: dict) -> dict:
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)   # a coarse design step's energy balance
-        r = simulate(sc, t_end=task["t_end"], prepare=prep)
+        try:
+            r = simulate(sc, t_end=task["t_end"], prepare=prep)
+        except ScenarioError as exc:     # a schedule the model refuses (a reversal past the track's end)
+            return {"status": "invalid", "error": str(exc), "contact_time": math.nan, "min_separation": math.nan,
+                    "peak_alpha": math.nan, "residual": math.nan, "climber_residual": math.nan, "swing": math.nan,
+                    "steps": 0, "wall": time.perf_counter() - t0}
     ev = r.first_contact()
     sep = min_separation(r)
     names = [n for n in r.names if ".alpha[" in n]
@@ -627,9 +634,17 @@ def judge(prob: Problem, xs: list, workers=map, baseline: dict | None = None) ->
         jobs.append((row, tasks))
     flat = [t for _row, tasks in jobs for t in tasks]
     results = iter(list(workers(evaluate_run, flat)))
+    built = []
     for row, tasks in jobs:
-        row["measures"] = _aggregate(prob, row["scenario"], [next(results) for _ in tasks])
+        runs = [next(results) for _ in tasks]
+        refused = next((r["error"] for r in runs if r["status"] == "invalid"), None)
+        if refused is not None:      # as a schedule that cannot be built
+            row.update(error=refused, score=INFEASIBLE + 10.0, feasible=False)
+            continue
+        row["measures"] = _aggregate(prob, row["scenario"], runs)
         row["violation"] = _violation(prob, row["measures"])
+        built.append((row, tasks))
+    jobs = built
     if prob.half_step:
         again = [(row, _tasks(prob, row["scenario"], 0.5 * base_dt)) for row, _t in jobs if row["violation"] == 0.0]
         flat = [t for _row, tasks in again for t in tasks]

@@ -400,3 +400,18 @@ def test_a_robust_design_runs_its_members_with_their_samples(tmp_path, capsys):
     assert rc == 0, capsys.readouterr().err
     rows = list(csv.DictReader(open(out / "candidates.csv")))
     assert rows and all(r["members"] == "3" for r in rows if r["error"] == "")
+
+
+def test_a_schedule_the_model_refuses_is_an_infeasible_candidate(tmp_path, capsys):
+    """A reversal that carries the climber back past the tether's end is refused by the
+    model (ScenarioError in the run): the candidate is infeasible with that reason, the
+    design goes on and ends as any design without a feasible candidate."""
+    out = tmp_path / "d"
+    rc = main(["design", "single", "--dt", "4", "--fix", "climber.1.accel=0.05", "--fix", "climber.1.reverse_at=2000",
+               "--fix", "climber.1.reverse_for=8000", "--vary", "climber.1.reverse_speed=90:100",
+               "--popsize", "2", "--maxiter", "1", "--out", str(out)])
+    captured = capsys.readouterr()
+    assert rc == 0, captured.err
+    rows = list(csv.DictReader(open(out / "candidates.csv")))
+    assert rows and all("past its neighbouring mesh node" in r["error"] and r["feasible"] == "False" for r in rows)
+    assert "no candidate was feasible" in captured.err and "Traceback" not in captured.err
