@@ -39,10 +39,10 @@ from matplotlib.lines import Line2D
 from matplotlib.ticker import MaxNLocator
 
 from . import outputs
-from .core.observables import orbital_frame
+from .core.observables import along_track_gap_range, orbital_frame
 
 __all__ = ["plot_result", "figures", "plot_compare_alpha", "plot_geometry", "plot_ensemble",
-           "parse_output_name", "line_ends", "pair_lines", "time_unit", "PLANAR_BETA"]
+           "parse_output_name", "line_ends", "pair_lines", "time_unit", "new_figure", "save_figure", "PLANAR_BETA"]
 
 DPI = 100
 PLANAR_BETA = 1e-9          # rad: below this on every line a run counts as planar
@@ -204,7 +204,7 @@ def _plain(ax) -> None:
 
 
 # ----- figure frame: fixed margins, no layout engine ----------------------------------
-def _new_figure(nrows: int = 1, ncols: int = 1, width: float = 9.0, axes_h: float = 2.3,
+def new_figure(nrows: int = 1, ncols: int = 1, width: float = 9.0, axes_h: float = 2.3,
                 title_lines: int = 1, note: bool = False, sharex: bool = True, left: float = 0.85,
                 wgap: float = 0.9, right: float = 0.2, gap: float = 0.5):
     """A figure with fixed margins in inches (a layout engine costs more than the drawing)."""
@@ -229,7 +229,7 @@ def _note(fig: Figure, text: str) -> None:
     fig.text(0.01, 0.08 / fig.get_figheight(), text, fontsize=9, color="0.25", va="bottom", ha="left")
 
 
-def _save(fig: Figure, path: Path) -> Path:
+def save_figure(fig: Figure, path: Path) -> Path:
     """Write ``fig`` as PNG, its y labels kept inside it (:func:`_fit_ylabels`) and every
     panel with nothing to show saying so (:func:`_mark_empty`)."""
     _fit_ylabels(fig)
@@ -240,7 +240,7 @@ def _save(fig: Figure, path: Path) -> Path:
 
 
 def _fit_ylabels(fig: Figure) -> None:
-    """Keep every y label inside the figure, whose margins are fixed (:func:`_new_figure`):
+    """Keep every y label inside the figure, whose margins are fixed (:func:`new_figure`):
     a label longer than its panel is tall goes onto as few lines as fit (broken at spaces),
     and the panels of a grid move right where those lines and the tick labels would reach
     past the figure's left edge."""
@@ -380,7 +380,7 @@ def _fig_libration(result, kind: str, scale: float, unit: str, compare=None, lab
     lines = _libration_lines(result, kind)
     tethers = list(lines) or [1]
     # the legend sits right of the panels, where it hides no curve
-    fig, axes = _new_figure(len(tethers), 1, width=11.5, right=2.9, title_lines=1 if compare is None else 2,
+    fig, axes = new_figure(len(tethers), 1, width=11.5, right=2.9, title_lines=1 if compare is None else 2,
                             note=note is not None)
     sym = "α" if kind == "alpha" else "β"
     clabel = compare_label or (compare.scenario.name if compare is not None else "")
@@ -441,7 +441,7 @@ def _fig_chord(result, scale: float, unit: str, compare=None, label=None, compar
     is dashed in the colour of the tether it is matched with (:func:`_compare_tether`);
     the one tether of a single-tether compare run once, in grey."""
     kinds = ("pitch",) if planar else ("pitch", "roll")
-    fig, axes = _new_figure(len(kinds), 1, width=11.5, right=2.9, title_lines=1 if compare is None else 2,
+    fig, axes = new_figure(len(kinds), 1, width=11.5, right=2.9, title_lines=1 if compare is None else 2,
                             note=planar)
     clabel = compare_label or (compare.scenario.name if compare is not None else "")
     if compare is not None:
@@ -489,7 +489,7 @@ def _sub_tether(j: int) -> str:
 # ----- tensions ---------------------------------------------------------------------
 def _fig_tension(result, scale: float, unit: str, compare=None, label=None, compare_label=None) -> Figure:
     n = _n_tethers(result)
-    fig, axes = _new_figure(n, 2, width=11.0, title_lines=1 if compare is None else 2)
+    fig, axes = new_figure(n, 2, width=11.0, title_lines=1 if compare is None else 2)
     if compare is not None:
         tc, get_c = _clip(result, compare)
     label = label or result.scenario.name
@@ -667,16 +667,7 @@ def _along_track_gaps(result, j: int) -> tuple[np.ndarray, np.ndarray]:
         a, b = Xo[tether == j - 1], Xo[tether == j]   # node_tether is 0-based, top to bottom
         if len(a) < 2 or len(b) < 2:
             continue
-        za, xa, zb, xb = a[::-1, 2], a[::-1, 0], b[::-1, 2], b[::-1, 0]
-        if not (np.all(np.diff(za) > 0) and np.all(np.diff(zb) > 0)):
-            continue
-        lo, hi = max(za[0], zb[0]), min(za[-1], zb[-1])
-        if lo >= hi:
-            continue
-        zs = np.concatenate([za, zb, [lo, hi]])
-        zs = zs[(zs >= lo) & (zs <= hi)]
-        g = np.interp(zs, zb, xb) - np.interp(zs, za, xa)
-        gmin[k], gmax[k] = g.min(), g.max()
+        gmin[k], gmax[k] = along_track_gap_range(a[:, 0], a[:, 2], b[:, 0], b[:, 2])
     return gmin, gmax
 
 
@@ -707,7 +698,7 @@ def _mark_contact(ax, ev, scale: float, unit: str, t_max: float, text: bool) -> 
 
 def _fig_separation(result, scale: float, unit: str) -> Figure:
     n = _n_tethers(result)
-    fig, axes = _new_figure(2, 1, axes_h=2.6)
+    fig, axes = new_figure(2, 1, axes_h=2.6)
     t = result.time / scale
     t_max = float(t.max()) if len(t) else 0.0
     ev = result.first_contact() if hasattr(result, "first_contact") else None
@@ -756,7 +747,7 @@ def _fig_separation(result, scale: float, unit: str) -> Figure:
 
 # ----- conservation diagnostics ------------------------------------------------------------
 def _fig_energy(result, scale: float, unit: str) -> Figure:
-    fig, axes = _new_figure(3, 1, axes_h=2.1)
+    fig, axes = new_figure(3, 1, axes_h=2.1)
     t = result.time / scale
     d = result.diagnostics
     has_e = "energy" in d and len(d["energy"])
@@ -839,13 +830,13 @@ def plot_result(result, out_dir, compare=None, label: str | None = None,
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    return [_save(fig, out / name) for name, fig in figures(result, compare, label, compare_label)]
+    return [save_figure(fig, out / name) for name, fig in figures(result, compare, label, compare_label)]
 
 
 def plot_geometry(result, path, compare=None, label=None, compare_label=None, count: int = 6) -> Path:
     """Tether polylines at about ``count`` round snapshot times in the orbital frame (km)."""
     scale, unit = time_unit(_span(result))
-    return _save(_fig_geometry(result, scale, unit, compare, label, compare_label, count), Path(path))
+    return save_figure(_fig_geometry(result, scale, unit, compare, label, compare_label, count), Path(path))
 
 
 def _line_order(key: tuple) -> int:
@@ -861,7 +852,7 @@ def plot_compare_alpha(results: dict, out_path, title: str | None = None) -> Pat
     the same tether and join the same kind of end points (:func:`pair_lines`)."""
     out_path = Path(out_path)
     out_path.parent.mkdir(parents=True, exist_ok=True)
-    return _save(_fig_compare_alpha(results, title), out_path)
+    return save_figure(_fig_compare_alpha(results, title), out_path)
 
 
 def _fig_compare_alpha(results: dict, title: str | None = None) -> Figure:
@@ -878,7 +869,7 @@ def _fig_compare_alpha(results: dict, title: str | None = None) -> Figure:
         rows.setdefault(key[0], []).append(key)
     grid = list(rows.values()) or [[(1, ())]]
     nrows, ncols = len(grid), max(len(r) for r in grid)
-    fig, axes = _new_figure(nrows, ncols, width=0.85 + 4.9 * ncols, axes_h=2.3, sharex=False, gap=0.85, wgap=0.85)
+    fig, axes = new_figure(nrows, ncols, width=0.85 + 4.9 * ncols, axes_h=2.3, sharex=False, gap=0.85, wgap=0.85)
     scale, unit = time_unit(_span(*results.values()))
     order = {lab: c for c, lab in enumerate(results)}
     for row, keys in enumerate(grid):
@@ -909,7 +900,7 @@ def plot_ensemble(ens, out_path) -> Path:
     of alpha over the members against the horizon bound (log scale)."""
     out_path = Path(out_path)
     out_path.parent.mkdir(parents=True, exist_ok=True)
-    fig, axes = _new_figure(2, 1, width=9.0, axes_h=2.6)
+    fig, axes = new_figure(2, 1, width=9.0, axes_h=2.6)
     scale, unit = time_unit(max(float(m["time"][-1]) for runs in ens.runs.values() for m in runs))
     top, bottom = axes[0, 0], axes[1, 0]
     first = next(iter(ens.runs.values()))
@@ -941,4 +932,4 @@ def plot_ensemble(ens, out_path) -> Path:
     bottom.set_xlabel(f"time ({unit})")
     _suptitle(fig, f"{ens.source}: ensemble of {len(ens.displacements)} runs, nudges of {ens.eps:g} m "
                    "(spread: max over lines of the std over members)")
-    return _save(fig, out_path)
+    return save_figure(fig, out_path)

@@ -962,18 +962,18 @@ def summary_rows(design: Design) -> list[dict]:
 # ----------------------------------------------------------------------------- figures
 def _figure(axes_h: float):
     """One panel with the plotting module's fixed margins (no pyplot, no global backend)."""
-    from ..plotting import _new_figure
+    from ..plotting import new_figure
 
-    fig, axes = _new_figure(1, 1, width=7.0, axes_h=axes_h, sharex=False)
+    fig, axes = new_figure(1, 1, width=7.0, axes_h=axes_h, sharex=False)
     return fig, axes[0, 0]
 
 
 def _write(fig, path: str | Path) -> Path:
-    from ..plotting import _save
+    from ..plotting import save_figure
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_pareto(design: Design, path: str | Path) -> Path:

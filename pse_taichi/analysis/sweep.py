@@ -484,14 +484,14 @@ def plot_sweep(rows: list[dict], columns: list[str], out_dir) -> list[Path]:
     """PNG figures of a sweep table's rows: for each swept numeric column, the metrics
     against it (one point per run); over the first two, the contact map (share of the
     runs at a point that touch, and their mean first contact time)."""
-    from pse_taichi.plotting import _new_figure, _save
+    from pse_taichi.plotting import new_figure, save_figure
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     files = []
     numeric = [c for c in columns if rows and all(math.isfinite(_num(r.get(c))) for r in rows)]
     for c in numeric:
-        fig, axes = _new_figure(len(METRICS_PLOTTED), 1, width=7.0, axes_h=2.2)
+        fig, axes = new_figure(len(METRICS_PLOTTED), 1, width=7.0, axes_h=2.2)
         x = np.array([_num(r[c]) for r in rows])
         for ax, (m, label) in zip(axes[:, 0], METRICS_PLOTTED):
             y = np.array([_num(r.get(m)) for r in rows])
@@ -500,7 +500,7 @@ def plot_sweep(rows: list[dict], columns: list[str], out_dir) -> list[Path]:
             ax.grid(alpha=0.3)
         axes[-1, 0].set_xlabel(c)
         fig.suptitle(f"{len(rows)} runs")
-        files.append(_save(fig, out / f"sweep_vs_{_safe(c)}.png"))
+        files.append(save_figure(fig, out / f"sweep_vs_{_safe(c)}.png"))
     if len(numeric) >= 2:
         cx, cy = numeric[:2]
         pts: dict[tuple, list] = {}
@@ -509,7 +509,7 @@ def plot_sweep(rows: list[dict], columns: list[str], out_dir) -> list[Path]:
         xy = np.array(list(pts))
         share = np.array([np.mean(np.isfinite(v)) for v in pts.values()])
         mean = np.array([np.nanmean(v) if np.any(np.isfinite(v)) else np.nan for v in pts.values()])
-        fig, axes = _new_figure(1, 2, width=11.0, axes_h=4.0, sharex=False)
+        fig, axes = new_figure(1, 2, width=11.0, axes_h=4.0, sharex=False)
         for ax, val, label, cmap, lim in ((axes[0, 0], share, "share of runs that touch", "viridis", (0.0, 1.0)),
                                           (axes[0, 1], mean, "mean first contact, s", "plasma", (None, None))):
             ok = np.isfinite(val)
@@ -521,7 +521,7 @@ def plot_sweep(rows: list[dict], columns: list[str], out_dir) -> list[Path]:
             ax.set_xlabel(cx)
             ax.set_ylabel(cy)
         fig.suptitle(f"contact map, {len(rows)} runs")
-        files.append(_save(fig, out / "contact_map.png"))
+        files.append(save_figure(fig, out / "contact_map.png"))
     return files
 
 

@@ -138,13 +138,22 @@ def along_track_gap(xa: np.ndarray, za: np.ndarray, xb: np.ndarray, zb: np.ndarr
     tethers pass through each other in the orbit plane; NaN if the tethers do not overlap
     in height or fold over.
     """
+    return along_track_gap_range(xa, za, xb, zb)[0]
+
+
+def along_track_gap_range(xa: np.ndarray, za: np.ndarray, xb: np.ndarray,
+                          zb: np.ndarray) -> tuple[float, float]:
+    """Smallest and largest along-track gap x_B - x_A at equal radial height (as
+    :func:`along_track_gap`), m: the largest shows how far the tethers bow apart.  NaN,
+    NaN where the gap is undefined."""
     za, xa, zb, xb = za[::-1], xa[::-1], zb[::-1], xb[::-1]
     lo, hi = max(za[0], zb[0]), min(za[-1], zb[-1])
     if lo >= hi or not ((za[1:] > za[:-1]).all() and (zb[1:] > zb[:-1]).all()):
-        return np.nan
+        return np.nan, np.nan
     zs = np.concatenate([za, zb])
     zs = zs[(zs >= lo) & (zs <= hi)]
-    return float(np.min(np.interp(zs, zb, xb) - np.interp(zs, za, xa)))
+    g = np.interp(zs, zb, xb) - np.interp(zs, za, xa)
+    return float(np.min(g)), float(np.max(g))
 
 
 def tensions(mesh: Mesh, q) -> np.ndarray:

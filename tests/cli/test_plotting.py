@@ -356,13 +356,13 @@ def test_a_long_y_label_stays_inside_the_figure(tmp_path, words):
     unscaled)" ran past the top and bottom of a 2.8 in panel; it is wrapped, and the panel
     moves right where the lines would reach past the left edge."""
     from pse_taichi.analysis.design import _figure
-    from pse_taichi.plotting import _save
+    from pse_taichi.plotting import save_figure
 
     fig, ax = _figure(axes_h=2.8)
     ax.semilogy([1, 2, 3], [1e-12, 1e-3, 1.0])
     text = " ".join(["residual in rad"] * words)
     ax.set_ylabel(text)
-    _save(fig, tmp_path / "c.png")
+    save_figure(fig, tmp_path / "c.png")
     label, axis = _label_box(fig, ax)
     w, h = fig.get_figwidth() * fig.dpi, fig.get_figheight() * fig.dpi
     assert 0 <= label.y0 and label.y1 <= h and 0 <= axis.x0 and label.x1 < w
@@ -371,13 +371,13 @@ def test_a_long_y_label_stays_inside_the_figure(tmp_path, words):
 
 def test_a_label_that_fits_is_left_alone(tmp_path):
     from pse_taichi.analysis.design import _figure
-    from pse_taichi.plotting import _save
+    from pse_taichi.plotting import save_figure
 
     fig, ax = _figure(axes_h=2.8)
     ax.plot([1, 2], [1, 2])
     ax.set_ylabel("score (objectives / their values as given)")
     left = ax.get_position().x0
-    _save(fig, tmp_path / "c.png")
+    save_figure(fig, tmp_path / "c.png")
     assert ax.yaxis.label.get_text() == "score (objectives / their values as given)"
     assert ax.get_position().x0 == left
 
@@ -385,7 +385,7 @@ def test_a_label_that_fits_is_left_alone(tmp_path):
 def test_an_empty_sweep_panel_says_no_data(tmp_path):
     """A sweep whose runs never touch: its contact-time panel has no point to draw."""
     from pse_taichi.analysis.sweep import METRICS_PLOTTED, plot_sweep
-    from pse_taichi.plotting import _new_figure, _save
+    from pse_taichi.plotting import new_figure, save_figure
 
     rows = [{"climber.1.delay": d, "climber.2.delay": 2 * d,
              **{m: (1.0 + d if "contact" not in m else "") for m, _l in METRICS_PLOTTED}} for d in (0.0, 10.0, 20.0)]
@@ -395,10 +395,10 @@ def test_an_empty_sweep_panel_says_no_data(tmp_path):
     assert [f.name for f in files] == ["sweep_vs_climber.1.delay.png", "sweep_vs_climber.2.delay.png",
                                        "contact_map.png"]
     assert all(mpimg.imread(f).shape[0] > 300 for f in files)
-    fig, axes = _new_figure(2, 1)
+    fig, axes = new_figure(2, 1)
     axes[0, 0].plot([0, 1], [np.nan, np.nan], "o")
     axes[1, 0].plot([0, 1], [0, 1])
-    _save(fig, tmp_path / "e.png")
+    save_figure(fig, tmp_path / "e.png")
     assert [t.get_text() for t in axes[0, 0].texts] == ["no data"] and not axes[1, 0].texts
 
 

@@ -79,3 +79,18 @@ def test_element_kernel_launch_gives_the_same_contact_geometry(parallel):
     before = ev.elem_res.copy()
     ev.evaluate(sim.q, z, z)                       # without contact_q: the elements alone
     assert np.array_equal(ev.elem_res, before)
+
+
+def test_along_track_gap_range_is_the_gap_and_the_bow():
+    """Planted polylines: B leans away from A by x = 1 + z / 10 over z = 10 .. 0 (top to
+    bottom), so the gap runs from 1 at the bottom to 2 at the top; a fold is undefined."""
+    from pse_taichi.core.observables import along_track_gap, along_track_gap_range
+
+    z = np.linspace(10.0, 0.0, 6)
+    zb = np.linspace(9.5, 0.5, 4)
+    lo, hi = along_track_gap_range(np.zeros(6), z, 1.0 + zb / 10.0, zb)
+    assert lo == along_track_gap(np.zeros(6), z, 1.0 + zb / 10.0, zb) == pytest.approx(1.05, rel=1e-15)
+    assert hi == pytest.approx(1.95, rel=1e-15)
+    folded = z.copy()
+    folded[2] = folded[1] + 1.0
+    assert all(np.isnan(along_track_gap_range(np.zeros(6), folded, 1.0 + zb / 10.0, zb)))
