@@ -724,15 +724,15 @@ def _add_fmu(sub) -> None:
     from importlib.util import find_spec
 
     try:
-        from pse_fmu import build
+        from pse_fmu import build, cli as fmu_cli
     except ImportError as exc:
         missing = [str(exc)]
     else:
         missing = [m for m in getattr(build, "REQUIRES", ("fmpy", "pythonfmu")) if find_spec(m) is None]
     if not missing:
-        build.register(sub)
+        fmu_cli.register(sub)
         return
-    f = sub.add_parser("fmu", help="build the FMI 2.0 co-simulation FMU (needs pse-taichi[fmu])")
+    f = sub.add_parser("fmu", help="build the FMI 2.0/3.0 co-simulation FMU (needs pse-taichi[fmu])")
     f.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
 
     def unavailable(_a) -> int:

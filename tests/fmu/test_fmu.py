@@ -103,7 +103,7 @@ def test_build_validate_and_model_description(pse_fmu):
 
 
 def test_cli_build(tmp_path, capsys):
-    from pse_fmu.build import register
+    from pse_fmu.cli import register
 
     p = argparse.ArgumentParser(prog="pse")
     register(p.add_subparsers(dest="command", required=True))
@@ -140,7 +140,7 @@ def test_in_process_build_still_validates(tmp_path):
 
 
 def test_register_under_the_pse_command_line():
-    from pse_fmu.build import register
+    from pse_fmu.cli import register
     from pse_taichi.cli import build_parser
 
     p = build_parser()
@@ -148,7 +148,7 @@ def test_register_under_the_pse_command_line():
     if "fmu" not in sub.choices:        # until pse_taichi.cli calls register() itself
         register(sub)
     args = p.parse_args(["fmu", "build", "C", "-o", "x.fmu"])
-    assert args.func.__module__ == "pse_fmu.build" and args.out == "x.fmu"
+    assert args.func.__module__ == "pse_fmu.cli" and args.out == "x.fmu"
     assert p.parse_args(["fmu", "build-drive"]).out == "ClimberDrive.fmu"
 
 
@@ -602,7 +602,7 @@ def test_fmpy_input_interpolation_explains_the_signal_ending_at_the_stop_time(ps
 
 
 def test_crosscheck_command_writes_the_exporter_layout(tmp_path, capsys):
-    from pse_fmu.build import register
+    from pse_fmu.cli import register
 
     p = argparse.ArgumentParser(prog="pse")
     register(p.add_subparsers(dest="command", required=True))

@@ -186,7 +186,8 @@ def test_the_variables_are_those_of_the_fmi2_fmu(pse3_fmu, pse_fmu):
 
 
 def test_cli_fmi_version(tmp_path, capsys):
-    from pse_fmu.build import register, start_value
+    from pse_fmu.build import start_value
+    from pse_fmu.cli import register
 
     p = argparse.ArgumentParser(prog="pse")
     register(p.add_subparsers(dest="command", required=True))

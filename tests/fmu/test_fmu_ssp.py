@@ -110,7 +110,7 @@ def test_make_ssp_refuses_bad_input_before_building(tmp_path, capsys):
 
 # ------------------------------------------------------------------ cross-check layout, FMI 3.0
 def _crosscheck(argv):
-    from pse_fmu.build import register
+    from pse_fmu.cli import register
 
     p = argparse.ArgumentParser(prog="pse")
     register(p.add_subparsers(dest="command", required=True))
