@@ -61,6 +61,7 @@ sys.path.insert(0, str(ROOT))
 
 from pse_taichi import Scenario, simulate  # noqa: E402
 from pse_taichi.core import element_numpy as _ref  # noqa: E402
+from pse_taichi.core import evaluators as _evaluators  # noqa: E402
 from pse_taichi.core import kernels as _kernels  # noqa: E402
 from pse_taichi.core import remesh as _remesh  # noqa: E402
 from pse_taichi.core.launch import BoundKernel  # noqa: E402
@@ -805,7 +806,7 @@ def print_floor(r, echo=print):
 # ----------------------------------------------------------------------------------------
 def bench_launch(args) -> dict:
     import taichi as ti
-    _kernels.init_taichi()
+    _evaluators.init_taichi()
     f64 = ti.f64
 
     def nd(k, dt=f64):
@@ -837,7 +838,7 @@ def bench_launch(args) -> dict:
     a14 = (q, q.copy(), q.copy(), en, np.zeros((E, 3)), np.zeros(N), np.zeros((3, 4)), 1.0, 1, np.zeros((E, 8)),
            np.zeros((E, 8, 8)), np.zeros(E), np.zeros((N, 3)), np.zeros((N, 3, 3)))
     a4 = (np.zeros((3, N, 4)), en, np.zeros((N, 3)), 1.0, 1, np.zeros((N, 85)))
-    ev = _kernels.ElementEvaluator(en, np.tile([2.88e-3, 1.44e5, 0.0], (E, 1)), np.zeros(N), 3.986e14)
+    ev = _evaluators.ElementEvaluator(en, np.tile([2.88e-3, 1.44e5, 0.0], (E, 1)), np.zeros(N), 3.986e14)
     q[:, 0] = 4.3e7 - np.linspace(0, 1e6, N)
     q[:, 3] = np.linspace(0, 1e6, N)
     z = q * 0

@@ -37,9 +37,8 @@ from .core.constants import MU_EARTH
 from .core.equilibrium import (EquilibriumError, interpolated_state, quasi_static_strain,
                                relative_equilibrium, straight_state)
 from .core import row_kernel as rk
-from .core.contact_kernel import ContactEvaluator
 from .core.row_kernel import RowEvaluator
-from .core.kernels import ElementEvaluator
+from .core.evaluators import ContactEvaluator, ElementEvaluator
 from .core import remesh
 from .core.mesh import MeshError, SupportConstraints, build_mesh
 from .core.remesh import RemeshRule

@@ -6,8 +6,11 @@ NumPy arrays and numbers.  The modules, from the bottom up:
 - :mod:`~pse_taichi.core.runtime`: the process's one Taichi runtime;
 - :mod:`~pse_taichi.core.quadrature`: Gauss points of the element integrals;
 - :mod:`~pse_taichi.core.kernels`, :mod:`~pse_taichi.core.contact_kernel`,
-  :mod:`~pse_taichi.core.launch`: Taichi kernels for element residuals/Jacobian blocks
-  and tether separation, and their bound launch;
+  :mod:`~pse_taichi.core.launch`: Taichi funcs for element residuals/Jacobian blocks
+  and tether separation, and the bound launch of a kernel;
+- :mod:`~pse_taichi.core.step_kernel`, :mod:`~pse_taichi.core.evaluators`: the one
+  Taichi kernel (the Newton step, and the element loops and contact check alone) and the
+  evaluators that launch it on a mesh's buffers;
 - :mod:`~pse_taichi.core.element_numpy`: the NumPy reference of the element (the oracle);
 - :mod:`~pse_taichi.core.mesh`, :mod:`~pse_taichi.core.assembly`: nodes, elements,
   support constraints and the sparse Newton system;

@@ -21,7 +21,7 @@ import math
 
 import numpy as np
 
-from .runtime import init_taichi, ti, vec3
+from .runtime import ti, vec3
 
 
 @ti.func
@@ -132,38 +132,3 @@ def contact_result(out: np.ndarray, m: int) -> tuple[list[float], list[float]]:
     if k == 1:                            # two tethers, one pair: the paper's cases
         return v[:1], [v[1] if v[2] > 0.0 else math.nan]
     return v[:k], [g if ok > 0.0 else math.nan for g, ok in zip(v[k:2 * k], v[2 * k:3 * k])]
-
-
-class ContactEvaluator:
-    """Separations and along-track gaps of adjacent tethers (m); rebuild when the mesh changes."""
-
-    def __init__(self, tether_offsets: np.ndarray):
-        init_taichi()
-        from .kernels import PARALLEL_MIN_ELEMENTS, buffer_layout
-        from .step_kernel import H_CONTACT, element_launch  # the one kernel, which calls this module's funcs
-        off = np.asarray(tether_offsets)
-        self.m = len(off) - 1
-        self.n_nodes = int(off[-1])
-        self._launch = None
-        if self.m < 2:
-            return
-        lay = buffer_layout(0, self.n_nodes, self.m)
-        self.buf = np.zeros(sum(n for _o, n in lay.values()))
-        o, n = lay["contact_q"]
-        self._X = self.buf[o:o + n].reshape(self.n_nodes, 4)[:, :3]
-        o, n = lay["contact_off"]
-        self.buf[o:o + n] = off
-        o, n = lay["contact_out"]
-        self._out = self.buf[o:o + n]
-        # the variant the model's evaluator uses (one element fewer than nodes per tether)
-        serial = self.n_nodes - self.m < PARALLEL_MIN_ELEMENTS
-        header, self._launch = element_launch(self.buf, lay, self.n_nodes, 0, self.m, 0.0, serial, loops=False)
-        header[H_CONTACT] = 1.0
-
-    def evaluate(self, X: np.ndarray) -> tuple[list[float], list[float]]:
-        """(separations, along-track gaps; NaN where undefined), m, for node positions X (N, 3)."""
-        if self._launch is None:
-            return [], []
-        self._X[:] = X
-        self._launch()
-        return contact_result(self._out, self.m)

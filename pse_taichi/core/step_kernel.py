@@ -26,8 +26,8 @@ all of that between two solves:
 - ``EVAL_POINT``: ``EVAL`` with the Jacobian at an iterate the caller wrote (a stored
   factorization point, after a state restore);
 - ``ELEMENTS``: the element and node loops alone, and the contact check, on an
-  evaluator's buffer (:func:`element_launch`: :class:`.kernels.ElementEvaluator`,
-  :class:`.contact_kernel.ContactEvaluator`), so that a process compiles this one kernel.
+  evaluator's buffer (:func:`element_launch`: :class:`.evaluators.ElementEvaluator`,
+  :class:`.evaluators.ContactEvaluator`), so that a process compiles this one kernel.
 
 The sums are the NumPy code's, in its order: each residual entry and each CSC value is
 summed from zero over its contributions in the order ``np.bincount`` adds them, so the

@@ -4,7 +4,7 @@ import pytest
 
 from pse_taichi import Scenario, Simulation
 from pse_taichi.core import observables as obs
-from pse_taichi.core.contact_kernel import ContactEvaluator
+from pse_taichi.core.evaluators import ContactEvaluator
 
 
 def numpy_reference(X, offsets):
@@ -59,7 +59,7 @@ def test_crossing_tethers_change_the_sign_of_the_gap():
 def test_element_kernel_launch_gives_the_same_contact_geometry(parallel):
     """The step's first element-kernel launch carries the contact check of the state before
     it: the same numbers as the launch of its own, bit for bit, in both loop variants."""
-    from pse_taichi.core.kernels import ElementEvaluator
+    from pse_taichi.core.evaluators import ElementEvaluator
 
     rng = np.random.default_rng(7)
     sim = Simulation(Scenario.load("C").with_overrides({"tether.count": 3, "tether.elements": 4,

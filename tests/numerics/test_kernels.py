@@ -6,7 +6,7 @@ import pytest
 from pse_taichi import Scenario, Simulation
 from pse_taichi.core import element_numpy as ref
 from pse_taichi.core.constants import MU_EARTH
-from pse_taichi.core.kernels import ElementEvaluator
+from pse_taichi.core.evaluators import ElementEvaluator
 
 from arith import EPS, assert_within
 
