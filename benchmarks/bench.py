@@ -28,7 +28,7 @@ order    Backward Euler at dt = 1, 0.5, 0.25 s (quick: 1, 0.5) over the preset s
          over the span extrapolated from it where the order is ~1 (labelled so).
 scaling  one tether (preset ``single``, climber at rest) with 8 ... 4096 elements: wall
          time per step and per Newton iteration, its profile, and the Taichi element kernel
-         against the NumPy reference implementation (pse_taichi.core.element_numpy).
+         against the NumPy reference implementation (pse_taichi.core.oracle.element).
 startup  import + Taichi init + first kernel compile, with the offline cache warm and cold
          (TI_OFFLINE_CACHE_FILE_PATH pointed at an empty temporary directory).
 rss      peak resident memory of a case J transfer and of a run ten times longer, in
@@ -60,7 +60,7 @@ ROOT = HERE.parent
 sys.path.insert(0, str(ROOT))
 
 from pse_taichi import Scenario, simulate  # noqa: E402
-from pse_taichi.core import element_numpy as _ref  # noqa: E402
+from pse_taichi.core.oracle import element as _ref  # noqa: E402
 from pse_taichi.core import evaluators as _evaluators  # noqa: E402
 from pse_taichi.core import kernels as _kernels  # noqa: E402
 from pse_taichi.core import remesh as _remesh  # noqa: E402

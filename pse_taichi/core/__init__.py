@@ -11,7 +11,8 @@ NumPy arrays and numbers.  The modules, from the bottom up:
 - :mod:`~pse_taichi.core.step_kernel`, :mod:`~pse_taichi.core.evaluators`: the one
   Taichi kernel (the Newton step, and the element loops and contact check alone) and the
   evaluators that launch it on a mesh's buffers;
-- :mod:`~pse_taichi.core.element_numpy`: the NumPy reference of the element (the oracle);
+- :mod:`~pse_taichi.core.oracle`: NumPy oracles, the references the tests and benchmarks
+  compare the kernels with (the simulator does not import them);
 - :mod:`~pse_taichi.core.mesh`, :mod:`~pse_taichi.core.assembly`: nodes, elements,
   support constraints and the sparse Newton system;
 - :mod:`~pse_taichi.core.integrators`: Backward Euler, BDF2, generalized-alpha;

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from pse_taichi import Scenario, Simulation
-from pse_taichi.core import element_numpy as ref
+from pse_taichi.core.oracle import element as ref
 from pse_taichi.core.constants import MU_EARTH
 from pse_taichi.core.evaluators import ElementEvaluator
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .quadrature import GAUSS_W, GAUSS_XI
+from ..quadrature import GAUSS_W, GAUSS_XI
 
 
 def _dot(a, b):
