@@ -93,9 +93,9 @@ def _import_model(resources: str | None, persistent: bool = True):
     import pse_taichi
     import pse_taichi.outputs  # noqa: F401 - the output table and the scenario schema, as pse.outputs/.scenario
     import pse_taichi.scenario  # noqa: F401
-    from pse_taichi.core import kernels
+    from pse_taichi.core import runtime
 
-    return pse_taichi, kernels
+    return pse_taichi, runtime
 
 
 def _persistent_bundle(bundle: Path, resources: Path) -> Path:
@@ -124,9 +124,9 @@ def _persistent_bundle(bundle: Path, resources: Path) -> Path:
 def _init_taichi_if_imported() -> None:
     """After a failed set-up: initialise Taichi if it was imported (see PSE._setup)."""
     try:
-        k = sys.modules.get("pse_taichi.core.kernels")
-        if k is not None:
-            k.init_taichi()
+        rt = sys.modules.get("pse_taichi.core.runtime")
+        if rt is not None:
+            rt.init_taichi()
     except Exception:
         pass
 
@@ -213,11 +213,11 @@ class PSE(Fmi2Slave):
         name_file = res / MODEL_NAME_FILE
         if name_file.is_file():
             self.modelName = name_file.read_text().strip() or "PSE"
-        self._pse, self._kernels = _import_model(str(res), persistent=not self._out_of_process)
+        self._pse, self._runtime = _import_model(str(res), persistent=not self._out_of_process)
         # ti.init right after the import, on the instantiating thread: it compiles the
         # kernels there (below), and an interpreter that PythonFMU started and finalizes
         # aborts at exit if taichi was imported but never initialised
-        self._kernels.init_taichi()
+        self._runtime.init_taichi()
         self._base = self._pse.Scenario.load(res / SCENARIO_FILE)
         base = self._base.data
         self._climbers = self._base.climbers()
@@ -304,10 +304,7 @@ class PSE(Fmi2Slave):
         if p.key == "contact.distance":
             return float(self._base.contact_distance())
         if p.key is not None:
-            parts = p.key.split(".")
-            if parts[0] == "climber":
-                return d["climber"][int(parts[1]) - 1][parts[2]]
-            return d[parts[0]][parts[1]]
+            return self._base.get(p.key)
         if p.name == "schedule":
             return self.default_schedule()
         c = self._climbers[p.climber]

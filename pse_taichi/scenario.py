@@ -293,25 +293,19 @@ class Scenario:
         items = overrides.items() if isinstance(overrides, dict) else [_split_assignment(s) for s in overrides]
         data = copy.deepcopy(self.data)
         for dotted, value in items:
-            parts = dotted.split(".")
-            if parts[0] == "climber":
-                if len(parts) != 3 or not parts[1].isdigit():
-                    raise ScenarioError(f"--set {dotted}: climber keys are climber.N.key (N 1-based)")
-                n = int(parts[1])
-                if not 1 <= n <= len(data["climber"]):
-                    raise ScenarioError(f"--set {dotted}: there are {len(data['climber'])} climbers")
-                if parts[2] not in CLIMBER:
-                    raise ScenarioError(f"--set {dotted}: unknown climber key {parts[2]!r}")
-                data["climber"][n - 1][parts[2]] = value
-            elif len(parts) == 2 and parts[0] in SCHEMA:
-                if parts[1] not in SCHEMA[parts[0]]:
-                    raise ScenarioError(f"--set {dotted}: unknown key {parts[1]!r} in [{parts[0]}]")
-                data[parts[0]][parts[1]] = value
-            elif len(parts) == 1 and parts[0] in TOP:
-                data[parts[0]] = value
-            else:
-                raise ScenarioError(f"--set {dotted}: unknown key")
+            table, name = _locate(data, dotted)
+            table[name] = value
         return Scenario(data, self.source + " (overridden)")
+
+    def get(self, key: str) -> Any:
+        """The value of the dotted ``key`` (``section.key``, ``climber.N.key`` or a top-level
+        key), defaults filled in; ScenarioError for a key the scenario does not have."""
+        table, name = _locate(self.data, key)
+        return table[name]
+
+    def set(self, key: str, value: Any) -> "Scenario":
+        """A new scenario with the dotted ``key`` set to ``value`` (:meth:`with_overrides`)."""
+        return self.with_overrides({key: value})
 
     # ----- validation -----------------------------------------------------
     @staticmethod
@@ -647,6 +641,28 @@ def _toml_value(v) -> str:
     if isinstance(v, list):
         return "[" + ", ".join(_toml_value(x) for x in v) + "]"
     return repr(v)
+
+
+def _locate(data: dict, dotted: str) -> tuple[dict, str]:
+    """(table, name) of a dotted key in a scenario's data: the one resolver of dotted keys
+    (the command line's --set, sweeps, designs, the FMU's parameters)."""
+    parts = dotted.split(".")
+    if parts[0] == "climber":
+        if len(parts) != 3 or not parts[1].isdigit():
+            raise ScenarioError(f"--set {dotted}: climber keys are climber.N.key (N 1-based)")
+        n = int(parts[1])
+        if not 1 <= n <= len(data["climber"]):
+            raise ScenarioError(f"--set {dotted}: there are {len(data['climber'])} climbers")
+        if parts[2] not in CLIMBER:
+            raise ScenarioError(f"--set {dotted}: unknown climber key {parts[2]!r}")
+        return data["climber"][n - 1], parts[2]
+    if len(parts) == 2 and parts[0] in SCHEMA:
+        if parts[1] not in SCHEMA[parts[0]]:
+            raise ScenarioError(f"--set {dotted}: unknown key {parts[1]!r} in [{parts[0]}]")
+        return data[parts[0]], parts[1]
+    if len(parts) == 1 and parts[0] in TOP:
+        return data, parts[0]
+    raise ScenarioError(f"--set {dotted}: unknown key")
 
 
 def _split_assignment(s: str):

@@ -104,19 +104,9 @@ class Sweep:
 
 
 def _current(sc: Scenario, key: str):
-    """The scenario's value of a dotted key; unknown keys raise the override's error."""
-    parts = key.split(".")
-    try:
-        if parts[0] == "climber" and len(parts) == 3 and parts[1].isdigit() and int(parts[1]) >= 1:
-            return sc.data["climber"][int(parts[1]) - 1][parts[2]]
-        if len(parts) == 2 and parts[1] in sc.data.get(parts[0], {}):
-            return sc.data[parts[0]][parts[1]]
-        if len(parts) == 1 and parts[0] in ("name", "description"):
-            return sc.data[parts[0]]
-    except (IndexError, KeyError, TypeError):
-        pass
-    sc.with_overrides({key: 0})        # raises the precise "unknown key" message
-    raise SweepError(f"{key}: unknown key")
+    """The scenario's value of a dotted key (:meth:`Scenario.get`: an unknown key raises
+    its ScenarioError)."""
+    return sc.get(key)
 
 
 def _int_key(base: Scenario, key: str) -> bool:

@@ -1,5 +1,6 @@
 """Bad input gets a clear error and changes nothing (SPEC section 7)."""
 import math
+import re
 
 import numpy as np
 import pytest
@@ -93,3 +94,20 @@ def test_newton_failure_retries_then_stops_with_last_good_state():
     assert r.stats["retries"] == 2 and r.stats["rejected_steps"] == 3
     assert len(r.time) == 2 and r.time[-1] == 0.0  # the last good state is the initial one, saved
     assert all(np.isfinite(r[n]).all() for n in r.names)
+
+
+def test_one_resolver_of_dotted_keys():
+    """Scenario.get reads what with_overrides (and so --set, sweeps, designs and the FMU's
+    parameters) writes, with the same errors for keys the scenario does not have."""
+    sc = Scenario.load("C")
+    assert sc.get("tether.length") == 1000e3 and sc.get("climber.2.speed") == sc.data["climber"][1]["speed"]
+    assert sc.get("name") == "C" and sc.get("climber.1.profile") is None
+    moved = sc.set("climber.2.mass", 1234.0).set("solver.dt", 0.25)
+    assert moved.get("climber.2.mass") == 1234.0 and moved.get("solver.dt") == 0.25 and sc.get("solver.dt") == 0.5
+    for key, msg in (("tether.nosuch", "unknown key 'nosuch' in [tether]"), ("climber.9.mass", "there are 2 climbers"),
+                     ("climber.1.nosuch", "unknown climber key 'nosuch'"), ("nosuch", "unknown key"),
+                     ("climber.x.mass", "climber keys are climber.N.key")):
+        with pytest.raises(ScenarioError, match=re.escape(msg)):
+            sc.get(key)
+        with pytest.raises(ScenarioError, match=re.escape(msg)):
+            sc.with_overrides({key: 1.0})
