@@ -137,7 +137,7 @@ def bench_fmu(echo=print) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         fmu = Path(tmp) / "PSE.fmu"
         echo("[startup] building PSE.fmu from C")
-        _wall([sys.executable, "-m", "pse_fmu.cli", "build", "C", "-o", str(fmu)], env)
+        _wall([sys.executable, "-m", "pse_fmu.cli", "fmu", "build", "C", "-o", str(fmu)], env)
         host = r"""
 import json, sys, time
 from fmpy import read_model_description, extract

@@ -276,7 +276,8 @@ def compile_shim(out: Path, fmi_version: int = 2) -> Path:
                            "or set CC")
     out.parent.mkdir(parents=True, exist_ok=True)
     cmd = [cc, "-shared", "-fPIC", "-O2", "-fvisibility=hidden", "-Wall", f"-I{fmi_headers(fmi_version)}",
-           *(str(SHIM_DIR / s) for s in SHIM_SOURCES[fmi_version]), "-o", str(out)]
+           *(str(SHIM_DIR / s) for s in SHIM_SOURCES[fmi_version]), "-o", str(out),
+           "-pthread", "-ldl"]   # the idle-worker watcher thread, dladdr/dlopen (in libc from glibc 2.34)
     p = subprocess.run(cmd, capture_output=True, text=True)
     if p.returncode != 0:
         raise RuntimeError(f"compiling the FMU binary failed: {' '.join(cmd)}\n{p.stderr}")

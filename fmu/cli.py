@@ -5,7 +5,7 @@
     pse fmu build-drive [-o ClimberDrive.fmu] [--fmi-version {2,3}] [--python PATH]
     pse fmu crosscheck [CASES] [--out DIR] [--t-end 200] [--step 10] [--fmi-version {2,3}]
 
-(also ``python -m pse_fmu.cli ...``).  The builders are :mod:`pse_fmu.build`'s, the
+(also ``python -m pse_fmu.cli fmu build ...``).  The builders are :mod:`pse_fmu.build`'s, the
 reference runs :mod:`pse_fmu.reference`'s; this module imports both, neither imports it.
 """
 from __future__ import annotations

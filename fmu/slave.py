@@ -285,11 +285,18 @@ class PSE(Fmi2Slave):
                              f'trapezoid, speed and delay; the speed inputs are not used)'))
         return P
 
+    def _climber_name(self, index: int, field: str | None = None) -> str:
+        """The FMU's name of climber ``index`` (0-based; ``tether[j].climber[k]``, the
+        numbering of the outputs, :mod:`pse_taichi.outputs`), or of its ``field``."""
+        j, k = self._ck[index]
+        prefix = self._pse.outputs.name("position", j, climber=k).rsplit(".", 1)[0]
+        return prefix if field is None else f"{prefix}.{field}"
+
     def _climber_parameters(self, climber_schema) -> list[_Param]:
         P = []
         for c in self._climbers:
             j, k = self._ck[c.index]
-            pre = f"tether[{j}].climber[{k}]"
+            pre = self._climber_name(c.index)
             P.append(self._schema_param(f"{pre}.mass", f"climber.{c.index + 1}.mass", climber_schema["mass"], Real,
                                         f"mass of climber {k} of tether {j}", climber=c.index))
             P.append(_Param(f"{pre}.start", f"climber.{c.index + 1}.start", Real, climber_schema["start"].unit, 0.0, None,
@@ -344,7 +351,7 @@ class PSE(Fmi2Slave):
             over[f"climber.{n}.delay"] = 0.0
             for key in ("profile", "accel", "decel"):   # the speed inputs drive the climbers
                 over[f"climber.{n}.{key}"] = None
-            over[f"climber.{n}.stop"] = params[f"tether[{self._ck[c.index][0]}].climber[{self._ck[c.index][1]}].start"]
+            over[f"climber.{n}.stop"] = params[self._climber_name(c.index, "start")]
         sc = self._base.with_overrides(over)
         # the numbering tether[j].climber[k] must not change
         for j in range(sc.data["tether"]["count"]):
@@ -353,7 +360,7 @@ class PSE(Fmi2Slave):
             if order != sorted(order, key=lambda i: self._ck[i][1]):
                 raise self._pse.ScenarioError(f"the climbers of tether {j + 1} would change their order (top to bottom)")
         for c in self._climbers:
-            pre = "tether[{}].climber[{}]".format(*self._ck[c.index])
+            pre = self._climber_name(c.index)
             lo, hi = params[pre + ".position_min"], params[pre + ".position_max"]
             st = params[pre + ".start"]
             if not lo < hi:
@@ -367,7 +374,7 @@ class PSE(Fmi2Slave):
         sc = self._scenario(self._params)
         sim = self._pse.Simulation(sc)
         for c in self._climbers:
-            pre = "tether[{}].climber[{}]".format(*self._ck[c.index])
+            pre = self._climber_name(c.index)
             want = self._params[pre + ".position_min"], self._params[pre + ".position_max"]
             lo, hi = sim.set_climber_limits(c.index, *want)
             if (lo, hi) != want and self._initialized is not None:
@@ -398,7 +405,7 @@ class PSE(Fmi2Slave):
                initial=Fmi2Initial.calculated, description="axial stiffness EA = youngs_modulus * area",
                getter=lambda: self._params["tether.youngs_modulus"] * self._params["tether.area"]), nested=False)
         for c in self._climbers:
-            name = "tether[{}].climber[{}].speed".format(*self._ck[c.index])
+            name = self._climber_name(c.index, "speed")
             R(Real(name, causality=Fmi2Causality.input, variability=Fmi2Variability.continuous,
                    description="climber speed along the tether (rate of unstretched arc length), positive upward "
                                "(toward the main satellite); held over each communication step",
@@ -476,7 +483,7 @@ class PSE(Fmi2Slave):
             self._speed[i] = float(value)
         except Exception:
             self._speed[i] = math.nan
-        name = "tether[{}].climber[{}].speed".format(*self._ck[i])
+        name = self._climber_name(i, "speed")
         if self.follows_scenario():
             if name not in self._unused_warned:
                 self._unused_warned.add(name)
@@ -495,7 +502,7 @@ class PSE(Fmi2Slave):
         order, for the out-of-process FMU's worker, which packs the inputs and outputs
         after every doStep (fmu/worker.py): None unless they are climber speeds followed
         by outputs, as registered."""
-        speed = {"tether[{}].climber[{}].speed".format(*self._ck[c.index]): c.index for c in self._climbers}
+        speed = {self._climber_name(c.index, "speed"): c.index for c in self._climbers}
         k = 0
         while k < len(names) and names[k] in speed:
             k += 1
@@ -518,7 +525,7 @@ class PSE(Fmi2Slave):
         if self.follows_scenario():
             return {}            # a set warns that the input is not used (_set_speed)
         lim = self.speed_limit()
-        return {"tether[{}].climber[{}].speed".format(*self._ck[c.index]): (-lim, lim) for c in self._climbers}
+        return {self._climber_name(c.index, "speed"): (-lim, lim) for c in self._climbers}
 
     def speed_limit(self) -> float:
         """Largest climber speed, m/s: the tether's axial wave speed sqrt(E / density).
@@ -549,7 +556,7 @@ class PSE(Fmi2Slave):
         meta["tether.EA"] = {"unit": "N", "min": "0.0"}
         lim = self.speed_limit()
         for c in self._climbers:
-            meta["tether[{}].climber[{}].speed".format(*self._ck[c.index])] = {
+            meta[self._climber_name(c.index, "speed")] = {
                 "unit": "m/s", "start": _xml_float(self._speed[c.index]), "min": repr(-lim), "max": repr(lim)}
         outputs = self._pse.outputs
         for name in self.sim.output_names():
@@ -626,11 +633,11 @@ class PSE(Fmi2Slave):
         for i, v in enumerate(() if self.follows_scenario() else self._speed):   # unused inputs are not checked
             if not math.isfinite(v):
                 return self._discard("doStep: input {} = {!r} is not finite".format(
-                    "tether[{}].climber[{}].speed".format(*self._ck[i]), v))
+                    self._climber_name(i, "speed"), v))
             if not abs(v) < lim:
                 return self._discard("doStep: input {} = {!r} m/s is beyond the climbers' limit: |speed| must be "
                                      "below the axial wave speed sqrt(E / density) = {:.6g} m/s".format(
-                                         "tether[{}].climber[{}].speed".format(*self._ck[i]), v, lim))
+                                         self._climber_name(i, "speed"), v, lim))
         sim.set_time_step(self._params["solver.dt"])   # tunable; BDF2 takes the step ratio in its stride (generalized-alpha is one-step)
         for i, v in enumerate(() if self.follows_scenario() else self._speed):
             if self._applied[i] is None or v != self._applied[i]:

@@ -4,7 +4,10 @@ The FMU's binary (``fmu/shim/pse_fmu_shim.c`` with the FMI 2.0 or FMI 3.0 API la
 compiled by ``pse fmu build``) holds no Python.  ``fmi2Instantiate`` (or
 ``fmi3InstantiateCoSimulation``) starts ``<interpreter> -E -s resources/worker/worker.py
 --fd 3 --ppid <host pid>`` with one end of a Unix socket pair as file descriptor 3 and
-forwards every FMI call over it; ``fmi2FreeInstance`` ends the process.  Both versions
+forwards every FMI call over it; ``fmi2FreeInstance`` ends the process or, where the
+binary keeps idle workers for the next instance of the FMU in the host process (its FREE
+request says so), resets it: a new :class:`Worker` then waits for the next instantiate
+request and builds the model from scratch, as a fresh process would.  Both versions
 send the same requests (the FMI 3.0 layer maps its calls onto them); the instantiate
 request says which version the binary is, for the words of the messages
 (:func:`fmi3_text`), and an FMI 3.0 FMU's ``worker.json`` names the value reference of
@@ -42,7 +45,8 @@ Life time: the worker ends when the socket reaches EOF (the host closed it, exit
 was killed), when the host process dies while it computes (``PR_SET_PDEATHSIG`` with
 SIGTERM; the handler exits only if the host process is gone, not when the host thread
 that started the worker ends), and after ``fmi2FreeInstance``.  SIGINT is ignored (a
-Ctrl-C meant for the host must not kill its model).
+Ctrl-C meant for the host must not kill its model).  An idle worker (after a FREE that
+kept it) ends the same ways; the binary ends it after its idle time by closing the socket.
 """
 from __future__ import annotations
 
@@ -207,6 +211,8 @@ class Worker:
         self._spin_s = _spin_budget_s()
         self._rx, self._rx_len = bytearray(1 << 16), 0   # receive buffer and the bytes in it
         self._trace = None         # $PSE_FMU_TRACE's file (serve)
+        self.kept = False          # FREE kept this process for the next instance (serve's result)
+        self.tainted = False       # a call raised an unexpected exception: not fit to be kept
 
     # ------------------------------------------------------------ transport
     def recv_request(self) -> tuple[int, bytes] | None:
@@ -268,17 +274,31 @@ class Worker:
             self.send_frame(LOG_FRAME, struct.pack("=iI", status, len(c)) + c + msg.encode("utf-8", "replace"))
 
     # ------------------------------------------------------------ main loop
-    def serve(self) -> None:
-        """Answer requests until the host is gone or frees the instance."""
+    def serve(self) -> bool:
+        """Answer requests until the host is gone or frees the instance: whether the free
+        kept this process for another instance (:attr:`kept`)."""
         # $PSE_FMU_TRACE: append "pid op start end" (monotonic clock, s) per call, to see
         # how a master schedules its instances (cosim/bench_parallel_libcosim.py)
         trace = os.environ.get("PSE_FMU_TRACE")
         self._trace = open(trace, "a", buffering=1) if trace else None
         spin = False
-        while spin is not None:
-            if spin:
-                self._spin_until_readable()
-            spin = self.serve_one()
+        try:
+            while spin is not None:
+                if spin:
+                    self._spin_until_readable()
+                spin = self.serve_one()
+        finally:
+            if self._trace is not None:
+                self._trace.close()
+        return self.kept
+
+    def successor(self) -> "Worker":
+        """A new Worker on this socket for the next instance (after a FREE that kept the
+        process): nothing of this instance's model, FMU states or settings; the slave class
+        and the bytes already received carry over."""
+        nxt = Worker(self.sock, slave_cls=self.slave_cls)
+        nxt._rx, nxt._rx_len = self._rx, self._rx_len
+        return nxt
 
     def serve_one(self) -> bool | None:
         """Read one request, dispatch it and send the reply.  Returns whether the worker
@@ -300,6 +320,7 @@ class Worker:
         except Exception as exc:
             self.log(f"{_OP_NAMES.get(op, op)}: {type(exc).__name__}: {exc}\n{traceback.format_exc()}")
             status, data = ERROR, b""
+            self.tainted = True
         if self._pending or (self.slave is not None and self.slave.log_queue):
             self._flush_logs()
         if trace is not None:
@@ -421,7 +442,12 @@ class Worker:
             self.mode, self.stop_time, self._last_ok_time = INSTANTIATED, None, 0.0
             return OK, b""
         if op == FREE:
-            return OK, b""
+            # payload uint32 1: the binary would keep this process for another instance;
+            # the reply's byte says whether it may (not after an unexpected exception,
+            # which may have left the process in a state a fresh one would not be in)
+            want = len(r.rest()) >= 4 and r.take("I")[0] == 1
+            self.kept = want and not self.tainted
+            return OK, (b"\x01" if self.kept else b"\x00") if want else b""
         if op in (GET_REAL, GET_INTEGER, GET_BOOLEAN, GET_STRING):
             return self._get(op, r.vrs())
         if op in (SET_REAL, SET_INTEGER, SET_BOOLEAN, SET_STRING):
@@ -768,7 +794,11 @@ def main(argv=None) -> int:
     _ensure_home()
     sock = socket.socket(fileno=a.fd)
     try:
-        Worker(sock).serve()
+        worker = Worker(sock)
+        while worker.serve():
+            # the freed instance's model goes with the old Worker, to Python's collector
+            # in its time: a full collection now (~60 ms) would delay the next instantiate
+            worker = worker.successor()
     except (BrokenPipeError, ConnectionResetError):
         pass
     _save_kernel_cache()

@@ -6,8 +6,10 @@
  * Instantiation starts a worker process (resources/worker/worker.py under the Python
  * interpreter named in resources/worker/interpreter.txt, or $PSE_FMU_PYTHON) connected
  * by a Unix socket pair; every later FMI call of the instance is one request on that
- * socket and one reply (log frames, then a result frame).  Freeing the instance ends the
- * worker and reaps it.  The protocol is described in fmu/worker.py.
+ * socket and one reply (log frames, then a result frame).  Freeing the instance resets the
+ * worker and keeps it idle for the next instance of the FMU in this host process (see
+ * "idle workers"), or ends the worker and reaps it.  The protocol is described in
+ * fmu/worker.py.
  *
  * A worker that dies (killed, crashed) makes the call that finds out, and every later
  * call of that instance, return Error; freeing the instance still frees it.  The worker
@@ -17,6 +19,7 @@
  *   gcc -shared -fPIC -O2 -fvisibility=hidden -I<fmi headers> pse_fmu_shim.c pse_fmi2.c (or pse_fmi3.c)
  */
 #define _GNU_SOURCE
+#include <dlfcn.h>
 #include <errno.h>
 #include <fcntl.h>
 #include <limits.h>
@@ -100,6 +103,10 @@ typedef struct Inst {
     /* the FMU states this instance handed out and has not freed */
     State** states;
     size_t nstates, states_cap;
+    /* reuse of the worker (see "idle workers"): its key and worker script, NULL if off */
+    char* key;
+    char* script;
+    int on_trial; /* the instantiate request goes to an idle worker: its loss is not the host's */
 } Inst;
 
 static pthread_mutex_t live_lock = PTHREAD_MUTEX_INITIALIZER;
@@ -298,8 +305,9 @@ static void worker_lost(Inst* c, const char* during)
     c->fd = -1;
     char why[160];
     describe_exit(reap(c->pid, 2000), why, sizeof why);
-    pse_log(c, PSE_ERROR, "the worker process (pid %d) of this instance ended during %s: %s; "
-            "the instance can only be freed (%sFreeInstance)", (int)c->pid, during, why, c->api->prefix);
+    if (!c->on_trial)
+        pse_log(c, PSE_ERROR, "the worker process (pid %d) of this instance ended during %s: %s; "
+                "the instance can only be freed (%sFreeInstance)", (int)c->pid, during, why, c->api->prefix);
 }
 
 
@@ -596,10 +604,279 @@ static void unlink_live(Inst* c)
     pthread_mutex_unlock(&live_lock);
 }
 
+static int start_timeout_ms(void)
+{
+    const char* s = getenv("PSE_FMU_START_TIMEOUT");
+    double v = s ? atof(s) : 600.0;
+    return v > 0 ? (int)(v * 1000.0) : -1;
+}
+
+/* ------------------------------------------------------------------ idle workers
+ * A worker's start costs seconds (imports, ti.init, the kernels); building a model in a
+ * process that built one costs milliseconds.  So freeing an instance does not end its
+ * worker but asks it to reset (FREE with payload 1: it drops the instance's model, FMU
+ * states and settings) and keeps it idle here, and the next instantiate of the same FMU in
+ * this host process takes it and sends it the instantiate request: the model is built
+ * from scratch, as in a fresh worker.  A worker refuses (its reply's byte 0) after a call
+ * that raised an unexpected exception, and ends.  Workers are interchangeable only under
+ * the same key: interpreter, worker script (the extracted FMU), guid, working directory
+ * and environment (a host that changes a variable between instances gets a fresh worker
+ * that sees the change).
+ *
+ * At most POOL_MAX idle workers; one is ended (its socket closed: EOF ends it) when it
+ * has been idle $PSE_FMU_IDLE_TIMEOUT seconds (default 300), when its FMU's folder is gone
+ * (hosts delete an extracted FMU after the simulation) or when it dies; a thread of this
+ * binary watches them (once a second, only while there are idle workers) and reaps them.
+ * A worker that died while idle is never handed out.  The host's exit ends and reaps them.
+ * $PSE_FMU_REUSE=0 turns this off (every instance starts and ends its own worker).
+ *
+ * Hosts unload the binary after freeing its last instance (fmpy does); the pool must
+ * outlive that to serve the next load, so the binary pins itself in memory
+ * (RTLD_NODELETE) before it keeps a worker: a later dlopen of the same path finds it
+ * loaded, and its destructor runs at the host's exit.  Without the pin nothing is kept.
+ *
+ * $PSE_FMU_SPARE_WORKERS=1: each instantiate also starts one more worker in the background,
+ * unless one of the key is idle already, and warms it up (an instantiate and a free of its
+ * own), so that a second instance created while the first lives finds it ready; it starts
+ * alongside the instance's own worker (on a machine with a core to spare, both are ready
+ * at about the same time). */
+#define POOL_MAX 4
+
+typedef struct {
+    pid_t pid;
+    int fd;
+    int pending;  /* replies still to read: a spare's warm-up (its instantiate and free) */
+    char* key;    /* what makes workers interchangeable (worker_key) */
+    char* script; /* resources/worker/worker.py: gone, the FMU's folder was deleted */
+    double until; /* the end of its idle time, s (CLOCK_MONOTONIC) */
+} Idle;
+
+static pthread_mutex_t pool_lock = PTHREAD_MUTEX_INITIALIZER;
+static Idle pool[POOL_MAX];
+static int npool;
+static int watcher_on;   /* the thread that watches the idle workers runs */
+static int pool_closing; /* the host exits: keep nothing more */
+
+static int env_flag(const char* name, int dflt)
+{
+    const char* s = getenv(name);
+    return s && *s ? strcmp(s, "0") != 0 : dflt;
+}
+
+static double idle_timeout_s(void)
+{
+    const char* s = getenv("PSE_FMU_IDLE_TIMEOUT");
+    double v = s && *s ? atof(s) : 300.0;
+    return v >= 0 ? v : 0.0;
+}
+
+/* make this binary stay loaded when the host unloads it (see above): 1 if it does */
+static int pin_binary(void)
+{
+    static int pinned = -1;
+    pthread_mutex_lock(&pool_lock);
+    if (pinned < 0) {
+        Dl_info info;
+        pinned = dladdr((void*)&pin_binary, &info) && info.dli_fname &&
+                 dlopen(info.dli_fname, RTLD_LAZY | RTLD_NOLOAD | RTLD_NODELETE) != NULL;
+    }
+    pthread_mutex_unlock(&pool_lock);
+    return pinned;
+}
+
+/* the key of a worker started now: interpreter, script, guid, working directory and a
+ * hash of the environment (the sum of its entries' FNV-1a hashes: order does not count) */
+static char* worker_key(const char* python, const char* script, const char* guid)
+{
+    uint64_t sum = 0;
+    for (char** e = environ; e && *e; e++) {
+        uint64_t h = 1469598103934665603ULL;
+        for (const unsigned char* p = (const unsigned char*)*e; *p; p++) h = (h ^ *p) * 1099511628211ULL;
+        sum += h;
+    }
+    char cwd[PATH_MAX];
+    if (!getcwd(cwd, sizeof cwd)) cwd[0] = 0;
+    size_t n = strlen(python) + strlen(script) + strlen(guid ? guid : "") + strlen(cwd) + 32;
+    char* key = malloc(n);
+    if (key)
+        snprintf(key, n, "%s\n%s\n%s\n%s\n%016llx", python, script, guid ? guid : "", cwd, (unsigned long long)sum);
+    return key;
+}
+
+static void drop_idle(Idle* w)
+{
+    free(w->key);
+    free(w->script);
+    w->key = w->script = NULL;
+}
+
+/* the host forked: the child has none of the idle workers (they are the parent's
+ * children) nor the watcher; it closes its copies of their sockets, so that they still
+ * see EOF when the parent lets them go */
+static void pool_prepare_fork(void) { pthread_mutex_lock(&pool_lock); }
+static void pool_parent_fork(void) { pthread_mutex_unlock(&pool_lock); }
+static void pool_child_fork(void)
+{
+    for (int i = 0; i < npool; i++) {
+        close(pool[i].fd);
+        drop_idle(&pool[i]);
+    }
+    npool = 0;
+    watcher_on = 0;
+    pthread_mutex_unlock(&pool_lock);
+}
+
+/* end idle workers taken out of the pool: close all their sockets first (they end in
+ * parallel), then reap each (killed after 5 s, as in pse_free: it writes Taichi's cache) */
+static void end_idle(Idle* ws, int n)
+{
+    for (int i = 0; i < n; i++) close(ws[i].fd);
+    for (int i = 0; i < n; i++) {
+        reap(ws[i].pid, 5000);
+        drop_idle(&ws[i]);
+    }
+}
+
+static void* watch_idle(void* arg)
+{
+    (void)arg;
+    for (;;) {
+        struct pollfd fds[POOL_MAX];
+        pid_t pids[POOL_MAX];
+        pthread_mutex_lock(&pool_lock);
+        if (pool_closing || npool == 0) {
+            watcher_on = 0;
+            pthread_mutex_unlock(&pool_lock);
+            return NULL;
+        }
+        int n = npool;
+        for (int i = 0; i < n; i++) {
+            fds[i] = (struct pollfd){pool[i].fd, 0, 0}; /* POLLHUP and POLLERR only: the worker ended */
+            pids[i] = pool[i].pid;
+        }
+        pthread_mutex_unlock(&pool_lock);
+        poll(fds, (nfds_t)n, 1000);
+        Idle gone[POOL_MAX];
+        int ngone = 0;
+        double now = now_us() * 1e-6;
+        pthread_mutex_lock(&pool_lock);
+        for (int i = 0; i < npool;) {
+            int died = 0;
+            for (int j = 0; j < n; j++)
+                if (pids[j] == pool[i].pid && fds[j].fd == pool[i].fd) died = fds[j].revents != 0;
+            if (pool_closing || died || now > pool[i].until || access(pool[i].script, R_OK) != 0) {
+                gone[ngone++] = pool[i];
+                pool[i] = pool[--npool];
+            } else i++;
+        }
+        pthread_mutex_unlock(&pool_lock);
+        end_idle(gone, ngone);
+    }
+}
+
+/* the watcher thread (detached), with every signal blocked: the host's signals go to its own threads */
+static int start_watcher(void)
+{
+    pthread_t th;
+    pthread_attr_t attr;
+    sigset_t all, old;
+    sigfillset(&all);
+    pthread_attr_init(&attr);
+    pthread_attr_setdetachstate(&attr, PTHREAD_CREATE_DETACHED);
+    pthread_sigmask(SIG_SETMASK, &all, &old);
+    int ok = pthread_create(&th, &attr, watch_idle, NULL) == 0;
+    pthread_sigmask(SIG_SETMASK, &old, NULL);
+    pthread_attr_destroy(&attr);
+    return ok;
+}
+
+/* keep an idle worker; 0 (nothing kept, the caller still owns it) if the pool is full or off */
+static int pool_put(pid_t pid, int fd, int pending, const char* key, const char* script)
+{
+    static int atfork_done;
+    int kept = 0;
+    double idle_s = idle_timeout_s(); /* read here: the watcher thread must not call getenv (setenv races) */
+    pthread_mutex_lock(&pool_lock);
+    if (!pool_closing && npool < POOL_MAX && idle_s > 0) {
+        if (!atfork_done) atfork_done = pthread_atfork(pool_prepare_fork, pool_parent_fork, pool_child_fork) == 0;
+        Idle w = {pid, fd, pending, strdup(key), strdup(script), now_us() * 1e-6 + idle_s};
+        if (atfork_done && w.key && w.script && (watcher_on || start_watcher())) {
+            watcher_on = 1;
+            pool[npool++] = w;
+            kept = 1;
+        } else drop_idle(&w);
+    }
+    pthread_mutex_unlock(&pool_lock);
+    return kept;
+}
+
+/* read a spare's warm-up replies: 1 if its instantiate succeeded and its free kept it */
+static int drain_warm_up(int fd, int pending, int timeout_ms)
+{
+    unsigned char buf[4096];
+    while (pending > 0) {
+        uint32_t h[2];
+        if (!recv_all(fd, h, 8, timeout_ms)) return 0;
+        int32_t status = PSE_FATAL;
+        unsigned char first = 0;
+        for (uint32_t left = h[1], at = 0; left;) {
+            uint32_t k = left < sizeof buf ? left : (uint32_t)sizeof buf;
+            if (!recv_all(fd, buf, k, timeout_ms)) return 0;
+            if (at == 0 && k >= 4) memcpy(&status, buf, 4);
+            if (at == 0 && k >= 5) first = buf[4];
+            left -= k;
+            at += k;
+        }
+        if (h[0] != FRAME_RESULT) continue; /* log frames (errors) of the warm-up */
+        if (status > PSE_WARNING) return 0;
+        if (--pending == 0 && first != 1) return 0; /* the free's reply: 1, kept */
+    }
+    return 1;
+}
+
+/* an idle worker of this key, alive and warm, taken out of the pool: 1, or 0 if none */
+static int pool_take(const char* key, pid_t* pid, int* fd)
+{
+    for (;;) {
+        Idle w;
+        int found = 0;
+        pthread_mutex_lock(&pool_lock);
+        for (int i = npool - 1; i >= 0 && !found; i--)
+            if (strcmp(pool[i].key, key) == 0) {
+                w = pool[i];
+                for (int j = i; j + 1 < npool; j++) pool[j] = pool[j + 1];
+                npool--;
+                found = 1;
+            }
+        pthread_mutex_unlock(&pool_lock);
+        if (!found) return 0;
+        struct pollfd pfd = {w.fd, POLLIN, 0};
+        int r = poll(&pfd, 1, 0);
+        int alive = r >= 0 && !(pfd.revents & (POLLHUP | POLLERR | POLLNVAL)) && (w.pending || !(pfd.revents & POLLIN));
+        if (alive && w.pending) alive = drain_warm_up(w.fd, w.pending, start_timeout_ms()); /* a spare: wait */
+        if (alive) {
+            *pid = w.pid;
+            *fd = w.fd;
+            drop_idle(&w);
+            return 1;
+        }
+        end_idle(&w, 1); /* died while idle (or its warm-up failed): never handed out */
+    }
+}
+
 /* A host that exits (or unloads the binary) without freeing its instances: close the sockets,
- * so the workers see EOF and end, and reap them, so none is left behind as an orphan. */
+ * so the workers see EOF and end, and reap them, so none is left behind as an orphan.  The
+ * idle workers likewise. */
 __attribute__((destructor)) static void end_workers(void)
 {
+    Idle idle[POOL_MAX];
+    pthread_mutex_lock(&pool_lock);
+    pool_closing = 1;
+    int nidle = npool;
+    memcpy(idle, pool, sizeof idle);
+    npool = 0;
+    pthread_mutex_unlock(&pool_lock);
+    for (int i = 0; i < nidle; i++) close(idle[i].fd);
     pthread_mutex_lock(&live_lock);
     for (Inst* c = live; c; c = c->next)
         if (!c->dead && c->fd >= 0) {
@@ -612,6 +889,10 @@ __attribute__((destructor)) static void end_workers(void)
             c->dead = 1;
         }
     pthread_mutex_unlock(&live_lock);
+    for (int i = 0; i < nidle; i++) {
+        reap(idle[i].pid, 2000);
+        drop_idle(&idle[i]);
+    }
 }
 
 static void free_inst(Inst* c)
@@ -635,21 +916,134 @@ static void free_inst(Inst* c)
     }
     free(c->states);
     free(c->name);
+    free(c->key);
+    free(c->script);
     c->magic = 0;
     free(c);
-}
-
-static int start_timeout_ms(void)
-{
-    const char* s = getenv("PSE_FMU_START_TIMEOUT");
-    double v = s ? atof(s) : 600.0;
-    return v > 0 ? (int)(v * 1000.0) : -1;
 }
 
 Inst* pse_inst(void* handle)
 {
     Inst* i = (Inst*)handle;
     return (i && i->magic == INSTANCE_MAGIC) ? i : NULL;
+}
+
+/* Start `python -E -s script --fd 3 --ppid <pid>` on one end of a new socket pair: 1 and
+ * its pid and our end, or 0 and why in err.  bundled: the interpreter is inside the FMU
+ * (its libpython in <env>/lib). */
+static int spawn_worker(const char* python, const char* script, int bundled, pid_t* pid_out, int* fd_out, char* err,
+                        size_t nerr)
+{
+    int sv[2];
+    if (socketpair(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC, 0, sv) != 0) {
+        snprintf(err, nerr, "socketpair: %s", strerror(errno));
+        return 0;
+    }
+    if (sv[1] == 3) { /* dup2(3, 3) would keep close-on-exec */
+        int t = fcntl(sv[1], F_DUPFD_CLOEXEC, 4);
+        close(sv[1]);
+        sv[1] = t;
+    }
+    posix_spawn_file_actions_t fa;
+    posix_spawnattr_t attr;
+    posix_spawn_file_actions_init(&fa);
+    posix_spawn_file_actions_addopen(&fa, 0, "/dev/null", O_RDONLY, 0);
+    posix_spawn_file_actions_adddup2(&fa, 2, 1); /* the worker's stdout is the host's stderr */
+    posix_spawn_file_actions_adddup2(&fa, sv[1], 3);
+    posix_spawnattr_init(&attr);
+    sigset_t none, deflt;
+    sigemptyset(&none);
+    sigemptyset(&deflt);
+    int sigs[] = {SIGPIPE, SIGTERM, SIGINT, SIGHUP, SIGCHLD, SIGUSR1, SIGUSR2, SIGQUIT, SIGALRM};
+    for (size_t i = 0; i < sizeof sigs / sizeof *sigs; i++) sigaddset(&deflt, sigs[i]);
+    posix_spawnattr_setsigmask(&attr, &none);
+    posix_spawnattr_setsigdefault(&attr, &deflt);
+    posix_spawnattr_setflags(&attr, POSIX_SPAWN_SETSIGMASK | POSIX_SPAWN_SETSIGDEF);
+    char ppid[32];
+    snprintf(ppid, sizeof ppid, "%d", (int)getpid());
+    char* argv[] = {(char*)python, "-E", "-s", (char*)script, "--fd", "3", "--ppid", ppid, NULL};
+    /* a bundled interpreter finds its libpython in <env>/lib */
+    char** envp = environ;
+    char** own_env = NULL;
+    char* ld_path = NULL;
+    if (bundled) {
+        char libdir[PATH_MAX];
+        snprintf(libdir, sizeof libdir, "%s", python);
+        for (int up = 0; up < 2; up++) {
+            char* slash = strrchr(libdir, '/');
+            if (slash) *slash = 0;
+        }
+        const char* old = getenv("LD_LIBRARY_PATH");
+        size_t n = 0;
+        while (environ[n]) n++;
+        own_env = calloc(n + 2, sizeof(char*));
+        ld_path = malloc(strlen(libdir) + (old ? strlen(old) : 0) + 32);
+        if (own_env && ld_path) {
+            sprintf(ld_path, "LD_LIBRARY_PATH=%s/lib%s%s", libdir, old && *old ? ":" : "", old && *old ? old : "");
+            size_t j = 0;
+            for (size_t i = 0; i < n; i++)
+                if (strncmp(environ[i], "LD_LIBRARY_PATH=", 16) != 0) own_env[j++] = environ[i];
+            own_env[j++] = ld_path;
+            own_env[j] = NULL;
+            envp = own_env;
+        }
+    }
+    pid_t pid;
+    int rc = posix_spawn(&pid, python, &fa, &attr, argv, envp);
+    free(own_env);
+    free(ld_path);
+    posix_spawn_file_actions_destroy(&fa);
+    posix_spawnattr_destroy(&attr);
+    close(sv[1]);
+    if (rc != 0) {
+        close(sv[0]);
+        snprintf(err, nerr, "cannot start the worker %s %s: %s", python, script, strerror(rc));
+        return 0;
+    }
+    *pid_out = pid;
+    *fd_out = sv[0];
+    return 1;
+}
+
+/* the instantiate request's payload (JSON) into c->req */
+static void put_instantiate(Inst* c, const char* instance_name, const char* guid, const char* res, const char* python,
+                            int visible, int logging_on, int fmi_version)
+{
+    begin(c);
+    put(c, "{", 1);
+    put_json_str(c, "instance_name", instance_name, 1);
+    put_json_str(c, "guid", guid, 0);
+    put_json_str(c, "resources", res, 0);
+    put_json_str(c, "interpreter", python, 0);
+    char flags[64];
+    snprintf(flags, sizeof flags, ",\"visible\":%s,\"logging_on\":%s,\"fmi_version\":%d}",
+             visible ? "true" : "false", logging_on ? "true" : "false", fmi_version);
+    put(c, flags, strlen(flags));
+}
+
+/* $PSE_FMU_SPARE_WORKERS: start a worker for c's key in the background and send it its
+ * warm-up (an instantiate and a free that keeps it, replies read when it is taken), unless
+ * one of the key is idle already */
+static void start_spare(Inst* c, const char* guid, const char* res, const char* python, int bundled)
+{
+    pthread_mutex_lock(&pool_lock);
+    int have = pool_closing || npool >= POOL_MAX;
+    for (int i = 0; i < npool && !have; i++) have = strcmp(pool[i].key, c->key) == 0;
+    pthread_mutex_unlock(&pool_lock);
+    if (have) return;
+    pid_t pid;
+    int fd;
+    char err[PATH_MAX + 256];
+    if (!spawn_worker(python, c->script, bundled, &pid, &fd, err, sizeof err)) return;
+    Inst req = {0};
+    put_instantiate(&req, "spare", guid, res, python, 0, 0, c->api->fmi_version);
+    uint32_t head[2] = {OP_INSTANTIATE, (uint32_t)req.req_len}, keep[3] = {OP_FREE, 4, 1};
+    struct iovec iov[3] = {{head, 8}, {req.req, req.req_len}, {keep, 12}};
+    int sent = req.req && send_iov(fd, iov, 3);
+    free(req.req);
+    if (sent && pool_put(pid, fd, 2, c->key, c->script)) return;
+    close(fd);
+    reap(pid, 0); /* not warming up anything: no reason to wait */
 }
 
 Inst* pse_instantiate(const PseApi* api, const char* instanceName, const char* token, const char* resource_dir,
@@ -700,91 +1094,46 @@ Inst* pse_instantiate(const PseApi* api, const char* instanceName, const char* t
         free_inst(c);
         return NULL;
     }
-    int sv[2];
-    if (socketpair(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC, 0, sv) != 0) {
-        pse_log(c, PSE_ERROR, "%s: socketpair: %s", fn, strerror(errno));
-        free_inst(c);
-        return NULL;
-    }
-    if (sv[1] == 3) { /* dup2(3, 3) would keep close-on-exec */
-        int t = fcntl(sv[1], F_DUPFD_CLOEXEC, 4);
-        close(sv[1]);
-        sv[1] = t;
-    }
-    posix_spawn_file_actions_t fa;
-    posix_spawnattr_t attr;
-    posix_spawn_file_actions_init(&fa);
-    posix_spawn_file_actions_addopen(&fa, 0, "/dev/null", O_RDONLY, 0);
-    posix_spawn_file_actions_adddup2(&fa, 2, 1); /* the worker's stdout is the host's stderr */
-    posix_spawn_file_actions_adddup2(&fa, sv[1], 3);
-    posix_spawnattr_init(&attr);
-    sigset_t none, deflt;
-    sigemptyset(&none);
-    sigemptyset(&deflt);
-    int sigs[] = {SIGPIPE, SIGTERM, SIGINT, SIGHUP, SIGCHLD, SIGUSR1, SIGUSR2, SIGQUIT, SIGALRM};
-    for (size_t i = 0; i < sizeof sigs / sizeof *sigs; i++) sigaddset(&deflt, sigs[i]);
-    posix_spawnattr_setsigmask(&attr, &none);
-    posix_spawnattr_setsigdefault(&attr, &deflt);
-    posix_spawnattr_setflags(&attr, POSIX_SPAWN_SETSIGMASK | POSIX_SPAWN_SETSIGDEF);
-    char ppid[32];
-    snprintf(ppid, sizeof ppid, "%d", (int)getpid());
-    char* argv[] = {python, "-E", "-s", script, "--fd", "3", "--ppid", ppid, NULL};
-    /* a bundled interpreter finds its libpython in <env>/lib */
-    char** envp = environ;
-    char** own_env = NULL;
-    char* ld_path = NULL;
-    if (bundled) {
-        char libdir[PATH_MAX];
-        snprintf(libdir, sizeof libdir, "%s", python);
-        for (int up = 0; up < 2; up++) {
-            char* slash = strrchr(libdir, '/');
-            if (slash) *slash = 0;
-        }
-        const char* old = getenv("LD_LIBRARY_PATH");
-        size_t n = 0;
-        while (environ[n]) n++;
-        own_env = calloc(n + 2, sizeof(char*));
-        ld_path = malloc(strlen(libdir) + (old ? strlen(old) : 0) + 32);
-        if (own_env && ld_path) {
-            sprintf(ld_path, "LD_LIBRARY_PATH=%s/lib%s%s", libdir, old && *old ? ":" : "", old && *old ? old : "");
-            size_t j = 0;
-            for (size_t i = 0; i < n; i++)
-                if (strncmp(environ[i], "LD_LIBRARY_PATH=", 16) != 0) own_env[j++] = environ[i];
-            own_env[j++] = ld_path;
-            own_env[j] = NULL;
-            envp = own_env;
+    /* reuse: an instance whose worker may be kept at its free, or taken from the idle ones */
+    if (env_flag("PSE_FMU_REUSE", 1) && pin_binary()) {
+        c->key = worker_key(python, script, token);
+        c->script = strdup(script);
+        if (!c->key || !c->script) {
+            free(c->key);
+            free(c->script);
+            c->key = c->script = NULL;
         }
     }
-    pid_t pid;
-    int rc = posix_spawn(&pid, python, &fa, &attr, argv, envp);
-    free(own_env);
-    free(ld_path);
-    posix_spawn_file_actions_destroy(&fa);
-    posix_spawnattr_destroy(&attr);
-    close(sv[1]);
-    if (rc != 0) {
-        close(sv[0]);
-        pse_log(c, PSE_ERROR, "%s: cannot start the worker %s %s: %s", fn, python, script, strerror(rc));
-        free_inst(c);
-        return NULL;
+    int reused = c->key && pool_take(c->key, &c->pid, &c->fd);
+    /* the spare warms up while this instance's worker does (or builds its model) */
+    if (c->key && env_flag("PSE_FMU_SPARE_WORKERS", 0)) start_spare(c, token, res, python, bundled);
+    int s;
+    for (int linked = 0;;) {
+        if (!reused) {
+            char err[2 * PATH_MAX + 256];
+            if (!spawn_worker(python, script, bundled, &c->pid, &c->fd, err, sizeof err)) {
+                pse_log(c, PSE_ERROR, "%s: %s", fn, err);
+                free_inst(c);
+                return NULL;
+            }
+            c->dead = 0;
+        }
+        if (!linked) {
+            pthread_mutex_lock(&live_lock);
+            c->next = live;
+            live = c;
+            pthread_mutex_unlock(&live_lock);
+            linked = 1;
+        }
+        put_instantiate(c, instanceName, token, res, python, visible, loggingOn, api->fmi_version);
+        c->on_trial = reused;
+        s = call_counted(c, OP_INSTANTIATE, NULL, NULL, start_timeout_ms());
+        c->on_trial = 0;
+        if (!(reused && c->dead)) break;
+        /* the idle worker ended before it answered (killed just as it was taken, before
+         * its socket closed): the instance gets a fresh one, the host never hears of it */
+        reused = 0;
     }
-    c->fd = sv[0];
-    c->pid = pid;
-    begin(c);
-    put(c, "{", 1);
-    put_json_str(c, "instance_name", instanceName, 1);
-    put_json_str(c, "guid", token, 0);
-    put_json_str(c, "resources", res, 0);
-    put_json_str(c, "interpreter", python, 0);
-    char flags[64];
-    snprintf(flags, sizeof flags, ",\"visible\":%s,\"logging_on\":%s,\"fmi_version\":%d}",
-             visible ? "true" : "false", loggingOn ? "true" : "false", api->fmi_version);
-    put(c, flags, strlen(flags));
-    pthread_mutex_lock(&live_lock);
-    c->next = live;
-    live = c;
-    pthread_mutex_unlock(&live_lock);
-    int s = call_counted(c, OP_INSTANTIATE, NULL, NULL, start_timeout_ms());
     if (s > PSE_WARNING) {
         if (!c->dead) {
             close(c->fd);
@@ -804,8 +1153,15 @@ void pse_free(Inst* c)
     if (!c) return;
     if (!c->dead) {
         begin(c);
-        call_counted(c, OP_FREE, NULL, NULL, 10000);
-        if (!c->dead) {
+        /* payload 1: reset and stay, for another instance (the reply's byte: 1 if it did) */
+        int keep = c->key && env_flag("PSE_FMU_REUSE", 1);
+        if (keep) put_u32(c, 1);
+        const unsigned char* d;
+        size_t len;
+        int s = call_counted(c, OP_FREE, &d, &len, 10000);
+        keep = keep && !c->dead && s <= PSE_WARNING && len == 1 && d[0] == 1;
+        if (keep && pool_put(c->pid, c->fd, 0, c->key, c->script)) c->fd = -1;
+        else if (!c->dead) {
             close(c->fd);
             c->fd = -1;
             reap(c->pid, 5000);

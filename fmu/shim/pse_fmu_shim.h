@@ -1,9 +1,10 @@
 /*
  * The core of an out-of-process FMU's binary, shared by its FMI 2.0 and FMI 3.0 API
  * layers (pse_fmi2.c, pse_fmi3.c): the worker process and its start, the transport and
- * protocol (fmu/worker.py), the registry of live instances, the snapshot of values and
- * the deferred sets, and the FMU state handles.  An API layer adapts the standard's
- * signatures and types to these calls; it never sees the protocol.
+ * protocol (fmu/worker.py), the registry of live instances, the idle workers kept for the
+ * next instance, the snapshot of values and the deferred sets, and the FMU state handles.
+ * An API layer adapts the standard's signatures and types to these calls; it never sees
+ * the protocol.
  *
  * Statuses are the numbers both standards use (OK 0, Warning 1, Discard 2, Error 3,
  * Fatal 4).  Value references are uint32 (fmi2ValueReference and fmi3ValueReference
@@ -35,8 +36,9 @@ typedef struct {
                  const char* message);
 } PseApi;
 
-/* Start the worker of a new instance and create the model in it; NULL (logged) on failure.
- * resource_dir: the FMU's resources folder as a path (no URI). */
+/* Start the worker of a new instance (or take an idle one of the same FMU) and create the
+ * model in it; NULL (logged) on failure.  resource_dir: the FMU's resources folder as a
+ * path (no URI). */
 Inst* pse_instantiate(const PseApi* api, const char* instance_name, const char* token, const char* resource_dir,
                       pse_fn logger, void* env, int visible, int logging_on);
 /* a message through the host's logger before there is an instance */
@@ -44,7 +46,7 @@ void pse_log_host(const PseApi* api, pse_fn logger, void* env, const char* insta
     __attribute__((format(printf, 6, 7)));
 Inst* pse_inst(void* handle); /* the instance at handle, or NULL (never a freed or made-up one) */
 void pse_log(Inst* c, int status, const char* fmt, ...) __attribute__((format(printf, 3, 4)));
-void pse_free(Inst* c);       /* end the worker, reap it, free the instance */
+void pse_free(Inst* c);       /* reset the worker and keep it idle, or end and reap it; free the instance */
 
 int pse_set_debug_logging(Inst* c, int on, size_t n, const char* const categories[]);
 int pse_setup_experiment(Inst* c, int tolerance_defined, double tolerance, double start, int stop_defined, double stop);

@@ -2,7 +2,8 @@
 
 A worker killed with SIGKILL (between calls and during a doStep) makes the host's next
 call fmi2Error and the instance can still be freed; no worker is left after
-fmi2FreeInstance, after the host exits without freeing, or after the host is killed
+fmi2FreeInstance (with reuse off: tests/fmu/test_fmu_warm.py has the idle workers), after
+the host exits without freeing, or after the host is killed
 (idle or in a long doStep); two instances with different meshes (2 and 8 elements per
 tether) stepped alternately in one process each equal the direct API run of their own
 parameters.  Real processes and signals throughout."""
@@ -96,7 +97,9 @@ def test_worker_killed_during_a_step(pse_fmu):
     assert proc_state(pid) is None
 
 
-def test_free_instance_ends_and_reaps_the_worker(pse_fmu):
+def test_free_instance_ends_and_reaps_the_worker(pse_fmu, monkeypatch):
+    """With reuse off; with it, the free keeps the worker idle (tests/fmu/test_fmu_warm.py)."""
+    monkeypatch.setenv("PSE_FMU_REUSE", "0")
     inst, pid = new_instance(pse_fmu, start={})
     assert inst.step(10.0) == OK
     inst.close()
