@@ -7,7 +7,8 @@ docs/errors.md.
     python benchmarks/bad_inputs.py --pythonpath DIR    # the same cases against another checkout
 
 Outcome of a case: ``clear`` (exit 2 — or 130/143 for a signal — one line on stderr, no
-traceback), ``traceback``, ``crash`` (killed by a signal, or an exit code none of these),
+traceback; where the case names what its line must say, ``match``, that too: a refusal for
+another reason is ``unclear``), ``traceback``, ``crash`` (killed by a signal, or an exit code none of these),
 ``accepted wrongly`` (exit 0, or a run that was still going after the time limit, for
 an input that is to be refused), ``accepted`` (exit 0 for a valid control input) and
 ``refused wrongly`` (a valid control input refused).  tests/cli/test_reliability.py checks
@@ -43,6 +44,7 @@ class Case:
     second: float | None = None     # send `signal` again this many s after the first
     first: list[str] | None = None  # a run (argv after ``pse``) made before, into the same files
     expect: int | None = None       # the exit code where it is neither 0 nor that of the signal
+    match: str | None = None        # a refusal is clear only if its line says this (the input it is about)
 
 
 FILES = {  # scratch files the cases name (relative paths: the messages do not depend on the folder)
@@ -55,6 +57,7 @@ FILES = {  # scratch files the cases name (relative paths: the messages do not d
     "earlier.csv": b"earlier result\n",
     "deep.toml": b"[tether]\nlength = " + b"[" * 30000 + b"1" + b"]" * 30000 + b"\n",
     "junk.json": b"not a scheduler file\n",
+    "bin.csv": b"\x89PNG\r\n\x1a\n\x00\xff\xfe binary",
 }
 DIRS = ("adir.toml", "figs_file_parent", "out.csv", "A")   # A: a folder with a preset's name
 DEEP = "[" * 30000 + "1" + "]" * 30000
@@ -63,6 +66,8 @@ NEWTON_FAILS = ["--t-end", "10", "--set", "solver.max_iterations=1", "--set", "s
 VARY = ["--vary", "climber.1.delay=0:100", "--out", "d"]
 OUT = ["--out", "r.csv"]
 SHORT = ["--t-end", "20", "--no-progress"]
+GRID = ["--t-end", "20", "--grid", "climber.2.delay=0,600"]
+SWEEP = [*GRID, "--out", "s.csv"]
 
 CASES = [
     # scenario files
@@ -113,6 +118,7 @@ CASES = [
     Case("nonsense", ["run", "C", "--set", "climber.1.speed=0", "--set", "climber.1.profile=[[0,1e9]]", *OUT]),
     Case("nonsense", ["run", "C", "--set", "orbit.eccentricity=0.999", *OUT]),
     Case("values", ["run", "C", "--set", "climber.1.profile=[[0,0],[100,50]]", *OUT]),
+    Case("values", ["run", "C", "--t-end", "20", "--set", "solver.t_end=30", *OUT]),
     # (not checked in-process by the tests: the limit can be the memory available, which varies)
     Case("nonsense", ["run", "C", "--set", "tether.elements=10000", "--set", "mesh.remesh=true", *OUT], fast=False),
     # valid controls near the limits
@@ -147,19 +153,43 @@ CASES = [
     Case("signals", ["run", "C", *NEWTON_FAILS], refuse=False, fast=False, expect=3,
          first=["run", "C", "--t-end", "20", "--out", "r.csv", "--out", "r.npz", "--no-progress"],
          label="Newton fails at the first step, after a good run into the same files (exit 3)"),
-    *[Case("signals", ["run", "C", "--t-end", "640000", "--out", "r.npz", "--out", "r.csv", "--no-progress",
+    # one tether (no contact) and t_end far off: the run is still going when both signals come
+    *[Case("signals", ["run", "single", "--t-end", "640000", "--out", "r.npz", "--out", "r.csv", "--no-progress",
                        "--flush", "0.5"], signal=signal.SIGINT, after_rows=30, second=gap, fast=False,
            label=f"SIGINT after 30 rows, a second one {1000 * gap:g} ms later") for gap in (0.002, 0.01, 0.02)],
-    # other commands (pse sweep, design, study): refused before a cluster starts or a run is made
-    Case("commands", ["sweep", "C", "--t-end", "20", "--scheduler", "junk.json"], fast=False),
-    Case("commands", ["sweep", "C", "--t-end", "20", "--scheduler", "nosuch.json"], fast=False),
-    Case("commands", ["sweep", "C", "--t-end", "20", "--scheduler", "http://127.0.0.1:8786"], fast=False),
-    Case("commands", ["sweep", "C", "--t-end", "20", "--out", "/proc/s.csv"], fast=False),
-    Case("commands", ["sweep", "C", "--t-end", "20", "--members", "2", "--eps", "1e30"], fast=False),
-    Case("commands", ["sweep", "C", "--t-end", "20", "--grid", "climber.2.delay=0:100:100000000"], fast=False),
-    Case("commands", ["design", "C", *VARY, "--tol", "nan"], fast=False),
-    Case("commands", ["design", "C", *VARY, "--local", "-1"], fast=False),
-    Case("commands", ["study", "mesh", "--out", "/proc/x.csv"], fast=False),
+    # other commands (pse sweep, design, study): refused before a cluster starts or a run is made;
+    # each names a table to write, so that the refusal is the one of the input tried
+    Case("commands", ["sweep", "C", *SWEEP, "--scheduler", "junk.json"], fast=False, match="junk.json"),
+    Case("commands", ["sweep", "C", *SWEEP, "--scheduler", "nosuch.json"], fast=False, match="nosuch.json"),
+    Case("commands", ["sweep", "C", *SWEEP, "--scheduler", "http://127.0.0.1:8786"], fast=False,
+         match="http://127.0.0.1:8786"),
+    Case("commands", ["sweep", "C", *SWEEP, "--scheduler", "tcp://127.0.0.1:1"], fast=False, match="127.0.0.1:1"),
+    Case("commands", ["sweep", "C", *GRID, "--out", "/proc/s.csv"], fast=False, match="/proc/s.csv"),
+    Case("commands", ["sweep", "C", *GRID, "--out", "out.csv"], fast=False, match="out.csv"),
+    Case("commands", ["sweep", "C", *GRID, "--resume", "--out", "bin.csv"], fast=False, match="bin.csv"),
+    Case("commands", ["sweep", "C", *SWEEP, "--plot", "earlier.csv"], fast=False, match="earlier.csv"),
+    Case("commands", ["sweep", "C", *GRID], fast=False, match="nothing to write"),
+    Case("commands", ["sweep", "C", *SWEEP, "--members", "2", "--eps", "1e30"], fast=False, match="--eps"),
+    Case("commands", ["sweep", "C", *SWEEP, "--members", "10000000"], fast=False, match="10000000"),
+    Case("commands", ["sweep", "C", *SWEEP, "--grid", "climber.2.delay=0:100:100000000"], fast=False,
+         match="100000000"),
+    Case("commands", ["sweep", "C", *SWEEP, "--sample", "climber.2.delay=0:100", "--samples", "100000000"],
+         fast=False, match="100000000"),
+    Case("commands", ["sweep", "C", *SWEEP, "--grid", "climber.2.delay=0:600"], fast=False, match="lo:hi:n"),
+    Case("commands", ["design", "C", *VARY, "--tol", "nan"], fast=False, match="--tol"),
+    Case("commands", ["design", "C", *VARY, "--local", "-1"], fast=False, match="--local"),
+    Case("commands", ["design", "C", "--vary", "climber.1.delay=0:100", "--out", "/proc/d"], fast=False,
+         match="/proc/d"),
+    Case("commands", ["design", "C", "--vary", "climber.1.delay=0:100", "--out", "earlier.csv"], fast=False,
+         match="earlier.csv"),
+    Case("commands", ["design", "C", *VARY, "--scheduler", "tcp://127.0.0.1:1"], fast=False, match="127.0.0.1:1"),
+    Case("commands", ["design", "C", "--vary", "climber.1.colour=0:1", "--out", "d"], fast=False, match="colour"),
+    Case("commands", ["design", "single", "--vary", "climber.1.decel=0.005:0.05", "--out", "d"], fast=False,
+         match="accel"),
+    Case("commands", ["study", "mesh", "--out", "/proc/x.csv"], fast=False, match="/proc/x.csv"),
+    # the default 16 000 s: checked after the reference run, these would take minutes
+    Case("commands", ["study", "timestep", "--dts", "0"], fast=False, match="solver.dt = 0"),
+    Case("commands", ["study", "timestep", "--integrators", "rk4"], fast=False, match="rk4"),
 ]
 
 
@@ -243,7 +273,8 @@ def run_case(case: Case, python: str, env: dict, timeout: float) -> dict:
     elif case.signal is not None or expected_rc == 3:
         outcome = "clear" if rc == expected_rc and len(lines) <= 1 else "unclear"
     elif case.refuse:
-        outcome = "clear" if rc == 2 and len(lines) == 1 else ("accepted wrongly" if rc == 0 else "unclear")
+        said = case.match is None or (len(lines) == 1 and case.match in lines[0])
+        outcome = "clear" if rc == 2 and len(lines) == 1 and said else ("accepted wrongly" if rc == 0 else "unclear")
     else:
         outcome = "accepted" if rc == 0 else "refused wrongly"
     if case.refuse or case.signal:
@@ -266,10 +297,15 @@ def table(rows: list[dict]) -> str:
     return "\n".join(out)
 
 
+OUTCOMES = ("clear", "accepted", "traceback", "hang", "crash", "accepted wrongly", "unclear", "refused wrongly")
+
+
 def counts(rows: list[dict]) -> dict:
-    c = {"tried": len(rows)}
+    """How many cases were tried and how many had each outcome (0 included: the defects
+    are counted where there are none too)."""
+    c = {"tried": len(rows), **dict.fromkeys(OUTCOMES, 0)}
     for r in rows:
-        c[r["outcome"]] = c.get(r["outcome"], 0) + 1
+        c[r["outcome"]] += 1
     return c
 
 
@@ -280,7 +316,9 @@ holding the files it names (`python benchmarks/bad_inputs.py` runs them and rewr
 page; tests/cli/test_reliability.py checks the rows refused before any simulation against
 the command line).  Exit codes: 0 done, 2 bad input (one line on stderr, before anything
 is simulated), 3 the run failed (Newton gave up; the files say `failed`), 130 / 143
-interrupted by SIGINT / SIGTERM (the rows simulated are kept, marked `interrupted`).
+interrupted by SIGINT / SIGTERM, whichever came first (the rows simulated are kept, marked
+`interrupted`; a further signal while they are written, or while the process ends, is
+ignored).
 The plausibility limits are listed in the README (*Scenarios*); the result files and
 their status markers in the README (*Outputs and files*).
 
@@ -305,7 +343,8 @@ def main(argv=None) -> int:
         rows.append(r)
     summary = counts(rows)
     print(json.dumps(summary))
-    text = HEADER + table(rows) + "\n\nCounts: " + ", ".join(f"{k} {v}" for k, v in summary.items()) + "\n"
+    text = (HEADER + table(rows) + "\n\nCounts (`python benchmarks/bad_inputs.py`): "
+            + ", ".join(f"{k} {v}" for k, v in summary.items()) + "\n")
     if a.no_write or a.pythonpath or a.only:
         print(text)
     else:

@@ -40,6 +40,15 @@ class Terminated(KeyboardInterrupt):
         self.signum = signum
 
 
+_SIGNAL_EXITS = (128 + signal.SIGINT, 128 + signal.SIGTERM)   # 130, 143
+
+
+def _signal_exception(signum: int) -> KeyboardInterrupt:
+    """What a signal raises where the run is: KeyboardInterrupt for SIGINT, :class:`Terminated`
+    for SIGTERM."""
+    return Terminated(signum) if signum == signal.SIGTERM else KeyboardInterrupt()
+
+
 def _signal_name(exc: KeyboardInterrupt) -> tuple[str, int]:
     """The signal's name and the exit code a shell gives it (128 + number)."""
     return ("SIGTERM", 128 + exc.signum) if isinstance(exc, Terminated) else ("SIGINT", 130)
@@ -62,15 +71,16 @@ class _SignalPhases:
     so that the run writes its rows, marked ``interrupted``.  A SIGINT that the process
     inherited as ignored (a background job of a shell) stays ignored."""
 
-    def __init__(self):
-        from .io import interrupting
+    def __init__(self, own_process: bool = False):
+        from .io import ArrivalOrder, interrupting
 
         self.active = threading.current_thread() is threading.main_thread()
+        self.own_process = own_process
         self.old = {}
-        # once rows exist: break the run off once, then hold any further signal until the
-        # rows are written (pse_taichi.io.interrupting)
-        self.raising = {signal.SIGINT: interrupting(lambda _s: KeyboardInterrupt()),
-                        signal.SIGTERM: interrupting(Terminated)}
+        self.order = ArrivalOrder()
+        # once rows exist: break the run off once, by the signal that came first, then hold
+        # any further signal until the rows are written (pse_taichi.io.interrupting)
+        self.raising = {s: interrupting(_signal_exception, self.order) for s in (signal.SIGINT, signal.SIGTERM)}
         if self.active:
             for s in (signal.SIGINT, signal.SIGTERM):
                 self.old[s] = signal.getsignal(s)
@@ -79,14 +89,32 @@ class _SignalPhases:
 
     def rows_exist(self) -> None:
         if self.active:
+            self.order.start()
             for s, raising in self.raising.items():
                 if signal.getsignal(s) is _exit_at_once:
                     signal.signal(s, raising)
 
-    def restore(self) -> None:
+    def restore(self, interrupted: bool = False) -> None:
+        """Put the handlers back; after a run broken off by a signal in pse's own process,
+        ignore SIGINT/SIGTERM instead (:func:`_ignore_signals`)."""
+        if self.active:
+            self.order.stop()
+        if interrupted and self.own_process and self.active:
+            _ignore_signals()
+            return
         for s, h in self.old.items():
             if h is not None:
                 signal.signal(s, h)
+
+
+def _ignore_signals() -> None:
+    """Ignore SIGINT/SIGTERM from here to the end of the process: an interrupted run has
+    written its rows and is on its way out with the first signal's exit code.  A second
+    signal may come at any moment, even after the interpreter has put the default
+    handlers back for its shutdown, where it would end the process by the signal
+    (exit -2) instead of 130 / 143."""
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, signal.SIG_IGN)
 
 
 def _usage_error(text: str, command: str = "run") -> int:
@@ -105,6 +133,24 @@ def _writable(path: str, flag: str, folder: bool = False) -> None:
         check_output_path(path, (), folder=folder)
     except OutputPathError as exc:
         raise OutputPathError(f"{flag} {exc}") from None
+
+
+def _with_shorthands(sets, shorthands) -> list[str]:
+    """The ``--set KEY=VALUE`` overrides followed by the options that stand for a key
+    (``(flag, value, key)``: ``--t-end`` for ``solver.t_end``, ...), as one list of
+    overrides.  A key given both ways is refused (ScenarioError), not settled silently
+    by whichever comes last."""
+    from .scenario import ScenarioError
+
+    over = list(sets or [])
+    named = {o.split("=", 1)[0].strip(): o for o in over}
+    for flag, value, key in shorthands:
+        if value is None:
+            continue
+        if key in named:
+            raise ScenarioError(f"{flag} {value:g} and --set {named[key]} both set {key}: give one of them")
+        over.append(f"{key}={value!r}")
+    return over
 
 
 def _positive(value, flag: str, unit: str, zero: bool = False) -> None:
@@ -184,11 +230,13 @@ def _equilibrium_progress(sc) -> None:
 
 
 def cmd_run(args) -> int:
-    phases = _SignalPhases()
+    phases = _SignalPhases(own_process=getattr(args, "own_process", False))
+    code = None
     try:
-        return _run(args, phases)
+        code = _run(args, phases)
+        return code
     finally:
-        phases.restore()
+        phases.restore(interrupted=code in _SIGNAL_EXITS)
 
 
 def _run(args, phases: _SignalPhases) -> int:
@@ -205,11 +253,8 @@ def _run(args, phases: _SignalPhases) -> int:
     # every input and every output path is checked before anything is simulated
     try:
         sc = Scenario.load(args.scenario)
-        over = list(args.set or [])
-        for flag, key in ((args.t_end, "solver.t_end"), (args.dt, "solver.dt"),
-                          (args.output_interval, "solver.output_interval")):
-            if flag is not None:
-                over.append(f"{key}={flag!r}")
+        over = _with_shorthands(args.set, (("--t-end", args.t_end, "solver.t_end"), ("--dt", args.dt, "solver.dt"),
+                                           ("--output-interval", args.output_interval, "solver.output_interval")))
         sc = sc.with_overrides(over)
         try:
             csc = Scenario.load(args.compare).with_overrides(over) if args.compare else None
@@ -598,9 +643,7 @@ def _sweep(a) -> int:
 
     # every input and output is checked before the cluster starts and before any file is written
     try:
-        over = list(a.set or [])
-        if a.t_end is not None:
-            over.append(f"solver.t_end={a.t_end!r}")
+        over = _with_shorthands(a.set, (("--t-end", a.t_end, "solver.t_end"),))
         if a.resume and not a.out:
             raise SweepError("--resume needs --out FILE.csv (the table to resume)")
         if not a.out and not a.plot:
@@ -779,18 +822,27 @@ def _raise_terminated(signum, _frame):
 
 def main(argv=None) -> int:
     """The ``pse`` command.  Ctrl-C (SIGINT) and SIGTERM at any point, imports included,
-    end it with one line and the exit code of the signal (130, 143)."""
+    end it with one line and the exit code of the first signal (130, 143).  Called with
+    ``argv`` None it is the process's own command line: once a signal has broken it off,
+    later ones are ignored up to the process's exit (:func:`_ignore_signals`); called
+    with a list (from Python) the caller's handlers are put back."""
     in_main = threading.current_thread() is threading.main_thread()
+    own = argv is None and in_main
     old = signal.signal(signal.SIGTERM, _raise_terminated) if in_main else None
+    code = None
     try:
         args = build_parser().parse_args(argv)
-        return args.func(args)
+        args.own_process = own
+        code = args.func(args)
+        return code
     except KeyboardInterrupt as exc:
         name, code = _signal_name(exc)
         print(f"pse: interrupted by {name}", file=sys.stderr)
         return code
     finally:
-        if in_main:
+        if own and code in _SIGNAL_EXITS:
+            _ignore_signals()
+        elif in_main:
             signal.signal(signal.SIGTERM, old)
 
 

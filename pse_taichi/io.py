@@ -89,20 +89,63 @@ SIGNALS = (signal.SIGINT, signal.SIGTERM)
 held: list[int] = []   # signals that arrived after an interrupting() handler broke a run off
 
 
-def interrupting(make_exception):
+class ArrivalOrder:
+    """The order in which SIGINT and SIGTERM arrived, which CPython does not keep: two
+    signals that come while the main thread is inside one long C call (a kernel, a
+    factorization) have their Python handlers run together, in the order of their
+    numbers, so a SIGTERM followed 5 ms later by a Ctrl-C would be taken for a Ctrl-C.
+    :meth:`start` has the C-level handler write each signal's number into a pipe as it
+    arrives (``signal.set_wakeup_fd``); :meth:`first` reads it.  Main thread only."""
+
+    def __init__(self):
+        self._pipe: tuple[int, int] | None = None
+        self._old_fd = -1
+
+    def start(self) -> None:
+        if self._pipe is not None:
+            return
+        r, w = os.pipe()
+        for fd in (r, w):
+            os.set_blocking(fd, False)
+        self._old_fd = signal.set_wakeup_fd(w, warn_on_full_buffer=False)
+        self._pipe = (r, w)
+
+    def first(self, default: int) -> int:
+        """The first SIGINT/SIGTERM noted since the last call (``default`` if none), the
+        pipe emptied."""
+        if self._pipe is None:
+            return default
+        noted = b""
+        with contextlib.suppress(OSError):      # BlockingIOError: nothing noted
+            while chunk := os.read(self._pipe[0], 512):
+                noted += chunk
+        return next((s for s in noted if s in SIGNALS), default)
+
+    def stop(self) -> None:
+        if self._pipe is None:
+            return
+        signal.set_wakeup_fd(self._old_fd)
+        for fd in self._pipe:
+            os.close(fd)
+        self._pipe = None
+
+
+def interrupting(make_exception, order: ArrivalOrder | None = None):
     """A SIGINT/SIGTERM handler that breaks a run off once, so that its rows get written:
     it raises ``make_exception(signum)`` (KeyboardInterrupt, or a subclass for SIGTERM)
-    after it has made every later SIGINT/SIGTERM only a note in :data:`held`.  A second
-    Ctrl-C a few ms after the first then cannot break off the write of the rows simulated
-    (the final write, or the assembly of the rows before it).  The handler replaces
-    itself, not a signal mask: a process-directed signal goes to any thread that does not
-    block it (Taichi's and tqdm's threads among them), and CPython runs the Python handler
-    in the main thread whichever thread took it.  Restore the handlers when the files are
+    after it has made every later SIGINT/SIGTERM only a note in :data:`held`; ``signum``
+    is the signal that came first (``order``, an :class:`ArrivalOrder` started by the
+    caller), whichever signal's handler CPython runs first.  A second Ctrl-C a few ms
+    after the first then cannot break off the write of the rows simulated (the final
+    write, or the assembly of the rows before it).  The handler replaces itself, not a
+    signal mask: a process-directed signal goes to any thread that does not block it
+    (Taichi's and tqdm's threads among them), and CPython runs the Python handler in the
+    main thread whichever thread took it.  Restore the handlers when the files are
     written; the signals held asked for the end that is under way."""
     def handler(signum, _frame):
         for s in SIGNALS:
             signal.signal(s, _hold)
-        raise make_exception(signum)
+        raise make_exception(order.first(signum) if order is not None else signum)
     return handler
 
 

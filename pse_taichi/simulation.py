@@ -1042,20 +1042,22 @@ def simulate(scenario: Scenario, t_end: float | None = None, output_interval: fl
         else:
             if not going:
                 status, message = "contact", f"stopped at the first contact: {sim.contact_event}"
+        result = assemble(status, message)
+        if sink is not None:
+            sink(result)
     except BaseException as exc:
+        # also once the last row is made: a signal while the final result is assembled
+        # or handed over must not cost the rows simulated since the last snapshot
         if sink is not None and times:
             broke = "interrupted" if isinstance(exc, KeyboardInterrupt) else "failed"
             why = str(exc) or type(exc).__name__
             sink(assemble(broke, f"{broke} at t = {times[-1]:g} s of {t_end:g} s ({why})"))
         raise
-    result = assemble(status, message)
     share = result.stats["energy_imbalance"]
     if share > ENERGY_BALANCE_WARNING and scenario.data["tether"]["damping"] == 0.0:
         warnings.warn(f"{scenario.name}: the energy balance is off by {share:.1%} of the energy change "
                       f"(E - E0 against the climber work and the remeshing): {sim.integrator} at dt = {sim.dt:g} s "
                       "does not resolve this run; compare with a smaller step", RuntimeWarning, stacklevel=2)
-    if sink is not None:
-        sink(result)
     return result
 
 

@@ -41,9 +41,21 @@ def _refused(capsys, tmp_path, args, *match):
      ("climber.1.profile, point 1", "axial wave speed")),
     (["C", "--set", "orbit.eccentricity=0.999"], ("orbit.eccentricity = 0.999", "apogee", "at most 0.9104")),
     (["C", "--set", "climber.1.profile=[[0, 0], [100, 50]]"], ("add --set climber.1.speed=0",)),
+    (["C", "--t-end", "20", "--set", "solver.t_end=30"], ("--t-end 20 and --set solver.t_end=30", "give one")),
+    (["C", "--set", "solver.dt = 1", "--dt", "2"], ("--dt 2 and --set solver.dt = 1", "solver.dt")),
+    (["C", "--output-interval", "5", "--set", "solver.output_interval=10"], ("--output-interval 5",)),
 ])
 def test_refused_with_the_key_and_what_is_allowed(capsys, tmp_path, args, match):
     _refused(capsys, tmp_path, args, *match)
+
+
+def test_a_sweep_refuses_a_key_given_by_its_option_and_by_set(capsys, tmp_path):
+    out = tmp_path / "s.csv"
+    assert main(["sweep", "C", "--t-end", "20", "--set", "solver.t_end=30", "--grid", "climber.2.delay=0,600",
+                 "--out", str(out), "--inline"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["pse sweep: error: --t-end 20 and --set solver.t_end=30 both set solver.t_end: give one of them"]
+    assert not out.exists()
 
 
 def test_a_deeply_nested_file_is_refused_with_its_line(capsys, tmp_path):

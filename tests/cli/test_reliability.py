@@ -110,18 +110,20 @@ def test_ctrl_c_at_any_time_is_one_line_and_130(tmp_path, delay):
         assert st["status"] == "interrupted" and st["verified"]
 
 
-@pytest.mark.xfail(strict=False, reason="a second SIGINT within a few ms can still end the process by SIG_DFL "
-                   "(exit -2, last snapshot running) in about one run of five: issue 31 is open for it")
 @pytest.mark.parametrize("first,second,gap", [
     (signal.SIGINT, signal.SIGINT, 0.002), (signal.SIGINT, signal.SIGINT, 0.005),
     (signal.SIGINT, signal.SIGINT, 0.01), (signal.SIGINT, signal.SIGINT, 0.02),
-    (signal.SIGTERM, signal.SIGINT, 0.005)])
+    (signal.SIGTERM, signal.SIGINT, 0.005), (signal.SIGINT, signal.SIGTERM, 0.005),
+    (signal.SIGTERM, signal.SIGTERM, 0.01)])
 def test_a_second_signal_during_the_final_write_loses_no_row(tmp_path, first, second, gap):
-    """A second Ctrl-C 2-20 ms after the first lands while the rows are assembled and
-    written: it is held back, and the files hold every row simulated, marked interrupted
-    (not the last periodic snapshot, marked running, and the rows since lost)."""
+    """A second Ctrl-C (or SIGTERM) 2-20 ms after the first lands while the rows are
+    assembled and written, or after, while the process ends: it is held back, then
+    ignored; the files hold every row simulated, marked interrupted (not the last
+    periodic snapshot, marked running, and the rows since lost), and the exit code is the
+    first signal's.  The run is one that cannot end by itself meanwhile (one tether: no
+    contact; t_end far off), so that both signals find it running."""
     csv_, npz = tmp_path / "x.csv", tmp_path / "x.npz"
-    p = _pse(["run", "C", "--t-end", "640000", "--out", str(npz), "--out", str(csv_), "--no-progress",
+    p = _pse(["run", "single", "--t-end", "640000", "--out", str(npz), "--out", str(csv_), "--no-progress",
               "--flush", "0.5"], tmp_path)
     try:
         assert _wait_for(_rows_streamed(sidecar_path(csv_), 30), 240, p), "no rows streamed"
@@ -136,6 +138,7 @@ def test_a_second_signal_during_the_final_write_loses_no_row(tmp_path, first, se
             p.kill()
     assert p.returncode == 128 + first, err
     assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    assert f"interrupted by {signal.Signals(first).name} before the end" in err, err
     st_csv, st_npz = read_status(csv_), read_status(npz)
     assert (st_csv["status"], st_npz["status"]) == ("interrupted", "interrupted"), (st_csv, st_npz)
     assert st_csv["set_verified"] and st_csv["run_id"] == st_npz["run_id"]
@@ -143,6 +146,43 @@ def test_a_second_signal_during_the_final_write_loses_no_row(tmp_path, first, se
     with np.load(npz) as z:
         assert data.shape[0] == len(z["time"]) == st_csv["rows"] >= streamed
         np.testing.assert_array_equal(data[:, 0], z["time"])
+
+
+def test_two_signals_that_come_within_one_c_call_are_taken_in_the_order_they_came():
+    """SIGTERM, then SIGINT 5 ms later, both while the main thread is inside one long C
+    call: CPython runs their handlers together, SIGINT's first (by number); the handler
+    still breaks off by the SIGTERM that came first, and holds the SIGINT."""
+    from pse_taichi import io
+    from pse_taichi.cli import Terminated, _signal_exception
+
+    for _attempt in range(3):
+        order = io.ArrivalOrder()
+        order.start()
+        old = {s: signal.signal(s, io.interrupting(_signal_exception, order)) for s in io.SIGNALS}
+        io.held.clear()
+        got = None
+        # the sender waits for its go, so that no signal comes before the handlers are in place
+        pid = os.getpid()
+        sender = subprocess.Popen(["sh", "-c", f"read go; kill -TERM {pid}; sleep 0.005; kill -INT {pid}"],
+                                  stdin=subprocess.PIPE)
+        try:
+            try:
+                sender.stdin.close()          # go (end of file)
+                sum(range(3 * 10**7))         # one C call: no Python handler runs before it returns
+                sender.wait()                 # (the handlers run here at the latest)
+            except KeyboardInterrupt as exc:
+                got = exc
+            sender.wait()                     # both sent before the handlers are put back
+        finally:
+            for s, h in old.items():
+                signal.signal(s, h)
+            order.stop()
+        if io.held == [signal.SIGINT]:        # the SIGINT came after the sum: not the case tried here
+            continue
+        assert io.held == [signal.SIGTERM], io.held   # both pending at once: SIGINT's handler ran first
+        assert isinstance(got, Terminated) and got.signum == signal.SIGTERM, repr(got)
+        return
+    pytest.skip("the second signal came after the C call three times")
 
 
 # ----------------------------------------------------------------- torn writes
