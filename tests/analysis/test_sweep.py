@@ -361,8 +361,11 @@ def test_a_worker_killed_mid_sweep_costs_nothing(cluster, tmp_path):
 def test_sigint_then_resume_runs_only_what_is_missing(cluster, tmp_path):
     cluster, _ = cluster
     out = tmp_path / "t.csv"
-    args = [*PSE, "sweep", "C", "--scheduler", cluster, "--grid", "climber.2.delay=0:1100:12", "--t-end", "3000",
-            "--out", str(out)]
+    # runs long and many enough that a signal after the first two rows finds most of them
+    # still to do, however fast the machine
+    n = 24
+    args = [*PSE, "sweep", "C", "--scheduler", cluster, "--grid", f"climber.2.delay=0:{50 * (n - 1)}:{n}",
+            "--t-end", "8000", "--out", str(out)]
     p = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     t0 = time.monotonic()
     while (not out.exists() or len(rows_of(out)) < 2) and time.monotonic() - t0 < 120:
@@ -372,13 +375,13 @@ def test_sigint_then_resume_runs_only_what_is_missing(cluster, tmp_path):
     assert p.returncode == 130, err
     assert "rerun with --resume" in err
     first = rows_of(out)
-    assert 2 <= len(first) < 12 and len({r["key"] for r in first}) == len(first)
+    assert 2 <= len(first) < n and len({r["key"] for r in first}) == len(first)
     q = subprocess.run([*args, "--resume"], capture_output=True, text=True, timeout=180)
     assert q.returncode == 0, q.stderr
     assert f"({len(first)} in {out} already)" in q.stderr
-    assert f"{12 - len(first)} completed; {len(first)} kept" in q.stdout
+    assert f"{n - len(first)} completed; {len(first)} kept" in q.stdout
     rows = rows_of(out)
-    assert [float(r["climber.2.delay"]) for r in rows] == [100.0 * k for k in range(12)]
+    assert [float(r["climber.2.delay"]) for r in rows] == [50.0 * k for k in range(n)]
     assert all(r["status"] == "completed" for r in rows)
     assert [r for r in rows if r["key"] in {f["key"] for f in first}] == first      # kept as they were, not rerun
 

@@ -321,16 +321,17 @@ print(len(files), t_sim, time.perf_counter() - t0)
 
 
 @pytest.mark.slow
-def test_figures_take_at_most_40_percent_of_a_C_transfer(tmp_path):
-    """SPEC case C over its full transfer (16 000 s), then its figures, in one fresh
+def test_figures_take_at_most_60_percent_of_a_C_transfer(tmp_path):
+    """SPEC case C over its full transfer (16 000 s), then its six figures, in one fresh
     process (as `pse run C --plot` does).
 
     The transfer's wall includes the Simulation's build in that process (Taichi's front
-    end and code generation of its kernels), so a cheaper build raises the figures' share
+    end and code generation of its kernel), so a cheaper build raises the figures' share
     without making them dearer; a process that had built case C before (an earlier test)
-    would leave the build out, hence a process of its own.  With the build of
-    pse_taichi/core/runtime.py the figures take 0.25-0.30x of the transfer here, and the
-    bound leaves this machine's noise a margin."""
+    would leave the build out, hence a process of its own.  With one kernel per process
+    the transfer takes 2.3-2.4 s and the figures 1.06-1.13 s (0.43-0.48x) here, almost all
+    of it matplotlib's Agg drawing; the bound leaves this machine's noise a margin and
+    fails on figures half as dear again."""
     import os
     import subprocess
     import sys
@@ -341,7 +342,7 @@ def test_figures_take_at_most_40_percent_of_a_C_transfer(tmp_path):
     n, t_sim, t_plot = p.stdout.split()[-3:]
     t_sim, t_plot = float(t_sim), float(t_plot)
     assert int(n) == 6
-    assert t_plot <= 0.4 * t_sim, f"figures {t_plot:.2f} s vs simulation {t_sim:.2f} s"
+    assert t_plot <= 0.6 * t_sim, f"figures {t_plot:.2f} s vs simulation {t_sim:.2f} s"
 
 
 # ----------------------------------------------------------------- labels kept, empty panels said
