@@ -366,7 +366,11 @@ def test_sigint_then_resume_runs_only_what_is_missing(cluster, tmp_path):
     n = 24
     args = [*PSE, "sweep", "C", "--scheduler", cluster, "--grid", f"climber.2.delay=0:{50 * (n - 1)}:{n}",
             "--t-end", "8000", "--out", str(out)]
-    p = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # a Ctrl-C at a terminal: SIGINT at its default in the sweep's process, also when this
+    # test runs under a shell that started it in the background (which ignores SIGINT, and
+    # Python keeps an ignored SIGINT ignored)
+    p = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     t0 = time.monotonic()
     while (not out.exists() or len(rows_of(out)) < 2) and time.monotonic() - t0 < 120:
         time.sleep(0.1)
