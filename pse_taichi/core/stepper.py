@@ -153,6 +153,7 @@ class Stepper:
         self._form = None                # (h, h_prev, depth class) of the formula in the header
         self._coef_form = None           # and of the one computed last (_key, _header)
         self._next = None                # (h, p_target) of the next step started by the last launch
+        self._ahead = None               # (t, p_target) of the step announced as following by the last call
         self.state = StepState()
 
     # ----- the state -----------------------------------------------------------
@@ -161,6 +162,20 @@ class Stepper:
         """Whether the last launch also started the step announced as ``following`` (its
         START and the contact geometry of the current state are in the kernel's buffers)."""
         return self._next is not None
+
+    def ahead(self, t: float) -> np.ndarray | None:
+        """The material coordinates (N,) the last call of :meth:`step` or :meth:`march`
+        was given for the step to follow it (``following``), where that step ends at t (s)
+        and the call made all its steps; else None.  A caller that hands this same array
+        back lets the step begin with the launch the last one started (:attr:`started`)."""
+        a = self._ahead
+        return a[1] if a is not None and a[0] == t else None
+
+    def forget_ahead(self) -> None:
+        """Forget the material coordinates announced for the next step: what the caller
+        prescribes (its drives) changed, so :meth:`ahead` has none, and a step started
+        with the old ones is not taken (the caller hands another array)."""
+        self._ahead = None
 
     @property
     def has_b_prev(self) -> bool:
@@ -209,6 +224,7 @@ class Stepper:
         is formed again from its point."""
         self._unbind()
         self.mesh, self.support, self.ev, self.newton = mesh, support, ev, newton
+        self._ahead = None
         self._k = k = StepKernel(mesh, support, ev, newton)
         for name, a in self._arrays.items():
             if a is not None and a.shape == k.views[name].shape:
@@ -287,6 +303,7 @@ class Stepper:
         tm = self.timer
         if tm is not None:
             tm.enter("step")
+        self._ahead = None
         try:
             k = self._k
             hdr = k.hdr
@@ -389,6 +406,9 @@ class Stepper:
                 stats["newton_iterations"] += it
                 if after is not None and (at is None or j in at) and not after():
                     break
+            else:
+                if following is not None:
+                    self._ahead = (self.t + following[0], following[1])
             return it
         finally:
             if tm is not None:

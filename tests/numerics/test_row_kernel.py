@@ -52,7 +52,7 @@ def test_row_kernel_angles_and_gathered_outputs(case, t):
     sim = Simulation(Scenario.load(case))
     sim.advance(t)
     out = sim.outputs()
-    ends = sim._output_plan().ends
+    ends = sim.recorder.plan.ends
     row = sim.row_ev.evaluate(sim.q, sim.v)
     R = obs.orbital_frame(row[rk.R_CM:rk.R_CM + 3], row[rk.V_CM:rk.V_CM + 3])
     X = sim.q[:, :3]

@@ -11,6 +11,7 @@ from pse_taichi import Scenario, Simulation
 from pse_taichi.simulation import simulate
 from pse_taichi.core.integrators import implicit_form, predictor, pseudo_acceleration, tangent_scales
 from pse_taichi.core.stepper import StepState, Stepper
+from pse_taichi.advance_loop import AdvanceLoop
 
 from arith import EPS, assert_within, ulp_of_max
 
@@ -258,7 +259,7 @@ def test_a_loop_of_step_calls_starts_each_next_step_early_and_changes_no_number(
                                         ("C", {"solver.max_iterations": 1})])
 def test_runs_of_steps_are_the_loops_steps_one_by_one(case, over, monkeypatch):
     """The advance loop makes the steps between breakpoints, output times and remeshings as
-    runs of the stepper (Simulation._run, Stepper.march): the same run, outputs, events and
+    runs of the stepper (AdvanceLoop.run, Stepper.march): the same run, outputs, events and
     counts bit for bit as the loop stepping one step at a time, through speed kinks,
     remeshing (looked at after each step of a run, J, K and L remesh inside runs),
     slack/taut switches, a rollback and a speed change, an acceleration's end
@@ -280,18 +281,18 @@ def test_runs_of_steps_are_the_loops_steps_one_by_one(case, over, monkeypatch):
                 [res.series[n] for n in res.names], stats, [str(e) for e in res.events])
 
     made = []
-    plain = Simulation._run
+    plain = AdvanceLoop.run
 
     def counted(self, *args):
         made.append(plain(self, *args))
         return made[-1]
 
-    monkeypatch.setattr(Simulation, "_run", counted)
+    monkeypatch.setattr(AdvanceLoop, "run", counted)
     runs = run()
     assert sum(made) > 0.5 * runs[2]["steps"]   # most steps were made in runs
     if case != "C":
         assert any(e.split()[2] in ("divide", "merge") for e in runs[3])
-    monkeypatch.setattr(Simulation, "_run", lambda self, *args: 0)   # every step by the loop alone
+    monkeypatch.setattr(AdvanceLoop, "run", lambda self, *args: 0)   # every step by the loop alone
     steps = run()
     assert runs[2:4] == steps[2:4] and runs[5:] == steps[5:]
     assert np.array_equal(runs[0], steps[0]) and np.array_equal(runs[1], steps[1])
@@ -310,7 +311,7 @@ def test_runs_of_steps_are_the_loops_steps_one_by_one(case, over, monkeypatch):
     ("J", {}, 2600.0),                                                        # remeshing between rows
     ("K", {"solver.output_interval": 0.5}, 1500.0)])                          # ... at rows inside runs
 def test_runs_that_pass_output_rows_give_the_rows_of_one_advance_call_per_row(case, over, t_end, monkeypatch):
-    """simulate()'s runs of steps go on past output times (Simulation._advance_rows): the
+    """simulate()'s runs of steps go on past output times (AdvanceLoop.advance_rows): the
     same rows, events, status and counts bit for bit as one advance(t_k, t_k+1) call per
     row, with fewer runs than rows; through a contact stop between rows and at a row,
     remeshing due between rows and at rows, breakpoints, a speed jump at a row and rows off
@@ -337,13 +338,13 @@ def test_runs_that_pass_output_rows_give_the_rows_of_one_advance_call_per_row(ca
 
     def one_call_per_row(self, rows_):       # simulate's loop of advance calls, one per row
         for k in range(rows_.count):
-            going = self.advance(rows_.target(k), rows_.target(k + 1) if k + 1 < rows_.count else None)
+            going = self.sim.advance(rows_.target(k), rows_.target(k + 1) if k + 1 < rows_.count else None)
             rows_.made(not going)
             if not going:
                 return False
         return True
 
-    monkeypatch.setattr(Simulation, "_advance_rows", one_call_per_row)
+    monkeypatch.setattr(AdvanceLoop, "advance_rows", one_call_per_row)
     per_call, stats_1, events_1, runs_1 = run()
     assert runs_1 >= 0.9 * rows
     assert (passing.status, passing.message, stats, events) == (per_call.status, per_call.message, stats_1, events_1)
@@ -366,7 +367,7 @@ def test_the_next_calls_target_lets_its_first_step_start_early_and_changes_no_nu
         sim = Simulation(Scenario.load("C"))
         sim.advance(10.0)
         k, launches, contacts = sim.stepper._k, [0], [0]
-        launch, evaluate = k.launch, sim.contact.evaluate
+        launch, evaluate = k.launch, sim.contacts.evaluator.evaluate
 
         def counted():
             launches[0] += 1
@@ -376,7 +377,7 @@ def test_the_next_calls_target_lets_its_first_step_start_early_and_changes_no_nu
             contacts[0] += 1
             return evaluate(X)
 
-        k.launch, sim.contact.evaluate = counted, counted_contact
+        k.launch, sim.contacts.evaluator.evaluate = counted, counted_contact
         seps = []
         for t in [20.0 + 10.0 * i for i in range(40)] + [415.0, 430.0]:
             sim.advance(t, t + 10.0 if then else None)

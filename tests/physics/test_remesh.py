@@ -6,6 +6,7 @@ from pse_taichi import Scenario, Simulation, simulate
 from pse_taichi.core import observables as obs
 from pse_taichi.core import remesh
 from pse_taichi.io import snapshot_nodes
+from pse_taichi.remesh_scheduler import RemeshScheduler
 
 
 def invariants(mesh, q, v, mu):
@@ -178,7 +179,7 @@ def test_the_rule_is_not_looked_at_while_no_element_can_reach_a_bound(case, monk
         return sim, calls[0]
 
     skipping, n_skipping = run()
-    monkeypatch.setattr(Simulation, "_remesh_quiet_time", lambda self, margin: self.t)
+    monkeypatch.setattr(RemeshScheduler, "quiet_time", lambda self, margin: self.sim.t)
     every, n_every = run()
     steps = skipping.stats["steps"]
     assert n_every >= steps and n_skipping < 0.1 * steps, (n_skipping, n_every, steps)   # (again after an op)
