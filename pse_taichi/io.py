@@ -7,7 +7,9 @@ diagnostics (energy, angular momentum, climber work), the snapshots in the flatt
 layout ``snap_time (S)``, ``snap_offsets (S+1)``, ``node_tether``, ``node_r (N,3)``,
 ``node_v (N,3)``, ``node_p``, ``node_pdot``, ``node_mass``, the scalars ``rhoA``, ``EA``,
 ``mu``, ``scenario_toml`` (the scenario that produced it), ``events_json``, ``status``,
-``message`` and ``run_id``.
+``message`` and ``run_id``.  Result tables (:class:`ResultTable`): the CSV tables of many
+runs (``pse sweep``, ``pse design``), a row appended as each run finishes, resumable after
+a kill and rewritten atomically in order at the end.
 
 Safety (see the README, *Outputs and files*):
 
@@ -471,6 +473,186 @@ def write_rows(rows: list[dict], path: str | Path) -> Path:
     w.writeheader()
     w.writerows(rows)
     return atomic_write(path, buf.getvalue())
+
+
+# ----------------------------------------------------------------- result tables
+class TableError(ValueError):
+    """A result table that cannot be resumed: not a text file, not CSV, or the columns of
+    another table (``missing``: the columns it lacks)."""
+
+    def __init__(self, message: str, missing=()):
+        super().__init__(message)
+        self.missing = list(missing)
+
+
+def _names(cols: list[str]) -> str:
+    shown = ", ".join(repr(c) for c in cols[:4])
+    return shown + (f" and {len(cols) - 4} more" if len(cols) > 4 else "")
+
+
+def _header_problem(header: list[str], columns: list[str], required) -> tuple[str, list[str]] | None:
+    """What keeps a file with ``header`` from being a table of ``columns`` (``required``:
+    the columns it must have; None: exactly ``columns``), and the columns it lacks."""
+    missing = [c for c in (columns if required is None else required) if c not in header]
+    extra = [c for c in header if c not in columns] if required is None else []
+    parts = []
+    if missing:
+        parts.append(f"no {_names(missing)} column{'s' if len(missing) > 1 else ''}")
+    if extra:
+        parts.append(f"{_names(extra)} column{'s' if len(extra) > 1 else ''} not expected")
+    if not parts and required is None and header != columns:
+        parts.append("its columns in another order")
+    return ("; ".join(parts), missing) if parts else None
+
+
+def _read_records(path: Path, what: str) -> tuple[list[str] | None, list[tuple[dict, str]]]:
+    """The header and the whole rows of the CSV at ``path``, each with its text as it is in
+    the file; a row cut short by a writer killed mid-row (no line end, fewer fields, an
+    open quote) is left out.  A missing or empty file: (None, [])."""
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        return None, []
+    except OSError as exc:
+        raise TableError(f"cannot read {path} ({exc.strerror or exc})") from None
+    if not data:
+        return None, []
+    try:
+        text = data[:data.rfind(b"\n") + 1].decode("utf-8")
+    except UnicodeDecodeError:
+        raise TableError(f"{path} is not a {what} (not a text file)") from None
+    taken: list[str] = []        # the lines of the record being read
+
+    def lines():
+        for line in _io.StringIO(text, newline=""):
+            taken.append(line)
+            yield line
+
+    reader = csv.reader(lines())
+    try:
+        header = next(reader, None)
+        taken.clear()
+        records = []
+        for fields in reader:
+            records.append((fields, "".join(taken)))
+            taken.clear()
+    except csv.Error as exc:
+        raise TableError(f"{path} is not a {what} ({exc})") from None
+    if header is None:
+        raise TableError(f"{path} is not a {what} (no whole header line)")
+    if records:
+        try:
+            list(csv.reader(_io.StringIO(records[-1][1], newline=""), strict=True))
+        except csv.Error:      # a quoted field still open at the end: the row was cut short
+            records.pop()
+    return header, [(dict(zip(header, f)), raw) for f, raw in records if len(f) == len(header)]
+
+
+def _key_of(key):
+    return (lambda row: row[key]) if isinstance(key, str) else key
+
+
+def read_result_table(path: str | Path, columns: list[str], key, *, what: str = "result table", required=None,
+                      done=None) -> dict:
+    """The rows of the result table at ``path`` (values as the strings read), by ``key``
+    (a column name, or a function of a row), in file order, a later row of a key in place
+    of an earlier one: the rows that are whole and pass ``done(row)`` (default all).  The
+    file must have the columns ``required`` (None: exactly ``columns``, in order).  A
+    missing file has none.  Raises :class:`TableError`, one line naming the file and what
+    does not match."""
+    return {k: row for k, (row, _raw) in _load_table(Path(path), columns, key, what, required, done).items()}
+
+
+def _load_table(path: Path, columns, key, what, required, done) -> dict:
+    """:func:`read_result_table`, each row with its text in the file (None where the
+    file's header is not ``columns``: then the row is written anew)."""
+    header, records = _read_records(path, what)
+    if header is None:
+        return {}
+    if problem := _header_problem(header, list(columns), required):
+        raise TableError(f"{path} is not a {what} ({problem[0]})", problem[1])
+    same = header == list(columns)        # then a row is kept as the file has it, byte for byte
+    key_of = _key_of(key)
+    out = {}
+    for n, (row, raw) in enumerate(records, start=1):
+        if done is not None and not done(row):
+            continue
+        try:
+            k = key_of(row)
+        except (KeyError, ValueError) as exc:
+            raise TableError(f"{path} is not a {what} (data row {n}: {exc})") from None
+        out.pop(k, None)
+        out[k] = (row, raw if same else None)
+    return out
+
+
+class ResultTable:
+    """A CSV table of results, one row per finished task, kept through interrupts and kills.
+
+    - open: ``resume=False`` replaces the file by the header; ``resume=True`` keeps the
+      rows already there (those whole and ``done``: :func:`read_result_table`, with its
+      header check) and rewrites the file with them (a row cut by a killed writer goes);
+    - :meth:`add` / :meth:`extend`: rows appended to the file and flushed as they come,
+      so a run killed outright (SIGKILL) leaves every row finished before it;
+    - :meth:`finish`: the whole table rewritten atomically (:func:`atomic_write`) in the
+      order of ``order(key)`` (None: the order the rows came in), after an interrupt too.
+
+    ``key``: a column name or a function of a row (as written, and as read back: strings)
+    that names its task; :attr:`rows` is key -> row, a later row of a key replacing the
+    earlier one.  ``quoting``: the :mod:`csv` quoting of the file; a value is written as
+    ``str()`` gives it (a float's shortest repr: full precision).  The rows read back are
+    rewritten as the file had them, byte for byte, where its header is ``columns``.
+    """
+
+    def __init__(self, path: str | Path, columns: list[str], key, *, resume: bool = False,
+                 what: str = "result table", required=None, done=None, order=None,
+                 quoting: int = csv.QUOTE_MINIMAL):
+        self.path = Path(path)
+        self.columns = list(columns)
+        self.quoting = quoting
+        self._key = _key_of(key)
+        self._order = order
+        loaded = _load_table(self.path, self.columns, key, what, required, done) if resume else {}
+        self.rows: dict = {k: row for k, (row, _raw) in loaded.items()}
+        self._raw = {k: raw for k, (_row, raw) in loaded.items() if raw is not None}
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        remove_stale_temporaries(self.path)
+        self._rewrite()
+
+    def _writer(self, f) -> csv.DictWriter:
+        return csv.DictWriter(f, fieldnames=self.columns, extrasaction="ignore", quoting=self.quoting)
+
+    def add(self, row: dict) -> None:
+        """Append ``row`` (columns not in the table ignored, those missing empty)."""
+        self.extend([row])
+
+    def extend(self, rows) -> None:
+        """Append ``rows`` to the file (opened and closed for them: with the system when it
+        returns, which a kill of this process does not undo)."""
+        rows = list(rows)
+        for row in rows:
+            k = self._key(row)
+            self.rows.pop(k, None)
+            self._raw.pop(k, None)
+            self.rows[k] = row
+        with self.path.open("a", newline="") as f:
+            self._writer(f).writerows(rows)
+
+    def finish(self) -> None:
+        """Rewrite the file atomically, its rows in order."""
+        self._rewrite()
+
+    def _rewrite(self) -> None:
+        keys = list(self.rows) if self._order is None else sorted(self.rows, key=self._order)
+        buf = _io.StringIO(newline="")
+        w = self._writer(buf)
+        w.writeheader()
+        for k in keys:
+            if k in self._raw:
+                buf.write(self._raw[k])
+            else:
+                w.writerow(self.rows[k])
+        atomic_write(self.path, buf.getvalue())
 
 
 def snapshot_nodes(npz, k: int) -> dict[str, np.ndarray]:

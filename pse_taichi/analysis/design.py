@@ -42,8 +42,10 @@ function of plain data: the scenario TOML text, the end time, a nudge) through t
 evolution runs with ``updating='deferred'`` so that a generation is one batch.
 
 **Resume**: every candidate is appended to the CSV table as it is judged, with its
-parameters in full precision; ``resume`` reads them back and answers those candidates from
-the table, so that the same seeded search replays to where it stopped and goes on.
+parameters in full precision (:class:`pse_taichi.io.ResultTable`); ``resume`` reads them
+back (a row cut short by a killed writer left out, a table of other columns refused) and
+answers those candidates from the table, so that the same seeded search replays to where
+it stopped and goes on.
 """
 from __future__ import annotations
 
@@ -56,6 +58,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core.drives import ProfileError, trapezoid
+from ..io import ResultTable, TableError, read_result_table
 from ..scenario import Scenario, ScenarioError
 from .ensemble import eps_problem
 from .metrics import (arrival_time, climber_line_names, departure_time, min_separation, residual_or_nan,
@@ -709,24 +712,44 @@ def _measure_columns(m: dict) -> dict:
             "swing_m": m.get("swing", math.nan), "transfer_time_s": m.get("transfer_time", math.nan)}
 
 
-def read_table(prob: Problem, path: Path) -> dict[tuple, dict]:
+def table_columns(prob: Problem) -> list[str]:
+    """The columns of the candidates' table (those of :func:`_csv_row`)."""
+    return list(_csv_row(prob, 0, 0, {"x": [0.0] * len(prob.variables), "score": 0.0, "feasible": False}))
+
+
+def _candidate_key(prob: Problem):
+    """A candidate's key in the table: its parameters, read back in full precision."""
+    return lambda row: tuple(float(row[v.label]) for v in prob.variables)
+
+
+_NEW_MEASURES = ("climber_residual_deg", "swing_m")   # an older table's residual_deg was another measure
+
+
+def _table_error(exc: TableError) -> DesignError:
+    if set(_NEW_MEASURES) & set(exc.missing):
+        return DesignError(f"--resume: {exc}: it is the table of an older pse design, whose residual was "
+                           "another measure; start a new --out")
+    return DesignError(f"--resume: {exc}")
+
+
+def open_table(prob: Problem, path: str | Path, resume: bool) -> ResultTable:
+    """The candidates' table at ``path`` (:class:`pse_taichi.io.ResultTable`, strings
+    quoted, parameters in full precision): emptied, or with ``resume`` the candidates it
+    holds kept, keyed by their parameters.  Raises :class:`DesignError` for a table of
+    other columns (another design's variables, an older pse design)."""
+    try:
+        return ResultTable(path, table_columns(prob), _candidate_key(prob), resume=resume,
+                           what="table of this design", quoting=csv.QUOTE_NONNUMERIC)
+    except TableError as exc:
+        raise _table_error(exc) from None
+
+
+def read_table(prob: Problem, path: str | Path) -> dict[tuple, dict]:
     """The candidates of an earlier design's CSV, by their parameters (for ``resume``)."""
-    out = {}
-    if not path.is_file():
-        return out
-    with path.open() as f:
-        rows = csv.DictReader(f)
-        if rows.fieldnames and not {"climber_residual_deg", "swing_m"} <= set(rows.fieldnames):
-            # a table whose residual_deg was the climbers' lines' residual, not the chord's
-            raise DesignError(f"--resume: {path} has no climber_residual_deg and swing_m columns: it is the table "
-                              f"of an older pse design, whose residual was another measure; start a new --out")
-        for r in rows:
-            try:
-                x = tuple(float(r[v.label]) for v in prob.variables)
-            except (KeyError, ValueError):
-                raise DesignError(f"--resume: {path} is not a table of this design's variables") from None
-            out[x] = r
-    return out
+    try:
+        return read_result_table(path, table_columns(prob), _candidate_key(prob), what="table of this design")
+    except TableError as exc:
+        raise _table_error(exc) from None
 
 
 # ----------------------------------------------------------------------------- the search
@@ -756,17 +779,14 @@ def run_design(prob: Problem, workers=map, popsize: int = 8, maxiter: int = 10, 
     from scipy.optimize import differential_evolution
 
     t_start = time.perf_counter()
-    path = Path(out_csv) if out_csv else None
-    done = read_table(prob, path) if (path is not None and resume) else {}
-    if path is not None and not resume and path.exists():
-        path.unlink()
+    table = open_table(prob, out_csv, resume) if out_csv else None
+    done = dict(table.rows) if table is not None else {}
     base_sc = prob.base()
     base_rows = _baseline(prob, base_sc, workers)
     baseline = base_rows["measures"]
     if echo:
         echo(f"baseline (the scenario as given): {_describe(base_rows)}")
     state = {"n": 0, "gen": 0, "sims": 0, "all": [], "scores": {}}
-    header_written = path is not None and path.is_file()
 
     def batch(_func, xs):
         xs = [tuple(float(v) for v in x) for x in xs]
@@ -789,14 +809,8 @@ def run_design(prob: Problem, workers=map, popsize: int = 8, maxiter: int = 10, 
                 state["n"] += 1
                 state["scores"][x] = r["score"]
                 state["all"].append(r)
-        if path is not None and rows_out:
-            nonlocal header_written
-            with path.open("a", newline="") as f:
-                w = csv.DictWriter(f, fieldnames=list(rows_out[0]), quoting=csv.QUOTE_NONNUMERIC)
-                if not header_written:
-                    w.writeheader()
-                    header_written = True
-                w.writerows(rows_out)
+        if table is not None and rows_out:
+            table.extend(rows_out)
         state["gen"] += 1
         if echo:
             best = min(state["scores"].values())

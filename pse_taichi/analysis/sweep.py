@@ -32,11 +32,8 @@ before anything runs.
 """
 from __future__ import annotations
 
-import csv
-import io
 import itertools
 import math
-import os
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -46,6 +43,7 @@ import numpy as np
 
 from pse_taichi.analysis.ensemble import eps_problem
 from pse_taichi.analysis.runner import run_key
+from pse_taichi.io import ResultTable, TableError, read_result_table, write_npz
 from pse_taichi.scenario import Scenario, ScenarioError, _split_assignment
 
 SAMPLERS = ("lhs", "sobol")
@@ -321,23 +319,11 @@ def run_task(toml: str, nudge=(0.0, 0.0, 0.0), npz: str | None = None) -> dict:
         if caught:
             row["message"] += "; warning: " + "; ".join(str(w.message) for w in caught)
         if npz:
-            _write_npz_atomically(result, npz)
+            write_npz(result, npz)          # atomically: a staged file renamed into place
     except Exception as exc:   # a row, not the end of the sweep
         row = {"status": ERROR, "message": f"{type(exc).__name__}: {exc}"}
     row.update(wall_s=time.perf_counter() - t0, worker=worker_name(), npz=npz or "")
     return row
-
-
-def _write_npz_atomically(result, path: str) -> None:
-    from pse_taichi.io import write_npz
-
-    p = Path(path)
-    tmp = p.with_name(f".{p.stem}.{os.getpid()}.tmp.npz")   # same folder: os.replace is atomic there
-    try:
-        write_npz(result, tmp)
-        os.replace(tmp, p)
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 # ----- the table -------------------------------------------------------------------
@@ -354,71 +340,33 @@ def table_columns(sw: Sweep, runs: list[Run]) -> list[str]:
             + TAIL_COLUMNS)
 
 
-def read_table(path) -> dict[str, dict]:
+def _done(row: dict) -> bool:
+    return bool(row.get("status")) and row["status"] != ERROR
+
+
+def read_table(path, columns: list[str] | None = None) -> dict[str, dict]:
     """key -> row of a sweep table (strings as read; rows cut short by a killed writer
-    and rows of status ``error`` left out)."""
-    p = Path(path)
-    if not p.is_file():
-        return {}
+    and rows of status ``error`` left out).  The table needs a ``key`` column; given
+    ``columns``, exactly those.  Raises :class:`SweepError` for a file that is not one."""
     try:
-        text = p.read_text(encoding="utf-8")
-    except UnicodeDecodeError:
-        raise SweepError(f"--resume: {p} is not a sweep table (not a text file)") from None
-    except OSError as exc:
-        raise SweepError(f"--resume: cannot read {p} ({exc.strerror or exc})") from None
-    if text and not text.endswith("\n"):
-        text = text[:text.rfind("\n") + 1]      # a row cut short: its writer was killed mid-row
-    out = {}
-    try:
-        rd = csv.DictReader(io.StringIO(text))
-        if not rd.fieldnames or "key" not in rd.fieldnames:
-            raise SweepError(f"--resume: {p} is not a sweep table (no 'key' column)")
-        for row in rd:
-            if None in row.values() or None in row or not row.get("status") or row["status"] == ERROR:
-                continue
-            out[row["key"]] = row
-    except csv.Error as exc:
-        raise SweepError(f"--resume: {p} is not a sweep table ({exc})") from None
-    return out
+        return read_result_table(path, columns or [], "key", what="sweep table",
+                                 required=None if columns else ("key",), done=_done)
+    except TableError as exc:
+        raise SweepError(f"--resume: {exc}") from None
 
 
-def _atomic_rows(path: Path, columns: list[str], rows) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with tmp.open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=columns, extrasaction="ignore")
-        w.writeheader()
-        w.writerows(rows)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-
-
-class Table:
-    """The sweep's CSV: rows appended and flushed as runs finish, the whole rewritten in
-    sweep order atomically by :meth:`finish` (also after an interrupt)."""
+class Table(ResultTable):
+    """The sweep's CSV (:class:`pse_taichi.io.ResultTable`): rows appended and flushed as
+    runs finish, the whole rewritten in sweep order atomically by :meth:`finish` (also
+    after an interrupt); resumed, it keeps the finished rows of this sweep's runs."""
 
     def __init__(self, path, columns: list[str], runs: list[Run], resume: bool):
-        self.path = Path(path)
-        self.columns = columns
-        self.order = {r.key: i for i, r in enumerate(runs)}
-        old = read_table(self.path) if resume else {}
-        self.rows = {k: v for k, v in old.items() if k in self.order}
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        _atomic_rows(self.path, columns, self._ordered())   # header + the rows kept
-        self._f = self.path.open("a", newline="")
-        self._w = csv.DictWriter(self._f, fieldnames=columns, extrasaction="ignore")
-
-    def _ordered(self):
-        return [self.rows[k] for k in sorted(self.rows, key=self.order.__getitem__)]
-
-    def add(self, row: dict) -> None:
-        self.rows[row["key"]] = row
-        self._w.writerow(row)
-        self._f.flush()
-
-    def finish(self) -> None:
-        self._f.close()
-        _atomic_rows(self.path, self.columns, self._ordered())
+        order = {r.key: i for i, r in enumerate(runs)}
+        try:
+            super().__init__(path, columns, "key", resume=resume, what="sweep table", required=("key",),
+                             done=lambda row: _done(row) and row["key"] in order, order=order.__getitem__)
+        except TableError as exc:
+            raise SweepError(f"--resume: {exc}") from None
 
 
 # ----- running ---------------------------------------------------------------------
