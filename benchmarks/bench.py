@@ -62,7 +62,6 @@ sys.path.insert(0, str(ROOT))
 from pse_taichi import Scenario, simulate  # noqa: E402
 from pse_taichi.core.oracle import element as _ref  # noqa: E402
 from pse_taichi.core import evaluators as _evaluators  # noqa: E402
-from pse_taichi.core import kernels as _kernels  # noqa: E402
 from pse_taichi.core import remesh as _remesh  # noqa: E402
 from pse_taichi.core.launch import BoundKernel  # noqa: E402
 from pse_taichi import simulation as _simulation  # noqa: E402
@@ -94,8 +93,7 @@ class Profiler:
                   the step's element launch and counts as kernel)
     observables   Simulation.outputs / diagnostics / snapshot and the row records of
                   simulate() (output rows)
-    remesh        remesh.survey, survey_waiting and merge_falls_due (plan in older code)
-                  and remesh.apply (the evaluator rebuilt after an event and its velocity
+    remesh        remesh.survey, survey_waiting, merge_falls_due and remesh.apply (the evaluator rebuilt after an event and its velocity
                   jump are other / velocity_jump)
     velocity_jump Stepper.velocity_jump outside the calls above (climber kinks)
     other         the measured wall minus all of the above (advance loop, simulate, the
@@ -157,15 +155,17 @@ class Profiler:
         self._saved.append((owner, name, fn))
         setattr(owner, name, self._wrap(cat, fn))
 
+    # the calls timed besides the stepper's own hooks: (owner, names, category)
+    _TIMED = ((_simulation.Simulation, ("outputs", "diagnostics", "snapshot", "_row_record"), "observables"),
+              (_remesh, ("survey", "survey_waiting", "merge_falls_due", "apply"), "remesh"))
+
     def __enter__(self):
-        # the names this code has (an older checkout lacks _row_record and survey)
-        for name in ("outputs", "diagnostics", "snapshot", "_row_record"):
-            if hasattr(_simulation.Simulation, name):
-                self._patch(_simulation.Simulation, name, "observables")
-        # (survey_waiting and merge_falls_due: what Simulation calls where the code has them)
-        for name in ("survey", "survey_waiting", "merge_falls_due", "plan", "apply"):
-            if hasattr(_remesh, name):
-                self._patch(_remesh, name, "remesh")
+        for owner, names, cat in self._TIMED:
+            for name in names:
+                if hasattr(owner, name):
+                    self._patch(owner, name, cat)
+                else:   # code that moved: its time counts as other, said so rather than hidden
+                    log(f"profile: {getattr(owner, '__name__', owner)}.{name} not found; its time counts as other")
         return self
 
     def __exit__(self, *exc):
@@ -700,7 +700,7 @@ def floor_parts(case: str = "C"):
     from pse_taichi.core.integrators import implicit_form, tangent_scales
     sim = _simulation.Simulation(Scenario.load(case))
     sim.advance(10.0)
-    st, ev, h = sim, sim.ev, sim.dt      # (the Simulation's state attributes: older commits have them too)
+    st, ev, h = sim, sim.ev, sim.dt
     cv, ca, *_ = implicit_form(sim.integrator, h, st.h_prev, st.depth, st.q, st.v, st.acc, st.acc_b, st.q_prev,
                                st.v_prev)
     sv, sa = tangent_scales(h, cv, ca)
@@ -709,7 +709,7 @@ def floor_parts(case: str = "C"):
     lu = spla.splu(J)
     rhs = -res
     ev.evaluate(st.q, st.v, st.acc, sv, sa, jacobian=False)  # the header now asks for the residual only
-    launch = getattr(ev, "launch", None) or ev._kernel   # (older commits: the private name)
+    launch = ev.launch
     solve, tol, dzbuf = lu.solve, sim.tol, np.empty_like(rhs)
     n = FLOOR_ITERATIONS
 

@@ -1,12 +1,10 @@
-"""Shared helpers of the co-simulation examples: building the FMUs, the OSP system file, CSV."""
+"""Shared helpers of the co-simulation masters: building the FMUs, reading the OSP system
+file, the command line of a system run and the result CSV."""
 from __future__ import annotations
 
-import contextlib
 import csv
 import math
-import os
 import shutil
-import statistics
 import time
 from pathlib import Path
 from xml.etree import ElementTree as ET
@@ -85,11 +83,38 @@ def n_steps(t_end: float, step: float) -> int:
     return n
 
 
+def checked_system(p, osp_file: str | Path, t_end: float | None = None, option: str = "--t-end") -> dict:
+    """The system of ``osp_file`` (:func:`read_osp`), once ``t_end`` (s; None: no run) is
+    checked to be a whole number of its steps after its start; else the argparse parser
+    ``p``'s error (exit 2), before any FMU is built."""
+    try:
+        osp = read_osp(osp_file)
+    except (OSError, ET.ParseError, AttributeError) as exc:
+        p.error(f"--osp {osp_file}: not a readable OspSystemStructure.xml ({exc})")
+    if t_end is not None:
+        try:
+            if not t_end > osp["start"]:
+                raise ValueError(f"the end time must be after the start, {osp['start']:g} s")
+            n_steps(t_end - osp["start"], osp["step"])
+        except ValueError as exc:
+            p.error(f"{option} {t_end:g}: {exc}")
+    return osp
+
+
+def run_and_write(run, source: str | Path, t_end: float, out: str | Path, label: str) -> None:
+    """``run(source, t_end)`` -> (names, rows), written to the CSV ``out`` (:func:`write_rows`),
+    and a line with the simulated and the wall time, s."""
+    wall = time.perf_counter()
+    names, rows = run(source, t_end)
+    wall = time.perf_counter() - wall
+    write_rows(out, names, rows)
+    print(f"{label}: {t_end:g} s simulated in {wall:.2f} s wall; wrote {out}")
+
+
 def system_main(argv, description: str, run_system, default_out: str, label: str) -> int:
     """Command line shared by the system examples: build PSE.fmu + drives, run, write CSV."""
     import argparse
     import tempfile
-    import time
 
     p = argparse.ArgumentParser(description=description)
     p.add_argument("--t-end", type=float, default=300.0, help="end time, s (default 300)")
@@ -97,88 +122,7 @@ def system_main(argv, description: str, run_system, default_out: str, label: str
     p.add_argument("--osp", default=str(OSP_FILE), help="system structure file (default: cosim/OspSystemStructure.xml)")
     p.add_argument("--out", default=default_out, help="result CSV")
     args = p.parse_args(argv)
+    checked_system(p, args.osp, args.t_end)
     with tempfile.TemporaryDirectory(prefix="pse_system_") as tmp:
-        osp = build_system(args.workdir or tmp, osp_file=args.osp)
-        wall = time.perf_counter()
-        names, rows = run_system(osp, args.t_end)
-        wall = time.perf_counter() - wall
-    write_rows(args.out, names, rows)
-    print(f"{label}: {args.t_end:g} s simulated in {wall:.2f} s wall; wrote {args.out}")
+        run_and_write(run_system, build_system(args.workdir or tmp, osp_file=args.osp), args.t_end, args.out, label)
     return 0
-
-
-@contextlib.contextmanager
-def environ_set(name: str, value: str):
-    """``os.environ[name]`` = value while the block runs; then as it was before."""
-    old = os.environ.get(name)
-    os.environ[name] = value
-    try:
-        yield
-    finally:
-        if old is None:
-            os.environ.pop(name, None)
-        else:
-            os.environ[name] = old
-
-
-@contextlib.contextmanager
-def worker_trace(trace: str | Path | None):
-    """``PSE_FMU_TRACE`` = trace while the block runs: PSE.fmu's workers started in it
-    (fmi2Instantiate) append "pid op start end" per call to that file; None: no trace."""
-    if trace is None:
-        yield
-        return
-    with environ_set("PSE_FMU_TRACE", str(trace)):   # the workers inherit it
-        yield
-
-
-def alternating_blocks(sides: dict, k0: int, n: int, block: int) -> dict[object, list[float]]:
-    """Steps k0..n-1 in blocks of ``block``, each block made by every side in turn: in the
-    order of ``sides`` for the even blocks, the reverse for the odd ones, so that no side
-    always goes first.  ``sides`` maps a name to a call (k, k1) -> wall s of steps
-    k..k1-1.  Each side's block times, s, in order."""
-    times = {name: [] for name in sides}
-    k, j = k0, 0
-    while k < n:
-        k1 = min(n, k + block)
-        for name in (sides if j % 2 == 0 else reversed(sides)):
-            times[name].append(sides[name](k, k1))
-        k, j = k1, j + 1
-    return times
-
-
-def quartiles(ratios: list[float]) -> list[float]:
-    """The first quartile, median and third quartile of per-block ratios (the one ratio
-    thrice where there is one block)."""
-    return statistics.quantiles(ratios, n=4) if len(ratios) > 1 else [ratios[0]] * 3
-
-
-def initialized_slave(fmu: str | Path, instance_name: str):
-    """An FMU instance through fmpy, instantiated and initialized: (model description,
-    FMU2Slave, wall time of fmi2Instantiate in s)."""
-    from fmpy import extract, read_model_description
-    from fmpy.fmi2 import FMU2Slave
-
-    md = read_model_description(str(fmu))
-    f = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(fmu)), modelIdentifier=md.coSimulation.modelIdentifier,
-                  instanceName=instance_name)
-    w = time.perf_counter()
-    f.instantiate()
-    t_inst = time.perf_counter() - w
-    f.setupExperiment(startTime=0.0)
-    f.enterInitializationMode()
-    f.exitInitializationMode()
-    return md, f, t_inst
-
-
-def time_per_call(call, n: int, batches: int = 20) -> float:
-    """Time of one ``call()``, s: the best of ``batches`` batches of n / batches calls, after
-    one untimed call (on a shared machine some wake-ups wait for a CPU)."""
-    call()
-    k, best = max(1, n // batches), math.inf
-    for _ in range(batches):
-        w = time.perf_counter()
-        for _ in range(k):
-            call()
-        best = min(best, (time.perf_counter() - w) / k)
-    return best

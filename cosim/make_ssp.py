@@ -24,7 +24,7 @@ from pathlib import Path
 from xml.etree import ElementTree as ET
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import OSP_FILE, build_system, n_steps, read_osp, write_rows  # noqa: E402
+from _common import OSP_FILE, build_system, checked_system, n_steps, read_osp, run_and_write  # noqa: E402
 
 SSP_FILE = Path(__file__).resolve().parent / "PSE_system.ssp"
 # the prefixes too are fixed: libcosim's parser reads the SSD by its qualified names
@@ -171,7 +171,6 @@ def run_ssp(ssp_file: str | Path, t_end: float, log_level: str = "WARNING"):
 def main(argv=None) -> int:
     import argparse
     import tempfile
-    import time
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     p.add_argument("-o", "--ssp", default=str(SSP_FILE), help="SSP package to write (default cosim/PSE_system.ssp)")
@@ -182,26 +181,12 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     if not args.ssp.endswith(".ssp"):
         p.error(f"-o {args.ssp}: an SSP package's file name must end in .ssp")
-    try:
-        osp = read_osp(args.osp)
-    except (OSError, ET.ParseError, AttributeError) as exc:
-        p.error(f"--osp {args.osp}: not a readable OspSystemStructure.xml ({exc})")
-    if args.run is not None:
-        try:
-            if not args.run > osp["start"]:
-                raise ValueError(f"the end time must be after the start, {osp['start']:g} s")
-            n_steps(args.run - osp["start"], osp["step"])
-        except ValueError as exc:
-            p.error(f"--run {args.run:g}: {exc}")
+    checked_system(p, args.osp, args.run, "--run")
     with tempfile.TemporaryDirectory(prefix="pse_ssp_") as tmp:
         ssp = write_ssp(args.ssp, build_system(args.workdir or tmp, osp_file=args.osp))
     print(f"wrote {ssp}")
     if args.run is not None:
-        wall = time.perf_counter()
-        names, rows = run_ssp(ssp, args.run)
-        wall = time.perf_counter() - wall
-        write_rows(args.out, names, rows)
-        print(f"libcosim SSP loader: {args.run:g} s simulated in {wall:.2f} s wall; wrote {args.out}")
+        run_and_write(run_ssp, ssp, args.run, args.out, "libcosim SSP loader")
     return 0
 
 

@@ -59,9 +59,13 @@ def main(argv=None) -> int:
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="FMU start value; repeatable")
     p.add_argument("--out", default="results/pse_fmu_result.csv", help="result CSV")
     args = p.parse_args(argv)
+    if args.fmu is None and not args.build:
+        p.error("give PSE.fmu or --build SCENARIO")
     start = {}
     for s in args.set:
-        k, v = s.split("=", 1)
+        k, eq, v = s.partition("=")
+        if not (k and eq):
+            p.error(f"--set {s}: expected NAME=VALUE")
         if v.lower() in ("true", "false"):
             start[k] = v.lower() == "true"
         else:
@@ -75,8 +79,6 @@ def main(argv=None) -> int:
             from pse_fmu.build import build_fmu
 
             fmu = build_fmu(args.build, Path(tmp) / "PSE.fmu")
-        if fmu is None:
-            p.error("give PSE.fmu or --build SCENARIO")
         wall = time.perf_counter()
         res = run(fmu, args.csv, args.step, args.stop_time, start, args.out)
         wall = time.perf_counter() - wall

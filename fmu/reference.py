@@ -41,15 +41,15 @@ def model_dir(root: str | Path, case: str, fmi_version: int = 2) -> Path:
 
 def inputs_of(scenario) -> dict[str, float]:
     """Speed input name -> the scenario's speed (climbers numbered from the top per tether)."""
-    out = {}
+    from pse_taichi import outputs
+
     climbers = scenario.climbers()
-    for j in range(scenario.data["tether"]["count"]):
-        mine = sorted([c for c in climbers if c.tether == j], key=lambda c: c.start)
-        for k, c in enumerate(mine):
-            if c.delay != 0:
-                raise ValueError(f"climber {c.index + 1} has a start delay: a constant input cannot reproduce it")
-            out[f"tether[{j + 1}].climber[{k + 1}].speed"] = c.speed
-    return out
+    for c in climbers:
+        if c.delay != 0:
+            raise ValueError(f"climber {c.index + 1} has a start delay: a constant input cannot reproduce it")
+    numbering = outputs.climber_numbering([c.tether for c in climbers], [c.start for c in climbers])
+    named = sorted(zip(numbering, climbers), key=lambda x: x[0])
+    return {outputs.name("speed", j, climber=k): c.speed for (j, k), c in named}
 
 
 def write_reference(case: str, root: str | Path, t_end: float = 200.0, step: float = 10.0,

@@ -221,12 +221,8 @@ class PSE(Fmi2Slave):
         self._base = self._pse.Scenario.load(res / SCENARIO_FILE)
         base = self._base.data
         self._climbers = self._base.climbers()
-        # climber k of tether j is numbered from the main satellite down (by start position)
-        self._ck: list[tuple[int, int]] = [None] * len(self._climbers)
-        for j in range(base["tether"]["count"]):
-            mine = sorted([c for c in self._climbers if c.tether == j], key=lambda c: c.start)
-            for k, c in enumerate(mine):
-                self._ck[c.index] = (j + 1, k + 1)
+        # (j, k) of each climber: tether j, k-th from the main satellite down (the outputs' numbering)
+        self._ck: list[tuple[int, int]] = self._numbering(self._climbers)
         self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=base["solver"]["t_end"],
                                                     step_size=base["solver"]["output_interval"])
         self._params_def = self._parameter_table()
@@ -285,12 +281,16 @@ class PSE(Fmi2Slave):
                              f'trapezoid, speed and delay; the speed inputs are not used)'))
         return P
 
+    def _numbering(self, climbers) -> list[tuple[int, int]]:
+        return self._pse.outputs.climber_numbering([c.tether for c in climbers], [c.start for c in climbers])
+
     def _climber_name(self, index: int, field: str | None = None) -> str:
-        """The FMU's name of climber ``index`` (0-based; ``tether[j].climber[k]``, the
-        numbering of the outputs, :mod:`pse_taichi.outputs`), or of its ``field``."""
+        """The FMU's name of climber ``index`` (0-based), or of its ``field``: the speed
+        input's name from :mod:`pse_taichi.outputs`, the climber's parameters the same
+        ``tether[j].climber[k]`` prefix with their own field."""
         j, k = self._ck[index]
-        prefix = self._pse.outputs.name("position", j, climber=k).rsplit(".", 1)[0]
-        return prefix if field is None else f"{prefix}.{field}"
+        speed = self._pse.outputs.name("speed", j, climber=k)
+        return speed if field == "speed" else speed.rsplit(".", 1)[0] + ("" if field is None else f".{field}")
 
     def _climber_parameters(self, climber_schema) -> list[_Param]:
         P = []
@@ -354,11 +354,9 @@ class PSE(Fmi2Slave):
             over[f"climber.{n}.stop"] = params[self._climber_name(c.index, "start")]
         sc = self._base.with_overrides(over)
         # the numbering tether[j].climber[k] must not change
-        for j in range(sc.data["tether"]["count"]):
-            mine = [c for c in sc.climbers() if c.tether == j]
-            order = [c.index for c in sorted(mine, key=lambda c: c.start)]
-            if order != sorted(order, key=lambda i: self._ck[i][1]):
-                raise self._pse.ScenarioError(f"the climbers of tether {j + 1} would change their order (top to bottom)")
+        moved = [ck[0] for ck, now in zip(self._ck, self._numbering(sc.climbers())) if ck != now]
+        if moved:
+            raise self._pse.ScenarioError(f"the climbers of tether {moved[0]} would change their order (top to bottom)")
         for c in self._climbers:
             pre = self._climber_name(c.index)
             lo, hi = params[pre + ".position_min"], params[pre + ".position_max"]
@@ -774,10 +772,11 @@ class PSE(Fmi2Slave):
     def _set_fmu_state(self, state) -> bool:
         """Restore a state; False (logged, nothing changed) if it is refused.
 
-        A state that fails half way (a truncated or edited model state) is undone: the
-        instance's attributes and its model's state are put back as they were."""
+        A state that fails half way (a model that cannot be rebuilt with its parameters, a
+        truncated or edited model state) is undone: the instance's attributes, its model
+        and the model's state and time step are put back as they were."""
         saved = {k: v for k, v in self.__dict__.items() if k not in ("vars", "log_queue")}
-        saved_sim = self.sim.get_state() if hasattr(self, "sim") else None
+        saved_sim = (self.sim.get_state(), self.sim.dt) if hasattr(self, "sim") else None
         try:
             why = self.check_fmu_state(state)
             if why:
@@ -793,9 +792,12 @@ class PSE(Fmi2Slave):
                 setattr(self, k, copy.deepcopy(state[k]))
             return True
         except Exception as exc:
+            for k in [k for k in self.__dict__ if k not in saved and k not in ("vars", "log_queue")]:
+                del self.__dict__[k]
             self.__dict__.update(saved)
             if saved_sim is not None:
-                self.sim.set_state(saved_sim)
+                self.sim.set_state(saved_sim[0])
+                self.sim.set_time_step(saved_sim[1])
             self.log(f"setFMUstate failed, state unchanged: {type(exc).__name__}: {exc}", Fmi2Status.error)
             return False
 

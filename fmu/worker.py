@@ -15,8 +15,9 @@ its independent variable ``time``, whose get the worker answers.  The worker
 drives the same :class:`pythonfmu.fmi2slave.Fmi2Slave` subclass an in-process PythonFMU
 FMU would (``resources/worker/worker.json`` names its module and class: ``slave.PSE`` for
 PSE.fmu, ``drive_slave.ClimberDrive`` for ClimberDrive.fmu), so the model side has one
-implementation; this module adds what PythonFMU's C++ wrapper did (value references,
-FMU state handles, log messages) and the FMI 2.0 co-simulation state machine.
+implementation; this module does what PythonFMU's C++ wrapper does in process (value
+references, FMU state handles, log messages) and adds the FMI 2.0 co-simulation state
+machine.
 
 Protocol (native byte order; the shim and the worker run on one machine):
 
@@ -26,9 +27,10 @@ Protocol (native byte order; the shim and the worker run on one machine):
   c bytes category, n - 8 - c bytes message`` and then one result frame ``uint32 2,
   uint32 n, int32 status, n - 4 bytes data``.
 
-The payloads are read and written in :meth:`Worker.dispatch` (``uint32`` counts and value
-references, ``float64`` reals, ``int32`` integers and booleans, strings as ``uint32``
-length + UTF-8 bytes).
+Each op has its handler, one method per FMI call (``Worker._HANDLERS``, chosen by
+:meth:`Worker.dispatch`), which reads the payload and writes the reply data: ``uint32``
+counts and value references, ``float64`` reals, ``int32`` integers and booleans, strings
+as ``uint32`` length + UTF-8 bytes.
 
 The replies of doStep, exitInitializationMode and setFMUstate carry a snapshot of every
 Real, Integer and Boolean variable (``uint32 n`` and n pairs of ``uint32 vr`` and the
@@ -71,7 +73,8 @@ from pathlib import Path
 OK, WARNING, DISCARD, ERROR, FATAL = 0, 1, 2, 3, 4
 LOG_FRAME, RESULT_FRAME = 1, 2
 
-# op codes (the same numbers as in pse_fmu_shim.c)
+# op codes: the same numbers as in pse_fmu_shim.c's enum, each with its handler in
+# Worker._HANDLERS (tests/fmu/test_fmu_safety.py reads both files and checks that they agree)
 INSTANTIATE, SETUP_EXPERIMENT, ENTER_INIT, EXIT_INIT, TERMINATE, RESET, FREE = 1, 2, 3, 4, 5, 6, 7
 SET_DEBUG_LOGGING = 8
 GET_REAL, GET_INTEGER, GET_BOOLEAN, GET_STRING = 10, 11, 12, 13
@@ -264,7 +267,7 @@ class Worker:
             records = [(status, cat, fmi3_text(msg)) for status, cat, msg in records]
         for status, cat, msg in records:
             # errors always reach the host (a worker that cannot start must say why);
-            # the rest only with loggingOn, as PythonFMU did, and the categories chosen
+            # the rest only with loggingOn, as in PythonFMU, and the categories chosen
             if status < ERROR and not self.logging_on:
                 continue
             if status < ERROR and self.categories is not None and cat not in self.categories \
@@ -278,7 +281,7 @@ class Worker:
         """Answer requests until the host is gone or frees the instance: whether the free
         kept this process for another instance (:attr:`kept`)."""
         # $PSE_FMU_TRACE: append "pid op start end" (monotonic clock, s) per call, to see
-        # how a master schedules its instances (cosim/bench_parallel_libcosim.py)
+        # how a master schedules its instances (benchmarks/fmu_parallel_libcosim.py)
         trace = os.environ.get("PSE_FMU_TRACE")
         self._trace = open(trace, "a", buffering=1) if trace else None
         spin = False
@@ -380,126 +383,151 @@ class Worker:
 
     # ------------------------------------------------------------ calls
     def dispatch(self, op: int, r: _Reader) -> tuple[int, bytes]:
+        """Answer request ``op`` (without SPIN_HINT) with payload ``r``: (status, reply
+        data).  The handler is the method :attr:`_HANDLERS` names for the op; a refused
+        call raises :class:`FmiError`."""
         if op not in _KEEPS_FIXED:
             self._fixed_values = None
-        if op == INSTANTIATE:
-            self.args = json.loads(r.rest().decode())
-            self.instance_name = self.args.get("instance_name", "?")
-            self.logging_on = bool(self.args.get("logging_on", False))
-            self.fmi_version = int(self.args.get("fmi_version", 2))
-            self.time_vr = _worker_config().get("time_vr")
-            self.guid = _fmu_guid(self.args["resources"]) or str(self.args.get("guid", ""))
-            if self.slave_cls is None:
-                self.slave_cls = _load_slave_class(self.args["resources"])
-            self._new_slave()
-            return OK, b""
-        if self.slave is None:
+        if self.slave is None and op != INSTANTIATE:
             raise FmiError("the instance was not created", FATAL)
+        handler = self._HANDLERS.get(op)
+        if handler is None:
+            raise FmiError(f"unknown operation {op}", FATAL)
+        return handler(self, op, r)
+
+    # Each handler takes (op, payload reader) and returns (status, reply data): one per
+    # FMI call, the gets and sets one per value type (the op says which).
+    def _instantiate(self, op: int, r: _Reader) -> tuple[int, bytes]:
+        self.args = json.loads(r.rest().decode())
+        self.instance_name = self.args.get("instance_name", "?")
+        self.logging_on = bool(self.args.get("logging_on", False))
+        self.fmi_version = int(self.args.get("fmi_version", 2))
+        self.time_vr = _worker_config().get("time_vr")
+        self.guid = _fmu_guid(self.args["resources"]) or str(self.args.get("guid", ""))
+        if self.slave_cls is None:
+            self.slave_cls = _load_slave_class(self.args["resources"])
+        self._new_slave()
+        return OK, b""
+
+    def _do_step_request(self, op: int, r: _Reader) -> tuple[int, bytes]:
+        if op & SETS_FIRST:
+            st, _ = self._set(SET_REAL, r)
+            if st > WARNING:
+                raise FmiError("fmi2DoStep: the fmi2SetReal values sent with it were refused; no step taken")
+        t, h, _no_prior = r.take("ddi")
+        return self._do_step(t, h)
+
+    def _set_debug_logging(self, op: int, r: _Reader) -> tuple[int, bytes]:
+        on, n = r.take("iI")
+        cats = r.strings(n)
+        self.logging_on = bool(on)
+        self.categories = set(cats) if cats else None
+        return OK, b""
+
+    def _setup_experiment(self, op: int, r: _Reader) -> tuple[int, bytes]:
+        tol_def, tol, start, stop_def, stop = r.take("iddid")
+        self._need(INSTANTIATED, what="fmi2SetupExperiment")
+        if not math.isfinite(start):
+            raise FmiError(f"fmi2SetupExperiment: start time {start!r} is not finite")
+        if stop_def and not stop >= start:
+            raise FmiError(f"fmi2SetupExperiment: stop time {stop!r} is before the start time {start!r}")
+        self.stop_time = float(stop) if stop_def else None
+        self.slave.setup_experiment(start, stop if stop_def else None, tol if tol_def else None)
+        self._last_ok_time = float(start)
+        return OK, b""
+
+    def _enter_init(self, op: int, r: _Reader) -> tuple[int, bytes]:
+        self._need(INSTANTIATED, what="fmi2EnterInitializationMode")
+        self.slave.enter_initialization_mode()
+        self.mode = INITIALIZATION
+        return OK, b""
+
+    def _exit_init(self, op: int, r: _Reader) -> tuple[int, bytes]:
+        self._need(INITIALIZATION, what="fmi2ExitInitializationMode")
+        self.slave.exit_initialization_mode()
+        self.mode = STEPPING
+        failed = getattr(self.slave, "_failed", None)
+        return (ERROR if failed else OK), self._snapshot()
+
+    def _terminate(self, op: int, r: _Reader) -> tuple[int, bytes]:
+        self._need(STEPPING, what="fmi2Terminate")
+        self.slave.terminate()
+        self.mode = TERMINATED
+        return OK, b""
+
+    def _reset(self, op: int, r: _Reader) -> tuple[int, bytes]:
+        self.slave = None
+        self._new_slave()
+        self.mode, self.stop_time, self._last_ok_time = INSTANTIATED, None, 0.0
+        return OK, b""
+
+    def _free(self, op: int, r: _Reader) -> tuple[int, bytes]:
+        # payload uint32 1: the binary would keep this process for another instance;
+        # the reply's byte says whether it may (not after an unexpected exception,
+        # which may have left the process in a state a fresh one would not be in)
+        want = len(r.rest()) >= 4 and r.take("I")[0] == 1
+        self.kept = want and not self.tainted
+        return OK, (b"\x01" if self.kept else b"\x00") if want else b""
+
+    def _get_values(self, op: int, r: _Reader) -> tuple[int, bytes]:
+        return self._get(op, r.vrs())
+
+    def _cancel_step(self, op: int, r: _Reader) -> tuple[int, bytes]:
+        raise FmiError("fmi2CancelStep: doStep is synchronous (canRunAsynchronuously = false)")
+
+    def _get_status(self, op: int, r: _Reader) -> tuple[int, bytes]:
+        kind, which = r.take("ii")
+        return self._status(kind, which)
+
+    def _get_fmu_state(self, op: int, r: _Reader) -> tuple[int, bytes]:
+        (sid,) = r.take("I")
+        state = self.slave._get_fmu_state()
+        if isinstance(state, dict) and state.get("format") == "invalid":
+            raise FmiError(f"fmi2GetFMUstate failed: {state.get('error')}")
+        return OK, struct.pack("=I", self._keep_state(sid, state))
+
+    def _set_fmu_state(self, op: int, r: _Reader) -> tuple[int, bytes]:
+        (sid,) = r.take("I")
+        if sid not in self.states:
+            raise FmiError(f"fmi2SetFMUstate: no FMU state {sid} in this instance; state unchanged")
+        if self.slave._set_fmu_state(self.states[sid]) is False:
+            raise FmiError("fmi2SetFMUstate: the state was refused (see the message before); state unchanged")
+        return OK, self._snapshot()
+
+    def _free_fmu_state(self, op: int, r: _Reader) -> tuple[int, bytes]:
+        (sid,) = r.take("I")
+        if self.states.pop(sid, None) is None:
+            raise FmiError(f"fmi2FreeFMUstate: no FMU state {sid} in this instance")
+        return OK, b""
+
+    def _serialize(self, op: int, r: _Reader) -> tuple[int, bytes]:
+        (sid,) = r.take("I")
+        if sid not in self.states:
+            raise FmiError(f"fmi2SerializeFMUstate: no FMU state {sid} in this instance")
+        blob = self.slave._fmu_state_to_bytes(self.states[sid])
+        if not blob:
+            raise FmiError("fmi2SerializeFMUstate: the state cannot be serialized")
+        return OK, seal_state(self.guid, blob)
+
+    def _deserialize(self, op: int, r: _Reader) -> tuple[int, bytes]:
+        (sid,) = r.take("I")
+        try:
+            payload = open_state(r.rest(), self.guid)
+        except ValueError as exc:
+            raise FmiError(f"fmi2DeSerializeFMUstate: {exc}; no state created") from None
         s = self.slave
-        if (op & ~SETS_FIRST) == DO_STEP:   # the hot path first
-            if op & SETS_FIRST:
-                st, _ = self._set(SET_REAL, r)
-                if st > WARNING:
-                    raise FmiError("fmi2DoStep: the fmi2SetReal values sent with it were refused; no step taken")
-            t, h, _no_prior = r.take("ddi")
-            return self._do_step(t, h)
-        if op == SET_DEBUG_LOGGING:
-            on, n = r.take("iI")
-            cats = r.strings(n)
-            self.logging_on = bool(on)
-            self.categories = set(cats) if cats else None
-            return OK, b""
-        if op == SETUP_EXPERIMENT:
-            tol_def, tol, start, stop_def, stop = r.take("iddid")
-            self._need(INSTANTIATED, what="fmi2SetupExperiment")
-            if not math.isfinite(start):
-                raise FmiError(f"fmi2SetupExperiment: start time {start!r} is not finite")
-            if stop_def and not stop >= start:
-                raise FmiError(f"fmi2SetupExperiment: stop time {stop!r} is before the start time {start!r}")
-            self.stop_time = float(stop) if stop_def else None
-            s.setup_experiment(start, stop if stop_def else None, tol if tol_def else None)
-            self._last_ok_time = float(start)
-            return OK, b""
-        if op == ENTER_INIT:
-            self._need(INSTANTIATED, what="fmi2EnterInitializationMode")
-            s.enter_initialization_mode()
-            self.mode = INITIALIZATION
-            return OK, b""
-        if op == EXIT_INIT:
-            self._need(INITIALIZATION, what="fmi2ExitInitializationMode")
-            s.exit_initialization_mode()
-            self.mode = STEPPING
-            failed = getattr(s, "_failed", None)
-            return (ERROR if failed else OK), self._snapshot()
-        if op == TERMINATE:
-            self._need(STEPPING, what="fmi2Terminate")
-            s.terminate()
-            self.mode = TERMINATED
-            return OK, b""
-        if op == RESET:
-            self.slave = None
-            self._new_slave()
-            self.mode, self.stop_time, self._last_ok_time = INSTANTIATED, None, 0.0
-            return OK, b""
-        if op == FREE:
-            # payload uint32 1: the binary would keep this process for another instance;
-            # the reply's byte says whether it may (not after an unexpected exception,
-            # which may have left the process in a state a fresh one would not be in)
-            want = len(r.rest()) >= 4 and r.take("I")[0] == 1
-            self.kept = want and not self.tainted
-            return OK, (b"\x01" if self.kept else b"\x00") if want else b""
-        if op in (GET_REAL, GET_INTEGER, GET_BOOLEAN, GET_STRING):
-            return self._get(op, r.vrs())
-        if op in (SET_REAL, SET_INTEGER, SET_BOOLEAN, SET_STRING):
-            return self._set(op, r)
-        if op == CANCEL_STEP:
-            raise FmiError("fmi2CancelStep: doStep is synchronous (canRunAsynchronuously = false)")
-        if op == GET_STATUS:
-            kind, which = r.take("ii")
-            return self._status(kind, which)
-        if op == GET_FMU_STATE:
-            (sid,) = r.take("I")
-            state = s._get_fmu_state()
-            if isinstance(state, dict) and state.get("format") == "invalid":
-                raise FmiError(f"fmi2GetFMUstate failed: {state.get('error')}")
-            sid = sid or self._new_id()
-            self.states[sid] = state
-            return OK, struct.pack("=I", sid)
-        if op == SET_FMU_STATE:
-            (sid,) = r.take("I")
-            if sid not in self.states:
-                raise FmiError(f"fmi2SetFMUstate: no FMU state {sid} in this instance; state unchanged")
-            if s._set_fmu_state(self.states[sid]) is False:
-                raise FmiError("fmi2SetFMUstate: the state was refused (see the message before); state unchanged")
-            return OK, self._snapshot()
-        if op == FREE_FMU_STATE:
-            (sid,) = r.take("I")
-            if self.states.pop(sid, None) is None:
-                raise FmiError(f"fmi2FreeFMUstate: no FMU state {sid} in this instance")
-            return OK, b""
-        if op == SERIALIZE:
-            (sid,) = r.take("I")
-            if sid not in self.states:
-                raise FmiError(f"fmi2SerializeFMUstate: no FMU state {sid} in this instance")
-            blob = s._fmu_state_to_bytes(self.states[sid])
-            if not blob:
-                raise FmiError("fmi2SerializeFMUstate: the state cannot be serialized")
-            return OK, seal_state(self.guid, blob)
-        if op == DESERIALIZE:
-            (sid,) = r.take("I")
-            try:
-                payload = open_state(r.rest(), self.guid)
-            except ValueError as exc:
-                raise FmiError(f"fmi2DeSerializeFMUstate: {exc}; no state created") from None
-            state = s._fmu_state_from_bytes(payload)
-            check = getattr(s, "check_fmu_state", None)
-            why = check(state) if check is not None else None
-            if why:
-                raise FmiError(f"fmi2DeSerializeFMUstate: {why}; no state created")
-            sid = sid or self._new_id()
-            self.states[sid] = state
-            return OK, struct.pack("=I", sid)
-        raise FmiError(f"unknown operation {op}", FATAL)
+        state = s._fmu_state_from_bytes(payload)
+        check = getattr(s, "check_fmu_state", None)
+        why = check(state) if check is not None else None
+        if why:
+            raise FmiError(f"fmi2DeSerializeFMUstate: {why}; no state created")
+        return OK, struct.pack("=I", self._keep_state(sid, state))
+
+    def _keep_state(self, sid: int, state) -> int:
+        """Store ``state`` under the handle ``sid`` (0: a new one); the handle."""
+        sid = sid or self._new_id()
+        self.states[sid] = state
+        return sid
 
     def _new_id(self) -> int:
         sid = self._next_id
@@ -650,6 +678,19 @@ class Worker:
             return OK, struct.pack("=i", 0)
         raise FmiError(f"fmi2Get*Status: status kind {which} is not provided", DISCARD)
 
+    # op code -> handler; a DO_STEP may carry SETS_FIRST (the binary's deferred sets first)
+    _HANDLERS = {
+        INSTANTIATE: _instantiate, SETUP_EXPERIMENT: _setup_experiment, ENTER_INIT: _enter_init,
+        EXIT_INIT: _exit_init, TERMINATE: _terminate, RESET: _reset, FREE: _free,
+        SET_DEBUG_LOGGING: _set_debug_logging,
+        GET_REAL: _get_values, GET_INTEGER: _get_values, GET_BOOLEAN: _get_values, GET_STRING: _get_values,
+        SET_REAL: _set, SET_INTEGER: _set, SET_BOOLEAN: _set, SET_STRING: _set,
+        DO_STEP: _do_step_request, DO_STEP | SETS_FIRST: _do_step_request, CANCEL_STEP: _cancel_step,
+        GET_STATUS: _get_status,
+        GET_FMU_STATE: _get_fmu_state, SET_FMU_STATE: _set_fmu_state, FREE_FMU_STATE: _free_fmu_state,
+        SERIALIZE: _serialize, DESERIALIZE: _deserialize,
+    }
+
 
 # FMI 3.0 spells some of the calls and states the worker names in its messages
 # otherwise (the FMU's binary tells the worker its version in the instantiate request)
@@ -744,7 +785,7 @@ def _die_with_host(host_pid: int) -> None:
 def _save_kernel_cache() -> None:
     """Write the kernels this process compiled to Taichi's offline cache.  Taichi writes
     it when its program is finalized, which the worker's ``os._exit`` would skip; with
-    nothing new to write this costs nothing measurable (~40 ms after the first start)."""
+    nothing new to write it only checks the cache."""
     impl = sys.modules.get("taichi.lang.impl")
     try:
         prog = impl.get_runtime().prog if impl is not None else None
@@ -797,7 +838,7 @@ def main(argv=None) -> int:
         worker = Worker(sock)
         while worker.serve():
             # the freed instance's model goes with the old Worker, to Python's collector
-            # in its time: a full collection now (~60 ms) would delay the next instantiate
+            # in its time: a full collection now would delay the next instantiate
             worker = worker.successor()
     except (BrokenPipeError, ConnectionResetError):
         pass

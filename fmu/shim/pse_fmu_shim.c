@@ -46,6 +46,8 @@
 
 extern char** environ;
 
+/* the protocol's op codes: the same numbers in fmu/worker.py, which has a handler for each
+ * (tests/fmu/test_fmu_safety.py reads both files and checks that they agree) */
 enum {
     OP_INSTANTIATE = 1, OP_SETUP_EXPERIMENT = 2, OP_ENTER_INIT = 3, OP_EXIT_INIT = 4, OP_TERMINATE = 5,
     OP_RESET = 6, OP_FREE = 7, OP_SET_DEBUG_LOGGING = 8,

@@ -1,7 +1,8 @@
 """PSE.fmu against a careless or hostile host: FMU state handles that are not this
 instance's (another instance's, freed, made up), serialized states that are corrupted or
 of another FMU, a state whose model cannot be rebuilt; a host with an empty environment;
-and the two copies of the protocol's op codes (the C binary and the worker)."""
+the two copies of the protocol's op codes (the C binary and the worker) and the
+worker's handler of each."""
 from __future__ import annotations
 
 import ctypes
@@ -40,20 +41,26 @@ def resealed(inst: Instance, blob: bytes, edit) -> bytes:
 
 
 # ------------------------------------------------------------------ rollback of a rebuild
-@pytest.mark.parametrize("how", ["unbuildable", "broken_model_state"])
+@pytest.mark.parametrize("how", ["unbuildable", "broken_model_state", "bad_time_step"])
 def test_set_fmu_state_whose_rebuild_fails_is_an_error_and_changes_nothing(pse_fmu, instances, how):
     """A state with other parameters rebuilds the model; when that fails (the parameters
-    cannot be built) or the rebuilt model then refuses the state's model part (no
-    integrator state), fmi2SetFMUstate is fmi2Error and the instance, its parameters and
-    its model, is as before."""
+    cannot be built), when the rebuilt model then refuses the state's model part (no
+    integrator state), or when the model took the state and its time step is then refused
+    (no rebuild), fmi2SetFMUstate is fmi2Error and the instance, its parameters and its
+    model, is as before: at its own time, not at the state's 10 s earlier."""
     a = instances(pse_fmu, start={})
     ref = instances(pse_fmu, name="ref", start={})
     for inst in (a, ref):
         assert inst.step(10.0) == OK and inst.step(10.0) == OK
     blob = a.fmu.serializeFMUstate(a.fmu.getFMUstate())
+    for inst in (a, ref):
+        assert inst.step(10.0) == OK
     elements = a.get("tether.elements")
 
     def edit(state):
+        if how == "bad_time_step":
+            state["sim_dt"] = -1.0
+            return
         state["scenario_toml"] += "\n# other parameters\n"
         state["built_params"]["tether.elements"] = 1 if how == "unbuildable" else elements + 2
         state["_params"]["tether.elements"] = state["built_params"]["tether.elements"]
@@ -231,6 +238,31 @@ def test_op_codes_of_the_binary_and_the_worker_agree():
         assert int(re.search(rf"#define {name} (0x[0-9a-fA-F]+)u", src).group(1), 16) == getattr(W, name)
     frames = dict(re.findall(r"FRAME_(LOG|RESULT)\s*=\s*(\d+)", src))
     assert (int(frames["LOG"]), int(frames["RESULT"])) == (W.LOG_FRAME, W.RESULT_FRAME)
+    # every op the binary sends has its handler, and the worker answers no other
+    assert set(W.Worker._HANDLERS) == set(c_ops.values()) | {W.DO_STEP | W.SETS_FIRST}
+    assert all(callable(h) and h.__qualname__.startswith("Worker.") for h in W.Worker._HANDLERS.values())
+
+
+def test_worker_refuses_requests_out_of_order_and_unknown_ops():
+    """A request before fmi2Instantiate, an op code the binary does not have and an op bit
+    on an op that takes none are fmi2Fatal with a message that says so (the worker of
+    ClimberDrive.fmu's slave, dispatched directly)."""
+    import json
+    import struct
+
+    from pse_fmu.drive_slave import ClimberDrive
+
+    wk = W.Worker(None, slave_cls=ClimberDrive)
+    with pytest.raises(W.FmiError, match="the instance was not created") as err:
+        wk.dispatch(W.GET_STATUS, W._Reader(struct.pack("=ii", 1, 2)))
+    assert err.value.status == W.FATAL
+    args = json.dumps({"resources": str(ROOT / "no-resources"), "instance_name": "drive"}).encode()
+    assert wk.dispatch(W.INSTANTIATE, W._Reader(args)) == (W.OK, b"")
+    for op in (99, W.GET_REAL | W.SETS_FIRST, W.DO_STEP | W.SPIN_HINT):
+        with pytest.raises(W.FmiError, match=f"unknown operation {op}$") as err:
+            wk.dispatch(op, W._Reader(b""))
+        assert err.value.status == W.FATAL
+    assert wk.dispatch(W.GET_STATUS, W._Reader(struct.pack("=ii", 1, 2))) == (W.OK, struct.pack("=d", 0.0))
 
 
 def test_generation_tool_is_this_project(pse_fmu):

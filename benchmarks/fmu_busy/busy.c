@@ -1,6 +1,6 @@
 /* Busy.fmu: an FMI 2.0 co-simulation FMU whose doStep does a fixed amount of scalar
  * arithmetic in the calling thread, and nothing else: no process, socket or model.
- * cosim/bench_libcosim_own_pair.py times libcosim stepping one and two of them, which is
+ * benchmarks/fmu_libcosim_own_pair.py times libcosim stepping one and two of them, which is
  * what libcosim's thread pool costs a pair on this machine by itself.
  *
  * $PSE_BUSY_ITERATIONS (read in fmi2Instantiate) sets the work of one doStep.  The output

@@ -1,14 +1,14 @@
 #!/usr/bin/env python
 """Wall time of two PSE.fmu slaves against one, stepped by libcosim, in one run.
 
-    python cosim/bench_parallel_libcosim.py [--fmu PSE.fmu] [--t-end 2000] [--step 10] [--repeat 3] [--pool N]
+    python benchmarks/fmu_parallel_libcosim.py [--fmu PSE.fmu] [--t-end 2000] [--step 10] [--repeat 3] [--pool N]
 
 libcosim's fixed-step algorithm calls each slave's doStep from the threads of its pool;
 with the out-of-process PSE.fmu each slave is a worker process of its own, so two slaves
 can use two cores.  libcosim sizes that pool as std::thread::hardware_concurrency() - 1
 (``fixed_step_algorithm``, whatever thread count is asked for): one thread on a 2-core
 machine, which steps the two slaves one after the other.  ``--pool N`` gives libcosim an
-N-thread pool on any machine: it compiles ``cosim/preload/hardware_concurrency.c`` and
+N-thread pool on any machine: it compiles ``benchmarks/fmu_preload/hardware_concurrency.c`` and
 runs this benchmark again with it preloaded into this (the master's) process only, where
 hardware_concurrency() then returns N + 1.  For one and for two slaves (same parameters) it times ``execution.step``
 over ``t_end`` (after a first, untimed step that initializes the slaves), best of
@@ -25,7 +25,7 @@ one wake-up per K steps that a plain run would not have.
 
 Both modes time the machine's own pair in the same rounds: three processes of the direct
 API (preset C, the same communication steps as the FMU's worker makes them: see
-``direct_steps`` in ``bench_fmu_overhead.py``), one stepping alone and two at once, with
+``direct_steps`` in ``fmu_overhead.py``), one stepping alone and two at once, with
 no FMU, libcosim or socket in between.  Their ratio is what two busy processes cost on
 this machine against one; the FMU pair's ratio over it is what the FMU and libcosim add.
 All of them must end where the single slave does, bit for bit.
@@ -42,7 +42,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _common import alternating_blocks, quartiles, worker_trace  # noqa: E402
+from fmu_common import alternating_blocks, quartiles, worker_trace  # noqa: E402
 
 
 class _Execution:
@@ -110,7 +110,7 @@ def _direct_child(case: str, step: float) -> int:
     """The loop of a :class:`_DirectProcess`: ``step k`` makes the next k communication
     steps and answers their wall time (s) and tether[1].alpha[1] (rad); ``reset`` goes back
     to the state after the first step and answers 0 0."""
-    from bench_fmu_overhead import direct_steps
+    from fmu_overhead import direct_steps
 
     from pse_taichi import Scenario, Simulation
 
@@ -306,7 +306,7 @@ def _rerun_with_pool(n: int) -> None:
     """exec this benchmark again with hardware_concurrency() = n + 1 in this process."""
     if n < 1:
         sys.exit("--pool must be at least 1")
-    src = Path(__file__).resolve().parent / "preload" / "hardware_concurrency.c"
+    src = Path(__file__).resolve().parent / "fmu_preload" / "hardware_concurrency.c"
     lib = Path(tempfile.mkdtemp(prefix="pse_pool_")) / "hardware_concurrency.so"
     subprocess.run(["gcc", "-shared", "-fPIC", "-O2", "-o", str(lib), str(src)], check=True)
     env = dict(os.environ, LD_PRELOAD=str(lib), PSE_HW_CONCURRENCY=str(n + 1))

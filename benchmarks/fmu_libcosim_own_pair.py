@@ -1,16 +1,16 @@
 #!/usr/bin/env python
 """libcosim's own cost of a pair: one and two slaves of an FMU that only computes.
 
-    python cosim/bench_libcosim_own_pair.py [--step-us 600] [--steps 400] [--interleave 20] [--pool 2]
+    python benchmarks/fmu_libcosim_own_pair.py [--step-us 600] [--steps 400] [--interleave 20] [--pool 2]
 
-Busy.fmu (``cosim/busy_fmu/busy.c``, compiled here with gcc) does a fixed amount of
+Busy.fmu (``benchmarks/fmu_busy/busy.c``, compiled here with gcc) does a fixed amount of
 scalar arithmetic in doStep, in the thread that calls it: no worker process, socket or
-model.  Its work per doStep is set so that one doStep takes ``--step-us`` on this
-machine now (PSE.fmu of preset C takes 0.4-0.7 ms per 10 s step).  An execution of one
+model.  Its work per doStep is calibrated so that one doStep takes ``--step-us`` on the
+machine at hand (choose it near PSE.fmu's time per step).  An execution of one
 slave and one of two are stepped side by side in alternating blocks of ``--interleave``
-steps, as ``bench_parallel_libcosim.py --interleave`` steps PSE.fmu, and the ratio of
+steps, as ``fmu_parallel_libcosim.py --interleave`` steps PSE.fmu, and the ratio of
 their sums is what libcosim's pool and the machine cost a pair of slaves that need no
-process boundary.  Against it, ``bench_parallel_libcosim.py`` shows what PSE.fmu's
+process boundary.  Against it, ``fmu_parallel_libcosim.py`` shows what PSE.fmu's
 workers add.  All slaves must end equal, bit for bit.  ``--pool N`` as there (default 2:
 libcosim's own pool has one thread on a 2-core machine).
 """
@@ -29,13 +29,13 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _common import environ_set  # noqa: E402
-from bench_parallel_libcosim import _rerun_with_pool, interleaved  # noqa: E402
+from fmu_common import environ_set  # noqa: E402
+from fmu_parallel_libcosim import _rerun_with_pool, interleaved  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 MODEL_DESCRIPTION = """<?xml version="1.0" encoding="UTF-8"?>
 <fmiModelDescription fmiVersion="2.0" modelName="Busy" guid="{8c4e810f-3df3-4a00-8276-176fa3c9f000}"
-  description="doStep: a fixed amount of arithmetic (cosim/busy_fmu/busy.c)" numberOfEventIndicators="0">
+  description="doStep: a fixed amount of arithmetic (benchmarks/fmu_busy/busy.c)" numberOfEventIndicators="0">
   <CoSimulation modelIdentifier="Busy" canHandleVariableCommunicationStepSize="true"/>
   <ModelVariables>
     <ScalarVariable name="x" valueReference="0" causality="output" variability="continuous" initial="exact">
@@ -56,7 +56,7 @@ def build_busy_fmu(out: Path) -> Path:
     with tempfile.TemporaryDirectory(prefix="pse_busy_") as tmp:
         lib = Path(tmp) / "Busy.so"
         subprocess.run(["gcc", "-O2", "-shared", "-fPIC", "-I", str(Path(fmpy.__file__).parent / "c-code"),
-                        str(HERE / "busy_fmu" / "busy.c"), "-o", str(lib)], check=True)
+                        str(HERE / "fmu_busy" / "busy.c"), "-o", str(lib)], check=True)
         with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as z:
             z.writestr("modelDescription.xml", MODEL_DESCRIPTION)
             z.write(lib, "binaries/linux64/Busy.so")
@@ -87,7 +87,7 @@ def iterations_for(fmu: Path, step_us: float) -> int:
 
 def own_pair(fmu: Path, iterations: int, steps: int, block: int) -> dict:
     """One Busy slave and two, stepped ``steps`` times (the first untimed) in alternating
-    blocks: ``bench_parallel_libcosim.interleaved`` of Busy.fmu, with its output x."""
+    blocks: ``fmu_parallel_libcosim.interleaved`` of Busy.fmu, with its output x."""
     with environ_set("PSE_BUSY_ITERATIONS", str(iterations)):   # read by each fmi2Instantiate
         return interleaved(fmu, float(steps), 1.0, block, None, variable="x")
 

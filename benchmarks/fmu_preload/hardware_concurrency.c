@@ -1,4 +1,4 @@
-/* A measurement aid for cosim/bench_parallel_libcosim.py --pool N, not part of PSE.fmu.
+/* A measurement aid for benchmarks/fmu_parallel_libcosim.py --pool N, not part of PSE.fmu.
  *
  * libcosim's fixed-step algorithm steps its slaves on a thread pool of
  * std::thread::hardware_concurrency() - 1 threads, whatever worker count is asked for:

@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """Round-trip time of single FMI calls through any co-simulation FMU, with fmpy.
 
-    python cosim/bench_call_latency.py FMU INPUT OUTPUT [--value 1.0] [--n 2000]
+    python benchmarks/fmu_call_latency.py FMU INPUT OUTPUT [--value 1.0] [--n 2000]
 
 Times ``fmi2SetReal`` of the Real input INPUT and ``fmi2SetReal`` + ``fmi2GetReal`` of the
 Real output OUTPUT after initialization, as the best of 20 batches of ``n / 20`` calls
@@ -19,7 +19,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 
 def main(argv=None) -> int:
-    from _common import initialized_slave, time_per_call
+    from fmu_common import initialized_slave, time_per_call
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     p.add_argument("fmu")

@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """The Python work of PSE.fmu's worker per call, in one process, against another revision's worker.
 
-    python cosim/bench_worker_calls.py [--against HEAD~1] [--rounds 15]
+    python benchmarks/fmu_worker_calls.py [--against HEAD~1] [--rounds 15]
 
 Builds PSE.fmu from preset C, loads its slave once and drives two workers in this
 process: the checkout's ``fmu/worker.py`` and the one of ``--against`` (``git show``; by

@@ -1,10 +1,10 @@
 #!/usr/bin/env python
 """Instructions per communication step: the direct API against the out-of-process PSE.fmu.
 
-    python cosim/count_fmu_work.py [--fmu PSE.fmu] [--case C] [--step 10] [--n 100]
+    python benchmarks/fmu_count_work.py [--fmu PSE.fmu] [--case C] [--step 10] [--n 100]
 
 Wall times on a shared virtual machine change by tens of percent within minutes
-(``bench_fmu_overhead.py``); instruction counts do not.  This runs, under valgrind's
+(``fmu_overhead.py``); instruction counts do not.  This runs, under valgrind's
 callgrind, one process of the direct API and one FMU host (fmpy's FMU2Slave, as the
 overhead benchmark steps it) whose worker runs under callgrind too.  Each builds its
 model and makes one communication step uncounted; then ``callgrind_control`` turns the
@@ -47,7 +47,7 @@ def _ready_then_steps(first, steps, alpha) -> None:
 
 
 def _direct_child(case: str, h: float, n: int) -> None:
-    from bench_fmu_overhead import direct_steps
+    from fmu_overhead import direct_steps
 
     from pse_taichi import Scenario, Simulation
 
@@ -57,8 +57,8 @@ def _direct_child(case: str, h: float, n: int) -> None:
 
 
 def _host_child(fmu: str, h: float, n: int) -> None:
-    from _common import initialized_slave
-    from bench_fmu_overhead import fmu_steps, output_refs
+    from fmu_common import initialized_slave
+    from fmu_overhead import fmu_steps, output_refs
 
     md, f, _ = initialized_slave(fmu, "counted")
     real, boolean = output_refs(md)

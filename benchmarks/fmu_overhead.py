@@ -1,8 +1,8 @@
 #!/usr/bin/env python
 """Wall time of PSE.fmu (through fmpy) against the direct Python API, same scenario.
 
-    python cosim/bench_fmu_overhead.py [--case C] [--t-end 500] [--steps 1,10] [--repeat 3] [--latency 2000] [--split]
-    python cosim/bench_fmu_overhead.py --interleave 20 [--case C] [--t-end 8000] [--steps 10] [--split]
+    python benchmarks/fmu_overhead.py [--case C] [--t-end 500] [--steps 1,10] [--repeat 3] [--latency 2000] [--split]
+    python benchmarks/fmu_overhead.py --interleave 20 [--case C] [--t-end 8000] [--steps 10] [--split]
 
 For each communication step h it times, best of ``--repeat`` interleaved runs:
 - ``direct``: ``Simulation.advance(t + h, t + 2 h)`` and ``outputs()`` at every
@@ -118,7 +118,7 @@ def fmu_steps(f, h: float, k0: int, k1: int, real_vr: list[int], bool_vr: list[i
 
 
 def bench(case: str, t_end: float, steps: list[float], repeat: int, fmu: Path, split: bool = False) -> list[dict]:
-    from _common import worker_trace
+    from fmu_common import worker_trace
     from fmpy import extract, read_model_description, simulate_fmu
     from fmpy.fmi2 import FMU2Slave
 
@@ -200,7 +200,7 @@ def interleaved(case: str, t_end: float, h: float, block: int, fmu: Path, split:
     and its median for a block's first doStep and for the others."""
     import statistics
 
-    from _common import alternating_blocks, initialized_slave, quartiles, worker_trace
+    from fmu_common import alternating_blocks, initialized_slave, quartiles, worker_trace
 
     from pse_taichi import Scenario, Simulation
 
@@ -236,7 +236,7 @@ def interleaved(case: str, t_end: float, h: float, block: int, fmu: Path, split:
 
 def latency(fmu: Path, n: int) -> dict[str, float]:
     """Mean time per call, s, of single FMI calls through the FMU's binary."""
-    from _common import initialized_slave, time_per_call
+    from fmu_common import initialized_slave, time_per_call
 
     md, f, t_inst = initialized_slave(fmu, "lat")
     vr = {v.name: v.valueReference for v in md.modelVariables}
