@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from test_fmu_plugin import ROOT
+from test_fmu_plugin import ROOT, unzipped
 
 pytest_plugins = ["test_fmu_plugin"]
 
@@ -49,11 +49,11 @@ class Instance3:
     """One FMU3Slave instance with name-based access and the log messages it got."""
 
     def __init__(self, fmu_path: Path, name: str = "pse", init: bool = True, **instantiate):
-        from fmpy import extract, read_model_description
+        from fmpy import read_model_description
         from fmpy.fmi3 import FMU3Slave
 
         self.md = read_model_description(str(fmu_path))
-        self.dir = extract(str(fmu_path))
+        self.dir = unzipped(fmu_path)
         self.vars = {v.name: v for v in self.md.modelVariables}
         self.messages: list[tuple[int, str, str]] = []
 
@@ -106,7 +106,6 @@ class Instance3:
                 f()
             except FMICallException:
                 pass
-        shutil.rmtree(self.dir, ignore_errors=True)
 
 
 @pytest.fixture

@@ -8,6 +8,7 @@ process, the model runs in one worker process per instance.
 from __future__ import annotations
 
 import math
+import os
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +16,17 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 REF_ROOT = ROOT / "tests" / "data" / "fmu"
+
+
+# ------------------------------------------------------------------ hooks
+@pytest.hookimpl(hookwrapper=True)
+def pytest_pyfunc_call(pyfuncitem):
+    """The test body runs with one value of PYTEST_CURRENT_TEST.  The FMU keeps a freed
+    instance's worker for the next instance only where the host's environment is the same
+    (a worker runs in the environment it was started in), and pytest writes the test's
+    name and phase into that variable: every test would start a fresh worker otherwise."""
+    os.environ["PYTEST_CURRENT_TEST"] = "pse FMU tests"
+    yield
 
 
 # ------------------------------------------------------------------ fixtures
@@ -51,6 +63,22 @@ def drive_fmu(fmu_dir) -> Path:
 
 
 # ------------------------------------------------------------------ helpers
+_unzipped: dict[Path, str] = {}
+
+
+def unzipped(fmu_path: Path) -> str:
+    """One extraction of each FMU for the whole session.  The FMU keeps a freed instance's
+    worker idle for the next instance of the same folder, so tests that share the folder
+    start their instances on a warm worker (the model is built afresh on it: see
+    test_fmu_warm.py) instead of paying a fresh Python and Taichi each."""
+    from fmpy import extract
+
+    key = Path(fmu_path).resolve()
+    if key not in _unzipped:
+        _unzipped[key] = extract(str(key), unzipdir=str(key.with_suffix("")) + "_unzipped")
+    return _unzipped[key]
+
+
 class Recorder:
     """fmi2 logger callback that keeps (status, category, message)."""
 
@@ -81,13 +109,15 @@ class Instance:
     """One FMU2Slave instance with name-based access (frees itself on close)."""
 
     def __init__(self, fmu_path: Path, name: str = "pse", start: dict | None = None, logging: bool = True,
-                 unzip: str | None = None):
+                 unzip: str | None = None, own_folder: bool = False):
+        """``unzip``: the FMU's extracted folder; by default the session's one (see
+        :func:`unzipped`), with ``own_folder`` a fresh one, deleted at :meth:`close`."""
         from fmpy import extract, read_model_description
         from fmpy.fmi2 import FMU2Slave
 
         self.md = read_model_description(str(fmu_path))
-        self.dir = unzip or extract(str(fmu_path))
-        self._own_dir = unzip is None
+        self.dir = extract(str(fmu_path)) if own_folder else unzip or unzipped(fmu_path)
+        self._own_dir = own_folder
         self.vars = {v.name: v for v in self.md.modelVariables}
         self.rec = Recorder()
         self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.dir,

@@ -194,7 +194,7 @@ def test_an_idle_worker_ends_after_its_idle_time_and_when_its_fmu_folder_goes(ps
     assert proc_state(pid) in ("S", "R")
     assert until_gone(pid, 5.0)                               # 1 s idle, then ended and reaped
     monkeypatch.setenv("PSE_FMU_IDLE_TIMEOUT", "300")
-    b = Instance(pse_fmu, name="b", start={})                 # a folder of its own, deleted at close
+    b = Instance(pse_fmu, name="b", start={}, own_folder=True)   # deleted at close
     pid = worker_of(trace)
     b.close()
     assert not Path(b.dir).exists()
