@@ -219,12 +219,12 @@ class PSE(Fmi2Slave):
         # aborts at exit if taichi was imported but never initialised
         self._runtime.init_taichi()
         self._base = self._pse.Scenario.load(res / SCENARIO_FILE)
-        base = self._base.data
+        solver = self._base.solver
         self._climbers = self._base.climbers()
         # (j, k) of each climber: tether j, k-th from the main satellite down (the outputs' numbering)
         self._ck: list[tuple[int, int]] = self._numbering(self._climbers)
-        self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=base["solver"]["t_end"],
-                                                    step_size=base["solver"]["output_interval"])
+        self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=solver.t_end,
+                                                    step_size=solver.output_interval)
         self._params_def = self._parameter_table()
         self._params = {p.name: self._default(p) for p in self._params_def}
         self._pdef = {p.name: p for p in self._params_def}
@@ -265,11 +265,10 @@ class PSE(Fmi2Slave):
                       positive=bool(rng and rng.lo == 0 and rng.lo_open), **kw)
 
     def _parameter_table(self) -> list[_Param]:
-        d = self._base.data
         schema, climber_schema = self._pse.scenario.SCHEMA, self._pse.scenario.CLIMBER
         P = []
         for key, kind, desc in self._SCENARIO_PARAMETERS:
-            if key == "tether.elements" and not isinstance(d["tether"]["elements"], int):
+            if key == "tether.elements" and not isinstance(self._base.tether.elements, int):
                 continue      # one count per tether: not a single parameter
             sec, k = key.split(".")
             P.append(self._schema_param(key, key, schema[sec][k], kind, desc))
@@ -307,7 +306,6 @@ class PSE(Fmi2Slave):
         return P
 
     def _default(self, p: _Param):
-        d = self._base.data
         if p.key == "contact.distance":
             return float(self._base.contact_distance())
         if p.key is not None:
@@ -318,7 +316,7 @@ class PSE(Fmi2Slave):
         if c.start != c.stop:
             lo, hi = min(c.start, c.stop), max(c.start, c.stop)
         else:
-            lo, hi = 0.0, d["tether"]["length"]   # clipped to the mesh when the model is built
+            lo, hi = 0.0, self._base.tether.length   # clipped to the mesh when the model is built
         return float(lo if p.name.endswith("position_min") else hi)
 
     def default_schedule(self) -> str:
@@ -344,7 +342,7 @@ class PSE(Fmi2Slave):
                     continue  # default: the sum of the tether radii (follows tether.area)
                 over[p.key] = params[p.name]
         dt = params["solver.dt"]
-        over["solver.output_interval"] = max(self._base.data["solver"]["output_interval"], dt)
+        over["solver.output_interval"] = max(self._base.solver.output_interval, dt)
         for c in self._climbers if params["schedule"] == SCHEDULE_INPUTS else ():
             n = c.index + 1
             over[f"climber.{n}.speed"] = 0.0

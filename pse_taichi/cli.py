@@ -215,7 +215,7 @@ def _equilibrium_progress(sc) -> None:
 
     from .core import equilibrium
 
-    note = equilibrium.size_note(equilibrium.scenario_nodes(sc.data))
+    note = equilibrium.size_note(equilibrium.mesh_nodes(sc.per_tether("tether", "elements"), len(sc.climber)))
     if note is None:
         return
     print(f"pse run: {note}", file=sys.stderr)
@@ -272,7 +272,7 @@ def _run(args, phases: _SignalPhases) -> int:
     from .simulation import simulate
 
     _equilibrium_progress(sc)
-    t_end = sc.data["solver"]["t_end"]
+    t_end = sc.solver.t_end
     show = sys.stderr.isatty() if args.progress is None else args.progress
     bar = _progress(t_end, show)
     wall0 = time.perf_counter()

@@ -300,12 +300,12 @@ def read_csv(path: str | Path) -> tuple[list[str], np.ndarray]:
 
 # ----------------------------------------------------------------- NPZ
 def _npz_arrays(result: Result, run_id: str = "") -> dict:
-    d = result.scenario.data["tether"]
+    t = result.scenario.tether
     arrays = {"time": result.time, **result.series}
     arrays.update({f"diag.{k}": v for k, v in result.diagnostics.items()})
     arrays.update(result.snapshots)
-    arrays["rhoA"] = np.float64(d["density"] * d["area"])
-    arrays["EA"] = np.float64(d["youngs_modulus"] * d["area"])
+    arrays["rhoA"] = np.float64(t.density * t.area)
+    arrays["EA"] = np.float64(t.youngs_modulus * t.area)
     arrays["mu"] = np.float64(result.stats.get("mu", MU_EARTH))
     arrays["scenario_toml"] = np.array(result.scenario.to_toml())
     arrays["events_json"] = np.array(json.dumps([{"time": e.time, "kind": e.kind, **e.detail}

@@ -32,13 +32,13 @@ def scenario_mesh(scenario: Scenario, params, climbers, elements=None):
 def remesh_rule(scenario: Scenario, params) -> RemeshRule | None:
     """The scenario's remeshing rule (standard length per tether, default the tether
     length over its elements), or None without ``mesh.remesh``."""
-    d = scenario.data["mesh"]
-    if not d["remesh"]:
+    m = scenario.mesh
+    if not m.remesh:
         return None
     n_el = scenario.per_tether("tether", "elements")
     ls = scenario.per_tether("mesh", "standard_length")
     ls = tuple(p.length / n if x is None else x for p, n, x in zip(params, n_el, ls))
-    return RemeshRule(ls, d["max_ratio"], d["min_ratio"], d["delta"])
+    return RemeshRule(ls, m.max_ratio, m.min_ratio, m.delta)
 
 
 def climber_drives(climbers, mesh, params, rule: RemeshRule | None) -> list[ScheduleDrive]:
@@ -87,8 +87,8 @@ def initial_state(scenario: Scenario, initial: str, mesh, support, ev, climbers,
     """Node array q (N, 4; m) on ``mesh`` and rotation rate Omega (rad/s) of the initial
     state ``initial`` (:data:`~pse_taichi.core.equilibrium.INITIAL_STATES`); ``support``
     and ``ev`` are the mesh's constraints and element evaluator."""
-    d = scenario.data
-    geometry = (d["orbit"]["radius"], mu, d["tether"]["spacing_top"], d["tether"]["spacing_bottom"])
+    t = scenario.tether
+    geometry = (scenario.orbit.radius, mu, t.spacing_top, t.spacing_bottom)
     if initial.startswith("straight-"):
         strain = quasi_static_strain(mesh, *geometry[:2]) if initial == "straight-stretched" else 0.0
         return straight_state(mesh, *geometry, strain=strain)
@@ -97,7 +97,7 @@ def initial_state(scenario: Scenario, initial: str, mesh, support, ev, climbers,
         # the coarsest mesh of these climbers: one element between consecutive anchors
         counts = [1 + sum(c.tether == j for c in climbers) for j in range(len(params))]
         at = scenario_mesh(scenario, params, climbers, counts)
-        support = SupportConstraints(at, d["tether"]["spacing_top"], d["tether"]["spacing_bottom"])
+        support = SupportConstraints(at, t.spacing_top, t.spacing_bottom)
         ev = ElementEvaluator(at.elem_nodes, at.elem_prop, at.node_mass, mu, tether_offsets=at.tether_offsets)
     try:
         q, omega = relative_equilibrium(at, support, ev, *geometry)

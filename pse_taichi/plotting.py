@@ -124,7 +124,7 @@ def pair_lines(lines: list[int], other: list[int]) -> dict[int, int | None]:
 
 
 def _n_tethers(result) -> int:
-    return int(result.scenario.data["tether"]["count"])
+    return result.scenario.tether.count
 
 
 def _compare_tether(result, compare, j: int) -> int | None:
@@ -539,7 +539,7 @@ def _centre(result, k: int, has_cm: bool):
     snap = result.snapshots
     sl = slice(int(snap["snap_offsets"][k]), int(snap["snap_offsets"][k + 1]))
     tether, mass = snap["node_tether"][sl], snap["node_mass"][sl]
-    rhoA = result.scenario.data["tether"]["density"] * result.scenario.data["tether"]["area"]
+    rhoA = result.scenario.tether.density * result.scenario.tether.area
     p, r, v = snap["node_p"][sl], snap["node_r"][sl], snap["node_v"][sl]
     w = mass.astype(float).copy()
     me = np.where(tether[1:] == tether[:-1], rhoA * np.abs(np.diff(p)), 0.0)
@@ -786,7 +786,7 @@ def _fig_energy(result, scale: float, unit: str) -> Figure:
         share = f": at most {100 * np.max(np.abs(res)) / w_max:.2g} % of max |W|" if w_max > 0 else ""
     else:
         share = ""
-    damping = result.scenario.data["tether"].get("damping", 0.0)
+    damping = result.scenario.tether.damping
     note = share + ("" if not damping else f" (damping = {damping:g}: dissipation included)")
     _axes_title(ax, "energy balance residual" + note)
     for row in range(3):

@@ -3,6 +3,13 @@
 A scenario holds every parameter of a run in SI units.  Unknown keys, wrong types and
 values out of range raise :class:`ScenarioError` with the offending key named; nothing
 is changed by a rejected override.
+
+The code reads a scenario through its typed sections, frozen dataclasses made from the
+key tables below (one field per key, its unit in the class's docstring):
+``sc.tether.length``, ``sc.solver.dt``, ``sc.climber[0].mass``.  Dotted keys
+(``tether.length``, ``climber.1.mass``) are the edges' names: the TOML files,
+:meth:`Scenario.get` / :meth:`Scenario.set` (the one resolver of them), the command
+line's ``--set``, sweeps and designs, and the FMU's parameters.
 """
 from __future__ import annotations
 
@@ -11,7 +18,7 @@ import math
 import os
 import reprlib
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, field, make_dataclass
 from pathlib import Path
 from typing import Any
 
@@ -223,6 +230,54 @@ TOP: dict[str, Key] = {
 }
 
 
+# ----- typed sections: one frozen dataclass per table, made from its keys --------------
+_ANNOTATIONS = {FLOAT: "float", int: "int", bool: "bool", str: "str", (int, list): "int | tuple[int, ...]",
+                (int, float, list): "float | tuple[float, ...]", list: "tuple[tuple[float, float], ...]"}
+
+
+def _section_class(name: str, table: str, keys: dict[str, Key], required=()) -> type:
+    """A frozen dataclass with one field per key of ``keys`` (the scenario's ``table``), in
+    the table's order; each field's metadata holds its Key, the docstring its unit and
+    meaning.  A key whose default is None is None where unset, unless it is ``required``.
+    Lists of the TOML text are tuples there (:func:`_section`)."""
+    def unset(k: str, key: Key) -> bool:
+        return key.default is None and k not in required
+
+    def line(k: str, key: Key) -> str:
+        unit = f" [{key.unit}]" if key.unit else ""
+        return f"    {k}{unit}: {key.doc}" + (" (None: unset)" if unset(k, key) else "")
+
+    doc = "\n".join([f"The scenario's {table}, validated, SI units (the keys: pse_taichi.scenario's tables).", "",
+                     *(line(k, key) for k, key in keys.items())])
+    spec = [(k, _ANNOTATIONS[key.kind] + (" | None" if unset(k, key) else ""), field(metadata={"key": key}))
+            for k, key in keys.items()]
+    cls = make_dataclass(name, spec, frozen=True, namespace={"__doc__": doc})
+    cls.__module__ = __name__
+    return cls
+
+
+def _frozen(value):
+    """A validated value as a section holds it: lists (per-tether values, a profile) as tuples."""
+    return tuple(_frozen(x) for x in value) if isinstance(value, list) else value
+
+
+def _section(cls: type, table: dict):
+    """The section ``cls`` of a validated table (every key present, defaults filled in)."""
+    return cls(**{k: _frozen(v) for k, v in table.items()})
+
+
+SECTIONS: dict[str, type] = {sec: _section_class(sec.capitalize() + "Section", f"[{sec}]", keys)
+                             for sec, keys in SCHEMA.items()}
+OrbitSection = SECTIONS["orbit"]
+TetherSection = SECTIONS["tether"]
+SatellitesSection = SECTIONS["satellites"]
+SolverSection = SECTIONS["solver"]
+MeshSection = SECTIONS["mesh"]
+ContactSection = SECTIONS["contact"]
+ClimberSection = _section_class("ClimberSection", "[[climber]] table", CLIMBER,
+                                required=[k for k in CLIMBER if k not in OPTIONAL_CLIMBER])
+
+
 def _typed(value, key: Key, where: str):
     kinds = key.kind if isinstance(key.kind, tuple) else (key.kind,)
     if isinstance(value, bool) and bool not in kinds:
@@ -254,12 +309,30 @@ class Climber:
 
 
 class Scenario:
-    """A validated scenario.  ``data`` is the full nested dict with defaults filled in."""
+    """A validated scenario, read through its typed sections (frozen, SI units):
+    ``orbit``, ``tether``, ``satellites``, ``solver``, ``mesh``, ``contact`` (one
+    :data:`SECTIONS` class each), ``climber`` (a tuple of :class:`ClimberSection`, in
+    the order of the ``[[climber]]`` tables) and the top-level ``initial`` and
+    ``description`` (``name``: the scenario's name, else its source).
+
+    ``data`` is the same scenario as the nested dict the sections are made from (defaults
+    filled in): the TOML side's form, for :meth:`to_toml` and :meth:`get`; leave it
+    unchanged (:meth:`set` makes a changed scenario)."""
 
     def __init__(self, data: dict, source: str = "<dict>"):
         self.source = source
         _check_nesting(data)
         self.data = self._validate(copy.deepcopy(data))
+        d = self.data
+        self.orbit: OrbitSection = _section(OrbitSection, d["orbit"])
+        self.tether: TetherSection = _section(TetherSection, d["tether"])
+        self.satellites: SatellitesSection = _section(SatellitesSection, d["satellites"])
+        self.solver: SolverSection = _section(SolverSection, d["solver"])
+        self.mesh: MeshSection = _section(MeshSection, d["mesh"])
+        self.contact: ContactSection = _section(ContactSection, d["contact"])
+        self.climber: tuple[ClimberSection, ...] = tuple(_section(ClimberSection, c) for c in d["climber"])
+        self.initial: str = d["initial"]
+        self.description: str = d["description"]
 
     # ----- construction ---------------------------------------------------
     @classmethod
@@ -400,23 +473,27 @@ class Scenario:
         return self.data["name"] or self.source
 
     def climbers(self) -> list[Climber]:
+        """The climbers as a run drives them (:class:`Climber`: 0-based tether, the speed
+        table of a profile or trapezoid); their keys as given are :attr:`climber`."""
         return [Climber(c["tether"] - 1, c["mass"], c["start"], c["stop"], c["speed"], c["delay"], i,
                         _speed_table(c)) for i, c in enumerate(self.data["climber"])]
 
     def per_tether(self, section: str, key: str) -> list:
-        v = self.data[section][key]
-        m = self.data["tether"]["count"]
-        return list(v) if isinstance(v, list) else [v] * m
+        """The value of a key given once or per tether (``tether.elements``,
+        ``mesh.standard_length``) as one value per tether."""
+        return _per_tether(getattr(getattr(self, section), key), self.tether.count)
 
     def tether_params(self) -> list[TetherParams]:
         """Material and end masses of each tether (SI)."""
-        t, s = self.data["tether"], self.data["satellites"]
-        return [TetherParams(t["length"], t["density"] * t["area"], t["youngs_modulus"] * t["area"], t["damping"],
-                             s["main_mass"], s["sub_mass"]) for _ in range(t["count"])]
+        t, s = self.tether, self.satellites
+        return [TetherParams(t.length, t.density * t.area, t.youngs_modulus * t.area, t.damping,
+                             s.main_mass, s.sub_mass) for _ in range(t.count)]
 
     def contact_distance(self) -> float:
-        d = self.data["contact"]["distance"]
-        return 2.0 * math.sqrt(self.data["tether"]["area"] / math.pi) if d is None else d
+        """The distance, m, at which adjacent tethers touch: ``contact.distance``, default
+        the sum of the tether radii."""
+        d = self.contact.distance
+        return 2.0 * math.sqrt(self.tether.area / math.pi) if d is None else d
 
     def to_toml(self) -> str:
         """The scenario as TOML text (defaults filled in)."""
@@ -512,6 +589,11 @@ def smallest_halved_step(t_end: float) -> float:
     return t_end * 2.0 ** (HALVED_STEP_BITS - 52)
 
 
+def _per_tether(value, count: int) -> list:
+    """A value given once or per tether (a list or tuple) as a list of ``count`` values."""
+    return list(value) if isinstance(value, (list, tuple)) else [value] * count
+
+
 def axial_wave_speed(d: dict) -> float:
     """sqrt(E / rho) of the tether material, m/s."""
     return math.sqrt(d["tether"]["youngs_modulus"] / d["tether"]["density"])
@@ -590,9 +672,9 @@ def _check_plausible(d: dict) -> None:
             if t[k] <= cd:
                 raise ScenarioError(f"tether.{k} = {t[k]:g} m: adjacent tethers would touch at t = 0 (the contact "
                                     f"distance, {'contact.distance' if d['contact']['distance'] is not None else 'the sum of the tether radii'}, is {cd:.3g} m)")
-    from .core.equilibrium import check_size, scenario_nodes
+    from .core.equilibrium import check_size, mesh_nodes
 
-    msg = check_size(scenario_nodes(d))
+    msg = check_size(mesh_nodes(_per_tether(t["elements"], t["count"]), len(d["climber"])))
     if msg:
         raise ScenarioError(f"tether.elements = {t['elements']}: {msg}")
 

@@ -108,17 +108,17 @@ class Simulation:
     def __init__(self, scenario: Scenario, mu: float = MU_EARTH):
         """The run starts from the scenario's ``initial`` state (a key of
         :data:`pse_taichi.core.equilibrium.INITIAL_STATES`, each explained there)."""
-        initial = scenario.data.get("initial", "equilibrium")
+        initial = scenario.initial
         self.scenario = scenario
-        d = scenario.data
+        solver = scenario.solver
         self.mu = mu
         self.climbers = scenario.climbers()
-        self.integrator = d["solver"]["integrator"]
-        self.dt = d["solver"]["dt"]
-        self.max_iter = d["solver"]["max_iterations"]
-        self.max_retries = d["solver"]["max_retries"]
-        self.length_ref = d["tether"]["length"]
-        self.tol = d["solver"]["tolerance"] * self.length_ref
+        self.integrator = solver.integrator
+        self.dt = solver.dt
+        self.max_iter = solver.max_iterations
+        self.max_retries = solver.max_retries
+        self.length_ref = scenario.tether.length
+        self.tol = solver.tolerance * self.length_ref
         self.params = scenario.tether_params()
         self.mesh = setup.scenario_mesh(scenario, self.params, self.climbers)
         self.rule = setup.remesh_rule(scenario, self.params)
@@ -127,7 +127,7 @@ class Simulation:
         self.events: list[Event] = []
         # the Newton step; it holds t, q, v, acc, ... (the properties above)
         self.stepper = Stepper(self.integrator, self.tol, self.max_iter)
-        self.contacts = ContactMonitor(self.stepper, scenario.contact_distance(), d["contact"]["stop"], self.events)
+        self.contacts = ContactMonitor(self.stepper, scenario.contact_distance(), scenario.contact.stop, self.events)
         self.recorder = OutputRecorder(self.contacts, mu)
         self.remesher = RemeshScheduler(self) if self.rule is not None else None
         self.loop = AdvanceLoop(self)    # the clock: the steps to a target
@@ -136,7 +136,7 @@ class Simulation:
                                        self.params, mu)
         self.initial = initial
         self.omega0 = omega
-        ecc = d["orbit"]["eccentricity"]
+        ecc = scenario.orbit.eccentricity
         rate = omega * math.sqrt(1.0 + ecc)  # perigee: rigid rotation at the orbital rate there
         # Before t = 0 the PSE rotates rigidly, so BDF2 can start from the exact history
         # at t = -dt, unless a climber starts moving at t = 0 (a kink: start with BE).
@@ -190,8 +190,8 @@ class Simulation:
 
     def _rebuild(self) -> None:
         """The evaluators, constraints and Newton system of the current mesh."""
-        d = self.scenario.data["tether"]
-        self.support = SupportConstraints(self.mesh, d["spacing_top"], d["spacing_bottom"])
+        t = self.scenario.tether
+        self.support = SupportConstraints(self.mesh, t.spacing_top, t.spacing_bottom)
         self.ev = ElementEvaluator(self.mesh.elem_nodes, self.mesh.elem_prop, self.mesh.node_mass, self.mu,
                                    tether_offsets=self.mesh.tether_offsets)
         self.newton = NewtonSystem(self.mesh, self.support)
@@ -433,9 +433,8 @@ def simulate(scenario: Scenario, t_end: float | None = None, output_interval: fl
     sim = Simulation(scenario)
     if prepare is not None:
         prepare(sim)
-    d = scenario.data["solver"]
-    t_end = d["t_end"] if t_end is None else t_end
-    dto = d["output_interval"] if output_interval is None else output_interval
+    t_end = scenario.solver.t_end if t_end is None else t_end
+    dto = scenario.solver.output_interval if output_interval is None else output_interval
     if not (t_end > 0 and math.isfinite(t_end)):
         raise ScenarioError(f"t_end must be > 0, got {t_end}")
     if not (dto > 0 and math.isfinite(dto)):
@@ -497,7 +496,7 @@ def simulate(scenario: Scenario, t_end: float | None = None, output_interval: fl
             sink(assemble(broke, f"{broke} at t = {times[-1]:g} s of {t_end:g} s ({why})"))
         raise
     share = result.stats["energy_imbalance"]
-    if share > ENERGY_BALANCE_WARNING and scenario.data["tether"]["damping"] == 0.0:
+    if share > ENERGY_BALANCE_WARNING and scenario.tether.damping == 0.0:
         warnings.warn(f"{scenario.name}: the energy balance is off by {share:.1%} of the energy change "
                       f"(E - E0 against the climber work and the remeshing): {sim.integrator} at dt = {sim.dt:g} s "
                       "does not resolve this run; compare with a smaller step", RuntimeWarning, stacklevel=2)

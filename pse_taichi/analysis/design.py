@@ -208,7 +208,7 @@ def make_problem(scenario: str, vary: list[str], fix: list[str] | None = None, o
     Raises :class:`DesignError` (bad bounds, names, limits, or constraints no schedule
     within the bounds can meet) or ScenarioError."""
     sc = Scenario.load(scenario).with_overrides(overrides)
-    run_dt = sc.data["solver"]["dt"]
+    run_dt = sc.solver.dt
     if dt is not None:
         sc = sc.with_overrides({"solver.dt": dt})
     climbers = sc.climbers()
@@ -313,12 +313,12 @@ def make_problem(scenario: str, vary: list[str], fix: list[str] | None = None, o
         raise DesignError(f"--eps {problem}")
     if min_separation < 0:
         raise DesignError(f"--min-separation must be >= 0 m, got {min_separation}")
-    d = sc.data["tether"]
-    if d["count"] < 2 and min_separation > 0:
+    t = sc.tether
+    if t.count < 2 and min_separation > 0:
         raise DesignError("--min-separation: a single tether has no separation")
-    if d["count"] >= 2 and min_separation >= min(d["spacing_top"], d["spacing_bottom"]):
+    if t.count >= 2 and min_separation >= min(t.spacing_top, t.spacing_bottom):
         raise DesignError(f"--min-separation {min_separation:g} m is infeasible: the tethers start "
-                          f"{min(d['spacing_top'], d['spacing_bottom']):g} m apart")
+                          f"{min(t.spacing_top, t.spacing_bottom):g} m apart")
     # limits: the box must lie inside them
     for v in variables:
         if v.name == "speed" and max_speed is not None and v.hi > max_speed:
@@ -385,19 +385,17 @@ def time_scaled(sc: Scenario, scale: float) -> Scenario:
     """``sc`` with every climber's motion ``scale`` times slower (> 1) or faster: its
     position at time t is the original's at t / scale (a profile's times times scale and
     its speeds over it; a trapezoid's speed, delay and rates likewise)."""
-    import copy
-
-    data = copy.deepcopy(sc.data)
-    for c in data["climber"]:
-        if c.get("profile") is not None:
-            c["profile"] = [[t * scale, v / scale] for t, v in c["profile"]]
-        else:
-            c["speed"] = c["speed"] / scale
-            c["delay"] = c["delay"] * scale
-            for k in ("accel", "decel"):
-                if c.get(k) is not None:
-                    c[k] = c[k] / scale ** 2
-    return Scenario(data, sc.source)
+    over = {}
+    for n, c in enumerate(sc.climber, start=1):
+        if c.profile is not None:
+            over[f"climber.{n}.profile"] = [[t * scale, v / scale] for t, v in c.profile]
+            continue
+        over[f"climber.{n}.speed"] = c.speed / scale
+        over[f"climber.{n}.delay"] = c.delay * scale
+        for k, rate in (("accel", c.accel), ("decel", c.decel)):
+            if rate is not None:
+                over[f"climber.{n}.{k}"] = rate / scale ** 2
+    return sc.with_overrides(over)
 
 
 def _member_scenario(prob: Problem, sc: Scenario, sample) -> Scenario:
@@ -466,41 +464,27 @@ def candidate_scenario(prob: Problem, x) -> Scenario:
         mine = {n: vals[(src, n)] for n in PARAMETERS if (src, n) in vals}
         if not mine:
             continue
-        given = base.data["climber"][c.index]
         accel = mine.get("accel", _given_accel(base, c))
         if accel is None and "decel" in mine:   # make_problem refuses it; a hand-made Problem may not
             raise ProfileError(f"climber {c.index + 1}: decel needs accel (vary or fix it too)")
         table = schedule_table(c.start, c.stop, mine.get("speed", abs(c.speed) or _cruise(c)),
                                mine.get("delay", c.delay), accel,
                                mine.get("reverse_at"), mine.get("reverse_for", 0.0), mine.get("reverse_speed", 0.0),
-                               mine.get("decel", given["decel"]))
+                               mine.get("decel", base.climber[c.index].decel))
         n = c.index + 1
         over.update({f"climber.{n}.speed": 0.0, f"climber.{n}.delay": 0.0, f"climber.{n}.profile": table,
                      f"climber.{n}.accel": None, f"climber.{n}.decel": None})
-    return _override(base, over)
+    return base.with_overrides(over)
 
 
 def _given_accel(sc: Scenario, c) -> float | None:
     """Climber ``c``'s own speed-up rate in ``sc`` (m/s^2: its ``accel``, or the steepest
     ramp of its profile), None for an instantaneous start."""
-    return sc.data["climber"][c.index]["accel"] or (_table_accel(c.profile) if c.profile is not None else None)
+    return sc.climber[c.index].accel or (_table_accel(c.profile) if c.profile is not None else None)
 
 
 def _cruise(c) -> float:
     return max(abs(v) for _t, v in c.profile) if c.profile else 0.0
-
-
-def _override(base: Scenario, over: dict) -> Scenario:
-    import copy
-
-    data = copy.deepcopy(base.data)
-    for key, value in over.items():
-        _, n, name = key.split(".")
-        data["climber"][int(n) - 1][name] = value
-    for c in data["climber"]:
-        for k in [k for k, v in c.items() if v is None]:
-            del c[k]
-    return Scenario(data, base.source)
 
 
 # ----------------------------------------------------------------------------- one run
@@ -560,7 +544,7 @@ def _tasks(prob: Problem, sc: Scenario, dt: float, members=None) -> list[dict]:
     t_arr = arrival_time(sc)
     if not math.isfinite(t_arr):
         raise ProfileError("a climber never stops")
-    dto = sc.data["solver"]["output_interval"]
+    dto = sc.solver.output_interval
     t_end = max(t_arr, dto) + 2.0 * dto + (SWING_WINDOW if "swing" in prob.objectives else 0.0)
     if members is None:
         members = search_members(prob)
@@ -621,7 +605,7 @@ def _violation(prob: Problem, m: dict) -> float:
 def judge(prob: Problem, xs: list, workers=map, baseline: dict | None = None) -> list[dict]:
     """Measures and score of each candidate in ``xs`` (all simulations of the batch
     through one ``workers`` map, then the half-step recheck of those that pass)."""
-    base_dt = prob.base().data["solver"]["dt"]
+    base_dt = prob.base().solver.dt
     rows, jobs = [], []
     for x in xs:
         row = {"x": [float(v) for v in x], "error": ""}
@@ -856,7 +840,7 @@ def run_design(prob: Problem, workers=map, popsize: int = 8, maxiter: int = 10, 
 
 def _baseline(prob: Problem, sc: Scenario, workers) -> dict:
     """The scenario as given, judged like a candidate (its measures scale the objectives)."""
-    tasks = _tasks(prob, sc, sc.data["solver"]["dt"])
+    tasks = _tasks(prob, sc, sc.solver.dt)
     runs = list(workers(evaluate_run, tasks))
     m = _aggregate(prob, sc, runs)
     v = _violation(prob, m)
@@ -916,10 +900,10 @@ def best_scenario(design: Design) -> Scenario:
     solver settings, not the design step; t_end at the arrival plus two output rows)."""
     prob = design.problem
     sc = candidate_scenario(prob, design.best["x"])
-    dto = sc.data["solver"]["output_interval"]
+    dto = sc.solver.output_interval
     over = {} if prob.run_dt is None else {"solver.dt": prob.run_dt}
     return sc.with_overrides({**over, "solver.t_end": float(math.ceil((arrival_time(sc) + 2 * dto) / dto) * dto),
-                              "name": (sc.data["name"] or "design") + "-designed",
+                              "name": (sc.get("name") or "design") + "-designed",
                               "description": f"climber schedule from pse design ({', '.join(prob.objectives)})"})
 
 
@@ -942,7 +926,7 @@ def holdout(prob: Problem, scenario: Scenario, members: int, seed: int, workers=
     if seed == prob.seed:
         raise DesignError(f"--holdout-seed {seed} is the search's --seed: its members would not be held out")
     held = _members(prob, members, seed, held_out=True)
-    base_dt = prob.base().data["solver"]["dt"]
+    base_dt = prob.base().solver.dt
     steps = [(base_dt, _tasks(prob, scenario, base_dt, held)), (0.5 * base_dt, _tasks(prob, scenario, 0.5 * base_dt, held))]
     flat = [t for _dt, tasks in steps for t in tasks]
     results = iter(list(workers(evaluate_run, flat)))

@@ -80,7 +80,7 @@ def run_member(source: str, overrides, dt: float | None, displacement) -> dict:
     r = simulate(sc, prepare=lambda sim: sim.nudge_climber(0, displacement))
     names = alpha_names(r)
     ev = r.first_contact()
-    return {"dt": sc.data["solver"]["dt"], "status": r.status, "time": r.time, "alpha_names": names,
+    return {"dt": sc.solver.dt, "status": r.status, "time": r.time, "alpha_names": names,
             "alpha": np.array([r[n] for n in names]), "contact_time": ev.time if ev is not None else math.nan,
             "peak_alpha": peak_alpha(r), "final_alpha": final_alpha(r), "min_separation": min_separation(r),
             "steps": r.stats["steps"], "wall": time.perf_counter() - t0}
@@ -180,7 +180,7 @@ def run_ensemble(source: str, members: int = 8, eps: float = 1e-6, dts=None, see
         raise ScenarioError(f"{source}: an ensemble nudges the first climber, and there is none")
     if jobs < 1:
         raise ValueError(f"jobs must be >= 1, got {jobs}")
-    dts = [base.data["solver"]["dt"]] if not dts else [float(d) for d in dts]
+    dts = [base.solver.dt] if not dts else [float(d) for d in dts]
     for dt in dts:
         if not dt > 0 or not math.isfinite(dt):
             raise ScenarioError(f"time step must be > 0 s, got {dt}")

@@ -262,7 +262,7 @@ def expand(sw: Sweep) -> list[Run]:
 def line_names(sc: Scenario) -> list[str]:
     """The libration lines of a scenario, as the simulator names them (SPEC 5): line i of
     tether j joins its (i-1)-th and i-th mass points, climbers between the end masses."""
-    per = [0] * sc.data["tether"]["count"]
+    per = [0] * sc.tether.count
     for c in sc.climbers():
         per[c.tether] += 1
     return [f"tether[{j + 1}].alpha[{i + 1}]" for j, n in enumerate(per) for i in range(n + 1)]

@@ -64,11 +64,10 @@ def _available_memory() -> float:
     return float("inf")
 
 
-def scenario_nodes(data: dict) -> int:
-    """Nodes of the mesh a scenario's data builds: elements + 1 per tether, one per climber."""
-    t = data["tether"]
-    el = t["elements"] if isinstance(t["elements"], list) else [t["elements"]] * t["count"]
-    return sum(n + 1 for n in el) + len(data["climber"])
+def mesh_nodes(elements, climbers: int) -> int:
+    """Nodes of a mesh of ``elements`` elements on each tether (one count per tether) and
+    ``climbers`` climbers: elements + 1 per tether, one per climber."""
+    return sum(n + 1 for n in elements) + climbers
 
 
 def check_size(n_nodes: int) -> str | None:
