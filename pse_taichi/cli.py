@@ -393,16 +393,22 @@ def _study_mesh(a) -> int:
 
 
 def _study_ensemble(a) -> int:
-    from .analysis import ensemble
-    from .io import write_rows
+    import csv
 
-    saved = []
+    from .analysis import ensemble
+    from .io import ResultTable
+
+    table = None
 
     def save(ens, dt, k):
-        # each member as it finishes, so that an interrupted ensemble keeps what it ran;
-        # the file is rewritten in (step, member) order at the end
-        saved.append(ens.member_row(dt, k))
-        write_rows(saved, a.out)
+        # each member appended as it finishes, so that an interrupted or killed ensemble
+        # keeps what it ran; the file is rewritten in (step, member) order at the end
+        nonlocal table
+        row = ens.member_row(dt, k)
+        if table is None:
+            table = ResultTable(a.out, list(row), lambda r: (r["dt"], r["member"]), what="ensemble table",
+                                quoting=csv.QUOTE_NONNUMERIC)
+        table.add(row)
 
     _check_cluster(a)
     ens = ensemble.run_ensemble(a.case, a.members, a.eps, a.dts, a.seed, a.set, a.workers, a.bound,
@@ -653,13 +659,13 @@ def _sweep(a) -> int:
         for flag, path, folder in (("--out", a.out, False), ("--plot", a.plot, True), ("--npz", a.npz, True)):
             if path:
                 _writable(path, flag, folder)
-        if a.resume:
-            read_table(a.out)        # a file that is not a sweep table is refused here
         _check_cluster(a, a.inline)
         sw = build_sweep(a.scenario, a.grid or [], a.sample or [], a.samples, a.sampler, a.seed, a.members,
                          a.eps, over, max_runs=None if a.allow_large else MAX_RUNS)
         runs = expand(sw)
         columns = table_columns(sw, runs)
+        if a.resume:
+            read_table(a.out, columns)   # not a table of this sweep: refused before the cluster starts
     except (ScenarioError, ValueError) as exc:     # SweepError, OutputPathError, SchedulerError included
         return _usage_error(str(exc), "sweep")
     from .analysis.runner import Runner, SchedulerError
