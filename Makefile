@@ -34,9 +34,11 @@ test-portable: $(STAMP)
 	PSE_FAST_MATH=1 OPENBLAS_CORETYPE=SandyBridge TI_SKIP_VERSION_CHECK=ON $(BIN)/python -m pytest -q $(XDIST)
 
 ## the main job: case C, full transfer, CSV + NPZ + plots in results/C
+## (DEMO_ARGS: more options of pse run, e.g. DEMO_ARGS='--t-end 2000' for a short one)
+DEMO_ARGS ?=
 demo: $(STAMP)
 	mkdir -p results/C
-	TI_SKIP_VERSION_CHECK=ON $(BIN)/pse run C --out results/C/C.csv --out results/C/C.npz --plot results/C
+	TI_SKIP_VERSION_CHECK=ON $(BIN)/pse run C $(DEMO_ARGS) --out results/C/C.csv --out results/C/C.npz --plot results/C
 
 ## benchmark suite (benchmarks/README.md): tables + benchmarks/results/*.json;
 ## BENCH_ARGS=--quick for the fast variant (a few minutes)

@@ -17,9 +17,12 @@ import os
 import re
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
+
+from suites import matrix
 
 ROOT = Path(__file__).resolve().parents[2]
 README = ROOT / "README.md"
@@ -59,11 +62,18 @@ def scratch(tmp_path_factory):
     return d
 
 
-def test_readme_blocks_run(scratch):
+# the blocks the default suite runs in a short version (the slow suite runs them as written)
+SHORT = {"make demo": "make demo DEMO_ARGS='--t-end 2000'"}
+
+
+@pytest.mark.parametrize("as_written", matrix([False, True], default=[False]), ids=["short", "as-written"])
+def test_readme_blocks_run(scratch, as_written):
     env = dict(os.environ, MPLBACKEND="Agg", TI_SKIP_VERSION_CHECK="ON")
     env.pop("PYTHONPATH", None)
     ran = 0
     for b in blocks():
+        if not as_written:
+            b["body"] = SHORT.get(b["body"].strip(), b["body"])
         where = f"README.md line {b['line']} ({b['lang']})"
         if b["skip"] is not None or b["lang"] == "text":
             continue
@@ -78,7 +88,9 @@ def test_readme_blocks_run(scratch):
             script = scratch / f"readme_block_{b['line']}.py"
             script.write_text(b["body"] + "\n")
             cmd = [str(ROOT / ".venv" / "bin" / "python"), script.name]
+        t0 = time.perf_counter()
         p = subprocess.run(cmd, cwd=scratch, env=env, capture_output=True, text=True, timeout=BLOCK_TIMEOUT)
+        print(f"{where}: {time.perf_counter() - t0:.1f} s")
         assert p.returncode == 0, f"{where} failed ({p.returncode}):\n{b['body']}\n--- stdout\n{p.stdout[-3000:]}\n--- stderr\n{p.stderr[-3000:]}"
         ran += 1
     assert ran >= 4

@@ -17,6 +17,7 @@ import pytest
 from pse_taichi import Scenario, ScenarioError
 from pse_taichi.cli import main
 from pse_taichi.io import ResultWriter, read_csv, read_status, sidecar_path
+from suites import matrix
 
 ENV = {**os.environ, "TI_SKIP_VERSION_CHECK": "ON", "PYTHONUNBUFFERED": "1"}
 PSE = [sys.executable, "-m", "pse_taichi.cli"]
@@ -85,7 +86,7 @@ def test_signal_to_a_running_run_keeps_the_rows_marked_interrupted(tmp_path, sig
     assert not list(tmp_path.glob(".*.tmp"))  # no temporary file left behind
 
 
-@pytest.mark.parametrize("delay", [0.3, 0.6, 0.9, 1.2, 1.5, 2.0, 3.0])
+@pytest.mark.parametrize("delay", matrix([0.3, 0.6, 0.9, 1.2, 1.5, 2.0, 3.0], default=[0.6, 1.5, 3.0]))
 def test_ctrl_c_at_any_time_is_one_line_and_130(tmp_path, delay):
     """During the imports (Taichi's import swallows a KeyboardInterrupt that lands in its
     bare excepts: 1 of 8 such runs went on to exit 0 before the handler that exits at
@@ -110,11 +111,12 @@ def test_ctrl_c_at_any_time_is_one_line_and_130(tmp_path, delay):
         assert st["status"] == "interrupted" and st["verified"]
 
 
-@pytest.mark.parametrize("first,second,gap", [
+@pytest.mark.parametrize("first,second,gap", matrix([
     (signal.SIGINT, signal.SIGINT, 0.002), (signal.SIGINT, signal.SIGINT, 0.005),
     (signal.SIGINT, signal.SIGINT, 0.01), (signal.SIGINT, signal.SIGINT, 0.02),
     (signal.SIGTERM, signal.SIGINT, 0.005), (signal.SIGINT, signal.SIGTERM, 0.005),
-    (signal.SIGTERM, signal.SIGTERM, 0.01)])
+    (signal.SIGTERM, signal.SIGTERM, 0.01)],
+    default=[(signal.SIGINT, signal.SIGINT, 0.005), (signal.SIGTERM, signal.SIGINT, 0.005)]))
 def test_a_second_signal_during_the_final_write_loses_no_row(tmp_path, first, second, gap):
     """A second Ctrl-C (or SIGTERM) 2-20 ms after the first lands while the rows are
     assembled and written, or after, while the process ends: it is held back, then
@@ -220,15 +222,17 @@ def _whole(base: Path):
     return float(data[0, 1]), k_npz
 
 
-def test_a_writer_killed_mid_write_never_leaves_a_torn_file(tmp_path):
-    """SIGKILL a process that rewrites a CSV/NPZ set in a loop, at 15 random moments: every
-    time both files load whole; a set split between its renames is flagged by the sidecar."""
+@pytest.mark.parametrize("kills", matrix([5, 15], default=[5]))
+def test_a_writer_killed_mid_write_never_leaves_a_torn_file(tmp_path, kills):
+    """SIGKILL a process that rewrites a CSV/NPZ set in a loop, at random moments: every
+    time both files load whole; a set split between its renames is flagged by the sidecar
+    (at most one in five kills)."""
     script = tmp_path / "writer.py"
     script.write_text(WRITER)
     base = tmp_path / "r"
     rng = np.random.default_rng(1)
     split = 0
-    for kill in range(15):
+    for kill in range(kills):
         p = subprocess.Popen([sys.executable, str(script), str(base), "400", "400000"], env=ENV,
                              stdout=subprocess.PIPE, text=True)
         first = p.stdout.readline()          # one complete set exists
@@ -242,8 +246,8 @@ def test_a_writer_killed_mid_write_never_leaves_a_torn_file(tmp_path):
             assert k_csv == k_npz and st["message"] == f"write {int(k_csv)}"
         else:                                # a hard kill between two renames: flagged
             split += 1
-    print(f"sets split by the kill: {split} of 15")
-    assert split <= 3
+    print(f"sets split by the kill: {split} of {kills}")
+    assert split <= kills // 5
     ResultWriter([base.with_suffix(".csv"), base.with_suffix(".npz")])   # removes the killed writers' temporaries
     assert not list(tmp_path.glob(".r.*.tmp"))
 

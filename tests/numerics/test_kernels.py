@@ -172,7 +172,7 @@ def test_transport_force_follows_from_lagrange():
         sub[sp.diff(q[i], t)] = V[i]
     for i in range(8):
         sub[q[i]] = Q[i]
-    lag = [sp.expand((sp.diff(sp.diff(T, sp.diff(q[i], t)), t) - sp.diff(T, q[i])).subs(sub)) for i in range(8)]
+    lag = [(sp.diff(sp.diff(T, sp.diff(q[i], t)), t) - sp.diff(T, q[i])).subs(sub) for i in range(8)]
     M = sp.Matrix(8, 8, lambda i, j: sp.diff(lag[i], A[j]))
     Fp = [lag[i].subs({a: 0 for a in A}) for i in range(8)]  # lag is linear in A
     f_M = sp.lambdify([Q, rho], M, "numpy")
