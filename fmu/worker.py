@@ -786,13 +786,10 @@ def _save_kernel_cache() -> None:
     """Write the kernels this process compiled to Taichi's offline cache.  Taichi writes
     it when its program is finalized, which the worker's ``os._exit`` would skip; with
     nothing new to write it only checks the cache."""
-    impl = sys.modules.get("taichi.lang.impl")
-    try:
-        prog = impl.get_runtime().prog if impl is not None else None
-        if prog is not None:
-            prog.finalize()
-    except Exception:
-        pass
+    if "pse_taichi.core.taichi_private" in sys.modules:   # a worker that ran no model has no cache to write
+        from pse_taichi.core.taichi_private import write_offline_cache
+
+        write_offline_cache()
 
 
 def _ensure_home() -> None:

@@ -12,7 +12,7 @@ import numpy as np
 
 from .contact_monitor import ContactStop
 from .core.step_planner import plan_steps
-from .core.stepper import NewtonFailure
+from .core.stepper import March, NewtonFailure
 from .events import Event, SimulationStopped
 from .model_setup import climber_pairs
 from .scenario import DT_MIN, MIN_STEPS_PER_ORBIT
@@ -173,9 +173,9 @@ class AdvanceLoop:
             return True
 
         try:
-            sim.stepper.march(hs[:n], ps[:n], contact, check, following,
-                              go_on if remesher is not None or row_times else None,
-                              None if remesher is not None else set(marks), {j + 1 for j in marks})
+            sim.stepper.march(March(hs[:n], ps[:n], contact, check_first=check, unchecked={j + 1 for j in marks},
+                                    following=following, after=go_on if remesher is not None or row_times else None,
+                                    at=None if remesher is not None else set(marks)))
         except NewtonFailure as exc:
             j = ts.index(sim.t) + 1 if sim.t in ts else 0   # the step that failed
             self.take_step(hs[j], None, False, failure=exc)

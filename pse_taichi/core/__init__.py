@@ -3,7 +3,8 @@
 Nothing here knows a scenario, a file, a plot or a command line: every function takes
 NumPy arrays and numbers.  The modules, from the bottom up:
 
-- :mod:`~pse_taichi.core.runtime`: the process's one Taichi runtime;
+- :mod:`~pse_taichi.core.runtime`, :mod:`~pse_taichi.core.taichi_private`: the process's one Taichi
+  runtime, and every use of Taichi's internals (off with ``PSE_TAICHI_PRIVATE=0``);
 - :mod:`~pse_taichi.core.quadrature`: Gauss points of the element integrals;
 - :mod:`~pse_taichi.core.kernels`, :mod:`~pse_taichi.core.contact_kernel`,
   :mod:`~pse_taichi.core.launch`: Taichi funcs for element residuals/Jacobian blocks

@@ -35,10 +35,14 @@ matrix and residual are those of :meth:`.assembly.NewtonSystem.assemble`.
 
 Buffers: ``buf``, the element evaluator's (:func:`.kernels.buffer_layout`: the iterate's
 q, v, a and tangent scales in, element and node outputs, the contact section); ``sb``
-(f64), this module's (:func:`step_layout`): a header of scalars, the step state (q, v,
-acc, b, b_prev, q_prev, v_prev, mult) and the scratch of a step; ``ix`` (i32): section
-offsets and sizes, then the index tables.
+(f64), this module's: a header of scalars (the ``H_*`` slots), then the step state (q,
+v, acc, b, b_prev, q_prev, v_prev, mult) and the scratch of a step (``SB_SECTIONS``);
+``ix`` (i32): counts and section offsets (``IX``), then the index tables (``TABLES``).
+The layout is defined once, by these tables: StepKernel computes the offsets from them
+and the kernel reads each by its name.
 """
+
+import itertools
 
 import numpy as np
 import scipy.sparse as sp
@@ -50,30 +54,66 @@ from .runtime import ti, vec3
 
 START, UPDATE, EVAL_POINT, NOOP, ELEMENTS = 0, 1, 2, 3, 4
 BE, BDF2, GA = 0, 1, 2            # the integrator codes of the header
-
-# header of sb (f64): scalars written by the caller (in) or by the kernel (out)
-(H_MODE, H_INTEG, H_H, H_SV, H_SA, H_KA, H_H2, H_MS, H_TOL,               # in
- H_CQ, H_CV, H_CA1, H_CA2, H_CP, H_R1, H_R, H_CT, H_C1, H_C2, H_NC0, H_GH,  # in: formula coefficients
- H_CONTACT,                                                               # in: contact check in START
- H_FRESH, H_SWITCHED, H_PREV, H_HASBP,                                    # in and out
- H_UPD, H_STATUS, H_POWER, H_NDIFF, H_DOEVAL,                             # out
- H_NEXT,                                                                  # in: START the next step
- H_PRESTARTED, H_SWDONE) = range(34)  # out: the next step started; the ended step's H_SWITCHED
-HEADER = 35
-H_MU = HEADER - 1                 # the gravitational parameter, m^3/s^2
 ST_CONTINUE, ST_CONVERGED, ST_NONFINITE = 0, 1, 2
 
-# ix (i32): the first I_COUNT values are offsets and sizes, by these names
-_IX_NAMES = ("N", "E", "n", "nm", "n3", "nnz", "L", "ng", "nh", "nd", "nl", "nc", "m",
-             # buf offsets
-             "b_v", "b_a", "b_s", "b_ei", "b_m", "b_eo", "b_no", "b_cq", "b_coff", "b_cout",
-             # sb offsets
-             "s_q", "s_v", "s_acc", "s_b", "s_bp", "s_qp", "s_vp", "s_mult",
-             "x_Q", "x_V", "x_W", "x_A", "x_dq", "x_mult", "x_pt", "x_ptn", "x_dz", "x_nres", "x_taut", "x_lutaut",
-             "x_swtaut", "x_data", "x_vals", "x_c3", "x_gv", "x_hv", "x_D", "x_w2", "x_1w2",
-             # ix tables
-             "t_rptr", "t_ridx", "t_gptr", "t_gidx", "t_grow", "t_cptr", "t_cidx", "t_climb",
-             "t_dj", "t_dk", "t_lj", "t_la", "t_lb")
+# The header of sb (f64): one slot each, numbered in the order of these lines (the
+# stepper writes the slots H_MODE..H_GH as one tuple and H_CONTACT..H_PREV as another).
+_slot = itertools.count()
+H_MODE = next(_slot)       # in: START, UPDATE, EVAL_POINT, NOOP or ELEMENTS
+H_INTEG = next(_slot)      # in: BE, BDF2 or GA
+H_H = next(_slot)          # in: the step, s
+H_SV = next(_slot)         # in: tangent scales of the velocity and the acceleration
+H_SA = next(_slot)
+H_KA = next(_slot)         # in: ca / h
+H_H2 = next(_slot)         # in: h^2
+H_MS = next(_slot)         # in: the scale of the last step's multipliers (Stepper's _mult_scale)
+H_TOL = next(_slot)        # in: the Newton tolerance, m
+H_CQ = next(_slot)         # in: the formula's coefficients (integrators.form_coefficients), in its order
+H_CV = next(_slot)
+H_CA1 = next(_slot)
+H_CA2 = next(_slot)
+H_CP = next(_slot)
+H_R1 = next(_slot)
+H_R = next(_slot)
+H_CT = next(_slot)
+H_C1 = next(_slot)
+H_C2 = next(_slot)
+H_NC0 = next(_slot)
+H_GH = next(_slot)
+H_CONTACT = next(_slot)    # in: the contact check of the start state in START
+H_FRESH = next(_slot)      # in and out: the Jacobian wanted (the matrix is refactorized)
+H_SWITCHED = next(_slot)   # in and out: a slack/taut switch under the kept matrix
+H_PREV = next(_slot)       # in and out: the last Newton update, m
+H_HASBP = next(_slot)      # in and out: the generalized-alpha history b_prev exists
+H_UPD = next(_slot)        # out: the Newton update, m
+H_STATUS = next(_slot)     # out: ST_CONTINUE, ST_CONVERGED or ST_NONFINITE
+H_POWER = next(_slot)      # out: the drives' power at the step's end, W
+H_NDIFF = next(_slot)      # out: elements whose slack/taut state differs from the matrix's
+H_DOEVAL = next(_slot)     # out: the launch evaluated the elements
+H_NEXT = next(_slot)       # in: START the next step at the step's end
+H_PRESTARTED = next(_slot)  # out: the next step was started
+H_SWDONE = next(_slot)     # out: the ended step's H_SWITCHED
+H_MU = next(_slot)         # in: the gravitational parameter, m^3/s^2
+HEADER = next(_slot)       # the header's length
+del _slot
+
+# ix (i32): its first I_COUNT values are the mesh's counts and the offsets of the
+# sections of buf, of sb and of ix's own index tables, by the names below; the kernel
+# reads them by name (IX), StepKernel writes them from these tables.
+COUNTS = ("N", "E", "n", "nm", "n3", "nnz", "L", "ng", "nh", "nd", "nl", "nc", "m")
+BUF_SECTIONS = ("b_v", "b_a", "b_s", "b_ei", "b_m", "b_eo", "b_no", "b_cq", "b_coff", "b_cout")
+# sb after the header: (name, factor, count): factor x count values (factor 4: an (N, 4)
+# array of the nodes' [X, Y, Z, p]); the step state, then a step's scratch
+SB_SECTIONS = (("s_q", 4, "N"), ("s_v", 4, "N"), ("s_acc", 4, "N"), ("s_b", 4, "N"), ("s_bp", 4, "N"),
+               ("s_qp", 4, "N"), ("s_vp", 4, "N"), ("s_mult", 1, "nm"),
+               ("x_Q", 4, "N"), ("x_V", 4, "N"), ("x_W", 4, "N"), ("x_A", 4, "N"), ("x_dq", 4, "N"),
+               ("x_mult", 1, "nm"), ("x_pt", 1, "N"), ("x_ptn", 1, "N"), ("x_dz", 1, "n"), ("x_nres", 1, "n"),
+               ("x_taut", 1, "E"), ("x_lutaut", 1, "E"), ("x_swtaut", 1, "E"), ("x_data", 1, "nnz"),
+               ("x_vals", 1, "L"), ("x_c3", 1, "n3"), ("x_gv", 1, "ng"), ("x_hv", 1, "nh"),
+               ("x_D", 1, "nd"), ("x_w2", 1, "nl"), ("x_1w2", 1, "nl"))
+TABLES = ("t_rptr", "t_ridx", "t_gptr", "t_gidx", "t_grow", "t_cptr", "t_cidx", "t_climb",
+          "t_dj", "t_dk", "t_lj", "t_la", "t_lb")
+_IX_NAMES = COUNTS + BUF_SECTIONS + tuple(name for name, _f, _c in SB_SECTIONS) + TABLES
 IX = {name: i for i, name in enumerate(_IX_NAMES)}
 I_COUNT = len(_IX_NAMES)
 
@@ -96,78 +136,70 @@ class StepKernel:
     matrix whose CSC values the kernel writes (``EVAL`` with the Jacobian).
     """
 
-    STATE = ("q", "v", "acc", "acc_b", "acc_b_prev", "q_prev", "v_prev", "mult")
+    # the step state (StepState's arrays) and the section of sb that holds each
+    STATE = {"q": "s_q", "v": "s_v", "acc": "s_acc", "acc_b": "s_b", "acc_b_prev": "s_bp",
+             "q_prev": "s_qp", "v_prev": "s_vp", "mult": "s_mult"}
 
     def __init__(self, mesh, support, ev, newton):
         N, E, n, n3 = mesh.n_nodes, mesh.elem_nodes.shape[0], newton.n, support.n
-        nm = n - 4 * N
         nd, nl = len(support.dist), len(support.lin)
-        ng, nh = 6 * nd + 9 * nl, 12 * nd
-        L = newton._vals.shape[0]
-        nnz = newton.nnz
-        m = ev.n_tethers
+        counts = {"N": N, "E": E, "n": n, "nm": n - 4 * N, "n3": n3, "nnz": newton.nnz,
+                  "L": newton._vals.shape[0], "ng": 6 * nd + 9 * nl, "nh": 12 * nd, "nd": nd, "nl": nl,
+                  "nc": len(mesh.climber_node), "m": ev.n_tethers}
         lay = buffer_layout(E, N, mesh.n_tethers)
-        sizes = (("hdr", HEADER), ("s_q", 4 * N), ("s_v", 4 * N), ("s_acc", 4 * N), ("s_b", 4 * N),
-                 ("s_bp", 4 * N), ("s_qp", 4 * N), ("s_vp", 4 * N), ("s_mult", nm),
-                 ("x_Q", 4 * N), ("x_V", 4 * N), ("x_W", 4 * N), ("x_A", 4 * N), ("x_dq", 4 * N),
-                 ("x_mult", nm), ("x_pt", N), ("x_ptn", N), ("x_dz", n), ("x_nres", n), ("x_taut", E), ("x_lutaut", E),
-                 ("x_swtaut", E), ("x_data", nnz), ("x_vals", L), ("x_c3", n3), ("x_gv", ng), ("x_hv", nh),
-                 ("x_D", nd), ("x_w2", nl), ("x_1w2", nl))
-        off, o = {}, 0
-        for name, k in sizes:
-            off[name] = o
-            o += k
+        counts.update(_buffer_offsets(lay, N))
+        o = HEADER
+        shape = {}
+        for name, factor, count in SB_SECTIONS:
+            counts[name] = o
+            shape[name] = (counts[count], 4) if factor == 4 else (counts[count],)
+            o += factor * counts[count]
         self.sb = sb = np.zeros(o)
         self.hdr = sb[:HEADER]
 
-        def view(name, k, shape=None):
-            a = sb[off[name]:off[name] + k]
-            return a if shape is None else a.reshape(shape)
+        def view(name):
+            k = int(np.prod(shape[name]))
+            return sb[counts[name]:counts[name] + k].reshape(shape[name])
 
-        self.views = {"q": view("s_q", 4 * N, (N, 4)), "v": view("s_v", 4 * N, (N, 4)),
-                      "acc": view("s_acc", 4 * N, (N, 4)), "acc_b": view("s_b", 4 * N, (N, 4)),
-                      "acc_b_prev": view("s_bp", 4 * N, (N, 4)), "q_prev": view("s_qp", 4 * N, (N, 4)),
-                      "v_prev": view("s_vp", 4 * N, (N, 4)), "mult": view("s_mult", nm)}
-        self.mult_it = view("x_mult", nm)
-        self.p_target = view("x_pt", N)
-        self.p_target_next = view("x_ptn", N)
-        self.dz = view("x_dz", n)
-        self.nres = view("x_nres", n)
-        self.taut = view("x_taut", E)
-        self.lu_taut = view("x_lutaut", E)
-        self.sw_taut = view("x_swtaut", E)
-        self.data = view("x_data", nnz)
+        self.views = {state: view(name) for state, name in self.STATE.items()}
+        self.mult_it = view("x_mult")
+        self.p_target = view("x_pt")
+        self.p_target_next = view("x_ptn")
+        self.dz = view("x_dz")
+        self.nres = view("x_nres")
+        self.taut = view("x_taut")
+        self.lu_taut = view("x_lutaut")
+        self.sw_taut = view("x_swtaut")
+        self.data = view("x_data")
         # the support: distances D, linear weights, and the constant Jacobian of its linear rows
-        view("x_D", nd)[:] = [D for (_j, _k, D) in support.dist]
-        view("x_w2", nl)[:] = [w2 for (_j, _a, _b, w2) in support.lin]
-        view("x_1w2", nl)[:] = [1.0 - w2 for (_j, _a, _b, w2) in support.lin]
-        view("x_gv", ng)[6 * nd:] = support._g_lin
+        view("x_D")[:] = [D for (_j, _k, D) in support.dist]
+        view("x_w2")[:] = [w2 for (_j, _a, _b, w2) in support.lin]
+        view("x_1w2")[:] = [1.0 - w2 for (_j, _a, _b, w2) in support.lin]
+        view("x_gv")[6 * nd:] = support._g_lin
         # index tables: residual rows from the element outputs, G^T mu_3, CSC values
-        res_dof = newton._res_dof
-        rptr, rpos = _csr(res_dof, 4 * N)
+        rptr, rpos = _csr(newton._res_dof, 4 * N)
         e, j = np.divmod(rpos, 8)
-        ridx = lay["elem_out"][0] + E_OUT * e + E_RES + j
         gptr, gpos = _csr(newton._g_col, 4 * N)
-        cptr, cpos = _csr(newton.inverse, nnz)
-        tables = (("t_rptr", rptr), ("t_ridx", ridx), ("t_gptr", gptr), ("t_gidx", gpos),
-                  ("t_grow", newton._g_row), ("t_cptr", cptr), ("t_cidx", cpos), ("t_climb", mesh.climber_node),
-                  ("t_dj", [d[0] for d in support.dist]), ("t_dk", [d[1] for d in support.dist]),
-                  ("t_lj", [x[0] for x in support.lin]), ("t_la", [x[1] for x in support.lin]),
-                  ("t_lb", [x[2] for x in support.lin]))
-        counts = {"N": N, "E": E, "n": n, "nm": nm, "n3": n3, "nnz": nnz, "L": L, "ng": ng, "nh": nh, "nd": nd,
-                  "nl": nl, "nc": len(mesh.climber_node), "m": m, **_buffer_offsets(lay, N)}
-        counts.update({name: off[name] for name, _k in sizes if name != "hdr"})
+        cptr, cpos = _csr(newton.inverse, counts["nnz"])
+        tables = {"t_rptr": rptr, "t_ridx": lay["elem_out"][0] + E_OUT * e + E_RES + j,
+                  "t_gptr": gptr, "t_gidx": gpos, "t_grow": newton._g_row, "t_cptr": cptr, "t_cidx": cpos,
+                  "t_climb": mesh.climber_node,
+                  "t_dj": [d[0] for d in support.dist], "t_dk": [d[1] for d in support.dist],
+                  "t_lj": [x[0] for x in support.lin], "t_la": [x[1] for x in support.lin],
+                  "t_lb": [x[2] for x in support.lin]}
+        assert tables.keys() == set(TABLES)
         pos = I_COUNT
-        for name, t in tables:
+        for name in TABLES:
             counts[name] = pos
-            pos += len(t)
+            pos += len(tables[name])
         self.ix = ix = np.zeros(pos, np.int32)
         ix[:I_COUNT] = [counts[name] for name in _IX_NAMES]
-        for name, t in tables:
-            ix[counts[name]:counts[name] + len(t)] = t
+        for name in TABLES:
+            ix[counts[name]:counts[name] + len(tables[name])] = tables[name]
         assert buf_ok(ev, lay)
         self.ev = ev
-        self.matrix = sp.csc_matrix((np.zeros(nnz), newton.matrix.indices, newton.matrix.indptr), shape=(n, n))
+        self.matrix = sp.csc_matrix((np.zeros(counts["nnz"]), newton.matrix.indices, newton.matrix.indptr),
+                                    shape=(n, n))
         self.matrix.data = self.data     # the kernel's values, in place
         assert np.shares_memory(self.matrix.data, sb)
         self.hdr[H_MU] = ev.mu
@@ -180,11 +212,13 @@ class StepKernel:
 
 
 def _buffer_offsets(lay, nn: int) -> dict[str, int]:
-    """The ``b_*`` entries of ``ix``: the sections of an evaluator's buffer of layout ``lay``
-    (:func:`.kernels.buffer_layout`) for ``nn`` nodes."""
-    return {"b_v": 4 * nn, "b_a": 8 * nn, "b_s": 12 * nn, "b_ei": lay["elem_in"][0], "b_m": lay["node_mass"][0],
-            "b_eo": lay["elem_out"][0], "b_no": lay["node_out"][0], "b_cq": lay["contact_q"][0],
-            "b_coff": lay["contact_off"][0], "b_cout": lay["contact_out"][0]}
+    """The ``b_*`` entries of ``ix`` (BUF_SECTIONS): the sections of an evaluator's buffer
+    of layout ``lay`` (:func:`.kernels.buffer_layout`) for ``nn`` nodes."""
+    out = {"b_v": 4 * nn, "b_a": 8 * nn, "b_s": 12 * nn, "b_ei": lay["elem_in"][0], "b_m": lay["node_mass"][0],
+           "b_eo": lay["elem_out"][0], "b_no": lay["node_out"][0], "b_cq": lay["contact_q"][0],
+           "b_coff": lay["contact_off"][0], "b_cout": lay["contact_out"][0]}
+    assert tuple(out) == BUF_SECTIONS
+    return out
 
 
 def element_launch(buf: np.ndarray, lay, nn: int, ne: int, m: int, mu: float, serial: bool, loops: bool = True):

@@ -20,6 +20,7 @@ Units SI (m, s, kg, N).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -45,6 +46,19 @@ class LUPoint(NamedTuple):
     mult: np.ndarray
     p_target: np.ndarray
     taut: bytes           # slack/taut pattern of the elements (tension > 0) it last served
+
+
+class March(NamedTuple):
+    """A run of steps for :meth:`Stepper.march`: step j is ``hs[j]`` seconds to the
+    material coordinates ``ps[j]`` (N,), m."""
+    hs: Sequence[float]                  # s
+    ps: Sequence[np.ndarray]             # m
+    contact: Callable | None = None      # contact(separations, gaps): the check of a step's start state
+    check_first: bool = True             # check the first step's start state
+    unchecked: Collection[int] = ()      # the steps whose start state is not checked (``after`` did)
+    following: tuple | None = None       # (h_next, p_next): the step the caller expects after the run
+    after: Callable[[], bool] | None = None   # asked after each step whether the run goes on
+    at: Collection[int] | None = None    # ask ``after`` after these steps only (None: after each)
 
 
 @dataclass
@@ -283,23 +297,18 @@ class Stepper:
         The arithmetic between the solves is the step kernel's (:mod:`.step_kernel`):
         one launch before the first solve and one after each.
         """
-        return self.march((h,), (p_target,), contact, True, following)
+        return self.march(March((h,), (p_target,), contact, following=following))
 
-    def march(self, hs, ps, contact=None, check_first: bool = True, following=None, after=None,
-              at=None, unchecked=()) -> int:
-        """Steps of ``hs[j]`` seconds to the material coordinates ``ps[j]``, one after the
-        other: step j is ``step(hs[j], ps[j], contact, (hs[j + 1], ps[j + 1]))``, the last
-        one's ``following`` is ``following``, and the contact check of the first step's
-        start state is made only where ``check_first``, of step j's not where j is in
-        ``unchecked`` (the caller's ``after`` made it).  ``after``: None, or a callable
-        asked after each step (after step j for j in ``at`` only, where that is not None)
-        whether the run may go on (False ends it there).  Returns
-        the last step's Newton iteration count.  The steps are those of :meth:`step`, bit for bit; a run of them
-        saves the per-call work of the caller and of this method, which is a good part of
-        a step of the paper's small meshes.  A NewtonFailure leaves the state of the last
-        good step (``t`` tells which step failed); an exception of ``contact`` that of the
-        step before.
+    def march(self, run: March) -> int:
+        """The steps of ``run`` (:class:`March`), one after the other: step j is
+        ``step(hs[j], ps[j], contact, (hs[j + 1], ps[j + 1]))``, the last one's
+        ``following`` is the run's.  Returns the last step's Newton iteration count.  The
+        steps are those of :meth:`step`, bit for bit; a run of them saves the per-call work
+        of the caller and of this method, which is a good part of a step of the paper's
+        small meshes.  A NewtonFailure leaves the state of the last good step (``t`` tells
+        which step failed); an exception of ``contact`` that of the step before.
         """
+        hs, ps, contact, check_first, unchecked, following, after, at = run
         tm = self.timer
         if tm is not None:
             tm.enter("step")

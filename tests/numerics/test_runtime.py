@@ -7,7 +7,8 @@ from pathlib import Path
 import pytest
 
 from pse_taichi.core import runtime
-from pse_taichi.core.runtime import OneLineWrapper, ti
+from pse_taichi.core.runtime import ti
+from pse_taichi.core.taichi_private import OneLineWrapper
 
 TAICHI_LANG = Path(ti.__file__).parent / "lang"
 PACKAGE = Path(runtime.__file__).parent.parent

@@ -10,7 +10,7 @@ import scipy.sparse.linalg as spla
 from pse_taichi import Scenario, Simulation
 from pse_taichi.simulation import simulate
 from pse_taichi.core.integrators import implicit_form, predictor, pseudo_acceleration, tangent_scales
-from pse_taichi.core.stepper import StepState, Stepper
+from pse_taichi.core.stepper import March, StepState, Stepper
 from pse_taichi.advance_loop import AdvanceLoop
 
 from arith import EPS, assert_within, ulp_of_max
@@ -165,11 +165,11 @@ def _without_started_steps(monkeypatch):
     """The stepper never told the next step (each step starts with a launch of its own)."""
     plain = Stepper.march
 
-    def alone(self, hs, ps, contact=None, check_first=True, following=None, after=None, at=None, unchecked=()):
+    def alone(self, run):
         it = 0
-        for j, (h, p) in enumerate(zip(hs, ps)):
-            it = plain(self, (h,), (p,), contact, (check_first or j > 0) and j not in unchecked, None)
-            if after is not None and (at is None or j in at) and not after():
+        for j, (h, p) in enumerate(zip(run.hs, run.ps)):
+            it = plain(self, March((h,), (p,), run.contact, (run.check_first or j > 0) and j not in run.unchecked))
+            if run.after is not None and (run.at is None or j in run.at) and not run.after():
                 break
         return it
 
