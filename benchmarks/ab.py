@@ -1,7 +1,7 @@
 """Before/after timing of two (or more) commits in one run, on the same machine.
 
-    python benchmarks/ab.py --rev a044789 --rev HEAD --case C --span 2000 --set solver.dt=1
-    python benchmarks/ab.py --rev a044789 --rev HEAD --case C --set solver.dt=1 --set solver.integrator=bdf2
+    python benchmarks/ab.py --rev HEAD~1 --rev HEAD --case C --span 2000 --set solver.dt=1
+    python benchmarks/ab.py --rev HEAD~1 --rev HEAD --case C --set solver.dt=1 --set solver.integrator=bdf2
 
 Each revision is checked out into a temporary git worktree; the runs alternate between the
 revisions (``--repeat`` rounds, each a fresh subprocess that imports that revision's

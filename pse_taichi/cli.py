@@ -57,7 +57,7 @@ def _signal_name(exc: KeyboardInterrupt) -> tuple[str, int]:
 def _exit_at_once(signum, _frame):
     """SIGINT/SIGTERM before a run has its first output row: nothing to save yet, so end
     the process here, with one line.  (A KeyboardInterrupt would not do: Taichi's import
-    swallows one that lands in its bare ``except`` clauses, and the run went on.)"""
+    swallows one that lands in its bare ``except`` clauses, and the run would go on.)"""
     name = "SIGTERM" if signum == signal.SIGTERM else "SIGINT"
     with contextlib.suppress(Exception):
         sys.stdout.flush()
@@ -221,7 +221,7 @@ def _equilibrium_progress(sc) -> None:
     print(f"pse run: {note}", file=sys.stderr)
     log = logging.getLogger(equilibrium.__name__)
     for old in [h for h in log.handlers if getattr(h, "pse_run", False)]:
-        log.removeHandler(old)   # one of an earlier run, on the stderr of then
+        log.removeHandler(old)   # an earlier run's in this process, on the stderr it had then
     h = logging.StreamHandler(sys.stderr)
     h.pse_run = True
     h.setFormatter(logging.Formatter("pse run: %(message)s"))

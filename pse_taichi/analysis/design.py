@@ -706,7 +706,9 @@ def _candidate_key(prob: Problem):
     return lambda row: tuple(float(row[v.label]) for v in prob.variables)
 
 
-_NEW_MEASURES = ("climber_residual_deg", "swing_m")   # an older table's residual_deg was another measure
+# columns every table of this design has; a table without them is of an older pse design,
+# whose residual_deg is the climbers' lines' residual, not the chord's (CHANGELOG.md)
+_NEW_MEASURES = ("climber_residual_deg", "swing_m")
 
 
 def _table_error(exc: TableError) -> DesignError:

@@ -8,7 +8,7 @@ runs (the command line passes ``print``).
   and first contact time.
 - ``timestep``: time-step convergence of one case for both integrators against a
   reference run at a small step; the libration error and the angular-momentum drift per
-  setting; it is how the preset integrator and dt were chosen.
+  setting: the study the preset integrator and dt are chosen by.
 - ``mesh``: the paper's Table 5, climber positions between mesh refinements.
 - ``ensemble``: runs from nudged initial states (:mod:`pse_taichi.analysis.ensemble`).
 """

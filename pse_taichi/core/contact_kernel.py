@@ -10,10 +10,10 @@ For every pair of adjacent tethers (j, j+1), in one launch:
 The same quantities, with the closest points, are computed in NumPy by
 :func:`pse_taichi.core.observables.polyline_separation` and
 :func:`pse_taichi.core.observables.along_track_gap` (the reference the tests compare with, and
-what reports a contact event).  Done with NumPy every step, the check cost about a third
-of a case C step (~40 array operations on 3-node polylines); one launch costs ~30 us.
+what reports a contact event).  Done with NumPy every step, the check would cost about a
+third of a case C step (~40 array operations on 3-node polylines, each mostly dispatch).
 The funcs run in the step kernel (:mod:`pse_taichi.core.step_kernel`): in the launch that
-starts a step, for the state it starts from (the check then costs no launch of its own),
+starts a step, for the state it starts from (so the check costs no launch of its own),
 and alone for :class:`ContactEvaluator`.
 """
 

@@ -21,15 +21,15 @@ sv = cv/h, sa = cv ca/h^2; BDF: cv = ca = c0).
   alpha_f, beta = (1 - alpha_m + alpha_f)^2 / 4 and rho = RHO_INF, the amplification of
   the highest frequencies.  Second order; at rho = 1 it is the trapezoidal rule
   (Newmark's average acceleration), which on these index-3 equations keeps an
-  alternating (-1)^n error in the accelerations and multipliers for ever (measured on
-  case C: the sub-satellite support multiplier swung by +-770 N s^2 every step, and
-  every step needed a second Newton iteration); RHO_INF < 1 damps that mode by rho per
-  step while the low frequencies keep the trapezoidal rule's small error (measured:
-  the same libration error at twice BDF2's step).  A one-step method: any step ratio.
+  alternating (-1)^n error in the accelerations and multipliers for ever (on case C the
+  sub-satellite support multiplier swings by +-770 N s^2 every step, and every step
+  needs a second Newton iteration); RHO_INF < 1 damps that mode by rho per step while
+  the low frequencies keep the trapezoidal rule's small error (on case C it has BDF2's
+  libration error at twice BDF2's step).  A one-step method: any step ratio.
   It starts from the consistent acceleration of the relative equilibrium or of a
   velocity jump, never from a Backward Euler step (whose a is O(h) off).
 
-Tried and not offered (measured with this code):
+Not offered, and why (each on this model, in this form of the step):
 
 - BDF3 and higher: they amplify undamped oscillations (|root| - 1 = y^4/4 per step at
   h*omega = y), and an undamped tether oscillates for ever.
@@ -37,9 +37,9 @@ Tried and not offered (measured with this code):
   this form: third order on a single tether and, with the steps ended at the slack/taut
   switches of the axial force, on a 300 s span of case C; but its stage order is 1 and the
   transverse support makes the equations index 3, and there it does not converge: the
-  parallel-tether equilibrium drifted by 2.7e-4 rad of libration and 4 % of tension in one
+  parallel-tether equilibrium drifts by 2.7e-4 rad of libration and 4 % of tension in one
   orbit at h = 20 s and the same at h = 10 s (BDF2: 5e-8), with or without projecting the
-  velocities on the constraints.  SDIRK4 (Hairer & Wanner, 5 stages) also amplified the
+  velocities on the constraints.  SDIRK4 (Hairer & Wanner, 5 stages) also amplifies the
   Newton error of its stage derivatives (125/16, -85/12 coefficients).
 """
 from __future__ import annotations
@@ -107,9 +107,10 @@ def implicit_form(integrator: str, h: float, h_prev: float, depth: int, q: np.nd
     the unknown enters as the small difference q_{n+1} - Q, which floating point takes
     exactly: written as cv q_{n+1} + (terms of q_n), the ~4e7 m inertial positions would
     leave a rounding error of ~1e-8 m / h in v and ~1e-8 m / h^2 in a at every step
-    (measured, generalized-alpha on 5 s of case C: dt = 0.001 s and 0.0005 s differed by
-    1.1e-9 rad written that way, by 5.7e-8 with its coefficients collected per array, and
-    by 1.5e-13 in this form, with Newton on q_{n+1} - Q).
+    (generalized-alpha on 5 s of case C: dt = 0.001 s and 0.0005 s differ by 1.1e-9 rad
+    written that way, by 5.7e-8 with its coefficients collected per array, and by
+    1.5e-13 in this form, with Newton on q_{n+1} - Q, which tests/numerics/test_integrators.py
+    checks).
     """
     if integrator == "generalized_alpha":
         am, af, gamma, beta = alpha_parameters(rho)

@@ -160,10 +160,8 @@ def _element(Xa, pa, Xb, pb, VXa, vpa, VXb, vpb, AXa, apa, AXb, apb,
 
 
 # One flat f64 buffer per model holds everything a launch reads and writes, scalars
-# included.  It was chosen when Taichi's per-call argument handling cost ~8 us per array
-# (4 arrays 51 us, one array and 4 scalars 28 us per serial launch); the bound launch
-# (launch.py) now skips that handling, and the one buffer keeps the binding to one
-# address, written in place.
+# included: a launch costs more with each array argument (benchmarks/bench.py section
+# launch), and the bound launch (launch.py) binds one address, written in place.
 # Sections, in this order (nn nodes, ne elements, row-major):
 #   q, v, a (nn x 4 each), tangent scales sq, sv, sa (3 x 4)          written per call
 #   element inputs (ne x E_IN): node a, node b (exact as floats), rhoA, EA, eta
@@ -272,6 +270,7 @@ def eval_node(buf: ti.template(), n, o_a, o_s, o_m, o_no, mu, want_jac):
                 buf[no + N_JAC + 3 * i + kk] = val
 
 
-# Below this many elements the serial loops are faster (measured on 2 cores: the element
-# with its Jacobian costs ~2 us, a parallel launch ~100 us more than a serial one).
+# Below this many elements the serial loops are faster: waking the thread pool for a
+# parallel launch costs as much as evaluating dozens of elements with their Jacobians
+# (benchmarks/bench.py sections launch and scaling).
 PARALLEL_MIN_ELEMENTS = 256

@@ -1,10 +1,10 @@
 """Repeated launches of a Taichi kernel on fixed arguments, without Taichi's per-call dispatch.
 
 A call ``kernel(*args)`` makes Taichi re-derive the argument features, look the compiled
-kernel up and build a launch context, every time: ~33 us of Python against ~2 us for
-the launch itself at the size of the paper's cases (``benchmarks/bench.py`` section
-*launch*, 2-core VM).  A step of case C launches the element kernel once, so that
-dispatch was ~15 % of a step.
+kernel up and build a launch context, every time: at the size of the paper's cases that
+Python costs over ten times the launch itself (``benchmarks/bench.py`` section
+*launch*), and a step launches its kernel once per Newton iteration, so the dispatch
+would be a sizeable share of every step.
 
 :class:`BoundKernel` makes its first call through Taichi (which compiles the kernel or
 loads it from the offline cache), then keeps what Taichi built for it: the compiled

@@ -6,8 +6,8 @@ An output row needs the same element kinematics for the centre of mass (the orbi
 frame), the energy, the angular momentum and the tensions.  Written with NumPy
 (:mod:`pse_taichi.core.observables`, the reference this kernel is tested against) that
 is ~100 array operations on arrays of a few dozen entries, whose dispatch, not their
-arithmetic, costs ~0.5 ms per row: more than a time step.  Here it is one bound launch
-of a serial loop over the nodes and elements (the meshes are small; a parallel loop
+arithmetic, costs more per row than a time step.  Here it is one bound launch of a
+serial loop over the nodes and elements (the meshes are small; a parallel loop
 would cost more to launch than it saves).  The same launch gathers the output values a
 caller asks for (``slots``) into one array, so that a row is one launch and one
 ``tolist`` rather than a NumPy call per quantity; and a state evaluated twice (outputs,
@@ -37,8 +37,8 @@ def _node(buf: ti.template(), o, i):
     return vec3(buf[o + 4 * i], buf[o + 4 * i + 1], buf[o + 4 * i + 2])
 
 
-# One array: a launch costs more with each ndarray argument (~0.4 us each, bound), and
-# the indices are exact as floats.
+# One array: a launch costs more with each ndarray argument, bound or not
+# (benchmarks/bench.py section launch), and the indices are exact as floats.
 @ti.kernel
 def _row(buf: _nd1, n_nodes: ti.i32, n_el: ti.i32, n_lines: ti.i32, n_slots: ti.i32, mu: ti.f64, o_q: ti.i32,
          o_v: ti.i32, o_m: ti.i32, o_en: ti.i32, o_prop: ti.i32, o_lines: ti.i32, o_slots: ti.i32, o_out: ti.i32,

@@ -60,7 +60,7 @@ def test_member_zero_is_the_plain_run_and_workers_repeat_it_bit_for_bit():
 def test_j_is_chaotic_and_c_is_not():
     """Spread of alpha over 3 members nudged by 1 mm: case J's grows by orders of magnitude
     from 1000 to 2000 s (its lower elements go slack and taut), case C's does not grow
-    (measured: J x470, C x0.45)."""
+    (a factor ~470 for J, ~0.45 for C: each an order of magnitude from its bound)."""
     growth = {}
     for case in ("C", "J"):
         ens = run_ensemble(case, 3, 1e-3, overrides={"solver.t_end": 2000.0, "contact.stop": False}, **QUIET)

@@ -325,7 +325,7 @@ def test_the_scheduler_from_the_environment(cluster, tmp_path, monkeypatch, caps
     assert all(r["worker"].startswith("tcp://127.0.0.1:") for r in rows_of(out))
 
 
-@pytest.mark.slow   # ~15 s on an idle 2-core machine (a worker restart and its warm-up)
+@pytest.mark.slow   # a worker restart and its Taichi warm-up
 def test_a_worker_killed_mid_sweep_costs_nothing(cluster, tmp_path):
     """SIGKILL to the worker process running a task (its nanny starts a new one): the
     scheduler reruns the task, and every run lands exactly once, completed."""
@@ -357,7 +357,7 @@ def test_a_worker_killed_mid_sweep_costs_nothing(cluster, tmp_path):
         os.kill(pid, 0)
 
 
-@pytest.mark.slow   # ~25 s on an idle 2-core machine (two pse processes)
+@pytest.mark.slow   # two pse processes, each starting Taichi, and 24 runs to 8000 s
 def test_sigint_then_resume_runs_only_what_is_missing(cluster, tmp_path):
     cluster, _ = cluster
     out = tmp_path / "t.csv"

@@ -152,8 +152,9 @@ def test_plot_compare_alpha(runs, tmp_path):
 
 # ----- readable at a glance ---------------------------------------------------------------
 def test_no_offset_text_and_plain_tick_labels(runs):
-    """The drift of H_z (~1e-12) and the energies (~1e7 J) used to get '1e-12' / '1e7' over
-    their axes; the scale now sits in the label and every tick label is a plain number."""
+    """Small drifts (H_z ~1e-12) and large energies (~1e7 J) would get matplotlib's offset
+    text ('1e-12' / '1e7') over their axes; the scale sits in the label instead and every
+    tick label is a plain number."""
     main, ref = runs
     for name, fig in _drawn(_with_beta(main, 3e-6), compare=ref).items():
         for ax in fig.axes:
@@ -328,10 +329,9 @@ def test_figures_take_at_most_60_percent_of_a_C_transfer(tmp_path):
     The transfer's wall includes the Simulation's build in that process (Taichi's front
     end and code generation of its kernel), so a cheaper build raises the figures' share
     without making them dearer; a process that had built case C before (an earlier test)
-    would leave the build out, hence a process of its own.  With one kernel per process
-    the transfer takes 2.3-2.4 s and the figures 1.06-1.13 s (0.43-0.48x) here, almost all
-    of it matplotlib's Agg drawing; the bound leaves this machine's noise a margin and
-    fails on figures half as dear again."""
+    would leave the build out, hence a process of its own.  The figures cost a little
+    under half of the transfer (almost all of it matplotlib's Agg drawing); the bound
+    leaves a machine's noise a margin and fails on figures half as dear again."""
     import os
     import subprocess
     import sys

@@ -88,13 +88,11 @@ def test_signal_to_a_running_run_keeps_the_rows_marked_interrupted(tmp_path, sig
 
 @pytest.mark.parametrize("delay", matrix([0.3, 0.6, 0.9, 1.2, 1.5, 2.0, 3.0], default=[0.6, 1.5, 3.0]))
 def test_ctrl_c_at_any_time_is_one_line_and_130(tmp_path, delay):
-    """During the imports (Taichi's import swallows a KeyboardInterrupt that lands in its
-    bare excepts: 1 of 8 such runs went on to exit 0 before the handler that exits at
-    once), Taichi's start and the first steps: never a traceback, never ignored; an
-    earlier result is kept whole.  Forty transfers' time (640 000 s) so that the last
-    delay lands in the run on a fast machine too: a run of four transfers took 5.5-6.2 s
-    here, start-up included, and in one fresh-clone CI run it exited 0 with nothing on
-    stderr at the 3 s delay, as a run that has ended does."""
+    """During the imports (Taichi's import has bare excepts that would swallow a
+    KeyboardInterrupt, so until its first output row a run exits at once on a signal),
+    Taichi's start and the first steps: never a traceback, never ignored; an earlier
+    result is kept whole.  The run is forty transfers long (640 000 s), so that even the last delay lands
+    in a running simulation on a fast machine, not after its end."""
     out = tmp_path / "r.csv"
     out.write_text("earlier result\n")
     p = _pse(["run", "C", "--t-end", "640000", "--out", str(out), "--no-progress"], tmp_path)

@@ -28,17 +28,22 @@ def _load(name):
         sys.path.remove(str(BENCHMARKS))
 
 
-def test_the_interleaved_benchmarks_time_the_same_steps_on_both_sides(pse_fmu, tmp_path):
-    """``--interleave``: the FMU loop and the direct API (fmu_overhead), and one
-    libcosim slave and two (fmu_parallel_libcosim) beside the direct API's one process
-    and two (the machine's own pair), stepped side by side in alternating blocks: every
-    step timed once, every side at the same end, the worker's traced time inside the FMU
-    loop's, the two traced workers' doStep calls found."""
-    pytest.importorskip("libcosimpy")
+def test_the_interleaved_overhead_benchmark_times_the_same_steps_on_both_sides(pse_fmu):
+    """``fmu_overhead --interleave``: the FMU loop and the direct API stepped side by side
+    in alternating blocks: every step timed once, both sides at the same end, the worker's
+    traced time inside the FMU loop's."""
     over = _load("fmu_overhead").interleaved("C", 200.0, 10.0, 4, pse_fmu, split=True)
     assert (over["n"], over["blocks"]) == (19, 5)          # 20 steps, the first untimed: 4 + 4 + 4 + 4 + 3
     assert over["ends"][0] == over["ends"][1]               # the same steps on both sides, bit for bit
     assert 0.0 < over["worker"] < over["fmu_loop"] and over["direct"] > 0.0
+
+
+@pytest.mark.slow
+def test_the_interleaved_parallel_benchmark_times_the_same_steps_on_all_sides(pse_fmu, tmp_path):
+    """``fmu_parallel_libcosim --interleave``: one libcosim slave and two beside the direct
+    API's one process and two (the machine's own pair), in alternating blocks: every side
+    at the same end, the two traced workers' doStep calls found."""
+    pytest.importorskip("libcosimpy")
     par_mod = _load("fmu_parallel_libcosim")
     trace = tmp_path / "trace.txt"
     direct = par_mod.DirectPair("C", 10.0)

@@ -1,4 +1,4 @@
-"""PSE.fmu's worker processes: what the in-process FMU could not do.
+"""PSE.fmu's worker processes: what only separate worker processes give.
 
 A worker killed with SIGKILL (between calls and during a doStep) makes the host's next
 call fmi2Error and the instance can still be freed; no worker is left after
@@ -56,7 +56,7 @@ def worker_pids(parent: int | None = None) -> set[int]:
 
 def new_instance(fmu, **kw) -> tuple[Instance, int]:
     before = worker_pids()
-    inst = Instance(fmu, **kw)
+    inst = Instance(fmu, own_folder=True, **kw)       # a worker of its own, not a warm one
     (pid,) = worker_pids() - before
     return inst, pid
 

@@ -146,7 +146,7 @@ time.sleep(600)                                  # killed: the idle worker sees 
 def test_instantiate_after_a_free_is_fast_and_no_worker_outlives_the_host(pse_fmu, tmp_path, mode, expected):
     """In a real host process (fmpy, which unloads the binary at each free): the second
     instantiate + initialization, after the first instance was freed, takes the idle
-    worker: under 0.5 s on the slow test machine and a fifth of the first at most; one
+    worker: under 0.5 s and a fifth of the first at most; one
     worker served both; it is gone when the host exits or is killed."""
     (tmp_path / "host.py").write_text(HOST)
     (tmp_path / "reaper.py").write_text(REAPER)

@@ -70,7 +70,7 @@ def test_generalized_alpha_damps_as_designed(y):
 @pytest.mark.parametrize("dt", [None, 2 / 3])
 def test_preset_needs_about_one_newton_iteration_and_few_factorizations_per_step(dt):
     """The predictor extrapolates the pseudo-acceleration (O(h^4)): on case C at the preset
-    step most steps converge in one iteration (the Taylor guess needed 1.86 per step); the
+    step most steps converge in one iteration (the Taylor guess needs 1.86 per step); the
     factorized matrix is reused across steps (refreshed after LU_MAX_AGE steps and when
     the convergence slows, also after a slack/taut switch); dt = 2/3 s: steps that differ in the
     last bits (10 s / 15) share it too."""
@@ -106,8 +106,8 @@ def test_small_steps_converge_to_round_off():
     """Newton on the increment q_{n+1} - Q: at dt = 0.001 s the h^2-sized part of a step
     (~1e-10 m) is far below the 7.5e-9 m spacing of the inertial positions, and the
     velocities and accelerations must not see that spacing.  Written on q_{n+1} itself,
-    dt = 0.001 and 0.0005 s differed by 1.1e-9 rad after 5 s of case C (second order
-    would give ~1e-13)."""
+    dt = 0.001 and 0.0005 s differ by 1.1e-9 rad after 5 s of case C (second order
+    gives ~1e-13)."""
     from pse_taichi import Scenario, simulate
 
     runs = [simulate(Scenario.load("C").with_overrides({"solver.t_end": 2.0, "solver.output_interval": 0.1,

@@ -1,5 +1,5 @@
 """The process's Taichi runtime (pse_taichi/core/runtime.py): the lighter front end gives
-Taichi's front end the same text it made before, and its error messages keep the source."""
+Taichi's front end the same text as Taichi's own code, and its error messages keep the source."""
 import random
 import textwrap
 from pathlib import Path

@@ -162,7 +162,8 @@ def test_timing_hooks_nest_and_cost_nothing_when_none():
 
 
 def _without_started_steps(monkeypatch):
-    """The stepper never told the next step (each step starts with a launch of its own)."""
+    """Stepper.march one step at a time, none started by the launch before it (each step
+    starts with a launch of its own)."""
     plain = Stepper.march
 
     def alone(self, run):

@@ -75,7 +75,8 @@ def test_energy_balance_with_moving_climbers():
 @pytest.mark.parametrize("case", ["C", "J"])
 def test_presets_balance_their_energy_and_do_not_warn(case, recwarn):
     """Over 3000 s (J: remeshing, slack elements) the balance stays far inside the 1 %
-    at which a run warns (measured over full transfers: C 0.002 %, J 0.12 %)."""
+    at which a run warns (over full transfers C's is ~0.002 % and J's ~0.12 %, so the
+    0.2 % bound holds with room)."""
     r = simulate(Scenario.load(case).with_overrides({"solver.t_end": 3000.0, "solver.output_interval": 50.0}))
     assert 0.0 < r.stats["energy_imbalance"] < 2e-3, r.stats["energy_imbalance"]
     assert not [w for w in recwarn if "energy balance" in str(w.message)]

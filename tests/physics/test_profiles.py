@@ -182,9 +182,10 @@ def _rigid(direction: str, accel: float):
 @pytest.mark.parametrize("direction", ["up", "down"])
 def test_rigid_limit_with_a_ramp_both_ways(direction):
     """EA x 1e3, rho x 1e-6, undamped, 0 -> 50 m/s in 1000 s and back to rest at the
-    stop: within 1 % of the peak for either direction (measured: 1e-5 up, 8e-5 down; the
-    tether never goes slack).  test_rigid_limit needs Kelvin-Voigt damping for the
-    instantaneous start, and its downward start is 2.4 % / 5.2 % off even so."""
+    stop: within 1 % of the peak for either direction (the errors are ~1e-5 up and ~8e-5
+    down, far inside it; the tether never goes slack).  test_rigid_limit needs
+    Kelvin-Voigt damping for the instantaneous start, and its downward start is 2.4 % /
+    5.2 % off even so."""
     err = _rigid(direction, 0.05)
     assert np.all(err <= 0.01), err
 
@@ -192,7 +193,8 @@ def test_rigid_limit_with_a_ramp_both_ways(direction):
 def test_a_downward_ramp_beyond_the_bottom_tension_is_not_rigid():
     """Negative control: 0.5 m/s^2 downward asks ~750 N of a tether whose element below
     the climber holds ~150 N: the element above goes slack and the rigid limit fails
-    (measured 5 % / 17 %), while upward the same ramp stays within 1 %."""
+    (5 % and 17 % off on the two lines, past the 2 % asserted), while upward the same
+    ramp stays within 1 %."""
     assert np.any(_rigid("down", 0.5) > 0.02)
     assert np.all(_rigid("up", 0.5) <= 0.01)
 

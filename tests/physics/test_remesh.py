@@ -135,12 +135,12 @@ def test_climbers_driven_into_each_other_stop_the_run():
 
 def test_fine_mesh_forced_merges_get_bounded_corrections():
     """128 elements per tether: forced merges next to a climber, up to ~280 m off the chord.
-    An ill-conditioned direction of their 6 x 6 momentum system, kept by lstsq, gave the
-    two neighbours velocity corrections of 1e3-1e5 m/s and the run blew up (|alpha| 42 deg
-    by 2000 s).  A merge far off the chord needs tens of m/s; which merges happen, and how
-    far off, differs from one machine's rounding to another's (the moving mesh is
-    chaotic), so the bound is the one both sides of that are far from: 100 m/s, with the
-    libration staying small (the energy balance of such a mesh at the preset step: see
+    An ill-conditioned direction of their 6 x 6 momentum system, if the least-squares solve
+    keeps it, gives the two neighbours velocity corrections of 1e3-1e5 m/s and the run
+    blows up (|alpha| 42 deg by 2000 s).  A merge far off the chord needs tens of m/s;
+    which merges happen, and how far off, differs from one machine's rounding to another's
+    (the moving mesh is chaotic), so the bound is the one both sides of that are far from:
+    100 m/s, with the libration staying small (the energy balance of such a mesh at the preset step: see
     docs/validation.md §5)."""
     L, n = 1e6, 128
     # at the preset step this mesh's energy balance is off by ~13 % (docs/validation.md §5), and the run says so
