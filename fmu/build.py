@@ -9,8 +9,9 @@ What goes into PSE.fmu (docs/fmu.md):
   compiled here with gcc; it starts one worker process per instance and forwards the FMI
   calls to it;
 - ``resources/worker/``: ``worker.py`` (``fmu/worker.py``), the slave (``slave.py``),
-  ``worker.json`` (which class), ``interpreter.txt`` (the Python to run it) and
-  ``guid.txt`` (the FMU's guid, the identity of its serialized states);
+  the modules of their parts (``worker_*.py``, ``slave_*.py``), ``worker.json`` (which
+  class), ``interpreter.txt`` (the Python to run it) and ``guid.txt`` (the FMU's guid,
+  the identity of its serialized states);
 - ``resources/scenario.toml``: the scenario, defaults filled in (the FMU's parameters
   start from it);
 - ``resources/python/pse_taichi/``: the sources of the model package (the worker imports
@@ -45,6 +46,10 @@ HERE = Path(__file__).resolve().parent
 SLAVE_TEMPLATE = HERE / "slave.py"
 DRIVE_TEMPLATE = HERE / "drive_slave.py"
 WORKER_SOURCE = HERE / "worker.py"
+# the modules each of them imports from beside it (copied with it into the FMU)
+SLAVE_PARTS = tuple(HERE / f"{m}.py" for m in ("slave_parameters", "slave_variables", "slave_states"))
+WORKER_PARTS = tuple(HERE / f"{m}.py" for m in ("worker_protocol", "worker_transport", "worker_snapshot",
+                                               "worker_states"))
 SHIM_DIR = HERE / "shim"
 # the binary's sources per FMI version: the shared core and the version's API layer
 SHIM_SOURCES = {2: ("pse_fmu_shim.c", "pse_fmi2.c"), 3: ("pse_fmu_shim.c", "pse_fmi3.c")}
@@ -98,7 +103,9 @@ def _pythonfmu_build(script: Path, out_path: Path, project_files: list[Path]) ->
                                          canHandleVariableCommunicationStepSize=True))
     finally:
         sys.path[:] = saved_path
-        sys.modules.pop(script.stem, None)
+        parts = f"{script.stem}_parts"       # the slave's parts (slave._part)
+        for name in [m for m in sys.modules if m in (script.stem, parts) or m.startswith(parts + ".")]:
+            del sys.modules[name]
 
 
 def _describe(root: ET.Element, meta: dict[str, dict[str, str]], initial_unknowns: dict[str, list[str]],
@@ -286,9 +293,9 @@ def compile_shim(out: Path, fmi_version: int = 2) -> Path:
 
 def _write_out_of_process(out_path: Path, inst, model_identifier: str, slave_file: Path, class_name: str,
                           resources: list[Path], interpreter: str, descriptions: dict[str, str] | None,
-                          fmi_version: int = 2) -> Path:
+                          fmi_version: int = 2, slave_parts: tuple[Path, ...] = ()) -> Path:
     """Write an out-of-process FMU of FMI version ``fmi_version`` (2 or 3): the C shim,
-    the worker, ``slave_file`` and ``resources``."""
+    the worker and its parts, ``slave_file`` and its ``slave_parts``, and ``resources``."""
     options = {"canHandleVariableCommunicationStepSize": True, "canGetAndSetFMUstate": True,
                "canSerializeFMUstate": True, "needsExecutionTool": True}
     from pse_taichi import __version__
@@ -317,6 +324,8 @@ def _write_out_of_process(out_path: Path, inst, model_identifier: str, slave_fil
                 z.write(so, f"{BINARY_DIR[fmi_version]}/{model_identifier}.so")
                 z.write(WORKER_SOURCE, "resources/worker/worker.py")
                 z.write(slave_file, f"resources/worker/{module}.py")
+                for part in WORKER_PARTS + slave_parts:
+                    z.write(part, f"resources/worker/{part.name}")
                 z.writestr("resources/worker/worker.json", json.dumps(config) + "\n")
                 z.writestr("resources/worker/interpreter.txt", interpreter + "\n")
                 # the identity of the FMU's serialized states (fmu/worker.py, seal_state)
@@ -473,7 +482,7 @@ def build_fmu(scenario_name_or_path: str | Path = "C", out_path: str | Path = "P
         sources = stage / "python"
         sources.mkdir()
         pkg = _package_sources(sources)
-        digest = _tree_hash([SLAVE_TEMPLATE, pkg])
+        digest = _tree_hash([SLAVE_TEMPLATE, *SLAVE_PARTS, pkg])
         (stage / "bundle_hash.txt").write_text(digest + "\n")
         # the slave as the FMU will run it, on the same resources (metadata for the XML)
         from . import slave as slave_mod
@@ -491,13 +500,15 @@ def build_fmu(scenario_name_or_path: str | Path = "C", out_path: str | Path = "P
                 interpreter = str(exe.relative_to(stage))
             if not in_process:
                 return _write_out_of_process(out_path, inst, model_name, SLAVE_TEMPLATE, "PSE", project_files,
-                                             interpreter, descriptions, fmi_version)
+                                             interpreter, descriptions, fmi_version, SLAVE_PARTS)
             module = f"pse_slave_{digest}"
             script_dir = stage / "script"
             script_dir.mkdir()
             script = script_dir / f"{module}.py"
             shutil.copy2(SLAVE_TEMPLATE, script)
-            fmu = _pythonfmu_build(script, out_path, project_files)
+            for part in SLAVE_PARTS:      # beside the script: resources/ of the FMU (slave._part)
+                shutil.copy2(part, script_dir / part.name)
+            fmu = _pythonfmu_build(script, out_path, project_files + [script_dir / p.name for p in SLAVE_PARTS])
             _postprocess(fmu, inst.variable_metadata(), inst.initial_unknowns(), descriptions)
         except BaseException:
             out_path.unlink(missing_ok=True)

@@ -32,6 +32,13 @@ Each op has its handler, one method per FMI call (``Worker._HANDLERS``, chosen b
 counts and value references, ``float64`` reals, ``int32`` integers and booleans, strings
 as ``uint32`` length + UTF-8 bytes.
 
+The worker's parts, each a module beside this one (copied with it into
+``resources/worker/``): ``worker_protocol`` (op codes, statuses, frames, the request
+reader), ``worker_transport`` (the socket, the log and result frames, the serve loop),
+``worker_snapshot`` (the values snapshot of the replies) and ``worker_states`` (the FMU
+states by handle, their serialized form).  This module holds :class:`Worker`'s FMI calls
+and the process's start.
+
 The replies of doStep, exitInitializationMode and setFMUstate carry a snapshot of every
 Real, Integer and Boolean variable (``uint32 n`` and n pairs of ``uint32 vr`` and the
 value, per type), then the table of quiet inputs (:meth:`Worker._quiet`).  Variables
@@ -53,147 +60,61 @@ kept it) ends the same ways; the binary ends it after its idle time by closing t
 from __future__ import annotations
 
 import ctypes
-import functools
-import hashlib
+import importlib
 import json
 import math
 import os
-import re
-import select
 import signal
 import socket
 import stat
 import struct
 import sys
 import tempfile
-import time
-import traceback
+import types
 from pathlib import Path
 
-OK, WARNING, DISCARD, ERROR, FATAL = 0, 1, 2, 3, 4
-LOG_FRAME, RESULT_FRAME = 1, 2
 
-# op codes: the same numbers as in pse_fmu_shim.c's enum, each with its handler in
-# Worker._HANDLERS (tests/fmu/test_fmu_safety.py reads both files and checks that they agree)
-INSTANTIATE, SETUP_EXPERIMENT, ENTER_INIT, EXIT_INIT, TERMINATE, RESET, FREE = 1, 2, 3, 4, 5, 6, 7
-SET_DEBUG_LOGGING = 8
-GET_REAL, GET_INTEGER, GET_BOOLEAN, GET_STRING = 10, 11, 12, 13
-SET_REAL, SET_INTEGER, SET_BOOLEAN, SET_STRING = 20, 21, 22, 23
-DO_STEP, CANCEL_STEP, GET_STATUS = 30, 31, 32
-GET_FMU_STATE, SET_FMU_STATE, FREE_FMU_STATE, SERIALIZE, DESERIALIZE = 40, 41, 42, 43, 44
+def _part(name: str):
+    """The worker's part ``name`` (``fmu/<name>.py``): ``pse_fmu.<name>`` in the package; where
+    this file is not in it (an FMU's ``resources/worker/worker.py`` run as a script, or a
+    copy loaded from its path), the file ``<name>.py`` beside it, as a submodule of a
+    package made here for that folder (named after this module: two copies loaded in one
+    process stay apart)."""
+    if __package__:
+        return importlib.import_module(f"{__package__}.{name}")
+    home = f"{__name__}_parts"
+    if home not in sys.modules:
+        pkg = types.ModuleType(home)
+        pkg.__path__ = [os.path.dirname(os.path.abspath(__file__))]
+        sys.modules[home] = pkg
+    return importlib.import_module(f"{home}.{name}")
 
-# FMI 2.0 co-simulation states (the standard's names)
-INSTANTIATED, INITIALIZATION, STEPPING, TERMINATED = "instantiated", "initializationMode", "slaveInitialized", "terminated"
 
-SPIN_HINT = 0x80000000   # a request's op bit: the worker may poll for the next request (pse_fmu_shim.c)
-SETS_FIRST = 0x40000000  # a doStep's op bit: a SET_REAL payload (the binary's deferred sets) precedes its own
-
-_HEAD = struct.Struct("=II")            # a request's op and length; a frame's kind and length
-_RESULT_HEAD = struct.Struct("=IIi")    # a result frame's kind, length and status
+_protocol, _transport, _snapshot, _states = (_part(n) for n in ("worker_protocol", "worker_transport",
+                                                                "worker_snapshot", "worker_states"))
+# the protocol's numbers and the worker's names for them (the tests read them here)
+OK, WARNING, DISCARD, ERROR, FATAL = _protocol.OK, _protocol.WARNING, _protocol.DISCARD, _protocol.ERROR, _protocol.FATAL
+LOG_FRAME, RESULT_FRAME, SPIN_HINT, SETS_FIRST = (_protocol.LOG_FRAME, _protocol.RESULT_FRAME, _protocol.SPIN_HINT,
+                                                  _protocol.SETS_FIRST)
+globals().update({name: op for op, name in _protocol.OP_NAMES.items()})   # INSTANTIATE ... DESERIALIZE
+_OP_NAMES = _protocol.OP_NAMES
+INSTANTIATED, INITIALIZATION, STEPPING, TERMINATED = (_protocol.INSTANTIATED, _protocol.INITIALIZATION,
+                                                      _protocol.STEPPING, _protocol.TERMINATED)
+FmiError, _Reader, fmi3_text, _strings = _protocol.FmiError, _protocol.Reader, _protocol.fmi3_text, _protocol.pack_strings
+STATE_MAGIC, GUID_FILE, seal_state, open_state = (_states.STATE_MAGIC, _states.GUID_FILE, _states.seal_state,
+                                                  _states.open_state)
 
 _STOP_TOL = 1e-9   # relative slack of the stop time check (a master's summed steps)
 
-# A serialized FMU state (fmi2SerializeFMUstate's bytes): STATE_MAGIC, uint32 length of
-# the FMU's guid, the SHA-256 of all the other bytes (magic, length, guid, payload), the
-# guid (UTF-8), the payload (the slave's bytes).  The checksum catches a corrupted copy; the guid refuses a state of
-# another FMU (a state moves between instances of one FMU only).
-STATE_MAGIC = b"PSEFMUS1"
-_STATE_HEAD = struct.Struct("=8sI32s")
-GUID_FILE = "guid.txt"     # resources/worker/guid.txt: the FMU's guid, as in modelDescription.xml
 
-
-def seal_state(guid: str, payload: bytes) -> bytes:
-    """The serialized form of the slave's state bytes ``payload`` of the FMU ``guid``."""
-    g = guid.encode("utf-8")
-    return _STATE_HEAD.pack(STATE_MAGIC, len(g), _state_digest(STATE_MAGIC, len(g), g + payload)) + g + payload
-
-
-def _state_digest(magic: bytes, n: int, rest: bytes) -> bytes:
-    return hashlib.sha256(magic + struct.pack("=I", n) + rest).digest()
-
-
-def open_state(blob: bytes, guid: str) -> bytes:
-    """The slave's state bytes in ``blob`` (from :func:`seal_state`); ValueError says why
-    ``blob`` is not an intact serialized state of the FMU ``guid``."""
-    head = _STATE_HEAD.size
-    if len(blob) < head or not blob.startswith(STATE_MAGIC):
-        raise ValueError(f"not a serialized state of this FMU ({len(blob)} bytes without its header "
-                         f"{STATE_MAGIC.decode()})")
-    magic, n, digest = _STATE_HEAD.unpack_from(blob)
-    if head + n > len(blob) or _state_digest(magic, n, blob[head:]) != digest:
-        raise ValueError(f"the serialized state is corrupted (its SHA-256 checksum does not match its "
-                         f"{len(blob)} bytes)")
-    theirs = blob[head:head + n].decode("utf-8", "replace")
-    if theirs != guid:
-        raise ValueError(f"the serialized state is one of another FMU (guid {theirs!r}; this FMU's is {guid!r})")
-    return blob[head + n:]
-
-# variables whose values change only through calls other than doStep and the sets of
-# inputs (FMI 2.0, 2.2.7); the inputs, which a master sets before each doStep, are packed
-# with the outputs
-_FIXED = ("parameter", "calculatedParameter", "constant")
-# calls after which the snapshot's packed parameter values still hold (a set, after
-# which they hold where it set inputs only: Worker._set)
-_KEEPS_FIXED = frozenset((DO_STEP, DO_STEP | SETS_FIRST, GET_REAL, GET_INTEGER, GET_BOOLEAN, GET_STRING, GET_STATUS,
-                          CANCEL_STEP, SET_REAL, SET_INTEGER, SET_BOOLEAN, SET_STRING,
-                          SET_DEBUG_LOGGING, GET_FMU_STATE, FREE_FMU_STATE, SERIALIZE))
-
-
-@functools.lru_cache(maxsize=256)
-def _struct(fmt: str) -> struct.Struct:
-    return struct.Struct("=" + fmt)
-
-
-class _Reader:
-    def __init__(self, data: bytes):
-        self.data, self.pos = data, 0
-
-    def take(self, fmt: str):
-        st = _struct(fmt)
-        vals = st.unpack_from(self.data, self.pos)
-        self.pos += st.size
-        return vals
-
-    def vrs(self) -> list[int]:
-        (n,) = self.take("I")
-        return list(self.take(f"{n}I")) if n else []
-
-    def array(self, code: str, n: int) -> list:
-        return list(self.take(f"{n}{code}")) if n else []
-
-    def strings(self, n: int) -> list[str]:
-        out = []
-        for _ in range(n):
-            (k,) = self.take("I")
-            out.append(self.data[self.pos:self.pos + k].decode("utf-8", "replace"))
-            self.pos += k
-        return out
-
-    def rest(self) -> bytes:
-        return self.data[self.pos:]
-
-
-def _strings(values) -> bytes:
-    parts = []
-    for s in values:
-        b = str(s).encode("utf-8")
-        parts.append(struct.pack("=I", len(b)) + b)
-    return b"".join(parts)
-
-
-class FmiError(Exception):
-    """A call refused with a status (message logged)."""
-
-    def __init__(self, msg: str, status: int = ERROR):
-        super().__init__(msg)
-        self.status = status
-
-
-class Worker:
-    """Dispatches the FMI calls of one instance to an Fmi2Slave object."""
+class Worker(_transport.Transport, _snapshot.Snapshots):
+    """Dispatches the FMI calls of one instance to an Fmi2Slave object: the FMI 2.0 state
+    machine and one handler per call (the socket side: :class:`worker_transport.Transport`;
+    the values snapshot: :class:`worker_snapshot.Snapshots`)."""
 
     def __init__(self, sock: socket.socket, slave_cls=None):
-        self.sock = sock
+        _transport.Transport.__init__(self, sock)
+        _snapshot.Snapshots.__init__(self)
         self.slave_cls = slave_cls
         self.slave = None
         self.mode = INSTANTIATED
@@ -205,95 +126,10 @@ class Worker:
         self.time_vr = None        # FMI 3.0: the value reference of the independent variable time
         self.args: dict = {}
         self.stop_time: float | None = None
-        self.states: dict[int, object] = {}
-        self._next_id = 1
-        self._pending: list[tuple[int, str, str]] = []   # log records of the worker itself
+        self.states = _states.StateStore()
         self._last_ok_time = 0.0
-        self._plan = None          # (slave, the getters per type) of _snapshot
-        self._fixed_values = None  # the packed parameter and input values of _snapshot, per type
-        self._spin_s = _spin_budget_s()
-        self._rx, self._rx_len = bytearray(1 << 16), 0   # receive buffer and the bytes in it
-        self._trace = None         # $PSE_FMU_TRACE's file (serve)
         self.kept = False          # FREE kept this process for the next instance (serve's result)
         self.tainted = False       # a call raised an unexpected exception: not fit to be kept
-
-    # ------------------------------------------------------------ transport
-    def recv_request(self) -> tuple[int, bytes] | None:
-        """The next request (op word, payload), None at EOF.  The binary sends a request
-        only after the reply to the last one, so one ``recv_into`` usually holds all of it;
-        bytes past its end (none in this protocol) are kept for the next call."""
-        buf, have = self._rx, self._rx_len
-        while have < 8:
-            have = self._fill(have)
-            if have < 0:
-                return None
-        op, n = _HEAD.unpack_from(buf)
-        end = 8 + n
-        if end > len(buf):
-            self._rx = buf = buf + bytearray(end - len(buf))
-        while have < end:
-            have = self._fill(have)
-            if have < 0:
-                return None
-        payload = bytes(buf[8:end])
-        self._rx_len = have - end
-        if self._rx_len:
-            buf[:self._rx_len] = buf[end:have]
-        return op, payload
-
-    def _fill(self, have: int) -> int:
-        """Read what has arrived (blocking for at least a byte) after the first ``have``
-        bytes of the receive buffer: the new count, -1 at EOF."""
-        with memoryview(self._rx) as view:
-            k = self.sock.recv_into(view[have:])
-        return have + k if k else -1
-
-    def send_frame(self, kind: int, payload: bytes) -> None:
-        self.sock.sendall(_HEAD.pack(kind, len(payload)) + payload)
-
-    def log(self, msg: str, status: int = ERROR, category: str | None = None) -> None:
-        # the host's logger takes the message as a printf format
-        self._pending.append((status, category or _category(status), str(msg).replace("%", "%%")))
-
-    def _flush_logs(self) -> None:
-        records = list(self._pending)
-        self._pending.clear()
-        if self.slave is not None:
-            escaped = getattr(self.slave, "escapes_printf", False)
-            for m in self.slave.log_queue:
-                records.append((int(m.status), m.category, m.msg if escaped else m.msg.replace("%", "%%")))
-            self.slave.log_queue.clear()
-        if self.fmi_version == 3:
-            records = [(status, cat, fmi3_text(msg)) for status, cat, msg in records]
-        for status, cat, msg in records:
-            # errors always reach the host (a worker that cannot start must say why);
-            # the rest only with loggingOn, as in PythonFMU, and the categories chosen
-            if status < ERROR and not self.logging_on:
-                continue
-            if status < ERROR and self.categories is not None and cat not in self.categories \
-                    and "logAll" not in self.categories:
-                continue
-            c = cat.encode()
-            self.send_frame(LOG_FRAME, struct.pack("=iI", status, len(c)) + c + msg.encode("utf-8", "replace"))
-
-    # ------------------------------------------------------------ main loop
-    def serve(self) -> bool:
-        """Answer requests until the host is gone or frees the instance: whether the free
-        kept this process for another instance (:attr:`kept`)."""
-        # $PSE_FMU_TRACE: append "pid op start end" (monotonic clock, s) per call, to see
-        # how a master schedules its instances (benchmarks/fmu_parallel_libcosim.py)
-        trace = os.environ.get("PSE_FMU_TRACE")
-        self._trace = open(trace, "a", buffering=1) if trace else None
-        spin = False
-        try:
-            while spin is not None:
-                if spin:
-                    self._spin_until_readable()
-                spin = self.serve_one()
-        finally:
-            if self._trace is not None:
-                self._trace.close()
-        return self.kept
 
     def successor(self) -> "Worker":
         """A new Worker on this socket for the next instance (after a FREE that kept the
@@ -302,52 +138,6 @@ class Worker:
         nxt = Worker(self.sock, slave_cls=self.slave_cls)
         nxt._rx, nxt._rx_len = self._rx, self._rx_len
         return nxt
-
-    def serve_one(self) -> bool | None:
-        """Read one request, dispatch it and send the reply.  Returns whether the worker
-        may poll for the next request (the request's SPIN_HINT), None when it is to end
-        (EOF, fmi2FreeInstance, a failed fmi2Instantiate)."""
-        got = self.recv_request()
-        if got is None:
-            return None                     # the host is gone
-        op, payload = got
-        spin, op = bool(op & SPIN_HINT), op & ~SPIN_HINT
-        trace = self._trace
-        if trace is not None:
-            t_start = time.monotonic()
-        try:
-            status, data = self.dispatch(op, _Reader(payload))
-        except FmiError as exc:
-            self.log(str(exc), exc.status)
-            status, data = exc.status, b""
-        except Exception as exc:
-            self.log(f"{_OP_NAMES.get(op, op)}: {type(exc).__name__}: {exc}\n{traceback.format_exc()}")
-            status, data = ERROR, b""
-            self.tainted = True
-        if self._pending or (self.slave is not None and self.slave.log_queue):
-            self._flush_logs()
-        if trace is not None:
-            trace.write(f"{os.getpid()} {op} {t_start:.6f} {time.monotonic():.6f}\n")
-        self.sock.sendall(_RESULT_HEAD.pack(RESULT_FRAME, len(data) + 4, status) + data)
-        if op == FREE or (op == INSTANTIATE and status > WARNING):
-            return None
-        return spin
-
-    def _spin_until_readable(self) -> None:
-        """Poll for the next request for up to $PSE_FMU_SPIN_US (default 1000 us) before
-        blocking in recv, where the last request allowed it (SPIN_HINT: the host had CPUs
-        to spare): the host usually sends the next one within microseconds, and a process
-        woken from a blocking recv on an idle virtual CPU waits for that CPU to wake (the
-        shim polls for the replies likewise; docs/fmu.md, Performance).  sched_yield lets
-        any other runnable process have the CPU meanwhile."""
-        budget = self._spin_s
-        if budget <= 0.0:
-            return
-        fd, t0 = [self.sock], time.perf_counter()
-        while not select.select(fd, (), (), 0.0)[0]:
-            if time.perf_counter() - t0 > budget:
-                return
-            os.sched_yield()
 
     # ------------------------------------------------------------ helpers
     def _need(self, *modes: str, what: str) -> None:
@@ -386,7 +176,7 @@ class Worker:
         """Answer request ``op`` (without SPIN_HINT) with payload ``r``: (status, reply
         data).  The handler is the method :attr:`_HANDLERS` names for the op; a refused
         call raises :class:`FmiError`."""
-        if op not in _KEEPS_FIXED:
+        if op not in _snapshot.KEEPS_FIXED:
             self._fixed_values = None
         if self.slave is None and op != INSTANTIATE:
             raise FmiError("the instance was not created", FATAL)
@@ -484,7 +274,7 @@ class Worker:
         state = self.slave._get_fmu_state()
         if isinstance(state, dict) and state.get("format") == "invalid":
             raise FmiError(f"fmi2GetFMUstate failed: {state.get('error')}")
-        return OK, struct.pack("=I", self._keep_state(sid, state))
+        return OK, struct.pack("=I", self.states.keep(sid, state))
 
     def _set_fmu_state(self, op: int, r: _Reader) -> tuple[int, bytes]:
         (sid,) = r.take("I")
@@ -496,7 +286,7 @@ class Worker:
 
     def _free_fmu_state(self, op: int, r: _Reader) -> tuple[int, bytes]:
         (sid,) = r.take("I")
-        if self.states.pop(sid, None) is None:
+        if not self.states.free(sid):
             raise FmiError(f"fmi2FreeFMUstate: no FMU state {sid} in this instance")
         return OK, b""
 
@@ -521,18 +311,7 @@ class Worker:
         why = check(state) if check is not None else None
         if why:
             raise FmiError(f"fmi2DeSerializeFMUstate: {why}; no state created")
-        return OK, struct.pack("=I", self._keep_state(sid, state))
-
-    def _keep_state(self, sid: int, state) -> int:
-        """Store ``state`` under the handle ``sid`` (0: a new one); the handle."""
-        sid = sid or self._new_id()
-        self.states[sid] = state
-        return sid
-
-    def _new_id(self) -> int:
-        sid = self._next_id
-        self._next_id += 1
-        return sid
+        return OK, struct.pack("=I", self.states.keep(sid, state))
 
     def _get(self, op: int, vrs: list[int]) -> tuple[int, bytes]:
         if op == GET_REAL and self.time_vr is not None and self.time_vr in vrs:
@@ -599,77 +378,6 @@ class Worker:
         self._last_ok_time = t + h
         return OK, self._snapshot()
 
-    def _snapshot(self) -> bytes:
-        """Every Real, Integer and Boolean value, for the binary to answer gets from
-        (a getter that fails is left out: its get goes to the worker and reports the error),
-        then the quiet inputs (:meth:`_quiet`).
-
-        Parameters change only through calls that are not doStep (a set of parameters,
-        reset, FMU state, initialization), so their values are packed again only after
-        such a call (:meth:`dispatch` and :meth:`_set` drop them); a doStep packs the
-        inputs, outputs and locals."""
-        if self._plan is None or self._plan[0] is not self.slave:
-            plan = []
-            for kind, code, conv in (("Real", "d", float), ("Integer", "i", int), ("Boolean", "i", _as_int_bool)):
-                fixed, moving = [], []
-                for vr, var in self.slave.vars.items():
-                    if type(var).__name__ == kind:
-                        (fixed if var.causality.name in _FIXED else moving).append((vr, var.getter))
-                items = fixed + moving
-                head = struct.pack(f"=I{len(items)}I", len(items), *[vr for vr, _ in items])
-                plan.append((code, conv, items, head, fixed, struct.Struct(f"={len(fixed)}{code}"),
-                             self._values_of(kind, conv, moving), struct.Struct(f"={len(moving)}{code}")))
-            self._plan = (self.slave, plan)
-            self._fixed_values = None
-        fixed_values = self._fixed_values
-        parts = []
-        try:
-            if fixed_values is None:
-                fixed_values = [fix.pack(*[conv(g()) for _vr, g in fixed])
-                                for code, conv, items, head, fixed, fix, moving, mov in self._plan[1]]
-                fixed_values.append(self._quiet())
-            for (code, conv, items, head, fixed, fix, moving, mov), packed in zip(self._plan[1], fixed_values):
-                parts.append(head + packed + mov.pack(*moving()))
-            self._fixed_values = fixed_values
-            return b"".join(parts) + fixed_values[-1]
-        except Exception:
-            pass
-        parts = []                              # some getter fails: the others still go out
-        for code, conv, items, *_ in self._plan[1]:
-            vrs, vals = [], []
-            for vr, getter in items:
-                try:
-                    vals.append(conv(getter()))
-                except Exception:
-                    continue
-                vrs.append(vr)
-            parts.append(struct.pack(f"=I{len(vrs)}I{len(vrs)}{code}", len(vrs), *vrs, *vals))
-        return b"".join(parts) + struct.pack("=I", 0)
-
-    def _values_of(self, kind: str, conv, items: list[tuple[int, object]]):
-        """A call that returns the values of ``items`` ((vr, getter) pairs) in order: the
-        slave's ``values_getter(names)`` for Reals where it has one (one call instead of a
-        getter each: the snapshot of every doStep packs them), else the getters."""
-        bulk = getattr(self.slave, "values_getter", None) if kind == "Real" else None
-        fast = bulk([self.slave.vars[vr].name for vr, _ in items]) if bulk is not None and items else None
-        if fast is not None:
-            return fast
-        getters = [g for _vr, g in items]
-        return lambda: [conv(g()) for g in getters]
-
-    def _quiet(self) -> bytes:
-        """The snapshot's last section: the Real inputs whose fmi2SetReal in (lo, hi) only
-        stores the value (the slave's ``quiet_inputs()``), which the binary then keeps and
-        sends with the next doStep (SETS_FIRST), as ``uint32 k``, k value references and k
-        pairs (lo, hi); none outside the stepping mode, where a set may be refused."""
-        table = getattr(self.slave, "quiet_inputs", None)
-        if table is None or self.mode != STEPPING:
-            return struct.pack("=I", 0)
-        vr_of = {var.name: vr for vr, var in self.slave.vars.items()}
-        quiet = [(vr_of[name], float(lo), float(hi)) for name, (lo, hi) in table().items()]
-        return struct.pack(f"=I{len(quiet)}I{2 * len(quiet)}d", len(quiet), *[q[0] for q in quiet],
-                           *[x for q in quiet for x in q[1:]])
-
     def _status(self, kind: int, which: int) -> tuple[int, bytes]:
         # kind: 0 status, 1 real, 2 integer, 3 boolean, 4 string (fmi2StatusKind in which)
         if kind == 1 and which == 2:                       # fmi2LastSuccessfulTime
@@ -690,44 +398,6 @@ class Worker:
         GET_FMU_STATE: _get_fmu_state, SET_FMU_STATE: _set_fmu_state, FREE_FMU_STATE: _free_fmu_state,
         SERIALIZE: _serialize, DESERIALIZE: _deserialize,
     }
-
-
-# FMI 3.0 spells some of the calls and states the worker names in its messages
-# otherwise (the FMU's binary tells the worker its version in the instantiate request)
-_FMI3_WORDS = (("fmi2SetupExperiment/fmi2EnterInitializationMode", "fmi3EnterInitializationMode"),
-               ("fmi2SetupExperiment", "fmi3EnterInitializationMode"),
-               ("fmi2SetReal", "fmi3SetFloat64"), ("fmi2GetReal", "fmi3GetFloat64"),
-               ("fmi2SetInteger", "fmi3SetInt32"), ("fmi2GetInteger", "fmi3GetInt32"),
-               ("fmi2DeSerializeFMUstate", "fmi3DeserializeFMUState"), ("FMUstate", "FMUState"),
-               (STEPPING, "stepMode"), ("FMI 2.0", "FMI 3.0"))
-_FMI2_PREFIX = re.compile(r"\bfmi2(?=[A-Z])")
-
-
-def fmi3_text(text: str) -> str:
-    """``text`` (a message or description that names FMI 2.0 calls) in FMI 3.0's words."""
-    for a, b in _FMI3_WORDS:
-        text = text.replace(a, b)
-    return _FMI2_PREFIX.sub("fmi3", text)
-
-
-_OP_NAMES = {v: k for k, v in globals().items() if k.isupper() and isinstance(v, int) and k not in
-             ("OK", "WARNING", "DISCARD", "ERROR", "FATAL", "LOG_FRAME", "RESULT_FRAME")}
-
-
-def _spin_budget_s() -> float:
-    try:
-        return max(0.0, float(os.environ.get("PSE_FMU_SPIN_US", "1000"))) * 1e-6
-    except ValueError:
-        return 1e-3
-
-
-def _as_int_bool(v) -> int:
-    return int(bool(v))
-
-
-def _category(status: int) -> str:
-    return {WARNING: "logStatusWarning", DISCARD: "logStatusDiscard", ERROR: "logStatusError",
-            FATAL: "logStatusFatal"}.get(status, "logAll")
 
 
 def _fmu_guid(resources: str) -> str:

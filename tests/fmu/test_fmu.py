@@ -86,6 +86,7 @@ def test_build_validate_and_model_description(pse_fmu):
     assert {d.name for d in md.initialUnknowns[0].dependencies} == {"tether.youngs_modulus", "tether.area"}
     assert all(u.dependencies == [] for u in md.outputs)   # no direct feedthrough
     # start values carry all 17 digits of the initial equilibrium
+    from pse_fmu.build import SLAVE_PARTS, WORKER_PARTS
     from pse_taichi import Scenario, Simulation
 
     o = Simulation(Scenario.load("C")).outputs()
@@ -98,7 +99,7 @@ def test_build_validate_and_model_description(pse_fmu):
     assert worker == {"module": "slave", "class": "PSE"}
     assert {"resources/scenario.toml", "resources/python/pse_taichi/simulation.py",
             "resources/python/pse_taichi/core/kernels.py", "binaries/linux64/PSE.so", "resources/worker/worker.py",
-            "resources/worker/slave.py"} <= names
+            "resources/worker/slave.py", *(f"resources/worker/{p.name}" for p in (*WORKER_PARTS, *SLAVE_PARTS))} <= names
     assert not any("__pycache__" in n or "pythonfmu" in n for n in names)
 
 

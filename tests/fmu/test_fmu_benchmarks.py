@@ -2,30 +2,19 @@
 make the same steps and end equal, and every step is timed once."""
 from __future__ import annotations
 
-import importlib.util
 import shutil
-import sys
 
 import pytest
 
-from test_fmu_plugin import ROOT
+from test_fmu_plugin import load_script
 
 pytest_plugins = ["test_fmu_plugin"]
 
 pytest.importorskip("fmpy")
-BENCHMARKS = ROOT / "benchmarks"
 
 
 def _load(name):
-    """benchmarks/<name>.py as a module (its sibling imports, such as fmu_common, resolved)."""
-    sys.path.insert(0, str(BENCHMARKS))
-    try:
-        spec = importlib.util.spec_from_file_location(f"benchmarks_{name}", BENCHMARKS / f"{name}.py")
-        mod = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(mod)
-        return mod
-    finally:
-        sys.path.remove(str(BENCHMARKS))
+    return load_script("benchmarks", name)
 
 
 def test_the_interleaved_overhead_benchmark_times_the_same_steps_on_both_sides(pse_fmu):

@@ -2,14 +2,12 @@
 fmpy's FMU2Slave and by libcosim from the same OspSystemStructure.xml."""
 from __future__ import annotations
 
-import importlib.util
 import shutil
-import sys
 
 import numpy as np
 import pytest
 
-from test_fmu_plugin import ROOT, rel_err
+from test_fmu_plugin import ROOT, load_script, rel_err
 
 pytest_plugins = ["test_fmu_plugin"]
 
@@ -19,14 +17,7 @@ T_END = 400.0
 
 
 def _load(name):
-    sys.path.insert(0, str(COSIM))
-    try:
-        spec = importlib.util.spec_from_file_location(f"cosim_{name}", COSIM / f"{name}.py")
-        mod = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(mod)
-        return mod
-    finally:
-        sys.path.remove(str(COSIM))
+    return load_script("cosim", name)
 
 
 @pytest.fixture(scope="module")

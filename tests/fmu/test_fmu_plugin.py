@@ -63,6 +63,23 @@ def drive_fmu(fmu_dir) -> Path:
 
 
 # ------------------------------------------------------------------ helpers
+def load_script(folder: str, name: str):
+    """``<folder>/<name>.py`` of the repository (a script, not a package module) as a
+    module, its sibling imports (such as cosim/_common.py) resolved from that folder."""
+    import importlib.util
+    import sys
+
+    where = str(ROOT / folder)
+    sys.path.insert(0, where)
+    try:
+        spec = importlib.util.spec_from_file_location(f"{folder}_{name}", ROOT / folder / f"{name}.py")
+        mod = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(mod)
+        return mod
+    finally:
+        sys.path.remove(where)
+
+
 _unzipped: dict[Path, str] = {}
 
 

@@ -227,8 +227,9 @@ def test_worker_home_is_private(tmp_path, monkeypatch):
 
 # ------------------------------------------------------------------ the protocol's two copies
 def test_op_codes_of_the_binary_and_the_worker_agree():
-    """fmu/shim/pse_fmu_shim.c and fmu/worker.py each spell the protocol's numbers: the
-    op codes (every one on both sides, the same number), the op bits and the frame kinds."""
+    """fmu/shim/pse_fmu_shim.c and fmu/worker_protocol.py (which pse_fmu.worker re-exports)
+    each spell the protocol's numbers: the op codes (every one on both sides, the same
+    number), the op bits and the frame kinds."""
     src = (ROOT / "fmu" / "shim" / "pse_fmu_shim.c").read_text()
     enum = re.search(r"enum\s*\{([^}]*OP_INSTANTIATE[^}]*)\}", src).group(1)
     c_ops = {m.group(1): int(m.group(2)) for m in re.finditer(r"OP_(\w+)\s*=\s*(\d+)", enum)}
