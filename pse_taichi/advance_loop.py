@@ -136,7 +136,7 @@ class AdvanceLoop:
         ts = [s.t for s in plan[:n + 1]]       # one after the run (which its last one starts)
         marks = [j for j in range(n) if plan[j].target >= 0] if rows is not None else []
         t_arr = np.array(ts)
-        pos = [drv.positions(t_arr) for drv in sim.drives]
+        pos = [drv.positions(t_arr) for _node, drv in sim._p_slots]   # climbers first, then reels
         for a, b in self.pairs:          # _check_climber_gaps after each step, for the whole run
             close = np.flatnonzero(pos[b][:n] - pos[a][:n] < 1e-4 * sim.length_ref)
             if close.size:

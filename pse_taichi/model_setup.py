@@ -1,6 +1,6 @@
 """What a :class:`~pse_taichi.simulation.Simulation` is set up from, made of its scenario:
-the mesh, the remeshing rule, the climbers' drives, the pairs of climbers that must not
-meet and the initial state with the rigid rotation's history.  Units SI (m, s, kg, rad).
+the mesh, the remeshing rule, the climbers' drives, the reels, the pairs of climbers that
+must not meet and the initial state with the rigid rotation's history.  Units SI (m, s, kg, rad).
 """
 from __future__ import annotations
 
@@ -13,8 +13,9 @@ from .core.equilibrium import (EquilibriumError, interpolated_state, quasi_stati
                                relative_equilibrium, straight_state)
 from .core.evaluators import ElementEvaluator
 from .core.mesh import MeshError, SupportConstraints, build_mesh
+from .core.reel import Reel
 from .core.remesh import RemeshRule
-from .scenario import Scenario, ScenarioError
+from .scenario import Scenario, ScenarioError, reel_drive, reel_gap
 
 
 def scenario_mesh(scenario: Scenario, params, climbers, elements=None):
@@ -70,6 +71,39 @@ def climber_drives(climbers, mesh, params, rule: RemeshRule | None) -> list[Sche
                     f"between its neighbours; use fewer elements or mesh.remesh")
         drives.append(drv)
     return drives
+
+
+def reels(scenario: Scenario, params, mesh, rule: RemeshRule | None, climbers, drives) -> list[Reel]:
+    """One :class:`~pse_taichi.core.reel.Reel` per ``[[reel]]`` table.  Its end element
+    must keep a length: on a fixed mesh at least a tenth of its initial length; with
+    remeshing (a merge removes the normal nodes next to the end as it comes near) the end
+    stays L_min/2 off every climber of its tether (``climbers`` and their ``drives``)."""
+    out = []
+    for i, r in enumerate(scenario.data["reel"], start=1):
+        j = r["tether"] - 1
+        tp = params[j]
+        drv = reel_drive(r, tp.length)
+        bottom = r["end"] == "bottom"
+        reel = Reel(j, r["end"], drv, tp.rhoA, tp.sub_mass if bottom else tp.main_mass,
+                    tp.length if bottom else 0.0)
+        if rule is None:
+            n = reel.node(mesh)
+            p_nb = mesh.node_p[n - 1 if bottom else n + 1]
+            keep = 0.1 * abs(mesh.node_p[n] - p_nb)
+            # the neighbour's material coordinate is fixed: a drive standing at it
+            near = [ScheduleDrive(p_nb, p_nb, 0.0)]
+            what = "a tenth of its initial length on a fixed mesh (use fewer elements or mesh.remesh)"
+        else:
+            keep = 0.5 * rule.min_ratio * rule.standard[j]
+            near = [d for c, d in zip(climbers, drives) if c.tether == j]
+            what = "L_min/2 off the climbers (the remeshing merges the elements between)"
+        for other in near:
+            t_gap, gap = reel_gap(r, tp.length, other)
+            if gap < keep:
+                raise ScenarioError(f"reel.{i}: at t = {t_gap:g} s the {r['end']} end comes within {gap:.6g} m of "
+                                    f"p = {other.position(t_gap):.6g} m; the end element keeps {what}")
+        out.append(reel)
+    return out
 
 
 def climber_pairs(climbers, n_tethers: int) -> list[tuple[int, int]]:

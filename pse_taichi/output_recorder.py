@@ -16,15 +16,17 @@ from . import outputs as outputs_table
 
 class OutputPlan(NamedTuple):
     """What a row needs of a mesh, made once per mesh."""
-    row_names: list      # names of an output row's values, in their order: the gathered ones, separations, window, contact
+    row_names: list      # names of an output row's values, in their order: the gathered ones, the reeled
+    #                      tethers' free lengths, separations, window, contact
     slots: np.ndarray    # (S, 2) (kind, index) of each value the row kernel gathers
     ends: np.ndarray     # (L, 2) end nodes of each libration line
     names: list          # the output names in the order of a result's columns
+    reeled: tuple = ()   # the tethers (0-based) with a reel: their free length p_N - p_0 follows the gathered values
 
 
 class RowRecord(NamedTuple):
     """One output row and the diagnostics of its state, as copies (:meth:`OutputRecorder.record`)."""
-    values: np.ndarray        # the row kernel's gathered outputs, in OutputPlan.row_names' order
+    values: np.ndarray        # the row kernel's gathered outputs and the free lengths, in OutputPlan.row_names' order
     separations: list         # m, of each adjacent tether pair
     separation_min: float     # m, least separation since the last row (NaN with one tether)
     contact: bool             # a contact happened by this row
@@ -37,9 +39,11 @@ class RowRecord(NamedTuple):
     mesh: object              # the mesh of q and v
 
 
-def output_plan(mesh) -> OutputPlan:
+def output_plan(mesh, reeled=()) -> OutputPlan:
     """The row of ``mesh``: the libration lines between consecutive climber anchors and the
-    chord of each tether, the values the row kernel gathers and the names."""
+    chord of each tether, the values the row kernel gathers and the names; the tethers
+    ``reeled`` (0-based) have their free length too."""
+    reeled = tuple(sorted(reeled))
     anchors = [mesh.climber_anchor_nodes(j) for j in range(mesh.n_tethers)]
     lines = [len(a) - 1 for a in anchors]
     per_tether = outputs_table.tether_names(lines)
@@ -54,9 +58,11 @@ def output_plan(mesh) -> OutputPlan:
         slots += [(rk.NODE_P, c) for c in anc[1:-1].tolist()]
         slots += [(rk.TENSION, int(els[0])), (rk.TENSION, int(els[-1]))]
         gathered += names
-    all_names = outputs_table.result_names(lines)
-    row_names = gathered + outputs_table.of_kind(all_names, "separation") + ["separation_min", "contact"]
-    return OutputPlan(row_names, np.array(slots, int).reshape(-1, 2), np.array(ends, int).reshape(-1, 2), all_names)
+    all_names = outputs_table.result_names(lines, reeled)
+    row_names = (gathered + [outputs_table.name("length", j + 1) for j in reeled]
+                 + outputs_table.of_kind(all_names, "separation") + ["separation_min", "contact"])
+    return OutputPlan(row_names, np.array(slots, int).reshape(-1, 2), np.array(ends, int).reshape(-1, 2), all_names,
+                      reeled)
 
 
 class OutputRecorder:
@@ -69,12 +75,19 @@ class OutputRecorder:
         self.mu = mu
         self.plan: OutputPlan | None = None
         self.row_ev: RowEvaluator | None = None
+        self._ends: list[tuple[int, int]] = []   # (top node, bottom node) of each reeled tether
 
-    def bind(self, mesh) -> None:
-        """Rows of this mesh from now on."""
-        self.plan = plan = output_plan(mesh)
+    def bind(self, mesh, reeled=()) -> None:
+        """Rows of this mesh from now on (``reeled``: the tethers with a reel, 0-based)."""
+        self.plan = plan = output_plan(mesh, reeled)
+        self._ends = [(int(mesh.tether_offsets[j]), int(mesh.tether_offsets[j + 1] - 1)) for j in plan.reeled]
         self.row_ev = RowEvaluator(mesh.elem_nodes, mesh.elem_prop, mesh.node_mass, self.mu,
                                    lines=plan.ends, slots=plan.slots)
+
+    def set_node_mass(self, node: int, mass: float) -> None:
+        """The lumped mass (kg) of ``node`` in the rows from now on (a reel's satellite,
+        whose mass changes with the material it stores)."""
+        self.row_ev.set_node_mass(node, mass)
 
     def row_values(self, q, v) -> np.ndarray:
         """The row kernel's observables of the state (q, v): one launch, which
@@ -87,8 +100,12 @@ class OutputRecorder:
         the last reset."""
         self.row_values(q, v)
         sep, wmin = self.contacts.window(reset_window)
-        return dict(zip(self.plan.row_names,
-                        self.row_ev.values.tolist() + sep + [wmin, self.contacts.event is not None]))
+        return dict(zip(self.plan.row_names, self.row_ev.values.tolist() + self._lengths(q).tolist() + sep
+                        + [wmin, self.contacts.event is not None]))
+
+    def _lengths(self, q) -> np.ndarray:
+        """The free (unstretched) lengths p_N - p_0 of the reeled tethers, m."""
+        return np.array([q[b, 3] - q[a, 3] for a, b in self._ends])
 
     def record(self, q, v, mesh, climber_work: float, remesh_energy: float) -> RowRecord:
         """The output row and the diagnostics of the state (q, v) on ``mesh`` as copies of
@@ -97,7 +114,8 @@ class OutputRecorder:
         ev = self.row_ev
         row = self.row_values(q, v)
         sep, wmin = self.contacts.window(True)
-        return RowRecord(ev.values.copy(), list(sep), wmin, self.contacts.event is not None,
+        values = np.concatenate([ev.values, self._lengths(q)]) if self._ends else ev.values.copy()
+        return RowRecord(values, list(sep), wmin, self.contacts.event is not None,
                          row[:rk.TENSIONS].copy(), climber_work, remesh_energy, mesh.n_nodes, q.copy(), v.copy(),
                          mesh)
 

@@ -48,6 +48,9 @@ OUTPUTS: dict[str, Quantity] = {q.kind: q for q in (
              "tension in the element at the main satellite"),
     Quantity("tension_bottom", "tether[{j}].tension_bottom", "N", None, 0.0, None,
              "tension in the element at the sub-satellite"),
+    Quantity("length", "tether[{j}].length", "m", None, 0.0, None,
+             "free (unstretched) length p_N - p_0 of tether j, which its reel changes (an output of the tethers "
+             "with a [[reel]])"),
     Quantity("separation", "separation[{j}]", "m", None, 0.0, None,
              "minimum distance between tether j and tether j+1 (segment to segment)"),
     Quantity("separation_min", "separation_min", "m", None, 0.0, None,
@@ -112,25 +115,27 @@ def of_kind(names, kind: str) -> list[str]:
     return out
 
 
-def tether_names(lines_per_tether: list[int]) -> list[list[str]]:
+def tether_names(lines_per_tether: list[int], reeled=()) -> list[list[str]]:
     """Per tether (in order), its output names in the order of a result's columns: alpha
     of each line, beta of each line, pitch and roll of the chord, each climber's position,
-    top and bottom tension."""
+    top and bottom tension, and for the tethers ``reeled`` (0-based) the free length."""
     out = []
     for j, nl in enumerate(lines_per_tether, start=1):
         out.append([name("alpha", j, i) for i in range(1, nl + 1)]
                    + [name("beta", j, i) for i in range(1, nl + 1)]
                    + [name("pitch", j), name("roll", j)]
                    + [name("position", j, climber=k) for k in range(1, nl)]
-                   + [name("tension_top", j), name("tension_bottom", j)])
+                   + [name("tension_top", j), name("tension_bottom", j)]
+                   + ([name("length", j)] if j - 1 in reeled else []))
     return out
 
 
-def result_names(lines_per_tether: list[int]) -> list[str]:
+def result_names(lines_per_tether: list[int], reeled=()) -> list[str]:
     """All output names of a model whose tethers have these numbers of libration lines
-    (climbers + 1 each), in the order of the CSV columns after ``time``."""
+    (climbers + 1 each) and reels on the tethers ``reeled`` (0-based), in the order of the
+    CSV columns after ``time``."""
     m = len(lines_per_tether)
-    return ([n for names in tether_names(lines_per_tether) for n in names]
+    return ([n for names in tether_names(lines_per_tether, reeled) for n in names]
             + [name("separation", j) for j in range(1, m)] + [name("separation_min"), name("contact")])
 
 

@@ -1,6 +1,7 @@
 """When a moving-mesh run remeshes, and the remeshing itself: elements next to the climbers
-divided or merged (:mod:`pse_taichi.core.remesh`), looked at after each step but skipped
-while no climber can have moved far enough for an operation to fall due.  Units m, s, J.
+and the reeling ends divided or merged (:mod:`pse_taichi.core.remesh`), looked at after
+each step but skipped while no climber or reel can have moved far enough for an operation
+to fall due.  Units m, s, J.
 """
 from __future__ import annotations
 
@@ -39,7 +40,7 @@ class RemeshScheduler:
         if margin <= 0.0:
             return t
         t_end = t + self.HORIZON
-        v = max((d.max_speed(t, t_end) for d in self.sim.drives), default=0.0)
+        v = max((d.max_speed(t, t_end) for _node, d in self.sim._p_slots), default=0.0)
         return t_end if v == 0.0 else min(t_end, t + 0.25 * margin / v)
 
     def due(self) -> list[tuple]:
@@ -53,7 +54,7 @@ class RemeshScheduler:
         if sim.t < self.quiet_until and not (
                 self.waiting and remesh.merge_falls_due(sim.q, self.waiting, sim.rule)):
             return []
-        ops, margin, waiting = remesh.survey_waiting(sim.mesh, sim.q, sim.rule)
+        ops, margin, waiting = remesh.survey_waiting(sim.mesh, sim.q, sim.rule, sim.reel_nodes())
         if not ops:
             self.quiet_until = self.quiet_time(margin)
             self.waiting = waiting
@@ -70,6 +71,7 @@ class RemeshScheduler:
                 ops = self.due()
             if not ops:
                 return
+            sim.sync_reel_masses()
             e0 = obs.energy(sim.mesh, sim.q, sim.v, sim.mu)["total"]
             masses = [c.mass for c in sim.climbers]
             for op in ops:

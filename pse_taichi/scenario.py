@@ -6,8 +6,8 @@ is changed by a rejected override.
 
 The code reads a scenario through its typed sections, frozen dataclasses made from the
 key tables below (one field per key, its unit in the class's docstring):
-``sc.tether.length``, ``sc.solver.dt``, ``sc.climber[0].mass``.  Dotted keys
-(``tether.length``, ``climber.1.mass``) are the edges' names: the TOML files,
+``sc.tether.length``, ``sc.solver.dt``, ``sc.climber[0].mass``, ``sc.reel[0].end``.  Dotted
+keys (``tether.length``, ``climber.1.mass``, ``reel.1.profile``) are the edges' names: the TOML files,
 :meth:`Scenario.get` / :meth:`Scenario.set` (the one resolver of them), the command
 line's ``--set``, sweeps and designs, and the FMU's parameters.
 """
@@ -214,6 +214,28 @@ CLIMBER: dict[str, Key] = {
                    "Two points at one time are a jump of the speed. Replaces `speed`, `delay` and `accel`", _profile),
 }
 OPTIONAL_CLIMBER = ("accel", "decel", "profile")
+
+
+def _reel_end(v, _s=None):
+    return None if v in ("top", "bottom") else "must be 'top' (the main satellite) or 'bottom' (the sub-satellite)"
+
+
+def _reel_profile(v, _s=None):
+    msg = _profile(v)
+    return msg.replace("m/s)", "m/s paid out)") if msg else None
+
+
+REEL: dict[str, Key] = {
+    "tether": Key(int, 1, "tether number, 1-based (one reel per tether)", _int_pos),
+    "end": Key(str, None, "the reeling end: 'top' (the main satellite) or 'bottom' (the sub-satellite)", _reel_end),
+    "profile": Key(list, None, "rate-time table [[t, rate], ...] (s, m/s of unstretched length paid out, positive; "
+                   "negative reels in), linear between the points, held after the last, at rest before the first; "
+                   "the reel stops for good where the free length reaches `min_length` or `max_length`. Two points "
+                   "at one time are a jump of the rate", _reel_profile),
+    "min_length": Key(FLOAT, None, "the shortest free (unstretched) length, <= tether.length", _pos, "m"),
+    "max_length": Key(FLOAT, None, "the longest free (unstretched) length, >= tether.length; the satellite's mass "
+                      "(satellites.main_mass or sub_mass, with the material stored on its reel) pays it out", _pos, "m"),
+}
 def _initial(v, _s=None):
     from .core.equilibrium import INITIAL_STATES   # here: it imports SciPy's sparse solvers
 
@@ -276,6 +298,7 @@ MeshSection = SECTIONS["mesh"]
 ContactSection = SECTIONS["contact"]
 ClimberSection = _section_class("ClimberSection", "[[climber]] table", CLIMBER,
                                 required=[k for k in CLIMBER if k not in OPTIONAL_CLIMBER])
+ReelSection = _section_class("ReelSection", "[[reel]] table", REEL, required=list(REEL))
 
 
 def _typed(value, key: Key, where: str):
@@ -312,7 +335,8 @@ class Scenario:
     """A validated scenario, read through its typed sections (frozen, SI units):
     ``orbit``, ``tether``, ``satellites``, ``solver``, ``mesh``, ``contact`` (one
     :data:`SECTIONS` class each), ``climber`` (a tuple of :class:`ClimberSection`, in
-    the order of the ``[[climber]]`` tables) and the top-level ``initial`` and
+    the order of the ``[[climber]]`` tables), ``reel`` (a tuple of :class:`ReelSection`,
+    in the order of the ``[[reel]]`` tables) and the top-level ``initial`` and
     ``description`` (``name``: the scenario's name, else its source).
 
     ``data`` is the same scenario as the nested dict the sections are made from (defaults
@@ -331,6 +355,7 @@ class Scenario:
         self.mesh: MeshSection = _section(MeshSection, d["mesh"])
         self.contact: ContactSection = _section(ContactSection, d["contact"])
         self.climber: tuple[ClimberSection, ...] = tuple(_section(ClimberSection, c) for c in d["climber"])
+        self.reel: tuple[ReelSection, ...] = tuple(_section(ReelSection, r) for r in d["reel"])
         self.initial: str = d["initial"]
         self.description: str = d["description"]
 
@@ -387,8 +412,9 @@ class Scenario:
             raise ScenarioError("a scenario is a table")
         out: dict[str, Any] = {}
         for k in data:
-            if k not in SCHEMA and k not in TOP and k != "climber":
-                raise ScenarioError(f"unknown section or key {k!r} (known: {', '.join([*TOP, *SCHEMA, 'climber'])})")
+            if k not in SCHEMA and k not in TOP and k not in ("climber", "reel"):
+                raise ScenarioError(f"unknown section or key {k!r} (known: "
+                                    f"{', '.join([*TOP, *SCHEMA, 'climber', 'reel'])})")
         for k, key in TOP.items():
             out[k] = _typed(data[k], key, k) if k in data else key.default
         for sec, keys in SCHEMA.items():
@@ -424,6 +450,7 @@ class Scenario:
             if cc["profile"] is not None:
                 cc["profile"] = [[float(t), float(s)] for t, s in cc["profile"]]
             out["climber"].append(cc)
+        out["reel"] = _validate_reels(data.get("reel", []))
         Scenario._check_consistency(out)
         return out
 
@@ -461,6 +488,7 @@ class Scenario:
             per_tether.setdefault(c["tether"], []).append((i, c))
         for j, cl in per_tether.items():
             _check_no_overtaking(j, cl)
+        _check_reels(d)
         if d["mesh"]["min_ratio"] >= d["mesh"]["max_ratio"]:
             raise ScenarioError("mesh.min_ratio must be smaller than mesh.max_ratio")
         if d["solver"]["output_interval"] < d["solver"]["dt"] * (1 - 1e-12):
@@ -509,6 +537,9 @@ class Scenario:
         for c in self.data["climber"]:
             lines.append("\n[[climber]]")
             lines += [f"{k} = {_toml_value(v)}" for k, v in c.items() if v is not None]
+        for r in self.data["reel"]:
+            lines.append("\n[[reel]]")
+            lines += [f"{k} = {_toml_value(v)}" for k, v in r.items()]
         return "\n".join(lines) + "\n"
 
 
@@ -565,7 +596,8 @@ def _check_nesting(data) -> None:
             items = enumerate(v, start=1)
         else:
             continue
-        head = 3 if path[:1] == ("climber",) else 1 if path[:1] and path[0] in TOP else 2  # where the key ends
+        # where the key ends: climber.N.key, reel.N.key, a top-level key, section.key
+        head = 3 if path[:1] in (("climber",), ("reel",)) else 1 if path[:1] and path[0] in TOP else 2
         if len(path) - head >= MAX_VALUE_NESTING:
             raise ScenarioError(_too_deep(".".join(path[:head])))
         stack.extend((x, path + (str(k),)) for k, x in items)
@@ -697,6 +729,90 @@ def _drive(c: dict):
     return ScheduleDrive(c["start"], c["stop"], c["speed"], c["delay"], profile=_speed_table(c))
 
 
+def _validate_reels(reels) -> list[dict]:
+    """The [[reel]] tables, typed (every key given; profile as floats)."""
+    if not isinstance(reels, list):
+        raise ScenarioError("reels are given as [[reel]] tables")
+    out = []
+    for i, r in enumerate(reels, start=1):
+        if not isinstance(r, dict):
+            raise ScenarioError(f"reel {i}: must be a table")
+        for k in r:
+            if k not in REEL:
+                raise ScenarioError(f"reel {i}: unknown key {k!r} (known: {', '.join(REEL)})")
+        rr = {}
+        for k, key in REEL.items():
+            v = r.get(k, key.default)
+            if v is None:
+                raise ScenarioError(f"reel {i}: missing key {k!r}")
+            rr[k] = _typed(v, key, f"reel.{i}.{k}")
+        rr["profile"] = [[float(t), float(x)] for t, x in rr["profile"]]
+        out.append(rr)
+    return out
+
+
+def reel_drive(r: dict, length: float):
+    """The drive of the end node's material coordinate p(t) (m) of the reel table ``r``
+    (validated keys) on a tether of ``length`` m: p = L + s(t) at the bottom, -s(t) at the
+    top (s the length paid out), stopping for good at the free-length limits."""
+    from .core.drives import ScheduleDrive
+
+    bottom = r["end"] == "bottom"
+    # the drive's speeds are positive upward (pdot = -v): paying out moves the bottom
+    # end down (pdot = +rate) and the top end up (pdot = -rate)
+    table = [[t, -x if bottom else x] for t, x in r["profile"]]
+    if bottom:
+        return ScheduleDrive.within(length, r["min_length"], r["max_length"], table)
+    return ScheduleDrive.within(0.0, length - r["max_length"], length - r["min_length"], table)
+
+
+def reel_gap(r: dict, length: float, climber) -> tuple[float, float]:
+    """(t, gap): the least distance in p (m) between the end of the reel table ``r`` and a
+    ``climber``'s drive on its tether (positive: the climber on the free tether), and when."""
+    from .core.drives import gap_extrema
+
+    end = reel_drive(r, length)
+    pairs = gap_extrema(climber, end) if r["end"] == "bottom" else gap_extrema(end, climber)
+    return min(pairs, key=lambda x: x[1])
+
+
+def _check_reels(d: dict) -> None:
+    """Each reel on an existing tether, one per tether, its limits around L, its
+    satellite able to pay out up to max_length, its rates below the axial wave speed and
+    the climbers on the free material all the time."""
+    t, s = d["tether"], d["satellites"]
+    L, rhoA = t["length"], t["density"] * t["area"]
+    seen = {}
+    for i, r in enumerate(d["reel"], start=1):
+        if r["tether"] > t["count"]:
+            raise ScenarioError(f"reel.{i}.tether = {r['tether']}: there are {t['count']} tethers")
+        if r["tether"] in seen:
+            raise ScenarioError(f"reel.{i}: tether {r['tether']} has a reel already (reel.{seen[r['tether']]}); "
+                                "one reel per tether")
+        seen[r["tether"]] = i
+        if not r["min_length"] <= L <= r["max_length"] or r["min_length"] == r["max_length"]:
+            raise ScenarioError(f"reel.{i}: min_length = {r['min_length']:g} m and max_length = "
+                                f"{r['max_length']:g} m must enclose tether.length = {L:g} m "
+                                "(min_length <= L <= max_length, min_length < max_length)")
+        which = "main_mass" if r["end"] == "top" else "sub_mass"
+        left = s[which] - rhoA * (r["max_length"] - L)
+        if left < MASS_MIN:
+            raise ScenarioError(f"reel.{i}.max_length = {r['max_length']:g} m: satellites.{which} = {s[which]:g} kg "
+                                f"holds {s[which] / rhoA + L:.6g} m of free length at most (rho A = {rhoA:.4g} kg/m; "
+                                f"the satellite's mass includes the material stored on its reel)")
+        c_ax = axial_wave_speed(d)
+        for n, (tt, v) in enumerate(r["profile"], start=1):
+            if abs(v) >= CLIMBER_SPEED_SHARE * c_ax:
+                raise ScenarioError(f"reel.{i}.profile, point {n} (t = {tt:g} s): {v:g} m/s: must stay below the "
+                                    f"tether's axial wave speed sqrt(E/rho) = {c_ax:.4g} m/s")
+        for c_i, c in enumerate(d["climber"], start=1):
+            if c["tether"] == r["tether"]:
+                t_gap, gap = reel_gap(r, L, _drive(c))
+                if gap <= 0.0:
+                    raise ScenarioError(f"reel.{i}: the {r['end']} end passes climber.{c_i} (by {-gap:.6g} m at "
+                                        f"t = {t_gap:g} s); the climbers must stay on the free tether")
+
+
 def _check_no_overtaking(j: int, cl: list) -> None:
     """Climbers on one tether move piecewise quadratically: their gaps are extremal at
     breakpoints and turning points (:func:`pse_taichi.core.drives.gap_extrema`)."""
@@ -729,15 +845,16 @@ def _locate(data: dict, dotted: str) -> tuple[dict, str]:
     """(table, name) of a dotted key in a scenario's data: the one resolver of dotted keys
     (the command line's --set, sweeps, designs, the FMU's parameters)."""
     parts = dotted.split(".")
-    if parts[0] == "climber":
+    if parts[0] in ("climber", "reel"):
+        what, keys = parts[0], CLIMBER if parts[0] == "climber" else REEL
         if len(parts) != 3 or not parts[1].isdigit():
-            raise ScenarioError(f"--set {dotted}: climber keys are climber.N.key (N 1-based)")
+            raise ScenarioError(f"--set {dotted}: {what} keys are {what}.N.key (N 1-based)")
         n = int(parts[1])
-        if not 1 <= n <= len(data["climber"]):
-            raise ScenarioError(f"--set {dotted}: there are {len(data['climber'])} climbers")
-        if parts[2] not in CLIMBER:
-            raise ScenarioError(f"--set {dotted}: unknown climber key {parts[2]!r}")
-        return data["climber"][n - 1], parts[2]
+        if not 1 <= n <= len(data[what]):
+            raise ScenarioError(f"--set {dotted}: there are {len(data[what])} {what}s")
+        if parts[2] not in keys:
+            raise ScenarioError(f"--set {dotted}: unknown {what} key {parts[2]!r}")
+        return data[what][n - 1], parts[2]
     if len(parts) == 2 and parts[0] in SCHEMA:
         if parts[1] not in SCHEMA[parts[0]]:
             raise ScenarioError(f"--set {dotted}: unknown key {parts[1]!r} in [{parts[0]}]")
@@ -783,6 +900,9 @@ def limits_markdown() -> str:
             f"<= {STRAIN_MAX:g} | no material stretches by half under the gravity-gradient load |",
             f"| `[[climber]] speed` and every speed of its `profile` | abs(speed) < {CLIMBER_SPEED_SHARE:g} x "
             "sqrt(E/rho) | a drive cannot outrun the tether's axial wave speed (7071 m/s for the presets) |",
+            f"| `[[reel]] max_length` | the satellite's mass - rho A (max_length - L) >= {MASS_MIN:g} kg | the "
+            "satellite's mass includes the material stored on its reel, which it pays out |",
+            f"| `[[reel]] profile` rates | abs(rate) < {CLIMBER_SPEED_SHARE:g} x sqrt(E/rho) | as a climber's |",
             f"| `solver.dt` | [{DT_MIN:g} s, orbital period / {MIN_STEPS_PER_ORBIT}] | shorter steps drown in "
             "the rounding of t; longer ones do not resolve the orbit (892 s for the presets); also enforced by "
             "`Simulation.advance` for a dt set at run time |",
@@ -812,4 +932,5 @@ def schema_markdown(ranges: bool = True) -> str:
     rows += [row(k, key) for k, key in TOP.items()]
     rows += [row(f"{sec}.{k}", key) for sec, keys in SCHEMA.items() for k, key in keys.items()]
     rows += [row(f"[[climber]] {k}", key) for k, key in CLIMBER.items()]
+    rows += [row(f"[[reel]] {k}", key) for k, key in REEL.items()]
     return "\n".join(rows)

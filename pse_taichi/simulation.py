@@ -25,7 +25,7 @@ import math
 import time as _time
 from operator import attrgetter
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -123,6 +123,8 @@ class Simulation:
         self.mesh = setup.scenario_mesh(scenario, self.params, self.climbers)
         self.rule = setup.remesh_rule(scenario, self.params)
         self.drives = setup.climber_drives(self.climbers, self.mesh, self.params, self.rule)
+        # the reeling ends (core/reel.py): their end node's p is prescribed as a climber's
+        self.reels = setup.reels(scenario, self.params, self.mesh, self.rule, self.climbers, self.drives)
         self.remesh_energy = 0.0         # energy changed by remeshing events (node removals), J
         self.events: list[Event] = []
         # the Newton step; it holds t, q, v, acc, ... (the properties above)
@@ -143,14 +145,14 @@ class Simulation:
         v, acc, q_prev, v_prev = setup.rigid_rotation(q, rate, self.dt)
         self.stepper.state = StepState(t=0.0, q=q, v=v, acc=acc, acc_b=acc, q_prev=q_prev, v_prev=v_prev,
                                        h_prev=self.dt)
-        moving_at_start = any(drv.rate(0.0) != 0.0 for drv in self.drives)
+        moving_at_start = any(drv.rate(0.0) != 0.0 for _node, drv in self._p_slots)
         # away from the equilibrium the rigid history is no solution: start like after a
         # kink (the consistent acceleration, Backward Euler steps of dt/64 first)
         restart = moving_at_start or initial != "equilibrium"
         self.depth = 2 if ecc == 0.0 and not restart else 0
         self.loop.kink_pending = restart
         self.mult = np.zeros(self.newton.n - 4 * self.mesh.n_nodes)
-        self.climber_work = 0.0          # int -lambda_c pdot_c dt, J
+        self.climber_work = 0.0          # the drives' work, int -lambda pdot dt over climbers and reels, J
         self.power = 0.0                 # drive power at the current step, W
         self.stats = {"steps": 0, "newton_iterations": 0, "factorizations": 0, "lu_kept_at_switch": 0, "retries": 0,
                       "rejected_steps": 0}
@@ -191,13 +193,15 @@ class Simulation:
     def _rebuild(self) -> None:
         """The evaluators, constraints and Newton system of the current mesh."""
         t = self.scenario.tether
+        for reel in self.reels:   # a new mesh has the satellites' masses at t = 0
+            self.mesh.node_mass[reel.node(self.mesh)] = reel.mass(reel.drive.position(self.t))
         self.support = SupportConstraints(self.mesh, t.spacing_top, t.spacing_bottom)
         self.ev = ElementEvaluator(self.mesh.elem_nodes, self.mesh.elem_prop, self.mesh.node_mass, self.mu,
                                    tether_offsets=self.mesh.tether_offsets)
         self.newton = NewtonSystem(self.mesh, self.support)
         self.contacts.bind(self.mesh)
-        self.recorder.bind(self.mesh)
-        self.stepper.bind(self.mesh, self.support, self.ev, self.newton)
+        self.recorder.bind(self.mesh, [reel.tether for reel in self.reels])
+        self.stepper.bind(self.mesh, self.support, self.ev, self.newton, self.reels)
         self._set_breaks()
 
     def _set_breaks(self) -> None:
@@ -208,10 +212,12 @@ class Simulation:
         self.stepper.forget_ahead()
         if self.remesher is not None:
             self.remesher.forget()
-        self._breaks = sorted({t for dr in self.drives for t in dr.breakpoints()})
-        self._jumps = {t for dr in self.drives for t in dr.speed_jumps()}
-        # (mesh node, drive) of each climber, in the climbers' order: for p_target and the loop's runs
+        # (mesh node, drive) of each climber, in the climbers' order, then of each reeling
+        # end: for p_target and the loop's runs
         self._p_slots = [(int(self.mesh.climber_node[c.index]), drv) for c, drv in zip(self.climbers, self.drives)]
+        self._p_slots += [(reel.node(self.mesh), reel.drive) for reel in self.reels]
+        self._breaks = sorted({t for _n, dr in self._p_slots for t in dr.breakpoints()})
+        self._jumps = {t for _n, dr in self._p_slots for t in dr.speed_jumps()}
 
     # ----- prescribed material coordinates ---------------------------------
     def p_target(self, t: float) -> np.ndarray:
@@ -221,6 +227,24 @@ class Simulation:
         for node, drv in self._p_slots:
             p[node] = drv.position(t)
         return p
+
+    def reel_nodes(self) -> list[int]:
+        """The end nodes of the reels, in the order of the ``[[reel]]`` tables."""
+        return [reel.node(self.mesh) for reel in self.reels]
+
+    def reel_lengths(self) -> list[float]:
+        """The free (unstretched) length p_N - p_0 of each reel's tether now, m."""
+        off = self.mesh.tether_offsets
+        return [float(self.q[off[r.tether + 1] - 1, 3] - self.q[off[r.tether], 3]) for r in self.reels]
+
+    def sync_reel_masses(self) -> None:
+        """Give the mesh and the output rows the reels' satellites' masses of the current
+        state, m(p) (the step kernel computes them at each step; observables read the mesh)."""
+        for reel in self.reels:
+            node = reel.node(self.mesh)
+            m = reel.mass(float(self.q[node, 3]))
+            self.mesh.node_mass[node] = m
+            self.recorder.set_node_mass(node, m)
 
     def next_break(self, t: float) -> float:
         """The first breakpoint of the drives after t (s); inf if none."""
@@ -289,8 +313,8 @@ class Simulation:
         (:meth:`pse_taichi.core.stepper.Stepper.velocity_jump`).
         """
         rates = np.zeros(self.mesh.n_nodes)
-        for c, drv in zip(self.climbers, self.drives):
-            rates[self.mesh.climber_node[c.index]] = drv.rate(self.t)
+        for node, drv in self._p_slots:
+            rates[node] = drv.rate(self.t)
         dT = self.stepper.velocity_jump(self.p_target(self.t), rates, self.dt / self.RAMP)
         if remesh:
             self.remesh_energy += dT
@@ -342,16 +366,21 @@ class Simulation:
 
     def outputs(self, reset_window: bool = True) -> dict[str, float]:
         """Current outputs by name (SPEC 5).  separation_min covers every step since the last reset."""
+        self.sync_reel_masses()
         return self.recorder.outputs(self.q, self.v, reset_window)
 
     def _row_record(self) -> RowRecord:
         """The output row and diagnostics of the current state, for :func:`simulate`
         (:meth:`OutputRecorder.record`); resets the separation window as outputs() does."""
-        return self.recorder.record(self.q, self.v, self.mesh, self.climber_work, self.remesh_energy)
+        self.sync_reel_masses()
+        # a reel changes the mesh's masses in place: the row keeps those of its time
+        mesh = replace(self.mesh, node_mass=self.mesh.node_mass.copy()) if self.reels else self.mesh
+        return self.recorder.record(self.q, self.v, mesh, self.climber_work, self.remesh_energy)
 
     def diagnostics(self) -> dict[str, float]:
         """Energy (J), angular momentum (kg m^2/s), centre of mass (m, m/s) of the current
         state, the climber work and remeshing energy so far (J), the node count."""
+        self.sync_reel_masses()
         return self.recorder.diagnostics(self.q, self.v, self.mesh, self.climber_work, self.remesh_energy)
 
     def snapshot(self) -> dict[str, np.ndarray]:
@@ -367,6 +396,7 @@ class Simulation:
              "_kink_pending": self.loop.kink_pending, **self.contacts.state()}
         s["step"] = self.stepper.state.copy()
         s["drives"] = [d.state() for d in self.drives]
+        s["reels"] = [r.drive.state() for r in self.reels]
         s["events"] = copy.deepcopy(self.events)
         s["stats"] = dict(self.stats)
         return s
@@ -380,6 +410,8 @@ class Simulation:
         self._rebuild()  # the mesh may differ (remeshing); the buffers follow it
         for d, ds in zip(self.drives, s["drives"]):
             d.restore(ds)
+        for r, ds in zip(self.reels, s.get("reels", ())):
+            r.drive.restore(ds)
         self._set_breaks()
         self.events = self.contacts.events = copy.deepcopy(s["events"])
         self.stepper.stats = self.stats = dict(s["stats"])
@@ -392,7 +424,7 @@ ENERGY_BALANCE_WARNING = 0.01
 
 
 def energy_residual(diagnostics: dict) -> np.ndarray:
-    """(E - E0) - W - E_remesh at each output row, J (W the climber work): zero for a run
+    """(E - E0) - W - E_remesh at each output row, J (W the climber work, the reels' included): zero for a run
     whose energy balances.  Kelvin-Voigt damping dissipates energy that this does not count."""
     e = diagnostics["energy"]
     return (e - e[0]) - diagnostics["climber_work"] - diagnostics["remesh_energy"]

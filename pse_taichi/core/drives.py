@@ -63,21 +63,39 @@ class ScheduleDrive:
             self.accels.append(accel)
             self.jumps.append(jump)
 
+    @classmethod
+    def within(cls, start: float, lo: float, hi: float, profile) -> "ScheduleDrive":
+        """The drive of a speed-time table ``profile`` (as for a climber: m/s positive
+        upward, pdot = -v) from ``start`` that stops for good where p first reaches ``lo``
+        or ``hi`` (m, lo <= start <= hi) and otherwise follows the table for ever (a reel:
+        :mod:`.reel`).  Its limits are (lo, hi)."""
+        drv = cls(start, start, 0.0, limits=(lo, hi))
+        table = _check_table(profile)
+        p = float(start)
+        pieces = _pieces(table)
+        for n, (t0, v0, slope, jump) in enumerate(pieces):
+            rate, accel = (-v0 if v0 else 0.0), (-slope if slope else 0.0)
+            drv._append(t0, p, rate, accel, jump=jump and t0 > 0.0)
+            span = pieces[n + 1][0] - t0 if n + 1 < len(pieces) else math.inf
+            hits = [(h, bound) for bound, sense in ((hi, -1.0), (lo, 1.0))
+                    if (h := _first_arrival(sense * (p - bound), sense * rate, sense * accel, span)) is not None
+                    and (h[0] > 0.0 or sense * rate < 0.0 or (rate == 0.0 and sense * accel < 0.0))]
+            if hits:
+                (tau, r_hit), bound = min(hits, key=lambda x: x[0][0])
+                smooth = abs(r_hit) <= math.sqrt(2.0 * abs(accel) * ARRIVAL_TOL) + 1e-12
+                drv._append(t0 + tau, bound, 0.0, 0.0, jump=not smooth)
+                return drv
+            if math.isinf(span):
+                return drv
+            p = p + rate * span + 0.5 * accel * span * span
+        return drv
+
     def _follow(self, start: float, stop: float, profile) -> None:
         """Segments of the speed-time table, cut where the climber first reaches ``stop``."""
         table = _check_table(profile)
         if stop == start:
             raise ProfileError("a profile needs stop != start")
-        pieces = []                               # (t0, v0, dv/dt, the speed jumps at t0)
-        if table[0][0] > 0.0:
-            pieces.append((0.0, 0.0, 0.0, False))  # at rest before the table
-        for k, (t, v) in enumerate(table):
-            before = table[k - 1][1] if k and table[k - 1][0] == t else (0.0 if k == 0 else None)
-            jump = before is not None and before != v
-            if k + 1 == len(table):
-                pieces.append((t, v, 0.0, jump))
-            elif table[k + 1][0] > t:
-                pieces.append((t, v, (table[k + 1][1] - v) / (table[k + 1][0] - t), jump))
+        pieces = _pieces(table)
         sense = 1.0 if start > stop else -1.0     # +1: upward (p decreasing toward stop)
         p = start
         for n, (t0, v0, slope, jump) in enumerate(pieces):
@@ -226,6 +244,22 @@ def _check_table(profile) -> list[tuple[float, float]]:
         if k >= 2 and t == table[k - 2][0]:
             raise ProfileError(f"profile: more than two points at t = {t} s")
     return table
+
+
+def _pieces(table: list[tuple[float, float]]) -> list[tuple[float, float, float, bool]]:
+    """The segments (t0, v0, dv/dt, the speed jumps at t0) of a checked speed-time table:
+    at rest before its first point, linear between the points, held after the last."""
+    pieces = []
+    if table[0][0] > 0.0:
+        pieces.append((0.0, 0.0, 0.0, False))  # at rest before the table
+    for k, (t, v) in enumerate(table):
+        before = table[k - 1][1] if k and table[k - 1][0] == t else (0.0 if k == 0 else None)
+        jump = before is not None and before != v
+        if k + 1 == len(table):
+            pieces.append((t, v, 0.0, jump))
+        elif table[k + 1][0] > t:
+            pieces.append((t, v, (table[k + 1][1] - v) / (table[k + 1][0] - t), jump))
+    return pieces
 
 
 def _first_arrival(d0: float, r: float, a: float, span: float):

@@ -62,7 +62,7 @@ def chord_offset(X: np.ndarray, a: int, i: int, b: int) -> float:
     return math.sqrt(ox * ox + oy * oy + oz * oz)
 
 
-def survey(mesh: Mesh, q: np.ndarray, rule: RemeshRule) -> tuple[list[tuple], float]:
+def survey(mesh: Mesh, q: np.ndarray, rule: RemeshRule, ends=()) -> tuple[list[tuple], float]:
     """The remeshing operations due now and, where there are none, the margin (m) of the
     elements next to the climbers to the bounds the rule acts on.
 
@@ -72,13 +72,15 @@ def survey(mesh: Mesh, q: np.ndarray, rule: RemeshRule) -> tuple[list[tuple], fl
     for its node to come near the chord.  While each climber has moved by less than half
     of it, no operation can fall due: the lengths in p change only with the climbers'
     material coordinates (those of the other nodes are fixed), an element between two
-    climbers at most at the sum of their rates.
+    climbers at most at the sum of their rates.  ``ends``: the reeling end nodes, whose p
+    moves too (:mod:`.reel`): the elements next to them are divided and merged as the
+    climbers' are (a satellite is never removed).
     """
-    ops, rest, waiting = survey_waiting(mesh, q, rule)
+    ops, rest, waiting = survey_waiting(mesh, q, rule, ends)
     return ops, (0.0 if ops or waiting else max(rest, 0.0))
 
 
-def survey_waiting(mesh: Mesh, q: np.ndarray, rule: RemeshRule) -> tuple[list[tuple], float, list[tuple]]:
+def survey_waiting(mesh: Mesh, q: np.ndarray, rule: RemeshRule, ends=()) -> tuple[list[tuple], float, list[tuple]]:
     """:func:`survey` with the merges that wait for their node to come near the chord
     told apart: (ops, margin, waiting), the margin (m) that of the other bounds (inf where
     there is none), ``waiting`` the (a, b, node, L_min) of each waiting merge's element
@@ -86,9 +88,9 @@ def survey_waiting(mesh: Mesh, q: np.ndarray, rule: RemeshRule) -> tuple[list[tu
     moved by less than half of that margin, no operation but those merges can fall due."""
     # runs after many steps: Python scalars throughout (the same IEEE operations as NumPy's)
     p = q[:, 3].tolist()
-    climber = mesh.node_climber.tolist()
     off = mesh.tether_offsets.tolist()
-    climber_nodes = sorted(mesh.climber_node.tolist())
+    climber_nodes = sorted(mesh.climber_node.tolist() + [int(n) for n in ends])
+    moving = set(climber_nodes)            # the nodes whose p moves: climbers and reeling ends
     ops, waiting = [], []
     least = math.inf
     for j in range(mesh.n_tethers):
@@ -100,19 +102,21 @@ def survey_waiting(mesh: Mesh, q: np.ndarray, rule: RemeshRule) -> tuple[list[tu
                 continue
             op = None
             for a, b in ((c - 1, c), (c, c + 1)):
+                if a < first or b > last:      # a reeling end has one element
+                    continue
                 length = p[b] - p[a]
                 least = min(least, hi - length)
                 if length > hi:
-                    if climber[a] < 0:
+                    if a not in moving:
                         p_new = p[a] + ls
-                    elif climber[b] < 0:
+                    elif b not in moving:
                         p_new = p[b] - ls
                     else:
                         p_new = 0.5 * (p[a] + p[b])
                     op = ("divide", j, a, b, p_new)
                 elif length < lo or length - lo < least:
                     other = a if b == c else b
-                    if climber[other] < 0 and other not in (first, last):
+                    if other not in moving and other not in (first, last):
                         if length < lo:
                             if _merge_test(q, length, other, lo, rule):
                                 op = ("merge", j, other, other - 1, other + 1)
@@ -195,6 +199,9 @@ def apply(mesh: Mesh, params: list[TetherParams], climber_mass: list[float], q: 
                 "lengths_before": [float(q[node, 3] - q[a, 3]), float(q[b, 3] - q[node, 3])],
                 "lengths_after": [float(q[b, 3] - q[a, 3])]}
     new_mesh = mesh_from_layout(params, climber_mass, layout)
+    # the satellites keep their masses (a reel's satellite holds its stored material, :mod:`.reel`)
+    for ends in ((mesh.top_nodes(), new_mesh.top_nodes()), (mesh.bottom_nodes(), new_mesh.bottom_nodes())):
+        new_mesh.node_mass[ends[1]] = mesh.node_mass[ends[0]]
     if kind == "merge":
         # keep linear and angular momentum: correct the X-velocities of the two neighbours
         # by the smallest kinetic-energy change (mass-weighted minimum norm).  Angular

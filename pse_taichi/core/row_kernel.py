@@ -163,6 +163,7 @@ class RowEvaluator:
         view["slots"][:] = slots.ravel()
         self.out, self.values = view["out"], view["vals"]
         self._q2, self._v2 = view["q"].reshape(n, 4), view["v"].reshape(n, 4)
+        self._m = view["m"]
         self._fresh = False       # the buffers hold the evaluation of (_q2, _v2)
         self._launch = BoundKernel(_row, self._buf, n, ne, n_lines, n_slots, float(mu),
                                    *(off[k] for k in ("q", "v", "m", "en", "prop", "lines", "slots", "out", "vals")))
@@ -177,6 +178,11 @@ class RowEvaluator:
         self._launch()
         self._fresh = True
         return self.out
+
+    def set_node_mass(self, node: int, mass: float) -> None:
+        """The lumped mass (kg) of ``node`` in the evaluations from now on."""
+        self._m[node] = mass
+        self._fresh = False
 
     def angles(self) -> np.ndarray:
         """(L, 2) alpha, beta of each line (rad) of the last evaluation."""

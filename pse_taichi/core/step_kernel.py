@@ -22,7 +22,10 @@ all of that between two solves:
   :func:`.kernels.eval_node`) at the iterate, the slack/taut pattern against the one the
   factorized matrix was formed with, the support constraints (:class:`.mesh.SupportConstraints`),
   the negated residual ready for the solve and, with the Jacobian, the CSC values of the
-  Newton matrix (:class:`.assembly.NewtonSystem`'s pattern);
+  Newton matrix (:class:`.assembly.NewtonSystem`'s pattern); a reel's satellite
+  (:mod:`.reel`) takes its mass m(p) at the step's prescribed p first, and its rows the
+  stored material's terms (:func:`.reel.reel_residual`, whose derivatives the matrix leaves
+  out);
 - ``EVAL_POINT``: ``EVAL`` with the Jacobian at an iterate the caller wrote (a stored
   factorization point, after a state restore);
 - ``ELEMENTS``: the element and node loops alone, and the contact check, on an
@@ -100,7 +103,7 @@ del _slot
 # ix (i32): its first I_COUNT values are the mesh's counts and the offsets of the
 # sections of buf, of sb and of ix's own index tables, by the names below; the kernel
 # reads them by name (IX), StepKernel writes them from these tables.
-COUNTS = ("N", "E", "n", "nm", "n3", "nnz", "L", "ng", "nh", "nd", "nl", "nc", "m")
+COUNTS = ("N", "E", "n", "nm", "n3", "nnz", "L", "ng", "nh", "nd", "nl", "nc", "m", "nr", "nr3")
 BUF_SECTIONS = ("b_v", "b_a", "b_s", "b_ei", "b_m", "b_eo", "b_no", "b_cq", "b_coff", "b_cout")
 # sb after the header: (name, factor, count): factor x count values (factor 4: an (N, 4)
 # array of the nodes' [X, Y, Z, p]); the step state, then a step's scratch
@@ -110,9 +113,9 @@ SB_SECTIONS = (("s_q", 4, "N"), ("s_v", 4, "N"), ("s_acc", 4, "N"), ("s_b", 4, "
                ("x_mult", 1, "nm"), ("x_pt", 1, "N"), ("x_ptn", 1, "N"), ("x_dz", 1, "n"), ("x_nres", 1, "n"),
                ("x_taut", 1, "E"), ("x_lutaut", 1, "E"), ("x_swtaut", 1, "E"), ("x_data", 1, "nnz"),
                ("x_vals", 1, "L"), ("x_c3", 1, "n3"), ("x_gv", 1, "ng"), ("x_hv", 1, "nh"),
-               ("x_D", 1, "nd"), ("x_w2", 1, "nl"), ("x_1w2", 1, "nl"))
+               ("x_D", 1, "nd"), ("x_w2", 1, "nl"), ("x_1w2", 1, "nl"), ("x_reel", 1, "nr3"))
 TABLES = ("t_rptr", "t_ridx", "t_gptr", "t_gidx", "t_grow", "t_cptr", "t_cidx", "t_climb",
-          "t_dj", "t_dk", "t_lj", "t_la", "t_lb")
+          "t_dj", "t_dk", "t_lj", "t_la", "t_lb", "t_reel")
 _IX_NAMES = COUNTS + BUF_SECTIONS + tuple(name for name, _f, _c in SB_SECTIONS) + TABLES
 IX = {name: i for i, name in enumerate(_IX_NAMES)}
 I_COUNT = len(_IX_NAMES)
@@ -140,12 +143,17 @@ class StepKernel:
     STATE = {"q": "s_q", "v": "s_v", "acc": "s_acc", "acc_b": "s_b", "acc_b_prev": "s_bp",
              "q_prev": "s_qp", "v_prev": "s_vp", "mult": "s_mult"}
 
-    def __init__(self, mesh, support, ev, newton):
+    def __init__(self, mesh, support, ev, newton, reels=()):
+        """``reels``: (node, mass0, slope, p_start) of each reel's end node
+        (:meth:`.reel.Reel.coefficients`): its lumped mass is mass0 + slope (p - p_start) at
+        the step's prescribed p, its rows get the stored material's terms and its power
+        is the drives'."""
         N, E, n, n3 = mesh.n_nodes, mesh.elem_nodes.shape[0], newton.n, support.n
         nd, nl = len(support.dist), len(support.lin)
         counts = {"N": N, "E": E, "n": n, "nm": n - 4 * N, "n3": n3, "nnz": newton.nnz,
                   "L": newton._vals.shape[0], "ng": 6 * nd + 9 * nl, "nh": 12 * nd, "nd": nd, "nl": nl,
-                  "nc": len(mesh.climber_node), "m": ev.n_tethers}
+                  "nc": len(mesh.climber_node) + len(reels), "m": ev.n_tethers, "nr": len(reels),
+                  "nr3": 3 * len(reels)}
         lay = buffer_layout(E, N, mesh.n_tethers)
         counts.update(_buffer_offsets(lay, N))
         o = HEADER
@@ -176,6 +184,9 @@ class StepKernel:
         view("x_w2")[:] = [w2 for (_j, _a, _b, w2) in support.lin]
         view("x_1w2")[:] = [1.0 - w2 for (_j, _a, _b, w2) in support.lin]
         view("x_gv")[6 * nd:] = support._g_lin
+        view("x_reel")[:] = [x for r in reels for x in r[1:]]
+        self.reels = tuple(reels)
+        self.b_m = counts["b_m"]
         # index tables: residual rows from the element outputs, G^T mu_3, CSC values
         rptr, rpos = _csr(newton._res_dof, 4 * N)
         e, j = np.divmod(rpos, 8)
@@ -183,10 +194,10 @@ class StepKernel:
         cptr, cpos = _csr(newton.inverse, counts["nnz"])
         tables = {"t_rptr": rptr, "t_ridx": lay["elem_out"][0] + E_OUT * e + E_RES + j,
                   "t_gptr": gptr, "t_gidx": gpos, "t_grow": newton._g_row, "t_cptr": cptr, "t_cidx": cpos,
-                  "t_climb": mesh.climber_node,
+                  "t_climb": np.concatenate([mesh.climber_node, [r[0] for r in reels]]).astype(int),
                   "t_dj": [d[0] for d in support.dist], "t_dk": [d[1] for d in support.dist],
                   "t_lj": [x[0] for x in support.lin], "t_la": [x[1] for x in support.lin],
-                  "t_lb": [x[2] for x in support.lin]}
+                  "t_lb": [x[2] for x in support.lin], "t_reel": [r[0] for r in reels]}
         assert tables.keys() == set(TABLES)
         pos = I_COUNT
         for name in TABLES:
@@ -376,6 +387,9 @@ def _make_kernel(serial: bool):
         x_D = ix[ti.static(IX['x_D'])]
         x_w2 = ix[ti.static(IX['x_w2'])]
         x_1w2 = ix[ti.static(IX['x_1w2'])]
+        x_reel = ix[ti.static(IX['x_reel'])]
+        nr = ix[ti.static(IX['nr'])]
+        t_reel = ix[ti.static(IX['t_reel'])]
         t_rptr = ix[ti.static(IX['t_rptr'])]
         t_ridx = ix[ti.static(IX['t_ridx'])]
         t_gptr = ix[ti.static(IX['t_gptr'])]
@@ -519,6 +533,10 @@ def _make_kernel(serial: bool):
                     buf[b_v + i] = v
                     buf[b_a + i] = ka * (v - sb[x_W + i]) + sb[x_A + i]
             if do_eval != 0 and mode != 4:
+                # a reel's satellite holds the stored material: its mass at the prescribed p
+                for r in range(nr):
+                    k = ix[t_reel + r]
+                    buf[b_m + k] = sb[x_reel + 3 * r] + sb[x_reel + 3 * r + 1] * (sb[x_pt + k] - sb[x_reel + 3 * r + 2])
                 for c in range(4):
                     buf[b_s + c] = 1.0
                     buf[b_s + 4 + c] = sv
@@ -601,6 +619,16 @@ def _make_kernel(serial: bool):
                         gs += sb[x_gv + kk] * sb[x_mult + N + ix[t_grow + kk]]
                     s += gs
                 sb[x_nres + d] = -s
+            # the stored material's rows of a reel's end node (reel.reel_residual)
+            for r in range(nr):
+                k = ix[t_reel + r]
+                sl = sb[x_reel + 3 * r + 1]
+                V = vec3(buf[b_v + 4 * k], buf[b_v + 4 * k + 1], buf[b_v + 4 * k + 2])
+                X = vec3(buf[4 * k], buf[4 * k + 1], buf[4 * k + 2])
+                pd = buf[b_v + 4 * k + 3]
+                for i in ti.static(range(3)):
+                    sb[x_nres + 4 * k + i] -= h2 * (sl * pd * V[i])
+                sb[x_nres + 4 * k + 3] -= h2 * (sl * (-mu / X.norm() - 0.5 * V.dot(V)))
             for i in range(N):
                 sb[x_nres + 4 * N + i] = -(buf[4 * i + 3] - sb[x_pt + i])
             for r in range(n3):

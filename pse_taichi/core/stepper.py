@@ -28,6 +28,7 @@ import numpy as np
 import scipy.sparse.linalg as spla
 
 from .integrators import form_coefficients, tangent_scales
+from .reel import reel_residual
 from .step_kernel import (EVAL_POINT, H_CONTACT, H_FRESH, H_H2, H_HASBP, H_MODE, H_NEXT, H_POWER, H_PRESTARTED,
                           H_SA, H_STATUS, H_SV, H_SWDONE, H_UPD, ST_CONVERGED, ST_NONFINITE, START, UPDATE,
                           StepKernel)
@@ -70,8 +71,9 @@ class StepState:
     (acc_b_prev None: none yet, the predictor falls back to Taylor); q_prev, v_prev,
     h_prev: the step before (BDF2); depth: steps since the last restart; mult: the
     multipliers h^2 lambda (N s^2) of the last step; climber_work (J) and power (W) of
-    the drives; lu_point, lu_age: where the factorized Newton matrix in use was formed
-    and how many steps it has served (so a restored state refactorizes it bit for bit).
+    the drives (climbers and reels); lu_point, lu_age: where the factorized Newton matrix
+    in use was formed and how many steps it has served (so a restored state refactorizes
+    it bit for bit).
     """
     t: float = 0.0
     q: np.ndarray | None = None
@@ -160,6 +162,7 @@ class Stepper:
         self.stats = {} if stats is None else stats
         self.timer = None
         self.mesh = self.support = self.ev = self.newton = None
+        self.reels = ()
         self._k: StepKernel | None = None
         self._arrays: dict[str, np.ndarray] = {}
         self._has_b_prev = False
@@ -232,14 +235,16 @@ class Stepper:
         self._k = None
         self._lu = None
 
-    def bind(self, mesh, support, ev, newton) -> None:
+    def bind(self, mesh, support, ev, newton, reels=()) -> None:
         """Work on this mesh (its support constraints, element evaluator and Newton
         system) from now on; the state arrays that fit it are kept, the factorized matrix
-        is formed again from its point."""
+        is formed again from its point.  ``reels``: the :class:`.reel.Reel` of each
+        reeling end (their end nodes' mass follows p, :mod:`.reel`)."""
         self._unbind()
         self.mesh, self.support, self.ev, self.newton = mesh, support, ev, newton
+        self.reels = tuple(reels)
         self._ahead = None
-        self._k = k = StepKernel(mesh, support, ev, newton)
+        self._k = k = StepKernel(mesh, support, ev, newton, [r.coefficients(mesh) for r in self.reels])
         for name, a in self._arrays.items():
             if a is not None and a.shape == k.views[name].shape:
                 k.views[name][...] = a
@@ -476,6 +481,9 @@ class Stepper:
             N = self.mesh.n_nodes
             zero = np.zeros_like(st.q)
             no_mult = np.zeros(self.newton.n - 4 * N)
+            k = self._k
+            for node, m0, slope, p0 in k.reels:       # the reels' satellites hold m(p) now
+                self.ev.buf[k.b_m + node] = m0 + slope * (p_target[node] - p0)
             self._timed("kernel", self.ev.evaluate, st.q, st.v, zero, sq=0.0, sv=0.0, sa=1.0)  # Jacobian blocks = M
             _res, J = self._timed("assembly", self.newton.assemble, self.ev, st.q, no_mult, p_target, 1.0)
             lu = self._timed("factorize", spla.splu, J.tocsc())
@@ -486,11 +494,13 @@ class Stepper:
             st.v = v1.reshape(N, 4)
             self._timed("kernel", self.ev.evaluate, st.q, st.v, zero, jacobian=False)
             r0, _J = self._timed("assembly", self.newton.assemble, self.ev, st.q, no_mult, p_target, 1.0)
+            if self.reels:
+                r0[:4 * N] += reel_residual(self.reels, self.mesh, st.q, st.v, self.ev.mu).ravel()
             rhs = np.concatenate([-r0[:4 * N], np.zeros(N), self.support.acceleration_rhs(st.v[:, :3])])
             sol = self._timed("solve", lu.solve, rhs)
             acc = sol[:4 * N].reshape(N, 4)
             lam = sol[4 * N:]                    # multipliers of C1, C2, C3 just after the kink, N
-            cn = self.mesh.climber_node
+            cn = np.concatenate([self.mesh.climber_node, [r[0] for r in k.reels]]).astype(int)
             st.power = -float(lam[cn] @ st.v[cn, 3])
             st.mult = h_next * h_next * lam
             st.acc = acc
