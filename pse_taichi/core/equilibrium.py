@@ -31,8 +31,8 @@ class EquilibriumError(RuntimeError):
 
 # The solve's memory and time grow faster than the node count N (the centre-of-mass rows
 # and the Omega/nu columns are dense, so the sparse LU fills in).  Peak memory above the
-# process's own and wall time, measured with benchmarks/equilibrium_size.py (case C, both
-# climbers at rest at mid-tether, remeshing on, the 2-core machine under load):
+# process's own and wall time, as benchmarks/equilibrium_size.py measures them (case C,
+# both climbers at rest at mid-tether, remeshing on, on a 2-core machine):
 # N = 1002: 78 MB, 4.9 s; 2002: 225 MB, 4.6 s; 4002: 661 MB, 17 s; 8002: 892 MB, 26 s;
 # 20002: 4754 MB, 267 s (the times include ~4.5 s of Taichi's start).  The memory estimate bounds these from above (by <= 2x), the time
 # estimate is within 2x of them.

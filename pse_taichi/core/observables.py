@@ -16,8 +16,8 @@ from .mesh import Mesh
 
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a x b over the last axis (3); the same arithmetic as np.cross, which costs ~15 us
-    per call on a few vectors (it is called at every output)."""
+    """a x b over the last axis (3); the same arithmetic as np.cross, whose per-call
+    overhead dominates on a few vectors (it is called at every output)."""
     a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
     b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
     return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)

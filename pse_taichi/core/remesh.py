@@ -209,9 +209,9 @@ def apply(mesh: Mesh, params: list[TetherParams], climber_mass: list[float], q: 
         # rows divided by the half-distance of the pair, so that all rows are momenta of
         # comparable size; the system has rank 5 (a velocity along the line a-b carries
         # no angular momentum about that line).  Unscaled, the angular-momentum rows
-        # (~4e3 x the others) left a direction at 6e-5 of the largest singular value, and
-        # merges 10-30 m off the chord got 400-1200 m/s corrections along it (128
-        # elements per tether).
+        # (~4e3 x the others) would leave a direction at 6e-5 of the largest singular
+        # value, giving merges 10-30 m off the chord corrections of hundreds of m/s along
+        # it (128 elements per tether: tests/physics/test_remesh.py).
         aa, bb = a, b - 1  # their indices after the deletion
         origin = 0.5 * (q_new[aa, :3] + q_new[bb, :3])
         target = _momenta(mesh, q, rates[0], origin)

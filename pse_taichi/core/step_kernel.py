@@ -4,9 +4,9 @@ SciPy's sparse LU.
 A step of a few dozen elements costs little arithmetic; done as NumPy calls on (N, 4)
 arrays (the integration formula, the predictor, the iterate, the scatter of element
 residuals into the Newton residual, the support constraints, the update and the
-convergence test, the history) it was ~60 calls of ~1 us each, five times the launch
-and the solve together (benchmarks/bench.py, section *floor*).  Here one launch does
-all of that between two solves:
+convergence test, the history) it would be ~60 small NumPy calls, several times the
+launch and the solve together (benchmarks/bench.py, section *floor*).  Here one launch
+does all of that between two solves:
 
 - ``START``: the step's implicit form (Q, V, W, A of :func:`.integrators.implicit_form`)
   and predictor (:func:`.integrators.predictor`), then ``EVAL`` at the predictor;

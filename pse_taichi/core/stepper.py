@@ -141,8 +141,8 @@ class Stepper:
     # tolerance is then off by that fraction of it.  A slack/taut switch changes it more
     # (an element's EA/l, against the lumped masses' M/h^2 that dominate at the preset
     # steps); there the matrix is kept only if the next update shows the iteration still
-    # contracting (by 4x), else it is refreshed.  Case J: 1053 -> 274 factorizations over
-    # 4000 s at 3 % more iterations.
+    # contracting (by 4x), else it is refreshed.  That saves about three quarters of
+    # case J's factorizations for a few per cent more Newton iterations.
     LU_MAX_AGE = 32
 
     q = _state_array("q")
