@@ -444,10 +444,11 @@ def build_fmu(scenario_name_or_path: str | Path = "C", out_path: str | Path = "P
     """Build the PSE co-simulation FMU for a preset name or scenario TOML file.
 
     ``overrides`` (``{"tether.length": 1e6}`` or ``["climber.1.speed=50"]``) are applied
-    first.  The scenario's climber speeds become the start values of the speed inputs.
-    What drives the climbers is the FMU's parameter ``schedule``: "inputs" (the speed
-    inputs; the scenario's delays are not used) or "scenario" (the scenario's own
-    schedules), whose start value is "scenario" where a climber has a profile or an accel
+    first.  The scenario's climber speeds become the start values of the speed inputs;
+    each ``[[reel]]`` end has a rate input, at 0 (the reel at rest) to start.
+    What drives the climbers and reels is the FMU's parameter ``schedule``: "inputs" (the
+    speed and rate inputs; the scenario's delays are not used) or "scenario" (the
+    scenario's own schedules and reel profiles), whose start value is "scenario" where a climber has a profile or an accel
     trapezoid.  Returns the FMU path.
     Raises ``ScenarioError`` for a bad scenario.
 

@@ -13,17 +13,21 @@ FMI behaviour (no method lets an exception escape: PythonFMU 0.7.0 maps one to f
 and frees the Python object; ``do_step`` returning False is fmi2Discard; the setters
 return an ``Fmi2Status``, which the worker passes on and PythonFMU ignores):
 
-- inputs ``tether[j].climber[k].speed`` (m/s, up > 0) are applied at the start of each
+- inputs ``tether[j].climber[k].speed`` (m/s, up > 0) and, for the ends with a
+  ``[[reel]]``, ``tether[j].reel_rate_top`` / ``tether[j].reel_rate_bottom`` (m/s of
+  unstretched length paid out, negative reels in) are applied at the start of each
   communication step and held over it; the model sub-steps with its internal step
   ``solver.dt`` and lands exactly on the communication point;
 - the parameter ``schedule`` = "scenario" (the start value where a climber of the
   scenario has a profile or an accel trapezoid) makes the climbers follow the scenario's
-  own schedules instead, and the speed inputs are not used (a set warns once);
-- NaN/inf speed, a speed at or beyond the axial wave speed sqrt(E / density), a step size
+  own schedules (and the reels their profiles) instead, and the inputs are not used (a
+  set warns once);
+- NaN/inf speed or reel rate, one at or beyond the axial wave speed sqrt(E / density), a step size
   <= 0 or not finite, a communication point that is not the FMU's current time, a
   parameter value that was rejected: fmi2Discard, nothing changes;
 - a climber driven past the end of its track (``position_min`` / ``position_max``) stops
-  there and a warning is logged once;
+  there and a warning is logged once; so does a reel at a limit of its free length
+  (:meth:`pse_taichi.Simulation.reel_limits`);
 - a Newton failure (after the step halvings of ``solver.max_retries``) or two climbers of
   one tether meeting: fmi2Discard, the
   state is that of the last good internal step;
@@ -212,6 +216,9 @@ class PSE(_states.FmuStates, _variables.Variables, _parameters.Parameters, Fmi2S
         self._params = {p.name: self._default(p) for p in self._params_def}
         self._pdef = {p.name: p for p in self._params_def}
         self._speed = [float(c.speed) for c in self._climbers]  # inputs, m/s
+        # (tether 0-based, end) of each [[reel]] table and its rate input (m/s paid out; at rest to start)
+        self._reel_ends = [(r["tether"] - 1, r["end"]) for r in self._base.data["reel"]]
+        self._reel_rate = [0.0] * len(self._reel_ends)
         # the model: built now, on the instantiating thread, which also compiles the Taichi
         # kernels there (a master may call doStep from worker threads)
         self._build_model()
@@ -236,29 +243,36 @@ class PSE(_states.FmuStates, _variables.Variables, _parameters.Parameters, Fmi2S
         self._scenario_toml = sc.to_toml()
         self._applied: list[float | None] = [None] * len(self._climbers)
         self._end_warned = [False] * len(self._climbers)
+        self._reel_applied: list[float | None] = [None] * len(self._reel_ends)
+        self._reel_end_warned = [False] * len(self._reel_ends)
         self._contact_warned = False
         self._out = sim.outputs(reset_window=True)
         self._built_params = dict(self._params)
 
     # ------------------------------------------------------------- inputs
     def _set_speed(self, i: int, value) -> bool:
-        # stored as given; doStep refuses a non-finite speed or one beyond the limit (fmi2Discard),
+        return self._store_input(self._speed, i, value, self._climber_name(i, "speed"), "climbers", "schedules")
+
+    def _set_reel_rate(self, i: int, value) -> bool:
+        return self._store_input(self._reel_rate, i, value, self._reel_name(i), "reels", "profiles")
+
+    def _store_input(self, store: list, i: int, value, name: str, whose: str, plan: str) -> bool:
+        # stored as given; doStep refuses a non-finite value or one beyond the limit (fmi2Discard),
         # so that a master sees the refusal where it can retry the step
         try:
-            self._speed[i] = float(value)
+            store[i] = float(value)
         except Exception:
-            self._speed[i] = math.nan
-        name = self._climber_name(i, "speed")
+            store[i] = math.nan
         if self.follows_scenario():
             if name not in self._unused_warned:
                 self._unused_warned.add(name)
-                self.log(f'input {name} = {value!r} is not used: the climbers follow the scenario\'s schedules '
+                self.log(f'input {name} = {value!r} is not used: the {whose} follow the scenario\'s {plan} '
                          f'(schedule = "{SCHEDULE_SCENARIO}"; set schedule = "{SCHEDULE_INPUTS}" before '
                          f'exitInitializationMode for the inputs to drive them)', Fmi2Status.warning)
-        elif not math.isfinite(self._speed[i]):
+        elif not math.isfinite(store[i]):
             self.log(f"input {name} = {value!r} is not finite: the next doStep will be discarded", Fmi2Status.warning)
-        elif not abs(self._speed[i]) < self.speed_limit():
-            self.log(f"input {name} = {value!r} m/s is beyond the climbers' limit {self.speed_limit():.6g} m/s: "
+        elif not abs(store[i]) < self.speed_limit():
+            self.log(f"input {name} = {value!r} m/s is beyond the {whose}' limit {self.speed_limit():.6g} m/s: "
                      f"the next doStep will be discarded", Fmi2Status.warning)
         return True
 
@@ -330,25 +344,37 @@ class PSE(_states.FmuStates, _variables.Variables, _parameters.Parameters, Fmi2S
         return None
 
     def _input_refusal(self) -> str | None:
-        """Why the speed inputs cannot drive the next step (None: they can; unused inputs
-        are not checked)."""
+        """Why the speed and reel-rate inputs cannot drive the next step (None: they can;
+        unused inputs are not checked)."""
+        if self.follows_scenario():
+            return None
         lim = self.speed_limit()
-        for i, v in enumerate(() if self.follows_scenario() else self._speed):
+        given = [(self._climber_name(i, "speed"), v, "climbers", "speed") for i, v in enumerate(self._speed)]
+        given += [(self._reel_name(i), v, "reels", "rate") for i, v in enumerate(self._reel_rate)]
+        for name, v, whose, what in given:
             if not math.isfinite(v):
-                return "doStep: input {} = {!r} is not finite".format(self._climber_name(i, "speed"), v)
+                return "doStep: input {} = {!r} is not finite".format(name, v)
             if not abs(v) < lim:
-                return ("doStep: input {} = {!r} m/s is beyond the climbers' limit: |speed| must be "
-                        "below the axial wave speed sqrt(E / density) = {:.6g} m/s".format(
-                            self._climber_name(i, "speed"), v, lim))
+                return ("doStep: input {} = {!r} m/s is beyond the {}' limit: |{}| must be "
+                        "below the axial wave speed sqrt(E / density) = {:.6g} m/s".format(name, v, whose, what, lim))
         return None
 
     def _apply_inputs(self) -> None:
-        """Hand the model the speed inputs that changed since they were last applied."""
-        for i, v in enumerate(() if self.follows_scenario() else self._speed):
+        """Hand the model the speed and reel-rate inputs that changed since they were last
+        applied (the climbers first, then the reels: the order of the direct API's calls
+        does not change the numbers, both only cut drives before the next step)."""
+        if self.follows_scenario():
+            return
+        for i, v in enumerate(self._speed):
             if self._applied[i] is None or v != self._applied[i]:
                 self.sim.set_climber_speed(i, v)
                 self._applied[i] = v
                 self._end_warned[i] = False
+        for i, ((j, end), v) in enumerate(zip(self._reel_ends, self._reel_rate)):
+            if self._reel_applied[i] is None or v != self._reel_applied[i]:
+                self.sim.set_reel_rate(j, end, v)
+                self._reel_applied[i] = v
+                self._reel_end_warned[i] = False
 
     def _advance(self, t_target: float, step_size: float) -> bool:
         """Advance the model to ``t_target`` (s of model time): False where it stopped (a
@@ -387,6 +413,17 @@ class PSE(_states.FmuStates, _variables.Variables, _parameters.Parameters, Fmi2S
                          "it stopped there although its speed input is {:g} m/s".format(
                              self._ck[i][1], self._ck[i][0], p, lo, hi, v), Fmi2Status.warning)
                 self._end_warned[i] = True
+        for i, ((j, end), v) in enumerate(zip(self._reel_ends, self._reel_applied)):
+            if v is None or v == 0.0 or self._reel_end_warned[i]:
+                continue
+            reel = sim.reel(j, end)
+            if reel.drive.rate(sim.t) == 0.0:
+                lo, hi = sim.reel_limits(reel)
+                self.log("the reel at the {} of tether {} is at a limit (end node p = {:.6g} m, limits [{:.6g}, {:.6g}] m: "
+                         "the free-length limits, the end element kept off the climbers' tracks): it stopped there "
+                         "although its rate input is {:g} m/s".format(end, j + 1, reel.drive.position(sim.t), lo, hi, v),
+                         Fmi2Status.warning)
+                self._reel_end_warned[i] = True
 
     def terminate(self):
         pass

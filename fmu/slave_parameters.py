@@ -82,7 +82,9 @@ class Parameters:
         P.append(Param("schedule", None, String,
                         desc=f'what drives the climbers: "{SCHEDULE_INPUTS}" (the speed inputs) or '
                              f'"{SCHEDULE_SCENARIO}" (the scenario\'s own schedules: profile, accel/decel '
-                             f'trapezoid, speed and delay; the speed inputs are not used)'))
+                             f'trapezoid, speed and delay; the speed inputs are not used)'
+                             + ('; the same for the reels (their rate inputs or their profiles)'
+                                if self._base.data["reel"] else '')))
         return P
 
     def _climber_parameters(self, climber_schema) -> list[Param]:
@@ -124,8 +126,8 @@ class Parameters:
 
     def _scenario(self, params: dict):
         """The model scenario for a parameter set: with ``schedule`` = "inputs" the climbers
-        at rest, the inputs drive them; with "scenario" the climbers keep the scenario's
-        schedules."""
+        and reels at rest, the inputs drive them; with "scenario" the climbers keep the
+        scenario's schedules and the reels their profiles."""
         if params["schedule"] not in (SCHEDULE_INPUTS, SCHEDULE_SCENARIO):
             raise self._pse.ScenarioError(f'schedule must be "{SCHEDULE_INPUTS}" or "{SCHEDULE_SCENARIO}", '
                                           f'not {params["schedule"]!r}')
@@ -154,6 +156,8 @@ class Parameters:
             for key in ("profile", "accel", "decel"):   # the speed inputs drive the climbers
                 over[f"climber.{n}.{key}"] = None
             over[f"climber.{n}.stop"] = params[self._climber_name(c.index, "start")]
+        for n in range(1, len(self._base.data["reel"]) + 1) if params["schedule"] == SCHEDULE_INPUTS else ():
+            over[f"reel.{n}.profile"] = [[0.0, 0.0]]     # at rest: the rate inputs drive the reel
         return over
 
     def _check_tracks(self, params: dict) -> None:

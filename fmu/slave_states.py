@@ -53,7 +53,8 @@ class FmuStates:
     model with ``self._build_model`` where a state has other parameters)."""
 
     _FMU_FIELDS = ("_speed", "_t0", "_failed", "_rejected", "_dirty", "_initialized", "_applied",
-                   "_end_warned", "_contact_warned", "_out", "_params", "_user_set")
+                   "_end_warned", "_contact_warned", "_out", "_params", "_user_set", "_reel_rate", "_reel_applied",
+                   "_reel_end_warned")
 
     def _get_fmu_state(self):
         try:

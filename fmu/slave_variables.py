@@ -1,7 +1,7 @@
 """PSE.fmu's variables: their registration, names, metadata and accessors.
 
 :class:`Variables` is the part of :class:`slave.PSE` that registers the FMI variables
-(the parameters, ``tether.EA``, the climber speed inputs and the outputs, whose names,
+(the parameters, ``tether.EA``, the climber speed and reel rate inputs and the outputs, whose names,
 descriptions, units and ranges come from ``pse_taichi.outputs``), writes their attributes
 for modelDescription.xml, answers the worker's bulk and quiet-input questions, and guards
 the fmi2Get/SetXXX accessors (no exception reaches PythonFMU).
@@ -29,6 +29,18 @@ class Variables:
         speed = self._pse.outputs.name("speed", j, climber=k)
         return speed if field == "speed" else speed.rsplit(".", 1)[0] + ("" if field is None else f".{field}")
 
+    def _reel_name(self, index: int) -> str:
+        """The FMU's name of the rate input of reel ``index`` (the ``[[reel]]`` tables' order, 0-based)."""
+        j, end = self._reel_ends[index]
+        return self._pse.outputs.name(f"reel_rate_{end}", j + 1)
+
+    def _input_slots(self) -> dict[str, tuple[str, int]]:
+        """Input name -> (the attribute holding its value, index): the climber speeds, then
+        the reel rates, in the order of their registration."""
+        slots = {self._climber_name(c.index, "speed"): ("_speed", c.index) for c in self._climbers}
+        slots.update((self._reel_name(i), ("_reel_rate", i)) for i in range(len(self._reel_ends)))
+        return slots
+
     def _register(self) -> None:
         R = self.register_variable
         for p in self._params_def:
@@ -47,6 +59,12 @@ class Variables:
                                "(toward the main satellite); held over each communication step",
                    getter=lambda i=c.index: self._speed[i],
                    setter=lambda v, i=c.index: self._set_speed(i, v)), nested=False)
+        for i, (_j, end) in enumerate(self._reel_ends):
+            R(Real(self._reel_name(i), causality=Fmi2Causality.input, variability=Fmi2Variability.continuous,
+                   description=self._pse.outputs.quantity(f"reel_rate_{end}").description
+                               + "; held over each communication step",
+                   getter=lambda i=i: self._reel_rate[i],
+                   setter=lambda v, i=i: self._set_reel_rate(i, v)), nested=False)
         for name in self.sim.output_names():
             if name == "contact":
                 R(Boolean(name, causality=Fmi2Causality.output, variability=Fmi2Variability.discrete,
@@ -60,32 +78,32 @@ class Variables:
     def values_getter(self, names: list[str]):
         """One call returning the current values of the Real variables ``names`` in this
         order, for the out-of-process FMU's worker, which packs the inputs and outputs
-        after every doStep (fmu/worker.py): None unless they are climber speeds followed
-        by outputs, as registered."""
-        speed = {self._climber_name(c.index, "speed"): c.index for c in self._climbers}
+        after every doStep (fmu/worker.py): None unless they are inputs (climber speeds,
+        reel rates) followed by outputs, as registered."""
+        slots = self._input_slots()
         k = 0
-        while k < len(names) and names[k] in speed:
+        while k < len(names) and names[k] in slots:
             k += 1
-        si, outs = [speed[n] for n in names[:k]], names[k:]
+        si, outs = [slots[n] for n in names[:k]], names[k:]
         if not set(outs) <= set(self.sim.output_names()) - {"contact"}:
             return None
         get = operator.itemgetter(*outs) if outs else None
         pick = get if len(outs) > 1 else (lambda d: (get(d),)) if outs else (lambda d: ())
 
         def values() -> list[float]:
-            sp = self._speed
-            return [sp[i] for i in si] + list(pick(self._out))
+            # the lists are read at each call: a restored FMU state replaces them
+            return [getattr(self, a)[i] for a, i in si] + list(pick(self._out))
         return values
 
     def quiet_inputs(self) -> dict[str, tuple[float, float]]:
         """The inputs whose fmi2SetReal only stores the value, with fmi2OK and no message,
-        for values strictly inside (lo, hi): the climber speeds below the limit.  The
+        for values strictly inside (lo, hi): the climber speeds and reel rates below the limit.  The
         out-of-process FMU's binary keeps such sets and sends them with the next doStep
         (one round trip per communication step; fmu/worker.py)."""
         if self.follows_scenario():
             return {}            # a set warns that the input is not used (_set_speed)
         lim = self.speed_limit()
-        return {self._climber_name(c.index, "speed"): (-lim, lim) for c in self._climbers}
+        return {name: (-lim, lim) for name in self._input_slots()}
 
     def variable_metadata(self) -> dict[str, dict[str, str]]:
         """Per variable name: the Real attributes (unit, displayUnit, min, max) for modelDescription.xml."""
@@ -110,6 +128,9 @@ class Variables:
         for c in self._climbers:
             meta[self._climber_name(c.index, "speed")] = {
                 "unit": "m/s", "start": _xml_float(self._speed[c.index]), "min": repr(-lim), "max": repr(lim)}
+        for i in range(len(self._reel_ends)):
+            meta[self._reel_name(i)] = {"unit": "m/s", "start": _xml_float(self._reel_rate[i]), "min": repr(-lim),
+                                        "max": repr(lim)}
         outputs = self._pse.outputs
         for name in self.sim.output_names():
             q = outputs.parse(name).quantity        # unit, display unit and range from pse_taichi.outputs

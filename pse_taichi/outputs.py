@@ -61,6 +61,18 @@ OUTPUTS: dict[str, Quantity] = {q.kind: q for q in (
 
 INPUT_SPEED = Quantity("speed", "tether[{j}].climber[{k}].speed", "m/s", None, None, None,
                        "climber speed along the tether, positive upward (toward the main satellite)")
+# the FMU's inputs of the reels (one per end of a tether with a [[reel]] there)
+INPUT_REEL_RATES: dict[str, Quantity] = {q.kind: q for q in (
+    Quantity(f"reel_rate_{end}", f"tether[{{j}}].reel_rate_{end}", "m/s", None, None, None,
+             f"rate of the reel at the {where} of tether j: unstretched length paid out per second "
+             "(negative: reeled in)")
+    for end, where in (("top", "main satellite"), ("bottom", "sub-satellite")))}
+INPUTS: dict[str, Quantity] = {INPUT_SPEED.kind: INPUT_SPEED, **INPUT_REEL_RATES}
+
+
+def quantity(kind: str) -> Quantity:
+    """The :class:`Quantity` of an output or input ``kind``."""
+    return OUTPUTS[kind] if kind in OUTPUTS else INPUTS[kind]
 
 
 @dataclass(frozen=True)
@@ -73,15 +85,15 @@ class OutputName:
 
     @property
     def quantity(self) -> Quantity:
-        return OUTPUTS[self.kind]
+        return quantity(self.kind)
 
     def __str__(self) -> str:
         return name(self.kind, self.tether, self.line, self.climber)
 
 
 def name(kind: str, tether: int | None = None, line: int | None = None, climber: int | None = None) -> str:
-    """The output name of ``kind`` for tether j, line i or climber k (1-based)."""
-    q = OUTPUTS[kind] if kind in OUTPUTS else INPUT_SPEED
+    """The output (or input) name of ``kind`` for tether j, line i or climber k (1-based)."""
+    q = quantity(kind)
     return q.pattern.format(j=tether, i=line, k=climber)
 
 
@@ -92,11 +104,11 @@ def _regex(q: Quantity) -> re.Pattern:
     return re.compile(text + "$")
 
 
-_PARSERS = [(q, _regex(q)) for q in (*OUTPUTS.values(), INPUT_SPEED)]
+_PARSERS = [(q, _regex(q)) for q in (*OUTPUTS.values(), *INPUTS.values())]
 
 
 def parse(text: str) -> OutputName | None:
-    """The :class:`OutputName` of an output (or speed input) name, None if it is none."""
+    """The :class:`OutputName` of an output (or input) name, None if it is none."""
     for q, rx in _PARSERS:
         m = rx.match(text)
         if m:
@@ -140,9 +152,9 @@ def result_names(lines_per_tether: list[int], reeled=()) -> list[str]:
 
 
 def unit(text: str) -> str | None:
-    """SI unit of an output or speed-input name (None for Booleans and unknown names)."""
+    """SI unit of an output or input name (None for Booleans and unknown names)."""
     p = parse(text)
-    return None if p is None else (OUTPUTS[p.kind] if p.kind in OUTPUTS else INPUT_SPEED).unit
+    return None if p is None else p.quantity.unit
 
 
 def description(text: str) -> str:
@@ -150,7 +162,7 @@ def description(text: str) -> str:
     p = parse(text)
     if p is None:
         return text
-    q = OUTPUTS[p.kind] if p.kind in OUTPUTS else INPUT_SPEED
+    q = p.quantity
     return q.description + (f", {q.unit}" if q.unit else "")
 
 

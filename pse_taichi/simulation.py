@@ -41,7 +41,7 @@ from .events import Event, SimulationStopped
 from .output_recorder import OutputRecorder, RowRecord, columns, snapshots
 from .remesh_scheduler import RemeshScheduler
 from . import model_setup as setup
-from .scenario import Scenario, ScenarioError
+from .scenario import CLIMBER_SPEED_SHARE, Scenario, ScenarioError, axial_wave_speed
 
 
 @dataclass
@@ -282,13 +282,72 @@ class Simulation:
 
         Returns the time it will reach its limit, or None.  Restarts the BDF2 history.
         """
-        drv = self.drives[index]
+        return self._set_drive_speed(self.drives[index], speed)
+
+    def _set_drive_speed(self, drv, speed: float, limits: tuple[float, float] | None = None) -> float | None:
+        """``drv`` at ``speed`` (m/s, up > 0) from now on, stopping at ``limits`` (m; None:
+        the drive's own): a kink of the schedule (:meth:`velocity_jump` at the next step)."""
         if drv.rate(self.t) == -speed:
             return None
-        t_hit = drv.set_speed(self.t, speed)
+        t_hit = drv.set_speed(self.t, speed, limits)
         self._set_breaks()
         self.loop.kink_pending = True
         return t_hit
+
+    def reel(self, tether: int, end: str):
+        """The :class:`~pse_taichi.core.reel.Reel` at the ``end`` ("top" or "bottom") of
+        tether ``tether`` (0-based); ValueError where that end has no ``[[reel]]``."""
+        for reel in self.reels:
+            if reel.tether == tether and reel.end == end:
+                return reel
+        have = ", ".join(f"the {r.end} of tether {r.tether}" for r in self.reels) or "none"
+        raise ValueError(f"no reel at the {end!r} end of tether {tether!r} (0-based); the reels: {have}")
+
+    def reel_limits(self, reel) -> tuple[float, float]:
+        """The material coordinates (m, lo and hi) of the end node of ``reel`` between which a
+        run-time rate moves it: the drive's free-length limits, narrowed so that the end
+        element keeps a length as the scenario's check of a profile requires
+        (:func:`pse_taichi.model_setup.reels`): on a fixed mesh a tenth of its initial length
+        off the neighbouring node and the tracks of its tether's climbers, with remeshing
+        L_min/2 off those tracks (:meth:`climber_limits`; :meth:`set_climber_limits`
+        narrows them)."""
+        lo, hi = reel.drive.limits
+        bottom = reel.end == "bottom"
+        if self.rule is None:
+            nb = reel.node(self.mesh) + (-1 if bottom else 1)
+            p_nb = float(self.mesh.node_p[nb])      # a fixed mesh's node_p is the initial one
+            # a climber's node as the neighbour moves: its track stands for it below
+            stops = [] if nb in set(self.mesh.climber_node.tolist()) else [p_nb]
+            keep = 0.1 * abs(reel.p_start - p_nb)
+        else:
+            keep, stops = 0.5 * self.rule.min_ratio * self.rule.standard[reel.tether], []
+        stops += [d.limits[1] if bottom else d.limits[0] for c, d in zip(self.climbers, self.drives)
+                  if c.tether == reel.tether]
+        if bottom:
+            return max([lo] + [x + keep for x in stops]), hi
+        return lo, min([hi] + [x - keep for x in stops])
+
+    def set_reel_rate(self, tether: int, end: str, rate: float) -> float | None:
+        """Pay tether ``tether`` (0-based) out at its ``end`` ("top" or "bottom", an end with a
+        ``[[reel]]``) at ``rate`` m/s of unstretched length from now on (negative: reel in),
+        as :meth:`set_climber_speed` drives a climber: the reel's profile is cut here, a jump
+        of the rate is an impulse, and the reel stops where the end node reaches
+        :meth:`reel_limits` (the free-length limits).
+
+        Returns the time it will reach a limit, or None.  ValueError (nothing changed) for an
+        end without a reel, or a rate that is not finite or not below the tether's axial wave
+        speed sqrt(E/rho) (m/s).
+        """
+        reel = self.reel(tether, end)
+        rate = float(rate)
+        c_ax = CLIMBER_SPEED_SHARE * axial_wave_speed(self.scenario.data)
+        if not (math.isfinite(rate) and abs(rate) < c_ax):
+            raise ValueError(f"reel rate at the {end} of tether {tether}: {rate!r} m/s must be finite and below "
+                             f"the tether's axial wave speed sqrt(E/rho) = {c_ax:.6g} m/s in magnitude")
+        # the drive's speed is positive upward (pdot = -speed): paying out moves the bottom
+        # end down (pdot = +rate) and the top end up (pdot = -rate), as scenario.reel_drive
+        speed = -rate if end == "bottom" else rate
+        return self._set_drive_speed(reel.drive, speed, self.reel_limits(reel))
 
     # ----- one step ----------------------------------------------------------
     def velocity_jump(self, remesh: bool = False) -> None:

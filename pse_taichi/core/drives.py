@@ -11,9 +11,9 @@ pddot, each starting at a breakpoint.  Three things build one:
   with v != 0, are jumps of the speed; elsewhere the speed is continuous and only the
   acceleration jumps (:func:`trapezoid` builds the table of an acceleration-limited
   transfer);
-- a speed given step by step (the FMU input): :meth:`ScheduleDrive.set_speed` cuts the
-  trajectory at the current time and continues it at the new speed, stopping at the
-  drive's limits.
+- a speed given step by step (the FMU input, a climber's speed or a reel's rate):
+  :meth:`ScheduleDrive.set_speed` cuts the trajectory at the current time and continues
+  it at the new speed, stopping at the drive's limits.
 
 A breakpoint where the speed jumps is an impulse (the simulation's velocity jump); one
 where only the acceleration jumps is integrated as a smooth motion (the step lands on it).
@@ -187,8 +187,10 @@ class ScheduleDrive:
                 ps.append(math.copysign(math.inf, r if r != 0.0 else a))
         return min(ps), max(ps)
 
-    def set_speed(self, t: float, speed: float) -> float | None:
-        """From time t on, move at ``speed`` (m/s, positive upward) until a limit.
+    def set_speed(self, t: float, speed: float, limits: tuple[float, float] | None = None) -> float | None:
+        """From time t on, move at ``speed`` (m/s, positive upward) until a limit: of the
+        drive's ``limits``, or of ``limits`` (lo, hi in m) where given (a reel's end, which
+        also keeps off its tether's climbers: :meth:`pse_taichi.Simulation.reel_limits`).
 
         Returns the time at which the limit is reached, or None.
         """
@@ -200,7 +202,7 @@ class ScheduleDrive:
         for a in (self.times, self.points, self.rates, self.accels, self.jumps):
             del a[k + 1:]
         rate = -float(speed)
-        lo, hi = self.limits
+        lo, hi = self.limits if limits is None else limits
         if (rate < 0 and p0 <= lo) or (rate > 0 and p0 >= hi):
             rate = 0.0
         if rate == r0 and self.accels[-1] == 0.0:
