@@ -500,6 +500,18 @@ def energy_imbalance(diagnostics: dict) -> float:
     return float(np.max(np.abs(energy_residual(diagnostics)))) / scale
 
 
+def run_span(scenario: Scenario, t_end: float | None = None,
+             output_interval: float | None = None) -> tuple[float, float]:
+    """The end time and the output interval (s) of a run: those given, else the
+    scenario's; :class:`ScenarioError` unless both are finite and > 0."""
+    t_end = scenario.solver.t_end if t_end is None else t_end
+    dto = scenario.solver.output_interval if output_interval is None else output_interval
+    if not (t_end > 0 and math.isfinite(t_end)):
+        raise ScenarioError(f"t_end must be > 0, got {t_end}")
+    if not (dto > 0 and math.isfinite(dto)):
+        raise ScenarioError(f"output_interval must be > 0, got {dto}")
+    return t_end, dto
+
 def simulate(scenario: Scenario, t_end: float | None = None, output_interval: float | None = None,
              callback=None, prepare=None, sink=None, sink_interval: float = 5.0) -> Result:
     """Run a scenario from its ``initial`` state (by default its relative equilibrium);
@@ -524,12 +536,7 @@ def simulate(scenario: Scenario, t_end: float | None = None, output_interval: fl
     sim = Simulation(scenario)
     if prepare is not None:
         prepare(sim)
-    t_end = scenario.solver.t_end if t_end is None else t_end
-    dto = scenario.solver.output_interval if output_interval is None else output_interval
-    if not (t_end > 0 and math.isfinite(t_end)):
-        raise ScenarioError(f"t_end must be > 0, got {t_end}")
-    if not (dto > 0 and math.isfinite(dto)):
-        raise ScenarioError(f"output_interval must be > 0, got {dto}")
+    t_end, dto = run_span(scenario, t_end, output_interval)
     names = sim.output_names()
     records, times = [], []
     setup_wall = _time.perf_counter() - wall0

@@ -56,8 +56,8 @@ from ..core.evaluators import ElementEvaluator
 from ..core.mesh import Mesh, SupportConstraints
 from ..core.stepper import StepState
 from ..events import SimulationStopped
-from ..scenario import Scenario, ScenarioError
-from ..simulation import Simulation, _result, simulate
+from ..scenario import Scenario
+from ..simulation import Simulation, _result, run_span, simulate
 
 
 def stack_meshes(meshes: Sequence[Mesh]) -> Mesh:
@@ -249,12 +249,7 @@ def run_batch(scenario: Scenario, prepares: Sequence[Callable | None], t_end: fl
     order, and ``{"batched": bool, "reason": why not (None when batched)}``."""
     if not prepares:
         raise ValueError("run_batch needs at least one member")
-    t_end = scenario.solver.t_end if t_end is None else t_end
-    dto = scenario.solver.output_interval if output_interval is None else output_interval
-    if not (t_end > 0 and math.isfinite(t_end)):
-        raise ScenarioError(f"t_end must be > 0, got {t_end}")
-    if not (dto > 0 and math.isfinite(dto)):
-        raise ScenarioError(f"output_interval must be > 0, got {dto}")
+    t_end, dto = run_span(scenario, t_end, output_interval)
 
     def singly(reason: str):
         return [simulate(scenario, t_end, dto, prepare=p) for p in prepares], {"batched": False, "reason": reason}
