@@ -476,7 +476,8 @@ def _add_study(sub) -> None:
 # ----------------------------------------------------------------- pse design
 DESIGN_DESCRIPTION = """\
 Searches climber schedules (start delay, cruise speed, acceleration, an optional
-reversal or pause) within bounds for the named objectives (residual: the tethers'
+reversal or pause) and reel schedules (pay out or reel in to a length, hold, back to the
+tether's length by the arrival) within bounds for the named objectives (residual: the tethers'
 libration at arrival, the chord from main satellite to sub-satellite; climber_residual:
 that of the climbers' lines; swing: the climbers' distance from the chord after
 arrival, m; peak libration; transfer time; each scaled by its value for the scenario as
@@ -588,7 +589,9 @@ def _add_design(sub) -> None:
     g.add_argument("--vary", action="append", metavar="climber.K.NAME=LO:HI", default=[],
                    help="search NAME (delay s, speed m/s, accel m/s^2, decel m/s^2 (needs accel), "
                         "reverse_at s, reverse_for s, reverse_speed m/s (these two need reverse_at)) "
-                        "of climber K within [LO, HI]; repeatable")
+                        "of climber K within [LO, HI]; or reel.K.NAME of the K-th [[reel]] (delay s, "
+                        "ramp s, out_rate m/s, length m (signed), hold s, length2 m, hold2 s, in_rate m/s; "
+                        "docs/design.md section 6); repeatable")
     g.add_argument("--fix", action="append", metavar="climber.K.NAME=VALUE", default=[],
                    help="hold a schedule parameter at VALUE; repeatable")
     g.add_argument("--tie", action="append", metavar="climber.K=climber.J", default=[],

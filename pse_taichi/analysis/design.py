@@ -1,5 +1,5 @@
-"""Climber schedule design (``pse design``): search the schedules within bounds for the
-objectives and constraints the user names, with SciPy's differential evolution.
+"""Climber and reel schedule design (``pse design``): search the schedules within bounds
+for the objectives and constraints the user names, with SciPy's differential evolution.
 
 **Schedule** of climber k (:func:`schedule_table`): leave at ``delay`` (s), speed up at
 ``accel`` (m/s^2; none: an instantaneous start, the paper's case) to the cruise ``speed``
@@ -8,6 +8,14 @@ objectives and constraints the user names, with SciPy's differential evolution.
 (m/s, back toward the start; 0: a pause; negative: a slower stretch forward), hold it for ``reverse_for`` seconds and speed up
 to the cruise speed again.  Each of these is fixed (``--fix``) or searched within bounds
 (``--vary``); the schedule becomes the climber's ``profile`` table.
+
+**Schedule** of reel r (:func:`reel_schedule_table`, parameters ``reel.R.NAME``): from
+``delay`` (s) move the free length from L to L + ``length`` (m, signed) at ``out_rate``
+(m/s), rest ``hold`` s, then at ``in_rate`` (m/s) to L + ``length2`` (m, 0: none), rest
+``hold2`` s, and back to L; each leg ramps its rate up and down in ``ramp`` s.  A
+candidate whose free length would reach the reel's ``min_length``/``max_length`` (where
+the reel stops for good), or whose reel still moves at the climbers' arrival (where the
+residual is measured), cannot be built.  The schedule becomes the reel's ``profile``.
 
 **Judging a candidate**: the scenario with the candidate's profiles runs to the arrival
 of the last climber plus two output rows (plus :data:`SWING_WINDOW` where ``swing`` is an
@@ -74,6 +82,20 @@ PARAMETERS = {   # name: (unit, lower limit allowed)
     "reverse_speed": ("m/s", -math.inf),
 }
 POSITIVE = ("speed", "accel", "decel")
+# the reel schedule family (:func:`reel_schedule_table`): name: (unit, lower limit allowed)
+REEL_PARAMETERS = {
+    "delay": ("s", 0.0),
+    "ramp": ("s", 0.0),
+    "out_rate": ("m/s", 0.0),
+    "length": ("m", -math.inf),
+    "hold": ("s", 0.0),
+    "in_rate": ("m/s", 0.0),
+    "length2": ("m", -math.inf),
+    "hold2": ("s", 0.0),
+}
+REEL_POSITIVE = ("out_rate", "in_rate")
+# every parameter of a reel's schedule that is neither varied nor fixed takes this value
+REEL_DEFAULTS = {"delay": 0.0, "ramp": 0.0, "hold": 0.0, "length2": 0.0, "hold2": 0.0}
 # objective name: (its measure, unit)
 _OBJECTIVE = {"residual": ("residual", "rad"), "climber_residual": ("climber_residual", "rad"),
               "swing": ("swing", "m"), "peak": ("peak_alpha", "rad"), "time": ("transfer_time", "s")}
@@ -150,17 +172,60 @@ def _dedupe(rows):
     return kept
 
 
+def reel_schedule_table(length: float, out_rate: float, in_rate: float, delay: float = 0.0, hold: float = 0.0,
+                        ramp: float = 0.0, length2: float = 0.0, hold2: float = 0.0) -> list[list[float]]:
+    """The rate-time table (s, m/s paid out) of a reel that moves the free length from L
+    to L + ``length`` (m; > 0 pays out, < 0 reels in) and back to L, optionally by way of
+    a second level L + ``length2`` (m; 0: none).
+
+    The first leg starts at ``delay`` (s) and runs at ``out_rate`` (m/s, a magnitude);
+    the free length then rests ``hold`` seconds; the legs after it (to the second level,
+    where it rests ``hold2`` seconds, and back to L) run at ``in_rate`` (m/s, a magnitude).
+    Every leg reaches its rate in ``ramp`` seconds and comes to rest in as many (0: jumps
+    of the rate); a leg too short for its ramps at its rate is a triangle of the two ramps
+    (its peak rate |distance| / ``ramp``).  The table ends at rest with the free length
+    back at L.  Raises :class:`ProfileError` for a zero ``length`` or a rate <= 0."""
+    if length == 0.0 or not (out_rate > 0 and in_rate > 0):
+        raise ProfileError("a reel schedule needs a length != 0 and rates > 0")
+    # (distance, rate, rest after it); a leg of no distance (no second level, or one equal
+    # to the first) is left out
+    legs = [(length, out_rate, hold), (length2 - length, in_rate, hold2), (-length2, in_rate, 0.0)]
+    rows, t = [], float(delay)
+    for dist, rate, rest in legs:
+        d = abs(dist)
+        if d == 0.0:
+            t += rest
+            continue
+        sign = 1.0 if dist > 0 else -1.0
+        peak = min(rate, d / ramp) if ramp > 0 else rate
+        cruise = d / peak - ramp           # s at the peak rate: the two ramps move peak * ramp
+        rows += [[t, 0.0], [t + ramp, sign * peak], [t + ramp + cruise, sign * peak], [t + 2 * ramp + cruise, 0.0]]
+        t += 2 * ramp + cruise + rest
+    return _dedupe(rows)
+
+
 # ----------------------------------------------------------------------------- the problem
 @dataclass(frozen=True)
 class Variable:
-    climber: int        # 0-based
+    climber: int        # 0-based index of the climber, or of the reel (kind "reel")
     name: str
     lo: float
     hi: float
+    kind: str = "climber"
 
     @property
     def label(self) -> str:
-        return f"climber.{self.climber + 1}.{self.name}"
+        return f"{self.kind}.{self.climber + 1}.{self.name}"
+
+    @property
+    def key(self):
+        """Its key in :attr:`Problem.fixed` and the candidate's values: (k, name) for a
+        climber's parameter, (("reel", k), name) for a reel's."""
+        return _key(self.kind, self.climber, self.name)
+
+
+def _key(kind: str, k: int, name: str):
+    return (k, name) if kind == "climber" else ((kind, k), name)
 
 
 @dataclass
@@ -168,7 +233,7 @@ class Problem:
     """A design problem (plain data; units SI)."""
     scenario_toml: str
     variables: list[Variable]
-    fixed: dict = field(default_factory=dict)          # (climber, name) -> value
+    fixed: dict = field(default_factory=dict)          # Variable.key -> value
     objectives: dict = field(default_factory=lambda: {"residual": 1.0})  # name -> weight
     max_time: float | None = None                      # s, transfer-time limit
     min_separation: float = 0.0                        # m, margin (contact is always a violation)
@@ -215,20 +280,26 @@ def make_problem(scenario: str, vary: list[str], fix: list[str] | None = None, o
     if not climbers:
         raise DesignError(f"{scenario}: there is no climber to schedule")
 
+    reels = sc.reel
+
     def target(text, what):
+        """(kind, k, name, value text) of a --vary/--fix item."""
+        shape = f"climber.K.NAME={'LO:HI' if what == 'vary' else 'VALUE'} or reel.K.NAME=..."
         if "=" not in text:
-            raise DesignError(f"--{what} {text!r}: expected climber.K.NAME={'LO:HI' if what == 'vary' else 'VALUE'}")
+            raise DesignError(f"--{what} {text!r}: expected {shape}")
         key, val = (s.strip() for s in text.split("=", 1))
         parts = key.split(".")
-        if len(parts) != 3 or parts[0] != "climber" or not parts[1].isdigit():
-            raise DesignError(f"--{what} {key}: expected climber.K.NAME")
-        k = int(parts[1]) - 1
-        if not 0 <= k < len(climbers):
-            raise DesignError(f"--{what} {key}: there are {len(climbers)} climbers")
-        if parts[2] not in PARAMETERS:
-            raise DesignError(f"--{what} {key}: unknown schedule parameter {parts[2]!r} "
-                              f"(known: {', '.join(PARAMETERS)})")
-        return k, parts[2], val
+        if len(parts) != 3 or parts[0] not in ("climber", "reel") or not parts[1].isdigit():
+            raise DesignError(f"--{what} {key}: expected {shape}")
+        kind, k = parts[0], int(parts[1]) - 1
+        count = len(climbers) if kind == "climber" else len(reels)
+        if not 0 <= k < count:
+            raise DesignError(f"--{what} {key}: there are {count} {kind}s in {scenario}")
+        known = PARAMETERS if kind == "climber" else REEL_PARAMETERS
+        if parts[2] not in known:
+            raise DesignError(f"--{what} {key}: unknown {'reel ' if kind == 'reel' else ''}schedule parameter {parts[2]!r} "
+                              f"(known: {', '.join(known)})")
+        return kind, k, parts[2], val
 
     def number(text, key):
         try:
@@ -239,33 +310,52 @@ def make_problem(scenario: str, vary: list[str], fix: list[str] | None = None, o
             raise DesignError(f"{key}: must be finite, got {text}")
         return x
 
+    def limits(kind, name):
+        """(unit, floor, strictly positive) of a schedule parameter."""
+        if kind == "climber":
+            return (*PARAMETERS[name], name in POSITIVE)
+        return (*REEL_PARAMETERS[name], name in REEL_POSITIVE)
+
     variables, seen = [], set()
     for item in vary or []:
-        k, name, val = target(item, "vary")
+        kind, k, name, val = target(item, "vary")
+        label = f"{kind}.{k + 1}.{name}"
         if ":" not in val:
             raise DesignError(f"--vary {item}: bounds are LO:HI")
-        lo, hi = (number(x, f"--vary climber.{k + 1}.{name}") for x in val.split(":", 1))
-        unit, floor = PARAMETERS[name]
+        lo, hi = (number(x, f"--vary {label}") for x in val.split(":", 1))
+        unit, floor, positive = limits(kind, name)
         if not lo < hi:
-            raise DesignError(f"--vary climber.{k + 1}.{name}: lower bound {lo:g} must be below the upper {hi:g} {unit}")
-        if lo < floor or (name in POSITIVE and lo <= 0.0):
-            raise DesignError(f"--vary climber.{k + 1}.{name}: bounds must be {'> 0' if name in POSITIVE else '>= 0'} "
-                              f"{unit}, got {lo:g}")
-        if (k, name) in seen:
-            raise DesignError(f"--vary climber.{k + 1}.{name} given twice")
-        seen.add((k, name))
-        variables.append(Variable(k, name, lo, hi))
+            raise DesignError(f"--vary {label}: lower bound {lo:g} must be below the upper {hi:g} {unit}")
+        if lo < floor or (positive and lo <= 0.0):
+            raise DesignError(f"--vary {label}: bounds must be {'> 0' if positive else '>= 0'} {unit}, got {lo:g}")
+        if name == "length" and lo <= 0.0 <= hi:
+            raise DesignError(f"--vary {label}: the bounds {lo:g}:{hi:g} m hold 0 (no reeling); "
+                              "give a range of one sign (> 0 pays out first, < 0 reels in first)")
+        var = Variable(k, name, lo, hi, kind)
+        if var.key in seen:
+            raise DesignError(f"--vary {label} given twice")
+        seen.add(var.key)
+        variables.append(var)
     if not variables:
-        raise DesignError("nothing to search: give at least one --vary climber.K.NAME=LO:HI")
+        raise DesignError("nothing to search: give at least one --vary climber.K.NAME=LO:HI or reel.K.NAME=LO:HI")
     fixed = {}
     for item in fix or []:
-        k, name, val = target(item, "fix")
-        if (k, name) in seen:
-            raise DesignError(f"--fix climber.{k + 1}.{name} is also varied")
-        x = number(val, f"--fix climber.{k + 1}.{name}")
-        if x < PARAMETERS[name][1] or (name in POSITIVE and x <= 0):
-            raise DesignError(f"--fix climber.{k + 1}.{name}: must be {'> 0' if name in POSITIVE else '>= 0'}")
-        fixed[(k, name)] = x
+        kind, k, name, val = target(item, "fix")
+        label = f"{kind}.{k + 1}.{name}"
+        if _key(kind, k, name) in seen:
+            raise DesignError(f"--fix {label} is also varied")
+        x = number(val, f"--fix {label}")
+        unit, floor, positive = limits(kind, name)
+        if x < floor or (positive and x <= 0) or (name == "length" and x == 0):
+            raise DesignError(f"--fix {label}: must be {'> 0' if positive else '!= 0' if name == 'length' else '>= 0'}"
+                              f" {unit}, got {x:g}")
+        fixed[_key(kind, k, name)] = x
+    for r in range(len(reels)):
+        mine = {n for kk, n in seen | set(fixed) if kk == ("reel", r)}
+        missing = [n for n in REEL_PARAMETERS if n not in mine and n not in REEL_DEFAULTS]
+        if mine and missing:
+            raise DesignError(f"--vary/--fix reel.{r + 1}: its schedule needs {', '.join(missing)} too "
+                              f"(vary or fix {', '.join(f'reel.{r + 1}.{n}' for n in missing)})")
     ties = {}
     for item in tie or []:
         ends = [s.strip().split(".") for s in item.split("=", 1)] if "=" in item else []
@@ -278,9 +368,9 @@ def make_problem(scenario: str, vary: list[str], fix: list[str] | None = None, o
     for k, j in ties.items():
         if j in ties:
             raise DesignError(f"--tie climber.{k + 1}=climber.{j + 1}: climber {j + 1} is itself tied")
-        if any(v.climber == k for v in variables) or any(kk == k for kk, _n in fixed):
+        if any(v.key[0] == k for v in variables) or any(kk == k for kk, _n in fixed):
             raise DesignError(f"--tie climber.{k + 1}: its parameters come from climber {j + 1}; do not vary or fix them")
-    given = {(v.climber, v.name) for v in variables} | set(fixed)
+    given = {v.key for v in variables} | set(fixed)
     for c in climbers:
         src = ties.get(c.index, c.index)
         mine = {n for k, n in given if k == src}
@@ -303,7 +393,7 @@ def make_problem(scenario: str, vary: list[str], fix: list[str] | None = None, o
         objs[name] = weight
     if members < 1:
         raise DesignError(f"--members must be >= 1, got {members}")
-    unc = _uncertain(sc, uncertain or [], {(v.climber, v.name) for v in variables} | set(fixed), number)
+    unc = _uncertain(sc, uncertain or [], {v.key for v in variables} | set(fixed), number)
     if unc and members < 2:
         raise DesignError("--uncertain: the samples are drawn for members >= 1 (member 1 is the scenario as given): "
                           "give --members 2 or more")
@@ -429,7 +519,7 @@ def _fastest_transfer(prob: Problem, max_speed, max_accel) -> float:
     """A lower bound of the transfer time within the bounds (each climber alone at its
     highest speed and acceleration, no reversal), s."""
     base = prob.base()
-    hi = {(v.climber, v.name): v.hi for v in prob.variables}
+    hi = {v.key: v.hi for v in prob.variables}
     out = 0.0
     for c in base.climbers():
         if c.start == c.stop:
@@ -457,7 +547,7 @@ def candidate_scenario(prob: Problem, x) -> Scenario:
     Raises ProfileError / ScenarioError for a schedule that cannot be built."""
     base = prob.base()
     vals = dict(prob.fixed)
-    vals.update({(v.climber, v.name): float(xi) for v, xi in zip(prob.variables, x)})
+    vals.update({v.key: float(xi) for v, xi in zip(prob.variables, x)})
     over = {}
     for c in base.climbers():
         src = prob.ties.get(c.index, c.index)
@@ -474,7 +564,34 @@ def candidate_scenario(prob: Problem, x) -> Scenario:
         n = c.index + 1
         over.update({f"climber.{n}.speed": 0.0, f"climber.{n}.delay": 0.0, f"climber.{n}.profile": table,
                      f"climber.{n}.accel": None, f"climber.{n}.decel": None})
-    return base.with_overrides(over)
+    out = base.with_overrides(over) if over else base
+    over = {}
+    for r, reel in enumerate(base.reel):
+        mine = {n: vals[(("reel", r), n)] for n in REEL_PARAMETERS if (("reel", r), n) in vals}
+        if mine:
+            over[f"reel.{r + 1}.profile"] = _reel_table(out, r, {**REEL_DEFAULTS, **mine})
+    return out.with_overrides(over) if over else out
+
+
+def _reel_table(sc: Scenario, r: int, p: dict) -> list[list[float]]:
+    """Reel ``r``'s table (:func:`reel_schedule_table`) of the parameters ``p`` in
+    ``sc``; raises :class:`ProfileError` where the free length would reach the reel's
+    ``min_length``/``max_length`` (where the reel stops for good, short of L) or the reel
+    is still moving at the climbers' arrival (the residual is measured there, with the
+    free length back at L)."""
+    reel = sc.reel[r]
+    table = reel_schedule_table(p["length"], p["out_rate"], p["in_rate"], p["delay"], p["hold"], p["ramp"],
+                                p["length2"], p["hold2"])
+    L = sc.tether.length
+    for name in ("length", "length2"):
+        if not reel.min_length < L + p[name] < reel.max_length:
+            raise ProfileError(f"reel {r + 1}: a free length of {L + p[name]:.6g} m ({name}) leaves the reel's "
+                               f"limits {reel.min_length:.6g}..{reel.max_length:.6g} m (exclusive)")
+    t_arr = arrival_time(sc)
+    if table[-1][0] > t_arr:
+        raise ProfileError(f"reel {r + 1}: the schedule ends at {table[-1][0]:.6g} s, after the climbers' arrival "
+                           f"at {t_arr:.6g} s")
+    return table
 
 
 def _given_accel(sc: Scenario, c) -> float | None:
@@ -898,7 +1015,7 @@ def separation_text(metres: float) -> str:
 
 
 def best_scenario(design: Design) -> Scenario:
-    """The best candidate as a scenario (profiles in its climbers; the scenario's own
+    """The best candidate as a scenario (profiles in its climbers and reels; the scenario's own
     solver settings, not the design step; t_end at the arrival plus two output rows)."""
     prob = design.problem
     sc = candidate_scenario(prob, design.best["x"])
@@ -906,7 +1023,14 @@ def best_scenario(design: Design) -> Scenario:
     over = {} if prob.run_dt is None else {"solver.dt": prob.run_dt}
     return sc.with_overrides({**over, "solver.t_end": float(math.ceil((arrival_time(sc) + 2 * dto) / dto) * dto),
                               "name": (sc.get("name") or "design") + "-designed",
-                              "description": f"climber schedule from pse design ({', '.join(prob.objectives)})"})
+                              "description": f"{' and '.join(_designed(prob))} from pse design "
+                                             f"({', '.join(prob.objectives)})"})
+
+
+def _designed(prob: Problem) -> list[str]:
+    """What a design schedules: ["climber schedule"], ["reel schedule"] or both."""
+    kinds = {v.kind for v in prob.variables}
+    return [f"{k} schedule" for k in ("climber", "reel") if k in kinds]
 
 
 def holdout(prob: Problem, scenario: Scenario, members: int, seed: int, workers=map) -> list[dict]:

@@ -1,0 +1,100 @@
+"""``pse design`` with reel schedules: the family's tables, the refusals, a tiny design."""
+import csv
+
+import numpy as np
+import pytest
+
+from pse_taichi import Scenario, simulate
+from pse_taichi.analysis import design as dz
+from pse_taichi.cli import main
+from pse_taichi.core.drives import ProfileError
+
+pytestmark = pytest.mark.filterwarnings("ignore:.*energy balance is off:RuntimeWarning")
+
+REEL = "examples/single-reel.toml"
+# the example's climber over 50 km (arrival at 1000 s), its reel at rest as given
+SHORT = ["climber.1.stop=850e3", "reel.1.profile=[[0, 0]]", "solver.output_interval=20"]
+
+
+def paid_out(table):
+    """The length paid out (m) at each point of a rate-time table (exact: the rate is
+    linear between the points)."""
+    t, v = np.array(table).T
+    return np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * np.diff(t))])
+
+
+@pytest.mark.parametrize("kw,levels", [
+    (dict(length=50e3, out_rate=10.0, in_rate=5.0, delay=100.0, hold=500.0, ramp=200.0), [50e3]),
+    (dict(length=-40e3, out_rate=10.0, in_rate=20.0, ramp=300.0, length2=30e3, hold2=700.0), [-40e3, 30e3]),
+    (dict(length=1e3, out_rate=10.0, in_rate=10.0, ramp=500.0), [1e3]),      # triangles: 2 m/s peaks
+    (dict(length=20e3, out_rate=10.0, in_rate=10.0), [20e3]),                 # jumps of the rate
+])
+def test_reel_schedules_reach_their_levels_and_return(kw, levels):
+    table = dz.reel_schedule_table(**kw)
+    s = paid_out(table)
+    assert s[-1] == pytest.approx(0.0, abs=1e-6) and table[-1][1] == 0.0 and table[0][0] == kw.get("delay", 0.0)
+    assert s.min() == pytest.approx(min(0.0, *levels)) and s.max() == pytest.approx(max(0.0, *levels))
+    rates = [abs(v) for _t, v in table]
+    assert max(rates) == pytest.approx(min(max(kw["out_rate"], kw["in_rate"]),
+                                           abs(kw["length"]) / kw["ramp"] if kw.get("ramp") else np.inf))
+    times = [t for t, _v in table]
+    assert times == sorted(times)
+
+
+def problem(vary, fix=(), extra=()):
+    return dz.make_problem(REEL, list(vary), list(fix), overrides=[*SHORT, *extra])
+
+
+def test_candidates_out_of_the_reels_limits_or_past_the_arrival_are_refused():
+    prob = problem(["reel.1.length=-50e3:-1e3"], ["reel.1.out_rate=20", "reel.1.in_rate=20"])
+    sc = dz.candidate_scenario(prob, [-5e3])                    # 500 s: within the 1000 s transfer
+    assert sc.reel[0].profile[-1][0] == pytest.approx(500.0) and sc.climber[0].profile is None
+    with pytest.raises(ProfileError, match="after the climbers' arrival at 1000 s"):
+        dz.candidate_scenario(prob, [-15e3])
+    wide = problem(["reel.1.length=1e3:5e3"], ["reel.1.out_rate=20", "reel.1.in_rate=20"],
+                   ["reel.1.max_length=1.003e6"])
+    with pytest.raises(ProfileError, match=r"free length of 1\.004e\+06 m \(length\) leaves the reel's limits"):
+        dz.candidate_scenario(wide, [4e3])
+    rows = dz.judge(prob, [[-15e3], [-5e3]])
+    assert [r["feasible"] for r in rows] == [False, True]
+    assert "after the climbers' arrival" in rows[0]["error"] and rows[0]["score"] > dz.INFEASIBLE
+
+
+@pytest.mark.parametrize("scenario,args,match", [
+    (REEL, ["--vary", "reel.2.length=1e3:5e3"], "--vary reel.2.length: there are 1 reels in"),
+    ("single", ["--vary", "reel.1.length=1e3:5e3"], "--vary reel.1.length: there are 0 reels in single"),
+    (REEL, ["--vary", "reel.1.speed=1:5"], "unknown reel schedule parameter 'speed' (known: delay, ramp, out_rate"),
+    (REEL, ["--vary", "reel.1.length=-5e3:5e3"], "the bounds -5000:5000 m hold 0 (no reeling)"),
+    (REEL, ["--vary", "reel.1.length=1e3:5e3"], "--vary/--fix reel.1: its schedule needs out_rate, in_rate too"),
+    (REEL, ["--vary", "reel.1.out_rate=0:5"], "--vary reel.1.out_rate: bounds must be > 0 m/s, got 0"),
+    (REEL, ["--vary", "reel.1.length=1e3:5e3", "--fix", "reel.1.out_rate=-1", "--fix", "reel.1.in_rate=1"],
+     "--fix reel.1.out_rate: must be > 0 m/s, got -1"),
+    (REEL, ["--vary", "reel.1.out_rate=1:5", "--fix", "reel.1.length=0", "--fix", "reel.1.in_rate=1"],
+     "--fix reel.1.length: must be != 0 m, got 0"),
+    (REEL, ["--vary", "reel.1.hold=0:5", "--vary", "reel.1.hold=1:5"], "--vary reel.1.hold given twice"),
+    (REEL, ["--vary", "reel.one.hold=0:5"], "expected climber.K.NAME=LO:HI or reel.K.NAME=..."),
+])
+def test_bad_reel_variables_are_one_error_line(tmp_path, capsys, scenario, args, match):
+    assert main(["design", scenario, "--out", str(tmp_path / "d"), *args]) == 2
+    captured = capsys.readouterr()
+    err = captured.err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("pse design: error:") and match in err[0], err
+    assert captured.out == "" and not (tmp_path / "d").exists()
+
+
+def test_a_tiny_reel_design_runs_and_its_best_returns_the_free_length(tmp_path, capsys):
+    out = tmp_path / "d"
+    rc = main(["design", REEL, *[x for s in SHORT for x in ("--set", s)], "--dt", "4",
+               "--vary", "reel.1.length=2e3:8e3", "--fix", "reel.1.out_rate=20", "--fix", "reel.1.in_rate=20",
+               "--fix", "reel.1.ramp=50", "--popsize", "2", "--maxiter", "1", "--out", str(out)])
+    text = capsys.readouterr().out
+    assert rc == 0, text
+    with open(out / "candidates.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert rows and all(2e3 <= float(r["reel.1.length"]) <= 8e3 for r in rows)
+    assert any(r["feasible"] == "True" for r in rows)
+    best = Scenario.load(out / "best.toml")
+    assert best.reel[0].profile[-1][1] == 0.0 and best.climber[0].profile is None
+    r = simulate(best)
+    length = r["tether[1].length"]
+    assert length.max() > 1e6 + 2e3 - 1e-6 and length[-1] == pytest.approx(1e6, abs=1e-6)
