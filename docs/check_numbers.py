@@ -153,6 +153,22 @@ def _j_contacts() -> list[float]:
     return out
 
 
+def _reel_design() -> list[float]:
+    """The chord's residual libration (deg) of case single without a reel and with the
+    designed reel schedule, at dt 0.5 s, as benchmarks/design_check.py measures it."""
+    from pse_taichi.analysis.design import evaluate_run
+    from pse_taichi.analysis.metrics import arrival_time
+    from pse_taichi.scenario import Scenario
+
+    out = []
+    for name in ("single", str(ROOT / "examples" / "single-reel-designed.toml")):
+        sc = Scenario.load(name).with_overrides({"solver.dt": 0.5})
+        dto = sc.solver.output_interval
+        r = evaluate_run({"toml": sc.to_toml(), "t_end": max(arrival_time(sc), dto) + 2 * dto, "nudge": None})
+        out.append(math.degrees(r["residual"]))
+    return out
+
+
 def _case_row(case: str) -> str:
     cell = r"\s*([0-9.]+|–)\s*"
     return rf"^\| {case}(?: \([^)]*\))? \|{cell}\|{cell}\|{cell}\|{cell}\|"
@@ -168,6 +184,10 @@ NUMBERS = [
            r"differs by ([0-9.e-]+) rad\s+in alpha", _small_steps, kind="round-off", bound=1e-11),
     Number("C-accuracy", "docs/validation.md", "python benchmarks/bench.py --only main,settings (gα 0.5 s against 0.125 s)",
            r"\*\*the preset's accuracy is ([0-9.e-]+) rad\*\*", _c_accuracy, slow=True),
+    Number("reel-design", "docs/design.md",
+           "python benchmarks/design_check.py single examples/single-reel-designed.toml --dts 0.5",
+           r"^\| single, no reel \(0\.5 s\) \| [0-9.]+ \| ([0-9.]+) \|[^\n]*\n(?:[^\n]*\n)?"
+           r"\| designed, 100 s ramps \(0\.5 s\) \| [0-9.]+ \| ([0-9.]+) \|", _reel_design, slow=True),
     Number("J-contacts", "docs/validation.md", "pse study ensemble J --members 16 --dts 0.25,0.5 --workers 2",
            r"^\s*\| 0\.25 \| (\d+)/(\d+) [^\n]*\n\s*\| \*\*0\.5\*\* \| (\d+)/(\d+) ", _j_contacts,
            kind="count", slow=True),
