@@ -274,6 +274,12 @@ def _square_add(x, s):
     return hi + (lo + e)
 
 
+# The phases of a launch, one ti.func each, and the kernel a dispatch over them (Taichi
+# inlines a ti.func at its call site: one kernel, the same operations in the same order).
+# Each phase reads the offsets it uses from ix by name.  Only _elements's loops reach the
+# kernel's top level, where Taichi runs a loop in parallel; the other phases run inside
+# the kernel's serialized one-pass loops.
+
 @ti.func
 def _start(buf: ti.template(), sb: ti.template(), ix: ti.template()):
     """START: the step's implicit form and predictor from the state and the header's
@@ -309,12 +315,12 @@ def _start(buf: ti.template(), sb: ti.template(), ix: ti.template()):
         V = 0.0
         W = v
         A = 0.0
-        if integ == 2:
+        if integ == GA:
             Q = q + h * v + sb[H_CQ] * b
             V = v + sb[H_CV] * b
             W = V
             A = sb[H_CA1] * b - sb[H_CA2] * a
-        elif integ == 1:
+        elif integ == BDF2:
             Q = (sb[H_C1] * q + sb[H_C2] * sb[s_qp + i]) / sb[H_NC0]
             W = (sb[H_C1] * v + sb[H_C2] * sb[s_vp + i]) / sb[H_NC0]
         sb[x_Q + i] = Q
@@ -322,7 +328,7 @@ def _start(buf: ti.template(), sb: ti.template(), ix: ti.template()):
         sb[x_W + i] = W
         sb[x_A + i] = A
         dq = 0.0
-        if integ == 2 and sb[H_HASBP] != 0.0:
+        if integ == GA and sb[H_HASBP] != 0.0:
             dq = sb[H_CP] * (sb[H_R1] * b - sb[H_R] * sb[s_bp + i])
         else:
             dq = (q - Q) + h * v + sb[H_CT] * a
@@ -333,329 +339,451 @@ def _start(buf: ti.template(), sb: ti.template(), ix: ti.template()):
     sb[H_STATUS] = 0.0
 
 
+@ti.func
+def _update(sb: ti.template(), ix: ti.template()):
+    """UPDATE: the Newton update dz applied to the iterate, the finiteness and convergence
+    tests and the next Jacobian wanted; at convergence the step's end (:func:`_end_step`).
+    Returns 0: no EVAL (converged or not finite), 1: EVAL at the new iterate, 2: the next
+    step's START and EVAL."""
+    N = ix[ti.static(IX['N'])]
+    n = ix[ti.static(IX['n'])]
+    nm = ix[ti.static(IX['nm'])]
+    x_dz = ix[ti.static(IX['x_dz'])]
+    x_dq = ix[ti.static(IX['x_dq'])]
+    x_mult = ix[ti.static(IX['x_mult'])]
+    after = 1
+    finite = 1
+    for i in range(n):
+        z = sb[x_dz + i]
+        if not (z - z == 0.0):       # NaN or +-inf
+            finite = 0
+    if finite == 0:
+        sb[H_STATUS] = 2.0
+        after = 0
+    else:
+        upd = 0.0
+        for i in range(4 * N):
+            z = sb[x_dz + i]
+            sb[x_dq + i] = sb[x_dq + i] + z
+            upd = ti.max(upd, ti.abs(z))
+        for i in range(nm):
+            sb[x_mult + i] = sb[x_mult + i] + sb[x_dz + 4 * N + i]
+        sb[H_UPD] = upd
+        prev = sb[H_PREV]
+        fresh = sb[H_FRESH]
+        if upd <= sb[H_TOL] and (sb[H_SWITCHED] == 0.0 or upd <= 0.25 * prev):
+            after = 0
+            sb[H_STATUS] = 1.0
+            if _end_step(sb, ix) != 0:
+                after = 2
+        else:
+            sb[H_FRESH] = 0.0
+            if fresh == 0.0 and upd > 0.25 * prev:
+                sb[H_FRESH] = 1.0
+            sb[H_PREV] = upd
+            sb[H_STATUS] = 0.0
+    return after
+
+
+@ti.func
+def _end_step(sb: ti.template(), ix: ti.template()):
+    """The step's end: the state and its history (C1/C2 exactly), the drive power, the
+    slack/taut pattern the kept matrix serves; where H_NEXT asks for it, the header of the
+    next step's START.  Returns 1 where the next step starts in this launch."""
+    N = ix[ti.static(IX['N'])]
+    E = ix[ti.static(IX['E'])]
+    nm = ix[ti.static(IX['nm'])]
+    nc = ix[ti.static(IX['nc'])]
+    m = ix[ti.static(IX['m'])]
+    s_q = ix[ti.static(IX['s_q'])]
+    s_v = ix[ti.static(IX['s_v'])]
+    s_acc = ix[ti.static(IX['s_acc'])]
+    s_b = ix[ti.static(IX['s_b'])]
+    s_bp = ix[ti.static(IX['s_bp'])]
+    s_qp = ix[ti.static(IX['s_qp'])]
+    s_vp = ix[ti.static(IX['s_vp'])]
+    s_mult = ix[ti.static(IX['s_mult'])]
+    x_Q = ix[ti.static(IX['x_Q'])]
+    x_V = ix[ti.static(IX['x_V'])]
+    x_W = ix[ti.static(IX['x_W'])]
+    x_A = ix[ti.static(IX['x_A'])]
+    x_dq = ix[ti.static(IX['x_dq'])]
+    x_mult = ix[ti.static(IX['x_mult'])]
+    x_pt = ix[ti.static(IX['x_pt'])]
+    x_ptn = ix[ti.static(IX['x_ptn'])]
+    x_lutaut = ix[ti.static(IX['x_lutaut'])]
+    x_swtaut = ix[ti.static(IX['x_swtaut'])]
+    t_climb = ix[ti.static(IX['t_climb'])]
+    integ = ti.cast(sb[H_INTEG], ti.i32)
+    sv = sb[H_SV]
+    ka = sb[H_KA]
+    h2 = sb[H_H2]
+    gh = sb[H_GH]
+    for i in range(4 * N):
+        Q = sb[x_Q + i]
+        dq = sb[x_dq + i]
+        qn = 0.0
+        if i % 4 == 3:
+            dq = sb[x_pt + i // 4] - Q
+            qn = sb[x_pt + i // 4]
+        else:
+            qn = Q + dq
+        V = sb[x_V + i]
+        vn = sv * dq + V
+        an = ka * (vn - sb[x_W + i]) + sb[x_A + i]
+        sb[s_qp + i] = sb[s_q + i]
+        sb[s_vp + i] = sb[s_v + i]
+        sb[s_q + i] = qn
+        sb[s_v + i] = vn
+        sb[s_acc + i] = an
+        if integ == GA:
+            sb[s_bp + i] = sb[s_b + i]
+            sb[s_b + i] = (vn - V) / gh
+        else:
+            sb[s_b + i] = an
+    sb[H_HASBP] = 0.0
+    if integ == GA:
+        sb[H_HASBP] = 1.0
+    for i in range(nm):
+        sb[s_mult + i] = sb[x_mult + i]
+    # drive power -lambda_c pdot_c, summed in order as np.sum does below
+    # 8 climbers (from 8 on, NumPy sums pairwise: may differ in the last bit)
+    pw = 0.0
+    for c in range(nc):
+        k = ix[t_climb + c]
+        x = sb[s_mult + k] / h2 * sb[s_v + 4 * k + 3]
+        if c == 0:
+            pw = x
+        else:
+            pw += x
+    sb[H_POWER] = -pw
+    # the slack/taut pattern the kept matrix now serves (the caller's LUPoint.taut),
+    # before the next step's EVAL compares with it
+    sw = sb[H_SWITCHED]
+    sb[H_SWDONE] = sw
+    if sw != 0.0:
+        for e in range(E):
+            sb[x_lutaut + e] = sb[x_swtaut + e]
+    sb[H_PRESTARTED] = 0.0
+    nxt = 0
+    if sb[H_NEXT] != 0.0:      # the next step's START and EVAL, in this launch
+        for i in range(N):
+            sb[x_pt + i] = sb[x_ptn + i]
+        sb[H_FRESH] = 0.0
+        sb[H_PREV] = ti.math.inf
+        sb[H_CONTACT] = 0.0
+        if m > 0:
+            sb[H_CONTACT] = 1.0
+        nxt = 1
+    return nxt
+
+
+@ti.func
+def _contact(buf: ti.template(), sb: ti.template(), ix: ti.template(), mode, start):
+    """The contact check (H_CONTACT): of the state the step starts from (``start``), or
+    of the positions an ELEMENTS caller wrote to buf."""
+    N = ix[ti.static(IX['N'])]
+    m = ix[ti.static(IX['m'])]
+    s_q = ix[ti.static(IX['s_q'])]
+    b_cq = ix[ti.static(IX['b_cq'])]
+    b_coff = ix[ti.static(IX['b_coff'])]
+    b_cout = ix[ti.static(IX['b_cout'])]
+    contact = 0
+    if sb[H_CONTACT] != 0.0:
+        if start != 0:         # the state the step starts from
+            for i in range(4 * N):
+                buf[b_cq + i] = sb[s_q + i]
+            contact = 1
+        elif mode == ELEMENTS:  # the caller's positions, in buf already
+            contact = 1
+    if contact != 0:
+        _contact_geometry(buf, b_cq, 4, b_coff, b_cout, m)
+
+
+@ti.func
+def _iterate(buf: ti.template(), sb: ti.template(), ix: ti.template(), mode):
+    """The iterate of START/UPDATE (q, v, a), a reel satellite's mass at the prescribed p
+    and the tangent scales, into buf for the element loops (not for ELEMENTS)."""
+    N = ix[ti.static(IX['N'])]
+    nr = ix[ti.static(IX['nr'])]
+    b_v = ix[ti.static(IX['b_v'])]
+    b_a = ix[ti.static(IX['b_a'])]
+    b_s = ix[ti.static(IX['b_s'])]
+    b_m = ix[ti.static(IX['b_m'])]
+    x_Q = ix[ti.static(IX['x_Q'])]
+    x_V = ix[ti.static(IX['x_V'])]
+    x_W = ix[ti.static(IX['x_W'])]
+    x_A = ix[ti.static(IX['x_A'])]
+    x_dq = ix[ti.static(IX['x_dq'])]
+    x_pt = ix[ti.static(IX['x_pt'])]
+    x_reel = ix[ti.static(IX['x_reel'])]
+    t_reel = ix[ti.static(IX['t_reel'])]
+    sv = sb[H_SV]
+    ka = sb[H_KA]
+    if mode < EVAL_POINT:
+        for i in range(4 * N):
+            dq = sb[x_dq + i]
+            v = sv * dq + sb[x_V + i]
+            buf[i] = sb[x_Q + i] + dq
+            buf[b_v + i] = v
+            buf[b_a + i] = ka * (v - sb[x_W + i]) + sb[x_A + i]
+    if mode != ELEMENTS:
+        # a reel's satellite holds the stored material: its mass at the prescribed p
+        for r in range(nr):
+            k = ix[t_reel + r]
+            buf[b_m + k] = sb[x_reel + 3 * r] + sb[x_reel + 3 * r + 1] * (sb[x_pt + k] - sb[x_reel + 3 * r + 2])
+        for c in range(4):
+            buf[b_s + c] = 1.0
+            buf[b_s + 4 + c] = sv
+            buf[b_s + 8 + c] = sb[H_SA]
+
+
+@ti.func
+def _head(buf: ti.template(), sb: ti.template(), ix: ti.template()):
+    """START / UPDATE / EVAL_POINT / NOOP / ELEMENTS before the element loops: the form and
+    predictor, the update and the step's end, the contact check, the iterate; H_DOEVAL
+    says whether the element loops run."""
+    mode = ti.cast(sb[H_MODE], ti.i32)
+    do_eval = 1
+    start = 0          # 1: START this step; 2: START the next one after this step's end
+    if mode == START:
+        start = 1
+    elif mode == UPDATE:
+        after = _update(sb, ix)
+        if after == 0:
+            do_eval = 0
+        elif after == 2:
+            start = 2
+    elif mode == EVAL_POINT:    # the iterate is in buf already
+        sb[H_FRESH] = 1.0
+    elif mode != ELEMENTS:      # NOOP (ELEMENTS: the iterate and its scales are in buf already)
+        do_eval = 0
+    # one call site of each: a ti.func is compiled anew at every call site
+    if start != 0:
+        _start(buf, sb, ix)
+        if start == 2:
+            sb[H_STATUS] = 1.0
+            sb[H_PRESTARTED] = 1.0
+    _contact(buf, sb, ix, mode, start)
+    sb[H_DOEVAL] = do_eval * 1.0
+    if do_eval != 0:
+        _iterate(buf, sb, ix, mode)
+
+
+@ti.func
+def _elements(buf: ti.template(), sb: ti.template(), ix: ti.template(), serial: ti.template()):
+    """EVAL: the element and lumped-mass kernels at the iterate where H_DOEVAL is set; at
+    the kernel's top level, so that Taichi runs these loops in parallel (not ``serial``)."""
+    N = ix[ti.static(IX['N'])]
+    E = ix[ti.static(IX['E'])]
+    b_v = ix[ti.static(IX['b_v'])]
+    b_a = ix[ti.static(IX['b_a'])]
+    b_s = ix[ti.static(IX['b_s'])]
+    b_ei = ix[ti.static(IX['b_ei'])]
+    b_m = ix[ti.static(IX['b_m'])]
+    b_eo = ix[ti.static(IX['b_eo'])]
+    b_no = ix[ti.static(IX['b_no'])]
+    mu = sb[H_MU]
+    do = ti.cast(sb[H_DOEVAL], ti.i32)
+    ne_run = do * E
+    nn_run = do * N
+    want_jac = ti.cast(sb[H_FRESH], ti.i32)
+    ti.loop_config(serialize=serial)
+    for el in range(ne_run):
+        eval_element(buf, el, b_v, b_a, b_s, b_ei, b_eo, mu, want_jac)
+    ti.loop_config(serialize=serial)
+    for k in range(nn_run):
+        eval_node(buf, k, b_a, b_s, b_m, b_no, mu, want_jac)
+
+
+@ti.func
+def _pattern(buf: ti.template(), sb: ti.template(), ix: ti.template()):
+    """EVAL: the slack/taut pattern of the elements against the factorized matrix's
+    (H_NDIFF, H_SWITCHED)."""
+    E = ix[ti.static(IX['E'])]
+    b_eo = ix[ti.static(IX['b_eo'])]
+    x_taut = ix[ti.static(IX['x_taut'])]
+    x_lutaut = ix[ti.static(IX['x_lutaut'])]
+    x_swtaut = ix[ti.static(IX['x_swtaut'])]
+    ndiff = 0
+    for e in range(E):
+        t = 0.0
+        if buf[b_eo + E_OUT * e + E_TEN] > 0.0:
+            t = 1.0
+        sb[x_taut + e] = t
+        if t != sb[x_lutaut + e]:
+            ndiff += 1
+    if sb[H_FRESH] != 0.0:     # the caller writes the new matrix's pattern to lu_taut
+        sb[H_SWITCHED] = 0.0
+    elif ndiff > 0:
+        sb[H_SWITCHED] = 1.0
+        for e in range(E):
+            sb[x_swtaut + e] = sb[x_taut + e]
+    sb[H_NDIFF] = ndiff * 1.0
+
+
+@ti.func
+def _support(buf: ti.template(), sb: ti.template(), ix: ti.template()):
+    """EVAL: the support constraints at the iterate (SupportConstraints.evaluate): their
+    values c3, the Jacobian G's values and the multipliers' Hessian H."""
+    N = ix[ti.static(IX['N'])]
+    nd = ix[ti.static(IX['nd'])]
+    nl = ix[ti.static(IX['nl'])]
+    x_mult = ix[ti.static(IX['x_mult'])]
+    x_c3 = ix[ti.static(IX['x_c3'])]
+    x_gv = ix[ti.static(IX['x_gv'])]
+    x_hv = ix[ti.static(IX['x_hv'])]
+    x_D = ix[ti.static(IX['x_D'])]
+    x_w2 = ix[ti.static(IX['x_w2'])]
+    x_1w2 = ix[ti.static(IX['x_1w2'])]
+    t_dj = ix[ti.static(IX['t_dj'])]
+    t_dk = ix[ti.static(IX['t_dk'])]
+    t_lj = ix[ti.static(IX['t_lj'])]
+    t_la = ix[ti.static(IX['t_la'])]
+    t_lb = ix[ti.static(IX['t_lb'])]
+    for r in range(nd):
+        j = ix[t_dj + r]
+        k = ix[t_dk + r]
+        D = sb[x_D + r]
+        dX = vec3(buf[4 * j] - buf[4 * k], buf[4 * j + 1] - buf[4 * k + 1], buf[4 * j + 2] - buf[4 * k + 2])
+        sb[x_c3 + r] = (D * D - _square_add(dX[2], _square_add(dX[1], dX[0] * dX[0]))) / (2 * D)
+        g = dX / D
+        for i in ti.static(range(3)):
+            sb[x_gv + 6 * r + 2 * i] = -g[i]
+            sb[x_gv + 6 * r + 2 * i + 1] = g[i]
+        lam = sb[x_mult + N + r] / D
+        for i in ti.static(range(12)):
+            if ti.static(i < 3 or i >= 9):
+                sb[x_hv + 12 * r + i] = -lam
+            else:
+                sb[x_hv + 12 * r + i] = lam
+    for r in range(nl):
+        j = ix[t_lj + r]
+        a = ix[t_la + r]
+        b = ix[t_lb + r]
+        w1 = sb[x_1w2 + r]
+        w2 = sb[x_w2 + r]
+        for i in ti.static(range(3)):
+            sb[x_c3 + nd + 3 * r + i] = buf[4 * j + i] - w1 * buf[4 * a + i] - w2 * buf[4 * b + i]
+
+
+@ti.func
+def _residual(buf: ti.template(), sb: ti.template(), ix: ti.template()):
+    """EVAL: the Newton residual (NewtonSystem.assemble), negated for the solve, with a
+    reel's stored material's rows (reel.reel_residual)."""
+    N = ix[ti.static(IX['N'])]
+    n3 = ix[ti.static(IX['n3'])]
+    nr = ix[ti.static(IX['nr'])]
+    b_v = ix[ti.static(IX['b_v'])]
+    b_no = ix[ti.static(IX['b_no'])]
+    x_mult = ix[ti.static(IX['x_mult'])]
+    x_pt = ix[ti.static(IX['x_pt'])]
+    x_nres = ix[ti.static(IX['x_nres'])]
+    x_c3 = ix[ti.static(IX['x_c3'])]
+    x_gv = ix[ti.static(IX['x_gv'])]
+    x_reel = ix[ti.static(IX['x_reel'])]
+    t_rptr = ix[ti.static(IX['t_rptr'])]
+    t_ridx = ix[ti.static(IX['t_ridx'])]
+    t_gptr = ix[ti.static(IX['t_gptr'])]
+    t_gidx = ix[ti.static(IX['t_gidx'])]
+    t_grow = ix[ti.static(IX['t_grow'])]
+    t_reel = ix[ti.static(IX['t_reel'])]
+    mu = sb[H_MU]
+    h2 = sb[H_H2]
+    for d in range(4 * N):
+        s = 0.0
+        for k in range(ix[t_rptr + d], ix[t_rptr + d + 1]):
+            s += buf[ix[t_ridx + k]]
+        node = d // 4
+        c = d % 4
+        if c < 3:
+            s += buf[b_no + N_OUT * node + N_RES + c]
+        s *= h2
+        if c == 3:
+            s += sb[x_mult + node]
+        if n3 > 0:
+            gs = 0.0
+            for k in range(ix[t_gptr + d], ix[t_gptr + d + 1]):
+                kk = ix[t_gidx + k]
+                gs += sb[x_gv + kk] * sb[x_mult + N + ix[t_grow + kk]]
+            s += gs
+        sb[x_nres + d] = -s
+    # the stored material's rows of a reel's end node (reel.reel_residual)
+    for r in range(nr):
+        k = ix[t_reel + r]
+        sl = sb[x_reel + 3 * r + 1]
+        V = vec3(buf[b_v + 4 * k], buf[b_v + 4 * k + 1], buf[b_v + 4 * k + 2])
+        X = vec3(buf[4 * k], buf[4 * k + 1], buf[4 * k + 2])
+        pd = buf[b_v + 4 * k + 3]
+        for i in ti.static(range(3)):
+            sb[x_nres + 4 * k + i] -= h2 * (sl * pd * V[i])
+        sb[x_nres + 4 * k + 3] -= h2 * (sl * (-mu / X.norm() - 0.5 * V.dot(V)))
+    for i in range(N):
+        sb[x_nres + 4 * N + i] = -(buf[4 * i + 3] - sb[x_pt + i])
+    for r in range(n3):
+        sb[x_nres + 5 * N + r] = -sb[x_c3 + r]
+
+
+@ti.func
+def _matrix(buf: ti.template(), sb: ti.template(), ix: ti.template()):
+    """EVAL with the Jacobian: the value list of NewtonSystem.assemble, then each CSC
+    value of the Newton matrix summed over it."""
+    N = ix[ti.static(IX['N'])]
+    E = ix[ti.static(IX['E'])]
+    nnz = ix[ti.static(IX['nnz'])]
+    ng = ix[ti.static(IX['ng'])]
+    nh = ix[ti.static(IX['nh'])]
+    b_eo = ix[ti.static(IX['b_eo'])]
+    b_no = ix[ti.static(IX['b_no'])]
+    x_data = ix[ti.static(IX['x_data'])]
+    x_vals = ix[ti.static(IX['x_vals'])]
+    x_gv = ix[ti.static(IX['x_gv'])]
+    x_hv = ix[ti.static(IX['x_hv'])]
+    t_cptr = ix[ti.static(IX['t_cptr'])]
+    t_cidx = ix[ti.static(IX['t_cidx'])]
+    h2 = sb[H_H2]
+    a0 = 64 * E
+    b0 = a0 + 9 * N
+    for e in range(E):
+        for i in range(64):
+            sb[x_vals + 64 * e + i] = buf[b_eo + E_OUT * e + E_JAC + i] * h2
+    for k in range(N):
+        for i in range(9):
+            sb[x_vals + a0 + 9 * k + i] = buf[b_no + N_OUT * k + N_JAC + i] * h2
+    for i in range(2 * N):
+        sb[x_vals + b0 + i] = 1.0
+    c0 = b0 + 2 * N
+    for i in range(ng):
+        sb[x_vals + c0 + i] = sb[x_gv + i]
+        sb[x_vals + c0 + ng + i] = sb[x_gv + i]
+    for i in range(nh):
+        sb[x_vals + c0 + 2 * ng + i] = sb[x_hv + i]
+    for jj in range(nnz):
+        s = 0.0
+        for k in range(ix[t_cptr + jj], ix[t_cptr + jj + 1]):
+            s += sb[x_vals + ix[t_cidx + k]]
+        sb[x_data + jj] = s
+
+
 def _make_kernel(serial: bool):
+    """The kernel, its element and node loops run in parallel unless ``serial``: a
+    dispatch over the phases of a launch (the module docstring)."""
     @ti.kernel
     def kernel(buf: _nd1, sb: _nd1, ix: _ni1):
-        N = ix[ti.static(IX['N'])]
-        E = ix[ti.static(IX['E'])]
-        n = ix[ti.static(IX['n'])]
-        nm = ix[ti.static(IX['nm'])]
-        n3 = ix[ti.static(IX['n3'])]
-        nnz = ix[ti.static(IX['nnz'])]
-        ng = ix[ti.static(IX['ng'])]
-        nh = ix[ti.static(IX['nh'])]
-        nd = ix[ti.static(IX['nd'])]
-        nl = ix[ti.static(IX['nl'])]
-        nc = ix[ti.static(IX['nc'])]
-        m = ix[ti.static(IX['m'])]
-        b_v = ix[ti.static(IX['b_v'])]
-        b_a = ix[ti.static(IX['b_a'])]
-        b_s = ix[ti.static(IX['b_s'])]
-        b_ei = ix[ti.static(IX['b_ei'])]
-        b_m = ix[ti.static(IX['b_m'])]
-        b_eo = ix[ti.static(IX['b_eo'])]
-        b_no = ix[ti.static(IX['b_no'])]
-        b_cq = ix[ti.static(IX['b_cq'])]
-        b_coff = ix[ti.static(IX['b_coff'])]
-        b_cout = ix[ti.static(IX['b_cout'])]
-        s_q = ix[ti.static(IX['s_q'])]
-        s_v = ix[ti.static(IX['s_v'])]
-        s_acc = ix[ti.static(IX['s_acc'])]
-        s_b = ix[ti.static(IX['s_b'])]
-        s_bp = ix[ti.static(IX['s_bp'])]
-        s_qp = ix[ti.static(IX['s_qp'])]
-        s_vp = ix[ti.static(IX['s_vp'])]
-        s_mult = ix[ti.static(IX['s_mult'])]
-        x_Q = ix[ti.static(IX['x_Q'])]
-        x_V = ix[ti.static(IX['x_V'])]
-        x_W = ix[ti.static(IX['x_W'])]
-        x_A = ix[ti.static(IX['x_A'])]
-        x_dq = ix[ti.static(IX['x_dq'])]
-        x_mult = ix[ti.static(IX['x_mult'])]
-        x_pt = ix[ti.static(IX['x_pt'])]
-        x_ptn = ix[ti.static(IX['x_ptn'])]
-        x_dz = ix[ti.static(IX['x_dz'])]
-        x_nres = ix[ti.static(IX['x_nres'])]
-        x_taut = ix[ti.static(IX['x_taut'])]
-        x_lutaut = ix[ti.static(IX['x_lutaut'])]
-        x_swtaut = ix[ti.static(IX['x_swtaut'])]
-        x_data = ix[ti.static(IX['x_data'])]
-        x_vals = ix[ti.static(IX['x_vals'])]
-        x_c3 = ix[ti.static(IX['x_c3'])]
-        x_gv = ix[ti.static(IX['x_gv'])]
-        x_hv = ix[ti.static(IX['x_hv'])]
-        x_D = ix[ti.static(IX['x_D'])]
-        x_w2 = ix[ti.static(IX['x_w2'])]
-        x_1w2 = ix[ti.static(IX['x_1w2'])]
-        x_reel = ix[ti.static(IX['x_reel'])]
-        nr = ix[ti.static(IX['nr'])]
-        t_reel = ix[ti.static(IX['t_reel'])]
-        t_rptr = ix[ti.static(IX['t_rptr'])]
-        t_ridx = ix[ti.static(IX['t_ridx'])]
-        t_gptr = ix[ti.static(IX['t_gptr'])]
-        t_gidx = ix[ti.static(IX['t_gidx'])]
-        t_grow = ix[ti.static(IX['t_grow'])]
-        t_cptr = ix[ti.static(IX['t_cptr'])]
-        t_cidx = ix[ti.static(IX['t_cidx'])]
-        t_climb = ix[ti.static(IX['t_climb'])]
-        t_dj = ix[ti.static(IX['t_dj'])]
-        t_dk = ix[ti.static(IX['t_dk'])]
-        t_lj = ix[ti.static(IX['t_lj'])]
-        t_la = ix[ti.static(IX['t_la'])]
-        t_lb = ix[ti.static(IX['t_lb'])]
-        mu = sb[H_MU]
-        # ---- START / UPDATE: the form, predictor, update, convergence, the step's end
         ti.loop_config(serialize=True)
         for _once in range(1):
-            mode = ti.cast(sb[H_MODE], ti.i32)
-            integ = ti.cast(sb[H_INTEG], ti.i32)
-            sv = sb[H_SV]
-            ka = sb[H_KA]
-            do_eval = 1
-            start = 0          # 1: START this step; 2: START the next one after this step's end
-            if mode == 0:      # START
-                start = 1
-            elif mode == 1:    # UPDATE
-                finite = 1
-                for i in range(n):
-                    z = sb[x_dz + i]
-                    if not (z - z == 0.0):       # NaN or +-inf
-                        finite = 0
-                if finite == 0:
-                    sb[H_STATUS] = 2.0
-                    do_eval = 0
-                else:
-                    upd = 0.0
-                    for i in range(4 * N):
-                        z = sb[x_dz + i]
-                        sb[x_dq + i] = sb[x_dq + i] + z
-                        upd = ti.max(upd, ti.abs(z))
-                    for i in range(nm):
-                        sb[x_mult + i] = sb[x_mult + i] + sb[x_dz + 4 * N + i]
-                    sb[H_UPD] = upd
-                    prev = sb[H_PREV]
-                    fresh = sb[H_FRESH]
-                    if upd <= sb[H_TOL] and (sb[H_SWITCHED] == 0.0 or upd <= 0.25 * prev):
-                        do_eval = 0
-                        sb[H_STATUS] = 1.0
-                        # the step's end: C1/C2 exactly, the state and its history
-                        h2 = sb[H_H2]
-                        gh = sb[H_GH]
-                        for i in range(4 * N):
-                            Q = sb[x_Q + i]
-                            dq = sb[x_dq + i]
-                            qn = 0.0
-                            if i % 4 == 3:
-                                dq = sb[x_pt + i // 4] - Q
-                                qn = sb[x_pt + i // 4]
-                            else:
-                                qn = Q + dq
-                            V = sb[x_V + i]
-                            vn = sv * dq + V
-                            an = ka * (vn - sb[x_W + i]) + sb[x_A + i]
-                            sb[s_qp + i] = sb[s_q + i]
-                            sb[s_vp + i] = sb[s_v + i]
-                            sb[s_q + i] = qn
-                            sb[s_v + i] = vn
-                            sb[s_acc + i] = an
-                            if integ == 2:
-                                sb[s_bp + i] = sb[s_b + i]
-                                sb[s_b + i] = (vn - V) / gh
-                            else:
-                                sb[s_b + i] = an
-                        sb[H_HASBP] = 0.0
-                        if integ == 2:
-                            sb[H_HASBP] = 1.0
-                        for i in range(nm):
-                            sb[s_mult + i] = sb[x_mult + i]
-                        # drive power -lambda_c pdot_c, summed in order as np.sum does below
-                        # 8 climbers (from 8 on, NumPy sums pairwise: may differ in the last bit)
-                        pw = 0.0
-                        for c in range(nc):
-                            k = ix[t_climb + c]
-                            x = sb[s_mult + k] / h2 * sb[s_v + 4 * k + 3]
-                            if c == 0:
-                                pw = x
-                            else:
-                                pw += x
-                        sb[H_POWER] = -pw
-                        # the slack/taut pattern the kept matrix now serves (the caller's
-                        # LUPoint.taut), before the next step's EVAL compares with it
-                        sw = sb[H_SWITCHED]
-                        sb[H_SWDONE] = sw
-                        if sw != 0.0:
-                            E_ = ix[ti.static(IX['E'])]
-                            for e in range(E_):
-                                sb[x_lutaut + e] = sb[x_swtaut + e]
-                        sb[H_PRESTARTED] = 0.0
-                        if sb[H_NEXT] != 0.0:      # the next step's START and EVAL, in this launch
-                            for i in range(N):
-                                sb[x_pt + i] = sb[x_ptn + i]
-                            sb[H_FRESH] = 0.0
-                            sb[H_PREV] = ti.math.inf
-                            sb[H_CONTACT] = 0.0
-                            if m > 0:
-                                sb[H_CONTACT] = 1.0
-                            start = 2
-                            do_eval = 1
-                    else:
-                        sb[H_FRESH] = 0.0
-                        if fresh == 0.0 and upd > 0.25 * prev:
-                            sb[H_FRESH] = 1.0
-                        sb[H_PREV] = upd
-                        sb[H_STATUS] = 0.0
-            elif mode == 2:    # EVAL_POINT: the iterate is in buf already
-                sb[H_FRESH] = 1.0
-            elif mode != 4:    # NOOP (ELEMENTS: the iterate and its scales are in buf already)
-                do_eval = 0
-            # one call site of each: a ti.func is compiled anew at every call site
-            if start != 0:
-                _start(buf, sb, ix)
-                if start == 2:
-                    sb[H_STATUS] = 1.0
-                    sb[H_PRESTARTED] = 1.0
-            contact = 0
-            if sb[H_CONTACT] != 0.0:
-                if start != 0:         # the state the step starts from
-                    for i in range(4 * N):
-                        buf[b_cq + i] = sb[s_q + i]
-                    contact = 1
-                elif mode == 4:        # the caller's positions, in buf already
-                    contact = 1
-            if contact != 0:
-                _contact_geometry(buf, b_cq, 4, b_coff, b_cout, m)
-            sb[H_DOEVAL] = do_eval * 1.0
-            if do_eval != 0 and mode < 2:
-                for i in range(4 * N):
-                    dq = sb[x_dq + i]
-                    v = sv * dq + sb[x_V + i]
-                    buf[i] = sb[x_Q + i] + dq
-                    buf[b_v + i] = v
-                    buf[b_a + i] = ka * (v - sb[x_W + i]) + sb[x_A + i]
-            if do_eval != 0 and mode != 4:
-                # a reel's satellite holds the stored material: its mass at the prescribed p
-                for r in range(nr):
-                    k = ix[t_reel + r]
-                    buf[b_m + k] = sb[x_reel + 3 * r] + sb[x_reel + 3 * r + 1] * (sb[x_pt + k] - sb[x_reel + 3 * r + 2])
-                for c in range(4):
-                    buf[b_s + c] = 1.0
-                    buf[b_s + 4 + c] = sv
-                    buf[b_s + 8 + c] = sb[H_SA]
-        # ---- EVAL: elements and lumped masses at the iterate
-        do = ti.cast(sb[H_DOEVAL], ti.i32)
-        ne_run = do * E
-        nn_run = do * N
-        want_jac = ti.cast(sb[H_FRESH], ti.i32)
-        ti.loop_config(serialize=serial)
-        for el in range(ne_run):
-            eval_element(buf, el, b_v, b_a, b_s, b_ei, b_eo, mu, want_jac)
-        ti.loop_config(serialize=serial)
-        for k in range(nn_run):
-            eval_node(buf, k, b_a, b_s, b_m, b_no, mu, want_jac)
-        # ---- EVAL: slack/taut pattern, support, residual, CSC values (not for ELEMENTS)
-        post = do
-        if ti.cast(sb[H_MODE], ti.i32) == 4:
+            _head(buf, sb, ix)
+        _elements(buf, sb, ix, serial)
+        post = ti.cast(sb[H_DOEVAL], ti.i32)        # the rest of EVAL (not for ELEMENTS)
+        if ti.cast(sb[H_MODE], ti.i32) == ELEMENTS:
             post = 0
         ti.loop_config(serialize=True)
         for _once in range(post):
-            fresh = sb[H_FRESH]
-            ndiff = 0
-            for e in range(E):
-                t = 0.0
-                if buf[b_eo + E_OUT * e + E_TEN] > 0.0:
-                    t = 1.0
-                sb[x_taut + e] = t
-                if t != sb[x_lutaut + e]:
-                    ndiff += 1
-            if fresh != 0.0:          # the caller writes the new matrix's pattern to lu_taut
-                sb[H_SWITCHED] = 0.0
-            elif ndiff > 0:
-                sb[H_SWITCHED] = 1.0
-                for e in range(E):
-                    sb[x_swtaut + e] = sb[x_taut + e]
-            sb[H_NDIFF] = ndiff * 1.0
-            # support constraints at the iterate (SupportConstraints.evaluate)
-            for r in range(nd):
-                j = ix[t_dj + r]
-                k = ix[t_dk + r]
-                D = sb[x_D + r]
-                dX = vec3(buf[4 * j] - buf[4 * k], buf[4 * j + 1] - buf[4 * k + 1], buf[4 * j + 2] - buf[4 * k + 2])
-                sb[x_c3 + r] = (D * D - _square_add(dX[2], _square_add(dX[1], dX[0] * dX[0]))) / (2 * D)
-                g = dX / D
-                for i in ti.static(range(3)):
-                    sb[x_gv + 6 * r + 2 * i] = -g[i]
-                    sb[x_gv + 6 * r + 2 * i + 1] = g[i]
-                lam = sb[x_mult + N + r] / D
-                for i in ti.static(range(12)):
-                    if ti.static(i < 3 or i >= 9):
-                        sb[x_hv + 12 * r + i] = -lam
-                    else:
-                        sb[x_hv + 12 * r + i] = lam
-            for r in range(nl):
-                j = ix[t_lj + r]
-                a = ix[t_la + r]
-                b = ix[t_lb + r]
-                w1 = sb[x_1w2 + r]
-                w2 = sb[x_w2 + r]
-                for i in ti.static(range(3)):
-                    sb[x_c3 + nd + 3 * r + i] = buf[4 * j + i] - w1 * buf[4 * a + i] - w2 * buf[4 * b + i]
-            # residual (NewtonSystem.assemble), negated for the solve
-            h2 = sb[H_H2]
-            for d in range(4 * N):
-                s = 0.0
-                for k in range(ix[t_rptr + d], ix[t_rptr + d + 1]):
-                    s += buf[ix[t_ridx + k]]
-                node = d // 4
-                c = d % 4
-                if c < 3:
-                    s += buf[b_no + N_OUT * node + N_RES + c]
-                s *= h2
-                if c == 3:
-                    s += sb[x_mult + node]
-                if n3 > 0:
-                    gs = 0.0
-                    for k in range(ix[t_gptr + d], ix[t_gptr + d + 1]):
-                        kk = ix[t_gidx + k]
-                        gs += sb[x_gv + kk] * sb[x_mult + N + ix[t_grow + kk]]
-                    s += gs
-                sb[x_nres + d] = -s
-            # the stored material's rows of a reel's end node (reel.reel_residual)
-            for r in range(nr):
-                k = ix[t_reel + r]
-                sl = sb[x_reel + 3 * r + 1]
-                V = vec3(buf[b_v + 4 * k], buf[b_v + 4 * k + 1], buf[b_v + 4 * k + 2])
-                X = vec3(buf[4 * k], buf[4 * k + 1], buf[4 * k + 2])
-                pd = buf[b_v + 4 * k + 3]
-                for i in ti.static(range(3)):
-                    sb[x_nres + 4 * k + i] -= h2 * (sl * pd * V[i])
-                sb[x_nres + 4 * k + 3] -= h2 * (sl * (-mu / X.norm() - 0.5 * V.dot(V)))
-            for i in range(N):
-                sb[x_nres + 4 * N + i] = -(buf[4 * i + 3] - sb[x_pt + i])
-            for r in range(n3):
-                sb[x_nres + 5 * N + r] = -sb[x_c3 + r]
-            if fresh != 0.0:
-                # the value list of NewtonSystem.assemble, then each CSC value summed over it
-                a0 = 64 * E
-                b0 = a0 + 9 * N
-                for e in range(E):
-                    for i in range(64):
-                        sb[x_vals + 64 * e + i] = buf[b_eo + E_OUT * e + E_JAC + i] * h2
-                for k in range(N):
-                    for i in range(9):
-                        sb[x_vals + a0 + 9 * k + i] = buf[b_no + N_OUT * k + N_JAC + i] * h2
-                for i in range(2 * N):
-                    sb[x_vals + b0 + i] = 1.0
-                c0 = b0 + 2 * N
-                for i in range(ng):
-                    sb[x_vals + c0 + i] = sb[x_gv + i]
-                    sb[x_vals + c0 + ng + i] = sb[x_gv + i]
-                for i in range(nh):
-                    sb[x_vals + c0 + 2 * ng + i] = sb[x_hv + i]
-                for jj in range(nnz):
-                    s = 0.0
-                    for k in range(ix[t_cptr + jj], ix[t_cptr + jj + 1]):
-                        s += sb[x_vals + ix[t_cidx + k]]
-                    sb[x_data + jj] = s
+            _pattern(buf, sb, ix)
+            _support(buf, sb, ix)
+            _residual(buf, sb, ix)
+            if sb[H_FRESH] != 0.0:
+                _matrix(buf, sb, ix)
 
     return kernel
 
