@@ -14,10 +14,12 @@ $(STAMP): pyproject.toml
 
 venv: $(STAMP)
 
-# pytest-xdist workers, e.g. XDIST='-n 2'; off by default: the suite's Taichi threads,
-# FMU workers and Dask clusters already keep both cores of a 2-core machine busy, and two
-# xdist workers made the default suite slower there, not faster
-XDIST ?=
+# pytest-xdist workers of the default suite (XDIST= runs it in one process): most of its
+# tests keep one core busy (a simulation, or a child process waited for), so two workers
+# use both cores of a 2-core machine; the slow studies run in one process (SLOW_XDIST),
+# since some of them time a run against another
+XDIST ?= -n 2
+SLOW_XDIST ?=
 
 ## the default test suite (minutes on 2 cores)
 test: $(STAMP)
@@ -25,7 +27,7 @@ test: $(STAMP)
 
 ## long studies marked slow
 test-slow: $(STAMP)
-	TI_SKIP_VERSION_CHECK=ON $(BIN)/python -m pytest -q $(XDIST) -m slow
+	TI_SKIP_VERSION_CHECK=ON $(BIN)/python -m pytest -q $(SLOW_XDIST) -m slow
 
 ## the default suite again in a second arithmetic on this machine: the kernels with
 ## Taichi's fast math (FMA contraction, reassociation) and OpenBLAS on its Sandy Bridge
