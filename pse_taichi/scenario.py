@@ -428,29 +428,8 @@ class Scenario:
             for k, key in keys.items():
                 v = given.get(k, key.default)
                 out[sec][k] = None if v is None else _typed(v, key, f"{sec}.{k}")
-        climbers = data.get("climber", [])
-        if not isinstance(climbers, list):
-            raise ScenarioError("climbers are given as [[climber]] tables")
-        out["climber"] = []
-        for i, c in enumerate(climbers, start=1):
-            if not isinstance(c, dict):
-                raise ScenarioError(f"climber {i}: must be a table")
-            for k in c:
-                if k not in CLIMBER:
-                    raise ScenarioError(f"climber {i}: unknown key {k!r} (known: {', '.join(CLIMBER)})")
-            cc = {}
-            for k, key in CLIMBER.items():
-                v = c.get(k, key.default)
-                if v is None:
-                    if k in OPTIONAL_CLIMBER:
-                        cc[k] = None
-                        continue
-                    raise ScenarioError(f"climber {i}: missing key {k!r}")
-                cc[k] = _typed(v, key, f"climber.{i}.{k}")
-            if cc["profile"] is not None:
-                cc["profile"] = [[float(t), float(s)] for t, s in cc["profile"]]
-            out["climber"].append(cc)
-        out["reel"] = _validate_reels(data.get("reel", []))
+        out["climber"] = _typed_tables(data.get("climber", []), CLIMBER, "climber", OPTIONAL_CLIMBER)
+        out["reel"] = _typed_tables(data.get("reel", []), REEL, "reel")
         Scenario._check_consistency(out)
         return out
 
@@ -729,25 +708,27 @@ def _drive(c: dict):
     return ScheduleDrive(c["start"], c["stop"], c["speed"], c["delay"], profile=_speed_table(c))
 
 
-def _validate_reels(reels) -> list[dict]:
-    """The [[reel]] tables, typed (every key given; profile as floats)."""
-    if not isinstance(reels, list):
-        raise ScenarioError("reels are given as [[reel]] tables")
+def _typed_tables(tables, keys: dict, what: str, optional=frozenset()) -> list[dict]:
+    """The ``[[what]]`` tables, typed: each key of ``keys`` given or defaulted (None only
+    for those in ``optional``), a ``profile`` table as floats."""
+    if not isinstance(tables, list):
+        raise ScenarioError(f"{what}s are given as [[{what}]] tables")
     out = []
-    for i, r in enumerate(reels, start=1):
-        if not isinstance(r, dict):
-            raise ScenarioError(f"reel {i}: must be a table")
-        for k in r:
-            if k not in REEL:
-                raise ScenarioError(f"reel {i}: unknown key {k!r} (known: {', '.join(REEL)})")
-        rr = {}
-        for k, key in REEL.items():
-            v = r.get(k, key.default)
-            if v is None:
-                raise ScenarioError(f"reel {i}: missing key {k!r}")
-            rr[k] = _typed(v, key, f"reel.{i}.{k}")
-        rr["profile"] = [[float(t), float(x)] for t, x in rr["profile"]]
-        out.append(rr)
+    for i, table in enumerate(tables, start=1):
+        if not isinstance(table, dict):
+            raise ScenarioError(f"{what} {i}: must be a table")
+        for k in table:
+            if k not in keys:
+                raise ScenarioError(f"{what} {i}: unknown key {k!r} (known: {', '.join(keys)})")
+        row = {}
+        for k, key in keys.items():
+            v = table.get(k, key.default)
+            if v is None and k not in optional:
+                raise ScenarioError(f"{what} {i}: missing key {k!r}")
+            row[k] = None if v is None else _typed(v, key, f"{what}.{i}.{k}")
+        if row.get("profile") is not None:
+            row["profile"] = [[float(t), float(x)] for t, x in row["profile"]]
+        out.append(row)
     return out
 
 
