@@ -106,7 +106,6 @@ class _MemberView:
         return self._st.q[self._rows]
 
 
-
 class _ContactRouter:
     """The stacked run's contact monitor: each live member's monitor gets the separations
     and gaps of its own tether pairs (the pairs across two members are not looked at), and

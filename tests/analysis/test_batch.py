@@ -9,8 +9,8 @@ from pse_taichi.analysis.batch import run_batch
 from pse_taichi.analysis.ensemble import nudges
 
 # rad over 1000 s of C: what the stacked solve's rounding and the Newton decisions shared
-# across the members cost (measured 4.3e-10 for these 4 members nudged by 1 m; halving the
-# Newton tolerance of one single run moves it by 3e-8).  Not the 1e-10: that needs
+# across the members cost (a few 1e-10 for these 4 members nudged by 1 m, far below the
+# 3e-8 that halving one single run's Newton tolerance moves it by).  Closer agreement needs
 # the step kernel's convergence test and matrix refresh per member.
 BATCH_ALPHA_TOL = 1e-9
 
