@@ -18,7 +18,7 @@ venv: $(STAMP)
 # tests keep one core busy (a simulation, or a child process waited for), so two workers
 # use both cores of a 2-core machine; the slow studies run in one process (SLOW_XDIST),
 # since some of them time a run against another
-XDIST ?= -n 2
+XDIST ?= -n 2 --dist loadgroup
 SLOW_XDIST ?=
 
 ## the default test suite (minutes on 2 cores)

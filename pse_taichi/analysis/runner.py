@@ -83,7 +83,8 @@ def warm_taichi() -> float:
 class TaichiWarmup(WorkerPlugin):
     """Dask worker plugin: :func:`warm_taichi` once per worker process, when it starts
     (the scheduler runs it on workers that join later, restarted ones included).  The
-    time it took is kept as ``worker.pse_warm_s``."""
+    time it took is kept as ``worker.pse_warm_s``; a worker that has it already (another
+    client registered the plugin before) is left as it is."""
 
     name = WARMUP_NAME
 
@@ -99,7 +100,8 @@ class TaichiWarmup(WorkerPlugin):
             # a LocalCluster's workers share the terminal's process group: Ctrl-C is for the
             # client, which cancels the tasks and closes the cluster (no traceback per worker)
             signal.signal(signal.SIGINT, signal.SIG_IGN)
-
+        if getattr(worker, "pse_warm_s", None) is not None:
+            return None
         # in the worker's task thread, the one that launches the kernels; awaited, so the
         # worker's event loop (heartbeats) goes on meanwhile
         fut = worker.executors["default"].submit(warm_taichi)

@@ -268,7 +268,7 @@ def test_design_command_writes_its_outputs(tmp_path, capsys):
     assert main(["run", str(out / "best.toml"), "--out", str(out / "run.csv")]) == 0
 
 
-def test_design_on_the_dask_runner_equals_the_serial_design(tmp_path):
+def test_design_on_the_dask_runner_equals_the_serial_design(tmp_path, dask_cluster):
     """The candidates of a design evaluated by two Dask worker processes (the runner of
     pse sweep and pse study ensemble) are those of the serial design, bit for bit."""
     from pse_taichi.analysis.runner import Runner
@@ -276,7 +276,7 @@ def test_design_on_the_dask_runner_equals_the_serial_design(tmp_path):
     prob = dz.make_problem("single", ["climber.1.decel=0.002:0.05"], ["climber.1.accel=0.05"], ["residual"],
                            dt=4.0, overrides=["climber.1.stop=850e3", "solver.output_interval=20.0"])
     serial = dz.run_design(prob, popsize=3, maxiter=1, out_csv=tmp_path / "serial.csv")
-    with Runner(workers=2, dashboard=False) as runner:
+    with Runner(scheduler=dask_cluster[0]) as runner:
         assert runner.nthreads() == 2
         parallel = dz.run_design(prob, runner.map, popsize=3, maxiter=1, out_csv=tmp_path / "dask.csv")
     assert parallel.best["x"] == serial.best["x"] and parallel.best["score"] == serial.best["score"]

@@ -41,13 +41,13 @@ def test_nudge_climber_moves_the_node_and_only_before_the_first_step():
         sim.nudge_climber(0, (1e-6, 0.0, 0.0))
 
 
-def test_member_zero_is_the_plain_run_and_workers_repeat_it_bit_for_bit():
+def test_member_zero_is_the_plain_run_and_workers_repeat_it_bit_for_bit(dask_cluster):
     over = {"solver.t_end": 60.0, "solver.output_interval": 10.0}
     finished = []
     serial = run_ensemble("C", 2, 1e-3, overrides=over, on_member=lambda e, dt, k: finished.append(e.member_row(dt, k)),
                           **QUIET)
     assert [r["member"] for r in finished] == [0, 1] and finished == serial.member_rows()
-    parallel = run_ensemble("C", 2, 1e-3, overrides=over, jobs=2, **QUIET)
+    parallel = run_ensemble("C", 2, 1e-3, overrides=over, scheduler=dask_cluster[0], **QUIET)
     plain = simulate(Scenario.load("C").with_overrides(over))
     (dt, runs), = serial.runs.items()
     np.testing.assert_array_equal(runs[0]["alpha"], np.array([plain[n] for n in runs[0]["alpha_names"]]))
@@ -126,11 +126,11 @@ def test_spread_horizon_and_statistics_of_a_made_up_ensemble():
     assert rows[0.5]["peak_alpha_mean_deg"] == pytest.approx(np.degrees(np.mean([0.1 + part[-1], 0.1, 0.1])), rel=1e-5)
 
 
-def test_j_cannot_be_known_to_1e5_rad_past_3500_s_at_any_step():
+def test_j_cannot_be_known_to_1e5_rad_past_3500_s_at_any_step(dask_cluster):
     """The basis of docs/validation.md §4: nudges of 1 um, far below any physical
     uncertainty, spread case J's libration past 1e-5 rad between 1500 and 3500 s at the
     preset step and at half of it (16 members: 2710 s and 2610 s)."""
-    ens = run_ensemble("J", 4, 1e-6, dts=[0.5, 0.25], jobs=2,
+    ens = run_ensemble("J", 4, 1e-6, dts=[0.5, 0.25], scheduler=dask_cluster[0],
                        overrides={"solver.t_end": 3500.0, "contact.stop": False}, **QUIET)
     for dt in (0.5, 0.25):
         assert 1500.0 < ens.horizon(dt) < 3500.0, (dt, ens.horizon(dt))

@@ -1,5 +1,5 @@
-"""The Dask runner (pse_taichi.analysis.runner) on a real LocalCluster of two worker
-processes: results in order, one Taichi runtime per worker warmed at start, failures
+"""The Dask runner (pse_taichi.analysis.runner) on the run's real Dask cluster of two
+worker processes (tests/conftest.py): results in order, one Taichi runtime per worker warmed at start, failures
 reported per task, usable as differential_evolution's ``workers``, and the ensemble's
 members on it equal, bit for bit, to serial runs in this process."""
 import math
@@ -15,9 +15,9 @@ from pse_taichi.scenario import Scenario
 from pse_taichi.simulation import simulate
 
 
-@pytest.fixture(scope="module")
-def runner():
-    with Runner(workers=2) as r:
+@pytest.fixture
+def runner(dask_cluster):
+    with Runner(scheduler=dask_cluster[0]) as r:
         yield r
 
 

@@ -256,55 +256,9 @@ def test_sweep_on_a_local_cluster(tmp_path, capsys):
     assert "8/8 runs [" in text.err and "running 0, failed 5]" in text.err    # the bar: done, elapsed, running, failed
 
 
-# ----- a real scheduler and two workers ---------------------------------------------
-@pytest.fixture(scope="module")
-def cluster(tmp_path_factory):
-    """``dask scheduler`` and two ``dask worker`` processes (one thread each, with their
-    nannies) on 127.0.0.1; yields the scheduler's address and its scheduler file."""
-    d = tmp_path_factory.mktemp("cluster")
-    sfile = d / "scheduler.json"
-    env = {**os.environ, "TI_SKIP_VERSION_CHECK": "ON", "DASK_DISTRIBUTED__SCHEDULER__WORKER_SATURATION": "1.0"}
-    address = None
-    procs = [subprocess.Popen([str(BIN / "dask"), "scheduler", "--host", "127.0.0.1", "--port", "0",
-                               "--no-dashboard", "--scheduler-file", str(sfile)],
-                              env=env, cwd=d, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
-    try:
-        t0 = time.monotonic()
-        while not sfile.exists() and time.monotonic() - t0 < 60:
-            time.sleep(0.2)
-        for i in range(2):
-            procs.append(subprocess.Popen([str(BIN / "dask"), "worker", "--scheduler-file", str(sfile),
-                                           "--nthreads", "1", "--host", "127.0.0.1", "--no-dashboard",
-                                           "--name", f"w{i}"], env=env, cwd=d,
-                                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
-        import json
-
-        from distributed import Client
-
-        address = json.loads(sfile.read_text())["address"]
-        with Client(address, timeout="60s") as c:
-            c.wait_for_workers(2, timeout=60)
-        yield address, str(sfile)
-    finally:
-        try:
-            from distributed import Client
-
-            if address is None:
-                raise RuntimeError("no scheduler came up")
-            with Client(address, timeout="10s") as c:
-                c.shutdown()      # the scheduler and its workers, at once
-        except Exception:
-            for p in procs:
-                p.send_signal(signal.SIGINT)
-        for p in reversed(procs):
-            try:
-                p.wait(20)
-            except subprocess.TimeoutExpired:
-                p.kill()
-
-
-def test_pse_sweep_connects_to_an_existing_scheduler(cluster, tmp_path):
-    cluster, _ = cluster
+# ----- the real scheduler and two workers of the run (tests/conftest.py) -----------
+def test_pse_sweep_connects_to_an_existing_scheduler(dask_cluster, tmp_path):
+    cluster, _ = dask_cluster
     out = tmp_path / "t.csv"
     p = subprocess.run([*PSE, "sweep", "C", "--t-end", "30", "--scheduler", cluster, "--grid", "climber.2.delay=0:70:8",
                         "--out", str(out)], capture_output=True, text=True, timeout=120)
@@ -316,8 +270,8 @@ def test_pse_sweep_connects_to_an_existing_scheduler(cluster, tmp_path):
     assert len({r["worker"] for r in rows}) == 2       # both dask worker processes ran some
 
 
-def test_the_scheduler_from_the_environment(cluster, tmp_path, monkeypatch, capsys):
-    address, _ = cluster
+def test_the_scheduler_from_the_environment(dask_cluster, tmp_path, monkeypatch, capsys):
+    address, _ = dask_cluster
     monkeypatch.setenv("PSE_SCHEDULER", address)
     out = tmp_path / "t.csv"
     assert main(["sweep", "C", "--t-end", "20", "--grid", "climber.2.delay=0,5", "--out", str(out)]) == 0
@@ -326,10 +280,10 @@ def test_the_scheduler_from_the_environment(cluster, tmp_path, monkeypatch, caps
 
 
 @pytest.mark.slow   # a worker restart and its Taichi warm-up
-def test_a_worker_killed_mid_sweep_costs_nothing(cluster, tmp_path):
+def test_a_worker_killed_mid_sweep_costs_nothing(dask_cluster, tmp_path):
     """SIGKILL to the worker process running a task (its nanny starts a new one): the
     scheduler reruns the task, and every run lands exactly once, completed."""
-    cluster, _ = cluster
+    cluster, _ = dask_cluster
     sw = build_sweep("C", ["climber.2.delay=0:1000:6"], overrides={"solver.t_end": 3000.0})
     runs = expand(sw)
     table = Table(tmp_path / "t.csv", table_columns(sw, runs), runs, resume=False)
@@ -358,8 +312,8 @@ def test_a_worker_killed_mid_sweep_costs_nothing(cluster, tmp_path):
 
 
 @pytest.mark.slow   # two pse processes, each starting Taichi, and 24 runs to 8000 s
-def test_sigint_then_resume_runs_only_what_is_missing(cluster, tmp_path):
-    cluster, _ = cluster
+def test_sigint_then_resume_runs_only_what_is_missing(dask_cluster, tmp_path):
+    cluster, _ = dask_cluster
     out = tmp_path / "t.csv"
     # runs long and many enough that a signal after the first two rows finds most of them
     # still to do, however fast the machine
@@ -390,9 +344,9 @@ def test_sigint_then_resume_runs_only_what_is_missing(cluster, tmp_path):
     assert [r for r in rows if r["key"] in {f["key"] for f in first}] == first      # kept as they were, not rerun
 
 
-def test_study_ensemble_on_the_existing_scheduler(cluster, tmp_path, capsys):
+def test_study_ensemble_on_the_existing_scheduler(dask_cluster, tmp_path, capsys):
     """Given by its scheduler file, as a batch system hands it over."""
-    _, scheduler_file = cluster
+    _, scheduler_file = dask_cluster
     out = tmp_path / "e.csv"
     assert main(["study", "ensemble", "C", "--members", "3", "--set", "solver.t_end=30", "--scheduler", scheduler_file,
                  "--out", str(out)]) == 0
