@@ -37,6 +37,7 @@ class RowRecord(NamedTuple):
     q: np.ndarray             # (N, 4) positions and material coordinates, m
     v: np.ndarray             # (N, 4) their rates, m/s
     mesh: object              # the mesh of q and v
+    row_names: list           # the names of values, separations, separation_min and contact (OutputPlan.row_names)
 
 
 def output_plan(mesh, reeled=()) -> OutputPlan:
@@ -117,7 +118,7 @@ class OutputRecorder:
         values = np.concatenate([ev.values, self._lengths(q)]) if self._ends else ev.values.copy()
         return RowRecord(values, list(sep), wmin, self.contacts.event is not None,
                          row[:rk.TENSIONS].copy(), climber_work, remesh_energy, mesh.n_nodes, q.copy(), v.copy(),
-                         mesh)
+                         mesh, self.plan.row_names)
 
     def diagnostics(self, q, v, mesh, climber_work: float, remesh_energy: float) -> dict[str, float]:
         """Energy (J), angular momentum (kg m^2/s), centre of mass (m, m/s) of the state,
@@ -129,8 +130,15 @@ class OutputRecorder:
 def columns(row_names: list, names: list, times: list, records: list[RowRecord]):
     """The output series (of ``names``), diagnostics and snapshots of the row records, by
     name; the same numbers as outputs(), diagnostics() and snapshots() at each row.
-    ``row_names``: the order of a record's values (:attr:`OutputPlan.row_names`)."""
+    ``row_names``: the order of a record's values (:attr:`OutputPlan.row_names`), which
+    every record must have: ValueError naming the first row of another layout (its
+    columns would be other quantities)."""
     n = len(records)
+    for t, r in zip(times, records):
+        if r.row_names is not row_names and r.row_names != row_names:
+            raise ValueError(f"the output row at t = {t:.6g} s has {len(r.row_names)} values "
+                             f"({_layout_difference(r.row_names, row_names)}), the run's output plan "
+                             f"{len(row_names)}: the mesh's climbers or reels changed during the run")
     order = {nm: i for i, nm in enumerate(row_names)}
     vals = np.array([np.concatenate([r.values, r.separations, (r.separation_min, float(r.contact))])
                      for r in records]).reshape(n, len(order))
@@ -143,6 +151,14 @@ def columns(row_names: list, names: list, times: list, records: list[RowRecord])
              "snap_offsets": np.concatenate([[0], np.cumsum([len(r.q) for r in records])]),
              **snapshots([r.q for r in records], [r.v for r in records], [r.mesh for r in records])}
     return series, diagnostics, snaps
+
+
+def _layout_difference(got: list, want: list) -> str:
+    """The names of one row layout and not the other, for an error message."""
+    extra = [nm for nm in got if nm not in want]
+    missing = [nm for nm in want if nm not in got]
+    return ", ".join(part for part in (f"extra {extra}" if extra else "", f"missing {missing}" if missing else "")
+                     if part) or "the same names in another order"
 
 
 def diagnostics_of(row, climber_work, remesh_energy, nodes) -> dict:

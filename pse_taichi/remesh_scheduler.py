@@ -74,7 +74,9 @@ class RemeshScheduler:
             sim.sync_reel_masses()
             e0 = obs.energy(sim.mesh, sim.q, sim.v, sim.mu)["total"]
             masses = [c.mass for c in sim.climbers]
-            for op in ops:
+            # the operations are in the surveyed mesh's node numbers, and each one renumbers
+            # every node after its own: last tether first, each finds its nodes unmoved
+            for op in sorted(ops, key=lambda op: op[1], reverse=True):
                 mesh, q, (v, acc), info = remesh.apply(sim.mesh, sim.params, masses, sim.q, [sim.v, sim.acc], op)
                 sim.mesh, sim.q, sim.v, sim.acc = mesh, q, v, acc
                 j = info["tether"] - 1

@@ -609,7 +609,9 @@ def _result(scenario, sim, names, times, records, status, message, wall0, setup_
     wall = _time.perf_counter() - wall0
     stats = dict(sim.stats, wall_time=wall, setup_time=setup_wall, omega0=sim.omega0, mu=sim.mu,
                  simulated_time=times[-1] if n else 0.0)
-    series, diagnostics, snaps = columns(sim.recorder.plan.row_names, names, times, records)
+    # the layout of the first row, whose plan gave ``names``: columns() refuses a row of another
+    row_names = records[0].row_names if records else sim.recorder.plan.row_names
+    series, diagnostics, snaps = columns(row_names, names, times, records)
     stats["energy_imbalance"] = energy_imbalance(diagnostics)
     return Result(scenario, names, np.array(times), series, diagnostics, snaps, list(sim.events),
                   status, message, stats)

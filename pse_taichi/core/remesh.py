@@ -67,7 +67,10 @@ def survey(mesh: Mesh, q: np.ndarray, rule: RemeshRule, ends=()) -> tuple[list[t
     elements next to the climbers to the bounds the rule acts on.
 
     Operations: ('divide', j, a, b, p_new) or ('merge', j, node, a, b), at most one per
-    tether; q (N, 4) the current state.  The margin is the least of L_max - l and, where a
+    tether, in tether order, with the node numbers of ``mesh``; q (N, 4) the current
+    state.  An operation renumbers the nodes after its own (those of the later tethers):
+    several are applied last tether first (:func:`apply` refuses one whose nodes do not
+    fit).  The margin is the least of L_max - l and, where a
     merge could remove a node, l - L_min over those elements, in p; 0 where a merge waits
     for its node to come near the chord.  While each climber has moved by less than half
     of it, no operation can fall due: the lengths in p change only with the climbers'
@@ -164,7 +167,10 @@ def _material(q, v, a, b):
 def apply(mesh: Mesh, params: list[TetherParams], climber_mass: list[float], q: np.ndarray,
           rates: list[np.ndarray], op: tuple):
     """Carry out one operation.  ``rates``: velocity-like (N, 4) arrays (v, accelerations);
-    the first is the velocity.  Returns (new mesh, q, rates, info dict)."""
+    the first is the velocity.  Returns (new mesh, q, rates, info dict).  ValueError
+    where the operation's nodes are not those it names in this mesh (one surveyed on
+    another numbering): it would remove a climber or put a node out of p order."""
+    _check_op(mesh, q, op)
     kind, j = op[0], op[1]
     layout = []
     for t in range(mesh.n_tethers):
@@ -236,6 +242,25 @@ def apply(mesh: Mesh, params: list[TetherParams], climber_mass: list[float], q: 
         v[bb, :3] += corr[3:]
         info["velocity_correction"] = float(np.abs(corr).max())
     return new_mesh, q_new, new_rates, info
+
+
+def _check_op(mesh: Mesh, q: np.ndarray, op: tuple) -> None:
+    """ValueError unless ``op`` (:func:`survey`) fits this mesh and state: a divide's
+    (a, b) an element of tether j with p_new inside it, a merge's node a normal inner
+    node of tether j between a and b."""
+    kind, j = op[0], op[1]
+    first, last = int(mesh.tether_offsets[j]), int(mesh.tether_offsets[j + 1]) - 1
+    if kind == "divide":
+        _k, _j, a, b, p_new = op
+        fits = first <= a and b == a + 1 and b <= last and q[a, 3] < p_new < q[b, 3]
+    elif kind == "merge":
+        _k, _j, node, a, b = op
+        fits = first < node < last and (a, b) == (node - 1, node + 1) and mesh.node_climber[node] < 0
+    else:
+        raise ValueError(f"remesh.apply: unknown operation {op!r}")
+    if not fits:
+        raise ValueError(f"remesh.apply: {op!r} does not fit tether {j + 1} (nodes {first}..{last}) of this mesh: "
+                         "surveyed on another node numbering?")
 
 
 def _momenta(mesh: Mesh, q, v, origin) -> np.ndarray:

@@ -199,3 +199,69 @@ def test_margin_is_zero_while_a_merge_waits_and_the_distance_to_a_bound_otherwis
     q = sim.q.copy()
     q[c, 3] = q[c - 1, 3] + 0.9 * lo            # an element shorter than L_min, its node removable
     assert remesh.survey(sim.mesh, q, sim.rule)[1] == 0.0
+
+
+def test_operations_on_both_tethers_at_once_keep_every_climber():
+    """A divide on tether 1 and a merge on tether 2 due at the same time (J's mesh: tether
+    2's climber next to its main satellite, as at 2695 s of the run below).  The survey
+    numbers both in the mesh it saw; the divide renumbers tether 2's nodes, so the merge,
+    made after it, would remove tether 2's climber node instead of its neighbour."""
+    sim = Simulation(Scenario.load("J"))
+    mesh, q = sim.mesh, sim.q.copy()
+    c0, c1 = mesh.climber_node.tolist()
+    assert mesh.node_climber[c1 + 1] < 0 and c1 + 2 < mesh.tether_offsets[2]
+    p_new = 0.5 * (q[c0 - 1, 3] + q[c0, 3])
+    plan = sim.recorder.plan.row_names
+    sim.remesher.remesh([("divide", 0, c0 - 1, c0, p_new), ("merge", 1, c1 + 1, c1, c1 + 2)])
+    made = {(e.kind, e.detail["tether"], e.detail["p"]) for e in sim.events[:2]}
+    assert made == {("divide", 1, p_new), ("merge", 2, q[c1 + 1, 3])}
+    m = sim.mesh
+    for i, c in enumerate(sim.climbers):      # each climber keeps its node, on its tether, at its p
+        n = m.climber_node[i]
+        assert n >= 0 and m.node_climber[n] == i and m.node_tether[n] == c.tether
+        assert sim.q[n, 3] == q[mesh.climber_node[i], 3]
+    assert [len(m.climber_anchor_nodes(j)) for j in range(2)] == [3, 3]
+    for j in range(2):
+        assert np.all(np.diff(sim.q[m.tether_nodes(j), 3]) > 0)
+    assert sim.recorder.plan.row_names == plan
+
+
+def test_an_operation_numbered_in_another_mesh_is_refused():
+    sim = Simulation(Scenario.load("J"))
+    c1 = int(sim.mesh.climber_node[1])
+    masses = [cl.mass for cl in sim.climbers]
+    for op in (("merge", 1, c1, c1 - 1, c1 + 1),                  # a climber's node
+               ("merge", 1, int(sim.mesh.tether_offsets[1]), c1 - 2, c1),   # a satellite
+               ("divide", 1, c1, c1 + 1, sim.q[c1, 3] - 1.0)):      # p_new outside the element
+        with pytest.raises(ValueError, match="does not fit tether 2"):
+            remesh.apply(sim.mesh, sim.params, masses, sim.q, [sim.v], op)
+
+
+def test_a_divide_and_a_merge_on_both_tethers_at_once_in_a_run():
+    """J with the climbers accelerating (finite accel): at 2695 s a divide on tether 1 and
+    a merge on tether 2 fall due together.  Made in the survey's numbering one after the
+    other, the merge removed tether 2's climber node: its drive then moved the last node,
+    a false contact stopped the run and its last row had a libration line fewer than the
+    others (columns() failed)."""
+    r = simulate(Scenario.load("J").with_overrides(["climber.1.accel=0.0550069769010154",
+                                                    "climber.2.accel=0.09134184006256639",
+                                                    "solver.t_end=2800.0"]))
+    assert r.status == "completed", r.message
+    assert not any(e.kind == "contact" for e in r.events)
+    assert len([n for n in r.names if ".alpha[" in n]) == 4 and r.time[-1] == 2800.0
+    for nm in r.names:
+        assert r[nm].shape == r.time.shape
+
+
+def test_a_row_of_another_layout_is_refused_by_columns():
+    from pse_taichi.output_recorder import columns
+
+    sim = Simulation(Scenario.load("J"))
+    plan = sim.recorder.plan
+    rec = sim._row_record()
+    short = rec._replace(values=rec.values[1:], row_names=plan.row_names[1:])
+    series, _d, _s = columns(plan.row_names, plan.names, [0.0, 10.0], [rec, rec])
+    assert all(len(x) == 2 for x in series.values())
+    missing = r"\(missing \['tether\[1\]\.alpha\[1\]'\]\)"
+    with pytest.raises(ValueError, match=r"the output row at t = 10 s has 20 values " + missing):
+        columns(plan.row_names, plan.names, [0.0, 10.0], [rec, short])
