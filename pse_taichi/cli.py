@@ -482,9 +482,9 @@ libration at arrival, the chord from main satellite to sub-satellite; climber_re
 that of the climbers' lines; swing: the climbers' distance from the chord after
 arrival, m; peak libration; transfer time; each scaled by its value for the scenario as
 given) under constraints (no contact, minimum separation, transfer-time limit), with
-SciPy's differential evolution.  Writes into --out: candidates.csv (every candidate, as
-it is judged), best.toml (a scenario for pse run), summary.csv (before/after),
-pareto.png and convergence.png.  Example:
+SciPy's differential evolution (or Optuna's CMA-ES or TPE: --search).  Writes into
+--out: candidates.csv (every candidate, as it is judged), best.toml (a scenario for
+pse run), summary.csv (before/after), pareto.png and convergence.png.  Example:
 
   pse design single --vary climber.1.speed=40:100 --fix climber.1.accel=0.05 \\
       --vary climber.1.reverse_at=1000:12000 --vary climber.1.reverse_for=0:4000 \\
@@ -501,6 +501,8 @@ def _design(a) -> int:
             _positive(value, flag, unit)
         _positive(a.min_separation, "--min-separation", " m", zero=True)
         _positive(a.tol, "--tol", " (a share)", zero=True)
+        if a.search not in dz.SEARCHES:
+            raise ValueError(f"--search {a.search}: one of {', '.join(dz.SEARCHES)}")
         for flag, value, least in (("--popsize", a.popsize, 1), ("--maxiter", a.maxiter, 0), ("--local", a.local, 0),
                                    ("--holdout", a.holdout, 0)):
             if value < least:
@@ -541,12 +543,13 @@ def _design(a) -> int:
     try:
         with runner:
             d = dz.run_design(prob, runner.map, a.popsize, a.maxiter, out / "candidates.csv", a.resume, echo=print,
-                              tol=a.tol, local=a.local, x0=a.start)
-            held = None
+                              tol=a.tol, local=a.local, x0=a.start, search=a.search)
+            held, held_members = None, []
             if a.holdout and d.best is not None and d.best.get("feasible"):
                 print(f"held-out check: the best schedule on {a.holdout} members of seed {holdout_seed}, "
                       "at the design step and at half of it")
-                held = dz.holdout(prob, dz.candidate_scenario(prob, d.best["x"]), a.holdout, holdout_seed, runner.map)
+                held = dz.holdout(prob, dz.candidate_scenario(prob, d.best["x"]), a.holdout, holdout_seed, runner.map,
+                                  member_rows=held_members)
     except (dz.DesignError, ScenarioError) as exc:  # a resumed table of another design, a base with no equilibrium
         return _usage_error(str(exc), "design")
     from .io import write_rows
@@ -561,13 +564,14 @@ def _design(a) -> int:
     files = [out / "candidates.csv", out / "summary.csv"]
     if held is not None:
         write_rows(held, out / "holdout.csv")
-        files.append(out / "holdout.csv")
+        write_rows(held_members, out / "holdout_members.csv")
+        files += [out / "holdout.csv", out / "holdout_members.csv"]
         for r in held:
             step = "both steps" if r["dt"] == "all" else f"dt {r['dt']:g} s"
             print(f"held out, {step}: contacts {r['contacts']}/{r['members']} (P(contact) <= "
                   f"{r['contact_p_upper']:.3f}, 95 %), min separation {dz.separation_text(1e3 * r['min_separation_km'])}, "
                   f"residual {r['residual_min_deg']:.4f}-{r['residual_max_deg']:.4f} deg (median "
-                  f"{r['residual_median_deg']:.4f}, {r['residual_reached']} reach the arrival), "
+                  f"{r['residual_median_deg']:.4f}, 90 % {r['residual_q90_deg']:.4f}, {r['residual_reached']} reach the arrival), "
                   f"transfer {r['transfer_time_s']:.0f} s")
     feasible = d.best is not None and d.best.get("feasible")
     if feasible:
@@ -614,13 +618,16 @@ def _add_design(sub) -> None:
     g.add_argument("--robust", default="worst", metavar="worst|Q",
                    help="a candidate's measures: its worst member's, or their quantile Q (for instance 0.9; "
                         "default worst); contacts always count")
+    g.add_argument("--search", default="de", metavar="de|cmaes|tpe",
+                   help="de: SciPy's differential evolution; cmaes, tpe: Optuna's CMA-ES or TPE, as many candidates "
+                        "per generation (default de)")
     g.add_argument("--popsize", type=int, default=8, help="population per variable (default 8)")
-    g.add_argument("--maxiter", type=int, default=10, help="generations (default 10)")
+    g.add_argument("--maxiter", type=int, default=10, help="generations after the first (default 10)")
     g.add_argument("--start", type=_list_of(float), metavar="X1,X2,...",
                    help="a first candidate for the population (one value per --vary, in their order)")
     g.add_argument("--local", type=int, default=0, metavar="N",
                    help="then up to N candidates of a Nelder-Mead search from the best (default 0)")
-    g.add_argument("--tol", type=float, default=0.01, help="relative convergence tolerance (default 0.01)")
+    g.add_argument("--tol", type=float, default=0.01, help="relative convergence tolerance of de (default 0.01)")
     g.add_argument("--holdout", type=int, default=0, metavar="N",
                    help="then run the best schedule on N members the search never saw, at the design step and "
                         "half of it: contacts with a 95 %% upper bound, into DIR/holdout.csv (default 0: none)")

@@ -1,5 +1,6 @@
 """Climber and reel schedule design (``pse design``): search the schedules within bounds
-for the objectives and constraints the user names, with SciPy's differential evolution.
+for the objectives and constraints the user names, with SciPy's differential evolution
+(or Optuna's CMA-ES or TPE, :mod:`pse_taichi.analysis.design_search`).
 
 **Schedule** of climber k (:func:`schedule_table`): leave at ``delay`` (s), speed up at
 ``accel`` (m/s^2; none: an instantaneous start, the paper's case) to the cruise ``speed``
@@ -101,6 +102,8 @@ _OBJECTIVE = {"residual": ("residual", "rad"), "climber_residual": ("climber_res
               "swing": ("swing", "m"), "peak": ("peak_alpha", "rad"), "time": ("transfer_time", "s")}
 OBJECTIVES = tuple(_OBJECTIVE)
 INFEASIBLE = 1e3
+# pse design --search: SciPy's differential evolution, Optuna's CMA-ES or TPE
+SEARCHES = ("de", "cmaes", "tpe")
 # s: how long a candidate runs past its arrival where the swing is an objective: a swing
 # period of a climber 100 km from a satellite (~5000-6000 s, docs/design.md section 3)
 SWING_WINDOW = 6000.0
@@ -870,17 +873,21 @@ class Design:
 
 
 def run_design(prob: Problem, workers=map, popsize: int = 8, maxiter: int = 10, out_csv: str | Path | None = None,
-               resume: bool = False, echo=None, tol: float = 0.01, x0=None, local: int = 0) -> Design:
+               resume: bool = False, echo=None, tol: float = 0.01, x0=None, local: int = 0,
+               search: str = "de") -> Design:
     """Differential evolution over ``prob``'s variables (SciPy, seeded, deferred updating,
-    no polishing: the objective is a simulation); see the module doc.
+    no polishing: the objective is a simulation); see the module doc.  ``search``: one of
+    :data:`SEARCHES`: ``de`` that, ``cmaes`` or ``tpe`` an Optuna search of as many
+    candidates (:mod:`pse_taichi.analysis.design_search`; ``tol`` is differential
+    evolution's only).
 
     ``workers(fn, items)``: the map that runs the simulations.  ``out_csv``: the table of
     every candidate, appended as each generation is judged.  ``resume``: answer the
     candidates already in ``out_csv`` from it.  ``x0``: a first candidate to include.
     ``local``: after the evolution, at most that many candidates of a Nelder-Mead search
     (:func:`scipy.optimize.minimize`, within the bounds) from the best one, one at a time."""
-    from scipy.optimize import differential_evolution
-
+    if search not in SEARCHES:
+        raise DesignError(f"--search {search}: one of {', '.join(SEARCHES)}")
     t_start = time.perf_counter()
     table = open_table(prob, out_csv, resume) if out_csv else None
     done = dict(table.rows) if table is not None else {}
@@ -926,17 +933,27 @@ def run_design(prob: Problem, workers=map, popsize: int = 8, maxiter: int = 10, 
         return state["scores"][tuple(float(v) for v in x)]
 
     bounds = [(v.lo, v.hi) for v in prob.variables]
-    init = "latinhypercube"
-    if x0 is not None:
-        rng = np.random.default_rng(prob.seed)
-        n = max(popsize * len(bounds), 5)
-        lo, hi = np.array(bounds).T
-        pop = lo + rng.random((n, len(bounds))) * (hi - lo)
-        pop[0] = np.clip(np.asarray(x0, float), lo, hi)
-        init = pop
-    res = differential_evolution(objective, bounds, seed=prob.seed, popsize=popsize, maxiter=maxiter, tol=tol,
-                                 polish=False, updating="deferred", workers=batch, init=init)
-    message = str(res.message)
+    if search == "de":
+        from scipy.optimize import differential_evolution
+
+        init = "latinhypercube"
+        if x0 is not None:
+            rng = np.random.default_rng(prob.seed)
+            n = max(popsize * len(bounds), 5)
+            lo, hi = np.array(bounds).T
+            pop = lo + rng.random((n, len(bounds))) * (hi - lo)
+            pop[0] = np.clip(np.asarray(x0, float), lo, hi)
+            init = pop
+        res = differential_evolution(objective, bounds, seed=prob.seed, popsize=popsize, maxiter=maxiter, tol=tol,
+                                     polish=False, updating="deferred", workers=batch, init=init)
+        message = str(res.message)
+    else:
+        from .design_search import optuna_search
+
+        try:
+            message = optuna_search(prob, search, batch, popsize, maxiter, x0)
+        except ImportError as exc:     # a dependency of the package, but an install may lack it
+            raise DesignError(f"--search {search} needs optuna and cmaes (pip install optuna cmaes): {exc}") from None
     if local > 0:
         from scipy.optimize import minimize
 
@@ -1033,7 +1050,8 @@ def _designed(prob: Problem) -> list[str]:
     return [f"{k} schedule" for k in ("climber", "reel") if k in kinds]
 
 
-def holdout(prob: Problem, scenario: Scenario, members: int, seed: int, workers=map) -> list[dict]:
+def holdout(prob: Problem, scenario: Scenario, members: int, seed: int, workers=map,
+            member_rows: list | None = None) -> list[dict]:
     """The held-out check of a schedule: ``members`` runs whose first climber is nudged by
     the search's ``eps`` in directions of another ``seed``, and whose uncertain values are
     that seed's samples (the search's own members, the run as given among them, are never
@@ -1042,9 +1060,11 @@ def holdout(prob: Problem, scenario: Scenario, members: int, seed: int, workers=
     One row per step and one over both (``dt`` "all"): contacts k of n, the 95 %
     one-sided Clopper-Pearson upper bound of the contact probability
     (:func:`~pse_taichi.analysis.metrics.contact_probability_bound`), the minimum
-    separation (km), the tether's residual libration at arrival (deg: min, median, max
-    over the members that reach it; ``residual_reached`` of them), the climbers' lines'
-    largest residual (deg) and swing (m), and the transfer time (s)."""
+    separation (km), the tether's residual libration at arrival (deg: min, median, 90 %
+    quantile, max over the members that reach it; ``residual_reached`` of them), the
+    climbers' lines' largest residual (deg) and swing (m), and the transfer time (s).
+    ``member_rows``: a list that receives one row per run (its step, member number, nudge
+    (m), uncertain values, status and measures), the numbers behind the summary."""
     from .metrics import contact_probability_bound
 
     if members < 1:
@@ -1057,6 +1077,18 @@ def holdout(prob: Problem, scenario: Scenario, members: int, seed: int, workers=
     flat = [t for _dt, tasks in steps for t in tasks]
     results = iter(list(workers(evaluate_run, flat)))
     by_step = [(dt, [next(results) for _ in tasks]) for dt, tasks in steps]
+    if member_rows is not None:
+        for dt, runs in by_step:
+            for k, ((nudge, sample), r) in enumerate(zip(held, runs), start=1):
+                row = {"dt": dt, "member": k, "seed": seed,
+                       **{f"nudge_{ax}_m": (math.nan if nudge is None else nudge[i]) for i, ax in enumerate("xyz")}}
+                row.update({key: (math.nan if sample is None else float(v))
+                            for (key, _lo, _hi), v in zip(prob.uncertain, sample if sample is not None else
+                                                          [None] * len(prob.uncertain))})
+                row.update({"status": r["status"], "contact_time_s": r["contact_time"],
+                            "min_separation_km": r["min_separation"] / 1e3, "residual_deg": math.degrees(r["residual"]),
+                            "climber_residual_deg": math.degrees(r["climber_residual"]), "swing_m": r["swing"]})
+                member_rows.append(row)
     rows = []
     for dt, runs in [*by_step, ("all", [r for _dt, rs in by_step for r in rs])]:
         m = _aggregate(prob, scenario, runs)
@@ -1066,6 +1098,7 @@ def holdout(prob: Problem, scenario: Scenario, members: int, seed: int, workers=
                      "min_separation_km": m["min_separation"] / 1e3, "residual_reached": len(res),
                      "residual_min_deg": min(res, default=math.nan),
                      "residual_median_deg": float(np.median(res)) if res else math.nan,
+                     "residual_q90_deg": float(np.quantile(res, 0.9)) if res else math.nan,
                      "residual_max_deg": max(res, default=math.nan),
                      "climber_residual_max_deg": math.degrees(m["climber_residual"]),
                      "swing_max_m": m["swing"], "transfer_time_s": m["transfer_time"], "seed": seed})

@@ -329,6 +329,12 @@ def test_the_best_schedule_is_checked_on_held_out_members(tmp_path, capsys):
     runs = [dz.evaluate_run(t) for t in dz._tasks(prob, sc, 4.0, [([float(v) for v in w], None) for w in d])]
     got = sorted(math.degrees(r["residual"]) for r in runs)
     assert (float(rows[0]["residual_min_deg"]), float(rows[0]["residual_max_deg"])) == (got[0], got[1])
+    # holdout_members.csv: the runs behind the summary, one row each, with their nudges
+    per = list(csv.DictReader(open(out / "holdout_members.csv")))
+    assert [(r["dt"], r["member"]) for r in per] == [("4.0", "1"), ("4.0", "2"), ("2.0", "1"), ("2.0", "2")]
+    assert [float(r["residual_deg"]) for r in per[:2]] == [math.degrees(r["residual"]) for r in runs]
+    assert [[float(r[f"nudge_{ax}_m"]) for ax in "xyz"] for r in per[:2]] == [[float(v) for v in w] for w in d]
+    assert float(rows[0]["residual_min_deg"]) <= float(rows[0]["residual_q90_deg"]) <= float(rows[0]["residual_max_deg"])
     assert not any(np.array_equal(v, w) for v in d for w in nudges(3, 1e-6, 0))
     # the search's seed cannot be the held-out one
     assert main([*args, "--holdout", "2", "--holdout-seed", "0"]) == 2
