@@ -6,10 +6,13 @@ linear model of the rigid-body part.
    own swing between the two lines leaves alone: the rigid-body libration).
 2. Linear model of that libration: the response to the climber's Coriolis torque is the
    phasor Z = int e^{i sqrt(3) Omega t} d(p^2); |Z| / |Z_constant speed| minimized over the
-   ``pse design`` schedule family (speed 40-100 m/s, accel and decel 0.005-0.08 m/s^2, a
-   reversal or slower stretch) for transfer-time limits (SciPy differential evolution).
+   ``pse design`` schedule family (speed 40-100 m/s, accel and decel 0.005-0.08 m/s^2, after
+   up to 20 000 s of cruise a reversal back at up to 100 m/s, a pause or a slower stretch
+   forward, held up to 20 000 s) for transfer-time limits (SciPy differential evolution);
+   each optimum is printed as a ``pse design --start`` for ``--vary`` speed, accel, decel,
+   reverse_at, reverse_for, reverse_speed, in that order.
 
-    python benchmarks/libration_phasor.py single examples/single-designed.toml --limits 16000,17600,20000
+    python benchmarks/libration_phasor.py single examples/single-smooth-stop.toml --limits 20000,28000
 """
 from __future__ import annotations
 
@@ -50,9 +53,13 @@ def phasor(limits) -> None:
 
     def z(table):
         d = ScheduleDrive(900e3, 100e3, 0.0, profile=table)
-        t = np.linspace(0.0, d.arrival(), 4000)
-        u = (np.array([d.position(x) for x in t]) / 1e6) ** 2
-        return abs(np.sum(np.exp(1j * OMEGA_L * 0.5 * (t[1:] + t[:-1])) * np.diff(u))), t[-1]
+        # the speed is piecewise linear in t between the table's points: its integral on a
+        # grid that holds them is exact
+        tt, vv = np.array(table, float).T
+        t = np.union1d(np.linspace(0.0, d.arrival(), 2000), tt[tt < d.arrival()])
+        p = 900e3 - np.concatenate([[0.0], np.cumsum(np.diff(t) * 0.5 * (lambda v: v[1:] + v[:-1])(np.interp(t, tt, vv)))])
+        u = (p / 1e6) ** 2
+        return abs(np.sum(np.exp(1j * OMEGA_L * 0.5 * (t[1:] + t[:-1])) * np.diff(u))), d.arrival()
 
     z0, _ = z([[0.0, 50.0]])
 
@@ -61,20 +68,23 @@ def phasor(limits) -> None:
             zz, T = z(schedule_table(900e3, 100e3, x[0], 0.0, x[1], x[2], x[3], x[4], x[5]))
         except ProfileError:
             return 10.0
-        return zz / z0 + (10.0 if T > tmax else 0.0)
+        return zz / z0 + (10.0 + (T - tmax) / 1000.0 if T > tmax else 0.0)   # graded: the search sees the way back
 
-    bounds = [(40, 100), (0.005, 0.08), (0, 12000), (0, 5000), (-40, 40), (0.005, 0.08)]
+    # speed, accel, reverse_at, reverse_for, reverse_speed, decel (schedule_table's order)
+    bounds = [(40, 100), (0.005, 0.08), (0, 20000), (0, 20000), (-40, 100), (0.005, 0.08)]
     for tmax in limits:
-        r = differential_evolution(f, bounds, args=(tmax,), seed=0, maxiter=60, popsize=15, polish=False)
-        print(f"linear model, transfer <= {tmax:.0f} s: |Z| / |Z_constant speed| = {r.fun:.2f} "
-              f"(speed {r.x[0]:.1f} m/s, reverse_speed {r.x[4]:.1f} m/s for {r.x[3]:.0f} s)", flush=True)
+        r = differential_evolution(f, bounds, args=(tmax,), seed=0, maxiter=80, popsize=12, polish=False, tol=1e-8)
+        speed, accel, at, hold, back, decel = r.x
+        print(f"linear model, transfer <= {tmax:.0f} s: |Z| / |Z_constant speed| = {r.fun:.3f} "
+              f"(speed {speed:.1f} m/s, reverse_speed {back:.1f} m/s for {hold:.0f} s); "
+              f"--start {speed:.6g},{accel:.6g},{decel:.6g},{at:.6g},{hold:.6g},{back:.6g}", flush=True)
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("scenarios", nargs="*")
     p.add_argument("--dt", type=float, default=4.0)
-    p.add_argument("--limits", default="16000,17600,20000", help="transfer-time limits, s")
+    p.add_argument("--limits", default="20000,28000", help="transfer-time limits, s")
     a = p.parse_args()
     for s in a.scenarios:
         chord(s, a.dt)

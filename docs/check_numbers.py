@@ -155,18 +155,51 @@ def _j_contacts() -> list[float]:
 
 def _reel_design() -> list[float]:
     """The chord's residual libration (deg) of case single without a reel and with the
-    designed reel schedule, at dt 0.5 s, as benchmarks/design_check.py measures it."""
+    designed reel schedule (where the reel stops), at dt 0.5 s, as
+    benchmarks/design_check.py measures it."""
     from pse_taichi.analysis.design import evaluate_run
-    from pse_taichi.analysis.metrics import arrival_time
+    from pse_taichi.analysis.metrics import settle_time
     from pse_taichi.scenario import Scenario
 
     out = []
     for name in ("single", str(ROOT / "examples" / "single-reel-designed.toml")):
         sc = Scenario.load(name).with_overrides({"solver.dt": 0.5})
         dto = sc.solver.output_interval
-        r = evaluate_run({"toml": sc.to_toml(), "t_end": max(arrival_time(sc), dto) + 2 * dto, "nudge": None})
+        r = evaluate_run({"toml": sc.to_toml(), "t_end": max(settle_time(sc), dto) + 2 * dto, "nudge": None})
         out.append(math.degrees(r["residual"]))
     return out
+
+
+def _single_design() -> list[float]:
+    """The chord's residual libration (deg) at dt 0.5 s of case single at constant speed
+    and of examples/single-designed.toml, as benchmarks/design_check.py measures it."""
+    from pse_taichi.analysis.design import evaluate_run
+    from pse_taichi.analysis.metrics import settle_time
+    from pse_taichi.scenario import Scenario
+
+    out = []
+    for name in ("single", str(ROOT / "examples" / "single-designed.toml")):
+        sc = Scenario.load(name).with_overrides({"solver.dt": 0.5})
+        dto = sc.solver.output_interval
+        r = evaluate_run({"toml": sc.to_toml(), "t_end": max(settle_time(sc), dto) + 2 * dto, "nudge": None})
+        out.append(math.degrees(r["residual"]))
+    return out
+
+
+def _designed_contacts(name: str) -> Callable[[], list[float]]:
+    """Contacts k of n of 64 members of seed 1 of a designed example at dt 0.5 and 0.25 s
+    (pse study ensemble): the held-out check of docs/design.md section 5.2 by another path."""
+    def run() -> list[float]:
+        from pse_taichi.analysis.ensemble import run_ensemble
+
+        ens = run_ensemble(str(ROOT / "examples" / f"{name}-designed.toml"), members=64, eps=1e-6, dts=(0.5, 0.25),
+                           seed=1, jobs=2, echo=lambda *_: None)
+        out = []
+        for dt in (0.5, 0.25):
+            runs = ens.runs[dt]
+            out += [sum(1 for m in runs if not math.isnan(m["contact_time"])), len(runs)]
+        return out
+    return run
 
 
 def _case_row(case: str) -> str:
@@ -186,8 +219,17 @@ NUMBERS = [
            r"\*\*the preset's accuracy is ([0-9.e-]+) rad\*\*", _c_accuracy, slow=True),
     Number("reel-design", "docs/design.md",
            "python benchmarks/design_check.py single examples/single-reel-designed.toml --dts 0.5",
-           r"^\| single, no reel \(0\.5 s\) \| [0-9.]+ \| ([0-9.]+) \|[^\n]*\n(?:[^\n]*\n)?"
-           r"\| designed, 100 s ramps \(0\.5 s\) \| [0-9.]+ \| ([0-9.]+) \|", _reel_design, slow=True),
+           r"^\| single, no reel \(0\.5 s\) \| [0-9.]+ \| ([0-9.]+) \|[^\n]*\n(?:[^\n]*\n){2}"
+           r"\| designed reel \(0\.5 s\) \| [0-9.]+ \| ([0-9.]+) \|", _reel_design),
+    Number("single-design", "docs/design.md",
+           "python benchmarks/design_check.py single examples/single-designed.toml --dts 0.5",
+           r"^\| constant 50 m/s, instantaneous \| 0\.5 \| ([0-9.]+) \|[^\n]*\n(?:[^\n]*\n){4}"
+           r"\| \*\*designed within 1\.75x\*\*, 16 members \([^)]*\) \| 0\.5 \| ([0-9.]+) \|",
+           _single_design),
+    *(Number(f"{n}-design-contacts", "docs/design.md",
+             f"pse study ensemble examples/{n}-designed.toml --members 64 --seed 1 --dts 0.5,0.25 --workers 2",
+             rf"^\| {n} designed: [^|]*\| 0\.5 \| \*\*(\d+)/(\d+)\*\*[^\n]*\n\| {n} designed \| 0\.25 \| \*\*(\d+)/(\d+)\*\*",
+             _designed_contacts(n), kind="count", slow=True) for n in ("J", "L")),
     Number("J-contacts", "docs/validation.md", "pse study ensemble J --members 16 --dts 0.25,0.5 --workers 2",
            r"^\s*\| 0\.25 \| (\d+)/(\d+) [^\n]*\n\s*\| \*\*0\.5\*\* \| (\d+)/(\d+) ", _j_contacts,
            kind="count", slow=True),

@@ -15,11 +15,13 @@ to the cruise speed again.  Each of these is fixed (``--fix``) or searched withi
 (m/s), rest ``hold`` s, then at ``in_rate`` (m/s) to L + ``length2`` (m, 0: none), rest
 ``hold2`` s, and back to L; each leg ramps its rate up and down in ``ramp`` s.  A
 candidate whose free length would reach the reel's ``min_length``/``max_length`` (where
-the reel stops for good), or whose reel still moves at the climbers' arrival (where the
-residual is measured), cannot be built.  The schedule becomes the reel's ``profile``.
+the reel stops for good) cannot be built; a reel may go on after the climbers' arrival,
+and the residual is then measured where it stops.  The schedule becomes the reel's
+``profile``.
 
 **Judging a candidate**: the scenario with the candidate's profiles runs to the arrival
-of the last climber plus two output rows (plus :data:`SWING_WINDOW` where ``swing`` is an
+of the last climber, or the end of a reel's motion if later
+(:func:`~pse_taichi.analysis.metrics.settle_time`), plus two output rows (plus :data:`SWING_WINDOW` where ``swing`` is an
 objective, so that the climbers' swing is seen over a whole period; every measure then
 covers that window), over ``members`` runs whose first climber's node is nudged by
 ``eps`` metres (:func:`pse_taichi.analysis.ensemble.nudges`; member 0 un-nudged), at the
@@ -71,7 +73,7 @@ from ..io import ResultTable, TableError, read_result_table
 from ..scenario import Scenario, ScenarioError
 from .ensemble import eps_problem
 from .metrics import (arrival_time, climber_line_names, departure_time, min_separation, residual_or_nan,
-                      swing_or_nan)
+                      settle_time, swing_or_nan)
 
 PARAMETERS = {   # name: (unit, lower limit allowed)
     "delay": ("s", 0.0),
@@ -579,9 +581,9 @@ def candidate_scenario(prob: Problem, x) -> Scenario:
 def _reel_table(sc: Scenario, r: int, p: dict) -> list[list[float]]:
     """Reel ``r``'s table (:func:`reel_schedule_table`) of the parameters ``p`` in
     ``sc``; raises :class:`ProfileError` where the free length would reach the reel's
-    ``min_length``/``max_length`` (where the reel stops for good, short of L) or the reel
-    is still moving at the climbers' arrival (the residual is measured there, with the
-    free length back at L)."""
+    ``min_length``/``max_length`` (where the reel stops for good, short of L).  A reel
+    that is still moving at the climbers' arrival is measured where it stops, the free
+    length back at L (:func:`~pse_taichi.analysis.metrics.settle_time`)."""
     reel = sc.reel[r]
     table = reel_schedule_table(p["length"], p["out_rate"], p["in_rate"], p["delay"], p["hold"], p["ramp"],
                                 p["length2"], p["hold2"])
@@ -590,10 +592,6 @@ def _reel_table(sc: Scenario, r: int, p: dict) -> list[list[float]]:
         if not reel.min_length < L + p[name] < reel.max_length:
             raise ProfileError(f"reel {r + 1}: a free length of {L + p[name]:.6g} m ({name}) leaves the reel's "
                                f"limits {reel.min_length:.6g}..{reel.max_length:.6g} m (exclusive)")
-    t_arr = arrival_time(sc)
-    if table[-1][0] > t_arr:
-        raise ProfileError(f"reel {r + 1}: the schedule ends at {table[-1][0]:.6g} s, after the climbers' arrival "
-                           f"at {t_arr:.6g} s")
     return table
 
 
@@ -661,9 +659,9 @@ def _tasks(prob: Problem, sc: Scenario, dt: float, members=None) -> list[dict]:
         # a run that comes closer than the margin is rejected there: it stops as at a contact
         over.update({"contact.distance": prob.min_separation, "contact.stop": True})
     sc = sc.with_overrides(over)
-    t_arr = arrival_time(sc)
+    t_arr = settle_time(sc)
     if not math.isfinite(t_arr):
-        raise ProfileError("a climber never stops")
+        raise ProfileError("a climber or a reel never stops")
     dto = sc.solver.output_interval
     t_end = max(t_arr, dto) + 2.0 * dto + (SWING_WINDOW if "swing" in prob.objectives else 0.0)
     if members is None:
@@ -673,7 +671,7 @@ def _tasks(prob: Problem, sc: Scenario, dt: float, members=None) -> list[dict]:
     for nudge, sample in members:
         # a time scale moves the arrival: the run's end follows it
         msc = _member_scenario(prob, sc, sample)
-        t_m = t_end if msc is sc else max(arrival_time(msc), dto) + (t_end - max(t_arr, dto))
+        t_m = t_end if msc is sc else max(settle_time(msc), dto) + (t_end - max(t_arr, dto))
         out.append({"toml": text if msc is sc else msc.to_toml(), "t_end": t_m, "nudge": nudge})
     return out
 
@@ -1038,7 +1036,7 @@ def best_scenario(design: Design) -> Scenario:
     sc = candidate_scenario(prob, design.best["x"])
     dto = sc.solver.output_interval
     over = {} if prob.run_dt is None else {"solver.dt": prob.run_dt}
-    return sc.with_overrides({**over, "solver.t_end": float(math.ceil((arrival_time(sc) + 2 * dto) / dto) * dto),
+    return sc.with_overrides({**over, "solver.t_end": float(math.ceil((settle_time(sc) + 2 * dto) / dto) * dto),
                               "name": (sc.get("name") or "design") + "-designed",
                               "description": f"{' and '.join(_designed(prob))} from pse design "
                                              f"({', '.join(prob.objectives)})"})

@@ -5,7 +5,8 @@
   line main satellite - sub-satellite, output ``tether[j].pitch``):
   ``A = sqrt(theta^2 + (theta_dot / (sqrt(3) Omega))^2)`` (small-angle in-plane
   libration of a rigid dumbbell in a circular orbit, frequency sqrt(3) Omega), evaluated
-  "at arrival", the moment the last climber stops (:func:`arrival_time`);
+  "at arrival", the moment the last climber stops (:func:`arrival_time`), or a reel after it
+  (:func:`settle_time`: every drive at rest);
   :func:`climber_residual_libration` is the same formula on the climbers' libration lines
   (``tether[j].alpha[i]``), which also carry the climbers' faster swing between the
   satellites; :func:`residual_or_nan` gives NaN where the run does not reach the arrival;
@@ -50,6 +51,18 @@ def arrival_time(scenario: Scenario) -> float:
                 for c in scenario.climbers()), default=0.0)
 
 
+def settle_time(scenario: Scenario) -> float:
+    """The moment every drive is at rest for good, s: the last climber's arrival, or the
+    last point of a reel's profile where that is later (inf for a reel whose profile ends
+    at a rate other than 0: it moves until a limit stops it).  The residual libration is
+    measured there."""
+    out = arrival_time(scenario)
+    for r in scenario.reel:
+        (t, rate) = r.profile[-1]
+        out = max(out, t if rate == 0.0 else math.inf)
+    return out
+
+
 def departure_time(scenario: Scenario) -> float:
     """The moment the first climber starts moving, s (inf when none moves)."""
     out = math.inf
@@ -82,8 +95,9 @@ def climber_line_names(result: Result) -> list[str]:
 
 
 def _arrival(result: Result, at: float | None) -> float:
-    """``at``, or the arrival of the last climber (s) where it is None."""
-    return arrival_time(result.scenario) if at is None else at
+    """``at``, or where it is None the arrival of the last climber, or the end of a
+    reel's motion if later (:func:`settle_time`), s."""
+    return settle_time(result.scenario) if at is None else at
 
 
 def _reaches(result: Result, t: float) -> bool:
@@ -93,7 +107,8 @@ def _reaches(result: Result, t: float) -> bool:
 
 def residual_libration(result: Result, at: float | None = None, names: list[str] | None = None) -> dict[str, float]:
     """The residual libration A (rad) of each tether's chord at time ``at`` (default:
-    the arrival of the last climber), by the name of its pitch output; ``names`` other
+    :func:`settle_time`: the arrival of the last climber, or the end of a reel's motion
+    if later), by the name of its pitch output; ``names`` other
     in-plane angle outputs instead (:func:`climber_residual_libration`).  The angle and
     its rate are interpolated linearly between the output rows around ``at``.  The run
     must reach at least one row past ``at``."""

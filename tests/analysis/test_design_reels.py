@@ -45,19 +45,27 @@ def problem(vary, fix=(), extra=()):
     return dz.make_problem(REEL, list(vary), list(fix), overrides=[*SHORT, *extra])
 
 
-def test_candidates_out_of_the_reels_limits_or_past_the_arrival_are_refused():
+def test_candidates_out_of_the_reels_limits_are_refused_and_late_reels_measured_where_they_stop():
+    from pse_taichi.analysis import metrics
+
     prob = problem(["reel.1.length=-50e3:-1e3"], ["reel.1.out_rate=20", "reel.1.in_rate=20"])
     sc = dz.candidate_scenario(prob, [-5e3])                    # 500 s: within the 1000 s transfer
     assert sc.reel[0].profile[-1][0] == pytest.approx(500.0) and sc.climber[0].profile is None
-    with pytest.raises(ProfileError, match="after the climbers' arrival at 1000 s"):
-        dz.candidate_scenario(prob, [-15e3])
+    assert metrics.settle_time(sc) == metrics.arrival_time(sc) == 1000.0
+    late = dz.candidate_scenario(prob, [-15e3])                 # the reel stops at 1500 s, after the arrival
+    assert metrics.settle_time(late) == pytest.approx(1500.0) and metrics.arrival_time(late) == 1000.0
     wide = problem(["reel.1.length=1e3:5e3"], ["reel.1.out_rate=20", "reel.1.in_rate=20"],
                    ["reel.1.max_length=1.003e6"])
     with pytest.raises(ProfileError, match=r"free length of 1\.004e\+06 m \(length\) leaves the reel's limits"):
         dz.candidate_scenario(wide, [4e3])
     rows = dz.judge(prob, [[-15e3], [-5e3]])
-    assert [r["feasible"] for r in rows] == [False, True]
-    assert "after the climbers' arrival" in rows[0]["error"] and rows[0]["score"] > dz.INFEASIBLE
+    assert [r["feasible"] for r in rows] == [True, True]
+    # the late reel's run goes on to its stop, and its residual is the one at 1500 s
+    r = simulate(late.with_overrides({"solver.dt": prob.base().solver.dt}), t_end=1540.0)
+    chord = metrics.residual_libration(r)
+    assert chord == metrics.residual_libration(r, at=1500.0) != metrics.residual_libration(r, at=1000.0)
+    assert rows[0]["measures"]["residual"] == pytest.approx(max(chord.values()), rel=1e-9)
+    assert rows[0]["measures"]["transfer_time"] == 1000.0        # the climbers' transfer, not the reel's
 
 
 @pytest.mark.parametrize("scenario,args,match", [

@@ -177,13 +177,13 @@ def test_the_swing_is_the_largest_offset_from_the_chord_after_the_time():
 
 # ----------------------------------------------------------------------------- the residual
 def test_the_residual_of_an_impulsive_stop_is_in_the_lines_not_in_the_chord():
-    """The constant-speed single-tether transfer and examples/single-designed.toml (at a
+    """The constant-speed single-tether transfer and examples/single-smooth-stop.toml (at a
     coarse 4 s step): the instantaneous stop leaves line 1 with ~33 deg, most of it the
     climber's swing, and the tether's chord with ~3.3 deg; the designed schedule stops the
     climber without setting it swinging (its lines' residual ~1/10) and leaves the
     chord's about as it was.  The swing after the arrival measures the same thing, m."""
     got = {}
-    for name in ("single", "examples/single-designed.toml"):
+    for name in ("single", "examples/single-smooth-stop.toml"):
         sc = Scenario.load(name).with_overrides({"solver.dt": 4.0})
         t_arr = metrics.arrival_time(sc)
         r = simulate(sc, t_end=t_arr + 3000.0)
@@ -210,3 +210,29 @@ def test_the_chord_residual_needs_the_arrival():
     assert all(math.isnan(v) for v in metrics.residual_or_nan(r).values())
     assert list(metrics.residual_or_nan(r)) == ["tether[1].pitch"]
     assert math.isnan(metrics.swing_or_nan(r))
+
+
+def test_the_designed_schedules_leave_a_fraction_of_the_tethers_libration():
+    """docs/design.md sections 5.1 and 6 at the scenarios' own step (0.5 s): the climber's
+    designed schedule leaves at most a tenth of the constant-speed transfer's chord
+    residual, and the designed sub-satellite reel (with the constant-speed climber, its
+    free length within L +- 10 % and back at L) at most a fifth of the transfer's without
+    reeling, measured when every drive is at rest."""
+    def chord(name, **over):
+        sc = Scenario.load(name).with_overrides(over)
+        t = metrics.settle_time(sc)
+        r = simulate(sc, t_end=t + 2 * sc.solver.output_interval)
+        return r, max(metrics.residual_libration(r).values())
+
+    _, c0 = chord("single")
+    _, c1 = chord("examples/single-designed.toml")
+    assert c1 < 0.1 * c0, (math.degrees(c1), math.degrees(c0))
+    _, still = chord("examples/single-reel.toml", **{"reel.1.profile": [[0.0, 0.0]]})
+    assert still == pytest.approx(c0, rel=1e-3)                # the same transfer without reeling
+    r, c2 = chord("examples/single-reel-designed.toml")
+    assert c2 < 0.2 * still, (math.degrees(c2), math.degrees(still))
+    L = r["tether[1].length"]
+    sc = r.scenario
+    assert sc.tether.length * 0.9 < L.min() and L.max() < sc.tether.length * 1.1
+    assert L[-1] == pytest.approx(sc.tether.length, abs=1e-3)
+    assert metrics.settle_time(sc) > metrics.arrival_time(sc)  # the reel goes on after the climber's arrival
