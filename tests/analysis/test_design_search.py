@@ -8,6 +8,7 @@ import pytest
 
 from pse_taichi.analysis import design as dz
 from pse_taichi.cli import main
+from suites import matrix
 
 pytestmark = pytest.mark.filterwarnings("ignore:.*energy balance is off:RuntimeWarning")
 
@@ -47,7 +48,8 @@ def test_search_finds_at_least_the_best_of_a_scan(search):
     assert workers.items == d.simulations + 1                 # + the baseline run
 
 
-@pytest.mark.parametrize("search", SEARCHES)
+# the same loop for both samplers: the default suite runs it with one of them
+@pytest.mark.parametrize("search", matrix(SEARCHES, default=["cmaes"]))
 def test_the_same_seed_gives_the_same_candidates(search):
     """Same seed: the same candidates in the same order; another seed: others."""
     def xs(seed):
@@ -63,7 +65,8 @@ def _table(path):
         return [(r["evaluation"], r["generation"], r["climber.1.decel"]) for r in csv.DictReader(f)]
 
 
-@pytest.mark.parametrize("search", SEARCHES)
+# the same loop for both samplers: the default suite runs it with one of them
+@pytest.mark.parametrize("search", matrix(SEARCHES, default=["cmaes"]))
 def test_an_interrupted_search_resumed_goes_on_as_one_run(tmp_path, capsys, search):
     """pse design --search S --maxiter 1, then --maxiter 3 --resume: the first run's
     candidates come from the table (not simulated again) and the table is that of one
@@ -82,7 +85,8 @@ def test_an_interrupted_search_resumed_goes_on_as_one_run(tmp_path, capsys, sear
     assert _table(tmp_path / "cut" / "candidates.csv") == whole
 
 
-@pytest.mark.parametrize("search", SEARCHES)
+# the same loop for both samplers: the default suite runs it with one of them
+@pytest.mark.parametrize("search", matrix(SEARCHES, default=["cmaes"]))
 def test_the_start_is_the_first_candidate_and_a_local_search_follows(search):
     d = dz.run_design(_problem(), popsize=4, maxiter=1, search=search, x0=[0.03], local=4)
     assert d.candidates[0]["x"] == [0.03]

@@ -3,8 +3,9 @@
 - ```sh blocks run in bash (``set -e``), ```python blocks as a script file, in a scratch
   folder that holds a symbolic link to every top-level entry of the repository (so
   ``.venv``, ``cosim/``, the Makefile are where the README says) and receives the files
-  the block writes; blocks run in order in the same folder, so a later block may use an
-  earlier block's files.
+  the block writes; the blocks of one section (``## `` heading) run in order in one
+  folder, so a later block may use an earlier block's files of its section; sections
+  are independent and run as tests of their own (in parallel under pytest-xdist).
 - ```toml blocks must be valid scenarios; one preceded by ``<!-- readme-test: file NAME -->``
   is also written to NAME in the scratch folder, for the blocks after it.
 - A block may be exempted only by the comment ``<!-- readme-test: skip REASON -->`` on
@@ -33,11 +34,19 @@ BLOCK_TIMEOUT = 600  # s, the longest block is the demo (a full case C transfer 
 
 def blocks() -> list[dict]:
     text = README.read_text()
+    heads = [(m.start(), m.group(1)) for m in re.finditer(r"^## (.+)$", text, re.M)]
     out = []
     for m in FENCE.finditer(text):
         line = text.count("\n", 0, m.start()) + 1
-        out.append({"lang": m["lang"], "body": m["body"], "skip": m["skip"], "file": m["file"], "line": line})
+        section = ([h for at, h in heads if at < m.start()] or [""])[-1]
+        out.append({"lang": m["lang"], "body": m["body"], "skip": m["skip"], "file": m["file"], "line": line,
+                    "section": section})
     return out
+
+
+def sections() -> list[str]:
+    """The README's sections that hold a block to run, in order."""
+    return list(dict.fromkeys(b["section"] for b in blocks() if b["skip"] is None and b["lang"] != "text"))
 
 
 def test_readme_blocks_are_known_kinds_and_skips_have_reasons():
@@ -50,28 +59,28 @@ def test_readme_blocks_are_known_kinds_and_skips_have_reasons():
     assert [b["body"].strip() for b in skipped] == ["make test"]
 
 
-@pytest.fixture(scope="module")
-def scratch(tmp_path_factory):
+@pytest.fixture
+def scratch(tmp_path):
     # the blocks' make targets use the repository's .venv through a link: bring it up to
     # date here first (a no-op after make test), or make would try to build it in the link
     subprocess.run(["make", "-C", str(ROOT), "venv"], check=True, capture_output=True, timeout=1800)
-    d = tmp_path_factory.mktemp("readme")
     for entry in ROOT.iterdir():
         if entry.name not in (".git", "results", "PSE.fmu") and not entry.name.startswith(".pytest"):
-            (d / entry.name).symlink_to(entry)
-    return d
+            (tmp_path / entry.name).symlink_to(entry)
+    return tmp_path
 
 
 # the blocks the default suite runs in a short version (the slow suite runs them as written)
 SHORT = {"make demo": "make demo DEMO_ARGS='--t-end 2000'"}
 
 
+@pytest.mark.parametrize("section", sections())
 @pytest.mark.parametrize("as_written", matrix([False, True], default=[False]), ids=["short", "as-written"])
-def test_readme_blocks_run(scratch, as_written):
+def test_readme_blocks_run(scratch, as_written, section):
     env = dict(os.environ, MPLBACKEND="Agg", TI_SKIP_VERSION_CHECK="ON")
     env.pop("PYTHONPATH", None)
     ran = 0
-    for b in blocks():
+    for b in (b for b in blocks() if b["section"] == section):
         if not as_written:
             b["body"] = SHORT.get(b["body"].strip(), b["body"])
         where = f"README.md line {b['line']} ({b['lang']})"
@@ -93,7 +102,15 @@ def test_readme_blocks_run(scratch, as_written):
         print(f"{where}: {time.perf_counter() - t0:.1f} s")
         assert p.returncode == 0, f"{where} failed ({p.returncode}):\n{b['body']}\n--- stdout\n{p.stdout[-3000:]}\n--- stderr\n{p.stderr[-3000:]}"
         ran += 1
-    assert ran >= 4
+    assert ran >= 1
+
+
+def test_every_section_with_a_block_runs():
+    """The parametrization above finds the blocks: the README's runnable blocks lie in
+    these sections, and there are at least four of them to run."""
+    runnable = [b for b in blocks() if b["skip"] is None and b["lang"] in ("sh", "python")]
+    assert len(runnable) >= 4
+    assert {b["section"] for b in runnable} <= set(sections())
 
 
 def _check_scenario(text: str, where: str) -> None:
