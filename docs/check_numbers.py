@@ -153,37 +153,23 @@ def _j_contacts() -> list[float]:
     return out
 
 
-def _reel_design() -> list[float]:
-    """The chord's residual libration (deg) of case single without a reel and with the
-    designed reel schedule (where the reel stops), at dt 0.5 s, as
-    benchmarks/design_check.py measures it."""
-    from pse_taichi.analysis.design import evaluate_run
-    from pse_taichi.analysis.metrics import settle_time
-    from pse_taichi.scenario import Scenario
-
-    out = []
-    for name in ("single", str(ROOT / "examples" / "single-reel-designed.toml")):
-        sc = Scenario.load(name).with_overrides({"solver.dt": 0.5})
-        dto = sc.solver.output_interval
-        r = evaluate_run({"toml": sc.to_toml(), "t_end": max(settle_time(sc), dto) + 2 * dto, "nudge": None})
-        out.append(math.degrees(r["residual"]))
-    return out
-
-
-def _single_design() -> list[float]:
+def _chord_residuals(example: str) -> Callable[[], list[float]]:
     """The chord's residual libration (deg) at dt 0.5 s of case single at constant speed
-    and of examples/single-designed.toml, as benchmarks/design_check.py measures it."""
-    from pse_taichi.analysis.design import evaluate_run
-    from pse_taichi.analysis.metrics import settle_time
-    from pse_taichi.scenario import Scenario
+    and of ``examples/<example>.toml`` (where every drive is at rest), as
+    benchmarks/design_check.py measures it."""
+    def run() -> list[float]:
+        from pse_taichi.analysis.design import evaluate_run
+        from pse_taichi.analysis.metrics import settle_time
+        from pse_taichi.scenario import Scenario
 
-    out = []
-    for name in ("single", str(ROOT / "examples" / "single-designed.toml")):
-        sc = Scenario.load(name).with_overrides({"solver.dt": 0.5})
-        dto = sc.solver.output_interval
-        r = evaluate_run({"toml": sc.to_toml(), "t_end": max(settle_time(sc), dto) + 2 * dto, "nudge": None})
-        out.append(math.degrees(r["residual"]))
-    return out
+        out = []
+        for name in ("single", str(ROOT / "examples" / f"{example}.toml")):
+            sc = Scenario.load(name).with_overrides({"solver.dt": 0.5})
+            dto = sc.solver.output_interval
+            r = evaluate_run({"toml": sc.to_toml(), "t_end": max(settle_time(sc), dto) + 2 * dto, "nudge": None})
+            out.append(math.degrees(r["residual"]))
+        return out
+    return run
 
 
 def _designed_contacts(name: str) -> Callable[[], list[float]]:
@@ -220,12 +206,12 @@ NUMBERS = [
     Number("reel-design", "docs/design.md",
            "python benchmarks/design_check.py single examples/single-reel-designed.toml --dts 0.5",
            r"^\| single, no reel \(0\.5 s\) \| [0-9.]+ \| ([0-9.]+) \|[^\n]*\n(?:[^\n]*\n){2}"
-           r"\| designed reel \(0\.5 s\) \| [0-9.]+ \| ([0-9.]+) \|", _reel_design),
+           r"\| designed reel \(0\.5 s\) \| [0-9.]+ \| ([0-9.]+) \|", _chord_residuals("single-reel-designed")),
     Number("single-design", "docs/design.md",
            "python benchmarks/design_check.py single examples/single-designed.toml --dts 0.5",
            r"^\| constant 50 m/s, instantaneous \| 0\.5 \| ([0-9.]+) \|[^\n]*\n(?:[^\n]*\n){4}"
            r"\| \*\*designed within 1\.75x\*\*, 16 members \([^)]*\) \| 0\.5 \| ([0-9.]+) \|",
-           _single_design),
+           _chord_residuals("single-designed")),
     *(Number(f"{n}-design-contacts", "docs/design.md",
              f"pse study ensemble examples/{n}-designed.toml --members 64 --seed 1 --dts 0.5,0.25 --workers 2",
              rf"^\| {n} designed: [^|]*\| 0\.5 \| \*\*(\d+)/(\d+)\*\*[^\n]*\n\| {n} designed \| 0\.25 \| \*\*(\d+)/(\d+)\*\*",
