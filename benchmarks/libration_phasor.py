@@ -57,7 +57,8 @@ def phasor(limits) -> None:
         # grid that holds them is exact
         tt, vv = np.array(table, float).T
         t = np.union1d(np.linspace(0.0, d.arrival(), 2000), tt[tt < d.arrival()])
-        p = 900e3 - np.concatenate([[0.0], np.cumsum(np.diff(t) * 0.5 * (lambda v: v[1:] + v[:-1])(np.interp(t, tt, vv)))])
+        v = np.interp(t, tt, vv)
+        p = 900e3 - np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * np.diff(t))])
         u = (p / 1e6) ** 2
         return abs(np.sum(np.exp(1j * OMEGA_L * 0.5 * (t[1:] + t[:-1])) * np.diff(u))), d.arrival()
 

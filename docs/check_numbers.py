@@ -142,15 +142,19 @@ def _c_accuracy() -> list[float]:
     return [alpha_error(preset, fine)]
 
 
-def _j_contacts() -> list[float]:
-    from pse_taichi.analysis.ensemble import run_ensemble
+def _contacts(source: str, members: int, dts: tuple, seed: int) -> Callable[[], list[float]]:
+    """Contacts k and members n at each of ``dts`` (s) of an ensemble of ``source``
+    (pse study ensemble, 1 um nudges of ``seed``), in the order of ``dts``."""
+    def run() -> list[float]:
+        from pse_taichi.analysis.ensemble import run_ensemble
 
-    ens = run_ensemble("J", members=16, eps=1e-6, dts=(0.25, 0.5), seed=0, jobs=2, echo=lambda *_: None)
-    out = []
-    for dt in (0.25, 0.5):
-        runs = ens.runs[dt]
-        out += [sum(1 for m in runs if not math.isnan(m["contact_time"])), len(runs)]
-    return out
+        ens = run_ensemble(source, members=members, eps=1e-6, dts=dts, seed=seed, jobs=2, echo=lambda *_: None)
+        out = []
+        for dt in dts:
+            runs = ens.runs[dt]
+            out += [sum(1 for m in runs if not math.isnan(m["contact_time"])), len(runs)]
+        return out
+    return run
 
 
 def _chord_residuals(example: str) -> Callable[[], list[float]]:
@@ -168,22 +172,6 @@ def _chord_residuals(example: str) -> Callable[[], list[float]]:
             dto = sc.solver.output_interval
             r = evaluate_run({"toml": sc.to_toml(), "t_end": max(settle_time(sc), dto) + 2 * dto, "nudge": None})
             out.append(math.degrees(r["residual"]))
-        return out
-    return run
-
-
-def _designed_contacts(name: str) -> Callable[[], list[float]]:
-    """Contacts k of n of 64 members of seed 1 of a designed example at dt 0.5 and 0.25 s
-    (pse study ensemble): the held-out check of docs/design.md section 5.2 by another path."""
-    def run() -> list[float]:
-        from pse_taichi.analysis.ensemble import run_ensemble
-
-        ens = run_ensemble(str(ROOT / "examples" / f"{name}-designed.toml"), members=64, eps=1e-6, dts=(0.5, 0.25),
-                           seed=1, jobs=2, echo=lambda *_: None)
-        out = []
-        for dt in (0.5, 0.25):
-            runs = ens.runs[dt]
-            out += [sum(1 for m in runs if not math.isnan(m["contact_time"])), len(runs)]
         return out
     return run
 
@@ -215,9 +203,10 @@ NUMBERS = [
     *(Number(f"{n}-design-contacts", "docs/design.md",
              f"pse study ensemble examples/{n}-designed.toml --members 64 --seed 1 --dts 0.5,0.25 --workers 2",
              rf"^\| {n} designed: [^|]*\| 0\.5 \| \*\*(\d+)/(\d+)\*\*[^\n]*\n\| {n} designed \| 0\.25 \| \*\*(\d+)/(\d+)\*\*",
-             _designed_contacts(n), kind="count", slow=True) for n in ("J", "L")),
+             _contacts(str(ROOT / "examples" / f"{n}-designed.toml"), 64, (0.5, 0.25), 1), kind="count", slow=True)
+      for n in ("J", "L")),
     Number("J-contacts", "docs/validation.md", "pse study ensemble J --members 16 --dts 0.25,0.5 --workers 2",
-           r"^\s*\| 0\.25 \| (\d+)/(\d+) [^\n]*\n\s*\| \*\*0\.5\*\* \| (\d+)/(\d+) ", _j_contacts,
+           r"^\s*\| 0\.25 \| (\d+)/(\d+) [^\n]*\n\s*\| \*\*0\.5\*\* \| (\d+)/(\d+) ", _contacts("J", 16, (0.25, 0.5), 0),
            kind="count", slow=True),
 ]
 

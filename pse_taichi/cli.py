@@ -501,8 +501,7 @@ def _design(a) -> int:
             _positive(value, flag, unit)
         _positive(a.min_separation, "--min-separation", " m", zero=True)
         _positive(a.tol, "--tol", " (a share)", zero=True)
-        if a.search not in dz.SEARCHES:
-            raise ValueError(f"--search {a.search}: one of {', '.join(dz.SEARCHES)}")
+        dz.check_search(a.search)
         for flag, value, least in (("--popsize", a.popsize, 1), ("--maxiter", a.maxiter, 0), ("--local", a.local, 0),
                                    ("--holdout", a.holdout, 0)):
             if value < least:

@@ -71,6 +71,7 @@ import numpy as np
 from ..core.drives import ProfileError, trapezoid
 from ..io import ResultTable, TableError, read_result_table
 from ..scenario import Scenario, ScenarioError
+from .design_search import OPTUNA_SEARCHES, optuna_search
 from .ensemble import eps_problem
 from .metrics import (arrival_time, climber_line_names, departure_time, min_separation, residual_or_nan,
                       settle_time, swing_or_nan)
@@ -104,8 +105,8 @@ _OBJECTIVE = {"residual": ("residual", "rad"), "climber_residual": ("climber_res
               "swing": ("swing", "m"), "peak": ("peak_alpha", "rad"), "time": ("transfer_time", "s")}
 OBJECTIVES = tuple(_OBJECTIVE)
 INFEASIBLE = 1e3
-# pse design --search: SciPy's differential evolution, Optuna's CMA-ES or TPE
-SEARCHES = ("de", "cmaes", "tpe")
+# pse design --search: SciPy's differential evolution, or one of Optuna's samplers
+SEARCHES = ("de", *OPTUNA_SEARCHES)
 # s: how long a candidate runs past its arrival where the swing is an objective: a swing
 # period of a climber 100 km from a satellite (~5000-6000 s, docs/design.md section 3)
 SWING_WINDOW = 6000.0
@@ -870,6 +871,12 @@ class Design:
     message: str
 
 
+def check_search(search: str) -> None:
+    """Raise :class:`DesignError` unless ``search`` is one of :data:`SEARCHES`."""
+    if search not in SEARCHES:
+        raise DesignError(f"--search {search}: one of {', '.join(SEARCHES)}")
+
+
 def run_design(prob: Problem, workers=map, popsize: int = 8, maxiter: int = 10, out_csv: str | Path | None = None,
                resume: bool = False, echo=None, tol: float = 0.01, x0=None, local: int = 0,
                search: str = "de") -> Design:
@@ -884,8 +891,7 @@ def run_design(prob: Problem, workers=map, popsize: int = 8, maxiter: int = 10, 
     candidates already in ``out_csv`` from it.  ``x0``: a first candidate to include.
     ``local``: after the evolution, at most that many candidates of a Nelder-Mead search
     (:func:`scipy.optimize.minimize`, within the bounds) from the best one, one at a time."""
-    if search not in SEARCHES:
-        raise DesignError(f"--search {search}: one of {', '.join(SEARCHES)}")
+    check_search(search)
     t_start = time.perf_counter()
     table = open_table(prob, out_csv, resume) if out_csv else None
     done = dict(table.rows) if table is not None else {}
@@ -946,8 +952,6 @@ def run_design(prob: Problem, workers=map, popsize: int = 8, maxiter: int = 10, 
                                      polish=False, updating="deferred", workers=batch, init=init)
         message = str(res.message)
     else:
-        from .design_search import optuna_search
-
         try:
             message = optuna_search(prob, search, batch, popsize, maxiter, x0)
         except ImportError as exc:     # a dependency of the package, but an install may lack it
@@ -1080,9 +1084,8 @@ def holdout(prob: Problem, scenario: Scenario, members: int, seed: int, workers=
             for k, ((nudge, sample), r) in enumerate(zip(held, runs), start=1):
                 row = {"dt": dt, "member": k, "seed": seed,
                        **{f"nudge_{ax}_m": (math.nan if nudge is None else nudge[i]) for i, ax in enumerate("xyz")}}
-                row.update({key: (math.nan if sample is None else float(v))
-                            for (key, _lo, _hi), v in zip(prob.uncertain, sample if sample is not None else
-                                                          [None] * len(prob.uncertain))})
+                values = [math.nan] * len(prob.uncertain) if sample is None else [float(v) for v in sample]
+                row.update({key: v for (key, _lo, _hi), v in zip(prob.uncertain, values)})
                 row.update({"status": r["status"], "contact_time_s": r["contact_time"],
                             "min_separation_km": r["min_separation"] / 1e3, "residual_deg": math.degrees(r["residual"]),
                             "climber_residual_deg": math.degrees(r["climber_residual"]), "swing_m": r["swing"]})
