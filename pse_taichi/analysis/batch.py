@@ -52,6 +52,7 @@ import numpy as np
 
 from ..advance_loop import RowTimes
 from ..core.assembly import NewtonSystem
+from ..core.blocks import BlockNewton
 from ..core.evaluators import ElementEvaluator
 from ..core.mesh import Mesh, SupportConstraints
 from ..core.stepper import StepState
@@ -174,6 +175,9 @@ class _Batch:
         sim.contacts = _ContactRouter(self)
         states = [s.stepper.state for s in members]
         sim.stepper.bind(mesh, sup, ev, newton, ())
+        sim.stepper.blocks = BlockNewton(len(members), self.n, m0.mesh.elem_nodes.shape[0], len(m0.support.dist),
+                                         len(m0.support.lin), newton.matrix,
+                                         np.array([s.stepper.tol for s in members]))
         n = self.n
         sim._p_slots = [(node + i * n, drv) for i, s in enumerate(members) for node, drv in s._p_slots]
 
@@ -219,12 +223,24 @@ def batchable(members: Sequence[Simulation]) -> str | None:
     if m0.reels:
         return "reels (their satellites' masses follow p in the kernel per mesh)"
     drives = _drive_signature(m0)
+    layout = _layout_signature(m0)
     for s in members[1:]:
+        if _layout_signature(s) != layout:
+            return "the members' meshes, solver or contact settings differ"
         if _drive_signature(s) != drives:
             return "the members' drives differ (their steps would)"
         if (s.depth, s.loop.kink_pending, s.loop.ramp, s.t) != (m0.depth, m0.loop.kink_pending, m0.loop.ramp, m0.t):
             return "the members' integrator states differ"
     return None
+
+
+def _layout_signature(sim: Simulation) -> tuple:
+    """What the stacked run takes from its first member for all: the mesh's counts, the
+    support's, the solver and contact settings (members may differ in masses, material and
+    orbit: their meshes' values and states are their own)."""
+    mesh, sup, sc = sim.mesh, sim.support, sim.scenario
+    return (mesh.n_nodes, mesh.elem_nodes.shape[0], mesh.n_tethers, len(mesh.climber_node), len(sup.dist),
+            len(sup.lin), sim.mu, sc.solver, sc.contact)
 
 
 def _drive_signature(sim: Simulation) -> tuple:
@@ -238,25 +254,34 @@ def _drive_signature(sim: Simulation) -> tuple:
 
 
 def run_batch(scenario: Scenario, prepares: Sequence[Callable | None], t_end: float | None = None,
-              output_interval: float | None = None) -> tuple[list, dict]:
+              output_interval: float | None = None, scenarios: Sequence[Scenario] | None = None
+              ) -> tuple[list, dict]:
     """Run ``len(prepares)`` members of ``scenario``, member i prepared by ``prepares[i](sim)``
     before its first output (e.g. ``sim.nudge_climber(0, d)``; None: as given), as one
     batch where they can share one (module doc), else each by :func:`simulate`.
 
-    ``t_end``, ``output_interval``: s (None: the scenario's), as for :func:`simulate`.
-    Returns (results, info): one :class:`~pse_taichi.simulation.Result` per member, in
-    order, and ``{"batched": bool, "reason": why not (None when batched)}``."""
+    ``scenarios``: None, or member i's own scenario (sampled masses, material, orbit: what
+    makes the members' meshes' values and states; their solver and contact sections and
+    drives must be alike to batch).  ``t_end``, ``output_interval``: s (None: the first
+    scenario's), as for :func:`simulate`.  Returns (results, info): one
+    :class:`~pse_taichi.simulation.Result` per member, in order, and ``{"batched": bool,
+    "reason": why not (None when batched)}``."""
     if not prepares:
         raise ValueError("run_batch needs at least one member")
+    scenarios = [scenario] * len(prepares) if scenarios is None else list(scenarios)
+    if len(scenarios) != len(prepares):
+        raise ValueError(f"run_batch: {len(scenarios)} scenarios for {len(prepares)} members")
+    scenario = scenarios[0]
     t_end, dto = run_span(scenario, t_end, output_interval)
 
     def singly(reason: str):
-        return [simulate(scenario, t_end, dto, prepare=p) for p in prepares], {"batched": False, "reason": reason}
+        return ([simulate(sc, t_end, dto, prepare=p) for sc, p in zip(scenarios, prepares)],
+                {"batched": False, "reason": reason})
 
     wall0 = time.perf_counter()
     members = []
-    for p in prepares:
-        s = Simulation(scenario)
+    for sc, p in zip(scenarios, prepares):
+        s = Simulation(sc)
         if p is not None:
             p(s)
         members.append(s)
@@ -282,7 +307,7 @@ def run_batch(scenario: Scenario, prepares: Sequence[Callable | None], t_end: fl
         status = batch.status[i]
         message = (f"stopped at the first contact: {s.contacts.event}" if status == "contact"
                    else f"reached t = {t_end:g} s")
-        r = _result(scenario, s, names, batch.times[i], batch.rows[i], status, message, wall0, setup_wall)
+        r = _result(scenarios[i], s, names, batch.times[i], batch.rows[i], status, message, wall0, setup_wall)
         r.stats["batch_members"] = len(members)
         results.append(r)
     return results, {"batched": True, "reason": None}

@@ -27,6 +27,7 @@ from typing import NamedTuple
 import numpy as np
 import scipy.sparse.linalg as spla
 
+from .blocks import BlockNewton
 from .integrators import form_coefficients, tangent_scales
 from .reel import reel_residual
 from .step_kernel import (EVAL_POINT, H_CONTACT, H_FRESH, H_H2, H_HASBP, H_MODE, H_NEXT, H_POWER, H_PRESTARTED,
@@ -161,6 +162,9 @@ class Stepper:
         self.max_iter = max_iter
         self.stats = {} if stats is None else stats
         self.timer = None
+        # None, or the Newton decisions of each block of a block-diagonal system (the
+        # members of a batch, stacked): set after bind, :mod:`.blocks`
+        self.blocks: BlockNewton | None = None
         self.mesh = self.support = self.ev = self.newton = None
         self.reels = ()
         self._k: StepKernel | None = None
@@ -322,6 +326,7 @@ class Stepper:
             k = self._k
             hdr = k.hdr
             stats = self.stats
+            blocks = self.blocks
             check_any = contact is not None and self.ev.n_tethers > 0
             # without a timer, the launch and the solve are called directly
             launch = k.launch if tm is None else (lambda: self._timed("kernel", k.launch))
@@ -345,7 +350,11 @@ class Stepper:
                                     self.tol) + coef
                 key = self._key
                 point = self.lu_point
-                if (point is not None and point.key is key and self._lu is not None
+                if blocks is not None:      # each block keeps its part of the matrix, or not
+                    reuse = point is not None and self._lu is not None and _same_key(point.key, key)
+                    lu = None if blocks.start(reuse, max_age) else self._lu
+                    self.lu_age = blocks.oldest
+                elif (point is not None and point.key is key and self._lu is not None
                         and self.lu_age < max_age):   # the common case of reusable_lu
                     self.lu_age += 1
                     lu = self._lu
@@ -362,6 +371,8 @@ class Stepper:
                     hdr[H_CONTACT:H_HASBP] = (1.0 if check else 0.0, 1.0 if fresh else 0.0, 0.0, math.inf)
                     k.p_target[:] = p_target
                     launch()
+                if blocks is not None:
+                    blocks.pattern(k.taut, k.lu_taut)
                 # the next step is started with this one's end where it has the same formula
                 # (same h, h_prev and depth class) and will reuse this matrix (one younger
                 # than LU_MAX_AGE, or the one a refactorization below makes)
@@ -376,20 +387,29 @@ class Stepper:
                         self._timed("contact", lambda: contact(*contact_result()))
                 for it in iterations:
                     if fresh:
+                        if blocks is not None:
+                            blocks.factorizing(k.data)
                         try:
-                            lu = self._timed("factorize", spla.splu, k.matrix)
+                            lu = self._timed("factorize", spla.splu if blocks is None else blocks.factorize,
+                                             k.matrix if blocks is None else k.data)
                         except RuntimeError as exc:  # singular factor
                             raise NewtonFailure(f"singular Newton matrix at t = {t1:.6g} s: {exc}") from None
                         stats["factorizations"] += 1
                         self._lu = lu
                         ev = self.ev
-                        k.lu_taut[:] = k.taut
+                        if blocks is None:
+                            k.lu_taut[:] = k.taut
+                            self.lu_age = 0
+                        else:
+                            blocks.factorized(k.data, k.taut, k.lu_taut)
+                            self.lu_age = blocks.oldest
                         self.lu_point = LUPoint(key, ev.q_in.copy(), ev.v_in.copy(), ev.a_in.copy(),
-                                                k.mult_it.copy(), p_target, (k.taut > 0.5).tobytes())
-                        self.lu_age = 0
-                        if same_form:
+                                                k.mult_it.copy(), p_target, (k.lu_taut > 0.5).tobytes())
+                        if same_form and self.lu_age < max_age:
                             hdr[H_NEXT] = 1.0
                     dz[:] = lu.solve(nres) if tm is None else self._timed("solve", lu.solve, nres)
+                    if blocks is not None:
+                        blocks.update(dz, hdr)
                     hdr[H_MODE] = UPDATE
                     launch()
                     status = item(H_STATUS)
@@ -399,10 +419,14 @@ class Stepper:
                         self._lu = self.lu_point = None
                         raise NewtonFailure(f"non-finite Newton update at t = {t1:.6g} s")
                     fresh = item(H_FRESH) != 0.0
+                    if blocks is not None:
+                        blocks.pattern(k.taut, k.lu_taut)
                 else:
                     self._lu = self.lu_point = None
                     raise NewtonFailure(f"Newton did not converge in {self.max_iter} iterations at t = {t1:.6g} s "
                                         f"(last update {hdr[H_UPD]:.3g} m, tolerance {self.tol:.3g} m)")
+                if blocks is not None:
+                    blocks.end_step(k.lu_taut)
                 if item(H_SWDONE) != 0.0:  # the old matrix served the new pattern: the kernel compares with that
                     self.lu_point = self.lu_point._replace(taut=(k.lu_taut > 0.5).tobytes())
                     stats["lu_kept_at_switch"] += 1
@@ -436,10 +460,7 @@ class Stepper:
         point = self.lu_point
         # equal up to round-off: an output interval that is not a multiple of dt in binary
         # (10 s / (2/3 s)) gives steps that differ in the last bits
-        if point is None or self.lu_age >= self.LU_MAX_AGE:
-            return None
-        (h0, cv0, ca0), (h, cv, ca) = point.key, key
-        if abs(h - h0) > 1e-9 * h or abs(cv - cv0) > 1e-9 * abs(cv) or abs(ca - ca0) > 1e-9 * abs(ca):
+        if point is None or self.lu_age >= self.LU_MAX_AGE or not _same_key(point.key, key):
             return None
         if self._lu is None:
             h, cv, ca = point.key
@@ -486,7 +507,8 @@ class Stepper:
                 self.ev.buf[k.b_m + node] = m0 + slope * (p_target[node] - p0)
             self._timed("kernel", self.ev.evaluate, st.q, st.v, zero, sq=0.0, sv=0.0, sa=1.0)  # Jacobian blocks = M
             _res, J = self._timed("assembly", self.newton.assemble, self.ev, st.q, no_mult, p_target, 1.0)
-            lu = self._timed("factorize", spla.splu, J.tocsc())
+            lu = self._timed("factorize", spla.splu if self.blocks is None else self.blocks.factorize,
+                             J.tocsc() if self.blocks is None else J.data)
             M = J[:4 * N, :4 * N]
             v0 = st.v.ravel()
             v1 = self._timed("solve", lu.solve, np.concatenate([M @ v0, rates, np.zeros(self.support.n)]))[:4 * N]
@@ -513,6 +535,12 @@ class Stepper:
         finally:
             if tm is not None:
                 tm.exit("velocity_jump")
+
+
+def _same_key(key0, key) -> bool:
+    """Two steps' (h, cv, ca) equal to 1e-9: one factorized matrix serves both."""
+    (h0, cv0, ca0), (h, cv, ca) = key0, key
+    return not (abs(h - h0) > 1e-9 * h or abs(cv - cv0) > 1e-9 * abs(cv) or abs(ca - ca0) > 1e-9 * abs(ca))
 
 
 def _mult_scale(h: float, h_prev: float) -> float:

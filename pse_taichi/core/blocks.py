@@ -1,0 +1,215 @@
+"""Newton's decisions block by block, for a stepper whose system is K independent copies
+of one layout side by side (the members of a batch, :mod:`pse_taichi.analysis.batch`).
+
+The system of K blocks (each block's nodes, elements and support rows after those of the
+blocks before it) is block diagonal; one factorization and one solve serve all blocks.
+What :class:`~pse_taichi.core.stepper.Stepper` decides on the whole system in a single
+run, :class:`BlockNewton` decides for each block from that block's own numbers, exactly
+as the step kernel decides for a system of one block:
+
+- **convergence**: a block has converged when its own largest update is at most the
+  tolerance (after a slack/taut switch under a kept matrix, once its update has also
+  fallen by 4x); from then on its updates are zeroed, so its iterate stays the one its
+  single run ends the step with, and the step ends when every block has converged;
+- **the matrix**: a block's part of the Newton matrix is refreshed where its own
+  iteration stopped contracting, where its part grew older than the age limit, or for
+  all blocks where the step's formula changed; the other blocks keep their part of the
+  factorized matrix, value for value (the kernel writes every block's Jacobian; the kept
+  blocks' values are put back before the factorization);
+- **the slack/taut pattern** each block's part of the matrix was formed with, and its
+  switches.
+
+So a block takes its single run's iterations with its single run's matrices; what is
+left between them is the rounding of one factorization of the block-diagonal matrix
+against the block's own (SuperLU orders the columns of the whole).  The decisions are
+made here in NumPy between the kernel's launches; the kernel's own tests are steered by
+the header (a tolerance that no update meets until every block has converged, a Jacobian
+asked for or not).  Units: m (updates, tolerance).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from .step_kernel import H_FRESH, H_PREV, H_SWITCHED, H_TOL
+
+
+class BlockNewton:
+    """The per-block Newton state of a stepper on K blocks of one layout.
+
+    ``blocks``: K; ``nodes``, ``elements``, ``dist``, ``lin``: one block's counts of
+    nodes, elements, distance and linear support constraints; ``indptr``: the CSC column
+    pointers of the whole Newton matrix (its values' blocks); ``tol``: the Newton
+    tolerance, m (one, or one per block).
+    """
+
+    def __init__(self, blocks: int, nodes: int, elements: int, dist: int, lin: int, pattern: sp.csc_matrix,
+                 tol):
+        K = self.K = blocks
+        self.tol = np.broadcast_to(np.asarray(tol, dtype=float), (blocks,))
+        ids = np.arange(K)
+        # the unknowns: [X, Y, Z, p] of every node, mu_p of every node, the distance rows,
+        # the linear rows (3 each); within each, block after block
+        ub = self.unknown_block = np.concatenate([np.repeat(ids, 4 * nodes), np.repeat(ids, nodes),
+                                                  np.repeat(ids, dist), np.repeat(ids, 3 * lin)])
+        indptr, indices = pattern.indptr, pattern.indices
+        self.value_block = vb = np.repeat(ub, np.diff(indptr))
+        # each block's own system: its unknowns in the order of the stacked system's (which
+        # is a single run's order), its CSC values (``value_map`` into the stacked values)
+        nb = self.block_size = ub.shape[0] // K
+        self.order = np.argsort(ub, kind="stable")
+        local = np.empty_like(self.order)
+        local[self.order] = np.arange(ub.shape[0]) % nb
+        cols = np.repeat(np.arange(ub.shape[0]), np.diff(indptr))
+        maps = []
+        for b in range(K):
+            at = np.flatnonzero(vb == b)
+            lc, lr = local[cols[at]], local[indices[at]]
+            o = np.argsort(lc * nb + lr, kind="stable")
+            maps.append(at[o])
+            if b == 0:
+                self.block_indices = lr[o].astype(indices.dtype)
+                self.block_indptr = np.searchsorted(lc[o], np.arange(nb + 1)).astype(indptr.dtype)
+        self.value_map = np.array(maps)
+        self.nodes4, self.elements = 4 * nodes, elements
+        self.ages = np.zeros(K, dtype=np.int64)
+        self.fresh = np.ones(K, dtype=bool)     # the block's part of the matrix of this iteration is new
+        self.done = np.zeros(K, dtype=bool)     # converged in this step
+        self.switched = np.zeros(K, dtype=bool)
+        self.prev = np.full(K, math.inf)        # the block's last update, m
+        self.sw_taut = np.zeros(K * elements)   # the pattern a block switched to under its kept matrix
+        self.values: np.ndarray | None = None   # the factorized matrix's values
+        self._perm = None                       # factorize's layout (_prepare)
+
+    # ----- a step's start -----------------------------------------------------
+    def start(self, reuse: bool, max_age: int) -> bool:
+        """A step begins; ``reuse``: the factorized matrix's formula is this step's.
+        Each block keeps its part (one step older) unless it is ``max_age`` steps old.
+        Returns whether any block's part is to be refreshed."""
+        self.done[:] = False
+        self.switched[:] = False
+        self.prev[:] = math.inf
+        if reuse and self.values is not None:
+            np.greater_equal(self.ages, max_age, out=self.fresh)
+            self.ages[~self.fresh] += 1
+        else:
+            self.fresh[:] = True
+        return bool(self.fresh.any())
+
+    @property
+    def oldest(self) -> int:
+        """The age of the oldest block's part of the matrix, steps."""
+        return int(self.ages.max())
+
+    # ----- the matrix ---------------------------------------------------------
+    def factorize(self, data: np.ndarray) -> "BlockLU":
+        """The factorization of the stacked matrix of values ``data`` (the Newton matrix's
+        pattern) whose solves are, block by block, those of each block's own system as a
+        single run factorizes it (SuperLU, its COLAMD column order), bit for bit: one
+        SuperLU of the block-diagonal matrix, each block's columns in the order SuperLU
+        chooses for the block alone and no ordering of its own ("NATURAL"), eliminates each
+        block as the block's own factorization does (SuperLU's supernodes and pivots stay
+        within a block)."""
+        if self._perm is None:
+            self._prepare(data)
+        A = sp.csc_matrix((data[self._perm_map], self._perm_indices, self._perm_indptr), shape=self._perm_shape)
+        return BlockLU(spla.splu(A, permc_spec="NATURAL"), self.order, self._perm)
+
+    def _prepare(self, data: np.ndarray) -> None:
+        """The stacked matrix's layout for :meth:`factorize`: rows block after block, each
+        block's columns in its own SuperLU column order (of the pattern: one block's
+        factorization tells it)."""
+        nb, K = self.block_size, self.K
+        ptr, idx = self.block_indptr, self.block_indices
+        own = spla.splu(sp.csc_matrix((data[self.value_map[0]], idx, ptr), shape=(nb, nb)))
+        q = np.empty_like(own.perm_c)
+        q[own.perm_c] = np.arange(nb)             # column j of the ordered block is column q[j]
+        counts = np.diff(ptr)[q]
+        lp = np.concatenate([np.arange(ptr[c], ptr[c + 1]) for c in q])
+        nnz = lp.shape[0]
+        self._perm_map = self.value_map[:, lp].ravel()
+        self._perm_indices = (idx[lp][None, :] + nb * np.arange(K)[:, None]).ravel().astype(idx.dtype)
+        block_ptr = np.concatenate([[0], np.cumsum(counts)])
+        self._perm_indptr = np.concatenate([block_ptr[:-1] + b * nnz for b in range(K)] + [[K * nnz]]).astype(ptr.dtype)
+        self._perm_shape = (K * nb, K * nb)
+        self._perm = (q[None, :] + nb * np.arange(K)[:, None]).ravel()
+
+    def factorizing(self, data: np.ndarray) -> None:
+        """Before the factorization of the kernel's new values ``data`` (in place): the
+        blocks that keep their part get its old values back."""
+        if self.values is not None and not self.fresh.all():
+            keep = ~self.fresh[self.value_block]
+            data[keep] = self.values[keep]
+
+    def factorized(self, data: np.ndarray, taut: np.ndarray, lu_taut: np.ndarray) -> None:
+        """After the factorization of ``data``: the refreshed blocks' patterns (``lu_taut``
+        from ``taut``, in place) and ages."""
+        self.values = data.copy()
+        rows = np.repeat(self.fresh, self.elements)
+        lu_taut[rows] = taut[rows]
+        self.ages[self.fresh] = 0
+
+    def pattern(self, taut: np.ndarray, lu_taut: np.ndarray) -> None:
+        """After an evaluation at a new iterate: each block still iterating compares its
+        slack/taut pattern with its part of the matrix (the kernel's ``_pattern``)."""
+        E = self.elements
+        live = ~self.done
+        differs = (taut.reshape(self.K, E) != lu_taut.reshape(self.K, E)).any(axis=1)
+        self.switched[live & self.fresh] = False
+        sw = live & ~self.fresh & differs
+        if sw.any():
+            self.switched |= sw
+            rows = np.repeat(sw, E)
+            self.sw_taut[rows] = taut[rows]
+
+    # ----- an update ----------------------------------------------------------
+    def update(self, dz: np.ndarray, hdr: np.ndarray) -> None:
+        """Before the kernel applies the update ``dz`` (in place): the converged blocks'
+        part is zeroed, each iterating block's convergence and next matrix are decided,
+        and the header steers the kernel's tests to these decisions (the step ends where
+        every block has converged; else the Jacobian is evaluated where a block wants it)."""
+        done = self.done
+        if done.any():
+            dz[done[self.unknown_block]] = 0.0
+        upd = np.abs(dz[:self.nodes4 * self.K].reshape(self.K, self.nodes4)).max(axis=1)
+        live = ~done
+        conv = live & (upd <= self.tol) & (~self.switched | (upd <= 0.25 * self.prev))
+        going = live & ~conv
+        refresh = going & ~self.fresh & (upd > 0.25 * self.prev)
+        self.prev[going] = upd[going]
+        done |= conv
+        self.fresh = refresh
+        if done.all():
+            hdr[H_TOL] = math.inf
+            hdr[H_SWITCHED] = 0.0         # the blocks' switched patterns are taken by end_step
+        else:
+            hdr[H_TOL] = -1.0
+            if refresh.any():
+                hdr[H_FRESH] = 0.0
+                hdr[H_PREV] = -math.inf   # the kernel's own test then asks for the Jacobian
+            else:
+                hdr[H_FRESH] = 1.0        # and here it does not
+
+    def end_step(self, lu_taut: np.ndarray) -> None:
+        """The step ended: a block that switched its pattern under its kept matrix now has
+        that pattern as its part's (the kernel's ``_end_step``)."""
+        if self.switched.any():
+            rows = np.repeat(self.switched, self.elements)
+            lu_taut[rows] = self.sw_taut[rows]
+
+
+class BlockLU:
+    """The stacked SuperLU of :meth:`BlockNewton.factorize`, solved as SuperLU's ``solve``
+    of the stacked system in its own order."""
+
+    def __init__(self, lu, order: np.ndarray, perm: np.ndarray):
+        self.lu, self.order, self.perm = lu, order, perm
+
+    def solve(self, rhs: np.ndarray) -> np.ndarray:
+        y = self.lu.solve(rhs[self.order])
+        x = np.empty_like(y)
+        x[self.order[self.perm]] = y
+        return x
