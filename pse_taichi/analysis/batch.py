@@ -91,12 +91,15 @@ class StackedSupport(SupportConstraints):
 
 
 class _MemberView:
-    """What a member's contact monitor reads of "its stepper": the stacked stepper's time
-    and the member's slice of its positions, on the member's own mesh."""
+    """What a member's contact monitor (``t``, ``q``, ``mesh``) and remesher (also
+    ``rule``, ``_p_slots``, ``reel_nodes``: the member's own) read of "its" simulation
+    while it is stepped in a batch: the stacked stepper's time and the member's slice of
+    its positions, the rest the member's."""
 
-    def __init__(self, stepper, mesh: Mesh, index: int):
-        self._st, self.mesh = stepper, mesh
-        self._rows = slice(index * mesh.n_nodes, (index + 1) * mesh.n_nodes)
+    def __init__(self, sim: Simulation, stepper, index: int):
+        self._sim, self._st = sim, stepper
+        n = sim.mesh.n_nodes
+        self._rows = slice(index * n, (index + 1) * n)
 
     @property
     def t(self) -> float:
@@ -106,6 +109,9 @@ class _MemberView:
     def q(self) -> np.ndarray:
         return self._st.q[self._rows]
 
+    def __getattr__(self, name):
+        return getattr(self._sim, name)
+
 
 class _ContactRouter:
     """The stacked run's contact monitor: each live member's monitor gets the separations
@@ -114,9 +120,9 @@ class _ContactRouter:
     only when no member is left.  (Member by member: at K = 16 the monitors' own check in
     Python costs a third of the same check vectorized in NumPy over the members.)"""
 
-    def __init__(self, batch: "_Batch"):
+    def __init__(self, batch: "_Batch", due: bool):
         self.batch = batch
-        self.due = False
+        self.due = due
 
     def _deliver(self, sep, gaps) -> bool:
         b = self.batch
@@ -152,57 +158,144 @@ class _ContactRouter:
         pass
 
 
-class _Batch:
-    """The stacked run of :func:`run_batch`: the members' Simulations (their meshes, monitors
-    and recorders) and the conductor (a Simulation of the first member's scenario whose
-    advance loop, drives' breakpoints and stepper are rebound to the stacked model)."""
+class _Regroup(Exception):
+    """A remeshing is due for some members after the last step: the stacked run ends there
+    (``ops``: the batch's member index -> its operations)."""
 
-    def __init__(self, members: list[Simulation], scenario: Scenario):
-        self.members = members
+    def __init__(self, ops: dict):
+        super().__init__("remeshing due")
+        self.ops = ops
+
+
+class _BatchRemesher:
+    """The stacked run's remesher: each live member's own, on its slice of the state (its
+    rule, its mesh); a remeshing due for any of them ends the stacked run (_Regroup).
+    Before ``quiet``, no member's can fall due (each one's own quiet time, none waiting
+    for a merge), and no member is asked."""
+
+    def __init__(self, batch: "_Batch"):
+        self.batch = batch
+        self.quiet = -math.inf
+        self.found: dict = {}
+
+    def forget(self) -> None:
+        self.quiet = -math.inf
+
+    def due(self) -> list:
+        b = self.batch
+        if b.sim.stepper.t < self.quiet:
+            return []
+        found, quiet = {}, math.inf
+        for i in b.live:
+            r = b.members[i].remesher
+            ops = r.due()
+            if ops:
+                found[i] = ops
+            quiet = min(quiet, -math.inf if r.waiting else r.quiet_until)
+        self.quiet, self.found = quiet, found
+        return list(found.items())
+
+    def remesh(self, ops=None) -> None:
+        if ops is None and not self.due():
+            return
+        raise _Regroup(self.found)
+
+
+class _Batch:
+    """One stacked run of :func:`run_batch`: some members (their Simulations: meshes,
+    monitors, remeshers and recorders; ``index``: their numbers in the run) and the
+    conductor (a Simulation of the first one's scenario whose advance loop, drives'
+    breakpoints and stepper are rebound to the stacked model), from the members' states
+    now.  ``carried``: per member, None or its part of an earlier batch's factorized
+    matrix (:meth:`carry`), which it goes on with as its single run does."""
+
+    def __init__(self, run: "_Run", index: list[int], carried: list | None = None):
+        self.run, self.index = run, index
+        members = self.members = [run.members[g] for g in index]
         m0 = members[0]
+        K = len(members)
         self.n, self.m = m0.mesh.n_nodes, m0.mesh.n_tethers
-        self.rows: list[list] = [[] for _ in members]
-        self.times: list[list[float]] = [[] for _ in members]
-        self.status = ["completed"] * len(members)
-        self.live = list(range(len(members)))     # the members still running
-        self.sim = sim = Simulation(scenario)
+        self.live = [i for i, g in enumerate(index) if run.status[g] == "completed"]
+        self.stopped_at: dict[int, dict] = {}
+        self.sim = sim = Simulation(m0.scenario)
         mesh = stack_meshes([s.mesh for s in members])
         sup = StackedSupport([s.support for s in members], self.n)
         ev = ElementEvaluator(mesh.elem_nodes, mesh.elem_prop, mesh.node_mass, m0.mu,
                               tether_offsets=mesh.tether_offsets)
         newton = NewtonSystem(mesh, sup)
         sim.mesh, sim.support, sim.ev, sim.newton = mesh, sup, ev, newton
-        sim.contacts = _ContactRouter(self)
+        sim.contacts = _ContactRouter(self, any(s.contacts.due for s in members))
+        sim.remesher = _BatchRemesher(self) if m0.remesher is not None else None
         states = [s.stepper.state for s in members]
-        sim.stepper.bind(mesh, sup, ev, newton, ())
-        sim.stepper.blocks = BlockNewton(len(members), self.n, m0.mesh.elem_nodes.shape[0], len(m0.support.dist),
-                                         len(m0.support.lin), newton.matrix,
+        st = sim.stepper
+        st.bind(mesh, sup, ev, newton, ())
+        nd, nl = len(m0.support.dist), len(m0.support.lin)
+        st.blocks = BlockNewton(K, self.n, m0.mesh.elem_nodes.shape[0], nd, nl, newton.matrix,
                                          np.array([s.stepper.tol for s in members]))
         n = self.n
         sim._p_slots = [(node + i * n, drv) for i, s in enumerate(members) for node, drv in s._p_slots]
 
         def cat(name):
-            arrays = [getattr(st, name) for st in states]
+            arrays = [getattr(x, name) for x in states]
             return None if arrays[0] is None else np.concatenate(arrays)
 
-        # multipliers: [mu_p of every node, then mu_3 of every support row], member by member in each
-        mult = np.concatenate([st.mult[:n] for st in states] + [st.mult[n:] for st in states])
+        # multipliers: mu_p of every node, then the distance rows, then the linear rows
+        # (StackedSupport's order), member by member in each
+        mult = np.concatenate([x.mult[:n] for x in states] + [x.mult[n:n + nd] for x in states]
+                              + [x.mult[n + nd:] for x in states])
         s0 = states[0]
-        sim.stepper.state = StepState(t=s0.t, q=cat("q"), v=cat("v"), acc=cat("acc"), acc_b=cat("acc_b"),
-                                      acc_b_prev=cat("acc_b_prev"), q_prev=cat("q_prev"), v_prev=cat("v_prev"),
-                                      h_prev=s0.h_prev, depth=s0.depth, mult=mult)
-        # the plan and the climbers' meeting check are the members' (batchable: all alike)
+        st.state = StepState(t=s0.t, q=cat("q"), v=cat("v"), acc=cat("acc"), acc_b=cat("acc_b"),
+                             acc_b_prev=cat("acc_b_prev"), q_prev=cat("q_prev"), v_prev=cat("v_prev"),
+                             h_prev=s0.h_prev, depth=s0.depth, mult=mult, climber_work=math.nan,
+                             power=s0.power)
+        if carried is not None and any(c is not None for c in carried):
+            self._take_carried(carried)
+        # the plan and the climbers' meeting check are the members' (alike within a batch)
         sim.drives, sim._breaks, sim._jumps = m0.drives, m0._breaks, m0._jumps
         sim.loop.kink_pending = m0.loop.kink_pending
         sim.loop.ramp = m0.loop.ramp
         for i, s in enumerate(members):
-            s.contacts.stepper = _MemberView(sim.stepper, s.mesh, i)
+            s.contacts.stepper = _MemberView(s, st, i)
+            if s.remesher is not None:
+                s.remesher.sim = _MemberView(s, st, i)
 
+    # ----- the blocks' factorized matrices, carried across a regrouping ----------------
+    def carry(self, i: int):
+        """Member i's part of the factorized matrix now: (key, its values, age in steps,
+        its slack/taut pattern), or None where it has none."""
+        st = self.sim.stepper
+        b = st.blocks
+        if b.values is None or st.lu_point is None:
+            return None
+        E = self.members[i].mesh.elem_nodes.shape[0]
+        return (st.lu_point, b.values[b.value_map[i]].copy(), b.clock - int(b.born[i]),
+                st._k.lu_taut[i * E:(i + 1) * E].copy())
+
+    def _take_carried(self, carried: list) -> None:
+        st = self.sim.stepper
+        b = st.blocks
+        values = np.zeros(b.value_block.shape[0])
+        E = self.members[0].mesh.elem_nodes.shape[0]
+        stale = st.LU_MAX_AGE + 1
+        for i, c in enumerate(carried):
+            if c is None:                # remeshed: its single run refactorizes at its next step
+                b.born[i] = -stale
+                continue
+            point, vals, age, taut = c
+            values[b.value_map[i]] = vals
+            b.born[i] = -age
+            st._k.lu_taut[i * E:(i + 1) * E] = taut
+            st.lu_point = point
+        b.values = values
+        b._born_min = int(b.born.min())
+
+    # ----- rows and members ---------------------------------------------------
     def record_member(self, i: int) -> None:
         s, st = self.members[i], self.sim.stepper
         rows = slice(i * self.n, (i + 1) * self.n)
-        self.times[i].append(st.t)
-        self.rows[i].append(s.recorder.record(st.q[rows], st.v[rows], s.mesh, math.nan, 0.0))
+        g = self.index[i]
+        self.run.times[g].append(st.t)
+        self.run.rows[g].append(s.recorder.record(st.q[rows], st.v[rows], s.mesh, math.nan, 0.0))
 
     def record(self) -> None:
         for i in self.live:
@@ -211,15 +304,108 @@ class _Batch:
     def stop_member(self, i: int) -> None:
         """Member i touched with contact.stop: its last row (the state checked), then out."""
         self.record_member(i)
-        self.status[i] = "contact"
+        self.run.status[self.index[i]] = "contact"
         self.live.remove(i)
+        self.stopped_at[i] = dict(self.sim.stats)     # its single run's counts end here
+
+    def hand_back(self) -> None:
+        """The members' Simulations get their state, clock and counts from the stacked run
+        (where it ended): each member goes on as its single run would from here."""
+        sim, st = self.sim, self.sim.stepper
+        s0 = st.state
+        n, nd = self.n, len(self.members[0].support.dist)
+        K = len(self.members)
+        nl3 = len(self.members[0].support.lin) * 3
+        for i, s in enumerate(self.members):
+            rows = slice(i * n, (i + 1) * n)
+
+            def part(a):
+                return None if a is None else a[rows].copy()
+
+            mult = np.concatenate([s0.mult[i * n:(i + 1) * n], s0.mult[K * n + i * nd:K * n + (i + 1) * nd],
+                                   s0.mult[K * (n + nd) + i * nl3:K * (n + nd) + (i + 1) * nl3]])
+            s.stepper.state = StepState(t=s0.t, q=part(s0.q), v=part(s0.v), acc=part(s0.acc),
+                                        acc_b=part(s0.acc_b), acc_b_prev=part(s0.acc_b_prev),
+                                        q_prev=part(s0.q_prev), v_prev=part(s0.v_prev), h_prev=s0.h_prev,
+                                        depth=s0.depth, mult=mult, climber_work=math.nan, power=s0.power)
+            s.loop.ramp, s.loop.kink_pending = sim.loop.ramp, sim.loop.kink_pending
+            counts = self.stopped_at.get(i, sim.stats)
+            for key in ("steps", "newton_iterations", "factorizations", "lu_kept_at_switch", "retries",
+                        "rejected_steps"):
+                s.stats[key] += counts[key]
+            s.contacts.stepper = s.stepper
+            if s.remesher is not None:
+                s.remesher.sim = s
+
+
+class _Run:
+    """The members of one :func:`run_batch` call and their rows, run as batches: one at
+    first, and after each remeshing one per group of members whose meshes, clocks and
+    drives are alike again (a member alone is a batch of one)."""
+
+    def __init__(self, members: list[Simulation], t_end: float, dto: float):
+        self.members = members
+        self.rows: list[list] = [[] for _ in members]
+        self.times: list[list[float]] = [[] for _ in members]
+        self.status = ["completed"] * len(members)
+        self.t_end, self.dto = t_end, dto
+        self.stats = {"batches": 0, "regroupings": 0}
+
+    def go(self) -> None:
+        n_out = int(math.floor(self.t_end / self.dto + 1e-9))
+        # simulate()'s output times: every dto, and t_end where it is not one of them
+        count = n_out + (1 if n_out == 0 or self.t_end - self.dto * n_out > 1e-9 * self.dto else 0)
+        dto, t_end = self.dto, self.t_end
+        todo = [(list(range(len(self.members))), None)]
+        first = True
+        while todo:
+            index, carried = todo.pop(0)
+            batch = _Batch(self, index, carried)
+            self.stats["batches"] += 1
+            if first:
+                batch.record()
+                first = False
+            rows = RowTimes(lambda k: dto * (k + 1) if k < n_out else t_end, count, batch.record)
+            rows.k = len(self.times[index[0]]) - 1
+            try:
+                batch.sim.loop.advance_rows(rows)
+            except _Regroup as rg:
+                self.stats["regroupings"] += 1
+                todo[:0] = self._regroup(batch, rg.ops)
+                continue
+            finally:
+                self._check(batch)
+            batch.hand_back()
+
+    def _check(self, batch: _Batch) -> None:
+        if batch.sim.stats["rejected_steps"]:
+            raise _Singly(f"the stacked run halved {batch.sim.stats['rejected_steps']} steps")
+
+    def _regroup(self, batch: _Batch, ops: dict) -> list:
+        """After a stacked run that ended where some members' remeshing is due: each member
+        goes on alone (its state handed back), those due remesh as their single runs do,
+        and the live members make new batches, grouped by what a batch shares."""
+        carried = {batch.index[i]: (None if i in ops else batch.carry(i)) for i in batch.live}
+        batch.hand_back()
+        for i, o in ops.items():
+            batch.members[i].remesher.remesh(o)
+        groups: dict = {}
+        for i in batch.live:
+            s = batch.members[i]
+            s.contacts.due = True
+            key = (_layout_signature(s), _drive_signature(s), s.t, s.depth, s.h_prev, s.loop.ramp,
+                   s.loop.kink_pending, s.acc_b_prev is None)
+            groups.setdefault(key, []).append(batch.index[i])
+        return [(index, [carried[g] for g in index]) for index in groups.values()]
+
+
+class _Singly(Exception):
+    """The members cannot be batched after all (why): they run singly."""
 
 
 def batchable(members: Sequence[Simulation]) -> str | None:
     """Why these set-up members cannot be stepped as one batch, or None."""
     m0 = members[0]
-    if m0.remesher is not None:
-        return "the mesh is remeshed (members' meshes part)"
     if m0.reels:
         return "reels (their satellites' masses follow p in the kernel per mesh)"
     drives = _drive_signature(m0)
@@ -287,27 +473,22 @@ def run_batch(scenario: Scenario, prepares: Sequence[Callable | None], t_end: fl
         members.append(s)
     if (why := batchable(members)) is not None:
         return singly(why)
-    batch = _Batch(members, scenario)
+    run = _Run(members, t_end, dto)
+    names = members[0].output_names()
     setup_wall = time.perf_counter() - wall0
-    # simulate()'s output times: every dto, and t_end where it is not one of them
-    n_out = int(math.floor(t_end / dto + 1e-9))
-    count = n_out + (1 if n_out == 0 or t_end - dto * n_out > 1e-9 * dto else 0)
-    batch.record()
     try:
-        batch.sim.loop.advance_rows(RowTimes(lambda k: dto * (k + 1) if k < n_out else t_end, count, batch.record))
+        run.go()
     except SimulationStopped as exc:
         return singly(f"the stacked run stopped ({exc}); its members were rerun singly")
-    stats = batch.sim.stats
-    if stats["rejected_steps"]:
-        return singly(f"the stacked run halved {stats['rejected_steps']} steps; its members were rerun singly")
-    names = members[0].output_names()
+    except _Singly as exc:
+        return singly(f"{exc}; its members were rerun singly")
     results = []
     for i, s in enumerate(members):
-        s.stats.update(stats)
-        status = batch.status[i]
+        status = run.status[i]
         message = (f"stopped at the first contact: {s.contacts.event}" if status == "contact"
                    else f"reached t = {t_end:g} s")
-        r = _result(scenarios[i], s, names, batch.times[i], batch.rows[i], status, message, wall0, setup_wall)
+        r = _result(scenarios[i], s, names, run.times[i], run.rows[i], status, message, wall0, setup_wall)
         r.stats["batch_members"] = len(members)
+        r.stats.update(run.stats)
         results.append(r)
     return results, {"batched": True, "reason": None}

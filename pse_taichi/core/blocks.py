@@ -50,6 +50,7 @@ class BlockNewton:
                  tol):
         K = self.K = blocks
         self.tol = np.broadcast_to(np.asarray(tol, dtype=float), (blocks,))
+        self._tol_min = float(self.tol.min())
         ids = np.arange(K)
         # the unknowns: [X, Y, Z, p] of every node, mu_p of every node, the distance rows,
         # the linear rows (3 each); within each, block after block
@@ -75,7 +76,11 @@ class BlockNewton:
                 self.block_indptr = np.searchsorted(lc[o], np.arange(nb + 1)).astype(indptr.dtype)
         self.value_map = np.array(maps)
         self.nodes4, self.elements = 4 * nodes, elements
-        self.ages = np.zeros(K, dtype=np.int64)
+        # a block's part of the matrix is (clock - born) steps old: the clock counts the
+        # steps begun, ``born`` is the clock where the part was formed
+        self.clock = 0
+        self.born = np.zeros(K, dtype=np.int64)
+        self._born_min = 0
         self.fresh = np.ones(K, dtype=bool)     # the block's part of the matrix of this iteration is new
         self.done = np.zeros(K, dtype=bool)     # converged in this step
         self.switched = np.zeros(K, dtype=bool)
@@ -83,26 +88,42 @@ class BlockNewton:
         self.sw_taut = np.zeros(K * elements)   # the pattern a block switched to under its kept matrix
         self.values: np.ndarray | None = None   # the factorized matrix's values
         self._perm = None                       # factorize's layout (_prepare)
+        # the arrays' any(), kept as Python flags: most iterations need no NumPy call of them
+        self._any_fresh, self._any_done, self._any_switched = True, False, False
+        self._lu_taut_moved = False    # end_step changed lu_taut after the kernel's last comparison
+        self._prev_set = False         # prev holds an update of this step
 
     # ----- a step's start -----------------------------------------------------
     def start(self, reuse: bool, max_age: int) -> bool:
         """A step begins; ``reuse``: the factorized matrix's formula is this step's.
         Each block keeps its part (one step older) unless it is ``max_age`` steps old.
         Returns whether any block's part is to be refreshed."""
-        self.done[:] = False
-        self.switched[:] = False
-        self.prev[:] = math.inf
-        if reuse and self.values is not None:
-            np.greater_equal(self.ages, max_age, out=self.fresh)
-            self.ages[~self.fresh] += 1
+        self.clock += 1
+        if self._any_done:
+            self.done.fill(False)
+            self._any_done = False
+        if self._any_switched:
+            self.switched.fill(False)
+            self._any_switched = False
+        if self._prev_set:
+            self.prev.fill(math.inf)
+            self._prev_set = False
+        if not reuse or self.values is None:
+            self.fresh.fill(True)
+        elif self.clock - self._born_min <= max_age:    # every block's part is young enough
+            if self._any_fresh:
+                self.fresh.fill(False)
+                self._any_fresh = False
+            return False
         else:
-            self.fresh[:] = True
-        return bool(self.fresh.any())
+            np.greater(self.clock - self.born, max_age, out=self.fresh)
+        self._any_fresh = bool(self.fresh.any())
+        return self._any_fresh
 
     @property
     def oldest(self) -> int:
         """The age of the oldest block's part of the matrix, steps."""
-        return int(self.ages.max())
+        return self.clock - self._born_min
 
     # ----- the matrix ---------------------------------------------------------
     def factorize(self, data: np.ndarray) -> "BlockLU":
@@ -116,7 +137,7 @@ class BlockNewton:
         if self._perm is None:
             self._prepare(data)
         A = sp.csc_matrix((data[self._perm_map], self._perm_indices, self._perm_indptr), shape=self._perm_shape)
-        return BlockLU(spla.splu(A, permc_spec="NATURAL"), self.order, self._perm)
+        return BlockLU(spla.splu(A, permc_spec="NATURAL"), self.order, self._dest)
 
     def _prepare(self, data: np.ndarray) -> None:
         """The stacked matrix's layout for :meth:`factorize`: rows block after block, each
@@ -136,6 +157,7 @@ class BlockNewton:
         self._perm_indptr = np.concatenate([block_ptr[:-1] + b * nnz for b in range(K)] + [[K * nnz]]).astype(ptr.dtype)
         self._perm_shape = (K * nb, K * nb)
         self._perm = (q[None, :] + nb * np.arange(K)[:, None]).ravel()
+        self._dest = self.order[self._perm]       # the stacked unknown of each ordered column
 
     def factorizing(self, data: np.ndarray) -> None:
         """Before the factorization of the kernel's new values ``data`` (in place): the
@@ -150,18 +172,25 @@ class BlockNewton:
         self.values = data.copy()
         rows = np.repeat(self.fresh, self.elements)
         lu_taut[rows] = taut[rows]
-        self.ages[self.fresh] = 0
+        self.born[self.fresh] = self.clock
+        self._born_min = int(self.born.min())
 
-    def pattern(self, taut: np.ndarray, lu_taut: np.ndarray) -> None:
+    def pattern(self, taut: np.ndarray, lu_taut: np.ndarray, differing: float) -> None:
         """After an evaluation at a new iterate: each block still iterating compares its
-        slack/taut pattern with its part of the matrix (the kernel's ``_pattern``)."""
+        slack/taut pattern with its part of the matrix (the kernel's ``_pattern``);
+        ``differing``: the kernel's count of the elements that differ, all blocks'."""
+        if self._any_switched and self._any_fresh:
+            self.switched[~self.done & self.fresh] = False
+            self._any_switched = bool(self.switched.any())
+        if differing == 0.0 and not self._lu_taut_moved:
+            return
+        self._lu_taut_moved = False
         E = self.elements
-        live = ~self.done
         differs = (taut.reshape(self.K, E) != lu_taut.reshape(self.K, E)).any(axis=1)
-        self.switched[live & self.fresh] = False
-        sw = live & ~self.fresh & differs
+        sw = ~self.done & ~self.fresh & differs
         if sw.any():
             self.switched |= sw
+            self._any_switched = True
             rows = np.repeat(sw, E)
             self.sw_taut[rows] = taut[rows]
 
@@ -172,22 +201,32 @@ class BlockNewton:
         and the header steers the kernel's tests to these decisions (the step ends where
         every block has converged; else the Jacobian is evaluated where a block wants it)."""
         done = self.done
-        if done.any():
+        x = dz[:self.nodes4 * self.K]
+        if not self._any_done and not self._any_switched and max(x.max(), -x.min()) <= self._tol_min:
+            done.fill(True)               # the common case: every block converges at once
+            self._any_done = True
+            hdr[H_TOL] = math.inf
+            hdr[H_SWITCHED] = 0.0
+            return
+        if self._any_done:
             dz[done[self.unknown_block]] = 0.0
-        upd = np.abs(dz[:self.nodes4 * self.K].reshape(self.K, self.nodes4)).max(axis=1)
+        upd = np.abs(x.reshape(self.K, self.nodes4)).max(axis=1)
         live = ~done
+        self._prev_set = True
         conv = live & (upd <= self.tol) & (~self.switched | (upd <= 0.25 * self.prev))
         going = live & ~conv
         refresh = going & ~self.fresh & (upd > 0.25 * self.prev)
         self.prev[going] = upd[going]
         done |= conv
+        self._any_done = bool(done.any())
         self.fresh = refresh
+        self._any_fresh = bool(refresh.any())
         if done.all():
             hdr[H_TOL] = math.inf
             hdr[H_SWITCHED] = 0.0         # the blocks' switched patterns are taken by end_step
         else:
             hdr[H_TOL] = -1.0
-            if refresh.any():
+            if self._any_fresh:
                 hdr[H_FRESH] = 0.0
                 hdr[H_PREV] = -math.inf   # the kernel's own test then asks for the Jacobian
             else:
@@ -196,20 +235,22 @@ class BlockNewton:
     def end_step(self, lu_taut: np.ndarray) -> None:
         """The step ended: a block that switched its pattern under its kept matrix now has
         that pattern as its part's (the kernel's ``_end_step``)."""
-        if self.switched.any():
+        if self._any_switched:
             rows = np.repeat(self.switched, self.elements)
             lu_taut[rows] = self.sw_taut[rows]
+            # a launch that started the next step compared with the patterns before
+            self._lu_taut_moved = True
 
 
 class BlockLU:
     """The stacked SuperLU of :meth:`BlockNewton.factorize`, solved as SuperLU's ``solve``
     of the stacked system in its own order."""
 
-    def __init__(self, lu, order: np.ndarray, perm: np.ndarray):
-        self.lu, self.order, self.perm = lu, order, perm
+    def __init__(self, lu, order: np.ndarray, dest: np.ndarray):
+        self.lu, self.order, self.dest = lu, order, dest
 
     def solve(self, rhs: np.ndarray) -> np.ndarray:
         y = self.lu.solve(rhs[self.order])
         x = np.empty_like(y)
-        x[self.order[self.perm]] = y
+        x[self.dest] = y
         return x

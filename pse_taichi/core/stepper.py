@@ -30,7 +30,7 @@ import scipy.sparse.linalg as spla
 from .blocks import BlockNewton
 from .integrators import form_coefficients, tangent_scales
 from .reel import reel_residual
-from .step_kernel import (EVAL_POINT, H_CONTACT, H_FRESH, H_H2, H_HASBP, H_MODE, H_NEXT, H_POWER, H_PRESTARTED,
+from .step_kernel import (EVAL_POINT, H_CONTACT, H_FRESH, H_H2, H_HASBP, H_MODE, H_NDIFF, H_NEXT, H_POWER, H_PRESTARTED,
                           H_SA, H_STATUS, H_SV, H_SWDONE, H_UPD, ST_CONVERGED, ST_NONFINITE, START, UPDATE,
                           StepKernel)
 
@@ -351,8 +351,12 @@ class Stepper:
                 key = self._key
                 point = self.lu_point
                 if blocks is not None:      # each block keeps its part of the matrix, or not
-                    reuse = point is not None and self._lu is not None and _same_key(point.key, key)
-                    lu = None if blocks.start(reuse, max_age) else self._lu
+                    if blocks.start(point is not None and _same_key(point.key, key), max_age):
+                        lu = None
+                    else:
+                        lu = self._lu
+                        if lu is None:      # the blocks' parts carried into a new stack
+                            lu = self._lu = self._timed("factorize", blocks.factorize, blocks.values)
                     self.lu_age = blocks.oldest
                 elif (point is not None and point.key is key and self._lu is not None
                         and self.lu_age < max_age):   # the common case of reusable_lu
@@ -372,7 +376,7 @@ class Stepper:
                     k.p_target[:] = p_target
                     launch()
                 if blocks is not None:
-                    blocks.pattern(k.taut, k.lu_taut)
+                    blocks.pattern(k.taut, k.lu_taut, hdr[H_NDIFF])
                 # the next step is started with this one's end where it has the same formula
                 # (same h, h_prev and depth class) and will reuse this matrix (one younger
                 # than LU_MAX_AGE, or the one a refactorization below makes)
@@ -420,7 +424,7 @@ class Stepper:
                         raise NewtonFailure(f"non-finite Newton update at t = {t1:.6g} s")
                     fresh = item(H_FRESH) != 0.0
                     if blocks is not None:
-                        blocks.pattern(k.taut, k.lu_taut)
+                        blocks.pattern(k.taut, k.lu_taut, hdr[H_NDIFF])
                 else:
                     self._lu = self.lu_point = None
                     raise NewtonFailure(f"Newton did not converge in {self.max_iter} iterations at t = {t1:.6g} s "

@@ -1,26 +1,31 @@
 """Members of one scenario stepped as one stacked batch (pse_taichi.analysis.batch) against
-their single runs: a batch of one is its single run bit for bit; members of a batch take
-the same steps and keep their libration to the Newton tolerance's amount, their statuses
-and events; scenarios that cannot batch run singly."""
+their single runs.  A member of a batch makes its single run's steps, Newton iterations
+and factorized matrices (core/blocks.py) with the same arithmetic, so its rows, events and
+status are its single run's bit for bit: the same code on the same input on this machine,
+so the comparisons here are exact.  Remeshing members leave the batch where their
+remeshing falls due and are regrouped; scenarios that cannot batch run singly."""
 import numpy as np
+import pytest
 
 from pse_taichi import Scenario, simulate
 from pse_taichi.analysis.batch import run_batch
 from pse_taichi.analysis.ensemble import nudges
 
-# rad over 1000 s of C: what the stacked solve's rounding and the Newton decisions shared
-# across the members cost (a few 1e-10 for these 4 members nudged by 1 m, far below the
-# 3e-8 that halving one single run's Newton tolerance moves it by).  Closer agreement needs
-# the step kernel's convergence test and matrix refresh per member.
-BATCH_ALPHA_TOL = 1e-9
-
-
-def alphas(r):
-    return np.array([r.series[n] for n in r.names if ".alpha" in n])
-
 
 def nudged(members: int, eps: float = 1e-3):
     return [lambda s, d=d: s.nudge_climber(0, d) for d in nudges(members, eps, seed=0)]
+
+
+def assert_single_runs(batch, singles):
+    """Each member's rows, events, status and steps are its single run's, exactly; the
+    first difference is named."""
+    for i, (b, s) in enumerate(zip(batch, singles, strict=True)):
+        assert (b.status, len(b.time)) == (s.status, len(s.time)), (i, b.status, s.status, len(b.time), len(s.time))
+        np.testing.assert_array_equal(b.time, s.time, err_msg=f"member {i}")
+        for name in s.names:
+            np.testing.assert_array_equal(b.series[name], s.series[name], err_msg=f"member {i}: {name}")
+        assert b.events == s.events, i
+        assert b.stats["steps"] == s.stats["steps"], i
 
 
 def test_a_batch_of_one_is_its_single_run_bit_for_bit():
@@ -29,35 +34,60 @@ def test_a_batch_of_one_is_its_single_run_bit_for_bit():
     (rb,), info = run_batch(sc, prep, t_end=200.0)
     rs = simulate(sc, 200.0, prepare=prep[0])
     assert info["batched"]
-    np.testing.assert_array_equal(rb.time, rs.time)
-    for name in rs.series:
-        np.testing.assert_array_equal(rb.series[name], rs.series[name], err_msg=name)
-    assert (rb.stats["steps"], rb.stats["newton_iterations"], rb.stats["factorizations"]) == \
-        (rs.stats["steps"], rs.stats["newton_iterations"], rs.stats["factorizations"])
+    assert_single_runs([rb], [rs])
+    assert (rb.stats["newton_iterations"], rb.stats["factorizations"]) == \
+        (rs.stats["newton_iterations"], rs.stats["factorizations"])
 
 
-def test_members_keep_their_single_runs_libration_and_status_over_1000_s():
+def test_members_are_their_single_runs_bit_for_bit_over_1000_s():
     sc = Scenario.load("C")
     preps = nudged(4, eps=1.0)
     rb, info = run_batch(sc, preps, t_end=1000.0)
     rs = [simulate(sc, 1000.0, prepare=p) for p in preps]
+    assert info["batched"] and rb[0].stats["batch_members"] == 4
+    assert_single_runs(rb, rs)
+    # each member is its own run (the nudges show), and the members' own Newton decisions
+    # differ (their single runs' iteration counts do): the batch follows each one's
+    assert np.abs(rb[1]["tether[1].alpha[1]"] - rb[0]["tether[1].alpha[1]"]).max() > 1e-9
+    assert len({r.stats["newton_iterations"] for r in rs}) > 1
+    assert rb[0].stats["newton_iterations"] >= max(r.stats["newton_iterations"] for r in rs)
+
+
+def test_members_with_their_own_masses_are_batched():
+    sc = Scenario.load("C")
+    scs = [sc.with_overrides({"climber.1.mass": m, "satellites.sub_mass": sm})
+           for m, sm in ((1500.0, 10000.0), (1450.0, 10400.0), (1570.0, 9600.0))]
+    rb, info = run_batch(sc, [None] * 3, t_end=500.0, scenarios=scs)
     assert info["batched"]
-    for i, (b, s) in enumerate(zip(rb, rs)):
-        np.testing.assert_array_equal(b.time, s.time)
-        assert np.abs(alphas(b) - alphas(s)).max() <= BATCH_ALPHA_TOL, i
-        assert (b.status, [(e.time, e.kind) for e in b.events]) == (s.status, [(e.time, e.kind) for e in s.events])
-        assert b.stats["steps"] == s.stats["steps"]
-    # each member is its own run: the nudges show (far above the batch's tolerance)
-    assert np.abs(alphas(rb[1]) - alphas(rb[0])).max() > 100 * BATCH_ALPHA_TOL
+    assert_single_runs(rb, [simulate(s, 500.0) for s in scs])
+    assert [r.scenario.get("climber.1.mass") for r in rb] == [1500.0, 1450.0, 1570.0]
 
 
-def test_a_remeshing_scenario_runs_its_members_singly():
+def test_slack_elements_under_kept_matrices_follow_each_members_single_run():
+    # case D's tethers go slack and taut again: steps where a member's kept matrix serves
+    # its new slack/taut pattern (lu_kept_at_switch) are taken block by block
+    sc = Scenario.load("D")
+    preps = nudged(3)
+    rb, info = run_batch(sc, preps, t_end=1500.0)
+    rs = [simulate(sc, 1500.0, prepare=p) for p in preps]
+    assert info["batched"] and min(r.stats["lu_kept_at_switch"] for r in rs) > 0
+    assert_single_runs(rb, rs)
+
+
+def test_remeshing_members_are_regrouped_and_stay_their_single_runs():
+    # J remeshes from ~2200 s; members with other element lengths of the rule remesh at
+    # other times: they part, each remeshes as its single run does, and they are grouped
+    # again where their meshes and clocks are alike
     sc = Scenario.load("J")
-    preps = nudged(2)
-    rb, info = run_batch(sc, preps, t_end=20.0)
-    assert not info["batched"] and "remesh" in info["reason"]
-    for b, p in zip(rb, preps):
-        np.testing.assert_array_equal(alphas(b), alphas(simulate(sc, 20.0, prepare=p)))
+    scs = [sc, sc.with_overrides({"mesh.standard_length": [129500.0, 153500.0]}),
+           sc.with_overrides({"mesh.standard_length": [128500.0, 155000.0]})]
+    rb, info = run_batch(sc, [None] * 3, t_end=3200.0, scenarios=scs)
+    rs = [simulate(s, 3200.0) for s in scs]
+    assert info["batched"]
+    assert_single_runs(rb, rs)
+    times = [[e.time for e in r.events if e.kind in ("divide", "merge")] for r in rs]
+    assert times[0] and times[0] != times[1]          # the members remeshed at different times
+    assert rb[0].stats["regroupings"] >= len(set(times[0]) | set(times[1]) | set(times[2])) - 1
 
 
 def test_a_member_that_touches_leaves_the_batch_and_the_others_go_on():
@@ -69,17 +99,26 @@ def test_a_member_that_touches_leaves_the_batch_and_the_others_go_on():
     rs = [simulate(sc, 600.0, prepare=p) for p in preps]
     assert info["batched"]
     assert [r.status for r in rs] == ["contact", "completed", "contact", "completed"]
-    for b, s in zip(rb, rs):
-        assert b.status == s.status
-        assert [(e.time, e.kind) for e in b.events] == [(e.time, e.kind) for e in s.events]
-        np.testing.assert_array_equal(b.time, s.time)      # a stopped member's rows end where its run's do
-        assert np.abs(alphas(b) - alphas(s)).max() <= BATCH_ALPHA_TOL
+    assert_single_runs(rb, rs)
 
 
-def test_members_whose_prepare_changes_a_drive_run_singly():
-    sc = Scenario.load("C")
-    preps = [None, lambda s: s.set_climber_speed(0, 40.0)]
-    rb, info = run_batch(sc, preps, t_end=20.0)
-    assert not info["batched"] and "drives differ" in info["reason"]
-    for b, p in zip(rb, preps):
-        np.testing.assert_array_equal(alphas(b), alphas(simulate(sc, 20.0, prepare=p)))
+@pytest.mark.parametrize("case, prepares, over, reason", [
+    ("C", [None, lambda s: s.set_climber_speed(0, 40.0)], None, "drives differ"),
+    ("C", [None, None], [{}, {"solver.dt": 0.25}], "solver or contact settings differ"),
+    ("examples/single-reel.toml", [None, None], None, "reels")])
+def test_members_that_cannot_share_a_batch_run_singly(case, prepares, over, reason):
+    sc = Scenario.load(case)
+    scs = None if over is None else [sc.with_overrides(o) for o in over]
+    rb, info = run_batch(sc, prepares, t_end=20.0, scenarios=scs)
+    assert not info["batched"] and reason in info["reason"]
+    assert_single_runs(rb, [simulate(s, 20.0, prepare=p) for s, p in zip(scs or [sc, sc], prepares)])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case", ["C", "examples/J-designed.toml"])
+def test_members_are_their_single_runs_over_the_whole_transfer(case):
+    sc = Scenario.load(case)
+    preps = nudged(4, eps=1e-6)
+    rb, info = run_batch(sc, preps)
+    assert info["batched"]
+    assert_single_runs(rb, [simulate(sc, prepare=p) for p in preps])
