@@ -126,6 +126,7 @@ def test_spread_horizon_and_statistics_of_a_made_up_ensemble():
     assert rows[0.5]["peak_alpha_mean_deg"] == pytest.approx(np.degrees(np.mean([0.1 + part[-1], 0.1, 0.1])), rel=1e-5)
 
 
+@pytest.mark.slow   # the default suite's J chaos: test_j_is_chaotic_and_c_is_not
 def test_j_cannot_be_known_to_1e5_rad_past_3500_s_at_any_step(dask_cluster):
     """The basis of docs/validation.md §4: nudges of 1 um, far below any physical
     uncertainty, spread case J's libration past 1e-5 rad between 1500 and 3500 s at the

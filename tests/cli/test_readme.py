@@ -70,8 +70,18 @@ def scratch(tmp_path):
     return tmp_path
 
 
-# the blocks the default suite runs in a short version (the slow suite runs them as written)
+# the blocks the default suite runs in a short version (the slow suite runs them as written):
+# whole blocks replaced, and the spans of the Command line section's runs shortened
 SHORT = {"make demo": "make demo DEMO_ARGS='--t-end 2000'"}
+SHORT_SPANS = {"--t-end 1000 ": "--t-end 200 ", "--t-end 3000 ": "--t-end 600 "}
+
+
+def short(body: str) -> str:
+    """``body`` as the default suite runs it."""
+    body = SHORT.get(body.strip(), body)
+    for written, shorter in SHORT_SPANS.items():
+        body = body.replace(written, shorter)
+    return body
 
 
 @pytest.mark.parametrize("section", sections())
@@ -82,7 +92,7 @@ def test_readme_blocks_run(scratch, as_written, section):
     ran = 0
     for b in (b for b in blocks() if b["section"] == section):
         if not as_written:
-            b["body"] = SHORT.get(b["body"].strip(), b["body"])
+            b["body"] = short(b["body"])
         where = f"README.md line {b['line']} ({b['lang']})"
         if b["skip"] is not None or b["lang"] == "text":
             continue
@@ -111,6 +121,14 @@ def test_every_section_with_a_block_runs():
     runnable = [b for b in blocks() if b["skip"] is None and b["lang"] in ("sh", "python")]
     assert len(runnable) >= 4
     assert {b["section"] for b in runnable} <= set(sections())
+
+
+def test_each_short_version_is_of_a_block_of_the_readme():
+    """SHORT and SHORT_SPANS change blocks that the README has (else the short run would
+    silently be the run as written)."""
+    bodies = [b["body"] for b in blocks() if b["skip"] is None]
+    assert all(any(b.strip() == whole for b in bodies) for whole in SHORT)
+    assert all(any(written in b for b in bodies) for written in SHORT_SPANS)
 
 
 def _check_scenario(text: str, where: str) -> None:

@@ -56,7 +56,9 @@ def _rows_streamed(side: Path, at_least: int):
 
 
 # ----------------------------------------------------------------- signals
-@pytest.mark.parametrize("sig,code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+# the default suite: SIGTERM here, Ctrl-C in the tests below
+@pytest.mark.parametrize("sig,code", matrix([(signal.SIGINT, 130), (signal.SIGTERM, 143)],
+                                            default=[(signal.SIGTERM, 143)]))
 def test_signal_to_a_running_run_keeps_the_rows_marked_interrupted(tmp_path, sig, code):
     csv_, npz = tmp_path / "r.csv", tmp_path / "r.npz"
     p = _pse(["run", "J", "--t-end", "16000", "--out", str(csv_), "--out", str(npz), "--no-progress",
@@ -114,7 +116,7 @@ def test_ctrl_c_at_any_time_is_one_line_and_130(tmp_path, delay):
     (signal.SIGINT, signal.SIGINT, 0.01), (signal.SIGINT, signal.SIGINT, 0.02),
     (signal.SIGTERM, signal.SIGINT, 0.005), (signal.SIGINT, signal.SIGTERM, 0.005),
     (signal.SIGTERM, signal.SIGTERM, 0.01)],
-    default=[(signal.SIGINT, signal.SIGINT, 0.005), (signal.SIGTERM, signal.SIGINT, 0.005)]))
+    default=[(signal.SIGINT, signal.SIGINT, 0.005)]))     # a first SIGTERM: in the slow suite
 def test_a_second_signal_during_the_final_write_loses_no_row(tmp_path, first, second, gap):
     """A second Ctrl-C (or SIGTERM) 2-20 ms after the first lands while the rows are
     assembled and written, or after, while the process ends: it is held back, then

@@ -17,6 +17,7 @@ def _load(name):
     return load_script("benchmarks", name)
 
 
+@pytest.mark.slow   # PSE.fmu's benchmarks run in the slow suite; the default suite runs Busy.fmu's
 def test_the_interleaved_overhead_benchmark_times_the_same_steps_on_both_sides(pse_fmu):
     """``fmu_overhead --interleave``: the FMU loop and the direct API stepped side by side
     in alternating blocks: every step timed once, both sides at the same end, the worker's

@@ -58,6 +58,8 @@ def test_csv_master_applies_the_speed_signals(pse_fmu, tmp_path):
     assert np.all(np.abs(res["tether[1].alpha[1]"]) < 0.1)
 
 
+# the default suite runs this system for 40 s in test_fmu_ssp.py: its fmpy master on the OSP file, libcosim on the SSP package
+@pytest.mark.slow
 def test_system_fmpy_drives_climbers_to_their_limits(fmpy_system):
     names, rows = fmpy_system
     a = np.array(rows)
@@ -73,6 +75,7 @@ def test_system_fmpy_drives_climbers_to_their_limits(fmpy_system):
     assert np.all(np.diff(p1) <= 0) and np.all(np.diff(p2) >= 0)
 
 
+@pytest.mark.slow
 def test_libcosim_runs_the_same_system(system_dir, fmpy_system):
     pytest.importorskip("libcosimpy")
     names_f, rows_f = fmpy_system

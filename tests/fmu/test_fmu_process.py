@@ -19,6 +19,7 @@ from pathlib import Path
 
 import pytest
 
+from suites import matrix
 from test_fmu_plugin import Instance
 
 pytest_plugins = ["test_fmu_plugin"]
@@ -167,11 +168,12 @@ print("RESULT", result, f"{time.time() - t0:.2f}", host.returncode, flush=True)
 """
 
 
-@pytest.mark.parametrize("mode, expected", [
+# the default suite runs kill-busy; test_fmu_warm.py's host exits and is killed idle in it
+@pytest.mark.parametrize("mode, expected", matrix([
     ("exit", "gone"),                       # the FMU binary's destructor ends and reaps it
     ("kill-idle", "orphan-exited-0"),       # EOF of the socket
     ("kill-busy", "orphan-exited-0"),       # PR_SET_PDEATHSIG while it computes
-])
+], default=[("kill-busy", "orphan-exited-0")]))
 def test_no_worker_left_after_the_host_ends(pse_fmu, tmp_path, mode, expected):
     (tmp_path / "host.py").write_text(HOST)
     (tmp_path / "reaper.py").write_text(REAPER)

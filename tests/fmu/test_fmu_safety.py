@@ -174,6 +174,7 @@ def _c_host_rows(exe: Path, unzip: Path, vrs: list[int], env: dict) -> list[list
     return [list(map(float, line.split(","))) for line in p.stdout.split()]
 
 
+@pytest.mark.slow   # the default suite runs the C host in test_fmu.py and test_fmu3.py, with PATH and HOME
 def test_c_host_with_an_empty_environment(pse_fmu, tmp_path):
     """The C host under ``env -i``: no HOME, no PATH, nothing (but the variables that choose
     the arithmetic, where this run has them, so that the worker computes as the direct API

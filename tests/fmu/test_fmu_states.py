@@ -180,7 +180,7 @@ def run_error_path_hosts(pse_fmu, tmp_path, n: int) -> list[int]:
 
 
 def test_host_processes_through_the_error_paths_exit_normally(pse_fmu, tmp_path):
-    assert run_error_path_hosts(pse_fmu, tmp_path, 2) == [0, 0]
+    assert run_error_path_hosts(pse_fmu, tmp_path, 1) == [0]     # 50 of 50: in the slow suite
 
 
 @pytest.mark.slow

@@ -14,6 +14,7 @@ from pse_taichi.core.stepper import March, StepState, Stepper
 from pse_taichi.advance_loop import AdvanceLoop
 
 from arith import EPS, assert_within, ulp_of_max
+from suites import matrix
 
 
 @pytest.mark.parametrize("over", [{}, {"tether.count": 3}])
@@ -255,9 +256,11 @@ def test_a_loop_of_step_calls_starts_each_next_step_early_and_changes_no_number(
 
 
 
-@pytest.mark.parametrize("case, over", [("C", {}), ("J", {}), ("L", {}), ("K", {}),
-                                        ("C", {"climber.1.accel": 0.5, "climber.2.delay": 101.3}),
-                                        ("C", {"solver.max_iterations": 1})])
+# the default suite: J (remeshing inside runs) and one Newton iteration (failed steps retried)
+@pytest.mark.parametrize("case, over", matrix([("C", {}), ("J", {}), ("L", {}), ("K", {}),
+                                               ("C", {"climber.1.accel": 0.5, "climber.2.delay": 101.3}),
+                                               ("C", {"solver.max_iterations": 1})],
+                                              default=[("J", {}), ("C", {"solver.max_iterations": 1})]))
 def test_runs_of_steps_are_the_loops_steps_one_by_one(case, over, monkeypatch):
     """The advance loop makes the steps between breakpoints, output times and remeshings as
     runs of the stepper (AdvanceLoop.run, Stepper.march): the same run, outputs, events and
@@ -302,7 +305,8 @@ def test_runs_of_steps_are_the_loops_steps_one_by_one(case, over, monkeypatch):
         assert runs[2]["retries"] > 0
 
 
-@pytest.mark.parametrize("case, over, t_end", [
+# the default suite: breakpoints and a speed jump, a contact stop at a row, remeshing between rows
+@pytest.mark.parametrize("case, over, t_end", matrix([
     ("C", {}, 600.0),
     ("C", {"solver.output_interval": 0.7}, 300.0),                            # rows off the step grid
     ("C", {"climber.1.accel": 0.5, "climber.2.delay": 101.3}, 400.0),        # breakpoints, a speed jump
@@ -310,7 +314,9 @@ def test_runs_of_steps_are_the_loops_steps_one_by_one(case, over, monkeypatch):
     ("D", {}, 2100.0),                                                        # a contact stop between rows
     ("D", {"solver.output_interval": 0.5}, 2100.0),                           # ... at a row inside a run
     ("J", {}, 2600.0),                                                        # remeshing between rows
-    ("K", {"solver.output_interval": 0.5}, 1500.0)])                          # ... at rows inside runs
+    ("K", {"solver.output_interval": 0.5}, 1500.0)],                          # ... at rows inside runs
+    default=[("C", {"climber.1.accel": 0.5, "climber.2.delay": 101.3}, 400.0),
+             ("D", {"solver.output_interval": 0.5}, 2100.0), ("J", {}, 2600.0)]))
 def test_runs_that_pass_output_rows_give_the_rows_of_one_advance_call_per_row(case, over, t_end, monkeypatch):
     """simulate()'s runs of steps go on past output times (AdvanceLoop.advance_rows): the
     same rows, events, status and counts bit for bit as one advance(t_k, t_k+1) call per

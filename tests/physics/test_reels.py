@@ -9,6 +9,7 @@ from pse_taichi.cli import main
 from pse_taichi.simulation import energy_imbalance
 
 from reel_reference import dumbbell_pitch
+from suites import matrix
 
 RHOA = 1440.0 * 2e-6          # kg/m, the presets' tether
 
@@ -99,8 +100,10 @@ def test_the_reel_stops_for_good_at_a_length_limit():
 
 
 # ----- the physics -------------------------------------------------------
-@pytest.mark.parametrize("end,rate,remesh", [("bottom", 5.0, False), ("top", -5.0, False),
-                                             ("bottom", -5.0, True), ("top", 5.0, True)])
+# the default suite: both ends, with and without remeshing (both rates: the dumbbell tests below)
+@pytest.mark.parametrize("end,rate,remesh", matrix([("bottom", 5.0, False), ("top", -5.0, False),
+                                                    ("bottom", -5.0, True), ("top", 5.0, True)],
+                                                   default=[("top", -5.0, False), ("bottom", -5.0, True)]))
 def test_mass_is_conserved_and_the_balances_hold(end, rate, remesh):
     """Tether + stored material + satellites + climber constant to rounding; the end
     node's p where the reel puts it; the energy balance with the reel's work; angular
