@@ -2,6 +2,7 @@
 against the same members run one by one (simulate), in alternating blocks, in one process.
 
     python benchmarks/batch_throughput.py                        # 16 members of C, full transfer, 3 repeats
+    python benchmarks/batch_throughput.py --case examples/J-designed.toml   # remeshing, contact-free J
     python benchmarks/batch_throughput.py --members 4 --t-end 2000 --repeats 2
 
 The members are ``pse study ensemble``'s (member 0 as given, member k its first climber
@@ -11,8 +12,10 @@ r starts with the unbatched side when r is even), as process time (CPU seconds o
 process: core-hours, not wall, so the shared machine's other load does not count), set-up
 of every Simulation included.  Member transfers per core-hour = members * 3600 / CPU s.
 Prints both per repeat, the ratio batched / unbatched of each repeat and its range, and
-the largest |alpha_batch - alpha_single| over the members, lines and output times (rad)
-with the statuses (equal or not).  The kernels are compiled or loaded before any timing.
+the largest |alpha_batch - alpha_single| over the members, lines and output times (rad;
+a batch's members are their single runs bit for bit, so 0), the statuses (equal or not)
+and, for a remeshing case, the batches the members were regrouped into.  The kernels are
+compiled or loaded before any timing.
 """
 from __future__ import annotations
 
@@ -30,7 +33,7 @@ import numpy as np  # noqa: E402
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--case", default="C", help="preset or scenario TOML (a fixed mesh batches)")
+    ap.add_argument("--case", default="C", help="preset or scenario TOML")
     ap.add_argument("--members", type=int, default=16)
     ap.add_argument("--t-end", type=float, default=None, help="simulated span, s (default: the scenario's)")
     ap.add_argument("--eps", type=float, default=1e-3, help="nudge length, m")
@@ -75,7 +78,7 @@ def main(argv=None) -> int:
     print(f"{args.case}: {args.members} members over {t_end:g} s; member transfers per core-hour "
           "(process CPU time, set-up included)")
     print(f"{'repeat':>6s} {'unbatched/h':>12s} {'batched/h':>10s} {'ratio':>6s} {'max|dalpha| rad':>16s} "
-          f"{'statuses':>9s}")
+          f"{'statuses':>9s} {'batches':>8s}")
     ratios = []
     for rep in range(args.repeats):
         cpu = {}
@@ -89,7 +92,7 @@ def main(argv=None) -> int:
         err = max(float(np.abs(alphas(a) - alphas(b)).max()) for a, b in zip(out["unbatched"], out["batched"]))
         same = [r.status for r in out["unbatched"]] == [r.status for r in out["batched"]]
         print(f"{rep + 1:6d} {rate['unbatched']:12.0f} {rate['batched']:10.0f} {ratios[-1]:6.2f} {err:16.3g} "
-              f"{'equal' if same else 'DIFFER':>9s}")
+              f"{'equal' if same else 'DIFFER':>9s} {out['batched'][0].stats.get('batches', 1):8d}")
     print(f"ratio batched / unbatched: {min(ratios):.2f} - {max(ratios):.2f} over {args.repeats} repeats")
     return 0
 

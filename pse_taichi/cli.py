@@ -173,10 +173,21 @@ def _add_cluster_options(parser, workers_default, workers_help: str) -> None:
                         help="seconds to wait for an existing scheduler to answer (default 5)")
 
 
+def _add_batch_option(parser) -> None:
+    """--batch of the commands that send members to the runner as batches
+    (pse_taichi.analysis.batching)."""
+    parser.add_argument("--batch", type=int, metavar="N",
+                        help="members per worker task, stepped together as one system, each member's numbers "
+                             "its own run's (default: the members split over the workers, at most 16 a task; "
+                             "1: one task per run)")
+
+
 def _check_cluster(a, inline: bool = False) -> None:
     """The cluster options, checked before anything runs (raises ValueError)."""
+    from .analysis.batching import check_batch
     from .analysis.runner import check_scheduler
 
+    check_batch(getattr(a, "batch", None))
     if a.workers is not None and a.workers < 1:
         raise ValueError(f"--workers {a.workers}: the number of worker processes must be >= 1")
     _positive(a.connect_timeout, "--connect-timeout", " s")
@@ -413,7 +424,7 @@ def _study_ensemble(a) -> int:
     _check_cluster(a)
     ens = ensemble.run_ensemble(a.case, a.members, a.eps, a.dts, a.seed, a.set, a.workers, a.bound,
                                 on_member=save if a.out else None, scheduler=a.scheduler,
-                                connect_timeout=a.connect_timeout)
+                                connect_timeout=a.connect_timeout, batch=a.batch)
     ensemble.print_summary(ens)
     _save_rows(ens.member_rows(), a.out)
     if a.plot:
@@ -429,7 +440,9 @@ presets H-L).  Member 0 is the scenario as given; the others move the first clim
 node by --eps metres in a seeded random direction before the first step.  Per time
 step it prints the contact count (with Fisher's exact p against the first step), the
 contact time, peak and final |alpha|, the minimum separation and the horizon (the first
-time the spread of alpha over the members exceeds --bound)."""
+time the spread of alpha over the members exceeds --bound).  The members of a time step
+run as batches, several stepped together by one worker task (--batch), each member's
+numbers those of its own run."""
 
 
 def _add_study(sub) -> None:
@@ -466,6 +479,7 @@ def _add_study(sub) -> None:
                    help="time steps, s, comma-separated; the first is the one compared against (default: the scenario's)")
     e.add_argument("--seed", type=int, default=0, help="seed of the nudge directions (default 0)")
     _add_cluster_options(e, 1, "Dask LocalCluster worker processes (default 1: in this process)")
+    _add_batch_option(e)
     e.add_argument("--bound", type=float, default=1e-5, help="spread of alpha that ends the horizon, rad (default 1e-5)")
     e.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help="override a key in every run; repeatable")
     e.add_argument("--out", metavar="FILE.csv", help="CSV file, one row per run (written as members finish)")
@@ -484,7 +498,9 @@ arrival, m; peak libration; transfer time; each scaled by its value for the scen
 given) under constraints (no contact, minimum separation, transfer-time limit), with
 SciPy's differential evolution (or Optuna's CMA-ES or TPE: --search).  Writes into
 --out: candidates.csv (every candidate, as it is judged), best.toml (a scenario for
-pse run), summary.csv (before/after), pareto.png and convergence.png.  Example:
+pse run), summary.csv (before/after), pareto.png and convergence.png.  A candidate's
+members at a step run as batches, stepped together by one worker task (--batch), each
+member's measures those of its own run.  Example:
 
   pse design single --vary climber.1.speed=40:100 --fix climber.1.accel=0.05 \\
       --vary climber.1.reverse_at=1000:12000 --vary climber.1.reverse_for=0:4000 \\
@@ -542,13 +558,13 @@ def _design(a) -> int:
     try:
         with runner:
             d = dz.run_design(prob, runner.map, a.popsize, a.maxiter, out / "candidates.csv", a.resume, echo=print,
-                              tol=a.tol, local=a.local, x0=a.start, search=a.search)
+                              tol=a.tol, local=a.local, x0=a.start, search=a.search, batch=a.batch)
             held, held_members = None, []
             if a.holdout and d.best is not None and d.best.get("feasible"):
                 print(f"held-out check: the best schedule on {a.holdout} members of seed {holdout_seed}, "
                       "at the design step and at half of it")
                 held = dz.holdout(prob, dz.candidate_scenario(prob, d.best["x"]), a.holdout, holdout_seed, runner.map,
-                                  member_rows=held_members)
+                                  member_rows=held_members, batch=a.batch)
     except (dz.DesignError, ScenarioError) as exc:  # a resumed table of another design, a base with no equilibrium
         return _usage_error(str(exc), "design")
     from .io import write_rows
@@ -633,6 +649,7 @@ def _add_design(sub) -> None:
     g.add_argument("--holdout-seed", type=int, metavar="S",
                    help="seed of the held-out members' nudges (default --seed + 1; must differ from --seed)")
     _add_cluster_options(g, 1, "Dask LocalCluster worker processes (default 1: the candidates run in this process)")
+    _add_batch_option(g)
     g.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help="override a scenario key; repeatable")
     g.add_argument("--out", required=True, metavar="DIR", help="output folder (created if missing)")
     g.add_argument("--resume", action="store_true", help="answer candidates already in DIR/candidates.csv from it")
@@ -714,7 +731,7 @@ def _sweep(a) -> int:
                     bad = sum(counts.get(s, 0) for s in ("failed", ERROR, INVALID))
                     bar.set_postfix_str(f"running {running}, failed {bad}", refresh=True)
 
-            rows = run_sweep(runs, runner, table, a.npz, on_row, on_progress)
+            rows = run_sweep(runs, runner, table, a.npz, on_row, on_progress, a.batch)
     except KeyboardInterrupt as exc:
         interrupted = exc
     finally:
@@ -747,7 +764,8 @@ Latin-hypercube / Sobol sample (--sample KEY=lo:hi --samples N) of any scenario 
 (KEY1+KEY2 sets two keys to one value), optionally with nudged members, on the Dask
 runner: one row per run in --out (written as runs finish, keyed by a hash of the run's
 full scenario; --resume runs only what is missing), optional NPZ files and summary
-figures.  See docs/scale-out.md."""
+figures.  The nudged members of a point run as batches, several stepped together by one
+worker task (--batch), each row that of the run's own.  See docs/scale-out.md."""
 
 
 def _add_sweep(sub) -> None:
@@ -769,6 +787,7 @@ def _add_sweep(sub) -> None:
     s.add_argument("--npz", metavar="DIR", help="write each run's NPZ file to DIR/KEY.npz (a folder the workers reach)")
     s.add_argument("--plot", metavar="DIR", help="summary figures: metrics against each swept key, contact map")
     _add_cluster_options(s, None, "LocalCluster worker processes (default: the cores)")
+    _add_batch_option(s)
     s.add_argument("--allow-large", action="store_true",
                    help="run a sweep larger than the limit on runs (refused without it; the refusal states the limit)")
     s.add_argument("--inline", action="store_true", help="run in this process, without Dask (debugging)")

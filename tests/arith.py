@@ -48,3 +48,24 @@ def assert_within(name: str, got, want, bound: float) -> float:
                         f"({got[worst]!r} against {want[worst]!r}) exceeds the bound {bound:.3g} "
                         f"({d / bound if bound > 0 else np.inf:.3g} of it)")
     return d / bound if bound > 0 else 0.0
+
+
+def fast_math() -> bool:
+    """Whether this process's kernels are compiled with Taichi's fast math (make
+    test-portable).  Then LLVM may round an entry of a vectorized loop otherwise than one
+    of its scalar remainder, so a result can depend on where in an array a number sits
+    (a batched member's block against its own run's arrays); without it each entry's
+    arithmetic is the same wherever it sits."""
+    import os
+
+    return os.environ.get("PSE_FAST_MATH", "") not in ("", "0")
+
+
+def assert_close_series(name: str, got, want, rtol: float, floor: float = 1e-14) -> float:
+    """:func:`assert_within` with the bound ``rtol`` times the largest finite |want| (a
+    series of one quantity, whose rounding scales with its size), at least ``floor`` (the
+    rounding noise of a quantity that is zero in exact arithmetic, such as the
+    out-of-plane angle of a planar motion, in its own unit)."""
+    finite = np.abs(np.asarray(want, float))
+    finite = finite[np.isfinite(finite)]
+    return assert_within(name, got, want, max(rtol * (float(finite.max()) if finite.size else 0.0), floor))

@@ -2,25 +2,24 @@
 
 A member's step on the paper's small meshes is mostly fixed cost (the kernel launch, the
 Python of the step, the bookkeeping; ``benchmarks/batch_solvers.py``).  Members of one
-scenario on a fixed mesh share the mesh layout, the drives' breakpoints and so the plan
-of steps, so :func:`run_batch` steps them as one *stacked* model: the K members' meshes
-laid side by side (K x m tethers, nodes and elements renumbered), each member's support
-constraints on its own end nodes, so that the Newton matrix is block diagonal.  One
+scenario share the mesh layout, the drives' breakpoints and so the plan of steps, so
+:func:`run_batch` steps them as one *stacked* model: the K members' meshes laid side by
+side (K x m tethers, nodes and elements renumbered), each member's support constraints on
+its own end nodes, so that the Newton matrix is block diagonal.  One
 :class:`~pse_taichi.core.stepper.Stepper` on the stacked mesh makes every step for all
 of them: one kernel launch per Newton iteration over all members' elements, one SuperLU
-factorization and solve of the block-diagonal matrix (of the solvers measured there the
-fastest solve, which is what almost every iteration does: the matrix is reused), the
-Python of the step and of the advance loop once.
+factorization and solve of the block-diagonal matrix, the Python of the step and of the
+advance loop once.
 
-What the members share is the Newton iteration's decisions: a step ends when the largest
-update of *any* member is within the tolerance, and the factorized matrix is refreshed
-for all where the iteration slows for one; and the block-diagonal factorization rounds
-otherwise than a member's own.  A member therefore takes the same steps as its single
-run, but its libration differs from the single run's at the level of the Newton
-tolerance: case C, members nudged 1 mm, 1.6e-10 rad over 1000 s (4 members) and 4.3e-9
-rad over the whole transfer (16 members), where halving the Newton tolerance moves one
-single run by 3e-8 and 7e-7 rad.  A batch of one member is its single run bit for bit.
-(tests/analysis/test_batch.py, ``benchmarks/batch_throughput.py``.)
+**A member is its single run, bit for bit.**  Each member keeps its own Newton decisions
+(:mod:`pse_taichi.core.blocks`: its convergence, the refresh and age of its part of the
+factorized matrix, its slack/taut pattern), and the stacked factorization eliminates each
+member's block as the member's own factorization does (its columns in the order SuperLU
+chooses for the member alone), so each member's iterates, rows, events and status are
+those of :func:`~pse_taichi.simulation.simulate` of it on the same machine
+(tests/analysis/test_batch.py).  The solve is therefore no cheaper per member than a
+single run's: a batch saves the launches and the Python, not the linear algebra
+(``benchmarks/batch_throughput.py`` measures what that gives).
 
 Per member, from its own :class:`~pse_taichi.simulation.Simulation` (set up, prepared and
 recorded as :func:`~pse_taichi.simulation.simulate` does): the output rows, the contact
@@ -31,16 +30,25 @@ satellites, which differs from a member's own by its nudge: a pass-through withi
 of zero gap could be seen a step apart), the events and the status.  A member that touches
 with ``contact.stop`` stops there, its last row made as the single run makes it; it is
 still carried by the stacked system (its rows are no longer recorded) until the batch
-ends.  Not per member: the drives' work and power (the kernel sums them over the stacked
-system; a member's ``climber_work`` diagnostics are NaN) and the statistics (steps,
-iterations, wall time: the batch's).
+ends.  The drives' power and work are each member's (:mod:`pse_taichi.core.blocks`), so
+its energy balance is its single run's; not per member are the Newton statistics
+(iterations, factorizations, wall time: the batches').
 
-Members that cannot share a batch run singly (:func:`simulate`): a remeshing scenario
-(its meshes part at the first remeshing), reels, members whose drives differ (a prepare
-that changed one: their steps would differ), and every member of a batch whose stacked
-system needed a step halving or stopped (a Newton failure of one member would halve the
-step of all, so the batch is rerun as single runs; its time is then spent twice).
-Units SI (m, s).
+**Remeshing.**  Each member's own remesher looks at its slice of the state after each
+step.  Where a remeshing falls due for any member, the stacked run ends there: every
+member's state goes back to its own Simulation, those due remesh as their single runs do,
+and the live members form new batches, one per group whose meshes, clocks (time, step,
+restart ramp) and drives are alike, each member carrying its part of the factorized
+matrix into its new batch (a member alone is a batch of one).  Members nudged by a
+rounding-level ``eps`` remesh together and stay one batch; members that part (other
+sampled values) are regrouped where they meet again.  A regrouping costs a new stacked
+model (its set-up and one factorization).
+
+Members that cannot share a batch run singly (:func:`simulate`): reels (their satellites'
+masses follow p in the kernel per mesh), members whose drives, solver or contact settings
+differ, and every member of a batch whose stacked system needed a step halving or stopped
+(a Newton failure of one member would halve the step of all, so the batch is rerun as
+single runs; its time is then spent twice).  Units SI (m, s).
 """
 from __future__ import annotations
 
@@ -231,7 +239,10 @@ class _Batch:
         st.bind(mesh, sup, ev, newton, ())
         nd, nl = len(m0.support.dist), len(m0.support.lin)
         st.blocks = BlockNewton(K, self.n, m0.mesh.elem_nodes.shape[0], nd, nl, newton.matrix,
-                                         np.array([s.stepper.tol for s in members]))
+                                         np.array([s.stepper.tol for s in members]), mesh.climber_node)
+        # the drives' work and power go on from each member's own
+        st.blocks.work[:] = [s.climber_work for s in members]
+        st.blocks.power[:] = [s.power for s in members]
         n = self.n
         sim._p_slots = [(node + i * n, drv) for i, s in enumerate(members) for node, drv in s._p_slots]
 
@@ -295,7 +306,8 @@ class _Batch:
         rows = slice(i * self.n, (i + 1) * self.n)
         g = self.index[i]
         self.run.times[g].append(st.t)
-        self.run.rows[g].append(s.recorder.record(st.q[rows], st.v[rows], s.mesh, math.nan, 0.0))
+        self.run.rows[g].append(s.recorder.record(st.q[rows], st.v[rows], s.mesh, float(st.blocks.work[i]),
+                                                  s.remesh_energy))
 
     def record(self) -> None:
         for i in self.live:
@@ -327,7 +339,8 @@ class _Batch:
             s.stepper.state = StepState(t=s0.t, q=part(s0.q), v=part(s0.v), acc=part(s0.acc),
                                         acc_b=part(s0.acc_b), acc_b_prev=part(s0.acc_b_prev),
                                         q_prev=part(s0.q_prev), v_prev=part(s0.v_prev), h_prev=s0.h_prev,
-                                        depth=s0.depth, mult=mult, climber_work=math.nan, power=s0.power)
+                                        depth=s0.depth, mult=mult, climber_work=float(st.blocks.work[i]),
+                                        power=float(st.blocks.power[i]))
             s.loop.ramp, s.loop.kink_pending = sim.loop.ramp, sim.loop.kink_pending
             counts = self.stopped_at.get(i, sim.stats)
             for key in ("steps", "newton_iterations", "factorizations", "lu_kept_at_switch", "retries",

@@ -46,10 +46,13 @@ given (the baseline, evaluated first), weighted; a candidate that breaks a const
 scores ``INFEASIBLE`` + the size of its violations instead, so that every feasible
 candidate ranks above every infeasible one.
 
-**Parallel evaluation**: every simulation is a call of :func:`evaluate_run` (a top-level
-function of plain data: the scenario TOML text, the end time, a nudge) through the
-``workers`` map passed in (``workers(fn, items)`` returning results in order: the built-in
-``map``, a process pool's ``map`` or the Dask runner's ``Runner.map``).  Differential
+**Parallel evaluation**: every simulation is a task of plain data (the scenario TOML
+text, the end time, a nudge): :func:`evaluate_run` of one run, or :func:`evaluate_batch`
+of several members of one candidate at one step, stepped together
+(:mod:`pse_taichi.analysis.batching`; each member's measures those of its own run),
+through the ``workers`` map passed in (``workers(fn, items)`` returning results in order:
+the built-in ``map``, a process pool's ``map`` or the Dask runner, ``Runner`` or
+``Runner.map``; :func:`run_all`).  Differential
 evolution runs with ``updating='deferred'`` so that a generation is one batch.
 
 **Resume**: every candidate is appended to the CSV table as it is judged, with its
@@ -607,35 +610,12 @@ def _cruise(c) -> float:
 
 
 # ----------------------------------------------------------------------------- one run
-def evaluate_run(task: dict) -> dict:
-    """One simulation of a candidate (a worker's job; plain data in and out).
+def _nudger(nudge):
+    return None if nudge is None else (lambda sim: sim.nudge_climber(0, nudge))
 
-    ``task``: ``toml`` (scenario text), ``t_end`` (s), ``nudge`` (3 floats, m, or None:
-    the first climber's node is moved by it before the first step).  Returns the run's
-    measures: status, contact time (NaN: none), minimum separation (m; inf for one
-    tether), peak |alpha|, the residual libration at arrival of the tethers' chords
-    (``residual``, max over tethers, rad) and of the climbers' lines (``climber_residual``,
-    max over lines, rad), the climbers' swing about the chord over the rows after the
-    arrival (``swing``, max over climbers, m; these three NaN when the run stopped before
-    the arrival or at a contact), steps and wall time (s); status ``invalid`` and the
-    reason (``error``) where the model refuses the schedule (a reversal that runs past the
-    end of the climber's track)."""
-    from ..simulation import simulate
 
-    t0 = time.perf_counter()
-    sc = Scenario(_loads(task["toml"]), "design candidate")
-    nudge = task.get("nudge")
-    prep = None if nudge is None else (lambda sim: sim.nudge_climber(0, nudge))
-    import warnings
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)   # a coarse design step's energy balance
-        try:
-            r = simulate(sc, t_end=task["t_end"], prepare=prep)
-        except ScenarioError as exc:     # a schedule the model refuses (a reversal past the track's end)
-            return {"status": "invalid", "error": str(exc), "contact_time": math.nan, "min_separation": math.nan,
-                    "peak_alpha": math.nan, "residual": math.nan, "climber_residual": math.nan, "swing": math.nan,
-                    "steps": 0, "wall": time.perf_counter() - t0}
+def run_measures(r) -> dict:
+    """The measures of one run's Result (:func:`evaluate_run`'s, without the wall time)."""
     ev = r.first_contact()
     sep = min_separation(r)
     names = [n for n in r.names if ".alpha[" in n]
@@ -647,7 +627,86 @@ def evaluate_run(task: dict) -> dict:
     swing = swing_or_nan(r) if done else math.nan
     return {"status": r.status, "contact_time": ev.time if ev is not None else math.nan,
             "min_separation": sep if math.isfinite(sep) else math.inf, "peak_alpha": peak, "residual": resid,
-            "climber_residual": lines, "swing": swing, "steps": r.stats["steps"], "wall": time.perf_counter() - t0}
+            "climber_residual": lines, "swing": swing, "steps": r.stats["steps"]}
+
+
+def evaluate_run(task: dict) -> dict:
+    """One simulation of a candidate (a worker's job; plain data in and out).
+
+    ``task``: ``toml`` (scenario text), ``t_end`` (s), ``nudge`` (3 floats, m, or None:
+    the first climber's node is moved by it before the first step).  Returns the run's
+    measures (:func:`run_measures`): status, contact time (NaN: none), minimum separation
+    (m; inf for one tether), peak |alpha|, the residual libration at arrival of the
+    tethers' chords (``residual``, max over tethers, rad) and of the climbers' lines
+    (``climber_residual``, max over lines, rad), the climbers' swing about the chord over
+    the rows after the arrival (``swing``, max over climbers, m; these three NaN when the
+    run stopped before the arrival or at a contact), steps, and wall time (s); status
+    ``invalid`` and the reason (``error``) where the model refuses the schedule (a reversal
+    that runs past the end of the climber's track)."""
+    from ..simulation import simulate
+
+    t0 = time.perf_counter()
+    sc = Scenario(_loads(task["toml"]), "design candidate")
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)   # a coarse design step's energy balance
+        try:
+            r = simulate(sc, t_end=task["t_end"], prepare=_nudger(task.get("nudge")))
+        except ScenarioError as exc:     # a schedule the model refuses (a reversal past the track's end)
+            return {"status": "invalid", "error": str(exc), "contact_time": math.nan, "min_separation": math.nan,
+                    "peak_alpha": math.nan, "residual": math.nan, "climber_residual": math.nan, "swing": math.nan,
+                    "steps": 0, "wall": time.perf_counter() - t0}
+    return {**run_measures(r), "wall": time.perf_counter() - t0}
+
+
+def evaluate_batch(tasks: list[dict]) -> list[dict]:
+    """:func:`evaluate_run` of each of ``tasks`` (members of one candidate at one step and
+    end time), in order, as one batch (:func:`pse_taichi.analysis.batch.run_batch`; members
+    that cannot batch run one after another), each ``wall`` its share of the batch's.  One
+    task is :func:`evaluate_run`'s own; a batch that the model refuses runs its members so."""
+    if len(tasks) == 1:
+        return [evaluate_run(tasks[0])]
+    import warnings
+
+    from .batch import run_batch
+
+    t0 = time.perf_counter()
+    scs = [Scenario(_loads(t["toml"]), "design candidate") for t in tasks]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        try:
+            results, _info = run_batch(scs[0], [_nudger(t.get("nudge")) for t in tasks], t_end=tasks[0]["t_end"],
+                                       scenarios=scs)
+        except ScenarioError:      # one member's schedule refused: each its own row
+            return [evaluate_run(t) for t in tasks]
+    wall = (time.perf_counter() - t0) / len(results)
+    return [{**run_measures(r), "wall": wall} for r in results]
+
+
+def run_all(workers, groups: list[list[dict]], batch: int | None = None) -> list[list[dict]]:
+    """:func:`evaluate_run` of every task of ``groups`` (each: the members of one candidate
+    at one step), through ``workers`` as batches of members that share an end time
+    (:mod:`pse_taichi.analysis.batching`; ``batch`` None: chosen for ``workers``' slots,
+    1: one task per run); the results grouped as ``groups``."""
+    from .batching import plan, slots
+
+    shared = []        # (group, [task index]) of the members of a group that end alike
+    for g, tasks in enumerate(groups):
+        ends: dict[float, list[int]] = {}
+        for i, t in enumerate(tasks):
+            ends.setdefault(t["t_end"], []).append(i)
+        shared += [[(g, i) for i in idx] for idx in ends.values()]
+    batches = plan(shared, slots(workers), batch)
+    out = [[None] * len(tasks) for tasks in groups]
+    if all(len(b) == 1 for b in batches):     # one task per run: evaluate_run's own
+        done = [[r] for r in workers(evaluate_run, [groups[g][i] for (g, i), in batches])]
+    else:
+        done = workers(evaluate_batch, [[groups[g][i] for g, i in b] for b in batches])
+    for b, results in zip(batches, done):
+        for (g, i), r in zip(b, results):
+            out[g][i] = r
+    return out
 
 
 # ----------------------------------------------------------------------------- judging
@@ -721,9 +780,11 @@ def _violation(prob: Problem, m: dict) -> float:
     return v
 
 
-def judge(prob: Problem, xs: list, workers=map, baseline: dict | None = None) -> list[dict]:
+def judge(prob: Problem, xs: list, workers=map, baseline: dict | None = None, batch: int | None = None
+          ) -> list[dict]:
     """Measures and score of each candidate in ``xs`` (all simulations of the batch
-    through one ``workers`` map, then the half-step recheck of those that pass)."""
+    through one ``workers`` map, each candidate's members at a step as batches of
+    ``batch`` (:func:`run_all`), then the half-step recheck of those that pass)."""
     base_dt = prob.base().solver.dt
     rows, jobs = [], []
     for x in xs:
@@ -738,11 +799,8 @@ def judge(prob: Problem, xs: list, workers=map, baseline: dict | None = None) ->
         row["scenario"] = sc
         rows.append(row)
         jobs.append((row, tasks))
-    flat = [t for _row, tasks in jobs for t in tasks]
-    results = iter(list(workers(evaluate_run, flat)))
     built = []
-    for row, tasks in jobs:
-        runs = [next(results) for _ in tasks]
+    for (row, tasks), runs in zip(jobs, run_all(workers, [tasks for _row, tasks in jobs], batch)):
         refused = next((r["error"] for r in runs if r["status"] == "invalid"), None)
         if refused is not None:      # as a schedule that cannot be built
             row.update(error=refused, score=INFEASIBLE + 10.0, feasible=False)
@@ -753,10 +811,8 @@ def judge(prob: Problem, xs: list, workers=map, baseline: dict | None = None) ->
     jobs = built
     if prob.half_step:
         again = [(row, _tasks(prob, row["scenario"], 0.5 * base_dt)) for row, _t in jobs if row["violation"] == 0.0]
-        flat = [t for _row, tasks in again for t in tasks]
-        results = iter(list(workers(evaluate_run, flat)))
-        for row, tasks in again:
-            half = _aggregate(prob, row["scenario"], [next(results) for _ in tasks])
+        for (row, _t), runs in zip(again, run_all(workers, [tasks for _row, tasks in again], batch)):
+            half = _aggregate(prob, row["scenario"], runs)
             row["half_step"] = half
             m = row["measures"]
             for k in ("contacts", "failed", "contact_earliness"):
@@ -879,14 +935,16 @@ def check_search(search: str) -> None:
 
 def run_design(prob: Problem, workers=map, popsize: int = 8, maxiter: int = 10, out_csv: str | Path | None = None,
                resume: bool = False, echo=None, tol: float = 0.01, x0=None, local: int = 0,
-               search: str = "de") -> Design:
+               search: str = "de", batch: int | None = None) -> Design:
     """Differential evolution over ``prob``'s variables (SciPy, seeded, deferred updating,
     no polishing: the objective is a simulation); see the module doc.  ``search``: one of
     :data:`SEARCHES`: ``de`` that, ``cmaes`` or ``tpe`` an Optuna search of as many
     candidates (:mod:`pse_taichi.analysis.design_search`; ``tol`` is differential
     evolution's only).
 
-    ``workers(fn, items)``: the map that runs the simulations.  ``out_csv``: the table of
+    ``workers(fn, items)``: the map that runs the simulations, a candidate's members at a
+    step as batches of ``batch`` (:func:`run_all`; None: chosen for the slots of
+    ``workers``, a Runner's worker threads; 1: one task per run).  ``out_csv``: the table of
     every candidate, appended as each generation is judged.  ``resume``: answer the
     candidates already in ``out_csv`` from it.  ``x0``: a first candidate to include.
     ``local``: after the evolution, at most that many candidates of a Nelder-Mead search
@@ -896,16 +954,16 @@ def run_design(prob: Problem, workers=map, popsize: int = 8, maxiter: int = 10, 
     table = open_table(prob, out_csv, resume) if out_csv else None
     done = dict(table.rows) if table is not None else {}
     base_sc = prob.base()
-    base_rows = _baseline(prob, base_sc, workers)
+    base_rows = _baseline(prob, base_sc, workers, batch)
     baseline = base_rows["measures"]
     if echo:
         echo(f"baseline (the scenario as given): {_describe(base_rows)}")
     state = {"n": 0, "gen": 0, "sims": 0, "all": [], "scores": {}}
 
-    def batch(_func, xs):
+    def judged(_func, xs):
         xs = [tuple(float(v) for v in x) for x in xs]
         todo = [x for x in xs if x not in state["scores"] and x not in done]
-        fresh = judge(prob, todo, workers, baseline) if todo else []
+        fresh = judge(prob, todo, workers, baseline, batch) if todo else []
         by_x = {tuple(r["x"]): r for r in fresh}
         rows_out = []
         for x in xs:
@@ -933,7 +991,7 @@ def run_design(prob: Problem, workers=map, popsize: int = 8, maxiter: int = 10, 
                  f"{time.perf_counter() - t_start:.0f} s")
         return [state["scores"][x] for x in xs]
 
-    def objective(x):   # only looked up: batch() has judged every x it is asked for
+    def objective(x):   # only looked up: judged() has judged every x it is asked for
         return state["scores"][tuple(float(v) for v in x)]
 
     bounds = [(v.lo, v.hi) for v in prob.variables]
@@ -949,11 +1007,11 @@ def run_design(prob: Problem, workers=map, popsize: int = 8, maxiter: int = 10, 
             pop[0] = np.clip(np.asarray(x0, float), lo, hi)
             init = pop
         res = differential_evolution(objective, bounds, seed=prob.seed, popsize=popsize, maxiter=maxiter, tol=tol,
-                                     polish=False, updating="deferred", workers=batch, init=init)
+                                     polish=False, updating="deferred", workers=judged, init=init)
         message = str(res.message)
     else:
         try:
-            message = optuna_search(prob, search, batch, popsize, maxiter, x0)
+            message = optuna_search(prob, search, judged, popsize, maxiter, x0)
         except ImportError as exc:     # a dependency of the package, but an install may lack it
             raise DesignError(f"--search {search} needs optuna and cmaes (pip install optuna cmaes): {exc}") from None
     if local > 0:
@@ -968,7 +1026,7 @@ def run_design(prob: Problem, workers=map, popsize: int = 8, maxiter: int = 10, 
                                                (1 if start[i] + 0.05 * span[i] <= prob.variables[i].hi else -1),
                                                [v.lo for v in prob.variables], [v.hi for v in prob.variables])
                                        for i in range(len(span))])
-        loc = minimize(lambda x: batch(None, [x])[0], start, method="Nelder-Mead", bounds=bounds,
+        loc = minimize(lambda x: judged(None, [x])[0], start, method="Nelder-Mead", bounds=bounds,
                        options={"maxfev": local, "initial_simplex": simplex, "xatol": 1e-6, "fatol": 1e-6})
         message += f"; Nelder-Mead: {loc.message}"
     best = min((r for r in state["all"]), key=lambda r: r["score"])
@@ -976,10 +1034,9 @@ def run_design(prob: Problem, workers=map, popsize: int = 8, maxiter: int = 10, 
                   time.perf_counter() - t_start, message)
 
 
-def _baseline(prob: Problem, sc: Scenario, workers) -> dict:
+def _baseline(prob: Problem, sc: Scenario, workers, batch: int | None = None) -> dict:
     """The scenario as given, judged like a candidate (its measures scale the objectives)."""
-    tasks = _tasks(prob, sc, sc.solver.dt)
-    runs = list(workers(evaluate_run, tasks))
+    runs, = run_all(workers, [_tasks(prob, sc, sc.solver.dt)], batch)
     m = _aggregate(prob, sc, runs)
     v = _violation(prob, m)
     return {"x": None, "measures": m, "violation": v, "feasible": v == 0.0, "scenario": sc,
@@ -1053,7 +1110,7 @@ def _designed(prob: Problem) -> list[str]:
 
 
 def holdout(prob: Problem, scenario: Scenario, members: int, seed: int, workers=map,
-            member_rows: list | None = None) -> list[dict]:
+            member_rows: list | None = None, batch: int | None = None) -> list[dict]:
     """The held-out check of a schedule: ``members`` runs whose first climber is nudged by
     the search's ``eps`` in directions of another ``seed``, and whose uncertain values are
     that seed's samples (the search's own members, the run as given among them, are never
@@ -1066,7 +1123,8 @@ def holdout(prob: Problem, scenario: Scenario, members: int, seed: int, workers=
     quantile, max over the members that reach it; ``residual_reached`` of them), the
     climbers' lines' largest residual (deg) and swing (m), and the transfer time (s).
     ``member_rows``: a list that receives one row per run (its step, member number, nudge
-    (m), uncertain values, status and measures), the numbers behind the summary."""
+    (m), uncertain values, status and measures), the numbers behind the summary.  The
+    members of a step run as batches of ``batch`` (:func:`run_all`)."""
     from .metrics import contact_probability_bound
 
     if members < 1:
@@ -1075,10 +1133,8 @@ def holdout(prob: Problem, scenario: Scenario, members: int, seed: int, workers=
         raise DesignError(f"--holdout-seed {seed} is the search's --seed: its members would not be held out")
     held = _members(prob, members, seed, held_out=True)
     base_dt = prob.base().solver.dt
-    steps = [(base_dt, _tasks(prob, scenario, base_dt, held)), (0.5 * base_dt, _tasks(prob, scenario, 0.5 * base_dt, held))]
-    flat = [t for _dt, tasks in steps for t in tasks]
-    results = iter(list(workers(evaluate_run, flat)))
-    by_step = [(dt, [next(results) for _ in tasks]) for dt, tasks in steps]
+    steps = [base_dt, 0.5 * base_dt]
+    by_step = list(zip(steps, run_all(workers, [_tasks(prob, scenario, dt, held) for dt in steps], batch)))
     if member_rows is not None:
         for dt, runs in by_step:
             for k, ((nudge, sample), r) in enumerate(zip(held, runs), start=1):

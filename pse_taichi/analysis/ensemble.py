@@ -23,7 +23,9 @@ per time step:
   p says that the two steps sample different distributions.
 
 Members run on the Dask runner of :mod:`pse_taichi.analysis.runner` (worker processes,
-each with its own Taichi runtime; or an existing cluster), in this process for one job.
+each with its own Taichi runtime; or an existing cluster), in this process for one job,
+as batches: the members of one time step stepped together by one task
+(:mod:`pse_taichi.analysis.batching`), each member's numbers those of its single run.
 """
 from __future__ import annotations
 
@@ -62,28 +64,60 @@ def nudges(members: int, eps: float, seed: int = 0) -> np.ndarray:
     return d
 
 
-def run_member(source: str, overrides, dt: float | None, displacement) -> dict:
-    """One member: the scenario ``source`` (preset or TOML path) with ``overrides``, at
-    ``dt`` (s; None: the scenario's), its first climber's node moved by ``displacement``.
-    Returns the time series of alpha and the summary numbers (picklable: a worker's
-    return value)."""
-    from ..simulation import simulate     # here: the nudges and the spec checks need no Taichi
-    from .metrics import min_separation
-    from .studies import alpha_names, final_alpha, peak_alpha
-
+def _member_scenario(source: str, overrides, dt: float | None) -> Scenario:
+    """The members' scenario: ``source`` (preset or TOML path) with ``overrides``, at ``dt``
+    (s; None: the scenario's)."""
     sc = Scenario.load(source).with_overrides(overrides)
     if dt is not None:
         sc = sc.with_overrides({"solver.dt": dt})
     if not sc.climbers():
         raise ScenarioError(f"{source}: an ensemble nudges the first climber, and there is none")
+    return sc
+
+
+def _nudger(displacement):
+    return lambda sim: sim.nudge_climber(0, displacement)
+
+
+def member_measures(result, wall: float) -> dict:
+    """A member's numbers from its Result: the time series of alpha and the summary numbers
+    (picklable: a worker's return value); ``wall``: its wall time, s."""
+    from .metrics import min_separation
+    from .studies import alpha_names, final_alpha, peak_alpha
+
+    names = alpha_names(result)
+    ev = result.first_contact()
+    return {"dt": result.scenario.solver.dt, "status": result.status, "time": result.time, "alpha_names": names,
+            "alpha": np.array([result[n] for n in names]),
+            "contact_time": ev.time if ev is not None else math.nan,
+            "peak_alpha": peak_alpha(result), "final_alpha": final_alpha(result),
+            "min_separation": min_separation(result), "steps": result.stats["steps"], "wall": wall}
+
+
+def run_member(source: str, overrides, dt: float | None, displacement) -> dict:
+    """One member: the scenario ``source`` (preset or TOML path) with ``overrides``, at
+    ``dt`` (s; None: the scenario's), its first climber's node moved by ``displacement``
+    (m).  Returns :func:`member_measures`."""
+    from ..simulation import simulate     # here: the nudges and the spec checks need no Taichi
+
+    sc = _member_scenario(source, overrides, dt)
     t0 = time.perf_counter()
-    r = simulate(sc, prepare=lambda sim: sim.nudge_climber(0, displacement))
-    names = alpha_names(r)
-    ev = r.first_contact()
-    return {"dt": sc.solver.dt, "status": r.status, "time": r.time, "alpha_names": names,
-            "alpha": np.array([r[n] for n in names]), "contact_time": ev.time if ev is not None else math.nan,
-            "peak_alpha": peak_alpha(r), "final_alpha": final_alpha(r), "min_separation": min_separation(r),
-            "steps": r.stats["steps"], "wall": time.perf_counter() - t0}
+    r = simulate(sc, prepare=_nudger(displacement))
+    return member_measures(r, time.perf_counter() - t0)
+
+
+def run_members(source: str, overrides, dt: float | None, displacements) -> list[dict]:
+    """Members of one time step as one batch (:func:`pse_taichi.analysis.batch.run_batch`;
+    where they cannot batch, it runs them one after another): what :func:`run_member`
+    returns for each displacement, in order, each member's ``wall`` its share of the
+    batch's wall time, s."""
+    from .batch import run_batch
+
+    sc = _member_scenario(source, overrides, dt)
+    t0 = time.perf_counter()
+    results, _info = run_batch(sc, [_nudger(d) for d in displacements])
+    wall = (time.perf_counter() - t0) / len(results)
+    return [member_measures(r, wall) for r in results]
 
 
 @dataclass
@@ -167,14 +201,20 @@ def _std(x) -> float:
 
 def run_ensemble(source: str, members: int = 8, eps: float = 1e-6, dts=None, seed: int = 0, overrides=None,
                  jobs: int = 1, bound: float = HORIZON_BOUND, echo=print, on_member=None,
-                 scheduler: str | None = None, connect_timeout: float | None = None) -> Ensemble:
+                 scheduler: str | None = None, connect_timeout: float | None = None,
+                 batch: int | None = None) -> Ensemble:
     """Run the ensemble of ``members`` runs at each of ``dts`` (s; None: the scenario's
     step) on :class:`pse_taichi.analysis.runner.Runner`: ``jobs`` worker processes of a
     LocalCluster, or the Dask cluster at ``scheduler`` (or ``$PSE_SCHEDULER``); one job
     and no scheduler runs them in this process.  See the module doc.  ``eps`` in m.
     ``on_member(ens, dt, k)`` is called as each member finishes (in the order they
     finish), e.g. to save it.  ``connect_timeout``: seconds to wait for ``scheduler``
-    (default the runner's)."""
+    (default the runner's).  ``batch``: members per worker task (one stacked run,
+    :mod:`pse_taichi.analysis.batching`; None: chosen for the runner's workers, 1: one task
+    per member)."""
+    from pse_taichi.analysis.batching import check_batch
+
+    check_batch(batch)
     base = Scenario.load(source).with_overrides(overrides)   # bad names and keys fail here, not in a worker
     if not base.climbers():
         raise ScenarioError(f"{source}: an ensemble nudges the first climber, and there is none")
@@ -201,19 +241,35 @@ def run_ensemble(source: str, members: int = 8, eps: float = 1e-6, dts=None, see
         if on_member is not None:
             on_member(ens, dt, k)
 
+    from pse_taichi.analysis.batching import batch_key, plan, slots
     from pse_taichi.analysis.runner import Runner, run_key, scheduler_address
 
     # keyed by the run's scenario and nudge, as pse sweep keys its runs
-    keys = {f"member-{run_key(base.with_overrides({'solver.dt': dt}).to_toml(), disp[k])}": (dt, k) for dt, k in tasks}
+    keys = {(dt, k): f"member-{run_key(base.with_overrides({'solver.dt': dt}).to_toml(), disp[k])}" for dt, k in tasks}
     inline = jobs == 1 and scheduler_address(scheduler) is None
     extra = {} if connect_timeout is None else {"connect_timeout": connect_timeout}
     with Runner(jobs, scheduler, inline=inline, **extra) as runner:
-        for key, m, error in runner.as_completed(run_member, {key: (source, overrides, dt, disp[k])
-                                                              for key, (dt, k) in keys.items()}):
+        # one batch per task (pse_taichi.analysis.batching): a batch of one is run_member's task
+        batches = plan([[(dt, k) for k in range(members)] for dt in dts], slots(runner), batch)
+        work = {}
+        for b in batches:
+            dt, ks = b[0][0], [k for _dt, k in b]
+            if len(b) == 1:
+                work[keys[b[0]]] = (b, run_member, (source, overrides, dt, disp[ks[0]]))
+            else:
+                work[batch_key([keys[m] for m in b])] = (b, run_members, (source, overrides, dt, disp[ks]))
+        for key, value, error in runner.as_completed(_call, {key: (fn, args) for key, (_b, fn, args) in work.items()}):
             if error is not None:
                 raise error   # leaving the runner cancels the members not finished
-            report(*keys[key], m)
+            b = work[key][0]
+            for member, m in zip(b, [value] if len(b) == 1 else value):
+                report(*member, m)
     return ens
+
+
+def _call(fn, args):
+    """``fn(*args)``: one task of :func:`run_ensemble` (a member or a batch of them)."""
+    return fn(*args)
 
 
 def print_summary(ens: Ensemble, echo=print) -> None:

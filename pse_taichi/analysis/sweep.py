@@ -15,6 +15,10 @@ A sweep varies scenario keys (any ``--set`` key: ``section.key``, ``climber.N.ke
 e.g. ``tether.spacing_top+tether.spacing_bottom`` for the spacing D of both ends.  A key
 whose value in the scenario is an integer gets sampled values rounded.
 
+The nudged members of one point run as batches, one worker task stepping several of them
+together (:mod:`pse_taichi.analysis.batching`; ``--batch N``), each row that of the run's
+own task (``wall_s`` its share of the batch's).
+
 Every run is keyed by a hash of its full scenario (:meth:`Scenario.to_toml`) and nudge
 (:func:`run_key`).  The table (``--out FILE.csv``, one row per run) gets each row as it
 finishes (appended and flushed) and is rewritten in sweep order, atomically, at the end
@@ -36,6 +40,7 @@ import itertools
 import math
 import time
 import warnings
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -299,31 +304,85 @@ def run_metrics(result) -> dict:
     return row
 
 
+def _scenario(toml: str) -> Scenario:
+    from pse_taichi.scenario import tomllib
+
+    return Scenario(tomllib.loads(toml), "sweep")
+
+
+def _nudger(nudge):
+    """The prepare of a run nudged by ``nudge`` (m); None for the plain run."""
+    return (lambda sim: sim.nudge_climber(0, nudge)) if any(x != 0.0 for x in nudge) else None
+
+
+@contextmanager
+def _caught():
+    """Record the RuntimeWarnings of a run (the energy balance's) for its message."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", RuntimeWarning)
+        yield caught
+
+
+def task_row(result, caught, npz: str | None) -> dict:
+    """The table's numbers of one run (:func:`run_metrics`), the ``caught`` warnings in its
+    message; its NPZ file written atomically to ``npz`` if given."""
+    row = run_metrics(result)
+    if caught:
+        row["message"] += "; warning: " + "; ".join(str(w.message) for w in caught)
+    if npz:
+        write_npz(result, npz)          # atomically: a staged file renamed into place
+    return row
+
+
+def _error_row(exc: BaseException) -> dict:
+    return {"status": ERROR, "message": f"{type(exc).__name__}: {exc}"}
+
+
 def run_task(toml: str, nudge=(0.0, 0.0, 0.0), npz: str | None = None) -> dict:
     """One run on a worker: the scenario ``toml`` with the first climber nudged by
     ``nudge`` (m), through :func:`pse_taichi.simulation.simulate`; the NPZ file written
-    atomically to ``npz`` if given.  Returns :func:`run_metrics` with ``wall_s``,
+    atomically to ``npz`` if given.  Returns :func:`task_row` with ``wall_s``,
     ``worker`` and ``npz``; an exception of the run is a row of status ``error``."""
     from pse_taichi.analysis.runner import worker_name
-    from pse_taichi.scenario import tomllib
     from pse_taichi.simulation import simulate
 
     t0 = time.perf_counter()
     try:
-        sc = Scenario(tomllib.loads(toml), "sweep")
-        prepare = (lambda sim: sim.nudge_climber(0, nudge)) if any(x != 0.0 for x in nudge) else None
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always", RuntimeWarning)
-            result = simulate(sc, prepare=prepare)
-        row = run_metrics(result)
-        if caught:
-            row["message"] += "; warning: " + "; ".join(str(w.message) for w in caught)
-        if npz:
-            write_npz(result, npz)          # atomically: a staged file renamed into place
+        sc = _scenario(toml)
+        with _caught() as caught:
+            result = simulate(sc, prepare=_nudger(nudge))
+        row = task_row(result, caught, npz)
     except Exception as exc:   # a row, not the end of the sweep
-        row = {"status": ERROR, "message": f"{type(exc).__name__}: {exc}"}
+        row = _error_row(exc)
     row.update(wall_s=time.perf_counter() - t0, worker=worker_name(), npz=npz or "")
     return row
+
+
+def run_batch_task(toml: str, nudges, npzs) -> list[dict]:
+    """The members of one sweep point (the scenario ``toml``, first climber nudged by each
+    of ``nudges``, m) as one batch on a worker (:func:`pse_taichi.analysis.batch.run_batch`;
+    members that cannot batch run one after another): :func:`run_task`'s row of each, in
+    order, ``wall_s`` the member's share of the batch's wall time.  A warning of the batch
+    is in every member's message; the batch raising, each member runs as its own task."""
+    from pse_taichi.analysis.batch import run_batch
+    from pse_taichi.analysis.runner import worker_name
+
+    t0 = time.perf_counter()
+    try:
+        with _caught() as caught:
+            results, _info = run_batch(_scenario(toml), [_nudger(n) for n in nudges])
+    except Exception:     # the member that raised gets its own error row, the others their rows
+        return [run_task(toml, n, p) for n, p in zip(nudges, npzs)]
+    rows = []
+    for r, npz in zip(results, npzs):
+        try:
+            rows.append(task_row(r, caught, npz))
+        except Exception as exc:
+            rows.append(_error_row(exc))
+    wall = (time.perf_counter() - t0) / len(rows)
+    for row, npz in zip(rows, npzs):
+        row.update(wall_s=wall, worker=worker_name(), npz=npz or "")
+    return rows
 
 
 # ----- the table -------------------------------------------------------------------
@@ -371,10 +430,18 @@ class Table(ResultTable):
 
 # ----- running ---------------------------------------------------------------------
 def run_sweep(runs: list[Run], runner, table: Table | None = None, npz_dir=None, on_row=None,
-              on_progress=None) -> dict[str, dict]:
+              on_progress=None, batch: int | None = None) -> dict[str, dict]:
     """Run ``runs`` (skipping keys already in ``table``) on ``runner``
     (:class:`pse_taichi.analysis.runner.Runner`); each row goes to ``table`` and
-    ``on_row(row)`` as it finishes.  Returns key -> row of every run done, in any order."""
+    ``on_row(row)`` as it finishes (a batch's rows together).  The nudged members of one
+    point (one scenario) are sent as batches of ``batch`` members
+    (:mod:`pse_taichi.analysis.batching`; None: chosen for the runner's workers; 1: one
+    task per run); ``on_progress(done, running, failed, total)`` counts runs done and
+    failed of the runs to do, and the tasks running.  Returns key -> row of every run
+    done, in any order."""
+    from pse_taichi.analysis.batching import batch_key, check_batch, plan, slots
+
+    check_batch(batch)
     rows = dict(table.rows) if table is not None else {}
 
     def land(row):
@@ -384,21 +451,49 @@ def run_sweep(runs: list[Run], runner, table: Table | None = None, npz_dir=None,
         if on_row is not None:
             on_row(row)
 
-    by_key = {r.key: r for r in runs}
-    todo = {}
+    groups: dict[str, list[Run]] = {}
     for r in runs:
         if r.key in rows:
             continue
         if r.toml is None:
             land(_row(r, {"status": INVALID, "message": r.message}))
             continue
-        npz = str(Path(npz_dir).resolve() / f"{r.key}.npz") if npz_dir else None
-        todo[r.key] = (r.toml, r.nudge, npz)
-    for key, value, error in runner.as_completed(run_task, todo, on_progress=on_progress):
+        groups.setdefault(r.toml, []).append(r)
+
+    def npz(r):
+        return str(Path(npz_dir).resolve() / f"{r.key}.npz") if npz_dir else None
+
+    work = {}
+    for b in plan(list(groups.values()), slots(runner), batch):
+        if len(b) == 1:
+            work[b[0].key] = (b, (run_task, (b[0].toml, b[0].nudge, npz(b[0]))))
+        else:
+            work[batch_key([r.key for r in b])] = (b, (run_batch_task, (b[0].toml, [r.nudge for r in b],
+                                                                        [npz(r) for r in b])))
+    total = sum(len(b) for b, _task in work.values())
+    counts = {"done": 0, "failed": 0}
+
+    def progress(_tasks_done, running, _tasks_failed, _tasks):
+        if on_progress is not None:
+            on_progress(counts["done"], running, counts["failed"], total)
+
+    for key, value, error in runner.as_completed(_call, {k: task for k, (_b, task) in work.items()},
+                                                 on_progress=progress):
+        b = work[key][0]
         if error is not None:
-            value = {"status": ERROR, "message": f"{type(error).__name__}: {error}"}
-        land(_row(by_key[key], value))
+            values = [_error_row(error)] * len(b)
+        else:
+            values = [value] if len(b) == 1 else value
+        for r, v in zip(b, values):
+            counts["done"] += 1
+            counts["failed"] += error is not None
+            land(_row(r, v))
     return rows
+
+
+def _call(fn, args):
+    """``fn(*args)``: one task of :func:`run_sweep` (a run or a batch of them)."""
+    return fn(*args)
 
 
 def _row(run: Run, metrics: dict) -> dict:

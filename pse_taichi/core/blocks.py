@@ -43,11 +43,13 @@ class BlockNewton:
     ``blocks``: K; ``nodes``, ``elements``, ``dist``, ``lin``: one block's counts of
     nodes, elements, distance and linear support constraints; ``indptr``: the CSC column
     pointers of the whole Newton matrix (its values' blocks); ``tol``: the Newton
-    tolerance, m (one, or one per block).
+    tolerance, m (one, or one per block); ``climbers``: the stacked system's climber nodes,
+    block by block (the same number in each), whose drives' power and work (:meth:`step_power`,
+    :meth:`kink`) are each block's own.
     """
 
     def __init__(self, blocks: int, nodes: int, elements: int, dist: int, lin: int, pattern: sp.csc_matrix,
-                 tol):
+                 tol, climbers: np.ndarray):
         K = self.K = blocks
         self.tol = np.broadcast_to(np.asarray(tol, dtype=float), (blocks,))
         self._tol_min = float(self.tol.min())
@@ -92,6 +94,9 @@ class BlockNewton:
         self._any_fresh, self._any_done, self._any_switched = True, False, False
         self._lu_taut_moved = False    # end_step changed lu_taut after the kernel's last comparison
         self._prev_set = False         # prev holds an update of this step
+        self.climbers = np.asarray(climbers, dtype=np.int64)
+        self.power = np.zeros(K)                # W, each block's drive power now
+        self.work = np.zeros(K)                 # J, each block's drive work so far
 
     # ----- a step's start -----------------------------------------------------
     def start(self, reuse: bool, max_age: int) -> bool:
@@ -231,6 +236,43 @@ class BlockNewton:
                 hdr[H_PREV] = -math.inf   # the kernel's own test then asks for the Jacobian
             else:
                 hdr[H_FRESH] = 1.0        # and here it does not
+
+    # ----- the drives' power and work, block by block ---------------------------
+    def _summed(self, x: np.ndarray) -> np.ndarray:
+        """Each block's sum of its climbers' ``x``, in the climbers' order (the kernel's)."""
+        x = x.reshape(self.K, -1)
+        s = x[:, 0].copy()
+        for j in range(1, x.shape[1]):
+            s += x[:, j]
+        return s
+
+    def step_power(self, h: float, depth: int, mult: np.ndarray, v: np.ndarray, h2: float) -> None:
+        """After a step of ``h`` s (``depth``: steps since the restart, before it): each
+        block's drive power -lambda pdot at its end (``mult``: h^2 lambda, ``v`` the
+        velocities, ``h2`` = h^2) and its work, trapezoidal as the stepper sums it."""
+        if self.climbers.size == 0:
+            return
+        c = self.climbers
+        power = -self._summed(mult[c] / h2 * v[c, 3])
+        self.work += h * (0.5 * (power + self.power)) if depth >= 1 else h * power
+        self.power = power
+
+    def kink_work(self, M, v0: np.ndarray, v1: np.ndarray) -> None:
+        """A kink's velocity jump from ``v0`` to ``v1`` (flat, the stacked system's): each
+        block's drive work in it, T+ - T- of its own part of the mass matrix ``M`` (the
+        stacked one, block diagonal), J."""
+        n4 = self.nodes4
+        for b in range(self.K):
+            rows = slice(b * n4, (b + 1) * n4)
+            Mb, a, c = M[rows, rows], v0[rows], v1[rows]
+            self.work[b] += 0.5 * (c @ (Mb @ c) - a @ (Mb @ a))
+
+    def kink_power(self, lam: np.ndarray, v1: np.ndarray) -> None:
+        """Each block's drive power just after a kink (``lam``: the multipliers, ``v1`` the
+        velocities after it, flat), W."""
+        if self.climbers.size:
+            cn = self.climbers.reshape(self.K, -1)
+            self.power = np.array([-float(lam[nodes] @ v1.reshape(-1, 4)[nodes, 3]) for nodes in cn])
 
     def end_step(self, lu_taut: np.ndarray) -> None:
         """The step ended: a block that switched its pattern under its kept matrix now has

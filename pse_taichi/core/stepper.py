@@ -439,6 +439,8 @@ class Stepper:
                 # drive power -lambda_c pdot_c (the kernel's); trapezoidal except across a
                 # kink, where the impulsive start makes the power at t_n meaningless
                 power = item(H_POWER)
+                if blocks is not None:
+                    blocks.step_power(h, self.depth, k.views["mult"], k.views["v"], hdr[H_H2])
                 self.climber_work += h * (0.5 * (power + self.power) if self.depth >= 1 else power)
                 self.power = power
                 self.h_prev = h
@@ -517,6 +519,8 @@ class Stepper:
             v0 = st.v.ravel()
             v1 = self._timed("solve", lu.solve, np.concatenate([M @ v0, rates, np.zeros(self.support.n)]))[:4 * N]
             dT = 0.5 * (v1 @ (M @ v1) - v0 @ (M @ v0))
+            if self.blocks is not None:
+                self.blocks.kink_work(M, v0, v1)   # (v0 is the state's: the jump overwrites it below)
             st.v = v1.reshape(N, 4)
             self._timed("kernel", self.ev.evaluate, st.q, st.v, zero, jacobian=False)
             r0, _J = self._timed("assembly", self.newton.assemble, self.ev, st.q, no_mult, p_target, 1.0)
@@ -528,6 +532,8 @@ class Stepper:
             lam = sol[4 * N:]                    # multipliers of C1, C2, C3 just after the kink, N
             cn = np.concatenate([self.mesh.climber_node, [r[0] for r in k.reels]]).astype(int)
             st.power = -float(lam[cn] @ st.v[cn, 3])
+            if self.blocks is not None:
+                self.blocks.kink_power(lam, v1)
             st.mult = h_next * h_next * lam
             st.acc = acc
             st.acc_b = acc                       # generalized-alpha starts with b = a

@@ -10,21 +10,51 @@ import pytest
 from pse_taichi import Scenario, simulate
 from pse_taichi.analysis.batch import run_batch
 from pse_taichi.analysis.ensemble import nudges
+from arith import assert_close_series, fast_math
 
 
 def nudged(members: int, eps: float = 1e-3):
     return [lambda s, d=d: s.nudge_climber(0, d) for d in nudges(members, eps, seed=0)]
 
 
+# Under Taichi's fast math (make test-portable) a member's block rounds otherwise than its
+# own run's arrays (tests/arith.py: fast_math); the members then agree with their single
+# runs to rounding, carried over these spans (J's chaos included) to below this share of
+# each series' size, with the same events (their times to 1e-9 s).
+FAST_MATH_RTOL = 1e-7
+
+
+def _scale(name: str, diagnostics: dict) -> float:
+    """The size a diagnostic's rounding follows: an energy (the work and the remeshing
+    energy are differences of energies) that of the largest energy term, a component of
+    the angular momentum or of the centre of mass that of the largest component."""
+    groups = (("energy", "climber_work", "remesh_energy"), ("angular_momentum",), ("cm_v",), ("cm_",))
+    for group in groups:
+        if name.startswith(group):
+            return max(float(np.nanmax(np.abs(v), initial=0.0)) for k, v in diagnostics.items()
+                       if k.startswith(group) and not (group == ("cm_",) and k.startswith("cm_v")))
+    return 0.0
+
+
 def assert_single_runs(batch, singles):
-    """Each member's rows, events, status and steps are its single run's, exactly; the
-    first difference is named."""
+    """Each member's rows (outputs and diagnostics: the drives' work, the energy balance),
+    events, status and steps are its single run's: exactly, the same arithmetic on the same
+    input (within FAST_MATH_RTOL under fast math); the first difference is named."""
+    exact = not fast_math()
     for i, (b, s) in enumerate(zip(batch, singles, strict=True)):
         assert (b.status, len(b.time)) == (s.status, len(s.time)), (i, b.status, s.status, len(b.time), len(s.time))
         np.testing.assert_array_equal(b.time, s.time, err_msg=f"member {i}")
-        for name in s.names:
-            np.testing.assert_array_equal(b.series[name], s.series[name], err_msg=f"member {i}: {name}")
-        assert b.events == s.events, i
+        for kind, got, want in (("", b.series, s.series), ("diagnostics ", b.diagnostics, s.diagnostics)):
+            for name in want:            # the outputs; the drives' work, the remeshing energy, the balances
+                if exact:
+                    np.testing.assert_array_equal(got[name], want[name], err_msg=f"member {i}: {kind}{name}")
+                else:
+                    assert_close_series(f"member {i}: {kind}{name}", got[name], want[name], FAST_MATH_RTOL,
+                                        FAST_MATH_RTOL * _scale(name, want) if kind else 1e-14)
+        if exact:
+            assert b.events == s.events, i
+        else:
+            assert [(e.kind, round(e.time, 9)) for e in b.events] == [(e.kind, round(e.time, 9)) for e in s.events], i
         assert b.stats["steps"] == s.stats["steps"], i
 
 
