@@ -204,7 +204,7 @@ def main(argv=None) -> int:
     parts = {"launch": (launches, FLOOR_ITERATIONS), "solve": (solves, FLOOR_ITERATIONS),
              "floor": (loop, FLOOR_ITERATIONS), "step": (steps, n_steps)}
     # the same for K members stacked as one batch (pse_taichi.analysis.batch): per member
-    from pse_taichi.analysis.batch import _Batch
+    from pse_taichi.analysis.batch import _Batch, _Run
     from pse_taichi.analysis.ensemble import nudges
     stacked = {}
     for k in ks:
@@ -214,13 +214,15 @@ def main(argv=None) -> int:
             m = Simulation(sc)
             m.nudge_climber(0, d)
             members.append(m)
-        b = _Batch(members, sc).sim
+        run = _Run(members, math.inf, sc.solver.output_interval)
+        b = _Batch(run, list(range(k))).sim
         b.advance(10.0)
         # the launch and the solve alone on a second stacked model (as floor_parts does: the
-        # evaluator's launch, residual only; the step kernel's own launch would step the state)
-        e = _Batch(members, sc).sim
+        # evaluator's launch, residual only; the step kernel's own launch would step the state);
+        # the solve the stacked stepper makes (each member's block in its own column order)
+        e = _Batch(run, list(range(k))).sim
         e.advance(10.0)
-        lu = spla.splu(e.stepper._k.matrix)
+        lu = e.stepper.blocks.factorize(e.stepper._k.data)
         nres = e.stepper._k.nres.copy()
         e.ev.evaluate(e.q, e.v, e.acc, jacobian=False)
         kl = e.ev.launch

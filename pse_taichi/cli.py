@@ -491,7 +491,7 @@ def _add_study(sub) -> None:
 DESIGN_DESCRIPTION = """\
 Searches climber schedules (start delay, cruise speed, acceleration, an optional
 reversal or pause) and reel schedules (pay out or reel in to a length, hold, back to the
-tether's length by the arrival) within bounds for the named objectives (residual: the tethers'
+tether's length, also after the climbers' arrival) within bounds for the named objectives (residual: the tethers'
 libration at arrival, the chord from main satellite to sub-satellite; climber_residual:
 that of the climbers' lines; swing: the climbers' distance from the chord after
 arrival, m; peak libration; transfer time; each scaled by its value for the scenario as

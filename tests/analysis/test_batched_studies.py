@@ -17,6 +17,7 @@ from pse_taichi.analysis.ensemble import run_ensemble
 from pse_taichi.analysis.runner import Runner
 from pse_taichi.cli import main
 from arith import fast_math
+from suites import matrix
 
 # under fast math: the share of each number by which a batched member may differ (J's
 # chaos carries the rounding of ~1e-16 to ~1e-11 rad by 2400 s)
@@ -61,7 +62,8 @@ def test_the_batch_size_rule():
         plan([[1]], 1, batch=0)
 
 
-@pytest.mark.parametrize("case, t_end", [("C", 300.0), ("J", 2400.0)])
+# J past its first remeshing in the slow suite (test_batch.py regroups remeshing members in the default one)
+@pytest.mark.parametrize("case, t_end", matrix([("C", 300.0), ("J", 2400.0)], default=[("C", 300.0)]))
 def test_an_ensemble_in_batches_is_the_ensemble_of_single_runs(dask_cluster, case, t_end):
     over = {"solver.t_end": t_end}
     landed = []

@@ -112,7 +112,8 @@ import sys, time
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 fmu, mode = sys.argv[1], sys.argv[2]
-sys.path.insert(0, sys.argv[3])
+import os
+sys.path[:0] = [sys.argv[3], os.path.dirname(sys.argv[3])]   # tests/fmu, and tests/ (its suites)
 from test_fmu_process import worker_pids
 md = read_model_description(fmu)
 where = extract(fmu)
