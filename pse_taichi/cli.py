@@ -582,12 +582,7 @@ def _design(a) -> int:
         write_rows(held_members, out / "holdout_members.csv")
         files += [out / "holdout.csv", out / "holdout_members.csv"]
         for r in held:
-            step = "both steps" if r["dt"] == "all" else f"dt {r['dt']:g} s"
-            print(f"held out, {step}: contacts {r['contacts']}/{r['members']} (P(contact) <= "
-                  f"{r['contact_p_upper']:.3f}, 95 %), min separation {dz.separation_text(1e3 * r['min_separation_km'])}, "
-                  f"residual {r['residual_min_deg']:.4f}-{r['residual_max_deg']:.4f} deg (median "
-                  f"{r['residual_median_deg']:.4f}, 90 % {r['residual_q90_deg']:.4f}, {r['residual_reached']} reach the arrival), "
-                  f"transfer {r['transfer_time_s']:.0f} s")
+            print("held out, " + dz.holdout_line(r))
     feasible = d.best is not None and d.best.get("feasible")
     if feasible:
         best = dz.best_scenario(d)

@@ -310,14 +310,7 @@ def make_problem(scenario: str, vary: list[str], fix: list[str] | None = None, o
                               f"(known: {', '.join(known)})")
         return kind, k, parts[2], val
 
-    def number(text, key):
-        try:
-            x = float(text)
-        except ValueError:
-            raise DesignError(f"{key}: {text!r} is not a number") from None
-        if not math.isfinite(x):
-            raise DesignError(f"{key}: must be finite, got {text}")
-        return x
+    number = _number
 
     def limits(kind, name):
         """(unit, floor, strictly positive) of a schedule parameter."""
@@ -432,6 +425,39 @@ def make_problem(scenario: str, vary: list[str], fix: list[str] | None = None, o
             raise DesignError(f"--max-time {max_time:g} s is infeasible: within the bounds the shortest transfer "
                               f"takes {fastest:.6g} s")
     return prob
+
+
+def _number(text, key):
+    """``text`` as a finite float; DesignError naming ``key`` otherwise."""
+    try:
+        x = float(text)
+    except ValueError:
+        raise DesignError(f"{key}: {text!r} is not a number") from None
+    if not math.isfinite(x):
+        raise DesignError(f"{key}: must be finite, got {text}")
+    return x
+
+
+def holdout_problem(scenario: str, uncertain: list[str] | None = None, min_separation: float = 0.0,
+                    dt: float | None = None, eps: float = 1e-6, seed: int = 0, overrides=None) -> Problem:
+    """A :class:`Problem` with nothing to search, for :func:`holdout` of a schedule as it is
+    written (a scenario file or preset): the ``uncertain`` items (``KEY=LO:HI``, as for
+    :func:`make_problem`), the separation margin (m), the design step (s; None: the
+    scenario's), the nudge (m) and the seed whose members count as the search's (the
+    held-out ones are another seed's).  Raises DesignError or ScenarioError."""
+    sc = Scenario.load(scenario).with_overrides(overrides)
+    run_dt = sc.solver.dt
+    if dt is not None:
+        sc = sc.with_overrides({"solver.dt": dt})
+    if not sc.climbers():
+        raise DesignError(f"{scenario}: there is no climber to nudge")
+    if (problem := eps_problem(eps)):
+        raise DesignError(f"--eps {problem}")
+    if min_separation < 0:
+        raise DesignError(f"--min-separation must be >= 0 m, got {min_separation}")
+    unc = _uncertain(sc, uncertain or [], set(), _number)
+    return Problem(sc.to_toml(), [], {}, {"residual": 1.0}, None, min_separation, dt, False, 2, eps, seed, {},
+                   run_dt, unc, None)
 
 
 TIME_SCALE = "schedule.time_scale"
@@ -1160,6 +1186,16 @@ def holdout(prob: Problem, scenario: Scenario, members: int, seed: int, workers=
                      "climber_residual_max_deg": math.degrees(m["climber_residual"]),
                      "swing_max_m": m["swing"], "transfer_time_s": m["transfer_time"], "seed": seed})
     return rows
+
+
+def holdout_line(r: dict) -> str:
+    """One row of :func:`holdout` as a line of text."""
+    step = "both steps" if r["dt"] == "all" else f"dt {r['dt']:g} s"
+    return (f"{step}: contacts {r['contacts']}/{r['members']} (P(contact) <= {r['contact_p_upper']:.3f}, 95 %), "
+            f"min separation {separation_text(1e3 * r['min_separation_km'])}, "
+            f"residual {r['residual_min_deg']:.4f}-{r['residual_max_deg']:.4f} deg (median "
+            f"{r['residual_median_deg']:.4f}, 90 % {r['residual_q90_deg']:.4f}, {r['residual_reached']} reach the "
+            f"arrival), transfer {r['transfer_time_s']:.0f} s")
 
 
 def summary_rows(design: Design) -> list[dict]:
