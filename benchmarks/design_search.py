@@ -38,24 +38,27 @@ def best_after(scores: list[float], k: int) -> float:
 RAISED = []
 
 
-def guarded(task: dict) -> dict:
-    """``evaluate_run``, with a run that raises (a simulator error) counted as a failed
-    run, an infeasible candidate, so that one candidate does not end the comparison."""
-    from pse_taichi.analysis.design import evaluate_run
+def _failed() -> dict:
+    nan = float("nan")
+    return {"status": "failed", "contact_time": nan, "min_separation": nan, "peak_alpha": nan, "residual": nan,
+            "climber_residual": nan, "swing": nan, "steps": 0, "wall": 0.0}
 
-    try:
-        return evaluate_run(task)
-    except Exception as exc:  # noqa: BLE001 -- any simulator error; listed at the end
-        RAISED.append(f"{type(exc).__name__}: {exc}"[:120])
-        nan = float("nan")
-        return {"status": "failed", "contact_time": nan, "min_separation": nan, "peak_alpha": nan, "residual": nan,
-                "climber_residual": nan, "swing": nan, "steps": 0, "wall": 0.0}
+
+def guarded(fn):
+    """``fn`` (``evaluate_run`` of a task, or ``evaluate_batch`` of a list of them), with a
+    run that raises (a simulator error) counted as failed runs, an infeasible candidate, so
+    that one candidate does not end the comparison."""
+    def run(item):
+        try:
+            return fn(item)
+        except Exception as exc:  # noqa: BLE001 -- any simulator error; listed at the end
+            RAISED.append(f"{type(exc).__name__}: {exc}"[:120])
+            return [_failed() for _ in item] if isinstance(item, list) else _failed()
+    return run
 
 
 def serial(fn, items):
-    from pse_taichi.analysis.design import evaluate_run
-
-    return map(guarded if fn is evaluate_run else fn, items)
+    return map(guarded(fn), items)
 
 
 def main() -> None:
