@@ -512,6 +512,17 @@ def run_span(scenario: Scenario, t_end: float | None = None,
         raise ScenarioError(f"output_interval must be > 0, got {dto}")
     return t_end, dto
 
+def energy_warning(result: Result) -> str | None:
+    """The warning an undamped run's energy balance calls for (its share of the energy
+    change above ENERGY_BALANCE_WARNING), or None."""
+    share, sc = result.stats["energy_imbalance"], result.scenario
+    if not (share > ENERGY_BALANCE_WARNING and sc.tether.damping == 0.0):
+        return None
+    return (f"{sc.name}: the energy balance is off by {share:.1%} of the energy change (E - E0 against the "
+            f"climber work and the remeshing): {sc.solver.integrator} at dt = {sc.solver.dt:g} s does not resolve "
+            "this run; compare with a smaller step")
+
+
 def simulate(scenario: Scenario, t_end: float | None = None, output_interval: float | None = None,
              callback=None, prepare=None, sink=None, sink_interval: float = 5.0) -> Result:
     """Run a scenario from its ``initial`` state (by default its relative equilibrium);
@@ -593,11 +604,8 @@ def simulate(scenario: Scenario, t_end: float | None = None, output_interval: fl
             why = str(exc) or type(exc).__name__
             sink(assemble(broke, f"{broke} at t = {times[-1]:g} s of {t_end:g} s ({why})"))
         raise
-    share = result.stats["energy_imbalance"]
-    if share > ENERGY_BALANCE_WARNING and scenario.tether.damping == 0.0:
-        warnings.warn(f"{scenario.name}: the energy balance is off by {share:.1%} of the energy change "
-                      f"(E - E0 against the climber work and the remeshing): {sim.integrator} at dt = {sim.dt:g} s "
-                      "does not resolve this run; compare with a smaller step", RuntimeWarning, stacklevel=2)
+    if (text := energy_warning(result)) is not None:
+        warnings.warn(text, RuntimeWarning, stacklevel=2)
     return result
 
 

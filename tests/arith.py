@@ -52,13 +52,13 @@ def assert_within(name: str, got, want, bound: float) -> float:
 
 def fast_math() -> bool:
     """Whether this process's kernels are compiled with Taichi's fast math (make
-    test-portable).  Then LLVM may round an entry of a vectorized loop otherwise than one
-    of its scalar remainder, so a result can depend on where in an array a number sits
-    (a batched member's block against its own run's arrays); without it each entry's
-    arithmetic is the same wherever it sits."""
-    import os
+    test-portable; :func:`pse_taichi.core.runtime.fast_math`).  Then LLVM may round an
+    entry of a vectorized loop otherwise than one of its scalar remainder, so a result can
+    depend on where in an array a number sits (a batched member's block against its own
+    run's arrays); without it each entry's arithmetic is the same wherever it sits."""
+    from pse_taichi.core.runtime import fast_math as kernels_fast_math
 
-    return os.environ.get("PSE_FAST_MATH", "") not in ("", "0")
+    return kernels_fast_math()
 
 
 def assert_close_series(name: str, got, want, rtol: float, floor: float = 1e-14) -> float:

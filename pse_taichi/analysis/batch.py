@@ -54,6 +54,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -66,7 +67,7 @@ from ..core.mesh import Mesh, SupportConstraints
 from ..core.stepper import StepState
 from ..events import SimulationStopped
 from ..scenario import Scenario
-from ..simulation import Simulation, _result, run_span, simulate
+from ..simulation import Simulation, _result, energy_warning, run_span, simulate
 
 
 def stack_meshes(meshes: Sequence[Mesh]) -> Mesh:
@@ -503,5 +504,7 @@ def run_batch(scenario: Scenario, prepares: Sequence[Callable | None], t_end: fl
         r = _result(scenarios[i], s, names, run.times[i], run.rows[i], status, message, wall0, setup_wall)
         r.stats["batch_members"] = len(members)
         r.stats.update(run.stats)
+        if (text := energy_warning(r)) is not None:    # as simulate() warns, member by member
+            warnings.warn(text, RuntimeWarning, stacklevel=2)
         results.append(r)
     return results, {"batched": True, "reason": None}

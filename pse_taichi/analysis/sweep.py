@@ -323,12 +323,12 @@ def _caught():
         yield caught
 
 
-def task_row(result, caught, npz: str | None) -> dict:
-    """The table's numbers of one run (:func:`run_metrics`), the ``caught`` warnings in its
-    message; its NPZ file written atomically to ``npz`` if given."""
+def task_row(result, caught: list[str], npz: str | None) -> dict:
+    """The table's numbers of one run (:func:`run_metrics`), the ``caught`` warnings' texts
+    in its message; its NPZ file written atomically to ``npz`` if given."""
     row = run_metrics(result)
     if caught:
-        row["message"] += "; warning: " + "; ".join(str(w.message) for w in caught)
+        row["message"] += "; warning: " + "; ".join(caught)
     if npz:
         write_npz(result, npz)          # atomically: a staged file renamed into place
     return row
@@ -351,7 +351,7 @@ def run_task(toml: str, nudge=(0.0, 0.0, 0.0), npz: str | None = None) -> dict:
         sc = _scenario(toml)
         with _caught() as caught:
             result = simulate(sc, prepare=_nudger(nudge))
-        row = task_row(result, caught, npz)
+        row = task_row(result, [str(w.message) for w in caught], npz)
     except Exception as exc:   # a row, not the end of the sweep
         row = _error_row(exc)
     row.update(wall_s=time.perf_counter() - t0, worker=worker_name(), npz=npz or "")
@@ -362,10 +362,12 @@ def run_batch_task(toml: str, nudges, npzs) -> list[dict]:
     """The members of one sweep point (the scenario ``toml``, first climber nudged by each
     of ``nudges``, m) as one batch on a worker (:func:`pse_taichi.analysis.batch.run_batch`;
     members that cannot batch run one after another): :func:`run_task`'s row of each, in
-    order, ``wall_s`` the member's share of the batch's wall time.  A warning of the batch
-    is in every member's message; the batch raising, each member runs as its own task."""
+    order, ``wall_s`` the member's share of the batch's wall time.  A member's energy
+    balance warning is in its own message, any other warning of the batch in every
+    member's; the batch raising, each member runs as its own task."""
     from pse_taichi.analysis.batch import run_batch
     from pse_taichi.analysis.runner import worker_name
+    from pse_taichi.simulation import energy_warning
 
     t0 = time.perf_counter()
     try:
@@ -373,10 +375,14 @@ def run_batch_task(toml: str, nudges, npzs) -> list[dict]:
             results, _info = run_batch(_scenario(toml), [_nudger(n) for n in nudges])
     except Exception:     # the member that raised gets its own error row, the others their rows
         return [run_task(toml, n, p) for n, p in zip(nudges, npzs)]
+    # a member's own energy balance warns for it alone (run_batch warns member by member);
+    # any other warning of the batch is every member's
+    own = [energy_warning(r) for r in results]
+    shared = [str(w.message) for w in caught if str(w.message) not in own]
     rows = []
-    for r, npz in zip(results, npzs):
+    for r, npz, text in zip(results, npzs, own):
         try:
-            rows.append(task_row(r, caught, npz))
+            rows.append(task_row(r, shared + ([text] if text is not None else []), npz))
         except Exception as exc:
             rows.append(_error_row(exc))
     wall = (time.perf_counter() - t0) / len(rows)
