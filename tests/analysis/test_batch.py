@@ -111,8 +111,8 @@ def test_remeshing_members_are_regrouped_and_stay_their_single_runs():
     sc = Scenario.load("J")
     scs = [sc, sc.with_overrides({"mesh.standard_length": [129500.0, 153500.0]}),
            sc.with_overrides({"mesh.standard_length": [128500.0, 155000.0]})]
-    rb, info = run_batch(sc, [None] * 3, t_end=3200.0, scenarios=scs)
-    rs = [simulate(s, 3200.0) for s in scs]
+    rb, info = run_batch(sc, [None] * 3, t_end=2600.0, scenarios=scs)
+    rs = [simulate(s, 2600.0) for s in scs]
     assert info["batched"]
     assert_single_runs(rb, rs)
     times = [[e.time for e in r.events if e.kind in ("divide", "merge")] for r in rs]

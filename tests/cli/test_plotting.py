@@ -8,6 +8,7 @@ import re
 
 import numpy as np
 import pytest
+from suites import matrix
 
 from pse_taichi import Scenario, simulate
 from pse_taichi.plotting import (PLANAR_BETA, figures, pair_lines, parse_output_name, plot_compare_alpha,
@@ -192,7 +193,8 @@ def test_time_unit_follows_the_span(span, unit):
     assert time_unit(span)[1] == unit
 
 
-@pytest.mark.parametrize("factor, unit", [(1.0, "s"), (100.0, "min"), (300.0, "h")])
+@pytest.mark.parametrize("factor, unit", matrix([(1.0, "s"), (100.0, "min"), (300.0, "h")],
+                                                 default=[(1.0, "s"), (300.0, "h")]))
 def test_one_time_unit_per_figure_set(runs, factor, unit):
     """60 s, 6000 s and 18000 s runs: every time axis (and the snapshot legend) in s, min or h."""
     main, ref = runs

@@ -71,9 +71,14 @@ def scratch(tmp_path):
 
 
 # the blocks the default suite runs in a short version (the slow suite runs them as written):
-# whole blocks replaced, and the spans of the Command line section's runs shortened
+# whole blocks replaced, the spans of the runs shortened, and the sweep and the ensemble
+# in the calling process (their worker processes, which import Taichi, cost most of the
+# sections' time)
 SHORT = {"make demo": "make demo DEMO_ARGS='--t-end 2000'"}
-SHORT_SPANS = {"--t-end 1000 ": "--t-end 200 ", "--t-end 3000 ": "--t-end 600 "}
+SHORT_SPANS = {"--t-end 1000 ": "--t-end 200 ", "--t-end 3000 ": "--t-end 600 ",
+               "--workers 2 --out d.csv": "--workers 1 --out d.csv", "jobs=2)": "jobs=1)",
+               '{"solver.t_end": 2000.0}': '{"solver.t_end": 500.0}',
+               "--step 10 --out fmu-result.csv": "--step 10 --stop-time 2000 --out fmu-result.csv"}
 
 
 def short(body: str) -> str:

@@ -88,7 +88,7 @@ def test_signal_to_a_running_run_keeps_the_rows_marked_interrupted(tmp_path, sig
     assert not list(tmp_path.glob(".*.tmp"))  # no temporary file left behind
 
 
-@pytest.mark.parametrize("delay", matrix([0.3, 0.6, 0.9, 1.2, 1.5, 2.0, 3.0], default=[0.6, 1.5, 3.0]))
+@pytest.mark.parametrize("delay", matrix([0.3, 0.6, 0.9, 1.2, 1.5, 2.0, 3.0], default=[0.6, 3.0]))
 def test_ctrl_c_at_any_time_is_one_line_and_130(tmp_path, delay):
     """During the imports (Taichi's import has bare excepts that would swallow a
     KeyboardInterrupt, so until its first output row a run exits at once on a signal),

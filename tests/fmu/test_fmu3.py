@@ -376,6 +376,7 @@ def test_bad_input_is_discarded_and_keeps_the_state(pse3_fmu, instances3):
     same(a.outputs(), ref.outputs())
 
 
+@pytest.mark.slow       # the FMI 2.0 FMU's two instances run in the default suite (test_fmu.py)
 def test_two_instances_are_independent(pse3_fmu, instances3):
     a = instances3(pse3_fmu, name="a")
     b = instances3(pse3_fmu, name="b")

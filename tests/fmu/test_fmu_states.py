@@ -198,6 +198,7 @@ def test_fmu_build_refuses_a_bad_output_path_before_building(capsys, tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.slow   # the default suite's schedule = "scenario" FMU: test_fmu_reels.py (a reel's profile)
 def test_a_scenario_with_climber_profiles_follows_them(tmp_path, capsys, instances):
     """pse design's D-designed.toml (climber profiles) builds an FMU whose climbers follow
     the profiles (``schedule`` starts as "scenario"; the build says so): its outputs are

@@ -142,7 +142,7 @@ time.sleep(600)                                  # killed: the idle worker sees 
 
 @pytest.mark.parametrize("mode, expected", [
     ("exit", "gone"),                    # the binary's destructor ends and reaps the idle worker
-    ("kill-idle", "orphan-exited-0"),    # the host killed: EOF of the socket ends it
+    pytest.param("kill-idle", "orphan-exited-0", marks=pytest.mark.slow),  # the host killed: EOF of the socket
 ])
 def test_instantiate_after_a_free_is_fast_and_no_worker_outlives_the_host(pse_fmu, tmp_path, mode, expected):
     """In a real host process (fmpy, which unloads the binary at each free): the second
