@@ -512,6 +512,18 @@ def run_span(scenario: Scenario, t_end: float | None = None,
         raise ScenarioError(f"output_interval must be > 0, got {dto}")
     return t_end, dto
 
+def output_rows(t_end: float, dto: float, record) -> RowTimes:
+    """simulate()'s output rows after t = 0: every ``dto`` s, and ``t_end`` where it is not
+    one of them (s); ``record()`` makes a row."""
+    n_out = int(math.floor(t_end / dto + 1e-9))
+    count = n_out + (1 if n_out == 0 or t_end - dto * n_out > 1e-9 * dto else 0)
+
+    def target(k: int) -> float:     # the k-th output time after t = 0, s
+        return dto * (k + 1) if k < n_out else t_end
+
+    return RowTimes(target, count, record)
+
+
 def energy_warning(result: Result) -> str | None:
     """The warning an undamped run's energy balance calls for (its share of the energy
     change above ENERGY_BALANCE_WARNING), or None."""
@@ -578,15 +590,8 @@ def simulate(scenario: Scenario, t_end: float | None = None, output_interval: fl
     status, message = "completed", f"reached t = {t_end:g} s"
     try:
         record()
-        n_out = int(math.floor(t_end / dto + 1e-9))
-        last = dto * n_out
-        count = n_out + (1 if n_out == 0 or t_end - last > 1e-9 * dto else 0)
-
-        def target(k: int) -> float:     # the k-th output time after t = 0, s
-            return dto * (k + 1) if k < n_out else t_end
-
         try:
-            going = sim.loop.advance_rows(RowTimes(target, count, record))
+            going = sim.loop.advance_rows(output_rows(t_end, dto, record))
         except SimulationStopped as exc:
             status, message = "failed", str(exc)
             record()

@@ -59,7 +59,6 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from ..advance_loop import RowTimes
 from ..core.assembly import NewtonSystem
 from ..core.blocks import BlockNewton
 from ..core.evaluators import ElementEvaluator
@@ -67,7 +66,7 @@ from ..core.mesh import Mesh, SupportConstraints
 from ..core.stepper import StepState
 from ..events import SimulationStopped
 from ..scenario import Scenario
-from ..simulation import Simulation, _result, energy_warning, run_span, simulate
+from ..simulation import Simulation, _result, energy_warning, output_rows, run_span, simulate
 
 
 def stack_meshes(meshes: Sequence[Mesh]) -> Mesh:
@@ -253,8 +252,11 @@ class _Batch:
 
         # multipliers: mu_p of every node, then the distance rows, then the linear rows
         # (StackedSupport's order), member by member in each
-        mult = np.concatenate([x.mult[:n] for x in states] + [x.mult[n:n + nd] for x in states]
-                              + [x.mult[n + nd:] for x in states])
+        self.mult_index = [np.r_[i * n:(i + 1) * n, K * n + i * nd:K * n + (i + 1) * nd,
+                                 K * (n + nd) + 3 * i * nl:K * (n + nd) + 3 * (i + 1) * nl] for i in range(K)]
+        mult = np.empty(K * len(states[0].mult))
+        for idx, x in zip(self.mult_index, states):
+            mult[idx] = x.mult
         s0 = states[0]
         st.state = StepState(t=s0.t, q=cat("q"), v=cat("v"), acc=cat("acc"), acc_b=cat("acc_b"),
                              acc_b_prev=cat("acc_b_prev"), q_prev=cat("q_prev"), v_prev=cat("v_prev"),
@@ -326,17 +328,14 @@ class _Batch:
         (where it ended): each member goes on as its single run would from here."""
         sim, st = self.sim, self.sim.stepper
         s0 = st.state
-        n, nd = self.n, len(self.members[0].support.dist)
-        K = len(self.members)
-        nl3 = len(self.members[0].support.lin) * 3
+        n = self.n
         for i, s in enumerate(self.members):
             rows = slice(i * n, (i + 1) * n)
 
             def part(a):
                 return None if a is None else a[rows].copy()
 
-            mult = np.concatenate([s0.mult[i * n:(i + 1) * n], s0.mult[K * n + i * nd:K * n + (i + 1) * nd],
-                                   s0.mult[K * (n + nd) + i * nl3:K * (n + nd) + (i + 1) * nl3]])
+            mult = s0.mult[self.mult_index[i]]
             s.stepper.state = StepState(t=s0.t, q=part(s0.q), v=part(s0.v), acc=part(s0.acc),
                                         acc_b=part(s0.acc_b), acc_b_prev=part(s0.acc_b_prev),
                                         q_prev=part(s0.q_prev), v_prev=part(s0.v_prev), h_prev=s0.h_prev,
@@ -366,10 +365,6 @@ class _Run:
         self.stats = {"batches": 0, "regroupings": 0}
 
     def go(self) -> None:
-        n_out = int(math.floor(self.t_end / self.dto + 1e-9))
-        # simulate()'s output times: every dto, and t_end where it is not one of them
-        count = n_out + (1 if n_out == 0 or self.t_end - self.dto * n_out > 1e-9 * self.dto else 0)
-        dto, t_end = self.dto, self.t_end
         todo = [(list(range(len(self.members))), None)]
         first = True
         while todo:
@@ -379,7 +374,7 @@ class _Run:
             if first:
                 batch.record()
                 first = False
-            rows = RowTimes(lambda k: dto * (k + 1) if k < n_out else t_end, count, batch.record)
+            rows = output_rows(self.t_end, self.dto, batch.record)     # simulate()'s
             rows.k = len(self.times[index[0]]) - 1
             try:
                 batch.sim.loop.advance_rows(rows)
@@ -407,8 +402,7 @@ class _Run:
         for i in batch.live:
             s = batch.members[i]
             s.contacts.due = True
-            key = (_layout_signature(s), _drive_signature(s), s.t, s.depth, s.h_prev, s.loop.ramp,
-                   s.loop.kink_pending, s.acc_b_prev is None)
+            key = (_layout_signature(s), _drive_signature(s), _clock_signature(s))
             groups.setdefault(key, []).append(batch.index[i])
         return [(index, [carried[g] for g in index]) for index in groups.values()]
 
@@ -429,7 +423,7 @@ def batchable(members: Sequence[Simulation]) -> str | None:
             return "the members' meshes, solver or contact settings differ"
         if _drive_signature(s) != drives:
             return "the members' drives differ (their steps would)"
-        if (s.depth, s.loop.kink_pending, s.loop.ramp, s.t) != (m0.depth, m0.loop.kink_pending, m0.loop.ramp, m0.t):
+        if _clock_signature(s) != _clock_signature(m0):
             return "the members' integrator states differ"
     return None
 
@@ -441,6 +435,13 @@ def _layout_signature(sim: Simulation) -> tuple:
     mesh, sup, sc = sim.mesh, sim.support, sim.scenario
     return (mesh.n_nodes, mesh.elem_nodes.shape[0], mesh.n_tethers, len(mesh.climber_node), len(sup.dist),
             len(sup.lin), sim.mu, sc.solver, sc.contact)
+
+
+def _clock_signature(sim: Simulation) -> tuple:
+    """What the stacked run's clock takes from its first member: the time, the steps since
+    the restart and the last step, the restart ramp, a kink due, the generalized-alpha
+    history's presence."""
+    return sim.t, sim.depth, sim.h_prev, sim.loop.ramp, sim.loop.kink_pending, sim.acc_b_prev is None
 
 
 def _drive_signature(sim: Simulation) -> tuple:

@@ -19,9 +19,9 @@ as the step kernel decides for a system of one block:
 - **the slack/taut pattern** each block's part of the matrix was formed with, and its
   switches.
 
-So a block takes its single run's iterations with its single run's matrices; what is
-left between them is the rounding of one factorization of the block-diagonal matrix
-against the block's own (SuperLU orders the columns of the whole).  The decisions are
+So a block takes its single run's iterations with its single run's matrices, and the one
+factorization of the block-diagonal matrix eliminates each block as the block's own does
+(:meth:`BlockNewton.factorize`): a block's numbers are its single run's.  The decisions are
 made here in NumPy between the kernel's launches; the kernel's own tests are steered by
 the header (a tolerance that no update meets until every block has converged, a Jacobian
 asked for or not).  Units: m (updates, tolerance).
@@ -41,11 +41,11 @@ class BlockNewton:
     """The per-block Newton state of a stepper on K blocks of one layout.
 
     ``blocks``: K; ``nodes``, ``elements``, ``dist``, ``lin``: one block's counts of
-    nodes, elements, distance and linear support constraints; ``indptr``: the CSC column
-    pointers of the whole Newton matrix (its values' blocks); ``tol``: the Newton
+    nodes, elements, distance and linear support constraints; ``pattern``: the whole
+    Newton matrix (CSC; its pattern gives each value's block); ``tol``: the Newton
     tolerance, m (one, or one per block); ``climbers``: the stacked system's climber nodes,
     block by block (the same number in each), whose drives' power and work (:meth:`step_power`,
-    :meth:`kink`) are each block's own.
+    :meth:`kink_work`, :meth:`kink_power`) are each block's own.
     """
 
     def __init__(self, blocks: int, nodes: int, elements: int, dist: int, lin: int, pattern: sp.csc_matrix,
@@ -89,7 +89,7 @@ class BlockNewton:
         self.prev = np.full(K, math.inf)        # the block's last update, m
         self.sw_taut = np.zeros(K * elements)   # the pattern a block switched to under its kept matrix
         self.values: np.ndarray | None = None   # the factorized matrix's values
-        self._perm = None                       # factorize's layout (_prepare)
+        self._dest = None                       # factorize's layout (_prepare)
         # the arrays' any(), kept as Python flags: most iterations need no NumPy call of them
         self._any_fresh, self._any_done, self._any_switched = True, False, False
         self._lu_taut_moved = False    # end_step changed lu_taut after the kernel's last comparison
@@ -139,7 +139,7 @@ class BlockNewton:
         chooses for the block alone and no ordering of its own ("NATURAL"), eliminates each
         block as the block's own factorization does (SuperLU's supernodes and pivots stay
         within a block)."""
-        if self._perm is None:
+        if self._dest is None:
             self._prepare(data)
         A = sp.csc_matrix((data[self._perm_map], self._perm_indices, self._perm_indptr), shape=self._perm_shape)
         return BlockLU(spla.splu(A, permc_spec="NATURAL"), self.order, self._dest)
@@ -161,8 +161,8 @@ class BlockNewton:
         block_ptr = np.concatenate([[0], np.cumsum(counts)])
         self._perm_indptr = np.concatenate([block_ptr[:-1] + b * nnz for b in range(K)] + [[K * nnz]]).astype(ptr.dtype)
         self._perm_shape = (K * nb, K * nb)
-        self._perm = (q[None, :] + nb * np.arange(K)[:, None]).ravel()
-        self._dest = self.order[self._perm]       # the stacked unknown of each ordered column
+        # the stacked unknown of each ordered column
+        self._dest = self.order[(q[None, :] + nb * np.arange(K)[:, None]).ravel()]
 
     def factorizing(self, data: np.ndarray) -> None:
         """Before the factorization of the kernel's new values ``data`` (in place): the
@@ -271,8 +271,8 @@ class BlockNewton:
         """Each block's drive power just after a kink (``lam``: the multipliers, ``v1`` the
         velocities after it, flat), W."""
         if self.climbers.size:
-            cn = self.climbers.reshape(self.K, -1)
-            self.power = np.array([-float(lam[nodes] @ v1.reshape(-1, 4)[nodes, 3]) for nodes in cn])
+            pdot = v1.reshape(-1, 4)[:, 3]
+            self.power = np.array([-float(lam[nodes] @ pdot[nodes]) for nodes in self.climbers.reshape(self.K, -1)])
 
     def end_step(self, lu_taut: np.ndarray) -> None:
         """The step ended: a block that switched its pattern under its kept matrix now has

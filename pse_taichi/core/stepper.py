@@ -263,6 +263,11 @@ class Stepper:
         self._lu = None
         self.lu_point = None
 
+    def _factorize(self, A):
+        """SuperLU of the Newton matrix ``A`` (CSC), or the blocks' of a stacked one
+        (:meth:`.blocks.BlockNewton.factorize`, of its values)."""
+        return spla.splu(A) if self.blocks is None else self.blocks.factorize(A.data)
+
     # ----- timed parts ---------------------------------------------------------
     def _timed(self, category: str, fn, *args, **kwargs):
         """``fn(*args, **kwargs)``, inside ``timer.enter/exit(category)`` when there is a timer."""
@@ -394,8 +399,7 @@ class Stepper:
                         if blocks is not None:
                             blocks.factorizing(k.data)
                         try:
-                            lu = self._timed("factorize", spla.splu if blocks is None else blocks.factorize,
-                                             k.matrix if blocks is None else k.data)
+                            lu = self._timed("factorize", self._factorize, k.matrix)
                         except RuntimeError as exc:  # singular factor
                             raise NewtonFailure(f"singular Newton matrix at t = {t1:.6g} s: {exc}") from None
                         stats["factorizations"] += 1
@@ -513,8 +517,7 @@ class Stepper:
                 self.ev.buf[k.b_m + node] = m0 + slope * (p_target[node] - p0)
             self._timed("kernel", self.ev.evaluate, st.q, st.v, zero, sq=0.0, sv=0.0, sa=1.0)  # Jacobian blocks = M
             _res, J = self._timed("assembly", self.newton.assemble, self.ev, st.q, no_mult, p_target, 1.0)
-            lu = self._timed("factorize", spla.splu if self.blocks is None else self.blocks.factorize,
-                             J.tocsc() if self.blocks is None else J.data)
+            lu = self._timed("factorize", self._factorize, J.tocsc())
             M = J[:4 * N, :4 * N]
             v0 = st.v.ravel()
             v1 = self._timed("solve", lu.solve, np.concatenate([M @ v0, rates, np.zeros(self.support.n)]))[:4 * N]
