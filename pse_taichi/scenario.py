@@ -901,15 +901,12 @@ def limits_markdown() -> str:
     return "\n".join(rows)
 
 
-def schema_markdown(ranges: bool = True) -> str:
-    """The scenario keys as a Markdown table (docs/scenarios.md; without the range column,
-    the README's)."""
+def schema_markdown() -> str:
+    """The scenario keys as a Markdown table (docs/scenarios.md)."""
     def row(name, key):
         rng = key.range.text().removeprefix("must be ") if key.range else ""
-        return (f"| `{name}` | {key.unit or ''} | `{key.default!r}` |" + (f" {rng} |" if ranges else "")
-                + f" {key.doc} |")
-    rows = ["| key | unit | default |" + (" range |" if ranges else "") + " meaning |",
-            "|---|---|---|" + ("---|" if ranges else "") + "---|"]
+        return f"| `{name}` | {key.unit or ''} | `{key.default!r}` | {rng} | {key.doc} |"
+    rows = ["| key | unit | default | range | meaning |", "|---|---|---|---|---|"]
     rows += [row(k, key) for k, key in TOP.items()]
     rows += [row(f"{sec}.{k}", key) for sec, keys in SCHEMA.items() for k, key in keys.items()]
     rows += [row(f"[[climber]] {k}", key) for k, key in CLIMBER.items()]

@@ -10,7 +10,7 @@
   is also written to NAME in the scratch folder, for the blocks after it.
 - A block may be exempted only by the comment ``<!-- readme-test: skip REASON -->`` on
   the line before it; the test command itself is the one such block.
-- The scenario-key and output tables in the README are the ones the code generates.
+- The output table in the README and the key table of docs/scenarios.md are the ones the code generates.
 """
 from __future__ import annotations
 
@@ -152,17 +152,14 @@ def test_readme_tables_are_the_generated_ones():
     from pse_taichi.scenario import limits_markdown, schema_markdown
 
     text = README.read_text()
-    assert schema_markdown(ranges=False) in text, "the README's key table differs from schema_markdown(ranges=False)"
     assert markdown_table() in text, "the output table differs from pse_taichi.outputs.markdown_table()"
     ref = (ROOT / "docs" / "scenarios.md").read_text()
     assert schema_markdown() in ref, "docs/scenarios.md's key table differs from schema_markdown()"
     assert limits_markdown() in ref, "docs/scenarios.md's limits differ from limits_markdown()"
 
 
-if __name__ == "__main__":  # print the generated tables, to paste into the README
+if __name__ == "__main__":  # print the generated output table, to paste into the README
     sys.path.insert(0, str(ROOT))
     from pse_taichi.outputs import markdown_table
-    from pse_taichi.scenario import schema_markdown
 
-    print(schema_markdown(ranges=False), "\n")
     print(markdown_table())
