@@ -20,20 +20,24 @@ venv: $(STAMP)
 # since some of them time a run against another
 XDIST ?= -n 2 --dist loadgroup
 SLOW_XDIST ?=
+# the suites start a hundred and more Python processes (commands, FMU workers, Dask
+# workers): each reads the project's bytecode from __pycache__ instead of compiling its
+# sources again, also where the environment sets PYTHONDONTWRITEBYTECODE
+TEST_ENV := TI_SKIP_VERSION_CHECK=ON PYTHONDONTWRITEBYTECODE=
 
 ## the default test suite (minutes on 2 cores)
 test: $(STAMP)
-	TI_SKIP_VERSION_CHECK=ON $(BIN)/python -m pytest -q $(XDIST)
+	$(TEST_ENV) $(BIN)/python -m pytest -q $(XDIST)
 
 ## long studies marked slow
 test-slow: $(STAMP)
-	TI_SKIP_VERSION_CHECK=ON $(BIN)/python -m pytest -q $(SLOW_XDIST) -m slow
+	$(TEST_ENV) $(BIN)/python -m pytest -q $(SLOW_XDIST) -m slow
 
 ## the default suite again in a second arithmetic on this machine: the kernels with
 ## Taichi's fast math (FMA contraction, reassociation) and OpenBLAS on its Sandy Bridge
 ## kernel (AVX without FMA); what another CPU's rounding would change
 test-portable: $(STAMP)
-	PSE_FAST_MATH=1 OPENBLAS_CORETYPE=SandyBridge TI_SKIP_VERSION_CHECK=ON $(BIN)/python -m pytest -q $(XDIST)
+	PSE_FAST_MATH=1 OPENBLAS_CORETYPE=SandyBridge $(TEST_ENV) $(BIN)/python -m pytest -q $(XDIST)
 
 ## the main job: case C, full transfer, CSV + NPZ + plots in results/C
 ## (DEMO_ARGS: more options of pse run, e.g. DEMO_ARGS='--t-end 2000' for a short one)

@@ -74,7 +74,7 @@ def scratch(tmp_path):
 # whole blocks replaced, the spans of the runs shortened, and the sweep and the ensemble
 # in the calling process (their worker processes, which import Taichi, cost most of the
 # sections' time)
-SHORT = {"make demo": "make demo DEMO_ARGS='--t-end 2000'"}
+SHORT = {"make demo": "make demo DEMO_ARGS='--t-end 500'"}
 SHORT_SPANS = {"--t-end 1000 ": "--t-end 200 ", "--t-end 3000 ": "--t-end 600 ",
                "--workers 2 --out d.csv": "--workers 1 --out d.csv", "jobs=2)": "jobs=1)",
                '{"solver.t_end": 2000.0}': '{"solver.t_end": 500.0}',
@@ -87,6 +87,35 @@ def short(body: str) -> str:
     for written, shorter in SHORT_SPANS.items():
         body = body.replace(written, shorter)
     return body
+
+
+ACTIVATE = ". .venv/bin/activate"
+
+
+def pse_commands(body: str) -> list[str] | None:
+    """The ``pse`` command lines of a sh block made of nothing else (and the activation),
+    else None.  The default suite runs such a block's commands one after another in one
+    Python process, through ``pse_taichi.cli.main`` as the ``pse`` script calls it: each
+    ``pse`` process would spend most of a short run starting up (importing Taichi and
+    Matplotlib, compiling the step kernel), which the slow suite still pays as written."""
+    lines = [line.strip() for line in body.splitlines() if line.strip() and line.strip() != ACTIVATE]
+    if len(lines) < 2 or not all(line.startswith("pse ") for line in lines):
+        return None
+    return lines
+
+
+PSE_IN_ONE_PROCESS = """\
+import shlex
+import sys
+
+from pse_taichi.cli import main
+
+if __name__ == "__main__":   # Dask's worker processes import this file again
+    for line in sys.argv[1:]:
+        code = main(shlex.split(line)[1:])
+        if code:
+            sys.exit(f"{line}: exit {code}")
+"""
 
 
 @pytest.mark.parametrize("section", sections())
@@ -106,7 +135,12 @@ def test_readme_blocks_run(scratch, as_written, section):
             if b["file"]:
                 (scratch / b["file"]).write_text(b["body"] + "\n")
             continue
-        if b["lang"] == "sh":
+        commands = None if as_written or b["lang"] != "sh" else pse_commands(b["body"])
+        if commands:
+            script = scratch / f"readme_block_{b['line']}.py"
+            script.write_text(PSE_IN_ONE_PROCESS)
+            cmd = [str(ROOT / ".venv" / "bin" / "python"), script.name, *commands]
+        elif b["lang"] == "sh":
             cmd = ["bash", "-e", "-c", b["body"]]
         else:
             script = scratch / f"readme_block_{b['line']}.py"

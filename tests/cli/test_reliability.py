@@ -289,7 +289,7 @@ def test_a_failed_run_marks_its_files_failed(tmp_path, capsys):
 
 
 def test_a_failed_run_keeps_earlier_files_unless_it_has_rows_of_its_own(tmp_path):
-    """Real processes into one pair of files: a good run; a run whose first step fails
+    """Into one pair of files: a good run; then real processes: a run whose first step fails
     (nothing past t = 0) leaves the good files byte for byte; a run that fails in its first
     moving steps after 15 s replaces them with its rows, marked failed (which halved step
     fails first, 15.125 or 15.25 s, depends on the machine's rounding)."""
@@ -301,8 +301,7 @@ def test_a_failed_run_keeps_earlier_files_unless_it_has_rows_of_its_own(tmp_path
         out, err = p.communicate(timeout=120)
         return p.returncode, out, err
 
-    rc, _out, err = run(["--t-end", "20"])
-    assert rc == 0, err
+    assert main(["run", "C", "--t-end", "20", *outs]) == 0      # the good files (in this process)
     good = [f.read_bytes() for f in files]
     rc, out, err = run(FAIL_AT_ONCE)
     assert rc == 3 and "Traceback" not in err, err

@@ -577,6 +577,7 @@ def test_climbers_driven_into_each_other_is_a_discard(fmu_dir, instances):
     assert inst.rec.find("meet", ERROR) and inst.rec.find("last good step", ERROR)
 
 
+@pytest.mark.slow
 def test_fmpy_input_interpolation_explains_the_signal_ending_at_the_stop_time(pse_fmu):
     """simulate_fmu with a constant input signal sampled at 0 and 1000 s (the stop time)
     differs from the direct API from 670 s on (~1e-7 relative).  fmpy interpolates

@@ -62,6 +62,7 @@ def new_instance(fmu, **kw) -> tuple[Instance, int]:
     return inst, pid
 
 
+@pytest.mark.slow
 def test_worker_killed_between_calls(pse_fmu):
     inst, pid = new_instance(pse_fmu, start={})
     try:

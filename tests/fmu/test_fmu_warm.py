@@ -184,16 +184,20 @@ def test_a_worker_killed_while_idle_is_not_handed_out(pse_fmu, where, trace):
     assert until_gone(pid, 3.0)                               # reaped, not left a zombie
 
 
-def test_an_idle_worker_ends_after_its_idle_time_and_when_its_fmu_folder_goes(pse_fmu, where, trace, monkeypatch):
-    """PSE_FMU_IDLE_TIMEOUT=1: the idle worker is ended and reaped within seconds; an
-    instance in a folder of its own, deleted after the free (as fmpy's simulate_fmu and
-    the test helper do), leaves no idle worker behind either."""
+def test_an_idle_worker_ends_after_its_idle_time(pse_fmu, where, trace, monkeypatch):
+    """PSE_FMU_IDLE_TIMEOUT=1: the idle worker is ended and reaped within seconds."""
     monkeypatch.setenv("PSE_FMU_IDLE_TIMEOUT", "1")
     a = Instance(pse_fmu, name="a", unzip=where, start={})
     pid = worker_of(trace)
     a.close()
     assert proc_state(pid) in ("S", "R")
     assert until_gone(pid, 5.0)                               # 1 s idle, then ended and reaped
+
+
+@pytest.mark.slow
+def test_an_idle_worker_ends_when_its_fmu_folder_goes(pse_fmu, trace, monkeypatch):
+    """An instance in a folder of its own, deleted after the free (as fmpy's simulate_fmu
+    and the test helper do), leaves no idle worker behind, whatever its idle time."""
     monkeypatch.setenv("PSE_FMU_IDLE_TIMEOUT", "300")
     b = Instance(pse_fmu, name="b", start={}, own_folder=True)   # deleted at close
     pid = worker_of(trace)
@@ -202,6 +206,7 @@ def test_an_idle_worker_ends_after_its_idle_time_and_when_its_fmu_folder_goes(ps
     assert until_gone(pid, 5.0)
 
 
+@pytest.mark.slow
 def test_a_serialized_state_moves_into_an_instance_on_a_reused_worker(pse_fmu, where, trace):
     """A state serialized in an instance, restored in the next instance of the same worker
     after the first was freed: the continuation equals the first instance's own."""

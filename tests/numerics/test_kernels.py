@@ -153,28 +153,19 @@ def test_assembled_jacobian_matches_finite_differences():
 def test_transport_force_follows_from_lagrange():
     """F_p = d/dt dT/dqdot - dT/dq - M qddot for T_e of SPEC 2 (symbolic), and the oracle implements it."""
     sp = pytest.importorskip("sympy")
-    t = sp.symbols("t")
     rho = sp.symbols("rho", positive=True)
-    fX = [sp.Function(f"x{i}")(t) for i in range(6)]
-    pa, pb = sp.Function("pa")(t), sp.Function("pb")(t)
-    q = fX[:3] + [pa] + fX[3:] + [pb]
-    Xa, Xb = sp.Matrix(fX[:3]), sp.Matrix(fX[3:])
+    Q, V = sp.symbols("q0:8"), sp.symbols("v0:8")
+    Xa, Xb, pa, pb = sp.Matrix(Q[:3]), sp.Matrix(Q[4:7]), Q[3], Q[7]
     l = pb - pa
     e = (Xb - Xa) / l
-    ua = Xa.diff(t) - e * pa.diff(t)
-    ub = Xb.diff(t) - e * pb.diff(t)
+    ua = sp.Matrix(V[:3]) - e * V[3]
+    ub = sp.Matrix(V[4:7]) - e * V[7]
     T = rho * l / 6 * (ua.dot(ua) + ua.dot(ub) + ub.dot(ub))
-    Q, V, A = sp.symbols("q0:8"), sp.symbols("v0:8"), sp.symbols("a0:8")
-    sub = {}
-    for i in range(8):
-        sub[sp.diff(q[i], t, 2)] = A[i]
-    for i in range(8):
-        sub[sp.diff(q[i], t)] = V[i]
-    for i in range(8):
-        sub[q[i]] = Q[i]
-    lag = [(sp.diff(sp.diff(T, sp.diff(q[i], t)), t) - sp.diff(T, q[i])).subs(sub) for i in range(8)]
-    M = sp.Matrix(8, 8, lambda i, j: sp.diff(lag[i], A[j]))
-    Fp = [lag[i].subs({a: 0 for a in A}) for i in range(8)]  # lag is linear in A
+    # d/dt dT/dv_i = sum_j (d2T/dv_i dq_j v_j + d2T/dv_i dv_j a_j): M the second sum's
+    # coefficients, F_p what is left of Lagrange's equation at a = 0
+    dT_dv = [sp.diff(T, V[i]) for i in range(8)]
+    M = sp.Matrix(8, 8, lambda i, j: sp.diff(dT_dv[i], V[j]))
+    Fp = [sum(sp.diff(dT_dv[i], Q[j]) * V[j] for j in range(8)) - sp.diff(T, Q[i]) for i in range(8)]
     f_M = sp.lambdify([Q, rho], M, "numpy")
     f_Fp = sp.lambdify([Q, V, rho], Fp, "numpy")
     rng = np.random.default_rng(5)
