@@ -282,12 +282,37 @@ def compile_shim(out: Path, fmi_version: int = 2) -> Path:
         raise RuntimeError("no C compiler: the FMU binary is compiled with gcc (apt-get install gcc), "
                            "or set CC")
     out.parent.mkdir(parents=True, exist_ok=True)
-    cmd = [cc, "-shared", "-fPIC", "-O2", "-fvisibility=hidden", "-Wall", f"-I{fmi_headers(fmi_version)}",
-           *(str(SHIM_DIR / s) for s in SHIM_SOURCES[fmi_version]), "-o", str(out),
-           "-pthread", "-ldl"]   # the idle-worker watcher thread, dladdr/dlopen (in libc from glibc 2.34)
+    headers = fmi_headers(fmi_version)
+    sources = [SHIM_DIR / s for s in SHIM_SOURCES[fmi_version]]
+    flags = ["-shared", "-fPIC", "-O2", "-fvisibility=hidden", "-Wall"]
+    libs = ["-pthread", "-ldl"]   # the idle-worker watcher thread, dladdr/dlopen (in libc from glibc 2.34)
+    # the binary is the same for every FMU of one FMI version: compiled once per compiler,
+    # flags and sources, then copied from the cache (a second of the compiler per build)
+    compiler = Path(shutil.which(cc) or cc).resolve()
+    key = hashlib.sha1(repr((str(compiler), compiler.stat().st_mtime_ns if compiler.exists() else 0,
+                             flags, libs)).encode())
+    for f in [*sources, *sorted(SHIM_DIR.glob("*.h")), *sorted(headers.glob("*.h"))]:
+        key.update(f.name.encode() + b"\0" + f.read_bytes())
+    from .slave import cache_dir
+
+    cached = Path(cache_dir()) / f"shim-fmi{fmi_version}-{key.hexdigest()}.so"
+    if cached.is_file():
+        shutil.copyfile(cached, out)
+        return out
+    cmd = [cc, *flags, f"-I{headers}", *map(str, sources), "-o", str(out), *libs]
     p = subprocess.run(cmd, capture_output=True, text=True)
     if p.returncode != 0:
         raise RuntimeError(f"compiling the FMU binary failed: {' '.join(cmd)}\n{p.stderr}")
+    tmp = None
+    try:   # into the cache by a rename, so that no build copies a half-written binary
+        cached.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=".shim-", dir=cached.parent)
+        os.close(fd)
+        shutil.copyfile(out, tmp)
+        os.replace(tmp, cached)
+    except OSError:   # a cache that cannot be written costs the next build the compiler's second
+        if tmp is not None:
+            Path(tmp).unlink(missing_ok=True)
     return out
 
 

@@ -122,6 +122,14 @@ def _import_model(resources: str | None, persistent: bool = True):
     return pse_taichi, runtime
 
 
+def cache_dir() -> str:
+    """The folder of the FMU's caches, each entry named by the hash of what it is made
+    from: ``$PSE_FMU_CACHE``, default ``$XDG_CACHE_HOME/pse_fmu`` or ``~/.cache/pse_fmu``;
+    deleting it loses nothing but time."""
+    return os.environ.get("PSE_FMU_CACHE") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"), "pse_fmu")
+
+
 def _persistent_bundle(bundle: Path, resources: Path) -> Path:
     """A copy of resources/python that outlives the extracted FMU (falls back to the bundle)."""
     import shutil
@@ -129,8 +137,7 @@ def _persistent_bundle(bundle: Path, resources: Path) -> Path:
 
     try:
         digest = (resources / BUNDLE_HASH_FILE).read_text().strip()
-        base = os.environ.get("PSE_FMU_CACHE") or os.path.join(
-            os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"), "pse_fmu")
+        base = cache_dir()
         target = Path(base) / f"bundle-{digest}"
         if not (target / "pse_taichi" / "__init__.py").is_file():
             Path(base).mkdir(parents=True, exist_ok=True)

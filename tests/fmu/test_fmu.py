@@ -104,6 +104,24 @@ def test_build_validate_and_model_description(pse_fmu):
     assert not any("__pycache__" in n or "pythonfmu" in n for n in names)
 
 
+def test_the_binary_is_compiled_once_per_compiler_and_sources(tmp_path, monkeypatch):
+    """compile_shim compiles the binary into $PSE_FMU_CACHE once; a second build copies it
+    without running the compiler; another compiler is another entry (here one that fails)."""
+    from pse_fmu.build import compile_shim
+
+    monkeypatch.setenv("PSE_FMU_CACHE", str(tmp_path / "cache"))
+    first = compile_shim(tmp_path / "a.so", 2)
+    cached = list((tmp_path / "cache").glob("shim-fmi2-*.so"))
+    assert len(cached) == 1 and cached[0].read_bytes() == first.read_bytes()
+    with monkeypatch.context() as m:
+        m.setattr(subprocess, "run", lambda *a, **k: pytest.fail(f"the compiler ran again: {a}"))
+        assert compile_shim(tmp_path / "b.so", 2).read_bytes() == first.read_bytes()
+    monkeypatch.setenv("CC", shutil.which("false") or "/bin/false")
+    with pytest.raises(RuntimeError, match="compiling the FMU binary failed"):
+        compile_shim(tmp_path / "c.so", 2)
+    assert not list((tmp_path / "cache").glob(".shim-*"))
+
+
 def test_cli_build(tmp_path, capsys):
     from pse_fmu.cli import register
 
