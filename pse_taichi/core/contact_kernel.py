@@ -21,7 +21,7 @@ import math
 
 import numpy as np
 
-from .runtime import ti, vec3
+from .runtime import dot3, ti, vec3
 
 
 @ti.func
@@ -37,11 +37,11 @@ def _segment_distance(P0, P1, Q0, Q1):
     d1 = P1 - P0
     d2 = Q1 - Q0
     r = P0 - Q0
-    a = d1.dot(d1)
-    e = d2.dot(d2)
-    f = d2.dot(r)
-    c = d1.dot(r)
-    b = d1.dot(d2)
+    a = dot3(d1, d1)
+    e = dot3(d2, d2)
+    f = dot3(d2, r)
+    c = dot3(d1, r)
+    b = dot3(d1, d2)
     denom = a * e - b * b
     s = 0.0
     if denom > 1e-14 * a * e:
@@ -54,7 +54,7 @@ def _segment_distance(P0, P1, Q0, Q1):
         s = ti.min(ti.max((b - c) / a, 0.0), 1.0)
         t = 1.0
     diff = (P0 + s * d1) - (Q0 + t * d2)
-    return ti.sqrt(diff.dot(diff))
+    return ti.sqrt(dot3(diff, diff))
 
 
 @ti.func
@@ -64,11 +64,11 @@ def _x_at(buf: ti.template(), o, stride, i0, i1, x, z, zq):
     for i in range(i0, i1 - 1):
         Pa = _point(buf, o, stride, i)
         Pb = _point(buf, o, stride, i + 1)
-        za = Pa.dot(z)
-        zb = Pb.dot(z)
+        za = dot3(Pa, z)
+        zb = dot3(Pb, z)
         if zb <= zq and zq <= za:
             w = (zq - zb) / (za - zb)
-            out = Pb.dot(x) + w * (Pa.dot(x) - Pb.dot(x))
+            out = dot3(Pb, x) + w * (dot3(Pa, x) - dot3(Pb, x))
     return out
 
 
@@ -85,12 +85,12 @@ def contact_geometry(buf: ti.template(), o, stride, o_off, o_out, m):
     for j in range(m):
         n = ti.cast(buf[o_off + j], ti.i32)
         z += _point(buf, o, stride, n)
-    z = z / ti.sqrt(z.dot(z))
+    z = z / ti.sqrt(dot3(z, z))
     n0 = ti.cast(buf[o_off], ti.i32)
     n1 = ti.cast(buf[o_off + m - 1], ti.i32)
     x = _point(buf, o, stride, n1) - _point(buf, o, stride, n0)
-    x -= x.dot(z) * z
-    x = x / ti.sqrt(x.dot(x))
+    x -= dot3(x, z) * z
+    x = x / ti.sqrt(dot3(x, x))
     for j in range(m - 1):
         a0 = ti.cast(buf[o_off + j], ti.i32)
         a1 = ti.cast(buf[o_off + j + 1], ti.i32)
@@ -107,16 +107,16 @@ def contact_geometry(buf: ti.template(), o, stride, o_off, o_out, m):
         ok = 1
         for i in range(a0, b1 - 1):
             if i != a1 - 1:  # not across the two tethers
-                if _point(buf, o, stride, i + 1).dot(z) >= _point(buf, o, stride, i).dot(z):
+                if dot3(_point(buf, o, stride, i + 1), z) >= dot3(_point(buf, o, stride, i), z):
                     ok = 0
-        lo = ti.max(_point(buf, o, stride, a1 - 1).dot(z), _point(buf, o, stride, b1 - 1).dot(z))  # higher bottom
-        hi = ti.min(_point(buf, o, stride, a0).dot(z), _point(buf, o, stride, a1).dot(z))          # lower top
+        lo = ti.max(dot3(_point(buf, o, stride, a1 - 1), z), dot3(_point(buf, o, stride, b1 - 1), z))  # higher bottom
+        hi = ti.min(dot3(_point(buf, o, stride, a0), z), dot3(_point(buf, o, stride, a1), z))          # lower top
         if lo >= hi:
             ok = 0
         gmin = 1e300
         if ok == 1:
             for i in range(a0, b1):
-                zq = _point(buf, o, stride, i).dot(z)
+                zq = dot3(_point(buf, o, stride, i), z)
                 if lo <= zq and zq <= hi:
                     g = _x_at(buf, o, stride, a1, b1, x, z, zq) - _x_at(buf, o, stride, a0, a1, x, z, zq)
                     gmin = ti.min(gmin, g)

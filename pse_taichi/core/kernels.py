@@ -25,20 +25,20 @@ number of models can share one process.
 """
 
 from .quadrature import GAUSS_W, GAUSS_XI
-from .runtime import ti, vec3, vec8
+from .runtime import dot3, ti, vec3, vec8
 
 
 
 @ti.func
 def _gravity(r, dr, mu):
     """g = -mu r/|r|^3, potential phi = -mu/|r|, and their tangents along dr."""
-    rn2 = r.dot(r)
+    rn2 = dot3(r, r)
     rn = ti.sqrt(rn2)
     inv3 = 1.0 / (rn2 * rn)
     g = -mu * r * inv3
-    dg = -mu * (dr * inv3 - 3.0 * r * (r.dot(dr)) * inv3 / rn2)
+    dg = -mu * (dr * inv3 - 3.0 * r * (dot3(r, dr)) * inv3 / rn2)
     phi = -mu / rn
-    dphi = -g.dot(dr)
+    dphi = -dot3(g, dr)
     return g, dg, phi, dphi
 
 
@@ -86,14 +86,14 @@ def _element(Xa, pa, Xb, pb, VXa, vpa, VXb, vpb, AXa, apa, AXb, apb,
     dHa = dGa + dPa
     Hb = Gb + Pb
     dHb = dGb + dPb
-    Ipa = -e.dot(Ha) + 0.5 * rhoA * ua.dot(ua)
-    dIpa = -de.dot(Ha) - e.dot(dHa) + rhoA * ua.dot(dua)
-    Ipb = -e.dot(Hb) - 0.5 * rhoA * ub.dot(ub)
-    dIpb = -de.dot(Hb) - e.dot(dHb) - rhoA * ub.dot(dub)
+    Ipa = -dot3(e, Ha) + 0.5 * rhoA * dot3(ua, ua)
+    dIpa = -dot3(de, Ha) - dot3(e, dHa) + rhoA * dot3(ua, dua)
+    Ipb = -dot3(e, Hb) - 0.5 * rhoA * dot3(ub, ub)
+    dIpb = -dot3(de, Hb) - dot3(e, dHb) - rhoA * dot3(ub, dub)
     # elastic (+ Kelvin-Voigt) axial force N = EA (eps + eta epsdot) >= 0; a slack tether
     # carries none
-    s = ti.sqrt(d.dot(d))
-    ds = d.dot(dd) / s
+    s = ti.sqrt(dot3(d, d))
+    ds = dot3(d, dd) / s
     eps = s * inv_l - 1.0
     deps = (ds - (1.0 + eps) * dl) * inv_l
     FeXa = vec3(0.0, 0.0, 0.0)
@@ -106,8 +106,8 @@ def _element(Xa, pa, Xb, pb, VXa, vpa, VXb, vpb, AXa, apa, AXb, apb,
         dt = (dd - t * ds) / s
         du = ub - ua
         ddu = dub - dua
-        epsdot = t.dot(du) * inv_l
-        depsdot = (dt.dot(du) + t.dot(ddu) - epsdot * dl) * inv_l
+        epsdot = dot3(t, du) * inv_l
+        depsdot = (dot3(dt, du) + dot3(t, ddu) - epsdot * dl) * inv_l
         Nd = EA * eta * epsdot
         dNd = EA * eta * depsdot
         if Nd < -EA * eps:  # a fast-shortening damped tether goes slack, it does not push

@@ -20,7 +20,7 @@ import numpy as np
 
 from .launch import BoundKernel
 from .quadrature import GAUSS_W, GAUSS_XI
-from .runtime import init_taichi, ti, vec3
+from .runtime import dot3, init_taichi, ti, vec3
 
 _nd1 = ti.types.ndarray(dtype=ti.f64, ndim=1)
 
@@ -60,8 +60,8 @@ def _row(buf: _nd1, n_nodes: ti.i32, n_el: ti.i32, n_lines: ti.i32, n_slots: ti.
                 M += m
                 r += m * X
                 vc += m * V
-                kin += 0.5 * m * V.dot(V)
-                grav += -mu * m / ti.sqrt(X.dot(X))
+                kin += 0.5 * m * dot3(V, V)
+                grav += -mu * m / ti.sqrt(dot3(X, X))
                 h += m * X.cross(V)
         for k in range(n_el):
             a = ti.cast(buf[o_en + 2 * k], ti.i32)
@@ -79,12 +79,12 @@ def _row(buf: _nd1, n_nodes: ti.i32, n_el: ti.i32, n_lines: ti.i32, n_slots: ti.
             M += me
             r += me * 0.5 * (Xa + Xb)
             vc += me * 0.5 * (ua + ub)
-            kin += me / 6.0 * (ua.dot(ua) + ua.dot(ub) + ub.dot(ub))
-            eps = ti.max(ti.sqrt(d.dot(d)) / l - 1.0, 0.0)
+            kin += me / 6.0 * (dot3(ua, ua) + dot3(ua, ub) + dot3(ub, ub))
+            eps = ti.max(ti.sqrt(dot3(d, d)) / l - 1.0, 0.0)
             ela += 0.5 * EA * l * eps * eps
             for g in ti.static(range(3)):
                 rg = (1.0 - GAUSS_XI[g]) * Xa + GAUSS_XI[g] * Xb
-                grav += me * GAUSS_W[g] * (-mu / ti.sqrt(rg.dot(rg)))
+                grav += me * GAUSS_W[g] * (-mu / ti.sqrt(dot3(rg, rg)))
             h += me * (Xa.cross(ua / 3.0 + ub / 6.0) + Xb.cross(ua / 6.0 + ub / 3.0))
             buf[o_out + TENSIONS + k] = EA * eps
         buf[o_out + TOTAL_MASS] = M
@@ -98,17 +98,17 @@ def _row(buf: _nd1, n_nodes: ti.i32, n_el: ti.i32, n_lines: ti.i32, n_slots: ti.
         # the orbital frame of the centre of mass (observables.orbital_frame) and paper
         # eq. (7) for each line (observables.libration_angles)
         rc = r / M
-        z = rc / ti.sqrt(rc.dot(rc))
+        z = rc / ti.sqrt(dot3(rc, rc))
         y = rc.cross(vc / M)
-        y = y / ti.sqrt(y.dot(y))
+        y = y / ti.sqrt(dot3(y, y))
         x = y.cross(z)
         ang = TENSIONS + n_el
         for i in range(n_lines):
             d = (_node(buf, o_q, ti.cast(buf[o_lines + 2 * i + 1], ti.i32))
                  - _node(buf, o_q, ti.cast(buf[o_lines + 2 * i], ti.i32)))
-            R0 = x.dot(d)
-            R1 = y.dot(d)
-            R2 = z.dot(d)
+            R0 = dot3(x, d)
+            R1 = dot3(y, d)
+            R2 = dot3(z, d)
             alpha = ti.atan2(R0 / R2, 1.0)
             buf[o_out + ang + 2 * i] = alpha
             buf[o_out + ang + 2 * i + 1] = ti.atan2(-R1 / (R2 * ti.cos(alpha) + R0 * ti.sin(alpha)), 1.0)

@@ -53,7 +53,7 @@ import scipy.sparse as sp
 from .contact_kernel import contact_geometry as _contact_geometry
 from .kernels import E_JAC, E_OUT, E_RES, E_TEN, N_JAC, N_OUT, N_RES, buffer_layout, eval_element, eval_node
 from .launch import BoundKernel
-from .runtime import ti, vec3
+from .runtime import dot3, ti, vec3
 
 START, UPDATE, EVAL_POINT, NOOP, ELEMENTS = 0, 1, 2, 3, 4
 BE, BDF2, GA = 0, 1, 2            # the integrator codes of the header
@@ -717,7 +717,7 @@ def _residual(buf: ti.template(), sb: ti.template(), ix: ti.template()):
         pd = buf[b_v + 4 * k + 3]
         for i in ti.static(range(3)):
             sb[x_nres + 4 * k + i] -= h2 * (sl * pd * V[i])
-        sb[x_nres + 4 * k + 3] -= h2 * (sl * (-mu / X.norm() - 0.5 * V.dot(V)))
+        sb[x_nres + 4 * k + 3] -= h2 * (sl * (-mu / X.norm() - 0.5 * dot3(V, V)))
     for i in range(N):
         sb[x_nres + 4 * N + i] = -(buf[4 * i + 3] - sb[x_pt + i])
     for r in range(n3):

@@ -493,6 +493,7 @@ def test_the_scenario_reference_lists_the_plausibility_limits_as_enforced():
     assert limits_markdown() in ref
 
 
+@pytest.mark.slow
 def test_a_large_allowed_mesh_shows_the_estimate_and_the_equilibrium_progress(tmp_path, capsys):
     """1000 elements per tether (2004 nodes, above PROGRESS_NODES): the estimate first, then
     one line per equilibrium Newton iteration, then the run."""

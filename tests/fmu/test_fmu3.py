@@ -310,6 +310,7 @@ def test_instantiation_with_event_mode_is_refused(pse3_fmu):
         Instance3(pse3_fmu, init=False, eventModeUsed=True)
 
 
+@pytest.mark.slow
 def test_rollback_and_serialized_state_into_a_second_instance(pse3_fmu, instances3):
     a = instances3(pse3_fmu)
     b = instances3(pse3_fmu, name="b")
@@ -393,6 +394,7 @@ def test_two_instances_are_independent(pse3_fmu, instances3):
 
 
 # ------------------------------------------------------------------ the plain C host
+@pytest.mark.slow
 def test_c_host_without_python(pse3_fmu, tmp_path):
     """cosim/c_host/pse_host3.c: dlopen + FMI 3.0 C calls, no Python in its environment;
     the rows equal the direct API, the second run after fmi3SetFMUState the first."""

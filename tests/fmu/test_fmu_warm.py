@@ -229,6 +229,7 @@ def test_a_serialized_state_moves_into_an_instance_on_a_reused_worker(pse_fmu, w
         b.close()
 
 
+@pytest.mark.slow
 def test_a_spare_worker_serves_a_second_instance_while_the_first_lives(pse_fmu, where, trace, monkeypatch):
     """PSE_FMU_SPARE_WORKERS=1: the first instantiate starts a spare worker in the
     background; a second instance created while the first lives takes it (and a new
