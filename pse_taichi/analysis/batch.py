@@ -228,7 +228,10 @@ class _Batch:
         self.sim = sim = Simulation(m0.scenario)
         mesh = stack_meshes([s.mesh for s in members])
         sup = StackedSupport([s.support for s in members], self.n)
-        ev = ElementEvaluator(mesh.elem_nodes, mesh.elem_prop, mesh.node_mass, m0.mu,
+        # the kernel variant of the members' own runs, not the one the stacked element
+        # count would choose: the two round an element alike only to a few ulps, and at a
+        # member's size waking the thread pool costs more than the serial loop
+        ev = ElementEvaluator(mesh.elem_nodes, mesh.elem_prop, mesh.node_mass, m0.mu, parallel=m0.ev.parallel,
                               tether_offsets=mesh.tether_offsets)
         newton = NewtonSystem(mesh, sup)
         sim.mesh, sim.support, sim.ev, sim.newton = mesh, sup, ev, newton

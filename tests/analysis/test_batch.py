@@ -83,6 +83,32 @@ def test_members_are_their_single_runs_bit_for_bit_over_1000_s():
     assert rb[0].stats["newton_iterations"] >= max(r.stats["newton_iterations"] for r in rs)
 
 
+def test_the_stacked_kernel_is_the_variant_of_the_members_own_runs(monkeypatch):
+    """Members below the element count of the parallel kernel variant are stepped by the
+    serial one also where the stacked model's elements reach that count: the variants
+    round an element alike only to a few ulps, and the members stay their single runs."""
+    from pse_taichi import Simulation
+    from pse_taichi.core import evaluators
+
+    sc = Scenario.load("C")
+    ne = Simulation(sc).mesh.elem_nodes.shape[0]
+    monkeypatch.setattr(evaluators, "PARALLEL_MIN_ELEMENTS", ne + 1)   # one member serial, four stacked not
+    built = []
+    init = evaluators.ElementEvaluator.__init__
+
+    def spy(self, *a, **kw):
+        init(self, *a, **kw)
+        built.append((self.buf.shape[0], self.parallel))
+
+    monkeypatch.setattr(evaluators.ElementEvaluator, "__init__", spy)
+    preps = nudged(4, eps=1.0)
+    rb, info = run_batch(sc, preps, t_end=300.0)
+    rs = [simulate(sc, 300.0, prepare=p) for p in preps]
+    assert info["batched"] and len({size for size, _ in built}) == 2     # the members' and the stack's
+    assert not any(parallel for _, parallel in built)
+    assert_single_runs(rb, rs)
+
+
 def test_members_with_their_own_masses_are_batched():
     sc = Scenario.load("C")
     scs = [sc.with_overrides({"climber.1.mass": m, "satellites.sub_mass": sm})
