@@ -38,6 +38,8 @@ def main(argv=None) -> int:
     ap.add_argument("--t-end", type=float, default=None, help="simulated span, s (default: the scenario's)")
     ap.add_argument("--eps", type=float, default=1e-3, help="nudge length, m")
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--profile", type=int, default=0, metavar="N",
+                    help="then profile one batched run (cProfile) and print its N costliest functions")
     args = ap.parse_args(argv)
     from pse_taichi.analysis.batch import batchable, run_batch
     from pse_taichi.analysis.ensemble import eps_problem, nudges
@@ -94,6 +96,15 @@ def main(argv=None) -> int:
         print(f"{rep + 1:6d} {rate['unbatched']:12.0f} {rate['batched']:10.0f} {ratios[-1]:6.2f} {err:16.3g} "
               f"{'equal' if same else 'DIFFER':>9s} {out['batched'][0].stats.get('batches', 1):8d}")
     print(f"ratio batched / unbatched: {min(ratios):.2f} - {max(ratios):.2f} over {args.repeats} repeats")
+    if args.profile > 0:     # where a batched run's time goes: the solves, the launches, the Python
+        import cProfile
+        import pstats
+
+        prof = cProfile.Profile()
+        prof.enable()
+        batched()
+        prof.disable()
+        pstats.Stats(prof, stream=sys.stdout).sort_stats("tottime").print_stats(args.profile)
     return 0
 
 
