@@ -303,16 +303,12 @@ def compile_shim(out: Path, fmi_version: int = 2) -> Path:
     p = subprocess.run(cmd, capture_output=True, text=True)
     if p.returncode != 0:
         raise RuntimeError(f"compiling the FMU binary failed: {' '.join(cmd)}\n{p.stderr}")
-    tmp = None
-    try:   # into the cache by a rename, so that no build copies a half-written binary
-        cached.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=".shim-", dir=cached.parent)
-        os.close(fd)
-        shutil.copyfile(out, tmp)
-        os.replace(tmp, cached)
+    from pse_taichi.io import atomic_write
+
+    try:   # by a rename, so that no build copies a half-written binary
+        atomic_write(cached, out.read_bytes())
     except OSError:   # a cache that cannot be written costs the next build the compiler's second
-        if tmp is not None:
-            Path(tmp).unlink(missing_ok=True)
+        pass
     return out
 
 

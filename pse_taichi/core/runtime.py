@@ -70,6 +70,6 @@ def dot3(a, b):
     """a . b of two 3-vectors: Taichi's ``a.dot(b)``, the same products summed in the same
     order ((a0 b0 + a1 b1) + a2 b2), as one inlined function where Taichi's is three (dot,
     sum, _reduce, and a vector product between them), which its Python front end compiles
-    again at each of the kernels' ~60 call sites: a tenth of a second of every process's
-    start-up."""
+    again at each of the kernels' ~60 call sites (~0.06 s of every process's start-up,
+    ``benchmarks/startup.py``)."""
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
