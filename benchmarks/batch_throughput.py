@@ -16,6 +16,12 @@ the largest |alpha_batch - alpha_single| over the members, lines and output time
 a batch's members are their single runs bit for bit, so 0), the statuses (equal or not)
 and, for a remeshing case, the batches the members were regrouped into.  The kernels are
 compiled or loaded before any timing.
+
+``--floor``: then one batched run more, with its linear algebra (the stacked SuperLU
+solves and factorizations) and its step-kernel launches timed (process time; the row
+launches are not counted): the floor of a batched step, which a batch cannot go below
+however little its Python costs, and the ratio it bounds, the last repeat's unbatched CPU
+time over that floor.
 """
 from __future__ import annotations
 
@@ -38,6 +44,8 @@ def main(argv=None) -> int:
     ap.add_argument("--t-end", type=float, default=None, help="simulated span, s (default: the scenario's)")
     ap.add_argument("--eps", type=float, default=1e-3, help="nudge length, m")
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--floor", action="store_true",
+                    help="then time one batched run's solves, factorizations and step launches (its floor)")
     ap.add_argument("--profile", type=int, default=0, metavar="N",
                     help="then profile one batched run (cProfile) and print its N costliest functions")
     args = ap.parse_args(argv)
@@ -96,6 +104,8 @@ def main(argv=None) -> int:
         print(f"{rep + 1:6d} {rate['unbatched']:12.0f} {rate['batched']:10.0f} {ratios[-1]:6.2f} {err:16.3g} "
               f"{'equal' if same else 'DIFFER':>9s} {out['batched'][0].stats.get('batches', 1):8d}")
     print(f"ratio batched / unbatched: {min(ratios):.2f} - {max(ratios):.2f} over {args.repeats} repeats")
+    if args.floor:
+        floor_report(batched, cpu)
     if args.profile > 0:     # where a batched run's time goes: the solves, the launches, the Python
         import cProfile
         import pstats
@@ -106,6 +116,49 @@ def main(argv=None) -> int:
         prof.disable()
         pstats.Stats(prof, stream=sys.stdout).sort_stats("tottime").print_stats(args.profile)
     return 0
+
+
+def floor_report(batched, cpu: dict) -> None:
+    """One batched run with its floor timed: the stacked solves and factorizations and the
+    step kernel's launches (wrapped for this run only), against the run's CPU time and
+    the last repeat's unbatched one."""
+    from pse_taichi.core import blocks, step_kernel
+
+    spent = {"solve": 0.0, "factorize": 0.0, "step launches": 0.0}
+    calls = dict.fromkeys(spent, 0)
+    clock = time.process_time
+
+    def timed(name, f):
+        def run(*a):
+            t0 = clock()
+            try:
+                return f(*a)
+            finally:
+                spent[name] += clock() - t0
+                calls[name] += 1
+        return run
+
+    solve, factorize, init = blocks.BlockLU.solve, blocks.BlockNewton.factorize, step_kernel.StepKernel.__init__
+
+    def kernel_init(self, *a, **k):
+        init(self, *a, **k)
+        self.launch = timed("step launches", self.launch)
+
+    blocks.BlockLU.solve = timed("solve", solve)
+    blocks.BlockNewton.factorize = timed("factorize", factorize)
+    step_kernel.StepKernel.__init__ = kernel_init
+    try:
+        c0 = clock()
+        batched()
+        total = clock() - c0
+    finally:
+        blocks.BlockLU.solve, blocks.BlockNewton.factorize, step_kernel.StepKernel.__init__ = solve, factorize, init
+    floor = sum(spent.values())
+    print(f"floor of the batched run (process time; {total:.3f} s in all, timers included):")
+    for name, s in spent.items():
+        print(f"  {name:14s} {s:8.3f} s  {calls[name]:7d} calls  {100 * s / total:5.1f} %")
+    print(f"  floor {floor:.3f} s = {100 * floor / total:.1f} % of the batched run; the unbatched side's "
+          f"{cpu['unbatched']:.3f} s over it: at most {cpu['unbatched'] / floor:.2f}x however little the rest costs")
 
 
 if __name__ == "__main__":

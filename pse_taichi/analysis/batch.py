@@ -53,6 +53,7 @@ single runs; its time is then spent twice).  Units SI (m, s).
 from __future__ import annotations
 
 import math
+import operator
 import time
 import warnings
 from collections.abc import Callable, Sequence
@@ -125,24 +126,48 @@ class _ContactRouter:
     """The stacked run's contact monitor: each live member's monitor gets the separations
     and gaps of its own tether pairs (the pairs across two members are not looked at), and
     the last row of a member that stops at a contact is made.  It stops the stacked run
-    only when no member is left.  (Member by member: at K = 16 the monitors' own check in
-    Python costs a third of the same check vectorized in NumPy over the members.)"""
+    only when no member is left.
+
+    After most steps every member's pairs are apart and no gap changed its sign, and then
+    no monitor would do more than keep the separations, the gaps and the least separation
+    of its window: the router keeps them for all members at once (:class:`_Quiet`) and
+    hands them to the monitors (:meth:`sync`) before anything reads one, or where a step
+    is not quiet, whose check each monitor then makes itself."""
 
     def __init__(self, batch: "_Batch", due: bool):
         self.batch = batch
         self.due = due
+        self.quiet: _Quiet | None = None
+
+    def sync(self) -> None:
+        """The monitors' state up to date (the quiet steps' separations, gaps and least
+        separation handed over)."""
+        if self.quiet is not None:
+            self.quiet.hand_over()
+            self.quiet = None
 
     def _deliver(self, sep, gaps) -> bool:
         b = self.batch
-        m = b.m
-        pairs = m - 1
-        if pairs < 1:                    # one tether per member: no pairs of its own
+        if b.m < 2:                      # one tether per member: no pairs of its own
             return False
+        quiet = self.quiet
+        if quiet is None:
+            quiet = self.quiet = _Quiet.of(b)
+        if quiet is not None:
+            if quiet.take(sep, gaps):
+                for i in quiet.others:   # the members past a contact that goes on
+                    self._apply(i, sep, gaps)
+                return False
+            self.sync()
         for i in list(b.live):
-            lo = i * m
-            if b.members[i].contacts.apply(sep[lo:lo + pairs], gaps[lo:lo + pairs]):
+            if self._apply(i, sep, gaps):
                 b.stop_member(i)
         return not b.live
+
+    def _apply(self, i: int, sep, gaps) -> bool:
+        lo = i * self.batch.m
+        pairs = self.batch.m - 1
+        return self.batch.members[i].contacts.apply(sep[lo:lo + pairs], gaps[lo:lo + pairs])
 
     def in_step(self, sep, gaps) -> None:
         from ..contact_monitor import ContactStop
@@ -157,6 +182,7 @@ class _ContactRouter:
         st = b.sim.stepper
         if st.started and st.ev.n_tethers > 0:
             return self._deliver(*st.ev.contact_result())
+        self.sync()
         for i in list(b.live):
             if b.members[i].contacts.check():
                 b.stop_member(i)
@@ -164,6 +190,74 @@ class _ContactRouter:
 
     def take_geometry(self) -> None:
         pass
+
+
+_positive = (0.0).__lt__
+
+
+class _Quiet:
+    """The contact state of a batch's live members without a contact, kept by the router
+    while each step is quiet for all of them: every pair at least the contact distance
+    apart and every gap of the sign it had (the steps after which
+    :meth:`~pse_taichi.contact_monitor.ContactMonitor.apply` only keeps the separations,
+    the gaps and the window's least separation).  Member by member, in Python floats as
+    the monitors keep them, so that what :meth:`hand_over` gives each monitor is what its
+    own checks would have left (the least of the separations is exact whatever the order)."""
+
+    def __init__(self, batch: "_Batch", members: list[int], others: list[int]):
+        self.batch, self.members, self.others = batch, members, others
+        m = batch.m
+        self.pairs = m - 1
+        index = [i * m + j for i in members for j in range(m - 1)]
+        # the members' own pairs of the stacked lists, as a tuple
+        self.get = (operator.itemgetter(*index) if len(index) > 1
+                    else (lambda x, k=tuple(index): tuple(x[j] for j in k)))
+        self.kept: list[tuple] = []      # the separations of each quiet step
+        mons = [batch.members[i].contacts for i in members]
+        self.distance = float(mons[0].distance) if mons else math.inf
+        self.gaps = tuple(g for mon in mons for g in mon.last_gap)
+
+    @classmethod
+    def of(cls, batch: "_Batch") -> "_Quiet | None":
+        """The quiet state from the monitors' own, or None where a monitor has not yet
+        made a check (its gaps are the first)."""
+        members, others = [], []
+        for i in batch.live:
+            mon = batch.members[i].contacts
+            if mon.event is not None:
+                others.append(i)
+            elif len(mon.last_gap) != batch.m - 1 or len(mon.sep_now) != batch.m - 1:
+                return None
+            else:
+                members.append(i)
+        return cls(batch, members, others)
+
+    def take(self, sep, gaps) -> bool:
+        """The check of one step's separations and gaps (the stacked run's lists): True,
+        and kept, where it is quiet for every member; False (nothing kept) where not (a
+        NaN is never quiet: the monitor's own check decides then)."""
+        s, g = self.get(sep), self.get(gaps)
+        if all(map(self.distance.__le__, s)) and all(map(_positive, map(operator.mul, g, self.gaps))):
+            self.kept.append(s)
+            self.gaps = g
+            return True
+        return False
+
+    def hand_over(self) -> None:
+        """Each member's monitor gets its separations and gaps of the last quiet step and
+        the least separation of the quiet steps in its window."""
+        if not self.kept:
+            return
+        p = self.pairs
+        seps = self.kept[-1]
+        least = [min(pair) for pair in zip(*self.kept)]     # each pair's, over the quiet steps
+        for j, i in enumerate(self.members):
+            mon = self.batch.members[i].contacts
+            part = slice(j * p, (j + 1) * p)
+            mon.sep_now, mon.last_gap = list(seps[part]), list(self.gaps[part])
+            w = min(least[part])
+            if w < mon.window_min:
+                mon.window_min = w
 
 
 class _Regroup(Exception):
@@ -239,7 +333,7 @@ class _Batch:
         sim.remesher = _BatchRemesher(self) if m0.remesher is not None else None
         states = [s.stepper.state for s in members]
         st = sim.stepper
-        st.bind(mesh, sup, ev, newton, ())
+        st.bind(mesh, sup, ev, newton, (), blocks=K)
         nd, nl = len(m0.support.dist), len(m0.support.lin)
         st.blocks = BlockNewton(K, self.n, m0.mesh.elem_nodes.shape[0], nd, nl, newton.matrix,
                                          np.array([s.stepper.tol for s in members]), mesh.climber_node)
@@ -308,6 +402,7 @@ class _Batch:
 
     # ----- rows and members ---------------------------------------------------
     def record_member(self, i: int) -> None:
+        self.sim.contacts.sync()
         s, st = self.members[i], self.sim.stepper
         rows = slice(i * self.n, (i + 1) * self.n)
         g = self.index[i]
@@ -330,6 +425,7 @@ class _Batch:
         """The members' Simulations get their state, clock and counts from the stacked run
         (where it ended): each member goes on as its single run would from here."""
         sim, st = self.sim, self.sim.stepper
+        sim.contacts.sync()
         s0 = st.state
         n = self.n
         for i, s in enumerate(self.members):

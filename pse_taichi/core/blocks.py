@@ -238,22 +238,14 @@ class BlockNewton:
                 hdr[H_FRESH] = 1.0        # and here it does not
 
     # ----- the drives' power and work, block by block ---------------------------
-    def _summed(self, x: np.ndarray) -> np.ndarray:
-        """Each block's sum of its climbers' ``x``, in the climbers' order (the kernel's)."""
-        x = x.reshape(self.K, -1)
-        s = x[:, 0].copy()
-        for j in range(1, x.shape[1]):
-            s += x[:, j]
-        return s
-
-    def step_power(self, h: float, depth: int, mult: np.ndarray, v: np.ndarray, h2: float) -> None:
+    def step_power(self, h: float, depth: int, power: np.ndarray) -> None:
         """After a step of ``h`` s (``depth``: steps since the restart, before it): each
-        block's drive power -lambda pdot at its end (``mult``: h^2 lambda, ``v`` the
-        velocities, ``h2`` = h^2) and its work, trapezoidal as the stepper sums it."""
+        block's drive power at its end, -lambda pdot over its climbers (``power``, W: the
+        step kernel's, as it sums a single run's), and its work, trapezoidal as the
+        stepper sums it."""
         if self.climbers.size == 0:
             return
-        c = self.climbers
-        power = -self._summed(mult[c] / h2 * v[c, 3])
+        power = power.copy()
         self.work += h * (0.5 * (power + self.power)) if depth >= 1 else h * power
         self.power = power
 

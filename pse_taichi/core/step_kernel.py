@@ -103,7 +103,7 @@ del _slot
 # ix (i32): its first I_COUNT values are the mesh's counts and the offsets of the
 # sections of buf, of sb and of ix's own index tables, by the names below; the kernel
 # reads them by name (IX), StepKernel writes them from these tables.
-COUNTS = ("N", "E", "n", "nm", "n3", "nnz", "L", "ng", "nh", "nd", "nl", "nc", "m", "nr", "nr3")
+COUNTS = ("N", "E", "n", "nm", "n3", "nnz", "L", "ng", "nh", "nd", "nl", "nc", "m", "nr", "nr3", "nb")
 BUF_SECTIONS = ("b_v", "b_a", "b_s", "b_ei", "b_m", "b_eo", "b_no", "b_cq", "b_coff", "b_cout")
 # sb after the header: (name, factor, count): factor x count values (factor 4: an (N, 4)
 # array of the nodes' [X, Y, Z, p]); the step state, then a step's scratch
@@ -113,7 +113,8 @@ SB_SECTIONS = (("s_q", 4, "N"), ("s_v", 4, "N"), ("s_acc", 4, "N"), ("s_b", 4, "
                ("x_mult", 1, "nm"), ("x_pt", 1, "N"), ("x_ptn", 1, "N"), ("x_dz", 1, "n"), ("x_nres", 1, "n"),
                ("x_taut", 1, "E"), ("x_lutaut", 1, "E"), ("x_swtaut", 1, "E"), ("x_data", 1, "nnz"),
                ("x_vals", 1, "L"), ("x_c3", 1, "n3"), ("x_gv", 1, "ng"), ("x_hv", 1, "nh"),
-               ("x_D", 1, "nd"), ("x_w2", 1, "nl"), ("x_1w2", 1, "nl"), ("x_reel", 1, "nr3"))
+               ("x_D", 1, "nd"), ("x_w2", 1, "nl"), ("x_1w2", 1, "nl"), ("x_reel", 1, "nr3"),
+               ("x_bpow", 1, "nb"))
 TABLES = ("t_rptr", "t_ridx", "t_gptr", "t_gidx", "t_grow", "t_cptr", "t_cidx", "t_climb",
           "t_dj", "t_dk", "t_lj", "t_la", "t_lb", "t_reel")
 _IX_NAMES = COUNTS + BUF_SECTIONS + tuple(name for name, _f, _c in SB_SECTIONS) + TABLES
@@ -143,17 +144,19 @@ class StepKernel:
     STATE = {"q": "s_q", "v": "s_v", "acc": "s_acc", "acc_b": "s_b", "acc_b_prev": "s_bp",
              "q_prev": "s_qp", "v_prev": "s_vp", "mult": "s_mult"}
 
-    def __init__(self, mesh, support, ev, newton, reels=()):
+    def __init__(self, mesh, support, ev, newton, reels=(), blocks: int = 0):
         """``reels``: (node, mass0, slope, p_start) of each reel's end node
         (:meth:`.reel.Reel.coefficients`): its lumped mass is mass0 + slope (p - p_start) at
         the step's prescribed p, its rows get the stored material's terms and its power
-        is the drives'."""
+        is the drives'.  ``blocks``: 0, or the system is that many copies of one layout, each
+        with as many of the climbers (:mod:`.blocks`), and the step's end also gives each
+        block's drive power (:attr:`block_power`, W)."""
         N, E, n, n3 = mesh.n_nodes, mesh.elem_nodes.shape[0], newton.n, support.n
         nd, nl = len(support.dist), len(support.lin)
         counts = {"N": N, "E": E, "n": n, "nm": n - 4 * N, "n3": n3, "nnz": newton.nnz,
                   "L": newton._vals.shape[0], "ng": 6 * nd + 9 * nl, "nh": 12 * nd, "nd": nd, "nl": nl,
                   "nc": len(mesh.climber_node) + len(reels), "m": ev.n_tethers, "nr": len(reels),
-                  "nr3": 3 * len(reels)}
+                  "nr3": 3 * len(reels), "nb": blocks}
         lay = buffer_layout(E, N, mesh.n_tethers)
         counts.update(_buffer_offsets(lay, N))
         o = HEADER
@@ -179,6 +182,7 @@ class StepKernel:
         self.lu_taut = view("x_lutaut")
         self.sw_taut = view("x_swtaut")
         self.data = view("x_data")
+        self.block_power = view("x_bpow")
         # the support: distances D, linear weights, and the constant Jacobian of its linear rows
         view("x_D")[:] = [D for (_j, _k, D) in support.dist]
         view("x_w2")[:] = [w2 for (_j, _a, _b, w2) in support.lin]
@@ -457,6 +461,21 @@ def _end_step(sb: ti.template(), ix: ti.template()):
         else:
             pw += x
     sb[H_POWER] = -pw
+    # each block's, the same sum over its own climbers (a single run's H_POWER)
+    nb = ix[ti.static(IX['nb'])]
+    if nb > 0:
+        x_bpow = ix[ti.static(IX['x_bpow'])]
+        per = nc // nb
+        for b in range(nb):
+            pb = 0.0
+            for c in range(per):
+                k = ix[t_climb + b * per + c]
+                x = sb[s_mult + k] / h2 * sb[s_v + 4 * k + 3]
+                if c == 0:
+                    pb = x
+                else:
+                    pb += x
+            sb[x_bpow + b] = -pb
     # the slack/taut pattern the kept matrix now serves (the caller's LUPoint.taut),
     # before the next step's EVAL compares with it
     sw = sb[H_SWITCHED]

@@ -239,16 +239,18 @@ class Stepper:
         self._k = None
         self._lu = None
 
-    def bind(self, mesh, support, ev, newton, reels=()) -> None:
+    def bind(self, mesh, support, ev, newton, reels=(), blocks: int = 0) -> None:
         """Work on this mesh (its support constraints, element evaluator and Newton
         system) from now on; the state arrays that fit it are kept, the factorized matrix
         is formed again from its point.  ``reels``: the :class:`.reel.Reel` of each
-        reeling end (their end nodes' mass follows p, :mod:`.reel`)."""
+        reeling end (their end nodes' mass follows p, :mod:`.reel`); ``blocks``: 0, or the
+        mesh is that many copies of one layout (:mod:`.blocks`, whose drive power the kernel
+        then gives block by block)."""
         self._unbind()
         self.mesh, self.support, self.ev, self.newton = mesh, support, ev, newton
         self.reels = tuple(reels)
         self._ahead = None
-        self._k = k = StepKernel(mesh, support, ev, newton, [r.coefficients(mesh) for r in self.reels])
+        self._k = k = StepKernel(mesh, support, ev, newton, [r.coefficients(mesh) for r in self.reels], blocks)
         for name, a in self._arrays.items():
             if a is not None and a.shape == k.views[name].shape:
                 k.views[name][...] = a
@@ -444,7 +446,7 @@ class Stepper:
                 # kink, where the impulsive start makes the power at t_n meaningless
                 power = item(H_POWER)
                 if blocks is not None:
-                    blocks.step_power(h, self.depth, k.views["mult"], k.views["v"], hdr[H_H2])
+                    blocks.step_power(h, self.depth, k.block_power)
                 self.climber_work += h * (0.5 * (power + self.power) if self.depth >= 1 else power)
                 self.power = power
                 self.h_prev = h

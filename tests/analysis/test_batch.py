@@ -158,6 +158,19 @@ def test_a_member_that_touches_leaves_the_batch_and_the_others_go_on():
     assert_single_runs(rb, rs)
 
 
+def test_members_that_touch_and_go_on_keep_their_single_runs_events_and_windows():
+    # contact.stop = false: members 0 and 2 touch near t = 400 s and go on, so that from
+    # there the router checks them itself and keeps the others' quiet steps for them; the
+    # least separation of every output window is each member's own
+    sc = Scenario.load("C").with_overrides({"contact.distance": 9681.605, "contact.stop": False})
+    preps = nudged(4, eps=1.0)
+    rb, info = run_batch(sc, preps, t_end=600.0)
+    rs = [simulate(sc, 600.0, prepare=p) for p in preps]
+    assert info["batched"]
+    assert [len(r.events) > 0 for r in rs] == [True, False, True, False]
+    assert_single_runs(rb, rs)
+
+
 @pytest.mark.parametrize("case, prepares, over, reason", [
     ("C", [None, lambda s: s.set_climber_speed(0, 40.0)], None, "drives differ"),
     ("C", [None, None], [{}, {"solver.dt": 0.25}], "solver or contact settings differ"),
