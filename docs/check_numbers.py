@@ -157,17 +157,17 @@ def _contacts(source: str, members: int, dts: tuple, seed: int) -> Callable[[], 
     return run
 
 
-def _chord_residuals(example: str) -> Callable[[], list[float]]:
+def _chord_residuals(example: str, constant_speed: bool = True) -> Callable[[], list[float]]:
     """The chord's residual libration (deg) at dt 0.5 s of case single at constant speed
-    and of ``examples/<example>.toml`` (where every drive is at rest), as
-    benchmarks/design_check.py measures it."""
+    (``constant_speed``) and of ``examples/<example>.toml`` (where every drive is at rest),
+    as benchmarks/design_check.py measures it."""
     def run() -> list[float]:
         from pse_taichi.analysis.design import evaluate_run
         from pse_taichi.analysis.metrics import settle_time
         from pse_taichi.scenario import Scenario
 
         out = []
-        for name in ("single", str(ROOT / "examples" / f"{example}.toml")):
+        for name in ("single",) * constant_speed + (str(ROOT / "examples" / f"{example}.toml"),):
             sc = Scenario.load(name).with_overrides({"solver.dt": 0.5})
             dto = sc.solver.output_interval
             r = evaluate_run({"toml": sc.to_toml(), "t_end": max(settle_time(sc), dto) + 2 * dto, "nudge": None})
@@ -195,6 +195,9 @@ NUMBERS = [
            "python benchmarks/design_check.py single examples/single-reel-designed.toml --dts 0.5",
            r"^\| single, no reel \(0\.5 s\) \| [0-9.]+ \| ([0-9.]+) \|[^\n]*\n(?:[^\n]*\n){2}"
            r"\| designed reel \(0\.5 s\) \| [0-9.]+ \| ([0-9.]+) \|", _chord_residuals("single-reel-designed")),
+    Number("reel-robust", "docs/design.md",
+           "python benchmarks/design_check.py single examples/single-reel-robust.toml --dts 0.5",
+           r"^\| robust reel \(0\.5 s\) \| [0-9.]+ \| ([0-9.]+) \|", _chord_residuals("single-reel-robust", False)),
     Number("single-design", "docs/design.md",
            "python benchmarks/design_check.py single examples/single-designed.toml --dts 0.5",
            r"^\| constant 50 m/s, instantaneous \| 0\.5 \| ([0-9.]+) \|[^\n]*\n(?:[^\n]*\n){4}"
