@@ -536,7 +536,7 @@ def _design(a) -> int:
                 raise dz.DesignError(f"--robust {a.robust!r}: 'worst' or a quantile between 0 and 1") from None
         prob = dz.make_problem(a.scenario, a.vary, a.fix, a.objective, a.max_time, a.min_separation, a.dt,
                                a.half_step, a.members, a.eps, a.seed, a.set, a.max_speed, a.max_accel, a.tie,
-                               a.uncertain, quantile)
+                               a.uncertain, quantile, a.corners)
         if a.start is not None and len(a.start) != len(prob.variables):
             raise dz.DesignError(f"--start: {len(a.start)} values for {len(prob.variables)} varied parameters")
         holdout_seed = a.seed + 1 if a.holdout_seed is None else a.holdout_seed
@@ -625,6 +625,9 @@ def _add_design(sub) -> None:
     g.add_argument("--uncertain", action="append", default=[], metavar="KEY=LO:HI",
                    help="a scenario key (or schedule.time_scale) drawn uniformly from LO..HI for each member after "
                         "the first, the same draws for every candidate; repeatable")
+    g.add_argument("--corners", action="store_true",
+                   help="members 2..2^d+1 take the 2^d corners of the box of the d --uncertain values (the worst "
+                        "cases of a value that moves one way with each), the members after them draws")
     g.add_argument("--robust", default="worst", metavar="worst|Q",
                    help="a candidate's measures: its worst member's, or their quantile Q (for instance 0.9; "
                         "default worst); contacts always count")

@@ -64,6 +64,7 @@ it stopped and goes on.
 from __future__ import annotations
 
 import csv
+import itertools
 import math
 import time
 from dataclasses import dataclass, field
@@ -255,6 +256,7 @@ class Problem:
     run_dt: float | None = None                        # s, the scenario's own step (best.toml's)
     uncertain: tuple = ()                              # (key, lo, hi): sampled per member >= 1
     quantile: float | None = None                      # a member measure's quantile (None: the worst)
+    corners: bool = False                              # the search's members 1..2^d at the box's corners
 
     def base(self) -> Scenario:
         return Scenario(_loads(self.scenario_toml), "design base")
@@ -271,14 +273,16 @@ def make_problem(scenario: str, vary: list[str], fix: list[str] | None = None, o
                  half_step: bool = False, members: int = 1, eps: float = 1e-6, seed: int = 0,
                  overrides=None, max_speed: float | None = None, max_accel: float | None = None,
                  tie: list[str] | None = None, uncertain: list[str] | None = None,
-                 quantile: float | None = None) -> Problem:
+                 quantile: float | None = None, corners: bool = False) -> Problem:
     """A checked :class:`Problem` from command-line style text: ``vary`` items
     ``climber.K.NAME=LO:HI``, ``fix`` items ``climber.K.NAME=VALUE``, ``objectives``
     ``NAME`` or ``NAME:WEIGHT``, ``tie`` items ``climber.K=climber.J`` (climber K's schedule
     takes climber J's parameters, on its own start and stop), ``uncertain`` items
     ``KEY=LO:HI`` (a scenario key, or ``schedule.time_scale``: every member >= 1 draws its
     value uniformly from LO..HI, :func:`uncertain_samples`), ``quantile`` in (0, 1) (a
-    candidate's measure is that quantile over its members; None: the worst member).
+    candidate's measure is that quantile over its members; None: the worst member),
+    ``corners`` (the search's members 1..2^d take the 2^d corners of the box of the d
+    uncertain values, the members after them draws).
     Raises :class:`DesignError` (bad bounds, names, limits, or constraints no schedule
     within the bounds can meet) or ScenarioError."""
     sc = Scenario.load(scenario).with_overrides(overrides)
@@ -399,6 +403,11 @@ def make_problem(scenario: str, vary: list[str], fix: list[str] | None = None, o
     if unc and members < 2:
         raise DesignError("--uncertain: the samples are drawn for members >= 1 (member 1 is the scenario as given): "
                           "give --members 2 or more")
+    if corners and not unc:
+        raise DesignError("--corners: the corners are those of the --uncertain box: give --uncertain")
+    if corners and members < 1 + 2 ** len(unc):
+        raise DesignError(f"--corners: the {2 ** len(unc)} corners of {len(unc)} uncertain values and the run as "
+                          f"given need --members {1 + 2 ** len(unc)} or more, got {members}")
     if quantile is not None and not 0.0 < quantile < 1.0:
         raise DesignError(f"--robust {quantile:g}: a quantile lies strictly between 0 and 1 (or 'worst')")
     if members > 1 and (problem := eps_problem(eps)):
@@ -418,7 +427,7 @@ def make_problem(scenario: str, vary: list[str], fix: list[str] | None = None, o
         if v.name in ("accel", "decel") and max_accel is not None and v.hi > max_accel:
             raise DesignError(f"--vary {v.label}: upper bound {v.hi:g} m/s^2 exceeds --max-accel {max_accel:g}")
     prob = Problem(sc.to_toml(), variables, fixed, objs, max_time, min_separation, dt, half_step, members, eps, seed,
-                   ties, run_dt, unc, quantile)
+                   ties, run_dt, unc, quantile, corners)
     if max_time is not None:
         fastest = _fastest_transfer(prob, max_speed, max_accel)
         if max_time < fastest:
@@ -496,14 +505,20 @@ def _uncertain(sc: Scenario, items: list[str], designed: set, number) -> tuple:
     return tuple(out)
 
 
-def uncertain_samples(prob: Problem, members: int, seed: int) -> np.ndarray:
+def uncertain_samples(prob: Problem, members: int, seed: int, corners: bool = False) -> np.ndarray:
     """(members, len(prob.uncertain)) values, uniform in each (lo, hi), from a stream of
     its own for ``seed`` (not the nudges'): the same for every candidate of a search
-    (common random numbers), row 0 unused (member 0 is the scenario as given)."""
+    (common random numbers), row 0 unused (member 0 is the scenario as given).
+    ``corners``: rows 1..2^d are the corners of the box instead (the first value's bound
+    changing slowest), the rows after them the stream's draws."""
     rng = np.random.default_rng([seed, 0x5EED])
     lo = np.array([u[1] for u in prob.uncertain], float)
     hi = np.array([u[2] for u in prob.uncertain], float)
-    return lo + (hi - lo) * rng.random((members, len(prob.uncertain)))
+    out = lo + (hi - lo) * rng.random((members, len(prob.uncertain)))
+    if corners:
+        box = np.array(list(itertools.product(*zip(lo, hi))))[:max(members - 1, 0)]
+        out[1:1 + len(box)] = box
+    return out
 
 
 def time_scaled(sc: Scenario, scale: float) -> Scenario:
@@ -545,7 +560,8 @@ def _members(prob: Problem, n: int, seed: int, held_out: bool) -> list[tuple]:
 
     k0 = 1 if held_out else 0          # held out: no member as given (the search ran it)
     disp = nudges(n + k0, prob.eps if prob.eps > 0 else 1e-6, seed)
-    samples = uncertain_samples(prob, n + k0, seed) if prob.uncertain else None
+    samples = (uncertain_samples(prob, n + k0, seed, corners=prob.corners and not held_out)
+               if prob.uncertain else None)
     return [(None, None) if k == 0 else ([float(v) for v in disp[k]], None if samples is None else samples[k])
             for k in range(k0, n + k0)]
 

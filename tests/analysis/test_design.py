@@ -378,6 +378,28 @@ def test_uncertain_parameters_are_sampled_per_member_the_same_for_every_candidat
     assert math.isnan(dz._worst([1.0, math.nan], 0.5))
 
 
+def test_corners_put_the_searchs_members_on_the_corners_of_the_uncertain_box():
+    """--corners: the search's members 1..2^d run at the 2^d corners of the box (each
+    once), the members after them the seed's draws, member 0 as given; the held-out
+    members stay draws of their own seed."""
+    unc = ["climber.1.mass=1425:1575", "satellites.sub_mass=9500:10500", "schedule.time_scale=0.99:1.01"]
+    prob = dz.make_problem("single", ["climber.1.speed=40:60"], members=11, seed=3, uncertain=unc, corners=True)
+    drawn = dz.make_problem("single", ["climber.1.speed=40:60"], members=11, seed=3, uncertain=unc)
+    members = dz.search_members(prob)
+    assert members[0] == (None, None)
+    corners = {tuple(m[1]) for m in members[1:9]}
+    assert corners == {(a, b, c) for a in (1425, 1575) for b in (9500, 10500) for c in (0.99, 1.01)}
+    plain = dz.search_members(drawn)
+    np.testing.assert_array_equal([m[1] for m in members[9:]], [m[1] for m in plain[9:]])
+    assert [m[0] for m in members] == [m[0] for m in plain]      # the nudges are the seed's either way
+    held = dz._members(prob, 8, 4, held_out=True)
+    np.testing.assert_array_equal([m[1] for m in held], [m[1] for m in dz._members(drawn, 8, 4, held_out=True)])
+    with pytest.raises(dz.DesignError, match="need --members 9 or more, got 8"):
+        dz.make_problem("single", ["climber.1.speed=40:60"], members=8, uncertain=unc, corners=True)
+    with pytest.raises(dz.DesignError, match="give --uncertain"):
+        dz.make_problem("single", ["climber.1.speed=40:60"], members=3, corners=True)
+
+
 @pytest.mark.parametrize("args, message", [
     (["--uncertain", "climber.1.mass"], "expected KEY=LO:HI"),
     (["--uncertain", "climber.1.mass=1600:1500"], "lower bound 1600 must be below the upper 1500"),
@@ -386,6 +408,7 @@ def test_uncertain_parameters_are_sampled_per_member_the_same_for_every_candidat
     (["--uncertain", "tether.youngs_modulus=-1:7e10"], "--uncertain tether.youngs_modulus=-1:7e+10:"),
     (["--uncertain", "tether.nosuch=1:2"], "--uncertain tether.nosuch=1:2:"),
     (["--members", "1", "--uncertain", "climber.1.mass=1425:1575"], "give --members 2 or more"),
+    (["--corners", "--uncertain", "climber.1.mass=1425:1575"], "--corners: the 2 corners of 1 uncertain values"),
     (["--robust", "1.5"], "a quantile lies strictly between 0 and 1"),
     (["--robust", "most"], "--robust 'most': 'worst' or a quantile"),
 ])
