@@ -538,14 +538,20 @@ def time_scaled(sc: Scenario, scale: float) -> Scenario:
     return sc.with_overrides(over)
 
 
+def with_uncertain(sc: Scenario, values: dict) -> Scenario:
+    """``sc`` with uncertain values (key -> value): scenario keys set, and
+    ``schedule.time_scale`` the climbers' schedule that much slower or faster
+    (:func:`time_scaled`)."""
+    over = {key: float(v) for key, v in values.items() if key != TIME_SCALE}
+    out = sc.with_overrides(over) if over else sc
+    return time_scaled(out, float(values[TIME_SCALE])) if TIME_SCALE in values else out
+
+
 def _member_scenario(prob: Problem, sc: Scenario, sample) -> Scenario:
     """The candidate ``sc`` as one member runs it: with its sampled uncertain values."""
     if sample is None or not prob.uncertain:
         return sc
-    over = {key: float(v) for (key, _lo, _hi), v in zip(prob.uncertain, sample) if key != TIME_SCALE}
-    out = sc.with_overrides(over) if over else sc
-    scale = [float(v) for (key, _lo, _hi), v in zip(prob.uncertain, sample) if key == TIME_SCALE]
-    return time_scaled(out, scale[0]) if scale else out
+    return with_uncertain(sc, {key: v for (key, _lo, _hi), v in zip(prob.uncertain, sample)})
 
 
 def search_members(prob: Problem) -> list[tuple]:
