@@ -146,27 +146,20 @@ def test_remeshing_members_are_regrouped_and_stay_their_single_runs():
     assert rb[0].stats["regroupings"] >= len(set(times[0]) | set(times[1]) | set(times[2])) - 1
 
 
-def test_a_member_that_touches_leaves_the_batch_and_the_others_go_on():
+@pytest.mark.parametrize("stop, statuses", [
+    (True, ["contact", "completed", "contact", "completed"]),
+    (False, ["completed"] * 4)])
+def test_members_that_touch_stop_or_go_on_as_their_single_runs_do(stop, statuses):
     # the members' least separation is 9681.55-9681.65 m near t = 400 s: at this contact
-    # distance members 0 and 2 touch and stop there, members 1 and 3 run to the end
-    sc = Scenario.load("C").with_overrides({"contact.distance": 9681.605, "contact.stop": True})
+    # distance members 0 and 2 touch, and stop there (contact.stop) or go on, the router
+    # then checking them itself and keeping the others' quiet steps for them; members 1
+    # and 3 run to the end; every output window's least separation is each member's own
+    sc = Scenario.load("C").with_overrides({"contact.distance": 9681.605, "contact.stop": stop})
     preps = nudged(4, eps=1.0)
     rb, info = run_batch(sc, preps, t_end=600.0)
     rs = [simulate(sc, 600.0, prepare=p) for p in preps]
     assert info["batched"]
-    assert [r.status for r in rs] == ["contact", "completed", "contact", "completed"]
-    assert_single_runs(rb, rs)
-
-
-def test_members_that_touch_and_go_on_keep_their_single_runs_events_and_windows():
-    # contact.stop = false: members 0 and 2 touch near t = 400 s and go on, so that from
-    # there the router checks them itself and keeps the others' quiet steps for them; the
-    # least separation of every output window is each member's own
-    sc = Scenario.load("C").with_overrides({"contact.distance": 9681.605, "contact.stop": False})
-    preps = nudged(4, eps=1.0)
-    rb, info = run_batch(sc, preps, t_end=600.0)
-    rs = [simulate(sc, 600.0, prepare=p) for p in preps]
-    assert info["batched"]
+    assert [r.status for r in rs] == statuses
     assert [len(r.events) > 0 for r in rs] == [True, False, True, False]
     assert_single_runs(rb, rs)
 
