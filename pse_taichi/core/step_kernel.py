@@ -390,6 +390,26 @@ def _update(sb: ti.template(), ix: ti.template()):
 
 
 @ti.func
+def _drive_power(sb: ti.template(), ix: ti.template(), first, count, h2):
+    """The drive power -lambda_c pdot_c of the climbers first..first+count-1 of the
+    climber table (``sb`` holding the step's end: h^2 lambda and the velocities), W,
+    summed in order as np.sum does below 8 climbers (from 8 on, NumPy sums pairwise: may
+    differ in the last bit)."""
+    s_mult = ix[ti.static(IX['s_mult'])]
+    s_v = ix[ti.static(IX['s_v'])]
+    t_climb = ix[ti.static(IX['t_climb'])]
+    pw = 0.0
+    for c in range(count):
+        k = ix[t_climb + first + c]
+        x = sb[s_mult + k] / h2 * sb[s_v + 4 * k + 3]
+        if c == 0:
+            pw = x
+        else:
+            pw += x
+    return -pw
+
+
+@ti.func
 def _end_step(sb: ti.template(), ix: ti.template()):
     """The step's end: the state and its history (C1/C2 exactly), the drive power, the
     slack/taut pattern the kept matrix serves; where H_NEXT asks for it, the header of the
@@ -417,7 +437,6 @@ def _end_step(sb: ti.template(), ix: ti.template()):
     x_ptn = ix[ti.static(IX['x_ptn'])]
     x_lutaut = ix[ti.static(IX['x_lutaut'])]
     x_swtaut = ix[ti.static(IX['x_swtaut'])]
-    t_climb = ix[ti.static(IX['t_climb'])]
     integ = ti.cast(sb[H_INTEG], ti.i32)
     sv = sb[H_SV]
     ka = sb[H_KA]
@@ -450,32 +469,14 @@ def _end_step(sb: ti.template(), ix: ti.template()):
         sb[H_HASBP] = 1.0
     for i in range(nm):
         sb[s_mult + i] = sb[x_mult + i]
-    # drive power -lambda_c pdot_c, summed in order as np.sum does below
-    # 8 climbers (from 8 on, NumPy sums pairwise: may differ in the last bit)
-    pw = 0.0
-    for c in range(nc):
-        k = ix[t_climb + c]
-        x = sb[s_mult + k] / h2 * sb[s_v + 4 * k + 3]
-        if c == 0:
-            pw = x
-        else:
-            pw += x
-    sb[H_POWER] = -pw
+    sb[H_POWER] = _drive_power(sb, ix, 0, nc, h2)
     # each block's, the same sum over its own climbers (a single run's H_POWER)
     nb = ix[ti.static(IX['nb'])]
     if nb > 0:
         x_bpow = ix[ti.static(IX['x_bpow'])]
         per = nc // nb
         for b in range(nb):
-            pb = 0.0
-            for c in range(per):
-                k = ix[t_climb + b * per + c]
-                x = sb[s_mult + k] / h2 * sb[s_v + 4 * k + 3]
-                if c == 0:
-                    pb = x
-                else:
-                    pb += x
-            sb[x_bpow + b] = -pb
+            sb[x_bpow + b] = _drive_power(sb, ix, b * per, per, h2)
     # the slack/taut pattern the kept matrix now serves (the caller's LUPoint.taut),
     # before the next step's EVAL compares with it
     sw = sb[H_SWITCHED]
