@@ -198,6 +198,9 @@ NUMBERS = [
     Number("reel-robust", "docs/design.md",
            "python benchmarks/design_check.py single examples/single-reel-robust.toml --dts 0.5",
            r"^\| robust reel \(0\.5 s\) \| [0-9.]+ \| ([0-9.]+) \|", _chord_residuals("single-reel-robust", False)),
+    Number("reel-feedback", "docs/design.md",
+           "python benchmarks/design_check.py single examples/single-reel-feedback.toml --dts 0.5",
+           r"^\| feedback reel \(0\.5 s\) \| [0-9.]+ \| ([0-9.]+) \|", _chord_residuals("single-reel-feedback", False)),
     Number("single-design", "docs/design.md",
            "python benchmarks/design_check.py single examples/single-designed.toml --dts 0.5",
            r"^\| constant 50 m/s, instantaneous \| 0\.5 \| ([0-9.]+) \|[^\n]*\n(?:[^\n]*\n){4}"

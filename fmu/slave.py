@@ -17,7 +17,8 @@ return an ``Fmi2Status``, which the worker passes on and PythonFMU ignores):
   ``[[reel]]``, ``tether[j].reel_rate_top`` / ``tether[j].reel_rate_bottom`` (m/s of
   unstretched length paid out, negative reels in) are applied at the start of each
   communication step and held over it; the model sub-steps with its internal step
-  ``solver.dt`` and lands exactly on the communication point;
+  ``solver.dt`` and lands exactly on the communication point; a reel with ``control =
+  "libration"`` follows its controller in either schedule (its rate input is not used);
 - the parameter ``schedule`` = "scenario" (the start value where a climber of the
   scenario has a profile or an accel trapezoid) makes the climbers follow the scenario's
   own schedules (and the reels their profiles) instead, and the inputs are not used (a
@@ -226,6 +227,8 @@ class PSE(_states.FmuStates, _variables.Variables, _parameters.Parameters, Fmi2S
         # (tether 0-based, end) of each [[reel]] table and its rate input (m/s paid out; at rest to start)
         self._reel_ends = [(r["tether"] - 1, r["end"]) for r in self._base.data["reel"]]
         self._reel_rate = [0.0] * len(self._reel_ends)
+        # a reel with control = "libration" follows its controller: its rate input is not used
+        self._reel_controlled = [r["control"] != "none" for r in self._base.data["reel"]]
         # the model: built now, on the instantiating thread, which also compiles the Taichi
         # kernels there (a master may call doStep from worker threads)
         self._build_model()
@@ -378,6 +381,8 @@ class PSE(_states.FmuStates, _variables.Variables, _parameters.Parameters, Fmi2S
                 self._applied[i] = v
                 self._end_warned[i] = False
         for i, ((j, end), v) in enumerate(zip(self._reel_ends, self._reel_rate)):
+            if self._reel_controlled[i]:
+                continue
             if self._reel_applied[i] is None or v != self._reel_applied[i]:
                 self.sim.set_reel_rate(j, end, v)
                 self._reel_applied[i] = v

@@ -93,6 +93,8 @@ class AdvanceLoop:
                 if sim.contacts.flush():  # the state at a contact stop is the step's, not the jump's
                     return False
                 sim.velocity_jump()
+            if sim.controls:
+                sim.control_now()
             targets = rows.ahead() if rows is not None else (t_target,) if then is None else (t_target, then)
             plan = plan_steps(sim.t, targets, sim.dt, sim._breaks, sim._jumps, self.ramp, self.RUN_STEPS + 1)
             first = plan[0]
@@ -124,11 +126,12 @@ class AdvanceLoop:
         more, nothing done)."""
         sim = self.sim
         n = 0
+        t_control = sim.next_control - 1e-9 * sim.dt   # a control instant ends a run: it changes a drive
         for s in plan[:self.RUN_STEPS]:
             if s.kink:
                 break
             n += 1
-            if s.at_stop and rows is None:
+            if (s.at_stop and rows is None) or s.t >= t_control:
                 break
         if n < 2:
             return 0

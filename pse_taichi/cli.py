@@ -605,6 +605,8 @@ def _add_design(sub) -> None:
                         "reverse_at s, reverse_for s, reverse_speed m/s (these two need reverse_at)) "
                         "of climber K within [LO, HI]; or reel.K.NAME of the K-th [[reel]] (delay s, "
                         "ramp s, out_rate m/s, length m (signed), hold s, length2 m, hold2 s, in_rate m/s; "
+                        "for a reel with control = 'libration' its keys rate_gain, angle_gain, filter_time s, "
+                        "control_interval s, control_until s, ramp_down s, max_rate m/s; "
                         "docs/design.md section 6); repeatable")
     g.add_argument("--fix", action="append", metavar="climber.K.NAME=VALUE", default=[],
                    help="hold a schedule parameter at VALUE; repeatable")

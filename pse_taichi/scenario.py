@@ -220,6 +220,10 @@ def _reel_end(v, _s=None):
     return None if v in ("top", "bottom") else "must be 'top' (the main satellite) or 'bottom' (the sub-satellite)"
 
 
+def _reel_control(v, _s=None):
+    return None if v in ("none", "libration") else "must be 'none' (the profile) or 'libration' (chord pitch feedback)"
+
+
 def _reel_profile(v, _s=None):
     msg = _profile(v)
     return msg.replace("m/s)", "m/s paid out)") if msg else None
@@ -235,7 +239,29 @@ REEL: dict[str, Key] = {
     "min_length": Key(FLOAT, None, "the shortest free (unstretched) length, <= tether.length", _pos, "m"),
     "max_length": Key(FLOAT, None, "the longest free (unstretched) length, >= tether.length; the satellite's mass "
                       "(satellites.main_mass or sub_mass, with the material stored on its reel) pays it out", _pos, "m"),
+    "control": Key(str, "none", "'none' (the reel follows `profile`) or 'libration': the rate is fed back from the "
+                   "tether's chord pitch every `control_interval` s until `control_until` (docs/reels.md, "
+                   "pse_taichi/reel_control.py); `profile` is then left out", _reel_control),
+    "rate_gain": Key(FLOAT, 0.0, "libration control: rate paid out per free length per chord pitch rate "
+                     "(dimensionless; > 0 damps the libration)"),
+    "angle_gain": Key(FLOAT, 0.0, "libration control: rate paid out per free length per chord pitch times the "
+                      "orbital rate (dimensionless)"),
+    "control_interval": Key(FLOAT, 50.0, "libration control: the sampling period; the rate goes linearly to each "
+                            "new command over one period", _pos, "s"),
+    "control_until": Key(FLOAT, None, "libration control: the time the feedback ends; the rate then goes linearly "
+                         "to rest over `ramp_down` s (required with control)", _nonneg, "s"),
+    "ramp_down": Key(FLOAT, 1000.0, "libration control: the time the rate takes to come to rest after "
+                     "`control_until`", _pos, "s"),
+    "max_rate": Key(FLOAT, 10.0, "libration control: the largest rate commanded, in magnitude", _pos, "m/s"),
+    "filter_time": Key(FLOAT, 1500.0, "libration control: the time constant of each of the two low-pass stages the "
+                       "chord pitch goes through before the law takes it and its rate (they keep out the climbers' "
+                       "swing and the end masses' bounce, periods of 500-3000 s)", _pos, "s"),
 }
+REEL_CONTROL_KEYS = ("rate_gain", "angle_gain", "control_interval", "control_until", "ramp_down", "max_rate",
+                     "filter_time")
+OPTIONAL_REEL = ("profile", "control_until")
+
+
 def _initial(v, _s=None):
     from .core.equilibrium import INITIAL_STATES   # here: it imports SciPy's sparse solvers
 
@@ -298,7 +324,7 @@ MeshSection = SECTIONS["mesh"]
 ContactSection = SECTIONS["contact"]
 ClimberSection = _section_class("ClimberSection", "[[climber]] table", CLIMBER,
                                 required=[k for k in CLIMBER if k not in OPTIONAL_CLIMBER])
-ReelSection = _section_class("ReelSection", "[[reel]] table", REEL, required=list(REEL))
+ReelSection = _section_class("ReelSection", "[[reel]] table", REEL, required=[k for k in REEL if k != "control_until"])
 
 
 def _typed(value, key: Key, where: str):
@@ -429,7 +455,7 @@ class Scenario:
                 v = given.get(k, key.default)
                 out[sec][k] = None if v is None else _typed(v, key, f"{sec}.{k}")
         out["climber"] = _typed_tables(data.get("climber", []), CLIMBER, "climber", OPTIONAL_CLIMBER)
-        out["reel"] = _typed_tables(data.get("reel", []), REEL, "reel")
+        out["reel"] = _typed_tables(data.get("reel", []), REEL, "reel", OPTIONAL_REEL)
         Scenario._check_consistency(out)
         return out
 
@@ -518,7 +544,9 @@ class Scenario:
             lines += [f"{k} = {_toml_value(v)}" for k, v in c.items() if v is not None]
         for r in self.data["reel"]:
             lines.append("\n[[reel]]")
-            lines += [f"{k} = {_toml_value(v)}" for k, v in r.items()]
+            lines += [f"{k} = {_toml_value(v)}" for k, v in r.items()
+                      if v is not None and not (k in (*REEL_CONTROL_KEYS, "control") and r["control"] == "none")
+                      and not (k == "profile" and r["control"] != "none")]
         return "\n".join(lines) + "\n"
 
 
@@ -765,6 +793,7 @@ def _check_reels(d: dict) -> None:
     L, rhoA = t["length"], t["density"] * t["area"]
     seen = {}
     for i, r in enumerate(d["reel"], start=1):
+        _check_reel_control(i, r)
         if r["tether"] > t["count"]:
             raise ScenarioError(f"reel.{i}.tether = {r['tether']}: there are {t['count']} tethers")
         if r["tether"] in seen:
@@ -782,6 +811,9 @@ def _check_reels(d: dict) -> None:
                                 f"holds {s[which] / rhoA + L:.6g} m of free length at most (rho A = {rhoA:.4g} kg/m; "
                                 f"the satellite's mass includes the material stored on its reel)")
         c_ax = axial_wave_speed(d)
+        if r["control"] != "none" and r["max_rate"] >= CLIMBER_SPEED_SHARE * c_ax:
+            raise ScenarioError(f"reel.{i}.max_rate = {r['max_rate']:g} m/s: must stay below the tether's axial wave "
+                                f"speed sqrt(E/rho) = {c_ax:.4g} m/s")
         for n, (tt, v) in enumerate(r["profile"], start=1):
             if abs(v) >= CLIMBER_SPEED_SHARE * c_ax:
                 raise ScenarioError(f"reel.{i}.profile, point {n} (t = {tt:g} s): {v:g} m/s: must stay below the "
@@ -792,6 +824,28 @@ def _check_reels(d: dict) -> None:
                 if gap <= 0.0:
                     raise ScenarioError(f"reel.{i}: the {r['end']} end passes climber.{c_i} (by {-gap:.6g} m at "
                                         f"t = {t_gap:g} s); the climbers must stay on the free tether")
+
+
+def _check_reel_control(i: int, r: dict) -> None:
+    """A reel follows its profile or its controller: with ``control = "libration"`` no
+    profile (the reel starts at rest) and a ``control_until``; without, a profile and no
+    control key."""
+    if r["control"] == "none":
+        if r["profile"] is None:
+            raise ScenarioError(f"reel {i}: missing key 'profile' (or control = 'libration')")
+        given = [k for k in REEL_CONTROL_KEYS if r[k] is not None and r[k] != REEL[k].default]
+        if given:
+            raise ScenarioError(f"reel.{i}.{given[0]} is a key of the libration control: set reel.{i}.control = "
+                                "'libration' or leave it out")
+        return
+    if r["profile"] is not None and any(v != 0.0 for _t, v in r["profile"]):
+        raise ScenarioError(f"reel.{i}: control = 'libration' sets the rate; leave out `profile`")
+    if r["control_until"] is None:
+        raise ScenarioError(f"reel.{i}: control = 'libration' needs `control_until` (s): when the feedback ends")
+    for k in ("rate_gain", "angle_gain"):
+        if not math.isfinite(r[k]):
+            raise ScenarioError(f"reel.{i}.{k} = {r[k]!r}: must be finite")
+    r["profile"] = [[0.0, 0.0]]      # at rest until the first command
 
 
 def _check_no_overtaking(j: int, cl: list) -> None:

@@ -41,6 +41,7 @@ from .events import Event, SimulationStopped
 from .output_recorder import OutputRecorder, RowRecord, columns, snapshots
 from .remesh_scheduler import RemeshScheduler
 from . import model_setup as setup
+from . import reel_control
 from .scenario import CLIMBER_SPEED_SHARE, Scenario, ScenarioError, axial_wave_speed
 
 
@@ -133,11 +134,15 @@ class Simulation:
         self.recorder = OutputRecorder(self.contacts, mu)
         self.remesher = RemeshScheduler(self) if self.rule is not None else None
         self.loop = AdvanceLoop(self)    # the clock: the steps to a target
+        self.controls: list[reel_control.ReelController] = []
         self._rebuild()
         q, omega = setup.initial_state(scenario, initial, self.mesh, self.support, self.ev, self.climbers,
                                        self.params, mu)
         self.initial = initial
         self.omega0 = omega
+        # the reels whose rate is fed back from the libration (reel_control.py)
+        self.controls = reel_control.controllers(scenario, self.reels, omega)
+        self._set_breaks()
         ecc = scenario.orbit.eccentricity
         rate = omega * math.sqrt(1.0 + ecc)  # perigee: rigid rotation at the orbital rate there
         # Before t = 0 the PSE rotates rigidly, so BDF2 can start from the exact history
@@ -216,7 +221,9 @@ class Simulation:
         # end: for p_target and the loop's runs
         self._p_slots = [(int(self.mesh.climber_node[c.index]), drv) for c, drv in zip(self.climbers, self.drives)]
         self._p_slots += [(reel.node(self.mesh), reel.drive) for reel in self.reels]
-        self._breaks = sorted({t for _n, dr in self._p_slots for t in dr.breakpoints()})
+        # the control instants are breakpoints too: each changes its reel's drive from there
+        self._breaks = sorted({t for _n, dr in self._p_slots for t in dr.breakpoints()}
+                              | {c.t_next for c in self.controls if math.isfinite(c.t_next)})
         self._jumps = {t for _n, dr in self._p_slots for t in dr.speed_jumps()}
 
     # ----- prescribed material coordinates ---------------------------------
@@ -303,14 +310,16 @@ class Simulation:
         have = ", ".join(f"the {r.end} of tether {r.tether}" for r in self.reels) or "none"
         raise ValueError(f"no reel at the {end!r} end of tether {tether!r} (0-based); the reels: {have}")
 
-    def reel_limits(self, reel) -> tuple[float, float]:
+    def reel_limits(self, reel, planned: bool = False) -> tuple[float, float]:
         """The material coordinates (m, lo and hi) of the end node of ``reel`` between which a
         run-time rate moves it: the drive's free-length limits, narrowed so that the end
         element keeps a length as the scenario's check of a profile requires
         (:func:`pse_taichi.model_setup.reels`): on a fixed mesh a tenth of its initial length
         off the neighbouring node and the tracks of its tether's climbers, with remeshing
         L_min/2 off those tracks (:meth:`climber_limits`; :meth:`set_climber_limits`
-        narrows them)."""
+        narrows them).  ``planned``: off the climbers' planned trajectories (their drives'
+        extent) instead of their limits: a controlled reel, whose climbers follow their
+        schedules or inputs, each change of which the next control instant sees."""
         lo, hi = reel.drive.limits
         bottom = reel.end == "bottom"
         if self.rule is None:
@@ -321,7 +330,8 @@ class Simulation:
             keep = 0.1 * abs(reel.p_start - p_nb)
         else:
             keep, stops = 0.5 * self.rule.min_ratio * self.rule.standard[reel.tether], []
-        stops += [d.limits[1] if bottom else d.limits[0] for c, d in zip(self.climbers, self.drives)
+        reach = (lambda d: d.extent()) if planned else (lambda d: d.limits)
+        stops += [reach(d)[1] if bottom else reach(d)[0] for c, d in zip(self.climbers, self.drives)
                   if c.tether == reel.tether]
         if bottom:
             return max([lo] + [x + keep for x in stops]), hi
@@ -339,6 +349,9 @@ class Simulation:
         speed sqrt(E/rho) (m/s).
         """
         reel = self.reel(tether, end)
+        if any(c.reel is reel for c in self.controls):
+            raise ValueError(f"the reel at the {end} of tether {tether} is driven by its libration control "
+                             "(control = 'libration'); its rate cannot be set")
         rate = float(rate)
         c_ax = CLIMBER_SPEED_SHARE * axial_wave_speed(self.scenario.data)
         if not (math.isfinite(rate) and abs(rate) < c_ax):
@@ -348,6 +361,25 @@ class Simulation:
         # end down (pdot = +rate) and the top end up (pdot = -rate), as scenario.reel_drive
         speed = -rate if end == "bottom" else rate
         return self._set_drive_speed(reel.drive, speed, self.reel_limits(reel))
+
+    def ramp_reel(self, reel, rate: float, duration: float) -> None:
+        """Take ``reel``'s rate (m/s of unstretched length paid out, negative in) linearly from
+        its rate now to ``rate`` over ``duration`` s and hold it, stopping at
+        :meth:`reel_limits`: a continuous rate, so no impulse (the libration control's
+        command, :mod:`pse_taichi.reel_control`)."""
+        speed = -rate if reel.end == "bottom" else rate
+        reel.drive.ramp_to(self.t, duration, speed, self.reel_limits(reel, planned=True))
+        self._set_breaks()
+
+    @property
+    def next_control(self) -> float:
+        """The next instant of a reel's libration control, s (inf: none)."""
+        return min((c.t_next for c in self.controls), default=math.inf)
+
+    def control_now(self) -> None:
+        """Make the libration controls' updates due at the current time."""
+        for c in reel_control.due(self.controls, self.t, 1e-9 * self.dt):
+            c.update(self)
 
     # ----- one step ----------------------------------------------------------
     def velocity_jump(self, remesh: bool = False) -> None:
@@ -456,6 +488,7 @@ class Simulation:
         s["step"] = self.stepper.state.copy()
         s["drives"] = [d.state() for d in self.drives]
         s["reels"] = [r.drive.state() for r in self.reels]
+        s["controls"] = [c.state() for c in self.controls]
         s["events"] = copy.deepcopy(self.events)
         s["stats"] = dict(self.stats)
         return s
@@ -471,6 +504,8 @@ class Simulation:
             d.restore(ds)
         for r, ds in zip(self.reels, s.get("reels", ())):
             r.drive.restore(ds)
+        for c, cs in zip(self.controls, s.get("controls", ())):
+            c.restore(cs)
         self._set_breaks()
         self.events = self.contacts.events = copy.deepcopy(s["events"])
         self.stepper.stats = self.stats = dict(s["stats"])

@@ -102,6 +102,18 @@ REEL_PARAMETERS = {
     "hold2": ("s", 0.0),
 }
 REEL_POSITIVE = ("out_rate", "in_rate")
+# the libration control of a reel with control = "libration" (pse_taichi/reel_control.py):
+# its scenario keys, searched as they are
+REEL_CONTROL_PARAMETERS = {
+    "rate_gain": ("", -math.inf),
+    "angle_gain": ("", -math.inf),
+    "filter_time": ("s", 0.0),
+    "control_interval": ("s", 0.0),
+    "control_until": ("s", 0.0),
+    "ramp_down": ("s", 0.0),
+    "max_rate": ("m/s", 0.0),
+}
+REEL_CONTROL_POSITIVE = ("filter_time", "control_interval", "ramp_down", "max_rate")
 # every parameter of a reel's schedule that is neither varied nor fixed takes this value
 REEL_DEFAULTS = {"delay": 0.0, "ramp": 0.0, "hold": 0.0, "length2": 0.0, "hold2": 0.0}
 # objective name: (its measure, unit)
@@ -308,7 +320,12 @@ def make_problem(scenario: str, vary: list[str], fix: list[str] | None = None, o
         count = len(climbers) if kind == "climber" else len(reels)
         if not 0 <= k < count:
             raise DesignError(f"--{what} {key}: there are {count} {kind}s in {scenario}")
-        known = PARAMETERS if kind == "climber" else REEL_PARAMETERS
+        known = (PARAMETERS if kind == "climber" else
+                 REEL_CONTROL_PARAMETERS if reels[k].control == "libration" else REEL_PARAMETERS)
+        if kind == "reel" and parts[2] in (REEL_PARAMETERS if known is REEL_CONTROL_PARAMETERS
+                                            else REEL_CONTROL_PARAMETERS):
+            raise DesignError(f"--{what} {key}: reel {k + 1} has control = {reels[k].control!r}; its parameters are "
+                              f"{', '.join(known)}")
         if parts[2] not in known:
             raise DesignError(f"--{what} {key}: unknown {'reel ' if kind == 'reel' else ''}schedule parameter {parts[2]!r} "
                               f"(known: {', '.join(known)})")
@@ -320,6 +337,8 @@ def make_problem(scenario: str, vary: list[str], fix: list[str] | None = None, o
         """(unit, floor, strictly positive) of a schedule parameter."""
         if kind == "climber":
             return (*PARAMETERS[name], name in POSITIVE)
+        if name in REEL_CONTROL_PARAMETERS:
+            return (*REEL_CONTROL_PARAMETERS[name], name in REEL_CONTROL_POSITIVE)
         return (*REEL_PARAMETERS[name], name in REEL_POSITIVE)
 
     variables, seen = [], set()
@@ -357,7 +376,7 @@ def make_problem(scenario: str, vary: list[str], fix: list[str] | None = None, o
                               f" {unit}, got {x:g}")
         fixed[_key(kind, k, name)] = x
     for r in range(len(reels)):
-        mine = {n for kk, n in seen | set(fixed) if kk == ("reel", r)}
+        mine = {n for kk, n in seen | set(fixed) if kk == ("reel", r) and n in REEL_PARAMETERS}
         missing = [n for n in REEL_PARAMETERS if n not in mine and n not in REEL_DEFAULTS]
         if mine and missing:
             raise DesignError(f"--vary/--fix reel.{r + 1}: its schedule needs {', '.join(missing)} too "
@@ -627,6 +646,8 @@ def candidate_scenario(prob: Problem, x) -> Scenario:
         mine = {n: vals[(("reel", r), n)] for n in REEL_PARAMETERS if (("reel", r), n) in vals}
         if mine:
             over[f"reel.{r + 1}.profile"] = _reel_table(out, r, {**REEL_DEFAULTS, **mine})
+        over.update({f"reel.{r + 1}.{n}": vals[(("reel", r), n)] for n in REEL_CONTROL_PARAMETERS
+                     if (("reel", r), n) in vals})
     return out.with_overrides(over) if over else out
 
 

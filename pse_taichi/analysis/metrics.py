@@ -54,10 +54,14 @@ def arrival_time(scenario: Scenario) -> float:
 def settle_time(scenario: Scenario) -> float:
     """The moment every drive is at rest for good, s: the last climber's arrival, or the
     last point of a reel's profile where that is later (inf for a reel whose profile ends
-    at a rate other than 0: it moves until a limit stops it).  The residual libration is
+    at a rate other than 0: it moves until a limit stops it), or the end of a libration
+    control's ramp down (``control_until + ramp_down``).  The residual libration is
     measured there."""
     out = arrival_time(scenario)
     for r in scenario.reel:
+        if r.control != "none":
+            out = max(out, r.control_until + r.ramp_down)
+            continue
         (t, rate) = r.profile[-1]
         out = max(out, t if rate == 0.0 else math.inf)
     return out

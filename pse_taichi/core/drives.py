@@ -70,12 +70,15 @@ class ScheduleDrive:
         or ``hi`` (m, lo <= start <= hi) and otherwise follows the table for ever (a reel:
         :mod:`.reel`).  Its limits are (lo, hi)."""
         drv = cls(start, start, 0.0, limits=(lo, hi))
-        table = _check_table(profile)
-        p = float(start)
-        pieces = _pieces(table)
+        drv._within(float(start), _pieces(_check_table(profile)), lo, hi)
+        return drv
+
+    def _within(self, p: float, pieces, lo: float, hi: float) -> None:
+        """Append ``pieces`` (t0, v0, dv/dt, jump: :func:`_pieces`; the first at p, m) and stop
+        for good where p first reaches ``lo`` or ``hi`` (m)."""
         for n, (t0, v0, slope, jump) in enumerate(pieces):
             rate, accel = (-v0 if v0 else 0.0), (-slope if slope else 0.0)
-            drv._append(t0, p, rate, accel, jump=jump and t0 > 0.0)
+            self._append(t0, p, rate, accel, jump=jump and t0 > 0.0)
             span = pieces[n + 1][0] - t0 if n + 1 < len(pieces) else math.inf
             hits = [(h, bound) for bound, sense in ((hi, -1.0), (lo, 1.0))
                     if (h := _first_arrival(sense * (p - bound), sense * rate, sense * accel, span)) is not None
@@ -83,12 +86,11 @@ class ScheduleDrive:
             if hits:
                 (tau, r_hit), bound = min(hits, key=lambda x: x[0][0])
                 smooth = abs(r_hit) <= math.sqrt(2.0 * abs(accel) * ARRIVAL_TOL) + 1e-12
-                drv._append(t0 + tau, bound, 0.0, 0.0, jump=not smooth)
-                return drv
+                self._append(t0 + tau, bound, 0.0, 0.0, jump=not smooth)
+                return
             if math.isinf(span):
-                return drv
+                return
             p = p + rate * span + 0.5 * accel * span * span
-        return drv
 
     def _follow(self, start: float, stop: float, profile) -> None:
         """Segments of the speed-time table, cut where the climber first reaches ``stop``."""
@@ -216,6 +218,23 @@ class ScheduleDrive:
             self._append(t_hit, target, 0.0)
             return t_hit
         return None
+
+    def ramp_to(self, t: float, duration: float, speed: float, limits: tuple[float, float] | None = None) -> None:
+        """From time t on, change the speed linearly to ``speed`` (m/s, positive upward) over
+        ``duration`` s and hold it, stopping for good at a limit: of the drive's ``limits``,
+        or of ``limits`` (lo, hi in m) where given.  The speed stays continuous at t (only
+        the acceleration jumps there and at t + duration: no impulse), unless the drive
+        stands at a limit and the new speed leads past it (then it stays at rest)."""
+        if not (math.isfinite(speed) and duration > 0.0 and math.isfinite(duration)):
+            raise ValueError(f"ramp_to: speed {speed!r} m/s and duration {duration!r} s must be finite, "
+                             "the duration > 0")
+        p0, v0 = self.position(t), -self.rate(t)
+        k = self._seg(t)
+        for a in (self.times, self.points, self.rates, self.accels, self.jumps):
+            del a[k + 1:]
+        lo, hi = self.limits if limits is None else limits
+        self._within(p0, [(t, v0, (float(speed) - v0) / duration, False), (t + duration, float(speed), 0.0, False)],
+                     lo, hi)
 
     def state(self) -> tuple:
         return (list(self.times), list(self.points), list(self.rates), self.limits, list(self.accels),

@@ -12,6 +12,7 @@ from pse_taichi.core.drives import ProfileError
 pytestmark = pytest.mark.filterwarnings("ignore:.*energy balance is off:RuntimeWarning")
 
 REEL = "examples/single-reel.toml"
+FEEDBACK = "examples/single-reel-feedback.toml"     # its reel's rate fed back from the libration
 # the example's climber over 50 km (arrival at 1000 s), its reel at rest as given
 SHORT = ["climber.1.stop=850e3", "reel.1.profile=[[0, 0]]", "solver.output_interval=20"]
 
@@ -81,6 +82,9 @@ def test_candidates_out_of_the_reels_limits_are_refused_and_late_reels_measured_
      "--fix reel.1.length: must be != 0 m, got 0"),
     (REEL, ["--vary", "reel.1.hold=0:5", "--vary", "reel.1.hold=1:5"], "--vary reel.1.hold given twice"),
     (REEL, ["--vary", "reel.one.hold=0:5"], "expected climber.K.NAME=LO:HI or reel.K.NAME=..."),
+    (REEL, ["--vary", "reel.1.rate_gain=0:5"], "reel 1 has control = 'none'; its parameters are delay, ramp"),
+    (FEEDBACK, ["--vary", "reel.1.length=1e3:5e3"], "reel 1 has control = 'libration'; its parameters are rate_gain"),
+    (FEEDBACK, ["--vary", "reel.1.filter_time=0:5"], "--vary reel.1.filter_time: bounds must be > 0 s, got 0"),
 ])
 def test_bad_reel_variables_are_one_error_line(tmp_path, capsys, scenario, args, match):
     assert main(["design", scenario, "--out", str(tmp_path / "d"), *args]) == 2
@@ -106,3 +110,13 @@ def test_a_tiny_reel_design_runs_and_its_best_returns_the_free_length(tmp_path, 
     r = simulate(best)
     length = r["tether[1].length"]
     assert length.max() > 1e6 + 2e3 - 1e-6 and length[-1] == pytest.approx(1e6, abs=1e-6)
+
+
+def test_a_libration_control_is_searched_through_its_scenario_keys():
+    prob = dz.make_problem(FEEDBACK, ["reel.1.rate_gain=0.5:4", "reel.1.control_until=20000:40000"],
+                           ["reel.1.filter_time=800"])
+    sc = dz.candidate_scenario(prob, [3.0, 25000.0])
+    r = sc.reel[0]
+    assert (r.control, r.rate_gain, r.control_until, r.filter_time) == ("libration", 3.0, 25000.0, 800.0)
+    base = Scenario.load(FEEDBACK)
+    assert r.angle_gain == base.reel[0].angle_gain and sc.reel[0].profile == base.reel[0].profile

@@ -158,3 +158,21 @@ def test_a_reel_driven_to_its_limit_stops_there_with_a_warning(reel_fmu, instanc
         lengths.append(inst.get(LENGTH))
     assert lengths[0] == L - 1.0e4 and lengths[-2:] == [9.1e5, 9.1e5]
     assert len(inst.rec.find("the reel at the bottom of tether 1 is at a limit", WARNING)) == 1
+
+
+def test_a_reel_under_libration_control_follows_its_controller_and_ignores_its_rate_input(fmu_dir, instances):
+    """examples/single-reel-feedback.toml's reel feeds its rate back from the libration
+    (docs/reels.md): in the FMU's default schedule ("inputs") its rate input is not used,
+    and the outputs are the direct API's, bit for bit."""
+    from pse_taichi import Scenario, Simulation
+
+    path = build(str(ROOT / "examples" / "single-reel-feedback.toml"), fmu_dir, model_name="ReelFeedback")
+    inst = instances(path, name="feedback", start={})
+    sim = Simulation(Scenario.load(ROOT / "examples" / "single-reel-feedback.toml"))
+    sim.set_climber_limits(0, 1.0e5, 9.0e5)      # the FMU's position_min/max defaults
+    assert inst.set(RATE, 5.0) == OK
+    for k in range(30):                          # 300 s: six control instants of 50 s
+        assert inst.step(10.0) == OK, inst.rec.messages[-3:]
+        sim.advance(10.0 * (k + 1))
+        same(inst.outputs(), sim.outputs())
+    assert sim.outputs()[LENGTH] != L            # the controller moved the reel
