@@ -62,7 +62,8 @@ class Variables:
         for i, (_j, end) in enumerate(self._reel_ends):
             R(Real(self._reel_name(i), causality=Fmi2Causality.input, variability=Fmi2Variability.continuous,
                    description=self._pse.outputs.quantity(f"reel_rate_{end}").description
-                               + "; held over each communication step",
+                               + ("; not used: the reel's rate is fed back from the libration (control = "
+                                  "'libration')" if self._reel_controlled[i] else "; held over each communication step"),
                    getter=lambda i=i: self._reel_rate[i],
                    setter=lambda v, i=i: self._set_reel_rate(i, v)), nested=False)
         for name in self.sim.output_names():

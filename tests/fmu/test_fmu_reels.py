@@ -166,7 +166,11 @@ def test_a_reel_under_libration_control_follows_its_controller_and_ignores_its_r
     and the outputs are the direct API's, bit for bit."""
     from pse_taichi import Scenario, Simulation
 
+    from fmpy import read_model_description
+
     path = build(str(ROOT / "examples" / "single-reel-feedback.toml"), fmu_dir, model_name="ReelFeedback")
+    rate = {v.name: v for v in read_model_description(str(path)).modelVariables}[RATE]
+    assert rate.causality == "input" and "not used: the reel's rate is fed back from the libration" in rate.description
     inst = instances(path, name="feedback", start={})
     sim = Simulation(Scenario.load(ROOT / "examples" / "single-reel-feedback.toml"))
     sim.set_climber_limits(0, 1.0e5, 9.0e5)      # the FMU's position_min/max defaults
