@@ -829,7 +829,7 @@ def _check_reels(d: dict) -> None:
 def _check_reel_control(i: int, r: dict) -> None:
     """A reel follows its profile or its controller: with ``control = "libration"`` no
     profile (the reel starts at rest) and a ``control_until``; without, a profile and no
-    control key."""
+    control key.  A controlled reel's profile is the rest table [[0, 0]] (given or not)."""
     if r["control"] == "none":
         if r["profile"] is None:
             raise ScenarioError(f"reel {i}: missing key 'profile' (or control = 'libration')")
@@ -842,9 +842,6 @@ def _check_reel_control(i: int, r: dict) -> None:
         raise ScenarioError(f"reel.{i}: control = 'libration' sets the rate; leave out `profile`")
     if r["control_until"] is None:
         raise ScenarioError(f"reel.{i}: control = 'libration' needs `control_until` (s): when the feedback ends")
-    for k in ("rate_gain", "angle_gain"):
-        if not math.isfinite(r[k]):
-            raise ScenarioError(f"reel.{i}.{k} = {r[k]!r}: must be finite")
     r["profile"] = [[0.0, 0.0]]      # at rest until the first command
 
 
