@@ -74,7 +74,7 @@ import numpy as np
 
 from ..core.drives import ProfileError, trapezoid
 from ..io import ResultTable, TableError, read_result_table
-from ..scenario import Scenario, ScenarioError
+from ..scenario import REEL, REEL_CONTROL_KEYS, Scenario, ScenarioError
 from .design_search import OPTUNA_SEARCHES, optuna_search
 from .ensemble import eps_problem
 from .metrics import (arrival_time, climber_line_names, departure_time, min_separation, residual_or_nan,
@@ -103,17 +103,8 @@ REEL_PARAMETERS = {
 }
 REEL_POSITIVE = ("out_rate", "in_rate")
 # the libration control of a reel with control = "libration" (pse_taichi/reel_control.py):
-# its scenario keys, searched as they are
-REEL_CONTROL_PARAMETERS = {
-    "rate_gain": ("", -math.inf),
-    "angle_gain": ("", -math.inf),
-    "filter_time": ("s", 0.0),
-    "control_interval": ("s", 0.0),
-    "control_until": ("s", 0.0),
-    "ramp_down": ("s", 0.0),
-    "max_rate": ("m/s", 0.0),
-}
-REEL_CONTROL_POSITIVE = ("filter_time", "control_interval", "ramp_down", "max_rate")
+# its scenario keys, searched as they are, their units and ranges the scenario's
+REEL_CONTROL_PARAMETERS = REEL_CONTROL_KEYS
 # every parameter of a reel's schedule that is neither varied nor fixed takes this value
 REEL_DEFAULTS = {"delay": 0.0, "ramp": 0.0, "hold": 0.0, "length2": 0.0, "hold2": 0.0}
 # objective name: (its measure, unit)
@@ -338,7 +329,9 @@ def make_problem(scenario: str, vary: list[str], fix: list[str] | None = None, o
         if kind == "climber":
             return (*PARAMETERS[name], name in POSITIVE)
         if name in REEL_CONTROL_PARAMETERS:
-            return (*REEL_CONTROL_PARAMETERS[name], name in REEL_CONTROL_POSITIVE)
+            key = REEL[name]
+            rng = key.range
+            return (key.unit or "", -math.inf if rng is None else rng.lo, rng is not None and rng.lo_open)
         return (*REEL_PARAMETERS[name], name in REEL_POSITIVE)
 
     variables, seen = [], set()
