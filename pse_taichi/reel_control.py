@@ -30,7 +30,7 @@ The filter is what makes the law work on a flexible tether.  Its chord also carr
 climber's swing and the end masses bouncing on the elastic, undamped tether (periods of
 500 to 3 000 s, against the libration's 51 500 s); the angular momentum about the centre
 of mass carries the swing too.  Fed back raw, those make the reel pump the tether's axial
-mode: rate gains of 2 and more then drove the free length to its limits.  Two stages of
+mode, and rate gains of 2 and more drive the free length to its limits.  Two stages of
 1 000 s pass the libration with ~14 deg of lag and the 3 000 s swing at a fifth.
 
 The free length at the end is wherever the feedback left it (within the reel's limits).

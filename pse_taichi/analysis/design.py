@@ -102,9 +102,6 @@ REEL_PARAMETERS = {
     "hold2": ("s", 0.0),
 }
 REEL_POSITIVE = ("out_rate", "in_rate")
-# the libration control of a reel with control = "libration" (pse_taichi/reel_control.py):
-# its scenario keys, searched as they are, their units and ranges the scenario's
-REEL_CONTROL_PARAMETERS = REEL_CONTROL_KEYS
 # every parameter of a reel's schedule that is neither varied nor fixed takes this value
 REEL_DEFAULTS = {"delay": 0.0, "ramp": 0.0, "hold": 0.0, "length2": 0.0, "hold2": 0.0}
 # objective name: (its measure, unit)
@@ -312,9 +309,9 @@ def make_problem(scenario: str, vary: list[str], fix: list[str] | None = None, o
         if not 0 <= k < count:
             raise DesignError(f"--{what} {key}: there are {count} {kind}s in {scenario}")
         known = (PARAMETERS if kind == "climber" else
-                 REEL_CONTROL_PARAMETERS if reels[k].control == "libration" else REEL_PARAMETERS)
-        if kind == "reel" and parts[2] in (REEL_PARAMETERS if known is REEL_CONTROL_PARAMETERS
-                                            else REEL_CONTROL_PARAMETERS):
+                 REEL_CONTROL_KEYS if reels[k].control == "libration" else REEL_PARAMETERS)
+        if kind == "reel" and parts[2] in (REEL_PARAMETERS if known is REEL_CONTROL_KEYS
+                                            else REEL_CONTROL_KEYS):
             raise DesignError(f"--{what} {key}: reel {k + 1} has control = {reels[k].control!r}; its parameters are "
                               f"{', '.join(known)}")
         if parts[2] not in known:
@@ -328,7 +325,7 @@ def make_problem(scenario: str, vary: list[str], fix: list[str] | None = None, o
         """(unit, floor, strictly positive) of a schedule parameter."""
         if kind == "climber":
             return (*PARAMETERS[name], name in POSITIVE)
-        if name in REEL_CONTROL_PARAMETERS:
+        if name in REEL_CONTROL_KEYS:         # a controlled reel's keys: their unit and range the scenario's
             key = REEL[name]
             rng = key.range
             return (key.unit or "", -math.inf if rng is None else rng.lo, rng is not None and rng.lo_open)
@@ -639,7 +636,7 @@ def candidate_scenario(prob: Problem, x) -> Scenario:
         mine = {n: vals[(("reel", r), n)] for n in REEL_PARAMETERS if (("reel", r), n) in vals}
         if mine:
             over[f"reel.{r + 1}.profile"] = _reel_table(out, r, {**REEL_DEFAULTS, **mine})
-        over.update({f"reel.{r + 1}.{n}": vals[(("reel", r), n)] for n in REEL_CONTROL_PARAMETERS
+        over.update({f"reel.{r + 1}.{n}": vals[(("reel", r), n)] for n in REEL_CONTROL_KEYS
                      if (("reel", r), n) in vals})
     return out.with_overrides(over) if over else out
 
