@@ -4,6 +4,7 @@ against the same members run one by one (simulate), in alternating blocks, in on
     python benchmarks/batch_throughput.py                        # 16 members of C, full transfer, 3 repeats
     python benchmarks/batch_throughput.py --case examples/J-designed.toml   # remeshing, contact-free J
     python benchmarks/batch_throughput.py --members 4 --t-end 2000 --repeats 2
+    python benchmarks/batch_throughput.py --case examples/J-designed.toml --solver dense
 
 The members are ``pse study ensemble``'s (member 0 as given, member k its first climber
 nudged by ``--eps`` m, seeded).  Each repeat times the unbatched side (``simulate`` of each
@@ -13,12 +14,13 @@ process: core-hours, not wall, so the shared machine's other load does not count
 of every Simulation included.  Member transfers per core-hour = members * 3600 / CPU s.
 Prints both per repeat, the ratio batched / unbatched of each repeat and its range, and
 the largest |alpha_batch - alpha_single| over the members, lines and output times (rad;
-a batch's members are their single runs bit for bit, so 0), the statuses (equal or not)
-and, for a remeshing case, the batches the members were regrouped into.  The kernels are
-compiled or loaded before any timing.
+with ``--solver superlu``, the default, a batch's members are their single runs bit for
+bit, so 0; with ``--solver dense``, each member's own dense inverse, their difference),
+the statuses (equal or not) and, for a remeshing case, the batches the members were
+regrouped into.  The kernels are compiled or loaded before any timing.
 
 ``--floor``: then one batched run more, with its linear algebra (the stacked SuperLU
-solves and factorizations) and its step-kernel launches timed (process time; the row
+solves and factorizations, SuperLU's or the dense inverses') and its step-kernel launches timed (process time; the row
 launches are not counted): the floor of a batched step, which a batch cannot go below
 however little its Python costs, and the ratio it bounds, the last repeat's unbatched CPU
 time over that floor.
@@ -44,6 +46,8 @@ def main(argv=None) -> int:
     ap.add_argument("--t-end", type=float, default=None, help="simulated span, s (default: the scenario's)")
     ap.add_argument("--eps", type=float, default=1e-3, help="nudge length, m")
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--solver", default="superlu", choices=("superlu", "dense"),
+                    help="the batch's linear solver (default superlu: each member its single run bit for bit)")
     ap.add_argument("--floor", action="store_true",
                     help="then time one batched run's solves, factorizations and step launches (its floor)")
     ap.add_argument("--profile", type=int, default=0, metavar="N",
@@ -77,7 +81,7 @@ def main(argv=None) -> int:
         return [simulate(sc, t_end, prepare=p) for p in prepares]
 
     def batched():
-        results, info = run_batch(sc, prepares, t_end)
+        results, info = run_batch(sc, prepares, t_end, solver=args.solver)
         if not info["batched"]:          # (a stacked run that stopped: its members ran singly)
             raise SystemExit(f"batch_throughput.py: the batch of {args.case} ran singly: {info['reason']}")
         return results
@@ -138,13 +142,15 @@ def floor_report(batched, cpu: dict) -> None:
                 calls[name] += 1
         return run
 
-    solve, factorize, init = blocks.BlockLU.solve, blocks.BlockNewton.factorize, step_kernel.StepKernel.__init__
+    solves = {cls: cls.solve for cls in (blocks.BlockLU, blocks.DenseBlockLU)}
+    factorize, init = blocks.BlockNewton.factorize, step_kernel.StepKernel.__init__
 
     def kernel_init(self, *a, **k):
         init(self, *a, **k)
         self.launch = timed("step launches", self.launch)
 
-    blocks.BlockLU.solve = timed("solve", solve)
+    for cls, solve in solves.items():
+        cls.solve = timed("solve", solve)
     blocks.BlockNewton.factorize = timed("factorize", factorize)
     step_kernel.StepKernel.__init__ = kernel_init
     try:
@@ -152,7 +158,9 @@ def floor_report(batched, cpu: dict) -> None:
         batched()
         total = clock() - c0
     finally:
-        blocks.BlockLU.solve, blocks.BlockNewton.factorize, step_kernel.StepKernel.__init__ = solve, factorize, init
+        for cls, solve in solves.items():
+            cls.solve = solve
+        blocks.BlockNewton.factorize, step_kernel.StepKernel.__init__ = factorize, init
     floor = sum(spent.values())
     print(f"floor of the batched run (process time; {total:.3f} s in all, timers included):")
     for name, s in spent.items():

@@ -13,13 +13,18 @@ advance loop once.
 
 **A member is its single run, bit for bit.**  Each member keeps its own Newton decisions
 (:mod:`pse_taichi.core.blocks`: its convergence, the refresh and age of its part of the
-factorized matrix, its slack/taut pattern), and the stacked factorization eliminates each
-member's block as the member's own factorization does (its columns in the order SuperLU
-chooses for the member alone), so each member's iterates, rows, events and status are
-those of :func:`~pse_taichi.simulation.simulate` of it on the same machine
-(tests/analysis/test_batch.py).  The solve is therefore no cheaper per member than a
-single run's: a batch saves the launches and the Python, not the linear algebra
-(``benchmarks/batch_throughput.py`` measures what that gives).
+factorized matrix, its slack/taut pattern), and the stacked factorization (``solver``
+"superlu", the default) eliminates each member's block as the member's own factorization
+does (its columns in the order SuperLU chooses for the member alone), so each member's
+iterates, rows, events and status are those of :func:`~pse_taichi.simulation.simulate`
+of it on the same machine (tests/analysis/test_batch.py).  That solve is no cheaper per
+member than a single run's: a batch saves the launches and the Python, not the linear
+algebra (``benchmarks/batch_throughput.py`` measures what that gives).  ``solver``
+"dense" solves each member's block with its own dense inverse
+(:class:`~pse_taichi.core.blocks.DenseBlockLU`): cheaper, and each member then follows
+its single run to rounding, carried by the dynamics (docs/validation.md: ~1e-13 rad for
+J over 1000 s, ~1e-9 rad for C over its whole transfer), its numbers independent of the
+batch it is in.
 
 Per member, from its own :class:`~pse_taichi.simulation.Simulation` (set up, prepared and
 recorded as :func:`~pse_taichi.simulation.simulate` does): the output rows, the contact
@@ -60,8 +65,9 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
+from ..core import remesh
 from ..core.assembly import NewtonSystem
-from ..core.blocks import BlockNewton
+from ..core.blocks import SOLVERS, BlockNewton
 from ..core.evaluators import ElementEvaluator
 from ..core.mesh import Mesh, SupportConstraints
 from ..core.stepper import StepState
@@ -279,28 +285,65 @@ class _BatchRemesher:
         self.batch = batch
         self.quiet = -math.inf
         self.found: dict = {}
+        self.waiting: _WaitingMerges | None = None
 
     def forget(self) -> None:
         self.quiet = -math.inf
+        self.waiting = None
 
     def due(self) -> list:
         b = self.batch
-        if b.sim.stepper.t < self.quiet:
+        t = b.sim.stepper.t
+        if t < self.quiet:
             return []
-        found, quiet = {}, math.inf
+        w = self.waiting
+        if w is not None and t < w.until and not w.fall_due(b.sim.stepper.q):
+            return []          # what each member's due() would say: nothing
+        found, quiet, until = {}, math.inf, math.inf
         for i in b.live:
             r = b.members[i].remesher
             ops = r.due()
             if ops:
                 found[i] = ops
             quiet = min(quiet, -math.inf if r.waiting else r.quiet_until)
+            until = min(until, r.quiet_until)
         self.quiet, self.found = quiet, found
+        self.waiting = None if found or quiet > t else _WaitingMerges(b, until)
         return list(found.items())
 
     def remesh(self, ops=None) -> None:
         if ops is None and not self.due():
             return
         raise _Regroup(self.found)
+
+
+class _WaitingMerges:
+    """The merges the live members' remeshers wait for (each one's ``waiting``), in the
+    stacked model's node numbers, tested for all members at once: before ``until`` (the
+    least of the members' quiet times) a member's ``due()`` makes only these tests
+    (:func:`~pse_taichi.core.remesh.merge_falls_due`), whose arithmetic
+    :func:`~pse_taichi.core.remesh.chord_offsets` repeats to the bit."""
+
+    def __init__(self, batch: "_Batch", until: float):
+        self.until = until
+        rows = [(i * batch.n, w, batch.members[i].rule) for i in batch.live
+                for w in batch.members[i].remesher.waiting]
+        self.a = np.array([o + w[0] for o, w, _r in rows], dtype=np.int64)
+        self.b = np.array([o + w[1] for o, w, _r in rows], dtype=np.int64)
+        self.node = np.array([o + w[2] for o, w, _r in rows], dtype=np.int64)
+        self.lo = np.array([w[3] for _o, w, _r in rows])
+        self.delta = np.array([r.delta for _o, _w, r in rows])
+        self.floor = np.array([r.FLOOR * w[3] for _o, w, r in rows])
+
+    def fall_due(self, q: np.ndarray) -> bool:
+        """Whether any member's waiting merge falls due in the stacked state ``q`` (N, 4)."""
+        length = q[self.b, 3] - q[self.a, 3]
+        short = length < self.lo
+        if not short.any():
+            return False
+        at = np.flatnonzero(short)
+        off = remesh.chord_offsets(q[:, :3], self.node[at] - 1, self.node[at], self.node[at] + 1)
+        return bool(((off <= self.delta[at]) | (length[at] < self.floor[at])).any())
 
 
 class _Batch:
@@ -336,7 +379,7 @@ class _Batch:
         st.bind(mesh, sup, ev, newton, (), blocks=K)
         nd, nl = len(m0.support.dist), len(m0.support.lin)
         st.blocks = BlockNewton(K, self.n, m0.mesh.elem_nodes.shape[0], nd, nl, newton.matrix,
-                                         np.array([s.stepper.tol for s in members]), mesh.climber_node)
+                                np.array([s.stepper.tol for s in members]), mesh.climber_node, run.solver)
         # the drives' work and power go on from each member's own
         st.blocks.work[:] = [s.climber_work for s in members]
         st.blocks.power[:] = [s.power for s in members]
@@ -455,8 +498,8 @@ class _Run:
     first, and after each remeshing one per group of members whose meshes, clocks and
     drives are alike again (a member alone is a batch of one)."""
 
-    def __init__(self, members: list[Simulation], t_end: float, dto: float):
-        self.members = members
+    def __init__(self, members: list[Simulation], t_end: float, dto: float, solver: str):
+        self.members, self.solver = members, solver
         self.rows: list[list] = [[] for _ in members]
         self.times: list[list[float]] = [[] for _ in members]
         self.status = ["completed"] * len(members)
@@ -554,8 +597,8 @@ def _drive_signature(sim: Simulation) -> tuple:
 
 
 def run_batch(scenario: Scenario, prepares: Sequence[Callable | None], t_end: float | None = None,
-              output_interval: float | None = None, scenarios: Sequence[Scenario] | None = None
-              ) -> tuple[list, dict]:
+              output_interval: float | None = None, scenarios: Sequence[Scenario] | None = None,
+              solver: str = "superlu") -> tuple[list, dict]:
     """Run ``len(prepares)`` members of ``scenario``, member i prepared by ``prepares[i](sim)``
     before its first output (e.g. ``sim.nudge_climber(0, d)``; None: as given), as one
     batch where they can share one (module doc), else each by :func:`simulate`.
@@ -563,11 +606,16 @@ def run_batch(scenario: Scenario, prepares: Sequence[Callable | None], t_end: fl
     ``scenarios``: None, or member i's own scenario (sampled masses, material, orbit: what
     makes the members' meshes' values and states; their solver and contact sections and
     drives must be alike to batch).  ``t_end``, ``output_interval``: s (None: the first
-    scenario's), as for :func:`simulate`.  Returns (results, info): one
-    :class:`~pse_taichi.simulation.Result` per member, in order, and ``{"batched": bool,
-    "reason": why not (None when batched)}``."""
+    scenario's), as for :func:`simulate`.  ``solver``: the stacked system's linear
+    solver (:data:`~pse_taichi.core.blocks.SOLVERS`): "superlu", each member its single
+    run bit for bit; "dense", each member's own dense inverse, each member its single run
+    to rounding (module doc).  Returns
+    (results, info): one :class:`~pse_taichi.simulation.Result` per member, in order, and
+    ``{"batched": bool, "reason": why not (None when batched)}``."""
     if not prepares:
         raise ValueError("run_batch needs at least one member")
+    if solver not in SOLVERS:
+        raise ValueError(f"run_batch: solver {solver!r} is not one of {', '.join(SOLVERS)}")
     scenarios = [scenario] * len(prepares) if scenarios is None else list(scenarios)
     if len(scenarios) != len(prepares):
         raise ValueError(f"run_batch: {len(scenarios)} scenarios for {len(prepares)} members")
@@ -587,7 +635,7 @@ def run_batch(scenario: Scenario, prepares: Sequence[Callable | None], t_end: fl
         members.append(s)
     if (why := batchable(members)) is not None:
         return singly(why)
-    run = _Run(members, t_end, dto)
+    run = _Run(members, t_end, dto, solver)
     names = members[0].output_names()
     setup_wall = time.perf_counter() - wall0
     try:

@@ -19,9 +19,12 @@ as the step kernel decides for a system of one block:
 - **the slack/taut pattern** each block's part of the matrix was formed with, and its
   switches.
 
-So a block takes its single run's iterations with its single run's matrices, and the one
-factorization of the block-diagonal matrix eliminates each block as the block's own does
-(:meth:`BlockNewton.factorize`): a block's numbers are its single run's.  The decisions are
+So a block takes its single run's iterations with its single run's matrices, and with the
+"superlu" solver the one factorization of the block-diagonal matrix eliminates each block
+as the block's own does (:meth:`BlockNewton.factorize`): a block's numbers are its single
+run's.  With the "dense" solver (:class:`DenseBlockLU`) each block's solves are a dense
+inverse's, cheaper than SuperLU's at ~100 unknowns a block, and a block's numbers are
+its single run's to rounding, carried by the dynamics.  The decisions are
 made here in NumPy between the kernel's launches; the kernel's own tests are steered by
 the header (a tolerance that no update meets until every block has converged, a Jacobian
 asked for or not).  Units: m (updates, tolerance).
@@ -36,6 +39,10 @@ import scipy.sparse.linalg as spla
 
 from .step_kernel import H_FRESH, H_PREV, H_SWITCHED, H_TOL
 
+# the stacked system's solvers (BlockNewton.factorize): each block's dense inverse, or
+# one SuperLU of the block-diagonal matrix that is each block's single-run SuperLU
+SOLVERS = ("dense", "superlu")
+
 
 class BlockNewton:
     """The per-block Newton state of a stepper on K blocks of one layout.
@@ -49,7 +56,8 @@ class BlockNewton:
     """
 
     def __init__(self, blocks: int, nodes: int, elements: int, dist: int, lin: int, pattern: sp.csc_matrix,
-                 tol, climbers: np.ndarray):
+                 tol, climbers: np.ndarray, solver: str = "superlu"):
+        self.solver = solver
         K = self.K = blocks
         self.tol = np.broadcast_to(np.asarray(tol, dtype=float), (blocks,))
         self._tol_min = float(self.tol.min())
@@ -77,6 +85,17 @@ class BlockNewton:
                 self.block_indices = lr[o].astype(indices.dtype)
                 self.block_indptr = np.searchsorted(lc[o], np.arange(nb + 1)).astype(indptr.dtype)
         self.value_map = np.array(maps)
+        # each value's place in its block's dense matrix, row-major (the pattern has no
+        # duplicates: NewtonSystem sums them)
+        bcols = np.repeat(np.arange(nb), np.diff(self.block_indptr))
+        brows = self.block_indices.astype(np.int64)
+        self.reduction = _Reduction.of(nodes, nb, brows, bcols)
+        # the dense blocks' unknowns: the single run's order, or the reduction's
+        local = np.arange(nb) if self.reduction is None else self.reduction.order
+        at = np.empty(nb, dtype=np.int64)
+        at[local] = np.arange(nb)
+        self.dense_index = at[brows] * nb + at[bcols]
+        self.dense_order = self.order.reshape(K, nb)[:, local].ravel()
         self.nodes4, self.elements = 4 * nodes, elements
         # a block's part of the matrix is (clock - born) steps old: the clock counts the
         # steps begun, ``born`` is the clock where the part was formed
@@ -138,7 +157,10 @@ class BlockNewton:
         SuperLU of the block-diagonal matrix, each block's columns in the order SuperLU
         chooses for the block alone and no ordering of its own ("NATURAL"), eliminates each
         block as the block's own factorization does (SuperLU's supernodes and pivots stay
-        within a block)."""
+        within a block).  With the "dense" solver: each block's inverse
+        (:class:`DenseBlockLU`)."""
+        if self.solver == "dense":
+            return DenseBlockLU.of(data[self.value_map], self.dense_index, self.dense_order, self.reduction)
         if self._dest is None:
             self._prepare(data)
         A = sp.csc_matrix((data[self._perm_map], self._perm_indices, self._perm_indptr), shape=self._perm_shape)
@@ -288,3 +310,116 @@ class BlockLU:
         x = np.empty_like(y)
         x[self.dest] = y
         return x
+
+
+class DenseBlockLU:
+    """Each block's inverse, dense, from one batched LAPACK call (``numpy.linalg.inv``),
+    solved as one batched product: the solve of a block is then one matrix-vector
+    product.  At the designed J's 92 unknowns a block a solve costs ~1/3 of the stacked
+    SuperLU solve and a factorization, which most Newton iterations reuse, ~3x its
+    (``benchmarks/batch_throughput.py --floor``).  A block's solution differs from its SuperLU one by
+    rounding (both solve the same matrix): a member of a batch follows its single run to
+    rounding, not bit for bit.  Each block's arithmetic is its own whatever the other
+    blocks are, so a member's numbers do not depend on which batch it is in."""
+
+    def __init__(self, inverse: np.ndarray, order: np.ndarray):
+        self.inverse, self.order = inverse, order
+        self._shape = inverse.shape[:2] + (1,)
+
+    @classmethod
+    def of(cls, values: np.ndarray, index: np.ndarray, order: np.ndarray,
+           reduction: "_Reduction | None" = None) -> "DenseBlockLU":
+        """From the blocks' CSC values (K, nnz of a block) and their places ``index`` in a
+        block's dense matrix; ``order``: the stacked unknowns block by block;
+        ``reduction``: where the blocks' p rows are the prescribed material coordinates
+        (:class:`_Reduction`), the inverse is formed from that of the rest.  Raises
+        RuntimeError where a block's matrix is singular, as SuperLU does."""
+        K, nb = values.shape[0], order.shape[0] // values.shape[0]
+        dense = np.zeros((K, nb * nb))
+        dense[:, index] = values
+        dense = dense.reshape(K, nb, nb)
+        inverse = None if reduction is None else reduction.inverse(dense)
+        return cls(_inverse(dense) if inverse is None else inverse, order)
+
+    def solve(self, rhs: np.ndarray) -> np.ndarray:
+        x = np.empty_like(rhs)
+        x[self.order] = np.matmul(self.inverse, rhs[self.order].reshape(self._shape)).ravel()
+        return x
+
+
+def _inverse(dense: np.ndarray) -> np.ndarray:
+    """The inverses of the matrices ``dense`` (K, n, n; scaled in place), equilibrated
+    (rows, then columns, to largest entries of 1): the Newton matrix's entries span ~1e-8
+    to ~1e8 (cond ~1e15), the scaled one's condition is ~10, and an inverse of the
+    unscaled matrix would lose the multipliers' digits.  RuntimeError where singular."""
+    with np.errstate(divide="ignore"):
+        r = 1.0 / np.abs(dense).max(axis=2)
+        dense *= r[:, :, None]
+        c = 1.0 / np.abs(dense).max(axis=1)
+    dense *= c[:, None, :]
+    try:
+        inverse = np.linalg.inv(dense)
+    except np.linalg.LinAlgError as exc:
+        raise RuntimeError(f"a block's Newton matrix is singular ({exc})") from None
+    inverse *= c[:, :, None]
+    inverse *= r[:, None, :]
+    if not np.isfinite(inverse).all():
+        raise RuntimeError("a block's Newton matrix is singular to working precision")
+    return inverse
+
+
+class _Reduction:
+    """A block's unknowns split as R (the nodes' X, Y, Z and the support multipliers), p
+    (the nodes' material coordinates) and m (their multipliers mu_p), where the p
+    constraints are p = p_t: the m rows are the identity on p, the p rows the identity on
+    m, and R and m do not touch.  Then x_p = b_m, x_R = S (b_R - A_Rp b_m) with S = A_RR^-1,
+    and x_m = b_p - A_pR x_R - A_pp b_m: the block's inverse is formed from the inverse of
+    A_RR alone (3N + support rows of 5N + support rows).  The dense blocks are laid out in
+    ``order`` (R, then p, then m), so that each part is a slice."""
+
+    def __init__(self, R: np.ndarray, P: np.ndarray, M: np.ndarray):
+        self.nR, self.N = len(R), len(P)
+        self.order = np.concatenate([R, P, M])
+
+    @classmethod
+    def of(cls, nodes: int, nb: int, rows: np.ndarray, cols: np.ndarray) -> "_Reduction | None":
+        """The split of a block of ``nodes`` nodes and ``nb`` unknowns (the single run's
+        order: [X, Y, Z, p] of each node, mu_p of each, the support rows) if its pattern
+        (``rows``, ``cols`` of each value) has that structure, else None."""
+        N = nodes
+        P = 4 * np.arange(N) + 3
+        M = 4 * N + np.arange(N)
+        R = np.setdiff1d(np.arange(nb), np.concatenate([P, M]))
+        kind = np.zeros(nb, dtype=np.int8)
+        kind[P], kind[M] = 1, 2
+        kr, kc = kind[rows], kind[cols]
+        if ((kr == 2) & (kc != 1)).any() or ((kc == 2) & (kr != 1)).any():
+            return None                 # an m row or column off the p-m pairs
+        node_of = np.full(nb, -1)
+        node_of[P], node_of[M] = np.arange(N), np.arange(N)
+        pairs = (kr + kc == 3)
+        if pairs.sum() != 2 * N or (node_of[rows[pairs]] != node_of[cols[pairs]]).any():
+            return None
+        return cls(R, P, M)
+
+    def inverse(self, dense: np.ndarray) -> np.ndarray | None:
+        """The inverses of the blocks ``dense`` (K, nb, nb, in ``order``; A_RR scaled in
+        place), from those of their A_RR; None where a p-m pair is not 1 (the constraints'
+        own scaling, which the inverse's identity blocks take)."""
+        r, N = self.nR, self.N
+        p, m = slice(r, r + N), slice(r + N, r + 2 * N)
+        if not ((np.diagonal(dense[:, m, p], axis1=1, axis2=2) == 1.0).all()
+                and (np.diagonal(dense[:, p, m], axis1=1, axis2=2) == 1.0).all()):
+            return None
+        A_Rp, A_pR, A_pp = dense[:, :r, p], dense[:, p, :r], dense[:, p, p]
+        S = _inverse(dense[:, :r, :r])
+        C1 = S @ A_Rp
+        inv = np.zeros_like(dense)
+        eye = np.broadcast_to(np.eye(N), (dense.shape[0], N, N))
+        inv[:, :r, :r] = S
+        inv[:, :r, m] = -C1
+        inv[:, p, m] = eye
+        inv[:, m, :r] = -(A_pR @ S)
+        inv[:, m, p] = eye
+        inv[:, m, m] = A_pR @ C1 - A_pp
+        return inv

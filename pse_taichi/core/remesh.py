@@ -62,6 +62,19 @@ def chord_offset(X: np.ndarray, a: int, i: int, b: int) -> float:
     return math.sqrt(ox * ox + oy * oy + oz * oz)
 
 
+def chord_offsets(X: np.ndarray, a: np.ndarray, i: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """:func:`chord_offset` of many node triples at once (index arrays), m: the same
+    operations in the same order, so each value is chord_offset's to the bit."""
+    xa, xi, xb = X[a].T, X[i].T, X[b].T
+    dx, dy, dz = xb - xa
+    rx, ry, rz = xi - xa
+    n = np.sqrt(dx * dx + dy * dy + dz * dz)
+    tx, ty, tz = dx / n, dy / n, dz / n
+    s = rx * tx + ry * ty + rz * tz
+    ox, oy, oz = rx - s * tx, ry - s * ty, rz - s * tz
+    return np.sqrt(ox * ox + oy * oy + oz * oz)
+
+
 def survey(mesh: Mesh, q: np.ndarray, rule: RemeshRule, ends=()) -> tuple[list[tuple], float]:
     """The remeshing operations due now and, where there are none, the margin (m) of the
     elements next to the climbers to the bounds the rule acts on.

@@ -184,3 +184,77 @@ def test_members_are_their_single_runs_over_the_whole_transfer(case):
     rb, info = run_batch(sc, preps)
     assert info["batched"]
     assert_single_runs(rb, [simulate(sc, prepare=p) for p in preps])
+
+
+# The "dense" solver solves each member's block with its own dense inverse: its solves
+# are a dense inverse's rounding, not SuperLU's, and the members follow their single runs
+# to that rounding as the dynamics carry it (docs/validation.md, Batched members).
+DENSE_ALPHA_BOUND = 1e-10      # rad, the members' libration against their single runs
+
+
+def _alphas(r):
+    return np.array([r.series[n] for n in r.names if ".alpha" in n])
+
+
+def test_dense_solver_members_follow_their_single_runs_over_1000_s(monkeypatch):
+    # J's members; C's tethers switch between slack and taut near the climber, which
+    # carries a rounding of the solves far (C batches with the default solver, bit for
+    # bit: docs/validation.md)
+    from pse_taichi.core import blocks
+
+    made = []
+    of = blocks.DenseBlockLU.of
+    monkeypatch.setattr(blocks.DenseBlockLU, "of", lambda *a, **k: made.append(1) or of(*a, **k))
+    sc = Scenario.load("examples/J-designed.toml")
+    preps = nudged(3)
+    rb, info = run_batch(sc, preps, t_end=1000.0, solver="dense")
+    assert made                                  # the dense inverses solved the batch
+    rs = [simulate(sc, 1000.0, prepare=p) for p in preps]
+    assert info["batched"]
+    for i, (b, s) in enumerate(zip(rb, rs)):
+        assert (b.status, list(b.time)) == (s.status, list(s.time)), i
+        d = np.abs(_alphas(b) - _alphas(s)).max()
+        assert d <= DENSE_ALPHA_BOUND, (i, d)
+        assert [(e.kind, round(e.time, 6)) for e in b.events] == [(e.kind, round(e.time, 6)) for e in s.events], i
+
+
+def test_dense_solver_members_do_not_depend_on_their_batch():
+    """Each block's dense inverse and product are its own arithmetic whatever the other
+    blocks are: members 0 and 1 of a batch of four are those of a batch of two (the same
+    code on the same input)."""
+    sc = Scenario.load("examples/J-designed.toml")
+    preps = nudged(4)
+    four, _ = run_batch(sc, preps, t_end=600.0, solver="dense")
+    two, _ = run_batch(sc, preps[:2], t_end=600.0, solver="dense")
+    for a, b in zip(two, four[:2]):
+        np.testing.assert_array_equal(_alphas(a), _alphas(b))
+
+
+def test_dense_solver_solves_and_refuses_a_singular_block():
+    import scipy.sparse.linalg as spla
+
+    from pse_taichi import Simulation
+    from pse_taichi.core.blocks import DenseBlockLU
+
+    sim = Simulation(Scenario.load("examples/J-designed.toml"))
+    sim.advance(10.0)
+    A = sim.stepper._k.matrix.tocsc()
+    rhs = sim.stepper._k.nres.copy()
+    n = A.shape[0]
+    index = A.indices.astype(np.int64) * n + np.repeat(np.arange(n), np.diff(A.indptr))
+    lu = DenseBlockLU.of(np.stack([A.data, 2.0 * A.data]), index, np.arange(2 * n))
+    x = lu.solve(np.concatenate([rhs, rhs]))
+    # the Newton matrix's entries span ~1e-8 to ~1e8: the residual is judged row by row
+    # against each row's own terms, |A| |x|, which the equilibrated inverse meets to rounding
+    for k, scale in enumerate((1.0, 2.0)):
+        xk = x[k * n:(k + 1) * n]
+        r = np.abs(scale * (A @ xk) - rhs)
+        size = scale * (abs(A) @ np.abs(xk)) + np.abs(rhs)
+        assert (r <= 1e-12 * size).all(), (k, float((r / size).max()))
+    nx = 4 * sim.mesh.n_nodes
+    xs = spla.splu(A).solve(rhs)
+    assert np.abs(x[:nx] - xs[:nx]).max() <= 1e-9 * np.abs(xs[:nx]).max()
+    with pytest.raises(RuntimeError, match="singular"):
+        DenseBlockLU.of(np.stack([A.data, 0.0 * A.data]), index, np.arange(2 * n))
+    with pytest.raises(ValueError, match="solver"):
+        run_batch(Scenario.load("C"), [None], t_end=10.0, solver="banded")

@@ -265,3 +265,19 @@ def test_a_row_of_another_layout_is_refused_by_columns():
     missing = r"\(missing \['tether\[1\]\.alpha\[1\]'\]\)"
     with pytest.raises(ValueError, match=r"the output row at t = 10 s has 20 values " + missing):
         columns(plan.row_names, plan.names, [0.0, 10.0], [rec, short])
+
+
+def test_chord_offsets_of_many_triples_are_chord_offsets_own():
+    """The batch's waiting-merge test (analysis.batch._WaitingMerges) takes the chord
+    offsets of every member's waiting merges at once; a merge falls due there exactly
+    where its member's own test says so only if each offset is chord_offset's value: the
+    same operations in the same order, so within one ulp of the offset (IEEE operations)."""
+    rng = np.random.default_rng(3)
+    X = rng.normal(scale=1e5, size=(40, 3)) + np.array([4.2e7, 0.0, 0.0])
+    a = rng.integers(0, 40, 200)
+    i = rng.integers(0, 40, 200)
+    b = (a + 1 + rng.integers(0, 38, 200)) % 40              # never a: a chord of two nodes
+    got = remesh.chord_offsets(X, a, i, b)
+    want = np.array([remesh.chord_offset(X, *t) for t in zip(a.tolist(), i.tolist(), b.tolist())])
+    np.testing.assert_array_max_ulp(got, want, maxulp=1)
+    assert want.min() >= 0.0 and want.max() > 1e4
