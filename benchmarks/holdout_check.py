@@ -36,6 +36,8 @@ def main(argv=None) -> int:
     ap.add_argument("--eps", type=float, default=1e-6, help="nudge, m (default 1e-6)")
     ap.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
     ap.add_argument("--batch", type=int, default=None, help="members per task (default: split over the workers)")
+    ap.add_argument("--batch-solver", default="superlu", choices=("superlu", "dense"),
+                    help="the batches' linear solver (pse_taichi.analysis.batch.run_batch; default superlu)")
     ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", help="scenario override")
     ap.add_argument("--out", default=None, help="folder for holdout.csv and holdout_members.csv")
     a = ap.parse_args(argv)
@@ -54,11 +56,12 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     with Runner(a.workers) as runner:
         ready = time.perf_counter()
-        rows = dz.holdout(prob, prob.base(), a.members, a.seed, runner.map, member_rows=members, batch=a.batch)
+        rows = dz.holdout(prob, prob.base(), a.members, a.seed, runner.map, member_rows=members, batch=a.batch,
+                          batch_solver=a.batch_solver)
         done = time.perf_counter()
     for r in rows:
         print("held out, " + dz.holdout_line(r))
-    print(f"{2 * a.members} runs on {a.workers} workers, batch {a.batch or 'auto'}: {done - ready:.1f} s wall "
+    print(f"{2 * a.members} runs on {a.workers} workers, batch {a.batch or 'auto'} ({a.batch_solver}): {done - ready:.1f} s wall "
           f"(the cluster's start {ready - t0:.1f} s more)")
     if a.out:
         out = Path(a.out)

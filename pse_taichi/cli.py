@@ -180,6 +180,10 @@ def _add_batch_option(parser) -> None:
                         help="members per worker task, stepped together as one system, each member's numbers "
                              "its own run's (default: the members split over the workers, at most 16 a task; "
                              "1: one task per run)")
+    parser.add_argument("--batch-solver", default="superlu", metavar="NAME",
+                        help="the batches' linear solver: superlu (default: each member its own run bit for "
+                             "bit) or dense (each member's own dense inverse: faster at ~100 unknowns a member, "
+                             "each member its own run to rounding; docs/scale-out.md)")
 
 
 def _check_cluster(a, inline: bool = False) -> None:
@@ -188,6 +192,11 @@ def _check_cluster(a, inline: bool = False) -> None:
     from .analysis.runner import check_scheduler
 
     check_batch(getattr(a, "batch", None))
+    if hasattr(a, "batch_solver"):
+        from .core.blocks import SOLVERS
+
+        if a.batch_solver not in SOLVERS:
+            raise ValueError(f"--batch-solver {a.batch_solver}: one of {', '.join(SOLVERS)}")
     if a.workers is not None and a.workers < 1:
         raise ValueError(f"--workers {a.workers}: the number of worker processes must be >= 1")
     _positive(a.connect_timeout, "--connect-timeout", " s")
@@ -424,7 +433,7 @@ def _study_ensemble(a) -> int:
     _check_cluster(a)
     ens = ensemble.run_ensemble(a.case, a.members, a.eps, a.dts, a.seed, a.set, a.workers, a.bound,
                                 on_member=save if a.out else None, scheduler=a.scheduler,
-                                connect_timeout=a.connect_timeout, batch=a.batch)
+                                connect_timeout=a.connect_timeout, batch=a.batch, batch_solver=a.batch_solver)
     ensemble.print_summary(ens)
     _save_rows(ens.member_rows(), a.out)
     if a.plot:
@@ -558,13 +567,14 @@ def _design(a) -> int:
     try:
         with runner:
             d = dz.run_design(prob, runner.map, a.popsize, a.maxiter, out / "candidates.csv", a.resume, echo=print,
-                              tol=a.tol, local=a.local, x0=a.start, search=a.search, batch=a.batch)
+                              tol=a.tol, local=a.local, x0=a.start, search=a.search, batch=a.batch,
+                              batch_solver=a.batch_solver)
             held, held_members = None, []
             if a.holdout and d.best is not None and d.best.get("feasible"):
                 print(f"held-out check: the best schedule on {a.holdout} members of seed {holdout_seed}, "
                       "at the design step and at half of it")
                 held = dz.holdout(prob, dz.candidate_scenario(prob, d.best["x"]), a.holdout, holdout_seed, runner.map,
-                                  member_rows=held_members, batch=a.batch)
+                                  member_rows=held_members, batch=a.batch, batch_solver=a.batch_solver)
     except (dz.DesignError, ScenarioError) as exc:  # a resumed table of another design, a base with no equilibrium
         return _usage_error(str(exc), "design")
     from .io import write_rows
@@ -731,7 +741,7 @@ def _sweep(a) -> int:
                     bad = sum(counts.get(s, 0) for s in ("failed", ERROR, INVALID))
                     bar.set_postfix_str(f"running {running}, failed {bad}", refresh=True)
 
-            rows = run_sweep(runs, runner, table, a.npz, on_row, on_progress, a.batch)
+            rows = run_sweep(runs, runner, table, a.npz, on_row, on_progress, a.batch, a.batch_solver)
     except KeyboardInterrupt as exc:
         interrupted = exc
     finally:

@@ -28,8 +28,8 @@ batch it is in.
 
 Per member, from its own :class:`~pse_taichi.simulation.Simulation` (set up, prepared and
 recorded as :func:`~pse_taichi.simulation.simulate` does): the output rows, the contact
-checks (the stacked kernel computes the separations of every adjacent tether pair; each
-member's monitor gets its own pairs; the along-track gaps, whose change of sign is a
+checks (the stacked kernel computes the separations of each member's adjacent tether
+pairs, not of the pairs across two members; each member's monitor gets its own pairs; the along-track gaps, whose change of sign is a
 pass-through, are taken in the stacked model's frame, the mean of all members' main
 satellites, which differs from a member's own by its nudge: a pass-through within that
 of zero gap could be seen a step apart), the events and the status.  A member that touches
@@ -130,7 +130,7 @@ class _MemberView:
 
 class _ContactRouter:
     """The stacked run's contact monitor: each live member's monitor gets the separations
-    and gaps of its own tether pairs (the pairs across two members are not looked at), and
+    and gaps of its own tether pairs (the kernel skips the pairs across two members), and
     the last row of a member that stops at a contact is made.  It stops the stacked run
     only when no member is left.
 

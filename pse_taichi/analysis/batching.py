@@ -69,6 +69,9 @@ def plan(groups: Sequence[Sequence], n_slots: int, batch: int | None = None) -> 
     return [b for g, p in zip(groups, parts) if p for b in split(list(g), p)]
 
 
-def batch_key(member_keys: Sequence[str]) -> str:
-    """A batch's task key: ``batch-`` and 16 hex digits of the SHA-256 of its members' keys."""
-    return "batch-" + hashlib.sha256("\n".join(member_keys).encode()).hexdigest()[:16]
+def batch_key(member_keys: Sequence[str], solver: str = "superlu") -> str:
+    """A batch's task key: ``batch-`` and 16 hex digits of the SHA-256 of its members' keys
+    and, for another solver than the default (whose members are their own runs bit for
+    bit), the solver's name."""
+    text = "\n".join(member_keys) + ("" if solver == "superlu" else f"\nsolver={solver}")
+    return "batch-" + hashlib.sha256(text.encode()).hexdigest()[:16]

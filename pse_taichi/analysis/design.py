@@ -64,6 +64,7 @@ it stopped and goes on.
 from __future__ import annotations
 
 import csv
+import functools
 import itertools
 import math
 import time
@@ -719,11 +720,12 @@ def evaluate_run(task: dict) -> dict:
     return {**run_measures(r), "wall": time.perf_counter() - t0}
 
 
-def evaluate_batch(tasks: list[dict]) -> list[dict]:
+def evaluate_batch(tasks: list[dict], solver: str = "superlu") -> list[dict]:
     """:func:`evaluate_run` of each of ``tasks`` (members of one candidate at one step and
     end time), in order, as one batch (:func:`pse_taichi.analysis.batch.run_batch`; members
     that cannot batch run one after another), each ``wall`` its share of the batch's.  One
-    task is :func:`evaluate_run`'s own; a batch that the model refuses runs its members so."""
+    task is :func:`evaluate_run`'s own; a batch that the model refuses runs its members so.
+    ``solver``: the batch's (:func:`~pse_taichi.analysis.batch.run_batch`)."""
     if len(tasks) == 1:
         return [evaluate_run(tasks[0])]
     import warnings
@@ -736,18 +738,20 @@ def evaluate_batch(tasks: list[dict]) -> list[dict]:
         warnings.simplefilter("ignore", RuntimeWarning)
         try:
             results, _info = run_batch(scs[0], [_nudger(t.get("nudge")) for t in tasks], t_end=tasks[0]["t_end"],
-                                       scenarios=scs)
+                                       scenarios=scs, solver=solver)
         except ScenarioError:      # one member's schedule refused: each its own row
             return [evaluate_run(t) for t in tasks]
     wall = (time.perf_counter() - t0) / len(results)
     return [{**run_measures(r), "wall": wall} for r in results]
 
 
-def run_all(workers, groups: list[list[dict]], batch: int | None = None) -> list[list[dict]]:
+def run_all(workers, groups: list[list[dict]], batch: int | None = None,
+            batch_solver: str = "superlu") -> list[list[dict]]:
     """:func:`evaluate_run` of every task of ``groups`` (each: the members of one candidate
     at one step), through ``workers`` as batches of members that share an end time
     (:mod:`pse_taichi.analysis.batching`; ``batch`` None: chosen for ``workers``' slots,
-    1: one task per run); the results grouped as ``groups``."""
+    1: one task per run; ``batch_solver`` their linear solver, :func:`evaluate_batch`); the
+    results grouped as ``groups``."""
     from .batching import plan, slots
 
     shared = []        # (group, [task index]) of the members of a group that end alike
@@ -761,7 +765,8 @@ def run_all(workers, groups: list[list[dict]], batch: int | None = None) -> list
     if all(len(b) == 1 for b in batches):     # one task per run: evaluate_run's own
         done = [[r] for r in workers(evaluate_run, [groups[g][i] for (g, i), in batches])]
     else:
-        done = workers(evaluate_batch, [[groups[g][i] for g, i in b] for b in batches])
+        run = evaluate_batch if batch_solver == "superlu" else functools.partial(evaluate_batch, solver=batch_solver)
+        done = workers(run, [[groups[g][i] for g, i in b] for b in batches])
     for b, results in zip(batches, done):
         for (g, i), r in zip(b, results):
             out[g][i] = r
@@ -839,11 +844,12 @@ def _violation(prob: Problem, m: dict) -> float:
     return v
 
 
-def judge(prob: Problem, xs: list, workers=map, baseline: dict | None = None, batch: int | None = None
-          ) -> list[dict]:
+def judge(prob: Problem, xs: list, workers=map, baseline: dict | None = None, batch: int | None = None,
+          batch_solver: str = "superlu") -> list[dict]:
     """Measures and score of each candidate in ``xs`` (all simulations of the batch
     through one ``workers`` map, each candidate's members at a step as batches of
-    ``batch`` (:func:`run_all`), then the half-step recheck of those that pass)."""
+    ``batch`` with ``batch_solver`` (:func:`run_all`), then the half-step recheck of those
+    that pass)."""
     base_dt = prob.base().solver.dt
     rows, jobs = [], []
     for x in xs:
@@ -859,7 +865,7 @@ def judge(prob: Problem, xs: list, workers=map, baseline: dict | None = None, ba
         rows.append(row)
         jobs.append((row, tasks))
     built = []
-    for (row, tasks), runs in zip(jobs, run_all(workers, [tasks for _row, tasks in jobs], batch)):
+    for (row, tasks), runs in zip(jobs, run_all(workers, [tasks for _row, tasks in jobs], batch, batch_solver)):
         refused = next((r["error"] for r in runs if r["status"] == "invalid"), None)
         if refused is not None:      # as a schedule that cannot be built
             row.update(error=refused, score=INFEASIBLE + 10.0, feasible=False)
@@ -870,7 +876,7 @@ def judge(prob: Problem, xs: list, workers=map, baseline: dict | None = None, ba
     jobs = built
     if prob.half_step:
         again = [(row, _tasks(prob, row["scenario"], 0.5 * base_dt)) for row, _t in jobs if row["violation"] == 0.0]
-        for (row, _t), runs in zip(again, run_all(workers, [tasks for _row, tasks in again], batch)):
+        for (row, _t), runs in zip(again, run_all(workers, [tasks for _row, tasks in again], batch, batch_solver)):
             half = _aggregate(prob, row["scenario"], runs)
             row["half_step"] = half
             m = row["measures"]
@@ -994,7 +1000,7 @@ def check_search(search: str) -> None:
 
 def run_design(prob: Problem, workers=map, popsize: int = 8, maxiter: int = 10, out_csv: str | Path | None = None,
                resume: bool = False, echo=None, tol: float = 0.01, x0=None, local: int = 0,
-               search: str = "de", batch: int | None = None) -> Design:
+               search: str = "de", batch: int | None = None, batch_solver: str = "superlu") -> Design:
     """Differential evolution over ``prob``'s variables (SciPy, seeded, deferred updating,
     no polishing: the objective is a simulation); see the module doc.  ``search``: one of
     :data:`SEARCHES`: ``de`` that, ``cmaes`` or ``tpe`` an Optuna search of as many
@@ -1003,7 +1009,8 @@ def run_design(prob: Problem, workers=map, popsize: int = 8, maxiter: int = 10, 
 
     ``workers(fn, items)``: the map that runs the simulations, a candidate's members at a
     step as batches of ``batch`` (:func:`run_all`; None: chosen for the slots of
-    ``workers``, a Runner's worker threads; 1: one task per run).  ``out_csv``: the table of
+    ``workers``, a Runner's worker threads; 1: one task per run) with ``batch_solver``.
+    ``out_csv``: the table of
     every candidate, appended as each generation is judged.  ``resume``: answer the
     candidates already in ``out_csv`` from it.  ``x0``: a first candidate to include.
     ``local``: after the evolution, at most that many candidates of a Nelder-Mead search
@@ -1013,7 +1020,7 @@ def run_design(prob: Problem, workers=map, popsize: int = 8, maxiter: int = 10, 
     table = open_table(prob, out_csv, resume) if out_csv else None
     done = dict(table.rows) if table is not None else {}
     base_sc = prob.base()
-    base_rows = _baseline(prob, base_sc, workers, batch)
+    base_rows = _baseline(prob, base_sc, workers, batch, batch_solver)
     baseline = base_rows["measures"]
     if echo:
         echo(f"baseline (the scenario as given): {_describe(base_rows)}")
@@ -1022,7 +1029,7 @@ def run_design(prob: Problem, workers=map, popsize: int = 8, maxiter: int = 10, 
     def judged(_func, xs):
         xs = [tuple(float(v) for v in x) for x in xs]
         todo = [x for x in xs if x not in state["scores"] and x not in done]
-        fresh = judge(prob, todo, workers, baseline, batch) if todo else []
+        fresh = judge(prob, todo, workers, baseline, batch, batch_solver) if todo else []
         by_x = {tuple(r["x"]): r for r in fresh}
         rows_out = []
         for x in xs:
@@ -1093,9 +1100,9 @@ def run_design(prob: Problem, workers=map, popsize: int = 8, maxiter: int = 10, 
                   time.perf_counter() - t_start, message)
 
 
-def _baseline(prob: Problem, sc: Scenario, workers, batch: int | None = None) -> dict:
+def _baseline(prob: Problem, sc: Scenario, workers, batch: int | None = None, batch_solver: str = "superlu") -> dict:
     """The scenario as given, judged like a candidate (its measures scale the objectives)."""
-    runs, = run_all(workers, [_tasks(prob, sc, sc.solver.dt)], batch)
+    runs, = run_all(workers, [_tasks(prob, sc, sc.solver.dt)], batch, batch_solver)
     m = _aggregate(prob, sc, runs)
     v = _violation(prob, m)
     return {"x": None, "measures": m, "violation": v, "feasible": v == 0.0, "scenario": sc,
@@ -1169,7 +1176,7 @@ def _designed(prob: Problem) -> list[str]:
 
 
 def holdout(prob: Problem, scenario: Scenario, members: int, seed: int, workers=map,
-            member_rows: list | None = None, batch: int | None = None) -> list[dict]:
+            member_rows: list | None = None, batch: int | None = None, batch_solver: str = "superlu") -> list[dict]:
     """The held-out check of a schedule: ``members`` runs whose first climber is nudged by
     the search's ``eps`` in directions of another ``seed``, and whose uncertain values are
     that seed's samples (the search's own members, the run as given among them, are never
@@ -1183,7 +1190,7 @@ def holdout(prob: Problem, scenario: Scenario, members: int, seed: int, workers=
     climbers' lines' largest residual (deg) and swing (m), and the transfer time (s).
     ``member_rows``: a list that receives one row per run (its step, member number, nudge
     (m), uncertain values, status and measures), the numbers behind the summary.  The
-    members of a step run as batches of ``batch`` (:func:`run_all`)."""
+    members of a step run as batches of ``batch`` with ``batch_solver`` (:func:`run_all`)."""
     from .metrics import contact_probability_bound
 
     if members < 1:
@@ -1193,7 +1200,8 @@ def holdout(prob: Problem, scenario: Scenario, members: int, seed: int, workers=
     held = _members(prob, members, seed, held_out=True)
     base_dt = prob.base().solver.dt
     steps = [base_dt, 0.5 * base_dt]
-    by_step = list(zip(steps, run_all(workers, [_tasks(prob, scenario, dt, held) for dt in steps], batch)))
+    by_step = list(zip(steps, run_all(workers, [_tasks(prob, scenario, dt, held) for dt in steps], batch,
+                                      batch_solver)))
     if member_rows is not None:
         for dt, runs in by_step:
             for k, ((nudge, sample), r) in enumerate(zip(held, runs), start=1):

@@ -106,16 +106,16 @@ def run_member(source: str, overrides, dt: float | None, displacement) -> dict:
     return member_measures(r, time.perf_counter() - t0)
 
 
-def run_members(source: str, overrides, dt: float | None, displacements) -> list[dict]:
+def run_members(source: str, overrides, dt: float | None, displacements, solver: str = "superlu") -> list[dict]:
     """Members of one time step as one batch (:func:`pse_taichi.analysis.batch.run_batch`;
     where they cannot batch, it runs them one after another): what :func:`run_member`
     returns for each displacement, in order, each member's ``wall`` its share of the
-    batch's wall time, s."""
+    batch's wall time, s.  ``solver``: the batch's (:func:`~pse_taichi.analysis.batch.run_batch`)."""
     from .batch import run_batch
 
     sc = _member_scenario(source, overrides, dt)
     t0 = time.perf_counter()
-    results, _info = run_batch(sc, [_nudger(d) for d in displacements])
+    results, _info = run_batch(sc, [_nudger(d) for d in displacements], solver=solver)
     wall = (time.perf_counter() - t0) / len(results)
     return [member_measures(r, wall) for r in results]
 
@@ -202,7 +202,7 @@ def _std(x) -> float:
 def run_ensemble(source: str, members: int = 8, eps: float = 1e-6, dts=None, seed: int = 0, overrides=None,
                  jobs: int = 1, bound: float = HORIZON_BOUND, echo=print, on_member=None,
                  scheduler: str | None = None, connect_timeout: float | None = None,
-                 batch: int | None = None) -> Ensemble:
+                 batch: int | None = None, batch_solver: str = "superlu") -> Ensemble:
     """Run the ensemble of ``members`` runs at each of ``dts`` (s; None: the scenario's
     step) on :class:`pse_taichi.analysis.runner.Runner`: ``jobs`` worker processes of a
     LocalCluster, or the Dask cluster at ``scheduler`` (or ``$PSE_SCHEDULER``); one job
@@ -211,7 +211,8 @@ def run_ensemble(source: str, members: int = 8, eps: float = 1e-6, dts=None, see
     finish), e.g. to save it.  ``connect_timeout``: seconds to wait for ``scheduler``
     (default the runner's).  ``batch``: members per worker task (one stacked run,
     :mod:`pse_taichi.analysis.batching`; None: chosen for the runner's workers, 1: one task
-    per member)."""
+    per member); ``batch_solver``: their linear solver (:func:`pse_taichi.analysis.batch.run_batch`;
+    "superlu": each member its single run bit for bit)."""
     from pse_taichi.analysis.batching import check_batch
 
     check_batch(batch)
@@ -257,7 +258,8 @@ def run_ensemble(source: str, members: int = 8, eps: float = 1e-6, dts=None, see
             if len(b) == 1:
                 work[keys[b[0]]] = (b, run_member, (source, overrides, dt, disp[ks[0]]))
             else:
-                work[batch_key([keys[m] for m in b])] = (b, run_members, (source, overrides, dt, disp[ks]))
+                work[batch_key([keys[m] for m in b], batch_solver)] = (
+                    b, run_members, (source, overrides, dt, disp[ks], batch_solver))
         for key, value, error in runner.as_completed(_call, {key: (fn, args) for key, (_b, fn, args) in work.items()}):
             if error is not None:
                 raise error   # leaving the runner cancels the members not finished

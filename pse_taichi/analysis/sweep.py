@@ -358,13 +358,14 @@ def run_task(toml: str, nudge=(0.0, 0.0, 0.0), npz: str | None = None) -> dict:
     return row
 
 
-def run_batch_task(toml: str, nudges, npzs) -> list[dict]:
+def run_batch_task(toml: str, nudges, npzs, solver: str = "superlu") -> list[dict]:
     """The members of one sweep point (the scenario ``toml``, first climber nudged by each
     of ``nudges``, m) as one batch on a worker (:func:`pse_taichi.analysis.batch.run_batch`;
     members that cannot batch run one after another): :func:`run_task`'s row of each, in
     order, ``wall_s`` the member's share of the batch's wall time.  A member's energy
     balance warning is in its own message, any other warning of the batch in every
-    member's; the batch raising, each member runs as its own task."""
+    member's; the batch raising, each member runs as its own task.  ``solver``: the
+    batch's (:func:`~pse_taichi.analysis.batch.run_batch`)."""
     from pse_taichi.analysis.batch import run_batch
     from pse_taichi.analysis.runner import worker_name
     from pse_taichi.simulation import energy_warning
@@ -372,7 +373,7 @@ def run_batch_task(toml: str, nudges, npzs) -> list[dict]:
     t0 = time.perf_counter()
     try:
         with _caught() as caught:
-            results, _info = run_batch(_scenario(toml), [_nudger(n) for n in nudges])
+            results, _info = run_batch(_scenario(toml), [_nudger(n) for n in nudges], solver=solver)
     except Exception:     # the member that raised gets its own error row, the others their rows
         return [run_task(toml, n, p) for n, p in zip(nudges, npzs)]
     # a member's own energy balance warns for it alone (run_batch warns member by member);
@@ -436,13 +437,14 @@ class Table(ResultTable):
 
 # ----- running ---------------------------------------------------------------------
 def run_sweep(runs: list[Run], runner, table: Table | None = None, npz_dir=None, on_row=None,
-              on_progress=None, batch: int | None = None) -> dict[str, dict]:
+              on_progress=None, batch: int | None = None, batch_solver: str = "superlu") -> dict[str, dict]:
     """Run ``runs`` (skipping keys already in ``table``) on ``runner``
     (:class:`pse_taichi.analysis.runner.Runner`); each row goes to ``table`` and
     ``on_row(row)`` as it finishes (a batch's rows together).  The nudged members of one
     point (one scenario) are sent as batches of ``batch`` members
     (:mod:`pse_taichi.analysis.batching`; None: chosen for the runner's workers; 1: one
-    task per run); ``on_progress(done, running, failed, total)`` counts runs done and
+    task per run; ``batch_solver`` their linear solver, :func:`pse_taichi.analysis.batch.run_batch`);
+    ``on_progress(done, running, failed, total)`` counts runs done and
     failed of the runs to do, and the tasks running.  Returns key -> row of every run
     done, in any order."""
     from pse_taichi.analysis.batching import batch_key, check_batch, plan, slots
@@ -474,8 +476,8 @@ def run_sweep(runs: list[Run], runner, table: Table | None = None, npz_dir=None,
         if len(b) == 1:
             work[b[0].key] = (b, (run_task, (b[0].toml, b[0].nudge, npz(b[0]))))
         else:
-            work[batch_key([r.key for r in b])] = (b, (run_batch_task, (b[0].toml, [r.nudge for r in b],
-                                                                        [npz(r) for r in b])))
+            work[batch_key([r.key for r in b], batch_solver)] = (
+                b, (run_batch_task, (b[0].toml, [r.nudge for r in b], [npz(r) for r in b], batch_solver)))
     total = sum(len(b) for b, _task in work.values())
     counts = {"done": 0, "failed": 0}
 

@@ -73,13 +73,14 @@ def _x_at(buf: ti.template(), o, stride, i0, i1, x, z, zq):
 
 
 @ti.func
-def contact_geometry(buf: ti.template(), o, stride, o_off, o_out, m):
+def contact_geometry(buf: ti.template(), o, stride, o_off, o_out, m, per):
     """Separations, along-track gaps and gap flags of the m - 1 adjacent tether pairs.
 
     Node positions: rows of ``stride`` values from buf[o]; tether node offsets (m + 1,
     exact as floats) at buf[o_off]; out at buf[o_out]: sep (m - 1), gap (m - 1), gap
-    defined (m - 1; 0: the tethers fold over or do not overlap in height).  Call it from
-    a serialized loop.
+    defined (m - 1; 0: the tethers fold over or do not overlap in height).  ``per``: the
+    tethers of one model (m; a batch's stacked models, m / its members): a pair across two
+    models is not looked at (sep 1e300, gap undefined).  Call it from a serialized loop.
     """
     z = vec3(0.0, 0.0, 0.0)
     for j in range(m):
@@ -92,6 +93,11 @@ def contact_geometry(buf: ti.template(), o, stride, o_off, o_out, m):
     x -= dot3(x, z) * z
     x = x / ti.sqrt(dot3(x, x))
     for j in range(m - 1):
+        if (j + 1) % per == 0:          # the last tether of one model and the first of the next
+            buf[o_out + j] = 1e300
+            buf[o_out + m - 1 + j] = 1e300
+            buf[o_out + 2 * (m - 1) + j] = 0.0
+            continue
         a0 = ti.cast(buf[o_off + j], ti.i32)
         a1 = ti.cast(buf[o_off + j + 1], ti.i32)
         b1 = ti.cast(buf[o_off + j + 2], ti.i32)

@@ -517,7 +517,11 @@ def _contact(buf: ti.template(), sb: ti.template(), ix: ti.template(), mode, sta
         elif mode == ELEMENTS:  # the caller's positions, in buf already
             contact = 1
     if contact != 0:
-        _contact_geometry(buf, b_cq, 4, b_coff, b_cout, m)
+        nb = ix[ti.static(IX['nb'])]
+        per = m
+        if nb > 0:             # a batch's members: the pairs within each member
+            per = m // nb
+        _contact_geometry(buf, b_cq, 4, b_coff, b_cout, m, per)
 
 
 @ti.func

@@ -152,3 +152,65 @@ def test_batch_must_be_a_positive_count(command, tmp_path, capsys):
     out = ["--out", str(tmp_path / ("o.csv" if command[0] != "design" else "d"))]
     assert main([*command, *out, "--batch", "0"]) == 2
     assert "--batch 0: the members per task must be >= 1" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("command", [["study", "ensemble", "C", "--members", "2", "--set", "solver.t_end=10"],
+                                     SWEEP, ["design", "single", "--vary", "climber.1.speed=40:60"]])
+def test_batch_solver_must_be_one_of_the_solvers(command, tmp_path, capsys):
+    out = ["--out", str(tmp_path / ("o.csv" if command[0] != "design" else "d"))]
+    assert main([*command, *out, "--batch-solver", "banded"]) == 2
+    assert "--batch-solver banded: one of dense, superlu" in capsys.readouterr().err
+
+
+# the dense solver's members follow their single runs to rounding (docs/validation.md,
+# Batched members): their libration within 1e-10 rad, the same statuses and contacts
+DENSE_BOUND = 1e-10       # rad
+
+
+def assert_follow(rows, singles, degrees: bool = False) -> None:
+    """Each row's libration columns (``alpha`` in the name; deg where ``degrees``) within
+    DENSE_BOUND of its single run's, its status and contact columns equal."""
+    bound = math.degrees(DENSE_BOUND) if degrees else DENSE_BOUND
+    assert len(rows) == len(singles)
+    compared = 0
+    for r, s in zip(rows, singles):
+        for k, want in s.items():
+            got = r[k]
+            if "alpha" in k and not k.endswith("_time"):
+                g, w = float(got), float(want)
+                assert (math.isnan(g) and math.isnan(w)) or abs(g - w) <= bound, (k, got, want)
+                compared += not math.isnan(w)
+            elif k == "status" or k.startswith("contact"):
+                assert str(got) == str(want), (k, got, want)
+    assert compared >= 2 * len(rows)         # each row's peak and final libration at least
+
+
+def test_studies_with_the_dense_solver_follow_their_single_runs(dask_cluster, tmp_path):
+    from pathlib import Path
+
+    over = {"solver.t_end": 600.0}
+    case = str(Path(__file__).resolve().parents[2] / "examples" / "J-designed.toml")
+    one = run_ensemble(case, 4, 1e-3, overrides=over, scheduler=dask_cluster[0], batch=1, **QUIET)
+    dense = run_ensemble(case, 4, 1e-3, overrides=over, scheduler=dask_cluster[0], batch=4,
+                         batch_solver="dense", **QUIET)
+    assert_follow(dense.member_rows(), one.member_rows())
+    rows = {}
+    for name, extra in (("one", ["--batch", "1"]), ("dense", ["--batch", "3", "--batch-solver", "dense"])):
+        assert main([*SWEEP, "--scheduler", dask_cluster[0], "--out", str(tmp_path / f"{name}.csv"), *extra]) == 0
+        rows[name] = rows_of(tmp_path / f"{name}.csv")
+    assert len(rows["one"]) == 6
+    assert_follow(rows["dense"], rows["one"], degrees=True)
+
+
+def test_design_candidates_with_the_dense_solver_follow_their_single_runs(dask_cluster):
+    prob = dz.make_problem("single", ["climber.1.decel=0.002:0.05"], ["climber.1.accel=0.05"], ["residual"],
+                           dt=4.0, overrides=["climber.1.stop=850e3", "solver.output_interval=20.0"], members=3)
+    xs = [[0.01], [0.03]]
+    with Runner(scheduler=dask_cluster[0]) as runner:
+        single = dz.judge(prob, xs, runner.map, batch=1)
+        dense = dz.judge(prob, xs, runner, batch_solver="dense")      # one batch per candidate
+    for a, b in zip(dense, single):
+        ma, mb = a["measures"], b["measures"]
+        assert (ma["contacts"], ma["failed"], ma["members"]) == (mb["contacts"], mb["failed"], mb["members"]) == (0, 0, 3)
+        assert abs(ma["peak_alpha"] - mb["peak_alpha"]) <= DENSE_BOUND
+        assert abs(ma["residual"] - mb["residual"]) <= DENSE_BOUND
