@@ -17,6 +17,9 @@ banded      K ``scipy.linalg.solve_banded`` after a reverse Cuthill-McKee orderi
 dense       one stacked ``numpy.linalg.solve`` of the (K, n, n) matrices (LAPACK gesv
             per member inside one NumPy call; no reusable factorization either)
 lu_batch    K ``scipy.linalg.lu_factor`` / ``lu_solve`` (dense LU, reusable)
+inverse     the batch's "dense" solver (``pse_taichi.core.blocks.DenseBlockLU``): each
+            member's equilibrated inverse, formed from that of its positions' and support
+            rows, in one batched inversion; a solve is one batched product
 
 The variants alternate in rounds (``--rounds``; each a block of ``--reps`` batches per
 variant); the table gives each variant's minimum over the rounds, per member, and its
@@ -83,8 +86,11 @@ def banded_form(mats):
     return perm, l, u, abs_
 
 
-def variants(mats, rhs):
-    """{name: (factor_and_solve, solve_only)}: callables that solve all K members once."""
+def variants(mats, rhs, nodes: int):
+    """{name: (factor_and_solve, solve_only)}: callables that solve all K members once
+    (``nodes``: a member's node count, for the dense solver's reduction)."""
+    from pse_taichi.core.blocks import DenseBlockLU, Reduction
+
     k = len(mats)
     lus = [spla.splu(m) for m in mats]
     big = sp.block_diag(mats, format="csc")
@@ -94,6 +100,15 @@ def variants(mats, rhs):
     rp = rhs[:, perm]
     dense = np.array([m.toarray() for m in mats])
     dlu = [sla.lu_factor(d) for d in dense]
+    n = mats[0].shape[0]
+    cols = np.repeat(np.arange(n), np.diff(mats[0].indptr))
+    red = Reduction.of(nodes, n, mats[0].indices.astype(np.int64), cols)
+    at = np.empty(n, dtype=np.int64)
+    at[red.order] = np.arange(n)
+    index = at[mats[0].indices] * n + at[cols]
+    order = (np.arange(k)[:, None] * n + red.order[None, :]).ravel()
+    values = np.array([m.data for m in mats])
+    inv = DenseBlockLU.of(values, index, order, red)
     out = {}
 
     def splu_fs():
@@ -135,6 +150,7 @@ def variants(mats, rhs):
     out["banded"] = (banded, banded)
     out["dense"] = (dense_stack, dense_stack)
     out["lu_batch"] = (lu_fs, lu_s)
+    out["inverse"] = (lambda: DenseBlockLU.of(values, index, order, red).solve(flat), lambda: inv.solve(flat))
     # the answers agree (to round-off) before anything is timed
     ref = np.array([lu.solve(b) for lu, b in zip(lus, rhs)])
     x_bd = big_lu.solve(flat).reshape(k, -1)
@@ -143,7 +159,8 @@ def variants(mats, rhs):
         x_bn[i, perm] = sla.solve_banded((l, u), ab, b)
     x_dn = np.linalg.solve(dense, rhs[..., None])[..., 0]
     scale = np.abs(ref).max()
-    for name, x in (("blockdiag", x_bd), ("banded", x_bn), ("dense", x_dn)):
+    x_in = inv.solve(flat).reshape(k, -1)
+    for name, x in (("blockdiag", x_bd), ("banded", x_bn), ("dense", x_dn), ("inverse", x_in)):
         err = np.abs(x - ref).max() / scale
         assert err < 1e-8, f"{name} disagrees with splu: {err:.3g}"
     return out, (l, u)
@@ -172,8 +189,8 @@ def main(argv=None) -> int:
     print("Linear solves per member (us), minimum over alternating rounds; x: ratio to splu (lower is faster)")
     for case in cases:
         for k in ks:
-            mats, rhs, _sim = member_matrices(case, k)
-            vs, (l, u) = variants(mats, rhs)
+            mats, rhs, sim = member_matrices(case, k)
+            vs, (l, u) = variants(mats, rhs, sim.mesh.n_nodes)
             n = mats[0].shape[0]
             best = {(name, col): math.inf for name, pair in vs.items() for col in (0, 1) if pair[col] is not None}
             for _ in range(args.rounds):
@@ -214,7 +231,7 @@ def main(argv=None) -> int:
             m = Simulation(sc)
             m.nudge_climber(0, d)
             members.append(m)
-        run = _Run(members, math.inf, sc.solver.output_interval)
+        run = _Run(members, math.inf, sc.solver.output_interval, "superlu")
         b = _Batch(run, list(range(k))).sim
         b.advance(10.0)
         # the launch and the solve alone on a second stacked model (as floor_parts does: the

@@ -89,7 +89,7 @@ class BlockNewton:
         # duplicates: NewtonSystem sums them)
         bcols = np.repeat(np.arange(nb), np.diff(self.block_indptr))
         brows = self.block_indices.astype(np.int64)
-        self.reduction = _Reduction.of(nodes, nb, brows, bcols)
+        self.reduction = Reduction.of(nodes, nb, brows, bcols)
         # the dense blocks' unknowns: the single run's order, or the reduction's
         local = np.arange(nb) if self.reduction is None else self.reduction.order
         at = np.empty(nb, dtype=np.int64)
@@ -328,11 +328,11 @@ class DenseBlockLU:
 
     @classmethod
     def of(cls, values: np.ndarray, index: np.ndarray, order: np.ndarray,
-           reduction: "_Reduction | None" = None) -> "DenseBlockLU":
+           reduction: "Reduction | None" = None) -> "DenseBlockLU":
         """From the blocks' CSC values (K, nnz of a block) and their places ``index`` in a
         block's dense matrix; ``order``: the stacked unknowns block by block;
         ``reduction``: where the blocks' p rows are the prescribed material coordinates
-        (:class:`_Reduction`), the inverse is formed from that of the rest.  Raises
+        (:class:`Reduction`), the inverse is formed from that of the rest.  Raises
         RuntimeError where a block's matrix is singular, as SuperLU does."""
         K, nb = values.shape[0], order.shape[0] // values.shape[0]
         dense = np.zeros((K, nb * nb))
@@ -368,7 +368,7 @@ def _inverse(dense: np.ndarray) -> np.ndarray:
     return inverse
 
 
-class _Reduction:
+class Reduction:
     """A block's unknowns split as R (the nodes' X, Y, Z and the support multipliers), p
     (the nodes' material coordinates) and m (their multipliers mu_p), where the p
     constraints are p = p_t: the m rows are the identity on p, the p rows the identity on
@@ -382,7 +382,7 @@ class _Reduction:
         self.order = np.concatenate([R, P, M])
 
     @classmethod
-    def of(cls, nodes: int, nb: int, rows: np.ndarray, cols: np.ndarray) -> "_Reduction | None":
+    def of(cls, nodes: int, nb: int, rows: np.ndarray, cols: np.ndarray) -> "Reduction | None":
         """The split of a block of ``nodes`` nodes and ``nb`` unknowns (the single run's
         order: [X, Y, Z, p] of each node, mu_p of each, the support rows) if its pattern
         (``rows``, ``cols`` of each value) has that structure, else None."""
