@@ -46,8 +46,9 @@ def main(argv=None) -> int:
     ap.add_argument("--t-end", type=float, default=None, help="simulated span, s (default: the scenario's)")
     ap.add_argument("--eps", type=float, default=1e-3, help="nudge length, m")
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--solver", default="superlu", choices=("superlu", "dense"),
-                    help="the batch's linear solver (default superlu: each member its single run bit for bit)")
+    ap.add_argument("--solver", default="superlu",
+                    help="the batch's linear solver, superlu (the default: each member its single run bit for "
+                         "bit) or dense")
     ap.add_argument("--floor", action="store_true",
                     help="then time one batched run's solves, factorizations and step launches (its floor)")
     ap.add_argument("--profile", type=int, default=0, metavar="N",
@@ -61,6 +62,12 @@ def main(argv=None) -> int:
     if args.members < 1 or args.repeats < 1:
         print(f"batch_throughput.py: --members and --repeats must be >= 1, got {args.members}, {args.repeats}",
               file=sys.stderr)
+        return 2
+    from pse_taichi.core.blocks import check_solver
+    try:
+        check_solver(args.solver, "--solver")
+    except ValueError as exc:
+        print(f"batch_throughput.py: {exc}", file=sys.stderr)
         return 2
     if problem := eps_problem(args.eps):
         print(f"batch_throughput.py: --eps {problem}", file=sys.stderr)

@@ -36,20 +36,23 @@ def main(argv=None) -> int:
     ap.add_argument("--eps", type=float, default=1e-6, help="nudge, m (default 1e-6)")
     ap.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
     ap.add_argument("--batch", type=int, default=None, help="members per task (default: split over the workers)")
-    ap.add_argument("--batch-solver", default="superlu", choices=("superlu", "dense"),
-                    help="the batches' linear solver (pse_taichi.analysis.batch.run_batch; default superlu)")
+    ap.add_argument("--batch-solver", default="superlu",
+                    help="the batches' linear solver, superlu or dense (pse_taichi.analysis.batch.run_batch; "
+                         "default superlu)")
     ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", help="scenario override")
     ap.add_argument("--out", default=None, help="folder for holdout.csv and holdout_members.csv")
     a = ap.parse_args(argv)
     from pse_taichi.analysis import design as dz
     from pse_taichi.analysis.runner import Runner
+    from pse_taichi.core.blocks import check_solver
     from pse_taichi.io import write_rows
     from pse_taichi.scenario import ScenarioError
 
     try:
+        check_solver(a.batch_solver, "--batch-solver")
         # (no search: any seed but the held-out one stands for the search's)
         prob = dz.holdout_problem(a.scenario, a.uncertain, a.min_separation, a.dt, a.eps, a.seed + 1, a.set)
-    except (dz.DesignError, ScenarioError) as exc:
+    except (dz.DesignError, ScenarioError, ValueError) as exc:
         print(f"holdout_check.py: {exc}", file=sys.stderr)
         return 2
     members: list = []

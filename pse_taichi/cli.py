@@ -193,10 +193,9 @@ def _check_cluster(a, inline: bool = False) -> None:
 
     check_batch(getattr(a, "batch", None))
     if hasattr(a, "batch_solver"):
-        from .core.blocks import SOLVERS
+        from .core.blocks import check_solver
 
-        if a.batch_solver not in SOLVERS:
-            raise ValueError(f"--batch-solver {a.batch_solver}: one of {', '.join(SOLVERS)}")
+        check_solver(a.batch_solver, "--batch-solver")
     if a.workers is not None and a.workers < 1:
         raise ValueError(f"--workers {a.workers}: the number of worker processes must be >= 1")
     _positive(a.connect_timeout, "--connect-timeout", " s")

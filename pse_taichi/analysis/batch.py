@@ -67,7 +67,7 @@ import numpy as np
 
 from ..core import remesh
 from ..core.assembly import NewtonSystem
-from ..core.blocks import SOLVERS, BlockNewton
+from ..core.blocks import BlockNewton, check_solver
 from ..core.evaluators import ElementEvaluator
 from ..core.mesh import Mesh, SupportConstraints
 from ..core.stepper import StepState
@@ -614,8 +614,7 @@ def run_batch(scenario: Scenario, prepares: Sequence[Callable | None], t_end: fl
     ``{"batched": bool, "reason": why not (None when batched)}``."""
     if not prepares:
         raise ValueError("run_batch needs at least one member")
-    if solver not in SOLVERS:
-        raise ValueError(f"run_batch: solver {solver!r} is not one of {', '.join(SOLVERS)}")
+    check_solver(solver, "run_batch: solver")
     scenarios = [scenario] * len(prepares) if scenarios is None else list(scenarios)
     if len(scenarios) != len(prepares):
         raise ValueError(f"run_batch: {len(scenarios)} scenarios for {len(prepares)} members")

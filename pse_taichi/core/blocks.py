@@ -44,6 +44,13 @@ from .step_kernel import H_FRESH, H_PREV, H_SWITCHED, H_TOL
 SOLVERS = ("dense", "superlu")
 
 
+def check_solver(solver: str, what: str = "solver") -> None:
+    """Raise ValueError unless ``solver`` is one of :data:`SOLVERS` (``what`` names the
+    input in the message)."""
+    if solver not in SOLVERS:
+        raise ValueError(f"{what} {solver}: one of {', '.join(SOLVERS)}")
+
+
 class BlockNewton:
     """The per-block Newton state of a stepper on K blocks of one layout.
 
@@ -57,6 +64,7 @@ class BlockNewton:
 
     def __init__(self, blocks: int, nodes: int, elements: int, dist: int, lin: int, pattern: sp.csc_matrix,
                  tol, climbers: np.ndarray, solver: str = "superlu"):
+        check_solver(solver)
         self.solver = solver
         K = self.K = blocks
         self.tol = np.broadcast_to(np.asarray(tol, dtype=float), (blocks,))
@@ -87,15 +95,16 @@ class BlockNewton:
         self.value_map = np.array(maps)
         # each value's place in its block's dense matrix, row-major (the pattern has no
         # duplicates: NewtonSystem sums them)
-        bcols = np.repeat(np.arange(nb), np.diff(self.block_indptr))
-        brows = self.block_indices.astype(np.int64)
-        self.reduction = Reduction.of(nodes, nb, brows, bcols)
-        # the dense blocks' unknowns: the single run's order, or the reduction's
-        local = np.arange(nb) if self.reduction is None else self.reduction.order
-        at = np.empty(nb, dtype=np.int64)
-        at[local] = np.arange(nb)
-        self.dense_index = at[brows] * nb + at[bcols]
-        self.dense_order = self.order.reshape(K, nb)[:, local].ravel()
+        if solver == "dense":
+            bcols = np.repeat(np.arange(nb), np.diff(self.block_indptr))
+            brows = self.block_indices.astype(np.int64)
+            self.reduction = Reduction.of(nodes, nb, brows, bcols)
+            # the dense blocks' unknowns: the single run's order, or the reduction's
+            local = np.arange(nb) if self.reduction is None else self.reduction.order
+            at = np.empty(nb, dtype=np.int64)
+            at[local] = np.arange(nb)
+            self.dense_index = at[brows] * nb + at[bcols]
+            self.dense_order = self.order.reshape(K, nb)[:, local].ravel()
         self.nodes4, self.elements = 4 * nodes, elements
         # a block's part of the matrix is (clock - born) steps old: the clock counts the
         # steps begun, ``born`` is the clock where the part was formed
@@ -316,11 +325,12 @@ class DenseBlockLU:
     """Each block's inverse, dense, from one batched LAPACK call (``numpy.linalg.inv``),
     solved as one batched product: the solve of a block is then one matrix-vector
     product.  At the designed J's 92 unknowns a block a solve costs ~1/3 of the stacked
-    SuperLU solve and a factorization, which most Newton iterations reuse, ~3x its
-    (``benchmarks/batch_throughput.py --floor``).  A block's solution differs from its SuperLU one by
-    rounding (both solve the same matrix): a member of a batch follows its single run to
-    rounding, not bit for bit.  Each block's arithmetic is its own whatever the other
-    blocks are, so a member's numbers do not depend on which batch it is in."""
+    SuperLU solve and a factorization, which most Newton iterations reuse, ~2x its
+    (``benchmarks/batch_throughput.py --floor``, ``benchmarks/batch_solvers.py``).  A
+    block's solution differs from its SuperLU one by rounding (both solve the same
+    matrix): a member of a batch follows its single run to rounding, not bit for bit.
+    Each block's arithmetic is its own whatever the other blocks are, so a member's
+    numbers do not depend on which batch it is in."""
 
     def __init__(self, inverse: np.ndarray, order: np.ndarray):
         self.inverse, self.order = inverse, order
