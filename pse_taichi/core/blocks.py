@@ -362,10 +362,15 @@ def _inverse(dense: np.ndarray) -> np.ndarray:
     (rows, then columns, to largest entries of 1): the Newton matrix's entries span ~1e-8
     to ~1e8 (cond ~1e15), the scaled one's condition is ~10, and an inverse of the
     unscaled matrix would lose the multipliers' digits.  RuntimeError where singular."""
+    singular = RuntimeError("a block's Newton matrix is singular: a row or a column of zeros (or not finite)")
     with np.errstate(divide="ignore"):
         r = 1.0 / np.abs(dense).max(axis=2)
+        if not np.isfinite(r).all():
+            raise singular
         dense *= r[:, :, None]
         c = 1.0 / np.abs(dense).max(axis=1)
+        if not np.isfinite(c).all():
+            raise singular
     dense *= c[:, None, :]
     try:
         inverse = np.linalg.inv(dense)
