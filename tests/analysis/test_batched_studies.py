@@ -146,20 +146,15 @@ def test_design_candidates_and_held_out_rows_in_batches_are_those_of_single_runs
     assert same(h3, h1) and same(held3, held1) and len(held1) == 6
 
 
+@pytest.mark.parametrize("option, message", [
+    (["--batch", "0"], "--batch 0: the members per task must be >= 1"),
+    (["--batch-solver", "banded"], "--batch-solver banded: one of dense, superlu")])
 @pytest.mark.parametrize("command", [["study", "ensemble", "C", "--members", "2", "--set", "solver.t_end=10"],
                                      SWEEP, ["design", "single", "--vary", "climber.1.speed=40:60"]])
-def test_batch_must_be_a_positive_count(command, tmp_path, capsys):
+def test_batch_options_are_checked_before_anything_runs(command, option, message, tmp_path, capsys):
     out = ["--out", str(tmp_path / ("o.csv" if command[0] != "design" else "d"))]
-    assert main([*command, *out, "--batch", "0"]) == 2
-    assert "--batch 0: the members per task must be >= 1" in capsys.readouterr().err
-
-
-@pytest.mark.parametrize("command", [["study", "ensemble", "C", "--members", "2", "--set", "solver.t_end=10"],
-                                     SWEEP, ["design", "single", "--vary", "climber.1.speed=40:60"]])
-def test_batch_solver_must_be_one_of_the_solvers(command, tmp_path, capsys):
-    out = ["--out", str(tmp_path / ("o.csv" if command[0] != "design" else "d"))]
-    assert main([*command, *out, "--batch-solver", "banded"]) == 2
-    assert "--batch-solver banded: one of dense, superlu" in capsys.readouterr().err
+    assert main([*command, *out, *option]) == 2
+    assert message in capsys.readouterr().err
 
 
 # the dense solver's members follow their single runs to rounding (docs/validation.md,
