@@ -29,10 +29,11 @@ batch it is in.
 Per member, from its own :class:`~pse_taichi.simulation.Simulation` (set up, prepared and
 recorded as :func:`~pse_taichi.simulation.simulate` does): the output rows, the contact
 checks (the stacked kernel computes the separations of each member's adjacent tether
-pairs, not of the pairs across two members; each member's monitor gets its own pairs; the along-track gaps, whose change of sign is a
-pass-through, are taken in the stacked model's frame, the mean of all members' main
-satellites, which differs from a member's own by its nudge: a pass-through within that
-of zero gap could be seen a step apart), the events and the status.  A member that touches
+pairs, not of the pairs across two members; each member's monitor gets its own pairs; the
+along-track gaps, whose change of sign is a pass-through, are taken in the stacked
+model's frame, the mean of all members' main satellites, which differs from a member's
+own by its nudge: a pass-through within that of zero gap could be seen a step apart),
+the events and the status.  A member that touches
 with ``contact.stop`` stops there, its last row made as the single run makes it; it is
 still carried by the stacked system (its rows are no longer recorded) until the batch
 ends.  The drives' power and work are each member's (:mod:`pse_taichi.core.blocks`), so
@@ -321,8 +322,8 @@ class _WaitingMerges:
     """The merges the live members' remeshers wait for (each one's ``waiting``), in the
     stacked model's node numbers, tested for all members at once: before ``until`` (the
     least of the members' quiet times) a member's ``due()`` makes only these tests
-    (:func:`~pse_taichi.core.remesh.merge_falls_due`), whose arithmetic
-    :func:`~pse_taichi.core.remesh.chord_offsets` repeats to the bit."""
+    (:func:`~pse_taichi.core.remesh.merge_falls_due`), which
+    :func:`~pse_taichi.core.remesh.merges_fall_due` makes for all at once."""
 
     def __init__(self, batch: "_Batch", until: float):
         self.until = until
@@ -333,17 +334,10 @@ class _WaitingMerges:
         self.node = np.array([o + w[2] for o, w, _r in rows], dtype=np.int64)
         self.lo = np.array([w[3] for _o, w, _r in rows])
         self.delta = np.array([r.delta for _o, _w, r in rows])
-        self.floor = np.array([r.FLOOR * w[3] for _o, w, r in rows])
 
     def fall_due(self, q: np.ndarray) -> bool:
         """Whether any member's waiting merge falls due in the stacked state ``q`` (N, 4)."""
-        length = q[self.b, 3] - q[self.a, 3]
-        short = length < self.lo
-        if not short.any():
-            return False
-        at = np.flatnonzero(short)
-        off = remesh.chord_offsets(q[:, :3], self.node[at] - 1, self.node[at], self.node[at] + 1)
-        return bool(((off <= self.delta[at]) | (length[at] < self.floor[at])).any())
+        return remesh.merges_fall_due(q, self.a, self.b, self.node, self.lo, self.delta)
 
 
 class _Batch:

@@ -765,8 +765,8 @@ def run_all(workers, groups: list[list[dict]], batch: int | None = None,
     if all(len(b) == 1 for b in batches):     # one task per run: evaluate_run's own
         done = [[r] for r in workers(evaluate_run, [groups[g][i] for (g, i), in batches])]
     else:
-        run = evaluate_batch if batch_solver == "superlu" else functools.partial(evaluate_batch, solver=batch_solver)
-        done = workers(run, [[groups[g][i] for g, i in b] for b in batches])
+        done = workers(functools.partial(evaluate_batch, solver=batch_solver),
+                       [[groups[g][i] for g, i in b] for b in batches])
     for b, results in zip(batches, done):
         for (g, i), r in zip(b, results):
             out[g][i] = r

@@ -164,6 +164,20 @@ def merge_falls_due(q: np.ndarray, waiting: list[tuple], rule: RemeshRule) -> bo
     return False
 
 
+def merges_fall_due(q: np.ndarray, a: np.ndarray, b: np.ndarray, node: np.ndarray, lo: np.ndarray,
+                    delta: np.ndarray) -> bool:
+    """:func:`merge_falls_due` of many waiting merges at once (index arrays a, b, node of
+    their elements and removable nodes, their L_min ``lo`` and their rules' ``delta``, m),
+    with the same arithmetic (:func:`chord_offsets`): the same answer."""
+    length = q[b, 3] - q[a, 3]
+    short = length < lo
+    if not short.any():
+        return False
+    at = np.flatnonzero(short)
+    off = chord_offsets(q[:, :3], node[at] - 1, node[at], node[at] + 1)
+    return bool(((off <= delta[at]) | (length[at] < RemeshRule.FLOOR * lo[at])).any())
+
+
 # Singular values of the merge correction (columns mass-scaled, rows in momentum units)
 # below RCOND x the largest are dropped: the sixth, a velocity of both neighbours along
 # their line, carries no momentum about it (1e-18 of the largest; the five others are
