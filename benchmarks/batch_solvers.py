@@ -19,7 +19,10 @@ dense       one stacked ``numpy.linalg.solve`` of the (K, n, n) matrices (LAPACK
 lu_batch    K ``scipy.linalg.lu_factor`` / ``lu_solve`` (dense LU, reusable)
 inverse     the batch's "dense" solver (``pse_taichi.core.blocks.DenseBlockLU``): each
             member's equilibrated inverse, formed from that of its positions' and support
-            rows, in one batched inversion; a solve is one batched product
+            rows, in one batched inversion; a solve is one batched product with the
+            inverse's core (the positions', support and mu_p rows and columns)
+inverse (whole)  the same solver without that reduction (``DenseBlockLU.of`` without a
+            ``Reduction``): the whole matrix inverted, a solve the whole inverse's product
 
 The variants alternate in rounds (``--rounds``; each a block of ``--reps`` batches per
 variant); the table gives each variant's minimum over the rounds, per member, and its
@@ -109,6 +112,8 @@ def variants(mats, rhs, nodes: int):
     order = (np.arange(k)[:, None] * n + red.order[None, :]).ravel()
     values = np.array([m.data for m in mats])
     inv = DenseBlockLU.of(values, index, order, red)
+    index_w, order_w = mats[0].indices.astype(np.int64) * n + cols, np.arange(k * n)
+    inv_w = DenseBlockLU.of(values, index_w, order_w)
     out = {}
 
     def splu_fs():
@@ -151,6 +156,8 @@ def variants(mats, rhs, nodes: int):
     out["dense"] = (dense_stack, dense_stack)
     out["lu_batch"] = (lu_fs, lu_s)
     out["inverse"] = (lambda: DenseBlockLU.of(values, index, order, red).solve(flat), lambda: inv.solve(flat))
+    out["inverse (whole)"] = (lambda: DenseBlockLU.of(values, index_w, order_w).solve(flat),
+                              lambda: inv_w.solve(flat))
     # the answers agree (to round-off) before anything is timed
     ref = np.array([lu.solve(b) for lu, b in zip(lus, rhs)])
     x_bd = big_lu.solve(flat).reshape(k, -1)
@@ -160,7 +167,9 @@ def variants(mats, rhs, nodes: int):
     x_dn = np.linalg.solve(dense, rhs[..., None])[..., 0]
     scale = np.abs(ref).max()
     x_in = inv.solve(flat).reshape(k, -1)
-    for name, x in (("blockdiag", x_bd), ("banded", x_bn), ("dense", x_dn), ("inverse", x_in)):
+    x_iw = inv_w.solve(flat).reshape(k, -1)
+    for name, x in (("blockdiag", x_bd), ("banded", x_bn), ("dense", x_dn), ("inverse", x_in),
+                    ("inverse (whole)", x_iw)):
         err = np.abs(x - ref).max() / scale
         assert err < 1e-8, f"{name} disagrees with splu: {err:.3g}"
     return out, (l, u)

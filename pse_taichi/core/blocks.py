@@ -324,36 +324,60 @@ class BlockLU:
 class DenseBlockLU:
     """Each block's inverse, dense, from one batched LAPACK call (``numpy.linalg.inv``),
     solved as one batched product: the solve of a block is then one matrix-vector
-    product.  At the designed J's 92 unknowns a block a solve costs ~1/3 of the stacked
-    SuperLU solve and a factorization, which most Newton iterations reuse, ~2x its
-    (``benchmarks/batch_throughput.py --floor``, ``benchmarks/batch_solvers.py``).  A
+    product.  Where the blocks' p rows are the prescribed material coordinates
+    (:class:`Reduction`), the product is with the inverse's core alone (its rows and
+    columns of the positions, the support rows and the multipliers mu_p; the rest of the
+    inverse is identity and zeros): 74 of the designed J's 92 unknowns, 0.65 of the full
+    product's operations and 0.65 of its memory.  Most Newton iterations reuse the
+    factorization, so the solve is what counts (``benchmarks/batch_solvers.py``).  A
     block's solution differs from its SuperLU one by rounding (both solve the same
     matrix): a member of a batch follows its single run to rounding, not bit for bit.
     Each block's arithmetic is its own whatever the other blocks are, so a member's
     numbers do not depend on which batch it is in."""
 
-    def __init__(self, inverse: np.ndarray, order: np.ndarray):
-        self.inverse, self.order = inverse, order
-        self._shape = inverse.shape[:2] + (1,)
+    def __init__(self, inverse: np.ndarray, order: np.ndarray, core: int | None = None):
+        # core: None, ``inverse`` the blocks' whole inverses; else their cores
+        # (Reduction.factor), the first ``core`` unknowns of ``order``'s layout
+        self.inverse, self.order, self.core = inverse, order, core
+        K = inverse.shape[0]
+        self._x = np.empty((K, order.shape[0] // K))
 
     @classmethod
     def of(cls, values: np.ndarray, index: np.ndarray, order: np.ndarray,
            reduction: "Reduction | None" = None) -> "DenseBlockLU":
         """From the blocks' CSC values (K, nnz of a block) and their places ``index`` in a
-        block's dense matrix; ``order``: the stacked unknowns block by block;
-        ``reduction``: where the blocks' p rows are the prescribed material coordinates
-        (:class:`Reduction`), the inverse is formed from that of the rest.  Raises
-        RuntimeError where a block's matrix is singular, as SuperLU does."""
+        block's dense matrix; ``order``: the stacked unknowns block by block (with a
+        ``reduction``, in its layout, :attr:`Reduction.order`); ``reduction``: where the
+        blocks' p rows are the prescribed material coordinates, the core of the inverse
+        from the inverse of the rest (:meth:`Reduction.factor`).  Raises RuntimeError
+        where a block's matrix is singular, as SuperLU does."""
         K, nb = values.shape[0], order.shape[0] // values.shape[0]
         dense = np.zeros((K, nb * nb))
         dense[:, index] = values
         dense = dense.reshape(K, nb, nb)
-        inverse = None if reduction is None else reduction.inverse(dense)
-        return cls(_inverse(dense) if inverse is None else inverse, order)
+        core = None if reduction is None else reduction.factor(dense)
+        if core is None:
+            return cls(_inverse(dense), order)
+        return cls(core, order, reduction.nR + reduction.N)
 
     def solve(self, rhs: np.ndarray) -> np.ndarray:
+        """The solution of the stacked system for the right-hand side ``rhs`` (flat)."""
+        b = rhs[self.order].reshape(self._x.shape)
+        c = self.core
+        if c is None:
+            y = np.matmul(self.inverse, b[:, :, None])
+            x = np.empty_like(rhs)
+            x[self.order] = y.ravel()
+            return x
+        # Reduction's layout: [R, m, p] of rows and of unknowns; the core maps the rows
+        # [R, m] to [x_R, x_m - b_p], and x_p = b_m
+        N = b.shape[1] - c
+        z = self._x
+        np.matmul(self.inverse, b[:, :c, None], out=z[:, :c, None])
+        z[:, c - N:c] += b[:, c:]
+        z[:, c:] = b[:, c - N:c]
         x = np.empty_like(rhs)
-        x[self.order] = np.matmul(self.inverse, rhs[self.order].reshape(self._shape)).ravel()
+        x[self.order] = z.ravel()
         return x
 
 
@@ -389,12 +413,14 @@ class Reduction:
     constraints are p = p_t: the m rows are the identity on p, the p rows the identity on
     m, and R and m do not touch.  Then x_p = b_m, x_R = S (b_R - A_Rp b_m) with S = A_RR^-1,
     and x_m = b_p - A_pR x_R - A_pp b_m: the block's inverse is formed from the inverse of
-    A_RR alone (3N + support rows of 5N + support rows).  The dense blocks are laid out in
-    ``order`` (R, then p, then m), so that each part is a slice."""
+    A_RR alone (3N + support rows of 5N + support rows), and a solve needs only the
+    inverse's core, from the rows [R, m] to [x_R, x_m - b_p].  The dense blocks are laid
+    out in ``order`` (R, then m, then p), so that the core is the leading part and each
+    part a slice."""
 
     def __init__(self, R: np.ndarray, P: np.ndarray, M: np.ndarray):
         self.nR, self.N = len(R), len(P)
-        self.order = np.concatenate([R, P, M])
+        self.order = np.concatenate([R, M, P])
 
     @classmethod
     def of(cls, nodes: int, nb: int, rows: np.ndarray, cols: np.ndarray) -> "Reduction | None":
@@ -417,24 +443,22 @@ class Reduction:
             return None
         return cls(R, P, M)
 
-    def inverse(self, dense: np.ndarray) -> np.ndarray | None:
-        """The inverses of the blocks ``dense`` (K, nb, nb, in ``order``; A_RR scaled in
-        place), from those of their A_RR; None where a p-m pair is not 1 (the constraints'
-        own scaling, which the inverse's identity blocks take)."""
+    def factor(self, dense: np.ndarray) -> np.ndarray | None:
+        """The cores of the blocks' inverses (K, nR + N, nR + N) from the blocks ``dense``
+        (K, nb, nb, in ``order``; A_RR scaled in place): [[S, -S A_Rp], [-A_pR S,
+        A_pR S A_Rp - A_pp]]; None where a p-m pair is not 1 (the constraints' own scaling,
+        which the inverse's identity blocks take)."""
         r, N = self.nR, self.N
-        p, m = slice(r, r + N), slice(r + N, r + 2 * N)
+        m, p = slice(r, r + N), slice(r + N, r + 2 * N)
         if not ((np.diagonal(dense[:, m, p], axis1=1, axis2=2) == 1.0).all()
                 and (np.diagonal(dense[:, p, m], axis1=1, axis2=2) == 1.0).all()):
             return None
         A_Rp, A_pR, A_pp = dense[:, :r, p], dense[:, p, :r], dense[:, p, p]
         S = _inverse(dense[:, :r, :r])
         C1 = S @ A_Rp
-        inv = np.zeros_like(dense)
-        eye = np.broadcast_to(np.eye(N), (dense.shape[0], N, N))
-        inv[:, :r, :r] = S
-        inv[:, :r, m] = -C1
-        inv[:, p, m] = eye
-        inv[:, m, :r] = -(A_pR @ S)
-        inv[:, m, p] = eye
-        inv[:, m, m] = A_pR @ C1 - A_pp
-        return inv
+        core = np.empty((dense.shape[0], r + N, r + N))
+        core[:, :r, :r] = S
+        np.negative(C1, out=core[:, :r, r:])
+        np.negative(A_pR @ S, out=core[:, r:, :r])
+        np.subtract(A_pR @ C1, A_pp, out=core[:, r:, r:])
+        return core

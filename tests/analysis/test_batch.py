@@ -230,31 +230,53 @@ def test_dense_solver_members_do_not_depend_on_their_batch():
         np.testing.assert_array_equal(_alphas(a), _alphas(b))
 
 
-def test_dense_solver_solves_and_refuses_a_singular_block():
+@pytest.mark.parametrize("reduced", [False, True], ids=["whole", "core"])
+def test_dense_solver_solves_and_refuses_a_singular_block(reduced):
+    """The dense inverses solve two blocks of J's Newton matrix (at 10 s and at 20 s),
+    with the whole inverse or with its core (core.blocks.Reduction)."""
     import scipy.sparse.linalg as spla
 
     from pse_taichi import Simulation
-    from pse_taichi.core.blocks import DenseBlockLU
+    from pse_taichi.core.blocks import DenseBlockLU, Reduction
 
     sim = Simulation(Scenario.load("examples/J-designed.toml"))
-    sim.advance(10.0)
-    A = sim.stepper._k.matrix.tocsc()
-    rhs = sim.stepper._k.nres.copy()
+    mats, rhss = [], []
+    for t in (10.0, 20.0):
+        sim.advance(t)
+        mats.append(sim.stepper._k.matrix.tocsc())
+        rhss.append(sim.stepper._k.nres.copy())
+    A = mats[0]
+    assert all((B.indices == A.indices).all() and (B.indptr == A.indptr).all() for B in mats)
     n = A.shape[0]
-    index = A.indices.astype(np.int64) * n + np.repeat(np.arange(n), np.diff(A.indptr))
-    lu = DenseBlockLU.of(np.stack([A.data, 2.0 * A.data]), index, np.arange(2 * n))
-    x = lu.solve(np.concatenate([rhs, rhs]))
-    # the Newton matrix's entries span ~1e-8 to ~1e8: the residual is judged row by row
-    # against each row's own terms, |A| |x|, which the equilibrated inverse meets to rounding
-    for k, scale in enumerate((1.0, 2.0)):
-        xk = x[k * n:(k + 1) * n]
-        r = np.abs(scale * (A @ xk) - rhs)
-        size = scale * (abs(A) @ np.abs(xk)) + np.abs(rhs)
-        assert (r <= 1e-12 * size).all(), (k, float((r / size).max()))
+    cols = np.repeat(np.arange(n), np.diff(A.indptr))
+    rows = A.indices.astype(np.int64)
+    red = Reduction.of(sim.mesh.n_nodes, n, rows, cols) if reduced else None
+    assert (red is not None) == reduced          # J's p rows are its prescribed coordinates
+    local = np.arange(n) if red is None else red.order
+    at = np.empty(n, dtype=np.int64)
+    at[local] = np.arange(n)
+    index = at[rows] * n + at[cols]
+    order = np.concatenate([local, n + local])
+    lu = DenseBlockLU.of(np.stack([B.data for B in mats]), index, order, red)
+    assert (lu.core is not None) == reduced
+    x = lu.solve(np.concatenate(rhss))
     nx = 4 * sim.mesh.n_nodes
-    xs = spla.splu(A).solve(rhs)
-    assert np.abs(x[:nx] - xs[:nx]).max() <= 1e-9 * np.abs(xs[:nx]).max()
+    for k, (B, rhs) in enumerate(zip(mats, rhss)):
+        xk = x[k * n:(k + 1) * n]
+        # the Newton matrix's entries span ~1e-8 to ~1e8: the residual is judged row by
+        # row against each row's own terms, |A| |x|, which the equilibrated inverse meets
+        # to rounding
+        r = np.abs(B @ xk - rhs)
+        size = abs(B) @ np.abs(xk) + np.abs(rhs)
+        assert (r <= 1e-12 * size).all(), (k, float((r / size).max()))
+        xs = spla.splu(B).solve(rhs)
+        assert np.abs(xk[:nx] - xs[:nx]).max() <= 1e-9 * np.abs(xs[:nx]).max(), k
+    # a block of zeros but its p-m pairs: singular whether the core is formed or not
+    N = sim.mesh.n_nodes
+    is_p, is_m = np.isin(np.arange(n), 4 * np.arange(N) + 3), np.arange(n) >= 4 * N
+    is_m[5 * N:] = False
+    pairs = (is_p[rows] & is_m[cols]) | (is_m[rows] & is_p[cols])
     with pytest.raises(RuntimeError, match="singular"):
-        DenseBlockLU.of(np.stack([A.data, 0.0 * A.data]), index, np.arange(2 * n))
+        DenseBlockLU.of(np.stack([A.data, np.where(pairs, A.data, 0.0)]), index, order, red)
     with pytest.raises(ValueError, match="solver"):
         run_batch(Scenario.load("C"), [None], t_end=10.0, solver="banded")
