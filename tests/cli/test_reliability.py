@@ -93,11 +93,13 @@ def test_ctrl_c_at_any_time_is_one_line_and_130(tmp_path, delay):
     """During the imports (Taichi's import has bare excepts that would swallow a
     KeyboardInterrupt, so until its first output row a run exits at once on a signal),
     Taichi's start and the first steps: never a traceback, never ignored; an earlier
-    result is kept whole.  The run is forty transfers long (640 000 s), so that even the last delay lands
-    in a running simulation on a fast machine, not after its end."""
+    result is kept whole.  The run is forty transfers long (640 000 s) and goes on past C's
+    first contact (at ~17 400 s, within 3 s of the start on a fast machine), so that even
+    the last delay lands in a running simulation, not after its end."""
     out = tmp_path / "r.csv"
     out.write_text("earlier result\n")
-    p = _pse(["run", "C", "--t-end", "640000", "--out", str(out), "--no-progress"], tmp_path)
+    p = _pse(["run", "C", "--t-end", "640000", "--set", "contact.stop=false", "--out", str(out), "--no-progress"],
+             tmp_path)
     time.sleep(delay)
     p.send_signal(signal.SIGINT)
     _out, err = p.communicate(timeout=60)
