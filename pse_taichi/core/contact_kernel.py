@@ -2,7 +2,8 @@
 
 For every pair of adjacent tethers (j, j+1), in one launch:
 
-- the minimum distance between the two polylines (segment to segment, all pairs), m;
+- the minimum distance between the two polylines (segment to segment, all pairs but
+  those whose bounding spheres are farther apart than the least distance found), m;
 - the smallest along-track gap x_{j+1} - x_j at equal radial height, m, in the frame the
   support defines (radial z = the mean main-satellite direction, along-track x = the
   support direction); its sign changes when the tethers pass through each other.
@@ -58,18 +59,29 @@ def _segment_distance(P0, P1, Q0, Q1):
 
 
 @ti.func
-def _x_at(buf: ti.template(), o, stride, i0, i1, x, z, zq):
-    """Along-track coordinate of polyline nodes i0..i1-1 (z decreasing) at height zq."""
-    out = 0.0
-    for i in range(i0, i1 - 1):
-        Pa = _point(buf, o, stride, i)
-        Pb = _point(buf, o, stride, i + 1)
-        za = dot3(Pa, z)
-        zb = dot3(Pb, z)
-        if zb <= zq and zq <= za:
-            w = (zq - zb) / (za - zb)
-            out = dot3(Pb, x) + w * (dot3(Pa, x) - dot3(Pb, x))
-    return out
+def _segment_at(buf: ti.template(), o, stride, start, i1, z, zq):
+    """The last node from ``start`` on of polyline nodes ..i1-1 (z strictly decreasing)
+    at height zq or above: the pointer of :func:`_x_at`, which a run of decreasing zq
+    only moves down the polyline (each node passed once)."""
+    i = start
+    while i + 1 < i1 and dot3(_point(buf, o, stride, i + 1), z) >= zq:
+        i += 1
+    return i
+
+
+@ti.func
+def _x_at(buf: ti.template(), o, stride, i, i1, x, z, zq):
+    """Along-track coordinate at height zq of polyline nodes ..i1-1 (z strictly
+    decreasing, zq within their heights) on the segment from node ``i`` (the last at or
+    above zq, :func:`_segment_at`; the last segment where zq is the lowest node's
+    height): the last segment whose heights hold zq, interpolated."""
+    k = ti.min(i, i1 - 2)
+    Pa = _point(buf, o, stride, k)
+    Pb = _point(buf, o, stride, k + 1)
+    za = dot3(Pa, z)
+    zb = dot3(Pb, z)
+    w = (zq - zb) / (za - zb)
+    return dot3(Pb, x) + w * (dot3(Pa, x) - dot3(Pb, x))
 
 
 @ti.func
@@ -101,13 +113,30 @@ def contact_geometry(buf: ti.template(), o, stride, o_off, o_out, m, per):
         a0 = ti.cast(buf[o_off + j], ti.i32)
         a1 = ti.cast(buf[o_off + j + 1], ti.i32)
         b1 = ti.cast(buf[o_off + j + 2], ti.i32)
+        # a segment pair is skipped where its bounding spheres (about the midpoints, of
+        # radius half the L1 length, at least the segment's half length) are farther apart
+        # than the least distance so far plus ``slack``: its computed distance is at least
+        # that gap less rounding (~1e-16 of the positions), so the least distance is the
+        # one of all pairs, exactly; slack, 1e-9 of the positions, is far above rounding
+        # (below it a pair is computed).  Doubled: 2 x midpoint = P0 + P1, 2 x radius = L1
+        P = _point(buf, o, stride, a0)
+        slack = 1e-9 * ti.max(ti.abs(P[0]), ti.abs(P[1]), ti.abs(P[2]))
         dmin = 1e300
         for i in range(a0, a1 - 1):
             P0 = _point(buf, o, stride, i)
             P1 = _point(buf, o, stride, i + 1)
+            cp = P0 + P1
+            dp = P1 - P0
+            lp = ti.abs(dp[0]) + ti.abs(dp[1]) + ti.abs(dp[2])
             for k in range(a1, b1 - 1):
-                dmin = ti.min(dmin, _segment_distance(P0, P1, _point(buf, o, stride, k),
-                                                      _point(buf, o, stride, k + 1)))
+                Q0 = _point(buf, o, stride, k)
+                Q1 = _point(buf, o, stride, k + 1)
+                dq = Q1 - Q0
+                g = cp - (Q0 + Q1)
+                # capped below overflow (a larger reach only computes more pairs)
+                reach = ti.min(2.0 * (dmin + slack) + lp + ti.abs(dq[0]) + ti.abs(dq[1]) + ti.abs(dq[2]), 1e150)
+                if not (dot3(g, g) > reach * reach):
+                    dmin = ti.min(dmin, _segment_distance(P0, P1, Q0, Q1))
         buf[o_out + j] = dmin
         # along-track gap at the heights of both node sets inside their common range
         ok = 1
@@ -121,10 +150,19 @@ def contact_geometry(buf: ti.template(), o, stride, o_off, o_out, m, per):
             ok = 0
         gmin = 1e300
         if ok == 1:
+            # the heights of both node sets, each set top to bottom: the segment pointers
+            # of both tethers only move down within a set
+            ia = a0
+            ib = a1
             for i in range(a0, b1):
+                if i == a1:
+                    ia = a0
+                    ib = a1
                 zq = dot3(_point(buf, o, stride, i), z)
                 if lo <= zq and zq <= hi:
-                    g = _x_at(buf, o, stride, a1, b1, x, z, zq) - _x_at(buf, o, stride, a0, a1, x, z, zq)
+                    ia = _segment_at(buf, o, stride, ia, a1, z, zq)
+                    ib = _segment_at(buf, o, stride, ib, b1, z, zq)
+                    g = _x_at(buf, o, stride, ib, b1, x, z, zq) - _x_at(buf, o, stride, ia, a1, x, z, zq)
                     gmin = ti.min(gmin, g)
         buf[o_out + m - 1 + j] = gmin
         buf[o_out + 2 * (m - 1) + j] = ok

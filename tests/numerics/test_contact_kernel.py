@@ -21,8 +21,12 @@ def numpy_reference(X, offsets):
     return np.array(sep), np.array(gap)
 
 
-@pytest.mark.parametrize("tethers,elements,seed", [(2, 2, 0), (2, 8, 1), (3, 5, 2), (4, 3, 3)])
+@pytest.mark.parametrize("tethers,elements,seed", [(2, 2, 0), (2, 8, 1), (3, 5, 2), (4, 3, 3), (2, 64, 4)])
 def test_contact_kernel_matches_numpy(tethers, elements, seed):
+    """Perturbed states, some with crossing tethers, and a fold; at 64 elements a tether
+    most segment pairs are skipped by their bounding spheres and the gap's segments are
+    found by pointers (pse_taichi.core.contact_kernel): the least distance and the gap
+    are still those of all pairs and all segments."""
     rng = np.random.default_rng(seed)
     sim = Simulation(Scenario.load("C").with_overrides({"tether.count": tethers, "tether.elements": elements,
                                                         "climber.1.speed": 0.0, "climber.2.speed": 0.0}))
