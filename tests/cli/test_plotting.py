@@ -310,41 +310,65 @@ def test_cli_run_L_compare_J_writes_the_paired_figures(tmp_path, capsys):
 
 
 # ----- time -------------------------------------------------------------------------------------
-_TRANSFER_THEN_FIGURES = """
+_FIGURES_AND_REFERENCE = """
 import sys, time
+import numpy as np
+from matplotlib.figure import Figure
 from pse_taichi import Scenario, simulate
-from pse_taichi.plotting import plot_result
-t0 = time.perf_counter()
+from pse_taichi.plotting import DPI, plot_result
+out = sys.argv[1]
 res = simulate(Scenario.load("C"))
-t_sim = time.perf_counter() - t0
-t0 = time.perf_counter()
-files = plot_result(res, sys.argv[1])
-print(len(files), t_sim, time.perf_counter() - t0)
+n = len(res.time)
+
+
+def reference():
+    t = np.linspace(0.0, 1.0, n)
+    for f in range(6):
+        fig = Figure(figsize=(10.0, 8.0), dpi=DPI)
+        for a in range(4):
+            ax = fig.add_subplot(2, 2, a + 1)
+            for k in range(4):
+                ax.plot(t, np.sin((k + 1) * 7.0 * t + f + a))
+            ax.set_xlabel("time")
+            ax.set_ylabel("value")
+            ax.grid(True)
+        fig.savefig(f"{out}/reference{f}.png", dpi=DPI, pil_kwargs={"compress_level": 3})
+
+
+reference()                       # matplotlib's fonts and renderer loaded
+t_ref, t_plot = [], []
+for _ in range(3):
+    t0 = time.perf_counter()
+    reference()
+    t_ref.append(time.perf_counter() - t0)
+    t0 = time.perf_counter()
+    files = plot_result(res, out)
+    t_plot.append(time.perf_counter() - t0)
+print(len(files), min(t_ref), min(t_plot))
 """
 
 
 @pytest.mark.slow
-def test_figures_take_at_most_60_percent_of_a_C_transfer(tmp_path):
-    """SPEC case C over its full transfer (16 000 s), then its six figures, in one fresh
-    process (as `pse run C --plot` does).
-
-    The transfer's wall includes the Simulation's build in that process (Taichi's front
-    end and code generation of its kernel), so a cheaper build raises the figures' share
-    without making them dearer; a process that had built case C before (an earlier test)
-    would leave the build out, hence a process of its own.  The figures cost a little
-    under half of the transfer (almost all of it matplotlib's Agg drawing); the bound
-    leaves a machine's noise a margin and fails on figures half as dear again."""
+def test_figures_cost_what_plain_figures_of_their_size_cost(tmp_path):
+    """Case C's six figures over its full transfer (16 000 s, 1 601 rows), against six
+    plain matplotlib figures of their size and dpi, four panels of four lines of as many
+    points each, in one fresh process (the least of three alternating rounds each).  Both
+    are matplotlib's Agg drawing, so their ratio travels between machines (one against
+    the transfer's own wall would not: on a machine whose kernels run faster than its
+    matplotlib draws, the figures' share of a run grows without their getting dearer).
+    The standard figures cost 0.5-0.85 of the reference; the bound fails on figures about
+    twice as dear."""
     import os
     import subprocess
     import sys
 
-    p = subprocess.run([sys.executable, "-c", _TRANSFER_THEN_FIGURES, str(tmp_path)], capture_output=True,
+    p = subprocess.run([sys.executable, "-c", _FIGURES_AND_REFERENCE, str(tmp_path)], capture_output=True,
                        text=True, timeout=600, env=dict(os.environ, MPLBACKEND="Agg"))
     assert p.returncode == 0, p.stderr[-3000:]
-    n, t_sim, t_plot = p.stdout.split()[-3:]
-    t_sim, t_plot = float(t_sim), float(t_plot)
+    n, t_ref, t_plot = p.stdout.split()[-3:]
+    t_ref, t_plot = float(t_ref), float(t_plot)
     assert int(n) == 6
-    assert t_plot <= 0.6 * t_sim, f"figures {t_plot:.2f} s vs simulation {t_sim:.2f} s"
+    assert t_plot <= 1.5 * t_ref, f"figures {t_plot:.2f} s vs the plain figures' {t_ref:.2f} s"
 
 
 # ----------------------------------------------------------------- labels kept, empty panels said
