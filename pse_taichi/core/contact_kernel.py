@@ -117,8 +117,8 @@ def contact_geometry(buf: ti.template(), o, stride, o_off, o_out, m, per):
         # radius half the L1 length, at least the segment's half length) are farther apart
         # than the least distance so far plus ``slack``: its computed distance is at least
         # that gap less rounding (~1e-16 of the positions), so the least distance is the
-        # one of all pairs, exactly; slack, 1e-9 of the positions, is far above rounding
-        # (below it a pair is computed).  Doubled: 2 x midpoint = P0 + P1, 2 x radius = L1
+        # one of all pairs, exactly; slack, 1e-9 of the positions, is far above rounding.
+        # Doubled: 2 x midpoint = P0 + P1, 2 x radius = L1
         P = _point(buf, o, stride, a0)
         slack = 1e-9 * ti.max(ti.abs(P[0]), ti.abs(P[1]), ti.abs(P[2]))
         dmin = 1e300
