@@ -92,7 +92,7 @@ def banded_form(mats):
 def variants(mats, rhs, nodes: int):
     """{name: (factor_and_solve, solve_only)}: callables that solve all K members once
     (``nodes``: a member's node count, for the dense solver's reduction)."""
-    from pse_taichi.core.blocks import DenseBlockLU, Reduction
+    from pse_taichi.core.blocks import DenseBlockLU, dense_layout
 
     k = len(mats)
     lus = [spla.splu(m) for m in mats]
@@ -105,14 +105,13 @@ def variants(mats, rhs, nodes: int):
     dlu = [sla.lu_factor(d) for d in dense]
     n = mats[0].shape[0]
     cols = np.repeat(np.arange(n), np.diff(mats[0].indptr))
-    red = Reduction.of(nodes, n, mats[0].indices.astype(np.int64), cols)
-    at = np.empty(n, dtype=np.int64)
-    at[red.order] = np.arange(n)
-    index = at[mats[0].indices] * n + at[cols]
-    order = (np.arange(k)[:, None] * n + red.order[None, :]).ravel()
+    rows = mats[0].indices.astype(np.int64)
+    red, local, index = dense_layout(nodes, n, rows, cols)
+    order = (np.arange(k)[:, None] * n + local[None, :]).ravel()
     values = np.array([m.data for m in mats])
     inv = DenseBlockLU.of(values, index, order, red)
-    index_w, order_w = mats[0].indices.astype(np.int64) * n + cols, np.arange(k * n)
+    _none, local_w, index_w = dense_layout(nodes, n, rows, cols, reduce=False)
+    order_w = (np.arange(k)[:, None] * n + local_w[None, :]).ravel()
     inv_w = DenseBlockLU.of(values, index_w, order_w)
     out = {}
 

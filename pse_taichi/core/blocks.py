@@ -97,13 +97,8 @@ class BlockNewton:
         # duplicates: NewtonSystem sums them)
         if solver == "dense":
             bcols = np.repeat(np.arange(nb), np.diff(self.block_indptr))
-            brows = self.block_indices.astype(np.int64)
-            self.reduction = Reduction.of(nodes, nb, brows, bcols)
-            # the dense blocks' unknowns: the single run's order, or the reduction's
-            local = np.arange(nb) if self.reduction is None else self.reduction.order
-            at = np.empty(nb, dtype=np.int64)
-            at[local] = np.arange(nb)
-            self.dense_index = at[brows] * nb + at[bcols]
+            self.reduction, local, self.dense_index = dense_layout(nodes, nb, self.block_indices.astype(np.int64),
+                                                                   bcols)
             self.dense_order = self.order.reshape(K, nb)[:, local].ravel()
         self.nodes4, self.elements = 4 * nodes, elements
         # a block's part of the matrix is (clock - born) steps old: the clock counts the
@@ -365,20 +360,31 @@ class DenseBlockLU:
         b = rhs[self.order].reshape(self._x.shape)
         c = self.core
         if c is None:
-            y = np.matmul(self.inverse, b[:, :, None])
-            x = np.empty_like(rhs)
-            x[self.order] = y.ravel()
-            return x
-        # Reduction's layout: [R, m, p] of rows and of unknowns; the core maps the rows
-        # [R, m] to [x_R, x_m - b_p], and x_p = b_m
-        N = b.shape[1] - c
-        z = self._x
-        np.matmul(self.inverse, b[:, :c, None], out=z[:, :c, None])
-        z[:, c - N:c] += b[:, c:]
-        z[:, c:] = b[:, c - N:c]
+            z = np.matmul(self.inverse, b[:, :, None])
+        else:
+            # Reduction's layout: [R, m, p] of rows and of unknowns; the core maps the
+            # rows [R, m] to [x_R, x_m - b_p], and x_p = b_m
+            N = b.shape[1] - c
+            z = self._x
+            np.matmul(self.inverse, b[:, :c, None], out=z[:, :c, None])
+            z[:, c - N:c] += b[:, c:]
+            z[:, c:] = b[:, c - N:c]
         x = np.empty_like(rhs)
         x[self.order] = z.ravel()
         return x
+
+
+def dense_layout(nodes: int, nb: int, rows: np.ndarray, cols: np.ndarray, reduce: bool = True) -> tuple:
+    """The dense blocks' layout of a block of ``nodes`` nodes and ``nb`` unknowns whose CSC
+    values sit at (``rows``, ``cols``): (its :class:`Reduction`, or None where its pattern
+    has none or ``reduce`` is False; the block's unknowns in the dense blocks' order, the
+    reduction's or the single run's; each value's place in the dense matrix, row-major),
+    what :meth:`DenseBlockLU.of` takes."""
+    reduction = Reduction.of(nodes, nb, rows, cols) if reduce else None
+    local = np.arange(nb) if reduction is None else reduction.order
+    at = np.empty(nb, dtype=np.int64)
+    at[local] = np.arange(nb)
+    return reduction, local, at[rows] * nb + at[cols]
 
 
 def _inverse(dense: np.ndarray) -> np.ndarray:

@@ -237,7 +237,7 @@ def test_dense_solver_solves_and_refuses_a_singular_block(reduced):
     import scipy.sparse.linalg as spla
 
     from pse_taichi import Simulation
-    from pse_taichi.core.blocks import DenseBlockLU, Reduction
+    from pse_taichi.core.blocks import DenseBlockLU, dense_layout
 
     sim = Simulation(Scenario.load("examples/J-designed.toml"))
     mats, rhss = [], []
@@ -250,12 +250,8 @@ def test_dense_solver_solves_and_refuses_a_singular_block(reduced):
     n = A.shape[0]
     cols = np.repeat(np.arange(n), np.diff(A.indptr))
     rows = A.indices.astype(np.int64)
-    red = Reduction.of(sim.mesh.n_nodes, n, rows, cols) if reduced else None
+    red, local, index = dense_layout(sim.mesh.n_nodes, n, rows, cols, reduce=reduced)
     assert (red is not None) == reduced          # J's p rows are its prescribed coordinates
-    local = np.arange(n) if red is None else red.order
-    at = np.empty(n, dtype=np.int64)
-    at[local] = np.arange(n)
-    index = at[rows] * n + at[cols]
     order = np.concatenate([local, n + local])
     lu = DenseBlockLU.of(np.stack([B.data for B in mats]), index, order, red)
     assert (lu.core is not None) == reduced
